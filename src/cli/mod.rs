@@ -1,0 +1,46 @@
+//! Command-line interface: argument definitions and one module per subcommand.
+
+pub mod likelihood;
+
+use clap::{Parser, Subcommand};
+
+/// Semantic localization via the matrix permanent (Atanasov et al., RSS 2014).
+#[derive(Debug, Parser)]
+#[command(name = "semloc", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Evaluate the set likelihood (eq. 8) of detections at one pose, by every method, with association marginals.
+    Likelihood(likelihood::Args),
+}
+
+/// Runs the parsed command.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Likelihood(args) => likelihood::run(&args, &mut std::io::stdout().lock()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_likelihood_arguments() {
+        let cli = Cli::try_parse_from([
+            "semloc", "likelihood", "--map", "m.json", "--pose", "1,2,30", "--detection", "door:0.8:10", "--detection",
+            "chair:0.5:-20", "--clutter-rate", "1.5",
+        ])
+        .unwrap();
+        let Command::Likelihood(a) = cli.command;
+        assert_eq!(a.pose, "1,2,30");
+        assert_eq!(a.detection.len(), 2);
+        assert_eq!(a.clutter_rate, Some(1.5));
+        assert!(Cli::try_parse_from(["semloc", "likelihood", "--pose", "1,2,3"]).is_err(), "--map is required");
+        assert!(Cli::try_parse_from(["semloc", "likelihood", "--map", "m", "--pose", "0,0,0", "--method", "magic"]).is_err());
+    }
+}

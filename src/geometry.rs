@@ -1,0 +1,84 @@
+//! Planar geometry shared by every module: the robot pose `x = (px, py, theta)`
+//! of `../shared/docs/model.md` ("State, map, detections"), angle wrapping and the
+//! signed bearing `beta(x, y)` used by the field-of-view test and eq. (3).
+//!
+//! Angles are radians throughout; `wrap_angle` maps to `[-pi, pi)`.
+
+use std::f64::consts::{PI, TAU};
+
+/// A robot pose in the map frame: position in metres, heading in radians
+/// (counter-clockwise from the map's x axis). `world_from_robot` in Rerun terms.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Pose2 {
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+}
+
+impl Pose2 {
+    pub const fn new(x: f64, y: f64, theta: f64) -> Self {
+        Self { x, y, theta }
+    }
+
+    /// True when every component is finite.
+    pub fn is_finite(&self) -> bool {
+        self.x.is_finite() && self.y.is_finite() && self.theta.is_finite()
+    }
+
+    /// Distance (m) and signed, wrapped bearing (rad, robot frame, CCW positive)
+    /// from this pose to the point `p`: `beta(x, y)` of the model page.
+    #[inline]
+    pub fn range_bearing_to(&self, p: [f64; 2]) -> (f64, f64) {
+        let dx = p[0] - self.x;
+        let dy = p[1] - self.y;
+        (dx.hypot(dy), wrap_angle(dy.atan2(dx) - self.theta))
+    }
+
+    /// The pose as a nalgebra isometry (`world_from_robot`).
+    pub fn to_isometry(&self) -> nalgebra::Isometry2<f64> {
+        nalgebra::Isometry2::new(nalgebra::Vector2::new(self.x, self.y), self.theta)
+    }
+}
+
+/// Wraps an angle (rad) to `[-pi, pi)`.
+#[inline]
+pub fn wrap_angle(a: f64) -> f64 {
+    if (-PI..PI).contains(&a) {
+        a
+    } else {
+        (a + PI).rem_euclid(TAU) - PI
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wrap_angle_maps_into_half_open_interval() {
+        for k in -5..=5 {
+            let base = 0.3;
+            let w = wrap_angle(base + f64::from(k) * TAU);
+            assert!((w - base).abs() < 1e-12, "k={k}: {w}");
+        }
+        assert!((wrap_angle(PI) + PI).abs() < 1e-15);
+        assert_eq!(wrap_angle(-PI), -PI);
+        assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bearing_is_signed_and_relative_to_heading() {
+        let pose = Pose2::new(1.0, 1.0, PI / 2.0);
+        // Straight ahead (north) is bearing 0; west is +90 deg (CCW positive).
+        let (r, b) = pose.range_bearing_to([1.0, 3.0]);
+        assert!((r - 2.0).abs() < 1e-12 && b.abs() < 1e-12);
+        let (_, b) = pose.range_bearing_to([0.0, 1.0]);
+        assert!((b - PI / 2.0).abs() < 1e-12);
+        let (_, b) = pose.range_bearing_to([2.0, 1.0]);
+        assert!((b + PI / 2.0).abs() < 1e-12);
+        // Behind wraps across +-pi rather than exceeding it.
+        let pose = Pose2::new(0.0, 0.0, 3.0);
+        let (_, b) = pose.range_bearing_to([-1.0, -0.2]);
+        assert!(b.abs() <= PI);
+    }
+}

@@ -1,0 +1,96 @@
+//! Semantic map files (JSON), read into `crate::map::SemanticMap`.
+//!
+//! ```json
+//! { "frame_id": "map",
+//!   "classes": ["door", "chair"],
+//!   "landmarks": [ { "id": 0, "class": "door", "x": 1.5, "y": -2.0, "yaw_rad": 1.57 } ] }
+//! ```
+//!
+//! Positions are metres in the map frame, `yaw_rad` radians (optional,
+//! default 0). Unknown keys are rejected so that a typo (`"yaw_deg"`) is not
+//! silently ignored.
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use super::InputError;
+use crate::map::{Landmark, SemanticMap};
+use crate::model::{ClassId, ModelError};
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MapFile {
+    #[serde(default)]
+    #[allow(dead_code)]
+    frame_id: Option<String>,
+    classes: Vec<String>,
+    landmarks: Vec<LandmarkEntry>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LandmarkEntry {
+    id: u32,
+    class: String,
+    x: f64,
+    y: f64,
+    #[serde(default)]
+    yaw_rad: f64,
+}
+
+/// Reads and validates a map file.
+pub fn read_map(path: &Path) -> Result<SemanticMap, InputError> {
+    let text = std::fs::read_to_string(path).map_err(|source| InputError::Read { path: path.into(), source })?;
+    parse_map(&text, path)
+}
+
+/// Parses map JSON; `path` is only used in error messages.
+pub fn parse_map(text: &str, path: &Path) -> Result<SemanticMap, InputError> {
+    let file: MapFile =
+        serde_json::from_str(text).map_err(|e| InputError::Parse { path: path.into(), message: format!("invalid map JSON: {e}") })?;
+    let invalid = |field: String, source: ModelError| InputError::Invalid { path: path.into(), field, source };
+    let mut landmarks = Vec::with_capacity(file.landmarks.len());
+    for (k, l) in file.landmarks.iter().enumerate() {
+        let class = file.classes.iter().position(|c| *c == l.class).ok_or_else(|| {
+            invalid(
+                format!("landmarks[{k}].class"),
+                ModelError::UnknownClass { name: l.class.clone(), known: file.classes.clone() },
+            )
+        })?;
+        landmarks.push(Landmark { id: l.id, class: ClassId(class), position: [l.x, l.y], yaw_rad: l.yaw_rad });
+    }
+    let field = |e: &ModelError| match e {
+        ModelError::InvalidLandmark { index, .. } => format!("landmarks[{index}]"),
+        _ => "classes".to_string(),
+    };
+    SemanticMap::new(file.classes, landmarks).map_err(|e| invalid(field(&e), e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(s: &str) -> Result<SemanticMap, String> {
+        parse_map(s, Path::new("m.json")).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn reads_a_map_and_names_bad_fields() {
+        let ok = r#"{"classes":["door","chair"],"landmarks":[{"id":3,"class":"chair","x":1,"y":2}]}"#;
+        let map = parse(ok).unwrap();
+        assert_eq!(map.landmarks()[0].class, ClassId(1));
+        assert_eq!(map.landmarks()[0].position, [1.0, 2.0]);
+        let e = parse(r#"{"classes":["door"],"landmarks":[{"id":3,"class":"sofa","x":1,"y":2}]}"#).unwrap_err();
+        assert!(e.contains("m.json: landmarks[0].class: unknown class \"sofa\""), "{e}");
+        let e = parse(r#"{"classes":["door"],"landmarks":[{"id":3,"class":"door","x":1,"y":2,"yaw_deg":5}]}"#).unwrap_err();
+        assert!(e.contains("m.json") && e.contains("yaw_deg"), "{e}");
+        let e = parse(r#"{"classes":["door"],"landmarks":[{"id":3,"class":"door","x":"a","y":2}]}"#).unwrap_err();
+        assert!(e.contains("line 1"), "{e}");
+        let e = parse(r#"{"classes":["door"],"landmarks":[{"id":1,"class":"door","x":1,"y":2},{"id":1,"class":"door","x":1,"y":2}]}"#)
+            .unwrap_err();
+        assert!(e.contains("landmarks[1]") && e.contains("duplicate id"), "{e}");
+        let e = parse(r#"{"classes":[],"landmarks":[]}"#).unwrap_err();
+        assert!(e.contains("classes: the class list is empty"), "{e}");
+    }
+}

@@ -1,0 +1,89 @@
+//! Process-level tests of the `semloc` binary.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn semloc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_semloc"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run semloc")
+}
+
+fn text(o: &Output) -> (String, String) {
+    (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+#[test]
+fn version_and_help() {
+    let o = semloc(&["--version"]);
+    assert!(o.status.success());
+    assert!(text(&o).0.starts_with(&format!("semloc {}", env!("CARGO_PKG_VERSION"))));
+    let o = semloc(&["--help"]);
+    assert!(o.status.success());
+    assert!(text(&o).0.contains("likelihood"));
+}
+
+/// Parses the "method  value" rows of the likelihood table.
+fn table(stdout: &str) -> Vec<(String, f64)> {
+    stdout
+        .lines()
+        .filter_map(|l| {
+            let mut it = l.split_whitespace();
+            let name = it.next()?.to_string();
+            let value: f64 = it.next()?.parse().ok()?;
+            ["auto", "exact", "gated", "approximate", "theorem1-ryser"].contains(&name.as_str()).then_some((name, value))
+        })
+        .collect()
+}
+
+#[test]
+fn likelihood_on_the_demo_map_agrees_across_methods_and_prefers_the_true_pose() {
+    assert!(Path::new(env!("CARGO_MANIFEST_DIR")).join("maps/demo.json").exists());
+    // Detections consistent with the pose (0, 0, 0): door 0 at atan2(1.5, 5) = 16.7 deg,
+    // chair 2 at atan2(0.8, 3) = 14.9 deg, plus one false alarm.
+    let dets = ["--detection", "door:0.8:16.7", "--detection", "chair:0.6:14.9", "--detection", "door:0.3:-40"];
+    let run = |pose: &str| {
+        let mut args = vec!["likelihood", "--map", "maps/demo.json", "--pose", pose];
+        args.extend(dets);
+        let o = semloc(&args);
+        let (out, err) = text(&o);
+        assert!(o.status.success(), "stderr: {err}");
+        (table(&out), out)
+    };
+    let (at_truth, out) = run("0,0,0");
+    assert_eq!(at_truth.len(), 5, "{out}");
+    let exact = at_truth.iter().find(|(n, _)| n == "exact").unwrap().1;
+    for (name, v) in &at_truth {
+        let tol = if name == "approximate" { 0.5 } else { 1e-8 };
+        assert!((v - exact).abs() <= tol, "{name}: {v} vs exact {exact}");
+    }
+    assert!(out.contains("detection 0 (door 0.80 at +16.7 deg): landmark 0"), "{out}");
+    assert!(out.contains("detection 1 (chair 0.60 at +14.9 deg): landmark 2"), "{out}");
+    assert!(out.contains("detection 2 (door 0.30 at -40.0 deg): clutter"), "{out}");
+    let (shifted, _) = run("1,-1,20");
+    let shifted_exact = shifted.iter().find(|(n, _)| n == "exact").unwrap().1;
+    assert!(exact > shifted_exact + 1.0, "true pose {exact} vs shifted {shifted_exact}");
+}
+
+#[test]
+fn bad_input_gives_clear_errors() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["likelihood", "--map", "maps/missing.json", "--pose", "0,0,0"], "maps/missing.json: cannot read"),
+        (&["likelihood", "--map", "maps/demo.json", "--pose", "0,0"], "expected X,Y,YAW_DEG"),
+        (&["likelihood", "--map", "maps/demo.json", "--pose", "0,a,0"], "Y \"a\" is not a number"),
+        (&["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--detection", "sofa:0.5:3"], "unknown class \"sofa\""),
+        (&["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--detection", "door:0.5:80"], "outside the field of view"),
+        (&["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--detection", "door:5:3"], "outside the score range"),
+        (&["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--clutter-rate", "-1"], "clutter.rate"),
+        (&["likelihood", "--map", "Cargo.toml", "--pose", "0,0,0"], "Cargo.toml: invalid map JSON"),
+    ];
+    for (args, expected) in cases {
+        let o = semloc(args);
+        let (_, err) = text(&o);
+        assert_eq!(o.status.code(), Some(1), "{args:?} should fail: {err}");
+        assert!(err.starts_with("Error: ") && err.contains(expected), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
