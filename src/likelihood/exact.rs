@@ -13,6 +13,8 @@
 //! the scaled factors (entries in [0, 1]); `f` is rescaled whenever its
 //! maximum leaves [1e-200, 1e200].
 
+use super::scaled::LogAccumulator;
+
 /// One block of the association problem: miss weights `u` (rows = objects),
 /// clutter weights `v` (columns = detections), match weights `w` row-major.
 #[derive(Clone, Copy, Debug)]
@@ -201,28 +203,29 @@ fn fill_clutter_products(b: &Oriented, buf: &mut DpBuffers) {
     }
 }
 
-/// `ln` of the sum over partial matchings of the block; `-inf` when it is 0.
-pub(crate) fn log_matching_sum(block: Block, buf: &mut DpBuffers) -> f64 {
+/// Multiplies the sum over partial matchings of the block into `acc`.
+pub(crate) fn matching_sum(block: Block, buf: &mut DpBuffers, acc: &mut LogAccumulator) {
     let b = Oriented::new(block);
     if b.inner() <= SMALL_INNER {
-        return small_log_matching_sum(&b);
+        return small_matching_sum(&b, acc);
     }
     let log_extra = forward(&b, None, buf);
     if log_extra == f64::NEG_INFINITY {
-        return f64::NEG_INFINITY;
+        return acc.mul(0.0);
     }
     fill_clutter_products(&b, buf);
     let full = (1usize << b.inner()) - 1;
     let total: f64 = buf.f.iter().enumerate().map(|(s, &fs)| fs * buf.clutter_products[full ^ s]).sum();
-    if total > 0.0 { total.ln() + log_extra } else { f64::NEG_INFINITY }
+    acc.mul(total);
+    acc.add_log(log_extra);
 }
 
-/// Largest inner side handled on the stack by `small_log_matching_sum`.
+/// Largest inner side handled on the stack by `small_matching_sum`.
 const SMALL_INNER: usize = 4;
 
 /// The same recursion for at most 16 states, in place on the stack (states
 /// updated in decreasing order so `f[S \ {k}]` is still the previous row's).
-fn small_log_matching_sum(b: &Oriented) -> f64 {
+fn small_matching_sum(b: &Oriented, acc: &mut LogAccumulator) {
     let inner = b.inner();
     let size = 1usize << inner;
     let mut f = [0.0f64; 1 << SMALL_INNER];
@@ -248,7 +251,7 @@ fn small_log_matching_sum(b: &Oriented) -> f64 {
         }
         if !(1e-200..=1e200).contains(&max) {
             if max == 0.0 {
-                return f64::NEG_INFINITY;
+                return acc.mul(0.0);
             }
             let inv = 1.0 / max;
             f[..size].iter_mut().for_each(|x| *x *= inv);
@@ -262,7 +265,8 @@ fn small_log_matching_sum(b: &Oriented) -> f64 {
     }
     let full = size - 1;
     let total: f64 = (0..size).map(|s| f[s] * products[full ^ s]).sum();
-    if total > 0.0 { total.ln() + log_extra } else { f64::NEG_INFINITY }
+    acc.mul(total);
+    acc.add_log(log_extra);
 }
 
 /// Exact association marginals of one block: `assoc[i * C + j]` = P(object i

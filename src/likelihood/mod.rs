@@ -312,13 +312,17 @@ fn evaluate(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Worksp
         detections: s.m,
     };
     let method = config.method;
+    // ln L = -lambda + ln(scale) + ln(sum over matchings of the scaled factors).
+    let mut acc = s.scale;
+    acc.add_log(-terms.lambda);
+    let finish = |acc: LogAccumulator| if s.zero { f64::NEG_INFINITY } else { acc.ln() };
     if method == LikelihoodMethod::Theorem1Ryser {
-        let sum = theorem1::log_matching_sum(s)?;
+        theorem1::matching_sum(s, &mut acc)?;
         result.components = usize::from(s.n > 0 && s.m > 0);
-        result.log_likelihood = finish(-terms.lambda, s.log_scale, sum);
+        result.log_likelihood = finish(acc);
         return Ok(result);
     }
-    if s.log_scale == f64::NEG_INFINITY {
+    if s.zero {
         return Ok(result); // a row or column with nothing possible: L = 0 exactly
     }
     let whole = Block { u: &s.u, v: &s.v, w: &s.w };
@@ -330,11 +334,10 @@ fn evaluate(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Worksp
     if direct {
         check_exact_size(whole, "exact")?;
         result.components = usize::from(s.n > 0 && s.m > 0);
-        let sum = exact::log_matching_sum(whole, &mut ws.dp);
-        result.log_likelihood = finish(-terms.lambda, s.log_scale, sum);
+        exact::matching_sum(whole, &mut ws.dp, &mut acc);
+        result.log_likelihood = finish(acc);
         return Ok(result);
     }
-    let mut acc = LogAccumulator::new();
     result.relative_error_bound = gate_and_split(ws, config.gate_cap);
     let Workspace { scaled, dp, keep, parent, sub_u, sub_v, sub_w, rows, cols } = ws;
     let mut status = Ok(());
@@ -350,7 +353,7 @@ fn evaluate(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Worksp
                 result.components += 1;
                 match choose_solver(method, config, block) {
                     Err(e) => status = Err(e),
-                    Ok(Solver::Exact) => acc.add_log(exact::log_matching_sum(block, dp)),
+                    Ok(Solver::Exact) => exact::matching_sum(block, dp, &mut acc),
                     Ok(Solver::Bethe) => {
                         result.approximate_components += 1;
                         acc.add_log(bethe::bethe(block, &config.bethe).log_sum);
@@ -360,16 +363,8 @@ fn evaluate(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Worksp
         }
     });
     status?;
-    result.log_likelihood = finish(-terms.lambda, scaled.log_scale, acc.ln());
+    result.log_likelihood = acc.ln();
     Ok(result)
-}
-
-fn finish(minus_lambda: f64, log_scale: f64, log_sum: f64) -> f64 {
-    if log_sum == f64::NEG_INFINITY || log_scale == f64::NEG_INFINITY {
-        f64::NEG_INFINITY
-    } else {
-        minus_lambda + log_scale + log_sum
-    }
 }
 
 fn check_exact_size(block: Block, method: &'static str) -> Result<(), LikelihoodError> {
@@ -492,7 +487,7 @@ fn marginals(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Works
     ws.scaled.fill(terms)?;
     let (n, m) = (ws.scaled.n, ws.scaled.m);
     let mut out = AssociationMarginals::empty(terms.objects.clone(), m);
-    if ws.scaled.log_scale == f64::NEG_INFINITY {
+    if ws.scaled.zero {
         return Err(LikelihoodError::InvalidTerms(
             "the likelihood is exactly zero (an object with p_d = 1 and no possible detection, or a detection with no source and lambda = 0): no marginals".into(),
         ));

@@ -17,8 +17,15 @@ use super::LikelihoodError;
 /// Sum of logarithms of many positive factors with one `ln` per ~300 decades.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct LogAccumulator {
+    // Invariant: `product` in [1e-150, 1e150]; a zero factor makes `log` -inf.
     product: f64,
     log: f64,
+}
+
+impl Default for LogAccumulator {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl LogAccumulator {
@@ -58,9 +65,10 @@ pub(crate) struct Scaled {
     pub w: Vec<f64>,
     /// Column scale reciprocals (work space).
     col: Vec<f64>,
-    /// `ln(prod s_j prod r_i)`, or `-inf` when some row or column is all zero
-    /// (then the likelihood is exactly zero).
-    pub log_scale: f64,
+    /// `prod s_j prod r_i`.
+    pub scale: LogAccumulator,
+    /// Some row or column is all zero: the likelihood is exactly zero.
+    pub zero: bool,
 }
 
 impl Scaled {
@@ -165,7 +173,8 @@ impl Scaled {
                 }
             }
         }
-        self.log_scale = if zero { f64::NEG_INFINITY } else { acc.ln() };
+        self.scale = acc;
+        self.zero = zero;
         Ok(())
     }
 }

@@ -16,9 +16,9 @@ use crate::permanent::log_permanent;
 /// Largest `n + m` accepted: the permanent costs `(n+m) 2^(n+m-1)`.
 pub const MAX_ORDER: usize = 30;
 
-/// `ln` of the normalised sum of eq. (8) (without `e^{-lambda}` and the
-/// scaling), through eq. (10).
-pub(crate) fn log_matching_sum(s: &Scaled) -> Result<f64, LikelihoodError> {
+/// Multiplies the sum over matchings of the scaled factors into `acc`,
+/// through eq. (10).
+pub(crate) fn matching_sum(s: &Scaled, acc: &mut LogAccumulator) -> Result<(), LikelihoodError> {
     let (n, m) = (s.n, s.m);
     if s.u.contains(&0.0) {
         return Err(LikelihoodError::Theorem1Undefined("an object has detection probability 1"));
@@ -38,9 +38,8 @@ pub(crate) fn log_matching_sum(s: &Scaled) -> Result<f64, LikelihoodError> {
         mat[(i, m + i)] = 1.0;
     }
     mat.view_mut((n, 0), (m, size)).fill(1.0);
-    let mut acc = LogAccumulator::new();
     s.u.iter().chain(&s.v).for_each(|&x| acc.mul(x));
     let log_m_factorial: f64 = (1..=m).map(|k| (k as f64).ln()).sum();
     acc.add_log(log_permanent(&mat) - log_m_factorial);
-    Ok(acc.ln())
+    Ok(())
 }
