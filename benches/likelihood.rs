@@ -56,7 +56,7 @@ fn bench_methods(c: &mut Criterion) {
     for (n, m) in [(4usize, 4usize), (8, 8), (12, 10), (20, 10)] {
         let (landmarks, frame) = instance(&model, &mut rng, n, m);
         let mut terms = AssociationTerms::default();
-        model.association_terms(&Pose2::new(0.1, -0.1, 0.02), &landmarks, &frame, &mut terms);
+        model.association_terms(&Pose2::new(0.1, -0.1, 0.02), &landmarks, &frame, &mut terms).unwrap();
         assert_eq!(terms.n(), n);
         for method in LikelihoodMethod::ALL {
             if method == LikelihoodMethod::Theorem1Ryser && n + m > 24 {

@@ -33,9 +33,13 @@
 //! ```
 
 pub mod cli;
+pub mod filter;
 pub mod geometry;
 pub mod io;
 pub mod likelihood;
 pub mod map;
 pub mod model;
+pub mod motion;
 pub mod permanent;
+pub mod rng;
+pub mod sim;

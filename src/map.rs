@@ -66,6 +66,74 @@ impl SemanticMap {
     }
 }
 
+/// A uniform grid over the landmarks for "which landmarks are within `r`
+/// of this point" queries (cells of side `r`, the 3 x 3 block around the
+/// query cell). Candidates come back in increasing landmark order.
+#[derive(Clone, Debug)]
+pub struct LandmarkGrid {
+    origin: [f64; 2],
+    cell: f64,
+    cols: usize,
+    rows: usize,
+    /// Landmark indices per cell, row-major; `starts[c]..starts[c + 1]` in `items`.
+    starts: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl LandmarkGrid {
+    /// Grid with cells of `radius` metres (the detection range).
+    pub fn new(map: &SemanticMap, radius: f64) -> Self {
+        let (lo, hi) = map.bounds().unwrap_or(([0.0, 0.0], [0.0, 0.0]));
+        let cell = radius.max(1e-3);
+        let cols = (((hi[0] - lo[0]) / cell).floor() as usize + 1).min(1 << 12);
+        let rows = (((hi[1] - lo[1]) / cell).floor() as usize + 1).min(1 << 12);
+        let cell_of = |p: [f64; 2]| {
+            let c = (((p[0] - lo[0]) / cell) as usize).min(cols - 1);
+            let r = (((p[1] - lo[1]) / cell) as usize).min(rows - 1);
+            r * cols + c
+        };
+        let mut counts = vec![0u32; cols * rows + 1];
+        for l in map.landmarks() {
+            counts[cell_of(l.position) + 1] += 1;
+        }
+        for k in 1..counts.len() {
+            counts[k] += counts[k - 1];
+        }
+        let mut fill = counts.clone();
+        let mut items = vec![0u32; map.landmarks().len()];
+        for (k, l) in map.landmarks().iter().enumerate() {
+            let c = cell_of(l.position);
+            items[fill[c] as usize] = k as u32;
+            fill[c] += 1;
+        }
+        Self { origin: lo, cell, cols, rows, starts: counts, items }
+    }
+
+    /// Indices of all landmarks within `radius` of `p` (and possibly some
+    /// farther ones), sorted, written into `out`.
+    pub fn candidates(&self, p: [f64; 2], out: &mut Vec<u32>) {
+        out.clear();
+        let fc = ((p[0] - self.origin[0]) / self.cell).floor();
+        let fr = ((p[1] - self.origin[1]) / self.cell).floor();
+        if !(fc.is_finite() && fr.is_finite()) {
+            return;
+        }
+        for r in (fr as i64 - 1)..=(fr as i64 + 1) {
+            if r < 0 || r >= self.rows as i64 {
+                continue;
+            }
+            for c in (fc as i64 - 1)..=(fc as i64 + 1) {
+                if c < 0 || c >= self.cols as i64 {
+                    continue;
+                }
+                let cell = r as usize * self.cols + c as usize;
+                out.extend_from_slice(&self.items[self.starts[cell] as usize..self.starts[cell + 1] as usize]);
+            }
+        }
+        out.sort_unstable();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -82,5 +150,24 @@ mod tests {
         assert!(SemanticMap::new(classes.clone(), vec![lm(0, 0, 0.0, 0.0), lm(0, 1, 1.0, 0.0)]).is_err());
         let map = SemanticMap::new(classes, vec![lm(0, 0, -1.0, 2.0), lm(1, 1, 3.0, -4.0)]).unwrap();
         assert_eq!(map.bounds(), Some(([-1.0, -4.0], [3.0, 2.0])));
+    }
+
+    #[test]
+    fn grid_returns_every_landmark_within_the_radius() {
+        let classes = vec!["door".to_string()];
+        let landmarks: Vec<Landmark> =
+            (0..400).map(|k| lm(k, 0, ((k * 37) % 101) as f64 * 0.5 - 10.0, ((k * 53) % 97) as f64 * 0.4 - 7.0)).collect();
+        let map = SemanticMap::new(classes, landmarks).unwrap();
+        let grid = LandmarkGrid::new(&map, 6.0);
+        let mut out = Vec::new();
+        for q in [[0.0, 0.0], [-12.0, -9.0], [40.0, 30.0], [15.0, -2.0], [3.3, 20.1]] {
+            grid.candidates(q, &mut out);
+            for (k, l) in map.landmarks().iter().enumerate() {
+                let d = (l.position[0] - q[0]).hypot(l.position[1] - q[1]);
+                if d <= 6.0 {
+                    assert!(out.binary_search(&(k as u32)).is_ok(), "landmark {k} at {d} m from {q:?} missing");
+                }
+            }
+        }
     }
 }

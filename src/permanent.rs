@@ -545,9 +545,21 @@ mod tests {
     }
 
     #[test]
+    fn lane_kernel_matches_exact_arithmetic_for_every_order_12_to_19() {
+        let mut rng = StdRng::seed_from_u64(6);
+        for n in 12usize..=19 {
+            let ints: Vec<i64> = (0..n * n).map(|_| rng.random_range(0..=3)).collect();
+            let exact = exact_integer_permanent(&ints, n) as f64;
+            let a = DMatrix::from_fn(n, n, |i, j| ints[i * n + j] as f64);
+            let err = rel(permanent(&a), exact);
+            assert!(err < 1e-12, "n={n}: relative error {err:e}");
+        }
+    }
+
+    #[test]
     fn keeps_1e12_precision_at_n_20_to_24_against_exact_arithmetic() {
         let mut rng = StdRng::seed_from_u64(5);
-        for n in [20usize, 22, 24] {
+        for n in [20usize, 21, 22, 23, 24] {
             let ints: Vec<i64> = (0..n * n).map(|_| rng.random_range(1..=3)).collect();
             let exact = exact_integer_permanent(&ints, n);
             assert!(exact > 0);

@@ -59,8 +59,9 @@ fn parse_detection(s: &str, model: &SensorModel) -> anyhow::Result<Detection> {
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     let map = crate::io::map::read_map(&args.map)?;
     let mut params = SensorModelParams { classes: map.classes().to_vec(), ..SensorModelParams::default() };
-    if map.classes().len() != 2 {
-        // The paper's confusion matrix is door/chair; other class lists get a perfect detector.
+    let paper_classes = map.classes() == ["door", "chair"];
+    if !paper_classes {
+        // The paper's confusion matrix is for (door, chair) in that order; other class lists get a perfect detector.
         params.observation.confusion = crate::model::ConfusionMatrix::identity(map.classes().len());
     }
     if let Some(rate) = args.clutter_rate {
@@ -74,14 +75,15 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     let mut scratch = Scratch::default();
     writeln!(
         out,
-        "pose ({:.3} m, {:.3} m, {:.2} deg), {} detection(s), clutter rate {}",
+        "pose ({:.3} m, {:.3} m, {:.2} deg), {} detection(s), clutter rate {}{}",
         pose.x,
         pose.y,
         pose.theta.to_degrees(),
         detections.len(),
-        model.clutter_rate()
+        model.clutter_rate(),
+        if paper_classes { "" } else { ", identity confusion matrix (classes are not the paper's door, chair)" }
     )?;
-    model.association_terms(&pose, landmarks, &frame, &mut scratch.terms);
+    model.association_terms(&pose, landmarks, &frame, &mut scratch.terms)?;
     writeln!(out, "detectable objects: {}", scratch.terms.objects.iter().map(|&k| landmarks[k].id.to_string()).collect::<Vec<_>>().join(", "))?;
     writeln!(out, "{:<16} {:>16} {:>12} {:>12}", "method", "log-likelihood", "error bound", "time")?;
     for method in LikelihoodMethod::ALL {

@@ -32,6 +32,7 @@
 //! dominant entry does not cancel the rest away.
 
 use super::exact::Block;
+use super::scaled::normalised_weight;
 
 /// Largest `ln Z - ln Z_B` seen on random instances up to n = m = 12, with margin.
 pub const DOCUMENTED_MAX_LOG_ERROR: f64 = 0.5;
@@ -51,6 +52,15 @@ impl Default for BetheParams {
     }
 }
 
+/// True when every normalised weight `Q_ij` of the block is finite (so
+/// `p_d < 1` and `lambda kappa > 0` wherever there is an edge).
+pub(crate) fn bethe_applies(block: Block) -> bool {
+    let m = block.cols();
+    block.u.iter().all(|&u| u > 0.0)
+        && block.v.iter().all(|&v| v > 0.0)
+        && (0..block.w.len()).all(|k| normalised_weight(block.w[k], block.u[k / m], block.v[k % m]).is_finite())
+}
+
 /// Result of one Bethe evaluation.
 pub(crate) struct Bethe {
     /// Approximate `ln` of the block's sum over matchings.
@@ -59,13 +69,13 @@ pub(crate) struct Bethe {
     pub beliefs: Vec<f64>,
 }
 
-/// The Bethe approximation for a block whose miss and clutter weights are all
-/// positive (checked by the caller).
+/// The Bethe approximation for a block whose normalised weights are all
+/// finite (checked by the caller, [`bethe_applies`]).
 pub(crate) fn bethe(block: Block, params: &BetheParams) -> Bethe {
     let (n, m) = (block.rows(), block.cols());
     let mut log_const = 0.0;
     block.u.iter().chain(block.v).for_each(|x| log_const += x.ln());
-    let q: Vec<f64> = (0..n * m).map(|k| block.w[k] / (block.u[k / m] * block.v[k % m])).collect();
+    let q: Vec<f64> = (0..n * m).map(|k| normalised_weight(block.w[k], block.u[k / m], block.v[k % m])).collect();
     let mut nu = vec![1.0; n * m];
     let mut mu = vec![0.0; n * m];
     let mut vals = vec![0.0; n.max(m)];

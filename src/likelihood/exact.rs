@@ -11,7 +11,7 @@
 //! That is `R * C * 2^(C-1)` multiply-adds, with no padding and no division by
 //! `1 - p_d` or `lambda`, so `p_d = 1` and `lambda = 0` are handled. Inputs are
 //! the scaled factors (entries in [0, 1]); `f` is rescaled whenever its
-//! maximum leaves [1e-200, 1e200].
+//! maximum leaves [1e-100, 1e100] (checked after every outer element).
 
 use super::scaled::LogAccumulator;
 
@@ -37,7 +37,7 @@ impl Block<'_> {
     }
 }
 
-/// Largest smaller side the exact method accepts (2^24 states, 128 MiB).
+/// Largest smaller side the exact method accepts (2^24 states: three buffers of 128 MiB).
 pub(crate) const MAX_MIN_SIDE: usize = 24;
 
 /// Reusable buffers for the dynamic programme.
@@ -122,9 +122,8 @@ fn forward_impl(b: &Oriented, skip: Option<usize>, buf: &mut DpBuffers) -> f64 {
     f[0] = 1.0;
     g.resize(size, 0.0);
     w.resize(inner, 0.0);
-    let steps = b.outer() - usize::from(skip.is_some_and(|k| k < b.outer()));
     let mut log_extra = 0.0;
-    for (step, o) in (0..b.outer()).filter(|&o| Some(o) != skip).enumerate() {
+    for o in (0..b.outer()).filter(|&o| Some(o) != skip) {
         let uo = b.outer_alone(o);
         for (k, wk) in w.iter_mut().enumerate() {
             *wk = b.weight(o, k);
@@ -163,12 +162,12 @@ fn forward_impl(b: &Oriented, skip: Option<usize>, buf: &mut DpBuffers) -> f64 {
             }
         }
         std::mem::swap(f, g);
-        if step % 4 == 3 || step + 1 == steps {
+        {
             let max = lane_max(f);
             if max == 0.0 {
                 return f64::NEG_INFINITY;
             }
-            if !(1e-200..=1e200).contains(&max) {
+            if !(1e-100..=1e100).contains(&max) {
                 let inv = 1.0 / max;
                 f.iter_mut().for_each(|x| *x *= inv);
                 log_extra += max.ln();
@@ -216,6 +215,27 @@ pub(crate) fn matching_sum(block: Block, buf: &mut DpBuffers, acc: &mut LogAccum
     fill_clutter_products(&b, buf);
     let full = (1usize << b.inner()) - 1;
     let total: f64 = buf.f.iter().enumerate().map(|(s, &fs)| fs * buf.clutter_products[full ^ s]).sum();
+    combine(&b, &buf.f, total, log_extra, acc);
+}
+
+/// `acc *= total * exp(log_extra)`; when `total` underflowed although some
+/// state is non-zero (tiny clutter weights times small states), recomputes
+/// `sum_S f[S] prod_{k not in S} v_k` with logarithms.
+fn combine(b: &Oriented, f: &[f64], total: f64, log_extra: f64, acc: &mut LogAccumulator) {
+    if total == 0.0 && f.iter().any(|&x| x > 0.0) {
+        let full = f.len() - 1;
+        let log_v: Vec<f64> = (0..b.inner()).map(|k| b.inner_alone(k).ln()).collect();
+        let logs: Vec<f64> = f
+            .iter()
+            .enumerate()
+            .map(|(s, &fs)| {
+                let free = full ^ s;
+                fs.ln() + (0..b.inner()).filter(|k| free & (1 << k) != 0).map(|k| log_v[k]).sum::<f64>()
+            })
+            .collect();
+        acc.add_log(super::reference::log_sum_exp(&logs) + log_extra);
+        return;
+    }
     acc.mul(total);
     acc.add_log(log_extra);
 }
@@ -249,7 +269,7 @@ fn small_matching_sum(b: &Oriented, acc: &mut LogAccumulator) {
             f[s] = acc;
             max = if acc > max { acc } else { max };
         }
-        if !(1e-200..=1e200).contains(&max) {
+        if !(1e-100..=1e100).contains(&max) {
             if max == 0.0 {
                 return acc.mul(0.0);
             }
@@ -265,20 +285,20 @@ fn small_matching_sum(b: &Oriented, acc: &mut LogAccumulator) {
     }
     let full = size - 1;
     let total: f64 = (0..size).map(|s| f[s] * products[full ^ s]).sum();
-    acc.mul(total);
-    acc.add_log(log_extra);
+    combine(b, &f[..size], total, log_extra, acc);
 }
 
 /// Exact association marginals of one block: `assoc[i * C + j]` = P(object i
 /// produced detection j), `missed[i]`, `clutter[j]` (all written, in block order).
 /// One forward pass per outer element with that element left out.
+/// Returns false when the block's sum is zero (no feasible matching).
 pub(crate) fn marginals(
     block: Block,
     buf: &mut DpBuffers,
     assoc: &mut [f64],
     missed: &mut [f64],
     clutter: &mut [f64],
-) {
+) -> bool {
     let b = Oriented::new(block);
     let (outer, inner) = (b.outer(), b.inner());
     let full = (1usize << inner) - 1;
@@ -311,7 +331,11 @@ pub(crate) fn marginals(
             }
         }
         let total: f64 = options.iter().sum();
-        let norm = if total > 0.0 { 1.0 / total } else { 0.0 };
+        if !(total > 0.0) {
+            buf.clutter_products = products;
+            return false;
+        }
+        let norm = 1.0 / total;
         for k in 0..inner {
             let p = options[k] * norm;
             inner_taken[k] += p;
@@ -329,4 +353,5 @@ pub(crate) fn marginals(
         if b.transposed { missed[k] = alone } else { clutter[k] = alone }
     }
     buf.clutter_products = products;
+    true
 }

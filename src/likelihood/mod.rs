@@ -243,7 +243,7 @@ pub fn set_log_likelihood(
     scratch: &mut Scratch,
 ) -> Result<SetLikelihood, LikelihoodError> {
     check_pose(pose)?;
-    model.association_terms(pose, landmarks, frame, &mut scratch.terms);
+    model.association_terms(pose, landmarks, frame, &mut scratch.terms)?;
     evaluate(&scratch.terms, config, &mut scratch.work)
 }
 
@@ -267,7 +267,7 @@ pub fn set_association_marginals(
     scratch: &mut Scratch,
 ) -> Result<AssociationMarginals, LikelihoodError> {
     check_pose(pose)?;
-    model.association_terms(pose, landmarks, frame, &mut scratch.terms);
+    model.association_terms(pose, landmarks, frame, &mut scratch.terms)?;
     marginals(&scratch.terms, config, &mut scratch.work)
 }
 
@@ -282,6 +282,12 @@ pub fn association_marginals(
     scratch: &mut Scratch,
 ) -> Result<AssociationMarginals, LikelihoodError> {
     marginals(terms, config, &mut scratch.work)
+}
+
+fn zero_likelihood() -> LikelihoodError {
+    LikelihoodError::InvalidTerms(
+        "the likelihood is exactly zero (objects with p_d = 1 that no detection can explain, or detections with no source and lambda = 0): no marginals".into(),
+    )
 }
 
 fn check_pose(pose: &Pose2) -> Result<(), LikelihoodError> {
@@ -376,7 +382,7 @@ fn check_exact_size(block: Block, method: &'static str) -> Result<(), Likelihood
 }
 
 fn choose_solver(method: LikelihoodMethod, config: &LikelihoodConfig, block: Block) -> Result<Solver, LikelihoodError> {
-    let bethe_ok = !block.u.contains(&0.0) && !block.v.contains(&0.0);
+    let bethe_ok = bethe::bethe_applies(block);
     let wants_bethe = match method {
         LikelihoodMethod::Approximate => true,
         LikelihoodMethod::Auto => block.min_side() > config.exact_max_min_side,
@@ -488,9 +494,7 @@ fn marginals(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Works
     let (n, m) = (ws.scaled.n, ws.scaled.m);
     let mut out = AssociationMarginals::empty(terms.objects.clone(), m);
     if ws.scaled.zero {
-        return Err(LikelihoodError::InvalidTerms(
-            "the likelihood is exactly zero (an object with p_d = 1 and no possible detection, or a detection with no source and lambda = 0): no marginals".into(),
-        ));
+        return Err(zero_likelihood());
     }
     let exact_only = matches!(config.method, LikelihoodMethod::Exact | LikelihoodMethod::Theorem1Ryser);
     if exact_only {
@@ -523,7 +527,11 @@ fn marginals(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Works
                 cl.resize(c, 0.0);
                 match choose_solver(method, config, block) {
                     Err(e) => status = Err(e),
-                    Ok(Solver::Exact) => exact::marginals(block, dp, &mut a, &mut mi, &mut cl),
+                    Ok(Solver::Exact) => {
+                        if !exact::marginals(block, dp, &mut a, &mut mi, &mut cl) {
+                            status = Err(zero_likelihood());
+                        }
+                    }
                     Ok(Solver::Bethe) => {
                         out.approximate = true;
                         let b = bethe::bethe(block, &config.bethe);
@@ -550,6 +558,26 @@ fn marginals(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Works
     });
     status?;
     Ok(out)
+}
+
+/// The maximum-likelihood data association baseline (paper Sec. V-E), in
+/// logs: each detection is explained by its single most likely detectable
+/// object, `q_j = max_i p_z(z_j | y_i, x)`, and `ln L = sum_j ln q_j`. With no
+/// detectable object the clutter intensity `lambda kappa(z_j)` stands in (the
+/// paper is silent there; see `../shared/docs/model.md`). Misses and clutter
+/// are otherwise ignored, which is why it fails under global initialisation.
+pub fn mld_log_likelihood(terms: &AssociationTerms) -> f64 {
+    let (n, m) = (terms.n(), terms.m());
+    let mut acc = LogAccumulator::new();
+    for j in 0..m {
+        let q = if n == 0 {
+            terms.clutter[j]
+        } else {
+            (0..n).map(|i| terms.w(i, j) / terms.detection_prob[i]).fold(0.0, f64::max)
+        };
+        acc.mul(q);
+    }
+    acc.ln()
 }
 
 #[cfg(test)]

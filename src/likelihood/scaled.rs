@@ -35,6 +35,12 @@ impl LogAccumulator {
 
     #[inline]
     pub(crate) fn mul(&mut self, x: f64) {
+        if !(1e-150..=1e150).contains(&x) {
+            // Extreme (or zero) factors go straight to the log: the product
+            // stays within [1e-300, 1e300] and never under- or overflows.
+            self.log += x.ln();
+            return;
+        }
         self.product *= x;
         if !(1e-150..=1e150).contains(&self.product) {
             self.log += self.product.ln();
@@ -49,6 +55,19 @@ impl LogAccumulator {
 
     pub(crate) fn ln(self) -> f64 {
         self.log + self.product.ln()
+    }
+}
+
+/// `Q = w / (u v)`, divided in two steps so that `u v` cannot underflow;
+/// `inf` where `u` or `v` is zero (and `w` is not).
+#[inline]
+pub(crate) fn normalised_weight(w: f64, u: f64, v: f64) -> f64 {
+    if w == 0.0 {
+        0.0
+    } else if u > 0.0 && v > 0.0 {
+        (w / u) / v
+    } else {
+        f64::INFINITY
     }
 }
 
@@ -81,8 +100,7 @@ impl Scaled {
     /// under the scaling); `inf` where `u_i` or `v_j` is zero.
     #[inline]
     pub(crate) fn q(&self, i: usize, j: usize) -> f64 {
-        let d = self.u[i] * self.v[j];
-        if d > 0.0 { self.w(i, j) / d } else { f64::INFINITY }
+        normalised_weight(self.w(i, j), self.u[i], self.v[j])
     }
 
     /// Scales `terms` into `self`, checking at the boundary that every factor

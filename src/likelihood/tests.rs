@@ -169,7 +169,7 @@ fn bethe_error_on_random_instances() {
     let cfg = LikelihoodConfig { gate_cap: 0.0, ..LikelihoodConfig::with_method(LikelihoodMethod::Approximate) };
     for size in 1usize..=12 {
         for _ in 0..200 {
-            let (n, m) = (size, rng.random_range(size.saturating_sub(2).max(1)..=size));
+            let (n, m) = (size, rng.random_range(size.saturating_sub(2).max(1)..=size + 2));
             let t = random_q_terms(&mut rng, n, m);
             let exact = eval(&t, LikelihoodMethod::Exact).unwrap().log_likelihood;
             let mut s = Scratch::default();
@@ -263,9 +263,61 @@ fn marginals_with_pd_one_and_lambda_zero() {
     }
     t.lambda = 0.0;
     t.clutter.iter_mut().for_each(|c| *c = 0.0);
+    let brute = brute_force_marginals(&t);
     let mg = association_marginals(&t, &LikelihoodConfig::default(), &mut Scratch::default()).unwrap();
     check_marginals_sum(&mg);
     assert!(mg.clutter.iter().all(|&c| c.abs() < 1e-12));
+    for k in 0..12 {
+        assert!((mg.assoc[k] - brute.assoc[k]).abs() < 1e-9);
+    }
+    for i in 0..4 {
+        assert!((mg.missed[i] - brute.missed[i]).abs() < 1e-9);
+    }
+    // Both at once: p_d = 1 and lambda = 0, the likelihood against brute force.
+    let exact = eval(&t, LikelihoodMethod::Exact).unwrap().log_likelihood;
+    assert!(close(exact, brute_force_log_likelihood(&t), 1e-9));
+}
+
+#[test]
+fn marginals_of_an_impossible_set_are_an_error() {
+    // Two objects with p_d = 1, one detection, no clutter: some object must go unexplained.
+    let t = AssociationTerms::from_parts(&[1.0, 1.0], &[0.0], &[0.5, 0.5], 0.0);
+    assert_eq!(eval(&t, LikelihoodMethod::Exact).unwrap().log_likelihood, f64::NEG_INFINITY);
+    assert_eq!(brute_force_log_likelihood(&t), f64::NEG_INFINITY);
+    let e = association_marginals(&t, &LikelihoodConfig::default(), &mut Scratch::default()).unwrap_err();
+    assert!(e.to_string().contains("exactly zero"), "{e}");
+}
+
+#[test]
+fn extreme_magnitudes_neither_overflow_nor_underflow() {
+    // Column maxima far apart (1e149 and 1e200): the scale product must not overflow.
+    let t = AssociationTerms::from_parts(&[0.5], &[1e149, 1e200], &[1e140, 1e190], 1.0);
+    for method in [LikelihoodMethod::Exact, LikelihoodMethod::Auto, LikelihoodMethod::Gated, LikelihoodMethod::Theorem1Ryser] {
+        let got = eval(&t, method).unwrap().log_likelihood;
+        assert!(close(got, brute_force_log_likelihood(&t), 1e-9), "{method}: {got}");
+    }
+    // p_d = 1 everywhere, one strong column, the rest 1e-110: the DP states shrink
+    // by ~1e-110 per object and must be rescaled every step.
+    let (n, m) = (5, 5);
+    let pz: Vec<f64> = (0..n * m).map(|k| if k % m == 0 { 1.0 } else { 1e-110 }).collect();
+    let mut t = AssociationTerms::from_parts(&vec![1.0; n], &vec![0.3; m], &pz, 2.0);
+    t.miss.iter_mut().for_each(|u| *u = 0.0);
+    let brute = brute_force_log_likelihood(&t);
+    assert!(brute.is_finite() && brute < -900.0, "{brute}");
+    for method in [LikelihoodMethod::Exact, LikelihoodMethod::Auto, LikelihoodMethod::Gated] {
+        let got = eval(&t, method).unwrap().log_likelihood;
+        assert!(close(got, brute, 1e-9), "{method}: {got} vs {brute}");
+    }
+    // Miss 1e-16 with a tiny clutter weight: Q overflows its product form but not its quotient.
+    let t = AssociationTerms::from_parts(&[1.0 - 1e-16, 0.5], &[1e-290, 0.5], &[1e-3, 1e-3, 0.2, 0.1], 1.0);
+    let brute = brute_force_log_likelihood(&t);
+    for method in LikelihoodMethod::ALL {
+        match eval(&t, method) {
+            Ok(r) => assert!(!r.log_likelihood.is_nan(), "{method} gave NaN"),
+            Err(e) => assert_eq!(method, LikelihoodMethod::Theorem1Ryser, "{method}: {e}"),
+        }
+    }
+    assert!(close(eval(&t, LikelihoodMethod::Auto).unwrap().log_likelihood, brute, 1e-9));
 }
 
 #[test]
@@ -316,7 +368,7 @@ fn model_instances_agree_across_methods() {
             })
             .collect();
         let frame = model.prepare(&dets).unwrap();
-        model.association_terms(&pose, &landmarks, &frame, &mut scratch.terms);
+        model.association_terms(&pose, &landmarks, &frame, &mut scratch.terms).unwrap();
         if scratch.terms.n() > 7 {
             continue;
         }
@@ -325,10 +377,11 @@ fn model_instances_agree_across_methods() {
         for method in LikelihoodMethod::ALL {
             let cfg = LikelihoodConfig::with_method(method);
             let got = set_log_likelihood(&model, &pose, &landmarks, &frame, &cfg, &mut scratch).unwrap();
-            let tol = if method == LikelihoodMethod::Approximate { BETHE_DOCUMENTED_MAX_LOG_ERROR } else { 1e-9 };
+            // Exact methods: relative 1e-9; Bethe: its documented absolute bound in nats.
+            let tol = if method == LikelihoodMethod::Approximate { BETHE_DOCUMENTED_MAX_LOG_ERROR } else { 1e-9 * brute.abs().max(1.0) };
             let slack = got.log_error_bound();
             assert!(
-                (got.log_likelihood - brute).abs() <= tol * brute.abs().max(1.0) + slack,
+                (got.log_likelihood - brute).abs() <= tol + slack,
                 "{method}: {} vs {brute}",
                 got.log_likelihood
             );

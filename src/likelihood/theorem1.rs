@@ -29,6 +29,9 @@ pub(crate) fn matching_sum(s: &Scaled, acc: &mut LogAccumulator) -> Result<(), L
     if n + m > MAX_ORDER {
         return Err(LikelihoodError::TooLarge { method: "theorem1-ryser", n, m, limit: MAX_ORDER });
     }
+    if (0..n).any(|i| (0..m).any(|j| !s.q(i, j).is_finite())) {
+        return Err(LikelihoodError::Theorem1Undefined("a normalised weight Q_ij overflows"));
+    }
     let size = n + m;
     let mut mat = DMatrix::zeros(size, size);
     for i in 0..n {

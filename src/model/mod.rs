@@ -221,7 +221,7 @@ impl SensorModel {
         check("clutter.rate", rate, rate >= 0.0, "a mean count >= 0 per frame")?;
         let half_fov = 0.5 * d.fov_rad;
         let kappa = 1.0 / (k as f64 * (s1 - s0) * d.fov_rad);
-        Ok(Self {
+        let model = Self {
             half_fov,
             max_range_sq: d.max_range_m * d.max_range_m,
             inv_sigma_d_sq: 1.0 / (d.sigma_d_m * d.sigma_d_m),
@@ -230,7 +230,18 @@ impl SensorModel {
             kappa,
             score,
             params,
-        })
+        };
+        // Tiny sigmas or huge ranges pass the checks above but overflow here.
+        let derived = [
+            ("detection.sigma_d_m", model.params.detection.sigma_d_m, model.inv_sigma_d_sq),
+            ("observation.sigma_bearing_rad", model.params.observation.sigma_bearing_rad, model.inv_two_sigma_b_sq),
+            ("detection.max_range_m", model.params.detection.max_range_m, model.max_range_sq),
+            ("observation.score_range[1]", s1, model.kappa),
+        ];
+        for (name, value, constant) in derived {
+            check(name, value, constant.is_finite() && constant > 0.0, "a value whose derived constants are finite (too small or too large)")?;
+        }
+        Ok(model)
     }
 
     pub fn params(&self) -> &SensorModelParams {
@@ -286,7 +297,12 @@ impl SensorModel {
 
     /// `p_z(z | y, x)`, eq. (3), for an object in the field of view (0 outside).
     /// The bearing term is a Gaussian in the wrapped difference `b - beta(x, y)`.
+    /// Class indices out of range give 0 (use [`Self::prepare`] to reject them).
     pub fn observation_likelihood(&self, pose: &Pose2, landmark: &Landmark, det: &Detection) -> f64 {
+        let k = self.params.classes.len();
+        if det.class.0 >= k || landmark.class.0 >= k {
+            return 0.0;
+        }
         match self.observe(pose, landmark.position) {
             None => 0.0,
             Some((_, beta)) => self.class_score_term(det, landmark.class) * self.bearing_term(det.bearing_rad, beta),
@@ -352,19 +368,50 @@ impl SensorModel {
     /// The factors of eq. (8) for one pose: the detectable objects among
     /// `landmarks` (those with `p_d > 0`), their miss probabilities, the clutter
     /// intensities `lambda kappa(z_j)` and the match weights `p_d(y_i|x) p_z(z_j|y_i,x)`.
-    /// Reuses `out`'s buffers.
+    /// Reuses `out`'s buffers. Rejects a non-finite pose and landmarks whose
+    /// class is not one of the model's.
     pub fn association_terms(
         &self,
         pose: &Pose2,
         landmarks: &[Landmark],
         frame: &PreparedDetections,
         out: &mut AssociationTerms,
-    ) {
+    ) -> Result<(), ModelError> {
+        self.terms_from(pose, landmarks.iter().enumerate(), frame, out)
+    }
+
+    /// As [`Self::association_terms`], considering only `landmarks[k]` for
+    /// `k` in `candidates` (e.g. from a spatial index).
+    pub fn association_terms_among(
+        &self,
+        pose: &Pose2,
+        landmarks: &[Landmark],
+        candidates: &[u32],
+        frame: &PreparedDetections,
+        out: &mut AssociationTerms,
+    ) -> Result<(), ModelError> {
+        self.terms_from(pose, candidates.iter().map(|&k| (k as usize, &landmarks[k as usize])), frame, out)
+    }
+
+    #[inline]
+    fn terms_from<'a>(
+        &self,
+        pose: &Pose2,
+        landmarks: impl Iterator<Item = (usize, &'a Landmark)>,
+        frame: &PreparedDetections,
+        out: &mut AssociationTerms,
+    ) -> Result<(), ModelError> {
         out.clear();
+        if !pose.is_finite() {
+            return Err(ModelError::InvalidPose { x: pose.x, y: pose.y, theta: pose.theta });
+        }
         out.lambda = self.params.clutter.rate;
         let m = frame.len();
         out.clutter.resize(m, frame.clutter_intensity);
-        for (index, l) in landmarks.iter().enumerate() {
+        for (index, l) in landmarks {
+            if l.class.0 >= frame.classes {
+                return Err(ModelError::ClassIndex { index: l.class.0, classes: frame.classes });
+            }
             let Some((r, beta)) = self.observe(pose, l.position) else { continue };
             let pd = self.pd_at_range_sq(r * r);
             if pd <= 0.0 {
@@ -379,6 +426,7 @@ impl SensorModel {
                 out.weight.push(pd * cs * (-e * e * self.inv_two_sigma_b_sq).exp());
             }
         }
+        Ok(())
     }
 }
 
@@ -596,7 +644,7 @@ mod tests {
         ];
         let frame = m.prepare(&dets).unwrap();
         let mut t = AssociationTerms::default();
-        m.association_terms(&pose, &landmarks, &frame, &mut t);
+        m.association_terms(&pose, &landmarks, &frame, &mut t).unwrap();
         assert_eq!(t.objects, vec![0, 1, 3]); // landmark 2 is behind
         for (i, &o) in t.objects.iter().enumerate() {
             let pd = m.detection_probability(&pose, &landmarks[o]);

@@ -1,0 +1,360 @@
+//! Motion: differential-drive odometry from wheel encoders and an IMU's yaw
+//! rate (paper Sec. V-A: "IMU and wheel encoders integrated with a
+//! differential-drive model, plus Gaussian noise"), and the sampling motion
+//! model of Probabilistic Robotics, Table 5.6 (`sample_motion_model_odometry`).
+//!
+//! [`OdometryIntegrator`] integrates the sensors at their own rates into a
+//! pose in the odometry frame (dead reckoning, no noise): translation from
+//! the encoders, rotation from the gyro when an IMU is present, else from the
+//! encoders. Each encoder increment is a constant-curvature arc (exact for
+//! constant wheel speeds). Between camera frames the filter takes the
+//! relative motion [`RelativeMotion::between`] and [`OdometryNoise::sample`]
+//! perturbs it once per particle, so the noise does not depend on sensor rates.
+
+use rand::Rng;
+use rand_distr::StandardNormal;
+
+use crate::geometry::{Pose2, wrap_angle};
+
+/// Wheel geometry of a differential-drive robot.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DiffDriveParams {
+    /// Wheel radius, metres (semloc's simulated robot: 0.1 m).
+    pub wheel_radius_m: f64,
+    /// Distance between the wheels' contact points, metres (simulated robot: 0.5 m).
+    pub track_width_m: f64,
+}
+
+impl Default for DiffDriveParams {
+    fn default() -> Self {
+        Self { wheel_radius_m: 0.1, track_width_m: 0.5 }
+    }
+}
+
+impl DiffDriveParams {
+    /// Rejects non-positive or non-finite geometry.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [("wheel_radius_m", self.wheel_radius_m), ("track_width_m", self.track_width_m)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("motion.{name} = {v}: expected a length > 0 (metres)"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Dead reckoning from encoders (cumulative wheel angles, radians) and an
+/// optional gyro (yaw rate, rad/s), each at its own rate. Times are nanoseconds.
+#[derive(Clone, Debug)]
+pub struct OdometryIntegrator {
+    params: DiffDriveParams,
+    pose: Pose2,
+    last_encoders: Option<(i64, f64, f64)>,
+    /// Last gyro sample (time, yaw rate); once set, rotation comes from the gyro.
+    last_gyro: Option<(i64, f64)>,
+    /// Heading at the last encoder sample (for the arc's chord direction).
+    heading_at_encoders: f64,
+}
+
+impl OdometryIntegrator {
+    pub fn new(params: DiffDriveParams) -> Self {
+        Self { params, pose: Pose2::default(), last_encoders: None, last_gyro: None, heading_at_encoders: 0.0 }
+    }
+
+    /// The dead-reckoned pose in the odometry frame (starts at the origin).
+    pub fn pose(&self) -> Pose2 {
+        self.pose
+    }
+
+    /// A gyro sample: the heading integrates the previous rate over the gap
+    /// (zero-order hold). Samples out of time order are ignored.
+    pub fn push_imu(&mut self, t_ns: i64, yaw_rate_rad_s: f64) {
+        if let Some((t0, w0)) = self.last_gyro {
+            if t_ns < t0 {
+                return;
+            }
+            self.pose.theta = wrap_angle(self.pose.theta + w0 * (t_ns - t0) as f64 * 1e-9);
+        } else {
+            self.heading_at_encoders = self.pose.theta;
+        }
+        self.last_gyro = Some((t_ns, yaw_rate_rad_s));
+    }
+
+    /// Heading at time `t` from the gyro, extrapolating its last rate.
+    fn gyro_heading(&self, t_ns: i64) -> Option<f64> {
+        self.last_gyro.map(|(t0, w0)| self.pose.theta + w0 * (t_ns - t0).max(0) as f64 * 1e-9)
+    }
+
+    /// An encoder sample: cumulative left and right wheel angles (radians).
+    pub fn push_encoders(&mut self, t_ns: i64, left_rad: f64, right_rad: f64) {
+        let Some((t0, l0, r0)) = self.last_encoders else {
+            self.last_encoders = Some((t_ns, left_rad, right_rad));
+            self.heading_at_encoders = self.pose.theta;
+            return;
+        };
+        if t_ns < t0 {
+            return;
+        }
+        let r = self.params.wheel_radius_m;
+        let (dl, dr) = ((left_rad - l0) * r, (right_rad - r0) * r);
+        let ds = 0.5 * (dl + dr);
+        let heading_now = match self.gyro_heading(t_ns) {
+            Some(h) => h,
+            None => {
+                self.pose.theta = wrap_angle(self.pose.theta + (dr - dl) / self.params.track_width_m);
+                self.pose.theta
+            }
+        };
+        let dtheta = wrap_angle(heading_now - self.heading_at_encoders);
+        let (dx, dy) = arc(ds, self.heading_at_encoders, dtheta);
+        self.pose.x += dx;
+        self.pose.y += dy;
+        self.heading_at_encoders = heading_now;
+        self.last_encoders = Some((t_ns, left_rad, right_rad));
+    }
+
+    /// Pre-integrated wheel odometry (e.g. `nav_msgs/Odometry`): adopt its pose.
+    pub fn set_pose(&mut self, pose: Pose2) {
+        self.pose = pose;
+        self.heading_at_encoders = pose.theta;
+    }
+}
+
+/// Dead reckoning cut at camera frames: feed sensor samples, then
+/// [`FrameOdometry::take_frame`] at each camera frame returns the motion
+/// since the previous one (Algorithm 1's control input `u`).
+#[derive(Clone, Debug)]
+pub struct FrameOdometry {
+    pub integrator: OdometryIntegrator,
+    at_last_frame: Pose2,
+}
+
+impl FrameOdometry {
+    pub fn new(params: DiffDriveParams) -> Self {
+        Self { integrator: OdometryIntegrator::new(params), at_last_frame: Pose2::default() }
+    }
+
+    /// The motion since the last call (or since the start).
+    pub fn take_frame(&mut self) -> RelativeMotion {
+        let now = self.integrator.pose();
+        let m = RelativeMotion::between(&self.at_last_frame, &now);
+        self.at_last_frame = now;
+        m
+    }
+}
+
+/// Displacement along a constant-curvature arc of length `ds` that starts at
+/// `heading` and turns by `dtheta`: the chord, `ds * sinc(dtheta / 2)`, along
+/// the mean heading.
+fn arc(ds: f64, heading: f64, dtheta: f64) -> (f64, f64) {
+    let half = 0.5 * dtheta;
+    let chord = if half.abs() < 1e-9 { ds } else { ds * half.sin() / half };
+    let mid = heading + half;
+    (chord * mid.cos(), chord * mid.sin())
+}
+
+/// Motion between two odometry poses, decomposed as in Probabilistic
+/// Robotics Table 5.6: rotate `rot1`, translate `trans`, rotate `rot2`.
+/// Backward motion has a negative `trans` (so reversing is not a half turn).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RelativeMotion {
+    pub rot1: f64,
+    pub trans: f64,
+    pub rot2: f64,
+}
+
+impl RelativeMotion {
+    /// The motion taking odometry pose `from` to `to`.
+    pub fn between(from: &Pose2, to: &Pose2) -> Self {
+        let (dx, dy) = (to.x - from.x, to.y - from.y);
+        let dtheta = wrap_angle(to.theta - from.theta);
+        let mut trans = dx.hypot(dy);
+        if trans < 1e-9 {
+            return Self { rot1: 0.0, trans: 0.0, rot2: dtheta };
+        }
+        let mut rot1 = wrap_angle(dy.atan2(dx) - from.theta);
+        if rot1.abs() > std::f64::consts::FRAC_PI_2 {
+            rot1 = wrap_angle(rot1 + std::f64::consts::PI);
+            trans = -trans;
+        }
+        Self { rot1, trans, rot2: wrap_angle(dtheta - rot1) }
+    }
+
+    /// Applies the motion to a pose (in the pose's own frame).
+    pub fn apply(&self, pose: &Pose2) -> Pose2 {
+        let heading = pose.theta + self.rot1;
+        Pose2::new(
+            pose.x + self.trans * heading.cos(),
+            pose.y + self.trans * heading.sin(),
+            wrap_angle(pose.theta + self.rot1 + self.rot2),
+        )
+    }
+}
+
+/// Noise of the odometry motion model, Probabilistic Robotics Table 5.6:
+/// variances `alpha1 rot1^2 + alpha2 trans^2` (rotations) and
+/// `alpha3 trans^2 + alpha4 (rot1^2 + rot2^2)` (translation), plus small
+/// floors (beyond the book) so a standing robot's cloud does not collapse.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OdometryNoise {
+    /// Rotation noise from rotation (rad^2 / rad^2). Default 0.01: a gyro-aided
+    /// heading (nav2_amcl's 0.2 is for wheel-only odometry).
+    pub alpha1: f64,
+    /// Rotation noise from translation (rad^2 / m^2). Default 0.005.
+    pub alpha2: f64,
+    /// Translation noise from translation (m^2 / m^2). Default 0.01.
+    pub alpha3: f64,
+    /// Translation noise from rotation (m^2 / rad^2). Default 0.005.
+    pub alpha4: f64,
+    /// Standard deviation added to the translation every frame, metres. Default 0.02.
+    pub translation_floor_m: f64,
+    /// Standard deviation added to each rotation every frame, radians. Default 0.01.
+    pub rotation_floor_rad: f64,
+}
+
+impl Default for OdometryNoise {
+    fn default() -> Self {
+        Self { alpha1: 0.01, alpha2: 0.005, alpha3: 0.01, alpha4: 0.005, translation_floor_m: 0.02, rotation_floor_rad: 0.01 }
+    }
+}
+
+impl OdometryNoise {
+    /// No noise at all: `sample` returns the motion unchanged.
+    pub const ZERO: Self = Self { alpha1: 0.0, alpha2: 0.0, alpha3: 0.0, alpha4: 0.0, translation_floor_m: 0.0, rotation_floor_rad: 0.0 };
+
+    pub fn validate(&self) -> Result<(), String> {
+        let fields = [
+            ("alpha1", self.alpha1),
+            ("alpha2", self.alpha2),
+            ("alpha3", self.alpha3),
+            ("alpha4", self.alpha4),
+            ("translation_floor_m", self.translation_floor_m),
+            ("rotation_floor_rad", self.rotation_floor_rad),
+        ];
+        for (name, v) in fields {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("motion noise {name} = {v}: expected a finite value >= 0"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Standard deviations of (rot1, trans, rot2) for a motion.
+    pub fn sigmas(&self, m: &RelativeMotion) -> [f64; 3] {
+        let (r1, t, r2) = (m.rot1 * m.rot1, m.trans * m.trans, m.rot2 * m.rot2);
+        let fr = self.rotation_floor_rad * self.rotation_floor_rad;
+        let ft = self.translation_floor_m * self.translation_floor_m;
+        [
+            (self.alpha1 * r1 + self.alpha2 * t + fr).sqrt(),
+            (self.alpha3 * t + self.alpha4 * (r1 + r2) + ft).sqrt(),
+            (self.alpha1 * r2 + self.alpha2 * t + fr).sqrt(),
+        ]
+    }
+
+    /// One noisy version of `m` (Table 5.6, lines 5-7).
+    pub fn sample<R: Rng + ?Sized>(&self, m: &RelativeMotion, rng: &mut R) -> RelativeMotion {
+        let [s1, st, s2] = self.sigmas(m);
+        let mut n = || -> f64 { rng.sample(StandardNormal) };
+        RelativeMotion { rot1: m.rot1 + s1 * n(), trans: m.trans + st * n(), rot2: m.rot2 + s2 * n() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use std::f64::consts::PI;
+
+    /// Drives the integrator with constant wheel speeds (rad/s) for `secs`.
+    fn drive(odo: &mut OdometryIntegrator, t0: i64, wl: f64, wr: f64, secs: f64, hz: f64, gyro: Option<f64>) -> i64 {
+        let steps = (secs * hz).round() as i64;
+        let dt = (1e9 / hz) as i64;
+        let (l0, r0) = odo.last_encoders.map_or((0.0, 0.0), |(_, l, r)| (l, r));
+        for k in 0..=steps {
+            let t = t0 + k * dt;
+            if let Some(w) = gyro {
+                odo.push_imu(t, w);
+            }
+            let s = (k * dt) as f64 * 1e-9;
+            odo.push_encoders(t, l0 + wl * s, r0 + wr * s);
+        }
+        t0 + steps * dt
+    }
+
+    #[test]
+    fn zero_noise_reproduces_differential_drive_kinematics() {
+        let p = DiffDriveParams::default();
+        // Straight line: 2 rad/s on both wheels = 0.2 m/s for 5 s = 1 m.
+        let mut odo = OdometryIntegrator::new(p);
+        drive(&mut odo, 0, 2.0, 2.0, 5.0, 40.0, None);
+        let q = odo.pose();
+        assert!((q.x - 1.0).abs() < 1e-9 && q.y.abs() < 1e-12 && q.theta.abs() < 1e-12, "{q:?}");
+        // Pure rotation: wheels opposite, omega = r (wr - wl) / b = 0.1 * 2 / 0.5 = 0.4 rad/s for 2 s.
+        let mut odo = OdometryIntegrator::new(p);
+        drive(&mut odo, 0, -1.0, 1.0, 2.0, 40.0, None);
+        let q = odo.pose();
+        assert!(q.x.abs() < 1e-12 && q.y.abs() < 1e-12 && (q.theta - 0.8).abs() < 1e-9, "{q:?}");
+        // Arc: v = 0.15 m/s, omega = 0.2 rad/s -> radius 0.75 m; after pi/2 of turn: (0.75, 0.75).
+        let (v, w) = (0.15, 0.2);
+        let (wl, wr) = ((v - w * p.track_width_m / 2.0) / p.wheel_radius_m, (v + w * p.track_width_m / 2.0) / p.wheel_radius_m);
+        for gyro in [None, Some(w)] {
+            let mut odo = OdometryIntegrator::new(p);
+            let t_end = drive(&mut odo, 0, wl, wr, (PI / 2.0) / w, 40.0, gyro);
+            let turned = w * t_end as f64 * 1e-9; // the drive stops on a whole sample, near pi/2
+            let radius = v / w;
+            let q = odo.pose();
+            let tol = 1e-9;
+            assert!((turned - PI / 2.0).abs() < 0.01);
+            assert!(
+                (q.x - radius * turned.sin()).abs() < tol && (q.y - radius * (1.0 - turned.cos())).abs() < tol && (q.theta - turned).abs() < tol,
+                "gyro {gyro:?}: {q:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn gyro_overrides_encoder_rotation() {
+        // Wheels say straight, the gyro says turning (slipping wheels): rotation follows the gyro.
+        let mut odo = OdometryIntegrator::new(DiffDriveParams::default());
+        drive(&mut odo, 0, 0.0, 0.0, 2.0, 100.0, Some(0.3));
+        assert!((odo.pose().theta - 0.6).abs() < 1e-9);
+    }
+
+    #[test]
+    fn relative_motion_round_trips_and_handles_reversing() {
+        let a = Pose2::new(1.0, 2.0, 0.7);
+        for b in [Pose2::new(1.5, 2.6, 1.1), Pose2::new(0.5, 1.4, 0.6), Pose2::new(1.0, 2.0, -2.0)] {
+            let m = RelativeMotion::between(&a, &b);
+            let c = m.apply(&a);
+            assert!((c.x - b.x).abs() < 1e-12 && (c.y - b.y).abs() < 1e-12 && wrap_angle(c.theta - b.theta).abs() < 1e-12);
+        }
+        // Backing up 0.5 m: a negative translation, not a half turn.
+        let back = RelativeMotion::between(&a, &Pose2::new(1.0 - 0.5 * 0.7f64.cos(), 2.0 - 0.5 * 0.7f64.sin(), 0.7));
+        assert!((back.trans + 0.5).abs() < 1e-12 && back.rot1.abs() < 1e-12 && back.rot2.abs() < 1e-12);
+        // The same motion in another start frame gives the same decomposition.
+        let m = RelativeMotion::between(&a, &Pose2::new(1.5, 2.6, 1.1));
+        let shifted = m.apply(&Pose2::new(-3.0, 4.0, 2.0));
+        let m2 = RelativeMotion::between(&Pose2::new(-3.0, 4.0, 2.0), &shifted);
+        assert!((m.rot1 - m2.rot1).abs() < 1e-12 && (m.trans - m2.trans).abs() < 1e-12);
+    }
+
+    #[test]
+    fn noise_has_the_documented_mean_and_variance() {
+        let noise = OdometryNoise::default();
+        let m = RelativeMotion { rot1: 0.3, trans: 0.8, rot2: -0.2 };
+        let sig = noise.sigmas(&m);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
+        let n = 200_000;
+        let samples: Vec<RelativeMotion> = (0..n).map(|_| noise.sample(&m, &mut rng)).collect();
+        let comps: [fn(&RelativeMotion) -> f64; 3] = [|s| s.rot1, |s| s.trans, |s| s.rot2];
+        for (k, (get, truth)) in comps.iter().zip([m.rot1, m.trans, m.rot2]).enumerate() {
+            let mean = samples.iter().map(get).sum::<f64>() / n as f64;
+            let var = samples.iter().map(|s| (get(s) - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+            // Standard error of the mean is sigma / sqrt(n); of the variance about sigma^2 sqrt(2 / n).
+            assert!((mean - truth).abs() < 5.0 * sig[k] / (n as f64).sqrt(), "component {k}: mean {mean} vs {truth}");
+            assert!((var / (sig[k] * sig[k]) - 1.0).abs() < 5.0 * (2.0 / n as f64).sqrt(), "component {k}: variance {var} vs {}", sig[k] * sig[k]);
+        }
+        assert_eq!(OdometryNoise::ZERO.sample(&m, &mut rng), m);
+        assert!(OdometryNoise { alpha1: -1.0, ..noise }.validate().is_err());
+    }
+}

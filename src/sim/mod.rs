@@ -1,0 +1,321 @@
+//! The simulator core (no I/O): random semantic maps, trajectories through
+//! waypoints followed by a unicycle controller, and noisy IMU, wheel-encoder,
+//! ground-truth and detection samples. Detections are drawn from the paper's
+//! sensor model itself (eq. (2)-(4)): each object in the field of view is
+//! detected with probability `p_d`, its class drawn from the confusion
+//! matrix, its score from `p_s`, its bearing with Gaussian noise (a bearing
+//! pushed outside the field of view is not reported); false alarms are
+//! Poisson(`lambda`) with class, score and bearing uniform. The detection set
+//! is shuffled: a set has no order.
+//!
+//! The paper's scenarios (Sec. V-B): a 25 m x 25 m area with randomly placed
+//! objects; Fig. 4: 45 objects, 2 classes, clutter 2.
+
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal as NormalDist, Poisson, StandardNormal};
+
+use crate::geometry::{Pose2, wrap_angle};
+use crate::map::{Landmark, SemanticMap};
+use crate::model::{ClassId, Detection, ModelError, ScoreModel, SensorModel};
+use crate::motion::DiffDriveParams;
+
+/// One sensor sample, times in nanoseconds since the start.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SensorEvent {
+    /// Yaw rate from the IMU, rad/s.
+    Imu { t_ns: i64, yaw_rate_rad_s: f64 },
+    /// Cumulative wheel angles, radians.
+    Encoders { t_ns: i64, left_rad: f64, right_rad: f64 },
+    /// A lidar-AMCL-like pose (small noise).
+    GroundTruth { t_ns: i64, pose: Pose2 },
+    /// One camera frame's detection set.
+    Detections { t_ns: i64, detections: Vec<Detection> },
+}
+
+impl SensorEvent {
+    pub fn t_ns(&self) -> i64 {
+        match self {
+            Self::Imu { t_ns, .. } | Self::Encoders { t_ns, .. } | Self::GroundTruth { t_ns, .. } | Self::Detections { t_ns, .. } => *t_ns,
+        }
+    }
+}
+
+/// Sensor rates and noise of the simulated robot (the paper's robot: IMU
+/// 100 Hz, encoders 40 Hz, lidar 40 Hz, camera 1 Hz).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SimParams {
+    pub robot: DiffDriveParams,
+    pub imu_hz: f64,
+    pub encoder_hz: f64,
+    pub ground_truth_hz: f64,
+    pub camera_hz: f64,
+    /// Forward speed, m/s.
+    pub speed_m_s: f64,
+    /// Largest yaw rate of the controller, rad/s.
+    pub max_yaw_rate_rad_s: f64,
+    /// Gyro white noise, rad/s.
+    pub gyro_noise_rad_s: f64,
+    /// Relative noise of each wheel increment (slip).
+    pub wheel_slip: f64,
+    /// Ground-truth (AMCL) position noise, m, and heading noise, rad.
+    pub ground_truth_noise_m: f64,
+    pub ground_truth_noise_rad: f64,
+    /// Kidnapping: just before camera frame `k` (1-based) the robot is carried
+    /// to the given pose without its wheels or gyro noticing.
+    pub kidnap: Option<(usize, Pose2)>,
+}
+
+impl Default for SimParams {
+    fn default() -> Self {
+        Self {
+            robot: DiffDriveParams::default(),
+            imu_hz: 100.0,
+            encoder_hz: 40.0,
+            ground_truth_hz: 40.0,
+            camera_hz: 1.0,
+            speed_m_s: 0.5,
+            max_yaw_rate_rad_s: 0.8,
+            gyro_noise_rad_s: 0.01,
+            wheel_slip: 0.02,
+            ground_truth_noise_m: 0.02,
+            ground_truth_noise_rad: 0.5f64.to_radians(),
+            kidnap: None,
+        }
+    }
+}
+
+/// A simulated run: the map, the sensor samples in time order and the exact
+/// pose at every camera frame.
+#[derive(Clone, Debug)]
+pub struct SimRun {
+    pub map: SemanticMap,
+    pub events: Vec<SensorEvent>,
+    /// `(t_ns, true pose)` at each camera frame, in order.
+    pub truth_at_frames: Vec<(i64, Pose2)>,
+}
+
+/// `count` landmarks uniform over `[0, size]^2` with uniformly drawn classes.
+pub fn random_map(classes: &[String], count: usize, size_m: f64, seed: u64) -> Result<SemanticMap, ModelError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let landmarks = (0..count)
+        .map(|k| Landmark {
+            id: k as u32,
+            class: ClassId(rng.random_range(0..classes.len())),
+            position: [rng.random_range(0.0..size_m), rng.random_range(0.0..size_m)],
+            yaw_rad: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+        })
+        .collect();
+    SemanticMap::new(classes.to_vec(), landmarks)
+}
+
+/// Draws one detection set at `pose` from the model (see the module doc).
+pub fn sample_detections<R: Rng>(model: &SensorModel, map: &SemanticMap, pose: &Pose2, rng: &mut R) -> Result<Vec<Detection>, String> {
+    let p = model.params();
+    let classes = p.classes.len();
+    let [s0, s1] = p.observation.score_range;
+    let alpha = model.half_fov_rad();
+    let sample_score = |rng: &mut R, detected: usize, truth: usize| -> Result<f64, String> {
+        match &p.observation.score {
+            ScoreModel::Uniform => Ok(rng.random_range(s0..=s1)),
+            ScoreModel::TruncatedNormal { matched, mismatched } => {
+                let n = if detected == truth { matched } else { mismatched };
+                let dist = NormalDist::new(n.mean, n.sd).map_err(|e| e.to_string())?;
+                for _ in 0..10_000 {
+                    let s = dist.sample(rng);
+                    if (s0..=s1).contains(&s) {
+                        return Ok(s);
+                    }
+                }
+                Err("truncated normal score model: rejection sampling failed".into())
+            }
+            ScoreModel::Custom(_) => Err("the simulator cannot sample a custom score model".into()),
+        }
+    };
+    let mut dets = Vec::new();
+    for l in map.landmarks() {
+        let Some((_, beta)) = model.observe(pose, l.position) else { continue };
+        if rng.random::<f64>() >= model.detection_probability(pose, l) {
+            continue;
+        }
+        let column = p.observation.confusion.0.column(l.class.0);
+        let mut u = rng.random::<f64>();
+        let mut c = classes - 1;
+        for k in 0..classes {
+            if u < column[k] {
+                c = k;
+                break;
+            }
+            u -= column[k];
+        }
+        let noise: f64 = rng.sample(StandardNormal);
+        let b = wrap_angle(beta + p.observation.sigma_bearing_rad * noise);
+        if b.abs() > alpha {
+            continue;
+        }
+        dets.push(Detection { class: ClassId(c), score: sample_score(rng, c, l.class.0)?, bearing_rad: b });
+    }
+    if model.clutter_rate() > 0.0 {
+        let k = Poisson::new(model.clutter_rate()).map_err(|e| e.to_string())?.sample(rng) as usize;
+        for _ in 0..k {
+            dets.push(Detection {
+                class: ClassId(rng.random_range(0..classes)),
+                score: rng.random_range(s0..=s1),
+                bearing_rad: rng.random_range(-alpha..=alpha),
+            });
+        }
+    }
+    dets.shuffle(rng);
+    Ok(dets)
+}
+
+/// Simulates the robot following `waypoints` (in order, then stopping at the
+/// last; `laps` > 1 repeats the list) from `start`, for at most `frames`
+/// camera frames.
+pub fn simulate(
+    model: &SensorModel,
+    map: &SemanticMap,
+    start: Pose2,
+    waypoints: &[[f64; 2]],
+    laps: usize,
+    frames: usize,
+    params: &SimParams,
+    seed: u64,
+) -> Result<SimRun, String> {
+    params.robot.validate()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5e_10c0_51a1);
+    let base_hz = 200.0; // common multiple of 100, 40 and 1 Hz
+    let dt = 1.0 / base_hz;
+    let every = |hz: f64| ((base_hz / hz).round() as i64).max(1);
+    let (imu_every, enc_every, gt_every, cam_every) =
+        (every(params.imu_hz), every(params.encoder_hz), every(params.ground_truth_hz), every(params.camera_hz));
+    let route: Vec<[f64; 2]> = (0..laps.max(1)).flat_map(|_| waypoints.iter().copied()).collect();
+    let mut target = 0;
+    let mut pose = start;
+    let (mut left, mut right) = (0.0f64, 0.0f64);
+    let mut events = Vec::new();
+    let mut truth_at_frames = Vec::new();
+    let (r, b) = (params.robot.wheel_radius_m, params.robot.track_width_m);
+    let mut step: i64 = 0;
+    let mut omega = 0.0;
+    while truth_at_frames.len() < frames {
+        let t_ns = (step as f64 * dt * 1e9).round() as i64;
+        if step % imu_every == 0 {
+            let n: f64 = rng.sample(StandardNormal);
+            events.push(SensorEvent::Imu { t_ns, yaw_rate_rad_s: omega + params.gyro_noise_rad_s * n });
+        }
+        if step % enc_every == 0 {
+            events.push(SensorEvent::Encoders { t_ns, left_rad: left, right_rad: right });
+        }
+        if step % gt_every == 0 {
+            let (nx, ny, nt): (f64, f64, f64) = (rng.sample(StandardNormal), rng.sample(StandardNormal), rng.sample(StandardNormal));
+            let noisy = Pose2::new(
+                pose.x + params.ground_truth_noise_m * nx,
+                pose.y + params.ground_truth_noise_m * ny,
+                wrap_angle(pose.theta + params.ground_truth_noise_rad * nt),
+            );
+            events.push(SensorEvent::GroundTruth { t_ns, pose: noisy });
+        }
+        if step % cam_every == 0 && step > 0 {
+            if let Some((frame, to)) = params.kidnap {
+                if truth_at_frames.len() + 1 == frame {
+                    pose = to;
+                }
+            }
+            let detections = sample_detections(model, map, &pose, &mut rng)?;
+            events.push(SensorEvent::Detections { t_ns, detections });
+            truth_at_frames.push((t_ns, pose));
+        }
+        // Unicycle controller towards the current waypoint.
+        let mut v = 0.0;
+        omega = 0.0;
+        while target < route.len() {
+            let [wx, wy] = route[target];
+            if (wx - pose.x).hypot(wy - pose.y) < 0.5 {
+                target += 1;
+                continue;
+            }
+            let err = wrap_angle((wy - pose.y).atan2(wx - pose.x) - pose.theta);
+            omega = (1.5 * err).clamp(-params.max_yaw_rate_rad_s, params.max_yaw_rate_rad_s);
+            v = params.speed_m_s * err.cos().max(0.0);
+            break;
+        }
+        // Exact unicycle motion over dt, and the wheel angles it implies (with slip).
+        let dtheta = omega * dt;
+        let ds = v * dt;
+        let half = 0.5 * dtheta;
+        let chord = if half.abs() < 1e-12 { ds } else { ds * half.sin() / half };
+        pose = Pose2::new(pose.x + chord * (pose.theta + half).cos(), pose.y + chord * (pose.theta + half).sin(), wrap_angle(pose.theta + dtheta));
+        let (sl, sr): (f64, f64) = (rng.sample(StandardNormal), rng.sample(StandardNormal));
+        left += (ds - 0.5 * b * dtheta) / r * (1.0 + params.wheel_slip * sl);
+        right += (ds + 0.5 * b * dtheta) / r * (1.0 + params.wheel_slip * sr);
+        step += 1;
+    }
+    Ok(SimRun { map: map.clone(), events, truth_at_frames })
+}
+
+/// A loop of waypoints through a `size` square (inset by 3 m), visiting its
+/// corners and centre: the paper's simulated robot "moving through" the area.
+pub fn square_tour(size_m: f64) -> Vec<[f64; 2]> {
+    let (a, b, c) = (3.0, size_m / 2.0, size_m - 3.0);
+    vec![[c, a], [c, c], [b, b], [a, c], [a, a], [b, a], [b, c], [a, b], [c, b], [a, a]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::SensorModelParams;
+
+    #[test]
+    fn detections_follow_the_model_statistics() {
+        let model = SensorModel::new(SensorModelParams::default()).unwrap();
+        let classes = model.classes().to_vec();
+        let map = SemanticMap::new(
+            classes,
+            vec![Landmark { id: 0, class: ClassId(0), position: [3.0, 0.0], yaw_rad: 0.0 }],
+        )
+        .unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let pose = Pose2::default();
+        let trials = 20_000;
+        let (mut true_hits, mut total, mut right_class) = (0usize, 0usize, 0usize);
+        for _ in 0..trials {
+            let d = sample_detections(&model, &map, &pose, &mut rng).unwrap();
+            total += d.len();
+            for det in d.iter().filter(|d| d.bearing_rad.abs() < 0.2) {
+                true_hits += 1;
+                right_class += usize::from(det.class == ClassId(0));
+            }
+        }
+        let pd = model.detection_probability(&pose, &map.landmarks()[0]);
+        // Clutter in the same +-0.2 rad window: lambda * 0.4 / |B|.
+        let clutter_window = 2.0 * 0.4 / 94f64.to_radians();
+        let expected_hits = pd + clutter_window;
+        let rate = true_hits as f64 / trials as f64;
+        assert!((rate - expected_hits).abs() < 0.02, "hits {rate} vs {expected_hits}");
+        let mean_total = total as f64 / trials as f64;
+        assert!((mean_total - (pd + 2.0)).abs() < 0.05, "set size {mean_total}");
+        // Right class: the object's 0.94 from the confusion matrix, clutter's 1/2.
+        let expected_right = (pd * 0.94 + clutter_window * 0.5) / expected_hits;
+        let right = right_class as f64 / true_hits as f64;
+        assert!((right - expected_right).abs() < 0.02, "right class {right} vs {expected_right}");
+    }
+
+    #[test]
+    fn simulation_emits_sensors_at_their_rates_in_time_order() {
+        let model = SensorModel::new(SensorModelParams::default()).unwrap();
+        let map = random_map(model.classes(), 45, 25.0, 3).unwrap();
+        let run = simulate(&model, &map, Pose2::new(3.0, 3.0, 0.0), &square_tour(25.0), 1, 20, &SimParams::default(), 9).unwrap();
+        assert_eq!(run.truth_at_frames.len(), 20);
+        assert!(run.events.windows(2).all(|w| w[0].t_ns() <= w[1].t_ns()));
+        let count = |f: fn(&SensorEvent) -> bool| run.events.iter().filter(|e| f(e)).count();
+        assert_eq!(count(|e| matches!(e, SensorEvent::Detections { .. })), 20);
+        let imu = count(|e| matches!(e, SensorEvent::Imu { .. }));
+        let enc = count(|e| matches!(e, SensorEvent::Encoders { .. }));
+        assert!((imu as f64 / enc as f64 - 2.5).abs() < 0.05, "{imu} imu vs {enc} encoder samples");
+        // The robot moves: about 0.5 m/s for 20 s along the tour.
+        let (_, last) = run.truth_at_frames.last().unwrap();
+        assert!((last.x - 3.0).hypot(last.y - 3.0) > 5.0);
+    }
+}
