@@ -197,14 +197,16 @@ impl RelativeMotion {
 /// floors (beyond the book) so a standing robot's cloud does not collapse.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct OdometryNoise {
-    /// Rotation noise from rotation (rad^2 / rad^2). Default 0.01: a gyro-aided
-    /// heading (nav2_amcl's 0.2 is for wheel-only odometry).
+    /// Rotation noise from rotation (rad^2 / rad^2). Default 0.03: a gyro-aided
+    /// heading (nav2_amcl's 0.2 is for wheel-only odometry). Chosen on
+    /// simulated Fig. 4 worlds: 0.01 tracks well but often never finds the
+    /// pose from a global start (too little diffusion); 0.05 tracks worse.
     pub alpha1: f64,
-    /// Rotation noise from translation (rad^2 / m^2). Default 0.005.
+    /// Rotation noise from translation (rad^2 / m^2). Default 0.015.
     pub alpha2: f64,
-    /// Translation noise from translation (m^2 / m^2). Default 0.01.
+    /// Translation noise from translation (m^2 / m^2). Default 0.03.
     pub alpha3: f64,
-    /// Translation noise from rotation (m^2 / rad^2). Default 0.005.
+    /// Translation noise from rotation (m^2 / rad^2). Default 0.015.
     pub alpha4: f64,
     /// Standard deviation added to the translation every frame, metres. Default 0.02.
     pub translation_floor_m: f64,
@@ -214,7 +216,7 @@ pub struct OdometryNoise {
 
 impl Default for OdometryNoise {
     fn default() -> Self {
-        Self { alpha1: 0.01, alpha2: 0.005, alpha3: 0.01, alpha4: 0.005, translation_floor_m: 0.02, rotation_floor_rad: 0.01 }
+        Self { alpha1: 0.03, alpha2: 0.015, alpha3: 0.03, alpha4: 0.015, translation_floor_m: 0.02, rotation_floor_rad: 0.01 }
     }
 }
 

@@ -8,7 +8,11 @@
 //! augmented MCL (Probabilistic Robotics Table 8.3): short- and long-term
 //! averages of the measurement likelihood, and random particles from the
 //! prior in proportion to `max(0, 1 - w_fast / w_slow)` when the short-term
-//! average drops, for recovery from a wrong convergence (kidnapping).
+//! average drops, for recovery from a wrong convergence (kidnapping). Three
+//! changes for a 1 Hz camera with a handful of detections: the likelihood is
+//! taken relative to the all-clutter likelihood of the same detections (eq.
+//! (5)), the averages are of its logarithm (geometric), and a dead band and a
+//! per-frame cap keep normal frame-to-frame noise from injecting.
 //!
 //! No I/O here: the filter takes motion and prepared detections and returns
 //! a [`StepReport`]. Randomness comes from `crate::rng` streams keyed by
@@ -66,14 +70,22 @@ pub struct AugmentedMcl {
     /// Decay of the short-term average. Default 0.2 per camera frame.
     pub alpha_fast: f64,
     /// Largest fraction of the particles replaced in one frame (beyond the
-    /// book, default 0.1): a camera frame has few detections, so its
-    /// likelihood is noisy, and one bad frame must not wipe a converged cloud.
+    /// book, default 0.1): one bad frame must not wipe a converged cloud.
     pub max_injection: f64,
+    /// Drop of the short-term below the long-term average (nats) tolerated
+    /// before injecting (beyond the book, default 2): a camera frame has few
+    /// detections, so its likelihood fluctuates by a few nats while tracking.
+    pub dead_band_nats: f64,
+    /// Fraction of particles replaced every frame regardless (the "random
+    /// particles" of Probabilistic Robotics Sec. 8.3.3; default 0.02): with
+    /// a few detections per frame a wrong mode can explain them about as well
+    /// as the truth, so the averages alone may never see the drop.
+    pub min_injection: f64,
 }
 
 impl Default for AugmentedMcl {
     fn default() -> Self {
-        Self { alpha_slow: 0.02, alpha_fast: 0.2, max_injection: 0.1 }
+        Self { alpha_slow: 0.02, alpha_fast: 0.2, max_injection: 0.1, dead_band_nats: 2.0, min_injection: 0.02 }
     }
 }
 
@@ -161,6 +173,7 @@ pub struct ParticleFilter {
     poses: Vec<Pose2>,
     log_weights: Vec<f64>,
     frame: u64,
+    /// Augmented MCL's long- and short-term averages of ln(likelihood / clutter-only likelihood).
     w_slow: f64,
     w_fast: f64,
 }
@@ -180,10 +193,13 @@ impl ParticleFilter {
             let ok = (0.0..=1.0).contains(&a.alpha_slow)
                 && (0.0..=1.0).contains(&a.alpha_fast)
                 && a.alpha_slow <= a.alpha_fast
-                && (0.0..=1.0).contains(&a.max_injection);
+                && (0.0..=1.0).contains(&a.max_injection)
+                && (0.0..=1.0).contains(&a.min_injection)
+                && a.dead_band_nats.is_finite()
+                && a.dead_band_nats >= 0.0;
             if !ok {
                 return Err(FilterError::InvalidParams(format!(
-                    "augmented MCL needs 0 <= alpha_slow <= alpha_fast <= 1 and max_injection in [0, 1], got {a:?}"
+                    "augmented MCL needs 0 <= alpha_slow <= alpha_fast <= 1 and max_injection and min_injection in [0, 1] and dead_band_nats >= 0, got {a:?}"
                 )));
             }
         }
@@ -354,16 +370,17 @@ impl ParticleFilter {
         let n = self.poses.len();
         let mut inject_p = 0.0;
         if let Some(a) = self.params.augmented {
-            let w_avg = if degenerate { 0.0 } else { (log_mean_likelihood - log_clutter_only).exp() };
+            // ln of the frame's mean likelihood relative to "all clutter"; a
+            // degenerate frame (nothing explains the detections) counts as -50 nats.
+            let fit = if degenerate { -50.0 } else { (log_mean_likelihood - log_clutter_only).max(-50.0) };
             if self.frame == 1 {
-                (self.w_slow, self.w_fast) = (w_avg, w_avg);
+                (self.w_slow, self.w_fast) = (fit, fit);
             } else {
-                self.w_slow += a.alpha_slow * (w_avg - self.w_slow);
-                self.w_fast += a.alpha_fast * (w_avg - self.w_fast);
+                self.w_slow += a.alpha_slow * (fit - self.w_slow);
+                self.w_fast += a.alpha_fast * (fit - self.w_fast);
             }
-            if self.w_slow > 0.0 {
-                inject_p = (1.0 - self.w_fast / self.w_slow).clamp(0.0, a.max_injection);
-            }
+            let drop = self.w_fast - self.w_slow + a.dead_band_nats;
+            inject_p = (1.0 - drop.min(0.0).exp()).clamp(a.min_injection, a.max_injection.max(a.min_injection));
         }
         if ess >= self.params.resample_threshold * n as f64 && inject_p == 0.0 {
             return (false, 0);

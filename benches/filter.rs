@@ -1,0 +1,56 @@
+//! Criterion benchmark of one filter step (predict + update + resample) in
+//! the paper's Fig. 4 world (25 m x 25 m, 45 objects, 2 classes, clutter 2),
+//! for 1K, 5K, 20K and 100K particles converged around the true pose, RFS
+//! association with the default `Auto` likelihood. Each iteration is one
+//! camera frame of a simulated run (cycling over 50 frames).
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use semloc::filter::{FilterParams, Initialisation, ParticleFilter};
+use semloc::geometry::Pose2;
+use semloc::model::{PreparedDetections, SensorModel, SensorModelParams};
+use semloc::motion::{DiffDriveParams, FrameOdometry, RelativeMotion};
+use semloc::sim::{SensorEvent, SimParams, random_map, simulate, square_tour};
+use std::time::Duration;
+
+fn frames(model: &SensorModel) -> (semloc::map::SemanticMap, Vec<(RelativeMotion, PreparedDetections)>, Pose2) {
+    let map = random_map(model.classes(), 45, 25.0, 1).unwrap();
+    let start = Pose2::new(3.0, 3.0, 0.0);
+    let run = simulate(model, &map, start, &square_tour(25.0), 1, 50, &SimParams::default(), 1).unwrap();
+    let mut odo = FrameOdometry::new(DiffDriveParams::default());
+    let mut out = Vec::new();
+    for e in &run.events {
+        match e {
+            SensorEvent::Imu { t_ns, yaw_rate_rad_s } => odo.integrator.push_imu(*t_ns, *yaw_rate_rad_s),
+            SensorEvent::Encoders { t_ns, left_rad, right_rad } => odo.integrator.push_encoders(*t_ns, *left_rad, *right_rad),
+            SensorEvent::GroundTruth { .. } => {}
+            SensorEvent::Detections { detections, .. } => out.push((odo.take_frame(), model.prepare(detections).unwrap())),
+        }
+    }
+    (map, out, start)
+}
+
+fn bench_step(c: &mut Criterion) {
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let (map, frames, start) = frames(&model);
+    let mut group = c.benchmark_group("filter_step");
+    for n in [1_000usize, 5_000, 20_000, 100_000] {
+        group.sample_size(if n >= 20_000 { 10 } else { 30 }).measurement_time(Duration::from_secs(if n >= 20_000 { 6 } else { 3 }));
+        group.bench_function(BenchmarkId::from_parameter(n), |b| {
+            let mut filter = ParticleFilter::new(FilterParams::plain(n), model.clone(), map.clone(), Initialisation::local(start)).unwrap();
+            let mut k = 0;
+            b.iter(|| {
+                if k == frames.len() {
+                    filter = ParticleFilter::new(FilterParams::plain(n), model.clone(), map.clone(), Initialisation::local(start)).unwrap();
+                    k = 0;
+                }
+                let (motion, dets) = &frames[k];
+                k += 1;
+                filter.step(motion, dets).unwrap().estimate.mean
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_step);
+criterion_main!(benches);

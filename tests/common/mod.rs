@@ -1,0 +1,57 @@
+//! Shared helpers for end-to-end tests: drive a filter with a simulated run in memory.
+
+use semloc::filter::{FilterParams, Initialisation, ParticleFilter, StepReport};
+use semloc::geometry::{Pose2, wrap_angle};
+use semloc::model::{SensorModel, SensorModelParams};
+use semloc::motion::{DiffDriveParams, FrameOdometry};
+use semloc::sim::{SensorEvent, SimParams, SimRun, random_map, simulate, square_tour};
+
+/// The paper's Fig. 4 world: 25 m x 25 m, 45 objects of 2 classes, clutter 2,
+/// the paper's sensor constants; `frames` camera frames of a tour at 0.5 m/s.
+pub fn fig4_run(seed: u64, frames: usize) -> (SensorModel, SimRun) {
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let map = random_map(model.classes(), 45, 25.0, seed).unwrap();
+    let run = simulate(&model, &map, Pose2::new(3.0, 3.0, 0.0), &square_tour(25.0), 3, frames, &SimParams::default(), seed).unwrap();
+    (model, run)
+}
+
+/// Errors of one step against the true pose: (position m, heading deg), of the robust estimate.
+pub fn errors(report: &StepReport, truth: &Pose2) -> (f64, f64) {
+    let e = report.estimate.robust;
+    ((e.x - truth.x).hypot(e.y - truth.y), wrap_angle(e.theta - truth.theta).abs().to_degrees())
+}
+
+/// Runs the filter over every camera frame; returns each step's report and the true pose.
+pub fn run_filter(model: &SensorModel, run: &SimRun, params: FilterParams, init: Initialisation) -> Vec<(StepReport, Pose2)> {
+    let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init).unwrap();
+    let mut odo = FrameOdometry::new(DiffDriveParams::default());
+    let mut frame = 0;
+    let mut out = Vec::new();
+    for event in &run.events {
+        match event {
+            SensorEvent::Imu { t_ns, yaw_rate_rad_s } => odo.integrator.push_imu(*t_ns, *yaw_rate_rad_s),
+            SensorEvent::Encoders { t_ns, left_rad, right_rad } => odo.integrator.push_encoders(*t_ns, *left_rad, *right_rad),
+            SensorEvent::GroundTruth { .. } => {}
+            SensorEvent::Detections { detections, .. } => {
+                let motion = odo.take_frame();
+                let prepared = model.prepare(detections).unwrap();
+                let report = filter.step(&motion, &prepared).unwrap();
+                out.push((report, run.truth_at_frames[frame].1));
+                frame += 1;
+            }
+        }
+    }
+    out
+}
+
+/// Mean position (m) and heading (deg) errors over the last half of a run.
+pub fn last_half_errors(steps: &[(StepReport, Pose2)]) -> (f64, f64, f64, f64) {
+    let half = &steps[steps.len() / 2..];
+    let errs: Vec<(f64, f64)> = half.iter().map(|(r, t)| errors(r, t)).collect();
+    let n = errs.len() as f64;
+    let mean_p = errs.iter().map(|e| e.0).sum::<f64>() / n;
+    let mean_o = errs.iter().map(|e| e.1).sum::<f64>() / n;
+    let max_p = errs.iter().map(|e| e.0).fold(0.0, f64::max);
+    let max_o = errs.iter().map(|e| e.1).fold(0.0, f64::max);
+    (mean_p, mean_o, max_p, max_o)
+}

@@ -1,0 +1,77 @@
+//! End-to-end: the filter on in-memory simulations of the paper's Fig. 4 world.
+//! World parameters fixed before looking at results: 25 m x 25 m, 45 objects,
+//! 2 classes, clutter 2, paper sensor constants, 300 camera frames, 5000 particles.
+
+mod common;
+
+use common::{errors, fig4_run, last_half_errors, run_filter};
+use semloc::filter::{Association, FilterParams, Initialisation, StepReport};
+use semloc::geometry::Pose2;
+use semloc::model::{SensorModel, SensorModelParams};
+use semloc::sim::{SimParams, random_map, simulate, square_tour};
+
+const FRAMES: usize = 300;
+const PARTICLES: usize = 5000;
+
+#[test]
+fn rfs_global_converges_and_mld_global_does_worse() {
+    for seed in [1u64, 2, 3] {
+        let (model, run) = fig4_run(seed, FRAMES);
+        let rfs = run_filter(&model, &run, FilterParams { seed, ..FilterParams::plain(PARTICLES) }, Initialisation::Global);
+        let (pe, oe, _, _) = last_half_errors(&rfs);
+        eprintln!("seed {seed}: RFS(G) last-half mean errors {pe:.3} m, {oe:.2} deg");
+        // Acceptance: position under 1 m and heading under 10 deg over the last half.
+        assert!(pe < 1.0 && oe < 10.0, "seed {seed}: RFS(G) did not converge: {pe} m, {oe} deg");
+        let mld_params = FilterParams { seed, association: Association::Mld, ..FilterParams::plain(PARTICLES) };
+        let mld = run_filter(&model, &run, mld_params, Initialisation::Global);
+        let (mpe, moe, _, _) = last_half_errors(&mld);
+        eprintln!("seed {seed}: MLD(G) last-half mean errors {mpe:.3} m, {moe:.2} deg");
+        // "Measurably worse": at least twice the RFS position error and 0.5 m more.
+        assert!(mpe > 2.0 * pe && mpe > pe + 0.5, "seed {seed}: MLD(G) {mpe} m not worse than RFS(G) {pe} m");
+    }
+}
+
+#[test]
+fn same_seed_is_bit_identical_with_one_and_two_threads() {
+    let (model, run) = fig4_run(7, 40);
+    let params = FilterParams { seed: 11, ..FilterParams::plain(2000) };
+    let with = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| run_filter(&model, &run, params, Initialisation::Global))
+    };
+    let (a, b) = (with(1), with(2));
+    assert_eq!(a.len(), b.len());
+    for ((ra, _), (rb, _)) in a.iter().zip(&b) {
+        assert_eq!(ra.estimate.mean.x.to_bits(), rb.estimate.mean.x.to_bits());
+        assert_eq!(ra.estimate.mean.y.to_bits(), rb.estimate.mean.y.to_bits());
+        assert_eq!(ra.estimate.mean.theta.to_bits(), rb.estimate.mean.theta.to_bits());
+        assert_eq!(ra.estimate.robust, rb.estimate.robust);
+        assert_eq!(ra.log_mean_likelihood.to_bits(), rb.log_mean_likelihood.to_bits());
+    }
+}
+
+#[test]
+fn augmented_mcl_recovers_from_a_kidnapped_robot() {
+    // Converged from a local start at the truth, then at frame 60 the robot is
+    // carried to the far corner and turned around without its odometry noticing.
+    let seed = 4;
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let map = random_map(model.classes(), 45, 25.0, seed).unwrap();
+    let start = Pose2::new(3.0, 3.0, 0.0);
+    let sim = SimParams { kidnap: Some((60, Pose2::new(5.0, 20.0, -1.0))), ..SimParams::default() };
+    let run = simulate(&model, &map, start, &square_tour(25.0), 3, 240, &sim, seed).unwrap();
+    let plain = run_filter(&model, &run, FilterParams { seed, ..FilterParams::plain(PARTICLES) }, Initialisation::local(start));
+    let recovering = run_filter(&model, &run, FilterParams { seed, ..FilterParams::with_recovery(PARTICLES) }, Initialisation::local(start));
+    // Frame 60 is index 59: compare the mean error over frames 11..=58.
+    let before = |s: &[(StepReport, Pose2)]| s[10..58].iter().map(|(r, t)| errors(r, t).0).sum::<f64>() / 48.0;
+    let (bp, br) = (before(&plain), before(&recovering));
+    eprintln!("before the kidnapping: plain {bp:.2} m, augmented {br:.2} m");
+    assert!(bp < 0.5 && br < 0.5, "both track before the kidnapping: {bp} m, {br} m");
+    let (pp, _, _, _) = last_half_errors(&plain);
+    let (rp, ro, _, _) = last_half_errors(&recovering);
+    let injected: usize = recovering.iter().map(|(r, _)| r.injected).sum();
+    eprintln!("kidnapped: plain {pp:.2} m; augmented {rp:.2} m {ro:.2} deg, {injected} particles injected");
+    assert!(injected > 0);
+    assert!(rp < 1.0 && ro < 10.0, "augmented MCL did not recover: {rp} m, {ro} deg");
+    assert!(pp > 2.0, "the plain filter should stay lost after the kidnapping ({pp} m)");
+}
