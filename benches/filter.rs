@@ -1,6 +1,7 @@
 //! Criterion benchmark of one filter step (predict + update + resample) in
 //! the paper's Fig. 4 world (25 m x 25 m, 45 objects, 2 classes, clutter 2),
-//! for 1K, 5K, 20K and 100K particles converged around the true pose, RFS
+//! for 1K, 5K, 20K and 100K particles started around the true pose (local
+//! initialisation, the paper's 1 m / 30 deg), RFS
 //! association with the default `Auto` likelihood. Each iteration is one
 //! camera frame of a simulated run (cycling over 50 frames).
 
@@ -20,8 +21,8 @@ fn frames(model: &SensorModel) -> (semloc::map::SemanticMap, Vec<(RelativeMotion
     let mut out = Vec::new();
     for e in &run.events {
         match e {
-            SensorEvent::Imu { t_ns, yaw_rate_rad_s } => odo.integrator.push_imu(*t_ns, *yaw_rate_rad_s),
-            SensorEvent::Encoders { t_ns, left_rad, right_rad } => odo.integrator.push_encoders(*t_ns, *left_rad, *right_rad),
+            SensorEvent::Imu { t_ns, yaw_rate_rad_s } => odo.integrator.push_imu(*t_ns, *yaw_rate_rad_s).unwrap(),
+            SensorEvent::Encoders { t_ns, left_rad, right_rad } => odo.integrator.push_encoders(*t_ns, *left_rad, *right_rad).unwrap(),
             SensorEvent::GroundTruth { .. } => {}
             SensorEvent::Detections { detections, .. } => out.push((odo.take_frame(), model.prepare(detections).unwrap())),
         }
@@ -36,16 +37,21 @@ fn bench_step(c: &mut Criterion) {
     for n in [1_000usize, 5_000, 20_000, 100_000] {
         group.sample_size(if n >= 20_000 { 10 } else { 30 }).measurement_time(Duration::from_secs(if n >= 20_000 { 6 } else { 3 }));
         group.bench_function(BenchmarkId::from_parameter(n), |b| {
-            let mut filter = ParticleFilter::new(FilterParams::plain(n), model.clone(), map.clone(), Initialisation::local(start)).unwrap();
-            let mut k = 0;
-            b.iter(|| {
-                if k == frames.len() {
-                    filter = ParticleFilter::new(FilterParams::plain(n), model.clone(), map.clone(), Initialisation::local(start)).unwrap();
-                    k = 0;
+            // Only the steps are timed; a fresh filter starts every 50 frames.
+            b.iter_custom(|iters| {
+                let mut total = Duration::ZERO;
+                let mut done = 0;
+                while done < iters {
+                    let mut filter =
+                        ParticleFilter::new(FilterParams::plain(n), model.clone(), map.clone(), Initialisation::local(start)).unwrap();
+                    for (motion, dets) in frames.iter().take((iters - done) as usize) {
+                        let t = std::time::Instant::now();
+                        std::hint::black_box(filter.step(motion, dets).unwrap().estimate.mean);
+                        total += t.elapsed();
+                        done += 1;
+                    }
                 }
-                let (motion, dets) = &frames[k];
-                k += 1;
-                filter.step(motion, dets).unwrap().estimate.mean
+                total
             })
         });
     }

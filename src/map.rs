@@ -84,9 +84,12 @@ impl LandmarkGrid {
     /// Grid with cells of `radius` metres (the detection range).
     pub fn new(map: &SemanticMap, radius: f64) -> Self {
         let (lo, hi) = map.bounds().unwrap_or(([0.0, 0.0], [0.0, 0.0]));
-        let cell = radius.max(1e-3);
-        let cols = (((hi[0] - lo[0]) / cell).floor() as usize + 1).min(1 << 12);
-        let rows = (((hi[1] - lo[1]) / cell).floor() as usize + 1).min(1 << 12);
+        // At most 4096 cells a side: larger maps get larger cells (never
+        // smaller than the radius, so the 3 x 3 block still covers it).
+        let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+        let cell = radius.max(1e-3).max(extent / 4000.0);
+        let cols = ((hi[0] - lo[0]) / cell).floor() as usize + 1;
+        let rows = ((hi[1] - lo[1]) / cell).floor() as usize + 1;
         let cell_of = |p: [f64; 2]| {
             let c = (((p[0] - lo[0]) / cell) as usize).min(cols - 1);
             let r = (((p[1] - lo[1]) / cell) as usize).min(rows - 1);
@@ -160,6 +163,12 @@ mod tests {
         let map = SemanticMap::new(classes, landmarks).unwrap();
         let grid = LandmarkGrid::new(&map, 6.0);
         let mut out = Vec::new();
+        let mut wide: Vec<Landmark> = map.landmarks().to_vec();
+        wide.push(lm(1000, 0, 1e5, 3.0)); // a 100 km map: cells grow beyond the radius
+        let wide = SemanticMap::new(map.classes().to_vec(), wide).unwrap();
+        let wide_grid = LandmarkGrid::new(&wide, 6.0);
+        wide_grid.candidates([1e5 - 2.0, 1.0], &mut out);
+        assert!(out.contains(&400), "{out:?}");
         for q in [[0.0, 0.0], [-12.0, -9.0], [40.0, 30.0], [15.0, -2.0], [3.3, 20.1]] {
             grid.candidates(q, &mut out);
             for (k, l) in map.landmarks().iter().enumerate() {

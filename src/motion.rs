@@ -43,6 +43,18 @@ impl DiffDriveParams {
     }
 }
 
+/// A gyro older than this (0.5 s) no longer gives the heading: the encoders do.
+pub const GYRO_TIMEOUT_NS: i64 = 500_000_000;
+
+/// A sensor sample that cannot be integrated.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+#[error("non-finite {what} {value} at t = {t_ns} ns")]
+pub struct InvalidSample {
+    pub t_ns: i64,
+    pub what: &'static str,
+    pub value: f64,
+}
+
 /// Dead reckoning from encoders (cumulative wheel angles, radians) and an
 /// optional gyro (yaw rate, rad/s), each at its own rate. Times are nanoseconds.
 #[derive(Clone, Debug)]
@@ -67,33 +79,50 @@ impl OdometryIntegrator {
     }
 
     /// A gyro sample: the heading integrates the previous rate over the gap
-    /// (zero-order hold). Samples out of time order are ignored.
-    pub fn push_imu(&mut self, t_ns: i64, yaw_rate_rad_s: f64) {
+    /// (zero-order hold). Samples out of time order are ignored; a
+    /// non-finite rate is rejected.
+    pub fn push_imu(&mut self, t_ns: i64, yaw_rate_rad_s: f64) -> Result<(), InvalidSample> {
+        if !yaw_rate_rad_s.is_finite() {
+            return Err(InvalidSample { t_ns, what: "yaw rate", value: yaw_rate_rad_s });
+        }
         if let Some((t0, w0)) = self.last_gyro {
             if t_ns < t0 {
-                return;
+                return Ok(());
             }
-            self.pose.theta = wrap_angle(self.pose.theta + w0 * (t_ns - t0) as f64 * 1e-9);
+            if t_ns - t0 <= GYRO_TIMEOUT_NS {
+                self.pose.theta = wrap_angle(self.pose.theta + w0 * (t_ns - t0) as f64 * 1e-9);
+            }
         } else {
             self.heading_at_encoders = self.pose.theta;
         }
         self.last_gyro = Some((t_ns, yaw_rate_rad_s));
+        Ok(())
     }
 
-    /// Heading at time `t` from the gyro, extrapolating its last rate.
+    /// Heading at time `t` from the gyro, extrapolating its last rate; `None`
+    /// without a gyro or when its last sample is older than [`GYRO_TIMEOUT_NS`]
+    /// (then the encoders give the rotation).
     fn gyro_heading(&self, t_ns: i64) -> Option<f64> {
-        self.last_gyro.map(|(t0, w0)| self.pose.theta + w0 * (t_ns - t0).max(0) as f64 * 1e-9)
+        let (t0, w0) = self.last_gyro?;
+        let gap = (t_ns - t0).max(0);
+        (gap <= GYRO_TIMEOUT_NS).then(|| self.pose.theta + w0 * gap as f64 * 1e-9)
     }
 
     /// An encoder sample: cumulative left and right wheel angles (radians).
-    pub fn push_encoders(&mut self, t_ns: i64, left_rad: f64, right_rad: f64) {
+    /// Samples out of time order are ignored; non-finite angles are rejected.
+    pub fn push_encoders(&mut self, t_ns: i64, left_rad: f64, right_rad: f64) -> Result<(), InvalidSample> {
+        for (what, value) in [("left wheel angle", left_rad), ("right wheel angle", right_rad)] {
+            if !value.is_finite() {
+                return Err(InvalidSample { t_ns, what, value });
+            }
+        }
         let Some((t0, l0, r0)) = self.last_encoders else {
             self.last_encoders = Some((t_ns, left_rad, right_rad));
             self.heading_at_encoders = self.pose.theta;
-            return;
+            return Ok(());
         };
         if t_ns < t0 {
-            return;
+            return Ok(());
         }
         let r = self.params.wheel_radius_m;
         let (dl, dr) = ((left_rad - l0) * r, (right_rad - r0) * r);
@@ -111,6 +140,7 @@ impl OdometryIntegrator {
         self.pose.y += dy;
         self.heading_at_encoders = heading_now;
         self.last_encoders = Some((t_ns, left_rad, right_rad));
+        Ok(())
     }
 
     /// Pre-integrated wheel odometry (e.g. `nav_msgs/Odometry`): adopt its pose.
@@ -153,6 +183,9 @@ fn arc(ds: f64, heading: f64, dtheta: f64) -> (f64, f64) {
     (chord * mid.cos(), chord * mid.sin())
 }
 
+/// Below this translation (1 cm) `rot1` is taken as 0.
+pub const MIN_TRANSLATION_FOR_ROT1_M: f64 = 0.01;
+
 /// Motion between two odometry poses, decomposed as in Probabilistic
 /// Robotics Table 5.6: rotate `rot1`, translate `trans`, rotate `rot2`.
 /// Backward motion has a negative `trans` (so reversing is not a half turn).
@@ -169,8 +202,11 @@ impl RelativeMotion {
         let (dx, dy) = (to.x - from.x, to.y - from.y);
         let dtheta = wrap_angle(to.theta - from.theta);
         let mut trans = dx.hypot(dy);
-        if trans < 1e-9 {
-            return Self { rot1: 0.0, trans: 0.0, rot2: dtheta };
+        if trans < MIN_TRANSLATION_FOR_ROT1_M {
+            // Turning in place: the direction of a millimetre of slip is
+            // meaningless, so all rotation goes into rot2 (as nav2_amcl does).
+            let along = dx * from.theta.cos() + dy * from.theta.sin();
+            return Self { rot1: 0.0, trans: if along < 0.0 { -trans } else { trans }, rot2: dtheta };
         }
         let mut rot1 = wrap_angle(dy.atan2(dx) - from.theta);
         if rot1.abs() > std::f64::consts::FRAC_PI_2 {
@@ -275,10 +311,10 @@ mod tests {
         for k in 0..=steps {
             let t = t0 + k * dt;
             if let Some(w) = gyro {
-                odo.push_imu(t, w);
+                odo.push_imu(t, w).unwrap();
             }
             let s = (k * dt) as f64 * 1e-9;
-            odo.push_encoders(t, l0 + wl * s, r0 + wr * s);
+            odo.push_encoders(t, l0 + wl * s, r0 + wr * s).unwrap();
         }
         t0 + steps * dt
     }
@@ -338,6 +374,37 @@ mod tests {
         let shifted = m.apply(&Pose2::new(-3.0, 4.0, 2.0));
         let m2 = RelativeMotion::between(&Pose2::new(-3.0, 4.0, 2.0), &shifted);
         assert!((m.rot1 - m2.rot1).abs() < 1e-12 && (m.trans - m2.trans).abs() < 1e-12);
+    }
+
+    #[test]
+    fn non_finite_samples_are_rejected_and_a_silent_gyro_times_out() {
+        let mut odo = OdometryIntegrator::new(DiffDriveParams::default());
+        assert!(odo.push_imu(0, f64::NAN).is_err());
+        assert!(odo.push_encoders(0, f64::INFINITY, 0.0).unwrap_err().to_string().contains("left wheel angle"));
+        // A gyro that reported "not turning" once and went silent: it is
+        // trusted for 0.5 s, then the encoders turn the robot (0.4 rad/s for the last 1.5 s).
+        odo.push_imu(0, 0.0).unwrap();
+        drive(&mut odo, 0, -1.0, 1.0, 2.0, 40.0, None);
+        assert!((odo.pose().theta - 0.6).abs() < 0.02, "{}", odo.pose().theta);
+    }
+
+    #[test]
+    fn turning_in_place_puts_the_rotation_in_rot2() {
+        let a = Pose2::new(0.0, 0.0, 0.5);
+        let m = RelativeMotion::between(&a, &Pose2::new(0.002, -0.001, 1.5));
+        assert_eq!(m.rot1, 0.0);
+        assert!((m.rot2 - 1.0).abs() < 1e-12 && m.trans.abs() < 0.003);
+    }
+
+    #[test]
+    fn noise_sigmas_are_table_5_6() {
+        let noise = OdometryNoise::default();
+        let m = RelativeMotion { rot1: 0.3, trans: 0.8, rot2: -0.2 };
+        let [s1, st, s2] = noise.sigmas(&m);
+        // alpha1 rot1^2 + alpha2 trans^2 + floor^2, etc., with the documented defaults.
+        assert!((s1 * s1 - (0.03 * 0.09 + 0.015 * 0.64 + 1e-4)).abs() < 1e-15);
+        assert!((st * st - (0.03 * 0.64 + 0.015 * (0.09 + 0.04) + 4e-4)).abs() < 1e-15);
+        assert!((s2 * s2 - (0.03 * 0.04 + 0.015 * 0.64 + 1e-4)).abs() < 1e-15);
     }
 
     #[test]

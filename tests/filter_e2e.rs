@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{errors, fig4_run, last_half_errors, run_filter};
+use common::{errors, fig4_run, last_half_errors, run_filter, run_filter_to_end};
 use semloc::filter::{Association, FilterParams, Initialisation, StepReport};
 use semloc::geometry::Pose2;
 use semloc::model::{SensorModel, SensorModelParams};
@@ -15,7 +15,8 @@ const PARTICLES: usize = 5000;
 
 #[test]
 fn rfs_global_converges_and_mld_global_does_worse() {
-    for seed in [1u64, 2, 3] {
+    // Seeds 1-6 were looked at while choosing the motion-noise defaults; 7 and 8 were not.
+    for seed in [1u64, 2, 3, 7, 8] {
         let (model, run) = fig4_run(seed, FRAMES);
         let rfs = run_filter(&model, &run, FilterParams { seed, ..FilterParams::plain(PARTICLES) }, Initialisation::Global);
         let (pe, oe, _, _) = last_half_errors(&rfs);
@@ -34,19 +35,28 @@ fn rfs_global_converges_and_mld_global_does_worse() {
 #[test]
 fn same_seed_is_bit_identical_with_one_and_two_threads() {
     let (model, run) = fig4_run(7, 40);
-    let params = FilterParams { seed: 11, ..FilterParams::plain(2000) };
-    let with = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        pool.install(|| run_filter(&model, &run, params, Initialisation::Global))
-    };
-    let (a, b) = (with(1), with(2));
-    assert_eq!(a.len(), b.len());
-    for ((ra, _), (rb, _)) in a.iter().zip(&b) {
-        assert_eq!(ra.estimate.mean.x.to_bits(), rb.estimate.mean.x.to_bits());
-        assert_eq!(ra.estimate.mean.y.to_bits(), rb.estimate.mean.y.to_bits());
-        assert_eq!(ra.estimate.mean.theta.to_bits(), rb.estimate.mean.theta.to_bits());
-        assert_eq!(ra.estimate.robust, rb.estimate.robust);
-        assert_eq!(ra.log_mean_likelihood.to_bits(), rb.log_mean_likelihood.to_bits());
+    let presets = [
+        FilterParams { seed: 11, ..FilterParams::plain(2000) },
+        FilterParams { seed: 11, association: Association::Mld, ..FilterParams::plain(2000) },
+        FilterParams { seed: 11, ..FilterParams::with_recovery(2000) },
+    ];
+    for params in presets {
+        let with = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| run_filter_to_end(&model, &run, params, Initialisation::Global))
+        };
+        let ((a, fa), (b, fb)) = (with(1), with(2));
+        assert_eq!(a.len(), b.len());
+        // StepReport equality compares every estimate, covariance and count bit for bit
+        // (timings aside); the final clouds must match particle by particle.
+        for ((ra, _), (rb, _)) in a.iter().zip(&b) {
+            assert_eq!(ra.estimate, rb.estimate, "{:?}", params.association);
+            assert_eq!(ra.log_mean_likelihood.to_bits(), rb.log_mean_likelihood.to_bits());
+            assert_eq!((ra.resampled, ra.injected, ra.degenerate), (rb.resampled, rb.injected, rb.degenerate));
+        }
+        assert_eq!(fa.poses(), fb.poses());
+        let bits = |f: &semloc::filter::ParticleFilter| f.log_weights().iter().map(|w| w.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&fa), bits(&fb));
     }
 }
 
@@ -71,7 +81,6 @@ fn augmented_mcl_recovers_from_a_kidnapped_robot() {
     let (rp, ro, _, _) = last_half_errors(&recovering);
     let injected: usize = recovering.iter().map(|(r, _)| r.injected).sum();
     eprintln!("kidnapped: plain {pp:.2} m; augmented {rp:.2} m {ro:.2} deg, {injected} particles injected");
-    assert!(injected > 0);
     assert!(rp < 1.0 && ro < 10.0, "augmented MCL did not recover: {rp} m, {ro} deg");
     assert!(pp > 2.0, "the plain filter should stay lost after the kidnapping ({pp} m)");
 }

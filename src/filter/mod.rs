@@ -136,8 +136,10 @@ impl Default for FilterParams {
 pub enum FilterError {
     #[error("invalid filter parameter: {0}")]
     InvalidParams(String),
-    #[error("the map has no landmarks: global initialisation needs its bounds")]
+    #[error("the map has no landmarks")]
     EmptyMap,
+    #[error("motion {0:?} is not finite")]
+    InvalidMotion(RelativeMotion),
     #[error(transparent)]
     Likelihood(#[from] LikelihoodError),
 }
@@ -151,7 +153,8 @@ pub struct StepReport {
     pub estimate: Estimate,
     /// `ln` of the weighted mean likelihood `sum_k w_k p(Z | x_k)` of this frame.
     pub log_mean_likelihood: f64,
-    /// Every particle had zero (or NaN) likelihood: the weights were reset to uniform.
+    /// Every particle had zero (or NaN) likelihood: the weights were kept as
+    /// they were before this update (the frame carried no usable information).
     pub degenerate: bool,
     pub resampled: bool,
     /// Particles replaced by draws from the prior (augmented MCL).
@@ -159,6 +162,10 @@ pub struct StepReport {
     pub predict_ms: f64,
     pub update_ms: f64,
     pub resample_ms: f64,
+}
+
+fn check_motion(m: &RelativeMotion) -> Result<(), FilterError> {
+    if m.rot1.is_finite() && m.trans.is_finite() && m.rot2.is_finite() { Ok(()) } else { Err(FilterError::InvalidMotion(*m)) }
 }
 
 /// The particle filter. Particles are poses with log-weights (normalised
@@ -210,7 +217,18 @@ impl ParticleFilter {
                 model.classes()
             )));
         }
-        let bounds = map.bounds().ok_or(FilterError::EmptyMap)?;
+        let (mut lo, mut hi) = map.bounds().ok_or(FilterError::EmptyMap)?;
+        // Landmarks on a line (doors along one wall) give a degenerate box:
+        // widen any side shorter than the detection range to that range.
+        let range = model.params().detection.max_range_m;
+        for k in 0..2 {
+            let short = range - (hi[k] - lo[k]);
+            if short > 0.0 {
+                lo[k] -= 0.5 * short;
+                hi[k] += 0.5 * short;
+            }
+        }
+        let bounds = (lo, hi);
         let grid = LandmarkGrid::new(&map, model.params().detection.max_range_m);
         let n = params.particles;
         let mut filter = Self {
@@ -285,13 +303,18 @@ impl ParticleFilter {
     }
 
     /// One camera frame of Algorithm 1: predict with `motion` (odometry since
-    /// the last frame), update with `detections`, resample when needed.
+    /// the last frame), update with `detections`, resample when needed. On
+    /// error the filter is left exactly as it was.
     pub fn step(&mut self, motion: &RelativeMotion, detections: &PreparedDetections) -> Result<StepReport, FilterError> {
-        self.frame += 1;
+        check_motion(motion)?;
+        let frame = self.frame + 1;
         let t0 = Instant::now();
-        self.predict(motion);
+        let poses = self.predicted(motion, frame);
         let t1 = Instant::now();
-        let (log_mean_likelihood, degenerate) = self.update(detections)?;
+        let lls = self.likelihoods(&poses, detections)?;
+        self.frame = frame;
+        self.poses = poses;
+        let (log_mean_likelihood, degenerate) = self.apply_likelihoods(&lls);
         let estimate = self.estimate();
         let t2 = Instant::now();
         let log_clutter_only = -self.model.clutter_rate()
@@ -312,21 +335,24 @@ impl ParticleFilter {
         })
     }
 
-    /// Samples the motion model once per particle (its own stream).
-    pub fn predict(&mut self, motion: &RelativeMotion) {
-        let (seed, frame, noise) = (self.params.seed, self.frame, self.params.motion_noise);
-        self.poses.par_iter_mut().enumerate().for_each(|(k, pose)| {
-            let mut rng = stream(seed, frame, Purpose::Motion, k as u64);
-            *pose = noise.sample(motion, &mut rng).apply(pose);
-        });
+    /// The particles moved by one noisy sample of the motion model each
+    /// (stream `(seed, frame, Motion, k)`).
+    fn predicted(&self, motion: &RelativeMotion, frame: u64) -> Vec<Pose2> {
+        let (seed, noise) = (self.params.seed, self.params.motion_noise);
+        self.poses
+            .par_iter()
+            .enumerate()
+            .map(|(k, pose)| {
+                let mut rng = stream(seed, frame, Purpose::Motion, k as u64);
+                noise.sample(motion, &mut rng).apply(pose)
+            })
+            .collect()
     }
 
-    /// Multiplies each weight by the measurement likelihood and normalises.
-    /// Returns `ln sum_k w_k p(Z | x_k)` and whether the weights had to be reset.
-    pub fn update(&mut self, detections: &PreparedDetections) -> Result<(f64, bool), FilterError> {
+    /// `ln p(Z | x_k)` for every pose (RFS or MLD), in parallel, in particle order.
+    fn likelihoods(&self, poses: &[Pose2], detections: &PreparedDetections) -> Result<Vec<f64>, FilterError> {
         let (model, map, grid, cfg, assoc) = (&self.model, &self.map, &self.grid, &self.params.likelihood, self.params.association);
-        let lls: Vec<f64> = self
-            .poses
+        let lls = poses
             .par_iter()
             .map_init(
                 || (Scratch::default(), Vec::new()),
@@ -345,19 +371,32 @@ impl ParticleFilter {
                 },
             )
             .collect::<Result<_, _>>()?;
-        for (lw, ll) in self.log_weights.iter_mut().zip(&lls) {
-            *lw += ll;
-        }
-        let max = self.log_weights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        Ok(lls)
+    }
+
+    /// Multiplies each weight by its likelihood and normalises in log space.
+    /// Returns `ln sum_k w_k p(Z | x_k)` and whether no particle had a
+    /// positive likelihood, in which case the weights stay as they were.
+    fn apply_likelihoods(&mut self, lls: &[f64]) -> (f64, bool) {
+        let updated: Vec<f64> =
+            self.log_weights.iter().zip(lls).map(|(lw, ll)| if ll.is_nan() { f64::NEG_INFINITY } else { lw + ll }).collect();
+        let max = updated.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         if !max.is_finite() {
-            let uniform = -(self.poses.len() as f64).ln();
-            self.log_weights.iter_mut().for_each(|w| *w = uniform);
-            return Ok((f64::NEG_INFINITY, true));
+            return (f64::NEG_INFINITY, true);
         }
-        let sum: f64 = self.log_weights.iter().map(|w| (w - max).exp()).sum();
+        let sum: f64 = updated.iter().map(|w| (w - max).exp()).sum();
         let log_norm = max + sum.ln();
-        self.log_weights.iter_mut().for_each(|w| *w -= log_norm);
-        Ok((log_norm, false))
+        self.log_weights = updated.into_iter().map(|w| w - log_norm).collect();
+        (log_norm, false)
+    }
+
+    /// Measurement update alone (no motion, no resampling): multiplies each
+    /// weight by the likelihood of `detections` and normalises. Returns
+    /// `ln sum_k w_k p(Z | x_k)` and whether the weights had to be kept
+    /// because every likelihood was zero.
+    pub fn update(&mut self, detections: &PreparedDetections) -> Result<(f64, bool), FilterError> {
+        let lls = self.likelihoods(&self.poses, detections)?;
+        Ok(self.apply_likelihoods(&lls))
     }
 
     /// Systematic resampling when ESS is low, with augmented-MCL injection.
@@ -371,9 +410,12 @@ impl ParticleFilter {
         let mut inject_p = 0.0;
         if let Some(a) = self.params.augmented {
             // ln of the frame's mean likelihood relative to "all clutter"; a
-            // degenerate frame (nothing explains the detections) counts as -50 nats.
+            // degenerate frame (nothing explains the detections) counts as -50
+            // nats. Without clutter (lambda = 0) the reference is undefined and
+            // the averages are left alone.
             let fit = if degenerate { -50.0 } else { (log_mean_likelihood - log_clutter_only).max(-50.0) };
-            if self.frame == 1 {
+            if !fit.is_finite() {
+            } else if self.frame == 1 {
                 (self.w_slow, self.w_fast) = (fit, fit);
             } else {
                 self.w_slow += a.alpha_slow * (fit - self.w_slow);

@@ -53,17 +53,49 @@ fn no_resampling_while_the_sample_size_is_high() {
 }
 
 #[test]
-fn degenerate_weights_reset_to_uniform_without_nan() {
-    let mut f = small_filter(200);
-    f.log_weights.iter_mut().for_each(|w| *w = f64::NEG_INFINITY);
-    // With lambda = 2 every likelihood is positive, so feed the reset path directly.
+fn a_frame_nothing_can_explain_keeps_the_prior_weights() {
+    // No clutter (lambda = 0) and a chair detection: wherever no chair is in
+    // view the likelihood is exactly zero. Put every particle where none is.
+    let mut params = SensorModelParams::default();
+    params.clutter.rate = 0.0;
+    let model = SensorModel::new(params).unwrap();
+    let map = small_filter(1).map.clone();
+    let far = Initialisation::Local { pose: Pose2::new(30.0, -30.0, 0.0), max_position_error_m: 1.0, max_heading_error_rad: 0.3 };
+    let mut f = ParticleFilter::new(FilterParams::plain(200), model, map, far).unwrap();
+    f.log_weights.iter_mut().enumerate().for_each(|(k, w)| *w = if k % 2 == 0 { (1.5f64 / 200.0).ln() } else { (0.5f64 / 200.0).ln() });
+    let before = f.log_weights.clone();
+    let chair = crate::model::Detection { class: ClassId(1), score: 0.7, bearing_rad: 0.0 };
+    let frame = f.model.prepare(&[chair]).unwrap();
+    let report = f.step(&RelativeMotion::default(), &frame).unwrap();
+    assert!(report.degenerate && report.log_mean_likelihood == f64::NEG_INFINITY);
+    assert!(report.estimate.mean.is_finite() && report.estimate.robust.is_finite() && report.estimate.ess.is_finite());
+    assert!(f.poses().iter().all(|p| p.is_finite()));
+    if !report.resampled {
+        assert_eq!(f.log_weights, before, "the prior weights are kept");
+    }
+}
+
+#[test]
+fn non_finite_motion_is_rejected_and_leaves_the_filter_unchanged() {
+    let mut f = small_filter(50);
+    let (poses, weights) = (f.poses.clone(), f.log_weights.clone());
     let frame = f.model.prepare(&[]).unwrap();
-    let (log_mean, degenerate) = f.update(&frame).unwrap();
-    assert!(degenerate && log_mean == f64::NEG_INFINITY);
-    let w = f.weights();
-    assert!(w.iter().all(|x| (x - 1.0 / 200.0).abs() < 1e-15));
-    let e = f.estimate();
-    assert!(e.mean.is_finite() && e.robust.is_finite() && e.ess.is_finite());
+    let bad = RelativeMotion { rot1: 0.0, trans: f64::NAN, rot2: 0.0 };
+    assert!(matches!(f.step(&bad, &frame), Err(FilterError::InvalidMotion(_))));
+    assert_eq!((f.poses.clone(), f.log_weights.clone(), f.frame), (poses, weights, 0));
+}
+
+#[test]
+fn global_prior_of_collinear_landmarks_is_not_degenerate() {
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let doors: Vec<Landmark> = (0..5).map(|k| Landmark { id: k, class: ClassId(0), position: [k as f64 * 4.0, 2.0], yaw_rad: 0.0 }).collect();
+    let map = SemanticMap::new(model.classes().to_vec(), doors).unwrap();
+    let f = ParticleFilter::new(FilterParams::plain(1000), model, map, Initialisation::Global).unwrap();
+    let (ymin, ymax) = f.poses().iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.y), b.max(p.y)));
+    assert!(ymin < -2.0 && ymax > 6.0, "y spread {ymin}..{ymax}");
+    // Uniform heading: each quadrant gets about a quarter.
+    let q = f.poses().iter().filter(|p| p.theta >= 0.0 && p.theta < std::f64::consts::FRAC_PI_2).count();
+    assert!((q as f64 - 250.0).abs() < 60.0, "{q} of 1000 in the first quadrant");
 }
 
 #[test]

@@ -86,6 +86,32 @@ impl Default for SimParams {
     }
 }
 
+impl SimParams {
+    /// Rejects rates outside (0, 200] Hz (the simulator's base rate) and
+    /// negative or non-finite speeds and noise.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, hz) in [("imu_hz", self.imu_hz), ("encoder_hz", self.encoder_hz), ("ground_truth_hz", self.ground_truth_hz), ("camera_hz", self.camera_hz)] {
+            if !(hz.is_finite() && hz > 0.0 && hz <= 200.0) {
+                return Err(format!("sim.{name} = {hz}: expected a rate in (0, 200] Hz"));
+            }
+        }
+        let nonneg = [
+            ("speed_m_s", self.speed_m_s),
+            ("max_yaw_rate_rad_s", self.max_yaw_rate_rad_s),
+            ("gyro_noise_rad_s", self.gyro_noise_rad_s),
+            ("wheel_slip", self.wheel_slip),
+            ("ground_truth_noise_m", self.ground_truth_noise_m),
+            ("ground_truth_noise_rad", self.ground_truth_noise_rad),
+        ];
+        for (name, v) in nonneg {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("sim.{name} = {v}: expected a finite value >= 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// A simulated run: the map, the sensor samples in time order and the exact
 /// pose at every camera frame.
 #[derive(Clone, Debug)]
@@ -98,6 +124,12 @@ pub struct SimRun {
 
 /// `count` landmarks uniform over `[0, size]^2` with uniformly drawn classes.
 pub fn random_map(classes: &[String], count: usize, size_m: f64, seed: u64) -> Result<SemanticMap, ModelError> {
+    if classes.is_empty() {
+        return Err(ModelError::NoClasses);
+    }
+    if !(size_m.is_finite() && size_m > 0.0) {
+        return Err(ModelError::InvalidParameter { name: "size_m", value: size_m, expected: "a size > 0 (metres)" });
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let landmarks = (0..count)
         .map(|k| Landmark {
@@ -184,6 +216,13 @@ pub fn simulate(
     seed: u64,
 ) -> Result<SimRun, String> {
     params.robot.validate()?;
+    params.validate()?;
+    if map.classes() != model.classes() {
+        return Err(format!("the map's classes {:?} differ from the sensor model's {:?}", map.classes(), model.classes()));
+    }
+    if !start.is_finite() || waypoints.iter().flatten().any(|v| !v.is_finite()) {
+        return Err("start pose and waypoints must be finite".into());
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5e_10c0_51a1);
     let base_hz = 200.0; // common multiple of 100, 40 and 1 Hz
     let dt = 1.0 / base_hz;
@@ -307,6 +346,9 @@ mod tests {
         let model = SensorModel::new(SensorModelParams::default()).unwrap();
         let map = random_map(model.classes(), 45, 25.0, 3).unwrap();
         let run = simulate(&model, &map, Pose2::new(3.0, 3.0, 0.0), &square_tour(25.0), 1, 20, &SimParams::default(), 9).unwrap();
+        let bad = SimParams { camera_hz: 0.0, ..SimParams::default() };
+        assert!(simulate(&model, &map, Pose2::default(), &[], 1, 5, &bad, 1).unwrap_err().contains("camera_hz"));
+        assert!(random_map(&[], 3, 10.0, 1).is_err() && random_map(model.classes(), 3, -1.0, 1).is_err());
         assert_eq!(run.truth_at_frames.len(), 20);
         assert!(run.events.windows(2).all(|w| w[0].t_ns() <= w[1].t_ns()));
         let count = |f: fn(&SensorEvent) -> bool| run.events.iter().filter(|e| f(e)).count();

@@ -23,14 +23,24 @@ pub fn errors(report: &StepReport, truth: &Pose2) -> (f64, f64) {
 
 /// Runs the filter over every camera frame; returns each step's report and the true pose.
 pub fn run_filter(model: &SensorModel, run: &SimRun, params: FilterParams, init: Initialisation) -> Vec<(StepReport, Pose2)> {
+    run_filter_to_end(model, run, params, init).0
+}
+
+/// As [`run_filter`], also returning the filter after the last frame.
+pub fn run_filter_to_end(
+    model: &SensorModel,
+    run: &SimRun,
+    params: FilterParams,
+    init: Initialisation,
+) -> (Vec<(StepReport, Pose2)>, ParticleFilter) {
     let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init).unwrap();
     let mut odo = FrameOdometry::new(DiffDriveParams::default());
     let mut frame = 0;
     let mut out = Vec::new();
     for event in &run.events {
         match event {
-            SensorEvent::Imu { t_ns, yaw_rate_rad_s } => odo.integrator.push_imu(*t_ns, *yaw_rate_rad_s),
-            SensorEvent::Encoders { t_ns, left_rad, right_rad } => odo.integrator.push_encoders(*t_ns, *left_rad, *right_rad),
+            SensorEvent::Imu { t_ns, yaw_rate_rad_s } => odo.integrator.push_imu(*t_ns, *yaw_rate_rad_s).unwrap(),
+            SensorEvent::Encoders { t_ns, left_rad, right_rad } => odo.integrator.push_encoders(*t_ns, *left_rad, *right_rad).unwrap(),
             SensorEvent::GroundTruth { .. } => {}
             SensorEvent::Detections { detections, .. } => {
                 let motion = odo.take_frame();
@@ -41,10 +51,11 @@ pub fn run_filter(model: &SensorModel, run: &SimRun, params: FilterParams, init:
             }
         }
     }
-    out
+    (out, filter)
 }
 
-/// Mean position (m) and heading (deg) errors over the last half of a run.
+/// Mean position (m) and heading (deg) errors over the last half of a run,
+/// then the largest of each there.
 pub fn last_half_errors(steps: &[(StepReport, Pose2)]) -> (f64, f64, f64, f64) {
     let half = &steps[steps.len() / 2..];
     let errs: Vec<(f64, f64)> = half.iter().map(|(r, t)| errors(r, t)).collect();
