@@ -9,24 +9,20 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use semloc::filter::{FilterParams, Initialisation, ParticleFilter};
 use semloc::geometry::Pose2;
 use semloc::model::{PreparedDetections, SensorModel, SensorModelParams};
-use semloc::motion::{DiffDriveParams, FrameOdometry, RelativeMotion};
-use semloc::sim::{SensorEvent, SimParams, random_map, simulate, square_tour};
+use semloc::motion::{DiffDriveParams, RelativeMotion};
+use semloc::sim::{SimParams, random_map, simulate, square_tour};
 use std::time::Duration;
 
 fn frames(model: &SensorModel) -> (semloc::map::SemanticMap, Vec<(RelativeMotion, PreparedDetections)>, Pose2) {
     let map = random_map(model.classes(), 45, 25.0, 1).unwrap();
     let start = Pose2::new(3.0, 3.0, 0.0);
     let run = simulate(model, &map, start, &square_tour(25.0), 1, 50, &SimParams::default(), 1).unwrap();
-    let mut odo = FrameOdometry::new(DiffDriveParams::default());
-    let mut out = Vec::new();
-    for e in &run.events {
-        match e {
-            SensorEvent::Imu { t_ns, yaw_rate_rad_s } => odo.integrator.push_imu(*t_ns, *yaw_rate_rad_s).unwrap(),
-            SensorEvent::Encoders { t_ns, left_rad, right_rad } => odo.integrator.push_encoders(*t_ns, *left_rad, *right_rad).unwrap(),
-            SensorEvent::GroundTruth { .. } => {}
-            SensorEvent::Detections { detections, .. } => out.push((odo.take_frame(), model.prepare(detections).unwrap())),
-        }
-    }
+    let out = run
+        .frames(DiffDriveParams::default())
+        .unwrap()
+        .into_iter()
+        .map(|f| (f.motion, model.prepare(&f.detections).unwrap()))
+        .collect();
     (map, out, start)
 }
 

@@ -242,7 +242,6 @@ pub fn set_log_likelihood(
     config: &LikelihoodConfig,
     scratch: &mut Scratch,
 ) -> Result<SetLikelihood, LikelihoodError> {
-    check_pose(pose)?;
     model.association_terms(pose, landmarks, frame, &mut scratch.terms)?;
     evaluate(&scratch.terms, config, &mut scratch.work)
 }
@@ -266,7 +265,6 @@ pub fn set_association_marginals(
     config: &LikelihoodConfig,
     scratch: &mut Scratch,
 ) -> Result<AssociationMarginals, LikelihoodError> {
-    check_pose(pose)?;
     model.association_terms(pose, landmarks, frame, &mut scratch.terms)?;
     marginals(&scratch.terms, config, &mut scratch.work)
 }
@@ -288,14 +286,6 @@ fn zero_likelihood() -> LikelihoodError {
     LikelihoodError::InvalidTerms(
         "the likelihood is exactly zero (objects with p_d = 1 that no detection can explain, or detections with no source and lambda = 0): no marginals".into(),
     )
-}
-
-fn check_pose(pose: &Pose2) -> Result<(), LikelihoodError> {
-    if pose.is_finite() {
-        Ok(())
-    } else {
-        Err(ModelError::InvalidPose { x: pose.x, y: pose.y, theta: pose.theta }.into())
-    }
 }
 
 /// What to do with one component.

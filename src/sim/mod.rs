@@ -19,7 +19,7 @@ use rand_distr::{Distribution, Normal as NormalDist, Poisson, StandardNormal};
 use crate::geometry::{Pose2, wrap_angle};
 use crate::map::{Landmark, SemanticMap};
 use crate::model::{ClassId, Detection, ModelError, ScoreModel, SensorModel};
-use crate::motion::DiffDriveParams;
+use crate::motion::{DiffDriveParams, FrameOdometry, InvalidSample, RelativeMotion};
 
 /// One sensor sample, times in nanoseconds since the start.
 #[derive(Clone, Debug, PartialEq)]
@@ -120,6 +120,40 @@ pub struct SimRun {
     pub events: Vec<SensorEvent>,
     /// `(t_ns, true pose)` at each camera frame, in order.
     pub truth_at_frames: Vec<(i64, Pose2)>,
+}
+
+/// One camera frame of a simulated run, as the filter consumes it.
+#[derive(Clone, Debug)]
+pub struct SimFrame {
+    pub t_ns: i64,
+    /// Dead-reckoned motion since the previous frame (from the run's IMU and encoders).
+    pub motion: RelativeMotion,
+    pub detections: Vec<Detection>,
+    /// The exact pose at this frame.
+    pub truth: Pose2,
+}
+
+impl SimRun {
+    /// Integrates the IMU and encoder samples with `robot`'s geometry and cuts
+    /// them at the camera frames.
+    pub fn frames(&self, robot: DiffDriveParams) -> Result<Vec<SimFrame>, InvalidSample> {
+        let mut odo = FrameOdometry::new(robot);
+        let mut out = Vec::with_capacity(self.truth_at_frames.len());
+        for event in &self.events {
+            match event {
+                SensorEvent::Imu { t_ns, yaw_rate_rad_s } => odo.integrator.push_imu(*t_ns, *yaw_rate_rad_s)?,
+                SensorEvent::Encoders { t_ns, left_rad, right_rad } => odo.integrator.push_encoders(*t_ns, *left_rad, *right_rad)?,
+                SensorEvent::GroundTruth { .. } => {}
+                SensorEvent::Detections { t_ns, detections } => out.push(SimFrame {
+                    t_ns: *t_ns,
+                    motion: odo.take_frame(),
+                    detections: detections.clone(),
+                    truth: self.truth_at_frames[out.len()].1,
+                }),
+            }
+        }
+        Ok(out)
+    }
 }
 
 /// `count` landmarks uniform over `[0, size]^2` with uniformly drawn classes.

@@ -3,8 +3,8 @@
 use semloc::filter::{FilterParams, Initialisation, ParticleFilter, StepReport};
 use semloc::geometry::{Pose2, wrap_angle};
 use semloc::model::{SensorModel, SensorModelParams};
-use semloc::motion::{DiffDriveParams, FrameOdometry};
-use semloc::sim::{SensorEvent, SimParams, SimRun, random_map, simulate, square_tour};
+use semloc::motion::DiffDriveParams;
+use semloc::sim::{SimParams, SimRun, random_map, simulate, square_tour};
 
 /// The paper's Fig. 4 world: 25 m x 25 m, 45 objects of 2 classes, clutter 2,
 /// the paper's sensor constants; `frames` camera frames of a tour at 0.5 m/s.
@@ -34,23 +34,12 @@ pub fn run_filter_to_end(
     init: Initialisation,
 ) -> (Vec<(StepReport, Pose2)>, ParticleFilter) {
     let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init).unwrap();
-    let mut odo = FrameOdometry::new(DiffDriveParams::default());
-    let mut frame = 0;
-    let mut out = Vec::new();
-    for event in &run.events {
-        match event {
-            SensorEvent::Imu { t_ns, yaw_rate_rad_s } => odo.integrator.push_imu(*t_ns, *yaw_rate_rad_s).unwrap(),
-            SensorEvent::Encoders { t_ns, left_rad, right_rad } => odo.integrator.push_encoders(*t_ns, *left_rad, *right_rad).unwrap(),
-            SensorEvent::GroundTruth { .. } => {}
-            SensorEvent::Detections { detections, .. } => {
-                let motion = odo.take_frame();
-                let prepared = model.prepare(detections).unwrap();
-                let report = filter.step(&motion, &prepared).unwrap();
-                out.push((report, run.truth_at_frames[frame].1));
-                frame += 1;
-            }
-        }
-    }
+    let out = run
+        .frames(DiffDriveParams::default())
+        .unwrap()
+        .iter()
+        .map(|f| (filter.step(&f.motion, &model.prepare(&f.detections).unwrap()).unwrap(), f.truth))
+        .collect();
     (out, filter)
 }
 
