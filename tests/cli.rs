@@ -87,3 +87,42 @@ fn bad_input_gives_clear_errors() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
 }
+
+fn shared(name: &str) -> String {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/third_party").join(name);
+    assert!(p.exists(), "{} is missing", p.display());
+    p.to_string_lossy().into_owned()
+}
+
+#[test]
+fn inspect_lists_channels_counts_rates_and_roles() {
+    let o = semloc(&["inspect", &shared("robot_localization_jackal_test2.mcap")]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains("channels: 2"), "{out}");
+    let imu = out.lines().find(|l| l.contains("/imu/data")).unwrap();
+    let cols: Vec<&str> = imu.split_whitespace().collect();
+    // id topic schema encoding schema-encoding messages rate role
+    assert_eq!(&cols[2..6], ["sensor_msgs/msg/Imu", "cdr", "ros2msg", "3061"], "{imu}");
+    let rate: f64 = cols[6].parse().unwrap();
+    assert!((rate - 50.0).abs() < 1.0, "the Jackal IMU runs at about 50 Hz: {rate}");
+    assert_eq!(cols[7], "imu");
+    let odom = out.lines().find(|l| l.contains("/jackal_velocity_controller/odom")).unwrap();
+    assert!(odom.contains("nav_msgs/msg/Odometry") && odom.contains(" 3060 ") && odom.trim_end().ends_with("odometry"), "{odom}");
+
+    let o = semloc(&["inspect", &shared("rosbags-rs_test_bag_mcap.mcap")]);
+    let (out, _) = text(&o);
+    assert!(out.contains("channels: 94"), "{out}");
+    let roles = out.lines().filter(|l| !l.contains("none (") && l.contains("/test/")).count();
+    assert_eq!(roles, 5, "{out}");
+    assert!(out.contains("none (type std_msgs/msg/String has no role)") || out.contains("has no role"), "{out}");
+
+    let o = semloc(&["inspect", &shared("rosbag2_wrong_rmw_test_0.mcap")]);
+    let (out, _) = text(&o);
+    assert!(out.contains("none (message encoding \"wrong_format\" is not cdr)"), "{out}");
+
+    let o = semloc(&["inspect", "Cargo.toml"]);
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(err.contains("Cargo.toml: not an MCAP file"), "{err}");
+}

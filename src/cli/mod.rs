@@ -1,5 +1,6 @@
 //! Command-line interface: argument definitions and one module per subcommand.
 
+pub mod inspect;
 pub mod likelihood;
 
 use clap::{Parser, Subcommand};
@@ -16,12 +17,15 @@ pub struct Cli {
 pub enum Command {
     /// Evaluate the set likelihood (eq. 8) of detections at one pose, by every method, with association marginals.
     Likelihood(likelihood::Args),
+    /// List an MCAP file's channels, message counts, rates and the role semloc gives each.
+    Inspect(inspect::Args),
 }
 
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Likelihood(args) => likelihood::run(&args, &mut std::io::stdout().lock()),
+        Command::Inspect(args) => inspect::run(&args, &mut std::io::stdout().lock()),
     }
 }
 
@@ -36,7 +40,7 @@ mod tests {
             "chair:0.5:-20", "--clutter-rate", "1.5",
         ])
         .unwrap();
-        let Command::Likelihood(a) = cli.command;
+        let Command::Likelihood(a) = cli.command else { panic!("expected likelihood") };
         assert_eq!(a.pose, "1,2,30");
         assert_eq!(a.detection.len(), 2);
         assert_eq!(a.clutter_rate, Some(1.5));

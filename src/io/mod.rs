@@ -1,8 +1,10 @@
-//! Input files at the edge of the program: semantic maps as JSON (this
-//! module is the only one that knows file formats). Errors name the file and
-//! the field.
+//! Input files at the edge of the program: semantic maps as JSON, MCAP
+//! recordings and the ROS 2 messages in them (this module is the only one
+//! that knows file formats). Errors name the file, the topic and the field.
 
 pub mod map;
+pub mod mcap_file;
+pub mod ros2;
 
 use std::path::PathBuf;
 
@@ -15,4 +17,8 @@ pub enum InputError {
     Parse { path: PathBuf, message: String },
     #[error("{path}: {field}: {source}")]
     Invalid { path: PathBuf, field: String, source: crate::model::ModelError },
+    #[error("{path}: {message}")]
+    Mcap { path: PathBuf, message: String },
+    #[error("{path}: topic {topic}: message at log time {log_time_ns} ns: {message}")]
+    Decode { path: PathBuf, topic: String, log_time_ns: u64, message: String },
 }

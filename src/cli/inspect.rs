@@ -1,0 +1,55 @@
+//! `semloc inspect FILE`: what an MCAP file holds and what semloc would do
+//! with each channel: topic, schema, encodings, message count and rate, the
+//! time range, and the role semloc assigns (or why it assigns none).
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::PathBuf;
+
+use crate::io::mcap_file::McapFile;
+use crate::io::ros2;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The MCAP file.
+    pub file: PathBuf,
+}
+
+pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
+    let mut file = McapFile::open(&args.file)?;
+    let channels = file.channels();
+    // One pass over the messages for per-channel counts and rates.
+    let mut seen: BTreeMap<u16, (u64, u64, u64)> = BTreeMap::new();
+    for msg in file.messages()? {
+        let msg = msg?;
+        let e = seen.entry(msg.channel_id).or_insert((0, msg.log_time_ns, msg.log_time_ns));
+        e.0 += 1;
+        e.1 = e.1.min(msg.log_time_ns);
+        e.2 = e.2.max(msg.log_time_ns);
+    }
+    writeln!(out, "file: {}", args.file.display())?;
+    let first = seen.values().map(|s| s.1).min();
+    let last = seen.values().map(|s| s.2).max();
+    match (first, last) {
+        (Some(a), Some(b)) => writeln!(out, "time range: {a} .. {b} ns ({:.3} s)", (b - a) as f64 * 1e-9)?,
+        _ => writeln!(out, "time range: no messages")?,
+    }
+    writeln!(out, "channels: {}", channels.len())?;
+    let tw = channels.iter().map(|c| c.topic.len()).max().unwrap_or(5).max(5);
+    let sw = channels.iter().map(|c| c.schema_name.len()).max().unwrap_or(6).max(6);
+    writeln!(out, "{:>4}  {:<tw$}  {:<sw$}  {:<8} {:<10} {:>8} {:>9}  role", "id", "topic", "schema", "encoding", "schema-enc", "messages", "rate Hz")?;
+    for c in &channels {
+        let (count, first, last) = seen.get(&c.id).copied().unwrap_or((0, 0, 0));
+        let rate = if count > 1 && last > first { format!("{:.2}", (count - 1) as f64 / ((last - first) as f64 * 1e-9)) } else { "-".into() };
+        let role = match ros2::role_for(&c.message_encoding, &c.schema_encoding, &c.schema_name) {
+            Ok(r) => r.name().to_string(),
+            Err(why) => format!("none ({why})"),
+        };
+        writeln!(
+            out,
+            "{:>4}  {:<tw$}  {:<sw$}  {:<8} {:<10} {:>8} {:>9}  {role}",
+            c.id, c.topic, c.schema_name, c.message_encoding, c.schema_encoding, count, rate
+        )?;
+    }
+    Ok(())
+}

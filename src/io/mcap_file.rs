@@ -1,0 +1,168 @@
+//! Reading MCAP files: the summary (channels, schemas, statistics) and the
+//! messages in `log_time` order, through the `mcap` crate's sans-I/O indexed
+//! reader. Only the chunks that overlap the current time are held in memory,
+//! so memory does not grow with the file; chunks may overlap in time and are
+//! merged, whatever their order in the file. Files without a summary section
+//! (unindexed, e.g. a recorder that crashed) are refused with a clear error.
+
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+
+use mcap::sans_io::{IndexedReadEvent, IndexedReader, SummaryReadEvent, SummaryReader};
+
+use super::InputError;
+
+/// One channel of a file, with its schema.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChannelInfo {
+    pub id: u16,
+    pub topic: String,
+    /// `cdr`, `json`, ...
+    pub message_encoding: String,
+    /// e.g. `sensor_msgs/msg/Imu`; empty without a schema.
+    pub schema_name: String,
+    /// `ros2msg`, `jsonschema`, ...
+    pub schema_encoding: String,
+    /// Message count from the file's statistics, if it has them.
+    pub message_count: Option<u64>,
+}
+
+/// One message, owned.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RawMessage {
+    pub channel_id: u16,
+    pub log_time_ns: u64,
+    pub publish_time_ns: u64,
+    pub data: Vec<u8>,
+}
+
+/// An open MCAP file and its summary.
+pub struct McapFile {
+    path: PathBuf,
+    file: File,
+    summary: mcap::Summary,
+}
+
+impl McapFile {
+    /// Opens `path` and reads its summary section.
+    pub fn open(path: &Path) -> Result<Self, InputError> {
+        let err = |e: mcap::McapError| InputError::Mcap { path: path.into(), message: e.to_string() };
+        let io_err = |source| InputError::Read { path: path.into(), source };
+        let mut file = File::open(path).map_err(io_err)?;
+        let mut magic = [0u8; 8];
+        let n = file.read(&mut magic).map_err(io_err)?;
+        if n < 8 || &magic != b"\x89MCAP0\r\n" {
+            return Err(InputError::Mcap { path: path.into(), message: "not an MCAP file (no MCAP magic at the start)".into() });
+        }
+        let size = file.metadata().map_err(io_err)?.len();
+        let mut reader = SummaryReader::new_with_options(mcap::sans_io::SummaryReaderOptions::default().with_file_size(size));
+        while let Some(event) = reader.next_event() {
+            match event.map_err(err)? {
+                SummaryReadEvent::SeekRequest(pos) => reader.notify_seeked(file.seek(pos).map_err(io_err)?),
+                SummaryReadEvent::ReadRequest(n) => {
+                    let read = file.read(reader.insert(n)).map_err(io_err)?;
+                    reader.notify_read(read);
+                }
+            }
+        }
+        let summary = reader.finish().ok_or_else(|| InputError::Mcap {
+            path: path.into(),
+            message: "the file has no summary section (unindexed or truncated); re-index it with `mcap recover`".into(),
+        })?;
+        Ok(Self { path: path.into(), file, summary })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Channels sorted by id.
+    pub fn channels(&self) -> Vec<ChannelInfo> {
+        let counts = self.summary.stats.as_ref().map(|s| &s.channel_message_counts);
+        let mut out: Vec<ChannelInfo> = self
+            .summary
+            .channels
+            .values()
+            .map(|c| ChannelInfo {
+                id: c.id,
+                topic: c.topic.clone(),
+                message_encoding: c.message_encoding.clone(),
+                schema_name: c.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
+                schema_encoding: c.schema.as_ref().map(|s| s.encoding.clone()).unwrap_or_default(),
+                message_count: counts.map(|m| m.get(&c.id).copied().unwrap_or(0)),
+            })
+            .collect();
+        out.sort_by_key(|c| c.id);
+        out
+    }
+
+    /// Schema text of a channel (e.g. the `.msg` definition), if any.
+    pub fn schema_text(&self, channel_id: u16) -> Option<String> {
+        let s = self.summary.channels.get(&channel_id)?.schema.as_ref()?;
+        Some(String::from_utf8_lossy(&s.data).into_owned())
+    }
+
+    /// `(start, end)` log times from the statistics, nanoseconds.
+    pub fn time_range_ns(&self) -> Option<(u64, u64)> {
+        self.summary.stats.as_ref().filter(|s| s.message_count > 0).map(|s| (s.message_start_time, s.message_end_time))
+    }
+
+    /// All messages in `log_time` order.
+    pub fn messages(&mut self) -> Result<Messages<'_>, InputError> {
+        let reader = IndexedReader::new(&self.summary)
+            .map_err(|e| InputError::Mcap { path: self.path.clone(), message: format!("cannot index chunks: {e}") })?;
+        Ok(Messages { file: self, reader, buf: Vec::new(), failed: false })
+    }
+}
+
+/// Iterator over the messages of an [`McapFile`] in `log_time` order.
+pub struct Messages<'a> {
+    file: &'a mut McapFile,
+    reader: IndexedReader,
+    buf: Vec<u8>,
+    failed: bool,
+}
+
+impl Iterator for Messages<'_> {
+    type Item = Result<RawMessage, InputError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        let path = self.file.path.clone();
+        loop {
+            let event = match self.reader.next_event()? {
+                Ok(e) => e,
+                Err(e) => {
+                    self.failed = true;
+                    return Some(Err(InputError::Mcap { path, message: e.to_string() }));
+                }
+            };
+            match event {
+                IndexedReadEvent::ReadChunkRequest { offset, length } => {
+                    self.buf.resize(length, 0);
+                    let f = &mut self.file.file;
+                    let read = f.seek(SeekFrom::Start(offset)).and_then(|_| f.read_exact(&mut self.buf));
+                    if let Err(source) = read {
+                        self.failed = true;
+                        return Some(Err(InputError::Read { path, source }));
+                    }
+                    if let Err(e) = self.reader.insert_chunk_record_data(offset, &self.buf) {
+                        self.failed = true;
+                        return Some(Err(InputError::Mcap { path, message: format!("chunk at byte {offset}: {e}") }));
+                    }
+                }
+                IndexedReadEvent::Message { header, data } => {
+                    return Some(Ok(RawMessage {
+                        channel_id: header.channel_id,
+                        log_time_ns: header.log_time,
+                        publish_time_ns: header.publish_time,
+                        data: data.to_vec(),
+                    }));
+                }
+            }
+        }
+    }
+}
