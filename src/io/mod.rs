@@ -4,6 +4,7 @@
 
 pub mod map;
 pub mod mcap_file;
+pub mod recording;
 pub mod ros2;
 
 use std::path::PathBuf;

@@ -4,11 +4,11 @@
 //! gives them. Field order and types follow the `.msg` definitions exactly:
 //! CDR carries no field names.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use serde_big_array::BigArray;
 
 /// `builtin_interfaces/msg/Time`.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Time {
     pub sec: i32,
     pub nanosec: u32,
@@ -22,20 +22,20 @@ impl Time {
 }
 
 /// `std_msgs/msg/Header`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Header {
     pub stamp: Time,
     pub frame_id: String,
 }
 
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Vector3 {
     pub x: f64,
     pub y: f64,
     pub z: f64,
 }
 
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Quaternion {
     pub x: f64,
     pub y: f64,
@@ -51,14 +51,14 @@ impl Quaternion {
 }
 
 /// `geometry_msgs/msg/Pose` (position is a `Point`, same layout as `Vector3`).
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Pose {
     pub position: Vector3,
     pub orientation: Quaternion,
 }
 
 /// `geometry_msgs/msg/PoseWithCovariance`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct PoseWithCovariance {
     pub pose: Pose,
     #[serde(with = "BigArray")]
@@ -66,7 +66,7 @@ pub struct PoseWithCovariance {
 }
 
 /// `sensor_msgs/msg/Imu`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Imu {
     pub header: Header,
     pub orientation: Quaternion,
@@ -78,7 +78,7 @@ pub struct Imu {
 }
 
 /// `sensor_msgs/msg/JointState`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct JointState {
     pub header: Header,
     pub name: Vec<String>,
@@ -88,7 +88,7 @@ pub struct JointState {
 }
 
 /// `geometry_msgs/msg/TwistWithCovariance`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct TwistWithCovariance {
     pub linear: Vector3,
     pub angular: Vector3,
@@ -97,7 +97,7 @@ pub struct TwistWithCovariance {
 }
 
 /// `nav_msgs/msg/Odometry`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Odometry {
     pub header: Header,
     pub child_frame_id: String,
@@ -106,14 +106,14 @@ pub struct Odometry {
 }
 
 /// `geometry_msgs/msg/PoseWithCovarianceStamped` (e.g. `/amcl_pose`).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct PoseWithCovarianceStamped {
     pub header: Header,
     pub pose: PoseWithCovariance,
 }
 
 /// `sensor_msgs/msg/RegionOfInterest`.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 pub struct RegionOfInterest {
     pub x_offset: u32,
     pub y_offset: u32,
@@ -123,7 +123,7 @@ pub struct RegionOfInterest {
 }
 
 /// `sensor_msgs/msg/CameraInfo`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct CameraInfo {
     pub header: Header,
     pub height: u32,
@@ -146,35 +146,35 @@ impl CameraInfo {
 }
 
 /// `vision_msgs/msg/ObjectHypothesis`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct ObjectHypothesis {
     pub class_id: String,
     pub score: f64,
 }
 
 /// `vision_msgs/msg/ObjectHypothesisWithPose`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct ObjectHypothesisWithPose {
     pub hypothesis: ObjectHypothesis,
     pub pose: PoseWithCovariance,
 }
 
 /// `vision_msgs/msg/Point2D`.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Point2D {
     pub x: f64,
     pub y: f64,
 }
 
 /// `vision_msgs/msg/Pose2D` (not the deprecated `geometry_msgs/Pose2D`).
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Pose2D {
     pub position: Point2D,
     pub theta: f64,
 }
 
 /// `vision_msgs/msg/BoundingBox2D`.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 pub struct BoundingBox2D {
     pub center: Pose2D,
     pub size_x: f64,
@@ -182,7 +182,7 @@ pub struct BoundingBox2D {
 }
 
 /// `vision_msgs/msg/Detection2D`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Detection2D {
     pub header: Header,
     pub results: Vec<ObjectHypothesisWithPose>,
@@ -191,10 +191,15 @@ pub struct Detection2D {
 }
 
 /// `vision_msgs/msg/Detection2DArray`.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Detection2DArray {
     pub header: Header,
     pub detections: Vec<Detection2D>,
+}
+
+/// Encodes one message as little-endian CDR with its encapsulation header.
+pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {
+    cdr::serialize::<_, _, cdr::CdrLe>(msg, cdr::Infinite).expect("CDR encoding of a plain message cannot fail")
 }
 
 /// Decodes one CDR message (encapsulation header included).
@@ -203,7 +208,7 @@ pub fn decode<'de, T: Deserialize<'de>>(data: &'de [u8]) -> Result<T, String> {
 }
 
 /// What semloc does with a channel.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Role {
     Imu,
     Encoders,
@@ -260,4 +265,76 @@ pub fn role_for(message_encoding: &str, schema_encoding: &str, schema_name: &str
     }
     let ty = normalise_type(schema_name);
     Role::ALL.into_iter().find(|r| r.ros2_type() == ty).ok_or_else(|| format!("type {schema_name} has no role"))
+}
+
+/// `ros2msg` schema texts (the `.msg` definitions with their dependencies,
+/// in rosbag2's layout) for the types semloc writes.
+pub mod schemas {
+    const SEP: &str = "================================================================================\n";
+
+    fn join(main: &str, deps: &[(&str, &str)]) -> String {
+        let mut s = main.to_string();
+        for (name, body) in deps {
+            s.push_str(SEP);
+            s.push_str(&format!("MSG: {name}\n{body}"));
+        }
+        s
+    }
+
+    const TIME: (&str, &str) = ("builtin_interfaces/Time", "int32 sec\nuint32 nanosec\n");
+    const HEADER: (&str, &str) = ("std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id\n");
+    const VECTOR3: (&str, &str) = ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n");
+    const POINT: (&str, &str) = ("geometry_msgs/Point", "float64 x\nfloat64 y\nfloat64 z\n");
+    const QUATERNION: (&str, &str) = ("geometry_msgs/Quaternion", "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n");
+    const POSE: (&str, &str) = ("geometry_msgs/Pose", "Point position\nQuaternion orientation\n");
+    const POSE_COV: (&str, &str) = ("geometry_msgs/PoseWithCovariance", "Pose pose\nfloat64[36] covariance\n");
+
+    pub fn imu() -> String {
+        join(
+            "std_msgs/Header header\ngeometry_msgs/Quaternion orientation\nfloat64[9] orientation_covariance\n\
+             geometry_msgs/Vector3 angular_velocity\nfloat64[9] angular_velocity_covariance\n\
+             geometry_msgs/Vector3 linear_acceleration\nfloat64[9] linear_acceleration_covariance\n",
+            &[HEADER, TIME, QUATERNION, VECTOR3],
+        )
+    }
+
+    pub fn joint_state() -> String {
+        join("std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n", &[HEADER, TIME])
+    }
+
+    pub fn pose_with_covariance_stamped() -> String {
+        join("std_msgs/Header header\nPoseWithCovariance pose\n", &[HEADER, TIME, POSE_COV, POSE, POINT, QUATERNION])
+    }
+
+    pub fn camera_info() -> String {
+        join(
+            "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\n\
+             float64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nRegionOfInterest roi\n",
+            &[
+                HEADER,
+                TIME,
+                ("sensor_msgs/RegionOfInterest", "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n"),
+            ],
+        )
+    }
+
+    pub fn detection_2d_array() -> String {
+        join(
+            "std_msgs/Header header\nDetection2D[] detections\n",
+            &[
+                HEADER,
+                TIME,
+                ("vision_msgs/Detection2D", "std_msgs/Header header\nObjectHypothesisWithPose[] results\nBoundingBox2D bbox\nstring id\n"),
+                ("vision_msgs/ObjectHypothesisWithPose", "ObjectHypothesis hypothesis\ngeometry_msgs/PoseWithCovariance pose\n"),
+                ("vision_msgs/ObjectHypothesis", "string class_id\nfloat64 score\n"),
+                POSE_COV,
+                POSE,
+                POINT,
+                QUATERNION,
+                ("vision_msgs/BoundingBox2D", "vision_msgs/Pose2D center\nfloat64 size_x\nfloat64 size_y\n"),
+                ("vision_msgs/Pose2D", "vision_msgs/Point2D position\nfloat64 theta\n"),
+                ("vision_msgs/Point2D", "float64 x\nfloat64 y\n"),
+            ],
+        )
+    }
 }

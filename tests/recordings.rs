@@ -1,0 +1,119 @@
+//! Recordings: simulated runs written as ROS 2 and JSON MCAP read back to the
+//! same inputs; role assignment and its errors.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use semloc::geometry::{Pose2, wrap_angle};
+use semloc::io::recording::{Camera, Input, MessageEncoding, ReadOptions, Recording, write_sim_run};
+use semloc::io::ros2::Role;
+use semloc::model::{SensorModel, SensorModelParams};
+use semloc::sim::{SensorEvent, SimParams, SimRun, random_map, simulate, square_tour};
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("semloc-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn small_run() -> (SensorModel, SimRun) {
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let map = random_map(model.classes(), 45, 25.0, 5).unwrap();
+    let run = simulate(&model, &map, Pose2::new(3.0, 3.0, 0.0), &square_tour(25.0), 1, 12, &SimParams::default(), 5).unwrap();
+    (model, run)
+}
+
+fn read_all(path: &Path) -> (Vec<(Role, String)>, Vec<Input>) {
+    let mut rec = Recording::open(path, &ReadOptions::default()).unwrap();
+    let roles = rec.roles();
+    let inputs = rec.inputs().unwrap().collect::<Result<Vec<_>, _>>().unwrap();
+    (roles, inputs)
+}
+
+/// Compares read-back inputs with the simulated events (`exact`: bit for bit;
+/// otherwise angles through quaternions and pixel columns to 1e-12).
+fn check_round_trip(run: &SimRun, classes: &[String], inputs: &[Input], exact: bool) {
+    let inputs: Vec<&Input> = inputs.iter().filter(|i| !matches!(i, Input::CameraInfo { .. })).collect();
+    assert_eq!(inputs.len(), run.events.len());
+    let close = |a: f64, b: f64| if exact { a.to_bits() == b.to_bits() } else { (a - b).abs() < 1e-12 };
+    for (i, e) in inputs.iter().zip(&run.events) {
+        assert_eq!(i.t_ns(), e.t_ns());
+        match (i, e) {
+            (Input::Imu { yaw_rate_rad_s: a, .. }, SensorEvent::Imu { yaw_rate_rad_s: b, .. }) => assert_eq!(a.to_bits(), b.to_bits()),
+            (Input::Encoders { left_rad, right_rad, .. }, SensorEvent::Encoders { left_rad: l, right_rad: r, .. }) => {
+                assert_eq!((left_rad.to_bits(), right_rad.to_bits()), (l.to_bits(), r.to_bits()))
+            }
+            (Input::GroundTruth { pose, .. }, SensorEvent::GroundTruth { pose: p, .. }) => {
+                assert_eq!((pose.x.to_bits(), pose.y.to_bits()), (p.x.to_bits(), p.y.to_bits()));
+                assert!(close(wrap_angle(pose.theta - p.theta) + p.theta, p.theta), "{} vs {}", pose.theta, p.theta);
+            }
+            (Input::Detections { detections, .. }, SensorEvent::Detections { detections: d, .. }) => {
+                assert_eq!(detections.len(), d.len());
+                for (x, y) in detections.iter().zip(d) {
+                    assert_eq!(x.class, classes[y.class.0]);
+                    assert_eq!(x.score.to_bits(), y.score.to_bits());
+                    assert!(close(x.bearing_rad, y.bearing_rad), "{} vs {}", x.bearing_rad, y.bearing_rad);
+                }
+            }
+            other => panic!("mismatched kinds {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn simulated_runs_round_trip_through_ros2_and_json_mcap() {
+    let (model, run) = small_run();
+    let camera = Camera::with_fov(model.params().detection.fov_rad);
+    let meta = BTreeMap::from([("scenario".to_string(), "test".to_string())]);
+    for (encoding, exact) in [(MessageEncoding::Json, true), (MessageEncoding::Ros2, false)] {
+        let path = temp(&format!("{encoding:?}.mcap"));
+        write_sim_run(&path, &run, encoding, &camera, (0.02, 0.01), &meta).unwrap();
+        let (roles, inputs) = read_all(&path);
+        let role_names: Vec<Role> = roles.iter().map(|(r, _)| *r).collect();
+        let mut expected = vec![Role::Imu, Role::Encoders, Role::GroundTruth, Role::Detections];
+        if encoding == MessageEncoding::Ros2 {
+            expected.push(Role::CameraInfo);
+        }
+        assert_eq!(role_names, expected, "{encoding:?}");
+        check_round_trip(&run, run.map.classes(), &inputs, exact);
+        let rec = Recording::open(&path, &ReadOptions::default()).unwrap();
+        rec.require(&[Role::Imu, Role::Encoders, Role::Detections]).unwrap();
+    }
+}
+
+#[test]
+fn ros2_recordings_decode_with_the_reference_tooling() {
+    // The Python oracle of tests/third_party.rs reads what semloc writes.
+    let (model, run) = small_run();
+    let path = temp("oracle.mcap");
+    write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new()).unwrap();
+    let python = std::env::var("SEMLOC_PYTHON").expect("SEMLOC_PYTHON is not set: run the tests with scripts/test");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/oracle/ros2_fields.py");
+    let out = std::process::Command::new(python).arg(script).arg(&path).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines = String::from_utf8(out.stdout).unwrap().lines().count();
+    assert_eq!(lines, run.events.len() + 1, "every message (and the CameraInfo) decodes in Python");
+}
+
+#[test]
+fn role_errors_name_the_topic_and_the_fix() {
+    let (model, run) = small_run();
+    let path = temp("roles.mcap");
+    write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new()).unwrap();
+    let rec = Recording::open(&path, &ReadOptions::default()).unwrap();
+    let e = rec.require(&[Role::Odometry]).unwrap_err().to_string();
+    assert!(e.contains("roles.mcap") && e.contains("no topic for the odometry role") && e.contains("--odometry-topic"), "{e}");
+    let wrong = ReadOptions { topics: BTreeMap::from([(Role::Imu, "/amcl_pose".to_string())]), ..Default::default() };
+    let e = Recording::open(&path, &wrong).err().unwrap().to_string();
+    assert!(e.contains("topic /amcl_pose has type geometry_msgs/msg/PoseWithCovarianceStamped"), "{e}");
+    let missing = ReadOptions { topics: BTreeMap::from([(Role::Imu, "/nope".to_string())]), ..Default::default() };
+    assert!(Recording::open(&path, &missing).err().unwrap().to_string().contains("--imu-topic /nope: no such topic"));
+    let joints = ReadOptions { wheel_joints: Some(("l".into(), "r".into())), ..Default::default() };
+    let mut rec = Recording::open(&path, &joints).unwrap();
+    let e = rec.inputs().unwrap().find_map(|i| i.err()).unwrap().to_string();
+    assert!(e.contains("topic /joint_states") && e.contains("no joint \"l\""), "{e}");
+    let wrong_rmw = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/third_party/rosbag2_wrong_rmw_test_0.mcap");
+    let rec = Recording::open(&wrong_rmw, &ReadOptions::default()).unwrap();
+    let e = rec.require(&[Role::Imu]).unwrap_err().to_string();
+    assert!(e.contains("no topic for the imu role"), "{e}");
+}
