@@ -26,7 +26,17 @@ fn small_run() -> (SensorModel, SimRun) {
 fn read_all(path: &Path) -> (Vec<(Role, String)>, Vec<Input>) {
     let mut rec = Recording::open(path, &ReadOptions::default()).unwrap();
     let roles = rec.roles();
-    let inputs = rec.inputs().unwrap().collect::<Result<Vec<_>, _>>().unwrap();
+    let with_times = rec.inputs().unwrap().collect::<Result<Vec<_>, _>>().unwrap();
+    // Stamps equal log times in what the simulator writes: the reorder window changes nothing.
+    let mut by_stamp = Vec::new();
+    let mut rec = Recording::open(path, &ReadOptions::default()).unwrap();
+    let late = rec.inputs_by_stamp(500_000_000, |i| by_stamp.push(i)).unwrap();
+    let inputs: Vec<Input> = with_times.into_iter().map(|(t, i)| {
+        assert_eq!(t as i64, i.t_ns());
+        i
+    }).collect();
+    assert_eq!(late, 0);
+    assert_eq!(by_stamp, inputs);
     (roles, inputs)
 }
 

@@ -5,6 +5,7 @@
 pub mod map;
 pub mod mcap_file;
 pub mod recording;
+pub mod reorder;
 pub mod ros2;
 
 use std::path::PathBuf;

@@ -485,8 +485,22 @@ impl Recording {
         Ok(())
     }
 
-    /// Every input in `log_time` order.
-    pub fn inputs(&mut self) -> Result<impl Iterator<Item = Result<Input, InputError>> + '_, InputError> {
+    /// Every input in stamp order through a reorder window of `window_ns`
+    /// (see `io::reorder`), each passed to `visit`; returns the number of
+    /// late inputs dropped. Decoding errors stop the read.
+    pub fn inputs_by_stamp(&mut self, window_ns: i64, mut visit: impl FnMut(Input)) -> Result<u64, InputError> {
+        let mut window = super::reorder::ReorderWindow::new(window_ns);
+        for item in self.inputs()? {
+            let (log_time_ns, input) = item?;
+            let stamp = input.t_ns();
+            window.push(stamp, log_time_ns as i64, input).into_iter().for_each(&mut visit);
+        }
+        window.finish().into_iter().for_each(&mut visit);
+        Ok(window.late())
+    }
+
+    /// Every input with its log time, in `log_time` order (stamps as recorded).
+    pub fn inputs(&mut self) -> Result<impl Iterator<Item = Result<(u64, Input), InputError>> + '_, InputError> {
         let Recording { file, roles, wheel_joints, camera } = self;
         let path = file.path().to_path_buf();
         let messages = file.messages()?;
@@ -497,7 +511,7 @@ impl Recording {
             };
             let (role, topic, json) = roles.get(&m.channel_id)?;
             let fail = |message: String| InputError::Decode { path: path.clone(), topic: topic.clone(), log_time_ns: m.log_time_ns, message };
-            Some(decode_input(*role, *json, &m.data, wheel_joints, camera).map_err(fail))
+            Some(decode_input(*role, *json, &m.data, wheel_joints, camera).map(|i| (m.log_time_ns, i)).map_err(fail))
         }))
     }
 }

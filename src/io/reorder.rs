@@ -1,0 +1,111 @@
+//! Ordering by header stamp through a bounded window. Messages arrive in
+//! `log_time` order, but a stamp can lag its log time (a detector stamps the
+//! image it started from). An item is released once the newest log time seen
+//! is at least its stamp plus the window, so stamps that lag by less than the
+//! window come out in stamp order. An item whose stamp is earlier than one
+//! already released is late: it is counted and dropped, never released out
+//! of order.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+/// Default window: 0.5 s.
+pub const DEFAULT_WINDOW_NS: i64 = 500_000_000;
+
+/// A reorder buffer over items of type `T` keyed by stamp (ns).
+pub struct ReorderWindow<T> {
+    window_ns: i64,
+    heap: BinaryHeap<Reverse<(i64, u64, Slot<T>)>>,
+    sequence: u64,
+    released_up_to: Option<i64>,
+    late: u64,
+}
+
+/// Heap payload that does not take part in the ordering.
+struct Slot<T>(T);
+
+impl<T> PartialEq for Slot<T> {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+impl<T> Eq for Slot<T> {}
+impl<T> PartialOrd for Slot<T> {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl<T> Ord for Slot<T> {
+    fn cmp(&self, _: &Self) -> std::cmp::Ordering {
+        std::cmp::Ordering::Equal
+    }
+}
+
+impl<T> ReorderWindow<T> {
+    pub fn new(window_ns: i64) -> Self {
+        Self { window_ns: window_ns.max(0), heap: BinaryHeap::new(), sequence: 0, released_up_to: None, late: 0 }
+    }
+
+    /// Items dropped because they came later than the window allows.
+    pub fn late(&self) -> u64 {
+        self.late
+    }
+
+    /// Adds an item with its stamp and the log time it arrived at; returns
+    /// the items that can now be released, in stamp order (ties in arrival order).
+    pub fn push(&mut self, stamp_ns: i64, log_time_ns: i64, item: T) -> Vec<T> {
+        if self.released_up_to.is_some_and(|r| stamp_ns < r) {
+            self.late += 1;
+        } else {
+            self.sequence += 1;
+            self.heap.push(Reverse((stamp_ns, self.sequence, Slot(item))));
+        }
+        self.release_until(log_time_ns.saturating_sub(self.window_ns))
+    }
+
+    /// Everything still buffered, in stamp order.
+    pub fn finish(&mut self) -> Vec<T> {
+        self.release_until(i64::MAX)
+    }
+
+    fn release_until(&mut self, limit: i64) -> Vec<T> {
+        let mut out = Vec::new();
+        while self.heap.peek().is_some_and(|Reverse((s, _, _))| *s <= limit) {
+            let Reverse((s, _, Slot(item))) = self.heap.pop().expect("peeked");
+            self.released_up_to = Some(s);
+            out.push(item);
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lagging_stamps_within_the_window_come_out_in_stamp_order() {
+        let mut w = ReorderWindow::new(100);
+        let mut out = Vec::new();
+        // (stamp, log time): the detector's stamp lags its log time by 80.
+        for (stamp, log, name) in [(10, 10, "imu0"), (20, 20, "imu1"), (5, 85, "det"), (90, 90, "imu2"), (200, 200, "imu3")] {
+            out.extend(w.push(stamp, log, name));
+        }
+        out.extend(w.finish());
+        assert_eq!(out, ["det", "imu0", "imu1", "imu2", "imu3"]);
+        assert_eq!(w.late(), 0);
+    }
+
+    #[test]
+    fn later_than_the_window_is_counted_not_reordered_wrong() {
+        let mut w = ReorderWindow::new(50);
+        let mut out = Vec::new();
+        out.extend(w.push(0, 0, 0));
+        out.extend(w.push(100, 100, 1)); // releases 0
+        out.extend(w.push(200, 200, 2)); // releases 1
+        out.extend(w.push(50, 210, 3)); // stamp 50 < released 100: late
+        out.extend(w.finish());
+        assert_eq!(out, [0, 1, 2]);
+        assert_eq!(w.late(), 1);
+    }
+}
