@@ -25,6 +25,8 @@ pub struct Landmark {
 pub struct SemanticMap {
     classes: Vec<String>,
     landmarks: Vec<Landmark>,
+    /// Where the robot can be, when the map says so (`[min_x, min_y], [max_x, max_y]`).
+    declared_bounds: Option<([f64; 2], [f64; 2])>,
 }
 
 impl SemanticMap {
@@ -44,7 +46,22 @@ impl SemanticMap {
                 return Err(ModelError::InvalidLandmark { index, id: l.id, reason: "duplicate id".into() });
             }
         }
-        Ok(Self { classes, landmarks })
+        Ok(Self { classes, landmarks, declared_bounds: None })
+    }
+
+    /// Declares where the robot can be (global initialisation draws inside).
+    pub fn with_bounds(mut self, min: [f64; 2], max: [f64; 2]) -> Result<Self, ModelError> {
+        let ok = min.iter().chain(&max).all(|v| v.is_finite()) && max[0] > min[0] && max[1] > min[1];
+        if !ok {
+            return Err(ModelError::InvalidParameter { name: "bounds", value: f64::NAN, expected: "finite min < max in x and y" });
+        }
+        self.declared_bounds = Some((min, max));
+        Ok(self)
+    }
+
+    /// The declared bounds, if any.
+    pub fn declared_bounds(&self) -> Option<([f64; 2], [f64; 2])> {
+        self.declared_bounds
     }
 
     pub fn classes(&self) -> &[String] {
@@ -55,9 +72,13 @@ impl SemanticMap {
         &self.landmarks
     }
 
-    /// Axis-aligned bounds `([min_x, min_y], [max_x, max_y])` of the landmarks,
-    /// or `None` for an empty map.
+    /// Where the robot can be: the declared bounds, else the axis-aligned
+    /// bounds `([min_x, min_y], [max_x, max_y])` of the landmarks, or `None`
+    /// for an empty map without declared bounds.
     pub fn bounds(&self) -> Option<([f64; 2], [f64; 2])> {
+        if let Some(b) = self.declared_bounds {
+            return Some(b);
+        }
         let first = self.landmarks.first()?.position;
         Some(self.landmarks.iter().fold((first, first), |(lo, hi), l| {
             let p = l.position;

@@ -126,3 +126,91 @@ fn inspect_lists_channels_counts_rates_and_roles() {
     assert_eq!(o.status.code(), Some(1));
     assert!(err.contains("Cargo.toml: not an MCAP file"), "{err}");
 }
+
+/// (scenario, frames) of the shipped recordings (recordings/README.md).
+const SHIPPED: [(&str, u64); 4] = [("hallway", 240), ("fig4", 462), ("fig5", 300), ("fig9", 400)];
+
+#[test]
+fn inspect_reports_every_shipped_recording() {
+    for (name, frames) in SHIPPED {
+        let path = format!("recordings/{name}.mcap");
+        let o = semloc(&["inspect", &path]);
+        let (out, err) = text(&o);
+        assert!(o.status.success(), "{path}: {err}");
+        assert!(out.contains("channels: 5"), "{out}");
+        assert!(out.contains(&format!("time range: 0 .. {} ns", frames * 1_000_000_000)), "{out}");
+        let expect = [
+            ("/imu/data", "sensor_msgs/msg/Imu", 100 * frames + 1, "100.00", "imu"),
+            ("/joint_states", "sensor_msgs/msg/JointState", 40 * frames + 1, "40.00", "encoders"),
+            ("/amcl_pose", "geometry_msgs/msg/PoseWithCovarianceStamped", 10 * frames + 1, "10.00", "ground-truth"),
+            ("/detections", "vision_msgs/msg/Detection2DArray", frames, "1.00", "detections"),
+        ];
+        for (topic, schema, count, rate, role) in expect {
+            let line = out.lines().find(|l| l.split_whitespace().nth(1) == Some(topic)).unwrap_or_else(|| panic!("{path}: no {topic}"));
+            let cols: Vec<&str> = line.split_whitespace().collect();
+            assert_eq!(cols[2..8], [schema, "cdr", "ros2msg", &count.to_string(), rate, role], "{path}: {line}");
+        }
+        assert!(out.lines().any(|l| l.contains("/camera/camera_info") && l.trim_end().ends_with("camera-info")), "{out}");
+    }
+}
+
+#[test]
+fn simulate_writes_json_and_ros2_recordings_with_their_map() {
+    let dir = std::env::temp_dir().join(format!("semloc-sim-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for format in ["json", "ros2"] {
+        let rec = dir.join(format!("fig4-{format}.mcap"));
+        let map = dir.join("fig4.json");
+        let o = semloc(&[
+            "simulate", "--scenario", "fig4", "--frames", "5", "--format", format, "--output", rec.to_str().unwrap(), "--map-output",
+            map.to_str().unwrap(),
+        ]);
+        let (out, err) = text(&o);
+        assert!(o.status.success(), "{err}");
+        assert!(out.contains("5 frames"), "{out}");
+        let o = semloc(&["inspect", rec.to_str().unwrap()]);
+        let (out, _) = text(&o);
+        let enc = if format == "json" { "json" } else { "cdr" };
+        let detections = out.lines().find(|l| l.contains("/detections")).unwrap();
+        assert!(detections.contains(enc) && detections.trim_end().ends_with("detections"), "{out}");
+        // The map written beside it is the shipped one for the same seed.
+        assert_eq!(std::fs::read_to_string(&map).unwrap(), std::fs::read_to_string("maps/fig4.json").unwrap());
+    }
+    let o = semloc(&["simulate", "--scenario", "mars", "--output", dir.join("x.mcap").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).1.contains("unknown scenario \"mars\""));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_recordings_give_errors_naming_the_file_and_topic() {
+    let dir = std::env::temp_dir().join(format!("semloc-badrec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let full = std::fs::read("recordings/hallway.mcap").unwrap();
+    let truncated = dir.join("truncated.mcap");
+    std::fs::write(&truncated, &full[..full.len() / 2]).unwrap();
+    let mut corrupt = full.clone();
+    for b in &mut corrupt[full.len() / 3..full.len() / 3 + 64] {
+        *b ^= 0x5a;
+    }
+    let corrupt_path = dir.join("corrupt.mcap");
+    std::fs::write(&corrupt_path, &corrupt).unwrap();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["inspect".into(), truncated.to_string_lossy().into()], "truncated.mcap: cannot read the summary"),
+        (vec!["inspect".into(), corrupt_path.to_string_lossy().into()], "corrupt.mcap: chunk at byte"),
+        (vec!["inspect".into(), "recordings/hallway.mcap".into(), "--imu-topic".into(), "/amcl_pose".into()], "topic /amcl_pose has type geometry_msgs/msg/PoseWithCovarianceStamped"),
+        (vec!["inspect".into(), "recordings/hallway.mcap".into(), "--detections-topic".into(), "/nope".into()], "--detections-topic /nope: no such topic"),
+        (vec!["inspect".into(), "missing.mcap".into()], "missing.mcap: cannot read"),
+    ];
+    for (args, expected) in cases {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = semloc(&args);
+        let (_, err) = text(&o);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains(expected) && !err.contains("panicked"), "{args:?}: {err}");
+    }
+    // An override that fits moves the role.
+    let o = semloc(&["inspect", "recordings/hallway.mcap", "--imu-topic", "/imu/data"]);
+    assert!(o.status.success());
+    std::fs::remove_dir_all(&dir).ok();
+}

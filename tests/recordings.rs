@@ -127,3 +127,23 @@ fn role_errors_name_the_topic_and_the_fix() {
     let e = rec.require(&[Role::Imu]).unwrap_err().to_string();
     assert!(e.contains("no topic for the imu role"), "{e}");
 }
+
+#[test]
+fn shipped_recordings_are_what_their_readme_command_makes() {
+    use semloc::sim::scenarios::scenario;
+    for (name, seed) in [("hallway", 1u64), ("fig4", 1), ("fig5", 1), ("fig9", 1)] {
+        let sc = scenario(name, seed).unwrap();
+        let model = SensorModel::new(sc.sensor.clone()).unwrap();
+        let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, sc.frames, &sc.sim, seed).unwrap();
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("recordings/{name}.mcap"));
+        let mut rec = Recording::open(&path, &ReadOptions::default()).unwrap();
+        let meta = rec.semloc_metadata().unwrap().expect("a semloc metadata record");
+        assert_eq!(meta.get("scenario").map(String::as_str), Some(name));
+        let config = semloc::io::config::ConfigFile::parse(&meta["config"], &path).unwrap().resolve(&path).unwrap();
+        assert_eq!(config.sensor.classes(), sc.map.classes());
+        let inputs: Vec<Input> = rec.inputs().unwrap().map(|r| r.unwrap().1).collect();
+        check_round_trip(&run, sc.map.classes(), &inputs, false);
+        let map = semloc::io::map::read_map(&Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("maps/{name}.json"))).unwrap();
+        assert_eq!(map, sc.map, "{name}: maps/{name}.json");
+    }
+}

@@ -7,15 +7,20 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use crate::io::mcap_file::McapFile;
-use crate::io::ros2;
+use crate::io::recording::{ReadOptions, Recording, role_of};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The MCAP file.
     pub file: PathBuf,
+    #[command(flatten)]
+    pub topics: super::topics::TopicArgs,
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
+    // The roles replay would use (with any overrides), checked first.
+    let options = ReadOptions { topics: args.topics.overrides(), ..Default::default() };
+    let assigned = Recording::open(&args.file, &options)?.roles();
     let mut file = McapFile::open(&args.file)?;
     let channels = file.channels();
     // One pass over the messages for per-channel counts and rates.
@@ -41,9 +46,10 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     for c in &channels {
         let (count, first, last) = seen.get(&c.id).copied().unwrap_or((0, 0, 0));
         let rate = if count > 1 && last > first { format!("{:.2}", (count - 1) as f64 / ((last - first) as f64 * 1e-9)) } else { "-".into() };
-        let role = match ros2::role_for(&c.message_encoding, &c.schema_encoding, &c.schema_name) {
-            Ok(r) => r.name().to_string(),
-            Err(why) => format!("none ({why})"),
+        let role = match (assigned.iter().find(|(_, t)| *t == c.topic), role_of(c)) {
+            (Some((r, _)), _) => r.name().to_string(),
+            (None, Ok(r)) => format!("none (another topic is the {} role)", r.name()),
+            (None, Err(why)) => format!("none ({why})"),
         };
         writeln!(
             out,

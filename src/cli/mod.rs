@@ -2,6 +2,8 @@
 
 pub mod inspect;
 pub mod likelihood;
+pub mod simulate;
+pub mod topics;
 
 use clap::{Parser, Subcommand};
 
@@ -19,6 +21,8 @@ pub enum Command {
     Likelihood(likelihood::Args),
     /// List an MCAP file's channels, message counts, rates and the role semloc gives each.
     Inspect(inspect::Args),
+    /// Simulate a named scenario (hallway, fig4, fig5, fig9) and write it as an MCAP recording.
+    Simulate(simulate::Args),
 }
 
 /// Runs the parsed command.
@@ -26,6 +30,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Likelihood(args) => likelihood::run(&args, &mut std::io::stdout().lock()),
         Command::Inspect(args) => inspect::run(&args, &mut std::io::stdout().lock()),
+        Command::Simulate(args) => simulate::run(&args, &mut std::io::stdout().lock()),
     }
 }
 

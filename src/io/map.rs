@@ -3,32 +3,43 @@
 //! ```json
 //! { "frame_id": "map",
 //!   "classes": ["door", "chair"],
+//!   "bounds": { "min": [0, 0], "max": [25, 25] },
 //!   "landmarks": [ { "id": 0, "class": "door", "x": 1.5, "y": -2.0, "yaw_rad": 1.57 } ] }
 //! ```
 //!
 //! Positions are metres in the map frame, `yaw_rad` radians (optional,
-//! default 0). Unknown keys are rejected so that a typo (`"yaw_deg"`) is not
-//! silently ignored.
+//! default 0). `bounds` (optional) is where the robot can be; global
+//! initialisation draws inside it (default: the landmarks' bounding box).
+//! Unknown keys are rejected so that a typo (`"yaw_deg"`) is not silently
+//! ignored.
 
 use std::path::Path;
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::InputError;
 use crate::map::{Landmark, SemanticMap};
 use crate::model::{ClassId, ModelError};
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct MapFile {
-    #[serde(default)]
-    #[allow(dead_code)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     frame_id: Option<String>,
     classes: Vec<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    bounds: Option<BoundsEntry>,
     landmarks: Vec<LandmarkEntry>,
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct BoundsEntry {
+    min: [f64; 2],
+    max: [f64; 2],
+}
+
+#[derive(Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct LandmarkEntry {
     id: u32,
@@ -64,7 +75,26 @@ pub fn parse_map(text: &str, path: &Path) -> Result<SemanticMap, InputError> {
         ModelError::InvalidLandmark { index, .. } => format!("landmarks[{index}]"),
         _ => "classes".to_string(),
     };
-    SemanticMap::new(file.classes, landmarks).map_err(|e| invalid(field(&e), e))
+    let map = SemanticMap::new(file.classes, landmarks).map_err(|e| invalid(field(&e), e))?;
+    match file.bounds {
+        Some(b) => map.with_bounds(b.min, b.max).map_err(|e| invalid("bounds".into(), e)),
+        None => Ok(map),
+    }
+}
+
+/// The JSON text of a map (the format [`parse_map`] reads).
+pub fn map_to_json(map: &SemanticMap) -> String {
+    let file = MapFile {
+        frame_id: Some("map".into()),
+        classes: map.classes().to_vec(),
+        bounds: map.declared_bounds().map(|(min, max)| BoundsEntry { min, max }),
+        landmarks: map
+            .landmarks()
+            .iter()
+            .map(|l| LandmarkEntry { id: l.id, class: map.classes()[l.class.0].clone(), x: l.position[0], y: l.position[1], yaw_rad: l.yaw_rad })
+            .collect(),
+    };
+    serde_json::to_string_pretty(&file).expect("plain data serialises")
 }
 
 #[cfg(test)]
@@ -92,5 +122,16 @@ mod tests {
         assert!(e.contains("landmarks[1]") && e.contains("duplicate id"), "{e}");
         let e = parse(r#"{"classes":[],"landmarks":[]}"#).unwrap_err();
         assert!(e.contains("classes: the class list is empty"), "{e}");
+        let e = parse(r#"{"classes":["door"],"bounds":{"min":[0,0],"max":[0,5]},"landmarks":[]}"#).unwrap_err();
+        assert!(e.contains("m.json: bounds"), "{e}");
+    }
+
+    #[test]
+    fn maps_round_trip_through_json() {
+        let text = r#"{"classes":["door","chair"],"bounds":{"min":[-1,-2],"max":[30,20]},"landmarks":[{"id":3,"class":"chair","x":1.25,"y":2,"yaw_rad":0.5}]}"#;
+        let map = parse(text).unwrap();
+        assert_eq!(map.bounds(), Some(([-1.0, -2.0], [30.0, 20.0])));
+        let again = parse(&map_to_json(&map)).unwrap();
+        assert_eq!(again, map);
     }
 }

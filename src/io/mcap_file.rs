@@ -47,7 +47,10 @@ pub struct McapFile {
 impl McapFile {
     /// Opens `path` and reads its summary section.
     pub fn open(path: &Path) -> Result<Self, InputError> {
-        let err = |e: mcap::McapError| InputError::Mcap { path: path.into(), message: e.to_string() };
+        let err = |e: mcap::McapError| InputError::Mcap {
+            path: path.into(),
+            message: format!("cannot read the summary at the end of the file (truncated or damaged?): {e}"),
+        };
         let io_err = |source| InputError::Read { path: path.into(), source };
         let mut file = File::open(path).map_err(io_err)?;
         let mut magic = [0u8; 8];
@@ -106,6 +109,20 @@ impl McapFile {
     /// `(start, end)` log times from the statistics, nanoseconds.
     pub fn time_range_ns(&self) -> Option<(u64, u64)> {
         self.summary.stats.as_ref().filter(|s| s.message_count > 0).map(|s| (s.message_start_time, s.message_end_time))
+    }
+
+    /// The key-value pairs of the first metadata record called `name`.
+    pub fn metadata(&mut self, name: &str) -> Result<Option<std::collections::BTreeMap<String, String>>, InputError> {
+        let Some(index) = self.summary.metadata_indexes.iter().find(|m| m.name == name).cloned() else { return Ok(None) };
+        let mut buf = vec![0u8; index.length as usize];
+        let f = &mut self.file;
+        f.seek(SeekFrom::Start(index.offset))
+            .and_then(|_| f.read_exact(&mut buf))
+            .map_err(|source| InputError::Read { path: self.path.clone(), source })?;
+        let local = mcap::records::MetadataIndex { offset: 0, ..index };
+        let record = mcap::read::metadata(&buf, &local)
+            .map_err(|e| InputError::Mcap { path: self.path.clone(), message: format!("metadata record {name:?}: {e}") })?;
+        Ok(Some(record.metadata))
     }
 
     /// All messages in `log_time` order.

@@ -460,6 +460,11 @@ impl Recording {
         self.file.path()
     }
 
+    /// The `semloc` metadata record (written by `semloc simulate`), if any.
+    pub fn semloc_metadata(&mut self) -> Result<Option<BTreeMap<String, String>>, InputError> {
+        self.file.metadata("semloc")
+    }
+
     /// `(role, topic)` for every assigned role.
     pub fn roles(&self) -> Vec<(ros2::Role, String)> {
         let mut v: Vec<_> = self.roles.values().map(|(r, t, _)| (*r, t.clone())).collect();

@@ -11,6 +11,8 @@
 //! The paper's scenarios (Sec. V-B): a 25 m x 25 m area with randomly placed
 //! objects; Fig. 4: 45 objects, 2 classes, clutter 2.
 
+pub mod scenarios;
+
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -1,0 +1,125 @@
+//! The named scenarios, mirroring the paper's experiments (Sec. V). Their
+//! parameters are fixed here (and in the README) before any filter is tuned
+//! on them; only the seed varies.
+//!
+//! | name | world | objects | classes | clutter | frames |
+//! |---|---|---|---|---|---|
+//! | `hallway` | 60 m x 10 m corridor (Fig. 1) | doors every 5 m on both walls, 10 chairs | 2 | 1 | 240 |
+//! | `fig4` | 25 m x 25 m | 45 random | 2 | 2 | 462 |
+//! | `fig5` | 25 m x 25 m | 150 random | 5 | 4 | 300 |
+//! | `fig9` | 40 m x 40 m, a 20 m tile repeated 2 x 2 (aliasing) plus 3 objects that break the symmetry | 83 | 2 | 2 | 400 |
+//!
+//! All use the paper's sensor constants (fig5 adds a 5-class confusion
+//! matrix: 0.88 on the diagonal, 0.03 elsewhere) and semloc's simulated
+//! robot (0.5 m/s, IMU 100 Hz, encoders 40 Hz, ground truth 10 Hz, camera 1 Hz).
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::{SimParams, random_map, square_tour};
+use crate::geometry::Pose2;
+use crate::map::{Landmark, SemanticMap};
+use crate::model::{ClassId, ConfusionMatrix, SensorModelParams};
+
+/// Scenario names, for the CLI.
+pub const NAMES: [&str; 4] = ["hallway", "fig4", "fig5", "fig9"];
+
+/// Everything needed to simulate one named scenario.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub name: &'static str,
+    pub map: SemanticMap,
+    pub sensor: SensorModelParams,
+    pub start: Pose2,
+    pub waypoints: Vec<[f64; 2]>,
+    pub laps: usize,
+    pub frames: usize,
+    pub sim: SimParams,
+}
+
+fn two_classes() -> Vec<String> {
+    vec!["door".into(), "chair".into()]
+}
+
+/// The scenario `name` with map seed `seed`.
+pub fn scenario(name: &str, seed: u64) -> Result<Scenario, String> {
+    let sim = SimParams { ground_truth_hz: 10.0, ..SimParams::default() };
+    let sensor = SensorModelParams::default();
+    let err = |e: crate::model::ModelError| e.to_string();
+    Ok(match name {
+        "fig4" => Scenario {
+            name: "fig4",
+            map: random_map(&two_classes(), 45, 25.0, seed).and_then(|m| m.with_bounds([0.0, 0.0], [25.0, 25.0])).map_err(err)?,
+            sensor,
+            start: Pose2::new(3.0, 3.0, 0.0),
+            waypoints: square_tour(25.0),
+            laps: 3,
+            frames: 462,
+            sim,
+        },
+        "fig5" => {
+            let classes: Vec<String> = ["door", "chair", "table", "window", "plant"].iter().map(|s| s.to_string()).collect();
+            let mut sensor = SensorModelParams { classes: classes.clone(), ..sensor };
+            sensor.clutter.rate = 4.0;
+            sensor.observation.confusion = ConfusionMatrix(nalgebra::DMatrix::from_fn(5, 5, |i, j| if i == j { 0.88 } else { 0.03 }));
+            Scenario {
+                name: "fig5",
+                map: random_map(&classes, 150, 25.0, seed).and_then(|m| m.with_bounds([0.0, 0.0], [25.0, 25.0])).map_err(err)?,
+                sensor,
+                start: Pose2::new(3.0, 3.0, 0.0),
+                waypoints: square_tour(25.0),
+                laps: 2,
+                frames: 300,
+                sim,
+            }
+        }
+        "hallway" => {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let mut landmarks = Vec::new();
+            for k in 0..12 {
+                let x = 2.5 + 5.0 * k as f64;
+                landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(0), position: [x, 0.0], yaw_rad: std::f64::consts::FRAC_PI_2 });
+                landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(0), position: [x + 2.5, 10.0], yaw_rad: -std::f64::consts::FRAC_PI_2 });
+            }
+            for _ in 0..10 {
+                let p = [rng.random_range(1.0..59.0), if rng.random::<bool>() { rng.random_range(1.0..3.0) } else { rng.random_range(7.0..9.0) }];
+                landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(1), position: p, yaw_rad: rng.random_range(-3.1..3.1) });
+            }
+            let mut sensor = sensor;
+            sensor.clutter.rate = 1.0;
+            Scenario {
+                name: "hallway",
+                map: SemanticMap::new(two_classes(), landmarks).and_then(|m| m.with_bounds([0.0, 0.0], [60.0, 10.0])).map_err(err)?,
+                sensor,
+                start: Pose2::new(2.0, 5.0, 0.0),
+                waypoints: vec![[58.0, 5.0], [58.0, 6.0], [2.0, 6.0], [2.0, 5.0]],
+                laps: 1,
+                frames: 240,
+                sim,
+            }
+        }
+        "fig9" => {
+            let tile = random_map(&two_classes(), 20, 20.0, seed).map_err(err)?;
+            let mut landmarks = Vec::new();
+            for (ox, oy) in [(0.0, 0.0), (20.0, 0.0), (0.0, 20.0), (20.0, 20.0)] {
+                for l in tile.landmarks() {
+                    landmarks.push(Landmark { id: landmarks.len() as u32, position: [l.position[0] + ox, l.position[1] + oy], ..l.clone() });
+                }
+            }
+            for (k, p) in [[5.0, 35.0], [33.0, 8.0], [27.0, 27.0]].iter().enumerate() {
+                landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(k % 2), position: *p, yaw_rad: 0.0 });
+            }
+            Scenario {
+                name: "fig9",
+                map: SemanticMap::new(two_classes(), landmarks).and_then(|m| m.with_bounds([0.0, 0.0], [40.0, 40.0])).map_err(err)?,
+                sensor,
+                start: Pose2::new(3.0, 3.0, 0.0),
+                waypoints: square_tour(40.0),
+                laps: 2,
+                frames: 400,
+                sim,
+            }
+        }
+        other => return Err(format!("unknown scenario {other:?} (expected one of {})", NAMES.join(", "))),
+    })
+}
