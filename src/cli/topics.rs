@@ -29,16 +29,13 @@ pub struct TopicArgs {
 impl TopicArgs {
     /// The overrides given, by role.
     pub fn overrides(&self) -> BTreeMap<Role, String> {
-        [
-            (Role::Imu, &self.imu_topic),
-            (Role::Encoders, &self.encoder_topic),
-            (Role::Odometry, &self.odom_topic),
-            (Role::GroundTruth, &self.ground_truth_topic),
-            (Role::Detections, &self.detections_topic),
-            (Role::CameraInfo, &self.camera_info_topic),
-        ]
-        .into_iter()
-        .filter_map(|(r, t)| t.clone().map(|t| (r, t)))
-        .collect()
+        crate::io::ros2::role_topics([
+            &self.imu_topic,
+            &self.encoder_topic,
+            &self.odom_topic,
+            &self.ground_truth_topic,
+            &self.detections_topic,
+            &self.camera_info_topic,
+        ])
     }
 }

@@ -182,17 +182,7 @@ impl ConfigFile {
         };
         motion_noise.validate().map_err(|message| InputError::Parse { path: path.into(), message })?;
         let t = &self.topics;
-        let topics: BTreeMap<Role, String> = [
-            (Role::Imu, &t.imu),
-            (Role::Encoders, &t.encoders),
-            (Role::Odometry, &t.odometry),
-            (Role::GroundTruth, &t.ground_truth),
-            (Role::Detections, &t.detections),
-            (Role::CameraInfo, &t.camera_info),
-        ]
-        .into_iter()
-        .filter_map(|(r, v)| v.clone().map(|v| (r, v)))
-        .collect();
+        let topics = super::ros2::role_topics([&t.imu, &t.encoders, &t.odometry, &t.ground_truth, &t.detections, &t.camera_info]);
         let window = self.reorder_window_s.unwrap_or(super::reorder::DEFAULT_WINDOW_NS as f64 * 1e-9);
         if !(window.is_finite() && (0.0..=3600.0).contains(&window)) {
             return Err(InputError::Parse { path: path.into(), message: format!("reorder_window_s = {window}: expected seconds in [0, 3600]") });

@@ -246,6 +246,12 @@ impl Role {
     }
 }
 
+/// Topic choices per role, in `Role::ALL` order (imu, encoders, odometry,
+/// ground truth, detections, camera info); `None` entries are left out.
+pub fn role_topics(choices: [&Option<String>; 6]) -> std::collections::BTreeMap<Role, String> {
+    Role::ALL.into_iter().zip(choices).filter_map(|(r, t)| t.clone().map(|t| (r, t))).collect()
+}
+
 /// `pkg/msg/Type` for `pkg/Type` or `pkg/msg/Type` (rosbag2 writes both forms).
 pub fn normalise_type(name: &str) -> String {
     let parts: Vec<&str> = name.split('/').collect();
