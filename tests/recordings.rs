@@ -118,10 +118,14 @@ fn role_errors_name_the_topic_and_the_fix() {
     assert!(e.contains("topic /amcl_pose has type geometry_msgs/msg/PoseWithCovarianceStamped"), "{e}");
     let missing = ReadOptions { topics: BTreeMap::from([(Role::Imu, "/nope".to_string())]), ..Default::default() };
     assert!(Recording::open(&path, &missing).err().unwrap().to_string().contains("--imu-topic /nope: no such topic"));
+    // JointStates without the configured wheel joints are passed over and counted.
     let joints = ReadOptions { wheel_joints: Some(("l".into(), "r".into())), ..Default::default() };
     let mut rec = Recording::open(&path, &joints).unwrap();
-    let e = rec.inputs().unwrap().find_map(|i| i.err()).unwrap().to_string();
-    assert!(e.contains("topic /joint_states") && e.contains("no joint \"l\""), "{e}");
+    let inputs: Vec<Input> = rec.inputs().unwrap().map(|r| r.unwrap().1).collect();
+    assert!(!inputs.iter().any(|i| matches!(i, Input::Encoders { .. })));
+    let (count, why) = &rec.skipped()["/joint_states"];
+    assert_eq!(*count, run.events.iter().filter(|e| matches!(e, SensorEvent::Encoders { .. })).count() as u64);
+    assert!(why.contains("\"l\""), "{why}");
     let wrong_rmw = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/third_party/rosbag2_wrong_rmw_test_0.mcap");
     let rec = Recording::open(&wrong_rmw, &ReadOptions::default()).unwrap();
     let e = rec.require(&[Role::Imu]).unwrap_err().to_string();
@@ -146,4 +150,37 @@ fn shipped_recordings_are_what_their_readme_command_makes() {
         let map = semloc::io::map::read_map(&Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("maps/{name}.json"))).unwrap();
         assert_eq!(map, sc.map, "{name}: maps/{name}.json");
     }
+}
+
+#[test]
+fn a_chunk_whose_crc_does_not_match_is_an_error() {
+    let (model, run) = small_run();
+    let path = temp("crc.mcap");
+    write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new()).unwrap();
+    let mut bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::read::Summary::read(&bytes).unwrap().unwrap();
+    let chunk = &summary.chunk_indexes[0];
+    // The stored CRC of the first chunk: opcode, length, start, end, size, then the CRC.
+    let at = chunk.chunk_start_offset as usize + 33;
+    bytes[at] ^= 0xff;
+    let bad = temp("crc-bad.mcap");
+    std::fs::write(&bad, &bytes).unwrap();
+    let mut f = semloc::io::mcap_file::McapFile::open(&bad).unwrap();
+    let e = f.messages().unwrap().find_map(|m| m.err()).expect("the CRC mismatch must be reported").to_string();
+    assert!(e.contains("crc-bad.mcap") && e.contains("CRC mismatch"), "{e}");
+    let ok = semloc::io::mcap_file::McapFile::open(&path).unwrap().messages().unwrap().count();
+    assert_eq!(ok, run.events.len() + 1);
+}
+
+#[test]
+fn unset_stamps_fall_back_to_the_log_time() {
+    let (model, mut run) = small_run();
+    // JSON messages may omit stamp_ns: the log time stands in.
+    run.events.truncate(50);
+    let path = temp("nostamp.mcap");
+    write_sim_run(&path, &run, MessageEncoding::Json, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new()).unwrap();
+    let (_, inputs) = read_all(&path);
+    assert_eq!(inputs.len(), 50);
+    let j: semloc::io::recording::JsonImu = serde_json::from_str(r#"{"yaw_rate_rad_s": 0.5}"#).unwrap();
+    assert_eq!(j.stamp_ns, None);
 }

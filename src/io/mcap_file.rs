@@ -114,6 +114,10 @@ impl McapFile {
     /// The key-value pairs of the first metadata record called `name`.
     pub fn metadata(&mut self, name: &str) -> Result<Option<std::collections::BTreeMap<String, String>>, InputError> {
         let Some(index) = self.summary.metadata_indexes.iter().find(|m| m.name == name).cloned() else { return Ok(None) };
+        let size = self.file.metadata().map_err(|source| InputError::Read { path: self.path.clone(), source })?.len();
+        if index.offset.saturating_add(index.length) > size {
+            return Err(InputError::Mcap { path: self.path.clone(), message: format!("metadata record {name:?} points past the end of the file") });
+        }
         let mut buf = vec![0u8; index.length as usize];
         let f = &mut self.file;
         f.seek(SeekFrom::Start(index.offset))
@@ -125,13 +129,62 @@ impl McapFile {
         Ok(Some(record.metadata))
     }
 
-    /// All messages in `log_time` order.
+    /// All messages in `log_time` order. Every chunk's sizes are checked
+    /// against the file before anything is allocated, and its CRC (when the
+    /// writer stored one) against its decompressed content.
     pub fn messages(&mut self) -> Result<Messages<'_>, InputError> {
-        let reader = IndexedReader::new(&self.summary)
-            .map_err(|e| InputError::Mcap { path: self.path.clone(), message: format!("cannot index chunks: {e}") })?;
-        Ok(Messages { file: self, reader, buf: Vec::new(), failed: false })
+        let fail = |message: String| InputError::Mcap { path: self.path.clone(), message };
+        let expected = self.summary.stats.as_ref().map(|s| s.message_count);
+        if self.summary.chunk_indexes.is_empty() && expected.is_some_and(|n| n > 0) {
+            return Err(fail("the file's messages are not in chunks (unchunked MCAP), which semloc does not read; rewrite it with `mcap compress`".into()));
+        }
+        let size = self.file.metadata().map_err(|source| InputError::Read { path: self.path.clone(), source })?.len();
+        for c in &self.summary.chunk_indexes {
+            if c.chunk_start_offset.saturating_add(c.chunk_length) > size || c.compressed_size > size {
+                return Err(fail(format!("chunk index at byte {} points past the end of the file ({size} bytes)", c.chunk_start_offset)));
+            }
+            if c.uncompressed_size > MAX_CHUNK_BYTES {
+                return Err(fail(format!("chunk at byte {} claims {} bytes uncompressed (limit {MAX_CHUNK_BYTES})", c.chunk_start_offset, c.uncompressed_size)));
+            }
+        }
+        let options = mcap::sans_io::IndexedReaderOptions::new().with_record_length_limit(MAX_CHUNK_BYTES as usize);
+        let reader = IndexedReader::new_with_options(&self.summary, options).map_err(|e| fail(format!("cannot index chunks: {e}")))?;
+        Ok(Messages { file: self, reader, buf: Vec::new(), failed: false, read: 0, expected })
+    }
+
+    /// Checks the CRC of the chunk whose compressed data starts at `offset`.
+    fn check_chunk_crc(&mut self, offset: u64, compressed: &[u8]) -> Result<(), String> {
+        let Some(index) = self.summary.chunk_indexes.iter().find(|c| c.compressed_data_offset().ok() == Some(offset)) else {
+            return Ok(());
+        };
+        // Chunk record: opcode (1), length (8), start (8), end (8), uncompressed size (8), CRC (4), ...
+        let mut crc = [0u8; 4];
+        self.file
+            .seek(SeekFrom::Start(index.chunk_start_offset + 33))
+            .and_then(|_| self.file.read_exact(&mut crc))
+            .map_err(|e| format!("cannot read the chunk header: {e}"))?;
+        let stored = u32::from_le_bytes(crc);
+        if stored == 0 {
+            return Ok(()); // the writer did not compute one
+        }
+        let n = index.uncompressed_size as usize;
+        let data = match index.compression.as_str() {
+            "" => compressed.to_vec(),
+            "zstd" => zstd::bulk::decompress(compressed, n).map_err(|e| format!("zstd: {e}"))?,
+            "lz4" => {
+                let mut out = Vec::with_capacity(n);
+                lz4::Decoder::new(compressed).and_then(|mut d| d.read_to_end(&mut out)).map_err(|e| format!("lz4: {e}"))?;
+                out
+            }
+            other => return Err(format!("unknown compression {other:?}")),
+        };
+        let computed = crc32fast::hash(&data);
+        if computed != stored { Err(format!("CRC mismatch (stored {stored:#010x}, computed {computed:#010x})")) } else { Ok(()) }
     }
 }
+
+/// Largest chunk (compressed or not) semloc will load: 1 GiB.
+pub const MAX_CHUNK_BYTES: u64 = 1 << 30;
 
 /// Iterator over the messages of an [`McapFile`] in `log_time` order.
 pub struct Messages<'a> {
@@ -139,6 +192,9 @@ pub struct Messages<'a> {
     reader: IndexedReader,
     buf: Vec<u8>,
     failed: bool,
+    read: u64,
+    /// Message count from the statistics, checked at the end.
+    expected: Option<u64>,
 }
 
 impl Iterator for Messages<'_> {
@@ -150,7 +206,16 @@ impl Iterator for Messages<'_> {
         }
         let path = self.file.path.clone();
         loop {
-            let event = match self.reader.next_event()? {
+            let Some(event) = self.reader.next_event() else {
+                // The end: every message the statistics announce must have been seen.
+                if let Some(n) = self.expected.filter(|&n| n > self.read) {
+                    self.failed = true;
+                    let message = format!("read {} of the {n} messages the statistics announce (messages outside chunks are not read)", self.read);
+                    return Some(Err(InputError::Mcap { path, message }));
+                }
+                return None;
+            };
+            let event = match event {
                 Ok(e) => e,
                 Err(e) => {
                     self.failed = true;
@@ -166,12 +231,20 @@ impl Iterator for Messages<'_> {
                         self.failed = true;
                         return Some(Err(InputError::Read { path, source }));
                     }
+                    let buf = std::mem::take(&mut self.buf);
+                    let crc = self.file.check_chunk_crc(offset, &buf);
+                    self.buf = buf;
+                    if let Err(e) = crc {
+                        self.failed = true;
+                        return Some(Err(InputError::Mcap { path, message: format!("chunk at byte {offset}: {e}") }));
+                    }
                     if let Err(e) = self.reader.insert_chunk_record_data(offset, &self.buf) {
                         self.failed = true;
                         return Some(Err(InputError::Mcap { path, message: format!("chunk at byte {offset}: {e}") }));
                     }
                 }
                 IndexedReadEvent::Message { header, data } => {
+                    self.read += 1;
                     return Some(Ok(RawMessage {
                         channel_id: header.channel_id,
                         log_time_ns: header.log_time,

@@ -3,7 +3,8 @@
 //! reading a recording back as time-stamped inputs for the filter.
 //!
 //! semloc's JSON messages (`message_encoding` "json", schema encoding
-//! "jsonschema"); times are nanoseconds, angles radians, lengths metres:
+//! "jsonschema"); times are nanoseconds (`stamp_ns` optional: the log time
+//! stands in; a ROS header stamp of 0 likewise), angles radians, lengths metres:
 //!
 //! | schema name | fields |
 //! |---|---|
@@ -74,14 +75,17 @@ pub mod topics {
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct JsonImu {
-    pub stamp_ns: i64,
+    /// Optional: the log time stands in.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stamp_ns: Option<i64>,
     pub yaw_rate_rad_s: f64,
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct JsonWheelEncoders {
-    pub stamp_ns: i64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stamp_ns: Option<i64>,
     pub left_rad: f64,
     pub right_rad: f64,
 }
@@ -89,7 +93,8 @@ pub struct JsonWheelEncoders {
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct JsonGroundTruthPose {
-    pub stamp_ns: i64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stamp_ns: Option<i64>,
     pub x_m: f64,
     pub y_m: f64,
     pub yaw_rad: f64,
@@ -106,17 +111,18 @@ pub struct JsonDetection {
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct JsonDetections {
-    pub stamp_ns: i64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stamp_ns: Option<i64>,
     pub detections: Vec<JsonDetection>,
 }
 
 /// JSON schemas of semloc's messages, by schema name.
 pub fn json_schema(name: &str) -> Option<&'static str> {
     Some(match name {
-        "semloc/Imu" => r#"{"type":"object","required":["stamp_ns","yaw_rate_rad_s"],"properties":{"stamp_ns":{"type":"integer"},"yaw_rate_rad_s":{"type":"number"}},"additionalProperties":false}"#,
-        "semloc/WheelEncoders" => r#"{"type":"object","required":["stamp_ns","left_rad","right_rad"],"properties":{"stamp_ns":{"type":"integer"},"left_rad":{"type":"number"},"right_rad":{"type":"number"}},"additionalProperties":false}"#,
-        "semloc/GroundTruthPose" => r#"{"type":"object","required":["stamp_ns","x_m","y_m","yaw_rad"],"properties":{"stamp_ns":{"type":"integer"},"x_m":{"type":"number"},"y_m":{"type":"number"},"yaw_rad":{"type":"number"}},"additionalProperties":false}"#,
-        "semloc/Detections" => r#"{"type":"object","required":["stamp_ns","detections"],"properties":{"stamp_ns":{"type":"integer"},"detections":{"type":"array","items":{"type":"object","required":["class","score","bearing_rad"],"properties":{"class":{"type":"string"},"score":{"type":"number"},"bearing_rad":{"type":"number"}},"additionalProperties":false}}},"additionalProperties":false}"#,
+        "semloc/Imu" => r#"{"type":"object","required":["yaw_rate_rad_s"],"properties":{"stamp_ns":{"type":"integer"},"yaw_rate_rad_s":{"type":"number"}},"additionalProperties":false}"#,
+        "semloc/WheelEncoders" => r#"{"type":"object","required":["left_rad","right_rad"],"properties":{"stamp_ns":{"type":"integer"},"left_rad":{"type":"number"},"right_rad":{"type":"number"}},"additionalProperties":false}"#,
+        "semloc/GroundTruthPose" => r#"{"type":"object","required":["x_m","y_m","yaw_rad"],"properties":{"stamp_ns":{"type":"integer"},"x_m":{"type":"number"},"y_m":{"type":"number"},"yaw_rad":{"type":"number"}},"additionalProperties":false}"#,
+        "semloc/Detections" => r#"{"type":"object","required":["detections"],"properties":{"stamp_ns":{"type":"integer"},"detections":{"type":"array","items":{"type":"object","required":["class","score","bearing_rad"],"properties":{"class":{"type":"string"},"score":{"type":"number"},"bearing_rad":{"type":"number"}},"additionalProperties":false}}},"additionalProperties":false}"#,
         _ => return None,
     })
 }
@@ -230,23 +236,23 @@ pub fn json_message(event: &SensorEvent, classes: &[String]) -> (&'static str, &
     let bytes = |v: &dyn erased::Json| v.to_bytes();
     match event {
         SensorEvent::Imu { t_ns, yaw_rate_rad_s } => {
-            (topics::IMU, "semloc/Imu", bytes(&JsonImu { stamp_ns: *t_ns, yaw_rate_rad_s: *yaw_rate_rad_s }))
+            (topics::IMU, "semloc/Imu", bytes(&JsonImu { stamp_ns: Some(*t_ns), yaw_rate_rad_s: *yaw_rate_rad_s }))
         }
         SensorEvent::Encoders { t_ns, left_rad, right_rad } => (
             topics::ENCODERS,
             "semloc/WheelEncoders",
-            bytes(&JsonWheelEncoders { stamp_ns: *t_ns, left_rad: *left_rad, right_rad: *right_rad }),
+            bytes(&JsonWheelEncoders { stamp_ns: Some(*t_ns), left_rad: *left_rad, right_rad: *right_rad }),
         ),
         SensorEvent::GroundTruth { t_ns, pose } => (
             topics::GROUND_TRUTH,
             "semloc/GroundTruthPose",
-            bytes(&JsonGroundTruthPose { stamp_ns: *t_ns, x_m: pose.x, y_m: pose.y, yaw_rad: pose.theta }),
+            bytes(&JsonGroundTruthPose { stamp_ns: Some(*t_ns), x_m: pose.x, y_m: pose.y, yaw_rad: pose.theta }),
         ),
         SensorEvent::Detections { t_ns, detections } => (
             topics::DETECTIONS,
             "semloc/Detections",
             bytes(&JsonDetections {
-                stamp_ns: *t_ns,
+                stamp_ns: Some(*t_ns),
                 detections: detections
                     .iter()
                     .map(|d| JsonDetection { class: classes[d.class.0].clone(), score: d.score, bearing_rad: d.bearing_rad })
@@ -406,6 +412,8 @@ pub struct Recording {
     roles: BTreeMap<u16, (ros2::Role, String, bool)>,
     wheel_joints: (String, String),
     camera: Option<Camera>,
+    /// Messages passed over, per topic: count and the first reason.
+    skipped: BTreeMap<String, (u64, String)>,
 }
 
 impl Recording {
@@ -453,7 +461,7 @@ impl Recording {
             }
         }
         let wheel_joints = options.wheel_joints.clone().unwrap_or((topics::LEFT_WHEEL.into(), topics::RIGHT_WHEEL.into()));
-        Ok(Self { file, roles, wheel_joints, camera: None })
+        Ok(Self { file, roles, wheel_joints, camera: None, skipped: BTreeMap::new() })
     }
 
     pub fn path(&self) -> &Path {
@@ -463,6 +471,13 @@ impl Recording {
     /// The `semloc` metadata record (written by `semloc simulate`), if any.
     pub fn semloc_metadata(&mut self) -> Result<Option<BTreeMap<String, String>>, InputError> {
         self.file.metadata("semloc")
+    }
+
+    /// Messages passed over so far, per topic: how many and why (e.g. a
+    /// `JointState` from another publisher without the wheel joints, or a
+    /// detection before the first `CameraInfo`).
+    pub fn skipped(&self) -> &BTreeMap<String, (u64, String)> {
+        &self.skipped
     }
 
     /// `(role, topic)` for every assigned role.
@@ -496,9 +511,8 @@ impl Recording {
     pub fn inputs_by_stamp(&mut self, window_ns: i64, mut visit: impl FnMut(Input)) -> Result<u64, InputError> {
         let mut window = super::reorder::ReorderWindow::new(window_ns);
         for item in self.inputs()? {
-            let (log_time_ns, input) = item?;
-            let stamp = input.t_ns();
-            window.push(stamp, log_time_ns as i64, input).into_iter().for_each(&mut visit);
+            let (_, input) = item?;
+            window.push(input.t_ns(), input).into_iter().for_each(&mut visit);
         }
         window.finish().into_iter().for_each(&mut visit);
         Ok(window.late())
@@ -506,7 +520,7 @@ impl Recording {
 
     /// Every input with its log time, in `log_time` order (stamps as recorded).
     pub fn inputs(&mut self) -> Result<impl Iterator<Item = Result<(u64, Input), InputError>> + '_, InputError> {
-        let Recording { file, roles, wheel_joints, camera } = self;
+        let Recording { file, roles, wheel_joints, camera, skipped } = self;
         let path = file.path().to_path_buf();
         let messages = file.messages()?;
         Ok(messages.filter_map(move |m| {
@@ -516,12 +530,41 @@ impl Recording {
             };
             let (role, topic, json) = roles.get(&m.channel_id)?;
             let fail = |message: String| InputError::Decode { path: path.clone(), topic: topic.clone(), log_time_ns: m.log_time_ns, message };
-            Some(decode_input(*role, *json, &m.data, wheel_joints, camera).map(|i| (m.log_time_ns, i)).map_err(fail))
+            match decode_input(*role, *json, &m.data, wheel_joints, camera, m.log_time_ns as i64) {
+                Ok(Decoded::Input(i)) => Some(Ok((m.log_time_ns, i))),
+                Ok(Decoded::Skip(reason)) => {
+                    let e = skipped.entry(topic.clone()).or_insert((0, reason));
+                    e.0 += 1;
+                    None
+                }
+                Err(message) => Some(Err(fail(message))),
+            }
         }))
     }
 }
 
-fn decode_input(role: ros2::Role, json: bool, data: &[u8], wheels: &(String, String), camera: &mut Option<Camera>) -> Result<Input, String> {
+/// A decoded message, or a reason to pass over it.
+enum Decoded {
+    Input(Input),
+    Skip(String),
+}
+
+/// The stamp of a ROS header, or the log time when the stamp is unset (0).
+fn stamp_or(h: &ros2::Header, log_time_ns: i64) -> i64 {
+    match h.stamp.nanos() {
+        0 => log_time_ns,
+        t => t,
+    }
+}
+
+fn decode_input(
+    role: ros2::Role,
+    json: bool,
+    data: &[u8],
+    wheels: &(String, String),
+    camera: &mut Option<Camera>,
+    log_time_ns: i64,
+) -> Result<Decoded, String> {
     use ros2::Role;
     let j = |e: serde_json::Error| format!("invalid JSON message: {e}");
     let finite = |what: &str, vals: &[f64]| -> Result<(), String> {
@@ -530,39 +573,40 @@ fn decode_input(role: ros2::Role, json: bool, data: &[u8], wheels: &(String, Str
     let input = match (role, json) {
         (Role::Imu, true) => {
             let m: JsonImu = serde_json::from_slice(data).map_err(j)?;
-            Input::Imu { t_ns: m.stamp_ns, yaw_rate_rad_s: m.yaw_rate_rad_s }
+            Input::Imu { t_ns: m.stamp_ns.unwrap_or(log_time_ns), yaw_rate_rad_s: m.yaw_rate_rad_s }
         }
         (Role::Encoders, true) => {
             let m: JsonWheelEncoders = serde_json::from_slice(data).map_err(j)?;
-            Input::Encoders { t_ns: m.stamp_ns, left_rad: m.left_rad, right_rad: m.right_rad }
+            Input::Encoders { t_ns: m.stamp_ns.unwrap_or(log_time_ns), left_rad: m.left_rad, right_rad: m.right_rad }
         }
         (Role::GroundTruth, true) => {
             let m: JsonGroundTruthPose = serde_json::from_slice(data).map_err(j)?;
-            Input::GroundTruth { t_ns: m.stamp_ns, pose: Pose2::new(m.x_m, m.y_m, m.yaw_rad) }
+            Input::GroundTruth { t_ns: m.stamp_ns.unwrap_or(log_time_ns), pose: Pose2::new(m.x_m, m.y_m, m.yaw_rad) }
         }
         (Role::Detections, true) => {
             let m: JsonDetections = serde_json::from_slice(data).map_err(j)?;
-            Input::Detections { t_ns: m.stamp_ns, detections: m.detections }
+            Input::Detections { t_ns: m.stamp_ns.unwrap_or(log_time_ns), detections: m.detections }
         }
         (Role::Imu, false) => {
             let m: ros2::Imu = ros2::decode(data)?;
-            Input::Imu { t_ns: m.header.stamp.nanos(), yaw_rate_rad_s: m.angular_velocity.z }
+            Input::Imu { t_ns: stamp_or(&m.header, log_time_ns), yaw_rate_rad_s: m.angular_velocity.z }
         }
         (Role::Encoders, false) => {
             let m: ros2::JointState = ros2::decode(data)?;
-            let find = |name: &str| {
-                let k = m.name.iter().position(|n| n == name).ok_or_else(|| format!("no joint {name:?} in name {:?} (set the wheel joint names)", m.name))?;
-                m.position.get(k).copied().ok_or_else(|| format!("joint {name:?} has no position"))
+            let find = |name: &str| m.name.iter().position(|n| n == name).and_then(|k| m.position.get(k).copied());
+            let (Some(left_rad), Some(right_rad)) = (find(&wheels.0), find(&wheels.1)) else {
+                // Several publishers often share /joint_states: pass over the others.
+                return Ok(Decoded::Skip(format!("no positions for wheel joints {:?}, {:?} in {:?} (set the wheel joint names)", wheels.0, wheels.1, m.name)));
             };
-            Input::Encoders { t_ns: m.header.stamp.nanos(), left_rad: find(&wheels.0)?, right_rad: find(&wheels.1)? }
+            Input::Encoders { t_ns: stamp_or(&m.header, log_time_ns), left_rad, right_rad }
         }
         (Role::Odometry, _) => {
             let m: ros2::Odometry = ros2::decode(data)?;
-            Input::Odometry { t_ns: m.header.stamp.nanos(), pose: pose_of(&m.pose.pose) }
+            Input::Odometry { t_ns: stamp_or(&m.header, log_time_ns), pose: pose_of(&m.pose.pose) }
         }
         (Role::GroundTruth, false) => {
             let m: ros2::PoseWithCovarianceStamped = ros2::decode(data)?;
-            Input::GroundTruth { t_ns: m.header.stamp.nanos(), pose: pose_of(&m.pose.pose) }
+            Input::GroundTruth { t_ns: stamp_or(&m.header, log_time_ns), pose: pose_of(&m.pose.pose) }
         }
         (Role::CameraInfo, _) => {
             let m: ros2::CameraInfo = ros2::decode(data)?;
@@ -572,11 +616,13 @@ fn decode_input(role: ros2::Role, json: bool, data: &[u8], wheels: &(String, Str
             }
             let c = Camera { width: m.width, height: m.height, fx, cx };
             *camera = Some(c);
-            Input::CameraInfo { t_ns: m.header.stamp.nanos(), camera: c }
+            Input::CameraInfo { t_ns: stamp_or(&m.header, log_time_ns), camera: c }
         }
         (Role::Detections, false) => {
             let m: ros2::Detection2DArray = ros2::decode(data)?;
-            let cam = camera.ok_or("detections before any CameraInfo message: the bearing needs fx and cx")?;
+            let Some(cam) = *camera else {
+                return Ok(Decoded::Skip("detections before any CameraInfo message (the bearing needs fx and cx)".into()));
+            };
             let mut out = Vec::new();
             for d in &m.detections {
                 // The most likely hypothesis is the detection's class and score.
@@ -587,7 +633,7 @@ fn decode_input(role: ros2::Role, json: bool, data: &[u8], wheels: &(String, Str
                     bearing_rad: cam.bearing_of_column(d.bbox.center.position.x),
                 });
             }
-            Input::Detections { t_ns: m.header.stamp.nanos(), detections: out }
+            Input::Detections { t_ns: stamp_or(&m.header, log_time_ns), detections: out }
         }
     };
     match &input {
@@ -601,5 +647,5 @@ fn decode_input(role: ros2::Role, json: bool, data: &[u8], wheels: &(String, Str
         }
         Input::CameraInfo { .. } => {}
     }
-    Ok(input)
+    Ok(Decoded::Input(input))
 }

@@ -1,10 +1,11 @@
 //! Ordering by header stamp through a bounded window. Messages arrive in
 //! `log_time` order, but a stamp can lag its log time (a detector stamps the
-//! image it started from). An item is released once the newest log time seen
-//! is at least its stamp plus the window, so stamps that lag by less than the
-//! window come out in stamp order. An item whose stamp is earlier than one
-//! already released is late: it is counted and dropped, never released out
-//! of order.
+//! image it started from). An item is released once the newest stamp seen
+//! (on any topic) is at least its stamp plus the window, so stamps that lag
+//! the others by less than the window come out in stamp order, and memory is
+//! bounded by the window whatever clock the stamps use. An item whose stamp
+//! is earlier than one already released is late: it is counted and dropped,
+//! never released out of order.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -17,6 +18,7 @@ pub struct ReorderWindow<T> {
     window_ns: i64,
     heap: BinaryHeap<Reverse<(i64, u64, Slot<T>)>>,
     sequence: u64,
+    newest_stamp: i64,
     released_up_to: Option<i64>,
     late: u64,
 }
@@ -43,7 +45,7 @@ impl<T> Ord for Slot<T> {
 
 impl<T> ReorderWindow<T> {
     pub fn new(window_ns: i64) -> Self {
-        Self { window_ns: window_ns.max(0), heap: BinaryHeap::new(), sequence: 0, released_up_to: None, late: 0 }
+        Self { window_ns: window_ns.max(0), heap: BinaryHeap::new(), sequence: 0, newest_stamp: i64::MIN, released_up_to: None, late: 0 }
     }
 
     /// Items dropped because they came later than the window allows.
@@ -51,16 +53,17 @@ impl<T> ReorderWindow<T> {
         self.late
     }
 
-    /// Adds an item with its stamp and the log time it arrived at; returns
-    /// the items that can now be released, in stamp order (ties in arrival order).
-    pub fn push(&mut self, stamp_ns: i64, log_time_ns: i64, item: T) -> Vec<T> {
+    /// Adds an item with its stamp; returns the items that can now be
+    /// released, in stamp order (ties in arrival order).
+    pub fn push(&mut self, stamp_ns: i64, item: T) -> Vec<T> {
         if self.released_up_to.is_some_and(|r| stamp_ns < r) {
             self.late += 1;
         } else {
             self.sequence += 1;
             self.heap.push(Reverse((stamp_ns, self.sequence, Slot(item))));
         }
-        self.release_until(log_time_ns.saturating_sub(self.window_ns))
+        self.newest_stamp = self.newest_stamp.max(stamp_ns);
+        self.release_until(self.newest_stamp.saturating_sub(self.window_ns))
     }
 
     /// Everything still buffered, in stamp order.
@@ -87,12 +90,12 @@ mod tests {
     fn lagging_stamps_within_the_window_come_out_in_stamp_order() {
         let mut w = ReorderWindow::new(100);
         let mut out = Vec::new();
-        // (stamp, log time): the detector's stamp lags its log time by 80.
-        for (stamp, log, name) in [(10, 10, "imu0"), (20, 20, "imu1"), (5, 85, "det"), (90, 90, "imu2"), (200, 200, "imu3")] {
-            out.extend(w.push(stamp, log, name));
+        // Arrival order; the detection's stamp lags the IMU's by 80.
+        for (stamp, name) in [(10, "imu0"), (20, "imu1"), (85, "imu2"), (5, "det"), (90, "imu3"), (200, "imu4")] {
+            out.extend(w.push(stamp, name));
         }
         out.extend(w.finish());
-        assert_eq!(out, ["det", "imu0", "imu1", "imu2", "imu3"]);
+        assert_eq!(out, ["det", "imu0", "imu1", "imu2", "imu3", "imu4"]);
         assert_eq!(w.late(), 0);
     }
 
@@ -100,12 +103,23 @@ mod tests {
     fn later_than_the_window_is_counted_not_reordered_wrong() {
         let mut w = ReorderWindow::new(50);
         let mut out = Vec::new();
-        out.extend(w.push(0, 0, 0));
-        out.extend(w.push(100, 100, 1)); // releases 0
-        out.extend(w.push(200, 200, 2)); // releases 1
-        out.extend(w.push(50, 210, 3)); // stamp 50 < released 100: late
+        out.extend(w.push(0, 0));
+        out.extend(w.push(100, 1)); // releases 0
+        out.extend(w.push(200, 2)); // releases 1
+        out.extend(w.push(50, 3)); // stamp 50 < released 100: late
         out.extend(w.finish());
         assert_eq!(out, [0, 1, 2]);
         assert_eq!(w.late(), 1);
+    }
+
+    #[test]
+    fn memory_is_bounded_by_the_window_even_when_stamps_lead_log_time() {
+        let mut w = ReorderWindow::new(100);
+        let mut released = 0;
+        for k in 0..10_000i64 {
+            released += w.push(1_000_000 + 10 * k, k).len();
+            assert!(w.heap.len() <= 11, "{} buffered", w.heap.len());
+        }
+        assert_eq!(released + w.finish().len(), 10_000);
     }
 }

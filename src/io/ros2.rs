@@ -44,9 +44,10 @@ pub struct Quaternion {
 }
 
 impl Quaternion {
-    /// Rotation about z (yaw), radians.
+    /// Rotation about z (yaw), radians; any non-zero scale of the quaternion gives the same yaw.
     pub fn yaw(&self) -> f64 {
-        (2.0 * (self.w * self.z + self.x * self.y)).atan2(1.0 - 2.0 * (self.y * self.y + self.z * self.z))
+        let (w, x, y, z) = (self.w, self.x, self.y, self.z);
+        (2.0 * (w * z + x * y)).atan2(w * w + x * x - y * y - z * z)
     }
 }
 
