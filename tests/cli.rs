@@ -212,5 +212,32 @@ fn bad_recordings_give_errors_naming_the_file_and_topic() {
     // An override that fits moves the role.
     let o = semloc(&["inspect", "recordings/hallway.mcap", "--imu-topic", "/imu/data"]);
     assert!(o.status.success());
+    // Required roles: present, missing, and an unknown encoding (rosbag2's wrong_rmw_test).
+    let o = semloc(&["inspect", "recordings/hallway.mcap", "--require", "imu,encoders,detections,camera-info"]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let o = semloc(&["inspect", "recordings/hallway.mcap", "--require", "odometry"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).1.contains("hallway.mcap: no topic for the odometry role"), "{}", text(&o).1);
+    let o = semloc(&["inspect", &shared("rosbag2_wrong_rmw_test_0.mcap"), "--require", "imu"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).1.contains("no topic for the imu role"));
+    let o = semloc(&["inspect", &shared("rosbag2_wrong_rmw_test_0.mcap"), "--imu-topic", "/test_topic"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).1.contains("\"wrong_format\" is not cdr"), "{}", text(&o).1);
+    // A chunk whose stored CRC does not match its content.
+    let summary = mcap::read::Summary::read(&full).unwrap().unwrap();
+    let mut bad_crc = full.clone();
+    bad_crc[summary.chunk_indexes[0].chunk_start_offset as usize + 33] ^= 0xff;
+    let crc_path = dir.join("crc.mcap");
+    std::fs::write(&crc_path, &bad_crc).unwrap();
+    let o = semloc(&["inspect", crc_path.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).1.contains("crc.mcap: chunk at byte") && text(&o).1.contains("CRC mismatch"), "{}", text(&o).1);
+    // A map with an unknown class.
+    let bad_map = dir.join("bad-map.json");
+    std::fs::write(&bad_map, r#"{"classes":["door"],"landmarks":[{"id":1,"class":"sofa","x":1,"y":2}]}"#).unwrap();
+    let o = semloc(&["likelihood", "--map", bad_map.to_str().unwrap(), "--pose", "0,0,0"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).1.contains("bad-map.json: landmarks[0].class: unknown class \"sofa\""), "{}", text(&o).1);
     std::fs::remove_dir_all(&dir).ok();
 }

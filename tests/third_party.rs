@@ -220,3 +220,30 @@ fn bad_files_give_errors_naming_the_file() {
     assert!(e.contains("corrupt.mcap") && e.contains("chunk"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn overlapping_chunks_are_merged_in_log_time_order() {
+    // Two chunks whose time ranges interleave: 0, 20, 40, ... then 10, 30, 50, ...
+    let path = std::env::temp_dir().join(format!("semloc-overlap-{}.mcap", std::process::id()));
+    {
+        let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+        let mut w = mcap::WriteOptions::new().chunk_size(Some(1)).create(file).unwrap();
+        let sid = w.add_schema("semloc/Imu", "jsonschema", b"{}").unwrap();
+        let ch = w.add_channel(sid, "/imu", "json", &Default::default()).unwrap();
+        let mut seq = 0;
+        for start in [0u64, 10] {
+            for k in 0..5u64 {
+                seq += 1;
+                let t = start + 20 * k;
+                let h = mcap::records::MessageHeader { channel_id: ch, sequence: seq, log_time: t, publish_time: t };
+                w.write_to_known_channel(&h, format!("{{\"yaw_rate_rad_s\": {t}}}").as_bytes()).unwrap();
+            }
+            w.flush().unwrap(); // close the chunk
+        }
+        w.finish().unwrap();
+    }
+    let mut f = McapFile::open(&path).unwrap();
+    let times: Vec<u64> = f.messages().unwrap().map(|m| m.unwrap().log_time_ns).collect();
+    assert_eq!(times, (0..10).map(|k| 10 * k).collect::<Vec<u64>>());
+    std::fs::remove_file(&path).ok();
+}

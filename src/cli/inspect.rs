@@ -8,6 +8,7 @@ use std::path::PathBuf;
 
 use crate::io::mcap_file::McapFile;
 use crate::io::recording::{ReadOptions, Recording, role_of};
+use crate::io::ros2::Role;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -15,12 +16,29 @@ pub struct Args {
     pub file: PathBuf,
     #[command(flatten)]
     pub topics: super::topics::TopicArgs,
+    /// Fail (exit 1) unless these roles have a topic, e.g. `--require imu,encoders,detections`.
+    #[arg(long, value_delimiter = ',', value_parser = parse_role)]
+    pub require: Vec<Role>,
+}
+
+fn parse_role(s: &str) -> Result<Role, String> {
+    Role::ALL.into_iter().find(|r| r.name() == s).ok_or_else(|| {
+        format!("unknown role {s:?} (expected one of {})", Role::ALL.map(|r| r.name()).join(", "))
+    })
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
-    // The roles replay would use (with any overrides), checked first.
+    // The roles replay would use (with any overrides). An explicit override
+    // that does not fit is an error; ambiguity without overrides is shown.
     let options = ReadOptions { topics: args.topics.overrides(), ..Default::default() };
-    let assigned = Recording::open(&args.file, &options)?.roles();
+    let (assigned, ambiguity) = match Recording::open(&args.file, &options) {
+        Ok(rec) => {
+            rec.require(&args.require)?;
+            (rec.roles(), None)
+        }
+        Err(e) if options.topics.is_empty() && e.to_string().contains("several topics could be") => (Vec::new(), Some(e.to_string())),
+        Err(e) => return Err(e.into()),
+    };
     let mut file = McapFile::open(&args.file)?;
     let channels = file.channels();
     // One pass over the messages for per-channel counts and rates.
@@ -48,6 +66,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         let rate = if count > 1 && last > first { format!("{:.2}", (count - 1) as f64 / ((last - first) as f64 * 1e-9)) } else { "-".into() };
         let role = match (assigned.iter().find(|(_, t)| *t == c.topic), role_of(c)) {
             (Some((r, _)), _) => r.name().to_string(),
+            (None, Ok(r)) if ambiguity.is_some() => format!("{}? (ambiguous: choose with --{}-topic)", r.name(), r.name()),
             (None, Ok(r)) => format!("none (another topic is the {} role)", r.name()),
             (None, Err(why)) => format!("none ({why})"),
         };
@@ -56,6 +75,12 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             "{:>4}  {:<tw$}  {:<sw$}  {:<8} {:<10} {:>8} {:>9}  {role}",
             c.id, c.topic, c.schema_name, c.message_encoding, c.schema_encoding, count, rate
         )?;
+    }
+    if let Some(e) = ambiguity {
+        writeln!(out, "warning: {e}")?;
+        if !args.require.is_empty() {
+            anyhow::bail!("{e}");
+        }
     }
     Ok(())
 }
