@@ -241,3 +241,35 @@ fn bad_recordings_give_errors_naming_the_file_and_topic() {
     assert!(text(&o).1.contains("bad-map.json: landmarks[0].class: unknown class \"sofa\""), "{}", text(&o).1);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn inspect_tables_match_the_reference_reader_on_every_third_party_file() {
+    let python = std::env::var("SEMLOC_PYTHON").expect("SEMLOC_PYTHON is not set: run the tests with scripts/test");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/oracle/channel_counts.py");
+    let files = [
+        "rosbags-rs_test_bag_mcap.mcap",
+        "rosbag2_cdr_test_0.mcap",
+        "rosbag2_wrong_rmw_test_0.mcap",
+        "rosbag2_talker.mcap",
+        "robot_localization_jackal_test2.mcap",
+    ];
+    for name in files {
+        let path = shared(name);
+        let o = Command::new(&python).arg(&script).arg(&path).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let expected: Vec<serde_json::Value> =
+            String::from_utf8(o.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        let o = semloc(&["inspect", &path]);
+        let (out, err) = text(&o);
+        assert!(o.status.success(), "{name}: {err}");
+        assert!(out.contains(&format!("channels: {}", expected.len())), "{name}: {out}");
+        for ch in &expected {
+            let id = ch["id"].as_u64().unwrap().to_string();
+            let line = out.lines().find(|l| l.split_whitespace().next() == Some(id.as_str())).unwrap_or_else(|| panic!("{name}: channel {id}"));
+            let cols: Vec<&str> = line.split_whitespace().collect();
+            let want = [ch["topic"].as_str().unwrap(), ch["schema"].as_str().unwrap(), ch["encoding"].as_str().unwrap(), ch["schema_encoding"].as_str().unwrap()];
+            assert_eq!(cols[1..5], want, "{name}: {line}");
+            assert_eq!(cols[5], ch["count"].as_u64().unwrap().to_string(), "{name}: {line}");
+        }
+    }
+}
