@@ -2,6 +2,7 @@
 //! recordings and the ROS 2 messages in them (this module is the only one
 //! that knows file formats). Errors name the file, the topic and the field.
 
+pub mod cdr_reader;
 pub mod config;
 pub mod map;
 pub mod mcap_file;

@@ -1,5 +1,6 @@
 //! ROS 2 messages as CDR (`message_encoding` "cdr", schema encoding
-//! "ros2msg"), decoded with the `cdr` crate into the standard layouts
+//! "ros2msg"), decoded by `io::cdr_reader` (bounds-checked) and encoded by
+//! the `cdr` crate, in the standard layouts
 //! (common_interfaces; vision_msgs 4.x for detections), and the roles semloc
 //! gives them. Field order and types follow the `.msg` definitions exactly:
 //! CDR carries no field names.
@@ -203,9 +204,10 @@ pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {
     cdr::serialize::<_, _, cdr::CdrLe>(msg, cdr::Infinite).expect("CDR encoding of a plain message cannot fail")
 }
 
-/// Decodes one CDR message (encapsulation header included).
+/// Decodes one CDR message (encapsulation header included), with every
+/// length checked against the message (`io::cdr_reader`).
 pub fn decode<'de, T: Deserialize<'de>>(data: &'de [u8]) -> Result<T, String> {
-    cdr::deserialize::<T>(data).map_err(|e| format!("CDR decoding failed: {e}"))
+    super::cdr_reader::from_bytes::<T>(data).map_err(|e| format!("CDR decoding failed: {e}"))
 }
 
 /// What semloc does with a channel.
