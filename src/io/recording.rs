@@ -145,8 +145,8 @@ fn zero_pose_cov() -> ros2::PoseWithCovariance {
     }
 }
 
-/// The ROS 2 messages of one simulated sensor event, as (topic, type, message bytes).
-pub fn ros2_message(event: &SensorEvent, classes: &[String], camera: &Camera, gt_sigma_m: f64, gt_sigma_rad: f64) -> (&'static str, Vec<u8>) {
+/// The ROS 2 message of one simulated sensor event, as (topic, role, CDR bytes).
+pub fn ros2_message(event: &SensorEvent, classes: &[String], camera: &Camera, gt_sigma_m: f64, gt_sigma_rad: f64) -> (&'static str, ros2::Role, Vec<u8>) {
     match event {
         SensorEvent::Imu { t_ns, yaw_rate_rad_s } => {
             let mut orientation_covariance = [0.0; 9];
@@ -160,7 +160,7 @@ pub fn ros2_message(event: &SensorEvent, classes: &[String], camera: &Camera, gt
                 linear_acceleration: ros2::Vector3 { x: 0.0, y: 0.0, z: 0.0 },
                 linear_acceleration_covariance: [0.0; 9],
             };
-            (topics::IMU, ros2::encode(&m))
+            (topics::IMU, ros2::Role::Imu, ros2::encode(&m))
         }
         SensorEvent::Encoders { t_ns, left_rad, right_rad } => {
             let m = ros2::JointState {
@@ -170,7 +170,7 @@ pub fn ros2_message(event: &SensorEvent, classes: &[String], camera: &Camera, gt
                 velocity: vec![],
                 effort: vec![],
             };
-            (topics::ENCODERS, ros2::encode(&m))
+            (topics::ENCODERS, ros2::Role::Encoders, ros2::encode(&m))
         }
         SensorEvent::GroundTruth { t_ns, pose } => {
             let mut covariance = [0.0; 36];
@@ -184,7 +184,7 @@ pub fn ros2_message(event: &SensorEvent, classes: &[String], camera: &Camera, gt
                     covariance,
                 },
             };
-            (topics::GROUND_TRUTH, ros2::encode(&m))
+            (topics::GROUND_TRUTH, ros2::Role::GroundTruth, ros2::encode(&m))
         }
         SensorEvent::Detections { t_ns, detections } => {
             let m = ros2::Detection2DArray {
@@ -207,7 +207,7 @@ pub fn ros2_message(event: &SensorEvent, classes: &[String], camera: &Camera, gt
                     })
                     .collect(),
             };
-            (topics::DETECTIONS, ros2::encode(&m))
+            (topics::DETECTIONS, ros2::Role::Detections, ros2::encode(&m))
         }
     }
 }
@@ -303,7 +303,8 @@ pub fn write_sim_run(
                     "sensor_msgs/msg/JointState" => schemas::joint_state(),
                     "geometry_msgs/msg/PoseWithCovarianceStamped" => schemas::pose_with_covariance_stamped(),
                     "vision_msgs/msg/Detection2DArray" => schemas::detection_2d_array(),
-                    _ => schemas::camera_info(),
+                    "sensor_msgs/msg/CameraInfo" => schemas::camera_info(),
+                    other => unreachable!("semloc writes no {other}"),
                 };
                 ("cdr", "ros2msg", text)
             }
@@ -328,14 +329,8 @@ pub fn write_sim_run(
     for event in &run.events {
         match encoding {
             MessageEncoding::Ros2 => {
-                let (topic, data) = ros2_message(event, classes, camera, ground_truth_sigma.0, ground_truth_sigma.1);
-                let ty = match event {
-                    SensorEvent::Imu { .. } => "sensor_msgs/msg/Imu",
-                    SensorEvent::Encoders { .. } => "sensor_msgs/msg/JointState",
-                    SensorEvent::GroundTruth { .. } => "geometry_msgs/msg/PoseWithCovarianceStamped",
-                    SensorEvent::Detections { .. } => "vision_msgs/msg/Detection2DArray",
-                };
-                let id = channel(&mut w, topic, ty)?;
+                let (topic, role, data) = ros2_message(event, classes, camera, ground_truth_sigma.0, ground_truth_sigma.1);
+                let id = channel(&mut w, topic, role.ros2_type())?;
                 put(&mut w, id, event.t_ns(), &data)?;
             }
             MessageEncoding::Json => {
