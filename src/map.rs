@@ -72,13 +72,15 @@ impl SemanticMap {
         &self.landmarks
     }
 
-    /// Where the robot can be: the declared bounds, else the axis-aligned
-    /// bounds `([min_x, min_y], [max_x, max_y])` of the landmarks, or `None`
-    /// for an empty map without declared bounds.
-    pub fn bounds(&self) -> Option<([f64; 2], [f64; 2])> {
-        if let Some(b) = self.declared_bounds {
-            return Some(b);
-        }
+    /// Where the robot can be: the declared bounds, else the landmarks' box
+    /// ([`Self::landmark_bounds`]).
+    pub fn robot_bounds(&self) -> Option<([f64; 2], [f64; 2])> {
+        self.declared_bounds.or_else(|| self.landmark_bounds())
+    }
+
+    /// Axis-aligned bounds `([min_x, min_y], [max_x, max_y])` of the
+    /// landmarks, or `None` for an empty map.
+    pub fn landmark_bounds(&self) -> Option<([f64; 2], [f64; 2])> {
         let first = self.landmarks.first()?.position;
         Some(self.landmarks.iter().fold((first, first), |(lo, hi), l| {
             let p = l.position;
@@ -104,7 +106,7 @@ pub struct LandmarkGrid {
 impl LandmarkGrid {
     /// Grid with cells of `radius` metres (the detection range).
     pub fn new(map: &SemanticMap, radius: f64) -> Self {
-        let (lo, hi) = map.bounds().unwrap_or(([0.0, 0.0], [0.0, 0.0]));
+        let (lo, hi) = map.landmark_bounds().unwrap_or(([0.0, 0.0], [0.0, 0.0]));
         // At most 4096 cells a side: larger maps get larger cells (never
         // smaller than the radius, so the 3 x 3 block still covers it).
         let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
@@ -173,7 +175,11 @@ mod tests {
         assert!(SemanticMap::new(classes.clone(), vec![lm(0, 0, f64::NAN, 0.0)]).is_err());
         assert!(SemanticMap::new(classes.clone(), vec![lm(0, 0, 0.0, 0.0), lm(0, 1, 1.0, 0.0)]).is_err());
         let map = SemanticMap::new(classes, vec![lm(0, 0, -1.0, 2.0), lm(1, 1, 3.0, -4.0)]).unwrap();
-        assert_eq!(map.bounds(), Some(([-1.0, -4.0], [3.0, 2.0])));
+        assert_eq!(map.landmark_bounds(), Some(([-1.0, -4.0], [3.0, 2.0])));
+        assert_eq!(map.robot_bounds(), map.landmark_bounds());
+        let declared = map.clone().with_bounds([0.0, 0.0], [1.0, 1.0]).unwrap();
+        assert_eq!(declared.robot_bounds(), Some(([0.0, 0.0], [1.0, 1.0])));
+        assert_eq!(declared.landmark_bounds(), map.landmark_bounds());
     }
 
     #[test]

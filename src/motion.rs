@@ -291,7 +291,12 @@ impl OdometryNoise {
 
     /// One noisy version of `m` (Table 5.6, lines 5-7).
     pub fn sample<R: Rng + ?Sized>(&self, m: &RelativeMotion, rng: &mut R) -> RelativeMotion {
-        let [s1, st, s2] = self.sigmas(m);
+        Self::sample_with_sigmas(m, self.sigmas(m), rng)
+    }
+
+    /// As [`Self::sample`] with the standard deviations of [`Self::sigmas`]
+    /// computed once (they depend only on the motion, not on the particle).
+    pub fn sample_with_sigmas<R: Rng + ?Sized>(m: &RelativeMotion, [s1, st, s2]: [f64; 3], rng: &mut R) -> RelativeMotion {
         let mut n = || -> f64 { rng.sample(StandardNormal) };
         RelativeMotion { rot1: m.rot1 + s1 * n(), trans: m.trans + st * n(), rot2: m.rot2 + s2 * n() }
     }

@@ -273,3 +273,36 @@ fn inspect_tables_match_the_reference_reader_on_every_third_party_file() {
         }
     }
 }
+
+#[test]
+fn inspect_shows_an_ambiguous_role_instead_of_failing() {
+    let path = std::env::temp_dir().join(format!("semloc-ambiguous-{}.mcap", std::process::id()));
+    {
+        let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+        let mut w = mcap::Writer::new(file).unwrap();
+        let sid = w.add_schema("semloc/Imu", "jsonschema", b"{}").unwrap();
+        let enc = w.add_schema("semloc/WheelEncoders", "jsonschema", b"{}").unwrap();
+        for (k, (topic, schema)) in [("/imu1", sid), ("/imu2", sid), ("/wheels", enc)].into_iter().enumerate() {
+            let ch = w.add_channel(schema, topic, "json", &Default::default()).unwrap();
+            let body = if schema == sid { r#"{"yaw_rate_rad_s": 0.1}"# } else { r#"{"left_rad": 0, "right_rad": 0}"# };
+            let h = mcap::records::MessageHeader { channel_id: ch, sequence: k as u32, log_time: k as u64, publish_time: k as u64 };
+            w.write_to_known_channel(&h, body.as_bytes()).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let p = path.to_str().unwrap();
+    let o = semloc(&["inspect", p]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert_eq!(out.matches("imu? (ambiguous: choose with --imu-topic)").count(), 2, "{out}");
+    assert!(out.lines().any(|l| l.contains("/wheels") && l.trim_end().ends_with("encoders")), "{out}");
+    assert!(out.contains("warning: several topics could be the imu role (/imu1, /imu2)"), "{out}");
+    let o = semloc(&["inspect", p, "--require", "imu"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).1.contains("several topics could be the imu role"), "{}", text(&o).1);
+    let o = semloc(&["inspect", p, "--imu-topic", "/imu2", "--require", "imu,encoders"]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(out.lines().any(|l| l.contains("/imu2") && l.trim_end().ends_with(" imu")), "{out}");
+    std::fs::remove_file(&path).ok();
+}

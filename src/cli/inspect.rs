@@ -28,18 +28,32 @@ fn parse_role(s: &str) -> Result<Role, String> {
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
-    // The roles replay would use (with any overrides). An explicit override
-    // that does not fit is an error; ambiguity without overrides is shown.
-    let options = ReadOptions { topics: args.topics.overrides(), ..Default::default() };
-    let (assigned, ambiguity) = match Recording::open(&args.file, &options) {
-        Ok(rec) => {
-            rec.require(&args.require)?;
-            (rec.roles(), None)
-        }
-        Err(e) if options.topics.is_empty() && e.to_string().contains("several topics could be") => (Vec::new(), Some(e.to_string())),
-        Err(e) => return Err(e.into()),
-    };
+    // The roles replay would use. With overrides, exactly what the reader
+    // assigns (a topic that does not fit is an error); without, a role with
+    // two candidate topics is shown as ambiguous rather than failing.
+    let overrides = args.topics.overrides();
     let mut file = McapFile::open(&args.file)?;
+    let mut candidates: BTreeMap<Role, Vec<String>> = BTreeMap::new();
+    for c in file.channels() {
+        if let Ok(r) = role_of(&c) {
+            candidates.entry(r).or_default().push(c.topic.clone());
+        }
+    }
+    let assigned: Vec<(Role, String)> = if overrides.is_empty() {
+        candidates.iter().filter(|(_, t)| t.len() == 1).map(|(r, t)| (*r, t[0].clone())).collect()
+    } else {
+        Recording::open(&args.file, &ReadOptions { topics: overrides.clone(), ..Default::default() })?.roles()
+    };
+    let ambiguous: Vec<Role> =
+        candidates.iter().filter(|(r, t)| t.len() > 1 && !overrides.contains_key(r)).map(|(r, _)| *r).collect();
+    for role in &args.require {
+        if ambiguous.contains(role) {
+            anyhow::bail!("{}: several topics could be the {} role ({}): choose one with --{}-topic", args.file.display(), role.name(), candidates[role].join(", "), role.name());
+        }
+        if !assigned.iter().any(|(r, _)| r == role) {
+            anyhow::bail!("{}: no topic for the {} role (type {}); name one with --{}-topic", args.file.display(), role.name(), role.ros2_type(), role.name());
+        }
+    }
     let channels = file.channels();
     // One pass over the messages for per-channel counts and rates.
     let mut seen: BTreeMap<u16, (u64, u64, u64)> = BTreeMap::new();
@@ -66,7 +80,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         let rate = if count > 1 && last > first { format!("{:.2}", (count - 1) as f64 / ((last - first) as f64 * 1e-9)) } else { "-".into() };
         let role = match (assigned.iter().find(|(_, t)| *t == c.topic), role_of(c)) {
             (Some((r, _)), _) => r.name().to_string(),
-            (None, Ok(r)) if ambiguity.is_some() => format!("{}? (ambiguous: choose with --{}-topic)", r.name(), r.name()),
+            (None, Ok(r)) if ambiguous.contains(&r) => format!("{}? (ambiguous: choose with --{}-topic)", r.name(), r.name()),
             (None, Ok(r)) => format!("none (another topic is the {} role)", r.name()),
             (None, Err(why)) => format!("none ({why})"),
         };
@@ -76,11 +90,8 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             c.id, c.topic, c.schema_name, c.message_encoding, c.schema_encoding, count, rate
         )?;
     }
-    if let Some(e) = ambiguity {
-        writeln!(out, "warning: {e}")?;
-        if !args.require.is_empty() {
-            anyhow::bail!("{e}");
-        }
+    for role in &ambiguous {
+        writeln!(out, "warning: several topics could be the {} role ({}): choose one with --{}-topic", role.name(), candidates[role].join(", "), role.name())?;
     }
     Ok(())
 }

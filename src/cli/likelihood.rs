@@ -58,12 +58,8 @@ fn parse_detection(s: &str, model: &SensorModel) -> anyhow::Result<Detection> {
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     let map = crate::io::map::read_map(&args.map)?;
-    let mut params = SensorModelParams { classes: map.classes().to_vec(), ..SensorModelParams::default() };
+    let mut params = SensorModelParams::for_classes(map.classes());
     let paper_classes = map.classes() == ["door", "chair"];
-    if !paper_classes {
-        // The paper's confusion matrix is for (door, chair) in that order; other class lists get a perfect detector.
-        params.observation.confusion = crate::model::ConfusionMatrix::identity(map.classes().len());
-    }
     if let Some(rate) = args.clutter_rate {
         params.clutter.rate = rate;
     }

@@ -29,7 +29,8 @@ use rayon::prelude::*;
 pub use estimate::Estimate;
 
 use crate::geometry::{Pose2, wrap_angle};
-use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, log_likelihood, mld_log_likelihood};
+use crate::likelihood::reference::log_sum_exp;
+use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, mld_log_likelihood, set_log_likelihood_among};
 use crate::map::{LandmarkGrid, SemanticMap};
 use crate::model::{PreparedDetections, SensorModel};
 use crate::motion::{OdometryNoise, RelativeMotion};
@@ -217,7 +218,10 @@ impl ParticleFilter {
                 model.classes()
             )));
         }
-        let (mut lo, mut hi) = map.bounds().ok_or(FilterError::EmptyMap)?;
+        if map.landmarks().is_empty() {
+            return Err(FilterError::EmptyMap);
+        }
+        let (mut lo, mut hi) = map.robot_bounds().ok_or(FilterError::EmptyMap)?;
         // Landmarks on a line (doors along one wall) give a degenerate box:
         // widen any side shorter than the detection range to that range.
         let range = model.params().detection.max_range_m;
@@ -315,11 +319,12 @@ impl ParticleFilter {
         self.frame = frame;
         self.poses = poses;
         let (log_mean_likelihood, degenerate) = self.apply_likelihoods(&lls);
-        let estimate = self.estimate();
+        let weights = self.weights();
+        let estimate = estimate::estimate(&self.poses, &weights);
         let t2 = Instant::now();
         let log_clutter_only = -self.model.clutter_rate()
             + detections.len() as f64 * (self.model.clutter_rate() * self.model.clutter_density()).ln();
-        let (resampled, injected) = self.resample_if_needed(log_mean_likelihood, log_clutter_only, degenerate, estimate.ess);
+        let (resampled, injected) = self.resample_if_needed(&weights, log_mean_likelihood, log_clutter_only, degenerate, estimate.ess);
         let t3 = Instant::now();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         Ok(StepReport {
@@ -338,13 +343,14 @@ impl ParticleFilter {
     /// The particles moved by one noisy sample of the motion model each
     /// (stream `(seed, frame, Motion, k)`).
     fn predicted(&self, motion: &RelativeMotion, frame: u64) -> Vec<Pose2> {
-        let (seed, noise) = (self.params.seed, self.params.motion_noise);
+        let seed = self.params.seed;
+        let sigmas = self.params.motion_noise.sigmas(motion);
         self.poses
             .par_iter()
             .enumerate()
             .map(|(k, pose)| {
                 let mut rng = stream(seed, frame, Purpose::Motion, k as u64);
-                noise.sample(motion, &mut rng).apply(pose)
+                OdometryNoise::sample_with_sigmas(motion, sigmas, &mut rng).apply(pose)
             })
             .collect()
     }
@@ -358,15 +364,12 @@ impl ParticleFilter {
                 || (Scratch::default(), Vec::new()),
                 |(scratch, candidates), pose| -> Result<f64, LikelihoodError> {
                     grid.candidates([pose.x, pose.y], candidates);
-                    model.association_terms_among(pose, map.landmarks(), candidates, detections, &mut scratch.terms)?;
                     Ok(match assoc {
-                        Association::Rfs => {
-                            let terms = std::mem::take(&mut scratch.terms);
-                            let r = log_likelihood(&terms, cfg, scratch);
-                            scratch.terms = terms;
-                            r?.log_likelihood
+                        Association::Rfs => set_log_likelihood_among(model, pose, map.landmarks(), candidates, detections, cfg, scratch)?.log_likelihood,
+                        Association::Mld => {
+                            model.association_terms_among(pose, map.landmarks(), candidates, detections, &mut scratch.terms)?;
+                            mld_log_likelihood(&scratch.terms)
                         }
-                        Association::Mld => mld_log_likelihood(&scratch.terms),
                     })
                 },
             )
@@ -380,12 +383,10 @@ impl ParticleFilter {
     fn apply_likelihoods(&mut self, lls: &[f64]) -> (f64, bool) {
         let updated: Vec<f64> =
             self.log_weights.iter().zip(lls).map(|(lw, ll)| if ll.is_nan() { f64::NEG_INFINITY } else { lw + ll }).collect();
-        let max = updated.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        if !max.is_finite() {
+        let log_norm = log_sum_exp(&updated);
+        if !log_norm.is_finite() {
             return (f64::NEG_INFINITY, true);
         }
-        let sum: f64 = updated.iter().map(|w| (w - max).exp()).sum();
-        let log_norm = max + sum.ln();
         self.log_weights = updated.into_iter().map(|w| w - log_norm).collect();
         (log_norm, false)
     }
@@ -405,7 +406,7 @@ impl ParticleFilter {
     /// `log_clutter_only`, the likelihood of the same detections as pure
     /// clutter (eq. (5)): raw set likelihoods shrink with every detection, so
     /// their averages would track the detection count, not the fit.
-    fn resample_if_needed(&mut self, log_mean_likelihood: f64, log_clutter_only: f64, degenerate: bool, ess: f64) -> (bool, usize) {
+    fn resample_if_needed(&mut self, weights: &[f64], log_mean_likelihood: f64, log_clutter_only: f64, degenerate: bool, ess: f64) -> (bool, usize) {
         let n = self.poses.len();
         let mut inject_p = 0.0;
         if let Some(a) = self.params.augmented {
@@ -427,7 +428,6 @@ impl ParticleFilter {
         if ess >= self.params.resample_threshold * n as f64 && inject_p == 0.0 {
             return (false, 0);
         }
-        let weights = self.weights();
         let mut rng = stream(self.params.seed, self.frame, Purpose::Resample, 0);
         let step = 1.0 / n as f64;
         let mut u = rng.random::<f64>() * step;

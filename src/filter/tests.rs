@@ -32,7 +32,7 @@ fn systematic_resampling_keeps_the_weighted_distribution() {
             k += 1;
         }
     }
-    let (resampled, injected) = f.resample_if_needed(0.0, 0.0, false, 1.0);
+    let (resampled, injected) = f.resample_if_needed(&f.weights(), 0.0, 0.0, false, 1.0);
     assert!(resampled && injected == 0);
     for (g, &w) in group_weight.iter().enumerate() {
         let count = f.poses.iter().filter(|p| p.x == g as f64).count();
@@ -48,7 +48,7 @@ fn systematic_resampling_keeps_the_weighted_distribution() {
 fn no_resampling_while_the_sample_size_is_high() {
     let mut f = small_filter(100);
     let before = f.poses.clone();
-    assert_eq!(f.resample_if_needed(0.0, 0.0, false, 80.0), (false, 0));
+    assert_eq!(f.resample_if_needed(&f.weights(), 0.0, 0.0, false, 80.0), (false, 0));
     assert_eq!(f.poses, before);
 }
 

@@ -112,13 +112,10 @@ impl ConfigFile {
     /// Fills in defaults and validates; `path` names the source in errors.
     pub fn resolve(&self, path: &Path) -> Result<Config, InputError> {
         let invalid = |field: &str, source: ModelError| InputError::Invalid { path: path.into(), field: field.into(), source };
-        let mut p = SensorModelParams::default();
-        if let Some(c) = &self.classes {
-            p.classes = c.clone();
-            if *c != ["door", "chair"] && self.observation.confusion.is_none() {
-                p.observation.confusion = ConfusionMatrix::identity(c.len());
-            }
-        }
+        let mut p = match &self.classes {
+            Some(c) => SensorModelParams::for_classes(c),
+            None => SensorModelParams::default(),
+        };
         let c = &self.camera;
         if let Some(v) = c.fov_deg {
             p.detection.fov_rad = v.to_radians();

@@ -130,7 +130,7 @@ mod tests {
     fn maps_round_trip_through_json() {
         let text = r#"{"classes":["door","chair"],"bounds":{"min":[-1,-2],"max":[30,20]},"landmarks":[{"id":3,"class":"chair","x":1.25,"y":2,"yaw_rad":0.5}]}"#;
         let map = parse(text).unwrap();
-        assert_eq!(map.bounds(), Some(([-1.0, -2.0], [30.0, 20.0])));
+        assert_eq!(map.robot_bounds(), Some(([-1.0, -2.0], [30.0, 20.0])));
         let again = parse(&map_to_json(&map)).unwrap();
         assert_eq!(again, map);
     }

@@ -100,17 +100,6 @@ impl McapFile {
         out
     }
 
-    /// Schema text of a channel (e.g. the `.msg` definition), if any.
-    pub fn schema_text(&self, channel_id: u16) -> Option<String> {
-        let s = self.summary.channels.get(&channel_id)?.schema.as_ref()?;
-        Some(String::from_utf8_lossy(&s.data).into_owned())
-    }
-
-    /// `(start, end)` log times from the statistics, nanoseconds.
-    pub fn time_range_ns(&self) -> Option<(u64, u64)> {
-        self.summary.stats.as_ref().filter(|s| s.message_count > 0).map(|s| (s.message_start_time, s.message_end_time))
-    }
-
     /// The key-value pairs of the first metadata record called `name`.
     pub fn metadata(&mut self, name: &str) -> Result<Option<std::collections::BTreeMap<String, String>>, InputError> {
         let Some(index) = self.summary.metadata_indexes.iter().find(|m| m.name == name).cloned() else { return Ok(None) };

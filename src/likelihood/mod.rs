@@ -246,6 +246,21 @@ pub fn set_log_likelihood(
     evaluate(&scratch.terms, config, &mut scratch.work)
 }
 
+/// As [`set_log_likelihood`], considering only `landmarks[k]` for `k` in
+/// `candidates` (e.g. from `map::LandmarkGrid`).
+pub fn set_log_likelihood_among(
+    model: &SensorModel,
+    pose: &Pose2,
+    landmarks: &[Landmark],
+    candidates: &[u32],
+    frame: &PreparedDetections,
+    config: &LikelihoodConfig,
+    scratch: &mut Scratch,
+) -> Result<SetLikelihood, LikelihoodError> {
+    model.association_terms_among(pose, landmarks, candidates, frame, &mut scratch.terms)?;
+    evaluate(&scratch.terms, config, &mut scratch.work)
+}
+
 /// `ln` of eq. (8) for given factors (from [`SensorModel::association_terms`]
 /// or any other model).
 pub fn log_likelihood(
@@ -372,13 +387,12 @@ fn check_exact_size(block: Block, method: &'static str) -> Result<(), Likelihood
 }
 
 fn choose_solver(method: LikelihoodMethod, config: &LikelihoodConfig, block: Block) -> Result<Solver, LikelihoodError> {
-    let bethe_ok = bethe::bethe_applies(block);
     let wants_bethe = match method {
         LikelihoodMethod::Approximate => true,
         LikelihoodMethod::Auto => block.min_side() > config.exact_max_min_side,
         _ => false,
     };
-    if wants_bethe && bethe_ok {
+    if wants_bethe && bethe::bethe_applies(block) {
         return Ok(Solver::Bethe);
     }
     // The Bethe form needs p_d < 1 and lambda > 0; otherwise only exact is possible.

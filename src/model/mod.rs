@@ -144,6 +144,19 @@ impl Default for SensorModelParams {
     }
 }
 
+impl SensorModelParams {
+    /// The defaults for another class list: the paper's confusion matrix is
+    /// for (door, chair) in that order; any other list gets a detector that
+    /// never confuses classes (set `observation.confusion` to do better).
+    pub fn for_classes(classes: &[String]) -> Self {
+        let mut p = Self { classes: classes.to_vec(), ..Self::default() };
+        if classes != ["door", "chair"] {
+            p.observation.confusion = ConfusionMatrix::identity(classes.len());
+        }
+        p
+    }
+}
+
 pub(crate) fn validate_class_names(classes: &[String]) -> Result<(), ModelError> {
     if classes.is_empty() {
         return Err(ModelError::NoClasses);
