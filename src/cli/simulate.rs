@@ -12,7 +12,6 @@ use anyhow::Context;
 use crate::io::config::{Config, ConfigFile};
 use crate::io::recording::{Camera, MessageEncoding, write_sim_run};
 use crate::model::SensorModel;
-use crate::motion::OdometryNoise;
 use crate::sim::{scenarios, simulate};
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -49,14 +48,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     let frames = args.frames.unwrap_or(sc.frames);
     let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames, &sc.sim, args.seed).map_err(anyhow::Error::msg)?;
     let camera = Camera::with_fov(model.params().detection.fov_rad);
-    let config = Config {
-        sensor: model.clone(),
-        robot: sc.sim.robot,
-        wheel_joints: (crate::io::recording::topics::LEFT_WHEEL.into(), crate::io::recording::topics::RIGHT_WHEEL.into()),
-        motion_noise: OdometryNoise::default(),
-        topics: BTreeMap::new(),
-        reorder_window_ns: crate::io::reorder::DEFAULT_WINDOW_NS,
-    };
+    // The scenario's sensor and robot; everything else at the configuration defaults.
+    let defaults = ConfigFile::default().resolve(std::path::Path::new("(defaults)"))?;
+    let config = Config { sensor: model.clone(), robot: sc.sim.robot, ..defaults };
     let map_name = args.map_output.as_ref().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned());
     let mut metadata = BTreeMap::from([
         ("config".to_string(), ConfigFile::describe(&config).to_json()),

@@ -65,9 +65,10 @@ fn neighbours((cx, cy, cs): (i64, i64, i64)) -> impl Iterator<Item = (i64, i64, 
 pub fn estimate(poses: &[Pose2], w: &[f64]) -> Estimate {
     let (mean, covariance) = weighted_mean(poses, w);
     let ess = 1.0 / w.iter().map(|x| x * x).sum::<f64>();
+    let cell: Vec<(i64, i64, i64)> = poses.iter().map(cell_of).collect();
     let mut cells: HashMap<(i64, i64, i64), f64> = HashMap::new();
-    for (p, &wk) in poses.iter().zip(w) {
-        *cells.entry(cell_of(p)).or_default() += wk;
+    for (c, &wk) in cell.iter().zip(w) {
+        *cells.entry(*c).or_default() += wk;
     }
     // Heaviest 3 x 3 x 3 neighbourhood; ties broken by the cell key, so the
     // result does not depend on the map's iteration order.
@@ -82,7 +83,7 @@ pub fn estimate(poses: &[Pose2], w: &[f64]) -> Estimate {
         None => (mean, 0.0),
         Some((key, _)) => {
             let members: Vec<(i64, i64, i64)> = neighbours(key).collect();
-            let cw: Vec<f64> = poses.iter().zip(w).map(|(p, &wk)| if members.contains(&cell_of(p)) { wk } else { 0.0 }).collect();
+            let cw: Vec<f64> = cell.iter().zip(w).map(|(c, &wk)| if members.contains(c) { wk } else { 0.0 }).collect();
             let (m, _) = weighted_mean(poses, &cw);
             (m, cw.iter().sum())
         }

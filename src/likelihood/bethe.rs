@@ -52,13 +52,16 @@ impl Default for BetheParams {
     }
 }
 
-/// True when every normalised weight `Q_ij` of the block is finite (so
-/// `p_d < 1` and `lambda kappa > 0` wherever there is an edge).
-pub(crate) fn bethe_applies(block: Block) -> bool {
+/// The block's normalised weights `Q_ij` (row-major), or `None` when some
+/// is not finite (`p_d = 1` or `lambda kappa = 0` where there is an edge):
+/// the Bethe form needs them all.
+pub(crate) fn normalised_weights(block: Block) -> Option<Vec<f64>> {
     let m = block.cols();
-    block.u.iter().all(|&u| u > 0.0)
-        && block.v.iter().all(|&v| v > 0.0)
-        && (0..block.w.len()).all(|k| normalised_weight(block.w[k], block.u[k / m], block.v[k % m]).is_finite())
+    if block.u.iter().chain(block.v).any(|&x| !(x > 0.0)) {
+        return None;
+    }
+    let q: Vec<f64> = (0..block.w.len()).map(|k| normalised_weight(block.w[k], block.u[k / m], block.v[k % m])).collect();
+    q.iter().all(|x| x.is_finite()).then_some(q)
 }
 
 /// Result of one Bethe evaluation.
@@ -69,13 +72,12 @@ pub(crate) struct Bethe {
     pub beliefs: Vec<f64>,
 }
 
-/// The Bethe approximation for a block whose normalised weights are all
-/// finite (checked by the caller, [`bethe_applies`]).
-pub(crate) fn bethe(block: Block, params: &BetheParams) -> Bethe {
+/// The Bethe approximation for a block, given its finite normalised
+/// weights `q` from [`normalised_weights`].
+pub(crate) fn bethe(block: Block, q: &[f64], params: &BetheParams) -> Bethe {
     let (n, m) = (block.rows(), block.cols());
     let mut log_const = 0.0;
     block.u.iter().chain(block.v).for_each(|x| log_const += x.ln());
-    let q: Vec<f64> = (0..n * m).map(|k| normalised_weight(block.w[k], block.u[k / m], block.v[k % m])).collect();
     let mut nu = vec![1.0; n * m];
     let mut mu = vec![0.0; n * m];
     let mut vals = vec![0.0; n.max(m)];

@@ -304,10 +304,10 @@ fn zero_likelihood() -> LikelihoodError {
 }
 
 /// What to do with one component.
-#[derive(Clone, Copy, PartialEq)]
 enum Solver {
     Exact,
-    Bethe,
+    /// With the block's normalised weights.
+    Bethe(Vec<f64>),
 }
 
 fn evaluate(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Workspace) -> Result<SetLikelihood, LikelihoodError> {
@@ -365,9 +365,9 @@ fn evaluate(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Worksp
                 match choose_solver(method, config, block) {
                     Err(e) => status = Err(e),
                     Ok(Solver::Exact) => exact::matching_sum(block, dp, &mut acc),
-                    Ok(Solver::Bethe) => {
+                    Ok(Solver::Bethe(q)) => {
                         result.approximate_components += 1;
-                        acc.add_log(bethe::bethe(block, &config.bethe).log_sum);
+                        acc.add_log(bethe::bethe(block, &q, &config.bethe).log_sum);
                     }
                 }
             }
@@ -392,8 +392,10 @@ fn choose_solver(method: LikelihoodMethod, config: &LikelihoodConfig, block: Blo
         LikelihoodMethod::Auto => block.min_side() > config.exact_max_min_side,
         _ => false,
     };
-    if wants_bethe && bethe::bethe_applies(block) {
-        return Ok(Solver::Bethe);
+    if wants_bethe {
+        if let Some(q) = bethe::normalised_weights(block) {
+            return Ok(Solver::Bethe(q));
+        }
     }
     // The Bethe form needs p_d < 1 and lambda > 0; otherwise only exact is possible.
     check_exact_size(block, method.name())?;
@@ -536,9 +538,9 @@ fn marginals(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Works
                             status = Err(zero_likelihood());
                         }
                     }
-                    Ok(Solver::Bethe) => {
+                    Ok(Solver::Bethe(q)) => {
                         out.approximate = true;
-                        let b = bethe::bethe(block, &config.bethe);
+                        let b = bethe::bethe(block, &q, &config.bethe);
                         a.copy_from_slice(&b.beliefs);
                         for x in 0..r {
                             mi[x] = (1.0 - a[x * c..(x + 1) * c].iter().sum::<f64>()).max(0.0);

@@ -29,14 +29,15 @@ pub(crate) fn matching_sum(s: &Scaled, acc: &mut LogAccumulator) -> Result<(), L
     if n + m > MAX_ORDER {
         return Err(LikelihoodError::TooLarge { method: "theorem1-ryser", n, m, limit: MAX_ORDER });
     }
-    if (0..n).any(|i| (0..m).any(|j| !s.q(i, j).is_finite())) {
-        return Err(LikelihoodError::Theorem1Undefined("a normalised weight Q_ij overflows"));
-    }
     let size = n + m;
     let mut mat = DMatrix::zeros(size, size);
     for i in 0..n {
         for j in 0..m {
-            mat[(i, j)] = s.q(i, j);
+            let q = s.q(i, j);
+            if !q.is_finite() {
+                return Err(LikelihoodError::Theorem1Undefined("a normalised weight Q_ij overflows"));
+            }
+            mat[(i, j)] = q;
         }
         mat[(i, m + i)] = 1.0;
     }
