@@ -9,7 +9,12 @@
 //! - [`likelihood`]: the set likelihood, eq. (5)-(10), by several selectable
 //!   methods behind one function, and association marginals;
 //! - [`permanent`]: the matrix permanent (Definition 1, Algorithm 2);
-//! - [`geometry`], [`map`]: poses, angles, the semantic map.
+//! - [`geometry`], [`map`]: poses, angles, the semantic map;
+//! - [`motion`], [`filter`]: odometry and the particle filter (Algorithm 1);
+//! - [`io`]: maps, configuration, MCAP recordings and their ROS 2 messages;
+//! - [`replay`]: a recording's inputs through the filter, frame by frame;
+//! - [`viz`], [`report`]: the Rerun entity contract, the summary and plot;
+//! - [`sim`]: simulated worlds and recordings.
 //!
 //! ```
 //! use semloc::geometry::Pose2;
@@ -41,5 +46,8 @@ pub mod map;
 pub mod model;
 pub mod motion;
 pub mod permanent;
+pub mod replay;
+pub mod report;
 pub mod rng;
 pub mod sim;
+pub mod viz;

@@ -233,16 +233,19 @@ impl RelativeMotion {
 /// floors (beyond the book) so a standing robot's cloud does not collapse.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct OdometryNoise {
-    /// Rotation noise from rotation (rad^2 / rad^2). Default 0.03: a gyro-aided
-    /// heading (nav2_amcl's 0.2 is for wheel-only odometry). Chosen on
-    /// simulated Fig. 4 worlds: 0.01 tracks well but often never finds the
-    /// pose from a global start (too little diffusion); 0.05 tracks worse.
+    /// Rotation noise from rotation (rad^2 / rad^2). Default 0.02: a gyro-aided
+    /// heading (nav2_amcl's 0.2 is for wheel-only odometry). Chosen with the
+    /// replay of the hallway (seeds 1-3, 20K particles) and Fig. 4 (seeds 1, 3,
+    /// 7 at 5K) recordings from a global start: 0.03 tracks worse (hallway
+    /// 0.13-0.21 m after convergence, with a divergence in seed 3, against
+    /// 0.11-0.15 m); 0.01 tracks a little better but a 5K global start on
+    /// Fig. 4 converges late or not at all.
     pub alpha1: f64,
-    /// Rotation noise from translation (rad^2 / m^2). Default 0.015.
+    /// Rotation noise from translation (rad^2 / m^2). Default 0.01.
     pub alpha2: f64,
-    /// Translation noise from translation (m^2 / m^2). Default 0.03.
+    /// Translation noise from translation (m^2 / m^2). Default 0.02.
     pub alpha3: f64,
-    /// Translation noise from rotation (m^2 / rad^2). Default 0.015.
+    /// Translation noise from rotation (m^2 / rad^2). Default 0.01.
     pub alpha4: f64,
     /// Standard deviation added to the translation every frame, metres. Default 0.02.
     pub translation_floor_m: f64,
@@ -252,7 +255,7 @@ pub struct OdometryNoise {
 
 impl Default for OdometryNoise {
     fn default() -> Self {
-        Self { alpha1: 0.03, alpha2: 0.015, alpha3: 0.03, alpha4: 0.015, translation_floor_m: 0.02, rotation_floor_rad: 0.01 }
+        Self { alpha1: 0.02, alpha2: 0.01, alpha3: 0.02, alpha4: 0.01, translation_floor_m: 0.02, rotation_floor_rad: 0.01 }
     }
 }
 
@@ -407,9 +410,9 @@ mod tests {
         let m = RelativeMotion { rot1: 0.3, trans: 0.8, rot2: -0.2 };
         let [s1, st, s2] = noise.sigmas(&m);
         // alpha1 rot1^2 + alpha2 trans^2 + floor^2, etc., with the documented defaults.
-        assert!((s1 * s1 - (0.03 * 0.09 + 0.015 * 0.64 + 1e-4)).abs() < 1e-15);
-        assert!((st * st - (0.03 * 0.64 + 0.015 * (0.09 + 0.04) + 4e-4)).abs() < 1e-15);
-        assert!((s2 * s2 - (0.03 * 0.04 + 0.015 * 0.64 + 1e-4)).abs() < 1e-15);
+        assert!((s1 * s1 - (0.02 * 0.09 + 0.01 * 0.64 + 1e-4)).abs() < 1e-15);
+        assert!((st * st - (0.02 * 0.64 + 0.01 * (0.09 + 0.04) + 4e-4)).abs() < 1e-15);
+        assert!((s2 * s2 - (0.02 * 0.04 + 0.01 * 0.64 + 1e-4)).abs() < 1e-15);
     }
 
     #[test]

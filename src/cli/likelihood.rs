@@ -30,17 +30,18 @@ pub struct Args {
     pub method: LikelihoodMethod,
 }
 
-fn parse_method(s: &str) -> Result<LikelihoodMethod, String> {
+pub(crate) fn parse_method(s: &str) -> Result<LikelihoodMethod, String> {
     s.parse().map_err(|e: crate::likelihood::LikelihoodError| e.to_string())
 }
 
-fn parse_pose(s: &str) -> anyhow::Result<Pose2> {
+/// A pose given as X,Y,YAW_DEG on the command line; `flag` names it in errors.
+pub(crate) fn parse_pose(flag: &str, s: &str) -> anyhow::Result<Pose2> {
     let parts: Vec<&str> = s.split(',').collect();
-    let [x, y, yaw] = parts.as_slice() else { bail!("--pose {s:?}: expected X,Y,YAW_DEG") };
-    let num = |v: &str, what: &str| v.trim().parse::<f64>().with_context(|| format!("--pose {s:?}: {what} {v:?} is not a number"));
+    let [x, y, yaw] = parts.as_slice() else { bail!("{flag} {s:?}: expected X,Y,YAW_DEG") };
+    let num = |v: &str, what: &str| v.trim().parse::<f64>().with_context(|| format!("{flag} {s:?}: {what} {v:?} is not a number"));
     let pose = Pose2::new(num(x, "X")?, num(y, "Y")?, num(yaw, "YAW_DEG")?.to_radians());
     if !pose.is_finite() {
-        bail!("--pose {s:?}: values must be finite");
+        bail!("{flag} {s:?}: values must be finite");
     }
     Ok(pose)
 }
@@ -64,7 +65,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         params.clutter.rate = rate;
     }
     let model = SensorModel::new(params).context("sensor model")?;
-    let pose = parse_pose(&args.pose)?;
+    let pose = parse_pose("--pose", &args.pose)?;
     let detections = args.detection.iter().map(|d| parse_detection(d, &model)).collect::<anyhow::Result<Vec<_>>>()?;
     let frame = model.prepare(&detections).context("detections")?;
     let landmarks = map.landmarks();

@@ -2,6 +2,7 @@
 
 pub mod inspect;
 pub mod likelihood;
+pub mod replay;
 pub mod simulate;
 pub mod topics;
 
@@ -17,6 +18,8 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Replay a recording through the filter and write what it did to a Rerun .rrd (the main job).
+    Replay(Box<replay::Args>),
     /// Evaluate the set likelihood (eq. 8) of detections at one pose, by every method, with association marginals.
     Likelihood(likelihood::Args),
     /// List an MCAP file's channels, message counts, rates and the role semloc gives each.
@@ -28,6 +31,8 @@ pub enum Command {
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        // Not locked for the whole run: with --stdout, Rerun's writer thread needs standard output.
+        Command::Replay(args) => replay::run(&args, &mut std::io::stdout()),
         Command::Likelihood(args) => likelihood::run(&args, &mut std::io::stdout().lock()),
         Command::Inspect(args) => inspect::run(&args, &mut std::io::stdout().lock()),
         Command::Simulate(args) => simulate::run(&args, &mut std::io::stdout().lock()),

@@ -501,16 +501,22 @@ impl Recording {
     }
 
     /// Every input in stamp order through a reorder window of `window_ns`
-    /// (see `io::reorder`), each passed to `visit`; returns the number of
-    /// late inputs dropped. Decoding errors stop the read.
-    pub fn inputs_by_stamp(&mut self, window_ns: i64, mut visit: impl FnMut(Input)) -> Result<u64, InputError> {
+    /// (see `io::reorder`), each passed to `visit` as it is read; returns the
+    /// number of late inputs dropped. Decoding errors, or an error from
+    /// `visit`, stop the read.
+    pub fn inputs_by_stamp<E: From<InputError>>(&mut self, window_ns: i64, mut visit: impl FnMut(Input) -> Result<(), E>) -> Result<u64, E> {
         let mut window = super::reorder::ReorderWindow::new(window_ns);
         for item in self.inputs()? {
             let (_, input) = item?;
-            window.push(input.t_ns(), input).into_iter().for_each(&mut visit);
+            window.push(input.t_ns(), input).into_iter().try_for_each(&mut visit)?;
         }
-        window.finish().into_iter().for_each(&mut visit);
+        window.finish().into_iter().try_for_each(&mut visit)?;
         Ok(window.late())
+    }
+
+    /// Channel counts and types, as in the file's summary.
+    pub fn channels(&self) -> Vec<super::mcap_file::ChannelInfo> {
+        self.file.channels()
     }
 
     /// Every input with its log time, in `log_time` order (stamps as recorded).

@@ -217,11 +217,16 @@ pub fn sample_detections<R: Rng>(model: &SensorModel, map: &SemanticMap, pose: &
             }
             u -= column[k];
         }
-        let noise: f64 = rng.sample(StandardNormal);
-        let b = wrap_angle(beta + p.observation.sigma_bearing_rad * noise);
-        if b.abs() > alpha {
-            continue;
-        }
+        // Bearing noise of eq. (3), truncated to the field of view B: every
+        // detection of an object in view is reported (the detection
+        // probability is eq. (2) alone, as the model assumes).
+        let b = loop {
+            let noise: f64 = rng.sample(StandardNormal);
+            let b = wrap_angle(beta + p.observation.sigma_bearing_rad * noise);
+            if b.abs() <= alpha {
+                break b;
+            }
+        };
         dets.push(Detection { class: ClassId(c), score: sample_score(rng, c, l.class.0)?, bearing_rad: b });
     }
     if model.clutter_rate() > 0.0 {

@@ -4,7 +4,7 @@
 //!
 //! | name | world | objects | classes | clutter | frames |
 //! |---|---|---|---|---|---|
-//! | `hallway` | 60 m x 10 m corridor (Fig. 1) | doors every 5 m on both walls, 10 chairs | 2 | 1 | 240 |
+//! | `hallway` | a 3 m wide, 60 m long corridor in the 60 m x 10 m frame of Fig. 1 | doors every 5 m on both walls, 10 chairs along them | 2 | 1 | 240 |
 //! | `fig4` | 25 m x 25 m | 45 random | 2 | 2 | 462 |
 //! | `fig5` | 25 m x 25 m | 150 random | 5 | 4 | 300 |
 //! | `fig9` | 40 m x 40 m, a 20 m tile repeated 2 x 2 (aliasing) plus 3 objects that break the symmetry | 83 | 2 | 2 | 400 |
@@ -12,6 +12,14 @@
 //! All use the paper's sensor constants (fig5 adds a 5-class confusion
 //! matrix: 0.88 on the diagonal, 0.03 elsewhere) and semloc's simulated
 //! robot (0.5 m/s, IMU 100 Hz, encoders 40 Hz, ground truth 10 Hz, camera 1 Hz).
+//!
+//! The hallway was first a 10 m wide hall with the doors on its outer edges:
+//! the robot was never nearer than 5 m to a door, where eq. (2) gives a
+//! detection probability of at most 0.27, so the frames carried almost no
+//! information and no filter could reach the paper's real-robot accuracy.
+//! Fig. 1 plots the paper's hallway in a 60 m x 10 m frame; a building
+//! corridor is about 3 m wide, which is what the scenario now is (changed when
+//! the replay issue measured it, before the defaults were chosen).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -20,6 +28,9 @@ use super::{SimParams, random_map, square_tour};
 use crate::geometry::Pose2;
 use crate::map::{Landmark, SemanticMap};
 use crate::model::{ClassId, ConfusionMatrix, SensorModelParams};
+
+/// The hallway's walls (y, m): a 3 m wide corridor.
+pub const HALLWAY_WALLS_M: [f64; 2] = [3.5, 6.5];
 
 /// Scenario names, for the CLI.
 pub const NAMES: [&str; 4] = ["hallway", "fig4", "fig5", "fig9"];
@@ -74,25 +85,31 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, String> {
             }
         }
         "hallway" => {
+            // A 3 m wide corridor (walls at y = 3.5 m and 6.5 m) in the 60 m x 10 m
+            // frame of Fig. 1, doors every 5 m on both walls (staggered by 2.5 m),
+            // chairs along the walls; the robot drives down the middle and back.
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let mut landmarks = Vec::new();
             for k in 0..12 {
                 let x = 2.5 + 5.0 * k as f64;
-                landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(0), position: [x, 0.0], yaw_rad: std::f64::consts::FRAC_PI_2 });
-                landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(0), position: [x + 2.5, 10.0], yaw_rad: -std::f64::consts::FRAC_PI_2 });
+                landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(0), position: [x, HALLWAY_WALLS_M[0]], yaw_rad: std::f64::consts::FRAC_PI_2 });
+                landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(0), position: [x + 2.5, HALLWAY_WALLS_M[1]], yaw_rad: -std::f64::consts::FRAC_PI_2 });
             }
             for _ in 0..10 {
-                let p = [rng.random_range(1.0..59.0), if rng.random::<bool>() { rng.random_range(1.0..3.0) } else { rng.random_range(7.0..9.0) }];
+                let y = if rng.random::<bool>() { rng.random_range(3.8..4.3) } else { rng.random_range(5.7..6.2) };
+                let p = [rng.random_range(1.0..59.0), y];
                 landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(1), position: p, yaw_rad: rng.random_range(-3.1..3.1) });
             }
             let mut sensor = sensor;
             sensor.clutter.rate = 1.0;
             Scenario {
                 name: "hallway",
-                map: SemanticMap::new(two_classes(), landmarks).and_then(|m| m.with_bounds([0.0, 0.0], [60.0, 10.0])).map_err(err)?,
+                map: SemanticMap::new(two_classes(), landmarks)
+                    .and_then(|m| m.with_bounds([0.0, HALLWAY_WALLS_M[0]], [60.0, HALLWAY_WALLS_M[1]]))
+                    .map_err(err)?,
                 sensor,
                 start: Pose2::new(2.0, 5.0, 0.0),
-                waypoints: vec![[58.0, 5.0], [58.0, 6.0], [2.0, 6.0], [2.0, 5.0]],
+                waypoints: vec![[58.0, 5.0], [58.0, 5.3], [2.0, 5.3], [2.0, 5.0]],
                 laps: 1,
                 frames: 240,
                 sim,

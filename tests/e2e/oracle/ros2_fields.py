@@ -1,4 +1,4 @@
-"""Oracle for tests/third_party.rs: decodes an MCAP file with the reference
+"""Oracle for tests/e2e/third_party.rs: decodes an MCAP file with the reference
 Python tooling (mcap 1.6.0, mcap-ros2-support 0.6.0) and prints, for every
 message of a type semloc reads, one JSON line with the same flattening of
 fields that the Rust test computes."""

@@ -1,5 +1,5 @@
 """Writes a ROS 2 MCAP with vision_msgs/msg/Detection2DArray messages using
-the reference writer (mcap-ros2-support 0.6.0), for tests/third_party.rs."""
+the reference writer (mcap-ros2-support 0.6.0), for tests/e2e/third_party.rs."""
 import sys
 
 from mcap_ros2.writer import Writer

@@ -1,4 +1,8 @@
-//! Shared helpers for end-to-end tests: drive a filter with a simulated run in memory.
+//! Shared helpers of the end-to-end tests: the binary, the shared data, the
+//! pinned Python tools, and a filter driven by a simulated run in memory.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 
 use semloc::filter::{FilterParams, Initialisation, ParticleFilter, StepReport};
 use semloc::geometry::{Pose2, wrap_angle};
@@ -54,4 +58,38 @@ pub fn last_half_errors(steps: &[(StepReport, Pose2)]) -> (f64, f64, f64, f64) {
     let max_p = errs.iter().map(|e| e.0).fold(0.0, f64::max);
     let max_o = errs.iter().map(|e| e.1).fold(0.0, f64::max);
     (mean_p, mean_o, max_p, max_o)
+}
+
+/// Runs the `semloc` binary in the crate root.
+pub fn semloc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_semloc")).args(args).current_dir(env!("CARGO_MANIFEST_DIR")).output().expect("run semloc")
+}
+
+/// `(stdout, stderr)` as text.
+pub fn text(o: &Output) -> (String, String) {
+    (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+/// A third-party file of `../shared/data/third_party/` (see its PROVENANCE.md).
+pub fn third_party(name: &str) -> PathBuf {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/third_party").join(name);
+    assert!(p.exists(), "{} is missing: the tests need the shared/ folder beside the clone", p.display());
+    p
+}
+
+/// The pinned Python of the test virtualenv (set by `scripts/test`).
+pub fn python() -> String {
+    std::env::var("SEMLOC_PYTHON").expect("SEMLOC_PYTHON is not set: run the tests with scripts/test, which creates the pinned virtualenv")
+}
+
+/// A script of `tests/e2e/oracle/`.
+pub fn oracle_script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/e2e/oracle").join(name)
+}
+
+/// A file in the known artefact folder `target/ci-artifacts/` (kept after the tests; CI uploads it).
+pub fn artifact(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/ci-artifacts");
+    std::fs::create_dir_all(&dir).expect("create target/ci-artifacts");
+    dir.join(name)
 }

@@ -30,7 +30,11 @@ fn read_all(path: &Path) -> (Vec<(Role, String)>, Vec<Input>) {
     // Stamps equal log times in what the simulator writes: the reorder window changes nothing.
     let mut by_stamp = Vec::new();
     let mut rec = Recording::open(path, &ReadOptions::default()).unwrap();
-    let late = rec.inputs_by_stamp(500_000_000, |i| by_stamp.push(i)).unwrap();
+    let late = rec.inputs_by_stamp(500_000_000, |i| {
+        by_stamp.push(i);
+        Ok::<_, semloc::io::InputError>(())
+    })
+    .unwrap();
     let inputs: Vec<Input> = with_times.into_iter().map(|(t, i)| {
         assert_eq!(t as i64, i.t_ns());
         i
@@ -93,12 +97,12 @@ fn simulated_runs_round_trip_through_ros2_and_json_mcap() {
 
 #[test]
 fn ros2_recordings_decode_with_the_reference_tooling() {
-    // The Python oracle of tests/third_party.rs reads what semloc writes.
+    // The Python oracle of tests/e2e/third_party.rs reads what semloc writes.
     let (model, run) = small_run();
     let path = temp("oracle.mcap");
     write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new()).unwrap();
-    let python = std::env::var("SEMLOC_PYTHON").expect("SEMLOC_PYTHON is not set: run the tests with scripts/test");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/oracle/ros2_fields.py");
+    let python = super::common::python();
+    let script = super::common::oracle_script("ros2_fields.py");
     let out = std::process::Command::new(python).arg(script).arg(&path).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let lines = String::from_utf8(out.stdout).unwrap().lines().count();

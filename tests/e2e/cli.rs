@@ -1,19 +1,9 @@
 //! Process-level tests of the `semloc` binary.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 
-fn semloc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_semloc"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("run semloc")
-}
-
-fn text(o: &Output) -> (String, String) {
-    (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
-}
+use super::common::{oracle_script, semloc, text, third_party};
 
 #[test]
 fn version_and_help() {
@@ -89,9 +79,7 @@ fn bad_input_gives_clear_errors() {
 }
 
 fn shared(name: &str) -> String {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/third_party").join(name);
-    assert!(p.exists(), "{} is missing", p.display());
-    p.to_string_lossy().into_owned()
+    third_party(name).to_string_lossy().into_owned()
 }
 
 #[test]
@@ -244,8 +232,8 @@ fn bad_recordings_give_errors_naming_the_file_and_topic() {
 
 #[test]
 fn inspect_tables_match_the_reference_reader_on_every_third_party_file() {
-    let python = std::env::var("SEMLOC_PYTHON").expect("SEMLOC_PYTHON is not set: run the tests with scripts/test");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/oracle/channel_counts.py");
+    let python = super::common::python();
+    let script = oracle_script("channel_counts.py");
     let files = [
         "rosbags-rs_test_bag_mcap.mcap",
         "rosbag2_cdr_test_0.mcap",

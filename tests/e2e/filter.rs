@@ -2,9 +2,7 @@
 //! World parameters fixed before looking at results: 25 m x 25 m, 45 objects,
 //! 2 classes, clutter 2, paper sensor constants, 300 camera frames, 5000 particles.
 
-mod common;
-
-use common::{errors, fig4_run, last_half_errors, run_filter, run_filter_to_end};
+use super::common::{errors, fig4_run, last_half_errors, run_filter, run_filter_to_end};
 use semloc::filter::{Association, FilterParams, Initialisation, StepReport};
 use semloc::geometry::Pose2;
 use semloc::model::{SensorModel, SensorModelParams};

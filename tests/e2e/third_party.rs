@@ -3,26 +3,13 @@
 //! (mcap 1.6.0 + mcap-ros2-support 0.6.0, pinned in the virtualenv that
 //! `scripts/test` creates) reports; bad files give clear errors.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use semloc::io::mcap_file::McapFile;
 use semloc::io::ros2::{self, Role};
 
-fn third_party(name: &str) -> PathBuf {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/third_party").join(name);
-    assert!(p.exists(), "{} is missing: the tests need the shared/ folder beside the clone", p.display());
-    p
-}
-
-/// The pinned Python of the test virtualenv (set by `scripts/test`).
-fn python() -> String {
-    std::env::var("SEMLOC_PYTHON").expect("SEMLOC_PYTHON is not set: run the tests with scripts/test, which creates the pinned virtualenv")
-}
-
-fn oracle_script(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/oracle").join(name)
-}
+use super::common::{oracle_script, python, third_party};
 
 #[derive(Debug, PartialEq)]
 struct Flat {
@@ -52,7 +39,7 @@ fn oracle(path: &Path) -> Vec<Flat> {
         .collect()
 }
 
-/// The same flattening as `tests/oracle/ros2_fields.py`, from semloc's decoder.
+/// The same flattening as `tests/e2e/oracle/ros2_fields.py`, from semloc's decoder.
 fn ours(path: &Path) -> Vec<Flat> {
     let mut file = McapFile::open(path).unwrap();
     let channels = file.channels();

@@ -1,0 +1,397 @@
+//! `semloc replay RECORDING --map MAP`: the main job. Streams a recording
+//! through the filter (`replay`), logs every frame to Rerun (`viz`: a file by
+//! default, or a viewer), prints the summary (`report`) and optionally writes
+//! it as JSON and a PNG; `--fail-if-*` turn it into a CI gate.
+//!
+//! Parameters come from `--config`, else the recording's `semloc` metadata
+//! record (written by `semloc simulate`), else the defaults for the map's
+//! classes; flags override the filter's settings.
+
+use std::collections::BTreeMap;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+
+use crate::filter::{Association, FilterParams};
+use crate::io::config::{Config, ConfigFile};
+use crate::io::recording::{ReadOptions, Recording};
+use crate::io::ros2::Role;
+use crate::likelihood::LikelihoodMethod;
+use crate::map::SemanticMap;
+use crate::replay::{Event, FrameRecord, Replay, ReplayParams, Start};
+use crate::report::{Extra, RunInfo, Summary, SummaryBuilder, TopicCounts};
+use crate::viz::{Scene, VizParams};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Init {
+    Global,
+    Local,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AssociationArg {
+    Rfs,
+    Mld,
+}
+
+/// Filter presets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Preset {
+    /// The paper's Algorithm 1.
+    Plain,
+    /// Algorithm 1 plus augmented-MCL recovery (Probabilistic Robotics Table 8.3).
+    Recovery,
+}
+
+impl Preset {
+    fn name(self) -> &'static str {
+        match self {
+            Preset::Plain => "plain",
+            Preset::Recovery => "recovery",
+        }
+    }
+}
+
+/// Rerun's default gRPC proxy address (a viewer started with `rerun`).
+pub const DEFAULT_CONNECT_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The MCAP recording.
+    pub recording: PathBuf,
+    /// Semantic map (JSON, see README "Map files").
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Configuration JSON (default: the recording's `semloc` metadata, else the defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The .rrd file to write (default: the recording's name with .rrd, in the current directory).
+    #[arg(long, conflicts_with_all = ["connect", "spawn", "stdout", "no_rrd"])]
+    pub output: Option<PathBuf>,
+    /// Stream to a running viewer instead of a file: `--connect` (Rerun's local proxy) or `--connect=URL`.
+    #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = DEFAULT_CONNECT_URL, conflicts_with_all = ["spawn", "stdout", "no_rrd"])]
+    pub connect: Option<String>,
+    /// Start a viewer (`rerun` on PATH) and stream to it.
+    #[arg(long, conflicts_with_all = ["stdout", "no_rrd"])]
+    pub spawn: bool,
+    /// Write the .rrd stream to standard output (`semloc replay ... --stdout | rerun -`); the summary goes to stderr.
+    #[arg(long, conflicts_with = "no_rrd")]
+    pub stdout: bool,
+    /// Log nothing to Rerun (summary, plot and gates only).
+    #[arg(long)]
+    pub no_rrd: bool,
+    /// Write the summary as JSON here.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Draw the map, the trajectories and the errors over time into this PNG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Particles (20K: a global start in the periodic hallway converges in every seed tried; see README).
+    #[arg(long, default_value_t = 20_000)]
+    pub particles: usize,
+    /// Where the particles start: over the whole map, or around --initial-pose.
+    #[arg(long, value_enum, default_value_t = Init::Global)]
+    pub init: Init,
+    /// Start pose for --init local as X,Y,YAW_DEG (default: the ground truth at the first frame).
+    #[arg(long, allow_hyphen_values = true)]
+    pub initial_pose: Option<String>,
+    /// Data association: random finite sets (eq. 8) or maximum-likelihood (the paper's baseline).
+    #[arg(long, value_enum, default_value_t = AssociationArg::Rfs)]
+    pub association: AssociationArg,
+    /// Filter preset.
+    #[arg(long, value_enum, default_value_t = Preset::Plain)]
+    pub filter: Preset,
+    /// Seed of every random draw (particle streams are derived from it, the frame and the index).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Method of the set likelihood: auto, exact, gated, approximate, theorem1-ryser.
+    #[arg(long, default_value = "auto", value_parser = super::likelihood::parse_method)]
+    pub likelihood: LikelihoodMethod,
+    /// Largest time (s) between a frame and a ground-truth pose used for it.
+    #[arg(long, default_value_t = 0.5)]
+    pub ground_truth_tolerance_s: f64,
+    /// Particles logged per frame (the most probable).
+    #[arg(long, default_value_t = 5000)]
+    pub logged_particles: usize,
+    /// Exit non-zero unless the filter converged and its position RMSE after convergence is at most this (m).
+    #[arg(long)]
+    pub fail_if_rmse_above: Option<f64>,
+    /// Exit non-zero unless the filter converged and its heading RMSE after convergence is at most this (deg).
+    #[arg(long)]
+    pub fail_if_heading_rmse_above: Option<f64>,
+    /// Exit non-zero when a divergence is detected.
+    #[arg(long)]
+    pub fail_on_divergence: bool,
+    /// No progress bar and no configuration header.
+    #[arg(long)]
+    pub quiet: bool,
+    #[command(flatten)]
+    pub topics: super::topics::TopicArgs,
+}
+
+/// The configuration and where it came from.
+fn load_config(args: &Args, recording: &mut Recording, classes: &[String]) -> anyhow::Result<(Config, String)> {
+    if let Some(path) = &args.config {
+        return Ok((ConfigFile::read(path)?.resolve(path)?, path.display().to_string()));
+    }
+    if let Some(text) = recording.semloc_metadata()?.and_then(|m| m.get("config").cloned()) {
+        let source = PathBuf::from(format!("{}: semloc metadata record, key config", recording.path().display()));
+        return Ok((ConfigFile::parse(&text, &source)?.resolve(&source)?, "recording metadata".into()));
+    }
+    let defaults = ConfigFile { classes: Some(classes.to_vec()), ..ConfigFile::default() };
+    Ok((defaults.resolve(Path::new("(defaults for the map's classes)"))?, "defaults for the map's classes".into()))
+}
+
+fn default_output(recording: &Path) -> PathBuf {
+    let stem = recording.file_stem().map_or_else(|| "replay".into(), |s| s.to_string_lossy().into_owned());
+    PathBuf::from(format!("{stem}.rrd"))
+}
+
+fn open_stream(args: &Args) -> anyhow::Result<Option<rerun::RecordingStream>> {
+    if args.no_rrd {
+        return Ok(None);
+    }
+    let builder = rerun::RecordingStreamBuilder::new("semloc").with_blueprint(crate::viz::blueprint());
+    // Files and pipes: chunks of 64 rows per entity (not cut by a wall-clock
+    // tick or by estimated sizes), so the same replay gives the same chunks.
+    // At most 64 frames of particles (64 x 5,000 x 24 bytes) wait in memory.
+    let by_rows = rerun::log::ChunkBatcherConfig {
+        flush_tick: std::time::Duration::MAX,
+        flush_num_bytes: u64::MAX,
+        flush_num_rows: 64,
+        ..rerun::log::ChunkBatcherConfig::DEFAULT
+    };
+    let rec = if let Some(url) = &args.connect {
+        builder.connect_grpc_opts(url.clone()).with_context(|| format!("--connect {url}"))?
+    } else if args.spawn {
+        builder.spawn().context("--spawn: cannot start the Rerun viewer (is `rerun` on PATH?)")?
+    } else if args.stdout {
+        if std::io::stdout().is_terminal() {
+            bail!("--stdout writes a binary stream: pipe it, e.g. `semloc replay ... --stdout | rerun -`");
+        }
+        builder.batcher_config(by_rows).stdout().context("--stdout")?
+    } else {
+        let path = args.output.clone().unwrap_or_else(|| default_output(&args.recording));
+        builder.batcher_config(by_rows).save(&path).with_context(|| format!("{}: cannot write the .rrd", path.display()))?
+    };
+    // The `log_time` timeline is the recording's clock, not the wall clock.
+    rec.set_log_time_enabled(false);
+    Ok(Some(rec))
+}
+
+pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
+    let started = Instant::now();
+    if !(args.ground_truth_tolerance_s.is_finite() && args.ground_truth_tolerance_s >= 0.0) {
+        bail!("--ground-truth-tolerance-s {}: expected seconds >= 0", args.ground_truth_tolerance_s);
+    }
+    let map = crate::io::map::read_map(&args.map)?;
+    // Roles are assigned after the configuration is known (it may name topics).
+    let mut probe = Recording::open(&args.recording, &ReadOptions { topics: args.topics.overrides(), ..Default::default() })
+        .or_else(|_| Recording::open(&args.recording, &ReadOptions::default()))?;
+    let (config, config_source) = load_config(args, &mut probe, map.classes())?;
+    drop(probe);
+    if map.classes() != config.sensor.classes() {
+        bail!(
+            "{}: the map's classes {:?} differ from the configuration's {:?} (from {config_source}); use a map and a configuration of the same detector",
+            args.map.display(),
+            map.classes(),
+            config.sensor.classes()
+        );
+    }
+    let mut topics = config.topics.clone();
+    topics.extend(args.topics.overrides());
+    let mut recording = Recording::open(&args.recording, &ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()) })?;
+    recording.require(&[Role::Detections])?;
+    let roles = recording.roles();
+    let has = |r: Role| roles.iter().any(|(x, _)| *x == r);
+    if !has(Role::Encoders) && !has(Role::Odometry) {
+        recording.require(&[Role::Encoders])?;
+    }
+    let initial_pose = args.initial_pose.as_deref().map(|s| super::likelihood::parse_pose("--initial-pose", s)).transpose()?;
+    if initial_pose.is_some() && args.init == Init::Global {
+        bail!("--initial-pose is for --init local");
+    }
+    let preset = match args.filter {
+        Preset::Plain => FilterParams::plain(args.particles),
+        Preset::Recovery => FilterParams::with_recovery(args.particles),
+    };
+    let filter = FilterParams {
+        association: match args.association {
+            AssociationArg::Rfs => Association::Rfs,
+            AssociationArg::Mld => Association::Mld,
+        },
+        likelihood: crate::likelihood::LikelihoodConfig::with_method(args.likelihood),
+        motion_noise: config.motion_noise,
+        seed: args.seed,
+        ..preset
+    };
+    let params = ReplayParams {
+        filter: filter.clone(),
+        start: match args.init {
+            Init::Global => Start::Global,
+            Init::Local => Start::Local(initial_pose),
+        },
+        ground_truth_tolerance_ns: (args.ground_truth_tolerance_s * 1e9).round() as i64,
+        recorded_particles: args.logged_particles,
+        odometry_from_messages: !has(Role::Encoders) && has(Role::Odometry),
+        ..ReplayParams::default()
+    };
+    let model = config.sensor.clone();
+    let rec = open_stream(args)?;
+    let describe = ConfigFile::describe(&config).to_json();
+    let run_info = RunInfo {
+        recording: args.recording.display().to_string(),
+        map: args.map.display().to_string(),
+        config: config_source,
+        particles: args.particles,
+        association: format!("{:?}", args.association).to_lowercase(),
+        init: format!("{:?}", args.init).to_lowercase(),
+        filter: args.filter.name().into(),
+        likelihood: args.likelihood.name().into(),
+        seed: args.seed,
+    };
+    if !args.quiet {
+        eprintln!(
+            "semloc replay: {} particles, association {}, init {}, filter {}, likelihood {}, seed {}; configuration from {}:\n{describe}",
+            run_info.particles, run_info.association, run_info.init, run_info.filter, run_info.likelihood, run_info.seed, run_info.config
+        );
+    }
+    if let Some(rec) = &rec {
+        crate::viz::log_map(rec, &map)?;
+        crate::viz::log_config(rec, &format!("# semloc replay\n\n{}\n\nconfiguration from {}:\n\n```json\n{describe}\n```\n", run_line(&run_info), run_info.config))?;
+    }
+    let detection_topic = roles.iter().find(|(r, _)| *r == Role::Detections).map(|(_, t)| t.clone());
+    let total = recording
+        .channels()
+        .iter()
+        .find(|c| Some(&c.topic) == detection_topic.as_ref())
+        .and_then(|c| c.message_count)
+        .unwrap_or(0);
+    let progress = if args.quiet || !std::io::stderr().is_terminal() {
+        indicatif::ProgressBar::hidden()
+    } else {
+        // Without statistics in the file the count is unknown: a spinner.
+        let bar = if total > 0 { indicatif::ProgressBar::new(total) } else { indicatif::ProgressBar::new_spinner() };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} {pos}/{len} frames [{elapsed_precise} < {eta_precise}] {msg}")
+                .expect("a valid template"),
+        );
+        bar
+    };
+
+    let mut replay = Replay::new(params, model.clone(), map, config.robot);
+    let mut scene = Scene::new(VizParams::default());
+    let mut data = SummaryBuilder::default();
+    let mut frames = Vec::new();
+    let mut last_frame = (0u64, 0i64);
+    let mut emit = |map: &SemanticMap, frames: &mut Vec<FrameRecord>, events: Vec<Event>| -> anyhow::Result<()> {
+        for f in frames.drain(..) {
+            if let Some(rec) = &rec {
+                scene.log_frame(rec, &f, &model, map)?;
+            }
+            data.push(&f);
+            last_frame = (f.frame, f.t_ns);
+            if let Some((e, _)) = f.error {
+                progress.set_message(format!("position error {e:.2} m"));
+            }
+            progress.inc(1);
+        }
+        for event in &events {
+            if let Some(rec) = &rec {
+                crate::viz::log_event(rec, event)?;
+            }
+        }
+        Ok(())
+    };
+    let late = recording.inputs_by_stamp(config.reorder_window_ns, |input| -> anyhow::Result<()> {
+        replay.push(input, &mut frames).with_context(|| args.recording.display().to_string())?;
+        let events = replay.take_events();
+        emit(replay.map(), &mut frames, events)
+    })?;
+    let map = replay.map().clone();
+    // The frames still waiting for ground truth when the input ended.
+    let (counts, detector, events) = replay.finish(&mut frames);
+    emit(&map, &mut frames, events)?;
+    progress.finish_and_clear();
+
+    let mut messages = BTreeMap::new();
+    for (role, topic) in &roles {
+        let mut c = TopicCounts { role: role.name().into(), read: counts.inputs.get(role.name()).copied().unwrap_or(0), ..TopicCounts::default() };
+        if let Some((n, reason)) = recording.skipped().get(topic) {
+            c.skipped = *n;
+            c.skip_reason = Some(reason.clone());
+        }
+        if *role == Role::Odometry && counts.odometry_messages_unused > 0 {
+            c.skipped += counts.odometry_messages_unused;
+            c.skip_reason = Some("not used: the wheel encoders are the motion source".into());
+        }
+        messages.insert(topic.clone(), c);
+    }
+    let summary = data.summary(
+        run_info,
+        &detector,
+        messages,
+        Extra {
+            frames_without_ground_truth: counts.frames_without_ground_truth,
+            late_messages: late,
+            unknown_class_detections: counts.unknown_class_detections.clone(),
+            wall_time_s: started.elapsed().as_secs_f64(),
+        },
+    );
+    if let Some(rec) = &rec {
+        let (frame, t) = last_frame;
+        for (topic, c) in summary.messages.iter().filter(|(_, c)| c.skipped > 0) {
+            crate::viz::log_warning(rec, frame, t, format!("{topic}: {} messages skipped ({})", c.skipped, c.skip_reason.as_deref().unwrap_or("")))?;
+        }
+        if late > 0 {
+            crate::viz::log_warning(rec, frame, t, format!("{late} messages dropped as late (beyond the reorder window)"))?;
+        }
+        if counts.frames_without_ground_truth > 0 {
+            crate::viz::log_warning(rec, frame, t, format!("{} frames had no ground truth within the tolerance", counts.frames_without_ground_truth))?;
+        }
+        rec.flush_blocking().context("flushing the .rrd")?;
+    }
+    let table = summary.table();
+    if args.stdout {
+        eprint!("{table}");
+    } else {
+        write!(out, "{table}")?;
+    }
+    if let Some(path) = &args.summary {
+        std::fs::write(path, summary.to_json() + "\n").with_context(|| format!("{}: cannot write the summary", path.display()))?;
+    }
+    if let Some(path) = &args.plot {
+        let title = format!("{}: semantic ({}) vs lidar and odometry", args.recording.display(), summary.run.association);
+        crate::report::plot::write_png(path, &title, &map, &data)?;
+    }
+    gates(args, &summary)
+}
+
+fn run_line(r: &RunInfo) -> String {
+    format!(
+        "recording `{}`, map `{}`, {} particles, association {}, init {}, filter {}, likelihood {}, seed {}",
+        r.recording, r.map, r.particles, r.association, r.init, r.filter, r.likelihood, r.seed
+    )
+}
+
+/// The CI gates: an error (exit 1) when one fails.
+fn gates(args: &Args, s: &Summary) -> anyhow::Result<()> {
+    let mut failed = Vec::new();
+    for (limit, stats, what, unit) in [
+        (args.fail_if_rmse_above, &s.position_error_m.after_convergence, "position", "m"),
+        (args.fail_if_heading_rmse_above, &s.orientation_error_deg.after_convergence, "heading", "deg"),
+    ] {
+        let Some(limit) = limit else { continue };
+        match stats {
+            Some(st) if st.rmse <= limit => {}
+            Some(st) => failed.push(format!("{what} RMSE after convergence {:.3} {unit} is above {limit} {unit}", st.rmse)),
+            None => failed.push(format!("the filter never converged, so the {what} RMSE gate ({limit} {unit}) fails")),
+        }
+    }
+    if args.fail_on_divergence && !s.divergence_frames.is_empty() {
+        failed.push(format!("divergence detected at frame {:?}", s.divergence_frames));
+    }
+    if failed.is_empty() { Ok(()) } else { bail!("{}", failed.join("; ")) }
+}

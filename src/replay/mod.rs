@@ -1,0 +1,453 @@
+//! The replay loop: a recording's stamped inputs in, one [`FrameRecord`] per
+//! camera frame out (no I/O, no Rerun here; `cli::replay` wires the file in
+//! and `viz` / `report` take the records out).
+//!
+//! It runs the paper's Algorithm 1 over a recording: wheel encoders and gyro
+//! (or pre-integrated odometry) are accumulated between camera frames into the
+//! control input `u` (`motion::FrameOdometry`); at each detection frame the
+//! filter predicts with `u` and updates with the set likelihood of eq. (8);
+//! the association marginals of eq. (8) are evaluated once more at the
+//! estimate, for display. Ground-truth (lidar AMCL) poses are interpolated to
+//! the frame time (position linearly, heading on the circle) from the samples
+//! either side within a tolerance; a frame with no sample close enough has no
+//! error rather than a stale one. Since the sample after a frame arrives
+//! after it, a frame is held back until its ground truth is settled; frames
+//! come out in order.
+//!
+//! Beyond the paper: the convergence / divergence detector of [`divergence`].
+
+pub mod divergence;
+pub mod track;
+
+use std::collections::{BTreeMap, VecDeque};
+
+use crate::filter::{FilterError, FilterParams, Initialisation, ParticleFilter, StepReport};
+use crate::geometry::{Pose2, wrap_angle};
+use crate::io::recording::{Input, JsonDetection};
+use crate::likelihood::{AssociationMarginals, Scratch, set_association_marginals};
+use crate::map::SemanticMap;
+use crate::model::{Detection, ModelError, SensorModel};
+use crate::motion::{DiffDriveParams, FrameOdometry, RelativeMotion};
+
+pub use divergence::{DivergenceDetector, DivergenceParams, Transition};
+pub use track::{GroundTruthTrack, Resolved};
+
+/// Where the particles start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Start {
+    /// Uniform over the map's robot bounds (Table I, "G").
+    Global,
+    /// Around a pose with the paper's spread (1 m, 30 deg; Table I, "L"):
+    /// the pose given, or the ground-truth pose at the first frame.
+    Local(Option<Pose2>),
+}
+
+/// Parameters of a replay.
+#[derive(Clone, Debug)]
+pub struct ReplayParams {
+    pub filter: FilterParams,
+    pub start: Start,
+    /// Largest distance in time (ns) from a frame to a ground-truth sample
+    /// used for it. Default 0.5 s (AMCL publishes at a few Hz).
+    pub ground_truth_tolerance_ns: i64,
+    /// Particles kept in each [`FrameRecord`] (the most probable). Default 5000.
+    pub recorded_particles: usize,
+    pub divergence: DivergenceParams,
+    /// Use `nav_msgs/Odometry` poses as the motion source (when the recording
+    /// has no wheel encoders).
+    pub odometry_from_messages: bool,
+}
+
+impl Default for ReplayParams {
+    fn default() -> Self {
+        Self {
+            filter: FilterParams::default(),
+            start: Start::Global,
+            ground_truth_tolerance_ns: 500_000_000,
+            recorded_particles: 5000,
+            divergence: DivergenceParams::default(),
+            odometry_from_messages: false,
+        }
+    }
+}
+
+/// Something worth a line in the log.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Event {
+    /// The detector's convergence (see [`divergence`]); `frame` is the first frame of the good run.
+    Converged { frame: u64, t_ns: i64 },
+    /// The detector's divergence; `frame` is the first frame of the bad run.
+    Diverged { frame: u64, t_ns: i64, position_error_m: f64 },
+    /// Every particle had zero likelihood: the update was skipped and the prior weights kept.
+    WeightsCollapsed { frame: u64, t_ns: i64 },
+    /// Systematic resampling (ESS below the threshold).
+    Resampled { frame: u64, t_ns: i64, ess: f64 },
+    /// Augmented MCL replaced particles by draws from the prior.
+    Injected { frame: u64, t_ns: i64, particles: usize },
+    /// Detections of a class the model does not know were left out.
+    UnknownClass { frame: u64, t_ns: i64, class: String },
+}
+
+impl Event {
+    pub fn frame(&self) -> u64 {
+        match self {
+            Event::Converged { frame, .. }
+            | Event::Diverged { frame, .. }
+            | Event::WeightsCollapsed { frame, .. }
+            | Event::Resampled { frame, .. }
+            | Event::Injected { frame, .. }
+            | Event::UnknownClass { frame, .. } => *frame,
+        }
+    }
+
+    pub fn t_ns(&self) -> i64 {
+        match self {
+            Event::Converged { t_ns, .. }
+            | Event::Diverged { t_ns, .. }
+            | Event::WeightsCollapsed { t_ns, .. }
+            | Event::Resampled { t_ns, .. }
+            | Event::Injected { t_ns, .. }
+            | Event::UnknownClass { t_ns, .. } => *t_ns,
+        }
+    }
+}
+
+/// Everything one camera frame did, owned (the filter has moved on when it is read).
+#[derive(Clone, Debug)]
+pub struct FrameRecord {
+    /// Camera frame index, 1 for the first.
+    pub frame: u64,
+    /// Frame time: the detections' stamp (ns, the recording's clock).
+    pub t_ns: i64,
+    /// The detections used (classes known to the model).
+    pub detections: Vec<Detection>,
+    pub report: StepReport,
+    /// The most probable particles (at most `recorded_particles`) with their
+    /// normalised weights, in particle order; weights after the update, before resampling.
+    pub particles: Vec<(Pose2, f64)>,
+    /// Particles in the filter.
+    pub particle_count: usize,
+    /// Association marginals of eq. (8) at the estimate (`report.estimate.robust`).
+    pub marginals: AssociationMarginals,
+    /// Dead-reckoned pose from the same start as the ground truth.
+    pub odometry: Pose2,
+    /// Ground truth interpolated to `t_ns`, when a sample is within the tolerance.
+    pub ground_truth: Option<Pose2>,
+    /// `(position m, heading deg)` of the estimate against `ground_truth`.
+    pub error: Option<(f64, f64)>,
+    /// The filter step's wall time: predict + update + resample (ms).
+    pub update_ms: f64,
+}
+
+/// Errors of a replay, naming the time and the input.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error("detections at t = {t_ns} ns: {source}")]
+    Detections { t_ns: i64, source: ModelError },
+    #[error("{what} at t = {t_ns} ns is not finite ({value})")]
+    Motion { t_ns: i64, what: &'static str, value: f64 },
+    #[error("filter at frame {frame} (t = {t_ns} ns): {source}")]
+    Filter { frame: u64, t_ns: i64, source: FilterError },
+    #[error(
+        "--init local needs a start pose: no ground-truth pose within {tolerance_s} s before the first detection frame (t = {t_ns} ns); give --initial-pose"
+    )]
+    NoStartPose { t_ns: i64, tolerance_s: f64 },
+}
+
+/// Counts kept by the replay for the summary.
+#[derive(Clone, Debug, Default)]
+pub struct ReplayCounts {
+    /// Inputs consumed, by kind.
+    pub inputs: BTreeMap<&'static str, u64>,
+    /// Detections left out because their class is not in the model, by class.
+    pub unknown_class_detections: BTreeMap<String, u64>,
+    /// Frames with no ground-truth sample within the tolerance.
+    pub frames_without_ground_truth: u64,
+    /// Odometry messages not used (the wheel encoders are the motion source).
+    pub odometry_messages_unused: u64,
+}
+
+/// A frame stepped by the filter whose ground truth is not settled yet.
+struct Pending {
+    record: FrameRecord,
+    /// Integrator pose at the frame (odometry frame).
+    odometry_raw: Pose2,
+}
+
+/// The replay state machine: feed [`Input`]s in stamp order with
+/// [`Replay::push`], collect finished frames, then [`Replay::finish`].
+pub struct Replay {
+    params: ReplayParams,
+    model: SensorModel,
+    map: Option<SemanticMap>,
+    filter: Option<ParticleFilter>,
+    odometry: FrameOdometry,
+    ground_truth: GroundTruthTrack,
+    pending: VecDeque<Pending>,
+    /// World pose of the odometry start and the integrator pose there.
+    odometry_origin: Option<(Pose2, Pose2)>,
+    detector: DivergenceDetector,
+    scratch: Scratch,
+    frames: u64,
+    counts: ReplayCounts,
+    events: Vec<Event>,
+}
+
+impl Replay {
+    pub fn new(params: ReplayParams, model: SensorModel, map: SemanticMap, robot: DiffDriveParams) -> Self {
+        Self {
+            ground_truth: GroundTruthTrack::new(params.ground_truth_tolerance_ns),
+            detector: DivergenceDetector::new(params.divergence),
+            params,
+            model,
+            map: Some(map),
+            filter: None,
+            odometry: FrameOdometry::new(robot),
+            pending: VecDeque::new(),
+            odometry_origin: None,
+            scratch: Scratch::default(),
+            frames: 0,
+            counts: ReplayCounts::default(),
+            events: Vec::new(),
+        }
+    }
+
+    pub fn model(&self) -> &SensorModel {
+        &self.model
+    }
+
+    /// The map (owned by the filter once the first frame created it).
+    pub fn map(&self) -> &SemanticMap {
+        match (&self.filter, &self.map) {
+            (Some(f), _) => f.map(),
+            (None, Some(m)) => m,
+            (None, None) => unreachable!("the map is either held or moved into the filter"),
+        }
+    }
+
+    pub fn counts(&self) -> &ReplayCounts {
+        &self.counts
+    }
+
+    pub fn detector(&self) -> &DivergenceDetector {
+        &self.detector
+    }
+
+    /// Events since the last call.
+    pub fn take_events(&mut self) -> Vec<Event> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// Consumes one input; appends the frames it finished to `out`.
+    pub fn push(&mut self, input: Input, out: &mut Vec<FrameRecord>) -> Result<(), ReplayError> {
+        let kind = match &input {
+            Input::Imu { .. } => "imu",
+            Input::Encoders { .. } => "encoders",
+            Input::Odometry { .. } => "odometry",
+            Input::GroundTruth { .. } => "ground-truth",
+            Input::Detections { .. } => "detections",
+            Input::CameraInfo { .. } => "camera-info",
+        };
+        *self.counts.inputs.entry(kind).or_default() += 1;
+        let t = input.t_ns();
+        let motion_error = |e: crate::motion::InvalidSample| ReplayError::Motion { t_ns: e.t_ns, what: e.what, value: e.value };
+        match input {
+            Input::Imu { t_ns, yaw_rate_rad_s } => self.odometry.integrator.push_imu(t_ns, yaw_rate_rad_s).map_err(motion_error)?,
+            Input::Encoders { t_ns, left_rad, right_rad } => {
+                self.odometry.integrator.push_encoders(t_ns, left_rad, right_rad).map_err(motion_error)?
+            }
+            Input::Odometry { t_ns, pose } => {
+                if !self.params.odometry_from_messages {
+                    self.counts.odometry_messages_unused += 1;
+                } else if !pose.is_finite() {
+                    return Err(ReplayError::Motion { t_ns, what: "odometry pose", value: f64::NAN });
+                } else {
+                    self.odometry.integrator.set_pose(pose);
+                }
+            }
+            Input::GroundTruth { t_ns, pose } => {
+                if pose.is_finite() {
+                    self.ground_truth.push(t_ns, pose);
+                }
+            }
+            Input::Detections { t_ns, detections } => self.frame(t_ns, &detections)?,
+            Input::CameraInfo { .. } => {}
+        }
+        self.release(Some(t), out);
+        Ok(())
+    }
+
+    /// Settles the frames still waiting for ground truth and returns the counts.
+    pub fn finish(mut self, out: &mut Vec<FrameRecord>) -> (ReplayCounts, DivergenceDetector, Vec<Event>) {
+        self.release(None, out);
+        (self.counts, self.detector, self.events)
+    }
+
+    fn frame(&mut self, t_ns: i64, detections: &[JsonDetection]) -> Result<(), ReplayError> {
+        let frame = self.frames + 1;
+        let mut known = Vec::with_capacity(detections.len());
+        for d in detections {
+            match self.model.class_id(&d.class) {
+                Ok(class) => known.push(Detection { class, score: d.score, bearing_rad: d.bearing_rad }),
+                Err(_) => {
+                    let n = self.counts.unknown_class_detections.entry(d.class.clone()).or_default();
+                    if *n == 0 {
+                        self.events.push(Event::UnknownClass { frame, t_ns, class: d.class.clone() });
+                    }
+                    *n += 1;
+                }
+            }
+        }
+        let prepared = self.model.prepare(&known).map_err(|source| ReplayError::Detections { t_ns, source })?;
+        let filter_error = |source| ReplayError::Filter { frame, t_ns, source };
+        let motion = match self.filter {
+            Some(_) => self.odometry.take_frame(),
+            None => {
+                self.create_filter(t_ns).map_err(|e| match e {
+                    StartError::Filter(source) => filter_error(source),
+                    StartError::NoPose => ReplayError::NoStartPose { t_ns, tolerance_s: self.params.ground_truth_tolerance_ns as f64 * 1e-9 },
+                })?;
+                // The motion before the start is not the filter's business.
+                self.odometry.take_frame();
+                RelativeMotion::default()
+            }
+        };
+        let filter = self.filter.as_mut().expect("created above");
+        let report = filter.step(&motion, &prepared).map_err(filter_error)?;
+        let marginals = set_association_marginals(
+            &self.model,
+            &report.estimate.robust,
+            filter.map().landmarks(),
+            &prepared,
+            &filter.params().likelihood,
+            &mut self.scratch,
+        )
+        .map_err(|e| filter_error(FilterError::Likelihood(e)))?;
+        let particles = most_probable(filter.poses(), filter.log_weights(), self.params.recorded_particles);
+        if report.degenerate {
+            self.events.push(Event::WeightsCollapsed { frame, t_ns });
+        }
+        if report.resampled {
+            self.events.push(Event::Resampled { frame, t_ns, ess: report.estimate.ess });
+        }
+        if report.injected > 0 {
+            self.events.push(Event::Injected { frame, t_ns, particles: report.injected });
+        }
+        self.frames = frame;
+        let update_ms = report.predict_ms + report.update_ms + report.resample_ms;
+        self.pending.push_back(Pending {
+            record: FrameRecord {
+                frame,
+                t_ns,
+                detections: known,
+                particle_count: filter.poses().len(),
+                report,
+                particles,
+                marginals,
+                odometry: Pose2::default(),
+                ground_truth: None,
+                error: None,
+                update_ms,
+            },
+            odometry_raw: self.odometry.integrator.pose(),
+        });
+        Ok(())
+    }
+
+    fn create_filter(&mut self, t_ns: i64) -> Result<(), StartError> {
+        let init = match self.params.start {
+            Start::Global => Initialisation::Global,
+            Start::Local(Some(pose)) => Initialisation::local(pose),
+            Start::Local(None) => Initialisation::local(self.ground_truth.latest_before(t_ns).ok_or(StartError::NoPose)?),
+        };
+        let map = self.map.take().expect("the filter is created once");
+        match ParticleFilter::new(self.params.filter.clone(), self.model.clone(), map.clone(), init) {
+            Ok(f) => {
+                self.filter = Some(f);
+                Ok(())
+            }
+            Err(e) => {
+                self.map = Some(map);
+                Err(StartError::Filter(e))
+            }
+        }
+    }
+
+    /// Emits the pending frames whose ground truth is settled at input time
+    /// `now` (all of them when `None`), in order.
+    fn release(&mut self, now: Option<i64>, out: &mut Vec<FrameRecord>) {
+        while let Some(p) = self.pending.front() {
+            let resolved = match now {
+                Some(now) => self.ground_truth.resolve(p.record.t_ns, now),
+                None => Some(self.ground_truth.resolve_final(p.record.t_ns)),
+            };
+            let Some(resolved) = resolved else { break };
+            let Pending { mut record, odometry_raw } = self.pending.pop_front().expect("front exists");
+            record.ground_truth = match resolved {
+                Resolved::Pose(pose) => Some(pose),
+                Resolved::Missing => {
+                    self.counts.frames_without_ground_truth += 1;
+                    None
+                }
+            };
+            let (origin_world, origin_raw) = *self.odometry_origin.get_or_insert_with(|| {
+                let start = match (record.ground_truth, self.params.start) {
+                    (Some(gt), _) => gt,
+                    (None, Start::Local(Some(pose))) => pose,
+                    (None, _) => record.report.estimate.robust,
+                };
+                (start, odometry_raw)
+            });
+            record.odometry = compose(&origin_world, &between(&origin_raw, &odometry_raw));
+            record.error = record.ground_truth.map(|gt| pose_error(&record.report.estimate.robust, &gt));
+            if let Some(transition) = self.detector.observe(record.frame, record.t_ns, record.error.map(|e| e.0)) {
+                self.events.push(match transition {
+                    Transition::Converged { frame, t_ns } => Event::Converged { frame, t_ns },
+                    Transition::Diverged { frame, t_ns, position_error_m } => Event::Diverged { frame, t_ns, position_error_m },
+                });
+            }
+            out.push(record);
+        }
+        if let Some(horizon) = self.pending.front().map(|p| p.record.t_ns).or(now) {
+            self.ground_truth.forget_before(horizon);
+        }
+    }
+}
+
+enum StartError {
+    Filter(FilterError),
+    NoPose,
+}
+
+/// `(position m, |heading| deg)` of `estimate` against `truth`.
+pub fn pose_error(estimate: &Pose2, truth: &Pose2) -> (f64, f64) {
+    ((estimate.x - truth.x).hypot(estimate.y - truth.y), wrap_angle(estimate.theta - truth.theta).abs().to_degrees())
+}
+
+/// `a ∘ b`: pose `b` (in the frame of `a`) in the frame `a` lives in.
+pub fn compose(a: &Pose2, b: &Pose2) -> Pose2 {
+    let (s, c) = a.theta.sin_cos();
+    Pose2::new(a.x + c * b.x - s * b.y, a.y + s * b.x + c * b.y, wrap_angle(a.theta + b.theta))
+}
+
+/// `a⁻¹ ∘ b`: pose `b` seen from pose `a`.
+pub fn between(a: &Pose2, b: &Pose2) -> Pose2 {
+    let (s, c) = a.theta.sin_cos();
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    Pose2::new(c * dx + s * dy, -s * dx + c * dy, wrap_angle(b.theta - a.theta))
+}
+
+/// The `cap` particles of largest weight with their normalised weights, in particle order.
+pub fn most_probable(poses: &[Pose2], log_weights: &[f64], cap: usize) -> Vec<(Pose2, f64)> {
+    let mut index: Vec<usize> = (0..poses.len()).collect();
+    if cap < poses.len() {
+        // Ties broken by index, so the choice does not depend on the selection algorithm.
+        index.select_nth_unstable_by(cap, |&a, &b| log_weights[b].total_cmp(&log_weights[a]).then(a.cmp(&b)));
+        index.truncate(cap);
+        index.sort_unstable();
+    }
+    index.into_iter().map(|k| (poses[k], log_weights[k].exp())).collect()
+}
+
+#[cfg(test)]
+mod tests;

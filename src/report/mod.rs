@@ -1,0 +1,290 @@
+//! What a replay reports: error statistics under evo's names (`rmse`, `mean`,
+//! `median`, `std`, `min`, `max`; `std` is the population deviation as in
+//! evo's `numpy.std`), the summary of a whole replay (a plain struct written
+//! as JSON by `serde` and as a table for people), and the static plot in
+//! [`plot`]. The numbers come from [`SummaryBuilder`], fed one
+//! `replay::FrameRecord` at a time.
+
+pub mod plot;
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use crate::geometry::Pose2;
+use crate::replay::{DivergenceDetector, FrameRecord};
+
+/// Statistics of a series, named as evo names them.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ErrorStats {
+    pub count: usize,
+    pub rmse: f64,
+    pub mean: f64,
+    pub median: f64,
+    pub std: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+impl ErrorStats {
+    /// `None` for an empty series.
+    pub fn of(values: &[f64]) -> Option<Self> {
+        if values.is_empty() {
+            return None;
+        }
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let rmse = (values.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
+        let std = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        Some(Self {
+            count: values.len(),
+            rmse,
+            mean,
+            median: quantile(values, 0.5),
+            std,
+            min: values.iter().copied().fold(f64::INFINITY, f64::min),
+            max: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        })
+    }
+}
+
+/// The `q` quantile with linear interpolation between order statistics
+/// (numpy's default), of a non-empty series.
+pub fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let h = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
+    v[lo] + (h - lo as f64) * (v[hi] - v[lo])
+}
+
+/// Errors over all frames with ground truth and from the first convergence on.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ErrorSummary {
+    pub all: Option<ErrorStats>,
+    pub after_convergence: Option<ErrorStats>,
+}
+
+/// Time per filter step (predict + update + resample), ms.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TimingSummary {
+    pub median_ms: f64,
+    pub p95_ms: f64,
+    pub max_ms: f64,
+}
+
+/// Messages per topic.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct TopicCounts {
+    pub role: String,
+    pub read: u64,
+    pub skipped: u64,
+    /// Why messages were passed over (the first reason seen).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub skip_reason: Option<String>,
+}
+
+/// How the replay was run (what a reader needs to reproduce it).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunInfo {
+    pub recording: String,
+    pub map: String,
+    /// Where the sensor parameters came from.
+    pub config: String,
+    pub particles: usize,
+    pub association: String,
+    pub init: String,
+    pub filter: String,
+    pub likelihood: String,
+    pub seed: u64,
+}
+
+/// The summary of one replay.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    #[serde(flatten)]
+    pub run: RunInfo,
+    /// Camera frames (detection messages) replayed.
+    pub frames: u64,
+    /// Filter updates (one per frame).
+    pub updates: u64,
+    pub frames_with_ground_truth: u64,
+    pub converged: bool,
+    pub convergence_frame: Option<u64>,
+    /// From the first frame to the first frame of the convergence run, s.
+    pub time_to_convergence_s: Option<f64>,
+    pub position_error_m: ErrorSummary,
+    pub orientation_error_deg: ErrorSummary,
+    /// First frame of each divergence.
+    pub divergence_frames: Vec<u64>,
+    pub frames_without_ground_truth: u64,
+    pub update_time: Option<TimingSummary>,
+    pub messages: BTreeMap<String, TopicCounts>,
+    /// Inputs dropped by the stamp reorder window (more than the window late).
+    pub late_messages: u64,
+    /// Detections of classes the model does not know, by class.
+    pub unknown_class_detections: BTreeMap<String, u64>,
+    /// Wall time of the whole replay, s (a timing field: differs run to run).
+    pub wall_time_s: f64,
+}
+
+/// The series a summary and the plot are made of, one entry per frame
+/// (a few dozen bytes per frame).
+#[derive(Clone, Debug, Default)]
+pub struct SummaryBuilder {
+    pub frames: u64,
+    pub first_t_ns: Option<i64>,
+    /// `(t_ns, frame, position error m, heading error deg)` for frames with ground truth.
+    pub errors: Vec<(i64, u64, f64, f64)>,
+    pub update_ms: Vec<f64>,
+    pub estimate: Vec<Pose2>,
+    pub ground_truth: Vec<Pose2>,
+    pub odometry: Vec<Pose2>,
+}
+
+impl SummaryBuilder {
+    pub fn push(&mut self, f: &FrameRecord) {
+        self.frames += 1;
+        self.first_t_ns.get_or_insert(f.t_ns);
+        if let Some((p, o)) = f.error {
+            self.errors.push((f.t_ns, f.frame, p, o));
+        }
+        self.update_ms.push(f.update_ms);
+        self.estimate.push(f.report.estimate.robust);
+        if let Some(gt) = f.ground_truth {
+            self.ground_truth.push(gt);
+        }
+        self.odometry.push(f.odometry);
+    }
+
+    /// The summary, given the detector's verdicts and the message counts.
+    pub fn summary(&self, run: RunInfo, detector: &DivergenceDetector, messages: BTreeMap<String, TopicCounts>, extra: Extra) -> Summary {
+        let convergence = detector.first_convergence();
+        let split = |pick: fn(&(i64, u64, f64, f64)) -> f64| {
+            let all: Vec<f64> = self.errors.iter().map(pick).collect();
+            let after: Vec<f64> = match convergence {
+                Some((frame, _)) => self.errors.iter().filter(|e| e.1 >= frame).map(pick).collect(),
+                None => Vec::new(),
+            };
+            ErrorSummary { all: ErrorStats::of(&all), after_convergence: ErrorStats::of(&after) }
+        };
+        Summary {
+            run,
+            frames: self.frames,
+            updates: self.update_ms.len() as u64,
+            frames_with_ground_truth: self.errors.len() as u64,
+            converged: convergence.is_some(),
+            convergence_frame: convergence.map(|c| c.0),
+            time_to_convergence_s: convergence.zip(self.first_t_ns).map(|((_, t), t0)| (t - t0) as f64 * 1e-9),
+            position_error_m: split(|e| e.2),
+            orientation_error_deg: split(|e| e.3),
+            divergence_frames: detector.divergence_frames(),
+            frames_without_ground_truth: extra.frames_without_ground_truth,
+            update_time: (!self.update_ms.is_empty()).then(|| TimingSummary {
+                median_ms: quantile(&self.update_ms, 0.5),
+                p95_ms: quantile(&self.update_ms, 0.95),
+                max_ms: self.update_ms.iter().copied().fold(0.0, f64::max),
+            }),
+            messages,
+            late_messages: extra.late_messages,
+            unknown_class_detections: extra.unknown_class_detections,
+            wall_time_s: extra.wall_time_s,
+        }
+    }
+}
+
+/// Counts from outside the frames.
+#[derive(Clone, Debug, Default)]
+pub struct Extra {
+    pub frames_without_ground_truth: u64,
+    pub late_messages: u64,
+    pub unknown_class_detections: BTreeMap<String, u64>,
+    pub wall_time_s: f64,
+}
+
+impl Summary {
+    /// The JSON written by `--summary`.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a summary always serialises")
+    }
+
+    /// The table printed at the end of a replay.
+    pub fn table(&self) -> String {
+        let r = &self.run;
+        let mut s = String::new();
+        let _ = writeln!(s, "semloc replay: {} (map {}, config {})", r.recording, r.map, r.config);
+        let _ = writeln!(
+            s,
+            "  {} frames, {} updates, {} particles, association {}, init {}, filter {}, likelihood {}, seed {}",
+            self.frames, self.updates, r.particles, r.association, r.init, r.filter, r.likelihood, r.seed
+        );
+        match (self.convergence_frame, self.time_to_convergence_s) {
+            (Some(f), Some(t)) => {
+                let _ = writeln!(s, "  converged at frame {f}, {t:.1} s after the first frame");
+            }
+            _ => {
+                let _ = writeln!(s, "  did not converge");
+            }
+        }
+        if self.divergence_frames.is_empty() {
+            let _ = writeln!(s, "  divergences: none");
+        } else {
+            let frames: Vec<String> = self.divergence_frames.iter().map(u64::to_string).collect();
+            let _ = writeln!(s, "  DIVERGED at frame{} {}", if frames.len() > 1 { "s" } else { "" }, frames.join(", "));
+        }
+        let _ = writeln!(s, "  {:<40}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}", "", "rmse", "mean", "median", "std", "min", "max", "frames");
+        for (name, e) in [("position error (m)", &self.position_error_m), ("heading error (deg)", &self.orientation_error_deg)] {
+            for (part, stats) in [("all frames", &e.all), ("after convergence", &e.after_convergence)] {
+                let label = format!("{name}, {part}");
+                match stats {
+                    Some(x) => {
+                        let _ = writeln!(
+                            s,
+                            "  {label:<40}{:>8.3}{:>8.3}{:>8.3}{:>8.3}{:>8.3}{:>8.3}{:>8}",
+                            x.rmse, x.mean, x.median, x.std, x.min, x.max, x.count
+                        );
+                    }
+                    None => {
+                        let _ = writeln!(s, "  {label:<40}{:>8}", "-");
+                    }
+                }
+            }
+        }
+        if let Some(t) = &self.update_time {
+            let _ = writeln!(s, "  update time: median {:.2} ms, p95 {:.2} ms, max {:.2} ms", t.median_ms, t.p95_ms, t.max_ms);
+        }
+        let _ = writeln!(s, "  {:<28}{:<14}{:>10}{:>10}  reason", "topic", "role", "read", "skipped");
+        for (topic, c) in &self.messages {
+            let _ = writeln!(s, "  {topic:<28}{:<14}{:>10}{:>10}  {}", c.role, c.read, c.skipped, c.skip_reason.as_deref().unwrap_or(""));
+        }
+        if self.frames_without_ground_truth > 0 {
+            let _ = writeln!(s, "  frames without ground truth within the tolerance: {}", self.frames_without_ground_truth);
+        }
+        if self.late_messages > 0 {
+            let _ = writeln!(s, "  messages dropped as late (beyond the reorder window): {}", self.late_messages);
+        }
+        for (class, n) in &self.unknown_class_detections {
+            let _ = writeln!(s, "  detections of unknown class {class:?} skipped: {n}");
+        }
+        let _ = writeln!(s, "  wall time {:.2} s", self.wall_time_s);
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stats_match_numpy_on_a_small_series() {
+        // numpy: rmse 2.7386, mean 2.5, median 2.5, std 1.1180, min 1, max 4
+        let s = ErrorStats::of(&[4.0, 1.0, 3.0, 2.0]).unwrap();
+        assert!((s.rmse - 7.5f64.sqrt()).abs() < 1e-12);
+        assert_eq!((s.mean, s.median, s.min, s.max, s.count), (2.5, 2.5, 1.0, 4.0, 4));
+        assert!((s.std - 1.25f64.sqrt()).abs() < 1e-12);
+        assert!(ErrorStats::of(&[]).is_none());
+        // numpy.percentile([1, 2, 3, 4], 95) = 3.85
+        assert!((quantile(&[4.0, 1.0, 3.0, 2.0], 0.95) - 3.85).abs() < 1e-12);
+    }
+}

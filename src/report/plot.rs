@@ -1,0 +1,121 @@
+//! The static picture of a replay for people who will not open a viewer
+//! (`semloc replay --plot out.png`): on the left the map with the semantic
+//! estimate, the lidar (AMCL) ground truth and the odometry paths, as in the
+//! paper's Fig. 1; on the right the position and heading errors over time, as
+//! in its Fig. 8. Drawn with plotters into a PNG, with the font compiled in
+//! (no system fonts needed).
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::prelude::*;
+
+use super::SummaryBuilder;
+use crate::map::SemanticMap;
+use crate::viz::class_color;
+
+/// Errors of drawing or writing the PNG.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: cannot draw the plot: {message}")]
+pub struct PlotError {
+    pub path: String,
+    pub message: String,
+}
+
+const FONT: &str = "sans-serif";
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // The font is a constant of a well-kept crate; registering it cannot fail for a valid TTF.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT);
+    });
+}
+
+const ESTIMATE: RGBColor = RGBColor(40, 120, 255);
+const GROUND_TRUTH: RGBColor = RGBColor(30, 190, 80);
+const ODOMETRY: RGBColor = RGBColor(150, 150, 150);
+
+/// Draws `data` over `map` into a 1600 x 800 PNG at `path`; `title` heads the map panel.
+pub fn write_png(path: &Path, title: &str, map: &SemanticMap, data: &SummaryBuilder) -> Result<(), PlotError> {
+    register_font();
+    let fail = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
+    let root = BitMapBackend::new(path, (1600, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| fail(&e))?;
+    let (left, right) = root.split_horizontally(800);
+    draw_map(&left, title, map, data).map_err(|e| fail(&e))?;
+    let panels = right.split_evenly((2, 1));
+    let t0 = data.first_t_ns.unwrap_or(0);
+    let series = |pick: fn(&(i64, u64, f64, f64)) -> f64| -> Vec<(f64, f64)> {
+        data.errors.iter().map(|e| ((e.0 - t0) as f64 * 1e-9, pick(e))).collect()
+    };
+    draw_errors(&panels[0], "position error", "m", &series(|e| e.2)).map_err(|e| fail(&e))?;
+    draw_errors(&panels[1], "heading error", "deg", &series(|e| e.3)).map_err(|e| fail(&e))?;
+    root.present().map_err(|e| fail(&e))
+}
+
+type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+type DrawResult<'a> = Result<(), DrawingAreaErrorKind<<BitMapBackend<'a> as DrawingBackend>::ErrorType>>;
+
+/// A square window around every landmark and path point, so metres look the same both ways.
+fn square_bounds(map: &SemanticMap, data: &SummaryBuilder) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    let points = map
+        .landmarks()
+        .iter()
+        .map(|l| (l.position[0], l.position[1]))
+        .chain(data.estimate.iter().chain(&data.ground_truth).chain(&data.odometry).map(|p| (p.x, p.y)))
+        .filter(|p| p.0.is_finite() && p.1.is_finite());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for (x, y) in points {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    if !x0.is_finite() {
+        return (-1.0..1.0, -1.0..1.0);
+    }
+    let half = 0.5 * (x1 - x0).max(y1 - y0).max(1.0) * 1.05;
+    let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    (cx - half..cx + half, cy - half..cy + half)
+}
+
+fn draw_map<'a>(area: &Area<'a>, title: &str, map: &SemanticMap, data: &SummaryBuilder) -> DrawResult<'a> {
+    let (xs, ys) = square_bounds(map, data);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FONT, 22))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(48)
+        .build_cartesian_2d(xs, ys)?;
+    chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").label_style((FONT, 14)).draw()?;
+    for (k, class) in map.classes().iter().enumerate() {
+        let [r, g, b, _] = class_color(k);
+        let c = RGBColor(r, g, b);
+        chart
+            .draw_series(map.landmarks().iter().filter(|l| l.class.0 == k).map(|l| Circle::new((l.position[0], l.position[1]), 4, c.filled())))?
+            .label(class.as_str())
+            .legend(move |(x, y)| Circle::new((x + 10, y), 4, c.filled()));
+    }
+    for (name, color, path) in
+        [("odometry", ODOMETRY, &data.odometry), ("lidar (AMCL)", GROUND_TRUTH, &data.ground_truth), ("semantic estimate", ESTIMATE, &data.estimate)]
+    {
+        chart
+            .draw_series(LineSeries::new(path.iter().map(|p| (p.x, p.y)), color.stroke_width(2)))?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    chart.configure_series_labels().label_font((FONT, 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+    Ok(())
+}
+
+fn draw_errors<'a>(area: &Area<'a>, what: &str, unit: &str, points: &[(f64, f64)]) -> DrawResult<'a> {
+    let t_max = points.iter().map(|p| p.0).fold(1.0, f64::max);
+    let y_max = points.iter().map(|p| p.1).filter(|v| v.is_finite()).fold(0.0, f64::max).max(1e-3) * 1.05;
+    let mut chart = ChartBuilder::on(area)
+        .caption(format!("{what} of the semantic estimate against lidar"), (FONT, 20))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(56)
+        .build_cartesian_2d(0.0..t_max, 0.0..y_max)?;
+    chart.configure_mesh().x_desc("time (s)").y_desc(format!("{what} ({unit})")).label_style((FONT, 14)).draw()?;
+    chart.draw_series(LineSeries::new(points.iter().copied(), ESTIMATE.stroke_width(2)))?;
+    Ok(())
+}

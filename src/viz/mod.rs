@@ -1,0 +1,444 @@
+//! What a replay looks like in Rerun: the entity paths (the documented
+//! contract users build blueprints against, listed in the README), colours,
+//! and one `log_*` helper per thing drawn, each taking a `&RecordingStream`.
+//!
+//! Everything lives in the map frame (`world`, metres, angles in radians);
+//! static data (the map, the effective configuration) is logged once, per-frame
+//! data on the timelines [`TIMELINE_LOG_TIME`] (the recording's clock, as
+//! timestamps) and [`TIMELINE_FRAME`] (camera frame index). Rerun's own
+//! wall-clock `log_time` is switched off, so the `log_time` timeline is the
+//! recording's and the same replay gives the same data.
+
+use rerun::{Arrows2D, Color, LineStrips2D, Points2D, RecordingStream, RecordingStreamResult, Scalars, TextDocument, TextLog};
+
+use crate::geometry::Pose2;
+use crate::map::SemanticMap;
+use crate::model::SensorModel;
+use crate::replay::{Event, FrameRecord};
+
+/// Entity paths: the contract.
+pub mod paths {
+    pub const LANDMARKS: &str = "world/map/landmarks";
+    pub const PARTICLES: &str = "world/particles";
+    pub const PARTICLE_HEADINGS: &str = "world/particles/heading";
+    pub const ESTIMATE: &str = "world/estimate";
+    pub const ESTIMATE_COVARIANCE: &str = "world/estimate/covariance";
+    pub const ESTIMATE_TRAJECTORY: &str = "world/estimate/trajectory";
+    pub const GROUND_TRUTH: &str = "world/ground_truth";
+    pub const GROUND_TRUTH_TRAJECTORY: &str = "world/ground_truth/trajectory";
+    pub const ODOMETRY_TRAJECTORY: &str = "world/odometry/trajectory";
+    pub const DETECTIONS: &str = "world/detections";
+    pub const ASSOCIATIONS: &str = "world/associations";
+    pub const ASSOCIATIONS_CLUTTER: &str = "world/associations/clutter";
+    pub const ASSOCIATIONS_MISSED: &str = "world/associations/missed";
+    pub const POSITION_ERROR: &str = "metrics/position_error_m";
+    pub const ORIENTATION_ERROR: &str = "metrics/orientation_error_deg";
+    pub const ESS: &str = "metrics/ess";
+    pub const UPDATE_MS: &str = "metrics/update_ms";
+    pub const DETECTIONS_COUNT: &str = "metrics/detections";
+    pub const DETECTABLE_OBJECTS: &str = "metrics/detectable_objects";
+    pub const LOG_LIKELIHOOD: &str = "metrics/log_likelihood";
+    pub const LOG: &str = "log";
+    pub const CONFIG: &str = "config";
+
+    /// Every contract path with the Rerun archetype logged there.
+    pub const CONTRACT: [(&str, &str); 21] = [
+        (LANDMARKS, "Points2D"),
+        (PARTICLES, "Points2D"),
+        (PARTICLE_HEADINGS, "Arrows2D"),
+        (ESTIMATE, "Arrows2D"),
+        (ESTIMATE_COVARIANCE, "LineStrips2D"),
+        (ESTIMATE_TRAJECTORY, "LineStrips2D"),
+        (GROUND_TRUTH, "Arrows2D"),
+        (GROUND_TRUTH_TRAJECTORY, "LineStrips2D"),
+        (ODOMETRY_TRAJECTORY, "LineStrips2D"),
+        (DETECTIONS, "Arrows2D"),
+        (ASSOCIATIONS, "LineStrips2D"),
+        (ASSOCIATIONS_CLUTTER, "Points2D"),
+        (ASSOCIATIONS_MISSED, "Points2D"),
+        (POSITION_ERROR, "Scalars"),
+        (ORIENTATION_ERROR, "Scalars"),
+        (ESS, "Scalars"),
+        (UPDATE_MS, "Scalars"),
+        (DETECTIONS_COUNT, "Scalars"),
+        (DETECTABLE_OBJECTS, "Scalars"),
+        (LOG_LIKELIHOOD, "Scalars"),
+        (LOG, "TextLog"),
+    ];
+}
+
+/// The layout the viewer opens with: the map large on the left; the errors,
+/// the detections and the log on the right; filter internals in tabs.
+pub fn blueprint() -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{Blueprint, ContainerLike, Horizontal, Spatial2DView, Tabs, TextDocumentView, TextLogView, TimeSeriesView, Vertical};
+    let series = |name: &str, paths: &[&str]| -> ContainerLike {
+        TimeSeriesView::new(name).with_origin("/").with_contents(paths.iter().map(|p| format!("+ /{p}"))).into()
+    };
+    let right = Vertical::new([
+        series("position error (m)", &[paths::POSITION_ERROR]),
+        series("heading error (deg)", &[paths::ORIENTATION_ERROR]),
+        series("detections", &[paths::DETECTIONS_COUNT, paths::DETECTABLE_OBJECTS]),
+        Tabs::new([
+            TextLogView::new("log").with_origin(format!("/{}", paths::LOG)).into(),
+            series("ESS", &[paths::ESS]),
+            series("update time (ms)", &[paths::UPDATE_MS]),
+            series("log-likelihood", &[paths::LOG_LIKELIHOOD]),
+            TextDocumentView::new("configuration").with_origin(format!("/{}", paths::CONFIG)).into(),
+        ])
+        .into(),
+    ]);
+    Blueprint::new(Horizontal::new([Spatial2DView::new("map").with_origin("/world").into(), right.into()]).with_column_shares([0.62, 0.38]))
+}
+
+/// The recording's clock: message stamps as timestamps (ns since the Unix
+/// epoch, the ROS convention; a simulation's clock starts at the epoch).
+pub const TIMELINE_LOG_TIME: &str = "log_time";
+/// Camera frame index (1 for the first frame).
+pub const TIMELINE_FRAME: &str = "frame";
+
+/// Display settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VizParams {
+    /// Association lines are drawn for marginals above this. Default 0.05.
+    pub association_threshold: f64,
+    /// Objects are marked missed when `P(missed)` is above this. Default 0.5.
+    pub missed_threshold: f64,
+    /// Length of a detection ray (m); default: the sensor's maximum range.
+    pub ray_length_m: Option<f64>,
+    /// Points kept per trajectory before it is thinned (every other point
+    /// dropped), so what is logged per frame stays bounded. Default 2048.
+    pub trajectory_points: usize,
+}
+
+impl Default for VizParams {
+    fn default() -> Self {
+        Self { association_threshold: 0.05, missed_threshold: 0.5, ray_length_m: None, trajectory_points: 2048 }
+    }
+}
+
+/// A path that thins itself: when full, every other point is dropped and
+/// only every `stride`-th new point is kept (the newest point is always drawn).
+#[derive(Clone, Debug)]
+pub struct Trail {
+    points: Vec<[f32; 2]>,
+    capacity: usize,
+    stride: u64,
+    seen: u64,
+    last: Option<[f32; 2]>,
+}
+
+impl Trail {
+    pub fn new(capacity: usize) -> Self {
+        Self { points: Vec::new(), capacity: capacity.max(2), stride: 1, seen: 0, last: None }
+    }
+
+    pub fn push(&mut self, p: [f32; 2]) {
+        if self.seen % self.stride == 0 {
+            if self.points.len() == self.capacity {
+                self.points = self.points.iter().step_by(2).copied().collect();
+                self.stride *= 2;
+            }
+            if self.seen % self.stride == 0 {
+                self.points.push(p);
+            }
+        }
+        self.seen += 1;
+        self.last = Some(p);
+    }
+
+    /// The points to draw: the kept ones and the newest.
+    pub fn strip(&self) -> Vec<[f32; 2]> {
+        let mut s = self.points.clone();
+        if let Some(p) = self.last.filter(|p| s.last() != Some(p)) {
+            s.push(p);
+        }
+        s
+    }
+}
+
+/// Per-replay drawing state: the three trails.
+pub struct Scene {
+    params: VizParams,
+    estimate: Trail,
+    ground_truth: Trail,
+    odometry: Trail,
+}
+
+const ESTIMATE_COLOR: [u8; 4] = [40, 120, 255, 255];
+const GROUND_TRUTH_COLOR: [u8; 4] = [30, 190, 80, 255];
+const ODOMETRY_COLOR: [u8; 4] = [150, 150, 150, 255];
+const CLUTTER_COLOR: [u8; 4] = [160, 160, 160, 255];
+const MISSED_COLOR: [u8; 4] = [230, 40, 40, 255];
+
+/// A colour per class (Tableau 10), cycling beyond ten classes.
+pub fn class_color(class: usize) -> [u8; 4] {
+    const T10: [[u8; 3]; 10] = [
+        [255, 127, 14],
+        [148, 103, 189],
+        [23, 190, 207],
+        [227, 119, 194],
+        [188, 189, 34],
+        [140, 86, 75],
+        [31, 119, 180],
+        [214, 39, 40],
+        [44, 160, 44],
+        [127, 127, 127],
+    ];
+    let [r, g, b] = T10[class % T10.len()];
+    [r, g, b, 255]
+}
+
+/// Viridis at `t` in `[0, 1]` (five stops, linear between them): particle weights.
+pub fn viridis(t: f64) -> [u8; 4] {
+    const STOPS: [[f64; 3]; 5] = [[68.0, 1.0, 84.0], [59.0, 82.0, 139.0], [33.0, 145.0, 140.0], [94.0, 201.0, 98.0], [253.0, 231.0, 37.0]];
+    let x = t.clamp(0.0, 1.0) * 4.0;
+    let k = (x.floor() as usize).min(3);
+    let f = x - k as f64;
+    let c = |i: usize| (STOPS[k][i] + f * (STOPS[k + 1][i] - STOPS[k][i])).round() as u8;
+    [c(0), c(1), c(2), 255]
+}
+
+fn color(c: [u8; 4]) -> Color {
+    Color::from_unmultiplied_rgba(c[0], c[1], c[2], c[3])
+}
+
+fn xy(p: &Pose2) -> [f32; 2] {
+    [p.x as f32, p.y as f32]
+}
+
+fn heading(p: &Pose2, length: f64) -> [f32; 2] {
+    [(length * p.theta.cos()) as f32, (length * p.theta.sin()) as f32]
+}
+
+/// The map's landmarks, static: coloured by class, labelled `class #id`.
+pub fn log_map(rec: &RecordingStream, map: &SemanticMap) -> RecordingStreamResult<()> {
+    let lm = map.landmarks();
+    rec.log_static(
+        paths::LANDMARKS,
+        &Points2D::new(lm.iter().map(|l| [l.position[0] as f32, l.position[1] as f32]))
+            .with_colors(lm.iter().map(|l| color(class_color(l.class.0))))
+            .with_labels(lm.iter().map(|l| format!("{} #{}", map.classes()[l.class.0], l.id)))
+            .with_radii([0.25f32])
+            .with_show_labels(false),
+    )
+}
+
+/// The effective configuration as static text.
+pub fn log_config(rec: &RecordingStream, markdown: &str) -> RecordingStreamResult<()> {
+    rec.log_static(paths::CONFIG, &TextDocument::from_markdown(markdown))
+}
+
+/// A line in the `log` entity at the time of its frame.
+pub fn log_event(rec: &RecordingStream, event: &Event) -> RecordingStreamResult<()> {
+    set_time(rec, event.frame(), event.t_ns());
+    let (level, text) = match event {
+        Event::Converged { frame, .. } => (rerun::TextLogLevel::INFO, format!("converged at frame {frame} (position error below the threshold from here)")),
+        Event::Diverged { frame, position_error_m, .. } => {
+            (rerun::TextLogLevel::ERROR, format!("divergence detected: from frame {frame} the position error stays above the threshold ({position_error_m:.2} m here)"))
+        }
+        Event::WeightsCollapsed { frame, .. } => {
+            (rerun::TextLogLevel::WARN, format!("frame {frame}: every particle had zero likelihood; weights reset to the prior"))
+        }
+        Event::Resampled { frame, ess, .. } => (rerun::TextLogLevel::DEBUG, format!("frame {frame}: resampled (ESS {ess:.0})")),
+        Event::Injected { frame, particles, .. } => (rerun::TextLogLevel::INFO, format!("frame {frame}: {particles} particles injected from the prior")),
+        Event::UnknownClass { frame, class, .. } => {
+            (rerun::TextLogLevel::WARN, format!("frame {frame}: detections of class {class:?} are not in the model's classes and are skipped"))
+        }
+    };
+    rec.log(paths::LOG, &TextLog::new(text).with_level(level))
+}
+
+/// A warning in the `log` entity at a given frame (messages skipped, late inputs).
+pub fn log_warning(rec: &RecordingStream, frame: u64, t_ns: i64, text: String) -> RecordingStreamResult<()> {
+    set_time(rec, frame, t_ns);
+    rec.log(paths::LOG, &TextLog::new(text).with_level(rerun::TextLogLevel::WARN))
+}
+
+/// Sets both timelines for what follows on this thread.
+pub fn set_time(rec: &RecordingStream, frame: u64, t_ns: i64) {
+    rec.set_time_sequence(TIMELINE_FRAME, frame as i64);
+    rec.set_time(TIMELINE_LOG_TIME, rerun::TimeCell::from_timestamp_nanos_since_epoch(t_ns));
+}
+
+fn ellipse(center: &Pose2, cov_xy: [[f64; 2]; 2], sigmas: f64) -> Vec<[f32; 2]> {
+    let m = nalgebra::Matrix2::new(cov_xy[0][0], cov_xy[0][1], cov_xy[1][0], cov_xy[1][1]);
+    let eig = m.symmetric_eigen();
+    let (a, b) = (eig.eigenvalues[0].max(0.0).sqrt() * sigmas, eig.eigenvalues[1].max(0.0).sqrt() * sigmas);
+    let (u, v) = (eig.eigenvectors.column(0).into_owned(), eig.eigenvectors.column(1).into_owned());
+    (0..=48)
+        .map(|k| {
+            let t = k as f64 / 48.0 * std::f64::consts::TAU;
+            let p = u * (a * t.cos()) + v * (b * t.sin());
+            [(center.x + p[0]) as f32, (center.y + p[1]) as f32]
+        })
+        .collect()
+}
+
+/// Scale from standard deviations to the 95 % region of a 2-D Gaussian (sqrt of chi^2(2) at 0.95).
+pub const ELLIPSE_95_SIGMAS: f64 = 2.447_746_830_680_816;
+
+impl Scene {
+    pub fn new(params: VizParams) -> Self {
+        let t = params.trajectory_points;
+        Self { params, estimate: Trail::new(t), ground_truth: Trail::new(t), odometry: Trail::new(t) }
+    }
+
+    /// Everything of one frame, at its time.
+    pub fn log_frame(&mut self, rec: &RecordingStream, f: &FrameRecord, model: &SensorModel, map: &SemanticMap) -> RecordingStreamResult<()> {
+        set_time(rec, f.frame, f.t_ns);
+        self.log_particles(rec, f)?;
+        let est = f.report.estimate.robust;
+        let c = &f.report.estimate.covariance;
+        rec.log(
+            paths::ESTIMATE,
+            &Arrows2D::from_vectors([heading(&est, 1.0)]).with_origins([xy(&est)]).with_colors([color(ESTIMATE_COLOR)]).with_labels(["estimate"]),
+        )?;
+        rec.log(
+            paths::ESTIMATE_COVARIANCE,
+            &LineStrips2D::new([ellipse(&est, [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]], ELLIPSE_95_SIGMAS)]).with_colors([color(ESTIMATE_COLOR)]),
+        )?;
+        self.estimate.push(xy(&est));
+        rec.log(paths::ESTIMATE_TRAJECTORY, &LineStrips2D::new([self.estimate.strip()]).with_colors([color(ESTIMATE_COLOR)]))?;
+        if let Some(gt) = f.ground_truth {
+            rec.log(
+                paths::GROUND_TRUTH,
+                &Arrows2D::from_vectors([heading(&gt, 1.0)])
+                    .with_origins([xy(&gt)])
+                    .with_colors([color(GROUND_TRUTH_COLOR)])
+                    .with_labels(["ground truth"]),
+            )?;
+            self.ground_truth.push(xy(&gt));
+            rec.log(paths::GROUND_TRUTH_TRAJECTORY, &LineStrips2D::new([self.ground_truth.strip()]).with_colors([color(GROUND_TRUTH_COLOR)]))?;
+        } else {
+            // No stale pose on a frame without ground truth.
+            rec.log(paths::GROUND_TRUTH, &rerun::Clear::flat())?;
+        }
+        self.odometry.push(xy(&f.odometry));
+        rec.log(paths::ODOMETRY_TRAJECTORY, &LineStrips2D::new([self.odometry.strip()]).with_colors([color(ODOMETRY_COLOR)]))?;
+        self.log_detections(rec, f, model, map)?;
+        if let Some((pos, deg)) = f.error {
+            rec.log(paths::POSITION_ERROR, &Scalars::single(pos))?;
+            rec.log(paths::ORIENTATION_ERROR, &Scalars::single(deg))?;
+        }
+        rec.log(paths::ESS, &Scalars::single(f.report.estimate.ess))?;
+        rec.log(paths::UPDATE_MS, &Scalars::single(f.update_ms))?;
+        rec.log(paths::DETECTIONS_COUNT, &Scalars::single(f.detections.len() as f64))?;
+        rec.log(paths::DETECTABLE_OBJECTS, &Scalars::single(f.marginals.objects.len() as f64))?;
+        if f.report.log_mean_likelihood.is_finite() {
+            rec.log(paths::LOG_LIKELIHOOD, &Scalars::single(f.report.log_mean_likelihood))?;
+        }
+        Ok(())
+    }
+
+    fn log_particles(&self, rec: &RecordingStream, f: &FrameRecord) -> RecordingStreamResult<()> {
+        let max_w = f.particles.iter().map(|p| p.1).fold(0.0, f64::max);
+        let colors: Vec<Color> = f.particles.iter().map(|(_, w)| color(viridis(if max_w > 0.0 { w / max_w } else { 0.0 }))).collect();
+        rec.log(
+            paths::PARTICLES,
+            &Points2D::new(f.particles.iter().map(|(p, _)| xy(p))).with_colors(colors.clone()).with_radii([0.05f32]),
+        )?;
+        rec.log(
+            paths::PARTICLE_HEADINGS,
+            &Arrows2D::from_vectors(f.particles.iter().map(|(p, _)| heading(p, 0.3)))
+                .with_origins(f.particles.iter().map(|(p, _)| xy(p)))
+                .with_colors(colors)
+                .with_radii([0.01f32]),
+        )
+    }
+
+    /// Rays from the estimate, association lines from each ray to the objects
+    /// it probably came from, clutter marks on the rays, missed objects.
+    fn log_detections(&self, rec: &RecordingStream, f: &FrameRecord, model: &SensorModel, map: &SemanticMap) -> RecordingStreamResult<()> {
+        let est = f.report.estimate.robust;
+        let det = &model.params().detection;
+        let length = self.params.ray_length_m.unwrap_or(det.max_range_m);
+        let dirs: Vec<(f64, f64)> = f.detections.iter().map(|d| (est.theta + det.camera_yaw_rad + d.bearing_rad).sin_cos()).collect();
+        let classes = model.classes();
+        rec.log(
+            paths::DETECTIONS,
+            &Arrows2D::from_vectors(dirs.iter().map(|(s, c)| [(length * c) as f32, (length * s) as f32]))
+                .with_origins(std::iter::repeat_n(xy(&est), dirs.len()))
+                .with_colors(f.detections.iter().map(|d| color(class_color(d.class.0))))
+                .with_labels(f.detections.iter().map(|d| format!("{} {:.2}", classes[d.class.0], d.score)))
+                .with_radii([0.03f32]),
+        )?;
+        let m = &f.marginals;
+        let landmarks = map.landmarks();
+        let (mut strips, mut colors, mut radii, mut labels) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for (row, &obj) in m.objects.iter().enumerate() {
+            let l = &landmarks[obj];
+            for (j, (s, c)) in dirs.iter().enumerate() {
+                let p = m.p(row, j);
+                if p <= self.params.association_threshold {
+                    continue;
+                }
+                // From the point of the ray closest to the object, to the object.
+                let along = ((l.position[0] - est.x) * c + (l.position[1] - est.y) * s).max(0.0);
+                let foot = [(est.x + along * c) as f32, (est.y + along * s) as f32];
+                strips.push(vec![foot, [l.position[0] as f32, l.position[1] as f32]]);
+                let [r, g, b, _] = class_color(l.class.0);
+                colors.push(color([r, g, b, (60.0 + 195.0 * p).round() as u8]));
+                radii.push(rerun::Radius::new_scene_units((0.02 + 0.08 * p) as f32));
+                labels.push(format!("{p:.2}"));
+            }
+        }
+        rec.log(paths::ASSOCIATIONS, &LineStrips2D::new(strips).with_colors(colors).with_radii(radii).with_labels(labels))?;
+        let clutter: Vec<usize> = (0..dirs.len()).filter(|&j| m.clutter[j] > self.params.association_threshold).collect();
+        // Clutter marks at a third of the ray, apart from the objects' end of it.
+        let third = length / 3.0;
+        rec.log(
+            paths::ASSOCIATIONS_CLUTTER,
+            &Points2D::new(clutter.iter().map(|&j| [(est.x + third * dirs[j].1) as f32, (est.y + third * dirs[j].0) as f32]))
+                .with_colors([color(CLUTTER_COLOR)])
+                .with_radii([0.12f32])
+                .with_labels(clutter.iter().map(|&j| format!("clutter {:.2}", m.clutter[j]))),
+        )?;
+        let missed: Vec<usize> = (0..m.objects.len()).filter(|&i| m.missed[i] > self.params.missed_threshold).collect();
+        rec.log(
+            paths::ASSOCIATIONS_MISSED,
+            &Points2D::new(missed.iter().map(|&i| {
+                let p = landmarks[m.objects[i]].position;
+                [p[0] as f32, p[1] as f32]
+            }))
+            .with_colors([color(MISSED_COLOR)])
+            .with_radii([0.4f32])
+            .with_labels(missed.iter().map(|&i| format!("missed {:.2}", m.missed[i]))),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_trail_stays_bounded_and_keeps_its_ends() {
+        let mut t = Trail::new(8);
+        for k in 0..1000 {
+            t.push([k as f32, 0.0]);
+            assert!(t.strip().len() <= 9, "at {k}: {}", t.strip().len());
+        }
+        let s = t.strip();
+        assert_eq!(s[0], [0.0, 0.0]);
+        assert_eq!(*s.last().unwrap(), [999.0, 0.0]);
+        assert!(s.windows(2).all(|w| w[0][0] < w[1][0]), "in order: {s:?}");
+        let mut short = Trail::new(8);
+        (0..5).for_each(|k| short.push([k as f32, 1.0]));
+        assert_eq!(short.strip().len(), 5, "nothing thinned before the capacity");
+    }
+
+    #[test]
+    fn covariance_ellipse_has_the_right_axes() {
+        let e = ellipse(&Pose2::new(1.0, 2.0, 0.0), [[4.0, 0.0], [0.0, 1.0]], 1.0);
+        let max_dx = e.iter().map(|p| (p[0] - 1.0).abs()).fold(0.0f32, f32::max);
+        let max_dy = e.iter().map(|p| (p[1] - 2.0).abs()).fold(0.0f32, f32::max);
+        assert!((max_dx - 2.0).abs() < 1e-3 && (max_dy - 1.0).abs() < 1e-2, "{max_dx} {max_dy}");
+    }
+
+    #[test]
+    fn viridis_runs_from_dark_purple_to_yellow() {
+        assert_eq!(viridis(0.0), [68, 1, 84, 255]);
+        assert_eq!(viridis(1.0), [253, 231, 37, 255]);
+        assert_eq!(viridis(0.5), [33, 145, 140, 255]);
+    }
+}

@@ -1,0 +1,11 @@
+//! The integration tests, in one test crate (each crate under `tests/` links
+//! the whole library, Rerun included, again): process-level tests of the
+//! binary, end-to-end filter and replay runs, recordings against the
+//! reference Python tools, third-party files.
+
+mod cli;
+mod common;
+mod filter;
+mod recordings;
+mod replay;
+mod third_party;

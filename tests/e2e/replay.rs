@@ -1,0 +1,278 @@
+//! `semloc replay` end to end: the shipped recordings through the binary,
+//! the `.rrd` checked by the pinned Rerun CLI (`rerun rrd verify`, `rerun rrd
+//! print -v`, `rerun rrd compare`), the summary against the acceptance
+//! figures, artefacts kept in `target/ci-artifacts/`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use semloc::viz::paths::CONTRACT;
+
+use super::common::{artifact, python, semloc, text, third_party};
+
+/// The `rerun` CLI of the pinned virtualenv (rerun-sdk 0.36.3, beside its Python).
+fn rerun() -> PathBuf {
+    let p = Path::new(&python()).with_file_name("rerun");
+    assert!(p.exists(), "{} is missing: scripts/test installs rerun-sdk==0.36.3 in the test virtualenv", p.display());
+    p
+}
+
+fn rerun_cli(args: &[&str]) -> (bool, String, String) {
+    let o = Command::new(rerun()).args(args).env("RERUN_ANALYTICS", "0").output().expect("run rerun");
+    let (out, err) = text(&o);
+    (o.status.success(), out, err)
+}
+
+fn summary(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Asserts the acceptance figures on a summary: converged, mean errors after convergence below the limits.
+fn assert_localized(sum: &serde_json::Value, what: &str, max_position_m: f64, max_heading_deg: f64) {
+    assert_eq!(sum["converged"], true, "{what}: did not converge: {sum:#}");
+    let pe = sum["position_error_m"]["after_convergence"]["mean"].as_f64().unwrap();
+    let oe = sum["orientation_error_deg"]["after_convergence"]["mean"].as_f64().unwrap();
+    println!("{what}: converged at frame {}, mean errors after convergence {pe:.3} m, {oe:.2} deg", sum["convergence_frame"]);
+    assert!(pe < max_position_m, "{what}: mean position error after convergence {pe} m");
+    assert!(oe < max_heading_deg, "{what}: mean heading error after convergence {oe} deg");
+}
+
+#[test]
+fn hallway_replay_writes_a_valid_rrd_with_every_contract_entity_and_localizes() {
+    let (rrd, json, png) = (artifact("hallway.rrd"), artifact("hallway-summary.json"), artifact("hallway.png"));
+    let o = semloc(&[
+        "replay",
+        "recordings/hallway.mcap",
+        "--map",
+        "maps/hallway.json",
+        "--output",
+        s(&rrd),
+        "--summary",
+        s(&json),
+        "--plot",
+        s(&png),
+        "--quiet",
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains("converged at frame") && out.contains("after convergence"), "{out}");
+    let sum = summary(&json);
+    assert_localized(&sum, "hallway seed 1", 0.35, 10.0);
+    assert_eq!(sum["frames"], 240);
+    assert_eq!(sum["frames_without_ground_truth"], 0);
+    assert_eq!(sum["messages"]["/detections"]["read"], 240);
+    assert_eq!(sum["messages"]["/imu/data"]["read"], 24001);
+
+    let (ok, out, err) = rerun_cli(&["rrd", "verify", s(&rrd)]);
+    assert!(ok, "rerun rrd verify failed:\n{out}\n{err}");
+    let (ok, out, err) = rerun_cli(&["rrd", "print", "-v", s(&rrd)]);
+    assert!(ok, "rerun rrd print failed: {err}");
+    for (path, archetype) in CONTRACT {
+        let column = format!("/{path}@{archetype}:");
+        assert!(out.contains(&column), "the .rrd has no {archetype} at {path}");
+    }
+    assert!(out.contains("/config@TextDocument:text"), "the effective configuration is logged");
+    let png_bytes = std::fs::read(&png).unwrap();
+    assert!(png_bytes.starts_with(b"\x89PNG") && png_bytes.len() > 50_000, "the plot is a PNG with content");
+}
+
+#[test]
+fn the_same_seed_gives_the_same_summary_and_the_same_rrd_data() {
+    let run = |name: &str| {
+        let (rrd, json) = (artifact(&format!("{name}.rrd")), artifact(&format!("{name}.json")));
+        let o = semloc(&[
+            "replay",
+            "recordings/hallway.mcap",
+            "--map",
+            "maps/hallway.json",
+            "--particles",
+            "3000",
+            "--seed",
+            "7",
+            "--output",
+            s(&rrd),
+            "--summary",
+            s(&json),
+            "--quiet",
+        ]);
+        assert!(o.status.success(), "{}", text(&o).1);
+        let mut sum = summary(&json);
+        // Timing fields differ run to run.
+        sum.as_object_mut().unwrap().remove("wall_time_s");
+        sum.as_object_mut().unwrap().remove("update_time");
+        // The update time is the only data that may differ.
+        let filtered = artifact(&format!("{name}-without-update-ms.rrd"));
+        let (ok, _, err) = rerun_cli(&["rrd", "filter", "--drop-entity", "/metrics/update_ms", "-o", s(&filtered), s(&rrd)]);
+        assert!(ok, "rerun rrd filter: {err}");
+        (sum, filtered)
+    };
+    let (a, rrd_a) = run("determinism-a");
+    let (b, rrd_b) = run("determinism-b");
+    assert_eq!(a, b);
+    // `compare` ignores the `log_time` timeline, so the `frame` timeline carries the check.
+    let (ok, out, err) = rerun_cli(&["rrd", "compare", "--unordered", s(&rrd_a), s(&rrd_b)]);
+    assert!(ok, "the two .rrd files differ:\n{out}\n{err}");
+    // And a different seed does change the data (the comparison can fail).
+    let o = semloc(&[
+        "replay",
+        "recordings/hallway.mcap",
+        "--map",
+        "maps/hallway.json",
+        "--particles",
+        "3000",
+        "--seed",
+        "8",
+        "--output",
+        s(&artifact("determinism-c.rrd")),
+        "--quiet",
+    ]);
+    assert!(o.status.success());
+    let (ok, ..) = rerun_cli(&["rrd", "compare", "--unordered", s(&rrd_a), s(&artifact("determinism-c.rrd"))]);
+    assert!(!ok, "a different seed gives different particles");
+}
+
+#[test]
+fn fig4_rfs_localizes_from_a_global_start_and_mld_does_not() {
+    let run = |association: &str| {
+        let json = artifact(&format!("fig4-{association}-summary.json"));
+        let o = semloc(&[
+            "replay",
+            "recordings/fig4.mcap",
+            "--map",
+            "maps/fig4.json",
+            "--association",
+            association,
+            "--no-rrd",
+            "--summary",
+            s(&json),
+            "--quiet",
+        ]);
+        assert!(o.status.success(), "{}", text(&o).1);
+        summary(&json)
+    };
+    let rfs = run("rfs");
+    assert_localized(&rfs, "fig4 RFS(G)", 0.35, 10.0);
+    let mld = run("mld");
+    let all = |s: &serde_json::Value| s["position_error_m"]["all"]["mean"].as_f64().unwrap();
+    println!("fig4 mean position error over all frames: RFS {:.2} m, MLD {:.2} m", all(&rfs), all(&mld));
+    assert!(all(&mld) > 5.0 * all(&rfs) && all(&mld) > 5.0, "MLD(G) fails as in the paper: {mld:#}");
+}
+
+#[test]
+fn two_more_hallway_seeds_localize_at_the_defaults() {
+    for seed in ["2", "3"] {
+        let (mcap, map, json) =
+            (artifact(&format!("hallway{seed}.mcap")), artifact(&format!("hallway{seed}.json")), artifact(&format!("hallway{seed}-summary.json")));
+        let o = semloc(&["simulate", "--scenario", "hallway", "--seed", seed, "--output", s(&mcap), "--map-output", s(&map)]);
+        assert!(o.status.success(), "{}", text(&o).1);
+        let o = semloc(&["replay", s(&mcap), "--map", s(&map), "--no-rrd", "--summary", s(&json), "--quiet"]);
+        assert!(o.status.success(), "{}", text(&o).1);
+        assert_localized(&summary(&json), &format!("hallway seed {seed}"), 0.35, 10.0);
+    }
+}
+
+#[test]
+fn gates_fail_the_exit_code_after_writing_the_summary() {
+    let json = artifact("gate-summary.json");
+    let _ = std::fs::remove_file(&json);
+    let o = semloc(&[
+        "replay",
+        "recordings/hallway.mcap",
+        "--map",
+        "maps/hallway.json",
+        "--particles",
+        "2000",
+        "--no-rrd",
+        "--summary",
+        s(&json),
+        "--fail-if-rmse-above",
+        "0.001",
+        "--quiet",
+    ]);
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    assert!(err.contains("--fail-if-rmse-above") || err.contains("RMSE"), "{err}");
+    assert!(out.contains("semloc replay:"), "the summary is printed before failing: {out}");
+    assert!(json.exists(), "the summary is written before failing");
+    let o = semloc(&[
+        "replay",
+        "recordings/hallway.mcap",
+        "--map",
+        "maps/hallway.json",
+        "--particles",
+        "2000",
+        "--no-rrd",
+        "--fail-if-rmse-above",
+        "100",
+        "--fail-if-heading-rmse-above",
+        "180",
+        "--quiet",
+    ]);
+    assert!(o.status.success() || text(&o).1.contains("never converged"), "{}", text(&o).1);
+}
+
+#[test]
+fn stdout_streams_an_rrd_that_rerun_reads() {
+    let o = semloc(&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--particles", "500", "--stdout", "--quiet"]);
+    let (_, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("semloc replay:"), "the summary goes to stderr with --stdout: {err}");
+    let path = artifact("stdout.rrd");
+    std::fs::write(&path, &o.stdout).unwrap();
+    let (ok, out, err) = rerun_cli(&["rrd", "verify", s(&path)]);
+    assert!(ok, "{out}{err}");
+}
+
+#[test]
+fn replay_errors_name_the_file_the_topic_or_the_flag() {
+    let cases: [(&[&str], &str); 6] = [
+        (&["replay", "recordings/missing.mcap", "--map", "maps/hallway.json", "--quiet"], "recordings/missing.mcap"),
+        (&["replay", "recordings/hallway.mcap", "--map", "maps/missing.json", "--quiet"], "maps/missing.json"),
+        (&["replay", "recordings/hallway.mcap", "--map", "maps/fig5.json", "--no-rrd", "--quiet"], "classes"),
+        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--init", "local", "--initial-pose", "1,2", "--no-rrd", "--quiet"], "--initial-pose"),
+        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--detections-topic", "/nope", "--no-rrd", "--quiet"], "/nope"),
+        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--initial-pose", "1,2,3", "--no-rrd", "--quiet"], "--init local"),
+    ];
+    for (args, expected) in cases {
+        let o = semloc(args);
+        let err = text(&o).1;
+        assert_eq!(o.status.code(), Some(1), "{args:?} should fail: {err}");
+        assert!(err.starts_with("Error: ") && err.contains(expected), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    // A real bag without detections: the missing role is named with its flag.
+    let bag = third_party("robot_localization_jackal_test2.mcap");
+    let o = semloc(&["replay", bag.to_str().unwrap(), "--map", "maps/hallway.json", "--no-rrd", "--quiet"]);
+    let err = text(&o).1;
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("detections") && err.contains("--detections-topic"), "{err}");
+}
+
+#[test]
+fn local_start_from_the_first_ground_truth_tracks_from_the_first_frame() {
+    let json = artifact("hallway-local-summary.json");
+    let o = semloc(&[
+        "replay",
+        "recordings/hallway.mcap",
+        "--map",
+        "maps/hallway.json",
+        "--init",
+        "local",
+        "--particles",
+        "2000",
+        "--no-rrd",
+        "--summary",
+        s(&json),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let sum = summary(&json);
+    assert_eq!(sum["init"], "local");
+    assert_eq!(sum["convergence_frame"], 1, "a local start is converged from the first frame: {sum:#}");
+    assert!(sum["position_error_m"]["all"]["max"].as_f64().unwrap() < 1.5, "{sum:#}");
+}
