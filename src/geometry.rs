@@ -34,6 +34,21 @@ impl Pose2 {
         (dx.hypot(dy), wrap_angle(dy.atan2(dx) - self.theta))
     }
 
+    /// `self ∘ other`: `other` (given in this pose's frame) in the frame this pose lives in.
+    pub fn compose(&self, other: &Pose2) -> Pose2 {
+        Self::from_isometry(&(self.to_isometry() * other.to_isometry()))
+    }
+
+    /// `self⁻¹ ∘ other`: `other` seen from this pose.
+    pub fn between(&self, other: &Pose2) -> Pose2 {
+        Self::from_isometry(&(self.to_isometry().inverse() * other.to_isometry()))
+    }
+
+    /// The pose of a nalgebra isometry (heading wrapped).
+    pub fn from_isometry(iso: &nalgebra::Isometry2<f64>) -> Self {
+        Self::new(iso.translation.x, iso.translation.y, wrap_angle(iso.rotation.angle()))
+    }
+
     /// The pose as a nalgebra isometry (`world_from_robot`).
     pub fn to_isometry(&self) -> nalgebra::Isometry2<f64> {
         nalgebra::Isometry2::new(nalgebra::Vector2::new(self.x, self.y), self.theta)
@@ -53,6 +68,17 @@ pub fn wrap_angle(a: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn compose_and_between_are_inverse() {
+        let a = Pose2::new(1.0, -2.0, 2.5);
+        let b = Pose2::new(0.3, 4.0, -3.0);
+        let c = a.compose(&a.between(&b));
+        assert!((c.x - b.x).abs() < 1e-12 && (c.y - b.y).abs() < 1e-12 && wrap_angle(c.theta - b.theta).abs() < 1e-12);
+        // A quarter turn then one metre ahead is one metre along y.
+        let d = Pose2::new(0.0, 0.0, std::f64::consts::FRAC_PI_2).compose(&Pose2::new(1.0, 0.0, 0.0));
+        assert!(d.x.abs() < 1e-12 && (d.y - 1.0).abs() < 1e-12);
+    }
 
     #[test]
     fn wrap_angle_maps_into_half_open_interval() {

@@ -70,8 +70,8 @@ pub struct Args {
     /// The .rrd file to write (default: the recording's name with .rrd, in the current directory).
     #[arg(long, conflicts_with_all = ["connect", "spawn", "stdout", "no_rrd"])]
     pub output: Option<PathBuf>,
-    /// Stream to a running viewer instead of a file: `--connect` (Rerun's local proxy) or `--connect=URL`.
-    #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = DEFAULT_CONNECT_URL, conflicts_with_all = ["spawn", "stdout", "no_rrd"])]
+    /// Stream to a running viewer instead of a file: `--connect` (Rerun's local proxy) or `--connect URL`.
+    #[arg(long, num_args = 0..=1, default_missing_value = DEFAULT_CONNECT_URL, conflicts_with_all = ["spawn", "stdout", "no_rrd"])]
     pub connect: Option<String>,
     /// Start a viewer (`rerun` on PATH) and stream to it.
     #[arg(long, conflicts_with_all = ["stdout", "no_rrd"])]
@@ -164,6 +164,7 @@ fn open_stream(args: &Args) -> anyhow::Result<Option<rerun::RecordingStream>> {
         ..rerun::log::ChunkBatcherConfig::DEFAULT
     };
     let rec = if let Some(url) = &args.connect {
+        check_viewer_listening(url)?;
         builder.connect_grpc_opts(url.clone()).with_context(|| format!("--connect {url}"))?
     } else if args.spawn {
         builder.spawn().context("--spawn: cannot start the Rerun viewer (is `rerun` on PATH?)")?
@@ -181,8 +182,24 @@ fn open_stream(args: &Args) -> anyhow::Result<Option<rerun::RecordingStream>> {
     Ok(Some(rec))
 }
 
+/// Fails fast when nothing listens at the viewer's address (Rerun's gRPC
+/// sink would otherwise wait for it forever).
+fn check_viewer_listening(url: &str) -> anyhow::Result<()> {
+    use std::net::{TcpStream, ToSocketAddrs};
+    let authority = url.split_once("://").map_or(url, |(_, rest)| rest).split('/').next().unwrap_or("");
+    let addrs: Vec<_> = authority.to_socket_addrs().with_context(|| format!("--connect {url}: cannot resolve {authority:?}"))?.collect();
+    if addrs.iter().any(|a| TcpStream::connect_timeout(a, std::time::Duration::from_secs(2)).is_ok()) {
+        Ok(())
+    } else {
+        bail!("--connect {url}: no Rerun viewer is listening at {authority} (start one with `rerun`, or use --spawn)")
+    }
+}
+
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     let started = Instant::now();
+    if args.particles == 0 {
+        bail!("--particles 0: the filter needs at least one particle");
+    }
     if !(args.ground_truth_tolerance_s.is_finite() && args.ground_truth_tolerance_s >= 0.0) {
         bail!("--ground-truth-tolerance-s {}: expected seconds >= 0", args.ground_truth_tolerance_s);
     }
@@ -273,11 +290,12 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         indicatif::ProgressBar::hidden()
     } else {
         // Without statistics in the file the count is unknown: a spinner.
-        let bar = if total > 0 { indicatif::ProgressBar::new(total) } else { indicatif::ProgressBar::new_spinner() };
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{spinner} {pos}/{len} frames [{elapsed_precise} < {eta_precise}] {msg}")
-                .expect("a valid template"),
-        );
+        let (bar, template) = if total > 0 {
+            (indicatif::ProgressBar::new(total), "{spinner} {pos}/{len} frames [{elapsed_precise} < {eta_precise}] {msg}")
+        } else {
+            (indicatif::ProgressBar::new_spinner(), "{spinner} {pos} frames [{elapsed_precise}] {msg}")
+        };
+        bar.set_style(indicatif::ProgressStyle::with_template(template).expect("a valid template"));
         bar
     };
 
@@ -306,13 +324,13 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         Ok(())
     };
     let late = recording.inputs_by_stamp(config.reorder_window_ns, |input| -> anyhow::Result<()> {
-        replay.push(input, &mut frames).with_context(|| args.recording.display().to_string())?;
+        replay.push(input, &mut frames).with_context(|| format!("{} (detections from {})", args.recording.display(), detection_topic.as_deref().unwrap_or("?")))?;
         let events = replay.take_events();
         emit(replay.map(), &mut frames, events)
     })?;
     let map = replay.map().clone();
     // The frames still waiting for ground truth when the input ended.
-    let (counts, detector, events) = replay.finish(&mut frames);
+    let (counts, detector, events) = replay.finish(&mut frames).with_context(|| args.recording.display().to_string())?;
     emit(&map, &mut frames, events)?;
     progress.finish_and_clear();
 
@@ -351,7 +369,6 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         if counts.frames_without_ground_truth > 0 {
             crate::viz::log_warning(rec, frame, t, format!("{} frames had no ground truth within the tolerance", counts.frames_without_ground_truth))?;
         }
-        rec.flush_blocking().context("flushing the .rrd")?;
     }
     let table = summary.table();
     if args.stdout {
@@ -365,6 +382,18 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     if let Some(path) = &args.plot {
         let title = format!("{}: semantic ({}) vs lidar and odometry", args.recording.display(), summary.run.association);
         crate::report::plot::write_png(path, &title, &map, &data)?;
+    }
+    if let Some(rec) = &rec {
+        if args.connect.is_some() || args.spawn {
+            // A viewer that is not there must not hang the run.
+            if let Err(e) = rec.flush_with_timeout(std::time::Duration::from_secs(10)) {
+                // Dropping the stream would wait for the viewer forever; the process ends right after.
+                std::mem::forget(rec.clone());
+                bail!("the viewer did not take the data within 10 s ({e}); is it still running?");
+            }
+        } else {
+            rec.flush_blocking().context("writing the .rrd")?;
+        }
     }
     gates(args, &summary)
 }

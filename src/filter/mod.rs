@@ -222,14 +222,17 @@ impl ParticleFilter {
             return Err(FilterError::EmptyMap);
         }
         let (mut lo, mut hi) = map.robot_bounds().ok_or(FilterError::EmptyMap)?;
-        // Landmarks on a line (doors along one wall) give a degenerate box:
-        // widen any side shorter than the detection range to that range.
-        let range = model.params().detection.max_range_m;
-        for k in 0..2 {
-            let short = range - (hi[k] - lo[k]);
-            if short > 0.0 {
-                lo[k] -= 0.5 * short;
-                hi[k] += 0.5 * short;
+        // Without declared bounds, landmarks on a line (doors along one wall)
+        // give a degenerate box: widen any side shorter than the detection
+        // range to that range. Declared bounds are where the robot can be.
+        if map.declared_bounds().is_none() {
+            let range = model.params().detection.max_range_m;
+            for k in 0..2 {
+                let short = range - (hi[k] - lo[k]);
+                if short > 0.0 {
+                    lo[k] -= 0.5 * short;
+                    hi[k] += 0.5 * short;
+                }
             }
         }
         let bounds = (lo, hi);
@@ -310,6 +313,18 @@ impl ParticleFilter {
     /// the last frame), update with `detections`, resample when needed. On
     /// error the filter is left exactly as it was.
     pub fn step(&mut self, motion: &RelativeMotion, detections: &PreparedDetections) -> Result<StepReport, FilterError> {
+        self.step_observed(motion, detections, |_, _| {})
+    }
+
+    /// As [`Self::step`], showing `observe` the particles and their
+    /// normalised log-weights after the update and before resampling (what a
+    /// viewer wants to draw: resampling makes the weights uniform).
+    pub fn step_observed(
+        &mut self,
+        motion: &RelativeMotion,
+        detections: &PreparedDetections,
+        observe: impl FnOnce(&[Pose2], &[f64]),
+    ) -> Result<StepReport, FilterError> {
         check_motion(motion)?;
         let frame = self.frame + 1;
         let t0 = Instant::now();
@@ -322,6 +337,9 @@ impl ParticleFilter {
         let weights = self.weights();
         let estimate = estimate::estimate(&self.poses, &weights);
         let t2 = Instant::now();
+        // Not timed: the observer's work is not the filter's.
+        observe(&self.poses, &self.log_weights);
+        let t2_resample = Instant::now();
         let log_clutter_only = -self.model.clutter_rate()
             + detections.len() as f64 * (self.model.clutter_rate() * self.model.clutter_density()).ln();
         let (resampled, injected) = self.resample_if_needed(&weights, log_mean_likelihood, log_clutter_only, degenerate, estimate.ess);
@@ -336,7 +354,7 @@ impl ParticleFilter {
             injected,
             predict_ms: ms(t0, t1),
             update_ms: ms(t1, t2),
-            resample_ms: ms(t2, t3),
+            resample_ms: ms(t2_resample, t3),
         })
     }
 

@@ -186,7 +186,8 @@ pub struct AssociationMarginals {
 }
 
 impl AssociationMarginals {
-    fn empty(objects: Vec<usize>, detections: usize) -> Self {
+    /// No association at all (every probability 0), for `detections` detections.
+    pub fn empty(objects: Vec<usize>, detections: usize) -> Self {
         let n = objects.len();
         Self {
             assoc: vec![0.0; n * detections],
@@ -573,17 +574,39 @@ fn marginals(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Works
 /// paper is silent there; see `../shared/docs/model.md`). Misses and clutter
 /// are otherwise ignored, which is why it fails under global initialisation.
 pub fn mld_log_likelihood(terms: &AssociationTerms) -> f64 {
-    let (n, m) = (terms.n(), terms.m());
     let mut acc = LogAccumulator::new();
-    for j in 0..m {
-        let q = if n == 0 {
-            terms.clutter[j]
-        } else {
-            (0..n).map(|i| terms.w(i, j) / terms.detection_prob[i]).fold(0.0, f64::max)
-        };
-        acc.mul(q);
+    for j in 0..terms.m() {
+        acc.mul(mld_best(terms, j).map_or(terms.clutter[j], |(_, q)| q));
     }
     acc.ln()
+}
+
+/// MLD's choice for detection j: the object row maximising `p_z(z_j | y_i, x)`
+/// and that value (`None` when nothing is detectable).
+fn mld_best(terms: &AssociationTerms, j: usize) -> Option<(usize, f64)> {
+    (0..terms.n()).map(|i| (i, terms.w(i, j) / terms.detection_prob[i])).fold(None, |best, c| match best {
+        Some((_, q)) if q >= c.1 => best,
+        _ => Some(c),
+    })
+}
+
+/// The association MLD uses, as 0/1 "marginals": each detection to its best
+/// object (clutter only when nothing is detectable); objects no detection
+/// chose are missed. For display next to the RFS marginals.
+pub fn mld_assignment(terms: &AssociationTerms) -> AssociationMarginals {
+    let (n, m) = (terms.n(), terms.m());
+    let mut out = AssociationMarginals::empty(terms.objects.clone(), m);
+    out.missed = vec![1.0; n];
+    for j in 0..m {
+        match mld_best(terms, j) {
+            Some((i, _)) => {
+                out.assoc[i * m + j] = 1.0;
+                out.missed[i] = 0.0;
+            }
+            None => out.clutter[j] = 1.0,
+        }
+    }
+    out
 }
 
 #[cfg(test)]

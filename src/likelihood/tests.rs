@@ -392,3 +392,21 @@ fn model_instances_agree_across_methods() {
     let frame = model.prepare(&[]).unwrap();
     assert!(set_log_likelihood(&model, &nan_pose, &landmarks, &frame, &LikelihoodConfig::default(), &mut scratch).is_err());
 }
+
+#[test]
+fn mld_assigns_each_detection_its_best_object_and_agrees_with_its_likelihood() {
+    // p_z rows are objects: detection 0 is best explained by object 1, detection 1 by object 0.
+    let pz = [0.1, 0.5, 0.3, 0.2];
+    let terms = AssociationTerms::from_parts(&[0.9, 0.2], &[0.4, 0.4], &pz, 1.0);
+    let a = mld_assignment(&terms);
+    assert_eq!((a.p(1, 0), a.p(0, 1), a.p(0, 0), a.p(1, 1)), (1.0, 1.0, 0.0, 0.0));
+    assert_eq!(a.clutter, vec![0.0, 0.0]);
+    assert_eq!(a.missed, vec![0.0, 0.0]);
+    assert!((mld_log_likelihood(&terms) - (0.3f64 * 0.5).ln()).abs() < 1e-12);
+    // Both detections on object 0: object 1 is missed; nothing detectable: clutter.
+    let terms = AssociationTerms::from_parts(&[0.5, 0.5], &[1.0, 1.0], &[0.9, 0.8, 0.1, 0.1], 1.0);
+    assert_eq!(mld_assignment(&terms).missed, vec![0.0, 1.0]);
+    let none = AssociationTerms::from_parts(&[], &[0.7], &[], 1.0);
+    assert_eq!(mld_assignment(&none).clutter, vec![1.0]);
+    assert!((mld_log_likelihood(&none) - 0.7f64.ln()).abs() < 1e-12);
+}

@@ -24,7 +24,8 @@ use std::collections::{BTreeMap, VecDeque};
 use crate::filter::{FilterError, FilterParams, Initialisation, ParticleFilter, StepReport};
 use crate::geometry::{Pose2, wrap_angle};
 use crate::io::recording::{Input, JsonDetection};
-use crate::likelihood::{AssociationMarginals, Scratch, set_association_marginals};
+use crate::filter::Association;
+use crate::likelihood::{AssociationMarginals, Scratch, mld_assignment, set_association_marginals};
 use crate::map::SemanticMap;
 use crate::model::{Detection, ModelError, SensorModel};
 use crate::motion::{DiffDriveParams, FrameOdometry, RelativeMotion};
@@ -123,11 +124,13 @@ pub struct FrameRecord {
     pub detections: Vec<Detection>,
     pub report: StepReport,
     /// The most probable particles (at most `recorded_particles`) with their
-    /// normalised weights, in particle order; weights after the update, before resampling.
+    /// normalised weights, in particle order, after the update and before resampling.
     pub particles: Vec<(Pose2, f64)>,
     /// Particles in the filter.
     pub particle_count: usize,
-    /// Association marginals of eq. (8) at the estimate (`report.estimate.robust`).
+    /// The associations at the estimate (`report.estimate.robust`): the
+    /// marginals of eq. (8) (RFS), or MLD's choice as 0/1 (MLD); none when the
+    /// estimate explains nothing (every pose had zero likelihood).
     pub marginals: AssociationMarginals,
     /// Dead-reckoned pose from the same start as the ground truth.
     pub odometry: Pose2,
@@ -142,16 +145,14 @@ pub struct FrameRecord {
 /// Errors of a replay, naming the time and the input.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
-    #[error("detections at t = {t_ns} ns: {source}")]
-    Detections { t_ns: i64, source: ModelError },
+    #[error("detections at t = {t_ns} ns: {cause}")]
+    Detections { t_ns: i64, cause: ModelError },
     #[error("{what} at t = {t_ns} ns is not finite ({value})")]
     Motion { t_ns: i64, what: &'static str, value: f64 },
-    #[error("filter at frame {frame} (t = {t_ns} ns): {source}")]
-    Filter { frame: u64, t_ns: i64, source: FilterError },
-    #[error(
-        "--init local needs a start pose: no ground-truth pose within {tolerance_s} s before the first detection frame (t = {t_ns} ns); give --initial-pose"
-    )]
-    NoStartPose { t_ns: i64, tolerance_s: f64 },
+    #[error("filter at frame {frame} (t = {t_ns} ns): {cause}")]
+    Filter { frame: u64, t_ns: i64, cause: FilterError },
+    #[error("--init local needs a start pose: no ground-truth pose within {tolerance_s} s before any of the {frames} detection frames; give --initial-pose")]
+    NoStartPose { frames: u64, tolerance_s: f64 },
 }
 
 /// Counts kept by the replay for the summary.
@@ -165,6 +166,8 @@ pub struct ReplayCounts {
     pub frames_without_ground_truth: u64,
     /// Odometry messages not used (the wheel encoders are the motion source).
     pub odometry_messages_unused: u64,
+    /// Detection frames before a local start found its ground-truth pose (not replayed).
+    pub frames_before_start: u64,
 }
 
 /// A frame stepped by the filter whose ground truth is not settled yet.
@@ -277,10 +280,17 @@ impl Replay {
         Ok(())
     }
 
-    /// Settles the frames still waiting for ground truth and returns the counts.
-    pub fn finish(mut self, out: &mut Vec<FrameRecord>) -> (ReplayCounts, DivergenceDetector, Vec<Event>) {
+    /// Settles the frames still waiting for ground truth and returns the
+    /// counts; an error when a local start never found its pose.
+    pub fn finish(mut self, out: &mut Vec<FrameRecord>) -> Result<(ReplayCounts, DivergenceDetector, Vec<Event>), ReplayError> {
+        if self.filter.is_none() && self.counts.frames_before_start > 0 {
+            return Err(ReplayError::NoStartPose {
+                frames: self.counts.frames_before_start,
+                tolerance_s: self.params.ground_truth_tolerance_ns as f64 * 1e-9,
+            });
+        }
         self.release(None, out);
-        (self.counts, self.detector, self.events)
+        Ok((self.counts, self.detector, self.events))
     }
 
     fn frame(&mut self, t_ns: i64, detections: &[JsonDetection]) -> Result<(), ReplayError> {
@@ -298,32 +308,30 @@ impl Replay {
                 }
             }
         }
-        let prepared = self.model.prepare(&known).map_err(|source| ReplayError::Detections { t_ns, source })?;
-        let filter_error = |source| ReplayError::Filter { frame, t_ns, source };
+        let prepared = self.model.prepare(&known).map_err(|cause| ReplayError::Detections { t_ns, cause })?;
+        let filter_error = |cause| ReplayError::Filter { frame, t_ns, cause };
         let motion = match self.filter {
             Some(_) => self.odometry.take_frame(),
             None => {
-                self.create_filter(t_ns).map_err(|e| match e {
-                    StartError::Filter(source) => filter_error(source),
-                    StartError::NoPose => ReplayError::NoStartPose { t_ns, tolerance_s: self.params.ground_truth_tolerance_ns as f64 * 1e-9 },
-                })?;
+                match self.create_filter(t_ns) {
+                    Ok(()) => {}
+                    // A local start from the ground truth waits for its first pose.
+                    Err(StartError::NoPose) => {
+                        self.counts.frames_before_start += 1;
+                        return Ok(());
+                    }
+                    Err(StartError::Filter(cause)) => return Err(filter_error(cause)),
+                }
                 // The motion before the start is not the filter's business.
                 self.odometry.take_frame();
                 RelativeMotion::default()
             }
         };
         let filter = self.filter.as_mut().expect("created above");
-        let report = filter.step(&motion, &prepared).map_err(filter_error)?;
-        let marginals = set_association_marginals(
-            &self.model,
-            &report.estimate.robust,
-            filter.map().landmarks(),
-            &prepared,
-            &filter.params().likelihood,
-            &mut self.scratch,
-        )
-        .map_err(|e| filter_error(FilterError::Likelihood(e)))?;
-        let particles = most_probable(filter.poses(), filter.log_weights(), self.params.recorded_particles);
+        let cap = self.params.recorded_particles;
+        let mut particles = Vec::new();
+        let report = filter.step_observed(&motion, &prepared, |poses, lw| particles = most_probable(poses, lw, cap)).map_err(filter_error)?;
+        let marginals = associations(filter, &report.estimate.robust, &prepared, &mut self.scratch);
         if report.degenerate {
             self.events.push(Event::WeightsCollapsed { frame, t_ns });
         }
@@ -355,6 +363,7 @@ impl Replay {
     }
 
     fn create_filter(&mut self, t_ns: i64) -> Result<(), StartError> {
+        // (See `frame`: a local start without a pose waits for the ground truth.)
         let init = match self.params.start {
             Start::Global => Initialisation::Global,
             Start::Local(Some(pose)) => Initialisation::local(pose),
@@ -398,7 +407,7 @@ impl Replay {
                 };
                 (start, odometry_raw)
             });
-            record.odometry = compose(&origin_world, &between(&origin_raw, &odometry_raw));
+            record.odometry = origin_world.compose(&origin_raw.between(&odometry_raw));
             record.error = record.ground_truth.map(|gt| pose_error(&record.report.estimate.robust, &gt));
             if let Some(transition) = self.detector.observe(record.frame, record.t_ns, record.error.map(|e| e.0)) {
                 self.events.push(match transition {
@@ -419,23 +428,25 @@ enum StartError {
     NoPose,
 }
 
+/// The associations drawn for a frame, at `pose` (see [`FrameRecord::marginals`]).
+fn associations(filter: &ParticleFilter, pose: &Pose2, frame: &crate::model::PreparedDetections, scratch: &mut Scratch) -> AssociationMarginals {
+    let (model, landmarks) = (filter.model(), filter.map().landmarks());
+    // Zero everywhere, with the detectable objects kept (for `metrics/detectable_objects`).
+    let none = |scratch: &Scratch| AssociationMarginals::empty(scratch.terms.objects.clone(), frame.len());
+    match filter.params().association {
+        Association::Rfs => set_association_marginals(model, pose, landmarks, frame, &filter.params().likelihood, scratch).unwrap_or_else(|_| none(scratch)),
+        Association::Mld => match model.association_terms(pose, landmarks, frame, &mut scratch.terms) {
+            Ok(()) => mld_assignment(&scratch.terms),
+            Err(_) => none(scratch),
+        },
+    }
+}
+
 /// `(position m, |heading| deg)` of `estimate` against `truth`.
 pub fn pose_error(estimate: &Pose2, truth: &Pose2) -> (f64, f64) {
     ((estimate.x - truth.x).hypot(estimate.y - truth.y), wrap_angle(estimate.theta - truth.theta).abs().to_degrees())
 }
 
-/// `a ∘ b`: pose `b` (in the frame of `a`) in the frame `a` lives in.
-pub fn compose(a: &Pose2, b: &Pose2) -> Pose2 {
-    let (s, c) = a.theta.sin_cos();
-    Pose2::new(a.x + c * b.x - s * b.y, a.y + s * b.x + c * b.y, wrap_angle(a.theta + b.theta))
-}
-
-/// `a⁻¹ ∘ b`: pose `b` seen from pose `a`.
-pub fn between(a: &Pose2, b: &Pose2) -> Pose2 {
-    let (s, c) = a.theta.sin_cos();
-    let (dx, dy) = (b.x - a.x, b.y - a.y);
-    Pose2::new(c * dx + s * dy, -s * dx + c * dy, wrap_angle(b.theta - a.theta))
-}
 
 /// The `cap` particles of largest weight with their normalised weights, in particle order.
 pub fn most_probable(poses: &[Pose2], log_weights: &[f64], cap: usize) -> Vec<(Pose2, f64)> {

@@ -1,3 +1,6 @@
+//! The replay loop on simulated inputs: one record per frame, ground truth,
+//! odometry, particles, starts, bad input.
+
 use super::*;
 use crate::filter::FilterParams;
 use crate::sim::{SensorEvent, scenarios::scenario, simulate};
@@ -34,7 +37,7 @@ fn replay(params: ReplayParams, name: &str, frames: usize) -> (Vec<FrameRecord>,
     for i in inputs {
         r.push(i, &mut out).unwrap();
     }
-    let (counts, detector, _) = r.finish(&mut out);
+    let (counts, detector, _) = r.finish(&mut out).unwrap();
     (out, counts, detector, truth)
 }
 
@@ -58,6 +61,10 @@ fn one_record_per_camera_frame_in_order_with_interpolated_ground_truth() {
         assert!((w - 1.0).abs() < 1e-9, "weights of all particles sum to one: {w}");
         assert_eq!(r.marginals.clutter.len(), r.detections.len());
     }
+    // The weights are those before resampling: not uniform on a frame that resampled.
+    let resampled = records.iter().find(|r| r.report.resampled).expect("a global start resamples");
+    let (lo, hi) = resampled.particles.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
+    assert!(hi > 2.0 * lo, "frame {}: weights {lo}..{hi}", resampled.frame);
 }
 
 #[test]
@@ -92,14 +99,24 @@ fn local_start_takes_the_ground_truth_or_fails_naming_the_flag() {
     }
     let first = &out[0];
     assert!(first.error.unwrap().0 < 1.5, "local start within the paper's 1 m spread: {:?}", first.error);
-    // Without ground truth there is nothing to start from.
+    // Ground truth that starts late: the frames before it wait, uncounted in the output.
+    let late_start = inputs[inputs.len() / 2].t_ns();
+    let mut r = Replay::new(params.clone(), model.clone(), map.clone(), robot);
+    let mut late = Vec::new();
+    for i in inputs.iter().filter(|i| !matches!(i, Input::GroundTruth { t_ns, .. } if *t_ns < late_start)).cloned() {
+        r.push(i, &mut late).unwrap();
+    }
+    let (counts, ..) = r.finish(&mut late).unwrap();
+    assert!(counts.frames_before_start >= 1, "{counts:?}");
+    assert_eq!(late.len() as u64 + counts.frames_before_start, 3);
+    assert!(late[0].error.unwrap().0 < 1.5);
+    // Without any ground truth there is nothing to start from.
     let mut r = Replay::new(params, model, map, robot);
-    let err = inputs
-        .into_iter()
-        .filter(|i| !matches!(i, Input::GroundTruth { .. }))
-        .try_for_each(|i| r.push(i, &mut out))
-        .unwrap_err();
-    assert!(matches!(err, ReplayError::NoStartPose { .. }), "{err}");
+    for i in inputs.into_iter().filter(|i| !matches!(i, Input::GroundTruth { .. })) {
+        r.push(i, &mut out).unwrap();
+    }
+    let err = r.finish(&mut out).unwrap_err();
+    assert!(matches!(err, ReplayError::NoStartPose { frames: 3, .. }), "{err}");
     assert!(err.to_string().contains("--initial-pose"));
 }
 
@@ -116,15 +133,9 @@ fn unknown_classes_are_counted_and_reported_once_and_bad_scores_name_the_time() 
     assert_eq!(events.iter().filter(|e| matches!(e, Event::UnknownClass { .. })).count(), 1);
     let err = r.push(Input::Detections { t_ns: 3, detections: vec![det("door", 2.0)] }, &mut out).unwrap_err();
     assert!(err.to_string().contains("t = 3 ns"), "{err}");
-    r.finish(&mut out);
+    let (counts, ..) = r.finish(&mut out).unwrap();
     assert_eq!(out.len(), 2);
-    assert!(out.iter().all(|f| f.ground_truth.is_none()));
+    assert!(out.iter().all(|f| f.ground_truth.is_none() && f.error.is_none()));
+    assert_eq!(counts.frames_without_ground_truth, 2, "frames with no ground truth are counted");
 }
 
-#[test]
-fn compose_and_between_are_inverse() {
-    let a = Pose2::new(1.0, -2.0, 2.5);
-    let b = Pose2::new(0.3, 4.0, -3.0);
-    let c = compose(&a, &between(&a, &b));
-    assert!((c.x - b.x).abs() < 1e-12 && (c.y - b.y).abs() < 1e-12 && wrap_angle(c.theta - b.theta).abs() < 1e-12);
-}

@@ -130,7 +130,7 @@ pub struct Summary {
 }
 
 /// The series a summary and the plot are made of, one entry per frame
-/// (a few dozen bytes per frame).
+/// (about 150 bytes per frame).
 #[derive(Clone, Debug, Default)]
 pub struct SummaryBuilder {
     pub frames: u64,
@@ -256,7 +256,8 @@ impl Summary {
         }
         let _ = writeln!(s, "  {:<28}{:<14}{:>10}{:>10}  reason", "topic", "role", "read", "skipped");
         for (topic, c) in &self.messages {
-            let _ = writeln!(s, "  {topic:<28}{:<14}{:>10}{:>10}  {}", c.role, c.read, c.skipped, c.skip_reason.as_deref().unwrap_or(""));
+            let line = format!("  {topic:<28}{:<14}{:>10}{:>10}  {}", c.role, c.read, c.skipped, c.skip_reason.as_deref().unwrap_or(""));
+            let _ = writeln!(s, "{}", line.trim_end());
         }
         if self.frames_without_ground_truth > 0 {
             let _ = writeln!(s, "  frames without ground truth within the tolerance: {}", self.frames_without_ground_truth);

@@ -36,29 +36,36 @@ const ESTIMATE: RGBColor = RGBColor(40, 120, 255);
 const GROUND_TRUTH: RGBColor = RGBColor(30, 190, 80);
 const ODOMETRY: RGBColor = RGBColor(150, 150, 150);
 
-/// Draws `data` over `map` into a 1600 x 800 PNG at `path`; `title` heads the map panel.
+/// Draws `data` over `map` into a 1600-pixel wide PNG at `path`; `title`
+/// heads the map panel. A long map (more than twice as wide as tall, like a
+/// corridor) goes on top across the width with the error panels below it;
+/// otherwise the map is a square on the left and the errors are on the right.
 pub fn write_png(path: &Path, title: &str, map: &SemanticMap, data: &SummaryBuilder) -> Result<(), PlotError> {
     register_font();
     let fail = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
-    let root = BitMapBackend::new(path, (1600, 800)).into_drawing_area();
+    let (xs, ys) = bounds(map, data);
+    let aspect = (xs.end - xs.start) / (ys.end - ys.start);
+    let long = aspect > 2.0;
+    let (width, height) = if long { (1600, 700 + (1500.0 / aspect).clamp(200.0, 500.0) as u32) } else { (1600, 800) };
+    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| fail(&e))?;
-    let (left, right) = root.split_horizontally(800);
-    draw_map(&left, title, map, data).map_err(|e| fail(&e))?;
-    let panels = right.split_evenly((2, 1));
+    let (map_area, errors_area) = if long { root.split_vertically(height - 420) } else { root.split_horizontally(800) };
+    draw_map(&map_area, title, map, data, (xs, ys)).map_err(|e| fail(&e))?;
+    let panels = if long { errors_area.split_evenly((1, 2)) } else { errors_area.split_evenly((2, 1)) };
     let t0 = data.first_t_ns.unwrap_or(0);
     let series = |pick: fn(&(i64, u64, f64, f64)) -> f64| -> Vec<(f64, f64)> {
         data.errors.iter().map(|e| ((e.0 - t0) as f64 * 1e-9, pick(e))).collect()
     };
-    draw_errors(&panels[0], "position error", "m", &series(|e| e.2)).map_err(|e| fail(&e))?;
-    draw_errors(&panels[1], "heading error", "deg", &series(|e| e.3)).map_err(|e| fail(&e))?;
+    draw_errors(&panels[0], "position error", "m", 0.01, &series(|e| e.2)).map_err(|e| fail(&e))?;
+    draw_errors(&panels[1], "heading error", "deg", 0.1, &series(|e| e.3)).map_err(|e| fail(&e))?;
     root.present().map_err(|e| fail(&e))
 }
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
 type DrawResult<'a> = Result<(), DrawingAreaErrorKind<<BitMapBackend<'a> as DrawingBackend>::ErrorType>>;
 
-/// A square window around every landmark and path point, so metres look the same both ways.
-fn square_bounds(map: &SemanticMap, data: &SummaryBuilder) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+/// The box around every landmark and path point, with a margin.
+fn bounds(map: &SemanticMap, data: &SummaryBuilder) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
     let points = map
         .landmarks()
         .iter()
@@ -72,13 +79,29 @@ fn square_bounds(map: &SemanticMap, data: &SummaryBuilder) -> (std::ops::Range<f
     if !x0.is_finite() {
         return (-1.0..1.0, -1.0..1.0);
     }
-    let half = 0.5 * (x1 - x0).max(y1 - y0).max(1.0) * 1.05;
-    let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
-    (cx - half..cx + half, cy - half..cy + half)
+    let margin = 0.05 * (x1 - x0).max(y1 - y0).max(1.0);
+    (x0 - margin..x1 + margin, y0 - margin..y1 + margin)
 }
 
-fn draw_map<'a>(area: &Area<'a>, title: &str, map: &SemanticMap, data: &SummaryBuilder) -> DrawResult<'a> {
-    let (xs, ys) = square_bounds(map, data);
+/// `bounds` widened along one axis so a metre is as long both ways in a `w` x `h` pixel plot.
+fn equal_scale((xs, ys): (std::ops::Range<f64>, std::ops::Range<f64>), w: f64, h: f64) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    let (dx, dy) = (xs.end - xs.start, ys.end - ys.start);
+    let scale = (dx / w).max(dy / h);
+    let (cx, cy) = (0.5 * (xs.start + xs.end), 0.5 * (ys.start + ys.end));
+    let (hx, hy) = (0.5 * scale * w, 0.5 * scale * h);
+    (cx - hx..cx + hx, cy - hy..cy + hy)
+}
+
+fn draw_map<'a>(
+    area: &Area<'a>,
+    title: &str,
+    map: &SemanticMap,
+    data: &SummaryBuilder,
+    bounds: (std::ops::Range<f64>, std::ops::Range<f64>),
+) -> DrawResult<'a> {
+    let (w, h) = area.dim_in_pixel();
+    // Caption, margins and label areas (see below) taken off the plotting area.
+    let (xs, ys) = equal_scale(bounds, (w as f64 - 72.0).max(1.0), (h as f64 - 92.0).max(1.0));
     let mut chart = ChartBuilder::on(area)
         .caption(title, (FONT, 22))
         .margin(12)
@@ -102,20 +125,27 @@ fn draw_map<'a>(area: &Area<'a>, title: &str, map: &SemanticMap, data: &SummaryB
             .label(name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
     }
-    chart.configure_series_labels().label_font((FONT, 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font((FONT, 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
     Ok(())
 }
 
-fn draw_errors<'a>(area: &Area<'a>, what: &str, unit: &str, points: &[(f64, f64)]) -> DrawResult<'a> {
+/// Errors over time on a log scale (the global search's metres and the tracking's centimetres both show), floored at `floor`.
+fn draw_errors<'a>(area: &Area<'a>, what: &str, unit: &str, floor: f64, points: &[(f64, f64)]) -> DrawResult<'a> {
     let t_max = points.iter().map(|p| p.0).fold(1.0, f64::max);
-    let y_max = points.iter().map(|p| p.1).filter(|v| v.is_finite()).fold(0.0, f64::max).max(1e-3) * 1.05;
+    let y_max = points.iter().map(|p| p.1).filter(|v| v.is_finite()).fold(10.0 * floor, f64::max) * 1.5;
     let mut chart = ChartBuilder::on(area)
         .caption(format!("{what} of the semantic estimate against lidar"), (FONT, 20))
         .margin(12)
         .x_label_area_size(36)
         .y_label_area_size(56)
-        .build_cartesian_2d(0.0..t_max, 0.0..y_max)?;
-    chart.configure_mesh().x_desc("time (s)").y_desc(format!("{what} ({unit})")).label_style((FONT, 14)).draw()?;
-    chart.draw_series(LineSeries::new(points.iter().copied(), ESTIMATE.stroke_width(2)))?;
+        .build_cartesian_2d(0.0..t_max, (floor..y_max).log_scale())?;
+    chart.configure_mesh().x_desc("time (s)").y_desc(format!("{what} ({unit}, log scale)")).label_style((FONT, 14)).draw()?;
+    chart.draw_series(LineSeries::new(points.iter().map(|&(t, v)| (t, v.max(floor))), ESTIMATE.stroke_width(2)))?;
     Ok(())
 }

@@ -68,9 +68,12 @@ pub mod paths {
 }
 
 /// The layout the viewer opens with: the map large on the left; the errors,
-/// the detections and the log on the right; filter internals in tabs.
+/// the detections and the log on the right; filter internals in tabs; the
+/// `frame` timeline selected.
 pub fn blueprint() -> rerun::blueprint::Blueprint {
-    use rerun::blueprint::{Blueprint, ContainerLike, Horizontal, Spatial2DView, Tabs, TextDocumentView, TextLogView, TimeSeriesView, Vertical};
+    use rerun::blueprint::{
+        Blueprint, ContainerLike, Horizontal, Spatial2DView, Tabs, TextDocumentView, TextLogView, TimePanel, TimeSeriesView, Vertical,
+    };
     let series = |name: &str, paths: &[&str]| -> ContainerLike {
         TimeSeriesView::new(name).with_origin("/").with_contents(paths.iter().map(|p| format!("+ /{p}"))).into()
     };
@@ -88,6 +91,8 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
         .into(),
     ]);
     Blueprint::new(Horizontal::new([Spatial2DView::new("map").with_origin("/world").into(), right.into()]).with_column_shares([0.62, 0.38]))
+        // Frame by frame: the camera frame timeline, not the clock with its gaps.
+        .with_time_panel(TimePanel::new().with_timeline(TIMELINE_FRAME))
 }
 
 /// The recording's clock: message stamps as timestamps (ns since the Unix
@@ -237,7 +242,7 @@ pub fn log_event(rec: &RecordingStream, event: &Event) -> RecordingStreamResult<
             (rerun::TextLogLevel::ERROR, format!("divergence detected: from frame {frame} the position error stays above the threshold ({position_error_m:.2} m here)"))
         }
         Event::WeightsCollapsed { frame, .. } => {
-            (rerun::TextLogLevel::WARN, format!("frame {frame}: every particle had zero likelihood; weights reset to the prior"))
+            (rerun::TextLogLevel::WARN, format!("frame {frame}: every particle had zero likelihood; the update was skipped and the weights kept"))
         }
         Event::Resampled { frame, ess, .. } => (rerun::TextLogLevel::DEBUG, format!("frame {frame}: resampled (ESS {ess:.0})")),
         Event::Injected { frame, particles, .. } => (rerun::TextLogLevel::INFO, format!("frame {frame}: {particles} particles injected from the prior")),
@@ -288,14 +293,14 @@ impl Scene {
         set_time(rec, f.frame, f.t_ns);
         self.log_particles(rec, f)?;
         let est = f.report.estimate.robust;
-        let c = &f.report.estimate.covariance;
+        let (mean, c) = (f.report.estimate.mean, &f.report.estimate.covariance);
         rec.log(
             paths::ESTIMATE,
             &Arrows2D::from_vectors([heading(&est, 1.0)]).with_origins([xy(&est)]).with_colors([color(ESTIMATE_COLOR)]).with_labels(["estimate"]),
         )?;
         rec.log(
             paths::ESTIMATE_COVARIANCE,
-            &LineStrips2D::new([ellipse(&est, [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]], ELLIPSE_95_SIGMAS)]).with_colors([color(ESTIMATE_COLOR)]),
+            &LineStrips2D::new([ellipse(&mean, [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]], ELLIPSE_95_SIGMAS)]).with_colors([color(ESTIMATE_COLOR)]),
         )?;
         self.estimate.push(xy(&est));
         rec.log(paths::ESTIMATE_TRAJECTORY, &LineStrips2D::new([self.estimate.strip()]).with_colors([color(ESTIMATE_COLOR)]))?;
@@ -433,6 +438,11 @@ mod tests {
         let max_dx = e.iter().map(|p| (p[0] - 1.0).abs()).fold(0.0f32, f32::max);
         let max_dy = e.iter().map(|p| (p[1] - 2.0).abs()).fold(0.0f32, f32::max);
         assert!((max_dx - 2.0).abs() < 1e-3 && (max_dy - 1.0).abs() < 1e-2, "{max_dx} {max_dy}");
+        // Correlated: variance 2.5 +- 1.5 along the diagonals, so semi-axes 2 (along x = y) and 1.
+        let e = ellipse(&Pose2::new(0.0, 0.0, 0.0), [[2.5, 1.5], [1.5, 2.5]], 1.0);
+        let along = |d: [f32; 2]| e.iter().map(|p| (p[0] * d[0] + p[1] * d[1]).abs()).fold(0.0f32, f32::max);
+        let s = std::f32::consts::FRAC_1_SQRT_2;
+        assert!((along([s, s]) - 2.0).abs() < 1e-2 && (along([s, -s]) - 1.0).abs() < 1e-2, "{} {}", along([s, s]), along([s, -s]));
     }
 
     #[test]

@@ -138,26 +138,31 @@ fn the_same_seed_gives_the_same_summary_and_the_same_rrd_data() {
 
 #[test]
 fn fig4_rfs_localizes_from_a_global_start_and_mld_does_not() {
-    let run = |association: &str| {
-        let json = artifact(&format!("fig4-{association}-summary.json"));
-        let o = semloc(&[
-            "replay",
-            "recordings/fig4.mcap",
-            "--map",
-            "maps/fig4.json",
-            "--association",
-            association,
-            "--no-rrd",
-            "--summary",
-            s(&json),
-            "--quiet",
-        ]);
-        assert!(o.status.success(), "{}", text(&o).1);
-        summary(&json)
-    };
-    let rfs = run("rfs");
+    let json = artifact("fig4-rfs-summary.json");
+    let o = semloc(&["replay", "recordings/fig4.mcap", "--map", "maps/fig4.json", "--no-rrd", "--summary", s(&json), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let rfs = summary(&json);
     assert_localized(&rfs, "fig4 RFS(G)", 0.35, 10.0);
-    let mld = run("mld");
+    let json = artifact("fig4-mld-summary.json");
+    let o = semloc(&[
+        "replay",
+        "recordings/fig4.mcap",
+        "--map",
+        "maps/fig4.json",
+        "--association",
+        "mld",
+        "--no-rrd",
+        "--summary",
+        s(&json),
+        "--fail-on-divergence",
+        "--quiet",
+    ]);
+    let mld = summary(&json);
+    // MLD drifts through a convergence and out again: the divergence gate fails the run.
+    let diverged = !mld["divergence_frames"].as_array().unwrap().is_empty();
+    assert!(diverged, "{mld:#}");
+    assert_eq!(o.status.code(), Some(1), "--fail-on-divergence fails the run");
+    assert!(text(&o).1.contains("divergence detected at frame"), "{}", text(&o).1);
     let all = |s: &serde_json::Value| s["position_error_m"]["all"]["mean"].as_f64().unwrap();
     println!("fig4 mean position error over all frames: RFS {:.2} m, MLD {:.2} m", all(&rfs), all(&mld));
     assert!(all(&mld) > 5.0 * all(&rfs) && all(&mld) > 5.0, "MLD(G) fails as in the paper: {mld:#}");
@@ -199,21 +204,14 @@ fn gates_fail_the_exit_code_after_writing_the_summary() {
     assert!(err.contains("--fail-if-rmse-above") || err.contains("RMSE"), "{err}");
     assert!(out.contains("semloc replay:"), "the summary is printed before failing: {out}");
     assert!(json.exists(), "the summary is written before failing");
-    let o = semloc(&[
-        "replay",
-        "recordings/hallway.mcap",
-        "--map",
-        "maps/hallway.json",
-        "--particles",
-        "2000",
-        "--no-rrd",
-        "--fail-if-rmse-above",
-        "100",
-        "--fail-if-heading-rmse-above",
-        "180",
-        "--quiet",
-    ]);
-    assert!(o.status.success() || text(&o).1.contains("never converged"), "{}", text(&o).1);
+    // A local start is converged from the first frame: generous gates pass, a tight heading gate fails.
+    let local = ["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--init", "local", "--particles", "2000", "--no-rrd", "--quiet"];
+    let o = semloc(&[&local[..], &["--fail-if-rmse-above", "1", "--fail-if-heading-rmse-above", "20", "--fail-on-divergence"]].concat());
+    assert!(o.status.success(), "{}", text(&o).1);
+    let o = semloc(&[&local[..], &["--fail-if-heading-rmse-above", "0.01"]].concat());
+    let err = text(&o).1;
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("heading RMSE after convergence"), "{err}");
 }
 
 #[test]
@@ -230,7 +228,9 @@ fn stdout_streams_an_rrd_that_rerun_reads() {
 
 #[test]
 fn replay_errors_name_the_file_the_topic_or_the_flag() {
-    let cases: [(&[&str], &str); 6] = [
+    let cases: [(&[&str], &str); 8] = [
+        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--connect", "rerun+http://127.0.0.1:1/proxy", "--quiet"], "no Rerun viewer is listening"),
+        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--particles", "0", "--no-rrd", "--quiet"], "--particles 0"),
         (&["replay", "recordings/missing.mcap", "--map", "maps/hallway.json", "--quiet"], "recordings/missing.mcap"),
         (&["replay", "recordings/hallway.mcap", "--map", "maps/missing.json", "--quiet"], "maps/missing.json"),
         (&["replay", "recordings/hallway.mcap", "--map", "maps/fig5.json", "--no-rrd", "--quiet"], "classes"),
@@ -275,4 +275,39 @@ fn local_start_from_the_first_ground_truth_tracks_from_the_first_frame() {
     assert_eq!(sum["init"], "local");
     assert_eq!(sum["convergence_frame"], 1, "a local start is converged from the first frame: {sum:#}");
     assert!(sum["position_error_m"]["all"]["max"].as_f64().unwrap() < 1.5, "{sum:#}");
+}
+
+/// Kills the child process when dropped.
+struct Killed(std::process::Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        self.0.kill().ok();
+        self.0.wait().ok();
+    }
+}
+
+#[test]
+fn connect_streams_to_a_running_rerun_server() {
+    let port = 20_000 + std::process::id() % 10_000;
+    let server = Killed(
+        Command::new(rerun())
+            .args(["--serve-grpc", "--port", &port.to_string()])
+            .env("RERUN_ANALYTICS", "0")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("start rerun --serve-grpc"),
+    );
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    while std::net::TcpStream::connect(("127.0.0.1", port as u16)).is_err() {
+        assert!(std::time::Instant::now() < deadline, "rerun --serve-grpc did not start listening on {port}");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let o = semloc(&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--particles", "1000", "--connect", &url, "--quiet"]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains("240 frames"), "{out}");
+    drop(server);
 }
