@@ -16,6 +16,7 @@ use anyhow::{Context, bail};
 
 use crate::filter::{Association, FilterParams};
 use crate::io::config::{Config, ConfigFile};
+use crate::io::mcap_file::McapFile;
 use crate::io::recording::{ReadOptions, Recording};
 use crate::io::ros2::Role;
 use crate::likelihood::LikelihoodMethod;
@@ -132,11 +133,11 @@ pub struct Args {
 }
 
 /// The configuration and where it came from.
-fn load_config(args: &Args, recording: &mut Recording, classes: &[String]) -> anyhow::Result<(Config, String)> {
+fn load_config(args: &Args, recording: &mut McapFile, classes: &[String]) -> anyhow::Result<(Config, String)> {
     if let Some(path) = &args.config {
         return Ok((ConfigFile::read(path)?.resolve(path)?, path.display().to_string()));
     }
-    if let Some(text) = recording.semloc_metadata()?.and_then(|m| m.get("config").cloned()) {
+    if let Some(text) = recording.metadata("semloc")?.and_then(|m| m.get("config").cloned()) {
         let source = PathBuf::from(format!("{}: semloc metadata record, key config", recording.path().display()));
         return Ok((ConfigFile::parse(&text, &source)?.resolve(&source)?, "recording metadata".into()));
     }
@@ -205,10 +206,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     }
     let map = crate::io::map::read_map(&args.map)?;
     // Roles are assigned after the configuration is known (it may name topics).
-    let mut probe = Recording::open(&args.recording, &ReadOptions { topics: args.topics.overrides(), ..Default::default() })
-        .or_else(|_| Recording::open(&args.recording, &ReadOptions::default()))?;
-    let (config, config_source) = load_config(args, &mut probe, map.classes())?;
-    drop(probe);
+    let (config, config_source) = load_config(args, &mut McapFile::open(&args.recording)?, map.classes())?;
     if map.classes() != config.sensor.classes() {
         bail!(
             "{}: the map's classes {:?} differ from the configuration's {:?} (from {config_source}); use a map and a configuration of the same detector",
@@ -245,7 +243,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         ..preset
     };
     let params = ReplayParams {
-        filter: filter.clone(),
+        filter,
         start: match args.init {
             Init::Global => Start::Global,
             Init::Local => Start::Local(initial_pose),
@@ -270,10 +268,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         seed: args.seed,
     };
     if !args.quiet {
-        eprintln!(
-            "semloc replay: {} particles, association {}, init {}, filter {}, likelihood {}, seed {}; configuration from {}:\n{describe}",
-            run_info.particles, run_info.association, run_info.init, run_info.filter, run_info.likelihood, run_info.seed, run_info.config
-        );
+        eprintln!("semloc replay: {}; configuration from {}:\n{describe}", run_line(&run_info), run_info.config);
     }
     if let Some(rec) = &rec {
         crate::viz::log_map(rec, &map)?;
@@ -353,6 +348,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         messages,
         Extra {
             frames_without_ground_truth: counts.frames_without_ground_truth,
+            frames_before_start: counts.frames_before_start,
             late_messages: late,
             unknown_class_detections: counts.unknown_class_detections.clone(),
             wall_time_s: started.elapsed().as_secs_f64(),

@@ -119,6 +119,8 @@ pub struct Summary {
     /// First frame of each divergence.
     pub divergence_frames: Vec<u64>,
     pub frames_without_ground_truth: u64,
+    /// Detection frames before a local start found its ground-truth pose (not replayed).
+    pub frames_before_start: u64,
     pub update_time: Option<TimingSummary>,
     pub messages: BTreeMap<String, TopicCounts>,
     /// Inputs dropped by the stamp reorder window (more than the window late).
@@ -181,6 +183,7 @@ impl SummaryBuilder {
             orientation_error_deg: split(|e| e.3),
             divergence_frames: detector.divergence_frames(),
             frames_without_ground_truth: extra.frames_without_ground_truth,
+            frames_before_start: extra.frames_before_start,
             update_time: (!self.update_ms.is_empty()).then(|| TimingSummary {
                 median_ms: quantile(&self.update_ms, 0.5),
                 p95_ms: quantile(&self.update_ms, 0.95),
@@ -198,6 +201,7 @@ impl SummaryBuilder {
 #[derive(Clone, Debug, Default)]
 pub struct Extra {
     pub frames_without_ground_truth: u64,
+    pub frames_before_start: u64,
     pub late_messages: u64,
     pub unknown_class_detections: BTreeMap<String, u64>,
     pub wall_time_s: f64,
@@ -261,6 +265,9 @@ impl Summary {
         }
         if self.frames_without_ground_truth > 0 {
             let _ = writeln!(s, "  frames without ground truth within the tolerance: {}", self.frames_without_ground_truth);
+        }
+        if self.frames_before_start > 0 {
+            let _ = writeln!(s, "  frames before the first ground-truth pose (local start, not replayed): {}", self.frames_before_start);
         }
         if self.late_messages > 0 {
             let _ = writeln!(s, "  messages dropped as late (beyond the reorder window): {}", self.late_messages);
