@@ -14,7 +14,8 @@
 //! - [`io`]: maps, configuration, MCAP recordings and their ROS 2 messages;
 //! - [`replay`]: a recording's inputs through the filter, frame by frame;
 //! - [`viz`], [`report`]: the Rerun entity contract, the summary and plot;
-//! - [`sim`]: simulated worlds and recordings.
+//! - [`sim`]: simulated worlds and recordings;
+//! - [`eval`]: the paper's Table I, Fig. 6 and a scaling study on fresh simulations.
 //!
 //! ```
 //! use semloc::geometry::Pose2;
@@ -38,6 +39,7 @@
 //! ```
 
 pub mod cli;
+pub mod eval;
 pub mod filter;
 pub mod geometry;
 pub mod io;

@@ -1,5 +1,6 @@
 //! Command-line interface: argument definitions and one module per subcommand.
 
+pub mod eval;
 pub mod inspect;
 pub mod likelihood;
 pub mod replay;
@@ -20,6 +21,8 @@ pub struct Cli {
 pub enum Command {
     /// Replay a recording through the filter and write what it did to a Rerun .rrd (the main job).
     Replay(Box<replay::Args>),
+    /// Reproduce Table I, Fig. 6 and a scaling study on fresh simulations (`eval merge` combines shards).
+    Eval(Box<eval::Args>),
     /// Evaluate the set likelihood (eq. 8) of detections at one pose, by every method, with association marginals.
     Likelihood(likelihood::Args),
     /// List an MCAP file's channels, message counts, rates and the role semloc gives each.
@@ -33,6 +36,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         // Not locked for the whole run: with --stdout, Rerun's writer thread needs standard output.
         Command::Replay(args) => replay::run(&args, &mut std::io::stdout()),
+        Command::Eval(args) => eval::run(&args, &mut std::io::stdout().lock()),
         Command::Likelihood(args) => likelihood::run(&args, &mut std::io::stdout().lock()),
         Command::Inspect(args) => inspect::run(&args, &mut std::io::stdout().lock()),
         Command::Simulate(args) => simulate::run(&args, &mut std::io::stdout().lock()),

@@ -2,8 +2,9 @@
 //! (`semloc replay --plot out.png`): on the left the map with the semantic
 //! estimate, the lidar (AMCL) ground truth and the odometry paths, as in the
 //! paper's Fig. 1; on the right the position and heading errors over time, as
-//! in its Fig. 8. Drawn with plotters into a PNG, with the font compiled in
-//! (no system fonts needed).
+//! in its Fig. 8; and the line charts of the evaluation (Fig. 6, scaling).
+//! Drawn with plotters into PNGs, with the font compiled in (no system fonts
+//! needed).
 
 use std::path::Path;
 use std::sync::Once;
@@ -147,5 +148,69 @@ fn draw_errors<'a>(area: &Area<'a>, what: &str, unit: &str, floor: f64, points: 
         .build_cartesian_2d(0.0..t_max, (floor..y_max).log_scale())?;
     chart.configure_mesh().x_desc("time (s)").y_desc(format!("{what} ({unit}, log scale)")).label_style((FONT, 14)).draw()?;
     chart.draw_series(LineSeries::new(points.iter().map(|&(t, v)| (t, v.max(floor))), ESTIMATE.stroke_width(2)))?;
+    Ok(())
+}
+
+/// One chart of [`write_lines_png`]: named series of `(x, y)` points.
+pub struct Panel {
+    pub title: String,
+    pub x_desc: String,
+    pub y_desc: String,
+    pub log_x: bool,
+    pub log_y: bool,
+    pub series: Vec<(String, Vec<(f64, f64)>)>,
+}
+
+const PALETTE: [RGBColor; 6] =
+    [RGBColor(40, 120, 255), RGBColor(230, 80, 30), RGBColor(30, 170, 80), RGBColor(150, 80, 200), RGBColor(200, 160, 0), RGBColor(90, 90, 90)];
+
+/// Panels stacked vertically in a 1200-pixel wide PNG (evaluation figures).
+pub fn write_lines_png(path: &Path, panels: &[Panel]) -> Result<(), PlotError> {
+    register_font();
+    let fail = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
+    let root = BitMapBackend::new(path, (1200, 450 * panels.len().max(1) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| fail(&e))?;
+    for (panel, area) in panels.iter().zip(root.split_evenly((panels.len().max(1), 1))) {
+        draw_panel(&area, panel).map_err(|e| fail(&e))?;
+    }
+    root.present().map_err(|e| fail(&e))
+}
+
+fn draw_panel<'a>(area: &Area<'a>, p: &Panel) -> DrawResult<'a> {
+    let points = || p.series.iter().flat_map(|(_, s)| s.iter()).filter(|(x, y)| x.is_finite() && y.is_finite());
+    let positive = |v: f64, log: bool| !log || v > 0.0;
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for &(x, y) in points().filter(|(x, y)| positive(*x, p.log_x) && positive(*y, p.log_y)) {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (1.0, 2.0, 1.0, 2.0);
+    }
+    let pad = |lo: f64, hi: f64, log: bool| if log { (lo / 1.3, hi * 1.3) } else { (lo.min(0.0), hi + 0.05 * (hi - lo).max(1e-9)) };
+    let ((x0, x1), (y0, y1)) = (pad(x0, x1, p.log_x), pad(y0, y1, p.log_y));
+    let mut builder = ChartBuilder::on(area);
+    builder.caption(&p.title, (FONT, 20)).margin(12).x_label_area_size(36).y_label_area_size(64);
+    macro_rules! draw {
+        ($chart:expr) => {{
+            let mut chart = $chart;
+            chart.configure_mesh().x_desc(p.x_desc.as_str()).y_desc(p.y_desc.as_str()).label_style((FONT, 14)).draw()?;
+            for (k, (name, s)) in p.series.iter().enumerate() {
+                let color = PALETTE[k % PALETTE.len()];
+                let keep: Vec<(f64, f64)> = s.iter().copied().filter(|(x, y)| positive(*x, p.log_x) && positive(*y, p.log_y)).collect();
+                chart
+                    .draw_series(LineSeries::new(keep.iter().copied(), color.stroke_width(2)))?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+                chart.draw_series(keep.iter().map(|&(x, y)| Circle::new((x, y), 3, color.filled())))?;
+            }
+            chart.configure_series_labels().label_font((FONT, 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+        }};
+    }
+    match (p.log_x, p.log_y) {
+        (false, false) => draw!(builder.build_cartesian_2d(x0..x1, y0..y1)?),
+        (true, false) => draw!(builder.build_cartesian_2d((x0..x1).log_scale(), y0..y1)?),
+        (false, true) => draw!(builder.build_cartesian_2d(x0..x1, (y0..y1).log_scale())?),
+        (true, true) => draw!(builder.build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())?),
+    }
     Ok(())
 }

@@ -5,6 +5,7 @@
 
 mod cli;
 mod common;
+mod eval;
 mod filter;
 mod recordings;
 mod replay;

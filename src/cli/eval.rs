@@ -1,0 +1,368 @@
+//! `semloc eval`: the paper's Table I, Fig. 6 and a scaling study from fresh
+//! simulations (`eval`), written as JSON, CSV, Markdown and PNG into an
+//! output folder; `--shard I/N` runs a deterministic slice of the grid and
+//! `semloc eval merge` puts slices back together; `--results-md` writes the
+//! results page (with the command that made it).
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::eval::{self, Assoc, Cell, CellResult, Column, Init, ScalingRow, table};
+use crate::likelihood::LikelihoodMethod;
+use crate::report::plot::{Panel, write_lines_png};
+
+#[derive(Debug, clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct Args {
+    #[command(subcommand)]
+    pub merge: Option<MergeCommand>,
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum MergeCommand {
+    /// Combine the results.json of shards into one set of outputs.
+    Merge(MergeArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct MergeArgs {
+    /// results.json files written by `semloc eval --shard I/N`.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    #[arg(long, default_value = "eval-results")]
+    pub output_dir: PathBuf,
+    /// Also write the results page here.
+    #[arg(long)]
+    pub results_md: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// A grid small enough for CI: fig4, RFS(G) and MLD(G) at 2000 particles, 2 seeds, 150 frames (and Fig. 6 over the same).
+    #[arg(long)]
+    pub quick: bool,
+    /// Scenarios of the Table I grid.
+    #[arg(long, value_delimiter = ',', default_value = "hallway,fig4,fig9")]
+    pub scenarios: Vec<String>,
+    /// Seeds 1..=N per Table I column (fresh simulations).
+    #[arg(long, default_value_t = 5)]
+    pub seeds: u64,
+    /// Frames per run (default: each scenario's).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Also Fig. 6: fig4, RMSE per iteration across this many seeds for RFS(L), RFS(G) and MLD(G).
+    #[arg(long)]
+    pub fig6_seeds: Option<u64>,
+    /// Also the scaling study: update time against particles (fig4) and object density (fig5) per likelihood method.
+    #[arg(long)]
+    pub scaling: bool,
+    /// Likelihood method of the grid runs.
+    #[arg(long, default_value = "auto", value_parser = super::likelihood::parse_method)]
+    pub likelihood: LikelihoodMethod,
+    /// Run only slice I of N (0-based), e.g. `--shard 0/4`; combine with `semloc eval merge`.
+    #[arg(long, value_parser = parse_shard)]
+    pub shard: Option<(usize, usize)>,
+    #[arg(long, default_value = "eval-results")]
+    pub output_dir: PathBuf,
+    /// Also write the results page here (e.g. docs/results.md).
+    #[arg(long)]
+    pub results_md: Option<PathBuf>,
+}
+
+fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("--shard {s:?}: expected I/N with 0 <= I < N");
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+    if n == 0 || i >= n {
+        return Err(bad());
+    }
+    Ok((i, n))
+}
+
+/// What a grid is: stored with its results so shards can be checked and merged.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Spec {
+    pub quick: bool,
+    pub scenarios: Vec<String>,
+    pub seeds: u64,
+    pub frames: Option<usize>,
+    pub fig6_seeds: Option<u64>,
+    pub scaling: bool,
+    pub likelihood: String,
+}
+
+/// The contents of results.json.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Results {
+    pub spec: Spec,
+    /// The command line that made these results (for a merge: every shard's).
+    pub commands: Vec<String>,
+    pub shard: Option<(usize, usize)>,
+    pub cells: Vec<CellResult>,
+    pub scaling: Vec<ScalingRow>,
+}
+
+const QUICK_PARTICLES: usize = 2000;
+const QUICK_FRAMES: usize = 150;
+
+fn quick_columns(_: &str) -> Vec<Column> {
+    [Assoc::Rfs, Assoc::Mld].map(|association| Column { association, init: Init::Global, particles: QUICK_PARTICLES }).to_vec()
+}
+
+fn fig6_columns(spec: &Spec) -> Vec<Column> {
+    if spec.quick {
+        return quick_columns("fig4");
+    }
+    let all = eval::table1_columns("fig4");
+    vec![all[3], all[4], all[1]]
+}
+
+/// Every cell of a spec: Table I's grid, then Fig. 6's (without repeats), in a fixed order.
+fn cells(spec: &Spec) -> Vec<Cell> {
+    let seeds: Vec<u64> = (1..=spec.seeds).collect();
+    let mut cells = if spec.quick {
+        eval::grid(&["fig4".to_string()], quick_columns, &seeds)
+    } else {
+        eval::grid(&spec.scenarios, eval::table1_columns, &seeds)
+    };
+    if let Some(n) = spec.fig6_seeds {
+        let seeds: Vec<u64> = (1..=n).collect();
+        for c in eval::grid(&["fig4".to_string()], |_| fig6_columns(spec), &seeds) {
+            if !cells.contains(&c) {
+                cells.push(c);
+            }
+        }
+    }
+    cells
+}
+
+pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
+    match &args.merge {
+        Some(MergeCommand::Merge(m)) => merge(m, out),
+        None => run_grid(&args.run, out),
+    }
+}
+
+fn run_grid(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
+    for s in &a.scenarios {
+        crate::sim::scenarios::scenario(s, 1).map_err(anyhow::Error::msg).context("--scenarios")?;
+    }
+    if a.seeds == 0 {
+        bail!("--seeds 0: at least one seed");
+    }
+    let spec = Spec {
+        quick: a.quick,
+        scenarios: if a.quick { vec!["fig4".into()] } else { a.scenarios.clone() },
+        seeds: if a.quick { 2 } else { a.seeds },
+        frames: if a.quick { Some(QUICK_FRAMES) } else { a.frames },
+        fig6_seeds: if a.quick { Some(2) } else { a.fig6_seeds },
+        scaling: a.scaling,
+        likelihood: a.likelihood.name().into(),
+    };
+    let mut todo = cells(&spec);
+    if let Some((i, n)) = a.shard {
+        todo = eval::shard(todo, i, n);
+    }
+    writeln!(out, "semloc eval: {} runs{}", todo.len(), a.shard.map_or(String::new(), |(i, n)| format!(" (shard {i}/{n})")))?;
+    // In parallel across cores (each filter also uses the pool); results do not depend on it.
+    let mut results: Vec<CellResult> = todo
+        .par_iter()
+        .map(|c| eval::run_cell(c, spec.frames, a.likelihood).map_err(|e| anyhow::anyhow!("{} {} seed {}: {e}", c.scenario, c.column.label(), c.seed)))
+        .collect::<anyhow::Result<_>>()?;
+    results.sort_by(|x, y| x.cell.cmp(&y.cell));
+    // Timing study: run alone, one point at a time, in the first shard only.
+    let scaling = if spec.scaling && a.shard.is_none_or(|(i, _)| i == 0) { scaling_study(spec.quick)? } else { Vec::new() };
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let results = Results { spec, commands: vec![command], shard: a.shard, cells: results, scaling };
+    write_outputs(&results, &a.output_dir, a.results_md.as_deref(), out)
+}
+
+/// Update time per likelihood method: against particles on fig4, and at fig5's object density.
+fn scaling_study(quick: bool) -> anyhow::Result<Vec<ScalingRow>> {
+    let (counts, frames): (&[usize], usize) = if quick { (&[1000, 5000], 12) } else { (&[1000, 5000, 20_000, 50_000, 100_000, 200_000], 25) };
+    let mut rows = Vec::new();
+    for method in LikelihoodMethod::ALL {
+        for (scenario, n) in counts.iter().map(|&n| ("fig4", n)).chain([("fig5", 5000)]) {
+            let started = std::time::Instant::now();
+            if scenario == "fig5" && method == LikelihoodMethod::Theorem1Ryser {
+                // Its (n + m)-square permanent reaches n + m = 30 there: 2^30 terms per particle and frame.
+                rows.push(ScalingRow {
+                    scenario: scenario.into(),
+                    method: method.name().into(),
+                    particles: n,
+                    median_ms: None,
+                    objects_per_frame: 0.0,
+                    detections_per_frame: 0.0,
+                    error: Some("not run: n + m reaches 30 (2^30 terms per particle and frame; a minute for the first frames alone)".into()),
+                });
+                continue;
+            }
+            let row = eval::scaling_point(scenario, method, n, frames).map_err(anyhow::Error::msg)?;
+            eprintln!(
+                "scaling: {scenario} {method} {n} particles: {} ({:.1} s)",
+                row.median_ms.map_or_else(|| row.error.clone().unwrap_or_default(), |ms| format!("{ms:.2} ms per step")),
+                started.elapsed().as_secs_f64()
+            );
+            rows.push(row);
+        }
+    }
+    Ok(rows)
+}
+
+fn merge(m: &MergeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
+    let mut merged: Option<Results> = None;
+    let mut seen_shards = Vec::new();
+    for path in &m.inputs {
+        let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+        let r: Results = serde_json::from_str(&text).with_context(|| format!("{}: not a semloc eval results.json", path.display()))?;
+        seen_shards.push(r.shard);
+        match &mut merged {
+            None => merged = Some(r),
+            Some(acc) => {
+                if acc.spec != r.spec {
+                    bail!("{}: made with a different grid than {} ({:?} vs {:?})", path.display(), m.inputs[0].display(), r.spec, acc.spec);
+                }
+                acc.commands.extend(r.commands);
+                acc.cells.extend(r.cells);
+                acc.scaling.extend(r.scaling);
+            }
+        }
+    }
+    let mut r = merged.expect("at least one input (clap requires it)");
+    r.cells.sort_by(|x, y| x.cell.cmp(&y.cell));
+    r.cells.dedup_by(|a, b| a.cell == b.cell);
+    let expected = cells(&r.spec).len();
+    if r.cells.len() != expected {
+        bail!("the inputs hold {} of the grid's {expected} runs (shards {:?}): a shard is missing", r.cells.len(), seen_shards);
+    }
+    r.shard = None;
+    write_outputs(&r, &m.output_dir, m.results_md.as_deref(), out)
+}
+
+fn write(path: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))
+}
+
+/// results.json, results.csv, table.md, fig6.csv/png, scaling.csv/png, and the results page.
+fn write_outputs(r: &Results, dir: &Path, results_md: Option<&Path>, out: &mut dyn Write) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    write(&dir.join("results.json"), &(serde_json::to_string_pretty(r)? + "\n"))?;
+    write(&dir.join("results.csv"), &table::results_csv(&r.cells))?;
+    let table_cells: Vec<CellResult> =
+        r.cells.iter().filter(|c| c.cell.seed <= r.spec.seeds && (r.spec.quick || r.spec.scenarios.contains(&c.cell.scenario))).cloned().collect();
+    let table_cells: Vec<CellResult> = if r.spec.quick {
+        table_cells
+    } else {
+        // Table I columns only (Fig. 6's runs share fig4's).
+        table_cells.into_iter().filter(|c| eval::table1_columns(&c.cell.scenario).contains(&c.cell.column)).collect()
+    };
+    let summaries = eval::summarise(&table_cells);
+    let table_md = table::table1_markdown(&summaries);
+    write(&dir.join("table.md"), &table_md)?;
+    writeln!(out, "{table_md}")?;
+    let mut fig6 = Vec::new();
+    if let Some(n) = r.spec.fig6_seeds {
+        for column in fig6_columns(&r.spec) {
+            let runs: Vec<&CellResult> = r.cells.iter().filter(|c| c.cell.scenario == "fig4" && c.cell.column == column && c.cell.seed <= n).collect();
+            fig6.push((format!("{} {}K", column.label(), column.particles as f64 / 1000.0), eval::rmse_per_iteration(&runs)));
+        }
+        write(&dir.join("fig6.csv"), &table::fig6_csv(&fig6))?;
+        let series = |pick: fn(&(usize, f64, f64)) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
+            fig6.iter().map(|(name, rows)| (name.clone(), rows.iter().map(|row| (row.0 as f64, pick(row))).collect())).collect()
+        };
+        let panel = |title: &str, y: &str, s| Panel { title: title.into(), x_desc: "iteration".into(), y_desc: y.into(), log_x: false, log_y: true, series: s };
+        write_lines_png(
+            &dir.join("fig6.png"),
+            &[
+                panel(&format!("fig4: position RMSE per iteration over {n} seeds"), "position RMSE (m, log scale)", series(|row| row.1)),
+                panel(&format!("fig4: orientation RMSE per iteration over {n} seeds"), "orientation RMSE (deg, log scale)", series(|row| row.2)),
+            ],
+        )?;
+    }
+    if !r.scaling.is_empty() {
+        write(&dir.join("scaling.csv"), &table::scaling_csv(&r.scaling))?;
+        let mut by_method: BTreeMap<&str, Vec<(f64, f64)>> = BTreeMap::new();
+        for row in r.scaling.iter().filter(|row| row.scenario == "fig4") {
+            if let Some(ms) = row.median_ms {
+                by_method.entry(row.method.as_str()).or_default().push((row.particles as f64, ms));
+            }
+        }
+        write_lines_png(
+            &dir.join("scaling.png"),
+            &[Panel {
+                title: "fig4: filter update time against particles, per likelihood method".into(),
+                x_desc: "particles (log scale)".into(),
+                y_desc: "median update time (ms, log scale)".into(),
+                log_x: true,
+                log_y: true,
+                series: by_method.into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
+            }],
+        )?;
+    }
+    if let Some(path) = results_md {
+        write(path, &results_page(r, &table_md, dir, path, &fig6))?;
+    }
+    Ok(())
+}
+
+/// `target` relative to the folder of `page` when both are under the current directory.
+fn relative_to(page: &Path, target: &Path) -> String {
+    if target.is_absolute() || page.is_absolute() {
+        return target.to_string_lossy().into_owned();
+    }
+    let base = page.parent().unwrap_or(Path::new(""));
+    let depth = base.components().count();
+    let mut s = "../".repeat(depth);
+    s.push_str(&target.to_string_lossy());
+    s
+}
+
+fn results_page(r: &Results, table_md: &str, dir: &Path, page: &Path, fig6: &[(String, Vec<(usize, f64, f64)>)]) -> String {
+    let mut s = String::from("# Evaluation results\n\nGenerated by `semloc eval` (do not edit by hand); made with:\n\n```\n");
+    for c in &r.commands {
+        s.push_str(c);
+        s.push('\n');
+    }
+    s.push_str("```\n\n");
+    s.push_str(&format!(
+        "Fresh simulations per seed (seeds 1..={}), global (G) or local (L) start, the plain filter (Algorithm 1), likelihood `{}`. PE / OE: position / orientation error of the estimate against the true pose averaged over all frames (as Table I); UT: median filter step per frame in seconds, measured on this project's 2-core machine with the grid's runs in parallel; `converged`: seeds with 10 consecutive frames under 1 m. The paper's rows are its Table I (MATLAB, i7 2.3 GHz); `hallway` stands for its real-robot column.\n\n",
+        r.spec.seeds, r.spec.likelihood
+    ));
+    s.push_str("## Table I\n\n");
+    s.push_str(table_md);
+    if !fig6.is_empty() {
+        s.push_str(&format!("## Fig. 6\n\nRMSE per iteration across {} seeds of fig4 ([CSV]({}), plot below).\n\n", r.spec.fig6_seeds.unwrap_or(0), relative_to(page, &dir.join("fig6.csv"))));
+        s.push_str(&format!("![Fig. 6]({})\n\n", relative_to(page, &dir.join("fig6.png"))));
+        s.push_str("| curve | RMSE over the last half: position (m) | orientation (deg) |\n|---|---|---|\n");
+        for (name, rows) in fig6 {
+            let half = &rows[rows.len() / 2..];
+            let n = half.len().max(1) as f64;
+            s.push_str(&format!("| {name} | {:.3} | {:.2} |\n", half.iter().map(|r| r.1).sum::<f64>() / n, half.iter().map(|r| r.2).sum::<f64>() / n));
+        }
+        s.push('\n');
+    }
+    if !r.scaling.is_empty() {
+        s.push_str(&format!(
+            "## Scaling\n\nMedian filter step while tracking (local start, seed 1), per likelihood method, run one at a time ([CSV]({})). fig4: 45 objects, clutter 2; fig5: 150 objects of 5 classes, clutter 4.\n\n![scaling]({})\n\n",
+            relative_to(page, &dir.join("scaling.csv")),
+            relative_to(page, &dir.join("scaling.png"))
+        ));
+        s.push_str("| scenario | method | particles | objects / detections per frame | median step (ms) |\n|---|---|---|---|---|\n");
+        for row in &r.scaling {
+            let t = match (&row.median_ms, &row.error) {
+                (Some(ms), _) => format!("{ms:.2}"),
+                (None, Some(e)) => format!("failed: {e}"),
+                (None, None) => "-".into(),
+            };
+            s.push_str(&format!("| {} | {} | {} | {:.1} / {:.1} | {t} |\n", row.scenario, row.method, row.particles, row.objects_per_frame, row.detections_per_frame));
+        }
+    }
+    s
+}

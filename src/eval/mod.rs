@@ -1,0 +1,375 @@
+//! The evaluation of the paper's Sec. V: a grid of (scenario) x (association)
+//! x (initialisation) x (particles) x (seed) runs, each a fresh simulation of
+//! the scenario (`sim::scenarios`) through Algorithm 1 in memory, summarised
+//! as in Table I (NP particles, PE / OE position and orientation error
+//! averaged over all frames, UT update time), with the per-frame errors kept
+//! for Fig. 6 (RMSE per iteration across repetitions). No I/O: `cli::eval`
+//! writes the files.
+//!
+//! Grids are enumerated in a fixed order, so `shard(i, n)` (every n-th cell
+//! from i) is a deterministic slice and merged shards equal the whole grid
+//! (timing fields aside: results do not depend on thread count).
+
+pub mod table;
+
+use serde::{Deserialize, Serialize};
+
+use crate::filter::{Association, FilterParams, Initialisation, ParticleFilter};
+use crate::likelihood::{LikelihoodConfig, LikelihoodMethod};
+use crate::model::SensorModel;
+use crate::replay::{DivergenceDetector, DivergenceParams, pose_error};
+use crate::report::quantile;
+use crate::sim::{scenarios::scenario, simulate};
+
+/// Initialisation of a run: global (Table I "G") or local around the true start ("L").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Init {
+    Local,
+    Global,
+}
+
+/// Association, as a serialisable name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Assoc {
+    Mld,
+    Rfs,
+}
+
+impl Init {
+    pub fn name(self) -> &'static str {
+        match self {
+            Init::Local => "local",
+            Init::Global => "global",
+        }
+    }
+}
+
+impl Assoc {
+    pub fn name(self) -> &'static str {
+        match self {
+            Assoc::Mld => "mld",
+            Assoc::Rfs => "rfs",
+        }
+    }
+
+    pub fn filter(self) -> Association {
+        match self {
+            Assoc::Mld => Association::Mld,
+            Assoc::Rfs => Association::Rfs,
+        }
+    }
+}
+
+/// One column of Table I: association, initialisation, particle count.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct Column {
+    pub association: Assoc,
+    pub init: Init,
+    pub particles: usize,
+}
+
+impl Column {
+    /// `RFS(G)`, `MLD(L)`, ...
+    pub fn label(&self) -> String {
+        let a = match self.association {
+            Assoc::Mld => "MLD",
+            Assoc::Rfs => "RFS",
+        };
+        let i = match self.init {
+            Init::Local => "L",
+            Init::Global => "G",
+        };
+        format!("{a}({i})")
+    }
+}
+
+/// One run of the grid.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct Cell {
+    pub scenario: String,
+    pub column: Column,
+    pub seed: u64,
+}
+
+/// Table I's columns for a scenario, with the paper's particle counts
+/// (hallway stands for its real-robot column).
+pub fn table1_columns(scenario: &str) -> Vec<Column> {
+    let (g, big) = match scenario {
+        "hallway" => (3000, 40_000),
+        "fig9" => (24_000, 100_000),
+        _ => (5000, 100_000),
+    };
+    let c = |association, init, particles| Column { association, init, particles };
+    vec![
+        c(Assoc::Mld, Init::Local, 500),
+        c(Assoc::Mld, Init::Global, g),
+        c(Assoc::Mld, Init::Global, big),
+        c(Assoc::Rfs, Init::Local, 500),
+        c(Assoc::Rfs, Init::Global, g),
+    ]
+}
+
+/// Every cell of `scenarios` x `columns(scenario)` x `seeds`, in a fixed order.
+pub fn grid(scenarios: &[String], columns: impl Fn(&str) -> Vec<Column>, seeds: &[u64]) -> Vec<Cell> {
+    let mut cells = Vec::new();
+    for s in scenarios {
+        for column in columns(s) {
+            for &seed in seeds {
+                cells.push(Cell { scenario: s.clone(), column, seed });
+            }
+        }
+    }
+    cells
+}
+
+/// The deterministic slice `index` of `count` (every `count`-th cell from `index`).
+pub fn shard(cells: Vec<Cell>, index: usize, count: usize) -> Vec<Cell> {
+    cells.into_iter().enumerate().filter(|(k, _)| k % count.max(1) == index).map(|(_, c)| c).collect()
+}
+
+/// What one run gives.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CellResult {
+    pub cell: Cell,
+    pub frames: usize,
+    /// Position error (m) and orientation error (deg) averaged over all frames (Table I's PE, OE).
+    pub pe_m: f64,
+    pub oe_deg: f64,
+    /// First frame of 10 consecutive frames under 1 m (`replay::divergence`).
+    pub convergence_frame: Option<u64>,
+    /// Per-frame errors (m, deg), for Fig. 6.
+    pub position_errors_m: Vec<f64>,
+    pub orientation_errors_deg: Vec<f64>,
+    /// Timing: median and mean filter step (ms). Differ run to run.
+    pub ut_median_ms: f64,
+    pub ut_mean_ms: f64,
+}
+
+impl CellResult {
+    /// The result without its timing fields (for comparing runs).
+    pub fn without_timing(&self) -> Self {
+        Self { ut_median_ms: 0.0, ut_mean_ms: 0.0, ..self.clone() }
+    }
+}
+
+/// Runs one cell: simulates `cell.scenario` with `cell.seed` (`frames`
+/// frames, default the scenario's) and filters it with the paper's
+/// Algorithm 1 at the column's settings; the filter's seed is the cell's seed.
+pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod) -> Result<CellResult, String> {
+    let sc = scenario(&cell.scenario, cell.seed)?;
+    let model = SensorModel::new(sc.sensor.clone()).map_err(|e| e.to_string())?;
+    let frames = frames.unwrap_or(sc.frames);
+    let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames, &sc.sim, cell.seed)?;
+    let params = FilterParams {
+        association: cell.column.association.filter(),
+        likelihood: LikelihoodConfig::with_method(likelihood),
+        seed: cell.seed,
+        ..FilterParams::plain(cell.column.particles)
+    };
+    let init = match cell.column.init {
+        Init::Global => Initialisation::Global,
+        Init::Local => Initialisation::local(run.truth_at_frames.first().map_or(sc.start, |t| t.1)),
+    };
+    let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init).map_err(|e| e.to_string())?;
+    let mut detector = DivergenceDetector::new(DivergenceParams::default());
+    let (mut pe, mut oe, mut ut) = (Vec::new(), Vec::new(), Vec::new());
+    for (k, f) in run.frames(sc.sim.robot).map_err(|e| e.to_string())?.iter().enumerate() {
+        let prepared = model.prepare(&f.detections).map_err(|e| e.to_string())?;
+        let report = filter.step(&f.motion, &prepared).map_err(|e| e.to_string())?;
+        let (p, o) = pose_error(&report.estimate.robust, &f.truth);
+        detector.observe(k as u64 + 1, f.t_ns, Some(p));
+        pe.push(p);
+        oe.push(o);
+        ut.push(report.predict_ms + report.update_ms + report.resample_ms);
+    }
+    let mean = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
+    Ok(CellResult {
+        cell: cell.clone(),
+        frames: pe.len(),
+        pe_m: mean(&pe),
+        oe_deg: mean(&oe),
+        convergence_frame: detector.first_convergence().map(|c| c.0),
+        ut_median_ms: if ut.is_empty() { f64::NAN } else { quantile(&ut, 0.5) },
+        ut_mean_ms: mean(&ut),
+        position_errors_m: pe,
+        orientation_errors_deg: oe,
+    })
+}
+
+/// Mean and (population) standard deviation across seeds.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Spread {
+    pub mean: f64,
+    pub std: f64,
+}
+
+impl Spread {
+    pub fn of(v: &[f64]) -> Self {
+        let n = v.len().max(1) as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        Self { mean, std: (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt() }
+    }
+}
+
+/// One column of one scenario, summarised across its seeds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ColumnSummary {
+    pub scenario: String,
+    pub column: Column,
+    pub seeds: usize,
+    pub pe_m: Spread,
+    pub oe_deg: Spread,
+    pub ut_ms: Spread,
+    /// Seeds that converged (10 frames under 1 m).
+    pub converged: usize,
+}
+
+/// Groups results by (scenario, column) in grid order.
+pub fn summarise(results: &[CellResult]) -> Vec<ColumnSummary> {
+    let mut keys: Vec<(String, Column)> = Vec::new();
+    for r in results {
+        let k = (r.cell.scenario.clone(), r.cell.column);
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    keys.into_iter()
+        .map(|(scenario, column)| {
+            let rs: Vec<&CellResult> = results.iter().filter(|r| r.cell.scenario == scenario && r.cell.column == column).collect();
+            let pick = |f: fn(&CellResult) -> f64| Spread::of(&rs.iter().map(|r| f(r)).collect::<Vec<_>>());
+            ColumnSummary {
+                seeds: rs.len(),
+                pe_m: pick(|r| r.pe_m),
+                oe_deg: pick(|r| r.oe_deg),
+                ut_ms: pick(|r| r.ut_median_ms),
+                converged: rs.iter().filter(|r| r.convergence_frame.is_some()).count(),
+                scenario,
+                column,
+            }
+        })
+        .collect()
+}
+
+/// RMSE per iteration across repetitions (Fig. 6): for each frame index, the
+/// root mean square over the runs that reached it, of position (m) and orientation (deg).
+pub fn rmse_per_iteration(runs: &[&CellResult]) -> Vec<(usize, f64, f64)> {
+    let frames = runs.iter().map(|r| r.frames).max().unwrap_or(0);
+    (0..frames)
+        .map(|k| {
+            let at: Vec<&&CellResult> = runs.iter().filter(|r| r.frames > k).collect();
+            let n = at.len() as f64;
+            let p = (at.iter().map(|r| r.position_errors_m[k].powi(2)).sum::<f64>() / n).sqrt();
+            let o = (at.iter().map(|r| r.orientation_errors_deg[k].powi(2)).sum::<f64>() / n).sqrt();
+            (k + 1, p, o)
+        })
+        .collect()
+}
+
+/// One point of the scaling study: the median filter step of a tracking run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScalingRow {
+    pub scenario: String,
+    pub method: String,
+    pub particles: usize,
+    /// Median step time (ms) over the frames after the first five; `None` when the method failed.
+    pub median_ms: Option<f64>,
+    /// Mean detectable objects and detections per frame (the instance size).
+    pub objects_per_frame: f64,
+    pub detections_per_frame: f64,
+    pub error: Option<String>,
+}
+
+/// Update time of `method` with `particles` particles tracking (local start)
+/// through `frames` frames of `scenario` (seed 1): the cost of the update at
+/// the object density of the scenario.
+pub fn scaling_point(scenario_name: &str, method: LikelihoodMethod, particles: usize, frames: usize) -> Result<ScalingRow, String> {
+    let sc = scenario(scenario_name, 1)?;
+    let model = SensorModel::new(sc.sensor.clone()).map_err(|e| e.to_string())?;
+    let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames, &sc.sim, 1)?;
+    let params = FilterParams { likelihood: LikelihoodConfig::with_method(method), seed: 1, ..FilterParams::plain(particles) };
+    let init = Initialisation::local(run.truth_at_frames.first().map_or(sc.start, |t| t.1));
+    let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init).map_err(|e| e.to_string())?;
+    let (mut times, mut objects, mut detections) = (Vec::new(), 0.0, 0.0);
+    let mut terms = crate::model::AssociationTerms::default();
+    let frames_run = run.frames(sc.sim.robot).map_err(|e| e.to_string())?;
+    let mut row = ScalingRow {
+        scenario: scenario_name.into(),
+        method: method.name().into(),
+        particles,
+        median_ms: None,
+        objects_per_frame: 0.0,
+        detections_per_frame: 0.0,
+        error: None,
+    };
+    for (k, f) in frames_run.iter().enumerate() {
+        let prepared = model.prepare(&f.detections).map_err(|e| e.to_string())?;
+        match filter.step(&f.motion, &prepared) {
+            Ok(r) if k >= 5 => times.push(r.predict_ms + r.update_ms + r.resample_ms),
+            Ok(_) => {}
+            Err(e) => {
+                row.error = Some(e.to_string());
+                return Ok(row);
+            }
+        }
+        model.association_terms(&f.truth, run.map.landmarks(), &prepared, &mut terms).map_err(|e| e.to_string())?;
+        objects += terms.n() as f64;
+        detections += terms.m() as f64;
+    }
+    let n = frames_run.len().max(1) as f64;
+    row.median_ms = (!times.is_empty()).then(|| quantile(&times, 0.5));
+    row.objects_per_frame = objects / n;
+    row.detections_per_frame = detections / n;
+    Ok(row)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_partition_the_grid_in_order() {
+        let cells = grid(&["fig4".to_string(), "hallway".to_string()], table1_columns, &[1, 2, 3]);
+        assert_eq!(cells.len(), 2 * 5 * 3);
+        let mut merged: Vec<Cell> = (0..4).flat_map(|i| shard(cells.clone(), i, 4)).collect();
+        merged.sort();
+        let mut all = cells.clone();
+        all.sort();
+        assert_eq!(merged, all);
+        assert_eq!(shard(cells.clone(), 0, 1), cells);
+    }
+
+    #[test]
+    fn a_cell_is_deterministic_and_local_starts_converged() {
+        let cell = Cell { scenario: "fig4".into(), column: Column { association: Assoc::Rfs, init: Init::Local, particles: 300 }, seed: 4 };
+        let a = run_cell(&cell, Some(30), LikelihoodMethod::Auto).unwrap();
+        let b = run_cell(&cell, Some(30), LikelihoodMethod::Auto).unwrap();
+        assert_eq!(a.without_timing(), b.without_timing());
+        assert_eq!(a.frames, 30);
+        assert_eq!(a.convergence_frame, Some(1), "{:?}", a.position_errors_m);
+        let mean = a.position_errors_m.iter().sum::<f64>() / 30.0;
+        assert!((a.pe_m - mean).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rmse_per_iteration_is_over_runs() {
+        let mut r = CellResult {
+            cell: Cell { scenario: "x".into(), column: Column { association: Assoc::Rfs, init: Init::Local, particles: 1 }, seed: 0 },
+            frames: 2,
+            pe_m: 0.0,
+            oe_deg: 0.0,
+            convergence_frame: None,
+            position_errors_m: vec![3.0, 1.0],
+            orientation_errors_deg: vec![0.0, 2.0],
+            ut_median_ms: 0.0,
+            ut_mean_ms: 0.0,
+        };
+        let a = r.clone();
+        r.position_errors_m = vec![4.0, 1.0];
+        let rows = rmse_per_iteration(&[&a, &r]);
+        assert!((rows[0].1 - 12.5f64.sqrt()).abs() < 1e-12 && (rows[1].1 - 1.0).abs() < 1e-12 && (rows[1].2 - 2.0).abs() < 1e-12);
+        let s = summarise(&[a, r]);
+        assert_eq!((s.len(), s[0].seeds), (1, 2));
+    }
+}

@@ -1,0 +1,121 @@
+//! Text of the evaluation: Table I in the paper's layout (NP, PE, OE, UT per
+//! column, mean +- spread across seeds) beside the paper's own figures, and
+//! the CSV files. Strings only; `cli::eval` writes them.
+
+use std::fmt::Write as _;
+
+use super::{CellResult, ColumnSummary, ScalingRow};
+
+/// The paper's Table I (MATLAB, i7 2.3 GHz): `(NP [K], PE [m], OE [deg], UT [s])`
+/// per column MLD(L), MLD(G), MLD(G), RFS(L), RFS(G); `hallway` stands for its
+/// real-robot column.
+pub fn paper_table1(scenario: &str) -> Option<[(f64, f64, f64, f64); 5]> {
+    Some(match scenario {
+        "hallway" => [(0.5, 0.26, 2.54, 0.023), (3.0, 22.9, 107.0, 0.060), (40.0, 0.31, 2.75, 0.600), (0.5, 0.26, 2.67, 0.065), (3.0, 0.26, 2.69, 0.320)],
+        "fig4" => [(0.5, 15.3, 67.0, 0.012), (5.0, 24.9, 68.8, 0.062), (100.0, 17.3, 72.8, 1.100), (0.5, 0.32, 4.58, 0.042), (5.0, 0.72, 9.17, 0.400)],
+        "fig9" => [(0.5, 0.27, 3.68, 0.027), (24.0, 48.8, 112.0, 0.760), (100.0, 26.9, 74.9, 3.340), (0.5, 0.11, 2.08, 0.062), (24.0, 2.35, 4.05, 2.620)],
+        _ => return None,
+    })
+}
+
+fn np(k: usize) -> String {
+    let v = k as f64 / 1000.0;
+    if v >= 10.0 { format!("{v:.0}") } else { format!("{v:.2}") }
+}
+
+/// Table I in Markdown: for each scenario, our figures (mean +- std over seeds)
+/// and, where the paper has the scenario, its figures in the row below.
+pub fn table1_markdown(summaries: &[ColumnSummary]) -> String {
+    let mut out = String::new();
+    let mut scenarios: Vec<&str> = Vec::new();
+    for s in summaries {
+        if !scenarios.contains(&s.scenario.as_str()) {
+            scenarios.push(&s.scenario);
+        }
+    }
+    for scenario in scenarios {
+        let cols: Vec<&ColumnSummary> = summaries.iter().filter(|s| s.scenario == scenario).collect();
+        let _ = writeln!(out, "| {scenario} | metric | {} |", cols.iter().map(|c| c.column.label()).collect::<Vec<_>>().join(" | "));
+        let _ = writeln!(out, "|---|---|{}", "---|".repeat(cols.len()));
+        let paper = paper_table1(scenario).filter(|_| cols.len() == 5);
+        let row = |out: &mut String, name: &str, ours: &dyn Fn(&ColumnSummary) -> String, theirs: Option<&dyn Fn(&(f64, f64, f64, f64)) -> String>| {
+            let _ = writeln!(out, "| semloc | {name} | {} |", cols.iter().map(|c| ours(c)).collect::<Vec<_>>().join(" | "));
+            if let (Some(p), Some(f)) = (paper, theirs) {
+                let _ = writeln!(out, "| paper | {name} | {} |", p.iter().map(f).collect::<Vec<_>>().join(" | "));
+            }
+        };
+        row(&mut out, "NP [K]", &|c| np(c.column.particles), Some(&|p| format!("{:.2}", p.0)));
+        row(&mut out, "PE [m]", &|c| format!("{:.2} +- {:.2}", c.pe_m.mean, c.pe_m.std), Some(&|p| format!("{}", p.1)));
+        row(&mut out, "OE [deg]", &|c| format!("{:.2} +- {:.2}", c.oe_deg.mean, c.oe_deg.std), Some(&|p| format!("{}", p.2)));
+        row(&mut out, "UT [s]", &|c| format!("{:.4}", c.ut_ms.mean / 1000.0), Some(&|p| format!("{}", p.3)));
+        row(&mut out, "converged", &|c| format!("{}/{}", c.converged, c.seeds), None);
+        out.push('\n');
+    }
+    out
+}
+
+/// One line per run.
+pub fn results_csv(results: &[CellResult]) -> String {
+    let mut out = String::from("scenario,association,init,particles,seed,frames,pe_m,oe_deg,convergence_frame,ut_median_ms,ut_mean_ms\n");
+    for r in results {
+        let c = &r.cell;
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{},{},{},{},{},{}",
+            c.scenario,
+            c.column.association.name(),
+            c.column.init.name(),
+            c.column.particles,
+            c.seed,
+            r.frames,
+            r.pe_m,
+            r.oe_deg,
+            r.convergence_frame.map_or(String::new(), |f| f.to_string()),
+            r.ut_median_ms,
+            r.ut_mean_ms
+        );
+    }
+    out
+}
+
+/// Fig. 6 as CSV: iteration, then position and orientation RMSE per curve.
+pub fn fig6_csv(curves: &[(String, Vec<(usize, f64, f64)>)]) -> String {
+    let mut out = String::from("iteration");
+    for (name, _) in curves {
+        let _ = write!(out, ",{name} position_rmse_m,{name} orientation_rmse_deg");
+    }
+    out.push('\n');
+    let frames = curves.iter().map(|c| c.1.len()).max().unwrap_or(0);
+    for k in 0..frames {
+        let _ = write!(out, "{}", k + 1);
+        for (_, rows) in curves {
+            match rows.get(k) {
+                Some((_, p, o)) => {
+                    let _ = write!(out, ",{p},{o}");
+                }
+                None => out.push_str(",,"),
+            }
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// The scaling study as CSV.
+pub fn scaling_csv(rows: &[ScalingRow]) -> String {
+    let mut out = String::from("scenario,method,particles,median_ms,objects_per_frame,detections_per_frame,error\n");
+    for r in rows {
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{:.2},{:.2},{}",
+            r.scenario,
+            r.method,
+            r.particles,
+            r.median_ms.map_or(String::new(), |v| v.to_string()),
+            r.objects_per_frame,
+            r.detections_per_frame,
+            r.error.as_deref().unwrap_or("").replace(',', ";")
+        );
+    }
+    out
+}

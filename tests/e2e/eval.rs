@@ -1,0 +1,84 @@
+//! `semloc eval` end to end: the quick grid shows the paper's qualitative
+//! result (from a global start RFS converges and MLD does not, at the same
+//! particle count), and shards merged equal the unsharded run.
+
+use std::path::Path;
+
+use super::common::{artifact, semloc, text};
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn cells(dir: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(dir.join("results.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    // Timing fields aside.
+    v["cells"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| {
+            let mut c = c.clone();
+            c.as_object_mut().unwrap().retain(|k, _| !k.starts_with("ut_"));
+            c
+        })
+        .collect()
+}
+
+#[test]
+fn quick_eval_shows_rfs_converging_where_mld_does_not() {
+    let dir = artifact("eval-quick");
+    let page = dir.join("results.md");
+    let o = semloc(&["eval", "--quick", "--output-dir", s(&dir), "--results-md", s(&page)]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains("| fig4 | metric | MLD(G) | RFS(G) |"), "{out}");
+    let cells = cells(&dir);
+    assert_eq!(cells.len(), 4, "2 associations x 2 seeds (Fig. 6 reuses them)");
+    for c in &cells {
+        let assoc = c["cell"]["column"]["association"].as_str().unwrap();
+        assert_eq!(c["cell"]["column"]["particles"], 2000);
+        let converged = !c["convergence_frame"].is_null();
+        let pe = c["pe_m"].as_f64().unwrap();
+        println!("{assoc} seed {}: converged {converged}, PE {pe:.2} m", c["cell"]["seed"]);
+        match assoc {
+            "rfs" => assert!(converged, "RFS(G) converges: {c}"),
+            "mld" => assert!(!converged && pe > 5.0, "MLD(G) does not: {c}"),
+            other => panic!("unexpected association {other}"),
+        }
+    }
+    for f in ["results.csv", "table.md", "fig6.csv", "fig6.png"] {
+        assert!(dir.join(f).exists(), "{f} is written");
+    }
+    let md = std::fs::read_to_string(&page).unwrap();
+    assert!(md.contains("semloc eval --quick") && md.contains("## Table I") && md.contains("## Fig. 6"), "{md}");
+}
+
+#[test]
+fn shards_merged_equal_the_unsharded_run() {
+    let whole = artifact("eval-whole");
+    let o = semloc(&["eval", "--quick", "--output-dir", s(&whole)]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let parts: Vec<_> = (0..3).map(|i| artifact(&format!("eval-shard-{i}"))).collect();
+    for (i, dir) in parts.iter().enumerate() {
+        let o = semloc(&["eval", "--quick", "--shard", &format!("{i}/3"), "--output-dir", s(dir)]);
+        assert!(o.status.success(), "{}", text(&o).1);
+    }
+    let merged = artifact("eval-merged");
+    let inputs: Vec<String> = parts.iter().map(|d| d.join("results.json").to_string_lossy().into_owned()).collect();
+    let mut args = vec!["eval", "merge"];
+    args.extend(inputs.iter().map(String::as_str));
+    args.extend(["--output-dir", s(&merged)]);
+    let o = semloc(&args);
+    assert!(o.status.success(), "{}", text(&o).1);
+    assert_eq!(cells(&merged), cells(&whole));
+    assert_eq!(std::fs::read_to_string(merged.join("table.md")).unwrap().lines().count(), std::fs::read_to_string(whole.join("table.md")).unwrap().lines().count());
+    // A missing shard is an error, and so is a bad slice.
+    let o = semloc(&["eval", "merge", &inputs[0], &inputs[1], "--output-dir", s(&artifact("eval-incomplete"))]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).1.contains("a shard is missing"), "{}", text(&o).1);
+    let o = semloc(&["eval", "--quick", "--shard", "3/3"]);
+    assert_eq!(o.status.code(), Some(2), "clap rejects it");
+    assert!(text(&o).1.contains("--shard"), "{}", text(&o).1);
+}
