@@ -201,7 +201,10 @@ fn draw_panel<'a>(area: &Area<'a>, p: &Panel) -> DrawResult<'a> {
                     .draw_series(LineSeries::new(keep.iter().copied(), color.stroke_width(2)))?
                     .label(name.as_str())
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
-                chart.draw_series(keep.iter().map(|&(x, y)| Circle::new((x, y), 3, color.filled())))?;
+                // Markers only where there are few points (a scaling curve, not Fig. 6's 462 iterations).
+                if keep.len() <= 50 {
+                    chart.draw_series(keep.iter().map(|&(x, y)| Circle::new((x, y), 3, color.filled())))?;
+                }
             }
             chart.configure_series_labels().label_font((FONT, 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
         }};
