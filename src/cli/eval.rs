@@ -66,6 +66,9 @@ pub struct RunArgs {
     /// Likelihood method of the grid runs.
     #[arg(long, default_value = "auto", value_parser = super::likelihood::parse_method)]
     pub likelihood: LikelihoodMethod,
+    /// One run at a time (each filter still uses every core): update times as on an otherwise idle machine.
+    #[arg(long)]
+    pub sequential: bool,
     /// Run only slice I of N (0-based), e.g. `--shard 0/4`; combine with `semloc eval merge`.
     #[arg(long, value_parser = parse_shard)]
     pub shard: Option<(usize, usize)>,
@@ -96,6 +99,9 @@ pub struct Spec {
     pub fig6_seeds: Option<u64>,
     pub scaling: bool,
     pub likelihood: String,
+    /// Runs one at a time (else in parallel): how UT was measured.
+    #[serde(default)]
+    pub sequential: bool,
 }
 
 /// The contents of results.json.
@@ -165,17 +171,18 @@ fn run_grid(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
         fig6_seeds: if a.quick { Some(2) } else { a.fig6_seeds },
         scaling: a.scaling,
         likelihood: a.likelihood.name().into(),
+        sequential: a.sequential,
     };
     let mut todo = cells(&spec);
     if let Some((i, n)) = a.shard {
         todo = eval::shard(todo, i, n);
     }
     writeln!(out, "semloc eval: {} runs{}", todo.len(), a.shard.map_or(String::new(), |(i, n)| format!(" (shard {i}/{n})")))?;
-    // In parallel across cores (each filter also uses the pool); results do not depend on it.
-    let mut results: Vec<CellResult> = todo
-        .par_iter()
-        .map(|c| eval::run_cell(c, spec.frames, a.likelihood).map_err(|e| anyhow::anyhow!("{} {} seed {}: {e}", c.scenario, c.column.label(), c.seed)))
-        .collect::<anyhow::Result<_>>()?;
+    // In parallel across cores (each filter also uses the pool) unless
+    // --sequential; results do not depend on it, only the update times do.
+    let one = |c: &Cell| eval::run_cell(c, spec.frames, a.likelihood).map_err(|e| anyhow::anyhow!("{} {} seed {}: {e}", c.scenario, c.column.label(), c.seed));
+    let mut results: Vec<CellResult> =
+        if spec.sequential { todo.iter().map(one).collect::<anyhow::Result<_>>()? } else { todo.par_iter().map(one).collect::<anyhow::Result<_>>()? };
     results.sort_by(|x, y| x.cell.cmp(&y.cell));
     // Timing study: run alone, one point at a time, in the first shard only.
     let scaling = if spec.scaling && a.shard.is_none_or(|(i, _)| i == 0) { scaling_study(spec.quick)? } else { Vec::new() };
@@ -338,8 +345,10 @@ fn results_page(r: &Results, table_md: &str, dir: &Path, page: &Path, fig6: &[(S
     }
     s.push_str("```\n\n");
     s.push_str(&format!(
-        "Fresh simulations per seed (seeds 1..={}), global (G) or local (L) start, the plain filter (Algorithm 1), likelihood `{}`. PE / OE: position / orientation error of the estimate against the true pose averaged over all frames (as Table I); UT: median filter step per frame in seconds, measured on this project's 2-core machine with the grid's runs in parallel; `converged`: seeds with 10 consecutive frames under 1 m. The paper's rows are its Table I (MATLAB, i7 2.3 GHz); `hallway` stands for its real-robot column.\n\n",
-        r.spec.seeds, r.spec.likelihood
+        "Fresh simulations per seed (seeds 1..={}), global (G) or local (L) start, the plain filter (Algorithm 1), likelihood `{}`. PE / OE: position / orientation error of the estimate against the true pose averaged over all frames (as Table I); UT: median filter step per frame in seconds, measured on this project's 2-core machine {}; `converged`: seeds with 10 consecutive frames under 1 m. The paper's rows are its Table I (MATLAB, i7 2.3 GHz); `hallway` stands for its real-robot column.\n\n",
+        r.spec.seeds,
+        r.spec.likelihood,
+        if r.spec.sequential { "with one run at a time (`--sequential`)" } else { "with the grid's runs in parallel (sharing the cores)" }
     ));
     s.push_str("## Table I\n\n");
     s.push_str(table_md);

@@ -11,8 +11,7 @@ use anyhow::Context;
 
 use crate::io::config::{Config, ConfigFile};
 use crate::io::recording::{Camera, MessageEncoding, write_sim_run};
-use crate::model::SensorModel;
-use crate::sim::{scenarios, simulate};
+use crate::sim::scenarios;
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum Format {
@@ -43,10 +42,8 @@ pub struct Args {
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
-    let sc = scenarios::scenario(&args.scenario, args.seed).map_err(anyhow::Error::msg)?;
-    let model = SensorModel::new(sc.sensor.clone()).context("scenario sensor model")?;
+    let (sc, model, run) = scenarios::simulated(&args.scenario, args.seed, args.frames).map_err(anyhow::Error::msg)?;
     let frames = args.frames.unwrap_or(sc.frames);
-    let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames, &sc.sim, args.seed).map_err(anyhow::Error::msg)?;
     let camera = Camera::with_fov(model.params().detection.fov_rad);
     // The scenario's sensor and robot; everything else at the configuration defaults.
     let defaults = ConfigFile::default().resolve(std::path::Path::new("(defaults)"))?;

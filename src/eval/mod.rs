@@ -16,10 +16,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::filter::{Association, FilterParams, Initialisation, ParticleFilter};
 use crate::likelihood::{LikelihoodConfig, LikelihoodMethod};
-use crate::model::SensorModel;
 use crate::replay::{DivergenceDetector, DivergenceParams, pose_error};
 use crate::report::quantile;
-use crate::sim::{scenarios::scenario, simulate};
+use crate::sim::scenarios::simulated;
 
 /// Initialisation of a run: global (Table I "G") or local around the true start ("L").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -158,10 +157,7 @@ impl CellResult {
 /// frames, default the scenario's) and filters it with the paper's
 /// Algorithm 1 at the column's settings; the filter's seed is the cell's seed.
 pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod) -> Result<CellResult, String> {
-    let sc = scenario(&cell.scenario, cell.seed)?;
-    let model = SensorModel::new(sc.sensor.clone()).map_err(|e| e.to_string())?;
-    let frames = frames.unwrap_or(sc.frames);
-    let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames, &sc.sim, cell.seed)?;
+    let (sc, model, run) = simulated(&cell.scenario, cell.seed, frames)?;
     let params = FilterParams {
         association: cell.column.association.filter(),
         likelihood: LikelihoodConfig::with_method(likelihood),
@@ -285,9 +281,7 @@ pub struct ScalingRow {
 /// through `frames` frames of `scenario` (seed 1): the cost of the update at
 /// the object density of the scenario.
 pub fn scaling_point(scenario_name: &str, method: LikelihoodMethod, particles: usize, frames: usize) -> Result<ScalingRow, String> {
-    let sc = scenario(scenario_name, 1)?;
-    let model = SensorModel::new(sc.sensor.clone()).map_err(|e| e.to_string())?;
-    let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames, &sc.sim, 1)?;
+    let (sc, model, run) = simulated(scenario_name, 1, Some(frames))?;
     let params = FilterParams { likelihood: LikelihoodConfig::with_method(method), seed: 1, ..FilterParams::plain(particles) };
     let init = Initialisation::local(run.truth_at_frames.first().map_or(sc.start, |t| t.1));
     let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init).map_err(|e| e.to_string())?;

@@ -3,13 +3,11 @@
 
 use super::*;
 use crate::filter::FilterParams;
-use crate::sim::{SensorEvent, scenarios::scenario, simulate};
+use crate::sim::{SensorEvent, scenarios::simulated};
 
 /// A scenario's run as the inputs a recording yields (detections by class name).
 fn inputs(name: &str, seed: u64, frames: usize) -> (SensorModel, SemanticMap, DiffDriveParams, Vec<Input>, Vec<(i64, Pose2)>) {
-    let sc = scenario(name, seed).unwrap();
-    let model = SensorModel::new(sc.sensor.clone()).unwrap();
-    let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames, &sc.sim, seed).unwrap();
+    let (sc, model, run) = simulated(name, seed, Some(frames)).unwrap();
     let classes = model.classes().to_vec();
     let inputs = run
         .events

@@ -52,6 +52,16 @@ fn two_classes() -> Vec<String> {
     vec!["door".into(), "chair".into()]
 }
 
+/// A fresh simulation of scenario `name` with `seed` (map layout and sensor
+/// noise): the scenario, its sensor model and the run of `frames` camera
+/// frames (default: the scenario's).
+pub fn simulated(name: &str, seed: u64, frames: Option<usize>) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), String> {
+    let sc = scenario(name, seed)?;
+    let model = crate::model::SensorModel::new(sc.sensor.clone()).map_err(|e| e.to_string())?;
+    let run = super::simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames.unwrap_or(sc.frames), &sc.sim, seed)?;
+    Ok((sc, model, run))
+}
+
 /// The scenario `name` with map seed `seed`.
 pub fn scenario(name: &str, seed: u64) -> Result<Scenario, String> {
     let sim = SimParams { ground_truth_hz: 10.0, ..SimParams::default() };
