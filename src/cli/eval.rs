@@ -46,19 +46,19 @@ pub struct MergeArgs {
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
     /// A grid small enough for CI: fig4, RFS(G) and MLD(G) at 2000 particles, 2 seeds, 150 frames (and Fig. 6 over the same).
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["scenarios", "seeds", "frames", "fig6_seeds"])]
     pub quick: bool,
     /// Scenarios of the Table I grid.
     #[arg(long, value_delimiter = ',', default_value = "hallway,fig4,fig9")]
     pub scenarios: Vec<String>,
     /// Seeds 1..=N per Table I column (fresh simulations).
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
     pub seeds: u64,
     /// Frames per run (default: each scenario's).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub frames: Option<usize>,
     /// Also Fig. 6: fig4, RMSE per iteration across this many seeds for RFS(L), RFS(G) and MLD(G).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub fig6_seeds: Option<u64>,
     /// Also the scaling study: update time against particles (fig4) and object density (fig5) per likelihood method.
     #[arg(long)]
@@ -119,7 +119,7 @@ const QUICK_PARTICLES: usize = 2000;
 const QUICK_FRAMES: usize = 150;
 
 fn quick_columns(_: &str) -> Vec<Column> {
-    [Assoc::Rfs, Assoc::Mld].map(|association| Column { association, init: Init::Global, particles: QUICK_PARTICLES }).to_vec()
+    [Assoc::Mld, Assoc::Rfs].map(|association| Column { association, init: Init::Global, particles: QUICK_PARTICLES }).to_vec()
 }
 
 fn fig6_columns(spec: &Spec) -> Vec<Column> {
@@ -157,15 +157,18 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
 }
 
 fn run_grid(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
+    let mut scenarios: Vec<String> = Vec::new();
     for s in &a.scenarios {
         crate::sim::scenarios::scenario(s, 1).map_err(anyhow::Error::msg).context("--scenarios")?;
+        if !scenarios.contains(s) {
+            scenarios.push(s.clone());
+        }
     }
-    if a.seeds == 0 {
-        bail!("--seeds 0: at least one seed");
-    }
+    // Where the outputs go, before hours of runs.
+    prepare_outputs(&a.output_dir, a.results_md.as_deref())?;
     let spec = Spec {
         quick: a.quick,
-        scenarios: if a.quick { vec!["fig4".into()] } else { a.scenarios.clone() },
+        scenarios: if a.quick { vec!["fig4".into()] } else { scenarios },
         seeds: if a.quick { 2 } else { a.seeds },
         frames: if a.quick { Some(QUICK_FRAMES) } else { a.frames },
         fig6_seeds: if a.quick { Some(2) } else { a.fig6_seeds },
@@ -181,9 +184,8 @@ fn run_grid(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     // In parallel across cores (each filter also uses the pool) unless
     // --sequential; results do not depend on it, only the update times do.
     let one = |c: &Cell| eval::run_cell(c, spec.frames, a.likelihood).map_err(|e| anyhow::anyhow!("{} {} seed {}: {e}", c.scenario, c.column.label(), c.seed));
-    let mut results: Vec<CellResult> =
+    let results: Vec<CellResult> =
         if spec.sequential { todo.iter().map(one).collect::<anyhow::Result<_>>()? } else { todo.par_iter().map(one).collect::<anyhow::Result<_>>()? };
-    results.sort_by(|x, y| x.cell.cmp(&y.cell));
     // Timing study: run alone, one point at a time, in the first shard only.
     let scaling = if spec.scaling && a.shard.is_none_or(|(i, _)| i == 0) { scaling_study(spec.quick)? } else { Vec::new() };
     let command = command_line();
@@ -244,12 +246,37 @@ fn merge(m: &MergeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     }
     let mut r = merged.expect("at least one input (clap requires it)");
     r.commands.push(command_line());
-    r.cells.sort_by(|x, y| x.cell.cmp(&y.cell));
-    r.cells.dedup_by(|a, b| a.cell == b.cell);
-    let expected = cells(&r.spec).len();
-    if r.cells.len() != expected {
-        bail!("the inputs hold {} of the grid's {expected} runs (shards {:?}): a shard is missing", r.cells.len(), seen_shards);
+    // Every run of the grid exactly once (copies of a run must agree).
+    let mut by_cell: std::collections::HashMap<Cell, CellResult> = std::collections::HashMap::new();
+    for c in std::mem::take(&mut r.cells) {
+        match by_cell.get(&c.cell) {
+            Some(prev) if prev.without_timing() != c.without_timing() => {
+                bail!("two inputs hold different results for {} {} seed {}", c.cell.scenario, c.cell.column.label(), c.cell.seed)
+            }
+            Some(_) => {}
+            None => {
+                by_cell.insert(c.cell.clone(), c);
+            }
+        }
     }
+    let grid = cells(&r.spec);
+    let missing: Vec<String> =
+        grid.iter().filter(|c| !by_cell.contains_key(c)).map(|c| format!("{} {} seed {}", c.scenario, c.column.label(), c.seed)).collect();
+    if !missing.is_empty() {
+        bail!("the inputs (shards {:?}) lack {} of the grid's {} runs, e.g. {}: a shard is missing", seen_shards, missing.len(), grid.len(), missing[0]);
+    }
+    if by_cell.len() != grid.len() {
+        bail!("the inputs hold runs that are not in their grid");
+    }
+    r.cells = grid.iter().map(|c| by_cell.remove(c).expect("checked above")).collect();
+    let mut seen = Vec::new();
+    r.scaling.retain(|row| {
+        let key = (row.scenario.clone(), row.method.clone(), row.particles);
+        let new = !seen.contains(&key);
+        seen.push(key);
+        new
+    });
+    prepare_outputs(&m.output_dir, m.results_md.as_deref())?;
     r.shard = None;
     write_outputs(&r, &m.output_dir, m.results_md.as_deref(), out)
 }
@@ -257,6 +284,15 @@ fn merge(m: &MergeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
 /// This process's command line, as `semloc ...`.
 fn command_line() -> String {
     std::iter::once("semloc".to_string()).chain(std::env::args().skip(1)).collect::<Vec<_>>().join(" ")
+}
+
+/// Creates the output folder and the results page's folder.
+fn prepare_outputs(dir: &Path, results_md: Option<&Path>) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    if let Some(parent) = results_md.and_then(Path::parent).filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).with_context(|| format!("{}: cannot create", parent.display()))?;
+    }
+    Ok(())
 }
 
 fn write(path: &Path, text: &str) -> anyhow::Result<()> {
@@ -325,16 +361,21 @@ fn write_outputs(r: &Results, dir: &Path, results_md: Option<&Path>, out: &mut d
     Ok(())
 }
 
-/// `target` relative to the folder of `page` when both are under the current directory.
+/// `target` as a link from the folder of `page` (both exist or are about to:
+/// their folders are resolved on disk).
 fn relative_to(page: &Path, target: &Path) -> String {
-    if target.is_absolute() || page.is_absolute() {
-        return target.to_string_lossy().into_owned();
-    }
-    let base = page.parent().unwrap_or(Path::new(""));
-    let depth = base.components().count();
-    let mut s = "../".repeat(depth);
-    s.push_str(&target.to_string_lossy());
-    s
+    let resolve = |p: &Path| -> Option<PathBuf> {
+        let parent = p.parent().filter(|x| !x.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        Some(parent.canonicalize().ok()?.join(p.file_name()?))
+    };
+    let (Some(from), Some(to)) = (resolve(page), resolve(target)) else { return target.to_string_lossy().into_owned() };
+    let from: Vec<_> = from.parent().map(|p| p.components().collect()).unwrap_or_default();
+    let to: Vec<_> = to.components().collect();
+    let common = from.iter().zip(&to).take_while(|(a, b)| a == b).count();
+    let mut link = PathBuf::new();
+    (common..from.len()).for_each(|_| link.push(".."));
+    to[common..].iter().for_each(|c| link.push(c));
+    link.to_string_lossy().into_owned()
 }
 
 fn results_page(r: &Results, table_md: &str, dir: &Path, page: &Path, fig6: &[(String, Vec<(usize, f64, f64)>)]) -> String {
@@ -345,9 +386,10 @@ fn results_page(r: &Results, table_md: &str, dir: &Path, page: &Path, fig6: &[(S
     }
     s.push_str("```\n\n");
     s.push_str(&format!(
-        "Fresh simulations per seed (seeds 1..={}), global (G) or local (L) start, the plain filter (Algorithm 1), likelihood `{}`. PE / OE: position / orientation error of the estimate against the true pose averaged over all frames (as Table I); UT: median filter step per frame in seconds, measured on this project's 2-core machine {}; `converged`: seeds with 10 consecutive frames under 1 m. The paper's rows are its Table I (MATLAB, i7 2.3 GHz); `hallway` stands for its real-robot column.\n\n",
+        "Fresh simulations per seed (seeds 1..={}), global (G) or local (L) start, the plain filter (Algorithm 1), likelihood `{}`. PE / OE: position / orientation error of the estimate against the true pose averaged over all frames (as Table I); UT: per run the median filter step (s), then the mean over seeds, measured on the machine that ran it ({} cores) {}; `converged`: seeds with 10 consecutive frames under 1 m. The paper's rows are its Table I (MATLAB, i7 2.3 GHz); `hallway` stands for its real-robot column.\n\n",
         r.spec.seeds,
         r.spec.likelihood,
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
         if r.spec.sequential { "with one run at a time (`--sequential`)" } else { "with the grid's runs in parallel (sharing the cores)" }
     ));
     s.push_str("## Table I\n\n");
@@ -355,7 +397,7 @@ fn results_page(r: &Results, table_md: &str, dir: &Path, page: &Path, fig6: &[(S
     if !fig6.is_empty() {
         s.push_str(&format!("## Fig. 6\n\nRMSE per iteration across {} seeds of fig4 ([CSV]({}), plot below).\n\n", r.spec.fig6_seeds.unwrap_or(0), relative_to(page, &dir.join("fig6.csv"))));
         s.push_str(&format!("![Fig. 6]({})\n\n", relative_to(page, &dir.join("fig6.png"))));
-        s.push_str("| curve | RMSE over the last half: position (m) | orientation (deg) | converged seeds | per-seed PE: median (m) | per-seed OE: median (deg) |\n|---|---|---|---|---|---|\n");
+        s.push_str("| curve | per-iteration RMSE, mean over the last half: position (m) | orientation (deg) | converged seeds | per-seed PE: median (m) | per-seed OE: median (deg) |\n|---|---|---|---|---|---|\n");
         for ((name, rows), column) in fig6.iter().zip(fig6_columns(&r.spec)) {
             let half = &rows[rows.len() / 2..];
             let n = half.len().max(1) as f64;
@@ -384,7 +426,7 @@ fn results_page(r: &Results, table_md: &str, dir: &Path, page: &Path, fig6: &[(S
         for row in &r.scaling {
             let t = match (&row.median_ms, &row.error) {
                 (Some(ms), _) => format!("{ms:.2}"),
-                (None, Some(e)) => format!("failed: {e}"),
+                (None, Some(e)) => e.replace(['|', '\n'], " "),
                 (None, None) => "-".into(),
             };
             s.push_str(&format!("| {} | {} | {} | {:.1} / {:.1} | {t} |\n", row.scenario, row.method, row.particles, row.objects_per_frame, row.detections_per_frame));

@@ -222,7 +222,7 @@ pub struct ColumnSummary {
     pub converged: usize,
 }
 
-/// Groups results by (scenario, column) in grid order.
+/// Groups results by (scenario, column), in the order of the results (the grid's).
 pub fn summarise(results: &[CellResult]) -> Vec<ColumnSummary> {
     let mut keys: Vec<(String, Column)> = Vec::new();
     for r in results {

@@ -114,7 +114,7 @@ pub fn scaling_csv(rows: &[ScalingRow]) -> String {
             r.median_ms.map_or(String::new(), |v| v.to_string()),
             r.objects_per_frame,
             r.detections_per_frame,
-            r.error.as_deref().unwrap_or("").replace(',', ";")
+            r.error.as_deref().unwrap_or("").replace([',', '\n', '"'], " ")
         );
     }
     out
