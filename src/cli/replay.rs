@@ -331,7 +331,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
 
     let mut messages = BTreeMap::new();
     for (role, topic) in &roles {
-        let mut c = TopicCounts { role: role.name().into(), read: counts.inputs.get(role.name()).copied().unwrap_or(0), ..TopicCounts::default() };
+        let mut c = TopicCounts { role: role.name().into(), read: counts.inputs.get(role).copied().unwrap_or(0), ..TopicCounts::default() };
         if let Some((n, reason)) = recording.skipped().get(topic) {
             c.skipped = *n;
             c.skip_reason = Some(reason.clone());

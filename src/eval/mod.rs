@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::filter::{Association, FilterParams, Initialisation, ParticleFilter};
 use crate::likelihood::{LikelihoodConfig, LikelihoodMethod};
 use crate::replay::{DivergenceDetector, DivergenceParams, pose_error};
-use crate::report::quantile;
+use crate::report::{ErrorStats, quantile};
 use crate::sim::scenarios::simulated;
 
 /// Initialisation of a run: global (Table I "G") or local around the true start ("L").
@@ -180,7 +180,7 @@ pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod
         oe.push(o);
         ut.push(report.predict_ms + report.update_ms + report.resample_ms);
     }
-    let mean = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
+    let mean = |v: &[f64]| Spread::of(v).mean;
     Ok(CellResult {
         cell: cell.clone(),
         frames: pe.len(),
@@ -202,10 +202,9 @@ pub struct Spread {
 }
 
 impl Spread {
+    /// NaN for an empty series.
     pub fn of(v: &[f64]) -> Self {
-        let n = v.len().max(1) as f64;
-        let mean = v.iter().sum::<f64>() / n;
-        Self { mean, std: (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt() }
+        ErrorStats::of(v).map_or(Self { mean: f64::NAN, std: f64::NAN }, |e| Self { mean: e.mean, std: e.std })
     }
 }
 

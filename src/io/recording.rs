@@ -363,6 +363,18 @@ pub enum Input {
 }
 
 impl Input {
+    /// The role of the topic it came from.
+    pub fn role(&self) -> ros2::Role {
+        match self {
+            Input::Imu { .. } => ros2::Role::Imu,
+            Input::Encoders { .. } => ros2::Role::Encoders,
+            Input::Odometry { .. } => ros2::Role::Odometry,
+            Input::GroundTruth { .. } => ros2::Role::GroundTruth,
+            Input::Detections { .. } => ros2::Role::Detections,
+            Input::CameraInfo { .. } => ros2::Role::CameraInfo,
+        }
+    }
+
     pub fn t_ns(&self) -> i64 {
         match self {
             Input::Imu { t_ns, .. }

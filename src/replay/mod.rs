@@ -24,6 +24,7 @@ use std::collections::{BTreeMap, VecDeque};
 use crate::filter::{FilterError, FilterParams, Initialisation, ParticleFilter, StepReport};
 use crate::geometry::{Pose2, wrap_angle};
 use crate::io::recording::{Input, JsonDetection};
+use crate::io::ros2::Role;
 use crate::filter::Association;
 use crate::likelihood::{AssociationMarginals, Scratch, mld_assignment, set_association_marginals};
 use crate::map::SemanticMap;
@@ -72,45 +73,29 @@ impl Default for ReplayParams {
     }
 }
 
-/// Something worth a line in the log.
+/// Something worth a line in the log, at the frame it concerns.
 #[derive(Clone, Debug, PartialEq)]
-pub enum Event {
-    /// The detector's convergence (see [`divergence`]); `frame` is the first frame of the good run.
-    Converged { frame: u64, t_ns: i64 },
-    /// The detector's divergence; `frame` is the first frame of the bad run.
-    Diverged { frame: u64, t_ns: i64, position_error_m: f64 },
-    /// Every particle had zero likelihood: the update was skipped and the prior weights kept.
-    WeightsCollapsed { frame: u64, t_ns: i64 },
-    /// Systematic resampling (ESS below the threshold).
-    Resampled { frame: u64, t_ns: i64, ess: f64 },
-    /// Augmented MCL replaced particles by draws from the prior.
-    Injected { frame: u64, t_ns: i64, particles: usize },
-    /// Detections of a class the model does not know were left out.
-    UnknownClass { frame: u64, t_ns: i64, class: String },
+pub struct Event {
+    pub frame: u64,
+    pub t_ns: i64,
+    pub kind: EventKind,
 }
 
-impl Event {
-    pub fn frame(&self) -> u64 {
-        match self {
-            Event::Converged { frame, .. }
-            | Event::Diverged { frame, .. }
-            | Event::WeightsCollapsed { frame, .. }
-            | Event::Resampled { frame, .. }
-            | Event::Injected { frame, .. }
-            | Event::UnknownClass { frame, .. } => *frame,
-        }
-    }
-
-    pub fn t_ns(&self) -> i64 {
-        match self {
-            Event::Converged { t_ns, .. }
-            | Event::Diverged { t_ns, .. }
-            | Event::WeightsCollapsed { t_ns, .. }
-            | Event::Resampled { t_ns, .. }
-            | Event::Injected { t_ns, .. }
-            | Event::UnknownClass { t_ns, .. } => *t_ns,
-        }
-    }
+/// What happened.
+#[derive(Clone, Debug, PartialEq)]
+pub enum EventKind {
+    /// The detector's convergence (see [`divergence`]); the frame is the first of the good run.
+    Converged,
+    /// The detector's divergence; the frame is the first of the bad run.
+    Diverged { position_error_m: f64 },
+    /// Every particle had zero likelihood: the update was skipped and the prior weights kept.
+    WeightsCollapsed,
+    /// Systematic resampling (ESS below the threshold).
+    Resampled { ess: f64 },
+    /// Augmented MCL replaced particles by draws from the prior.
+    Injected { particles: usize },
+    /// Detections of a class the model does not know were left out.
+    UnknownClass { class: String },
 }
 
 /// Everything one camera frame did, owned (the filter has moved on when it is read).
@@ -158,8 +143,8 @@ pub enum ReplayError {
 /// Counts kept by the replay for the summary.
 #[derive(Clone, Debug, Default)]
 pub struct ReplayCounts {
-    /// Inputs consumed, by kind.
-    pub inputs: BTreeMap<&'static str, u64>,
+    /// Inputs consumed, by role.
+    pub inputs: BTreeMap<Role, u64>,
     /// Detections left out because their class is not in the model, by class.
     pub unknown_class_detections: BTreeMap<String, u64>,
     /// Frames with no ground-truth sample within the tolerance.
@@ -243,15 +228,7 @@ impl Replay {
 
     /// Consumes one input; appends the frames it finished to `out`.
     pub fn push(&mut self, input: Input, out: &mut Vec<FrameRecord>) -> Result<(), ReplayError> {
-        let kind = match &input {
-            Input::Imu { .. } => "imu",
-            Input::Encoders { .. } => "encoders",
-            Input::Odometry { .. } => "odometry",
-            Input::GroundTruth { .. } => "ground-truth",
-            Input::Detections { .. } => "detections",
-            Input::CameraInfo { .. } => "camera-info",
-        };
-        *self.counts.inputs.entry(kind).or_default() += 1;
+        *self.counts.inputs.entry(input.role()).or_default() += 1;
         let t = input.t_ns();
         let motion_error = |e: crate::motion::InvalidSample| ReplayError::Motion { t_ns: e.t_ns, what: e.what, value: e.value };
         match input {
@@ -302,7 +279,7 @@ impl Replay {
                 Err(_) => {
                     let n = self.counts.unknown_class_detections.entry(d.class.clone()).or_default();
                     if *n == 0 {
-                        self.events.push(Event::UnknownClass { frame, t_ns, class: d.class.clone() });
+                        self.events.push(Event { frame, t_ns, kind: EventKind::UnknownClass { class: d.class.clone() } });
                     }
                     *n += 1;
                 }
@@ -332,14 +309,15 @@ impl Replay {
         let mut particles = Vec::new();
         let report = filter.step_observed(&motion, &prepared, |poses, lw| particles = most_probable(poses, lw, cap)).map_err(filter_error)?;
         let marginals = associations(filter, &report.estimate.robust, &prepared, &mut self.scratch);
+        let event = |kind| Event { frame, t_ns, kind };
         if report.degenerate {
-            self.events.push(Event::WeightsCollapsed { frame, t_ns });
+            self.events.push(event(EventKind::WeightsCollapsed));
         }
         if report.resampled {
-            self.events.push(Event::Resampled { frame, t_ns, ess: report.estimate.ess });
+            self.events.push(event(EventKind::Resampled { ess: report.estimate.ess }));
         }
         if report.injected > 0 {
-            self.events.push(Event::Injected { frame, t_ns, particles: report.injected });
+            self.events.push(event(EventKind::Injected { particles: report.injected }));
         }
         self.frames = frame;
         let update_ms = report.predict_ms + report.update_ms + report.resample_ms;
@@ -411,8 +389,8 @@ impl Replay {
             record.error = record.ground_truth.map(|gt| pose_error(&record.report.estimate.robust, &gt));
             if let Some(transition) = self.detector.observe(record.frame, record.t_ns, record.error.map(|e| e.0)) {
                 self.events.push(match transition {
-                    Transition::Converged { frame, t_ns } => Event::Converged { frame, t_ns },
-                    Transition::Diverged { frame, t_ns, position_error_m } => Event::Diverged { frame, t_ns, position_error_m },
+                    Transition::Converged { frame, t_ns } => Event { frame, t_ns, kind: EventKind::Converged },
+                    Transition::Diverged { frame, t_ns, position_error_m } => Event { frame, t_ns, kind: EventKind::Diverged { position_error_m } },
                 });
             }
             out.push(record);

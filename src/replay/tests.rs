@@ -2,6 +2,7 @@
 //! odometry, particles, starts, bad input.
 
 use super::*;
+use crate::io::ros2::Role;
 use crate::filter::FilterParams;
 use crate::sim::{SensorEvent, scenarios::simulated};
 
@@ -44,7 +45,7 @@ fn one_record_per_camera_frame_in_order_with_interpolated_ground_truth() {
     let params = ReplayParams { filter: FilterParams::plain(300), ..ReplayParams::default() };
     let (records, counts, _, truth) = replay(params, "hallway", 20);
     assert_eq!(records.len(), 20);
-    assert_eq!(counts.inputs["detections"], 20);
+    assert_eq!(counts.inputs[&Role::Detections], 20);
     assert_eq!(counts.frames_without_ground_truth, 0);
     for (k, (r, (t, pose))) in records.iter().zip(&truth).enumerate() {
         assert_eq!(r.frame, k as u64 + 1);
@@ -128,7 +129,7 @@ fn unknown_classes_are_counted_and_reported_once_and_bad_scores_name_the_time() 
     r.push(Input::Detections { t_ns: 2, detections: vec![det("person", 0.5)] }, &mut out).unwrap();
     assert_eq!(r.counts().unknown_class_detections["person"], 2);
     let events = r.take_events();
-    assert_eq!(events.iter().filter(|e| matches!(e, Event::UnknownClass { .. })).count(), 1);
+    assert_eq!(events.iter().filter(|e| matches!(e.kind, EventKind::UnknownClass { .. })).count(), 1);
     let err = r.push(Input::Detections { t_ns: 3, detections: vec![det("door", 2.0)] }, &mut out).unwrap_err();
     assert!(err.to_string().contains("t = 3 ns"), "{err}");
     let (counts, ..) = r.finish(&mut out).unwrap();

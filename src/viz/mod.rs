@@ -14,7 +14,7 @@ use rerun::{Arrows2D, Color, LineStrips2D, Points2D, RecordingStream, RecordingS
 use crate::geometry::Pose2;
 use crate::map::SemanticMap;
 use crate::model::SensorModel;
-use crate::replay::{Event, FrameRecord};
+use crate::replay::{Event, EventKind, FrameRecord};
 
 /// Entity paths: the contract.
 pub mod paths {
@@ -235,18 +235,19 @@ pub fn log_config(rec: &RecordingStream, markdown: &str) -> RecordingStreamResul
 
 /// A line in the `log` entity at the time of its frame.
 pub fn log_event(rec: &RecordingStream, event: &Event) -> RecordingStreamResult<()> {
-    set_time(rec, event.frame(), event.t_ns());
-    let (level, text) = match event {
-        Event::Converged { frame, .. } => (rerun::TextLogLevel::INFO, format!("converged at frame {frame} (position error below the threshold from here)")),
-        Event::Diverged { frame, position_error_m, .. } => {
+    set_time(rec, event.frame, event.t_ns);
+    let frame = event.frame;
+    let (level, text) = match &event.kind {
+        EventKind::Converged => (rerun::TextLogLevel::INFO, format!("converged at frame {frame} (position error below the threshold from here)")),
+        EventKind::Diverged { position_error_m } => {
             (rerun::TextLogLevel::ERROR, format!("divergence detected: from frame {frame} the position error stays above the threshold ({position_error_m:.2} m here)"))
         }
-        Event::WeightsCollapsed { frame, .. } => {
+        EventKind::WeightsCollapsed => {
             (rerun::TextLogLevel::WARN, format!("frame {frame}: every particle had zero likelihood; the update was skipped and the weights kept"))
         }
-        Event::Resampled { frame, ess, .. } => (rerun::TextLogLevel::DEBUG, format!("frame {frame}: resampled (ESS {ess:.0})")),
-        Event::Injected { frame, particles, .. } => (rerun::TextLogLevel::INFO, format!("frame {frame}: {particles} particles injected from the prior")),
-        Event::UnknownClass { frame, class, .. } => {
+        EventKind::Resampled { ess } => (rerun::TextLogLevel::DEBUG, format!("frame {frame}: resampled (ESS {ess:.0})")),
+        EventKind::Injected { particles } => (rerun::TextLogLevel::INFO, format!("frame {frame}: {particles} particles injected from the prior")),
+        EventKind::UnknownClass { class } => {
             (rerun::TextLogLevel::WARN, format!("frame {frame}: detections of class {class:?} are not in the model's classes and are skipped"))
         }
     };

@@ -93,3 +93,8 @@ pub fn artifact(name: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).expect("create target/ci-artifacts");
     dir.join(name)
 }
+
+/// A path as the `&str` a command line takes.
+pub fn s(p: &Path) -> &str {
+    p.to_str().expect("test paths are UTF-8")
+}

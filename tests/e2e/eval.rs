@@ -4,11 +4,7 @@
 
 use std::path::Path;
 
-use super::common::{artifact, semloc, text};
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use super::common::{artifact, s, semloc, text};
 
 fn cells(dir: &Path) -> Vec<serde_json::Value> {
     let text = std::fs::read_to_string(dir.join("results.json")).unwrap();

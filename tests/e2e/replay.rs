@@ -8,7 +8,7 @@ use std::process::Command;
 
 use semloc::viz::paths::CONTRACT;
 
-use super::common::{artifact, python, semloc, text, third_party};
+use super::common::{artifact, python, s, semloc, text, third_party};
 
 /// The `rerun` CLI of the pinned virtualenv (rerun-sdk 0.36.3, beside its Python).
 fn rerun() -> PathBuf {
@@ -26,10 +26,6 @@ fn rerun_cli(args: &[&str]) -> (bool, String, String) {
 fn summary(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// Asserts the acceptance figures on a summary: converged, mean errors after convergence below the limits.
@@ -83,7 +79,7 @@ fn hallway_replay_writes_a_valid_rrd_with_every_contract_entity_and_localizes() 
 
 #[test]
 fn the_same_seed_gives_the_same_summary_and_the_same_rrd_data() {
-    let run = |name: &str| {
+    let run = |name: &str, seed: &str| {
         let (rrd, json) = (artifact(&format!("{name}.rrd")), artifact(&format!("{name}.json")));
         let o = semloc(&[
             "replay",
@@ -93,7 +89,7 @@ fn the_same_seed_gives_the_same_summary_and_the_same_rrd_data() {
             "--particles",
             "3000",
             "--seed",
-            "7",
+            seed,
             "--output",
             s(&rrd),
             "--summary",
@@ -111,28 +107,15 @@ fn the_same_seed_gives_the_same_summary_and_the_same_rrd_data() {
         assert!(ok, "rerun rrd filter: {err}");
         (sum, filtered)
     };
-    let (a, rrd_a) = run("determinism-a");
-    let (b, rrd_b) = run("determinism-b");
+    let (a, rrd_a) = run("determinism-a", "7");
+    let (b, rrd_b) = run("determinism-b", "7");
     assert_eq!(a, b);
     // `compare` ignores the `log_time` timeline, so the `frame` timeline carries the check.
     let (ok, out, err) = rerun_cli(&["rrd", "compare", "--unordered", s(&rrd_a), s(&rrd_b)]);
     assert!(ok, "the two .rrd files differ:\n{out}\n{err}");
     // And a different seed does change the data (the comparison can fail).
-    let o = semloc(&[
-        "replay",
-        "recordings/hallway.mcap",
-        "--map",
-        "maps/hallway.json",
-        "--particles",
-        "3000",
-        "--seed",
-        "8",
-        "--output",
-        s(&artifact("determinism-c.rrd")),
-        "--quiet",
-    ]);
-    assert!(o.status.success());
-    let (ok, ..) = rerun_cli(&["rrd", "compare", "--unordered", s(&rrd_a), s(&artifact("determinism-c.rrd"))]);
+    let (_, rrd_c) = run("determinism-c", "8");
+    let (ok, ..) = rerun_cli(&["rrd", "compare", "--unordered", s(&rrd_a), s(&rrd_c)]);
     assert!(!ok, "a different seed gives different particles");
 }
 
