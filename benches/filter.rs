@@ -4,9 +4,14 @@
 //! initialisation, the paper's 1 m / 30 deg), RFS
 //! association with the default `Auto` likelihood. Each iteration is one
 //! camera frame of a simulated run (cycling over 50 frames).
+//!
+//! `filter_step_presets` compares the paper's plain filter with semloc's
+//! default (`adaptive`, KLD off so the particle count is equal) at 5K and
+//! 20K particles, tracking (local start) and searching (global start, where
+//! the detection-driven proposal redraws a tenth of the cloud every frame).
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use semloc::filter::{FilterParams, Initialisation, ParticleFilter};
+use semloc::filter::{FilterParams, Initialisation, ParticleFilter, Technique};
 use semloc::geometry::Pose2;
 use semloc::model::{PreparedDetections, SensorModel, SensorModelParams};
 use semloc::motion::{DiffDriveParams, RelativeMotion};
@@ -14,7 +19,7 @@ use semloc::sim::{SimParams, random_map, simulate, square_tour};
 use std::time::Duration;
 
 fn frames(model: &SensorModel) -> (semloc::map::SemanticMap, Vec<(RelativeMotion, PreparedDetections)>, Pose2) {
-    let map = random_map(model.classes(), 45, 25.0, 1).unwrap();
+    let map = random_map(model.classes(), 45, 25.0, 1).unwrap().with_bounds([0.0, 0.0], [25.0, 25.0]).unwrap();
     let start = Pose2::new(3.0, 3.0, 0.0);
     let run = simulate(model, &map, start, &square_tour(25.0), 1, 50, &SimParams::default(), 1).unwrap();
     let out = run
@@ -26,6 +31,29 @@ fn frames(model: &SensorModel) -> (semloc::map::SemanticMap, Vec<(RelativeMotion
     (map, out, start)
 }
 
+/// Times `iters` steps; a fresh filter (`params`, `init`) starts every 50 frames.
+fn time_steps(
+    iters: u64,
+    model: &SensorModel,
+    map: &semloc::map::SemanticMap,
+    frames: &[(RelativeMotion, PreparedDetections)],
+    params: FilterParams,
+    init: Initialisation,
+) -> Duration {
+    let mut total = Duration::ZERO;
+    let mut done = 0;
+    while done < iters {
+        let mut filter = ParticleFilter::new(params, model.clone(), map.clone(), init).unwrap();
+        for (motion, dets) in frames.iter().take((iters - done) as usize) {
+            let t = std::time::Instant::now();
+            std::hint::black_box(filter.step(motion, dets).unwrap().estimate.mean);
+            total += t.elapsed();
+            done += 1;
+        }
+    }
+    total
+}
+
 fn bench_step(c: &mut Criterion) {
     let model = SensorModel::new(SensorModelParams::default()).unwrap();
     let (map, frames, start) = frames(&model);
@@ -33,26 +61,29 @@ fn bench_step(c: &mut Criterion) {
     for n in [1_000usize, 5_000, 20_000, 100_000] {
         group.sample_size(if n >= 20_000 { 10 } else { 30 }).measurement_time(Duration::from_secs(if n >= 20_000 { 6 } else { 3 }));
         group.bench_function(BenchmarkId::from_parameter(n), |b| {
-            // Only the steps are timed; a fresh filter starts every 50 frames.
-            b.iter_custom(|iters| {
-                let mut total = Duration::ZERO;
-                let mut done = 0;
-                while done < iters {
-                    let mut filter =
-                        ParticleFilter::new(FilterParams::plain(n), model.clone(), map.clone(), Initialisation::local(start)).unwrap();
-                    for (motion, dets) in frames.iter().take((iters - done) as usize) {
-                        let t = std::time::Instant::now();
-                        std::hint::black_box(filter.step(motion, dets).unwrap().estimate.mean);
-                        total += t.elapsed();
-                        done += 1;
-                    }
-                }
-                total
-            })
+            b.iter_custom(|iters| time_steps(iters, &model, &map, &frames, FilterParams::plain(n), Initialisation::local(start)))
         });
     }
     group.finish();
 }
 
-criterion_group!(benches, bench_step);
+fn bench_presets(c: &mut Criterion) {
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let (map, frames, start) = frames(&model);
+    let mut group = c.benchmark_group("filter_step_presets");
+    for n in [5_000usize, 20_000] {
+        group.sample_size(10).measurement_time(Duration::from_secs(if n >= 20_000 { 6 } else { 3 }));
+        let presets = [("plain", FilterParams::plain(n)), ("adaptive", FilterParams::adaptive(n).without(Technique::Kld))];
+        for (start_name, init) in [("tracking", Initialisation::local(start)), ("searching", Initialisation::Global)] {
+            for (name, params) in presets {
+                group.bench_function(BenchmarkId::new(format!("{name}/{start_name}"), n), |b| {
+                    b.iter_custom(|iters| time_steps(iters, &model, &map, &frames, params, init))
+                });
+            }
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_step, bench_presets);
 criterion_main!(benches);

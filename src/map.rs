@@ -2,6 +2,10 @@
 //! a position (m, map frame), an orientation (rad) and a class. Only position
 //! and class enter the observation model (eq. (2)-(3)).
 //!
+//! Beyond the paper, a map may say where the robot can be (the mapped area):
+//! declared bounds and/or free-space polygons. The filter draws its global
+//! prior there and gives particles outside zero prior weight.
+//!
 //! This module holds the in-memory types and their validation; reading map
 //! files belongs to `io`.
 
@@ -27,6 +31,8 @@ pub struct SemanticMap {
     landmarks: Vec<Landmark>,
     /// Where the robot can be, when the map says so (`[min_x, min_y], [max_x, max_y]`).
     declared_bounds: Option<([f64; 2], [f64; 2])>,
+    /// Free space: the robot is inside one of these simple polygons (vertices in order).
+    free_space: Vec<Vec<[f64; 2]>>,
 }
 
 impl SemanticMap {
@@ -46,7 +52,7 @@ impl SemanticMap {
                 return Err(ModelError::InvalidLandmark { index, id: l.id, reason: "duplicate id".into() });
             }
         }
-        Ok(Self { classes, landmarks, declared_bounds: None })
+        Ok(Self { classes, landmarks, declared_bounds: None, free_space: Vec::new() })
     }
 
     /// Declares where the robot can be (global initialisation draws inside).
@@ -64,6 +70,49 @@ impl SemanticMap {
         self.declared_bounds
     }
 
+    /// Declares the free space: simple polygons (at least 3 finite
+    /// vertices, non-zero area) the robot is always inside one of.
+    pub fn with_free_space(mut self, polygons: Vec<Vec<[f64; 2]>>) -> Result<Self, ModelError> {
+        for (index, poly) in polygons.iter().enumerate() {
+            let reason = if poly.len() < 3 {
+                Some(format!("has {} vertices, expected at least 3", poly.len()))
+            } else if !poly.iter().flatten().all(|v| v.is_finite()) {
+                Some("has a non-finite vertex".to_string())
+            } else if polygon_area(poly) <= 1e-9 {
+                Some("has zero area".to_string())
+            } else {
+                None
+            };
+            if let Some(reason) = reason {
+                return Err(ModelError::InvalidFreeSpace { index, reason });
+            }
+        }
+        self.free_space = polygons;
+        Ok(self)
+    }
+
+    /// The declared free-space polygons (empty when none).
+    pub fn free_space(&self) -> &[Vec<[f64; 2]>] {
+        &self.free_space
+    }
+
+    /// Whether the map declares where the robot can be (bounds or free space).
+    pub fn declares_area(&self) -> bool {
+        self.declared_bounds.is_some() || !self.free_space.is_empty()
+    }
+
+    /// Whether `p` is in the mapped area: inside the declared bounds (if
+    /// any) and inside one of the free-space polygons (if any). A map that
+    /// declares neither contains every point.
+    pub fn in_mapped_area(&self, p: [f64; 2]) -> bool {
+        if let Some((lo, hi)) = self.declared_bounds
+            && !(p[0] >= lo[0] && p[0] <= hi[0] && p[1] >= lo[1] && p[1] <= hi[1])
+        {
+            return false;
+        }
+        self.free_space.is_empty() || self.free_space.iter().any(|poly| polygon_contains(poly, p))
+    }
+
     pub fn classes(&self) -> &[String] {
         &self.classes
     }
@@ -72,21 +121,46 @@ impl SemanticMap {
         &self.landmarks
     }
 
-    /// Where the robot can be: the declared bounds, else the landmarks' box
-    /// ([`Self::landmark_bounds`]).
+    /// The box the robot can be in: the declared bounds, else the free
+    /// space's box, else the landmarks' box ([`Self::landmark_bounds`]).
     pub fn robot_bounds(&self) -> Option<([f64; 2], [f64; 2])> {
-        self.declared_bounds.or_else(|| self.landmark_bounds())
+        self.declared_bounds.or_else(|| bounding_box(self.free_space.iter().flatten().copied())).or_else(|| self.landmark_bounds())
     }
 
     /// Axis-aligned bounds `([min_x, min_y], [max_x, max_y])` of the
     /// landmarks, or `None` for an empty map.
     pub fn landmark_bounds(&self) -> Option<([f64; 2], [f64; 2])> {
-        let first = self.landmarks.first()?.position;
-        Some(self.landmarks.iter().fold((first, first), |(lo, hi), l| {
-            let p = l.position;
-            ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])])
-        }))
+        bounding_box(self.landmarks.iter().map(|l| l.position))
     }
+}
+
+fn bounding_box(mut points: impl Iterator<Item = [f64; 2]>) -> Option<([f64; 2], [f64; 2])> {
+    let first = points.next()?;
+    Some(points.fold((first, first), |(lo, hi), p| ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])])))
+}
+
+/// Area of a simple polygon (shoelace formula), m^2.
+pub fn polygon_area(poly: &[[f64; 2]]) -> f64 {
+    let n = poly.len();
+    0.5 * (0..n).map(|k| {
+        let (a, b) = (poly[k], poly[(k + 1) % n]);
+        a[0] * b[1] - b[0] * a[1]
+    }).sum::<f64>().abs()
+}
+
+/// Whether `p` is inside the simple polygon `poly` (even-odd rule; points
+/// on an edge may fall either side).
+pub fn polygon_contains(poly: &[[f64; 2]], p: [f64; 2]) -> bool {
+    let mut inside = false;
+    let mut j = poly.len() - 1;
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[j]);
+        if (a[1] > p[1]) != (b[1] > p[1]) && p[0] < (b[0] - a[0]) * (p[1] - a[1]) / (b[1] - a[1]) + a[0] {
+            inside = !inside;
+        }
+        j = i;
+    }
+    inside
 }
 
 /// A uniform grid over the landmarks for "which landmarks are within `r`
@@ -180,6 +254,29 @@ mod tests {
         let declared = map.clone().with_bounds([0.0, 0.0], [1.0, 1.0]).unwrap();
         assert_eq!(declared.robot_bounds(), Some(([0.0, 0.0], [1.0, 1.0])));
         assert_eq!(declared.landmark_bounds(), map.landmark_bounds());
+    }
+
+    #[test]
+    fn free_space_restricts_the_mapped_area() {
+        let classes = vec!["door".to_string()];
+        let map = SemanticMap::new(classes, vec![lm(0, 0, 1.0, 1.0)]).unwrap();
+        assert!(map.in_mapped_area([1e6, -1e6]), "no declaration: everywhere");
+        // An L-shaped free space: two corridors.
+        let l_shape = vec![vec![[0.0, 0.0], [10.0, 0.0], [10.0, 2.0], [0.0, 2.0]], vec![[0.0, 0.0], [2.0, 0.0], [2.0, 8.0], [0.0, 8.0]]];
+        let m = map.clone().with_free_space(l_shape).unwrap();
+        assert!(m.in_mapped_area([5.0, 1.0]) && m.in_mapped_area([1.0, 7.0]));
+        assert!(!m.in_mapped_area([5.0, 5.0]) && !m.in_mapped_area([-0.1, 1.0]));
+        assert_eq!(m.robot_bounds(), Some(([0.0, 0.0], [10.0, 8.0])));
+        let both = m.clone().with_bounds([0.0, 0.0], [4.0, 8.0]).unwrap();
+        assert!(!both.in_mapped_area([5.0, 1.0]) && both.in_mapped_area([3.0, 1.0]));
+        // A concave polygon (a U) and the shoelace area.
+        let u = vec![[0.0, 0.0], [3.0, 0.0], [3.0, 3.0], [2.0, 3.0], [2.0, 1.0], [1.0, 1.0], [1.0, 3.0], [0.0, 3.0]];
+        assert!((polygon_area(&u) - 7.0).abs() < 1e-12);
+        assert!(polygon_contains(&u, [0.5, 2.5]) && !polygon_contains(&u, [1.5, 2.0]) && polygon_contains(&u, [1.5, 0.5]));
+        for (bad, what) in [(vec![[0.0, 0.0], [1.0, 1.0]], "2 vertices"), (vec![[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]], "zero area"), (vec![[0.0, 0.0], [f64::NAN, 1.0], [2.0, 0.0]], "non-finite")] {
+            let e = map.clone().with_free_space(vec![u.clone(), bad]).unwrap_err().to_string();
+            assert!(e.contains("polygon #1") && e.contains(what), "{e}");
+        }
     }
 
     #[test]

@@ -15,6 +15,7 @@ pub enum Purpose {
     Resample = 3,
     Inject = 4,
     Simulation = 5,
+    Reset = 6,
 }
 
 /// The stream for `(seed, frame, purpose, index)`.

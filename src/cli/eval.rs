@@ -63,6 +63,15 @@ pub struct RunArgs {
     /// Also the scaling study: update time against particles (fig4) and object density (fig5) per likelihood method.
     #[arg(long)]
     pub scaling: bool,
+    /// Also the global-localization study (beyond the paper) over seeds 1..=N: hallway, fig4, fig9 and office, RFS(G) at the default particle budget, the default filter, the plain one and each technique off in turn.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub global_seeds: Option<u64>,
+    /// Also the kidnapping study over seeds 1..=N: fig4 from a local start, the robot carried away at frame 150; default and plain filter.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub kidnap_seeds: Option<u64>,
+    /// Leave out the Table I grid (run only the studies asked for).
+    #[arg(long, conflicts_with = "quick")]
+    pub skip_table1: bool,
     /// Likelihood method of the grid runs.
     #[arg(long, default_value = "auto", value_parser = super::likelihood::parse_method)]
     pub likelihood: LikelihoodMethod,
@@ -102,6 +111,34 @@ pub struct Spec {
     /// Runs one at a time (else in parallel): how UT was measured.
     #[serde(default)]
     pub sequential: bool,
+    #[serde(default)]
+    pub global_seeds: Option<u64>,
+    #[serde(default)]
+    pub kidnap_seeds: Option<u64>,
+    #[serde(default)]
+    pub skip_table1: bool,
+}
+
+use crate::eval::{GLOBAL_SCENARIOS, KIDNAP};
+
+/// The global study's columns: every study filter at the default budget,
+/// then the default and the plain filter at Table I's RFS(G) particle count
+/// where the paper has one (the Table I comparison of the default filter).
+fn global_columns(scenario: &str) -> Vec<Column> {
+    let at = |filter, particles| Column { filter, ..Column::plain(Assoc::Rfs, Init::Global, particles) };
+    let mut columns: Vec<Column> = eval::Filter::STUDY.map(|f| at(f, crate::filter::DEFAULT_PARTICLES)).to_vec();
+    if let Some(paper) = eval::table1_columns(scenario).into_iter().find(|c| c.association == Assoc::Rfs && c.init == Init::Global)
+        && table::paper_table1(scenario).is_some()
+    {
+        columns.extend([at(eval::Filter::Adaptive, paper.particles), at(eval::Filter::Plain, paper.particles)]);
+    }
+    columns
+}
+
+fn kidnap_columns(_: &str) -> Vec<Column> {
+    [eval::Filter::Adaptive, eval::Filter::Plain]
+        .map(|filter| Column { filter, ..Column::plain(Assoc::Rfs, Init::Local, crate::filter::DEFAULT_PARTICLES) })
+        .to_vec()
 }
 
 /// The contents of results.json.
@@ -119,7 +156,7 @@ const QUICK_PARTICLES: usize = 2000;
 const QUICK_FRAMES: usize = 150;
 
 fn quick_columns(_: &str) -> Vec<Column> {
-    [Assoc::Mld, Assoc::Rfs].map(|association| Column { association, init: Init::Global, particles: QUICK_PARTICLES }).to_vec()
+    [Assoc::Mld, Assoc::Rfs].map(|association| Column::plain(association, Init::Global, QUICK_PARTICLES)).to_vec()
 }
 
 fn fig6_columns(spec: &Spec) -> Vec<Column> {
@@ -135,9 +172,24 @@ fn cells(spec: &Spec) -> Vec<Cell> {
     let seeds: Vec<u64> = (1..=spec.seeds).collect();
     let mut cells = if spec.quick {
         eval::grid(&["fig4".to_string()], quick_columns, &seeds)
+    } else if spec.skip_table1 {
+        Vec::new()
     } else {
         eval::grid(&spec.scenarios, eval::table1_columns, &seeds)
     };
+    if let Some(n) = spec.global_seeds {
+        let names: Vec<String> = GLOBAL_SCENARIOS.iter().map(|s| s.to_string()).collect();
+        // The plain RFS(G) runs at Table I's count are Table I's own: run once.
+        for c in eval::grid(&names, global_columns, &(1..=n).collect::<Vec<_>>()) {
+            if !cells.contains(&c) {
+                cells.push(c);
+            }
+        }
+    }
+    if let Some(n) = spec.kidnap_seeds {
+        let seeds: Vec<u64> = (1..=n).collect();
+        cells.extend(eval::grid(&[KIDNAP.0.to_string()], kidnap_columns, &seeds).into_iter().map(|c| Cell { kidnap_frame: Some(KIDNAP.1), ..c }));
+    }
     if let Some(n) = spec.fig6_seeds {
         let seeds: Vec<u64> = (1..=n).collect();
         for c in eval::grid(&["fig4".to_string()], |_| fig6_columns(spec), &seeds) {
@@ -175,6 +227,9 @@ fn run_grid(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
         scaling: a.scaling,
         likelihood: a.likelihood.name().into(),
         sequential: a.sequential,
+        global_seeds: a.global_seeds,
+        kidnap_seeds: a.kidnap_seeds,
+        skip_table1: a.skip_table1,
     };
     let mut todo = cells(&spec);
     if let Some((i, n)) = a.shard {
@@ -183,7 +238,7 @@ fn run_grid(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     writeln!(out, "semloc eval: {} runs{}", todo.len(), a.shard.map_or(String::new(), |(i, n)| format!(" (shard {i}/{n})")))?;
     // In parallel across cores (each filter also uses the pool) unless
     // --sequential; results do not depend on it, only the update times do.
-    let one = |c: &Cell| eval::run_cell(c, spec.frames, a.likelihood).map_err(|e| anyhow::anyhow!("{} {} seed {}: {e}", c.scenario, c.column.label(), c.seed));
+    let one = |c: &Cell| eval::run_cell(c, if c.kidnap_frame.is_some() { Some(KIDNAP.2) } else { spec.frames }, a.likelihood).map_err(|e| anyhow::anyhow!("{} {} seed {}: {e}", c.scenario, c.column.label(), c.seed));
     let results: Vec<CellResult> =
         if spec.sequential { todo.iter().map(one).collect::<anyhow::Result<_>>()? } else { todo.par_iter().map(one).collect::<anyhow::Result<_>>()? };
     // Timing study: run alone, one point at a time, in the first shard only.
@@ -304,8 +359,13 @@ fn write_outputs(r: &Results, dir: &Path, results_md: Option<&Path>, out: &mut d
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     write(&dir.join("results.json"), &(serde_json::to_string_pretty(r)? + "\n"))?;
     write(&dir.join("results.csv"), &table::results_csv(&r.cells))?;
-    let table_cells: Vec<CellResult> =
-        r.cells.iter().filter(|c| c.cell.seed <= r.spec.seeds && (r.spec.quick || r.spec.scenarios.contains(&c.cell.scenario))).cloned().collect();
+    let table_cells: Vec<CellResult> = r
+        .cells
+        .iter()
+        .filter(|c| c.cell.seed <= r.spec.seeds && (r.spec.quick || (!r.spec.skip_table1 && r.spec.scenarios.contains(&c.cell.scenario))))
+        .filter(|c| c.cell.column.filter == eval::Filter::Plain && c.cell.kidnap_frame.is_none())
+        .cloned()
+        .collect();
     let table_cells: Vec<CellResult> = if r.spec.quick {
         table_cells
     } else {
@@ -313,7 +373,26 @@ fn write_outputs(r: &Results, dir: &Path, results_md: Option<&Path>, out: &mut d
         table_cells.into_iter().filter(|c| eval::table1_columns(&c.cell.scenario).contains(&c.cell.column)).collect()
     };
     let summaries = eval::summarise(&table_cells);
-    let table_md = table::table1_markdown(&summaries);
+    let mut table_md = if table_cells.is_empty() { String::new() } else { table::table1_markdown(&summaries) };
+    let global: Vec<CellResult> = r
+        .cells
+        .iter()
+        .filter(|c| c.cell.kidnap_frame.is_none() && c.cell.seed <= r.spec.global_seeds.unwrap_or(0))
+        .filter(|c| GLOBAL_SCENARIOS.contains(&c.cell.scenario.as_str()) && global_columns(&c.cell.scenario).contains(&c.cell.column))
+        .cloned()
+        .collect();
+    let global_md = if global.is_empty() { String::new() } else { table::global_markdown(&global) };
+    let kidnapped: Vec<CellResult> = r.cells.iter().filter(|c| c.cell.kidnap_frame.is_some()).cloned().collect();
+    let kidnap_md = if kidnapped.is_empty() { String::new() } else { table::kidnap_markdown(&kidnapped) };
+    let studies = [
+        ("Global localization (beyond the paper)", &global_md, format!("Fresh simulations of seeds 1..={}, global start, RFS, at most {} particles: semloc's default filter (`adaptive`), the paper's plain filter at the same particle count, and the default with each technique off in turn; then the default and the plain filter at Table I's RFS(G) particle count (hallway 3K, fig4 5K, fig9 24K; the paper's RFS(G) PE / OE there: 0.26 m / 2.69 deg on its real hallway data, 0.72 m / 9.17 deg, 2.35 m / 4.05 deg). `converged within 60 s`: 10 consecutive frames under 1 m, the last of them at most 60 s into the recording. RMSE after convergence: from the first of those frames to the end.", r.spec.global_seeds.unwrap_or(0), crate::filter::DEFAULT_PARTICLES)),
+        ("Kidnapping", &kidnap_md, format!("{} from a local start; just before frame {} the robot is carried to the mirror image of its pose through the map's centre, turned round (`eval::kidnap_pose`), {} frames in all. `stopped reporting converged`: frames from the kidnapping to the filter's own first report of `uncertain` or `lost` (no ground truth used); `reported lost`: runs with a `lost` report after the kidnapping, and frames to it. `re-converged`: 10 consecutive frames under 1 m after the kidnapping, seconds from the kidnapping to the last of them.", KIDNAP.0, KIDNAP.1, KIDNAP.2)),
+    ];
+    for (title, md, text) in studies {
+        if !md.is_empty() {
+            table_md.push_str(&format!("{}## {title}\n\n{text}\n\n{md}\n", if table_md.is_empty() { "" } else { "\n" }));
+        }
+    }
     write(&dir.join("table.md"), &table_md)?;
     writeln!(out, "{table_md}")?;
     let mut fig6 = Vec::new();
@@ -385,14 +464,18 @@ fn results_page(r: &Results, table_md: &str, dir: &Path, page: &Path, fig6: &[(S
         s.push('\n');
     }
     s.push_str("```\n\n");
-    s.push_str(&format!(
-        "Fresh simulations per seed (seeds 1..={}), global (G) or local (L) start, the plain filter (Algorithm 1), likelihood `{}`. PE / OE: position / orientation error of the estimate against the true pose averaged over all frames (as Table I); UT: per run the median filter step (s), then the mean over seeds, measured on the machine that ran it ({} cores) {}; `converged`: seeds with 10 consecutive frames under 1 m. The paper's rows are its Table I (MATLAB, i7 2.3 GHz); `hallway` stands for its real-robot column.\n\n",
-        r.spec.seeds,
-        r.spec.likelihood,
-        std::thread::available_parallelism().map_or(1, |n| n.get()),
-        if r.spec.sequential { "with one run at a time (`--sequential`)" } else { "with the grid's runs in parallel (sharing the cores)" }
-    ));
-    s.push_str("## Table I\n\n");
+    if !r.spec.skip_table1 {
+        s.push_str(&format!(
+            "Fresh simulations per seed (seeds 1..={}), global (G) or local (L) start, the plain filter (Algorithm 1), likelihood `{}`. PE / OE: position / orientation error of the estimate against the true pose averaged over all frames (as Table I); UT: per run the median filter step (s), then the mean over seeds, measured on the machine that ran it ({} cores) {}; `converged`: seeds with 10 consecutive frames under 1 m. The paper's rows are its Table I (MATLAB, i7 2.3 GHz); `hallway` stands for its real-robot column.\n\n",
+            r.spec.seeds,
+            r.spec.likelihood,
+            std::thread::available_parallelism().map_or(1, |n| n.get()),
+            if r.spec.sequential { "with one run at a time (`--sequential`)" } else { "with the grid's runs in parallel (sharing the cores)" }
+        ));
+    }
+    if !r.spec.skip_table1 {
+        s.push_str("## Table I\n\n");
+    }
     s.push_str(table_md);
     if !fig6.is_empty() {
         s.push_str(&format!("## Fig. 6\n\nRMSE per iteration across {} seeds of fig4 ([CSV]({}), plot below).\n\n", r.spec.fig6_seeds.unwrap_or(0), relative_to(page, &dir.join("fig6.csv"))));

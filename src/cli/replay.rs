@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 
-use crate::filter::{Association, FilterParams};
+use crate::filter::{Association, FilterParams, Technique};
 use crate::io::config::{Config, ConfigFile};
 use crate::io::mcap_file::McapFile;
 use crate::io::recording::{ReadOptions, Recording};
@@ -40,19 +40,28 @@ pub enum AssociationArg {
 /// Filter presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Preset {
+    /// semloc's default: Algorithm 1 plus the mapped-area prior, detection-driven resets, augmented MCL and KLD sampling.
+    Adaptive,
     /// The paper's Algorithm 1.
     Plain,
-    /// Algorithm 1 plus augmented-MCL recovery (Probabilistic Robotics Table 8.3).
+    /// Algorithm 1 plus augmented-MCL recovery with uniform resets (Probabilistic Robotics Table 8.3).
     Recovery,
 }
 
 impl Preset {
     fn name(self) -> &'static str {
         match self {
+            Preset::Adaptive => "adaptive",
             Preset::Plain => "plain",
             Preset::Recovery => "recovery",
         }
     }
+}
+
+fn parse_technique(s: &str) -> Result<Technique, String> {
+    Technique::from_name(s).ok_or_else(|| {
+        format!("unknown technique {s:?} (expected one of {})", Technique::ALL.map(|t| t.name()).join(", "))
+    })
 }
 
 /// Rerun's default gRPC proxy address (a viewer started with `rerun`).
@@ -89,8 +98,8 @@ pub struct Args {
     /// Draw the map, the trajectories and the errors over time into this PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
-    /// Particles (20K: a global start in the periodic hallway converges in every seed tried; see README).
-    #[arg(long, default_value_t = 20_000)]
+    /// Particles (with the adaptive filter's KLD sampling: the most it uses).
+    #[arg(long, default_value_t = crate::filter::DEFAULT_PARTICLES)]
     pub particles: usize,
     /// Where the particles start: over the whole map, or around --initial-pose.
     #[arg(long, value_enum, default_value_t = Init::Global)]
@@ -102,8 +111,11 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = AssociationArg::Rfs)]
     pub association: AssociationArg,
     /// Filter preset.
-    #[arg(long, value_enum, default_value_t = Preset::Plain)]
+    #[arg(long, value_enum, default_value_t = Preset::Adaptive)]
     pub filter: Preset,
+    /// Switch techniques of the adaptive filter off: area, proposal, augmented, kld (comma-separated).
+    #[arg(long, value_delimiter = ',', value_parser = parse_technique)]
+    pub without: Vec<Technique>,
     /// Seed of every random draw (particle streams are derived from it, the frame and the index).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -228,7 +240,11 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     if initial_pose.is_some() && args.init == Init::Global {
         bail!("--initial-pose is for --init local");
     }
+    if !args.without.is_empty() && args.filter != Preset::Adaptive {
+        bail!("--without switches techniques of --filter adaptive off; --filter {} has none", args.filter.name());
+    }
     let preset = match args.filter {
+        Preset::Adaptive => args.without.iter().fold(FilterParams::adaptive(args.particles), |p, t| p.without(*t)),
         Preset::Plain => FilterParams::plain(args.particles),
         Preset::Recovery => FilterParams::with_recovery(args.particles),
     };
@@ -263,7 +279,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         particles: args.particles,
         association: format!("{:?}", args.association).to_lowercase(),
         init: format!("{:?}", args.init).to_lowercase(),
-        filter: args.filter.name().into(),
+        filter: std::iter::once(args.filter.name().to_string()).chain(args.without.iter().map(|t| format!("without {}", t.name()))).collect::<Vec<_>>().join(", "),
         likelihood: args.likelihood.name().into(),
         seed: args.seed,
     };

@@ -14,7 +14,8 @@ pub mod table;
 
 use serde::{Deserialize, Serialize};
 
-use crate::filter::{Association, FilterParams, Initialisation, ParticleFilter};
+use crate::filter::{Association, FilterParams, Initialisation, Localization, ParticleFilter, Technique};
+use crate::geometry::{Pose2, wrap_angle};
 use crate::likelihood::{LikelihoodConfig, LikelihoodMethod};
 use crate::replay::{DivergenceDetector, DivergenceParams, pose_error};
 use crate::report::{ErrorStats, quantile};
@@ -61,16 +62,71 @@ impl Assoc {
     }
 }
 
-/// One column of Table I: association, initialisation, particle count.
+/// Which filter a run uses: the paper's Algorithm 1 (`plain`), semloc's
+/// default mix (`adaptive`, `filter::FilterParams::adaptive`), or that mix
+/// with one technique off (the ablation).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Filter {
+    #[default]
+    Plain,
+    Adaptive,
+    NoArea,
+    NoProposal,
+    NoAugmented,
+    NoKld,
+}
+
+impl Filter {
+    /// The global-localization study's filters: the default, the paper's, and each technique off in turn.
+    pub const STUDY: [Filter; 6] = [Filter::Adaptive, Filter::Plain, Filter::NoArea, Filter::NoProposal, Filter::NoAugmented, Filter::NoKld];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Filter::Plain => "plain",
+            Filter::Adaptive => "adaptive",
+            Filter::NoArea => "adaptive without area prior",
+            Filter::NoProposal => "adaptive without proposals",
+            Filter::NoAugmented => "adaptive without augmented MCL",
+            Filter::NoKld => "adaptive without KLD",
+        }
+    }
+
+    /// The filter settings with at most `particles` particles.
+    pub fn params(self, particles: usize) -> FilterParams {
+        let a = FilterParams::adaptive(particles);
+        match self {
+            Filter::Plain => FilterParams::plain(particles),
+            Filter::Adaptive => a,
+            Filter::NoArea => a.without(Technique::AreaPrior),
+            Filter::NoProposal => a.without(Technique::Proposal),
+            Filter::NoAugmented => a.without(Technique::Augmented),
+            Filter::NoKld => a.without(Technique::Kld),
+        }
+    }
+}
+
+/// One column of Table I: association, initialisation, particle count (and filter).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Column {
     pub association: Assoc,
     pub init: Init,
     pub particles: usize,
+    #[serde(default, skip_serializing_if = "is_plain")]
+    pub filter: Filter,
+}
+
+fn is_plain(f: &Filter) -> bool {
+    *f == Filter::Plain
 }
 
 impl Column {
-    /// `RFS(G)`, `MLD(L)`, ...
+    /// `RFS(G)`, `MLD(L)`, ... (the paper's plain filter).
+    pub fn plain(association: Assoc, init: Init, particles: usize) -> Self {
+        Self { association, init, particles, filter: Filter::Plain }
+    }
+
+    /// `RFS(G)`, `MLD(L)`, ..., then the filter unless plain.
     pub fn label(&self) -> String {
         let a = match self.association {
             Assoc::Mld => "MLD",
@@ -80,7 +136,10 @@ impl Column {
             Init::Local => "L",
             Init::Global => "G",
         };
-        format!("{a}({i})")
+        match self.filter {
+            Filter::Plain => format!("{a}({i})"),
+            f => format!("{a}({i}) {}", f.name()),
+        }
     }
 }
 
@@ -90,6 +149,24 @@ pub struct Cell {
     pub scenario: String,
     pub column: Column,
     pub seed: u64,
+    /// The robot is teleported at this camera frame ([`kidnap_pose`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kidnap_frame: Option<usize>,
+}
+
+/// Scenarios of the global-localization study (`semloc eval --global-seeds`).
+pub const GLOBAL_SCENARIOS: [&str; 4] = ["hallway", "fig4", "fig9", "office"];
+/// The kidnapping study (`semloc eval --kidnap-seeds`): scenario, camera
+/// frame of the kidnapping, frames per run.
+pub const KIDNAP: (&str, usize, usize) = ("fig4", 150, 300);
+
+/// Where a kidnapped robot is carried: the mirror image of its true pose
+/// through the centre of the map's bounds, turned round (far from where the
+/// filter believes it is, inside the bounds; for open maps like fig4: it
+/// is not checked against free-space polygons).
+pub fn kidnap_pose(map: &crate::map::SemanticMap, truth: Pose2) -> Pose2 {
+    let ([x0, y0], [x1, y1]) = map.robot_bounds().unwrap_or(([0.0, 0.0], [0.0, 0.0]));
+    Pose2::new(x0 + x1 - truth.x, y0 + y1 - truth.y, wrap_angle(truth.theta + std::f64::consts::PI))
 }
 
 /// Table I's columns for a scenario, with the paper's particle counts
@@ -100,7 +177,7 @@ pub fn table1_columns(scenario: &str) -> Vec<Column> {
         "fig9" => (24_000, 100_000),
         _ => (5000, 100_000),
     };
-    let c = |association, init, particles| Column { association, init, particles };
+    let c = Column::plain;
     vec![
         c(Assoc::Mld, Init::Local, 500),
         c(Assoc::Mld, Init::Global, g),
@@ -116,7 +193,7 @@ pub fn grid(scenarios: &[String], columns: impl Fn(&str) -> Vec<Column>, seeds: 
     for s in scenarios {
         for column in columns(s) {
             for &seed in seeds {
-                cells.push(Cell { scenario: s.clone(), column, seed });
+                cells.push(Cell { scenario: s.clone(), column, seed, kidnap_frame: None });
             }
         }
     }
@@ -138,6 +215,29 @@ pub struct CellResult {
     pub oe_deg: f64,
     /// First frame of 10 consecutive frames under 1 m (`replay::divergence`).
     pub convergence_frame: Option<u64>,
+    /// Seconds from the recording's start to the last of those 10 frames.
+    #[serde(default)]
+    pub converged_by_s: Option<f64>,
+    /// Position RMSE (m) from the convergence frame on.
+    #[serde(default)]
+    pub rmse_after_convergence_m: Option<f64>,
+    /// First frame the filter itself reported converged, and the frames it reported itself lost.
+    #[serde(default)]
+    pub self_converged_frame: Option<u64>,
+    #[serde(default)]
+    pub lost_frames: Vec<u64>,
+    /// Frames where the filter stopped reporting itself converged (to uncertain or lost).
+    #[serde(default)]
+    pub unconverged_frames: Vec<u64>,
+    /// Kidnapped runs: the first frame of 10 under 1 m after the kidnapping,
+    /// and seconds from the kidnapping to the last of those 10 frames.
+    #[serde(default)]
+    pub reconvergence_frame: Option<u64>,
+    #[serde(default)]
+    pub reconverged_after_s: Option<f64>,
+    /// Mean particle count over the frames (KLD sampling varies it).
+    #[serde(default)]
+    pub mean_particles: f64,
     /// Per-frame errors (m, deg), for Fig. 6.
     pub position_errors_m: Vec<f64>,
     pub orientation_errors_deg: Vec<f64>,
@@ -157,12 +257,28 @@ impl CellResult {
 /// frames, default the scenario's) and filters it with the paper's
 /// Algorithm 1 at the column's settings; the filter's seed is the cell's seed.
 pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod) -> Result<CellResult, String> {
-    let (sc, model, run) = simulated(&cell.scenario, cell.seed, frames)?;
     let params = FilterParams {
         association: cell.column.association.filter(),
         likelihood: LikelihoodConfig::with_method(likelihood),
         seed: cell.seed,
-        ..FilterParams::plain(cell.column.particles)
+        ..cell.column.filter.params(cell.column.particles)
+    };
+    run_cell_with(cell, frames, params)
+}
+
+/// As [`run_cell`] with the filter settings given (the cell's association,
+/// particle count and filter are not applied).
+pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -> Result<CellResult, String> {
+    let (sc, model, run) = match cell.kidnap_frame {
+        None => simulated(&cell.scenario, cell.seed, frames)?,
+        Some(k) => {
+            // The same run up to the kidnapping, then carried to kidnap_pose.
+            let (_, _, before) = simulated(&cell.scenario, cell.seed, Some(k))?;
+            let truth = before.truth_at_frames.last().ok_or("kidnapping before the first frame")?.1;
+            let sc = crate::sim::scenarios::scenario(&cell.scenario, cell.seed)?;
+            let to = kidnap_pose(&sc.map, truth);
+            crate::sim::scenarios::simulated_with(&cell.scenario, cell.seed, frames, |sim| sim.kidnap = Some((k, to)))?
+        }
     };
     let init = match cell.column.init {
         Init::Global => Initialisation::Global,
@@ -170,23 +286,56 @@ pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod
     };
     let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init).map_err(|e| e.to_string())?;
     let mut detector = DivergenceDetector::new(DivergenceParams::default());
-    let (mut pe, mut oe, mut ut) = (Vec::new(), Vec::new(), Vec::new());
+    let mut after = DivergenceDetector::new(DivergenceParams::default());
+    let (mut pe, mut oe, mut ut, mut times) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut self_converged, mut lost, mut unconverged, mut previous, mut particles) = (None, Vec::new(), Vec::new(), Localization::Uncertain, 0usize);
     for (k, f) in run.frames(sc.sim.robot).map_err(|e| e.to_string())?.iter().enumerate() {
+        let frame = k as u64 + 1;
         let prepared = model.prepare(&f.detections).map_err(|e| e.to_string())?;
         let report = filter.step(&f.motion, &prepared).map_err(|e| e.to_string())?;
         let (p, o) = pose_error(&report.estimate.robust, &f.truth);
-        detector.observe(k as u64 + 1, f.t_ns, Some(p));
+        detector.observe(frame, f.t_ns, Some(p));
+        if cell.kidnap_frame.is_some_and(|kf| k + 1 >= kf) {
+            after.observe(frame, f.t_ns, Some(p));
+        }
+        if report.status != previous {
+            if previous == Localization::Converged {
+                unconverged.push(frame);
+            }
+            match report.status {
+                Localization::Converged if self_converged.is_none() => self_converged = Some(frame),
+                Localization::Lost => lost.push(frame),
+                _ => {}
+            }
+            previous = report.status;
+        }
+        particles += report.particles;
         pe.push(p);
         oe.push(o);
+        times.push(f.t_ns);
         ut.push(report.predict_ms + report.update_ms + report.resample_ms);
     }
     let mean = |v: &[f64]| Spread::of(v).mean;
+    let convergence_frame = detector.first_convergence().map(|c| c.0);
+    // Seconds at the last of the 10 frames that make a convergence at `frame`.
+    let run = DivergenceParams::default().converge_frames as usize;
+    let completed_s = |frame: u64| times.get(frame as usize - 1 + run - 1).map(|t| *t as f64 * 1e-9);
+    let reconvergence_frame = after.first_convergence().map(|c| c.0);
+    let kidnap_s = cell.kidnap_frame.and_then(|k| times.get(k - 1)).map(|t| *t as f64 * 1e-9);
     Ok(CellResult {
         cell: cell.clone(),
         frames: pe.len(),
         pe_m: mean(&pe),
         oe_deg: mean(&oe),
-        convergence_frame: detector.first_convergence().map(|c| c.0),
+        convergence_frame,
+        converged_by_s: convergence_frame.and_then(completed_s),
+        rmse_after_convergence_m: convergence_frame.and_then(|c| ErrorStats::of(&pe[c as usize - 1..]).map(|e| e.rmse)),
+        self_converged_frame: self_converged,
+        lost_frames: lost,
+        unconverged_frames: unconverged,
+        reconvergence_frame,
+        reconverged_after_s: reconvergence_frame.and_then(completed_s).zip(kidnap_s).map(|(a, b)| a - b),
+        mean_particles: particles as f64 / pe.len().max(1) as f64,
         ut_median_ms: if ut.is_empty() { f64::NAN } else { quantile(&ut, 0.5) },
         ut_mean_ms: mean(&ut),
         position_errors_m: pe,
@@ -221,18 +370,23 @@ pub struct ColumnSummary {
     pub converged: usize,
 }
 
-/// Groups results by (scenario, column), in the order of the results (the grid's).
-pub fn summarise(results: &[CellResult]) -> Vec<ColumnSummary> {
-    let mut keys: Vec<(String, Column)> = Vec::new();
+/// The results grouped by (scenario, column), in the order of the results (the grid's).
+pub fn groups(results: &[CellResult]) -> Vec<(String, Column, Vec<&CellResult>)> {
+    let mut out: Vec<(String, Column, Vec<&CellResult>)> = Vec::new();
     for r in results {
-        let k = (r.cell.scenario.clone(), r.cell.column);
-        if !keys.contains(&k) {
-            keys.push(k);
+        match out.iter_mut().find(|(s, c, _)| *s == r.cell.scenario && *c == r.cell.column) {
+            Some(group) => group.2.push(r),
+            None => out.push((r.cell.scenario.clone(), r.cell.column, vec![r])),
         }
     }
-    keys.into_iter()
-        .map(|(scenario, column)| {
-            let rs: Vec<&CellResult> = results.iter().filter(|r| r.cell.scenario == scenario && r.cell.column == column).collect();
+    out
+}
+
+/// One summary per (scenario, column), in the order of the results (the grid's).
+pub fn summarise(results: &[CellResult]) -> Vec<ColumnSummary> {
+    groups(results)
+        .into_iter()
+        .map(|(scenario, column, rs)| {
             let pick = |f: fn(&CellResult) -> f64| Spread::of(&rs.iter().map(|r| f(r)).collect::<Vec<_>>());
             ColumnSummary {
                 seeds: rs.len(),
@@ -335,7 +489,7 @@ mod tests {
 
     #[test]
     fn a_cell_is_deterministic_and_local_starts_converged() {
-        let cell = Cell { scenario: "fig4".into(), column: Column { association: Assoc::Rfs, init: Init::Local, particles: 300 }, seed: 4 };
+        let cell = Cell { scenario: "fig4".into(), column: Column::plain(Assoc::Rfs, Init::Local, 300), seed: 4, kidnap_frame: None };
         let a = run_cell(&cell, Some(30), LikelihoodMethod::Auto).unwrap();
         let b = run_cell(&cell, Some(30), LikelihoodMethod::Auto).unwrap();
         assert_eq!(a.without_timing(), b.without_timing());
@@ -348,11 +502,19 @@ mod tests {
     #[test]
     fn rmse_per_iteration_is_over_runs() {
         let mut r = CellResult {
-            cell: Cell { scenario: "x".into(), column: Column { association: Assoc::Rfs, init: Init::Local, particles: 1 }, seed: 0 },
+            cell: Cell { scenario: "x".into(), column: Column::plain(Assoc::Rfs, Init::Local, 1), seed: 0, kidnap_frame: None },
             frames: 2,
             pe_m: 0.0,
             oe_deg: 0.0,
             convergence_frame: None,
+            converged_by_s: None,
+            rmse_after_convergence_m: None,
+            self_converged_frame: None,
+            lost_frames: Vec::new(),
+            unconverged_frames: Vec::new(),
+            reconvergence_frame: None,
+            reconverged_after_s: None,
+            mean_particles: 1.0,
             position_errors_m: vec![3.0, 1.0],
             orientation_errors_deg: vec![0.0, 2.0],
             ut_median_ms: 0.0,

@@ -56,23 +56,110 @@ pub fn table1_markdown(summaries: &[ColumnSummary]) -> String {
 
 /// One line per run.
 pub fn results_csv(results: &[CellResult]) -> String {
-    let mut out = String::from("scenario,association,init,particles,seed,frames,pe_m,oe_deg,convergence_frame,ut_median_ms,ut_mean_ms\n");
+    let mut out = String::from(
+        "scenario,association,init,particles,filter,kidnap_frame,seed,frames,pe_m,oe_deg,convergence_frame,converged_by_s,rmse_after_convergence_m,self_converged_frame,lost_frames,reconverged_after_s,mean_particles,ut_median_ms,ut_mean_ms\n",
+    );
+    let opt = |v: Option<String>| v.unwrap_or_default();
     for r in results {
         let c = &r.cell;
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             c.scenario,
             c.column.association.name(),
             c.column.init.name(),
             c.column.particles,
+            c.column.filter.name(),
+            opt(c.kidnap_frame.map(|f| f.to_string())),
             c.seed,
             r.frames,
             r.pe_m,
             r.oe_deg,
-            r.convergence_frame.map_or(String::new(), |f| f.to_string()),
+            opt(r.convergence_frame.map(|f| f.to_string())),
+            opt(r.converged_by_s.map(|f| f.to_string())),
+            opt(r.rmse_after_convergence_m.map(|f| f.to_string())),
+            opt(r.self_converged_frame.map(|f| f.to_string())),
+            r.lost_frames.iter().map(|f| f.to_string()).collect::<Vec<_>>().join(" "),
+            opt(r.reconverged_after_s.map(|f| f.to_string())),
+            r.mean_particles,
             r.ut_median_ms,
             r.ut_mean_ms
+        );
+    }
+    out
+}
+
+/// Seconds within which a run must have converged (10 frames under 1 m) to count (issue: "within 60 s").
+pub const CONVERGE_WITHIN_S: f64 = 60.0;
+
+fn median_of(v: &[f64]) -> String {
+    if v.is_empty() { "-".into() } else { format!("{:.1}", crate::report::quantile(v, 0.5)) }
+}
+
+/// The global-localization study: per scenario and filter, how many seeds
+/// converged within 60 s, when, and the accuracy after convergence.
+pub fn global_markdown(results: &[CellResult]) -> String {
+    let mut out = String::from(
+        "| scenario | filter | particles (at most) | converged within 60 s | converged by (s), median | RMSE after convergence (m), mean over converged | PE all frames (m) | OE all frames (deg) | self-reported converged at (frame), median | mean particles | UT median (ms) |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (scenario, column, rs) in crate::eval::groups(results) {
+        let within = rs.iter().filter(|r| r.converged_by_s.is_some_and(|t| t <= CONVERGE_WITHIN_S)).count();
+        let by: Vec<f64> = rs.iter().filter_map(|r| r.converged_by_s).collect();
+        let after: Vec<f64> = rs.iter().filter_map(|r| r.rmse_after_convergence_m).collect();
+        let selfc: Vec<f64> = rs.iter().filter_map(|r| r.self_converged_frame.map(|f| f as f64)).collect();
+        let mean = |v: &[f64]| if v.is_empty() { "-".to_string() } else { format!("{:.3}", v.iter().sum::<f64>() / v.len() as f64) };
+        let spread = |v: &[f64]| {
+            let s = crate::eval::Spread::of(v);
+            format!("{:.2} +- {:.2}", s.mean, s.std)
+        };
+        let _ = writeln!(
+            out,
+            "| {scenario} | {} | {} | {within}/{} | {} | {} | {} | {} | {} | {:.0} | {} |",
+            column.filter.name(),
+            np(column.particles),
+            rs.len(),
+            median_of(&by),
+            mean(&after),
+            spread(&rs.iter().map(|r| r.pe_m).collect::<Vec<_>>()),
+            spread(&rs.iter().map(|r| r.oe_deg).collect::<Vec<_>>()),
+            median_of(&selfc),
+            rs.iter().map(|r| r.mean_particles).sum::<f64>() / rs.len().max(1) as f64,
+            mean(&rs.iter().map(|r| r.ut_median_ms).collect::<Vec<_>>()),
+        );
+    }
+    out
+}
+
+/// The kidnapping study: per filter, how fast the filter reported itself
+/// lost and whether it re-converged on the new pose within 60 s.
+pub fn kidnap_markdown(results: &[CellResult]) -> String {
+    let mut out = String::from(
+        "| scenario | filter | kidnapped at frame | stopped reporting converged within 5 frames | frames to that report, median | reported lost (frames after the kidnapping, median) | re-converged within 60 s | re-converged after (s), median | RMSE after re-convergence (m), mean |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (scenario, column, rs) in crate::eval::groups(results) {
+        let kf = rs[0].cell.kidnap_frame.unwrap_or(0) as u64;
+        let first_after = |frames: &[u64]| frames.iter().find(|f| **f >= kf).map(|f| (f - kf) as f64);
+        let to_report: Vec<f64> = rs.iter().filter_map(|r| first_after(&r.unconverged_frames)).collect();
+        let to_lost: Vec<f64> = rs.iter().filter_map(|r| first_after(&r.lost_frames)).collect();
+        let after: Vec<f64> = rs.iter().filter_map(|r| r.reconverged_after_s).collect();
+        let rmse: Vec<f64> = rs
+            .iter()
+            .filter_map(|r| r.reconvergence_frame.and_then(|f| crate::report::ErrorStats::of(&r.position_errors_m[f as usize - 1..]).map(|e| e.rmse)))
+            .collect();
+        let _ = writeln!(
+            out,
+            "| {scenario} | {} | {kf} | {}/{} | {} | {}/{}: {} | {}/{} | {} | {} |",
+            column.filter.name(),
+            to_report.iter().filter(|d| **d <= 5.0).count(),
+            rs.len(),
+            median_of(&to_report),
+            to_lost.len(),
+            rs.len(),
+            median_of(&to_lost),
+            after.iter().filter(|t| **t <= CONVERGE_WITHIN_S).count(),
+            rs.len(),
+            median_of(&after),
+            if rmse.is_empty() { "-".into() } else { format!("{:.3}", rmse.iter().sum::<f64>() / rmse.len() as f64) },
         );
     }
     out

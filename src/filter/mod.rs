@@ -4,29 +4,54 @@
 //! sample size falls below a fraction of the particle count (systematic
 //! resampling). The MLD baseline (Sec. V-E) swaps the measurement model.
 //!
-//! Beyond the paper, switchable and off in [`FilterParams::plain`]:
-//! augmented MCL (Probabilistic Robotics Table 8.3): short- and long-term
-//! averages of the measurement likelihood, and random particles from the
-//! prior in proportion to `max(0, 1 - w_fast / w_slow)` when the short-term
-//! average drops, for recovery from a wrong convergence (kidnapping). Three
-//! changes for a 1 Hz camera with a handful of detections: the likelihood is
-//! taken relative to the all-clutter likelihood of the same detections (eq.
-//! (5)), the averages are of its logarithm (geometric), and a dead band and a
-//! per-frame cap keep normal frame-to-frame noise from injecting.
+//! Beyond the paper, each switchable and all off in [`FilterParams::plain`]
+//! (the preset [`FilterParams::adaptive`] turns them all on):
+//!
+//! - the mapped-area prior (`area`): global draws only where the map says
+//!   the robot can be, zero weight outside;
+//! - resets (sensor resetting / Mixture MCL, `proposal`): the prior of a
+//!   frame is `(1 - eps) bel(x) + eps u(x)` ("the robot could be anywhere",
+//!   `u` uniform over the mapped area). A fraction `phi` of the particles is
+//!   redrawn before the update, from the detection-driven proposal
+//!   `q(x | Z)` (mixed with `u` itself, defensively, so it covers every
+//!   pose) with importance weight `eps / n_q * u(x) / mix(x)` (or from `u`
+//!   alone, weight `eps / n_q`, without proposals or detections); the rest
+//!   keep `(1 - eps)` of the mass, so the filter estimates that posterior
+//!   consistently whatever `phi` is: many draws (`phi`) can explore while
+//!   the prior mass (`eps`) stays small. `eps` is the proposal's
+//!   `kidnap_prior` (0.001), its `lost_prior` (0.05) while the filter
+//!   reports itself lost, or augmented MCL's value when larger
+//!   (Probabilistic Robotics Table 8.3: `1 - exp(min(0, w_fast - w_slow +
+//!   dead band))` from the likelihood trend of `status`, geometric averages
+//!   relative to the all-clutter likelihood, capped per frame); `phi` is
+//!   larger at start-up and while lost (`reset_mass`). At the first frame of
+//!   a global start the prior is the uniform cloud itself, so `eps = phi` is
+//!   exact there;
+//! - KLD-adaptive particle counts at resampling (`kld`, Fox 2003), once
+//!   the filter reports itself converged (the full budget while searching);
+//! - the lost / converged indicator (`status`), always computed.
 //!
 //! No I/O here: the filter takes motion and prepared detections and returns
 //! a [`StepReport`]. Randomness comes from `crate::rng` streams keyed by
 //! (seed, frame, particle index); reductions run in particle order, so a
 //! fixed seed gives bit-identical results with any number of threads.
 
+pub mod area;
 pub mod estimate;
+pub mod kld;
+pub mod proposal;
+pub mod status;
 
 use std::time::Instant;
 
 use rand::Rng;
 use rayon::prelude::*;
 
+pub use area::MappedArea;
 pub use estimate::Estimate;
+pub use kld::KldSampling;
+pub use proposal::{DetectionProposal, ProposalDensity};
+pub use status::{Localization, StatusParams, StatusTracker};
 
 use crate::geometry::{Pose2, wrap_angle};
 use crate::likelihood::reference::log_sum_exp;
@@ -63,45 +88,50 @@ impl Initialisation {
     }
 }
 
-/// Augmented MCL (Probabilistic Robotics Table 8.3).
+/// Augmented MCL (Probabilistic Robotics Table 8.3): reset mass from the
+/// likelihood trend of [`StatusParams`] (its `alpha_slow`, `alpha_fast`, dead band).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AugmentedMcl {
-    /// Decay of the long-term likelihood average (book: `0 <= alpha_slow << alpha_fast`). Default 0.02 per camera frame.
-    pub alpha_slow: f64,
-    /// Decay of the short-term average. Default 0.2 per camera frame.
-    pub alpha_fast: f64,
-    /// Largest fraction of the particles replaced in one frame (beyond the
-    /// book, default 0.1): one bad frame must not wipe a converged cloud.
+    /// Largest reset mass in one frame (beyond the book, default 0.1): one
+    /// bad frame must not wipe a converged cloud.
     pub max_injection: f64,
-    /// Drop of the short-term below the long-term average (nats) tolerated
-    /// before injecting (beyond the book, default 2): a camera frame has few
-    /// detections, so its likelihood fluctuates by a few nats while tracking.
-    pub dead_band_nats: f64,
-    /// Fraction of particles replaced every frame regardless (the "random
-    /// particles" of Probabilistic Robotics Sec. 8.3.3; default 0.02): with
-    /// a few detections per frame a wrong mode can explain them about as well
-    /// as the truth, so the averages alone may never see the drop.
+    /// Reset mass every frame regardless (the "random particles" of
+    /// Probabilistic Robotics Sec. 8.3.3; default 0: it is a kidnapping rate,
+    /// and 0.02 per frame measurably hurt tracking; with proposals their
+    /// `kidnap_prior` plays this part).
     pub min_injection: f64,
 }
 
 impl Default for AugmentedMcl {
     fn default() -> Self {
-        Self { alpha_slow: 0.02, alpha_fast: 0.2, max_injection: 0.1, dead_band_nats: 2.0, min_injection: 0.02 }
+        Self { max_injection: 0.1, min_injection: 0.0 }
     }
 }
 
-/// Filter settings. `Default` is [`FilterParams::plain`].
+/// Particle budget of the default filter ([`FilterParams::default`]).
+pub const DEFAULT_PARTICLES: usize = 20_000;
+
+/// Filter settings. `Default` is [`FilterParams::adaptive`] with [`DEFAULT_PARTICLES`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FilterParams {
-    /// Number of particles (paper, Table I: 0.5K to 100K).
+    /// Number of particles (paper, Table I: 0.5K to 100K); with KLD sampling
+    /// the initial count and the upper bound.
     pub particles: usize,
     /// Resample when ESS < this fraction of the particle count (default 0.5).
     pub resample_threshold: f64,
     pub association: Association,
     pub likelihood: LikelihoodConfig,
     pub motion_noise: OdometryNoise,
-    /// Augmented MCL random injection; `None` in the plain preset.
+    /// Apply the map's declared area (bounds, free space) as a prior.
+    pub area_prior: bool,
+    /// Detection-driven reset proposals (and start-up / lost reset mass).
+    pub proposal: Option<DetectionProposal>,
+    /// Augmented MCL reset mass from the likelihood trend.
     pub augmented: Option<AugmentedMcl>,
+    /// KLD-adaptive particle count at resampling.
+    pub kld: Option<KldSampling>,
+    /// The lost / converged indicator (and the averages augmented MCL reads).
+    pub status: StatusParams,
     /// The one seed of the run.
     pub seed: u64,
 }
@@ -115,20 +145,77 @@ impl FilterParams {
             association: Association::Rfs,
             likelihood: LikelihoodConfig::default(),
             motion_noise: OdometryNoise::default(),
+            area_prior: false,
+            proposal: None,
             augmented: None,
+            kld: None,
+            status: StatusParams::default(),
             seed: 0,
         }
     }
 
-    /// The plain filter plus augmented-MCL recovery.
+    /// The plain filter plus augmented-MCL recovery with uniform resets and
+    /// the book's "random particles" (a floor of 0.02 per frame).
     pub fn with_recovery(particles: usize) -> Self {
-        Self { augmented: Some(AugmentedMcl::default()), ..Self::plain(particles) }
+        Self { augmented: Some(AugmentedMcl { min_injection: 0.02, ..AugmentedMcl::default() }), ..Self::plain(particles) }
+    }
+
+    /// semloc's default mix: the plain filter with the mapped-area prior,
+    /// detection-driven resets, augmented MCL and KLD sampling (at most
+    /// `particles`).
+    pub fn adaptive(particles: usize) -> Self {
+        Self {
+            area_prior: true,
+            proposal: Some(DetectionProposal::default()),
+            augmented: Some(AugmentedMcl::default()),
+            kld: Some(KldSampling::default()),
+            ..Self::plain(particles)
+        }
     }
 }
 
 impl Default for FilterParams {
     fn default() -> Self {
-        Self::plain(5000)
+        Self::adaptive(DEFAULT_PARTICLES)
+    }
+}
+
+/// The techniques beyond the paper, for switching one off (ablation).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Technique {
+    AreaPrior,
+    Proposal,
+    Augmented,
+    Kld,
+}
+
+impl Technique {
+    pub const ALL: [Technique; 4] = [Technique::AreaPrior, Technique::Proposal, Technique::Augmented, Technique::Kld];
+
+    /// `area`, `proposal`, `augmented`, `kld`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Technique::AreaPrior => "area",
+            Technique::Proposal => "proposal",
+            Technique::Augmented => "augmented",
+            Technique::Kld => "kld",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|t| t.name() == name)
+    }
+}
+
+impl FilterParams {
+    /// These settings with `technique` switched off.
+    pub fn without(self, technique: Technique) -> Self {
+        match technique {
+            Technique::AreaPrior => Self { area_prior: false, ..self },
+            Technique::Proposal => Self { proposal: None, ..self },
+            Technique::Augmented => Self { augmented: None, ..self },
+            Technique::Kld => Self { kld: None, ..self },
+        }
     }
 }
 
@@ -158,8 +245,22 @@ pub struct StepReport {
     /// they were before this update (the frame carried no usable information).
     pub degenerate: bool,
     pub resampled: bool,
-    /// Particles replaced by draws from the prior (augmented MCL).
+    /// Fraction `phi` of the particles redrawn this frame, and the prior mass
+    /// `eps` they stand for (the "could be anywhere" part of the prior).
+    pub reset_fraction: f64,
+    pub reset_mass: f64,
     pub injected: usize,
+    /// Whether the redrawn particles came from the detection-driven proposal (else uniform).
+    pub from_proposal: bool,
+    /// Particles after this step (KLD sampling changes the count when resampling).
+    pub particles: usize,
+    /// `ln` of the frame's mean likelihood relative to the all-clutter
+    /// likelihood (the fit `status` averages; `None` without clutter).
+    pub fit_nats: Option<f64>,
+    /// Short- minus long-term average of the fit (nats).
+    pub trend_nats: f64,
+    /// The filter's self-assessment after this frame.
+    pub status: Localization,
     pub predict_ms: f64,
     pub update_ms: f64,
     pub resample_ms: f64,
@@ -177,13 +278,14 @@ pub struct ParticleFilter {
     model: SensorModel,
     map: SemanticMap,
     grid: LandmarkGrid,
-    bounds: ([f64; 2], [f64; 2]),
+    area: MappedArea,
     poses: Vec<Pose2>,
     log_weights: Vec<f64>,
     frame: u64,
-    /// Augmented MCL's long- and short-term averages of ln(likelihood / clutter-only likelihood).
-    w_slow: f64,
-    w_fast: f64,
+    global_start: bool,
+    tracker: StatusTracker,
+    /// Redraw fraction and prior mass for the next frame.
+    next_reset: (f64, f64),
 }
 
 impl ParticleFilter {
@@ -197,20 +299,14 @@ impl ParticleFilter {
         }
         params.motion_noise.validate().map_err(FilterError::InvalidParams)?;
         params.likelihood.validate()?;
-        if let Some(a) = params.augmented {
-            let ok = (0.0..=1.0).contains(&a.alpha_slow)
-                && (0.0..=1.0).contains(&a.alpha_fast)
-                && a.alpha_slow <= a.alpha_fast
-                && (0.0..=1.0).contains(&a.max_injection)
-                && (0.0..=1.0).contains(&a.min_injection)
-                && a.dead_band_nats.is_finite()
-                && a.dead_band_nats >= 0.0;
-            if !ok {
-                return Err(FilterError::InvalidParams(format!(
-                    "augmented MCL needs 0 <= alpha_slow <= alpha_fast <= 1 and max_injection and min_injection in [0, 1] and dead_band_nats >= 0, got {a:?}"
-                )));
-            }
+        if let Some(a) = params.augmented
+            && !((0.0..=1.0).contains(&a.max_injection) && (0.0..=1.0).contains(&a.min_injection))
+        {
+            return Err(FilterError::InvalidParams(format!("augmented MCL needs max_injection and min_injection in [0, 1], got {a:?}")));
         }
+        params.status.validate().map_err(FilterError::InvalidParams)?;
+        params.proposal.map_or(Ok(()), |p| p.validate()).map_err(FilterError::InvalidParams)?;
+        params.kld.map_or(Ok(()), |k| k.validate()).map_err(FilterError::InvalidParams)?;
         if map.classes() != model.classes() {
             return Err(FilterError::InvalidParams(format!(
                 "the map's classes {:?} differ from the sensor model's {:?}",
@@ -235,7 +331,7 @@ impl ParticleFilter {
                 }
             }
         }
-        let bounds = (lo, hi);
+        let area = MappedArea::new(&map, lo, hi, params.area_prior).map_err(FilterError::InvalidParams)?;
         let grid = LandmarkGrid::new(&map, model.params().detection.max_range_m);
         let n = params.particles;
         let mut filter = Self {
@@ -243,18 +339,25 @@ impl ParticleFilter {
             model,
             map,
             grid,
-            bounds,
+            area,
             poses: Vec::new(),
             log_weights: vec![-(n as f64).ln(); n],
             frame: 0,
-            w_slow: 0.0,
-            w_fast: 0.0,
+            global_start: matches!(init, Initialisation::Global),
+            tracker: StatusTracker::default(),
+            next_reset: (0.0, 0.0),
         };
         filter.poses = match init {
-            Initialisation::Global => (0..n).map(|k| filter.draw_prior(Purpose::Init, 0, k)).collect(),
+            Initialisation::Global => (0..n).map(|k| filter.area.draw(&mut stream(params.seed, 0, Purpose::Init, k as u64))).collect(),
             Initialisation::Local { pose, max_position_error_m: r, max_heading_error_rad: h } => {
                 if !(pose.is_finite() && r.is_finite() && r >= 0.0 && h.is_finite() && h >= 0.0) {
                     return Err(FilterError::InvalidParams(format!("local initialisation around {pose:?} with spread {r} m, {h} rad")));
+                }
+                if params.area_prior && !filter.area.contains([pose.x, pose.y]) {
+                    return Err(FilterError::InvalidParams(format!(
+                        "local initialisation around ({:.2}, {:.2}), outside the map's declared bounds / free space (the mapped-area prior gives it zero weight)",
+                        pose.x, pose.y
+                    )));
                 }
                 (0..n)
                     .map(|k| {
@@ -266,16 +369,23 @@ impl ParticleFilter {
                     .collect()
             }
         };
+        if filter.global_start {
+            // The first frame's prior is the uniform cloud itself: any part of
+            // it may be redrawn from the proposal with its mass (exact).
+            let phi = filter.params.proposal.map_or(0.0, |p| p.startup_fraction);
+            filter.next_reset = (phi, phi);
+        }
         Ok(filter)
     }
 
-    /// A pose uniform over the map's bounds with uniform heading.
-    fn draw_prior(&self, purpose: Purpose, frame: u64, k: usize) -> Pose2 {
-        let mut rng = stream(self.params.seed, frame, purpose, k as u64);
-        let ([x0, y0], [x1, y1]) = self.bounds;
-        let x = if x1 > x0 { rng.random_range(x0..x1) } else { x0 };
-        let y = if y1 > y0 { rng.random_range(y0..y1) } else { y0 };
-        Pose2::new(x, y, rng.random_range(-std::f64::consts::PI..std::f64::consts::PI))
+    /// The area global draws come from.
+    pub fn area(&self) -> &MappedArea {
+        &self.area
+    }
+
+    /// The filter's current self-assessment.
+    pub fn status(&self) -> Localization {
+        self.tracker.status()
     }
 
     pub fn params(&self) -> &FilterParams {
@@ -328,11 +438,16 @@ impl ParticleFilter {
         check_motion(motion)?;
         let frame = self.frame + 1;
         let t0 = Instant::now();
-        let poses = self.predicted(motion, frame);
+        let mut poses = self.predicted(motion, frame);
+        let mut log_weights = self.log_weights.clone();
+        let (reset_fraction, reset_mass) = self.next_reset;
+        let (reset_mask, from_proposal) = self.reset(frame, reset_fraction, reset_mass, &mut poses, &mut log_weights, detections);
+        let injected = reset_mask.as_ref().map_or(0, |m| m.iter().filter(|c| **c).count());
         let t1 = Instant::now();
         let lls = self.likelihoods(&poses, detections)?;
         self.frame = frame;
         self.poses = poses;
+        self.log_weights = log_weights;
         let (log_mean_likelihood, degenerate) = self.apply_likelihoods(&lls);
         let weights = self.weights();
         let estimate = estimate::estimate(&self.poses, &weights);
@@ -340,9 +455,17 @@ impl ParticleFilter {
         // Not timed: the observer's work is not the filter's.
         observe(&self.poses, &self.log_weights);
         let t2_resample = Instant::now();
-        let log_clutter_only = -self.model.clutter_rate()
-            + detections.len() as f64 * (self.model.clutter_rate() * self.model.clutter_density()).ln();
-        let (resampled, injected) = self.resample_if_needed(&weights, log_mean_likelihood, log_clutter_only, degenerate, estimate.ess);
+        let fit_nats = self.fit(log_mean_likelihood, degenerate, detections);
+        // Concentration of the belief carried over, without this frame's
+        // resets: their mass is the prior's "anywhere" part, not the filter's belief.
+        let carried = reset_mask.map(|mask| {
+            let w: Vec<f64> = weights.iter().zip(&mask).map(|(w, c)| if *c { 0.0 } else { *w }).collect();
+            let total: f64 = w.iter().sum();
+            estimate::estimate(&self.poses, &w.iter().map(|x| x / total).collect::<Vec<_>>())
+        });
+        let status = self.tracker.observe(&self.params.status, fit_nats, carried.as_ref().filter(|e| e.cluster_weight.is_finite()).unwrap_or(&estimate));
+        self.next_reset = self.reset_mass(status);
+        let resampled = self.resample_if_needed(&weights, estimate.ess);
         let t3 = Instant::now();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         Ok(StepReport {
@@ -351,11 +474,119 @@ impl ParticleFilter {
             log_mean_likelihood,
             degenerate,
             resampled,
+            reset_fraction,
+            reset_mass,
             injected,
+            from_proposal,
+            particles: self.poses.len(),
+            fit_nats,
+            trend_nats: self.tracker.trend(),
+            status,
             predict_ms: ms(t0, t1),
             update_ms: ms(t1, t2),
             resample_ms: ms(t2_resample, t3),
         })
+    }
+
+    /// `ln` of the frame's mean likelihood relative to the likelihood of the
+    /// same detections as pure clutter (eq. (5)): raw set likelihoods shrink
+    /// with every detection, so their averages would track the detection
+    /// count, not the fit. A degenerate frame counts as the worst fit; without
+    /// clutter (lambda = 0) the reference is undefined (`None`).
+    fn fit(&self, log_mean_likelihood: f64, degenerate: bool, detections: &PreparedDetections) -> Option<f64> {
+        let lambda = self.model.clutter_rate();
+        let log_clutter_only = -lambda + detections.len() as f64 * (lambda * self.model.clutter_density()).ln();
+        if degenerate {
+            return Some(status::WORST_FIT_NATS);
+        }
+        let fit = log_mean_likelihood - log_clutter_only;
+        fit.is_finite().then_some(fit)
+    }
+
+    /// The next frame's redraw fraction `phi` and prior mass `eps`.
+    ///
+    /// `eps` (how likely the robot is elsewhere than the belief says) is
+    /// augmented MCL's `1 - w_fast / w_slow` (within its floor and cap), at
+    /// least the proposal's `kidnap_prior`, and its `lost_prior` while lost.
+    /// `phi` is the proposal's start-up, lost or tracking fraction, never
+    /// below `eps`; without proposals resets are uniform and `phi = eps`
+    /// (augmented MCL as in the book).
+    fn reset_mass(&self, status: Localization) -> (f64, f64) {
+        let mut eps: f64 = 0.0;
+        if let Some(a) = self.params.augmented {
+            let drop = self.tracker.trend() + self.params.status.dead_band_nats;
+            eps = (1.0 - drop.min(0.0).exp()).clamp(a.min_injection, a.max_injection.max(a.min_injection));
+        }
+        let Some(p) = self.params.proposal else { return (eps, eps) };
+        eps = eps.max(p.kidnap_prior);
+        let phi = match status {
+            // Searching: a global start, or a cloud that spread out after converging.
+            Localization::Uncertain if self.global_start || self.tracker.has_converged() => p.startup_fraction,
+            Localization::Lost => {
+                eps = eps.max(p.lost_prior);
+                p.lost_fraction
+            }
+            _ => p.tracking_fraction,
+        };
+        (phi.max(eps), eps)
+    }
+
+    /// Redraws a fraction `phi` of the predicted particles (coin flips on
+    /// stream `(seed, frame, Inject, k)`) for the "could be anywhere" part of
+    /// the prior, of mass `eps` (module doc): from the detection-driven
+    /// proposal when there is one, else uniformly over the mapped area. Returns how many were
+    /// redrawn (a mask, `None` when none) and whether from the proposal.
+    #[allow(clippy::too_many_arguments)]
+    fn reset(
+        &self,
+        frame: u64,
+        phi: f64,
+        eps: f64,
+        poses: &mut [Pose2],
+        log_weights: &mut [f64],
+        detections: &PreparedDetections,
+    ) -> (Option<Vec<bool>>, bool) {
+        if !(phi > 0.0 && eps > 0.0) {
+            return (None, false);
+        }
+        let seed = self.params.seed;
+        let chosen: Vec<bool> = (0..poses.len()).map(|k| stream(seed, frame, Purpose::Inject, k as u64).random::<f64>() < phi).collect();
+        let n_q = chosen.iter().filter(|c| **c).count();
+        if n_q == 0 {
+            return (None, false);
+        }
+        let kept: Vec<f64> = log_weights.iter().zip(&chosen).filter(|(_, c)| !**c).map(|(w, _)| *w).collect();
+        let log_kept = log_sum_exp(&kept);
+        // No particle left for bel (or none with weight): the reset carries all the mass.
+        let eps = if log_kept.is_finite() { eps.min(1.0) } else { 1.0 };
+        let log_keep_share = if log_kept.is_finite() { (1.0 - eps).ln() - log_kept } else { f64::NEG_INFINITY };
+        let proposal =
+            self.params.proposal.and_then(|p| ProposalDensity::new(&p, &self.model, &self.map, detections).map(|q| (q, p.defensive_fraction)));
+        let log_share = eps.ln() - (n_q as f64).ln();
+        let (area, map, grid) = (&self.area, &self.map, &self.grid);
+        poses.par_iter_mut().zip(log_weights.par_iter_mut()).zip(chosen.par_iter()).enumerate().for_each_init(Vec::new, |candidates, (k, ((pose, lw), &c))| {
+            if !c {
+                *lw += log_keep_share;
+                return;
+            }
+            let mut rng = stream(seed, frame, Purpose::Reset, k as u64);
+            match &proposal {
+                Some((q, beta)) => {
+                    // Defensive mixture (Hesterberg 1995): `beta u + (1 - beta) q`
+                    // covers every pose `u` does, so no part of the prior is missed
+                    // and the weights stay below `1 / beta`.
+                    *pose = if rng.random::<f64>() < *beta { area.draw(&mut rng) } else { q.sample(map, &mut rng) };
+                    let log_u = area.log_uniform_at([pose.x, pose.y]);
+                    let log_mix = log_sum_exp(&[beta.ln() + log_u, (1.0 - beta).ln() + q.log_density(pose, map, grid, candidates)]);
+                    *lw = log_share + log_u - log_mix;
+                }
+                None => {
+                    *pose = area.draw(&mut rng);
+                    *lw = log_share;
+                }
+            }
+        });
+        (Some(chosen), proposal.is_some())
     }
 
     /// The particles moved by one noisy sample of the motion model each
@@ -373,14 +604,19 @@ impl ParticleFilter {
             .collect()
     }
 
-    /// `ln p(Z | x_k)` for every pose (RFS or MLD), in parallel, in particle order.
+    /// `ln p(Z | x_k)` for every pose (RFS or MLD), in parallel, in particle
+    /// order; `-inf` outside the mapped area when its prior is on.
     fn likelihoods(&self, poses: &[Pose2], detections: &PreparedDetections) -> Result<Vec<f64>, FilterError> {
         let (model, map, grid, cfg, assoc) = (&self.model, &self.map, &self.grid, &self.params.likelihood, self.params.association);
+        let area = self.params.area_prior.then_some(&self.area);
         let lls = poses
             .par_iter()
             .map_init(
                 || (Scratch::default(), Vec::new()),
                 |(scratch, candidates), pose| -> Result<f64, LikelihoodError> {
+                    if area.is_some_and(|a| !a.contains([pose.x, pose.y])) {
+                        return Ok(f64::NEG_INFINITY);
+                    }
                     grid.candidates([pose.x, pose.y], candidates);
                     Ok(match assoc {
                         Association::Rfs => set_log_likelihood_among(model, pose, map.landmarks(), candidates, detections, cfg, scratch)?.log_likelihood,
@@ -400,9 +636,17 @@ impl ParticleFilter {
     /// positive likelihood, in which case the weights stay as they were.
     fn apply_likelihoods(&mut self, lls: &[f64]) -> (f64, bool) {
         let updated: Vec<f64> =
-            self.log_weights.iter().zip(lls).map(|(lw, ll)| if ll.is_nan() { f64::NEG_INFINITY } else { lw + ll }).collect();
+            self.log_weights.iter().zip(lls).map(|(lw, ll)| if ll.is_nan() || lw.is_nan() { f64::NEG_INFINITY } else { lw + ll }).collect();
         let log_norm = log_sum_exp(&updated);
         if !log_norm.is_finite() {
+            // Keep the prior weights, normalised (resets may have changed their sum).
+            let prior_norm = log_sum_exp(&self.log_weights);
+            if prior_norm.is_finite() {
+                self.log_weights.iter_mut().for_each(|w| *w = if w.is_nan() { f64::NEG_INFINITY } else { *w - prior_norm });
+            } else {
+                let uniform = -(self.log_weights.len() as f64).ln();
+                self.log_weights.iter_mut().for_each(|w| *w = uniform);
+            }
             return (f64::NEG_INFINITY, true);
         }
         self.log_weights = updated.into_iter().map(|w| w - log_norm).collect();
@@ -418,58 +662,40 @@ impl ParticleFilter {
         Ok(self.apply_likelihoods(&lls))
     }
 
-    /// Systematic resampling when ESS is low, with augmented-MCL injection.
-    ///
-    /// The likelihood averages of augmented MCL are taken relative to
-    /// `log_clutter_only`, the likelihood of the same detections as pure
-    /// clutter (eq. (5)): raw set likelihoods shrink with every detection, so
-    /// their averages would track the detection count, not the fit.
-    fn resample_if_needed(&mut self, weights: &[f64], log_mean_likelihood: f64, log_clutter_only: f64, degenerate: bool, ess: f64) -> (bool, usize) {
+    /// Systematic resampling when ESS is low, to the KLD sample size when
+    /// KLD sampling is on (else to `particles`).
+    fn resample_if_needed(&mut self, weights: &[f64], ess: f64) -> bool {
         let n = self.poses.len();
-        let mut inject_p = 0.0;
-        if let Some(a) = self.params.augmented {
-            // ln of the frame's mean likelihood relative to "all clutter"; a
-            // degenerate frame (nothing explains the detections) counts as -50
-            // nats. Without clutter (lambda = 0) the reference is undefined and
-            // the averages are left alone.
-            let fit = if degenerate { -50.0 } else { (log_mean_likelihood - log_clutter_only).max(-50.0) };
-            if !fit.is_finite() {
-            } else if self.frame == 1 {
-                (self.w_slow, self.w_fast) = (fit, fit);
-            } else {
-                self.w_slow += a.alpha_slow * (fit - self.w_slow);
-                self.w_fast += a.alpha_fast * (fit - self.w_fast);
-            }
-            let drop = self.w_fast - self.w_slow + a.dead_band_nats;
-            inject_p = (1.0 - drop.min(0.0).exp()).clamp(a.min_injection, a.max_injection.max(a.min_injection));
-        }
-        if ess >= self.params.resample_threshold * n as f64 && inject_p == 0.0 {
-            return (false, 0);
+        if ess >= self.params.resample_threshold * n as f64 {
+            return false;
         }
         let mut rng = stream(self.params.seed, self.frame, Purpose::Resample, 0);
-        let step = 1.0 / n as f64;
+        // KLD sampling shrinks the cloud only once the filter reports itself
+        // converged: while searching, a cloud that has collapsed on a few
+        // wrong modes occupies few bins, and shrinking it would lose the
+        // true mode before the evidence arrives.
+        let n_out = match self.params.kld {
+            Some(kld) if self.tracker.status() == Localization::Converged => {
+                kld.sample_size(&self.poses, weights, self.params.particles, &mut stream(self.params.seed, self.frame, Purpose::Resample, 1))
+            }
+            _ => self.params.particles,
+        };
+        let step = 1.0 / n_out as f64;
         let mut u = rng.random::<f64>() * step;
         let mut cumulative = weights[0];
         let mut i = 0;
-        let mut next = Vec::with_capacity(n);
-        let mut injected = 0;
-        for k in 0..n {
+        let mut next = Vec::with_capacity(n_out);
+        for _ in 0..n_out {
             while u > cumulative && i + 1 < n {
                 i += 1;
                 cumulative += weights[i];
             }
-            if inject_p > 0.0 && stream(self.params.seed, self.frame, Purpose::Inject, k as u64).random::<f64>() < inject_p {
-                next.push(self.draw_prior(Purpose::Inject, self.frame, k + n));
-                injected += 1;
-            } else {
-                next.push(self.poses[i]);
-            }
+            next.push(self.poses[i]);
             u += step;
         }
         self.poses = next;
-        let uniform = -(n as f64).ln();
-        self.log_weights.iter_mut().for_each(|w| *w = uniform);
-        (true, injected)
+        self.log_weights = vec![-(n_out as f64).ln(); n_out];
+        true
     }
 }
 

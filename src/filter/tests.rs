@@ -32,8 +32,7 @@ fn systematic_resampling_keeps_the_weighted_distribution() {
             k += 1;
         }
     }
-    let (resampled, injected) = f.resample_if_needed(&f.weights(), 0.0, 0.0, false, 1.0);
-    assert!(resampled && injected == 0);
+    assert!(f.resample_if_needed(&f.weights(), 1.0));
     for (g, &w) in group_weight.iter().enumerate() {
         let count = f.poses.iter().filter(|p| p.x == g as f64).count();
         let expected = w * n as f64;
@@ -48,7 +47,7 @@ fn systematic_resampling_keeps_the_weighted_distribution() {
 fn no_resampling_while_the_sample_size_is_high() {
     let mut f = small_filter(100);
     let before = f.poses.clone();
-    assert_eq!(f.resample_if_needed(&f.weights(), 0.0, 0.0, false, 80.0), (false, 0));
+    assert!(!f.resample_if_needed(&f.weights(), 80.0));
     assert_eq!(f.poses, before);
 }
 
@@ -71,7 +70,8 @@ fn a_frame_nothing_can_explain_keeps_the_prior_weights() {
     assert!(report.estimate.mean.is_finite() && report.estimate.robust.is_finite() && report.estimate.ess.is_finite());
     assert!(f.poses().iter().all(|p| p.is_finite()));
     if !report.resampled {
-        assert_eq!(f.log_weights, before, "the prior weights are kept");
+        // Kept (renormalised: resets may change their sum; here it was 1 already).
+        assert!(f.log_weights.iter().zip(&before).all(|(a, b)| (a - b).abs() < 1e-12), "the prior weights are kept");
     }
 }
 
@@ -121,4 +121,74 @@ fn local_initialisation_respects_the_paper_spread() {
         assert!((p.x - 4.0).hypot(p.y - 5.0) <= 1.0 + 1e-12);
         assert!(wrap_angle(p.theta - 1.0).abs() <= 30f64.to_radians() + 1e-12);
     }
+}
+
+/// A 20 m x 20 m world with 12 objects and one frame of detections seen from `truth`.
+fn one_frame_world() -> (SensorModel, SemanticMap, crate::model::PreparedDetections) {
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let landmarks = (0..12)
+        .map(|k| Landmark { id: k, class: ClassId((k % 2) as usize), position: [((k * 7) % 19) as f64 + 0.5, ((k * 11) % 17) as f64 + 1.5], yaw_rad: 0.0 })
+        .collect();
+    let map = SemanticMap::new(model.classes().to_vec(), landmarks).unwrap().with_bounds([0.0, 0.0], [20.0, 20.0]).unwrap();
+    let truth = Pose2::new(6.0, 5.0, 0.6);
+    let mut rng = crate::rng::stream(3, 0, Purpose::Simulation, 0);
+    let dets = crate::sim::sample_detections(&model, &map, &truth, &mut rng).unwrap();
+    assert!(!dets.is_empty());
+    let prepared = model.prepare(&dets).unwrap();
+    (model, map, prepared)
+}
+
+#[test]
+fn detection_driven_resets_keep_the_filter_consistent() {
+    // At the first frame of a global start the prior is uniform, so the
+    // weighted mean likelihood estimates the evidence `integral u(x) p(Z | x)`
+    // whatever part of the cloud is redrawn from the proposal, if (and only
+    // if) the redrawn particles carry their importance weights.
+    let (model, map, frame) = one_frame_world();
+    let n = 200_000;
+    let evidence = |params: FilterParams| {
+        let mut f = ParticleFilter::new(FilterParams { seed: 5, ..params }, model.clone(), map.clone(), Initialisation::Global).unwrap();
+        let r = f.step(&RelativeMotion::default(), &frame).unwrap();
+        (r.log_mean_likelihood, r.injected, r.from_proposal)
+    };
+    let (plain, none, _) = evidence(FilterParams::plain(n));
+    let mut params = FilterParams::adaptive(n);
+    params.proposal.as_mut().unwrap().startup_fraction = 0.5;
+    let (mixed, injected, from_proposal) = evidence(params);
+    assert!(none == 0 && from_proposal && (injected as f64 - 0.5 * n as f64).abs() < 0.01 * n as f64, "{injected} redrawn");
+    assert!((plain - mixed).abs() < 0.05, "evidence: uniform cloud {plain}, half from the proposal {mixed}");
+    // The same draws with the weights of a naive sensor reset (uniform
+    // weights) overstate the evidence: the test can tell them apart.
+    let mut f = ParticleFilter::new(FilterParams { seed: 5, ..params }, model.clone(), map.clone(), Initialisation::Global).unwrap();
+    let mut poses = f.poses.clone();
+    let mut lw = f.log_weights.clone();
+    let (mask, _) = f.reset(1, 0.5, 0.5, &mut poses, &mut lw, &frame);
+    let naive: Vec<f64> = lw.iter().zip(mask.unwrap()).map(|(w, c)| if c { -(n as f64).ln() } else { *w }).collect();
+    (f.poses, f.log_weights) = (poses, naive);
+    let (naive_evidence, _) = f.update(&frame).unwrap();
+    assert!(naive_evidence - plain > 0.25, "naive resets {naive_evidence} vs {plain}");
+}
+
+#[test]
+fn the_mapped_area_prior_draws_inside_and_zeroes_outside() {
+    let (model, map, frame) = one_frame_world();
+    // Two corridors of the 20 m square.
+    let map = map.with_free_space(vec![vec![[0.0, 0.0], [20.0, 0.0], [20.0, 3.0], [0.0, 3.0]], vec![[0.0, 0.0], [3.0, 0.0], [3.0, 20.0], [0.0, 20.0]]]).unwrap();
+    let mut f = ParticleFilter::new(FilterParams { seed: 2, ..FilterParams::adaptive(4000) }, model.clone(), map.clone(), Initialisation::Global).unwrap();
+    assert!(f.poses().iter().all(|p| map.in_mapped_area([p.x, p.y])), "the initial cloud is drawn inside");
+    assert!((f.area().area_m2() - 111.0).abs() < 1.0, "{}", f.area().area_m2());
+    for k in (0..4000).step_by(2) {
+        f.poses[k] = Pose2::new(10.0, 10.0, 0.0); // outside both corridors
+    }
+    let mut outside_weight = f64::NAN;
+    f.step_observed(&RelativeMotion::default(), &frame, |poses, lw| {
+        outside_weight = poses.iter().zip(lw).filter(|(p, _)| !map.in_mapped_area([p.x, p.y])).map(|(_, w)| w.exp()).sum();
+    })
+    .unwrap();
+    assert_eq!(outside_weight, 0.0);
+    // Without the prior the same particles keep their weight.
+    let mut g = ParticleFilter::new(FilterParams { seed: 2, ..FilterParams::plain(4000) }, model, map.clone(), Initialisation::Global).unwrap();
+    g.poses.iter_mut().for_each(|p| *p = Pose2::new(10.0, 10.0, p.theta));
+    let (_, degenerate) = g.update(&frame).unwrap();
+    assert!(!degenerate);
 }

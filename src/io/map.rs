@@ -4,12 +4,17 @@
 //! { "frame_id": "map",
 //!   "classes": ["door", "chair"],
 //!   "bounds": { "min": [0, 0], "max": [25, 25] },
+//!   "free_space": [ [[0, 0], [25, 0], [25, 3], [0, 3]] ],
 //!   "landmarks": [ { "id": 0, "class": "door", "x": 1.5, "y": -2.0, "yaw_rad": 1.57 } ] }
 //! ```
 //!
 //! Positions are metres in the map frame, `yaw_rad` radians (optional,
 //! default 0). `bounds` (optional) is where the robot can be; global
 //! initialisation draws inside it (default: the landmarks' bounding box).
+//! `free_space` (optional) is a list of simple polygons (vertices in order,
+//! metres) the robot is always inside one of: corridors and rooms. Global
+//! initialisation draws inside them, and particles outside the bounds or the
+//! free space get zero weight (the mapped-area prior).
 //! Unknown keys are rejected so that a typo (`"yaw_deg"`) is not silently
 //! ignored.
 
@@ -29,6 +34,8 @@ struct MapFile {
     classes: Vec<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     bounds: Option<BoundsEntry>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    free_space: Vec<Vec<[f64; 2]>>,
     landmarks: Vec<LandmarkEntry>,
 }
 
@@ -76,10 +83,17 @@ pub fn parse_map(text: &str, path: &Path) -> Result<SemanticMap, InputError> {
         _ => "classes".to_string(),
     };
     let map = SemanticMap::new(file.classes, landmarks).map_err(|e| invalid(field(&e), e))?;
-    match file.bounds {
-        Some(b) => map.with_bounds(b.min, b.max).map_err(|e| invalid("bounds".into(), e)),
-        None => Ok(map),
-    }
+    let map = match file.bounds {
+        Some(b) => map.with_bounds(b.min, b.max).map_err(|e| invalid("bounds".into(), e))?,
+        None => map,
+    };
+    map.with_free_space(file.free_space).map_err(|e| {
+        let field = match &e {
+            ModelError::InvalidFreeSpace { index, .. } => format!("free_space[{index}]"),
+            _ => "free_space".into(),
+        };
+        invalid(field, e)
+    })
 }
 
 /// The JSON text of a map (the format [`parse_map`] reads).
@@ -88,6 +102,7 @@ pub fn map_to_json(map: &SemanticMap) -> String {
         frame_id: Some("map".into()),
         classes: map.classes().to_vec(),
         bounds: map.declared_bounds().map(|(min, max)| BoundsEntry { min, max }),
+        free_space: map.free_space().to_vec(),
         landmarks: map
             .landmarks()
             .iter()
@@ -124,11 +139,13 @@ mod tests {
         assert!(e.contains("classes: the class list is empty"), "{e}");
         let e = parse(r#"{"classes":["door"],"bounds":{"min":[0,0],"max":[0,5]},"landmarks":[]}"#).unwrap_err();
         assert!(e.contains("m.json: bounds"), "{e}");
+        let e = parse(r#"{"classes":["door"],"free_space":[[[0,0],[1,0],[1,1]],[[0,0],[1,1]]],"landmarks":[]}"#).unwrap_err();
+        assert!(e.contains("m.json: free_space[1]") && e.contains("2 vertices"), "{e}");
     }
 
     #[test]
     fn maps_round_trip_through_json() {
-        let text = r#"{"classes":["door","chair"],"bounds":{"min":[-1,-2],"max":[30,20]},"landmarks":[{"id":3,"class":"chair","x":1.25,"y":2,"yaw_rad":0.5}]}"#;
+        let text = r#"{"classes":["door","chair"],"bounds":{"min":[-1,-2],"max":[30,20]},"free_space":[[[0,0],[4,0],[4,3]]],"landmarks":[{"id":3,"class":"chair","x":1.25,"y":2,"yaw_rad":0.5}]}"#;
         let map = parse(text).unwrap();
         assert_eq!(map.robot_bounds(), Some(([-1.0, -2.0], [30.0, 20.0])));
         let again = parse(&map_to_json(&map)).unwrap();

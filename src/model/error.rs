@@ -23,6 +23,8 @@ pub enum ModelError {
     ConfusionColumn { truth: String, sum: f64 },
     #[error("score model: {0}")]
     ScoreModel(String),
+    #[error("free-space polygon #{index}: {reason}")]
+    InvalidFreeSpace { index: usize, reason: String },
     #[error("landmark #{index} (id {id}): {reason}")]
     InvalidLandmark { index: usize, id: u32, reason: String },
     #[error("detection #{index}: `{field}` = {value} {reason}")]

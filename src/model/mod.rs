@@ -303,7 +303,7 @@ impl SensorModel {
 
     /// `p_c(c | y.class) * p_s(s | c, y.class)`: the pose-independent part of eq. (3).
     #[inline]
-    fn class_score_term(&self, det: &Detection, truth: ClassId) -> f64 {
+    pub fn class_score_term(&self, det: &Detection, truth: ClassId) -> f64 {
         self.params.observation.confusion.0[(det.class.0, truth.0)]
             * self.score.density(det.score, det.class, truth)
     }

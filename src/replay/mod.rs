@@ -21,7 +21,7 @@ pub mod track;
 
 use std::collections::{BTreeMap, VecDeque};
 
-use crate::filter::{FilterError, FilterParams, Initialisation, ParticleFilter, StepReport};
+use crate::filter::{FilterError, FilterParams, Initialisation, Localization, ParticleFilter, StepReport};
 use crate::geometry::{Pose2, wrap_angle};
 use crate::io::recording::{Input, JsonDetection};
 use crate::io::ros2::Role;
@@ -92,8 +92,10 @@ pub enum EventKind {
     WeightsCollapsed,
     /// Systematic resampling (ESS below the threshold).
     Resampled { ess: f64 },
-    /// Augmented MCL replaced particles by draws from the prior.
-    Injected { particles: usize },
+    /// Particles redrawn for the "could be anywhere" part of the prior (resets).
+    Injected { particles: usize, from_proposal: bool, prior_mass: f64 },
+    /// The filter's own assessment changed (no ground truth involved).
+    Status { status: Localization },
     /// Detections of a class the model does not know were left out.
     UnknownClass { class: String },
 }
@@ -176,6 +178,7 @@ pub struct Replay {
     odometry_origin: Option<(Pose2, Pose2)>,
     detector: DivergenceDetector,
     scratch: Scratch,
+    last_status: Localization,
     frames: u64,
     counts: ReplayCounts,
     events: Vec<Event>,
@@ -194,6 +197,7 @@ impl Replay {
             pending: VecDeque::new(),
             odometry_origin: None,
             scratch: Scratch::default(),
+            last_status: Localization::Uncertain,
             frames: 0,
             counts: ReplayCounts::default(),
             events: Vec::new(),
@@ -316,8 +320,12 @@ impl Replay {
         if report.resampled {
             self.events.push(event(EventKind::Resampled { ess: report.estimate.ess }));
         }
-        if report.injected > 0 {
-            self.events.push(event(EventKind::Injected { particles: report.injected }));
+        if report.injected > 0 && (report.status != Localization::Converged || report.reset_mass > 0.01) {
+            self.events.push(event(EventKind::Injected { particles: report.injected, from_proposal: report.from_proposal, prior_mass: report.reset_mass }));
+        }
+        if report.status != self.last_status {
+            self.last_status = report.status;
+            self.events.push(event(EventKind::Status { status: report.status }));
         }
         self.frames = frame;
         let update_ms = report.predict_ms + report.update_ms + report.resample_ms;

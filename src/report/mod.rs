@@ -12,6 +12,7 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 
+use crate::filter::Localization;
 use crate::geometry::Pose2;
 use crate::replay::{DivergenceDetector, FrameRecord};
 
@@ -118,6 +119,12 @@ pub struct Summary {
     pub orientation_error_deg: ErrorSummary,
     /// First frame of each divergence.
     pub divergence_frames: Vec<u64>,
+    /// The filter's own assessment (no ground truth): first frame it
+    /// reported itself converged, the frames it reported itself lost, and its
+    /// status at the last frame.
+    pub self_converged_frame: Option<u64>,
+    pub self_lost_frames: Vec<u64>,
+    pub final_status: String,
     pub frames_without_ground_truth: u64,
     /// Detection frames before a local start found its ground-truth pose (not replayed).
     pub frames_before_start: u64,
@@ -143,6 +150,8 @@ pub struct SummaryBuilder {
     pub estimate: Vec<Pose2>,
     pub ground_truth: Vec<Pose2>,
     pub odometry: Vec<Pose2>,
+    /// Frames where the filter's own status changed, with the new status.
+    pub status_changes: Vec<(u64, Localization)>,
 }
 
 impl SummaryBuilder {
@@ -158,6 +167,9 @@ impl SummaryBuilder {
             self.ground_truth.push(gt);
         }
         self.odometry.push(f.odometry);
+        if self.status_changes.last().map_or(Localization::Uncertain, |s| s.1) != f.report.status {
+            self.status_changes.push((f.frame, f.report.status));
+        }
     }
 
     /// The summary, given the detector's verdicts and the message counts.
@@ -182,6 +194,9 @@ impl SummaryBuilder {
             position_error_m: split(|e| e.2),
             orientation_error_deg: split(|e| e.3),
             divergence_frames: detector.divergence_frames(),
+            self_converged_frame: self.status_changes.iter().find(|s| s.1 == Localization::Converged).map(|s| s.0),
+            self_lost_frames: self.status_changes.iter().filter(|s| s.1 == Localization::Lost).map(|s| s.0).collect(),
+            final_status: self.status_changes.last().map_or(Localization::Uncertain, |s| s.1).name().into(),
             frames_without_ground_truth: extra.frames_without_ground_truth,
             frames_before_start: extra.frames_before_start,
             update_time: (!self.update_ms.is_empty()).then(|| TimingSummary {
@@ -237,6 +252,14 @@ impl Summary {
             let frames: Vec<String> = self.divergence_frames.iter().map(u64::to_string).collect();
             let _ = writeln!(s, "  DIVERGED at frame{} {}", if frames.len() > 1 { "s" } else { "" }, frames.join(", "));
         }
+        let lost: Vec<String> = self.self_lost_frames.iter().map(u64::to_string).collect();
+        let _ = writeln!(
+            s,
+            "  the filter's own view: {}{}; {} at the end",
+            self.self_converged_frame.map_or("never reported converged".to_string(), |f| format!("reported converged at frame {f}")),
+            if lost.is_empty() { ", never lost".to_string() } else { format!(", lost at frame{} {}", if lost.len() > 1 { "s" } else { "" }, lost.join(", ")) },
+            self.final_status
+        );
         let _ = writeln!(s, "  {:<40}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}", "", "rmse", "mean", "median", "std", "min", "max", "frames");
         for (name, e) in [("position error (m)", &self.position_error_m), ("heading error (deg)", &self.orientation_error_deg)] {
             for (part, stats) in [("all frames", &e.all), ("after convergence", &e.after_convergence)] {

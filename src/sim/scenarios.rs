@@ -8,6 +8,7 @@
 //! | `fig4` | 25 m x 25 m | 45 random | 2 | 2 | 462 |
 //! | `fig5` | 25 m x 25 m | 150 random | 5 | 4 | 300 |
 //! | `fig9` | 40 m x 40 m, a 20 m tile repeated 2 x 2 (aliasing) plus 3 objects that break the symmetry | 83 | 2 | 2 | 400 |
+//! | `office` | 34 m x 22 m: a ring of 2.4 m corridors with an off-centre cross corridor (free space declared) | 34 doors on both sides of the corridors, 3 clusters of 3 chairs | 2 | 1.5 | 300 |
 //!
 //! All use the paper's sensor constants (fig5 adds a 5-class confusion
 //! matrix: 0.88 on the diagonal, 0.03 elsewhere) and semloc's simulated
@@ -33,7 +34,72 @@ use crate::model::{ClassId, ConfusionMatrix, SensorModelParams};
 pub const HALLWAY_WALLS_M: [f64; 2] = [3.5, 6.5];
 
 /// Scenario names, for the CLI.
-pub const NAMES: [&str; 4] = ["hallway", "fig4", "fig5", "fig9"];
+pub const NAMES: [&str; 5] = ["hallway", "fig4", "fig5", "fig9", "office"];
+
+/// The office's corridors (beyond the paper, for global localization):
+/// centre lines of a ring around `[0, 34] x [0, 22]` m and a cross corridor
+/// at x = 13 m, each 2.4 m wide.
+pub const OFFICE_CORRIDOR_WIDTH_M: f64 = 2.4;
+const OFFICE_SIZE_M: [f64; 2] = [34.0, 22.0];
+const OFFICE_CROSS_X_M: f64 = 13.0;
+
+/// The office's corridor centre lines, as segments.
+fn office_corridors() -> Vec<([f64; 2], [f64; 2])> {
+    let h = 0.5 * OFFICE_CORRIDOR_WIDTH_M;
+    let [w, t] = OFFICE_SIZE_M;
+    vec![
+        ([h, h], [w - h, h]),
+        ([w - h, h], [w - h, t - h]),
+        ([w - h, t - h], [h, t - h]),
+        ([h, t - h], [h, h]),
+        ([OFFICE_CROSS_X_M, h], [OFFICE_CROSS_X_M, t - h]),
+    ]
+}
+
+/// The office map for `seed`: doors on both walls of every corridor at
+/// irregular spacing, three clusters of chairs, free space = the corridors.
+fn office_map(seed: u64) -> Result<SemanticMap, crate::model::ModelError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let h = 0.5 * OFFICE_CORRIDOR_WIDTH_M;
+    let mut landmarks: Vec<Landmark> = Vec::new();
+    let mut free_space = Vec::new();
+    let corridors = office_corridors();
+    let in_other_corridor = |p: [f64; 2], own: usize| {
+        corridors.iter().enumerate().any(|(k, (a, b))| {
+            k != own && p[0] > a[0].min(b[0]) - h - 0.3 && p[0] < a[0].max(b[0]) + h + 0.3 && p[1] > a[1].min(b[1]) - h - 0.3 && p[1] < a[1].max(b[1]) + h + 0.3
+        })
+    };
+    for (k, (a, b)) in corridors.iter().enumerate() {
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        let (ux, uy) = ((b[0] - a[0]) / len, (b[1] - a[1]) / len);
+        free_space.push(vec![
+            [a[0].min(b[0]) - h, a[1].min(b[1]) - h],
+            [a[0].max(b[0]) + h, a[1].min(b[1]) - h],
+            [a[0].max(b[0]) + h, a[1].max(b[1]) + h],
+            [a[0].min(b[0]) - h, a[1].max(b[1]) + h],
+        ]);
+        // Doors every 3-6 m along each wall, skipping junctions.
+        for side in [-1.0, 1.0] {
+            let mut s = rng.random_range(1.0..4.0);
+            while s < len - 1.0 {
+                let p = [a[0] + ux * s - side * uy * h, a[1] + uy * s + side * ux * h];
+                if !in_other_corridor(p, k) {
+                    let yaw = (side * ux).atan2(-side * uy);
+                    landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(0), position: p, yaw_rad: yaw });
+                }
+                s += rng.random_range(3.0..9.0);
+            }
+        }
+    }
+    // Three clusters of three chairs against a wall: near a corner, in the cross corridor, on the top corridor.
+    for c in [[30.5, 1.9], [12.4, 9.0], [22.0, 20.3]] {
+        for _ in 0..3 {
+            let p = [c[0] + rng.random_range(-0.6..0.6), c[1] + rng.random_range(-0.3..0.3)];
+            landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(1), position: p, yaw_rad: rng.random_range(-3.1..3.1) });
+        }
+    }
+    SemanticMap::new(two_classes(), landmarks)?.with_bounds([0.0, 0.0], OFFICE_SIZE_M)?.with_free_space(free_space)
+}
 
 /// Everything needed to simulate one named scenario.
 #[derive(Clone, Debug)]
@@ -56,7 +122,19 @@ fn two_classes() -> Vec<String> {
 /// noise): the scenario, its sensor model and the run of `frames` camera
 /// frames (default: the scenario's).
 pub fn simulated(name: &str, seed: u64, frames: Option<usize>) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), String> {
-    let sc = scenario(name, seed)?;
+    simulated_with(name, seed, frames, |_| {})
+}
+
+/// As [`simulated`], with the simulator settings changed by `adjust` first
+/// (e.g. a kidnapping).
+pub fn simulated_with(
+    name: &str,
+    seed: u64,
+    frames: Option<usize>,
+    adjust: impl FnOnce(&mut SimParams),
+) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), String> {
+    let mut sc = scenario(name, seed)?;
+    adjust(&mut sc.sim);
     let model = crate::model::SensorModel::new(sc.sensor.clone()).map_err(|e| e.to_string())?;
     let run = super::simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames.unwrap_or(sc.frames), &sc.sim, seed)?;
     Ok((sc, model, run))
@@ -144,6 +222,25 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, String> {
                 waypoints: square_tour(40.0),
                 laps: 2,
                 frames: 400,
+                sim,
+            }
+        }
+        "office" => {
+            let mut sensor = sensor;
+            sensor.clutter.rate = 1.5;
+            let h = 0.5 * OFFICE_CORRIDOR_WIDTH_M;
+            let [w, t] = OFFICE_SIZE_M;
+            Scenario {
+                name: "office",
+                map: office_map(seed).map_err(err)?,
+                sensor,
+                start: Pose2::new(2.5, h, 0.0),
+                // East along the bottom, north, west along the top to the
+                // cross corridor, down it, west, north up the left side and
+                // east along the top again.
+                waypoints: vec![[w - h, h], [w - h, t - h], [OFFICE_CROSS_X_M, t - h], [OFFICE_CROSS_X_M, h], [h, h], [h, t - h], [w - h, t - h]],
+                laps: 1,
+                frames: 300,
                 sim,
             }
         }

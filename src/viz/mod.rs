@@ -19,6 +19,8 @@ use crate::replay::{Event, EventKind, FrameRecord};
 /// Entity paths: the contract.
 pub mod paths {
     pub const LANDMARKS: &str = "world/map/landmarks";
+    /// The map's declared bounds and free-space polygons (only when it declares them).
+    pub const MAPPED_AREA: &str = "world/map/area";
     pub const PARTICLES: &str = "world/particles";
     pub const PARTICLE_HEADINGS: &str = "world/particles/heading";
     pub const ESTIMATE: &str = "world/estimate";
@@ -38,12 +40,18 @@ pub mod paths {
     pub const DETECTIONS_COUNT: &str = "metrics/detections";
     pub const DETECTABLE_OBJECTS: &str = "metrics/detectable_objects";
     pub const LOG_LIKELIHOOD: &str = "metrics/log_likelihood";
+    /// The filter's own assessment: 0 uncertain, 1 converged, 2 lost (`filter::Localization::code`).
+    pub const STATUS: &str = "metrics/status";
+    pub const PARTICLE_COUNT: &str = "metrics/particle_count";
+    /// Prior mass of this frame's resets ("the robot could be anywhere").
+    pub const RESET_MASS: &str = "metrics/reset_mass";
     pub const LOG: &str = "log";
     pub const CONFIG: &str = "config";
 
     /// Every contract path with the Rerun archetype logged there.
-    pub const CONTRACT: [(&str, &str); 21] = [
+    pub const CONTRACT: [(&str, &str); 25] = [
         (LANDMARKS, "Points2D"),
+        (MAPPED_AREA, "LineStrips2D"),
         (PARTICLES, "Points2D"),
         (PARTICLE_HEADINGS, "Arrows2D"),
         (ESTIMATE, "Arrows2D"),
@@ -63,6 +71,9 @@ pub mod paths {
         (DETECTIONS_COUNT, "Scalars"),
         (DETECTABLE_OBJECTS, "Scalars"),
         (LOG_LIKELIHOOD, "Scalars"),
+        (STATUS, "Scalars"),
+        (PARTICLE_COUNT, "Scalars"),
+        (RESET_MASS, "Scalars"),
         (LOG, "TextLog"),
     ];
 }
@@ -86,6 +97,9 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             series("ESS", &[paths::ESS]),
             series("update time (ms)", &[paths::UPDATE_MS]),
             series("log-likelihood", &[paths::LOG_LIKELIHOOD]),
+            series("status (0 uncertain, 1 converged, 2 lost)", &[paths::STATUS]),
+            series("particles", &[paths::PARTICLE_COUNT]),
+            series("reset prior mass", &[paths::RESET_MASS]),
             TextDocumentView::new("configuration").with_origin(format!("/{}", paths::CONFIG)).into(),
         ])
         .into(),
@@ -172,6 +186,7 @@ pub struct Scene {
 const ESTIMATE_COLOR: [u8; 4] = [40, 120, 255, 255];
 const GROUND_TRUTH_COLOR: [u8; 4] = [30, 190, 80, 255];
 const ODOMETRY_COLOR: [u8; 4] = [150, 150, 150, 255];
+const AREA_COLOR: [u8; 4] = [90, 90, 110, 255];
 const CLUTTER_COLOR: [u8; 4] = [160, 160, 160, 255];
 const MISSED_COLOR: [u8; 4] = [230, 40, 40, 255];
 
@@ -225,7 +240,19 @@ pub fn log_map(rec: &RecordingStream, map: &SemanticMap) -> RecordingStreamResul
             .with_labels(lm.iter().map(|l| format!("{} #{}", map.classes()[l.class.0], l.id)))
             .with_radii([0.25f32])
             .with_show_labels(false),
-    )
+    )?;
+    // The mapped area, when the map declares one: bounds and free-space polygons, closed.
+    let mut outlines: Vec<Vec<[f32; 2]>> = Vec::new();
+    if let Some((lo, hi)) = map.declared_bounds() {
+        outlines.push(vec![[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]], [lo[0], lo[1]]].into_iter().map(|[x, y]| [x as f32, y as f32]).collect());
+    }
+    for poly in map.free_space() {
+        outlines.push(poly.iter().chain(poly.first()).map(|p| [p[0] as f32, p[1] as f32]).collect());
+    }
+    if outlines.is_empty() {
+        return Ok(());
+    }
+    rec.log_static(paths::MAPPED_AREA, &LineStrips2D::new(outlines).with_colors([color(AREA_COLOR)]).with_radii([0.03f32]))
 }
 
 /// The effective configuration as static text.
@@ -246,7 +273,17 @@ pub fn log_event(rec: &RecordingStream, event: &Event) -> RecordingStreamResult<
             (rerun::TextLogLevel::WARN, format!("frame {frame}: every particle had zero likelihood; the update was skipped and the weights kept"))
         }
         EventKind::Resampled { ess } => (rerun::TextLogLevel::DEBUG, format!("frame {frame}: resampled (ESS {ess:.0})")),
-        EventKind::Injected { particles } => (rerun::TextLogLevel::INFO, format!("frame {frame}: {particles} particles injected from the prior")),
+        EventKind::Injected { particles, from_proposal, prior_mass } => (
+            rerun::TextLogLevel::DEBUG,
+            format!(
+                "frame {frame}: {particles} particles redrawn {} for a prior mass of {prior_mass:.3}",
+                if *from_proposal { "from the detection-driven proposal" } else { "uniformly over the mapped area" }
+            ),
+        ),
+        EventKind::Status { status } => (
+            if *status == crate::filter::Localization::Lost { rerun::TextLogLevel::WARN } else { rerun::TextLogLevel::INFO },
+            format!("frame {frame}: the filter reports itself {} (its own state: cluster weight and likelihood trend, no ground truth)", status.name()),
+        ),
         EventKind::UnknownClass { class } => {
             (rerun::TextLogLevel::WARN, format!("frame {frame}: detections of class {class:?} are not in the model's classes and are skipped"))
         }
@@ -333,6 +370,9 @@ impl Scene {
         if f.report.log_mean_likelihood.is_finite() {
             rec.log(paths::LOG_LIKELIHOOD, &Scalars::single(f.report.log_mean_likelihood))?;
         }
+        rec.log(paths::STATUS, &Scalars::single(f.report.status.code() as f64))?;
+        rec.log(paths::PARTICLE_COUNT, &Scalars::single(f.particle_count as f64))?;
+        rec.log(paths::RESET_MASS, &Scalars::single(f.report.reset_mass))?;
         Ok(())
     }
 

@@ -116,7 +116,7 @@ fn inspect_lists_channels_counts_rates_and_roles() {
 }
 
 /// (scenario, frames) of the shipped recordings (recordings/README.md).
-const SHIPPED: [(&str, u64); 4] = [("hallway", 240), ("fig4", 462), ("fig5", 300), ("fig9", 400)];
+const SHIPPED: [(&str, u64); 5] = [("hallway", 240), ("fig4", 462), ("fig5", 300), ("fig9", 400), ("office", 300)];
 
 #[test]
 fn inspect_reports_every_shipped_recording() {

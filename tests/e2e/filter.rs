@@ -6,7 +6,14 @@ use super::common::{errors, fig4_run, last_half_errors, run_filter, run_filter_t
 use semloc::filter::{Association, FilterParams, Initialisation, StepReport};
 use semloc::geometry::Pose2;
 use semloc::model::{SensorModel, SensorModelParams};
+use semloc::eval::{Assoc, Cell, Column, Filter, Init, KIDNAP, run_cell};
+use semloc::filter::DEFAULT_PARTICLES;
+use semloc::likelihood::LikelihoodMethod;
 use semloc::sim::{SimParams, random_map, simulate, square_tour};
+
+const KIDNAP_SCENARIO: &str = KIDNAP.0;
+const KIDNAP_FRAME: usize = KIDNAP.1;
+const KIDNAP_FRAMES: usize = KIDNAP.2;
 
 const FRAMES: usize = 300;
 const PARTICLES: usize = 5000;
@@ -37,6 +44,7 @@ fn same_seed_is_bit_identical_with_one_and_two_threads() {
         FilterParams { seed: 11, ..FilterParams::plain(2000) },
         FilterParams { seed: 11, association: Association::Mld, ..FilterParams::plain(2000) },
         FilterParams { seed: 11, ..FilterParams::with_recovery(2000) },
+        FilterParams { seed: 11, ..FilterParams::adaptive(2000) },
     ];
     for params in presets {
         let with = |threads: usize| {
@@ -81,4 +89,35 @@ fn augmented_mcl_recovers_from_a_kidnapped_robot() {
     eprintln!("kidnapped: plain {pp:.2} m; augmented {rp:.2} m {ro:.2} deg, {injected} particles injected");
     assert!(rp < 1.0 && ro < 10.0, "augmented MCL did not recover: {rp} m, {ro} deg");
     assert!(pp > 2.0, "the plain filter should stay lost after the kidnapping ({pp} m)");
+}
+
+#[test]
+fn the_default_filter_notices_a_kidnapping_and_relocalizes() {
+    // The evaluation's kidnapping study (fig4, local start, carried to the
+    // mirror pose at frame 150), seeds 1-4, default filter and plain filter.
+    let cell = |seed, filter| Cell {
+        scenario: KIDNAP_SCENARIO.into(),
+        column: Column { filter, ..Column::plain(Assoc::Rfs, Init::Local, DEFAULT_PARTICLES) },
+        seed,
+        kidnap_frame: Some(KIDNAP_FRAME),
+    };
+    let mut plain_reconverged = 0;
+    for seed in 1..=4 {
+        let r = run_cell(&cell(seed, Filter::Adaptive), Some(KIDNAP_FRAMES), LikelihoodMethod::Auto).unwrap();
+        let left = r.unconverged_frames.iter().find(|f| **f >= KIDNAP_FRAME as u64).copied();
+        eprintln!(
+            "seed {seed}: self-converged at {:?}, no longer converged at {:?}, lost at {:?}, re-converged {:?} s after the kidnapping, mean particles {:.0}",
+            r.self_converged_frame, r.unconverged_frames, r.lost_frames, r.reconverged_after_s, r.mean_particles
+        );
+        assert!(r.self_converged_frame.is_some_and(|f| f < KIDNAP_FRAME as u64), "seed {seed}: never reported converged before the kidnapping");
+        let left = left.unwrap_or_else(|| panic!("seed {seed}: still reported itself converged after the kidnapping"));
+        assert!(left <= KIDNAP_FRAME as u64 + 40, "seed {seed}: stopped reporting converged only at frame {left}");
+        assert!(r.reconverged_after_s.is_some(), "seed {seed}: did not re-localize after the kidnapping");
+        // KLD sampling: fewer particles than the budget on average (tracking most of the run).
+        assert!(r.mean_particles < 0.8 * DEFAULT_PARTICLES as f64, "seed {seed}: {} particles on average", r.mean_particles);
+        let p = run_cell(&cell(seed, Filter::Plain), Some(KIDNAP_FRAMES), LikelihoodMethod::Auto).unwrap();
+        eprintln!("seed {seed}: plain re-converged {:?} s after the kidnapping", p.reconverged_after_s);
+        plain_reconverged += usize::from(p.reconverged_after_s.is_some_and(|t| t <= r.reconverged_after_s.unwrap()));
+    }
+    assert!(plain_reconverged <= 1, "the plain filter re-localized as fast in {plain_reconverged} of 4 seeds");
 }

@@ -139,7 +139,7 @@ fn role_errors_name_the_topic_and_the_fix() {
 #[test]
 fn shipped_recordings_are_what_their_readme_command_makes() {
     use semloc::sim::scenarios::scenario;
-    for (name, seed) in [("hallway", 1u64), ("fig4", 1), ("fig5", 1), ("fig9", 1)] {
+    for (name, seed) in [("hallway", 1u64), ("fig4", 1), ("fig5", 1), ("fig9", 1), ("office", 1)] {
         let sc = scenario(name, seed).unwrap();
         let model = SensorModel::new(sc.sensor.clone()).unwrap();
         let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, sc.frames, &sc.sim, seed).unwrap();

@@ -63,6 +63,9 @@ fn hallway_replay_writes_a_valid_rrd_with_every_contract_entity_and_localizes() 
     assert_eq!(sum["frames_without_ground_truth"], 0);
     assert_eq!(sum["messages"]["/detections"]["read"], 240);
     assert_eq!(sum["messages"]["/imu/data"]["read"], 24001);
+    // The filter's own view agrees: it reported itself converged and is so at the end.
+    assert!(sum["self_converged_frame"].as_u64().is_some(), "{sum:#}");
+    assert_eq!(sum["final_status"], "converged", "{sum:#}");
 
     let (ok, out, err) = rerun_cli(&["rrd", "verify", s(&rrd)]);
     assert!(ok, "rerun rrd verify failed:\n{out}\n{err}");
@@ -134,6 +137,9 @@ fn fig4_rfs_localizes_from_a_global_start_and_mld_does_not() {
         "maps/fig4.json",
         "--association",
         "mld",
+        // The paper's baseline: MLD in Algorithm 1 (the default filter's MLD never converges here at all).
+        "--filter",
+        "plain",
         "--no-rrd",
         "--summary",
         s(&json),
@@ -149,6 +155,25 @@ fn fig4_rfs_localizes_from_a_global_start_and_mld_does_not() {
     let all = |s: &serde_json::Value| s["position_error_m"]["all"]["mean"].as_f64().unwrap();
     println!("fig4 mean position error over all frames: RFS {:.2} m, MLD {:.2} m", all(&rfs), all(&mld));
     assert!(all(&mld) > 5.0 * all(&rfs) && all(&mld) > 5.0, "MLD(G) fails as in the paper: {mld:#}");
+}
+
+#[test]
+fn office_replay_localizes_from_a_global_start_at_the_defaults() {
+    // The office (beyond the paper): corridors declared as free space, about
+    // one true detection and 1.5 false alarms per frame.
+    let json = artifact("office-summary.json");
+    let o = semloc(&["replay", "recordings/office.mcap", "--map", "maps/office.json", "--no-rrd", "--summary", s(&json), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let sum = summary(&json);
+    assert_localized(&sum, "office seed 1", 0.35, 10.0);
+    let t = sum["time_to_convergence_s"].as_f64().unwrap();
+    assert!(t <= 60.0, "converged {t} s after the first frame");
+    assert!(sum["self_converged_frame"].as_u64().is_some(), "{sum:#}");
+    assert_eq!(sum["filter"], "adaptive");
+    // --without switches techniques of the adaptive filter off; the plain filter has none.
+    let o = semloc(&["replay", "recordings/office.mcap", "--map", "maps/office.json", "--filter", "plain", "--without", "kld", "--no-rrd", "--quiet"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).1.contains("--without switches techniques of --filter adaptive off"), "{}", text(&o).1);
 }
 
 #[test]

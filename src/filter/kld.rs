@@ -1,0 +1,131 @@
+//! KLD-adaptive particle counts (beyond the paper; Fox, "Adapting the sample
+//! size in particle filters through KLD-sampling", IJRR 2003). When the filter
+//! resamples, it draws particles from the weighted cloud one at a time and
+//! counts the histogram bins they fall in; it stops once the count reaches
+//!
+//! `n(k) = (k - 1) / (2 eps) * (1 - 2 / (9 (k - 1)) + sqrt(2 / (9 (k - 1))) z_(1 - delta))^3`
+//!
+//! for `k` occupied bins (Fox's eq. (7): with probability `1 - delta` the
+//! Kullback-Leibler distance between the sample-based and the true belief
+//! stays below `eps`), clamped to `[min_particles, max_particles]`. A
+//! spread cloud occupies many bins and keeps many particles; a converged one
+//! needs few. The filter applies it only while it reports itself converged
+//! (`filter::status`): during a global search the cloud can collapse on a
+//! few wrong modes, which occupy few bins too. Fox draws the new cloud
+//! itself one sample at a time; here the count comes from such draws and
+//! the cloud from a systematic resample to that count (lower variance),
+//! which approximates his procedure.
+
+use std::collections::HashSet;
+
+use rand::Rng;
+
+use crate::geometry::Pose2;
+
+/// KLD-sampling settings (Fox 2003's Sec. 4 values where given).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KldSampling {
+    /// Bound `eps` on the KL distance (Fox: 0.05).
+    pub epsilon: f64,
+    /// Upper `1 - delta` quantile of the standard normal (Fox: delta = 0.01, z = 2.326).
+    pub z: f64,
+    /// Bin size in x and y, metres (Fox: 0.5 m).
+    pub bin_m: f64,
+    /// Bin size in heading, radians (Fox: 10 deg).
+    pub bin_rad: f64,
+    /// Fewest particles kept (default 5000: with 2000 the fig4 RMSE after
+    /// convergence over seeds 1-10 was 0.41 m against the plain filter's
+    /// 0.33 m, with 5000 0.32 m; a 1 Hz camera sees one or two objects per
+    /// frame, and a small cloud drifts off between them).
+    pub min_particles: usize,
+}
+
+impl Default for KldSampling {
+    fn default() -> Self {
+        Self { epsilon: 0.05, z: 2.326, bin_m: 0.5, bin_rad: 10f64.to_radians(), min_particles: 5000 }
+    }
+}
+
+impl KldSampling {
+    pub fn validate(&self) -> Result<(), String> {
+        let ok = self.epsilon > 0.0
+            && self.epsilon.is_finite()
+            && self.z.is_finite()
+            && self.bin_m > 0.0
+            && self.bin_m.is_finite()
+            && self.bin_rad > 0.0
+            && self.bin_rad.is_finite()
+            && self.min_particles >= 1;
+        if ok { Ok(()) } else { Err(format!("KLD sampling needs eps > 0, finite z, bins > 0 and min_particles >= 1, got {self:?}")) }
+    }
+
+    /// Fox's bound `n(k)` for `k` occupied bins.
+    pub fn bound(&self, k: usize) -> f64 {
+        if k < 2 {
+            return 0.0;
+        }
+        let km1 = (k - 1) as f64;
+        let a = 2.0 / (9.0 * km1);
+        km1 / (2.0 * self.epsilon) * (1.0 - a + a.sqrt() * self.z).powi(3)
+    }
+
+    fn bin(&self, p: &Pose2) -> (i64, i64, i64) {
+        ((p.x / self.bin_m).floor() as i64, (p.y / self.bin_m).floor() as i64, (p.theta / self.bin_rad).floor() as i64)
+    }
+
+    /// How many particles to resample to: draws from `weights` (normalised,
+    /// multinomial, with `rng`) until the count reaches the bound for the
+    /// bins of `poses` drawn so far, within `[min_particles, max_particles]`.
+    pub fn sample_size(&self, poses: &[Pose2], weights: &[f64], max_particles: usize, rng: &mut impl Rng) -> usize {
+        let floor = self.min_particles.min(max_particles);
+        let mut cumulative = Vec::with_capacity(weights.len());
+        let mut acc = 0.0;
+        for w in weights {
+            acc += w;
+            cumulative.push(acc);
+        }
+        let mut bins = HashSet::new();
+        let mut n = 0;
+        while n < max_particles {
+            let u = rng.random::<f64>() * acc;
+            let i = cumulative.partition_point(|&c| c <= u).min(poses.len() - 1);
+            bins.insert(self.bin(&poses[i]));
+            n += 1;
+            if n >= floor && n as f64 >= self.bound(bins.len()) {
+                break;
+            }
+        }
+        n
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn bound_matches_fox() {
+        let k = KldSampling::default();
+        // Fox 2003, eq. (7) by hand for k = 2 and k = 100 (eps 0.05, z 2.326).
+        let a: f64 = 2.0 / 9.0;
+        assert!((k.bound(2) - 10.0 * (1.0 - a + a.sqrt() * 2.326).powi(3)).abs() < 1e-9);
+        let b = 2.0 / (9.0 * 99.0);
+        assert!((k.bound(100) - 990.0 * (1.0 - b + f64::sqrt(b) * 2.326).powi(3)).abs() < 1e-9);
+        assert!(k.bound(1000) > k.bound(100) && k.bound(1) == 0.0);
+    }
+
+    #[test]
+    fn concentrated_clouds_need_fewer_particles() {
+        let kld = KldSampling { min_particles: 100, ..Default::default() };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let spread: Vec<Pose2> = (0..20_000).map(|k| Pose2::new((k % 150) as f64 * 0.2, (k / 150) as f64 * 0.2, (k % 7) as f64 - 3.0)).collect();
+        let tight: Vec<Pose2> = (0..20_000).map(|k| Pose2::new(5.0 + (k % 10) as f64 * 0.03, 5.0 + (k % 13) as f64 * 0.03, 0.1)).collect();
+        let w = vec![1.0 / 20_000.0; 20_000];
+        let n_spread = kld.sample_size(&spread, &w, 20_000, &mut rng);
+        let n_tight = kld.sample_size(&tight, &w, 20_000, &mut rng);
+        assert_eq!(n_spread, 20_000, "a spread cloud keeps the maximum");
+        assert!(n_tight == 100, "one bin: the minimum, got {n_tight}");
+        assert_eq!(kld.sample_size(&tight, &w, 50, &mut rng), 50, "bounded above");
+    }
+}

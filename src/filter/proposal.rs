@@ -1,0 +1,257 @@
+//! Detection-driven proposals (beyond the paper): sensor-resetting
+//! localization (Lenser and Veloso 2000) made a proper importance sampler,
+//! as in Mixture-MCL's dual proposal (Thrun, Fox, Burgard and Dellaert 2001).
+//!
+//! Given one frame's detections `Z`, a pose is drawn from
+//!
+//! `q(x | Z) = sum_(j, i) w_ji q_r(|p - y_i|) N(theta - theta_ji(p); sigma_q)`
+//!
+//! over pairs of a detection `z_j` and a map object `y_i`, with pair weights
+//! `w_ji` proportional to the pose-free part of eq. (3), `p_c(c_j | y_i)
+//! p_s(s_j | c_j, y_i)` (normalised over all pairs). The position is drawn
+//! around `y_i` with a density proportional to the detection probability of
+//! eq. (2), `q_r(r) = exp(-r^2 / sigma_d^2) / (pi sigma_d^2 (1 - exp(-r_max^2
+//! / sigma_d^2)))` for `r <= r_max` (uniform direction); the bearing then
+//! fixes the heading, `theta_ji(p) = atan2(y_i - p) - camera_yaw - b_j`, with
+//! Gaussian spread `sigma_q` (default twice the bearing noise).
+//!
+//! The filter (`filter::ParticleFilter`) uses `q` for the "robot could be
+//! anywhere" part of its prior: with reset mass `epsilon`, the prior is
+//! `(1 - epsilon) bel(x) + epsilon u(x)` (`u` uniform over the mapped area)
+//! and the `n_q` particles drawn from `q` carry importance weight
+//! `epsilon / n_q * u(x) / q(x | Z)` before the likelihood, so the filter
+//! stays a consistent estimator of that posterior (tests below check the
+//! density integrates to 1 and that the weights are unbiased). `q` has no
+//! mass farther than `r_max` from every compatible object, so the filter
+//! draws from the defensive mixture `beta u + (1 - beta) q` (Hesterberg 1995).
+
+use rand::Rng;
+use rand_distr::StandardNormal;
+
+use crate::geometry::{Pose2, wrap_angle};
+use crate::map::{LandmarkGrid, SemanticMap};
+use crate::model::{PreparedDetections, SensorModel};
+
+/// Settings of the detection-driven proposal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DetectionProposal {
+    /// Heading spread `sigma_q` as a multiple of the bearing noise `sigma_b`
+    /// (default 2: wider than the likelihood, so the proposal's tails cover it).
+    pub heading_sigma_scale: f64,
+    /// Fraction of the particles drawn from the proposal while a global
+    /// start has not converged yet (default 0.1).
+    pub startup_fraction: f64,
+    /// Fraction drawn while the filter reports itself lost (default 0.3).
+    pub lost_fraction: f64,
+    /// Fraction drawn otherwise (converged, or a local start; default 0.01): a few explorers.
+    pub tracking_fraction: f64,
+    /// Smallest prior mass `epsilon` of "the robot is elsewhere" per frame (default 1e-3).
+    pub kidnap_prior: f64,
+    /// Share `beta` of the draws taken from the uniform prior `u` instead
+    /// (defensive importance sampling, Hesterberg 1995; default 0.2): `q`
+    /// alone has no mass beyond the detection range of every compatible
+    /// object, where the prior still has some, and the evidence estimate
+    /// would be biased without it.
+    pub defensive_fraction: f64,
+    /// Prior mass `epsilon` while lost (default 0.05: 0.02 re-converged
+    /// later after a kidnapping, 0.1 tracked worse; tracking accuracy was the
+    /// same at 0.001-0.05 on hallway, fig4 and office seeds 1-3).
+    pub lost_prior: f64,
+}
+
+impl Default for DetectionProposal {
+    fn default() -> Self {
+        Self { heading_sigma_scale: 2.0, startup_fraction: 0.1, lost_fraction: 0.3, tracking_fraction: 0.01, defensive_fraction: 0.2, kidnap_prior: 1e-3, lost_prior: 0.05 }
+    }
+}
+
+impl DetectionProposal {
+    pub fn validate(&self) -> Result<(), String> {
+        // At most 5 sigma_b (20 deg by default): the density keeps only the
+        // central term of the wrapped normal, exact while sigma_q << pi.
+        let ok = self.heading_sigma_scale.is_finite()
+            && self.heading_sigma_scale > 0.0
+            && self.heading_sigma_scale <= 5.0
+            && [self.startup_fraction, self.lost_fraction, self.tracking_fraction, self.kidnap_prior, self.lost_prior].iter().all(|f| (0.0..=1.0).contains(f))
+            && self.defensive_fraction > 0.0
+            && self.defensive_fraction <= 1.0;
+        if ok { Ok(()) } else { Err(format!("proposal needs heading_sigma_scale in (0, 5], fractions in [0, 1] and defensive_fraction in (0, 1], got {self:?}")) }
+    }
+}
+
+/// `q(x | Z)` for one frame: its pairs, a sampler and the density.
+#[derive(Clone, Debug)]
+pub struct ProposalDensity {
+    /// Cumulative pair weights (normalised), pairs ordered landmark-major.
+    cumulative: Vec<f64>,
+    /// `(landmark, detection)` of each pair with non-zero weight.
+    pairs: Vec<(u32, u32)>,
+    /// Normalised weight of pair (landmark i, detection j) at `i * m + j`.
+    weights: Vec<f64>,
+    bearings: Vec<f64>,
+    m: usize,
+    sigma_d_sq: f64,
+    max_range: f64,
+    /// `1 - exp(-r_max^2 / sigma_d^2)`.
+    range_mass: f64,
+    camera_yaw: f64,
+    sigma_q: f64,
+}
+
+impl ProposalDensity {
+    /// The proposal for `detections` on `map`, or `None` when no detection
+    /// can be paired with any object (empty set, or classes never confused).
+    pub fn new(params: &DetectionProposal, model: &SensorModel, map: &SemanticMap, detections: &PreparedDetections) -> Option<Self> {
+        let dets = detections.detections();
+        let m = dets.len();
+        if m == 0 {
+            return None;
+        }
+        let mut weights = Vec::with_capacity(map.landmarks().len() * m);
+        for l in map.landmarks() {
+            weights.extend(dets.iter().map(|d| model.class_score_term(d, l.class)));
+        }
+        let total: f64 = weights.iter().sum();
+        if !(total > 0.0 && total.is_finite()) {
+            return None;
+        }
+        weights.iter_mut().for_each(|w| *w /= total);
+        let (mut cumulative, mut pairs, mut acc) = (Vec::new(), Vec::new(), 0.0);
+        for (k, &w) in weights.iter().enumerate() {
+            if w > 0.0 {
+                acc += w;
+                cumulative.push(acc);
+                pairs.push(((k / m) as u32, (k % m) as u32));
+            }
+        }
+        let d = &model.params().detection;
+        let sigma_d_sq = d.sigma_d_m * d.sigma_d_m;
+        Some(Self {
+            cumulative,
+            pairs,
+            weights,
+            bearings: dets.iter().map(|d| d.bearing_rad).collect(),
+            m,
+            sigma_d_sq,
+            max_range: d.max_range_m,
+            range_mass: -(-d.max_range_m * d.max_range_m / sigma_d_sq).exp_m1(),
+            camera_yaw: d.camera_yaw_rad,
+            sigma_q: params.heading_sigma_scale * model.params().observation.sigma_bearing_rad,
+        })
+    }
+
+    /// One draw from `q`.
+    pub fn sample(&self, map: &SemanticMap, rng: &mut impl Rng) -> Pose2 {
+        let u = rng.random::<f64>() * self.cumulative.last().copied().unwrap_or(1.0);
+        let k = self.cumulative.partition_point(|&c| c <= u).min(self.pairs.len() - 1);
+        let (i, j) = self.pairs[k];
+        let y = map.landmarks()[i as usize].position;
+        // r^2 from the truncated exponential: q_r(r) 2 pi r dr is exp(-r^2 / s^2) d(r^2) up to a constant.
+        let r = (-self.sigma_d_sq * (-rng.random::<f64>() * self.range_mass).ln_1p()).sqrt();
+        let phi = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        let (x, yy) = (y[0] + r * phi.cos(), y[1] + r * phi.sin());
+        let noise: f64 = rng.sample(StandardNormal);
+        let theta = (y[1] - yy).atan2(y[0] - x) - self.camera_yaw - self.bearings[j as usize] + self.sigma_q * noise;
+        Pose2::new(x, yy, wrap_angle(theta))
+    }
+
+    /// `ln q(x | Z)`; `candidates` receives the grid's landmarks near `x`
+    /// (scratch). `-inf` where no pair reaches.
+    pub fn log_density(&self, pose: &Pose2, map: &SemanticMap, grid: &LandmarkGrid, candidates: &mut Vec<u32>) -> f64 {
+        grid.candidates([pose.x, pose.y], candidates);
+        let radial_norm = 1.0 / (std::f64::consts::PI * self.sigma_d_sq * self.range_mass);
+        let heading_norm = 1.0 / (self.sigma_q * std::f64::consts::TAU.sqrt());
+        let inv_two_sq = 0.5 / (self.sigma_q * self.sigma_q);
+        let mut q = 0.0;
+        for &i in candidates.iter() {
+            let y = map.landmarks()[i as usize].position;
+            let (dx, dy) = (y[0] - pose.x, y[1] - pose.y);
+            let r2 = dx * dx + dy * dy;
+            if r2 > self.max_range * self.max_range {
+                continue;
+            }
+            let radial = radial_norm * (-r2 / self.sigma_d_sq).exp();
+            let toward = dy.atan2(dx) - self.camera_yaw;
+            let row = &self.weights[i as usize * self.m..(i as usize + 1) * self.m];
+            for (w, b) in row.iter().zip(&self.bearings) {
+                if *w > 0.0 {
+                    let e = wrap_angle(pose.theta - (toward - b));
+                    q += w * radial * heading_norm * (-e * e * inv_two_sq).exp();
+                }
+            }
+        }
+        q.ln()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::map::Landmark;
+    use crate::model::{ClassId, Detection, SensorModelParams};
+    use rand::SeedableRng;
+
+    fn world() -> (SensorModel, SemanticMap, LandmarkGrid, PreparedDetections) {
+        let model = SensorModel::new(SensorModelParams::default()).unwrap();
+        let lm = |id: u32, c: usize, x: f64, y: f64| Landmark { id, class: ClassId(c), position: [x, y], yaw_rad: 0.0 };
+        let map = SemanticMap::new(model.classes().to_vec(), vec![lm(0, 0, 0.0, 0.0), lm(1, 1, 6.0, 1.0), lm(2, 0, 3.0, 8.0)]).unwrap();
+        let grid = LandmarkGrid::new(&map, model.params().detection.max_range_m);
+        let dets = [Detection { class: ClassId(0), score: 0.8, bearing_rad: 0.3 }, Detection { class: ClassId(1), score: 0.4, bearing_rad: -0.5 }];
+        (model.clone(), map, grid, model.prepare(&dets).unwrap())
+    }
+
+    /// A likelihood peaked where the proposal is: the single-detection
+    /// likelihood of eq. (2)-(3) of the first detection, summed over objects.
+    fn single_likelihood(model: &SensorModel, map: &SemanticMap, dets: &PreparedDetections, pose: &Pose2) -> f64 {
+        let z = &dets.detections()[0];
+        map.landmarks().iter().map(|l| model.detection_probability(pose, l) * model.observation_likelihood(pose, l, z)).sum()
+    }
+
+    #[test]
+    fn density_integrates_to_one_and_importance_weights_are_unbiased() {
+        let (model, map, grid, dets) = world();
+        let q = ProposalDensity::new(&DetectionProposal::default(), &model, &map, &dets).unwrap();
+        // Midpoint rule over x in [-11, 17], y in [-11, 19], theta in [-pi, pi)
+        // (the support of q and of the likelihood): the integral of q, and of
+        // u(x) L(x) with u uniform over that box.
+        let (h, nt) = (0.2, 180);
+        let dt = std::f64::consts::TAU / nt as f64;
+        let box_volume = 28.0 * 30.0 * std::f64::consts::TAU;
+        let (mut total, mut target) = (0.0, 0.0);
+        let mut cand = Vec::new();
+        for ix in 0..140 {
+            for iy in 0..150 {
+                let (x, y) = (-11.0 + (ix as f64 + 0.5) * h, -11.0 + (iy as f64 + 0.5) * h);
+                for it in 0..nt {
+                    let pose = Pose2::new(x, y, -std::f64::consts::PI + (it as f64 + 0.5) * dt);
+                    let l = q.log_density(&pose, &map, &grid, &mut cand);
+                    if l.is_finite() {
+                        total += l.exp() * h * h * dt;
+                    }
+                    target += single_likelihood(&model, &map, &dets, &pose) / box_volume * h * h * dt;
+                }
+            }
+        }
+        assert!((total - 1.0).abs() < 0.01, "integral of q = {total}");
+        // E_q[u L / q] = integral of u L: the weights the filter gives reset particles.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let n = 100_000;
+        let mut sum = 0.0;
+        for _ in 0..n {
+            let p = q.sample(&map, &mut rng);
+            let inside = p.x >= -11.0 && p.x < 17.0 && p.y >= -11.0 && p.y < 19.0;
+            if inside {
+                sum += single_likelihood(&model, &map, &dets, &p) / box_volume * (-q.log_density(&p, &map, &grid, &mut cand)).exp();
+            }
+        }
+        let estimate = sum / n as f64;
+        assert!((estimate / target - 1.0).abs() < 0.03, "E_q[u L / q] = {estimate:e}, integral of u L = {target:e}");
+    }
+
+    #[test]
+    fn no_pairs_no_proposal() {
+        let (model, map, _, _) = world();
+        assert!(ProposalDensity::new(&DetectionProposal::default(), &model, &map, &model.prepare(&[]).unwrap()).is_none());
+        assert!(DetectionProposal { startup_fraction: 1.5, ..Default::default() }.validate().is_err());
+    }
+}

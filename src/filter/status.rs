@@ -1,0 +1,213 @@
+//! The filter's own view of how it is doing (beyond the paper), from its
+//! state alone, never from ground truth:
+//!
+//! - the likelihood trend of augmented MCL (Probabilistic Robotics Table
+//!   8.3): short- and long-term exponential averages `w_fast`, `w_slow` of
+//!   the frame's fit, here `ln` of the weighted mean likelihood relative to
+//!   the all-clutter likelihood of the same detections (eq. (5)), so the fit
+//!   does not track the detection count;
+//! - the concentration of the cloud: the weight of its heaviest cluster
+//!   (`filter::estimate`, cells of 1 m x 1 m x 45 deg with their neighbours).
+//!
+//! [`Localization::Converged`]: for a few frames the carried cloud has been
+//! concentrated, the short-term fit has been above a floor (`min_fit_nats`,
+//! default -3: near 0 is common while tracking with nothing in view) and it
+//! has not dropped below the long-term average by more than a dead band. A
+//! converged filter becomes [`Localization::Lost`] after a few frames of a
+//! dropped or poor fit (the detections contradict the belief: a wrong mode,
+//! a kidnapping) and stays lost until it converges again; it becomes
+//! [`Localization::Uncertain`] again after a few frames of a spread cloud
+//! with nothing contradicting it (odometry alone through a stretch without
+//! informative detections: reporting that as lost made the recovery resets
+//! pull a merely uncertain cloud onto wrong modes). Before the first
+//! convergence (start-up, global search) it is uncertain. A weakness: after
+//! a long spell lost on a wrong mode, the long-term average sinks to the
+//! wrong mode's fit, and if that fit is above the floor the filter reports
+//! itself converged again.
+
+use super::estimate::Estimate;
+
+/// The filter's self-assessment after a frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Localization {
+    /// Not (yet) concentrated on one pose.
+    #[default]
+    Uncertain,
+    /// Concentrated, and the detections fit as well as they have been.
+    Converged,
+    /// Was converged, and the detections stopped fitting or the cloud spread out.
+    Lost,
+}
+
+impl Localization {
+    pub fn name(self) -> &'static str {
+        match self {
+            Localization::Uncertain => "uncertain",
+            Localization::Converged => "converged",
+            Localization::Lost => "lost",
+        }
+    }
+
+    /// 0 uncertain, 1 converged, 2 lost (for a metrics series).
+    pub fn code(self) -> u8 {
+        match self {
+            Localization::Uncertain => 0,
+            Localization::Converged => 1,
+            Localization::Lost => 2,
+        }
+    }
+}
+
+/// Settings of the indicator (and of augmented MCL's averages).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StatusParams {
+    /// Decay of the long-term fit average (book: `0 <= alpha_slow << alpha_fast`). Default 0.02 per camera frame.
+    pub alpha_slow: f64,
+    /// Decay of the short-term average. Default 0.3 per camera frame.
+    pub alpha_fast: f64,
+    /// Drop of the short-term below the long-term average (nats) tolerated
+    /// (default 2): a camera frame has few detections, so its fit
+    /// fluctuates by a few nats while tracking.
+    pub dead_band_nats: f64,
+    /// Cluster weight at and above which the cloud counts as concentrated (default 0.8).
+    pub min_cluster_weight: f64,
+    /// Short-term fit (nats) at and above which the detections count as
+    /// explained (default -3: a fit persistently below that is a bad sign;
+    /// near 0 is common while tracking, when nothing is in view).
+    pub min_fit_nats: f64,
+    /// Consecutive concentrated, fitting frames before reporting `Converged` (default 3).
+    pub frames_to_converge: u32,
+    /// Consecutive frames of a dropped fit (or a spread cloud) before reporting `Lost` (default 2).
+    pub frames_to_lose: u32,
+}
+
+impl Default for StatusParams {
+    fn default() -> Self {
+        Self { alpha_slow: 0.02, alpha_fast: 0.3, dead_band_nats: 2.0, min_fit_nats: -3.0, min_cluster_weight: 0.8, frames_to_converge: 3, frames_to_lose: 2 }
+    }
+}
+
+impl StatusParams {
+    pub fn validate(&self) -> Result<(), String> {
+        let ok = (0.0..=1.0).contains(&self.alpha_slow)
+            && (0.0..=1.0).contains(&self.alpha_fast)
+            && self.alpha_slow <= self.alpha_fast
+            && self.dead_band_nats.is_finite()
+            && self.dead_band_nats >= 0.0
+            && self.min_fit_nats.is_finite()
+            && (0.0..=1.0).contains(&self.min_cluster_weight)
+            && self.frames_to_converge >= 1
+            && self.frames_to_lose >= 1;
+        if ok {
+            Ok(())
+        } else {
+            Err(format!("status needs 0 <= alpha_slow <= alpha_fast <= 1, dead_band_nats >= 0, min_cluster_weight in [0, 1] and frame counts >= 1, got {self:?}"))
+        }
+    }
+}
+
+/// The running indicator.
+#[derive(Clone, Debug, Default)]
+pub struct StatusTracker {
+    pub w_slow: f64,
+    pub w_fast: f64,
+    started: bool,
+    status: Localization,
+    concentrated_run: u32,
+    bad_run: u32,
+    spread_run: u32,
+    ever_converged: bool,
+}
+
+/// Fit of a frame nothing explains (and the floor of every fit), nats.
+pub const WORST_FIT_NATS: f64 = -50.0;
+
+impl StatusTracker {
+    /// `w_fast - w_slow`: negative when the recent frames fit worse than usual.
+    pub fn trend(&self) -> f64 {
+        self.w_fast - self.w_slow
+    }
+
+    pub fn status(&self) -> Localization {
+        self.status
+    }
+
+    /// Whether the filter has reported itself converged at some frame.
+    pub fn has_converged(&self) -> bool {
+        self.ever_converged
+    }
+
+    /// Updates the averages with this frame's `fit` (nats, `None` when the
+    /// frame gives no reference: no clutter model) and the status from the
+    /// estimate after the update.
+    pub fn observe(&mut self, p: &StatusParams, fit: Option<f64>, estimate: &Estimate) -> Localization {
+        if let Some(fit) = fit.map(|f| f.max(WORST_FIT_NATS)) {
+            if !self.started {
+                (self.w_slow, self.w_fast, self.started) = (fit, fit, true);
+            } else {
+                self.w_slow += p.alpha_slow * (fit - self.w_slow);
+                self.w_fast += p.alpha_fast * (fit - self.w_fast);
+            }
+        }
+        let concentrated = estimate.cluster_weight >= p.min_cluster_weight;
+        let dropped = self.trend() < -p.dead_band_nats;
+        let fits = self.w_fast >= p.min_fit_nats && !dropped;
+        self.concentrated_run = if concentrated && fits { self.concentrated_run + 1 } else { 0 };
+        self.bad_run = if fits { 0 } else { self.bad_run + 1 };
+        self.spread_run = if concentrated { 0 } else { self.spread_run + 1 };
+        self.status = match self.status {
+            Localization::Uncertain | Localization::Lost if self.concentrated_run >= p.frames_to_converge => {
+                self.ever_converged = true;
+                Localization::Converged
+            }
+            Localization::Converged if self.bad_run >= p.frames_to_lose => Localization::Lost,
+            // Spread out with nothing contradicting it (a stretch without
+            // informative detections): uncertain again, not lost.
+            Localization::Converged if self.spread_run >= p.frames_to_lose => Localization::Uncertain,
+            s => s,
+        };
+        self.status
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Pose2;
+    use nalgebra::Matrix3;
+
+    fn est(cluster_weight: f64) -> Estimate {
+        Estimate { mean: Pose2::default(), covariance: Matrix3::zeros(), robust: Pose2::default(), cluster_weight, ess: 1.0 }
+    }
+
+    #[test]
+    fn converges_then_reports_lost_after_a_drop_and_recovers() {
+        let p = StatusParams::default();
+        let mut t = StatusTracker::default();
+        // Start-up: spread cloud, poor fit.
+        for _ in 0..5 {
+            assert_eq!(t.observe(&p, Some(-1.0), &est(0.2)), Localization::Uncertain);
+        }
+        // Concentrates with a good fit: converged after `frames_to_converge` frames.
+        let mut seen = Vec::new();
+        for _ in 0..40 {
+            seen.push(t.observe(&p, Some(4.0), &est(0.95)));
+        }
+        assert_eq!(seen[..2], [Localization::Uncertain; 2]);
+        assert!(seen[2..].iter().all(|s| *s == Localization::Converged), "{seen:?}");
+        // One bad frame is noise.
+        assert_eq!(t.observe(&p, Some(-2.0), &est(0.95)), Localization::Converged);
+        assert_eq!(t.observe(&p, Some(4.0), &est(0.95)), Localization::Converged);
+        // Kidnapped: still concentrated, but nothing fits any more.
+        let lost: Vec<Localization> = (0..4).map(|_| t.observe(&p, Some(-3.0), &est(0.95))).collect();
+        assert!(lost.contains(&Localization::Lost), "{lost:?} (trend {})", t.trend());
+        // Spread out while searching: still lost, not merely uncertain.
+        assert_eq!(t.observe(&p, Some(0.0), &est(0.3)), Localization::Lost);
+        // Re-converged on a pose that fits.
+        let back: Vec<Localization> = (0..20).map(|_| t.observe(&p, Some(4.0), &est(0.95))).collect();
+        assert_eq!(*back.last().unwrap(), Localization::Converged, "{back:?}");
+        // A converged cloud that spreads with the fit still fine is uncertain, not lost.
+        let spread: Vec<Localization> = (0..3).map(|_| t.observe(&p, Some(3.0), &est(0.4))).collect();
+        assert_eq!(spread, [Localization::Converged, Localization::Uncertain, Localization::Uncertain]);
+    }
+}
