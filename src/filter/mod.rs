@@ -24,7 +24,8 @@
 //!   (Probabilistic Robotics Table 8.3: `1 - exp(min(0, w_fast - w_slow +
 //!   dead band))` from the likelihood trend of `status`, geometric averages
 //!   relative to the all-clutter likelihood, capped per frame); `phi` is
-//!   larger at start-up and while lost (`reset_mass`). At the first frame of
+//!   larger while searching (a global start, or uncertain again after
+//!   converging) and while lost (`reset_mass`). At the first frame of
 //!   a global start the prior is the uniform cloud itself, so `eps = phi` is
 //!   exact there;
 //! - KLD-adaptive particle counts at resampling (`kld`, Fox 2003), once

@@ -38,8 +38,9 @@ pub struct DetectionProposal {
     /// Heading spread `sigma_q` as a multiple of the bearing noise `sigma_b`
     /// (default 2: wider than the likelihood, so the proposal's tails cover it).
     pub heading_sigma_scale: f64,
-    /// Fraction of the particles drawn from the proposal while a global
-    /// start has not converged yet (default 0.1).
+    /// Fraction of the particles drawn from the proposal while searching: a
+    /// global start not converged yet, or a cloud uncertain again after
+    /// converging (default 0.1).
     pub startup_fraction: f64,
     /// Fraction drawn while the filter reports itself lost (default 0.3).
     pub lost_fraction: f64,
