@@ -288,7 +288,7 @@ pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -
     let mut detector = DivergenceDetector::new(DivergenceParams::default());
     let mut after = DivergenceDetector::new(DivergenceParams::default());
     let (mut pe, mut oe, mut ut, mut times) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let (mut self_converged, mut lost, mut unconverged, mut previous, mut particles) = (None, Vec::new(), Vec::new(), Localization::Uncertain, 0usize);
+    let (mut self_converged, mut lost, mut unconverged, mut particles) = (None, Vec::new(), Vec::new(), 0usize);
     for (k, f) in run.frames(sc.sim.robot).map_err(|e| e.to_string())?.iter().enumerate() {
         let frame = k as u64 + 1;
         let prepared = model.prepare(&f.detections).map_err(|e| e.to_string())?;
@@ -298,7 +298,7 @@ pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -
         if cell.kidnap_frame.is_some_and(|kf| k + 1 >= kf) {
             after.observe(frame, f.t_ns, Some(p));
         }
-        if report.status != previous {
+        if let Some(previous) = report.status_changed_from {
             if previous == Localization::Converged {
                 unconverged.push(frame);
             }
@@ -307,7 +307,6 @@ pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -
                 Localization::Lost => lost.push(frame),
                 _ => {}
             }
-            previous = report.status;
         }
         particles += report.particles;
         pe.push(p);

@@ -70,11 +70,6 @@ impl MappedArea {
         self.area_m2
     }
 
-    /// The box draws come from.
-    pub fn bounds(&self) -> ([f64; 2], [f64; 2]) {
-        (self.lo, self.hi)
-    }
-
     /// `ln u(x)` of the uniform pose density over the area, `-ln(|A| 2 pi)`.
     pub fn log_uniform_density(&self) -> f64 {
         -(self.area_m2.max(f64::MIN_POSITIVE) * std::f64::consts::TAU).ln()

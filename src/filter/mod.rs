@@ -262,6 +262,8 @@ pub struct StepReport {
     pub trend_nats: f64,
     /// The filter's self-assessment after this frame.
     pub status: Localization,
+    /// The assessment before this frame, when this frame changed it.
+    pub status_changed_from: Option<Localization>,
     pub predict_ms: f64,
     pub update_ms: f64,
     pub resample_ms: f64,
@@ -464,6 +466,7 @@ impl ParticleFilter {
             let total: f64 = w.iter().sum();
             estimate::estimate(&self.poses, &w.iter().map(|x| x / total).collect::<Vec<_>>())
         });
+        let before = self.tracker.status();
         let status = self.tracker.observe(&self.params.status, fit_nats, carried.as_ref().filter(|e| e.cluster_weight.is_finite()).unwrap_or(&estimate));
         self.next_reset = self.reset_mass(status);
         let resampled = self.resample_if_needed(&weights, estimate.ess);
@@ -483,6 +486,7 @@ impl ParticleFilter {
             fit_nats,
             trend_nats: self.tracker.trend(),
             status,
+            status_changed_from: (status != before).then_some(before),
             predict_ms: ms(t0, t1),
             update_ms: ms(t1, t2),
             resample_ms: ms(t2_resample, t3),

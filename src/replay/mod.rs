@@ -178,7 +178,6 @@ pub struct Replay {
     odometry_origin: Option<(Pose2, Pose2)>,
     detector: DivergenceDetector,
     scratch: Scratch,
-    last_status: Localization,
     frames: u64,
     counts: ReplayCounts,
     events: Vec<Event>,
@@ -197,7 +196,6 @@ impl Replay {
             pending: VecDeque::new(),
             odometry_origin: None,
             scratch: Scratch::default(),
-            last_status: Localization::Uncertain,
             frames: 0,
             counts: ReplayCounts::default(),
             events: Vec::new(),
@@ -323,8 +321,7 @@ impl Replay {
         if report.injected > 0 && (report.status != Localization::Converged || report.reset_mass > 0.01) {
             self.events.push(event(EventKind::Injected { particles: report.injected, from_proposal: report.from_proposal, prior_mass: report.reset_mass }));
         }
-        if report.status != self.last_status {
-            self.last_status = report.status;
+        if report.status_changed_from.is_some() {
             self.events.push(event(EventKind::Status { status: report.status }));
         }
         self.frames = frame;

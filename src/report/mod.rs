@@ -167,7 +167,7 @@ impl SummaryBuilder {
             self.ground_truth.push(gt);
         }
         self.odometry.push(f.odometry);
-        if self.status_changes.last().map_or(Localization::Uncertain, |s| s.1) != f.report.status {
+        if f.report.status_changed_from.is_some() {
             self.status_changes.push((f.frame, f.report.status));
         }
     }
