@@ -15,7 +15,8 @@
 //! - [`replay`]: a recording's inputs through the filter, frame by frame;
 //! - [`viz`], [`report`]: the Rerun entity contract, the summary and plot;
 //! - [`sim`]: simulated worlds and recordings;
-//! - [`eval`]: the paper's Table I, Fig. 6 and a scaling study on fresh simulations.
+//! - [`eval`]: the paper's Table I, Fig. 6 and a scaling study on fresh simulations;
+//! - [`calibrate`]: the observation model learned by EM from detections at known poses.
 //!
 //! ```
 //! use semloc::geometry::Pose2;
@@ -38,6 +39,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod calibrate;
 pub mod cli;
 pub mod eval;
 pub mod filter;

@@ -16,6 +16,7 @@ pub enum Purpose {
     Inject = 4,
     Simulation = 5,
     Reset = 6,
+    Bootstrap = 7,
 }
 
 /// The stream for `(seed, frame, purpose, index)`.

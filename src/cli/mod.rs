@@ -1,5 +1,6 @@
 //! Command-line interface: argument definitions and one module per subcommand.
 
+pub mod calibrate;
 pub mod eval;
 pub mod inspect;
 pub mod likelihood;
@@ -25,9 +26,11 @@ pub enum Command {
     Eval(Box<eval::Args>),
     /// Evaluate the set likelihood (eq. 8) of detections at one pose, by every method, with association marginals.
     Likelihood(likelihood::Args),
+    /// Learn the observation model (detection, bearing, confusion, scores, clutter) from a recording with ground truth, by EM.
+    Calibrate(Box<calibrate::Args>),
     /// List an MCAP file's channels, message counts, rates and the role semloc gives each.
     Inspect(inspect::Args),
-    /// Simulate a named scenario (hallway, fig4, fig5, fig9) and write it as an MCAP recording.
+    /// Simulate a named scenario (hallway, fig4, fig5, fig9, office) and write it as an MCAP recording.
     Simulate(simulate::Args),
 }
 
@@ -38,6 +41,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Replay(args) => replay::run(&args, &mut std::io::stdout()),
         Command::Eval(args) => eval::run(&args, &mut std::io::stdout().lock()),
         Command::Likelihood(args) => likelihood::run(&args, &mut std::io::stdout().lock()),
+        Command::Calibrate(args) => calibrate::run(&args, &mut std::io::stdout().lock()),
         Command::Inspect(args) => inspect::run(&args, &mut std::io::stdout().lock()),
         Command::Simulate(args) => simulate::run(&args, &mut std::io::stdout().lock()),
     }

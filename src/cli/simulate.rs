@@ -1,7 +1,8 @@
 //! `semloc simulate`: a named scenario (see `sim::scenarios`) simulated with
-//! the paper's sensor model and written as an MCAP recording (ROS 2 CDR by
-//! default, or semloc's JSON), with its map, and a `semloc` metadata record
-//! holding the configuration that replays it.
+//! the paper's sensor model (or the sensor and robot of `--config`, e.g. a
+//! known detector to calibrate against) and written as an MCAP recording
+//! (ROS 2 CDR by default, or semloc's JSON), with its map, and a `semloc`
+//! metadata record holding the configuration that replays it.
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -11,6 +12,7 @@ use anyhow::Context;
 
 use crate::io::config::{Config, ConfigFile};
 use crate::io::recording::{Camera, MessageEncoding, write_sim_run};
+use crate::model::SensorModel;
 use crate::sim::scenarios;
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -21,7 +23,7 @@ pub enum Format {
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Scenario: hallway, fig4, fig5 or fig9.
+    /// Scenario: hallway, fig4, fig5, fig9 or office.
     #[arg(long)]
     pub scenario: String,
     /// Seed of the map layout and of the sensor noise.
@@ -30,6 +32,12 @@ pub struct Args {
     /// Camera frames to simulate (default: the scenario's).
     #[arg(long)]
     pub frames: Option<usize>,
+    /// Times the route is driven (default: the scenario's); more laps for long recordings.
+    #[arg(long)]
+    pub laps: Option<usize>,
+    /// Sensor model and robot to simulate with (configuration JSON; default: the scenario's).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Message encoding.
     #[arg(long, value_enum, default_value_t = Format::Ros2)]
     pub format: Format,
@@ -42,12 +50,31 @@ pub struct Args {
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
-    let (sc, model, run) = scenarios::simulated(&args.scenario, args.seed, args.frames).map_err(anyhow::Error::msg)?;
+    let mut sc = scenarios::scenario(&args.scenario, args.seed).map_err(anyhow::Error::msg)?;
+    if args.laps == Some(0) {
+        anyhow::bail!("--laps 0: the route must be driven at least once");
+    }
+    sc.laps = args.laps.unwrap_or(sc.laps);
     let frames = args.frames.unwrap_or(sc.frames);
+    let config = match &args.config {
+        // The file's sensor and robot; the scenario's classes must be its.
+        Some(path) => {
+            let config = ConfigFile::read(path)?.resolve(path)?;
+            if config.sensor.classes() != sc.map.classes() {
+                anyhow::bail!("{}: classes {:?} differ from scenario {}'s {:?}", path.display(), config.sensor.classes(), sc.name, sc.map.classes());
+            }
+            sc.sim.robot = config.robot;
+            config
+        }
+        // The scenario's sensor and robot; everything else at the configuration defaults.
+        None => {
+            let defaults = ConfigFile::default().resolve(std::path::Path::new("(defaults)"))?;
+            Config { sensor: SensorModel::new(sc.sensor.clone())?, robot: sc.sim.robot, ..defaults }
+        }
+    };
+    let model = config.sensor.clone();
+    let run = crate::sim::simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames, &sc.sim, args.seed).map_err(anyhow::Error::msg)?;
     let camera = Camera::with_fov(model.params().detection.fov_rad);
-    // The scenario's sensor and robot; everything else at the configuration defaults.
-    let defaults = ConfigFile::default().resolve(std::path::Path::new("(defaults)"))?;
-    let config = Config { sensor: model.clone(), robot: sc.sim.robot, ..defaults };
     let map_name = args.map_output.as_ref().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned());
     let mut metadata = BTreeMap::from([
         ("config".to_string(), ConfigFile::describe(&config).to_json()),

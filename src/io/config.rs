@@ -15,6 +15,10 @@
 //!                               "mismatched": { "mean": 0.2, "sd": 0.3 } },
 //!                    "score_range": [-0.5, 1.5] },
 //!   "clutter": { "rate": 2 },
+//!   (a learned score model instead: "score": { "kind": "tabulated", "densities": [
+//!        { "detected": "door", "true": "door", "values": [..] }, .. one per class pair ] },
+//!    values on evenly spaced nodes spanning score_range, linear between them,
+//!    integrating to 1; `semloc calibrate` writes these with their provenance)
 //!   "motion_noise": { "alpha1": 0.03, "alpha2": 0.015, "alpha3": 0.03, "alpha4": 0.015,
 //!                     "translation_floor_m": 0.02, "rotation_floor_rad": 0.01 },
 //!   "topics": { "imu": "/imu/data", "encoders": "/joint_states", "odometry": "/odom",
@@ -29,7 +33,7 @@ use serde::{Deserialize, Serialize};
 
 use super::InputError;
 use super::ros2::Role;
-use crate::model::{ConfusionMatrix, ModelError, Normal, ScoreModel, SensorModel, SensorModelParams};
+use crate::model::{ConfusionMatrix, ModelError, Normal, ScoreModel, ScoreTable, SensorModel, SensorModelParams};
 use crate::motion::{DiffDriveParams, OdometryNoise};
 
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
@@ -85,6 +89,27 @@ pub struct NormalSection {
 pub enum ScoreSection {
     Uniform,
     TruncatedNormal { matched: NormalSection, mismatched: NormalSection },
+    /// One density per (detected, true) class pair on a grid over the score range.
+    Tabulated { densities: Vec<TabulatedSection> },
+}
+
+/// One tabulated score density `p_s(s | detected, true)`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TabulatedSection {
+    pub detected: String,
+    #[serde(rename = "true")]
+    pub truth: String,
+    /// Density at evenly spaced nodes from `score_range[0]` to `score_range[1]`.
+    pub values: Vec<f64>,
+    /// Provenance written by `semloc calibrate` (not read): the effective
+    /// number of weighted samples, the kernel bandwidth, a fallback used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub effective_samples: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bandwidth: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fallback: Option<String>,
 }
 
 /// Everything a configuration decides, with defaults filled in.
@@ -150,6 +175,13 @@ impl ConfigFile {
                     matched: Normal { mean: matched.mean, sd: matched.sd },
                     mismatched: Normal { mean: mismatched.mean, sd: mismatched.sd },
                 },
+                ScoreSection::Tabulated { densities } => ScoreModel::Tabulated(
+                    tabulated(densities, &p.classes).map_err(|(field, message)| InputError::Invalid {
+                        path: path.into(),
+                        field,
+                        source: ModelError::ScoreModel(message),
+                    })?,
+                ),
             };
         }
         if let Some(r) = o.score_range {
@@ -206,6 +238,21 @@ impl ConfigFile {
                 matched: NormalSection { mean: matched.mean, sd: matched.sd },
                 mismatched: NormalSection { mean: mismatched.mean, sd: mismatched.sd },
             }),
+            ScoreModel::Tabulated(t) => Some(ScoreSection::Tabulated {
+                densities: t
+                    .densities
+                    .iter()
+                    .enumerate()
+                    .map(|(k, v)| TabulatedSection {
+                        detected: p.classes[k / t.classes].clone(),
+                        truth: p.classes[k % t.classes].clone(),
+                        values: v.clone(),
+                        effective_samples: None,
+                        bandwidth: None,
+                        fallback: None,
+                    })
+                    .collect(),
+            }),
             ScoreModel::Custom(_) => None,
         };
         let c = &p.observation.confusion.0;
@@ -256,6 +303,33 @@ impl ConfigFile {
     }
 }
 
+/// The model's table from the file's entries: one per (detected, true) pair
+/// of `classes`, each exactly once; errors name the entry.
+fn tabulated(entries: &[TabulatedSection], classes: &[String]) -> Result<ScoreTable, (String, String)> {
+    let k = classes.len();
+    let mut densities: Vec<Option<Vec<f64>>> = vec![None; k * k];
+    for (n, e) in entries.iter().enumerate() {
+        let field = format!("observation.score.densities[{n}]");
+        let index = |name: &str, what: &str| {
+            classes.iter().position(|c| c == name).ok_or_else(|| (field.clone(), format!("{what} class {name:?} is not one of {classes:?}")))
+        };
+        let slot = index(&e.detected, "detected")? * k + index(&e.truth, "true")?;
+        if densities[slot].replace(e.values.clone()).is_some() {
+            return Err((field, format!("a second density for (detected {:?}, true {:?})", e.detected, e.truth)));
+        }
+    }
+    let densities = densities
+        .into_iter()
+        .enumerate()
+        .map(|(slot, v)| {
+            v.ok_or_else(|| {
+                ("observation.score.densities".to_string(), format!("no density for (detected {:?}, true {:?}): one per class pair is needed", classes[slot / k], classes[slot % k]))
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(ScoreTable { classes: k, densities })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -297,5 +371,29 @@ mod tests {
         assert!(parse(r#"{"robot":{"track_width_m":-1}}"#).unwrap_err().contains("track_width_m"));
         assert!(parse(r#"{"reorder_window_s":-1}"#).unwrap_err().contains("reorder_window_s"));
         assert!(parse(r#"{"observation":{"score":{"kind":"kde"}}}"#).unwrap_err().contains("kde"));
+    }
+
+    #[test]
+    fn tabulated_scores_round_trip_and_errors_name_the_entry() {
+        let entry = |d: &str, t: &str, v: &str| format!(r#"{{"detected":"{d}","true":"{t}","values":{v}}}"#);
+        let config = |entries: &[String]| {
+            format!(r#"{{"classes":["a","b"],"observation":{{"score_range":[0,1],"score":{{"kind":"tabulated","densities":[{}]}}}}}}"#, entries.join(","))
+        };
+        let all = [entry("a", "a", "[0,2]"), entry("a", "b", "[1,1]"), entry("b", "a", "[1,1,1]"), entry("b", "b", "[2,0]")];
+        let c = parse(&config(&all)).unwrap();
+        let ScoreModel::Tabulated(t) = &c.sensor.params().observation.score else { panic!("tabulated expected") };
+        assert_eq!(t.densities[0], vec![0.0, 2.0]);
+        assert_eq!(t.densities[3], vec![2.0, 0.0]);
+        let again = parse(&ConfigFile::describe(&c).to_json()).unwrap();
+        assert_eq!(ConfigFile::describe(&again), ConfigFile::describe(&c));
+        let e = parse(&config(&all[..3])).unwrap_err();
+        assert!(e.contains("no density for (detected \"b\", true \"b\")"), "{e}");
+        let e = parse(&config(&[all[0].clone(), all[0].clone()])).unwrap_err();
+        assert!(e.contains("densities[1]") && e.contains("a second density"), "{e}");
+        let e = parse(&config(&[entry("a", "sofa", "[1,1]")])).unwrap_err();
+        assert!(e.contains("densities[0]") && e.contains("\"sofa\""), "{e}");
+        let mut bad = all.clone();
+        bad[1] = entry("a", "b", "[3,3]");
+        assert!(parse(&config(&bad)).unwrap_err().contains("integrates to 3"));
     }
 }

@@ -1,8 +1,9 @@
 //! Score likelihood `p_s(s | c, y.class)`, the middle factor of eq. (3).
 //!
 //! The paper learns these densities by kernel density estimation (Fig. 7).
-//! Here they are an enum of built-in parametric models plus an extension
-//! point (`ScoreDensity`) so that a learned model plugs in beside them.
+//! Here they are an enum: built-in parametric models, a tabulated density
+//! (what `semloc calibrate` learns by kernel density estimation, stored as
+//! values on a grid over `S`), and an extension point (`ScoreDensity`).
 //! The parametric default (a normal truncated to the score range `S`, mean
 //! 0.6 / sd 0.3 when the detected class is the true class and 0.2 / 0.3
 //! otherwise) is ours, not the paper's: see `../shared/docs/model.md`.
@@ -36,8 +37,79 @@ pub enum ScoreModel {
     Uniform,
     /// A normal truncated to `S`, one for a correct class, one for a wrong one.
     TruncatedNormal { matched: Normal, mismatched: Normal },
-    /// Any other density, e.g. one learned from a calibration recording.
+    /// One density per (detected, true) class pair, tabulated on a grid over
+    /// `S` (e.g. learned by `semloc calibrate`).
+    Tabulated(ScoreTable),
+    /// Any other density.
     Custom(Arc<dyn ScoreDensity>),
+}
+
+/// Score densities tabulated on `n >= 2` evenly spaced nodes spanning the
+/// score range `S` (the first node at `s_min`, the last at `s_max`), linear
+/// between nodes: `densities[detected * classes + truth]`. Each must be
+/// finite, non-negative and integrate to 1 over `S` within 1 % (it is then
+/// normalised exactly).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScoreTable {
+    pub classes: usize,
+    pub densities: Vec<Vec<f64>>,
+}
+
+impl ScoreTable {
+    /// The tabulated value at `score` (linear between nodes; the end nodes
+    /// outside `range`), as stored (before the exact normalisation).
+    pub fn value_at(&self, range: [f64; 2], score: f64, detected: ClassId, truth: ClassId) -> f64 {
+        let v = &self.densities[detected.0 * self.classes + truth.0];
+        interpolate(v, range[0], (v.len() - 1) as f64 / (range[1] - range[0]), score)
+    }
+
+    /// The largest stored value of one pair's density (an envelope for rejection sampling).
+    pub fn max_value(&self, detected: ClassId, truth: ClassId) -> f64 {
+        self.densities[detected.0 * self.classes + truth.0].iter().copied().fold(0.0, f64::max)
+    }
+
+    /// Integral over `S` of the piecewise-linear density (trapezoid rule, exact for it).
+    fn integral(values: &[f64], range: [f64; 2]) -> f64 {
+        let h = (range[1] - range[0]) / (values.len() - 1) as f64;
+        h * (values.iter().sum::<f64>() - 0.5 * (values[0] + values[values.len() - 1]))
+    }
+
+    fn normalised(&self, classes: usize, range: [f64; 2]) -> Result<Vec<Vec<f64>>, String> {
+        if self.classes != classes || self.densities.len() != classes * classes {
+            return Err(format!(
+                "the table has {} densities for {} classes; expected one per (detected, true) pair: {}",
+                self.densities.len(),
+                self.classes,
+                classes * classes
+            ));
+        }
+        self.densities
+            .iter()
+            .enumerate()
+            .map(|(k, v)| {
+                let pair = format!("density #{k} (detected class {}, true class {})", k / classes, k % classes);
+                if v.len() < 2 {
+                    return Err(format!("{pair} has {} values; expected at least 2", v.len()));
+                }
+                if let Some(bad) = v.iter().find(|x| !(x.is_finite() && **x >= 0.0)) {
+                    return Err(format!("{pair} has the value {bad}; expected finite values >= 0"));
+                }
+                let integral = Self::integral(v, range);
+                if !((integral - 1.0).abs() <= 0.01) {
+                    return Err(format!("{pair} integrates to {integral} over the score range, expected 1"));
+                }
+                Ok(v.iter().map(|x| x / integral).collect())
+            })
+            .collect()
+    }
+}
+
+#[inline]
+fn interpolate(v: &[f64], s0: f64, inv_step: f64, s: f64) -> f64 {
+    let pos = ((s - s0) * inv_step).clamp(0.0, (v.len() - 1) as f64);
+    let k = (pos as usize).min(v.len() - 2);
+    let f = pos - k as f64;
+    v[k] + f * (v[k + 1] - v[k])
 }
 
 impl Default for ScoreModel {
@@ -56,6 +128,7 @@ impl Default for ScoreModel {
 pub(crate) enum ScoreEval {
     Uniform { density: f64 },
     TruncatedNormal { matched: TruncNormal, mismatched: TruncNormal },
+    Tabulated { classes: usize, s0: f64, inv_step: f64, densities: Vec<Vec<f64>> },
     Custom(Arc<dyn ScoreDensity>),
 }
 
@@ -99,6 +172,11 @@ impl ScoreEval {
                 matched: TruncNormal::new(*matched, range).map_err(|e| format!("matched: {e}"))?,
                 mismatched: TruncNormal::new(*mismatched, range).map_err(|e| format!("mismatched: {e}"))?,
             },
+            ScoreModel::Tabulated(t) => {
+                let densities = t.normalised(classes, range)?;
+                let inv_step = (densities[0].len() - 1) as f64 / (range[1] - range[0]);
+                ScoreEval::Tabulated { classes, s0: range[0], inv_step, densities }
+            }
             ScoreModel::Custom(d) => {
                 d.validate(classes, range)?;
                 ScoreEval::Custom(d.clone())
@@ -113,6 +191,9 @@ impl ScoreEval {
             ScoreEval::Uniform { density } => *density,
             ScoreEval::TruncatedNormal { matched, mismatched } => {
                 if detected == truth { matched.density(s) } else { mismatched.density(s) }
+            }
+            ScoreEval::Tabulated { classes, s0, inv_step, densities } => {
+                interpolate(&densities[detected.0 * classes + truth.0], *s0, *inv_step, s)
             }
             ScoreEval::Custom(d) => d.density(s, detected, truth),
         }
@@ -138,6 +219,31 @@ mod tests {
         // Correct-class scores are likelier high, wrong-class likelier low.
         assert!(eval.density(0.9, ClassId(0), ClassId(0)) > eval.density(0.9, ClassId(0), ClassId(1)));
         assert!(eval.density(0.0, ClassId(0), ClassId(0)) < eval.density(0.0, ClassId(0), ClassId(1)));
+    }
+
+    #[test]
+    fn tabulated_densities_interpolate_and_are_normalised() {
+        let range = [0.0, 2.0];
+        // Detected-major: (0,0) rises linearly, (0,1) and (1,1) flat, (1,0) falls; each integrates to 1.
+        let table = ScoreTable { classes: 2, densities: vec![vec![0.0, 0.5, 1.0], vec![0.5, 0.5], vec![1.0, 0.5, 0.0], vec![0.5; 5]] };
+        let eval = ScoreEval::new(&ScoreModel::Tabulated(table.clone()), 2, range).unwrap();
+        assert!((eval.density(0.5, ClassId(0), ClassId(0)) - 0.25).abs() < 1e-12);
+        assert!((eval.density(1.5, ClassId(1), ClassId(0)) - 0.25).abs() < 1e-12);
+        assert!((eval.density(2.0, ClassId(0), ClassId(0)) - 1.0).abs() < 1e-12);
+        assert!((eval.density(0.3, ClassId(0), ClassId(1)) - 0.5).abs() < 1e-12);
+        assert!((table.value_at(range, 1.0, ClassId(0), ClassId(0)) - 0.5).abs() < 1e-12);
+        // Within 1 % of 1 is normalised exactly; anything else names the pair.
+        let mut off = table.clone();
+        off.densities[3] = vec![0.504; 5];
+        let eval = ScoreEval::new(&ScoreModel::Tabulated(off.clone()), 2, range).unwrap();
+        assert!((eval.density(1.0, ClassId(1), ClassId(1)) - 0.5).abs() < 1e-12);
+        off.densities[3] = vec![0.6; 5];
+        let err = ScoreEval::new(&ScoreModel::Tabulated(off.clone()), 2, range).unwrap_err();
+        assert!(err.contains("density #3 (detected class 1, true class 1) integrates to 1.2"), "{err}");
+        off.densities[3] = vec![0.5, f64::NAN];
+        assert!(ScoreEval::new(&ScoreModel::Tabulated(off.clone()), 2, range).unwrap_err().contains("NaN"));
+        off.densities.pop();
+        assert!(ScoreEval::new(&ScoreModel::Tabulated(off), 2, range).unwrap_err().contains("3 densities"));
     }
 
     #[test]

@@ -274,18 +274,9 @@ impl Replay {
 
     fn frame(&mut self, t_ns: i64, detections: &[JsonDetection]) -> Result<(), ReplayError> {
         let frame = self.frames + 1;
-        let mut known = Vec::with_capacity(detections.len());
-        for d in detections {
-            match self.model.class_id(&d.class) {
-                Ok(class) => known.push(Detection { class, score: d.score, bearing_rad: d.bearing_rad }),
-                Err(_) => {
-                    let n = self.counts.unknown_class_detections.entry(d.class.clone()).or_default();
-                    if *n == 0 {
-                        self.events.push(Event { frame, t_ns, kind: EventKind::UnknownClass { class: d.class.clone() } });
-                    }
-                    *n += 1;
-                }
-            }
+        let (known, first_seen) = known_detections(&self.model, detections, &mut self.counts.unknown_class_detections);
+        for class in first_seen {
+            self.events.push(Event { frame, t_ns, kind: EventKind::UnknownClass { class } });
         }
         let prepared = self.model.prepare(&known).map_err(|cause| ReplayError::Detections { t_ns, cause })?;
         let filter_error = |cause| ReplayError::Filter { frame, t_ns, cause };
@@ -412,6 +403,27 @@ enum StartError {
 }
 
 /// The associations drawn for a frame, at `pose` (see [`FrameRecord::marginals`]).
+/// The detections of classes the model knows, as the model's `Detection`s;
+/// the others are counted per class name in `unknown`, and the names seen
+/// for the first time returned.
+pub fn known_detections(model: &SensorModel, detections: &[JsonDetection], unknown: &mut BTreeMap<String, u64>) -> (Vec<Detection>, Vec<String>) {
+    let mut known = Vec::with_capacity(detections.len());
+    let mut first_seen = Vec::new();
+    for d in detections {
+        match model.class_id(&d.class) {
+            Ok(class) => known.push(Detection { class, score: d.score, bearing_rad: d.bearing_rad }),
+            Err(_) => {
+                let n = unknown.entry(d.class.clone()).or_default();
+                if *n == 0 {
+                    first_seen.push(d.class.clone());
+                }
+                *n += 1;
+            }
+        }
+    }
+    (known, first_seen)
+}
+
 fn associations(filter: &ParticleFilter, pose: &Pose2, frame: &crate::model::PreparedDetections, scratch: &mut Scratch) -> AssociationMarginals {
     let (model, landmarks) = (filter.model(), filter.map().landmarks());
     // Zero everywhere, with the detectable objects kept (for `metrics/detectable_objects`).

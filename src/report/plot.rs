@@ -217,3 +217,61 @@ fn draw_panel<'a>(area: &Area<'a>, p: &Panel) -> DrawResult<'a> {
     }
     Ok(())
 }
+
+/// The learned observation model (`semloc calibrate --plot`): on the left
+/// the score densities `p_s(s | detected, true)`, as in the paper's Fig. 7;
+/// on the right eq. (2)'s detection probability against distance, fitted,
+/// beside the observed rate (expected detections per object in view).
+pub fn write_calibration_png(path: &Path, title: &str, params: &crate::model::SensorModelParams, report: &crate::calibrate::CalibrationReport) -> Result<(), PlotError> {
+    register_font();
+    let fail = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
+    let classes = &params.classes;
+    let [s0, s1] = params.observation.score_range;
+    let scores = match &params.observation.score {
+        crate::model::ScoreModel::Tabulated(t) => t
+            .densities
+            .iter()
+            .enumerate()
+            .map(|(k, v)| {
+                let step = (s1 - s0) / (v.len() - 1) as f64;
+                let name = format!("detected {}, true {}", classes[k / t.classes], classes[k % t.classes]);
+                (name, v.iter().enumerate().map(|(n, d)| (s0 + n as f64 * step, *d)).collect())
+            })
+            .collect(),
+        _ => Vec::new(),
+    };
+    let d = &params.detection;
+    let fitted = (0..=200)
+        .map(|n| {
+            let r = d.max_range_m * n as f64 / 200.0;
+            (r, d.p_d0 * (-r * r / (d.sigma_d_m * d.sigma_d_m)).exp())
+        })
+        .collect();
+    let observed = report.detection_curve.iter().filter(|b| b.objects > 0).map(|b| (0.5 * (b.from_m + b.to_m), b.detected / b.objects as f64)).collect();
+    let panels = [
+        Panel {
+            title: "score densities p_s(s | detected, true) (Fig. 7)".into(),
+            x_desc: "detection score".into(),
+            y_desc: "density".into(),
+            log_x: false,
+            log_y: false,
+            series: scores,
+        },
+        Panel {
+            title: format!("detection probability (eq. 2): p_d0 {:.3}, sigma_d {:.2} m", d.p_d0, d.sigma_d_m),
+            x_desc: "distance to the object (m)".into(),
+            y_desc: "probability of a detection".into(),
+            log_x: false,
+            log_y: false,
+            series: vec![("fitted".into(), fitted), ("observed (expected detections per object in view)".into(), observed)],
+        },
+    ];
+    let root = BitMapBackend::new(path, (1600, 640)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| fail(&e))?;
+    let (head, body) = root.split_vertically(40);
+    head.titled(title, (FONT, 22)).map_err(|e| fail(&e))?;
+    for (panel, area) in panels.iter().zip(body.split_evenly((1, 2))) {
+        draw_panel(&area, panel).map_err(|e| fail(&e))?;
+    }
+    root.present().map_err(|e| fail(&e))
+}

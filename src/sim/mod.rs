@@ -198,6 +198,17 @@ pub fn sample_detections<R: Rng>(model: &SensorModel, map: &SemanticMap, pose: &
                 }
                 Err("truncated normal score model: rejection sampling failed".into())
             }
+            ScoreModel::Tabulated(table) => {
+                let (c, t) = (ClassId(detected), ClassId(truth));
+                let envelope = table.max_value(c, t);
+                for _ in 0..100_000 {
+                    let s = rng.random_range(s0..=s1);
+                    if rng.random::<f64>() * envelope <= table.value_at([s0, s1], s, c, t) {
+                        return Ok(s);
+                    }
+                }
+                Err("tabulated score model: rejection sampling failed".into())
+            }
             ScoreModel::Custom(_) => Err("the simulator cannot sample a custom score model".into()),
         }
     };

@@ -1,0 +1,702 @@
+//! Calibration: learning the observation model of eq. (2)-(4) from
+//! detections recorded at known poses (the paper's Sec. III-A and Fig. 7:
+//! `p_d0`, `sigma_d`, the bearing noise, the confusion matrix and the score
+//! densities were learned from training data). No I/O here:
+//! `cli::calibrate` reads the recording and writes the configuration.
+//!
+//! Which map object caused which detection is not known, so the parameters
+//! are fitted by maximum likelihood with expectation-maximisation, the
+//! association being the latent variable:
+//!
+//! - **E-step.** At each frame's ground-truth pose `x_f`, the marginals of the
+//!   matching distribution of eq. (8) under the current parameters
+//!   ([`crate::likelihood::association_marginals`]): `P(z_j from y_i)`,
+//!   `P(y_i missed)`, `P(z_j clutter)`.
+//! - **M-step.** With those as weights, each factor of the complete-data
+//!   likelihood separates:
+//!   - clutter rate, eq. (4): `lambda = sum P(clutter) / frames` (Poisson);
+//!   - confusion `p_c(c | t)`: expected (detected, true) counts plus a
+//!     Dirichlet prior of [`CalibrationParams::confusion_prior`] pseudo-counts
+//!     per entry (the posterior mode), so pairs never seen are not zero;
+//!   - bearing noise, eq. (3): `sigma_b^2` = weighted mean of the squared
+//!     wrapped residuals `b_j - beta(x_f, y_i)` (also per true class, reported);
+//!   - detection, eq. (2): each object in view is a Bernoulli trial detected
+//!     with probability `1 - P(missed)`; `p_d0`, `sigma_d` maximise that
+//!     weighted likelihood (profile over `ln sigma_d` by golden section, the
+//!     concave problem in `p_d0` by bisection);
+//!   - score `p_s(s | c, t)`: the weighted kernel density of [`kde`] for each
+//!     (detected, true) pair, mixed with [`CalibrationParams::score_floor`] of
+//!     the uniform density (a score never seen in training must not make a
+//!     pose impossible); a pair with fewer than
+//!     [`CalibrationParams::min_score_samples`] effective samples gets the
+//!     uniform density (documented fallback, flagged in the report).
+//!
+//!   A hard assignment instead (even an optimal gated one) is biased: it
+//!   never counts a detection as both possible sources, so misses and
+//!   clutter are confused.
+//! - **Field of view.** Given, or estimated as twice the largest `|bearing|`
+//!   seen, rounded up to a tenth of a degree (clutter is uniform over `B`,
+//!   eq. (4), so the largest bearing approaches `alpha`; with thousands of
+//!   detections it is within thousandths of a degree of it).
+//! - **Range.** Given, or the `r_max` of largest profile likelihood in an
+//!   interval (EM at each candidate, 1 m then 0.1 m steps). Where `p_d` is
+//!   small at the range it is weakly identified (the paper's `p_d` at 10 m
+//!   is 0.007).
+//! - **No match.** A fit with `p_d0 < 0.2`, a bearing noise above a quarter
+//!   of the half angle of view, or fewer than 20 (or 1 %) detections
+//!   explained by objects is an error ([`CalibrationError::NeverMatched`]):
+//!   that is what a wrong map, ground-truth frame, camera yaw or bearing sign
+//!   looks like (EM then explains a few detections by chance alignments).
+//! - **Uncertainty.** 95 % percentile intervals from a bootstrap over frames
+//!   with the associations of the final E-step held fixed (they leave out the
+//!   association uncertainty itself).
+
+pub mod kde;
+
+use rand::Rng;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::geometry::{Pose2, wrap_angle};
+use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, association_marginals, log_likelihood};
+use crate::map::SemanticMap;
+use crate::model::{AssociationTerms, ConfusionMatrix, Detection, ModelError, ScoreModel, ScoreTable, SensorModel, SensorModelParams};
+
+/// One camera frame: where the robot was (ground truth) and what it detected.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CalibrationFrame {
+    pub pose: Pose2,
+    pub detections: Vec<Detection>,
+}
+
+/// Settings of the fit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CalibrationParams {
+    /// EM stops after this many iterations (reported as not converged). Default 500.
+    pub max_iterations: usize,
+    /// EM stops when the log-likelihood changes by less than this per frame. Default 1e-7 nats.
+    pub tolerance_nats_per_frame: f64,
+    /// Dirichlet pseudo-count added to every confusion entry. Default 1 (Laplace's rule).
+    pub confusion_prior: f64,
+    /// Nodes of the tabulated score densities over `S`. Default 201.
+    pub score_nodes: usize,
+    /// Weight of the uniform density mixed into each learned score density. Default 0.001
+    /// (0.01 made low-score clutter near objects look like detections: the
+    /// clutter rate came out 4 % low on a simulation with exactly the model).
+    pub score_floor: f64,
+    /// Fewer effective samples than this: the pair's score density is uniform. Default 20.
+    pub min_score_samples: f64,
+    /// Bootstrap resamples for the intervals (0: none). Default 200.
+    pub bootstrap: usize,
+    /// Seed of the bootstrap.
+    pub seed: u64,
+    /// Estimate the angle of view from the bearings instead of using the given one.
+    pub estimate_fov: bool,
+    /// Estimate the range `r_max` in this interval (metres) by profile
+    /// likelihood instead of using the given one.
+    pub estimate_range_m: Option<[f64; 2]>,
+}
+
+impl Default for CalibrationParams {
+    fn default() -> Self {
+        Self {
+            max_iterations: 500,
+            tolerance_nats_per_frame: 1e-7,
+            confusion_prior: 1.0,
+            score_nodes: 201,
+            score_floor: 0.001,
+            min_score_samples: 20.0,
+            bootstrap: 200,
+            seed: 1,
+            estimate_fov: false,
+            estimate_range_m: None,
+        }
+    }
+}
+
+/// Why a calibration cannot be made.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrationError {
+    #[error("no frames with a ground-truth pose: nothing to calibrate against")]
+    NoFrames,
+    #[error("{frames} frames with a ground-truth pose but not one detection: nothing to calibrate")]
+    NoDetections { frames: usize },
+    #[error(
+        "no map object is ever in the field of view (range {range_m} m, angle of view {fov_deg:.1} deg) at the {frames} ground-truth poses: check the map, the ground-truth frame and the camera settings"
+    )]
+    NoObjectsInView { frames: usize, range_m: f64, fov_deg: f64 },
+    #[error(
+        "the detections do not match the map objects in view: after EM {matched:.1} of {detections} detections are explained by an object, with a peak detection probability of {p_d0:.2} and a bearing noise of {sigma_bearing_deg:.1} deg (a fit needs p_d0 >= 0.2 and a bearing noise below a quarter of the half angle of view); check the map, the ground-truth frame, the camera yaw and the bearing sign"
+    )]
+    NeverMatched { matched: f64, detections: usize, p_d0: f64, sigma_bearing_deg: f64 },
+    #[error("frame #{frame}: {source}")]
+    Detection { frame: usize, source: ModelError },
+    #[error("the parameters after EM iteration {iteration} are invalid: {source}")]
+    Model { iteration: usize, source: ModelError },
+    #[error(transparent)]
+    Likelihood(#[from] LikelihoodError),
+}
+
+/// A fitted value with its 95 % bootstrap interval.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Estimate {
+    pub name: String,
+    pub value: f64,
+    /// `[2.5 %, 97.5 %]` percentiles over the bootstrap (absent without one).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ci95: Option<[f64; 2]>,
+    pub unit: &'static str,
+}
+
+/// How one (detected, true) score density was made.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ScorePair {
+    pub detected: String,
+    #[serde(rename = "true")]
+    pub truth: String,
+    pub effective_samples: f64,
+    /// Kernel bandwidth (score units); absent for the uniform fallback.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bandwidth: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fallback: Option<String>,
+}
+
+/// Detections per object in view, in one distance bin (for the plot of eq. (2)).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DistanceBin {
+    pub from_m: f64,
+    pub to_m: f64,
+    /// Object-frame pairs in view at this distance.
+    pub objects: usize,
+    /// Expected detections among them (sum of `1 - P(missed)`).
+    pub detected: f64,
+}
+
+/// What the fit saw and found.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CalibrationReport {
+    pub frames: usize,
+    /// Frames left out because no association explains them (zero likelihood).
+    pub frames_skipped: usize,
+    pub detections: usize,
+    /// Object-frame pairs in the field of view.
+    pub objects_in_view: usize,
+    /// Expected detections explained by an object, and by clutter.
+    pub expected_matched: f64,
+    pub expected_clutter: f64,
+    pub iterations: usize,
+    pub converged: bool,
+    /// `sum_f ln p(Z_f | x_f)` at the fitted parameters.
+    pub log_likelihood: f64,
+    pub fov_estimated: bool,
+    pub estimates: Vec<Estimate>,
+    /// Bearing noise per true class (the model uses the pooled value).
+    pub bearing_per_class: Vec<Estimate>,
+    /// Expected counts, `[detected][true]`, before the prior.
+    pub confusion_counts: Vec<Vec<f64>>,
+    pub scores: Vec<ScorePair>,
+    pub detection_curve: Vec<DistanceBin>,
+    pub bootstrap: usize,
+    pub warnings: Vec<String>,
+}
+
+/// The fitted model parameters and the report.
+#[derive(Clone, Debug)]
+pub struct Calibration {
+    pub params: SensorModelParams,
+    pub report: CalibrationReport,
+}
+
+/// One association's contribution to the M-step.
+#[derive(Clone, Copy, Debug)]
+struct Pair {
+    detected: usize,
+    truth: usize,
+    score: f64,
+    bearing_error: f64,
+    weight: f64,
+}
+
+/// The E-step's result for one frame.
+#[derive(Clone, Debug, Default)]
+struct FrameStats {
+    log_likelihood: f64,
+    clutter: f64,
+    /// `(range m, P(detected))` of each object in view.
+    in_view: Vec<(f64, f64)>,
+    pairs: Vec<Pair>,
+}
+
+/// The scalar parameters of one M-step.
+#[derive(Clone, Debug, PartialEq)]
+struct Scalars {
+    clutter_rate: f64,
+    p_d0: f64,
+    sigma_d_m: f64,
+    sigma_bearing_rad: f64,
+    sigma_bearing_per_class: Vec<Option<f64>>,
+    /// Expected counts `[detected * k + truth]`.
+    counts: Vec<f64>,
+    confusion: Vec<f64>,
+}
+
+/// Probabilities are kept this far from 0 and 1 so that every frame keeps a
+/// positive likelihood (eq. (8) is 0 when `p_d = 1` and no detection fits).
+const PROBABILITY_MARGIN: f64 = 1e-9;
+/// A fit below this peak detection probability, or with a bearing noise
+/// above a quarter of the half angle of view, or explaining fewer than 20
+/// (or 1 %) of the detections, is taken for detections that do not match
+/// the map at the ground-truth poses (a wrong map, frame, yaw or bearing
+/// sign lets EM explain a few detections by chance alignments only).
+const MIN_P_D0: f64 = 0.2;
+/// Association weights below this are not carried into the M-step.
+const NEGLIGIBLE: f64 = 1e-9;
+
+/// Fits the observation model to `frames` taken in `map`, starting from
+/// `initial` (its classes, range, camera yaw and score range are kept; its
+/// other values are EM's starting point).
+pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[CalibrationFrame], params: &CalibrationParams) -> Result<Calibration, CalibrationError> {
+    if frames.is_empty() {
+        return Err(CalibrationError::NoFrames);
+    }
+    let detections: usize = frames.iter().map(|f| f.detections.len()).sum();
+    if detections == 0 {
+        return Err(CalibrationError::NoDetections { frames: frames.len() });
+    }
+    let k = initial.classes.len();
+    let mut theta = initial.clone();
+    if matches!(theta.observation.score, ScoreModel::Custom(_)) {
+        theta.observation.score = ScoreModel::Uniform;
+    }
+    let mut warnings = Vec::new();
+    if params.estimate_fov {
+        let widest = frames.iter().flat_map(|f| &f.detections).map(|d| d.bearing_rad.abs()).filter(|b| b.is_finite()).fold(0.0, f64::max);
+        if widest > 0.0 {
+            // Rounded up to a tenth of a degree: never narrower than a bearing seen,
+            // so later recordings of the same camera fit in it too.
+            let tenths = (20.0 * widest.to_degrees()).ceil() / 10.0;
+            theta.detection.fov_rad = tenths.to_radians().min(2.0 * std::f64::consts::PI);
+        }
+    }
+    // Detections are checked once, against the field of view used.
+    let first = SensorModel::new(theta.clone()).map_err(|source| CalibrationError::Model { iteration: 0, source })?;
+    for (frame, f) in frames.iter().enumerate() {
+        first.prepare(&f.detections).map_err(|source| CalibrationError::Detection { frame, source })?;
+    }
+    let landmarks = map.landmarks();
+    if let Some([lo, hi]) = params.estimate_range_m {
+        theta.detection.max_range_m = profile_range(&theta, landmarks, frames, params, [lo, hi])?;
+    }
+    let Fit { theta, stats, iterations, converged, scores } = em(theta, landmarks, frames, params, params.max_iterations)?;
+    if !converged {
+        warnings.push(format!("EM stopped after {iterations} iterations without converging to {} nats per frame", params.tolerance_nats_per_frame));
+    }
+    // The final parameters are those the last E-step used; the report's counts are from it.
+    let fitted = scalars(&stats, None, k, params.confusion_prior, theta.detection.max_range_m);
+    let matched: f64 = fitted.counts.iter().sum();
+    let used: Vec<&FrameStats> = stats.iter().flatten().collect();
+    let alpha = 0.5 * theta.detection.fov_rad;
+    if matched < 20.0f64.max(0.01 * detections as f64) || theta.detection.p_d0 < MIN_P_D0 || theta.observation.sigma_bearing_rad > alpha / 4.0 {
+        return Err(CalibrationError::NeverMatched {
+            matched,
+            detections,
+            p_d0: theta.detection.p_d0,
+            sigma_bearing_deg: theta.observation.sigma_bearing_rad.to_degrees(),
+        });
+    }
+    let frames_skipped = frames.len() - used.len();
+    if frames_skipped > 0 {
+        warnings.push(format!("{frames_skipped} frames left out: no association explains them under the fitted parameters"));
+    }
+    for (t, name) in theta.classes.iter().enumerate() {
+        let seen: f64 = (0..k).map(|c| fitted.counts[c * k + t]).sum();
+        if seen < 1.0 {
+            warnings.push(format!("class {name:?} was (almost) never detected: its confusion column is the prior's (uniform)"));
+        }
+    }
+    for s in scores.iter().filter_map(|s| s.fallback.as_ref().map(|f| (s, f))) {
+        warnings.push(format!("score density (detected {:?}, true {:?}): {}", s.0.detected, s.0.truth, s.1));
+    }
+    let intervals = bootstrap(&stats, k, params, theta.detection.max_range_m);
+    let ci = |pick: &dyn Fn(&Scalars) -> f64| -> Option<[f64; 2]> {
+        if intervals.is_empty() {
+            return None;
+        }
+        let mut v: Vec<f64> = intervals.iter().map(pick).collect();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+        Some([at(0.025), at(0.975)])
+    };
+    let mut estimates = vec![
+        Estimate { name: "p_d0".into(), value: theta.detection.p_d0, ci95: ci(&|s| s.p_d0), unit: "" },
+        Estimate { name: "sigma_d".into(), value: theta.detection.sigma_d_m, ci95: ci(&|s| s.sigma_d_m), unit: "m" },
+        Estimate {
+            name: "sigma_bearing".into(),
+            value: theta.observation.sigma_bearing_rad.to_degrees(),
+            ci95: ci(&|s| s.sigma_bearing_rad.to_degrees()),
+            unit: "deg",
+        },
+        Estimate { name: "clutter_rate".into(), value: theta.clutter.rate, ci95: ci(&|s| s.clutter_rate), unit: "per frame" },
+    ];
+    if params.estimate_fov {
+        estimates.push(Estimate { name: "fov".into(), value: theta.detection.fov_rad.to_degrees(), ci95: None, unit: "deg" });
+    }
+    if params.estimate_range_m.is_some() {
+        estimates.push(Estimate { name: "max_range".into(), value: theta.detection.max_range_m, ci95: None, unit: "m" });
+    }
+    for t in 0..k {
+        for c in 0..k {
+            estimates.push(Estimate {
+                name: format!("confusion[{} | {}]", theta.classes[c], theta.classes[t]),
+                value: theta.observation.confusion.0[(c, t)],
+                ci95: ci(&|s| s.confusion[c * k + t]),
+                unit: "",
+            });
+        }
+    }
+    let bearing_per_class = (0..k)
+        .filter_map(|t| {
+            fitted.sigma_bearing_per_class[t].map(|v| Estimate {
+                name: format!("sigma_bearing[{}]", theta.classes[t]),
+                value: v.to_degrees(),
+                ci95: ci(&|s| s.sigma_bearing_per_class[t].unwrap_or(f64::NAN).to_degrees()),
+                unit: "deg",
+            })
+        })
+        .collect();
+    let report = CalibrationReport {
+        frames: frames.len(),
+        frames_skipped,
+        detections,
+        objects_in_view: used.iter().map(|s| s.in_view.len()).sum(),
+        expected_matched: matched,
+        expected_clutter: used.iter().map(|s| s.clutter).sum(),
+        iterations,
+        converged,
+        log_likelihood: total_log_likelihood(&stats),
+        fov_estimated: params.estimate_fov,
+        estimates,
+        bearing_per_class,
+        confusion_counts: (0..k).map(|c| (0..k).map(|t| fitted.counts[c * k + t]).collect()).collect(),
+        scores,
+        detection_curve: detection_curve(&used, theta.detection.max_range_m),
+        bootstrap: intervals.len(),
+        warnings,
+    };
+    Ok(Calibration { params: theta, report })
+}
+
+/// The state of EM after its last E-step.
+struct Fit {
+    theta: SensorModelParams,
+    stats: Vec<Option<FrameStats>>,
+    iterations: usize,
+    converged: bool,
+    scores: Vec<ScorePair>,
+}
+
+/// EM from `theta` for at most `max_iterations` M-steps (each followed by its E-step).
+fn em(mut theta: SensorModelParams, landmarks: &[crate::map::Landmark], frames: &[CalibrationFrame], params: &CalibrationParams, max_iterations: usize) -> Result<Fit, CalibrationError> {
+    let k = theta.classes.len();
+    let likelihood = LikelihoodConfig::default();
+    let model = |theta: &SensorModelParams, iteration: usize| SensorModel::new(theta.clone()).map_err(|source| CalibrationError::Model { iteration, source });
+    let mut stats = e_step(&model(&theta, 0)?, landmarks, frames, &likelihood)?;
+    if stats.iter().flatten().all(|s| s.in_view.is_empty()) {
+        return Err(CalibrationError::NoObjectsInView {
+            frames: frames.len(),
+            range_m: theta.detection.max_range_m,
+            fov_deg: theta.detection.fov_rad.to_degrees(),
+        });
+    }
+    let mut previous = total_log_likelihood(&stats);
+    let (mut iterations, mut converged, mut scores) = (0, false, Vec::new());
+    while iterations < max_iterations {
+        iterations += 1;
+        let fitted = scalars(&stats, None, k, params.confusion_prior, theta.detection.max_range_m);
+        apply(&mut theta, &fitted);
+        let (table, pairs) = score_densities(&stats, &theta, params);
+        theta.observation.score = ScoreModel::Tabulated(table);
+        scores = pairs;
+        stats = e_step(&model(&theta, iterations)?, landmarks, frames, &likelihood)?;
+        let now = total_log_likelihood(&stats);
+        let used = stats.iter().flatten().count().max(1);
+        if (now - previous).abs() < params.tolerance_nats_per_frame * used as f64 {
+            converged = true;
+            break;
+        }
+        previous = now;
+    }
+    Ok(Fit { theta, stats, iterations, converged, scores })
+}
+
+/// The range `r_max` of largest profile likelihood in `[lo, hi]`: EM at
+/// 1 m steps, then at 0.1 m steps within 1 m of the best, each warm-started
+/// from its neighbour and cut at [`RANGE_PROFILE_ITERATIONS`].
+fn profile_range(theta: &SensorModelParams, landmarks: &[crate::map::Landmark], frames: &[CalibrationFrame], params: &CalibrationParams, [lo, hi]: [f64; 2]) -> Result<f64, CalibrationError> {
+    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi >= lo) {
+        return Err(CalibrationError::Model {
+            iteration: 0,
+            source: ModelError::InvalidParameter { name: "estimate_range_m", value: lo, expected: "an interval 0 < lo <= hi (metres)" },
+        });
+    }
+    let mut start = theta.clone();
+    let mut best = (f64::NEG_INFINITY, theta.detection.max_range_m);
+    let mut scan = |candidates: Vec<f64>, best: &mut (f64, f64)| -> Result<(), CalibrationError> {
+        for r in candidates {
+            start.detection.max_range_m = r;
+            let fit = match em(start.clone(), landmarks, frames, params, RANGE_PROFILE_ITERATIONS) {
+                Ok(fit) => fit,
+                Err(CalibrationError::NoObjectsInView { .. }) => continue,
+                Err(e) => return Err(e),
+            };
+            let ll = total_log_likelihood(&fit.stats);
+            if ll > best.0 {
+                *best = (ll, r);
+            }
+            start = fit.theta;
+        }
+        Ok(())
+    };
+    let coarse = (0..=((hi - lo).floor() as usize)).map(|k| lo + k as f64).collect();
+    scan(coarse, &mut best)?;
+    let centre = best.1;
+    let fine = (-10..=10).map(|k| centre + 0.1 * k as f64).filter(|r| (lo..=hi).contains(r)).collect();
+    scan(fine, &mut best)?;
+    Ok(best.1)
+}
+
+/// EM iterations per candidate of the range profile.
+const RANGE_PROFILE_ITERATIONS: usize = 15;
+
+fn total_log_likelihood(stats: &[Option<FrameStats>]) -> f64 {
+    stats.iter().flatten().map(|s| s.log_likelihood).sum()
+}
+
+/// The E-step over all frames (in parallel; the result is in frame order, so
+/// it does not depend on the thread count). `None` for a frame no
+/// association explains.
+fn e_step(model: &SensorModel, landmarks: &[crate::map::Landmark], frames: &[CalibrationFrame], config: &LikelihoodConfig) -> Result<Vec<Option<FrameStats>>, CalibrationError> {
+    frames
+        .par_iter()
+        .enumerate()
+        .map_init(
+            || (AssociationTerms::default(), Scratch::default()),
+            |(terms, scratch), (index, f)| {
+                let prepared = model.prepare(&f.detections).map_err(|source| CalibrationError::Detection { frame: index, source })?;
+                model.association_terms(&f.pose, landmarks, &prepared, terms).map_err(|source| CalibrationError::Detection { frame: index, source })?;
+                let ll = log_likelihood(terms, config, scratch)?.log_likelihood;
+                if !ll.is_finite() {
+                    return Ok(None);
+                }
+                let Ok(m) = association_marginals(terms, config, scratch) else { return Ok(None) };
+                let mut stats = FrameStats { log_likelihood: ll, clutter: m.clutter.iter().sum(), ..FrameStats::default() };
+                for (i, &o) in terms.objects.iter().enumerate() {
+                    let landmark = &landmarks[o];
+                    let Some((range, beta)) = model.observe(&f.pose, landmark.position) else { continue };
+                    stats.in_view.push((range, (1.0 - m.missed[i]).clamp(0.0, 1.0)));
+                    for (j, d) in f.detections.iter().enumerate() {
+                        let weight = m.p(i, j);
+                        if weight > NEGLIGIBLE {
+                            stats.pairs.push(Pair {
+                                detected: d.class.0,
+                                truth: landmark.class.0,
+                                score: d.score,
+                                bearing_error: wrap_angle(d.bearing_rad - beta),
+                                weight,
+                            });
+                        }
+                    }
+                }
+                Ok(Some(stats))
+            },
+        )
+        .collect()
+}
+
+/// The M-step's closed forms and 1-D searches, with frame `f` counted
+/// `multiplicity[f]` times (a bootstrap resample), or once each.
+fn scalars(stats: &[Option<FrameStats>], multiplicity: Option<&[u32]>, k: usize, prior: f64, max_range_m: f64) -> Scalars {
+    let times = |f: usize| multiplicity.map_or(1.0, |m| m[f] as f64);
+    let mut frames = 0.0;
+    let mut clutter = 0.0;
+    let mut counts = vec![0.0; k * k];
+    let (mut sq, mut w) = (vec![0.0; k], vec![0.0; k]);
+    const BINS: usize = 2000;
+    let bin_width = max_range_m / BINS as f64;
+    // Per range bin: detected mass, missed mass, sum of r^2 over its objects, objects.
+    let mut bins = vec![(0.0, 0.0, 0.0, 0.0); BINS];
+    for (f, s) in stats.iter().enumerate() {
+        let Some(s) = s else { continue };
+        let n = times(f);
+        if n == 0.0 {
+            continue;
+        }
+        frames += n;
+        clutter += n * s.clutter;
+        for p in &s.pairs {
+            counts[p.detected * k + p.truth] += n * p.weight;
+            sq[p.truth] += n * p.weight * p.bearing_error * p.bearing_error;
+            w[p.truth] += n * p.weight;
+        }
+        for &(r, d) in &s.in_view {
+            let b = &mut bins[((r / bin_width) as usize).min(BINS - 1)];
+            b.0 += n * d;
+            b.1 += n * (1.0 - d);
+            b.2 += n * r * r;
+            b.3 += n;
+        }
+    }
+    let bins: Vec<(f64, f64, f64)> = bins.into_iter().filter(|b| b.3 > 0.0).map(|b| (b.0, b.1, b.2 / b.3)).collect();
+    let (p_d0, sigma_d_m) = fit_detection(&bins, max_range_m);
+    let mut confusion = vec![0.0; k * k];
+    for t in 0..k {
+        let column: f64 = (0..k).map(|c| counts[c * k + t]).sum::<f64>() + k as f64 * prior;
+        for c in 0..k {
+            confusion[c * k + t] = if column > 0.0 { (counts[c * k + t] + prior) / column } else { 1.0 / k as f64 };
+        }
+    }
+    let pooled = w.iter().sum::<f64>();
+    let sigma = |sq: f64, w: f64| (sq / w).sqrt().clamp(1e-4, 3.0);
+    Scalars {
+        clutter_rate: if frames > 0.0 { (clutter / frames).max(PROBABILITY_MARGIN) } else { PROBABILITY_MARGIN },
+        p_d0,
+        sigma_d_m,
+        sigma_bearing_rad: if pooled > 0.0 { sigma(sq.iter().sum(), pooled) } else { 3.0 },
+        sigma_bearing_per_class: (0..k).map(|t| (w[t] >= 1.0).then(|| sigma(sq[t], w[t]))).collect(),
+        counts,
+        confusion,
+    }
+}
+
+/// Maximises `sum_b [D_b ln(p g_b) + M_b ln(1 - p g_b)]` with
+/// `g_b = exp(-r_b^2 / sigma^2)`, eq. (2) as a weighted Bernoulli likelihood.
+/// `bins` are `(detected mass, missed mass, mean r^2)`.
+fn fit_detection(bins: &[(f64, f64, f64)], max_range_m: f64) -> (f64, f64) {
+    let detected: f64 = bins.iter().map(|b| b.0).sum();
+    if !(detected > 0.0) {
+        return (PROBABILITY_MARGIN, max_range_m);
+    }
+    // For a given sigma the problem in p is concave: bisection on the derivative.
+    let best_p = |inv_sq: f64| -> (f64, f64) {
+        let g: Vec<f64> = bins.iter().map(|b| (-b.2 * inv_sq).exp()).collect();
+        let slope = |p: f64| detected / p - bins.iter().zip(&g).map(|(b, g)| b.1 * g / (1.0 - p * g)).sum::<f64>();
+        let (mut lo, mut hi) = (PROBABILITY_MARGIN, 1.0 - PROBABILITY_MARGIN);
+        if slope(hi) > 0.0 {
+            lo = hi;
+        } else {
+            for _ in 0..100 {
+                let mid = 0.5 * (lo + hi);
+                if slope(mid) > 0.0 { lo = mid } else { hi = mid }
+            }
+        }
+        let p = lo;
+        let ll = bins.iter().zip(&g).map(|(b, g)| b.0 * (p * g).ln() + b.1 * (1.0 - p * g).max(1e-300).ln()).sum::<f64>();
+        (p, ll)
+    };
+    let profile = |t: f64| best_p((-2.0 * t).exp());
+    // Golden section over ln sigma_d from a hundredth of the range to a hundred ranges.
+    let (mut a, mut b) = ((0.01 * max_range_m).ln(), (100.0 * max_range_m).ln());
+    let ratio = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut c, mut d) = (b - ratio * (b - a), a + ratio * (b - a));
+    let (mut fc, mut fd) = (profile(c).1, profile(d).1);
+    for _ in 0..80 {
+        if fc > fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - ratio * (b - a);
+            fc = profile(c).1;
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + ratio * (b - a);
+            fd = profile(d).1;
+        }
+    }
+    let t = 0.5 * (a + b);
+    (profile(t).0, t.exp())
+}
+
+fn apply(theta: &mut SensorModelParams, s: &Scalars) {
+    let k = theta.classes.len();
+    theta.clutter.rate = s.clutter_rate;
+    theta.detection.p_d0 = s.p_d0;
+    theta.detection.sigma_d_m = s.sigma_d_m;
+    theta.observation.sigma_bearing_rad = s.sigma_bearing_rad;
+    theta.observation.confusion = ConfusionMatrix(nalgebra::DMatrix::from_fn(k, k, |c, t| s.confusion[c * k + t]));
+}
+
+/// The score densities of the M-step, one per (detected, true) pair.
+fn score_densities(stats: &[Option<FrameStats>], theta: &SensorModelParams, params: &CalibrationParams) -> (ScoreTable, Vec<ScorePair>) {
+    let k = theta.classes.len();
+    let range = theta.observation.score_range;
+    let mut samples: Vec<Vec<(f64, f64)>> = vec![Vec::new(); k * k];
+    for p in stats.iter().flatten().flat_map(|s| &s.pairs) {
+        samples[p.detected * k + p.truth].push((p.score, p.weight));
+    }
+    let nodes = params.score_nodes.max(2);
+    let uniform = 1.0 / (range[1] - range[0]);
+    let mut pairs = Vec::with_capacity(k * k);
+    let densities = samples
+        .iter()
+        .enumerate()
+        .map(|(slot, s)| {
+            let n_eff = kde::effective_samples(s);
+            let (detected, truth) = (theta.classes[slot / k].clone(), theta.classes[slot % k].clone());
+            let fit = (n_eff >= params.min_score_samples).then(|| kde::fit(s, range, nodes)).flatten();
+            match fit {
+                Some(fit) => {
+                    pairs.push(ScorePair { detected, truth, effective_samples: n_eff, bandwidth: Some(fit.bandwidth), fallback: None });
+                    fit.values.iter().map(|v| (1.0 - params.score_floor) * v + params.score_floor * uniform).collect()
+                }
+                None => {
+                    pairs.push(ScorePair {
+                        detected,
+                        truth,
+                        effective_samples: n_eff,
+                        bandwidth: None,
+                        fallback: Some(format!("{n_eff:.1} effective samples (fewer than {}): uniform over the score range", params.min_score_samples)),
+                    });
+                    vec![uniform; nodes]
+                }
+            }
+        })
+        .collect();
+    (ScoreTable { classes: k, densities }, pairs)
+}
+
+/// The scalar M-step on `params.bootstrap` resamples of the frames, each
+/// from its own stream of `params.seed`.
+fn bootstrap(stats: &[Option<FrameStats>], k: usize, params: &CalibrationParams, max_range_m: f64) -> Vec<Scalars> {
+    let n = stats.len();
+    (0..params.bootstrap)
+        .into_par_iter()
+        .map(|b| {
+            let mut rng = crate::rng::stream(params.seed, b as u64, crate::rng::Purpose::Bootstrap, 0);
+            let mut multiplicity = vec![0u32; n];
+            for _ in 0..n {
+                multiplicity[rng.random_range(0..n)] += 1;
+            }
+            scalars(stats, Some(&multiplicity), k, params.confusion_prior, max_range_m)
+        })
+        .collect()
+}
+
+/// Objects in view and expected detections in half-metre bins.
+fn detection_curve(stats: &[&FrameStats], max_range_m: f64) -> Vec<DistanceBin> {
+    let width = 0.5;
+    let count = (max_range_m / width).ceil().max(1.0) as usize;
+    let mut bins: Vec<DistanceBin> =
+        (0..count).map(|b| DistanceBin { from_m: b as f64 * width, to_m: ((b + 1) as f64 * width).min(max_range_m), objects: 0, detected: 0.0 }).collect();
+    for &(r, d) in stats.iter().flat_map(|s| &s.in_view) {
+        let b = &mut bins[((r / width) as usize).min(count - 1)];
+        b.objects += 1;
+        b.detected += d;
+    }
+    bins
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,213 @@
+//! The fit against simulations with known parameters (the simulator draws
+//! from eq. (2)-(4) itself), and the degenerate inputs.
+
+use super::*;
+use crate::model::{ClassId, Normal};
+use crate::sim::{SensorEvent, scenarios, simulate};
+
+/// A detector unlike the paper's (the fit starts from the paper's values):
+/// lower peak detection, longer reach, sharper bearings, a confusion matrix
+/// that is not symmetric.
+fn truth(clutter: f64) -> SensorModelParams {
+    let mut p = SensorModelParams::default();
+    p.detection.p_d0 = 0.8;
+    p.detection.sigma_d_m = 6.0;
+    p.observation.sigma_bearing_rad = 3f64.to_radians();
+    p.observation.confusion = ConfusionMatrix(nalgebra::DMatrix::from_row_slice(2, 2, &[0.9, 0.2, 0.1, 0.8]));
+    p.clutter.rate = clutter;
+    p
+}
+
+/// `frames` camera frames of the fig4 world of `seed` driven around many
+/// times, detections drawn from `truth`, at the exact poses.
+fn simulated(truth: &SensorModelParams, seed: u64, frames: usize) -> (SemanticMap, Vec<CalibrationFrame>) {
+    let sc = scenarios::scenario("fig4", seed).unwrap();
+    let model = SensorModel::new(truth.clone()).unwrap();
+    let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, 40, frames, &sc.sim, seed).unwrap();
+    (sc.map, frames_of(&run))
+}
+
+/// Each camera frame of a run at its exact pose.
+fn frames_of(run: &crate::sim::SimRun) -> Vec<CalibrationFrame> {
+    let sets = run.events.iter().filter_map(|e| match e {
+        SensorEvent::Detections { detections, .. } => Some(detections.clone()),
+        _ => None,
+    });
+    run.truth_at_frames.iter().zip(sets).map(|(&(_, pose), detections)| CalibrationFrame { pose, detections }).collect()
+}
+
+fn value(c: &Calibration, name: &str) -> f64 {
+    c.report.estimates.iter().find(|e| e.name == name).unwrap_or_else(|| panic!("no estimate {name}")).value
+}
+
+/// L1 distance over S between the learned density of a pair and the truncated normal that drew it.
+fn score_l1(c: &Calibration, detected: usize, truth: usize, n: Normal) -> f64 {
+    let range = c.params.observation.score_range;
+    let ScoreModel::Tabulated(t) = &c.params.observation.score else { panic!("tabulated score expected") };
+    let cdf = |s: f64| 0.5 * libm::erfc(-(s - n.mean) / (n.sd * std::f64::consts::SQRT_2));
+    let mass = cdf(range[1]) - cdf(range[0]);
+    let steps = 400;
+    let h = (range[1] - range[0]) / steps as f64;
+    (0..steps)
+        .map(|k| {
+            let s = range[0] + (k as f64 + 0.5) * h;
+            let p = (-0.5 * ((s - n.mean) / n.sd).powi(2)).exp() / (n.sd * (2.0 * std::f64::consts::PI).sqrt() * mass);
+            (t.value_at(range, s, ClassId(detected), ClassId(truth)) - p).abs() * h
+        })
+        .sum()
+}
+
+#[test]
+fn em_recovers_known_parameters_at_clutter_2_and_4() {
+    for (seed, clutter) in [(1, 2.0), (2, 2.0), (3, 4.0), (4, 4.0)] {
+        let truth = truth(clutter);
+        let (map, frames) = simulated(&truth, seed, 4000);
+        let c = calibrate(&SensorModelParams::default(), &map, &frames, &CalibrationParams { bootstrap: 50, ..CalibrationParams::default() }).unwrap();
+        let r = &c.report;
+        let at = format!("seed {seed}, clutter {clutter}: {:?}", r.estimates.iter().map(|e| (&e.name, e.value)).collect::<Vec<_>>());
+        assert!(r.converged, "{at}: {} iterations", r.iterations);
+        assert!((value(&c, "p_d0") - 0.8).abs() < 0.05, "{at}");
+        assert!((value(&c, "sigma_d") / 6.0 - 1.0).abs() < 0.15, "{at}");
+        assert!((value(&c, "sigma_bearing") / 3.0 - 1.0).abs() < 0.15, "{at}");
+        assert!((value(&c, "clutter_rate") / clutter - 1.0).abs() < 0.2, "{at}");
+        for (name, v) in [("confusion[door | door]", 0.9), ("confusion[chair | door]", 0.1), ("confusion[door | chair]", 0.2), ("confusion[chair | chair]", 0.8)] {
+            assert!((value(&c, name) - v).abs() < 0.05, "{at}: {name}");
+        }
+        // The score densities: the correct-class ones are well sampled and close to the truth.
+        let d = ScoreModel::default();
+        let ScoreModel::TruncatedNormal { matched, mismatched } = d else { unreachable!() };
+        for class in 0..2 {
+            let l1 = score_l1(&c, class, class, matched);
+            assert!(l1 < 0.15, "{at}: score density ({class}, {class}) L1 {l1}");
+        }
+        let l1 = score_l1(&c, 0, 1, mismatched);
+        assert!(l1 < 0.25, "{at}: score density (door | chair) L1 {l1}");
+        // Intervals bracket the fitted values and are not degenerate.
+        for e in &r.estimates {
+            let [lo, hi] = e.ci95.unwrap();
+            assert!(lo <= e.value + 1e-9 && e.value <= hi + 1e-9 && hi > lo, "{at}: {} {:?}", e.name, e.ci95);
+        }
+        assert!(r.warnings.is_empty(), "{at}: {:?}", r.warnings);
+        SensorModel::new(c.params.clone()).unwrap();
+    }
+}
+
+#[test]
+fn em_climbs_from_the_papers_values_to_the_truth() {
+    // One M-step from the paper's values (the associations weighted as the
+    // paper's detector would see them) is still off at clutter 4; iterating
+    // raises the likelihood and moves towards the truth.
+    let truth = truth(4.0);
+    let (map, frames) = simulated(&truth, 5, 1500);
+    let params = CalibrationParams { bootstrap: 0, ..CalibrationParams::default() };
+    let one = calibrate(&SensorModelParams::default(), &map, &frames, &CalibrationParams { max_iterations: 1, ..params.clone() }).unwrap();
+    let full = calibrate(&SensorModelParams::default(), &map, &frames, &params).unwrap();
+    assert!(!one.report.converged && full.report.converged);
+    assert!(full.report.log_likelihood > one.report.log_likelihood);
+    assert!((value(&full, "p_d0") - 0.8).abs() < (value(&one, "p_d0") - 0.8).abs() + 1e-9);
+}
+
+#[test]
+fn the_field_of_view_is_estimated_from_the_bearings() {
+    let mut truth = truth(2.0);
+    truth.detection.fov_rad = 70f64.to_radians();
+    let (map, frames) = simulated(&truth, 6, 1500);
+    let initial = SensorModelParams::default(); // 94 deg: wider than the camera
+    let c = calibrate(&initial, &map, &frames, &CalibrationParams { bootstrap: 0, estimate_fov: true, ..CalibrationParams::default() }).unwrap();
+    let fov = value(&c, "fov");
+    assert!(fov <= 70.0 && fov > 69.5, "{fov}");
+    assert!((value(&c, "p_d0") - 0.8).abs() < 0.05);
+}
+
+#[test]
+fn a_single_class_works() {
+    let mut truth = truth(2.0);
+    truth.classes = vec!["door".into()];
+    truth.observation.confusion = ConfusionMatrix::identity(1);
+    let sc = scenarios::scenario("fig4", 7).unwrap();
+    let landmarks = sc.map.landmarks().iter().map(|l| crate::map::Landmark { class: ClassId(0), ..*l }).collect();
+    let map = SemanticMap::new(truth.classes.clone(), landmarks).unwrap();
+    let model = SensorModel::new(truth.clone()).unwrap();
+    let run = simulate(&model, &map, sc.start, &sc.waypoints, 40, 1500, &sc.sim, 7).unwrap();
+    let frames = frames_of(&run);
+    let initial = SensorModelParams::for_classes(&truth.classes);
+    let c = calibrate(&initial, &map, &frames, &CalibrationParams { bootstrap: 20, ..CalibrationParams::default() }).unwrap();
+    assert_eq!(c.params.observation.confusion.0[(0, 0)], 1.0);
+    assert!((value(&c, "p_d0") - 0.8).abs() < 0.05);
+    assert!(c.report.estimates.iter().all(|e| e.value.is_finite()));
+}
+
+#[test]
+fn degenerate_inputs_are_errors_that_say_why() {
+    let truth = truth(2.0);
+    let (map, frames) = simulated(&truth, 8, 300);
+    let params = CalibrationParams { bootstrap: 0, ..CalibrationParams::default() };
+    let initial = SensorModelParams::default();
+    let err = |frames: &[CalibrationFrame]| calibrate(&initial, &map, frames, &params).unwrap_err().to_string();
+    assert!(err(&[]).contains("no frames with a ground-truth pose"));
+    let silent: Vec<_> = frames.iter().map(|f| CalibrationFrame { pose: f.pose, detections: vec![] }).collect();
+    assert!(err(&silent).contains("not one detection"), "{}", err(&silent));
+    // Poses far outside the map: nothing is ever in view.
+    let away: Vec<_> = frames.iter().map(|f| CalibrationFrame { pose: Pose2::new(f.pose.x + 500.0, f.pose.y, f.pose.theta), ..f.clone() }).collect();
+    assert!(err(&away).contains("no map object is ever in the field of view"), "{}", err(&away));
+    // The ground truth turned by 90 degrees: the detections never match what is in view.
+    let turned: Vec<_> = frames.iter().map(|f| CalibrationFrame { pose: Pose2::new(f.pose.x, f.pose.y, f.pose.theta + 1.6), ..f.clone() }).collect();
+    let e = err(&turned);
+    assert!(e.contains("do not match the map objects in view"), "{e}");
+    // A bearing outside the field of view names the frame and the field.
+    let mut wide = frames.clone();
+    let at = wide.iter().position(|f| !f.detections.is_empty()).unwrap();
+    wide[at].detections[0].bearing_rad = 2.0;
+    let e = err(&wide);
+    assert!(e.contains(&format!("frame #{at}")) && e.contains("bearing_rad"), "{e}");
+}
+
+#[test]
+fn the_fit_does_not_depend_on_the_thread_count() {
+    let truth = truth(2.0);
+    let (map, frames) = simulated(&truth, 9, 400);
+    let params = CalibrationParams { bootstrap: 10, ..CalibrationParams::default() };
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| calibrate(&SensorModelParams::default(), &map, &frames, &params).unwrap())
+    };
+    let (a, b) = (run(1), run(2));
+    assert_eq!(a.report, b.report);
+}
+
+#[test]
+fn without_a_field_of_view_edge_the_fit_is_unbiased() {
+    // The simulator draws bearings truncated to the field of view, eq. (3)'s
+    // Gaussian is not truncated: near the edges the data are not quite the
+    // model, and the fit above leans low (p_d0 by about 0.015, sigma_b by
+    // 2-4 %). With a 360 deg camera there is no edge, the data are exactly
+    // the model, and EM lands on the truth within sampling noise.
+    for seed in [1, 2] {
+        let mut truth = truth(2.0);
+        truth.detection.fov_rad = 2.0 * std::f64::consts::PI;
+        let mut initial = SensorModelParams::default();
+        initial.detection.fov_rad = truth.detection.fov_rad;
+        let (map, frames) = simulated(&truth, seed, 4000);
+        let c = calibrate(&initial, &map, &frames, &CalibrationParams { bootstrap: 0, ..CalibrationParams::default() }).unwrap();
+        let at = format!("seed {seed}: {:?}", c.report.estimates.iter().map(|e| (&e.name, e.value)).collect::<Vec<_>>());
+        assert!((value(&c, "p_d0") - 0.8).abs() < 0.02, "{at}");
+        assert!((value(&c, "sigma_bearing") / 3.0 - 1.0).abs() < 0.03, "{at}");
+        assert!((value(&c, "sigma_d") / 6.0 - 1.0).abs() < 0.03, "{at}");
+        assert!((value(&c, "clutter_rate") / 2.0 - 1.0).abs() < 0.03, "{at}");
+        assert!((value(&c, "confusion[door | chair]") - 0.2).abs() < 0.015, "{at}");
+        assert!((value(&c, "confusion[chair | door]") - 0.1).abs() < 0.015, "{at}");
+    }
+}
+
+#[test]
+fn the_range_is_estimated_by_profile_likelihood() {
+    // sigma_d 6 m: p_d is still 0.05 at the true range of 10 m, so the edge shows.
+    let truth = truth(2.0);
+    let (map, frames) = simulated(&truth, 10, 1500);
+    let mut initial = SensorModelParams::default();
+    initial.detection.max_range_m = 15.0; // wrong on purpose: the search ignores it
+    let params = CalibrationParams { bootstrap: 0, estimate_range_m: Some([6.0, 16.0]), ..CalibrationParams::default() };
+    let c = calibrate(&initial, &map, &frames, &params).unwrap();
+    let range = value(&c, "max_range");
+    assert!((range - 10.0).abs() <= 0.3, "{range}");
+    assert!((value(&c, "p_d0") - 0.8).abs() < 0.05);
+}
