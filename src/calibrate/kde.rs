@@ -106,7 +106,7 @@ pub fn fit(samples: &[(f64, f64)], range: [f64; 2], nodes: usize) -> Option<KdeF
     // Exact normalisation of the piecewise-linear density (the reflection
     // leaves only the mass beyond a second reflection, and the tabulation
     // a discretisation error, to correct).
-    let integral = node_step * (values.iter().sum::<f64>() - 0.5 * (values[0] + values[nodes - 1]));
+    let integral = crate::model::tabulated_integral(&values, range);
     if !(integral > 0.0 && integral.is_finite()) {
         return None;
     }
@@ -119,11 +119,6 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_distr::{Distribution, Normal};
-
-    fn integral(values: &[f64], range: [f64; 2]) -> f64 {
-        let h = (range[1] - range[0]) / (values.len() - 1) as f64;
-        h * (values.iter().sum::<f64>() - 0.5 * (values[0] + values[values.len() - 1]))
-    }
 
     #[test]
     fn silverman_matches_the_unweighted_rule_and_kish_counts_weights() {
@@ -152,7 +147,7 @@ mod tests {
             }
         }
         let fit = fit(&samples, range, 201).unwrap();
-        assert!((integral(&fit.values, range) - 1.0).abs() < 1e-12);
+        assert!((crate::model::tabulated_integral(&fit.values, range) - 1.0).abs() < 1e-12);
         let cdf = |s: f64| 0.5 * libm::erfc(-(s - 0.9) / (0.3 * std::f64::consts::SQRT_2));
         let mass = cdf(1.5) - cdf(-0.5);
         let truth = |s: f64| (-0.5 * ((s - 0.9) / 0.3f64).powi(2)).exp() / (0.3 * (2.0 * std::f64::consts::PI).sqrt() * mass);
@@ -174,7 +169,7 @@ mod tests {
         assert_eq!(fit(&[(0.5, 0.0)], [0.0, 1.0], 11), None);
         // One sample: a narrow bump, still a density.
         let one = fit(&[(0.5, 1.0)], [0.0, 1.0], 101).unwrap();
-        assert!((integral(&one.values, [0.0, 1.0]) - 1.0).abs() < 1e-12);
+        assert!((crate::model::tabulated_integral(&one.values, [0.0, 1.0]) - 1.0).abs() < 1e-12);
         assert!(one.values.iter().all(|v| v.is_finite()));
     }
 }

@@ -15,9 +15,10 @@
 //! - **M-step.** With those as weights, each factor of the complete-data
 //!   likelihood separates:
 //!   - clutter rate, eq. (4): `lambda = sum P(clutter) / frames` (Poisson);
-//!   - confusion `p_c(c | t)`: expected (detected, true) counts plus a
-//!     Dirichlet prior of [`CalibrationParams::confusion_prior`] pseudo-counts
-//!     per entry (the posterior mode), so pairs never seen are not zero;
+//!   - confusion `p_c(c | t)`: expected (detected, true) counts plus
+//!     [`CalibrationParams::confusion_prior`] pseudo-counts per entry (with
+//!     the default 1, the posterior mean under a uniform Dirichlet prior:
+//!     Laplace's rule of succession), so pairs never seen are not zero;
 //!   - bearing noise, eq. (3): `sigma_b^2` = weighted mean of the squared
 //!     wrapped residuals `b_j - beta(x_f, y_i)` (also per true class, reported);
 //!   - detection, eq. (2): each object in view is a Bernoulli trial detected
@@ -39,14 +40,18 @@
 //!   eq. (4), so the largest bearing approaches `alpha`; with thousands of
 //!   detections it is within thousandths of a degree of it).
 //! - **Range.** Given, or the `r_max` of largest profile likelihood in an
-//!   interval (EM at each candidate, 1 m then 0.1 m steps). Where `p_d` is
+//!   interval (EM converged at each candidate from the fit at the given
+//!   range; 1 m, then 0.25 m steps). Where `p_d` is
 //!   small at the range it is weakly identified (the paper's `p_d` at 10 m
 //!   is 0.007).
-//! - **No match.** A fit with `p_d0 < 0.2`, a bearing noise above a quarter
-//!   of the half angle of view, or fewer than 20 (or 1 %) detections
-//!   explained by objects is an error ([`CalibrationError::NeverMatched`]):
-//!   that is what a wrong map, ground-truth frame, camera yaw or bearing sign
-//!   looks like (EM then explains a few detections by chance alignments).
+//! - **No match.** A fit explaining fewer than 20 (or 1 %) of the
+//!   detections, or with both an implausible detector (`p_d0 < 0.2` or a
+//!   bearing noise above a quarter of the half angle of view) and a gain of
+//!   less than 0.4 nats per explained detection over all-clutter, is an
+//!   error ([`CalibrationError::NeverMatched`]): that is what a wrong map,
+//!   ground-truth frame, camera yaw or bearing sign looks like (EM then
+//!   explains a few detections by chance alignments). One sign alone is a
+//!   warning.
 //! - **Uncertainty.** 95 % percentile intervals from a bootstrap over frames
 //!   with the associations of the final E-step held fixed (they leave out the
 //!   association uncertainty itself).
@@ -62,9 +67,11 @@ use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, association_
 use crate::map::SemanticMap;
 use crate::model::{AssociationTerms, ConfusionMatrix, Detection, ModelError, ScoreModel, ScoreTable, SensorModel, SensorModelParams};
 
-/// One camera frame: where the robot was (ground truth) and what it detected.
+/// One camera frame: when, where the robot was (ground truth) and what it detected.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CalibrationFrame {
+    /// Frame time (ns, the recording's clock), for messages.
+    pub t_ns: i64,
     pub pose: Pose2,
     pub detections: Vec<Detection>,
 }
@@ -126,11 +133,11 @@ pub enum CalibrationError {
     )]
     NoObjectsInView { frames: usize, range_m: f64, fov_deg: f64 },
     #[error(
-        "the detections do not match the map objects in view: after EM {matched:.1} of {detections} detections are explained by an object, with a peak detection probability of {p_d0:.2} and a bearing noise of {sigma_bearing_deg:.1} deg (a fit needs p_d0 >= 0.2 and a bearing noise below a quarter of the half angle of view); check the map, the ground-truth frame, the camera yaw and the bearing sign"
+        "the detections do not match the map objects in view: after EM {matched:.1} of {detections} detections are explained by an object, gaining {gain_nats:.2} nats each over all clutter, with a peak detection probability of {p_d0:.2} and a bearing noise of {sigma_bearing_deg:.1} deg; check the map, the ground-truth frame, the camera yaw and the bearing sign"
     )]
-    NeverMatched { matched: f64, detections: usize, p_d0: f64, sigma_bearing_deg: f64 },
-    #[error("frame #{frame}: {source}")]
-    Detection { frame: usize, source: ModelError },
+    NeverMatched { matched: f64, detections: usize, gain_nats: f64, p_d0: f64, sigma_bearing_deg: f64 },
+    #[error("frame #{frame} (t = {t_ns} ns): {source}")]
+    Detection { frame: usize, t_ns: i64, source: ModelError },
     #[error("the parameters after EM iteration {iteration} are invalid: {source}")]
     Model { iteration: usize, source: ModelError },
     #[error(transparent)]
@@ -189,6 +196,11 @@ pub struct CalibrationReport {
     pub converged: bool,
     /// `sum_f ln p(Z_f | x_f)` at the fitted parameters.
     pub log_likelihood: f64,
+    /// `(ln L - ln L_clutter) / expected_matched`: nats gained per detection
+    /// explained by an object, over explaining every detection as clutter.
+    pub gain_per_explained_detection: f64,
+    /// Frames whose E-step used Bethe beliefs for some component.
+    pub frames_approximate: usize,
     pub fov_estimated: bool,
     pub estimates: Vec<Estimate>,
     /// Bearing noise per true class (the model uses the pooled value).
@@ -222,6 +234,9 @@ struct Pair {
 #[derive(Clone, Debug, Default)]
 struct FrameStats {
     log_likelihood: f64,
+    /// Some component's marginals were Bethe beliefs (a large component).
+    approximate: bool,
+    detections: usize,
     clutter: f64,
     /// `(range m, P(detected))` of each object in view.
     in_view: Vec<(f64, f64)>,
@@ -244,12 +259,18 @@ struct Scalars {
 /// Probabilities are kept this far from 0 and 1 so that every frame keeps a
 /// positive likelihood (eq. (8) is 0 when `p_d = 1` and no detection fits).
 const PROBABILITY_MARGIN: f64 = 1e-9;
-/// A fit below this peak detection probability, or with a bearing noise
-/// above a quarter of the half angle of view, or explaining fewer than 20
-/// (or 1 %) of the detections, is taken for detections that do not match
-/// the map at the ground-truth poses (a wrong map, frame, yaw or bearing
-/// sign lets EM explain a few detections by chance alignments only).
+/// Detections that do not match the map at the ground-truth poses (a wrong
+/// map, frame, camera yaw or bearing sign) still let EM explain a few by
+/// chance alignments. Such a fit explains fewer than 20 (or 1 %) of the
+/// detections, or shows two signs at once: an implausible detector (peak
+/// detection probability below this, or a bearing noise above a quarter of
+/// the half angle of view) and a small gain over explaining everything as
+/// clutter (below [`MIN_GAIN_NATS`] per explained detection). One sign alone
+/// is a warning. (Measured on fig4 simulations: true fits gain 0.6-1.0
+/// nats per explained detection at clutter 4-2; the ground truth turned by
+/// 90 deg gains 0.2, with p_d0 0.12 and a bearing noise of 9.8 deg.)
 const MIN_P_D0: f64 = 0.2;
+const MIN_GAIN_NATS: f64 = 0.4;
 /// Association weights below this are not carried into the M-step.
 const NEGLIGIBLE: f64 = 1e-9;
 
@@ -282,7 +303,7 @@ pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[Calib
     // Detections are checked once, against the field of view used.
     let first = SensorModel::new(theta.clone()).map_err(|source| CalibrationError::Model { iteration: 0, source })?;
     for (frame, f) in frames.iter().enumerate() {
-        first.prepare(&f.detections).map_err(|source| CalibrationError::Detection { frame, source })?;
+        first.prepare(&f.detections).map_err(|source| CalibrationError::Detection { frame, t_ns: f.t_ns, source })?;
     }
     let landmarks = map.landmarks();
     if let Some([lo, hi]) = params.estimate_range_m {
@@ -296,16 +317,35 @@ pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[Calib
     let fitted = scalars(&stats, None, k, params.confusion_prior, theta.detection.max_range_m);
     let matched: f64 = fitted.counts.iter().sum();
     let used: Vec<&FrameStats> = stats.iter().flatten().collect();
+    // The gain over explaining every detection as clutter (lambda = mean count, eq. (5)).
+    let counted: usize = used.iter().map(|s| s.detections).sum();
+    let rate = counted as f64 / used.len().max(1) as f64;
+    let kappa = 1.0 / (k as f64 * (theta.observation.score_range[1] - theta.observation.score_range[0]) * theta.detection.fov_rad);
+    let all_clutter: f64 = used.iter().map(|s| -rate + s.detections as f64 * (rate * kappa).ln()).sum();
+    let gain = (total_log_likelihood(&stats) - all_clutter) / matched.max(1.0);
     let alpha = 0.5 * theta.detection.fov_rad;
-    if matched < 20.0f64.max(0.01 * detections as f64) || theta.detection.p_d0 < MIN_P_D0 || theta.observation.sigma_bearing_rad > alpha / 4.0 {
+    let implausible = theta.detection.p_d0 < MIN_P_D0 || theta.observation.sigma_bearing_rad > alpha / 4.0;
+    if matched < 20.0f64.max(0.01 * detections as f64) || (implausible && gain < MIN_GAIN_NATS) {
         return Err(CalibrationError::NeverMatched {
             matched,
             detections,
+            gain_nats: gain,
             p_d0: theta.detection.p_d0,
             sigma_bearing_deg: theta.observation.sigma_bearing_rad.to_degrees(),
         });
     }
+    if implausible {
+        warnings.push(format!(
+            "p_d0 {:.2} or a bearing noise of {:.1} deg (more than a quarter of the half angle of view) looks like chance alignments; the fit still gains {gain:.2} nats per explained detection over all clutter",
+            theta.detection.p_d0,
+            theta.observation.sigma_bearing_rad.to_degrees()
+        ));
+    }
     let frames_skipped = frames.len() - used.len();
+    let frames_approximate = used.iter().filter(|s| s.approximate).count();
+    if frames_approximate > 0 {
+        warnings.push(format!("{frames_approximate} frames had a component too large for exact marginals: their E-step used Bethe beliefs"));
+    }
     if frames_skipped > 0 {
         warnings.push(format!("{frames_skipped} frames left out: no association explains them under the fitted parameters"));
     }
@@ -319,25 +359,27 @@ pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[Calib
         warnings.push(format!("score density (detected {:?}, true {:?}): {}", s.0.detected, s.0.truth, s.1));
     }
     let intervals = bootstrap(&stats, k, params, theta.detection.max_range_m);
-    let ci = |pick: &dyn Fn(&Scalars) -> f64| -> Option<[f64; 2]> {
-        if intervals.is_empty() {
+    // An interval only when at least 90 % of the resamples have the value
+    // (a rare class may have none in a resample); never NaN.
+    let ci = |pick: &dyn Fn(&Scalars) -> Option<f64>| -> Option<[f64; 2]> {
+        let mut v: Vec<f64> = intervals.iter().filter_map(pick).filter(|x| x.is_finite()).collect();
+        if v.is_empty() || (v.len() as f64) < 0.9 * intervals.len() as f64 {
             return None;
         }
-        let mut v: Vec<f64> = intervals.iter().map(pick).collect();
         v.sort_by(f64::total_cmp);
         let at = |q: f64| v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
         Some([at(0.025), at(0.975)])
     };
     let mut estimates = vec![
-        Estimate { name: "p_d0".into(), value: theta.detection.p_d0, ci95: ci(&|s| s.p_d0), unit: "" },
-        Estimate { name: "sigma_d".into(), value: theta.detection.sigma_d_m, ci95: ci(&|s| s.sigma_d_m), unit: "m" },
+        Estimate { name: "p_d0".into(), value: theta.detection.p_d0, ci95: ci(&|s| Some(s.p_d0)), unit: "" },
+        Estimate { name: "sigma_d".into(), value: theta.detection.sigma_d_m, ci95: ci(&|s| Some(s.sigma_d_m)), unit: "m" },
         Estimate {
             name: "sigma_bearing".into(),
             value: theta.observation.sigma_bearing_rad.to_degrees(),
-            ci95: ci(&|s| s.sigma_bearing_rad.to_degrees()),
+            ci95: ci(&|s| Some(s.sigma_bearing_rad.to_degrees())),
             unit: "deg",
         },
-        Estimate { name: "clutter_rate".into(), value: theta.clutter.rate, ci95: ci(&|s| s.clutter_rate), unit: "per frame" },
+        Estimate { name: "clutter_rate".into(), value: theta.clutter.rate, ci95: ci(&|s| Some(s.clutter_rate)), unit: "per frame" },
     ];
     if params.estimate_fov {
         estimates.push(Estimate { name: "fov".into(), value: theta.detection.fov_rad.to_degrees(), ci95: None, unit: "deg" });
@@ -350,7 +392,7 @@ pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[Calib
             estimates.push(Estimate {
                 name: format!("confusion[{} | {}]", theta.classes[c], theta.classes[t]),
                 value: theta.observation.confusion.0[(c, t)],
-                ci95: ci(&|s| s.confusion[c * k + t]),
+                ci95: ci(&|s| Some(s.confusion[c * k + t])),
                 unit: "",
             });
         }
@@ -360,7 +402,7 @@ pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[Calib
             fitted.sigma_bearing_per_class[t].map(|v| Estimate {
                 name: format!("sigma_bearing[{}]", theta.classes[t]),
                 value: v.to_degrees(),
-                ci95: ci(&|s| s.sigma_bearing_per_class[t].unwrap_or(f64::NAN).to_degrees()),
+                ci95: ci(&|s| s.sigma_bearing_per_class[t].map(f64::to_degrees)),
                 unit: "deg",
             })
         })
@@ -375,6 +417,8 @@ pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[Calib
         iterations,
         converged,
         log_likelihood: total_log_likelihood(&stats),
+        gain_per_explained_detection: gain,
+        frames_approximate,
         fov_estimated: params.estimate_fov,
         estimates,
         bearing_per_class,
@@ -430,9 +474,10 @@ fn em(mut theta: SensorModelParams, landmarks: &[crate::map::Landmark], frames: 
     Ok(Fit { theta, stats, iterations, converged, scores })
 }
 
-/// The range `r_max` of largest profile likelihood in `[lo, hi]`: EM at
-/// 1 m steps, then at 0.1 m steps within 1 m of the best, each warm-started
-/// from its neighbour and cut at [`RANGE_PROFILE_ITERATIONS`].
+/// The range `r_max` of largest profile likelihood in `[lo, hi]`: EM
+/// converged at the given range, then from there at each candidate (1 m
+/// steps, then 0.25 m steps within 1 m of the best), so every candidate's
+/// likelihood is a converged one from the same start.
 fn profile_range(theta: &SensorModelParams, landmarks: &[crate::map::Landmark], frames: &[CalibrationFrame], params: &CalibrationParams, [lo, hi]: [f64; 2]) -> Result<f64, CalibrationError> {
     if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi >= lo) {
         return Err(CalibrationError::Model {
@@ -440,12 +485,13 @@ fn profile_range(theta: &SensorModelParams, landmarks: &[crate::map::Landmark], 
             source: ModelError::InvalidParameter { name: "estimate_range_m", value: lo, expected: "an interval 0 < lo <= hi (metres)" },
         });
     }
-    let mut start = theta.clone();
+    let start = em(theta.clone(), landmarks, frames, params, params.max_iterations)?.theta;
     let mut best = (f64::NEG_INFINITY, theta.detection.max_range_m);
-    let mut scan = |candidates: Vec<f64>, best: &mut (f64, f64)| -> Result<(), CalibrationError> {
+    let scan = |candidates: Vec<f64>, best: &mut (f64, f64)| -> Result<(), CalibrationError> {
         for r in candidates {
-            start.detection.max_range_m = r;
-            let fit = match em(start.clone(), landmarks, frames, params, RANGE_PROFILE_ITERATIONS) {
+            let mut from = start.clone();
+            from.detection.max_range_m = r;
+            let fit = match em(from, landmarks, frames, params, params.max_iterations) {
                 Ok(fit) => fit,
                 Err(CalibrationError::NoObjectsInView { .. }) => continue,
                 Err(e) => return Err(e),
@@ -454,20 +500,16 @@ fn profile_range(theta: &SensorModelParams, landmarks: &[crate::map::Landmark], 
             if ll > best.0 {
                 *best = (ll, r);
             }
-            start = fit.theta;
         }
         Ok(())
     };
     let coarse = (0..=((hi - lo).floor() as usize)).map(|k| lo + k as f64).collect();
     scan(coarse, &mut best)?;
     let centre = best.1;
-    let fine = (-10..=10).map(|k| centre + 0.1 * k as f64).filter(|r| (lo..=hi).contains(r)).collect();
+    let fine = (-4..=4).filter(|k| *k != 0).map(|k| centre + 0.25 * k as f64).filter(|r| (lo..=hi).contains(r)).collect();
     scan(fine, &mut best)?;
     Ok(best.1)
 }
-
-/// EM iterations per candidate of the range profile.
-const RANGE_PROFILE_ITERATIONS: usize = 15;
 
 fn total_log_likelihood(stats: &[Option<FrameStats>]) -> f64 {
     stats.iter().flatten().map(|s| s.log_likelihood).sum()
@@ -483,14 +525,22 @@ fn e_step(model: &SensorModel, landmarks: &[crate::map::Landmark], frames: &[Cal
         .map_init(
             || (AssociationTerms::default(), Scratch::default()),
             |(terms, scratch), (index, f)| {
-                let prepared = model.prepare(&f.detections).map_err(|source| CalibrationError::Detection { frame: index, source })?;
-                model.association_terms(&f.pose, landmarks, &prepared, terms).map_err(|source| CalibrationError::Detection { frame: index, source })?;
+                let error = |source| CalibrationError::Detection { frame: index, t_ns: f.t_ns, source };
+                let prepared = model.prepare(&f.detections).map_err(error)?;
+                model.association_terms(&f.pose, landmarks, &prepared, terms).map_err(error)?;
                 let ll = log_likelihood(terms, config, scratch)?.log_likelihood;
                 if !ll.is_finite() {
+                    // Exactly zero: no association explains the frame (left out, counted).
                     return Ok(None);
                 }
-                let Ok(m) = association_marginals(terms, config, scratch) else { return Ok(None) };
-                let mut stats = FrameStats { log_likelihood: ll, clutter: m.clutter.iter().sum(), ..FrameStats::default() };
+                let m = association_marginals(terms, config, scratch)?;
+                let mut stats = FrameStats {
+                    log_likelihood: ll,
+                    detections: f.detections.len(),
+                    clutter: m.clutter.iter().sum(),
+                    approximate: m.approximate,
+                    ..FrameStats::default()
+                };
                 for (i, &o) in terms.objects.iter().enumerate() {
                     let landmark = &landmarks[o];
                     let Some((range, beta)) = model.observe(&f.pose, landmark.position) else { continue };
@@ -657,7 +707,11 @@ fn score_densities(stats: &[Option<FrameStats>], theta: &SensorModelParams, para
                         truth,
                         effective_samples: n_eff,
                         bandwidth: None,
-                        fallback: Some(format!("{n_eff:.1} effective samples (fewer than {}): uniform over the score range", params.min_score_samples)),
+                        fallback: Some(if n_eff < params.min_score_samples {
+                            format!("{n_eff:.1} effective samples (fewer than {}): uniform over the score range", params.min_score_samples)
+                        } else {
+                            "no usable kernel density: uniform over the score range".to_string()
+                        }),
                     });
                     vec![uniform; nodes]
                 }

@@ -33,7 +33,7 @@ fn frames_of(run: &crate::sim::SimRun) -> Vec<CalibrationFrame> {
         SensorEvent::Detections { detections, .. } => Some(detections.clone()),
         _ => None,
     });
-    run.truth_at_frames.iter().zip(sets).map(|(&(_, pose), detections)| CalibrationFrame { pose, detections }).collect()
+    run.truth_at_frames.iter().zip(sets).map(|(&(t_ns, pose), detections)| CalibrationFrame { t_ns, pose, detections }).collect()
 }
 
 fn value(c: &Calibration, name: &str) -> f64 {
@@ -134,7 +134,40 @@ fn a_single_class_works() {
     let c = calibrate(&initial, &map, &frames, &CalibrationParams { bootstrap: 20, ..CalibrationParams::default() }).unwrap();
     assert_eq!(c.params.observation.confusion.0[(0, 0)], 1.0);
     assert!((value(&c, "p_d0") - 0.8).abs() < 0.05);
-    assert!(c.report.estimates.iter().all(|e| e.value.is_finite()));
+    for e in c.report.estimates.iter().chain(&c.report.bearing_per_class) {
+        let [lo, hi] = e.ci95.unwrap_or_else(|| panic!("{} has no interval", e.name));
+        assert!(e.value.is_finite() && lo.is_finite() && hi.is_finite(), "{e:?}");
+    }
+}
+
+#[test]
+fn a_rare_class_gets_no_nan_and_the_prior_where_it_was_never_seen() {
+    // Three classes; "plant" is two objects of the 45 and "lamp" none at all.
+    let classes: Vec<String> = ["door", "chair", "plant", "lamp"].iter().map(|c| c.to_string()).collect();
+    let mut truth = truth(2.0);
+    truth.classes = classes.clone();
+    truth.observation.confusion = ConfusionMatrix(nalgebra::DMatrix::from_fn(4, 4, |c, t| if c == t { 0.85 } else { 0.05 }));
+    let sc = scenarios::scenario("fig4", 12).unwrap();
+    let landmarks = sc.map.landmarks().iter().enumerate().map(|(k, l)| crate::map::Landmark { class: ClassId(if k < 2 { 2 } else { l.class.0 }), ..*l }).collect();
+    let map = SemanticMap::new(classes.clone(), landmarks).unwrap();
+    let model = SensorModel::new(truth.clone()).unwrap();
+    let run = simulate(&model, &map, sc.start, &sc.waypoints, 40, 1500, &sc.sim, 12).unwrap();
+    let c = calibrate(&SensorModelParams::for_classes(&classes), &map, &frames_of(&run), &CalibrationParams { bootstrap: 50, ..CalibrationParams::default() }).unwrap();
+    let r = &c.report;
+    for e in r.estimates.iter().chain(&r.bearing_per_class) {
+        assert!(e.value.is_finite(), "{e:?}");
+        if let Some([lo, hi]) = e.ci95 {
+            assert!(lo.is_finite() && hi.is_finite(), "{e:?}");
+        }
+    }
+    // Never a true lamp: its column is the prior's, and the report says so.
+    for d in 0..4 {
+        assert!((c.params.observation.confusion.0[(d, 3)] - 0.25).abs() < 1e-12);
+    }
+    assert!(r.warnings.iter().any(|w| w.contains("\"lamp\" was (almost) never detected")), "{:?}", r.warnings);
+    assert!(r.scores.iter().filter(|p| p.truth == "lamp").all(|p| p.fallback.is_some()));
+    assert!(r.bearing_per_class.iter().all(|e| e.name != "sigma_bearing[lamp]"));
+    SensorModel::new(c.params.clone()).unwrap();
 }
 
 #[test]
@@ -145,7 +178,7 @@ fn degenerate_inputs_are_errors_that_say_why() {
     let initial = SensorModelParams::default();
     let err = |frames: &[CalibrationFrame]| calibrate(&initial, &map, frames, &params).unwrap_err().to_string();
     assert!(err(&[]).contains("no frames with a ground-truth pose"));
-    let silent: Vec<_> = frames.iter().map(|f| CalibrationFrame { pose: f.pose, detections: vec![] }).collect();
+    let silent: Vec<_> = frames.iter().map(|f| CalibrationFrame { detections: vec![], ..f.clone() }).collect();
     assert!(err(&silent).contains("not one detection"), "{}", err(&silent));
     // Poses far outside the map: nothing is ever in view.
     let away: Vec<_> = frames.iter().map(|f| CalibrationFrame { pose: Pose2::new(f.pose.x + 500.0, f.pose.y, f.pose.theta), ..f.clone() }).collect();
@@ -159,7 +192,7 @@ fn degenerate_inputs_are_errors_that_say_why() {
     let at = wide.iter().position(|f| !f.detections.is_empty()).unwrap();
     wide[at].detections[0].bearing_rad = 2.0;
     let e = err(&wide);
-    assert!(e.contains(&format!("frame #{at}")) && e.contains("bearing_rad"), "{e}");
+    assert!(e.contains(&format!("frame #{at} (t = {} ns)", wide[at].t_ns)) && e.contains("bearing_rad"), "{e}");
 }
 
 #[test]

@@ -6,8 +6,9 @@
 //! (like the paper's Fig. 7) and the detection probability against distance.
 //!
 //! `--config` supplies what is known: classes, camera (yaw; range unless
-//! `--estimate-range-m`; the angle of view is estimated from the bearings
-//! unless the file gives it), score range, topics, robot. Its sensor values are EM's starting point. The
+//! `--estimate-range-m`; the angle of view, else the recording's
+//! `CameraInfo`'s, else estimated from the bearings), score range, topics,
+//! robot. Its sensor values are EM's starting point. The
 //! recording's own `semloc` metadata is not read: for a simulated recording
 //! it holds the answer.
 
@@ -66,6 +67,10 @@ struct Summary<'a> {
     recording: String,
     map: String,
     output: String,
+    /// Where the angle of view came from: configuration, camera_info or estimated.
+    fov_from: &'static str,
+    fov_deg: f64,
+    range_m: f64,
     frames_without_ground_truth: usize,
     unknown_class_detections: BTreeMap<String, u64>,
     #[serde(flatten)]
@@ -104,10 +109,12 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     let mut track = GroundTruthTrack::new((args.ground_truth_tolerance_s * 1e9).round() as i64);
     let mut sets = Vec::new();
     let mut unknown: BTreeMap<String, u64> = BTreeMap::new();
+    let mut camera = None;
     let model = &config.sensor;
     recording.inputs_by_stamp(config.reorder_window_ns, |input| -> anyhow::Result<()> {
         match input {
             Input::GroundTruth { t_ns, pose } if pose.is_finite() => track.push(t_ns, pose),
+            Input::CameraInfo { camera: c, .. } => camera = Some(c),
             Input::Detections { t_ns, detections } => sets.push((t_ns, known_detections(model, &detections, &mut unknown).0)),
             _ => {}
         }
@@ -117,7 +124,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     let mut without_ground_truth = 0;
     for (t_ns, detections) in sets {
         match track.resolve_final(t_ns) {
-            Resolved::Pose(pose) => frames.push(CalibrationFrame { pose, detections }),
+            Resolved::Pose(pose) => frames.push(CalibrationFrame { t_ns, pose, detections }),
             Resolved::Missing => without_ground_truth += 1,
         }
     }
@@ -129,14 +136,24 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             map.classes()
         );
     }
+    // The angle of view: the configuration's, else the camera calibration's, else estimated.
+    let mut initial = model.params().clone();
+    let fov_from = match (file.camera.fov_deg, camera) {
+        (Some(_), _) => "configuration",
+        (None, Some(c)) => {
+            initial.detection.fov_rad = c.fov_rad();
+            "camera_info"
+        }
+        (None, None) => "estimated from the bearings",
+    };
     let params = CalibrationParams {
         bootstrap: args.bootstrap,
         seed: args.seed,
-        estimate_fov: file.camera.fov_deg.is_none(),
+        estimate_fov: fov_from.starts_with("estimated"),
         estimate_range_m,
         ..CalibrationParams::default()
     };
-    let fitted = calibrate(model.params(), &map, &frames, &params).with_context(|| {
+    let fitted = calibrate(&initial, &map, &frames, &params).with_context(|| {
         format!(
             "{}: cannot calibrate from {} frames with ground truth ({without_ground_truth} frames had none within {} s)",
             args.recording.display(),
@@ -154,6 +171,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         recording: args.recording.display().to_string(),
         map: args.map.display().to_string(),
         output: args.output.display().to_string(),
+        fov_from,
+        fov_deg: fitted.params.detection.fov_rad.to_degrees(),
+        range_m: fitted.params.detection.max_range_m,
         frames_without_ground_truth: without_ground_truth,
         unknown_class_detections: unknown,
         calibration: &fitted.report,
@@ -193,7 +213,11 @@ fn table(s: &Summary) -> String {
         "  frames            {} with ground truth ({} without, {} left out), {} detections, {} objects in view",
         r.frames, s.frames_without_ground_truth, r.frames_skipped, r.detections, r.objects_in_view
     ));
-    line(format!("  associations      {:.1} detections from objects, {:.1} clutter (expected)", r.expected_matched, r.expected_clutter));
+    line(format!("  camera            angle of view {:.2} deg ({}), range {} m", s.fov_deg, s.fov_from, s.range_m));
+    line(format!(
+        "  associations      {:.1} detections from objects, {:.1} clutter (expected); {:.2} nats gained per explained detection over all clutter",
+        r.expected_matched, r.expected_clutter, r.gain_per_explained_detection
+    ));
     line(format!("  EM                {} iterations, {}, log-likelihood {:.1}", r.iterations, if r.converged { "converged" } else { "NOT converged" }, r.log_likelihood));
     line(format!("  estimates         value   95 % interval ({} bootstrap resamples of the frames)", r.bootstrap));
     for e in r.estimates.iter().chain(&r.bearing_per_class) {

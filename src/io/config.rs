@@ -176,7 +176,7 @@ impl ConfigFile {
                     mismatched: Normal { mean: mismatched.mean, sd: mismatched.sd },
                 },
                 ScoreSection::Tabulated { densities } => ScoreModel::Tabulated(
-                    tabulated(densities, &p.classes).map_err(|(field, message)| InputError::Invalid {
+                    tabulated(densities, &p.classes, o.score_range.unwrap_or(p.observation.score_range)).map_err(|(field, message)| InputError::Invalid {
                         path: path.into(),
                         field,
                         source: ModelError::ScoreModel(message),
@@ -305,7 +305,7 @@ impl ConfigFile {
 
 /// The model's table from the file's entries: one per (detected, true) pair
 /// of `classes`, each exactly once; errors name the entry.
-fn tabulated(entries: &[TabulatedSection], classes: &[String]) -> Result<ScoreTable, (String, String)> {
+fn tabulated(entries: &[TabulatedSection], classes: &[String], range: [f64; 2]) -> Result<ScoreTable, (String, String)> {
     let k = classes.len();
     let mut densities: Vec<Option<Vec<f64>>> = vec![None; k * k];
     for (n, e) in entries.iter().enumerate() {
@@ -314,6 +314,18 @@ fn tabulated(entries: &[TabulatedSection], classes: &[String]) -> Result<ScoreTa
             classes.iter().position(|c| c == name).ok_or_else(|| (field.clone(), format!("{what} class {name:?} is not one of {classes:?}")))
         };
         let slot = index(&e.detected, "detected")? * k + index(&e.truth, "true")?;
+        let pair = format!("(detected {:?}, true {:?})", e.detected, e.truth);
+        let nodes = entries[0].values.len();
+        if e.values.len() < 2 || e.values.len() != nodes {
+            return Err((field, format!("{pair}: {} values; expected at least 2, and as many as densities[0] ({nodes})", e.values.len())));
+        }
+        if let Some(bad) = e.values.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+            return Err((field, format!("{pair}: the value {bad} is not a finite density >= 0")));
+        }
+        let integral = crate::model::tabulated_integral(&e.values, range);
+        if range[1] > range[0] && !((integral - 1.0).abs() <= 0.01) {
+            return Err((field, format!("{pair}: the values integrate to {integral:.4} over the score range {range:?}, expected 1")));
+        }
         if densities[slot].replace(e.values.clone()).is_some() {
             return Err((field, format!("a second density for (detected {:?}, true {:?})", e.detected, e.truth)));
         }
@@ -379,7 +391,7 @@ mod tests {
         let config = |entries: &[String]| {
             format!(r#"{{"classes":["a","b"],"observation":{{"score_range":[0,1],"score":{{"kind":"tabulated","densities":[{}]}}}}}}"#, entries.join(","))
         };
-        let all = [entry("a", "a", "[0,2]"), entry("a", "b", "[1,1]"), entry("b", "a", "[1,1,1]"), entry("b", "b", "[2,0]")];
+        let all = [entry("a", "a", "[0,2]"), entry("a", "b", "[1,1]"), entry("b", "a", "[1,1]"), entry("b", "b", "[2,0]")];
         let c = parse(&config(&all)).unwrap();
         let ScoreModel::Tabulated(t) = &c.sensor.params().observation.score else { panic!("tabulated expected") };
         assert_eq!(t.densities[0], vec![0.0, 2.0]);
@@ -394,6 +406,10 @@ mod tests {
         assert!(e.contains("densities[0]") && e.contains("\"sofa\""), "{e}");
         let mut bad = all.clone();
         bad[1] = entry("a", "b", "[3,3]");
-        assert!(parse(&config(&bad)).unwrap_err().contains("integrates to 3"));
+        let e = parse(&config(&bad)).unwrap_err();
+        assert!(e.contains("densities[1]") && e.contains("(detected \"a\", true \"b\")") && e.contains("integrate to 3"), "{e}");
+        bad[1] = entry("a", "b", "[1,1,1]");
+        let e = parse(&config(&bad)).unwrap_err();
+        assert!(e.contains("densities[1]") && e.contains("as many as densities[0] (2)"), "{e}");
     }
 }

@@ -58,6 +58,12 @@ impl Camera {
     pub fn column_of_bearing(&self, bearing_rad: f64) -> f64 {
         self.cx - self.fx * bearing_rad.tan()
     }
+
+    /// The symmetric angle of view `2 alpha` that holds every column's
+    /// bearing (the wider side when the principal point is off centre).
+    pub fn fov_rad(&self) -> f64 {
+        2.0 * self.bearing_of_column(0.0).abs().max(self.bearing_of_column(self.width as f64).abs())
+    }
 }
 
 /// Topic names of recordings semloc writes.

@@ -19,7 +19,7 @@ use std::f64::consts::PI;
 use nalgebra::DMatrix;
 
 pub use error::ModelError;
-pub use score::{Normal, ScoreDensity, ScoreModel, ScoreTable};
+pub use score::{Normal, ScoreDensity, ScoreModel, ScoreTable, tabulated_integral};
 use score::ScoreEval;
 
 use crate::geometry::{Pose2, wrap_angle};

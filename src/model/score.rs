@@ -68,12 +68,6 @@ impl ScoreTable {
         self.densities[detected.0 * self.classes + truth.0].iter().copied().fold(0.0, f64::max)
     }
 
-    /// Integral over `S` of the piecewise-linear density (trapezoid rule, exact for it).
-    fn integral(values: &[f64], range: [f64; 2]) -> f64 {
-        let h = (range[1] - range[0]) / (values.len() - 1) as f64;
-        h * (values.iter().sum::<f64>() - 0.5 * (values[0] + values[values.len() - 1]))
-    }
-
     fn normalised(&self, classes: usize, range: [f64; 2]) -> Result<Vec<Vec<f64>>, String> {
         if self.classes != classes || self.densities.len() != classes * classes {
             return Err(format!(
@@ -83,6 +77,7 @@ impl ScoreTable {
                 classes * classes
             ));
         }
+        let nodes = self.densities[0].len();
         self.densities
             .iter()
             .enumerate()
@@ -91,17 +86,27 @@ impl ScoreTable {
                 if v.len() < 2 {
                     return Err(format!("{pair} has {} values; expected at least 2", v.len()));
                 }
+                if v.len() != nodes {
+                    return Err(format!("{pair} has {} values, density #0 {nodes}; every density needs the same nodes", v.len()));
+                }
                 if let Some(bad) = v.iter().find(|x| !(x.is_finite() && **x >= 0.0)) {
                     return Err(format!("{pair} has the value {bad}; expected finite values >= 0"));
                 }
-                let integral = Self::integral(v, range);
+                let integral = tabulated_integral(v, range);
                 if !((integral - 1.0).abs() <= 0.01) {
-                    return Err(format!("{pair} integrates to {integral} over the score range, expected 1"));
+                    return Err(format!("{pair} integrates to {integral:.4} over the score range, expected 1"));
                 }
                 Ok(v.iter().map(|x| x / integral).collect())
             })
             .collect()
     }
+}
+
+/// Integral over `range` of the piecewise-linear function with `values` at
+/// evenly spaced nodes spanning it (the trapezoid rule, exact for it); at least 2 values.
+pub fn tabulated_integral(values: &[f64], range: [f64; 2]) -> f64 {
+    let h = (range[1] - range[0]) / (values.len() - 1) as f64;
+    h * (values.iter().sum::<f64>() - 0.5 * (values[0] + values[values.len() - 1]))
 }
 
 #[inline]
@@ -225,7 +230,7 @@ mod tests {
     fn tabulated_densities_interpolate_and_are_normalised() {
         let range = [0.0, 2.0];
         // Detected-major: (0,0) rises linearly, (0,1) and (1,1) flat, (1,0) falls; each integrates to 1.
-        let table = ScoreTable { classes: 2, densities: vec![vec![0.0, 0.5, 1.0], vec![0.5, 0.5], vec![1.0, 0.5, 0.0], vec![0.5; 5]] };
+        let table = ScoreTable { classes: 2, densities: vec![vec![0.0, 0.5, 1.0], vec![0.5; 3], vec![1.0, 0.5, 0.0], vec![0.5; 3]] };
         let eval = ScoreEval::new(&ScoreModel::Tabulated(table.clone()), 2, range).unwrap();
         assert!((eval.density(0.5, ClassId(0), ClassId(0)) - 0.25).abs() < 1e-12);
         assert!((eval.density(1.5, ClassId(1), ClassId(0)) - 0.25).abs() < 1e-12);
@@ -234,14 +239,18 @@ mod tests {
         assert!((table.value_at(range, 1.0, ClassId(0), ClassId(0)) - 0.5).abs() < 1e-12);
         // Within 1 % of 1 is normalised exactly; anything else names the pair.
         let mut off = table.clone();
-        off.densities[3] = vec![0.504; 5];
+        off.densities[3] = vec![0.504; 3];
         let eval = ScoreEval::new(&ScoreModel::Tabulated(off.clone()), 2, range).unwrap();
         assert!((eval.density(1.0, ClassId(1), ClassId(1)) - 0.5).abs() < 1e-12);
-        off.densities[3] = vec![0.6; 5];
+        off.densities[3] = vec![0.6; 3];
         let err = ScoreEval::new(&ScoreModel::Tabulated(off.clone()), 2, range).unwrap_err();
-        assert!(err.contains("density #3 (detected class 1, true class 1) integrates to 1.2"), "{err}");
-        off.densities[3] = vec![0.5, f64::NAN];
+        assert!(err.contains("density #3 (detected class 1, true class 1) integrates to 1.2000"), "{err}");
+        off.densities[3] = vec![0.5, f64::NAN, 0.5];
         assert!(ScoreEval::new(&ScoreModel::Tabulated(off.clone()), 2, range).unwrap_err().contains("NaN"));
+        // A sloped density on other nodes would be read on the wrong grid: rejected.
+        off.densities[3] = vec![0.0, 0.25, 0.5, 0.75, 1.0];
+        let err = ScoreEval::new(&ScoreModel::Tabulated(off.clone()), 2, range).unwrap_err();
+        assert!(err.contains("density #3") && err.contains("same nodes"), "{err}");
         off.densities.pop();
         assert!(ScoreEval::new(&ScoreModel::Tabulated(off), 2, range).unwrap_err().contains("3 densities"));
     }

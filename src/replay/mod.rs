@@ -402,7 +402,6 @@ enum StartError {
     NoPose,
 }
 
-/// The associations drawn for a frame, at `pose` (see [`FrameRecord::marginals`]).
 /// The detections of classes the model knows, as the model's `Detection`s;
 /// the others are counted per class name in `unknown`, and the names seen
 /// for the first time returned.
@@ -424,6 +423,7 @@ pub fn known_detections(model: &SensorModel, detections: &[JsonDetection], unkno
     (known, first_seen)
 }
 
+/// The associations drawn for a frame, at `pose` (see [`FrameRecord::marginals`]).
 fn associations(filter: &ParticleFilter, pose: &Pose2, frame: &crate::model::PreparedDetections, scratch: &mut Scratch) -> AssociationMarginals {
     let (model, landmarks) = (filter.model(), filter.map().landmarks());
     // Zero everywhere, with the detectable objects kept (for `metrics/detectable_objects`).

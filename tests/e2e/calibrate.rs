@@ -12,8 +12,9 @@ const TRUTH: &str = r#"{ "detection": { "p_d0": 0.8, "sigma_d_m": 6.0 },
   "observation": { "sigma_bearing_deg": 3, "confusion": [[0.9, 0.2], [0.1, 0.8]] },
   "clutter": { "rate": 2 } }"#;
 
-fn dir() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("semloc-calibrate-{}", std::process::id()));
+/// A folder of its own for each test (they run in parallel).
+fn dir(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("semloc-calibrate-{}-{test}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
     d
 }
@@ -26,9 +27,13 @@ fn run_ok(args: &[&str]) -> String {
 }
 
 fn simulate(dir: &Path, truth: &Path, seed: u64, frames: Option<usize>) -> (PathBuf, PathBuf) {
-    let (rec, map) = (dir.join(format!("fig4-{seed}.mcap")), dir.join(format!("fig4-{seed}.json")));
+    simulate_as(dir, truth, seed, frames, "ros2")
+}
+
+fn simulate_as(dir: &Path, truth: &Path, seed: u64, frames: Option<usize>, format: &str) -> (PathBuf, PathBuf) {
+    let (rec, map) = (dir.join(format!("fig4-{seed}-{format}.mcap")), dir.join(format!("fig4-{seed}.json")));
     let seed = seed.to_string();
-    let mut args = vec!["simulate", "--scenario", "fig4", "--seed", &seed, "--config", s(truth), "--output", s(&rec), "--map-output", s(&map)];
+    let mut args = vec!["simulate", "--scenario", "fig4", "--seed", &seed, "--config", s(truth), "--format", format, "--output", s(&rec), "--map-output", s(&map)];
     let frames = frames.map(|f| f.to_string());
     if let Some(f) = &frames {
         args.extend(["--frames", f, "--laps", "30"]);
@@ -48,7 +53,7 @@ fn rmse_after_convergence(summary: &Path) -> f64 {
 
 #[test]
 fn calibrate_recovers_a_known_detector_and_its_config_localizes_as_well_as_the_truth() {
-    let dir = dir();
+    let dir = dir("recovers");
     let truth = dir.join("truth.json");
     std::fs::write(&truth, TRUTH).unwrap();
     let (rec, map) = simulate(&dir, &truth, 31, Some(4000));
@@ -61,7 +66,8 @@ fn calibrate_recovers_a_known_detector_and_its_config_localizes_as_well_as_the_t
     assert!((estimate(&v, "sigma_d") / 6.0 - 1.0).abs() < 0.15, "{out}");
     assert!((estimate(&v, "sigma_bearing") / 3.0 - 1.0).abs() < 0.15, "{out}");
     assert!((estimate(&v, "clutter_rate") / 2.0 - 1.0).abs() < 0.2, "{out}");
-    assert_eq!(estimate(&v, "fov"), 94.0, "estimated from the bearings: {out}");
+    assert_eq!(v["fov_from"], "camera_info", "{out}");
+    assert!((v["fov_deg"].as_f64().unwrap() - 94.0).abs() < 1e-9, "{out}");
     assert!((estimate(&v, "confusion[door | chair]") - 0.2).abs() < 0.05, "{out}");
     assert!((estimate(&v, "confusion[chair | door]") - 0.1).abs() < 0.05, "{out}");
     assert!(std::fs::metadata(&plot).unwrap().len() > 10_000);
@@ -95,9 +101,28 @@ fn calibrate_recovers_a_known_detector_and_its_config_localizes_as_well_as_the_t
 }
 
 #[test]
+fn without_a_camera_calibration_the_angle_of_view_is_estimated() {
+    // semloc's JSON recordings carry bearings but no CameraInfo.
+    let dir = dir("json");
+    let truth = dir.join("truth.json");
+    std::fs::write(&truth, TRUTH).unwrap();
+    let (rec, map) = simulate_as(&dir, &truth, 34, Some(1500), "json");
+    let summary = dir.join("summary.json");
+    let out = run_ok(&["calibrate", s(&rec), "--map", s(&map), "--output", s(&dir.join("fitted.json")), "--summary", s(&summary), "--bootstrap", "0"]);
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(v["fov_from"], "estimated from the bearings", "{out}");
+    assert_eq!(estimate(&v, "fov"), 94.0, "{out}");
+    // --bootstrap 0: values without intervals, nothing NaN.
+    assert_eq!(v["bootstrap"], 0);
+    for e in v["estimates"].as_array().unwrap() {
+        assert!(e.get("ci95").is_none() && e["value"].as_f64().unwrap().is_finite(), "{e}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn calibrate_errors_name_what_is_missing() {
-    let dir = dir().join("errors");
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = dir("errors");
     let truth = dir.join("truth.json");
     std::fs::write(&truth, TRUTH).unwrap();
     let (rec, map) = simulate(&dir, &truth, 33, Some(50));
