@@ -65,6 +65,7 @@ fn em_recovers_known_parameters_at_clutter_2_and_4() {
         let c = calibrate(&SensorModelParams::default(), &map, &frames, &CalibrationParams { bootstrap: 50, ..CalibrationParams::default() }).unwrap();
         let r = &c.report;
         let at = format!("seed {seed}, clutter {clutter}: {:?}", r.estimates.iter().map(|e| (&e.name, e.value)).collect::<Vec<_>>());
+        eprintln!("{at}: {} iterations", r.iterations);
         assert!(r.converged, "{at}: {} iterations", r.iterations);
         assert!((value(&c, "p_d0") - 0.8).abs() < 0.05, "{at}");
         assert!((value(&c, "sigma_d") / 6.0 - 1.0).abs() < 0.15, "{at}");
