@@ -12,7 +12,6 @@ use anyhow::Context;
 
 use crate::io::config::{Config, ConfigFile};
 use crate::io::recording::{Camera, MessageEncoding, write_sim_run};
-use crate::model::SensorModel;
 use crate::sim::scenarios;
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -50,30 +49,29 @@ pub struct Args {
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
-    let mut sc = scenarios::scenario(&args.scenario, args.seed).map_err(anyhow::Error::msg)?;
     if args.laps == Some(0) {
         anyhow::bail!("--laps 0: the route must be driven at least once");
     }
-    sc.laps = args.laps.unwrap_or(sc.laps);
-    let frames = args.frames.unwrap_or(sc.frames);
-    let config = match &args.config {
-        // The file's sensor and robot; the scenario's classes must be its.
-        Some(path) => {
-            let config = ConfigFile::read(path)?.resolve(path)?;
-            if config.sensor.classes() != sc.map.classes() {
-                anyhow::bail!("{}: classes {:?} differ from scenario {}'s {:?}", path.display(), config.sensor.classes(), sc.name, sc.map.classes());
-            }
-            sc.sim.robot = config.robot;
-            config
-        }
-        // The scenario's sensor and robot; everything else at the configuration defaults.
-        None => {
-            let defaults = ConfigFile::default().resolve(std::path::Path::new("(defaults)"))?;
-            Config { sensor: SensorModel::new(sc.sensor.clone())?, robot: sc.sim.robot, ..defaults }
-        }
+    let given = match &args.config {
+        Some(path) => Some(ConfigFile::read(path)?.resolve(path)?),
+        None => None,
     };
-    let model = config.sensor.clone();
-    let run = crate::sim::simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames, &sc.sim, args.seed).map_err(anyhow::Error::msg)?;
+    // The file's sensor and robot, or the scenario's (`simulate` checks that the map's classes are the sensor's).
+    let (sc, model, run) = scenarios::simulated_with(&args.scenario, args.seed, args.frames, |sc| {
+        sc.laps = args.laps.unwrap_or(sc.laps);
+        if let Some(c) = &given {
+            sc.sensor = c.sensor.params().clone();
+            sc.sim.robot = c.robot;
+        }
+    })
+    .map_err(anyhow::Error::msg)
+    .with_context(|| args.config.as_ref().map_or_else(String::new, |p| format!("simulating with {}", p.display())))?;
+    let frames = args.frames.unwrap_or(sc.frames);
+    // Everything the recording does not decide at the configuration's (or the defaults').
+    let config = match given {
+        Some(c) => c,
+        None => Config { sensor: model.clone(), robot: sc.sim.robot, ..ConfigFile::default().resolve(std::path::Path::new("(defaults)"))? },
+    };
     let camera = Camera::with_fov(model.params().detection.fov_rad);
     let map_name = args.map_output.as_ref().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned());
     let mut metadata = BTreeMap::from([

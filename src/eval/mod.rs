@@ -277,7 +277,7 @@ pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -
             let truth = before.truth_at_frames.last().ok_or("kidnapping before the first frame")?.1;
             let sc = crate::sim::scenarios::scenario(&cell.scenario, cell.seed)?;
             let to = kidnap_pose(&sc.map, truth);
-            crate::sim::scenarios::simulated_with(&cell.scenario, cell.seed, frames, |sim| sim.kidnap = Some((k, to)))?
+            crate::sim::scenarios::simulated_with(&cell.scenario, cell.seed, frames, |sc| sc.sim.kidnap = Some((k, to)))?
         }
     };
     let init = match cell.column.init {

@@ -125,16 +125,16 @@ pub fn simulated(name: &str, seed: u64, frames: Option<usize>) -> Result<(Scenar
     simulated_with(name, seed, frames, |_| {})
 }
 
-/// As [`simulated`], with the simulator settings changed by `adjust` first
-/// (e.g. a kidnapping).
+/// As [`simulated`], with the scenario changed by `adjust` first (e.g. a
+/// kidnapping in its simulator settings, more laps, another sensor).
 pub fn simulated_with(
     name: &str,
     seed: u64,
     frames: Option<usize>,
-    adjust: impl FnOnce(&mut SimParams),
+    adjust: impl FnOnce(&mut Scenario),
 ) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), String> {
     let mut sc = scenario(name, seed)?;
-    adjust(&mut sc.sim);
+    adjust(&mut sc);
     let model = crate::model::SensorModel::new(sc.sensor.clone()).map_err(|e| e.to_string())?;
     let run = super::simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames.unwrap_or(sc.frames), &sc.sim, seed)?;
     Ok((sc, model, run))
