@@ -21,10 +21,23 @@ fn truth(clutter: f64) -> SensorModelParams {
 /// `frames` camera frames of the fig4 world of `seed` driven around many
 /// times, detections drawn from `truth`, at the exact poses.
 fn simulated(truth: &SensorModelParams, seed: u64, frames: usize) -> (SemanticMap, Vec<CalibrationFrame>) {
+    relabelled(truth, seed, frames, |_, l| l.class)
+}
+
+/// As [`simulated`], with each landmark `k` of the world given the class
+/// `class_of(k, landmark)` of `truth`'s class list.
+fn relabelled(
+    truth: &SensorModelParams,
+    seed: u64,
+    frames: usize,
+    class_of: impl Fn(usize, &crate::map::Landmark) -> ClassId,
+) -> (SemanticMap, Vec<CalibrationFrame>) {
     let sc = scenarios::scenario("fig4", seed).unwrap();
+    let landmarks = sc.map.landmarks().iter().enumerate().map(|(k, l)| crate::map::Landmark { class: class_of(k, l), ..*l }).collect();
+    let map = SemanticMap::new(truth.classes.clone(), landmarks).unwrap();
     let model = SensorModel::new(truth.clone()).unwrap();
-    let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, 40, frames, &sc.sim, seed).unwrap();
-    (sc.map, frames_of(&run))
+    let run = simulate(&model, &map, sc.start, &sc.waypoints, 40, frames, &sc.sim, seed).unwrap();
+    (map, frames_of(&run))
 }
 
 /// Each camera frame of a run at its exact pose.
@@ -125,12 +138,7 @@ fn a_single_class_works() {
     let mut truth = truth(2.0);
     truth.classes = vec!["door".into()];
     truth.observation.confusion = ConfusionMatrix::identity(1);
-    let sc = scenarios::scenario("fig4", 7).unwrap();
-    let landmarks = sc.map.landmarks().iter().map(|l| crate::map::Landmark { class: ClassId(0), ..*l }).collect();
-    let map = SemanticMap::new(truth.classes.clone(), landmarks).unwrap();
-    let model = SensorModel::new(truth.clone()).unwrap();
-    let run = simulate(&model, &map, sc.start, &sc.waypoints, 40, 1500, &sc.sim, 7).unwrap();
-    let frames = frames_of(&run);
+    let (map, frames) = relabelled(&truth, 7, 1500, |_, _| ClassId(0));
     let initial = SensorModelParams::for_classes(&truth.classes);
     let c = calibrate(&initial, &map, &frames, &CalibrationParams { bootstrap: 20, ..CalibrationParams::default() }).unwrap();
     assert_eq!(c.params.observation.confusion.0[(0, 0)], 1.0);
@@ -148,12 +156,8 @@ fn a_rare_class_gets_no_nan_and_the_prior_where_it_was_never_seen() {
     let mut truth = truth(2.0);
     truth.classes = classes.clone();
     truth.observation.confusion = ConfusionMatrix(nalgebra::DMatrix::from_fn(4, 4, |c, t| if c == t { 0.85 } else { 0.05 }));
-    let sc = scenarios::scenario("fig4", 12).unwrap();
-    let landmarks = sc.map.landmarks().iter().enumerate().map(|(k, l)| crate::map::Landmark { class: ClassId(if k < 2 { 2 } else { l.class.0 }), ..*l }).collect();
-    let map = SemanticMap::new(classes.clone(), landmarks).unwrap();
-    let model = SensorModel::new(truth.clone()).unwrap();
-    let run = simulate(&model, &map, sc.start, &sc.waypoints, 40, 1500, &sc.sim, 12).unwrap();
-    let c = calibrate(&SensorModelParams::for_classes(&classes), &map, &frames_of(&run), &CalibrationParams { bootstrap: 50, ..CalibrationParams::default() }).unwrap();
+    let (map, frames) = relabelled(&truth, 12, 1500, |k, l| if k < 2 { ClassId(2) } else { l.class });
+    let c = calibrate(&SensorModelParams::for_classes(&classes), &map, &frames, &CalibrationParams { bootstrap: 50, ..CalibrationParams::default() }).unwrap();
     let r = &c.report;
     for e in r.estimates.iter().chain(&r.bearing_per_class) {
         assert!(e.value.is_finite(), "{e:?}");

@@ -19,6 +19,18 @@ fn dir(test: &str) -> PathBuf {
     d
 }
 
+/// A test's folder with the true detector's configuration in it.
+fn setup(test: &str) -> (PathBuf, PathBuf) {
+    let dir = dir(test);
+    let truth = dir.join("truth.json");
+    std::fs::write(&truth, TRUTH).unwrap();
+    (dir, truth)
+}
+
+fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
 fn run_ok(args: &[&str]) -> String {
     let o = semloc(args);
     let (out, err) = text(&o);
@@ -47,20 +59,18 @@ fn estimate(summary: &serde_json::Value, name: &str) -> f64 {
 }
 
 fn rmse_after_convergence(summary: &Path) -> f64 {
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(summary).unwrap()).unwrap();
+    let v = read_json(summary);
     v["position_error_m"]["after_convergence"]["rmse"].as_f64().expect("the replay converged")
 }
 
 #[test]
 fn calibrate_recovers_a_known_detector_and_its_config_localizes_as_well_as_the_truth() {
-    let dir = dir("recovers");
-    let truth = dir.join("truth.json");
-    std::fs::write(&truth, TRUTH).unwrap();
+    let (dir, truth) = setup("recovers");
     let (rec, map) = simulate(&dir, &truth, 31, Some(4000));
     let (fitted, summary, plot) = (dir.join("fitted.json"), dir.join("summary.json"), artifact("calibration.png"));
     let out = run_ok(&["calibrate", s(&rec), "--map", s(&map), "--output", s(&fitted), "--summary", s(&summary), "--plot", s(&plot)]);
     assert!(out.contains("converged") && out.contains("95 % interval") && out.contains("wrote"), "{out}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let v = read_json(&summary);
     assert_eq!(v["frames"], 4000);
     assert!((estimate(&v, "p_d0") - 0.8).abs() < 0.05, "{out}");
     assert!((estimate(&v, "sigma_d") / 6.0 - 1.0).abs() < 0.15, "{out}");
@@ -72,7 +82,7 @@ fn calibrate_recovers_a_known_detector_and_its_config_localizes_as_well_as_the_t
     assert!((estimate(&v, "confusion[chair | door]") - 0.1).abs() < 0.05, "{out}");
     assert!(std::fs::metadata(&plot).unwrap().len() > 10_000);
     // The written file is a configuration replay reads, with the learned score densities.
-    let config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&fitted).unwrap()).unwrap();
+    let config = read_json(&fitted);
     assert_eq!(config["observation"]["score"]["kind"], "tabulated");
     assert_eq!(config["observation"]["score"]["densities"].as_array().unwrap().len(), 4);
 
@@ -103,13 +113,11 @@ fn calibrate_recovers_a_known_detector_and_its_config_localizes_as_well_as_the_t
 #[test]
 fn without_a_camera_calibration_the_angle_of_view_is_estimated() {
     // semloc's JSON recordings carry bearings but no CameraInfo.
-    let dir = dir("json");
-    let truth = dir.join("truth.json");
-    std::fs::write(&truth, TRUTH).unwrap();
+    let (dir, truth) = setup("json");
     let (rec, map) = simulate_as(&dir, &truth, 34, Some(1500), "json");
     let summary = dir.join("summary.json");
     let out = run_ok(&["calibrate", s(&rec), "--map", s(&map), "--output", s(&dir.join("fitted.json")), "--summary", s(&summary), "--bootstrap", "0"]);
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let v = read_json(&summary);
     assert_eq!(v["fov_from"], "estimated from the bearings", "{out}");
     assert_eq!(estimate(&v, "fov"), 94.0, "{out}");
     // --bootstrap 0: values without intervals, nothing NaN.
@@ -122,9 +130,7 @@ fn without_a_camera_calibration_the_angle_of_view_is_estimated() {
 
 #[test]
 fn calibrate_errors_name_what_is_missing() {
-    let dir = dir("errors");
-    let truth = dir.join("truth.json");
-    std::fs::write(&truth, TRUTH).unwrap();
+    let (dir, truth) = setup("errors");
     let (rec, map) = simulate(&dir, &truth, 33, Some(50));
     let fail = |args: &[&str]| {
         let o = semloc(args);
