@@ -17,6 +17,7 @@ pub enum Purpose {
     Simulation = 5,
     Reset = 6,
     Bootstrap = 7,
+    Check = 8,
 }
 
 /// The stream for `(seed, frame, purpose, index)`.

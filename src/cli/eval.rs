@@ -136,7 +136,7 @@ fn global_columns(scenario: &str) -> Vec<Column> {
 }
 
 fn kidnap_columns(_: &str) -> Vec<Column> {
-    [eval::Filter::Adaptive, eval::Filter::Plain]
+    [eval::Filter::Adaptive, eval::Filter::Plain, eval::Filter::NoCheck]
         .map(|filter| Column { filter, ..Column::plain(Assoc::Rfs, Init::Local, crate::filter::DEFAULT_PARTICLES) })
         .to_vec()
 }

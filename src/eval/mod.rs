@@ -75,11 +75,12 @@ pub enum Filter {
     NoProposal,
     NoAugmented,
     NoKld,
+    NoCheck,
 }
 
 impl Filter {
     /// The global-localization study's filters: the default, the paper's, and each technique off in turn.
-    pub const STUDY: [Filter; 6] = [Filter::Adaptive, Filter::Plain, Filter::NoArea, Filter::NoProposal, Filter::NoAugmented, Filter::NoKld];
+    pub const STUDY: [Filter; 7] = [Filter::Adaptive, Filter::Plain, Filter::NoArea, Filter::NoProposal, Filter::NoAugmented, Filter::NoKld, Filter::NoCheck];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -89,6 +90,7 @@ impl Filter {
             Filter::NoProposal => "adaptive without proposals",
             Filter::NoAugmented => "adaptive without augmented MCL",
             Filter::NoKld => "adaptive without KLD",
+            Filter::NoCheck => "adaptive without predictive check",
         }
     }
 
@@ -102,6 +104,7 @@ impl Filter {
             Filter::NoProposal => a.without(Technique::Proposal),
             Filter::NoAugmented => a.without(Technique::Augmented),
             Filter::NoKld => a.without(Technique::Kld),
+            Filter::NoCheck => a.without(Technique::Check),
         }
     }
 }

@@ -30,7 +30,12 @@
 //!   exact there;
 //! - KLD-adaptive particle counts at resampling (`kld`, Fox 2003), once
 //!   the filter reports itself converged (the full budget while searching);
-//! - the lost / converged indicator (`status`), always computed.
+//! - the predictive check (`check`): once the filter has converged, each
+//!   frame's detections are compared with what the belief predicts; the
+//!   accumulated shortfall reports the filter lost (and so raises `eps` and
+//!   `phi` to their lost values);
+//! - the lost / converged indicator (`status`), always computed (without
+//!   the check from the fit trend and the cloud's concentration alone).
 //!
 //! No I/O here: the filter takes motion and prepared detections and returns
 //! a [`StepReport`]. Randomness comes from `crate::rng` streams keyed by
@@ -38,6 +43,7 @@
 //! fixed seed gives bit-identical results with any number of threads.
 
 pub mod area;
+pub mod check;
 pub mod estimate;
 pub mod kld;
 pub mod proposal;
@@ -49,6 +55,7 @@ use rand::Rng;
 use rayon::prelude::*;
 
 pub use area::MappedArea;
+pub use check::PredictiveCheck;
 pub use estimate::Estimate;
 pub use kld::KldSampling;
 pub use proposal::{DetectionProposal, ProposalDensity};
@@ -150,7 +157,7 @@ impl FilterParams {
             proposal: None,
             augmented: None,
             kld: None,
-            status: StatusParams::default(),
+            status: StatusParams { check: None, ..StatusParams::default() },
             seed: 0,
         }
     }
@@ -162,15 +169,17 @@ impl FilterParams {
     }
 
     /// semloc's default mix: the plain filter with the mapped-area prior,
-    /// detection-driven resets, augmented MCL and KLD sampling (at most
-    /// `particles`).
+    /// detection-driven resets, augmented MCL, KLD sampling (at most
+    /// `particles`) and the predictive check in its status.
     pub fn adaptive(particles: usize) -> Self {
+        let plain = Self::plain(particles);
         Self {
+            status: StatusParams { check: Some(PredictiveCheck::default()), ..plain.status },
             area_prior: true,
             proposal: Some(DetectionProposal::default()),
             augmented: Some(AugmentedMcl::default()),
             kld: Some(KldSampling::default()),
-            ..Self::plain(particles)
+            ..plain
         }
     }
 }
@@ -188,18 +197,20 @@ pub enum Technique {
     Proposal,
     Augmented,
     Kld,
+    Check,
 }
 
 impl Technique {
-    pub const ALL: [Technique; 4] = [Technique::AreaPrior, Technique::Proposal, Technique::Augmented, Technique::Kld];
+    pub const ALL: [Technique; 5] = [Technique::AreaPrior, Technique::Proposal, Technique::Augmented, Technique::Kld, Technique::Check];
 
-    /// `area`, `proposal`, `augmented`, `kld`.
+    /// `area`, `proposal`, `augmented`, `kld`, `check`.
     pub fn name(self) -> &'static str {
         match self {
             Technique::AreaPrior => "area",
             Technique::Proposal => "proposal",
             Technique::Augmented => "augmented",
             Technique::Kld => "kld",
+            Technique::Check => "check",
         }
     }
 
@@ -216,6 +227,7 @@ impl FilterParams {
             Technique::Proposal => Self { proposal: None, ..self },
             Technique::Augmented => Self { augmented: None, ..self },
             Technique::Kld => Self { kld: None, ..self },
+            Technique::Check => Self { status: StatusParams { check: None, ..self.status }, ..self },
         }
     }
 }
@@ -260,6 +272,12 @@ pub struct StepReport {
     pub fit_nats: Option<f64>,
     /// Short- minus long-term average of the fit (nats).
     pub trend_nats: f64,
+    /// The predictive check's residual of this frame (`None` when it did
+    /// not run: no check, or the filter had never converged before it).
+    pub residual: Option<check::Residual>,
+    /// The check's accumulated shortfall (CUSUM), evidence that the
+    /// detections contradict the belief.
+    pub lost_evidence: f64,
     /// The filter's self-assessment after this frame.
     pub status: Localization,
     /// The assessment before this frame, when this frame changed it.
@@ -448,6 +466,7 @@ impl ParticleFilter {
         let injected = reset_mask.as_ref().map_or(0, |m| m.iter().filter(|c| **c).count());
         let t1 = Instant::now();
         let lls = self.likelihoods(&poses, detections)?;
+        let residual = self.predictive_residual(frame, &poses, &log_weights, &lls, detections.len());
         self.frame = frame;
         self.poses = poses;
         self.log_weights = log_weights;
@@ -467,7 +486,7 @@ impl ParticleFilter {
             estimate::estimate(&self.poses, &w.iter().map(|x| x / total).collect::<Vec<_>>())
         });
         let before = self.tracker.status();
-        let status = self.tracker.observe(&self.params.status, fit_nats, carried.as_ref().filter(|e| e.cluster_weight.is_finite()).unwrap_or(&estimate));
+        let status = self.tracker.observe(&self.params.status, fit_nats, residual.as_ref(), carried.as_ref().filter(|e| e.cluster_weight.is_finite()).unwrap_or(&estimate));
         self.next_reset = self.reset_mass(status);
         let resampled = self.resample_if_needed(&weights, estimate.ess);
         let t3 = Instant::now();
@@ -485,6 +504,8 @@ impl ParticleFilter {
             particles: self.poses.len(),
             fit_nats,
             trend_nats: self.tracker.trend(),
+            residual,
+            lost_evidence: self.tracker.evidence(),
             status,
             status_changed_from: (status != before).then_some(before),
             predict_ms: ms(t0, t1),
@@ -499,12 +520,10 @@ impl ParticleFilter {
     /// count, not the fit. A degenerate frame counts as the worst fit; without
     /// clutter (lambda = 0) the reference is undefined (`None`).
     fn fit(&self, log_mean_likelihood: f64, degenerate: bool, detections: &PreparedDetections) -> Option<f64> {
-        let lambda = self.model.clutter_rate();
-        let log_clutter_only = -lambda + detections.len() as f64 * (lambda * self.model.clutter_density()).ln();
         if degenerate {
             return Some(status::WORST_FIT_NATS);
         }
-        let fit = log_mean_likelihood - log_clutter_only;
+        let fit = log_mean_likelihood - check::log_clutter_only(&self.model, detections.len());
         fit.is_finite().then_some(fit)
     }
 
@@ -609,31 +628,51 @@ impl ParticleFilter {
             .collect()
     }
 
-    /// `ln p(Z | x_k)` for every pose (RFS or MLD), in parallel, in particle
-    /// order; `-inf` outside the mapped area when its prior is on.
+    /// `ln p(Z | x)` of one pose (RFS or MLD); `-inf` outside the mapped
+    /// area when its prior is on.
+    fn log_likelihood(&self, pose: &Pose2, detections: &PreparedDetections, scratch: &mut Scratch, candidates: &mut Vec<u32>) -> Result<f64, LikelihoodError> {
+        if self.params.area_prior && !self.area.contains([pose.x, pose.y]) {
+            return Ok(f64::NEG_INFINITY);
+        }
+        let (model, map) = (&self.model, &self.map);
+        self.grid.candidates([pose.x, pose.y], candidates);
+        Ok(match self.params.association {
+            Association::Rfs => set_log_likelihood_among(model, pose, map.landmarks(), candidates, detections, &self.params.likelihood, scratch)?.log_likelihood,
+            Association::Mld => {
+                model.association_terms_among(pose, map.landmarks(), candidates, detections, &mut scratch.terms)?;
+                mld_log_likelihood(&scratch.terms)
+            }
+        })
+    }
+
+    /// `ln p(Z | x_k)` for every pose, in parallel, in particle order.
     fn likelihoods(&self, poses: &[Pose2], detections: &PreparedDetections) -> Result<Vec<f64>, FilterError> {
-        let (model, map, grid, cfg, assoc) = (&self.model, &self.map, &self.grid, &self.params.likelihood, self.params.association);
-        let area = self.params.area_prior.then_some(&self.area);
         let lls = poses
             .par_iter()
-            .map_init(
-                || (Scratch::default(), Vec::new()),
-                |(scratch, candidates), pose| -> Result<f64, LikelihoodError> {
-                    if area.is_some_and(|a| !a.contains([pose.x, pose.y])) {
-                        return Ok(f64::NEG_INFINITY);
-                    }
-                    grid.candidates([pose.x, pose.y], candidates);
-                    Ok(match assoc {
-                        Association::Rfs => set_log_likelihood_among(model, pose, map.landmarks(), candidates, detections, cfg, scratch)?.log_likelihood,
-                        Association::Mld => {
-                            model.association_terms_among(pose, map.landmarks(), candidates, detections, &mut scratch.terms)?;
-                            mld_log_likelihood(&scratch.terms)
-                        }
-                    })
-                },
-            )
+            .map_init(|| (Scratch::default(), Vec::new()), |(scratch, candidates), pose| self.log_likelihood(pose, detections, scratch, candidates))
             .collect::<Result<_, _>>()?;
         Ok(lls)
+    }
+
+    /// The predictive check's residual of this frame (`filter::check`), run
+    /// once the filter has reported itself converged: `K` particles drawn
+    /// by their prior weights (systematic, stream `(seed, frame, Check,
+    /// u64::MAX)`), `lls` their likelihoods of the frame.
+    fn predictive_residual(&self, frame: u64, poses: &[Pose2], log_weights: &[f64], lls: &[f64], n_detections: usize) -> Option<check::Residual> {
+        let check = self.params.status.check?;
+        if !self.tracker.has_converged() {
+            return None;
+        }
+        let weights: Vec<f64> = log_weights.iter().map(|l| l.exp()).collect();
+        let total: f64 = weights.iter().sum();
+        if !(total > 0.0 && total.is_finite()) {
+            return None;
+        }
+        let picks = systematic(&weights, total, check.samples, stream(self.params.seed, frame, Purpose::Check, u64::MAX).random());
+        let observed: Vec<f64> = picks.iter().map(|&i| lls[i]).collect();
+        let pick_poses: Vec<Pose2> = picks.iter().map(|&i| poses[i]).collect();
+        let ll = |x: &Pose2, z: &PreparedDetections, scratch: &mut Scratch, candidates: &mut Vec<u32>| self.log_likelihood(x, z, scratch, candidates).ok();
+        check::residual(&self.model, self.map.landmarks(), &pick_poses, &observed, n_detections, self.params.seed, frame, ll)
     }
 
     /// Multiplies each weight by its likelihood and normalises in log space.
@@ -685,23 +724,28 @@ impl ParticleFilter {
             }
             _ => self.params.particles,
         };
-        let step = 1.0 / n_out as f64;
-        let mut u = rng.random::<f64>() * step;
-        let mut cumulative = weights[0];
-        let mut i = 0;
-        let mut next = Vec::with_capacity(n_out);
-        for _ in 0..n_out {
-            while u > cumulative && i + 1 < n {
-                i += 1;
-                cumulative += weights[i];
-            }
-            next.push(self.poses[i]);
-            u += step;
-        }
-        self.poses = next;
+        self.poses = systematic(weights, 1.0, n_out, rng.random()).into_iter().map(|i| self.poses[i]).collect();
         self.log_weights = vec![-(n_out as f64).ln(); n_out];
         true
     }
+}
+
+/// Systematic resampling: `n` indices into `weights` (which sum to
+/// `total`), with offset `u0` in [0, 1) of the first of `n` even steps.
+fn systematic(weights: &[f64], total: f64, n: usize, u0: f64) -> Vec<usize> {
+    let step = total / n as f64;
+    let mut u = u0 * step;
+    let (mut i, mut cumulative) = (0, weights[0]);
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        while u > cumulative && i + 1 < weights.len() {
+            i += 1;
+            cumulative += weights[i];
+        }
+        out.push(i);
+        u += step;
+    }
+    out
 }
 
 #[cfg(test)]

@@ -7,7 +7,10 @@
 //!   the all-clutter likelihood of the same detections (eq. (5)), so the fit
 //!   does not track the detection count;
 //! - the concentration of the cloud: the weight of its heaviest cluster
-//!   (`filter::estimate`, cells of 1 m x 1 m x 45 deg with their neighbours).
+//!   (`filter::estimate`, cells of 1 m x 1 m x 45 deg with their neighbours);
+//! - with the predictive check (`filter::check`, in the adaptive filter),
+//!   Page's CUSUM of each frame's shortfall against the fit the belief
+//!   predicts.
 //!
 //! [`Localization::Converged`]: for a few frames the carried cloud has been
 //! concentrated, the short-term fit has been above a floor (`min_fit_nats`,
@@ -19,12 +22,17 @@
 //! [`Localization::Uncertain`] again after a few frames of a spread cloud
 //! with nothing contradicting it (odometry alone through a stretch without
 //! informative detections: reporting that as lost made the recovery resets
-//! pull a merely uncertain cloud onto wrong modes). Before the first
-//! convergence (start-up, global search) it is uncertain. A weakness: after
-//! a long spell lost on a wrong mode, the long-term average sinks to the
-//! wrong mode's fit, and if that fit is above the floor the filter reports
-//! itself converged again.
+//! pull a merely uncertain cloud onto wrong modes). With the check, a
+//! converged or uncertain-again filter is also lost once the CUSUM reaches
+//! its threshold, and converges again only once it is below half of it: a
+//! wrong pose whose frames fit about as well as clutter, but worse than the
+//! belief predicts, does not look bad to the fit trend. Before the first
+//! convergence (start-up, global search) it is uncertain. A weakness without
+//! the check: after a long spell lost on a wrong mode, the long-term average
+//! sinks to the wrong mode's fit, and if that fit is above the floor the
+//! filter reports itself converged again (the check's CUSUM does not sink).
 
+use super::check::{PredictiveCheck, Residual};
 use super::estimate::Estimate;
 
 /// The filter's self-assessment after a frame.
@@ -79,11 +87,15 @@ pub struct StatusParams {
     pub frames_to_converge: u32,
     /// Consecutive frames of a dropped fit (or a spread cloud) before reporting `Lost` (default 2).
     pub frames_to_lose: u32,
+    /// The predictive check (`filter::check`) whose accumulated evidence
+    /// also reports a converged filter lost (`Default`: on; off in
+    /// `FilterParams::plain`, on in `FilterParams::adaptive`).
+    pub check: Option<PredictiveCheck>,
 }
 
 impl Default for StatusParams {
     fn default() -> Self {
-        Self { alpha_slow: 0.02, alpha_fast: 0.3, dead_band_nats: 2.0, min_fit_nats: -3.0, min_cluster_weight: 0.8, frames_to_converge: 3, frames_to_lose: 2 }
+        Self { alpha_slow: 0.02, alpha_fast: 0.3, dead_band_nats: 2.0, min_fit_nats: -3.0, min_cluster_weight: 0.8, frames_to_converge: 3, frames_to_lose: 2, check: Some(PredictiveCheck::default()) }
     }
 }
 
@@ -98,6 +110,9 @@ impl StatusParams {
             && (0.0..=1.0).contains(&self.min_cluster_weight)
             && self.frames_to_converge >= 1
             && self.frames_to_lose >= 1;
+        if let Some(c) = self.check {
+            c.validate()?;
+        }
         if ok {
             Ok(())
         } else {
@@ -117,6 +132,7 @@ pub struct StatusTracker {
     bad_run: u32,
     spread_run: u32,
     ever_converged: bool,
+    evidence: f64,
 }
 
 /// Fit of a frame nothing explains (and the floor of every fit), nats.
@@ -132,15 +148,22 @@ impl StatusTracker {
         self.status
     }
 
+    /// The predictive check's accumulated shortfall: evidence that the
+    /// detections contradict the belief (0 without the check).
+    pub fn evidence(&self) -> f64 {
+        self.evidence
+    }
+
     /// Whether the filter has reported itself converged at some frame.
     pub fn has_converged(&self) -> bool {
         self.ever_converged
     }
 
     /// Updates the averages with this frame's `fit` (nats, `None` when the
-    /// frame gives no reference: no clutter model) and the status from the
+    /// frame gives no reference: no clutter model), the check's CUSUM with
+    /// its residual (`None` when it did not run) and the status from the
     /// estimate after the update.
-    pub fn observe(&mut self, p: &StatusParams, fit: Option<f64>, estimate: &Estimate) -> Localization {
+    pub fn observe(&mut self, p: &StatusParams, fit: Option<f64>, residual: Option<&Residual>, estimate: &Estimate) -> Localization {
         if let Some(fit) = fit.map(|f| f.max(WORST_FIT_NATS)) {
             if !self.started {
                 (self.w_slow, self.w_fast, self.started) = (fit, fit, true);
@@ -149,6 +172,13 @@ impl StatusTracker {
                 self.w_fast += p.alpha_fast * (fit - self.w_fast);
             }
         }
+        // Page's CUSUM, held at the threshold once there, so that a wrong
+        // mode keeps the filter lost and a right one brings it back in a few frames.
+        if let (Some(c), Some(r)) = (p.check, residual) {
+            self.evidence = (self.evidence + c.increment(r)).clamp(0.0, c.threshold);
+        }
+        let contradicted = p.check.is_some_and(|c| self.evidence >= c.threshold);
+        let settled = p.check.is_none_or(|c| self.evidence < 0.5 * c.threshold);
         let concentrated = estimate.cluster_weight >= p.min_cluster_weight;
         let dropped = self.trend() < -p.dead_band_nats;
         let fits = self.w_fast >= p.min_fit_nats && !dropped;
@@ -156,11 +186,13 @@ impl StatusTracker {
         self.bad_run = if fits { 0 } else { self.bad_run + 1 };
         self.spread_run = if concentrated { 0 } else { self.spread_run + 1 };
         self.status = match self.status {
-            Localization::Uncertain | Localization::Lost if self.concentrated_run >= p.frames_to_converge => {
+            Localization::Uncertain | Localization::Lost if self.concentrated_run >= p.frames_to_converge && settled => {
                 self.ever_converged = true;
                 Localization::Converged
             }
-            Localization::Converged if self.bad_run >= p.frames_to_lose => Localization::Lost,
+            Localization::Converged if self.bad_run >= p.frames_to_lose || contradicted => Localization::Lost,
+            // Spread out after converging, and the detections keep contradicting it.
+            Localization::Uncertain if self.ever_converged && contradicted => Localization::Lost,
             // Spread out with nothing contradicting it (a stretch without
             // informative detections): uncertain again, not lost.
             Localization::Converged if self.spread_run >= p.frames_to_lose => Localization::Uncertain,
@@ -186,28 +218,70 @@ mod tests {
         let mut t = StatusTracker::default();
         // Start-up: spread cloud, poor fit.
         for _ in 0..5 {
-            assert_eq!(t.observe(&p, Some(-1.0), &est(0.2)), Localization::Uncertain);
+            assert_eq!(t.observe(&p, Some(-1.0), None, &est(0.2)), Localization::Uncertain);
         }
         // Concentrates with a good fit: converged after `frames_to_converge` frames.
         let mut seen = Vec::new();
         for _ in 0..40 {
-            seen.push(t.observe(&p, Some(4.0), &est(0.95)));
+            seen.push(t.observe(&p, Some(4.0), None, &est(0.95)));
         }
         assert_eq!(seen[..2], [Localization::Uncertain; 2]);
         assert!(seen[2..].iter().all(|s| *s == Localization::Converged), "{seen:?}");
         // One bad frame is noise.
-        assert_eq!(t.observe(&p, Some(-2.0), &est(0.95)), Localization::Converged);
-        assert_eq!(t.observe(&p, Some(4.0), &est(0.95)), Localization::Converged);
+        assert_eq!(t.observe(&p, Some(-2.0), None, &est(0.95)), Localization::Converged);
+        assert_eq!(t.observe(&p, Some(4.0), None, &est(0.95)), Localization::Converged);
         // Kidnapped: still concentrated, but nothing fits any more.
-        let lost: Vec<Localization> = (0..4).map(|_| t.observe(&p, Some(-3.0), &est(0.95))).collect();
+        let lost: Vec<Localization> = (0..4).map(|_| t.observe(&p, Some(-3.0), None, &est(0.95))).collect();
         assert!(lost.contains(&Localization::Lost), "{lost:?} (trend {})", t.trend());
         // Spread out while searching: still lost, not merely uncertain.
-        assert_eq!(t.observe(&p, Some(0.0), &est(0.3)), Localization::Lost);
+        assert_eq!(t.observe(&p, Some(0.0), None, &est(0.3)), Localization::Lost);
         // Re-converged on a pose that fits.
-        let back: Vec<Localization> = (0..20).map(|_| t.observe(&p, Some(4.0), &est(0.95))).collect();
+        let back: Vec<Localization> = (0..20).map(|_| t.observe(&p, Some(4.0), None, &est(0.95))).collect();
         assert_eq!(*back.last().unwrap(), Localization::Converged, "{back:?}");
         // A converged cloud that spreads with the fit still fine is uncertain, not lost.
-        let spread: Vec<Localization> = (0..3).map(|_| t.observe(&p, Some(3.0), &est(0.4))).collect();
+        let spread: Vec<Localization> = (0..3).map(|_| t.observe(&p, Some(3.0), None, &est(0.4))).collect();
         assert_eq!(spread, [Localization::Converged, Localization::Uncertain, Localization::Uncertain]);
+    }
+
+    #[test]
+    fn the_predictive_check_reports_a_quiet_kidnapping_and_holds_lost_until_the_fit_returns() {
+        let check = PredictiveCheck::default();
+        let p = StatusParams { check: Some(check), ..StatusParams::default() };
+        let mut t = StatusTracker::default();
+        let expected = |fit: f64| Residual { fit, expected: 1.0, sd: 1.0 };
+        for _ in 0..10 {
+            t.observe(&p, Some(1.0), Some(&expected(1.0)), &est(0.95));
+        }
+        assert_eq!(t.status(), Localization::Converged);
+        assert_eq!(t.evidence(), 0.0);
+        // Frames that fit about as well as clutter (0 nats, so no trend
+        // alarm), one standard deviation below what the belief predicts:
+        // 0.75 per frame over the allowance, lost once 5 have accumulated.
+        let mut frames = 0;
+        while t.observe(&p, Some(0.0), Some(&expected(0.0)), &est(0.95)) == Localization::Converged {
+            frames += 1;
+            assert!(frames < 10, "never lost (evidence {})", t.evidence());
+        }
+        assert_eq!(t.status(), Localization::Lost);
+        assert_eq!(frames, 6, "lost at the 7th frame: 7 x 0.75 >= 5");
+        // Without the check the same frames never report it.
+        let q = StatusParams { check: None, ..p };
+        let mut u = StatusTracker::default();
+        for _ in 0..10 {
+            u.observe(&q, Some(1.0), None, &est(0.95));
+        }
+        assert!((0..20).all(|_| u.observe(&q, Some(0.0), Some(&expected(0.0)), &est(0.95)) == Localization::Converged));
+        // Concentrated and fitting again: lost until the evidence is below
+        // half the threshold (each typical frame takes off the allowance).
+        let back: Vec<Localization> = (0..14).map(|_| t.observe(&p, Some(1.0), Some(&expected(1.0)), &est(0.95))).collect();
+        let first = back.iter().position(|s| *s == Localization::Converged).expect("converged again");
+        assert_eq!(first, 10, "{back:?}: 5 - 11 x 0.25 < 2.5");
+        // Spread out after converging while the detections keep contradicting the belief: lost.
+        for _ in 0..3 {
+            t.observe(&p, Some(3.0), Some(&expected(3.0)), &est(0.4));
+        }
+        assert_eq!(t.status(), Localization::Uncertain);
+        let lost: Vec<Localization> = (0..10).map(|_| t.observe(&p, Some(0.0), Some(&expected(-2.0)), &est(0.4))).collect();
+        assert_eq!(*lost.last().unwrap(), Localization::Lost, "{lost:?}");
     }
 }

@@ -132,7 +132,7 @@ fn one_frame_world() -> (SensorModel, SemanticMap, crate::model::PreparedDetecti
     let map = SemanticMap::new(model.classes().to_vec(), landmarks).unwrap().with_bounds([0.0, 0.0], [20.0, 20.0]).unwrap();
     let truth = Pose2::new(6.0, 5.0, 0.6);
     let mut rng = crate::rng::stream(3, 0, Purpose::Simulation, 0);
-    let dets = crate::sim::sample_detections(&model, &map, &truth, &mut rng).unwrap();
+    let dets = crate::model::sample_detections(&model, map.landmarks(), &truth, &mut rng).unwrap();
     assert!(!dets.is_empty());
     let prepared = model.prepare(&dets).unwrap();
     (model, map, prepared)

@@ -12,6 +12,7 @@
 //! detection set into the factors of eq. (8), which `crate::likelihood` sums.
 
 mod error;
+mod sample;
 mod score;
 
 use std::f64::consts::PI;
@@ -19,6 +20,7 @@ use std::f64::consts::PI;
 use nalgebra::DMatrix;
 
 pub use error::ModelError;
+pub use sample::sample_detections;
 pub use score::{Normal, ScoreDensity, ScoreModel, ScoreTable, tabulated_integral};
 use score::ScoreEval;
 

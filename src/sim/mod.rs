@@ -1,26 +1,20 @@
 //! The simulator core (no I/O): random semantic maps, trajectories through
 //! waypoints followed by a unicycle controller, and noisy IMU, wheel-encoder,
 //! ground-truth and detection samples. Detections are drawn from the paper's
-//! sensor model itself (eq. (2)-(4)): each object in the field of view is
-//! detected with probability `p_d`, its class drawn from the confusion
-//! matrix, its score from `p_s`, its bearing with Gaussian noise (a bearing
-//! pushed outside the field of view is not reported); false alarms are
-//! Poisson(`lambda`) with class, score and bearing uniform. The detection set
-//! is shuffled: a set has no order.
+//! sensor model itself (eq. (2)-(4), `model::sample_detections`).
 //!
 //! The paper's scenarios (Sec. V-B): a 25 m x 25 m area with randomly placed
 //! objects; Fig. 4: 45 objects, 2 classes, clutter 2.
 
 pub mod scenarios;
 
-use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal as NormalDist, Poisson, StandardNormal};
+use rand_distr::StandardNormal;
 
 use crate::geometry::{Pose2, wrap_angle};
 use crate::map::{Landmark, SemanticMap};
-use crate::model::{ClassId, Detection, ModelError, ScoreModel, SensorModel};
+use crate::model::{ClassId, Detection, ModelError, SensorModel, sample_detections};
 use crate::motion::{DiffDriveParams, FrameOdometry, InvalidSample, RelativeMotion};
 
 /// One sensor sample, times in nanoseconds since the start.
@@ -178,82 +172,6 @@ pub fn random_map(classes: &[String], count: usize, size_m: f64, seed: u64) -> R
     SemanticMap::new(classes.to_vec(), landmarks)
 }
 
-/// Draws one detection set at `pose` from the model (see the module doc).
-pub fn sample_detections<R: Rng>(model: &SensorModel, map: &SemanticMap, pose: &Pose2, rng: &mut R) -> Result<Vec<Detection>, String> {
-    let p = model.params();
-    let classes = p.classes.len();
-    let [s0, s1] = p.observation.score_range;
-    let alpha = model.half_fov_rad();
-    let sample_score = |rng: &mut R, detected: usize, truth: usize| -> Result<f64, String> {
-        match &p.observation.score {
-            ScoreModel::Uniform => Ok(rng.random_range(s0..=s1)),
-            ScoreModel::TruncatedNormal { matched, mismatched } => {
-                let n = if detected == truth { matched } else { mismatched };
-                let dist = NormalDist::new(n.mean, n.sd).map_err(|e| e.to_string())?;
-                for _ in 0..10_000 {
-                    let s = dist.sample(rng);
-                    if (s0..=s1).contains(&s) {
-                        return Ok(s);
-                    }
-                }
-                Err("truncated normal score model: rejection sampling failed".into())
-            }
-            ScoreModel::Tabulated(table) => {
-                let (c, t) = (ClassId(detected), ClassId(truth));
-                let envelope = table.max_value(c, t);
-                for _ in 0..100_000 {
-                    let s = rng.random_range(s0..=s1);
-                    if rng.random::<f64>() * envelope <= table.value_at([s0, s1], s, c, t) {
-                        return Ok(s);
-                    }
-                }
-                Err("tabulated score model: rejection sampling failed".into())
-            }
-            ScoreModel::Custom(_) => Err("the simulator cannot sample a custom score model".into()),
-        }
-    };
-    let mut dets = Vec::new();
-    for l in map.landmarks() {
-        let Some((_, beta)) = model.observe(pose, l.position) else { continue };
-        if rng.random::<f64>() >= model.detection_probability(pose, l) {
-            continue;
-        }
-        let column = p.observation.confusion.0.column(l.class.0);
-        let mut u = rng.random::<f64>();
-        let mut c = classes - 1;
-        for k in 0..classes {
-            if u < column[k] {
-                c = k;
-                break;
-            }
-            u -= column[k];
-        }
-        // Bearing noise of eq. (3), truncated to the field of view B: every
-        // detection of an object in view is reported (the detection
-        // probability is eq. (2) alone, as the model assumes).
-        let b = loop {
-            let noise: f64 = rng.sample(StandardNormal);
-            let b = wrap_angle(beta + p.observation.sigma_bearing_rad * noise);
-            if b.abs() <= alpha {
-                break b;
-            }
-        };
-        dets.push(Detection { class: ClassId(c), score: sample_score(rng, c, l.class.0)?, bearing_rad: b });
-    }
-    if model.clutter_rate() > 0.0 {
-        let k = Poisson::new(model.clutter_rate()).map_err(|e| e.to_string())?.sample(rng) as usize;
-        for _ in 0..k {
-            dets.push(Detection {
-                class: ClassId(rng.random_range(0..classes)),
-                score: rng.random_range(s0..=s1),
-                bearing_rad: rng.random_range(-alpha..=alpha),
-            });
-        }
-    }
-    dets.shuffle(rng);
-    Ok(dets)
-}
-
 /// Simulates the robot following `waypoints` (in order, then stopping at the
 /// last; `laps` > 1 repeats the list) from `start`, for at most `frames`
 /// camera frames.
@@ -314,7 +232,7 @@ pub fn simulate(
                     pose = to;
                 }
             }
-            let detections = sample_detections(model, map, &pose, &mut rng)?;
+            let detections = sample_detections(model, map.landmarks(), &pose, &mut rng)?;
             events.push(SensorEvent::Detections { t_ns, detections });
             truth_at_frames.push((t_ns, pose));
         }
@@ -372,7 +290,7 @@ mod tests {
         let trials = 20_000;
         let (mut true_hits, mut total, mut right_class) = (0usize, 0usize, 0usize);
         for _ in 0..trials {
-            let d = sample_detections(&model, &map, &pose, &mut rng).unwrap();
+            let d = sample_detections(&model, map.landmarks(), &pose, &mut rng).unwrap();
             total += d.len();
             for det in d.iter().filter(|d| d.bearing_rad.abs() < 0.2) {
                 true_hits += 1;

@@ -45,11 +45,17 @@ pub mod paths {
     pub const PARTICLE_COUNT: &str = "metrics/particle_count";
     /// Prior mass of this frame's resets ("the robot could be anywhere").
     pub const RESET_MASS: &str = "metrics/reset_mass";
+    /// The predictive check (`filter::check`): the frame's fit, the fit the
+    /// belief predicts (both nats relative to all clutter), and the
+    /// accumulated shortfall that reports the filter lost.
+    pub const CHECK_FIT: &str = "metrics/check/fit_nats";
+    pub const CHECK_EXPECTED_FIT: &str = "metrics/check/expected_fit_nats";
+    pub const LOST_EVIDENCE: &str = "metrics/check/lost_evidence";
     pub const LOG: &str = "log";
     pub const CONFIG: &str = "config";
 
     /// Every contract path with the Rerun archetype logged there.
-    pub const CONTRACT: [(&str, &str); 25] = [
+    pub const CONTRACT: [(&str, &str); 28] = [
         (LANDMARKS, "Points2D"),
         (MAPPED_AREA, "LineStrips2D"),
         (PARTICLES, "Points2D"),
@@ -74,6 +80,9 @@ pub mod paths {
         (STATUS, "Scalars"),
         (PARTICLE_COUNT, "Scalars"),
         (RESET_MASS, "Scalars"),
+        (CHECK_FIT, "Scalars"),
+        (CHECK_EXPECTED_FIT, "Scalars"),
+        (LOST_EVIDENCE, "Scalars"),
         (LOG, "TextLog"),
     ];
 }
@@ -100,6 +109,8 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             series("status (0 uncertain, 1 converged, 2 lost)", &[paths::STATUS]),
             series("particles", &[paths::PARTICLE_COUNT]),
             series("reset prior mass", &[paths::RESET_MASS]),
+            series("predictive check: fit vs expected (nats)", &[paths::CHECK_FIT, paths::CHECK_EXPECTED_FIT]),
+            series("lost evidence", &[paths::LOST_EVIDENCE]),
             TextDocumentView::new("configuration").with_origin(format!("/{}", paths::CONFIG)).into(),
         ])
         .into(),
@@ -282,7 +293,7 @@ pub fn log_event(rec: &RecordingStream, event: &Event) -> RecordingStreamResult<
         ),
         EventKind::Status { status } => (
             if *status == crate::filter::Localization::Lost { rerun::TextLogLevel::WARN } else { rerun::TextLogLevel::INFO },
-            format!("frame {frame}: the filter reports itself {} (its own state: cluster weight and likelihood trend, no ground truth)", status.name()),
+            format!("frame {frame}: the filter reports itself {} (its own state: cluster weight, likelihood trend and predictive check, no ground truth)", status.name()),
         ),
         EventKind::UnknownClass { class } => {
             (rerun::TextLogLevel::WARN, format!("frame {frame}: detections of class {class:?} are not in the model's classes and are skipped"))
@@ -373,6 +384,13 @@ impl Scene {
         rec.log(paths::STATUS, &Scalars::single(f.report.status.code() as f64))?;
         rec.log(paths::PARTICLE_COUNT, &Scalars::single(f.particle_count as f64))?;
         rec.log(paths::RESET_MASS, &Scalars::single(f.report.reset_mass))?;
+        if let Some(r) = f.report.residual {
+            rec.log(paths::CHECK_FIT, &Scalars::single(r.fit.max(crate::filter::status::WORST_FIT_NATS)))?;
+            rec.log(paths::CHECK_EXPECTED_FIT, &Scalars::single(r.expected))?;
+        }
+        if f.report.residual.is_some() || f.report.lost_evidence > 0.0 {
+            rec.log(paths::LOST_EVIDENCE, &Scalars::single(f.report.lost_evidence))?;
+        }
         Ok(())
     }
 
