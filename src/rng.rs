@@ -1,7 +1,7 @@
 //! Deterministic random streams. There is one seed per run and no global
 //! generator: every draw comes from a ChaCha8 stream (a counter-based
 //! generator) whose key is `(seed, frame, purpose)` and whose stream number is
-//! the particle index, so results do not depend on thread count or order.
+//! the particle index (the replicate index for the predictive check), so results do not depend on thread count or order.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -113,7 +113,7 @@ pub struct Args {
     /// Filter preset.
     #[arg(long, value_enum, default_value_t = Preset::Adaptive)]
     pub filter: Preset,
-    /// Switch techniques of the adaptive filter off: area, proposal, augmented, kld (comma-separated).
+    /// Switch techniques of the adaptive filter off: area, proposal, augmented, kld, check (comma-separated).
     #[arg(long, value_delimiter = ',', value_parser = parse_technique)]
     pub without: Vec<Technique>,
     /// Seed of every random draw (particle streams are derived from it, the frame and the index).

@@ -18,7 +18,7 @@
 //! | clutter only)`, are exchangeable with the observed set (a posterior
 //! predictive check, Gelman, Meng and Stern 1996). Their mean and standard
 //! deviation say what fit to expect at this frame: more when objects are
-//! in view, exactly 0 with spread 0 when nothing is. The check's statistic
+//! in view, 0 with spread 0 (up to rounding) when nothing is. The check's statistic
 //! is the shortfall `(mean - f(Z)) / max(sd, min_sd)`, capped at 3, and
 //! `status` accumulates `shortfall - allowance` over frames (Page's CUSUM;
 //! with `min_sd` a frame with nothing in view adds `-allowance`).
@@ -36,15 +36,17 @@ use crate::rng::{Purpose, stream};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PredictiveCheck {
     /// Poses drawn from the belief, and replicated detection sets (default
-    /// 32: about K^2 = 1000 set likelihoods per frame, a few percent of a
-    /// converged step).
+    /// 32: about K^2 = 1000 set likelihoods per frame, about 1 ms on 2
+    /// cores: a third of a converged 5K step; 16 or 24 re-converged after
+    /// a kidnapping less often).
     pub samples: usize,
     /// Smallest standard deviation (nats) a frame's expected fit is given
     /// (default 0.5), so that frames with little in view do not weigh more.
     pub min_sd_nats: f64,
     /// Shortfall (in standard deviations) tolerated per frame: the CUSUM's
     /// reference value (default 0.25: half the shift of about 0.5 sd seen
-    /// after a kidnapping in fig4).
+    /// after a kidnapping in fig4). A frame that fits better than expected
+    /// takes off more than the allowance: the sum has no floor per frame.
     pub allowance: f64,
     /// Accumulated shortfall at which the filter reports itself lost
     /// (default 5). It reports itself converged again only once it has
@@ -83,11 +85,8 @@ impl PredictiveCheck {
 
     /// One frame's contribution to the CUSUM: its shortfall minus the allowance.
     pub fn increment(&self, r: &Residual) -> f64 {
-        let shortfall = if r.fit.is_finite() {
-            ((r.expected - r.fit) / r.sd.max(self.min_sd_nats)).min(3.0)
-        } else {
-            3.0
-        };
+        // An observed set no pick explains at all (`-inf`) is the worst shortfall.
+        let shortfall = if r.fit == f64::NEG_INFINITY { 3.0 } else { ((r.expected - r.fit) / r.sd.max(self.min_sd_nats)).min(3.0) };
         shortfall - self.allowance
     }
 }
@@ -118,16 +117,20 @@ fn log_mean_exp(values: impl Iterator<Item = f64> + Clone) -> f64 {
     max + (sum / n as f64).ln()
 }
 
-/// The frame's [`Residual`] (module doc). `picks` are the drawn particles,
+/// The frame's [`Residual`] (module doc). `picks` are the drawn particles
+/// and `ids` which particle each is (systematic draws repeat heavy
+/// particles: a replicated set is scored without every copy of its own),
 /// `observed` their log-likelihoods of the frame's `n_observed` detections,
-/// `log_likelihood` the filter's `ln p(Z | x)` (with its work buffers). `None` when a replicated set
-/// cannot be drawn or scored (a score model the sampler does not know), or
-/// without clutter (no reference).
+/// `log_likelihood` the filter's `ln p(Z | x)` (with its work buffers).
+/// `None` when a replicated set cannot be drawn or scored (a score model the
+/// sampler does not know), when all picks are one particle, or without
+/// clutter (no reference).
 #[allow(clippy::too_many_arguments)]
 pub fn residual<F>(
     model: &SensorModel,
     landmarks: &[crate::map::Landmark],
     picks: &[Pose2],
+    ids: &[usize],
     observed: &[f64],
     n_observed: usize,
     seed: u64,
@@ -137,10 +140,13 @@ pub fn residual<F>(
 where
     F: Fn(&Pose2, &PreparedDetections, &mut Scratch, &mut Vec<u32>) -> Option<f64> + Sync,
 {
-    if model.clutter_rate() <= 0.0 || picks.len() < 2 {
+    if model.clutter_rate() <= 0.0 || picks.len() < 2 || ids.len() != picks.len() || ids.iter().all(|i| *i == ids[0]) {
         return None;
     }
     let fit = log_mean_exp(observed.iter().copied()) - log_clutter_only(model, n_observed);
+    if fit.is_nan() || fit == f64::INFINITY {
+        return None;
+    }
     let replicated: Option<Vec<f64>> = (0..picks.len())
         .into_par_iter()
         .with_min_len(8)
@@ -153,11 +159,12 @@ where
                     .ok()?;
                 let lls: Option<Vec<f64>> = picks
                     .iter()
-                    .enumerate()
-                    .filter(|(k, _)| *k != m)
-                    .map(|(_, x)| log_likelihood(x, &z, scratch, candidates))
+                    .zip(ids)
+                    .filter(|(_, id)| **id != ids[m])
+                    .map(|(x, _)| log_likelihood(x, &z, scratch, candidates))
                     .collect();
-                Some(log_mean_exp(lls?.into_iter()) - log_clutter_only(model, z.len()))
+                let r = log_mean_exp(lls?.into_iter()) - log_clutter_only(model, z.len());
+                (!r.is_nan() && r != f64::INFINITY).then_some(r)
             },
         )
         .collect();
@@ -166,9 +173,6 @@ where
         .into_iter()
         .map(|r| r.max(super::status::WORST_FIT_NATS))
         .collect();
-    if fit.is_nan() {
-        return None;
-    }
     let n = replicated.len() as f64;
     let expected = replicated.iter().sum::<f64>() / n;
     let sd = (replicated
@@ -259,6 +263,7 @@ mod tests {
                     &model,
                     map.landmarks(),
                     &picks,
+                    &(0..picks.len()).collect::<Vec<_>>(),
                     &observed,
                     z.len(),
                     1,
@@ -281,7 +286,55 @@ mod tests {
     }
 
     #[test]
-    fn nothing_in_view_is_no_evidence_and_an_unexplained_frame_is_the_most() {
+    fn a_replicated_set_is_scored_without_every_copy_of_its_own_particle() {
+        let (model, map) = world();
+        let f = ll(&model, &map);
+        // Four particles 1.5 m apart, each picked 8 times (a converged,
+        // resampled cloud repeats its heavy particles).
+        let ids: Vec<usize> = (0..32).map(|k| k / 8).collect();
+        let picks: Vec<Pose2> = ids.iter().map(|&i| Pose2::new(6.0 + 1.5 * i as f64, 6.0, 0.4)).collect();
+        let z = model.prepare(&sample_detections(&model, map.landmarks(), &Pose2::new(7.0, 6.0, 0.4), &mut stream(3, 1, Purpose::Simulation, 0)).unwrap()).unwrap();
+        let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default(), &mut Vec::new()).unwrap()).collect();
+        let by_particle = residual(&model, map.landmarks(), &picks, &ids, &observed, z.len(), 1, 1, &f).unwrap();
+        let by_slot = residual(&model, map.landmarks(), &picks, &(0..32).collect::<Vec<_>>(), &observed, z.len(), 1, 1, &f).unwrap();
+        // By slot, each replicated set would still meet 7 copies of the pose that made it.
+        assert!(by_particle.expected < by_slot.expected - 0.5, "{by_particle:?} vs {by_slot:?}");
+        assert_eq!(by_particle.fit, by_slot.fit);
+        // All picks one particle: nothing to score a replicated set with.
+        assert_eq!(residual(&model, map.landmarks(), &picks, &[0; 32], &observed, z.len(), 1, 1, &f), None);
+    }
+
+    #[test]
+    fn nothing_in_view_gives_a_zero_residual_and_no_evidence() {
+        let (model, map) = world();
+        let f = ll(&model, &map);
+        // Far outside the map, looking away: no object within range.
+        let picks: Vec<Pose2> = (0..32).map(|k| Pose2::new(200.0 + 0.01 * k as f64, 200.0, 0.0)).collect();
+        let z = model.prepare(&sample_detections(&model, map.landmarks(), &picks[0], &mut stream(3, 1, Purpose::Simulation, 0)).unwrap()).unwrap();
+        let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default(), &mut Vec::new()).unwrap()).collect();
+        let r = residual(&model, map.landmarks(), &picks, &(0..32).collect::<Vec<_>>(), &observed, z.len(), 1, 1, &f).unwrap();
+        assert!(r.fit.abs() < 1e-9 && r.expected.abs() < 1e-9 && r.sd < 1e-9, "{r:?}");
+        let c = PredictiveCheck::default();
+        assert!((c.increment(&r) + c.allowance).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_residual_is_the_same_with_one_and_two_threads() {
+        let (model, map) = world();
+        let f = ll(&model, &map);
+        let picks: Vec<Pose2> = (0..32).map(|k| Pose2::new(8.0 + 0.02 * k as f64, 6.0, 0.4)).collect();
+        let z = model.prepare(&sample_detections(&model, map.landmarks(), &picks[5], &mut stream(4, 1, Purpose::Simulation, 0)).unwrap()).unwrap();
+        let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default(), &mut Vec::new()).unwrap()).collect();
+        let ids: Vec<usize> = (0..32).collect();
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| residual(&model, map.landmarks(), &picks, &ids, &observed, z.len(), 9, 3, &f))
+        };
+        let (one, two) = (run(1).unwrap(), run(2).unwrap());
+        assert_eq!((one.fit.to_bits(), one.expected.to_bits(), one.sd.to_bits()), (two.fit.to_bits(), two.expected.to_bits(), two.sd.to_bits()));
+    }
+
+    #[test]
+    fn an_unexplained_frame_is_the_most_evidence() {
         let c = PredictiveCheck::default();
         assert_eq!(
             c.increment(&Residual {

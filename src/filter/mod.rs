@@ -466,7 +466,7 @@ impl ParticleFilter {
         let injected = reset_mask.as_ref().map_or(0, |m| m.iter().filter(|c| **c).count());
         let t1 = Instant::now();
         let lls = self.likelihoods(&poses, detections)?;
-        let residual = self.predictive_residual(frame, &poses, &log_weights, &lls, detections.len());
+        let residual = self.predictive_residual(frame, &poses, &log_weights, reset_mask.as_deref(), &lls, detections.len());
         self.frame = frame;
         self.poses = poses;
         self.log_weights = log_weights;
@@ -657,13 +657,15 @@ impl ParticleFilter {
     /// The predictive check's residual of this frame (`filter::check`), run
     /// once the filter has reported itself converged: `K` particles drawn
     /// by their prior weights (systematic, stream `(seed, frame, Check,
-    /// u64::MAX)`), `lls` their likelihoods of the frame.
-    fn predictive_residual(&self, frame: u64, poses: &[Pose2], log_weights: &[f64], lls: &[f64], n_detections: usize) -> Option<check::Residual> {
+    /// u64::MAX)`), leaving out this frame's resets (drawn from `q(x | Z)`,
+    /// they have seen `Z`; their mass is the prior's "anywhere" part, not
+    /// the belief's), `lls` their likelihoods of the frame.
+    fn predictive_residual(&self, frame: u64, poses: &[Pose2], log_weights: &[f64], reset: Option<&[bool]>, lls: &[f64], n_detections: usize) -> Option<check::Residual> {
         let check = self.params.status.check?;
         if !self.tracker.has_converged() {
             return None;
         }
-        let weights: Vec<f64> = log_weights.iter().map(|l| l.exp()).collect();
+        let weights: Vec<f64> = log_weights.iter().enumerate().map(|(k, l)| if reset.is_some_and(|r| r[k]) { 0.0 } else { l.exp() }).collect();
         let total: f64 = weights.iter().sum();
         if !(total > 0.0 && total.is_finite()) {
             return None;
@@ -672,7 +674,7 @@ impl ParticleFilter {
         let observed: Vec<f64> = picks.iter().map(|&i| lls[i]).collect();
         let pick_poses: Vec<Pose2> = picks.iter().map(|&i| poses[i]).collect();
         let ll = |x: &Pose2, z: &PreparedDetections, scratch: &mut Scratch, candidates: &mut Vec<u32>| self.log_likelihood(x, z, scratch, candidates).ok();
-        check::residual(&self.model, self.map.landmarks(), &pick_poses, &observed, n_detections, self.params.seed, frame, ll)
+        check::residual(&self.model, self.map.landmarks(), &pick_poses, &picks, &observed, n_detections, self.params.seed, frame, ll)
     }
 
     /// Multiplies each weight by its likelihood and normalises in log space.

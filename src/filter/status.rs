@@ -173,7 +173,8 @@ impl StatusTracker {
             }
         }
         // Page's CUSUM, held at the threshold once there, so that a wrong
-        // mode keeps the filter lost and a right one brings it back in a few frames.
+        // mode keeps the filter lost and a right one brings it back (below
+        // half the threshold) in about 10 typical frames.
         if let (Some(c), Some(r)) = (p.check, residual) {
             self.evidence = (self.evidence + c.increment(r)).clamp(0.0, c.threshold);
         }
