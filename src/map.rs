@@ -165,14 +165,19 @@ pub fn polygon_contains(poly: &[[f64; 2]], p: [f64; 2]) -> bool {
 
 /// A uniform grid over the landmarks for "which landmarks are within `r`
 /// of this point" queries (cells of side `r`, the 3 x 3 block around the
-/// query cell). Candidates come back in increasing landmark order.
+/// query cell). Each cell's block is gathered and sorted once, when the grid
+/// is built, so a query is a slice: candidates come back in increasing
+/// landmark order.
 #[derive(Clone, Debug)]
 pub struct LandmarkGrid {
     origin: [f64; 2],
     cell: f64,
+    /// The grid has a ring of empty cells around the landmarks' cells, so a
+    /// point up to one cell outside still sees the border landmarks.
     cols: usize,
     rows: usize,
-    /// Landmark indices per cell, row-major; `starts[c]..starts[c + 1]` in `items`.
+    /// The 3 x 3 block of cell `c` (row-major, ring included) is
+    /// `items[starts[c]..starts[c + 1]]`.
     starts: Vec<u32>,
     items: Vec<u32>,
 }
@@ -185,52 +190,46 @@ impl LandmarkGrid {
         // smaller than the radius, so the 3 x 3 block still covers it).
         let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
         let cell = radius.max(1e-3).max(extent / 4000.0);
-        let cols = ((hi[0] - lo[0]) / cell).floor() as usize + 1;
-        let rows = ((hi[1] - lo[1]) / cell).floor() as usize + 1;
-        let cell_of = |p: [f64; 2]| {
-            let c = (((p[0] - lo[0]) / cell) as usize).min(cols - 1);
-            let r = (((p[1] - lo[1]) / cell) as usize).min(rows - 1);
-            r * cols + c
-        };
-        let mut counts = vec![0u32; cols * rows + 1];
-        for l in map.landmarks() {
-            counts[cell_of(l.position) + 1] += 1;
-        }
-        for k in 1..counts.len() {
-            counts[k] += counts[k - 1];
-        }
-        let mut fill = counts.clone();
-        let mut items = vec![0u32; map.landmarks().len()];
+        let inner_cols = ((hi[0] - lo[0]) / cell).floor() as usize + 1;
+        let inner_rows = ((hi[1] - lo[1]) / cell).floor() as usize + 1;
+        let (cols, rows) = (inner_cols + 2, inner_rows + 2);
+        let mut by_cell: Vec<Vec<u32>> = vec![Vec::new(); cols * rows];
         for (k, l) in map.landmarks().iter().enumerate() {
-            let c = cell_of(l.position);
-            items[fill[c] as usize] = k as u32;
-            fill[c] += 1;
+            let c = (((l.position[0] - lo[0]) / cell) as usize).min(inner_cols - 1) + 1;
+            let r = (((l.position[1] - lo[1]) / cell) as usize).min(inner_rows - 1) + 1;
+            by_cell[r * cols + c].push(k as u32);
         }
-        Self { origin: lo, cell, cols, rows, starts: counts, items }
+        let mut starts = Vec::with_capacity(cols * rows + 1);
+        let mut items = Vec::new();
+        let mut block = Vec::new();
+        starts.push(0);
+        for r in 0..rows {
+            for c in 0..cols {
+                block.clear();
+                for nr in r.saturating_sub(1)..(r + 2).min(rows) {
+                    for nc in c.saturating_sub(1)..(c + 2).min(cols) {
+                        block.extend_from_slice(&by_cell[nr * cols + nc]);
+                    }
+                }
+                block.sort_unstable();
+                items.extend_from_slice(&block);
+                starts.push(items.len() as u32);
+            }
+        }
+        Self { origin: [lo[0] - cell, lo[1] - cell], cell, cols, rows, starts, items }
     }
 
     /// Indices of all landmarks within `radius` of `p` (and possibly some
-    /// farther ones), sorted, written into `out`.
-    pub fn candidates(&self, p: [f64; 2], out: &mut Vec<u32>) {
-        out.clear();
+    /// farther ones), sorted.
+    pub fn candidates(&self, p: [f64; 2]) -> &[u32] {
         let fc = ((p[0] - self.origin[0]) / self.cell).floor();
         let fr = ((p[1] - self.origin[1]) / self.cell).floor();
-        if !(fc.is_finite() && fr.is_finite()) {
-            return;
+        // Also false for NaN.
+        if !(fc >= 0.0 && fr >= 0.0 && fc < self.cols as f64 && fr < self.rows as f64) {
+            return &[];
         }
-        for r in (fr as i64 - 1)..=(fr as i64 + 1) {
-            if r < 0 || r >= self.rows as i64 {
-                continue;
-            }
-            for c in (fc as i64 - 1)..=(fc as i64 + 1) {
-                if c < 0 || c >= self.cols as i64 {
-                    continue;
-                }
-                let cell = r as usize * self.cols + c as usize;
-                out.extend_from_slice(&self.items[self.starts[cell] as usize..self.starts[cell + 1] as usize]);
-            }
-        }
-        out.sort_unstable();
+        let cell = fr as usize * self.cols + fc as usize;
+        &self.items[self.starts[cell] as usize..self.starts[cell + 1] as usize]
     }
 }
 
@@ -286,15 +285,16 @@ mod tests {
             (0..400).map(|k| lm(k, 0, ((k * 37) % 101) as f64 * 0.5 - 10.0, ((k * 53) % 97) as f64 * 0.4 - 7.0)).collect();
         let map = SemanticMap::new(classes, landmarks).unwrap();
         let grid = LandmarkGrid::new(&map, 6.0);
-        let mut out = Vec::new();
         let mut wide: Vec<Landmark> = map.landmarks().to_vec();
         wide.push(lm(1000, 0, 1e5, 3.0)); // a 100 km map: cells grow beyond the radius
         let wide = SemanticMap::new(map.classes().to_vec(), wide).unwrap();
         let wide_grid = LandmarkGrid::new(&wide, 6.0);
-        wide_grid.candidates([1e5 - 2.0, 1.0], &mut out);
+        let out = wide_grid.candidates([1e5 - 2.0, 1.0]);
         assert!(out.contains(&400), "{out:?}");
-        for q in [[0.0, 0.0], [-12.0, -9.0], [40.0, 30.0], [15.0, -2.0], [3.3, 20.1]] {
-            grid.candidates(q, &mut out);
+        assert!(grid.candidates([f64::NAN, 0.0]).is_empty() && grid.candidates([1e9, 0.0]).is_empty());
+        for q in [[0.0, 0.0], [-12.0, -9.0], [-15.9, -12.9], [40.0, 30.0], [15.0, -2.0], [3.3, 20.1]] {
+            let out = grid.candidates(q);
+            assert!(out.windows(2).all(|w| w[0] < w[1]), "sorted, no repeats");
             for (k, l) in map.landmarks().iter().enumerate() {
                 let d = (l.position[0] - q[0]).hypot(l.position[1] - q[1]);
                 if d <= 6.0 {

@@ -138,7 +138,7 @@ pub fn residual<F>(
     log_likelihood: F,
 ) -> Option<Residual>
 where
-    F: Fn(&Pose2, &PreparedDetections, &mut Scratch, &mut Vec<u32>) -> Option<f64> + Sync,
+    F: Fn(&Pose2, &PreparedDetections, &mut Scratch) -> Option<f64> + Sync,
 {
     if model.clutter_rate() <= 0.0 || picks.len() < 2 || ids.len() != picks.len() || ids.iter().all(|i| *i == ids[0]) {
         return None;
@@ -151,8 +151,8 @@ where
         .into_par_iter()
         .with_min_len(8)
         .map_init(
-            || (Scratch::default(), Vec::new()),
-            |(scratch, candidates), m| {
+            Scratch::default,
+            |scratch, m| {
                 let mut rng = stream(seed, frame, Purpose::Check, m as u64);
                 let z = model
                     .prepare(&sample_detections(model, landmarks, &picks[m], &mut rng).ok()?)
@@ -161,7 +161,7 @@ where
                     .iter()
                     .zip(ids)
                     .filter(|(_, id)| **id != ids[m])
-                    .map(|(x, _)| log_likelihood(x, &z, scratch, candidates))
+                    .map(|(x, _)| log_likelihood(x, &z, scratch))
                     .collect();
                 let r = log_mean_exp(lls?.into_iter()) - log_clutter_only(model, z.len());
                 (!r.is_nan() && r != f64::INFINITY).then_some(r)
@@ -211,10 +211,10 @@ mod tests {
     fn ll(
         model: &SensorModel,
         map: &SemanticMap,
-    ) -> impl Fn(&Pose2, &PreparedDetections, &mut Scratch, &mut Vec<u32>) -> Option<f64> + Sync
+    ) -> impl Fn(&Pose2, &PreparedDetections, &mut Scratch) -> Option<f64> + Sync
     {
         let (model, landmarks) = (model.clone(), map.landmarks().to_vec());
-        move |x, z, scratch, _| {
+        move |x, z, scratch| {
             let all: Vec<u32> = (0..landmarks.len() as u32).collect();
             set_log_likelihood_among(
                 &model,
@@ -256,7 +256,7 @@ mod tests {
                 .unwrap();
             let observed: Vec<f64> = picks
                 .iter()
-                .map(|x| f(x, &z, &mut Scratch::default(), &mut Vec::new()).unwrap())
+                .map(|x| f(x, &z, &mut Scratch::default()).unwrap())
                 .collect();
             total += check.increment(
                 &residual(
@@ -294,7 +294,7 @@ mod tests {
         let ids: Vec<usize> = (0..32).map(|k| k / 8).collect();
         let picks: Vec<Pose2> = ids.iter().map(|&i| Pose2::new(6.0 + 1.5 * i as f64, 6.0, 0.4)).collect();
         let z = model.prepare(&sample_detections(&model, map.landmarks(), &Pose2::new(7.0, 6.0, 0.4), &mut stream(3, 1, Purpose::Simulation, 0)).unwrap()).unwrap();
-        let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default(), &mut Vec::new()).unwrap()).collect();
+        let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default()).unwrap()).collect();
         let by_particle = residual(&model, map.landmarks(), &picks, &ids, &observed, z.len(), 1, 1, &f).unwrap();
         let by_slot = residual(&model, map.landmarks(), &picks, &(0..32).collect::<Vec<_>>(), &observed, z.len(), 1, 1, &f).unwrap();
         // By slot, each replicated set would still meet 7 copies of the pose that made it.
@@ -311,7 +311,7 @@ mod tests {
         // Far outside the map, looking away: no object within range.
         let picks: Vec<Pose2> = (0..32).map(|k| Pose2::new(200.0 + 0.01 * k as f64, 200.0, 0.0)).collect();
         let z = model.prepare(&sample_detections(&model, map.landmarks(), &picks[0], &mut stream(3, 1, Purpose::Simulation, 0)).unwrap()).unwrap();
-        let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default(), &mut Vec::new()).unwrap()).collect();
+        let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default()).unwrap()).collect();
         let r = residual(&model, map.landmarks(), &picks, &(0..32).collect::<Vec<_>>(), &observed, z.len(), 1, 1, &f).unwrap();
         assert!(r.fit.abs() < 1e-9 && r.expected.abs() < 1e-9 && r.sd < 1e-9, "{r:?}");
         let c = PredictiveCheck::default();
@@ -324,7 +324,7 @@ mod tests {
         let f = ll(&model, &map);
         let picks: Vec<Pose2> = (0..32).map(|k| Pose2::new(8.0 + 0.02 * k as f64, 6.0, 0.4)).collect();
         let z = model.prepare(&sample_detections(&model, map.landmarks(), &picks[5], &mut stream(4, 1, Purpose::Simulation, 0)).unwrap()).unwrap();
-        let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default(), &mut Vec::new()).unwrap()).collect();
+        let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default()).unwrap()).collect();
         let ids: Vec<usize> = (0..32).collect();
         let run = |threads| {
             rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| residual(&model, map.landmarks(), &picks, &ids, &observed, z.len(), 9, 3, &f))

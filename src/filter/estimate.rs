@@ -4,9 +4,9 @@
 //! of the heaviest cluster), so that a bimodal cloud does not report a pose
 //! between its modes. All reductions run in particle order (deterministic).
 
-use std::collections::HashMap;
-
 use nalgebra::Matrix3;
+use rayon::prelude::*;
+use rustc_hash::FxHashMap;
 
 use crate::geometry::{Pose2, wrap_angle};
 
@@ -31,12 +31,23 @@ pub struct Estimate {
 
 /// Weighted mean pose and covariance of `poses` under normalised weights `w`.
 pub fn weighted_mean(poses: &[Pose2], w: &[f64]) -> (Pose2, Matrix3<f64>) {
+    weighted_mean_with(poses, &headings(poses), w)
+}
+
+/// `(cos theta, sin theta)` of each pose, in parallel (element-wise, so
+/// the same with any thread count).
+fn headings(poses: &[Pose2]) -> Vec<(f64, f64)> {
+    poses.par_iter().map(|p| (p.theta.cos(), p.theta.sin())).collect()
+}
+
+/// [`weighted_mean`] with the headings' cosines and sines given.
+fn weighted_mean_with(poses: &[Pose2], trig: &[(f64, f64)], w: &[f64]) -> (Pose2, Matrix3<f64>) {
     let (mut sx, mut sy, mut sc, mut ss, mut total) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for (p, &wk) in poses.iter().zip(w) {
+    for ((p, (cos, sin)), &wk) in poses.iter().zip(trig).zip(w) {
         sx += wk * p.x;
         sy += wk * p.y;
-        sc += wk * p.theta.cos();
-        ss += wk * p.theta.sin();
+        sc += wk * cos;
+        ss += wk * sin;
         total += wk;
     }
     if !(total > 0.0) {
@@ -51,44 +62,72 @@ pub fn weighted_mean(poses: &[Pose2], w: &[f64]) -> (Pose2, Matrix3<f64>) {
     (mean, cov / total)
 }
 
-fn cell_of(p: &Pose2) -> (i64, i64, i64) {
+type Cell = (i64, i64, i64);
+
+fn cell_of(p: &Pose2) -> Cell {
     let sector = ((wrap_angle(p.theta) + std::f64::consts::PI) / (2.0 * std::f64::consts::PI) * HEADING_SECTORS).floor() as i64;
     ((p.x / CLUSTER_CELL_M).floor() as i64, (p.y / CLUSTER_CELL_M).floor() as i64, sector.rem_euclid(HEADING_SECTORS as i64))
 }
 
-fn neighbours((cx, cy, cs): (i64, i64, i64)) -> impl Iterator<Item = (i64, i64, i64)> {
+fn neighbours((cx, cy, cs): Cell) -> impl Iterator<Item = Cell> {
     let sectors = HEADING_SECTORS as i64;
     (-1..=1).flat_map(move |dx| (-1..=1).flat_map(move |dy| (-1..=1).map(move |ds| (cx + dx, cy + dy, (cs + ds).rem_euclid(sectors)))))
 }
 
+/// Whether cell `c` is one of [`neighbours`]`(key)`.
+fn is_neighbour(key: Cell, c: Cell) -> bool {
+    let sectors = HEADING_SECTORS as i64;
+    let ds = (c.2 - key.2).rem_euclid(sectors);
+    (c.0 - key.0).abs() <= 1 && (c.1 - key.1).abs() <= 1 && (ds <= 1 || ds == sectors - 1)
+}
+
+/// What the estimates of one set of poses share whatever the weights: the
+/// headings' cosines and sines and the cluster cells, computed once (in
+/// parallel) for several weightings (the filter's belief, and the belief
+/// without this frame's resets).
+pub struct Cloud<'a> {
+    poses: &'a [Pose2],
+    trig: Vec<(f64, f64)>,
+    cells: Vec<Cell>,
+}
+
+impl<'a> Cloud<'a> {
+    pub fn new(poses: &'a [Pose2]) -> Self {
+        Self { poses, trig: headings(poses), cells: poses.par_iter().map(cell_of).collect() }
+    }
+
+    /// All estimates under normalised weights `w` (one per pose).
+    pub fn estimate(&self, w: &[f64]) -> Estimate {
+        let (mean, covariance) = weighted_mean_with(self.poses, &self.trig, w);
+        let ess = 1.0 / w.iter().map(|x| x * x).sum::<f64>();
+        // Summed in particle order per cell; a fixed hasher (SipHash was a
+        // large part of a step).
+        let mut cells: FxHashMap<Cell, f64> = FxHashMap::default();
+        for (c, &wk) in self.cells.iter().zip(w) {
+            *cells.entry(*c).or_default() += wk;
+        }
+        // Heaviest 3 x 3 x 3 neighbourhood; ties broken by the cell key, so the
+        // result depends neither on the map's iteration order nor on threads.
+        let keys: Vec<Cell> = cells.keys().copied().collect();
+        let best = keys
+            .par_iter()
+            .map(|&key| (key, neighbours(key).map(|n| cells.get(&n).copied().unwrap_or(0.0)).sum::<f64>()))
+            .reduce_with(|a, b| if b.1 > a.1 || (b.1 == a.1 && b.0 < a.0) { b } else { a });
+        let (robust, cluster_weight) = match best {
+            None => (mean, 0.0),
+            Some((key, _)) => {
+                let cw: Vec<f64> = self.cells.iter().zip(w).map(|(c, &wk)| if is_neighbour(key, *c) { wk } else { 0.0 }).collect();
+                let (m, _) = weighted_mean_with(self.poses, &self.trig, &cw);
+                (m, cw.iter().sum())
+            }
+        };
+        Estimate { mean, covariance, robust, cluster_weight, ess }
+    }
+}
+
 /// All estimates for a cloud with normalised weights `w`.
 pub fn estimate(poses: &[Pose2], w: &[f64]) -> Estimate {
-    let (mean, covariance) = weighted_mean(poses, w);
-    let ess = 1.0 / w.iter().map(|x| x * x).sum::<f64>();
-    let cell: Vec<(i64, i64, i64)> = poses.iter().map(cell_of).collect();
-    let mut cells: HashMap<(i64, i64, i64), f64> = HashMap::new();
-    for (c, &wk) in cell.iter().zip(w) {
-        *cells.entry(*c).or_default() += wk;
-    }
-    // Heaviest 3 x 3 x 3 neighbourhood; ties broken by the cell key, so the
-    // result does not depend on the map's iteration order.
-    let mut best: Option<((i64, i64, i64), f64)> = None;
-    for &key in cells.keys() {
-        let score: f64 = neighbours(key).map(|n| cells.get(&n).copied().unwrap_or(0.0)).sum();
-        if best.is_none_or(|(bk, bs)| score > bs || (score == bs && key < bk)) {
-            best = Some((key, score));
-        }
-    }
-    let (robust, cluster_weight) = match best {
-        None => (mean, 0.0),
-        Some((key, _)) => {
-            let members: Vec<(i64, i64, i64)> = neighbours(key).collect();
-            let cw: Vec<f64> = cell.iter().zip(w).map(|(c, &wk)| if members.contains(c) { wk } else { 0.0 }).collect();
-            let (m, _) = weighted_mean(poses, &cw);
-            (m, cw.iter().sum())
-        }
-    };
-    Estimate { mean, covariance, robust, cluster_weight, ess }
+    Cloud::new(poses).estimate(w)
 }
 
 #[cfg(test)]
@@ -103,6 +142,35 @@ mod tests {
         assert!((m.theta.abs() - std::f64::consts::PI).abs() < 1e-9, "{}", m.theta);
         assert!(c[(2, 2)] < 0.01, "heading variance must use wrapped differences: {}", c[(2, 2)]);
         assert!((c[(0, 0)] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn is_neighbour_is_membership_of_the_neighbourhood() {
+        for key in [(0, 0, 0), (3, -2, 7), (-5, 4, 3)] {
+            let members: Vec<Cell> = neighbours(key).collect();
+            for dx in -3..=3 {
+                for dy in -3..=3 {
+                    for s in 0..8 {
+                        let c = (key.0 + dx, key.1 + dy, s);
+                        assert_eq!(is_neighbour(key, c), members.contains(&c), "{key:?} {c:?}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_cloud_estimates_as_the_plain_function_and_the_same_with_any_thread_count() {
+        let poses: Vec<Pose2> = (0..3000).map(|k| Pose2::new((k as f64 * 0.618).fract() * 20.0, (k as f64 * 0.414).fract() * 9.0, (k as f64 * 0.7).sin() * 3.1)).collect();
+        let raw: Vec<f64> = (0..3000).map(|k| 1.0 + (k % 7) as f64).collect();
+        let total: f64 = raw.iter().sum();
+        let w: Vec<f64> = raw.iter().map(|x| x / total).collect();
+        let run = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| estimate(&poses, &w));
+        let (one, two) = (run(1), run(2));
+        assert_eq!(format!("{one:?}"), format!("{two:?}"));
+        let (mean, cov) = weighted_mean(&poses, &w);
+        assert_eq!((one.mean, one.covariance), (mean, cov));
+        assert!(one.cluster_weight > 0.0 && one.cluster_weight < 1.0);
     }
 
     #[test]

@@ -472,7 +472,8 @@ impl ParticleFilter {
         self.log_weights = log_weights;
         let (log_mean_likelihood, degenerate) = self.apply_likelihoods(&lls);
         let weights = self.weights();
-        let estimate = estimate::estimate(&self.poses, &weights);
+        let cloud = estimate::Cloud::new(&self.poses);
+        let estimate = cloud.estimate(&weights);
         let t2 = Instant::now();
         // Not timed: the observer's work is not the filter's.
         observe(&self.poses, &self.log_weights);
@@ -483,7 +484,7 @@ impl ParticleFilter {
         let carried = reset_mask.map(|mask| {
             let w: Vec<f64> = weights.iter().zip(&mask).map(|(w, c)| if *c { 0.0 } else { *w }).collect();
             let total: f64 = w.iter().sum();
-            estimate::estimate(&self.poses, &w.iter().map(|x| x / total).collect::<Vec<_>>())
+            cloud.estimate(&w.iter().map(|x| x / total).collect::<Vec<_>>())
         });
         let before = self.tracker.status();
         let status = self.tracker.observe(&self.params.status, fit_nats, residual.as_ref(), carried.as_ref().filter(|e| e.cluster_weight.is_finite()).unwrap_or(&estimate));
@@ -574,7 +575,7 @@ impl ParticleFilter {
             return (None, false);
         }
         let seed = self.params.seed;
-        let chosen: Vec<bool> = (0..poses.len()).map(|k| stream(seed, frame, Purpose::Inject, k as u64).random::<f64>() < phi).collect();
+        let chosen: Vec<bool> = (0..poses.len()).into_par_iter().map(|k| stream(seed, frame, Purpose::Inject, k as u64).random::<f64>() < phi).collect();
         let n_q = chosen.iter().filter(|c| **c).count();
         if n_q == 0 {
             return (None, false);
@@ -588,7 +589,7 @@ impl ParticleFilter {
             self.params.proposal.and_then(|p| ProposalDensity::new(&p, &self.model, &self.map, detections).map(|q| (q, p.defensive_fraction)));
         let log_share = eps.ln() - (n_q as f64).ln();
         let (area, map, grid) = (&self.area, &self.map, &self.grid);
-        poses.par_iter_mut().zip(log_weights.par_iter_mut()).zip(chosen.par_iter()).enumerate().for_each_init(Vec::new, |candidates, (k, ((pose, lw), &c))| {
+        poses.par_iter_mut().zip(log_weights.par_iter_mut()).zip(chosen.par_iter()).enumerate().for_each(|(k, ((pose, lw), &c))| {
             if !c {
                 *lw += log_keep_share;
                 return;
@@ -601,7 +602,7 @@ impl ParticleFilter {
                     // and the weights stay below `1 / beta`.
                     *pose = if rng.random::<f64>() < *beta { area.draw(&mut rng) } else { q.sample(map, &mut rng) };
                     let log_u = area.log_uniform_at([pose.x, pose.y]);
-                    let log_mix = log_sum_exp(&[beta.ln() + log_u, (1.0 - beta).ln() + q.log_density(pose, map, grid, candidates)]);
+                    let log_mix = log_sum_exp(&[beta.ln() + log_u, (1.0 - beta).ln() + q.log_density(pose, map, grid)]);
                     *lw = log_share + log_u - log_mix;
                 }
                 None => {
@@ -630,12 +631,12 @@ impl ParticleFilter {
 
     /// `ln p(Z | x)` of one pose (RFS or MLD); `-inf` outside the mapped
     /// area when its prior is on.
-    fn log_likelihood(&self, pose: &Pose2, detections: &PreparedDetections, scratch: &mut Scratch, candidates: &mut Vec<u32>) -> Result<f64, LikelihoodError> {
+    fn log_likelihood(&self, pose: &Pose2, detections: &PreparedDetections, scratch: &mut Scratch) -> Result<f64, LikelihoodError> {
         if self.params.area_prior && !self.area.contains([pose.x, pose.y]) {
             return Ok(f64::NEG_INFINITY);
         }
         let (model, map) = (&self.model, &self.map);
-        self.grid.candidates([pose.x, pose.y], candidates);
+        let candidates = self.grid.candidates([pose.x, pose.y]);
         Ok(match self.params.association {
             Association::Rfs => set_log_likelihood_among(model, pose, map.landmarks(), candidates, detections, &self.params.likelihood, scratch)?.log_likelihood,
             Association::Mld => {
@@ -649,7 +650,7 @@ impl ParticleFilter {
     fn likelihoods(&self, poses: &[Pose2], detections: &PreparedDetections) -> Result<Vec<f64>, FilterError> {
         let lls = poses
             .par_iter()
-            .map_init(|| (Scratch::default(), Vec::new()), |(scratch, candidates), pose| self.log_likelihood(pose, detections, scratch, candidates))
+            .map_init(Scratch::default, |scratch, pose| self.log_likelihood(pose, detections, scratch))
             .collect::<Result<_, _>>()?;
         Ok(lls)
     }
@@ -673,7 +674,7 @@ impl ParticleFilter {
         let picks = systematic(&weights, total, check.samples, stream(self.params.seed, frame, Purpose::Check, u64::MAX).random());
         let observed: Vec<f64> = picks.iter().map(|&i| lls[i]).collect();
         let pick_poses: Vec<Pose2> = picks.iter().map(|&i| poses[i]).collect();
-        let ll = |x: &Pose2, z: &PreparedDetections, scratch: &mut Scratch, candidates: &mut Vec<u32>| self.log_likelihood(x, z, scratch, candidates).ok();
+        let ll = |x: &Pose2, z: &PreparedDetections, scratch: &mut Scratch| self.log_likelihood(x, z, scratch).ok();
         check::residual(&self.model, self.map.landmarks(), &pick_poses, &picks, &observed, n_detections, self.params.seed, frame, ll)
     }
 

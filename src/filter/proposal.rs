@@ -156,24 +156,23 @@ impl ProposalDensity {
         Pose2::new(x, yy, wrap_angle(theta))
     }
 
-    /// `ln q(x | Z)`; `candidates` receives the grid's landmarks near `x`
-    /// (scratch). `-inf` where no pair reaches.
-    pub fn log_density(&self, pose: &Pose2, map: &SemanticMap, grid: &LandmarkGrid, candidates: &mut Vec<u32>) -> f64 {
-        grid.candidates([pose.x, pose.y], candidates);
+    /// `ln q(x | Z)` (over the grid's landmarks near `x`). `-inf` where no pair reaches.
+    pub fn log_density(&self, pose: &Pose2, map: &SemanticMap, grid: &LandmarkGrid) -> f64 {
         let radial_norm = 1.0 / (std::f64::consts::PI * self.sigma_d_sq * self.range_mass);
         let heading_norm = 1.0 / (self.sigma_q * std::f64::consts::TAU.sqrt());
         let inv_two_sq = 0.5 / (self.sigma_q * self.sigma_q);
         let mut q = 0.0;
-        for &i in candidates.iter() {
+        for &i in grid.candidates([pose.x, pose.y]) {
             let y = map.landmarks()[i as usize].position;
             let (dx, dy) = (y[0] - pose.x, y[1] - pose.y);
             let r2 = dx * dx + dy * dy;
-            if r2 > self.max_range * self.max_range {
+            let row = &self.weights[i as usize * self.m..(i as usize + 1) * self.m];
+            // An object no detection can have come from adds nothing (and costs an atan2).
+            if r2 > self.max_range * self.max_range || row.iter().all(|w| *w <= 0.0) {
                 continue;
             }
             let radial = radial_norm * (-r2 / self.sigma_d_sq).exp();
             let toward = dy.atan2(dx) - self.camera_yaw;
-            let row = &self.weights[i as usize * self.m..(i as usize + 1) * self.m];
             for (w, b) in row.iter().zip(&self.bearings) {
                 if *w > 0.0 {
                     let e = wrap_angle(pose.theta - (toward - b));
@@ -219,13 +218,12 @@ mod tests {
         let dt = std::f64::consts::TAU / nt as f64;
         let box_volume = 28.0 * 30.0 * std::f64::consts::TAU;
         let (mut total, mut target) = (0.0, 0.0);
-        let mut cand = Vec::new();
         for ix in 0..140 {
             for iy in 0..150 {
                 let (x, y) = (-11.0 + (ix as f64 + 0.5) * h, -11.0 + (iy as f64 + 0.5) * h);
                 for it in 0..nt {
                     let pose = Pose2::new(x, y, -std::f64::consts::PI + (it as f64 + 0.5) * dt);
-                    let l = q.log_density(&pose, &map, &grid, &mut cand);
+                    let l = q.log_density(&pose, &map, &grid);
                     if l.is_finite() {
                         total += l.exp() * h * h * dt;
                     }
@@ -242,7 +240,7 @@ mod tests {
             let p = q.sample(&map, &mut rng);
             let inside = p.x >= -11.0 && p.x < 17.0 && p.y >= -11.0 && p.y < 19.0;
             if inside {
-                sum += single_likelihood(&model, &map, &dets, &p) / box_volume * (-q.log_density(&p, &map, &grid, &mut cand)).exp();
+                sum += single_likelihood(&model, &map, &dets, &p) / box_volume * (-q.log_density(&p, &map, &grid)).exp();
             }
         }
         let estimate = sum / n as f64;

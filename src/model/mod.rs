@@ -181,6 +181,11 @@ pub struct SensorModel {
     params: SensorModelParams,
     score: ScoreEval,
     half_fov: f64,
+    /// `cos(half_fov + 1e-6)`, or `-inf` for a field of view of about
+    /// 2 pi: an object at a cosine below it from the optical axis is
+    /// outside the field of view beyond any rounding (a cheap rejection
+    /// before `observe`'s exact test).
+    outside_cos: f64,
     max_range_sq: f64,
     inv_sigma_d_sq: f64,
     inv_two_sigma_b_sq: f64,
@@ -238,6 +243,7 @@ impl SensorModel {
         let kappa = 1.0 / (k as f64 * (s1 - s0) * d.fov_rad);
         let model = Self {
             half_fov,
+            outside_cos: if half_fov + 1e-6 < PI { (half_fov + 1e-6).cos() } else { f64::NEG_INFINITY },
             max_range_sq: d.max_range_m * d.max_range_m,
             inv_sigma_d_sq: 1.0 / (d.sigma_d_m * d.sigma_d_m),
             inv_two_sigma_b_sq: 0.5 / (o.sigma_bearing_rad * o.sigma_bearing_rad),
@@ -423,9 +429,17 @@ impl SensorModel {
         out.lambda = self.params.clutter.rate;
         let m = frame.len();
         out.clutter.resize(m, frame.clutter_intensity);
+        let (sin, cos) = (pose.theta + self.params.detection.camera_yaw_rad).sin_cos();
         for (index, l) in landmarks {
             if l.class.0 >= frame.classes {
                 return Err(ModelError::ClassIndex { index: l.class.0, classes: frame.classes });
+            }
+            // Objects out of range or clearly outside the view are skipped
+            // without `observe`'s atan2 (most of a grid block is).
+            let (dx, dy) = (l.position[0] - pose.x, l.position[1] - pose.y);
+            let r2 = dx * dx + dy * dy;
+            if r2 > self.max_range_sq || cos * dx + sin * dy < r2.sqrt() * self.outside_cos {
+                continue;
             }
             let Some((r, beta)) = self.observe(pose, l.position) else { continue };
             let pd = self.pd_at_range_sq(r * r);
@@ -670,5 +684,33 @@ mod tests {
             }
         }
         assert!(t.clutter.iter().all(|&c| (c - 2.0 * m.clutter_density()).abs() < 1e-15));
+    }
+
+    #[test]
+    fn the_quick_view_rejection_keeps_exactly_the_objects_observe_sees() {
+        // Narrow, wide, about 180 deg and full views, with a camera yaw; points
+        // on a ring, many of them within rounding of the field-of-view edge.
+        for (fov, yaw) in [(0.05, 0.0), (1.2, 0.4), (PI - 1e-7, -1.0), (PI, 0.0), (2.0 * PI - 1e-7, 0.3), (2.0 * PI, 0.0)] {
+            let mut params = SensorModelParams::default();
+            params.detection.fov_rad = fov;
+            params.detection.camera_yaw_rad = yaw;
+            let m = SensorModel::new(params).unwrap();
+            let pose = Pose2::new(1.0, -2.0, 2.5);
+            let mut landmarks = Vec::new();
+            for k in 0..720 {
+                let a = pose.theta + yaw + (k as f64 / 360.0 - 1.0) * PI;
+                landmarks.push(landmark(k % 2, pose.x + 3.0 * a.cos(), pose.y + 3.0 * a.sin()));
+                for edge in [-0.5 * fov, 0.5 * fov] {
+                    let e = pose.theta + yaw + edge + (k as f64 - 360.0) * 1e-9;
+                    landmarks.push(landmark(0, pose.x + 4.0 * e.cos(), pose.y + 4.0 * e.sin()));
+                }
+            }
+            let frame = m.prepare(&[Detection { class: ClassId(0), score: 0.7, bearing_rad: 0.0 }]).unwrap();
+            let mut t = AssociationTerms::default();
+            m.association_terms(&pose, &landmarks, &frame, &mut t).unwrap();
+            let seen: Vec<usize> = (0..landmarks.len()).filter(|&k| m.observe(&pose, landmarks[k].position).is_some()).collect();
+            assert_eq!(t.objects, seen, "fov {fov}");
+            assert!(!seen.is_empty());
+        }
     }
 }
