@@ -7,8 +7,15 @@
 //!
 //! `filter_step_presets` compares the paper's plain filter with semloc's
 //! default (`adaptive`, KLD off so the particle count is equal) at 5K and
-//! 20K particles, tracking (local start) and searching (global start, where
-//! the detection-driven proposal redraws a tenth of the cloud every frame).
+//! 20K particles in three regimes:
+//! - `tracking`: a local start in the world of map seed 3, where the filter
+//!   stays converged (the predictive check runs every frame);
+//! - `diverging`: a local start in the world of map seed 1 (the world of
+//!   `filter_step`), where every filter drifts off at the tour's second
+//!   corner (1-6 m) and the default reports itself lost for about 35 of
+//!   the 50 frames, redrawing 30% of its cloud from the proposal each frame;
+//! - `searching`: a global start in the seed-1 world, the proposal
+//!   redrawing a tenth of the cloud every frame.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use semloc::filter::{FilterParams, Initialisation, ParticleFilter, Technique};
@@ -18,10 +25,11 @@ use semloc::motion::{DiffDriveParams, RelativeMotion};
 use semloc::sim::{SimParams, random_map, simulate, square_tour};
 use std::time::Duration;
 
-fn frames(model: &SensorModel) -> (semloc::map::SemanticMap, Vec<(RelativeMotion, PreparedDetections)>, Pose2) {
-    let map = random_map(model.classes(), 45, 25.0, 1).unwrap().with_bounds([0.0, 0.0], [25.0, 25.0]).unwrap();
+/// The map of `seed` and a 50-frame run through it.
+fn frames(model: &SensorModel, seed: u64) -> (semloc::map::SemanticMap, Vec<(RelativeMotion, PreparedDetections)>, Pose2) {
+    let map = random_map(model.classes(), 45, 25.0, seed).unwrap().with_bounds([0.0, 0.0], [25.0, 25.0]).unwrap();
     let start = Pose2::new(3.0, 3.0, 0.0);
-    let run = simulate(model, &map, start, &square_tour(25.0), 1, 50, &SimParams::default(), 1).unwrap();
+    let run = simulate(model, &map, start, &square_tour(25.0), 1, 50, &SimParams::default(), seed).unwrap();
     let out = run
         .frames(DiffDriveParams::default())
         .unwrap()
@@ -56,7 +64,7 @@ fn time_steps(
 
 fn bench_step(c: &mut Criterion) {
     let model = SensorModel::new(SensorModelParams::default()).unwrap();
-    let (map, frames, start) = frames(&model);
+    let (map, frames, start) = frames(&model, 1);
     let mut group = c.benchmark_group("filter_step");
     for n in [1_000usize, 5_000, 20_000, 100_000] {
         group.sample_size(if n >= 20_000 { 10 } else { 30 }).measurement_time(Duration::from_secs(if n >= 20_000 { 6 } else { 3 }));
@@ -69,15 +77,21 @@ fn bench_step(c: &mut Criterion) {
 
 fn bench_presets(c: &mut Criterion) {
     let model = SensorModel::new(SensorModelParams::default()).unwrap();
-    let (map, frames, start) = frames(&model);
+    let (tracked, tracked_frames, start) = frames(&model, 3);
+    let (diverging, diverging_frames, _) = frames(&model, 1);
     let mut group = c.benchmark_group("filter_step_presets");
     for n in [5_000usize, 20_000] {
         group.sample_size(10).measurement_time(Duration::from_secs(if n >= 20_000 { 6 } else { 3 }));
         let presets = [("plain", FilterParams::plain(n)), ("adaptive", FilterParams::adaptive(n).without(Technique::Kld))];
-        for (start_name, init) in [("tracking", Initialisation::local(start)), ("searching", Initialisation::Global)] {
+        let regimes = [
+            ("tracking", &tracked, &tracked_frames, Initialisation::local(start)),
+            ("diverging", &diverging, &diverging_frames, Initialisation::local(start)),
+            ("searching", &diverging, &diverging_frames, Initialisation::Global),
+        ];
+        for (regime, map, frames, init) in regimes {
             for (name, params) in presets {
-                group.bench_function(BenchmarkId::new(format!("{name}/{start_name}"), n), |b| {
-                    b.iter_custom(|iters| time_steps(iters, &model, &map, &frames, params, init))
+                group.bench_function(BenchmarkId::new(format!("{name}/{regime}"), n), |b| {
+                    b.iter_custom(|iters| time_steps(iters, &model, map, frames, params, init))
                 });
             }
         }

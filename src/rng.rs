@@ -13,7 +13,7 @@ pub enum Purpose {
     Init = 1,
     Motion = 2,
     Resample = 3,
-    Inject = 4,
+    // 4 was `Inject` (reset coin flips, now drawn from the `Motion` stream): not reused.
     Simulation = 5,
     Reset = 6,
     Bootstrap = 7,

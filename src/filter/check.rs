@@ -27,6 +27,7 @@ use rayon::prelude::*;
 
 use crate::geometry::Pose2;
 use crate::likelihood::Scratch;
+use crate::likelihood::reference::log_sum_exp;
 use crate::model::{PreparedDetections, SensorModel, sample_detections};
 use crate::rng::{Purpose, stream};
 
@@ -36,9 +37,9 @@ use crate::rng::{Purpose, stream};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PredictiveCheck {
     /// Poses drawn from the belief, and replicated detection sets (default
-    /// 32: about K^2 = 1000 set likelihoods per frame, about 1 ms on 2
-    /// cores: a third of a converged 5K step; 16 or 24 re-converged after
-    /// a kidnapping less often).
+    /// 32: about K^2 = 1000 set likelihoods per frame, about 0.7 ms on 2
+    /// cores in a fig4 5K replay: a quarter of its step; 16 or 24
+    /// re-converged after a kidnapping less often).
     pub samples: usize,
     /// Smallest standard deviation (nats) a frame's expected fit is given
     /// (default 0.5), so that frames with little in view do not weigh more.
@@ -107,29 +108,27 @@ pub fn log_clutter_only(model: &SensorModel, n: usize) -> f64 {
     -lambda + n as f64 * (lambda * model.clutter_density()).ln()
 }
 
-/// `ln (1/n) sum exp(v)` over `values`.
-fn log_mean_exp(values: impl Iterator<Item = f64> + Clone) -> f64 {
-    let max = values.clone().fold(f64::NEG_INFINITY, f64::max);
-    if !max.is_finite() {
-        return max;
-    }
-    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + (v - max).exp(), n + 1));
-    max + (sum / n as f64).ln()
+/// `ln (1/n) sum exp(v)` over `values` (NaN when one is +inf).
+fn log_mean_exp(values: &[f64]) -> f64 {
+    log_sum_exp(values) - (values.len() as f64).ln()
 }
 
-/// The frame's [`Residual`] (module doc). `picks` are the drawn particles
-/// and `ids` which particle each is (systematic draws repeat heavy
-/// particles: a replicated set is scored without every copy of its own),
-/// `observed` their log-likelihoods of the frame's `n_observed` detections,
+/// The frame's [`Residual`] (module doc). `picks` are the drawn particles,
+/// `prepared` what `log_likelihood` needs of each (the pose itself, or what
+/// can be computed once for all sets: its objects in view), and `ids`
+/// which particle each is (systematic draws repeat heavy particles: a
+/// replicated set is scored without every copy of its own), `observed`
+/// their log-likelihoods of the frame's `n_observed` detections,
 /// `log_likelihood` the filter's `ln p(Z | x)` (with its work buffers).
 /// `None` when a replicated set cannot be drawn or scored (a score model the
 /// sampler does not know), when all picks are one particle, or without
 /// clutter (no reference).
 #[allow(clippy::too_many_arguments)]
-pub fn residual<F>(
+pub fn residual<P: Sync, F>(
     model: &SensorModel,
     landmarks: &[crate::map::Landmark],
     picks: &[Pose2],
+    prepared: &[P],
     ids: &[usize],
     observed: &[f64],
     n_observed: usize,
@@ -138,12 +137,12 @@ pub fn residual<F>(
     log_likelihood: F,
 ) -> Option<Residual>
 where
-    F: Fn(&Pose2, &PreparedDetections, &mut Scratch) -> Option<f64> + Sync,
+    F: Fn(&P, &PreparedDetections, &mut Scratch) -> Option<f64> + Sync,
 {
-    if model.clutter_rate() <= 0.0 || picks.len() < 2 || ids.len() != picks.len() || ids.iter().all(|i| *i == ids[0]) {
+    if model.clutter_rate() <= 0.0 || picks.len() < 2 || ids.len() != picks.len() || prepared.len() != picks.len() || ids.iter().all(|i| *i == ids[0]) {
         return None;
     }
-    let fit = log_mean_exp(observed.iter().copied()) - log_clutter_only(model, n_observed);
+    let fit = log_mean_exp(observed) - log_clutter_only(model, n_observed);
     if fit.is_nan() || fit == f64::INFINITY {
         return None;
     }
@@ -157,13 +156,13 @@ where
                 let z = model
                     .prepare(&sample_detections(model, landmarks, &picks[m], &mut rng).ok()?)
                     .ok()?;
-                let lls: Option<Vec<f64>> = picks
+                let lls: Option<Vec<f64>> = prepared
                     .iter()
                     .zip(ids)
                     .filter(|(_, id)| **id != ids[m])
                     .map(|(x, _)| log_likelihood(x, &z, scratch))
                     .collect();
-                let r = log_mean_exp(lls?.into_iter()) - log_clutter_only(model, z.len());
+                let r = log_mean_exp(&lls?) - log_clutter_only(model, z.len());
                 (!r.is_nan() && r != f64::INFINITY).then_some(r)
             },
         )
@@ -263,6 +262,7 @@ mod tests {
                     &model,
                     map.landmarks(),
                     &picks,
+                    &picks,
                     &(0..picks.len()).collect::<Vec<_>>(),
                     &observed,
                     z.len(),
@@ -295,13 +295,13 @@ mod tests {
         let picks: Vec<Pose2> = ids.iter().map(|&i| Pose2::new(6.0 + 1.5 * i as f64, 6.0, 0.4)).collect();
         let z = model.prepare(&sample_detections(&model, map.landmarks(), &Pose2::new(7.0, 6.0, 0.4), &mut stream(3, 1, Purpose::Simulation, 0)).unwrap()).unwrap();
         let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default()).unwrap()).collect();
-        let by_particle = residual(&model, map.landmarks(), &picks, &ids, &observed, z.len(), 1, 1, &f).unwrap();
-        let by_slot = residual(&model, map.landmarks(), &picks, &(0..32).collect::<Vec<_>>(), &observed, z.len(), 1, 1, &f).unwrap();
+        let by_particle = residual(&model, map.landmarks(), &picks, &picks, &ids, &observed, z.len(), 1, 1, &f).unwrap();
+        let by_slot = residual(&model, map.landmarks(), &picks, &picks, &(0..32).collect::<Vec<_>>(), &observed, z.len(), 1, 1, &f).unwrap();
         // By slot, each replicated set would still meet 7 copies of the pose that made it.
         assert!(by_particle.expected < by_slot.expected - 0.5, "{by_particle:?} vs {by_slot:?}");
         assert_eq!(by_particle.fit, by_slot.fit);
         // All picks one particle: nothing to score a replicated set with.
-        assert_eq!(residual(&model, map.landmarks(), &picks, &[0; 32], &observed, z.len(), 1, 1, &f), None);
+        assert_eq!(residual(&model, map.landmarks(), &picks, &picks, &[0; 32], &observed, z.len(), 1, 1, &f), None);
     }
 
     #[test]
@@ -312,7 +312,7 @@ mod tests {
         let picks: Vec<Pose2> = (0..32).map(|k| Pose2::new(200.0 + 0.01 * k as f64, 200.0, 0.0)).collect();
         let z = model.prepare(&sample_detections(&model, map.landmarks(), &picks[0], &mut stream(3, 1, Purpose::Simulation, 0)).unwrap()).unwrap();
         let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default()).unwrap()).collect();
-        let r = residual(&model, map.landmarks(), &picks, &(0..32).collect::<Vec<_>>(), &observed, z.len(), 1, 1, &f).unwrap();
+        let r = residual(&model, map.landmarks(), &picks, &picks, &(0..32).collect::<Vec<_>>(), &observed, z.len(), 1, 1, &f).unwrap();
         assert!(r.fit.abs() < 1e-9 && r.expected.abs() < 1e-9 && r.sd < 1e-9, "{r:?}");
         let c = PredictiveCheck::default();
         assert!((c.increment(&r) + c.allowance).abs() < 1e-6);
@@ -327,7 +327,7 @@ mod tests {
         let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default()).unwrap()).collect();
         let ids: Vec<usize> = (0..32).collect();
         let run = |threads| {
-            rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| residual(&model, map.landmarks(), &picks, &ids, &observed, z.len(), 9, 3, &f))
+            rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| residual(&model, map.landmarks(), &picks, &picks, &ids, &observed, z.len(), 9, 3, &f))
         };
         let (one, two) = (run(1).unwrap(), run(2).unwrap());
         assert_eq!((one.fit.to_bits(), one.expected.to_bits(), one.sd.to_bits()), (two.fit.to_bits(), two.expected.to_bits(), two.sd.to_bits()));

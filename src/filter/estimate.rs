@@ -82,41 +82,71 @@ fn is_neighbour(key: Cell, c: Cell) -> bool {
 }
 
 /// What the estimates of one set of poses share whatever the weights: the
-/// headings' cosines and sines and the cluster cells, computed once (in
-/// parallel) for several weightings (the filter's belief, and the belief
-/// without this frame's resets).
+/// headings' cosines and sines, the cluster cells the poses occupy and
+/// each occupied cell's occupied neighbours, computed once (in parallel
+/// where the order cannot matter) for several weightings (the filter's
+/// belief, and the belief without this frame's resets).
 pub struct Cloud<'a> {
     poses: &'a [Pose2],
     trig: Vec<(f64, f64)>,
+    /// The occupied cells, in order of first occupant.
     cells: Vec<Cell>,
+    /// Index into `cells` of each pose's cell.
+    cell_of_pose: Vec<u32>,
+    /// For each occupied cell, its 27 [`neighbours`] (in that order) as
+    /// indices into `cells`, `u32::MAX` where unoccupied.
+    neighbourhood: Vec<[u32; 27]>,
 }
 
 impl<'a> Cloud<'a> {
     pub fn new(poses: &'a [Pose2]) -> Self {
-        Self { poses, trig: headings(poses), cells: poses.par_iter().map(cell_of).collect() }
+        let keys: Vec<Cell> = poses.par_iter().map(cell_of).collect();
+        // A fixed hasher (SipHash was a large part of a step).
+        let mut index: FxHashMap<Cell, u32> = FxHashMap::default();
+        let mut cells = Vec::new();
+        let cell_of_pose = keys
+            .iter()
+            .map(|c| {
+                *index.entry(*c).or_insert_with(|| {
+                    cells.push(*c);
+                    (cells.len() - 1) as u32
+                })
+            })
+            .collect();
+        let neighbourhood = cells
+            .par_iter()
+            .map(|&key| {
+                let mut out = [u32::MAX; 27];
+                for (slot, n) in out.iter_mut().zip(neighbours(key)) {
+                    *slot = index.get(&n).copied().unwrap_or(u32::MAX);
+                }
+                out
+            })
+            .collect();
+        Self { poses, trig: headings(poses), cells, cell_of_pose, neighbourhood }
     }
 
     /// All estimates under normalised weights `w` (one per pose).
     pub fn estimate(&self, w: &[f64]) -> Estimate {
         let (mean, covariance) = weighted_mean_with(self.poses, &self.trig, w);
         let ess = 1.0 / w.iter().map(|x| x * x).sum::<f64>();
-        // Summed in particle order per cell; a fixed hasher (SipHash was a
-        // large part of a step).
-        let mut cells: FxHashMap<Cell, f64> = FxHashMap::default();
-        for (c, &wk) in self.cells.iter().zip(w) {
-            *cells.entry(*c).or_default() += wk;
+        // Summed in particle order per cell.
+        let mut mass = vec![0.0; self.cells.len()];
+        for (&c, &wk) in self.cell_of_pose.iter().zip(w) {
+            mass[c as usize] += wk;
         }
         // Heaviest 3 x 3 x 3 neighbourhood; ties broken by the cell key, so the
-        // result depends neither on the map's iteration order nor on threads.
-        let keys: Vec<Cell> = cells.keys().copied().collect();
-        let best = keys
+        // result does not depend on the order of the cells or on threads.
+        let best = self
+            .neighbourhood
             .par_iter()
-            .map(|&key| (key, neighbours(key).map(|n| cells.get(&n).copied().unwrap_or(0.0)).sum::<f64>()))
+            .zip(self.cells.par_iter())
+            .map(|(near, &key)| (key, near.iter().map(|&n| if n == u32::MAX { 0.0 } else { mass[n as usize] }).sum::<f64>()))
             .reduce_with(|a, b| if b.1 > a.1 || (b.1 == a.1 && b.0 < a.0) { b } else { a });
         let (robust, cluster_weight) = match best {
             None => (mean, 0.0),
             Some((key, _)) => {
-                let cw: Vec<f64> = self.cells.iter().zip(w).map(|(c, &wk)| if is_neighbour(key, *c) { wk } else { 0.0 }).collect();
+                let cw: Vec<f64> = self.cell_of_pose.iter().zip(w).map(|(&c, &wk)| if is_neighbour(key, self.cells[c as usize]) { wk } else { 0.0 }).collect();
                 let (m, _) = weighted_mean_with(self.poses, &self.trig, &cw);
                 (m, cw.iter().sum())
             }
@@ -171,6 +201,38 @@ mod tests {
         let (mean, cov) = weighted_mean(&poses, &w);
         assert_eq!((one.mean, one.covariance), (mean, cov));
         assert!(one.cluster_weight > 0.0 && one.cluster_weight < 1.0);
+    }
+
+    #[test]
+    fn the_heaviest_neighbourhood_is_the_brute_force_one() {
+        // Three blobs of different weight (one of them across the heading
+        // wrap), a few zero weights, and scattered particles.
+        let mut poses = Vec::new();
+        for k in 0..600 {
+            let t = k as f64;
+            let (cx, cy, ch) = match k % 3 {
+                0 => (2.0, 2.0, 3.1),
+                1 => (8.0, 1.0, 0.2),
+                _ => (5.0, 7.0, -1.5),
+            };
+            poses.push(Pose2::new(cx + (t * 0.37).sin() * 1.4, cy + (t * 0.91).cos() * 1.4, wrap_angle(ch + (t * 0.53).sin() * 0.9)));
+        }
+        let raw: Vec<f64> = (0..600).map(|k| if k % 17 == 0 { 0.0 } else { [1.0, 1.6, 1.3][k % 3] }).collect();
+        let total: f64 = raw.iter().sum();
+        let w: Vec<f64> = raw.iter().map(|x| x / total).collect();
+        let e = estimate(&poses, &w);
+        // Brute force: every particle's cell as a centre, its neighbourhood's weight summed over all particles.
+        let cells: Vec<Cell> = poses.iter().map(cell_of).collect();
+        let score = |key: Cell| cells.iter().zip(&w).filter(|(c, _)| is_neighbour(key, **c)).map(|(_, wk)| wk).sum::<f64>();
+        let best = cells.iter().map(|&c| (c, score(c))).fold(None, |b: Option<(Cell, f64)>, (c, s)| match b {
+            Some((bc, bs)) if bs > s + 1e-12 || ((bs - s).abs() <= 1e-12 && bc <= c) => Some((bc, bs)),
+            _ => Some((c, s)),
+        });
+        let (key, weight) = best.unwrap();
+        assert!((e.cluster_weight - weight).abs() < 1e-12, "{} vs {weight} at {key:?}", e.cluster_weight);
+        let cw: Vec<f64> = cells.iter().zip(&w).map(|(c, wk)| if is_neighbour(key, *c) { *wk } else { 0.0 }).collect();
+        let (robust, _) = weighted_mean(&poses, &cw);
+        assert!((e.robust.x - robust.x).abs() < 1e-9 && (e.robust.y - robust.y).abs() < 1e-9 && wrap_angle(e.robust.theta - robust.theta).abs() < 1e-9);
     }
 
     #[test]

@@ -63,9 +63,9 @@ pub use status::{Localization, StatusParams, StatusTracker};
 
 use crate::geometry::{Pose2, wrap_angle};
 use crate::likelihood::reference::log_sum_exp;
-use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, mld_log_likelihood, set_log_likelihood_among};
+use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, mld_log_likelihood};
 use crate::map::{LandmarkGrid, SemanticMap};
-use crate::model::{PreparedDetections, SensorModel};
+use crate::model::{InView, PreparedDetections, SensorModel};
 use crate::motion::{OdometryNoise, RelativeMotion};
 use crate::rng::{Purpose, stream};
 
@@ -374,7 +374,7 @@ impl ParticleFilter {
                 if !(pose.is_finite() && r.is_finite() && r >= 0.0 && h.is_finite() && h >= 0.0) {
                     return Err(FilterError::InvalidParams(format!("local initialisation around {pose:?} with spread {r} m, {h} rad")));
                 }
-                if params.area_prior && !filter.area.contains([pose.x, pose.y]) {
+                if filter.outside(&pose) {
                     return Err(FilterError::InvalidParams(format!(
                         "local initialisation around ({:.2}, {:.2}), outside the map's declared bounds / free space (the mapped-area prior gives it zero weight)",
                         pose.x, pose.y
@@ -459,10 +459,11 @@ impl ParticleFilter {
         check_motion(motion)?;
         let frame = self.frame + 1;
         let t0 = Instant::now();
-        let mut poses = self.predicted(motion, frame);
-        let mut log_weights = self.log_weights.clone();
         let (reset_fraction, reset_mass) = self.next_reset;
-        let (reset_mask, from_proposal) = self.reset(frame, reset_fraction, reset_mass, &mut poses, &mut log_weights, detections);
+        let redraw = if reset_mass > 0.0 { reset_fraction } else { 0.0 };
+        let (mut poses, chosen) = self.predicted(motion, frame, redraw);
+        let mut log_weights = self.log_weights.clone();
+        let (reset_mask, from_proposal) = self.reset(frame, chosen, reset_mass, &mut poses, &mut log_weights, detections);
         let injected = reset_mask.as_ref().map_or(0, |m| m.iter().filter(|c| **c).count());
         let t1 = Instant::now();
         let lls = self.likelihoods(&poses, detections)?;
@@ -556,26 +557,24 @@ impl ParticleFilter {
         (phi.max(eps), eps)
     }
 
-    /// Redraws a fraction `phi` of the predicted particles (coin flips on
-    /// stream `(seed, frame, Inject, k)`) for the "could be anywhere" part of
-    /// the prior, of mass `eps` (module doc): from the detection-driven
-    /// proposal when there is one, else uniformly over the mapped area. Returns how many were
-    /// redrawn (a mask, `None` when none) and whether from the proposal.
-    #[allow(clippy::too_many_arguments)]
+    /// Redraws the `chosen` predicted particles (a fraction `phi` of them:
+    /// `predicted`'s coin flips) for the "could be anywhere" part of the
+    /// prior, of mass `eps` (module doc): from the detection-driven proposal
+    /// when there is one, else uniformly over the mapped area. Returns which
+    /// were redrawn (`None` when none) and whether from the proposal.
     fn reset(
         &self,
         frame: u64,
-        phi: f64,
+        chosen: Vec<bool>,
         eps: f64,
         poses: &mut [Pose2],
         log_weights: &mut [f64],
         detections: &PreparedDetections,
     ) -> (Option<Vec<bool>>, bool) {
-        if !(phi > 0.0 && eps > 0.0) {
+        if !(eps > 0.0) {
             return (None, false);
         }
         let seed = self.params.seed;
-        let chosen: Vec<bool> = (0..poses.len()).into_par_iter().map(|k| stream(seed, frame, Purpose::Inject, k as u64).random::<f64>() < phi).collect();
         let n_q = chosen.iter().filter(|c| **c).count();
         if n_q == 0 {
             return (None, false);
@@ -614,9 +613,12 @@ impl ParticleFilter {
         (Some(chosen), proposal.is_some())
     }
 
-    /// The particles moved by one noisy sample of the motion model each
-    /// (stream `(seed, frame, Motion, k)`).
-    fn predicted(&self, motion: &RelativeMotion, frame: u64) -> Vec<Pose2> {
+    /// The particles moved by one noisy sample of the motion model each,
+    /// and which of them to redraw (`reset`): a coin of probability `phi`
+    /// each, no coin when `phi` is 0. Both come from stream `(seed, frame,
+    /// Motion, k)`, the coin after the motion sample (so the motion does not
+    /// depend on `phi`, and one stream per particle serves both).
+    fn predicted(&self, motion: &RelativeMotion, frame: u64, phi: f64) -> (Vec<Pose2>, Vec<bool>) {
         let seed = self.params.seed;
         let sigmas = self.params.motion_noise.sigmas(motion);
         self.poses
@@ -624,25 +626,50 @@ impl ParticleFilter {
             .enumerate()
             .map(|(k, pose)| {
                 let mut rng = stream(seed, frame, Purpose::Motion, k as u64);
-                OdometryNoise::sample_with_sigmas(motion, sigmas, &mut rng).apply(pose)
+                let moved = OdometryNoise::sample_with_sigmas(motion, sigmas, &mut rng).apply(pose);
+                (moved, phi > 0.0 && rng.random::<f64>() < phi)
             })
-            .collect()
+            .unzip()
     }
 
     /// `ln p(Z | x)` of one pose (RFS or MLD); `-inf` outside the mapped
     /// area when its prior is on.
     fn log_likelihood(&self, pose: &Pose2, detections: &PreparedDetections, scratch: &mut Scratch) -> Result<f64, LikelihoodError> {
-        if self.params.area_prior && !self.area.contains([pose.x, pose.y]) {
+        if self.outside(pose) {
             return Ok(f64::NEG_INFINITY);
         }
-        let (model, map) = (&self.model, &self.map);
-        let candidates = self.grid.candidates([pose.x, pose.y]);
+        self.model.association_terms_among(pose, self.map.landmarks(), self.grid.candidates([pose.x, pose.y]), detections, &mut scratch.terms)?;
+        self.evaluate(scratch)
+    }
+
+    /// What `ln p(Z | x)` needs of a pose whatever `Z`: the objects in
+    /// view, `None` outside the mapped area when its prior is on.
+    fn view(&self, pose: &Pose2) -> Result<Option<Vec<InView>>, LikelihoodError> {
+        if self.outside(pose) {
+            return Ok(None);
+        }
+        let mut in_view = Vec::new();
+        self.model.in_view_among(pose, self.map.landmarks(), self.grid.candidates([pose.x, pose.y]), &mut in_view)?;
+        Ok(Some(in_view))
+    }
+
+    /// [`Self::log_likelihood`] of a pose's [`Self::view`].
+    fn log_likelihood_in_view(&self, view: Option<&[InView]>, detections: &PreparedDetections, scratch: &mut Scratch) -> Result<f64, LikelihoodError> {
+        let Some(in_view) = view else { return Ok(f64::NEG_INFINITY) };
+        self.model.terms_in_view(in_view, detections, &mut scratch.terms)?;
+        self.evaluate(scratch)
+    }
+
+    /// Whether the mapped-area prior (when on) gives `pose` zero weight.
+    fn outside(&self, pose: &Pose2) -> bool {
+        self.params.area_prior && !self.area.contains([pose.x, pose.y])
+    }
+
+    /// Eq. (8) (RFS) or the best association (MLD) for the factors in `scratch.terms`.
+    fn evaluate(&self, scratch: &mut Scratch) -> Result<f64, LikelihoodError> {
         Ok(match self.params.association {
-            Association::Rfs => set_log_likelihood_among(model, pose, map.landmarks(), candidates, detections, &self.params.likelihood, scratch)?.log_likelihood,
-            Association::Mld => {
-                model.association_terms_among(pose, map.landmarks(), candidates, detections, &mut scratch.terms)?;
-                mld_log_likelihood(&scratch.terms)
-            }
+            Association::Rfs => scratch.log_likelihood(&self.params.likelihood)?.log_likelihood,
+            Association::Mld => mld_log_likelihood(&scratch.terms),
         })
     }
 
@@ -674,8 +701,10 @@ impl ParticleFilter {
         let picks = systematic(&weights, total, check.samples, stream(self.params.seed, frame, Purpose::Check, u64::MAX).random());
         let observed: Vec<f64> = picks.iter().map(|&i| lls[i]).collect();
         let pick_poses: Vec<Pose2> = picks.iter().map(|&i| poses[i]).collect();
-        let ll = |x: &Pose2, z: &PreparedDetections, scratch: &mut Scratch| self.log_likelihood(x, z, scratch).ok();
-        check::residual(&self.model, self.map.landmarks(), &pick_poses, &picks, &observed, n_detections, self.params.seed, frame, ll)
+        // Each pick scores K - 1 replicated sets: its objects in view are found once.
+        let views: Vec<Option<Vec<InView>>> = pick_poses.par_iter().map(|x| self.view(x)).collect::<Result<_, _>>().ok()?;
+        let ll = |v: &Option<Vec<InView>>, z: &PreparedDetections, scratch: &mut Scratch| self.log_likelihood_in_view(v.as_deref(), z, scratch).ok();
+        check::residual(&self.model, self.map.landmarks(), &pick_poses, &views, &picks, &observed, n_detections, self.params.seed, frame, ll)
     }
 
     /// Multiplies each weight by its likelihood and normalises in log space.

@@ -97,7 +97,16 @@ pub struct ProposalDensity {
     range_mass: f64,
     camera_yaw: f64,
     sigma_q: f64,
+    /// `cos(max_j |b_j| + HEADING_CUT sigma_q)` (`-inf` when that reaches
+    /// pi): an object at a bearing whose cosine is below it adds nothing to
+    /// `q` beyond the kernel's cut.
+    outside_cos: f64,
 }
+
+/// `log_density` drops heading terms beyond this many `sigma_q`
+/// (`exp(-32)`, 1.3e-14 of the kernel's peak): objects whose bearing from
+/// the pose is that far from every detection's skip the atan2 and the sum.
+const HEADING_CUT: f64 = 8.0;
 
 impl ProposalDensity {
     /// The proposal for `detections` on `map`, or `None` when no detection
@@ -127,6 +136,7 @@ impl ProposalDensity {
         }
         let d = &model.params().detection;
         let sigma_d_sq = d.sigma_d_m * d.sigma_d_m;
+        let sigma_q = params.heading_sigma_scale * model.params().observation.sigma_bearing_rad;
         Some(Self {
             cumulative,
             pairs,
@@ -137,7 +147,11 @@ impl ProposalDensity {
             max_range: d.max_range_m,
             range_mass: -(-d.max_range_m * d.max_range_m / sigma_d_sq).exp_m1(),
             camera_yaw: d.camera_yaw_rad,
-            sigma_q: params.heading_sigma_scale * model.params().observation.sigma_bearing_rad,
+            sigma_q,
+            outside_cos: {
+                let reach = dets.iter().map(|d| d.bearing_rad.abs()).fold(0.0, f64::max) + HEADING_CUT * sigma_q;
+                if reach < std::f64::consts::PI { reach.cos() } else { f64::NEG_INFINITY }
+            },
         })
     }
 
@@ -156,8 +170,13 @@ impl ProposalDensity {
         Pose2::new(x, yy, wrap_angle(theta))
     }
 
-    /// `ln q(x | Z)` (over the grid's landmarks near `x`). `-inf` where no pair reaches.
+    /// `ln q(x | Z)` (over the grid's landmarks near `x`; an object whose
+    /// bearing is more than `HEADING_CUT` sigma_q from every detection's
+    /// adds nothing: its terms are below 1.3e-14 of the kernel's peak, so
+    /// the density is off by less than that, far below the uniform part
+    /// of the filter's defensive mixture). `-inf` where no pair reaches.
     pub fn log_density(&self, pose: &Pose2, map: &SemanticMap, grid: &LandmarkGrid) -> f64 {
+        let (sin, cos) = (pose.theta + self.camera_yaw).sin_cos();
         let radial_norm = 1.0 / (std::f64::consts::PI * self.sigma_d_sq * self.range_mass);
         let heading_norm = 1.0 / (self.sigma_q * std::f64::consts::TAU.sqrt());
         let inv_two_sq = 0.5 / (self.sigma_q * self.sigma_q);
@@ -168,7 +187,7 @@ impl ProposalDensity {
             let r2 = dx * dx + dy * dy;
             let row = &self.weights[i as usize * self.m..(i as usize + 1) * self.m];
             // An object no detection can have come from adds nothing (and costs an atan2).
-            if r2 > self.max_range * self.max_range || row.iter().all(|w| *w <= 0.0) {
+            if r2 > self.max_range * self.max_range || cos * dx + sin * dy < r2.sqrt() * self.outside_cos || row.iter().all(|w| *w <= 0.0) {
                 continue;
             }
             let radial = radial_norm * (-r2 / self.sigma_d_sq).exp();
@@ -245,6 +264,43 @@ mod tests {
         }
         let estimate = sum / n as f64;
         assert!((estimate / target - 1.0).abs() < 0.03, "E_q[u L / q] = {estimate:e}, integral of u L = {target:e}");
+    }
+
+    #[test]
+    fn the_density_with_its_heading_cut_is_the_full_sum() {
+        let (model, map, grid, dets) = world();
+        let q = ProposalDensity::new(&DetectionProposal::default(), &model, &map, &dets).unwrap();
+        // The module doc's sum over every (detection, object) pair, no cut.
+        let full = |p: &Pose2| -> f64 {
+            let mut sum = 0.0;
+            for (i, l) in map.landmarks().iter().enumerate() {
+                let (dx, dy) = (l.position[0] - p.x, l.position[1] - p.y);
+                let r2 = dx * dx + dy * dy;
+                if r2 > q.max_range * q.max_range {
+                    continue;
+                }
+                for (j, b) in q.bearings.iter().enumerate() {
+                    let e = wrap_angle(p.theta - (dy.atan2(dx) - q.camera_yaw - b));
+                    sum += q.weights[i * q.m + j] * (-r2 / q.sigma_d_sq).exp() / (std::f64::consts::PI * q.sigma_d_sq * q.range_mass)
+                        * (-e * e / (2.0 * q.sigma_q * q.sigma_q)).exp()
+                        / (q.sigma_q * std::f64::consts::TAU.sqrt());
+                }
+            }
+            sum
+        };
+        // Scale of the density: the peak of one pair's kernel at full weight.
+        let peak = 1.0 / (std::f64::consts::PI * q.sigma_d_sq * q.range_mass) / (q.sigma_q * std::f64::consts::TAU.sqrt());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut cut_all = false;
+        for k in 0..4000 {
+            // Draws from q, and poses around the objects at any heading.
+            let p = if k % 2 == 0 { q.sample(&map, &mut rng) } else { Pose2::new(rng.random_range(-6.0..12.0), rng.random_range(-6.0..14.0), rng.random_range(-3.2..3.2)) };
+            let (got, want) = (q.log_density(&p, &map, &grid).exp(), full(&p));
+            assert!((got - want).abs() <= 1e-13 * want.max(peak), "{p:?}: {got:e} vs {want:e}");
+            // Objects in range but only behind: all their terms are cut.
+            cut_all |= got == 0.0 && want > 0.0;
+        }
+        assert!(cut_all, "some pose must have had all its terms cut");
     }
 
     #[test]

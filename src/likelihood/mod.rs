@@ -220,6 +220,14 @@ pub struct Scratch {
     work: Workspace,
 }
 
+impl Scratch {
+    /// Eq. (8) for the factors in [`Self::terms`] (as a `SensorModel`'s
+    /// `association_terms*` or `terms_in_view` left them).
+    pub fn log_likelihood(&mut self, config: &LikelihoodConfig) -> Result<SetLikelihood, LikelihoodError> {
+        evaluate(&self.terms, config, &mut self.work)
+    }
+}
+
 #[derive(Clone, Debug, Default)]
 struct Workspace {
     scaled: Scaled,

@@ -422,17 +422,43 @@ impl SensorModel {
         frame: &PreparedDetections,
         out: &mut AssociationTerms,
     ) -> Result<(), ModelError> {
+        self.start_terms(frame, out);
+        self.for_each_in_view(pose, landmarks, |v| self.push_object(&v, frame, out))
+    }
+
+    /// The detectable objects (`p_d > 0`, in the field of view) among
+    /// `landmarks[k]` for `k` in `candidates`, with their `p_d` and bearing:
+    /// the part of eq. (8)'s factors that does not depend on the detections
+    /// (for scoring several detection sets at one pose). Rejects a
+    /// non-finite pose and landmarks whose class is not one of the model's.
+    pub fn in_view_among(&self, pose: &Pose2, landmarks: &[Landmark], candidates: &[u32], out: &mut Vec<InView>) -> Result<(), ModelError> {
+        self.in_view_from(pose, candidates.iter().map(|&k| (k as usize, &landmarks[k as usize])), out)
+    }
+
+    #[inline]
+    fn in_view_from<'a>(&self, pose: &Pose2, landmarks: impl Iterator<Item = (usize, &'a Landmark)>, out: &mut Vec<InView>) -> Result<(), ModelError> {
         out.clear();
+        self.for_each_in_view(pose, landmarks, |v| {
+            out.push(v);
+            Ok(())
+        })
+    }
+
+    #[inline]
+    fn for_each_in_view<'a>(
+        &self,
+        pose: &Pose2,
+        landmarks: impl Iterator<Item = (usize, &'a Landmark)>,
+        mut f: impl FnMut(InView) -> Result<(), ModelError>,
+    ) -> Result<(), ModelError> {
         if !pose.is_finite() {
             return Err(ModelError::InvalidPose { x: pose.x, y: pose.y, theta: pose.theta });
         }
-        out.lambda = self.params.clutter.rate;
-        let m = frame.len();
-        out.clutter.resize(m, frame.clutter_intensity);
+        let classes = self.params.classes.len();
         let (sin, cos) = (pose.theta + self.params.detection.camera_yaw_rad).sin_cos();
         for (index, l) in landmarks {
-            if l.class.0 >= frame.classes {
-                return Err(ModelError::ClassIndex { index: l.class.0, classes: frame.classes });
+            if l.class.0 >= classes {
+                return Err(ModelError::ClassIndex { index: l.class.0, classes });
             }
             // Objects out of range or clearly outside the view are skipped
             // without `observe`'s atan2 (most of a grid block is).
@@ -443,20 +469,55 @@ impl SensorModel {
             }
             let Some((r, beta)) = self.observe(pose, l.position) else { continue };
             let pd = self.pd_at_range_sq(r * r);
-            if pd <= 0.0 {
-                continue;
-            }
-            out.objects.push(index);
-            out.detection_prob.push(pd);
-            out.miss.push(1.0 - pd);
-            for (j, d) in frame.detections.iter().enumerate() {
-                let e = wrap_angle(d.bearing_rad - beta);
-                let cs = frame.class_score[j * frame.classes + l.class.0];
-                out.weight.push(pd * cs * (-e * e * self.inv_two_sigma_b_sq).exp());
+            if pd > 0.0 {
+                f(InView { index, class: l.class.0, pd, beta })?;
             }
         }
         Ok(())
     }
+
+    /// The factors of eq. (8) for the objects `in_view` of a pose (from
+    /// [`Self::in_view_among`]) and one detection set.
+    pub fn terms_in_view(&self, in_view: &[InView], frame: &PreparedDetections, out: &mut AssociationTerms) -> Result<(), ModelError> {
+        self.start_terms(frame, out);
+        in_view.iter().try_for_each(|v| self.push_object(v, frame, out))
+    }
+
+    fn start_terms(&self, frame: &PreparedDetections, out: &mut AssociationTerms) {
+        out.clear();
+        out.lambda = self.params.clutter.rate;
+        out.clutter.resize(frame.len(), frame.clutter_intensity);
+    }
+
+    /// One object's row of eq. (8)'s factors.
+    #[inline]
+    fn push_object(&self, v: &InView, frame: &PreparedDetections, out: &mut AssociationTerms) -> Result<(), ModelError> {
+        if v.class >= frame.classes {
+            return Err(ModelError::ClassIndex { index: v.class, classes: frame.classes });
+        }
+        out.objects.push(v.index);
+        out.detection_prob.push(v.pd);
+        out.miss.push(1.0 - v.pd);
+        for (j, d) in frame.detections.iter().enumerate() {
+            let e = wrap_angle(d.bearing_rad - v.beta);
+            let cs = frame.class_score[j * frame.classes + v.class];
+            out.weight.push(v.pd * cs * (-e * e * self.inv_two_sigma_b_sq).exp());
+        }
+        Ok(())
+    }
+}
+
+/// A detectable object seen from a pose: what eq. (8)'s factors need of it
+/// whatever the detections.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InView {
+    /// Index into the landmark slice.
+    pub index: usize,
+    pub class: usize,
+    /// `p_d(y | x)`, eq. (2), positive.
+    pub pd: f64,
+    /// Bearing in the sensor frame (rad).
+    pub beta: f64,
 }
 
 /// A detection set checked by [`SensorModel::prepare`], with its

@@ -69,26 +69,34 @@ fn same_seed_is_bit_identical_with_one_and_two_threads() {
 #[test]
 fn augmented_mcl_recovers_from_a_kidnapped_robot() {
     // Converged from a local start at the truth, then at frame 60 the robot is
-    // carried to the far corner and turned around without its odometry noticing.
-    let seed = 4;
-    let model = SensorModel::new(SensorModelParams::default()).unwrap();
-    let map = random_map(model.classes(), 45, 25.0, seed).unwrap();
-    let start = Pose2::new(3.0, 3.0, 0.0);
-    let sim = SimParams { kidnap: Some((60, Pose2::new(5.0, 20.0, -1.0))), ..SimParams::default() };
-    let run = simulate(&model, &map, start, &square_tour(25.0), 3, 240, &sim, seed).unwrap();
-    let plain = run_filter(&model, &run, FilterParams { seed, ..FilterParams::plain(PARTICLES) }, Initialisation::local(start));
-    let recovering = run_filter(&model, &run, FilterParams { seed, ..FilterParams::with_recovery(PARTICLES) }, Initialisation::local(start));
-    // Frame 60 is index 59: compare the mean error over frames 11..=58.
-    let before = |s: &[(StepReport, Pose2)]| s[10..58].iter().map(|(r, t)| errors(r, t).0).sum::<f64>() / 48.0;
-    let (bp, br) = (before(&plain), before(&recovering));
-    eprintln!("before the kidnapping: plain {bp:.2} m, augmented {br:.2} m");
-    assert!(bp < 0.5 && br < 0.5, "both track before the kidnapping: {bp} m, {br} m");
-    let (pp, _, _, _) = last_half_errors(&plain);
-    let (rp, ro, _, _) = last_half_errors(&recovering);
-    let injected: usize = recovering.iter().map(|(r, _)| r.injected).sum();
-    eprintln!("kidnapped: plain {pp:.2} m; augmented {rp:.2} m {ro:.2} deg, {injected} particles injected");
-    assert!(rp < 1.0 && ro < 10.0, "augmented MCL did not recover: {rp} m, {ro} deg");
-    assert!(pp > 2.0, "the plain filter should stay lost after the kidnapping ({pp} m)");
+    // carried to the far corner and turned around without its odometry
+    // noticing. Uniform resets find the new pose by chance (2% of 5K
+    // particles a frame over 625 m^2), so over seeds 2-7: measured, augmented
+    // MCL recovers in 4 of them (in 8 of seeds 1-12), the plain filter in
+    // none. Seed 1 is left out: there neither filter tracks before the
+    // kidnapping (1.3 m: the tour's second corner sees little).
+    let mut recovered = 0;
+    for seed in 2..=7u64 {
+        let model = SensorModel::new(SensorModelParams::default()).unwrap();
+        let map = random_map(model.classes(), 45, 25.0, seed).unwrap();
+        let start = Pose2::new(3.0, 3.0, 0.0);
+        let sim = SimParams { kidnap: Some((60, Pose2::new(5.0, 20.0, -1.0))), ..SimParams::default() };
+        let run = simulate(&model, &map, start, &square_tour(25.0), 3, 240, &sim, seed).unwrap();
+        let plain = run_filter(&model, &run, FilterParams { seed, ..FilterParams::plain(PARTICLES) }, Initialisation::local(start));
+        let recovering = run_filter(&model, &run, FilterParams { seed, ..FilterParams::with_recovery(PARTICLES) }, Initialisation::local(start));
+        // Frame 60 is index 59: compare the mean error over frames 11..=58.
+        let before = |s: &[(StepReport, Pose2)]| s[10..58].iter().map(|(r, t)| errors(r, t).0).sum::<f64>() / 48.0;
+        let (bp, br) = (before(&plain), before(&recovering));
+        assert!(bp < 0.5 && br < 0.5, "seed {seed}: both track before the kidnapping: {bp} m, {br} m");
+        let (pp, _, _, _) = last_half_errors(&plain);
+        let (rp, ro, _, _) = last_half_errors(&recovering);
+        let injected: usize = recovering.iter().map(|(r, _)| r.injected).sum();
+        eprintln!("seed {seed}: before {bp:.2} / {br:.2} m; kidnapped: plain {pp:.2} m; augmented {rp:.2} m {ro:.2} deg, {injected} particles injected");
+        assert!(injected > 0, "seed {seed}: augmented MCL injected nothing");
+        assert!(pp > 2.0, "seed {seed}: the plain filter should stay lost after the kidnapping ({pp} m)");
+        recovered += usize::from(rp < 1.0 && ro < 10.0);
+    }
+    assert!(recovered >= 3, "augmented MCL recovered in {recovered} of 6 seeds");
 }
 
 #[test]
