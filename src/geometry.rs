@@ -55,6 +55,20 @@ impl Pose2 {
     }
 }
 
+/// Whether the direction `(dx, dy)` (at squared distance `r2`) is more
+/// than an angle `a` away from the unit direction `axis` (`(cos, sin)` of
+/// its heading), without an atan2; `outside_cos` is [`cone_cos`]`(a)`.
+/// A cheap rejection before exact angle tests: give `a` a margin over them.
+#[inline]
+pub fn outside_cone(axis: (f64, f64), outside_cos: f64, dx: f64, dy: f64, r2: f64) -> bool {
+    axis.0 * dx + axis.1 * dy < r2.sqrt() * outside_cos
+}
+
+/// `cos(a)` for [`outside_cone`]; `-inf` (nothing is outside) when `a >= pi`.
+pub fn cone_cos(a: f64) -> f64 {
+    if a < PI { a.cos() } else { f64::NEG_INFINITY }
+}
+
 /// Wraps an angle (rad) to `[-pi, pi)`.
 #[inline]
 pub fn wrap_angle(a: f64) -> f64 {

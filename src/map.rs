@@ -170,9 +170,10 @@ pub fn polygon_contains(poly: &[[f64; 2]], p: [f64; 2]) -> bool {
 /// landmark order.
 #[derive(Clone, Debug)]
 pub struct LandmarkGrid {
+    /// The landmarks' lower corner.
     origin: [f64; 2],
     cell: f64,
-    /// The grid has a ring of empty cells around the landmarks' cells, so a
+    /// The landmarks' cells plus a ring of empty cells around them, so a
     /// point up to one cell outside still sees the border landmarks.
     cols: usize,
     rows: usize,
@@ -193,11 +194,25 @@ impl LandmarkGrid {
         let inner_cols = ((hi[0] - lo[0]) / cell).floor() as usize + 1;
         let inner_rows = ((hi[1] - lo[1]) / cell).floor() as usize + 1;
         let (cols, rows) = (inner_cols + 2, inner_rows + 2);
-        let mut by_cell: Vec<Vec<u32>> = vec![Vec::new(); cols * rows];
+        let cell_of = |p: [f64; 2]| {
+            let c = (((p[0] - lo[0]) / cell) as usize).min(inner_cols - 1) + 1;
+            let r = (((p[1] - lo[1]) / cell) as usize).min(inner_rows - 1) + 1;
+            r * cols + c
+        };
+        // Landmarks by cell (a counting sort: `members[first[c]..first[c + 1]]`).
+        let mut first = vec![0u32; cols * rows + 1];
+        for l in map.landmarks() {
+            first[cell_of(l.position) + 1] += 1;
+        }
+        for k in 1..first.len() {
+            first[k] += first[k - 1];
+        }
+        let mut fill = first.clone();
+        let mut members = vec![0u32; map.landmarks().len()];
         for (k, l) in map.landmarks().iter().enumerate() {
-            let c = (((l.position[0] - lo[0]) / cell) as usize).min(inner_cols - 1) + 1;
-            let r = (((l.position[1] - lo[1]) / cell) as usize).min(inner_rows - 1) + 1;
-            by_cell[r * cols + c].push(k as u32);
+            let c = cell_of(l.position);
+            members[fill[c] as usize] = k as u32;
+            fill[c] += 1;
         }
         let mut starts = Vec::with_capacity(cols * rows + 1);
         let mut items = Vec::new();
@@ -208,7 +223,8 @@ impl LandmarkGrid {
                 block.clear();
                 for nr in r.saturating_sub(1)..(r + 2).min(rows) {
                     for nc in c.saturating_sub(1)..(c + 2).min(cols) {
-                        block.extend_from_slice(&by_cell[nr * cols + nc]);
+                        let n = nr * cols + nc;
+                        block.extend_from_slice(&members[first[n] as usize..first[n + 1] as usize]);
                     }
                 }
                 block.sort_unstable();
@@ -216,14 +232,15 @@ impl LandmarkGrid {
                 starts.push(items.len() as u32);
             }
         }
-        Self { origin: [lo[0] - cell, lo[1] - cell], cell, cols, rows, starts, items }
+        Self { origin: lo, cell, cols, rows, starts, items }
     }
 
     /// Indices of all landmarks within `radius` of `p` (and possibly some
     /// farther ones), sorted.
     pub fn candidates(&self, p: [f64; 2]) -> &[u32] {
-        let fc = ((p[0] - self.origin[0]) / self.cell).floor();
-        let fr = ((p[1] - self.origin[1]) / self.cell).floor();
+        // The landmarks' cell, one more for the ring.
+        let fc = ((p[0] - self.origin[0]) / self.cell).floor() + 1.0;
+        let fr = ((p[1] - self.origin[1]) / self.cell).floor() + 1.0;
         // Also false for NaN.
         if !(fc >= 0.0 && fr >= 0.0 && fc < self.cols as f64 && fr < self.rows as f64) {
             return &[];
@@ -292,7 +309,10 @@ mod tests {
         let out = wide_grid.candidates([1e5 - 2.0, 1.0]);
         assert!(out.contains(&400), "{out:?}");
         assert!(grid.candidates([f64::NAN, 0.0]).is_empty() && grid.candidates([1e9, 0.0]).is_empty());
-        for q in [[0.0, 0.0], [-12.0, -9.0], [-15.9, -12.9], [40.0, 30.0], [15.0, -2.0], [3.3, 20.1]] {
+        // In the ring: 3 m beyond the westmost and the eastmost landmarks.
+        let west = map.landmarks().iter().map(|l| l.position).fold([f64::INFINITY, 0.0], |a, p| if p[0] < a[0] { p } else { a });
+        let east = map.landmarks().iter().map(|l| l.position).fold([f64::NEG_INFINITY, 0.0], |a, p| if p[0] > a[0] { p } else { a });
+        for q in [[0.0, 0.0], [-12.0, -9.0], [west[0] - 3.0, west[1]], [east[0] + 3.0, east[1]], [40.0, 30.0], [15.0, -2.0], [3.3, 20.1]] {
             let out = grid.candidates(q);
             assert!(out.windows(2).all(|w| w[0] < w[1]), "sorted, no repeats");
             for (k, l) in map.landmarks().iter().enumerate() {

@@ -121,8 +121,8 @@ fn log_mean_exp(values: &[f64]) -> f64 {
 /// their log-likelihoods of the frame's `n_observed` detections,
 /// `log_likelihood` the filter's `ln p(Z | x)` (with its work buffers).
 /// `None` when a replicated set cannot be drawn or scored (a score model the
-/// sampler does not know), when all picks are one particle, or without
-/// clutter (no reference).
+/// sampler does not know), when all picks are one particle, without clutter
+/// (no reference), or when `prepared` or `ids` is not one per pick.
 #[allow(clippy::too_many_arguments)]
 pub fn residual<P: Sync, F>(
     model: &SensorModel,

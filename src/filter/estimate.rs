@@ -2,7 +2,9 @@
 //! circular mean heading and the weighted covariance, the effective sample
 //! size `1 / sum w^2`, and a robust estimate for multimodal clouds (the mean
 //! of the heaviest cluster), so that a bimodal cloud does not report a pose
-//! between its modes. All reductions run in particle order (deterministic).
+//! between its modes. Sums run in particle order, and the heaviest cluster is
+//! the maximum of (weight, then smallest cell key): the results do not depend
+//! on the thread count.
 
 use nalgebra::Matrix3;
 use rayon::prelude::*;
@@ -78,7 +80,7 @@ fn neighbours((cx, cy, cs): Cell) -> impl Iterator<Item = Cell> {
 fn is_neighbour(key: Cell, c: Cell) -> bool {
     let sectors = HEADING_SECTORS as i64;
     let ds = (c.2 - key.2).rem_euclid(sectors);
-    (c.0 - key.0).abs() <= 1 && (c.1 - key.1).abs() <= 1 && (ds <= 1 || ds == sectors - 1)
+    c.0.abs_diff(key.0) <= 1 && c.1.abs_diff(key.1) <= 1 && (ds <= 1 || ds == sectors - 1)
 }
 
 /// What the estimates of one set of poses share whatever the weights: the
@@ -142,7 +144,11 @@ impl<'a> Cloud<'a> {
             .par_iter()
             .zip(self.cells.par_iter())
             .map(|(near, &key)| (key, near.iter().map(|&n| if n == u32::MAX { 0.0 } else { mass[n as usize] }).sum::<f64>()))
-            .reduce_with(|a, b| if b.1 > a.1 || (b.1 == a.1 && b.0 < a.0) { b } else { a });
+            .reduce_with(|a, b| match b.1.total_cmp(&a.1) {
+                std::cmp::Ordering::Greater => b,
+                std::cmp::Ordering::Equal if b.0 < a.0 => b,
+                _ => a,
+            });
         let (robust, cluster_weight) = match best {
             None => (mean, 0.0),
             Some((key, _)) => {
@@ -198,15 +204,21 @@ mod tests {
         let run = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| estimate(&poses, &w));
         let (one, two) = (run(1), run(2));
         assert_eq!(format!("{one:?}"), format!("{two:?}"));
-        let (mean, cov) = weighted_mean(&poses, &w);
-        assert_eq!((one.mean, one.covariance), (mean, cov));
+        // The mean and covariance written out directly.
+        let sum = |f: &dyn Fn(&Pose2) -> f64| poses.iter().zip(&w).map(|(p, wk)| wk * f(p)).sum::<f64>();
+        let (mx, my) = (sum(&|p| p.x), sum(&|p| p.y));
+        let mt = sum(&|p| p.theta.sin()).atan2(sum(&|p| p.theta.cos()));
+        let cxy = sum(&|p| (p.x - mx) * (p.y - my));
+        let ctt = sum(&|p| wrap_angle(p.theta - mt).powi(2));
+        assert!((one.mean.x - mx).abs() < 1e-12 && (one.mean.y - my).abs() < 1e-12 && (one.mean.theta - mt).abs() < 1e-12, "{:?}", one.mean);
+        assert!((one.covariance[(0, 1)] - cxy).abs() < 1e-9 && (one.covariance[(2, 2)] - ctt).abs() < 1e-9);
         assert!(one.cluster_weight > 0.0 && one.cluster_weight < 1.0);
     }
 
     #[test]
     fn the_heaviest_neighbourhood_is_the_brute_force_one() {
-        // Three blobs of different weight (one of them across the heading
-        // wrap), a few zero weights, and scattered particles.
+        // Three overlapping blobs of different weight, one of them across
+        // the heading wrap, and a few zero weights.
         let mut poses = Vec::new();
         for k in 0..600 {
             let t = k as f64;
@@ -224,15 +236,18 @@ mod tests {
         // Brute force: every particle's cell as a centre, its neighbourhood's weight summed over all particles.
         let cells: Vec<Cell> = poses.iter().map(cell_of).collect();
         let score = |key: Cell| cells.iter().zip(&w).filter(|(c, _)| is_neighbour(key, **c)).map(|(_, wk)| wk).sum::<f64>();
-        let best = cells.iter().map(|&c| (c, score(c))).fold(None, |b: Option<(Cell, f64)>, (c, s)| match b {
-            Some((bc, bs)) if bs > s + 1e-12 || ((bs - s).abs() <= 1e-12 && bc <= c) => Some((bc, bs)),
-            _ => Some((c, s)),
-        });
-        let (key, weight) = best.unwrap();
-        assert!((e.cluster_weight - weight).abs() < 1e-12, "{} vs {weight} at {key:?}", e.cluster_weight);
-        let cw: Vec<f64> = cells.iter().zip(&w).map(|(c, wk)| if is_neighbour(key, *c) { *wk } else { 0.0 }).collect();
-        let (robust, _) = weighted_mean(&poses, &cw);
-        assert!((e.robust.x - robust.x).abs() < 1e-9 && (e.robust.y - robust.y).abs() < 1e-9 && wrap_angle(e.robust.theta - robust.theta).abs() < 1e-9);
+        let scores: Vec<(Cell, f64)> = cells.iter().map(|&c| (c, score(c))).collect();
+        let weight = scores.iter().map(|s| s.1).fold(0.0, f64::max);
+        assert!((e.cluster_weight - weight).abs() < 1e-12, "{} vs {weight}", e.cluster_weight);
+        // The robust estimate is the mean of one of the heaviest
+        // neighbourhoods (ties within rounding may go either way).
+        let robust_of = |key: Cell| {
+            let cw: Vec<f64> = cells.iter().zip(&w).map(|(c, wk)| if is_neighbour(key, *c) { *wk } else { 0.0 }).collect();
+            weighted_mean(&poses, &cw).0
+        };
+        let close = |a: Pose2, b: Pose2| (a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9 && wrap_angle(a.theta - b.theta).abs() < 1e-9;
+        assert!(scores.iter().filter(|s| s.1 > weight - 1e-12).any(|s| close(e.robust, robust_of(s.0))), "{:?}", e.robust);
+        assert!((e.robust.x - 8.0).abs() < 1.5 && (e.robust.y - 1.0).abs() < 1.5, "in the heaviest blob, at (8, 1): {:?}", e.robust);
     }
 
     #[test]

@@ -39,8 +39,9 @@
 //!
 //! No I/O here: the filter takes motion and prepared detections and returns
 //! a [`StepReport`]. Randomness comes from `crate::rng` streams keyed by
-//! (seed, frame, particle index); reductions run in particle order, so a
-//! fixed seed gives bit-identical results with any number of threads.
+//! (seed, frame, particle index); sums run in particle order and maxima break
+//! ties by a fixed key, so a fixed seed gives bit-identical results with any
+//! number of threads.
 
 pub mod area;
 pub mod check;

@@ -28,7 +28,7 @@
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-use crate::geometry::{Pose2, wrap_angle};
+use crate::geometry::{Pose2, cone_cos, outside_cone, wrap_angle};
 use crate::map::{LandmarkGrid, SemanticMap};
 use crate::model::{PreparedDetections, SensorModel};
 
@@ -97,15 +97,20 @@ pub struct ProposalDensity {
     range_mass: f64,
     camera_yaw: f64,
     sigma_q: f64,
-    /// `cos(max_j |b_j| + HEADING_CUT sigma_q)` (`-inf` when that reaches
-    /// pi): an object at a bearing whose cosine is below it adds nothing to
-    /// `q` beyond the kernel's cut.
+    /// `cone_cos(max_j |b_j| + HEADING_CUT sigma_q)`: an object farther than
+    /// that from the optical axis is farther than `HEADING_CUT sigma_q` from
+    /// every detection's bearing (the bearings are within `max_j |b_j|` of
+    /// the axis).
     outside_cos: f64,
 }
 
-/// `log_density` drops heading terms beyond this many `sigma_q`
-/// (`exp(-32)`, 1.3e-14 of the kernel's peak): objects whose bearing from
-/// the pose is that far from every detection's skip the atan2 and the sum.
+/// `log_density` skips objects whose bearing from the pose is more than this
+/// many `sigma_q` from every detection's (tested as: outside the cone of
+/// half-angle `max_j |b_j| + HEADING_CUT sigma_q` about the optical axis,
+/// which implies it). Each skipped term is below `exp(-32)` = 1.3e-14 of
+/// its kernel's peak; the radial factor is at most its peak and the pair
+/// weights sum to 1, so `q` is low by less than 1.3e-14 of `radial_norm x
+/// heading_norm`.
 const HEADING_CUT: f64 = 8.0;
 
 impl ProposalDensity {
@@ -148,10 +153,7 @@ impl ProposalDensity {
             range_mass: -(-d.max_range_m * d.max_range_m / sigma_d_sq).exp_m1(),
             camera_yaw: d.camera_yaw_rad,
             sigma_q,
-            outside_cos: {
-                let reach = dets.iter().map(|d| d.bearing_rad.abs()).fold(0.0, f64::max) + HEADING_CUT * sigma_q;
-                if reach < std::f64::consts::PI { reach.cos() } else { f64::NEG_INFINITY }
-            },
+            outside_cos: cone_cos(dets.iter().map(|d| d.bearing_rad.abs()).fold(0.0, f64::max) + HEADING_CUT * sigma_q),
         })
     }
 
@@ -170,13 +172,12 @@ impl ProposalDensity {
         Pose2::new(x, yy, wrap_angle(theta))
     }
 
-    /// `ln q(x | Z)` (over the grid's landmarks near `x`; an object whose
-    /// bearing is more than `HEADING_CUT` sigma_q from every detection's
-    /// adds nothing: its terms are below 1.3e-14 of the kernel's peak, so
-    /// the density is off by less than that, far below the uniform part
-    /// of the filter's defensive mixture). `-inf` where no pair reaches.
+    /// `ln q(x | Z)` over the grid's landmarks near `x`, without the objects
+    /// `HEADING_CUT` skips (low by less than 1.3e-14 of the density's peak
+    /// scale, far below the uniform part of the filter's defensive
+    /// mixture). `-inf` where no pair reaches.
     pub fn log_density(&self, pose: &Pose2, map: &SemanticMap, grid: &LandmarkGrid) -> f64 {
-        let (sin, cos) = (pose.theta + self.camera_yaw).sin_cos();
+        let (sin, cos) = wrap_angle(pose.theta + self.camera_yaw).sin_cos();
         let radial_norm = 1.0 / (std::f64::consts::PI * self.sigma_d_sq * self.range_mass);
         let heading_norm = 1.0 / (self.sigma_q * std::f64::consts::TAU.sqrt());
         let inv_two_sq = 0.5 / (self.sigma_q * self.sigma_q);
@@ -187,7 +188,7 @@ impl ProposalDensity {
             let r2 = dx * dx + dy * dy;
             let row = &self.weights[i as usize * self.m..(i as usize + 1) * self.m];
             // An object no detection can have come from adds nothing (and costs an atan2).
-            if r2 > self.max_range * self.max_range || cos * dx + sin * dy < r2.sqrt() * self.outside_cos || row.iter().all(|w| *w <= 0.0) {
+            if r2 > self.max_range * self.max_range || outside_cone((cos, sin), self.outside_cos, dx, dy, r2) || row.iter().all(|w| *w <= 0.0) {
                 continue;
             }
             let radial = radial_norm * (-r2 / self.sigma_d_sq).exp();
@@ -296,7 +297,8 @@ mod tests {
             // Draws from q, and poses around the objects at any heading.
             let p = if k % 2 == 0 { q.sample(&map, &mut rng) } else { Pose2::new(rng.random_range(-6.0..12.0), rng.random_range(-6.0..14.0), rng.random_range(-3.2..3.2)) };
             let (got, want) = (q.log_density(&p, &map, &grid).exp(), full(&p));
-            assert!((got - want).abs() <= 1e-13 * want.max(peak), "{p:?}: {got:e} vs {want:e}");
+            // The cut's bound, plus rounding (the sums are ordered differently).
+            assert!((got - want).abs() <= 1.3e-14 * peak + 1e-14 * want, "{p:?}: {got:e} vs {want:e}");
             // Objects in range but only behind: all their terms are cut.
             cut_all |= got == 0.0 && want > 0.0;
         }

@@ -24,7 +24,7 @@ pub use sample::sample_detections;
 pub use score::{Normal, ScoreDensity, ScoreModel, ScoreTable, tabulated_integral};
 use score::ScoreEval;
 
-use crate::geometry::{Pose2, wrap_angle};
+use crate::geometry::{Pose2, cone_cos, outside_cone, wrap_angle};
 use crate::map::Landmark;
 
 /// Index of a class in the model's (and the map's) class list.
@@ -181,10 +181,9 @@ pub struct SensorModel {
     params: SensorModelParams,
     score: ScoreEval,
     half_fov: f64,
-    /// `cos(half_fov + 1e-6)`, or `-inf` for a field of view of about
-    /// 2 pi: an object at a cosine below it from the optical axis is
-    /// outside the field of view beyond any rounding (a cheap rejection
-    /// before `observe`'s exact test).
+    /// `cone_cos(half_fov + 1e-6)`: an object farther than that from the
+    /// optical axis is outside the field of view beyond any rounding (a
+    /// cheap rejection before `observe`'s exact test).
     outside_cos: f64,
     max_range_sq: f64,
     inv_sigma_d_sq: f64,
@@ -243,7 +242,7 @@ impl SensorModel {
         let kappa = 1.0 / (k as f64 * (s1 - s0) * d.fov_rad);
         let model = Self {
             half_fov,
-            outside_cos: if half_fov + 1e-6 < PI { (half_fov + 1e-6).cos() } else { f64::NEG_INFINITY },
+            outside_cos: cone_cos(half_fov + 1e-6),
             max_range_sq: d.max_range_m * d.max_range_m,
             inv_sigma_d_sq: 1.0 / (d.sigma_d_m * d.sigma_d_m),
             inv_two_sigma_b_sq: 0.5 / (o.sigma_bearing_rad * o.sigma_bearing_rad),
@@ -455,7 +454,7 @@ impl SensorModel {
             return Err(ModelError::InvalidPose { x: pose.x, y: pose.y, theta: pose.theta });
         }
         let classes = self.params.classes.len();
-        let (sin, cos) = (pose.theta + self.params.detection.camera_yaw_rad).sin_cos();
+        let (sin, cos) = wrap_angle(pose.theta + self.params.detection.camera_yaw_rad).sin_cos();
         for (index, l) in landmarks {
             if l.class.0 >= classes {
                 return Err(ModelError::ClassIndex { index: l.class.0, classes });
@@ -464,13 +463,13 @@ impl SensorModel {
             // without `observe`'s atan2 (most of a grid block is).
             let (dx, dy) = (l.position[0] - pose.x, l.position[1] - pose.y);
             let r2 = dx * dx + dy * dy;
-            if r2 > self.max_range_sq || cos * dx + sin * dy < r2.sqrt() * self.outside_cos {
+            if r2 > self.max_range_sq || outside_cone((cos, sin), self.outside_cos, dx, dy, r2) {
                 continue;
             }
             let Some((r, beta)) = self.observe(pose, l.position) else { continue };
             let pd = self.pd_at_range_sq(r * r);
             if pd > 0.0 {
-                f(InView { index, class: l.class.0, pd, beta })?;
+                f(InView { index, class: l.class, pd, beta })?;
             }
         }
         Ok(())
@@ -492,15 +491,15 @@ impl SensorModel {
     /// One object's row of eq. (8)'s factors.
     #[inline]
     fn push_object(&self, v: &InView, frame: &PreparedDetections, out: &mut AssociationTerms) -> Result<(), ModelError> {
-        if v.class >= frame.classes {
-            return Err(ModelError::ClassIndex { index: v.class, classes: frame.classes });
+        if v.class.0 >= frame.classes {
+            return Err(ModelError::ClassIndex { index: v.class.0, classes: frame.classes });
         }
         out.objects.push(v.index);
         out.detection_prob.push(v.pd);
         out.miss.push(1.0 - v.pd);
         for (j, d) in frame.detections.iter().enumerate() {
             let e = wrap_angle(d.bearing_rad - v.beta);
-            let cs = frame.class_score[j * frame.classes + v.class];
+            let cs = frame.class_score[j * frame.classes + v.class.0];
             out.weight.push(v.pd * cs * (-e * e * self.inv_two_sigma_b_sq).exp());
         }
         Ok(())
@@ -513,7 +512,8 @@ impl SensorModel {
 pub struct InView {
     /// Index into the landmark slice.
     pub index: usize,
-    pub class: usize,
+    /// The object's class (the map's).
+    pub class: ClassId,
     /// `p_d(y | x)`, eq. (2), positive.
     pub pd: f64,
     /// Bearing in the sensor frame (rad).
@@ -751,7 +751,7 @@ mod tests {
     fn the_quick_view_rejection_keeps_exactly_the_objects_observe_sees() {
         // Narrow, wide, about 180 deg and full views, with a camera yaw; points
         // on a ring, many of them within rounding of the field-of-view edge.
-        for (fov, yaw) in [(0.05, 0.0), (1.2, 0.4), (PI - 1e-7, -1.0), (PI, 0.0), (2.0 * PI - 1e-7, 0.3), (2.0 * PI, 0.0)] {
+        for (fov, yaw) in [(0.05, 0.0), (1.2, 0.4), (PI - 1e-7, -1.0), (PI, 0.0), (2.0 * PI - 3e-6, 5.0), (2.0 * PI - 1e-7, 0.3), (2.0 * PI, 0.0)] {
             let mut params = SensorModelParams::default();
             params.detection.fov_rad = fov;
             params.detection.camera_yaw_rad = yaw;
@@ -772,6 +772,36 @@ mod tests {
             let seen: Vec<usize> = (0..landmarks.len()).filter(|&k| m.observe(&pose, landmarks[k].position).is_some()).collect();
             assert_eq!(t.objects, seen, "fov {fov}");
             assert!(!seen.is_empty());
+        }
+    }
+
+    #[test]
+    fn terms_from_the_objects_in_view_are_the_association_terms() {
+        let m = model();
+        let landmarks: Vec<Landmark> = (0..60).map(|k| landmark(k % 2, ((k * 7) % 23) as f64 - 8.0, ((k * 11) % 19) as f64 - 6.0)).collect();
+        let all: Vec<u32> = (0..60).collect();
+        let dets = [
+            Detection { class: ClassId(0), score: 0.7, bearing_rad: 0.1 },
+            Detection { class: ClassId(1), score: 0.3, bearing_rad: -0.4 },
+            Detection { class: ClassId(0), score: 0.9, bearing_rad: 0.5 },
+        ];
+        let frame = m.prepare(&dets).unwrap();
+        let (mut a, mut b, mut in_view) = (AssociationTerms::default(), AssociationTerms::default(), Vec::new());
+        for k in 0..50 {
+            let pose = Pose2::new((k as f64 * 0.61).sin() * 6.0, (k as f64 * 0.37).cos() * 5.0, k as f64 * 0.7 - 10.0);
+            m.association_terms_among(&pose, &landmarks, &all, &frame, &mut a).unwrap();
+            m.in_view_among(&pose, &landmarks, &all, &mut in_view).unwrap();
+            m.terms_in_view(&in_view, &frame, &mut b).unwrap();
+            assert_eq!(a, b, "pose {pose:?}");
+        }
+        // The same errors: a non-finite pose, a class the model does not have.
+        let nan = Pose2::new(f64::NAN, 0.0, 0.0);
+        let bad = vec![landmark(5, 1.0, 0.0)];
+        let classes = m.classes().len();
+        assert!(matches!(m.in_view_among(&Pose2::default(), &bad, &[0], &mut in_view), Err(ModelError::ClassIndex { index: 5, classes: c }) if c == classes));
+        assert!(matches!(m.association_terms_among(&Pose2::default(), &bad, &[0], &frame, &mut a), Err(ModelError::ClassIndex { index: 5, .. })));
+        for r in [m.association_terms_among(&nan, &landmarks, &all, &frame, &mut a), m.in_view_among(&nan, &landmarks, &all, &mut in_view)] {
+            assert!(matches!(r, Err(ModelError::InvalidPose { .. })), "{r:?}");
         }
     }
 }
