@@ -23,12 +23,13 @@
 //! `status` accumulates `shortfall - allowance` over frames (Page's CUSUM;
 //! with `min_sd` a frame with nothing in view adds `-allowance`).
 
+use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use crate::geometry::Pose2;
 use crate::likelihood::Scratch;
 use crate::likelihood::reference::log_sum_exp;
-use crate::model::{PreparedDetections, SensorModel, sample_detections};
+use crate::model::{Detection, PreparedDetections, SensorModel};
 use crate::rng::{Purpose, stream};
 
 /// Settings of the predictive check. The defaults were chosen on the
@@ -113,39 +114,48 @@ fn log_mean_exp(values: &[f64]) -> f64 {
     log_sum_exp(values) - (values.len() as f64).ln()
 }
 
-/// The frame's [`Residual`] (module doc). `picks` are the drawn particles,
-/// `prepared` what `log_likelihood` needs of each (the pose itself, or what
-/// can be computed once for all sets: its objects in view), and `ids`
-/// which particle each is (systematic draws repeat heavy particles: a
-/// replicated set is scored without every copy of its own), `observed`
-/// their log-likelihoods of the frame's `n_observed` detections,
-/// `log_likelihood` the filter's `ln p(Z | x)` (with its work buffers).
-/// `None` when a replicated set cannot be drawn or scored (a score model the
-/// sampler does not know), when all picks are one particle, without clutter
-/// (no reference), or when `prepared` or `ids` is not one per pick.
+/// What the check asks of the filter at its drawn poses.
+pub trait PoseScoring: Sync {
+    /// What scoring several detection sets at one pose can share (the
+    /// filter: its objects in view, or that the mapped area excludes it).
+    type View: Send + Sync;
+    /// The view of `pose`; `None` when it cannot be had.
+    fn view(&self, pose: &Pose2) -> Option<Self::View>;
+    /// A detection set drawn at `pose` from the model
+    /// (`model::sample_detections`); `None` when it cannot be drawn (a score
+    /// model the sampler does not know).
+    fn sample(&self, pose: &Pose2, rng: &mut ChaCha8Rng) -> Option<Vec<Detection>>;
+    /// The filter's `ln p(Z | x)` at a pose's view (with the caller's work buffers).
+    fn log_likelihood(&self, view: &Self::View, z: &PreparedDetections, scratch: &mut Scratch) -> Option<f64>;
+}
+
+/// The frame's [`Residual`] (module doc). `picks` are the drawn particles
+/// and `ids` which particle each is (systematic draws repeat heavy
+/// particles: a replicated set is scored without every copy of its own),
+/// `observed` their log-likelihoods of the frame's `n_observed`
+/// detections. `None` when a view, a replicated set or its score cannot be
+/// had, when all picks are one particle, without clutter (no reference),
+/// or when `ids` is not one per pick.
 #[allow(clippy::too_many_arguments)]
-pub fn residual<P: Sync, F>(
+pub fn residual(
     model: &SensorModel,
-    landmarks: &[crate::map::Landmark],
     picks: &[Pose2],
-    prepared: &[P],
     ids: &[usize],
     observed: &[f64],
     n_observed: usize,
     seed: u64,
     frame: u64,
-    log_likelihood: F,
-) -> Option<Residual>
-where
-    F: Fn(&P, &PreparedDetections, &mut Scratch) -> Option<f64> + Sync,
-{
-    if model.clutter_rate() <= 0.0 || picks.len() < 2 || ids.len() != picks.len() || prepared.len() != picks.len() || ids.iter().all(|i| *i == ids[0]) {
+    scoring: &impl PoseScoring,
+) -> Option<Residual> {
+    if model.clutter_rate() <= 0.0 || picks.len() < 2 || ids.len() != picks.len() || ids.iter().all(|i| *i == ids[0]) {
         return None;
     }
     let fit = log_mean_exp(observed) - log_clutter_only(model, n_observed);
     if fit.is_nan() || fit == f64::INFINITY {
         return None;
     }
+    // Each pick scores K - 1 replicated sets: its view is found once.
+    let views: Vec<_> = picks.par_iter().map(|x| scoring.view(x)).collect::<Option<_>>()?;
     let replicated: Option<Vec<f64>> = (0..picks.len())
         .into_par_iter()
         .with_min_len(8)
@@ -153,14 +163,12 @@ where
             Scratch::default,
             |scratch, m| {
                 let mut rng = stream(seed, frame, Purpose::Check, m as u64);
-                let z = model
-                    .prepare(&sample_detections(model, landmarks, &picks[m], &mut rng).ok()?)
-                    .ok()?;
-                let lls: Option<Vec<f64>> = prepared
+                let z = model.prepare(&scoring.sample(&picks[m], &mut rng)?).ok()?;
+                let lls: Option<Vec<f64>> = views
                     .iter()
                     .zip(ids)
                     .filter(|(_, id)| **id != ids[m])
-                    .map(|(x, _)| log_likelihood(x, &z, scratch))
+                    .map(|(v, _)| scoring.log_likelihood(v, &z, scratch))
                     .collect();
                 let r = log_mean_exp(&lls?) - log_clutter_only(model, z.len());
                 (!r.is_nan() && r != f64::INFINITY).then_some(r)
@@ -188,7 +196,7 @@ mod tests {
     use super::*;
     use crate::likelihood::{LikelihoodConfig, set_log_likelihood_among};
     use crate::map::{Landmark, SemanticMap};
-    use crate::model::{ClassId, SensorModelParams};
+    use crate::model::{ClassId, SensorModelParams, sample_detections};
     use rand::Rng;
 
     fn world() -> (SensorModel, SemanticMap) {
@@ -207,25 +215,43 @@ mod tests {
         )
     }
 
-    fn ll(
-        model: &SensorModel,
-        map: &SemanticMap,
-    ) -> impl Fn(&Pose2, &PreparedDetections, &mut Scratch) -> Option<f64> + Sync
-    {
-        let (model, landmarks) = (model.clone(), map.landmarks().to_vec());
-        move |x, z, scratch| {
-            let all: Vec<u32> = (0..landmarks.len() as u32).collect();
-            set_log_likelihood_among(
-                &model,
-                x,
-                &landmarks,
-                &all,
-                z,
-                &LikelihoodConfig::default(),
-                scratch,
-            )
-            .ok()
-            .map(|s| s.log_likelihood)
+    /// The check's view of a test world: every landmark scored, the pose its own view.
+    struct Scoring {
+        model: SensorModel,
+        landmarks: Vec<Landmark>,
+    }
+
+    impl PoseScoring for Scoring {
+        type View = Pose2;
+        fn view(&self, pose: &Pose2) -> Option<Pose2> {
+            Some(*pose)
+        }
+        fn sample(&self, pose: &Pose2, rng: &mut ChaCha8Rng) -> Option<Vec<Detection>> {
+            sample_detections(&self.model, &self.landmarks, pose, rng).ok()
+        }
+        fn log_likelihood(&self, x: &Pose2, z: &PreparedDetections, scratch: &mut Scratch) -> Option<f64> {
+            let all: Vec<u32> = (0..self.landmarks.len() as u32).collect();
+            set_log_likelihood_among(&self.model, x, &self.landmarks, &all, z, &LikelihoodConfig::default(), scratch).ok().map(|s| s.log_likelihood)
+        }
+    }
+
+    impl Scoring {
+        fn new() -> Self {
+            let (model, map) = world();
+            Self { model, landmarks: map.landmarks().to_vec() }
+        }
+
+        /// A detection set drawn at `at` (stream `rng`) and the picks' log-likelihoods of it.
+        fn frame(&self, at: &Pose2, picks: &[Pose2], rng: &mut ChaCha8Rng) -> (PreparedDetections, Vec<f64>) {
+            let z = self.model.prepare(&self.sample(at, rng).unwrap()).unwrap();
+            let observed = picks.iter().map(|x| self.log_likelihood(x, &z, &mut Scratch::default()).unwrap()).collect();
+            (z, observed)
+        }
+
+        /// [`residual`] of a frame at `at` for `picks` (particles `ids`).
+        fn residual(&self, at: &Pose2, picks: &[Pose2], ids: &[usize], rng: &mut ChaCha8Rng, seed: u64, frame: u64) -> Option<Residual> {
+            let (z, observed) = self.frame(at, picks, rng);
+            residual(&self.model, picks, ids, &observed, z.len(), seed, frame, self)
         }
     }
 
@@ -234,9 +260,9 @@ mod tests {
     /// through it, at random, and the truth one more draw from it when the
     /// belief is right (exchangeable, as the check assumes).
     fn mean_increment(truth: Pose2, belief: Pose2, frames: u64) -> f64 {
-        let (model, map) = world();
+        let scoring = Scoring::new();
         let check = PredictiveCheck::default();
-        let f = ll(&model, &map);
+        let ids: Vec<usize> = (0..check.samples).collect();
         let mut total = 0.0;
         for frame in 1..=frames {
             let mut rng = stream(7, frame, Purpose::Simulation, 0);
@@ -245,33 +271,8 @@ mod tests {
                 Pose2::new(p.x + d, p.y - d, p.theta + 0.3 * d)
             };
             let picks: Vec<Pose2> = (0..check.samples).map(|_| around(belief)).collect();
-            let at = if truth == belief {
-                around(truth)
-            } else {
-                truth
-            };
-            let z = model
-                .prepare(&sample_detections(&model, map.landmarks(), &at, &mut rng).unwrap())
-                .unwrap();
-            let observed: Vec<f64> = picks
-                .iter()
-                .map(|x| f(x, &z, &mut Scratch::default()).unwrap())
-                .collect();
-            total += check.increment(
-                &residual(
-                    &model,
-                    map.landmarks(),
-                    &picks,
-                    &picks,
-                    &(0..picks.len()).collect::<Vec<_>>(),
-                    &observed,
-                    z.len(),
-                    1,
-                    frame,
-                    &f,
-                )
-                .unwrap(),
-            );
+            let at = if truth == belief { around(truth) } else { truth };
+            total += check.increment(&scoring.residual(&at, &picks, &ids, &mut rng, 1, frame).unwrap());
         }
         total / frames as f64
     }
@@ -287,32 +288,27 @@ mod tests {
 
     #[test]
     fn a_replicated_set_is_scored_without_every_copy_of_its_own_particle() {
-        let (model, map) = world();
-        let f = ll(&model, &map);
+        let s = Scoring::new();
         // Four particles 1.5 m apart, each picked 8 times (a converged,
         // resampled cloud repeats its heavy particles).
         let ids: Vec<usize> = (0..32).map(|k| k / 8).collect();
         let picks: Vec<Pose2> = ids.iter().map(|&i| Pose2::new(6.0 + 1.5 * i as f64, 6.0, 0.4)).collect();
-        let z = model.prepare(&sample_detections(&model, map.landmarks(), &Pose2::new(7.0, 6.0, 0.4), &mut stream(3, 1, Purpose::Simulation, 0)).unwrap()).unwrap();
-        let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default()).unwrap()).collect();
-        let by_particle = residual(&model, map.landmarks(), &picks, &picks, &ids, &observed, z.len(), 1, 1, &f).unwrap();
-        let by_slot = residual(&model, map.landmarks(), &picks, &picks, &(0..32).collect::<Vec<_>>(), &observed, z.len(), 1, 1, &f).unwrap();
+        let (z, observed) = s.frame(&Pose2::new(7.0, 6.0, 0.4), &picks, &mut stream(3, 1, Purpose::Simulation, 0));
+        let by_particle = residual(&s.model, &picks, &ids, &observed, z.len(), 1, 1, &s).unwrap();
+        let by_slot = residual(&s.model, &picks, &(0..32).collect::<Vec<_>>(), &observed, z.len(), 1, 1, &s).unwrap();
         // By slot, each replicated set would still meet 7 copies of the pose that made it.
         assert!(by_particle.expected < by_slot.expected - 0.5, "{by_particle:?} vs {by_slot:?}");
         assert_eq!(by_particle.fit, by_slot.fit);
         // All picks one particle: nothing to score a replicated set with.
-        assert_eq!(residual(&model, map.landmarks(), &picks, &picks, &[0; 32], &observed, z.len(), 1, 1, &f), None);
+        assert_eq!(residual(&s.model, &picks, &[0; 32], &observed, z.len(), 1, 1, &s), None);
     }
 
     #[test]
     fn nothing_in_view_gives_a_zero_residual_and_no_evidence() {
-        let (model, map) = world();
-        let f = ll(&model, &map);
+        let s = Scoring::new();
         // Far outside the map, looking away: no object within range.
         let picks: Vec<Pose2> = (0..32).map(|k| Pose2::new(200.0 + 0.01 * k as f64, 200.0, 0.0)).collect();
-        let z = model.prepare(&sample_detections(&model, map.landmarks(), &picks[0], &mut stream(3, 1, Purpose::Simulation, 0)).unwrap()).unwrap();
-        let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default()).unwrap()).collect();
-        let r = residual(&model, map.landmarks(), &picks, &picks, &(0..32).collect::<Vec<_>>(), &observed, z.len(), 1, 1, &f).unwrap();
+        let r = s.residual(&picks[0], &picks, &(0..32).collect::<Vec<_>>(), &mut stream(3, 1, Purpose::Simulation, 0), 1, 1).unwrap();
         assert!(r.fit.abs() < 1e-9 && r.expected.abs() < 1e-9 && r.sd < 1e-9, "{r:?}");
         let c = PredictiveCheck::default();
         assert!((c.increment(&r) + c.allowance).abs() < 1e-6);
@@ -320,15 +316,11 @@ mod tests {
 
     #[test]
     fn the_residual_is_the_same_with_one_and_two_threads() {
-        let (model, map) = world();
-        let f = ll(&model, &map);
+        let s = Scoring::new();
         let picks: Vec<Pose2> = (0..32).map(|k| Pose2::new(8.0 + 0.02 * k as f64, 6.0, 0.4)).collect();
-        let z = model.prepare(&sample_detections(&model, map.landmarks(), &picks[5], &mut stream(4, 1, Purpose::Simulation, 0)).unwrap()).unwrap();
-        let observed: Vec<f64> = picks.iter().map(|x| f(x, &z, &mut Scratch::default()).unwrap()).collect();
+        let (z, observed) = s.frame(&picks[5], &picks, &mut stream(4, 1, Purpose::Simulation, 0));
         let ids: Vec<usize> = (0..32).collect();
-        let run = |threads| {
-            rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| residual(&model, map.landmarks(), &picks, &picks, &ids, &observed, z.len(), 9, 3, &f))
-        };
+        let run = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| residual(&s.model, &picks, &ids, &observed, z.len(), 9, 3, &s));
         let (one, two) = (run(1).unwrap(), run(2).unwrap());
         assert_eq!((one.fit.to_bits(), one.expected.to_bits(), one.sd.to_bits()), (two.fit.to_bits(), two.expected.to_bits(), two.sd.to_bits()));
     }

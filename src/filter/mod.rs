@@ -66,7 +66,7 @@ use crate::geometry::{Pose2, wrap_angle};
 use crate::likelihood::reference::log_sum_exp;
 use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, mld_log_likelihood};
 use crate::map::{LandmarkGrid, SemanticMap};
-use crate::model::{InView, PreparedDetections, SensorModel};
+use crate::model::{InView, PreparedDetections, SensorModel, sample_detections};
 use crate::motion::{OdometryNoise, RelativeMotion};
 use crate::rng::{Purpose, stream};
 
@@ -559,10 +559,11 @@ impl ParticleFilter {
     }
 
     /// Redraws the `chosen` predicted particles (a fraction `phi` of them:
-    /// `predicted`'s coin flips) for the "could be anywhere" part of the
-    /// prior, of mass `eps` (module doc): from the detection-driven proposal
-    /// when there is one, else uniformly over the mapped area. Returns which
-    /// were redrawn (`None` when none) and whether from the proposal.
+    /// `predicted`'s coin flips, none unless `eps > 0`) for the "could be
+    /// anywhere" part of the prior, of mass `eps` (module doc): from the
+    /// detection-driven proposal when there is one, else uniformly over the
+    /// mapped area. Returns which were redrawn (`None` when none) and
+    /// whether from the proposal.
     fn reset(
         &self,
         frame: u64,
@@ -572,9 +573,6 @@ impl ParticleFilter {
         log_weights: &mut [f64],
         detections: &PreparedDetections,
     ) -> (Option<Vec<bool>>, bool) {
-        if !(eps > 0.0) {
-            return (None, false);
-        }
         let seed = self.params.seed;
         let n_q = chosen.iter().filter(|c| **c).count();
         if n_q == 0 {
@@ -702,10 +700,7 @@ impl ParticleFilter {
         let picks = systematic(&weights, total, check.samples, stream(self.params.seed, frame, Purpose::Check, u64::MAX).random());
         let observed: Vec<f64> = picks.iter().map(|&i| lls[i]).collect();
         let pick_poses: Vec<Pose2> = picks.iter().map(|&i| poses[i]).collect();
-        // Each pick scores K - 1 replicated sets: its objects in view are found once.
-        let views: Vec<Option<Vec<InView>>> = pick_poses.par_iter().map(|x| self.view(x)).collect::<Result<_, _>>().ok()?;
-        let ll = |v: &Option<Vec<InView>>, z: &PreparedDetections, scratch: &mut Scratch| self.log_likelihood_in_view(v.as_deref(), z, scratch).ok();
-        check::residual(&self.model, self.map.landmarks(), &pick_poses, &views, &picks, &observed, n_detections, self.params.seed, frame, ll)
+        check::residual(&self.model, &pick_poses, &picks, &observed, n_detections, self.params.seed, frame, &CheckScoring(self))
     }
 
     /// Multiplies each weight by its likelihood and normalises in log space.
@@ -760,6 +755,27 @@ impl ParticleFilter {
         self.poses = systematic(weights, 1.0, n_out, rng.random()).into_iter().map(|i| self.poses[i]).collect();
         self.log_weights = vec![-(n_out as f64).ln(); n_out];
         true
+    }
+}
+
+/// The predictive check's questions at a pose, answered with the filter's
+/// own likelihood and the objects its grid has near the pose.
+struct CheckScoring<'a>(&'a ParticleFilter);
+
+impl check::PoseScoring for CheckScoring<'_> {
+    type View = Option<Vec<InView>>;
+
+    fn view(&self, pose: &Pose2) -> Option<Self::View> {
+        self.0.view(pose).ok()
+    }
+
+    fn sample(&self, pose: &Pose2, rng: &mut rand_chacha::ChaCha8Rng) -> Option<Vec<crate::model::Detection>> {
+        let landmarks = self.0.map.landmarks();
+        sample_detections(&self.0.model, self.0.grid.candidates([pose.x, pose.y]).iter().map(|&k| &landmarks[k as usize]), pose, rng).ok()
+    }
+
+    fn log_likelihood(&self, view: &Self::View, z: &PreparedDetections, scratch: &mut Scratch) -> Option<f64> {
+        self.0.log_likelihood_in_view(view.as_deref(), z, scratch).ok()
     }
 }
 

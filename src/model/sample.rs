@@ -16,9 +16,12 @@ use crate::geometry::{Pose2, wrap_angle};
 use crate::map::Landmark;
 
 /// Draws one detection set at `pose` among `landmarks` from the model.
-pub fn sample_detections<R: Rng>(
+/// Landmarks out of range draw nothing, so any superset of those in range,
+/// in the same order (e.g. `map::LandmarkGrid::candidates`), gives the same
+/// set as the whole map.
+pub fn sample_detections<'a, R: Rng>(
     model: &SensorModel,
-    landmarks: &[Landmark],
+    landmarks: impl IntoIterator<Item = &'a Landmark>,
     pose: &Pose2,
     rng: &mut R,
 ) -> Result<Vec<Detection>, String> {
@@ -63,10 +66,10 @@ pub fn sample_detections<R: Rng>(
     };
     let mut dets = Vec::new();
     for l in landmarks {
-        let Some((_, beta)) = model.observe(pose, l.position) else {
+        let Some((r, beta)) = model.observe(pose, l.position) else {
             continue;
         };
-        if rng.random::<f64>() >= model.detection_probability(pose, l) {
+        if rng.random::<f64>() >= model.pd_at_range_sq(r * r) {
             continue;
         }
         let column = p.observation.confusion.0.column(l.class.0);
