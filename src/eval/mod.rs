@@ -10,6 +10,7 @@
 //! from i) is a deterministic slice and merged shards equal the whole grid
 //! (timing fields aside: results do not depend on thread count).
 
+pub mod alias;
 pub mod table;
 
 use serde::{Deserialize, Serialize};
@@ -76,6 +77,8 @@ pub enum Filter {
     NoAugmented,
     NoKld,
     NoCheck,
+    /// No filter: the exact alias posterior's choice of copy (`alias`), a bound.
+    AliasOracle,
 }
 
 impl Filter {
@@ -91,13 +94,15 @@ impl Filter {
             Filter::NoAugmented => "adaptive without augmented MCL",
             Filter::NoKld => "adaptive without KLD",
             Filter::NoCheck => "adaptive without predictive check",
+            Filter::AliasOracle => "exact alias posterior (oracle)",
         }
     }
 
-    /// The filter settings with at most `particles` particles.
-    pub fn params(self, particles: usize) -> FilterParams {
+    /// The filter settings with at most `particles` particles (`None` for the oracle).
+    pub fn params(self, particles: usize) -> Option<FilterParams> {
         let a = FilterParams::adaptive(particles);
-        match self {
+        Some(match self {
+            Filter::AliasOracle => return None,
             Filter::Plain => FilterParams::plain(particles),
             Filter::Adaptive => a,
             Filter::NoArea => a.without(Technique::AreaPrior),
@@ -105,7 +110,7 @@ impl Filter {
             Filter::NoAugmented => a.without(Technique::Augmented),
             Filter::NoKld => a.without(Technique::Kld),
             Filter::NoCheck => a.without(Technique::Check),
-        }
+        })
     }
 }
 
@@ -260,13 +265,11 @@ impl CellResult {
 /// frames, default the scenario's) and filters it with the paper's
 /// Algorithm 1 at the column's settings; the filter's seed is the cell's seed.
 pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod) -> Result<CellResult, String> {
-    let params = FilterParams {
-        association: cell.column.association.filter(),
-        likelihood: LikelihoodConfig::with_method(likelihood),
-        seed: cell.seed,
-        ..cell.column.filter.params(cell.column.particles)
+    let config = LikelihoodConfig::with_method(likelihood);
+    let Some(params) = cell.column.filter.params(cell.column.particles) else {
+        return run_alias_cell(cell, frames, &config);
     };
-    run_cell_with(cell, frames, params)
+    run_cell_with(cell, frames, FilterParams { association: cell.column.association.filter(), likelihood: config, seed: cell.seed, ..params })
 }
 
 /// As [`run_cell`] with the filter settings given (the cell's association,
@@ -288,19 +291,14 @@ pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -
         Init::Local => Initialisation::local(run.truth_at_frames.first().map_or(sc.start, |t| t.1)),
     };
     let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init).map_err(|e| e.to_string())?;
-    let mut detector = DivergenceDetector::new(DivergenceParams::default());
-    let mut after = DivergenceDetector::new(DivergenceParams::default());
-    let (mut pe, mut oe, mut ut, mut times) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut track = Track::new(cell.kidnap_frame);
+    let mut ut = Vec::new();
     let (mut self_converged, mut lost, mut unconverged, mut particles) = (None, Vec::new(), Vec::new(), 0usize);
     for (k, f) in run.frames(sc.sim.robot).map_err(|e| e.to_string())?.iter().enumerate() {
         let frame = k as u64 + 1;
         let prepared = model.prepare(&f.detections).map_err(|e| e.to_string())?;
         let report = filter.step(&f.motion, &prepared).map_err(|e| e.to_string())?;
-        let (p, o) = pose_error(&report.estimate.robust, &f.truth);
-        detector.observe(frame, f.t_ns, Some(p));
-        if cell.kidnap_frame.is_some_and(|kf| k + 1 >= kf) {
-            after.observe(frame, f.t_ns, Some(p));
-        }
+        track.push(f, &report.estimate.robust);
         if let Some(previous) = report.status_changed_from {
             if previous == Localization::Converged {
                 unconverged.push(frame);
@@ -312,37 +310,100 @@ pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -
             }
         }
         particles += report.particles;
-        pe.push(p);
-        oe.push(o);
-        times.push(f.t_ns);
         ut.push(report.predict_ms + report.update_ms + report.resample_ms);
     }
     let mean = |v: &[f64]| Spread::of(v).mean;
-    let convergence_frame = detector.first_convergence().map(|c| c.0);
-    // Seconds at the last of the 10 frames that make a convergence at `frame`.
-    let run = DivergenceParams::default().converge_frames as usize;
-    let completed_s = |frame: u64| times.get(frame as usize - 1 + run - 1).map(|t| *t as f64 * 1e-9);
-    let reconvergence_frame = after.first_convergence().map(|c| c.0);
-    let kidnap_s = cell.kidnap_frame.and_then(|k| times.get(k - 1)).map(|t| *t as f64 * 1e-9);
     Ok(CellResult {
-        cell: cell.clone(),
-        frames: pe.len(),
-        pe_m: mean(&pe),
-        oe_deg: mean(&oe),
-        convergence_frame,
-        converged_by_s: convergence_frame.and_then(completed_s),
-        rmse_after_convergence_m: convergence_frame.and_then(|c| ErrorStats::of(&pe[c as usize - 1..]).map(|e| e.rmse)),
         self_converged_frame: self_converged,
         lost_frames: lost,
         unconverged_frames: unconverged,
-        reconvergence_frame,
-        reconverged_after_s: reconvergence_frame.and_then(completed_s).zip(kidnap_s).map(|(a, b)| a - b),
-        mean_particles: particles as f64 / pe.len().max(1) as f64,
+        mean_particles: particles as f64 / ut.len().max(1) as f64,
         ut_median_ms: if ut.is_empty() { f64::NAN } else { quantile(&ut, 0.5) },
         ut_mean_ms: mean(&ut),
-        position_errors_m: pe,
-        orientation_errors_deg: oe,
+        ..track.finish(cell)
     })
+}
+
+/// The [`Filter::AliasOracle`] column: no filter; the estimate of each frame
+/// is the true pose shifted to the copy the exact alias posterior favours
+/// ([`alias::favoured_copies`]), the true pose where it favours the truth.
+/// Scenarios without aliases have nothing to rank: the truth throughout.
+fn run_alias_cell(cell: &Cell, frames: Option<usize>, config: &LikelihoodConfig) -> Result<CellResult, String> {
+    if cell.kidnap_frame.is_some() || cell.column.init != Init::Global {
+        return Err("the alias oracle ranks copies of a global start's path, without kidnapping".into());
+    }
+    let (sc, model, run) = simulated(&cell.scenario, cell.seed, frames)?;
+    let frames = run.frames(sc.sim.robot).map_err(|e| e.to_string())?;
+    let prepared = frames.iter().map(|f| model.prepare(&f.detections)).collect::<Result<Vec<_>, _>>().map_err(|e| e.to_string())?;
+    let truths: Vec<Pose2> = frames.iter().map(|f| f.truth).collect();
+    let favoured = alias::favoured_copies(&model, &run.map, &truths, &prepared, &sc.aliases(), config).map_err(|e| e.to_string())?;
+    let mut track = Track::new(None);
+    for (f, copy) in frames.iter().zip(favoured) {
+        let [dx, dy] = copy.unwrap_or([0.0, 0.0]);
+        track.push(f, &Pose2::new(f.truth.x + dx, f.truth.y + dy, f.truth.theta));
+    }
+    Ok(CellResult { ut_median_ms: 0.0, ut_mean_ms: 0.0, ..track.finish(cell) })
+}
+
+/// The errors of a run's estimates against the truth, frame by frame, and
+/// the convergence they show (before and after a kidnapping).
+struct Track {
+    kidnap_frame: Option<usize>,
+    detector: DivergenceDetector,
+    after: DivergenceDetector,
+    pe: Vec<f64>,
+    oe: Vec<f64>,
+    times: Vec<i64>,
+}
+
+impl Track {
+    fn new(kidnap_frame: Option<usize>) -> Self {
+        let d = || DivergenceDetector::new(DivergenceParams::default());
+        Self { kidnap_frame, detector: d(), after: d(), pe: Vec::new(), oe: Vec::new(), times: Vec::new() }
+    }
+
+    fn push(&mut self, f: &crate::sim::SimFrame, estimate: &Pose2) {
+        let frame = self.pe.len() as u64 + 1;
+        let (p, o) = pose_error(estimate, &f.truth);
+        self.detector.observe(frame, f.t_ns, Some(p));
+        if self.kidnap_frame.is_some_and(|kf| frame as usize >= kf) {
+            self.after.observe(frame, f.t_ns, Some(p));
+        }
+        self.pe.push(p);
+        self.oe.push(o);
+        self.times.push(f.t_ns);
+    }
+
+    /// The cell's result from the errors (no status, particle or timing figures).
+    fn finish(self, cell: &Cell) -> CellResult {
+        let Self { kidnap_frame, detector, after, pe, oe, times } = self;
+        let mean = |v: &[f64]| Spread::of(v).mean;
+        let convergence_frame = detector.first_convergence().map(|c| c.0);
+        // Seconds at the last of the 10 frames that make a convergence at `frame`.
+        let run = DivergenceParams::default().converge_frames as usize;
+        let completed_s = |frame: u64| times.get(frame as usize - 1 + run - 1).map(|t| *t as f64 * 1e-9);
+        let reconvergence_frame = after.first_convergence().map(|c| c.0);
+        let kidnap_s = kidnap_frame.and_then(|k| times.get(k - 1)).map(|t| *t as f64 * 1e-9);
+        CellResult {
+            cell: cell.clone(),
+            frames: pe.len(),
+            pe_m: mean(&pe),
+            oe_deg: mean(&oe),
+            convergence_frame,
+            converged_by_s: convergence_frame.and_then(completed_s),
+            rmse_after_convergence_m: convergence_frame.and_then(|c| ErrorStats::of(&pe[c as usize - 1..]).map(|e| e.rmse)),
+            self_converged_frame: None,
+            lost_frames: Vec::new(),
+            unconverged_frames: Vec::new(),
+            reconvergence_frame,
+            reconverged_after_s: reconvergence_frame.and_then(completed_s).zip(kidnap_s).map(|(a, b)| a - b),
+            mean_particles: 0.0,
+            ut_median_ms: 0.0,
+            ut_mean_ms: 0.0,
+            position_errors_m: pe,
+            orientation_errors_deg: oe,
+        }
+    }
 }
 
 /// Mean and (population) standard deviation across seeds.
@@ -502,9 +563,30 @@ mod tests {
     }
 
     #[test]
-    fn rmse_per_iteration_is_over_runs() {
-        let mut r = CellResult {
-            cell: Cell { scenario: "x".into(), column: Column::plain(Assoc::Rfs, Init::Local, 1), seed: 0, kidnap_frame: None },
+    fn the_alias_oracle_errs_by_whole_tiles_and_only_on_fig9() {
+        let oracle = |scenario: &str, seed| {
+            let column = Column { filter: Filter::AliasOracle, ..Column::plain(Assoc::Rfs, Init::Global, 0) };
+            run_cell(&Cell { scenario: scenario.into(), column, seed, kidnap_frame: None }, Some(60), LikelihoodMethod::Auto).unwrap()
+        };
+        // Seed 5: the first frames are ties (20 m or more off: a tile or
+        // its diagonal), and the truth leads from frame 34 on (measured).
+        let r = oracle("fig9", 5);
+        let tile = crate::sim::scenarios::FIG9_TILE_M;
+        assert!(r.position_errors_m.iter().all(|e| *e < 1e-9 || (*e - tile).abs() < 1e-9 || (*e - tile * 2f64.sqrt()).abs() < 1e-9), "{:?}", r.position_errors_m);
+        assert!(r.position_errors_m[0] > 1.0 && r.orientation_errors_deg.iter().all(|e| *e < 1e-9));
+        assert_eq!(r.convergence_frame, Some(34), "{:?}", r.position_errors_m);
+        assert!(r.position_errors_m[33..].iter().all(|e| *e < 1e-9));
+        // Nothing repeats in fig4: the oracle is the truth throughout.
+        assert!(oracle("fig4", 1).position_errors_m.iter().all(|e| *e == 0.0));
+        // It has no kidnapping or local start to rank.
+        let kidnapped = Cell { kidnap_frame: Some(10), ..Cell { scenario: "fig9".into(), column: Column { filter: Filter::AliasOracle, ..Column::plain(Assoc::Rfs, Init::Global, 0) }, seed: 1, kidnap_frame: None } };
+        assert!(run_cell(&kidnapped, Some(20), LikelihoodMethod::Auto).is_err());
+    }
+
+    /// A two-frame result of `cell` (errors 3, 1 m and 0, 2 deg).
+    fn two_frames(cell: Cell) -> CellResult {
+        CellResult {
+            cell,
             frames: 2,
             pe_m: 0.0,
             oe_deg: 0.0,
@@ -521,7 +603,24 @@ mod tests {
             orientation_errors_deg: vec![0.0, 2.0],
             ut_median_ms: 0.0,
             ut_mean_ms: 0.0,
-        };
+        }
+    }
+
+    #[test]
+    fn every_filter_is_one_csv_field() {
+        let filters = Filter::STUDY.into_iter().chain([Filter::AliasOracle]);
+        let rows: Vec<CellResult> =
+            filters.map(|filter| two_frames(Cell { scenario: "fig9".into(), column: Column { filter, ..Column::plain(Assoc::Rfs, Init::Global, 1) }, seed: 1, kidnap_frame: None })).collect();
+        let csv = table::results_csv(&rows);
+        let fields = |line: &str| line.split(',').count();
+        let mut lines = csv.lines();
+        let header = fields(lines.next().unwrap());
+        assert!(lines.all(|l| fields(l) == header), "{csv}");
+    }
+
+    #[test]
+    fn rmse_per_iteration_is_over_runs() {
+        let mut r = two_frames(Cell { scenario: "x".into(), column: Column::plain(Assoc::Rfs, Init::Local, 1), seed: 0, kidnap_frame: None });
         let a = r.clone();
         r.position_errors_m = vec![4.0, 1.0];
         let rows = rmse_per_iteration(&[&a, &r]);

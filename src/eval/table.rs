@@ -100,7 +100,7 @@ fn median_of(v: &[f64]) -> String {
 /// converged within 60 s, when, and the accuracy after convergence.
 pub fn global_markdown(results: &[CellResult]) -> String {
     let mut out = String::from(
-        "| scenario | filter | particles (at most) | converged within 60 s | converged by (s), median | RMSE after convergence (m), mean over converged | PE all frames (m) | OE all frames (deg) | self-reported converged at (frame), median | mean particles | UT median (ms) |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | filter | particles (K, at most) | converged within 60 s | converged by (s), median | RMSE after convergence (m), mean over converged | PE all frames (m) | OE all frames (deg) | self-reported converged at (frame), median | mean particles | UT median (ms) |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (scenario, column, rs) in crate::eval::groups(results) {
         let within = rs.iter().filter(|r| r.converged_by_s.is_some_and(|t| t <= CONVERGE_WITHIN_S)).count();
@@ -112,19 +112,22 @@ pub fn global_markdown(results: &[CellResult]) -> String {
             let s = crate::eval::Spread::of(v);
             format!("{:.2} +- {:.2}", s.mean, s.std)
         };
+        // The oracle runs no filter: no particles, status or update time.
+        let filter = column.filter != crate::eval::Filter::AliasOracle;
+        let or_dash = |s: String| if filter { s } else { "-".into() };
         let _ = writeln!(
             out,
-            "| {scenario} | {} | {} | {within}/{} | {} | {} | {} | {} | {} | {:.0} | {} |",
+            "| {scenario} | {} | {} | {within}/{} | {} | {} | {} | {} | {} | {} | {} |",
             column.filter.name(),
-            np(column.particles),
+            or_dash(np(column.particles)),
             rs.len(),
             median_of(&by),
             mean(&after),
             spread(&rs.iter().map(|r| r.pe_m).collect::<Vec<_>>()),
             spread(&rs.iter().map(|r| r.oe_deg).collect::<Vec<_>>()),
-            median_of(&selfc),
-            rs.iter().map(|r| r.mean_particles).sum::<f64>() / rs.len().max(1) as f64,
-            mean(&rs.iter().map(|r| r.ut_median_ms).collect::<Vec<_>>()),
+            or_dash(median_of(&selfc)),
+            or_dash(format!("{:.0}", rs.iter().map(|r| r.mean_particles).sum::<f64>() / rs.len().max(1) as f64)),
+            or_dash(mean(&rs.iter().map(|r| r.ut_median_ms).collect::<Vec<_>>())),
         );
     }
     out

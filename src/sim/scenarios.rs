@@ -101,6 +101,9 @@ fn office_map(seed: u64) -> Result<SemanticMap, crate::model::ModelError> {
     SemanticMap::new(two_classes(), landmarks)?.with_bounds([0.0, 0.0], OFFICE_SIZE_M)?.with_free_space(free_space)
 }
 
+/// fig9's tile side (m): the map is this tile repeated 2 x 2.
+pub const FIG9_TILE_M: f64 = 20.0;
+
 /// Everything needed to simulate one named scenario.
 #[derive(Clone, Debug)]
 pub struct Scenario {
@@ -112,6 +115,22 @@ pub struct Scenario {
     pub laps: usize,
     pub frames: usize,
     pub sim: SimParams,
+}
+
+impl Scenario {
+    /// Translations that carry the map's repeated structure onto itself
+    /// (fig9: its tile, one step in x, y or both, either way; empty for the
+    /// others, which repeat nothing exactly). `eval::alias` compares the
+    /// true path with its copies shifted by these.
+    pub fn aliases(&self) -> Vec<[f64; 2]> {
+        match self.name {
+            "fig9" => {
+                let steps = [-FIG9_TILE_M, 0.0, FIG9_TILE_M];
+                steps.iter().flat_map(|&dx| steps.iter().map(move |&dy| [dx, dy])).filter(|d| *d != [0.0, 0.0]).collect()
+            }
+            _ => Vec::new(),
+        }
+    }
 }
 
 fn two_classes() -> Vec<String> {
@@ -204,9 +223,9 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, String> {
             }
         }
         "fig9" => {
-            let tile = random_map(&two_classes(), 20, 20.0, seed).map_err(err)?;
+            let tile = random_map(&two_classes(), 20, FIG9_TILE_M, seed).map_err(err)?;
             let mut landmarks = Vec::new();
-            for (ox, oy) in [(0.0, 0.0), (20.0, 0.0), (0.0, 20.0), (20.0, 20.0)] {
+            for (ox, oy) in [(0.0, 0.0), (FIG9_TILE_M, 0.0), (0.0, FIG9_TILE_M), (FIG9_TILE_M, FIG9_TILE_M)] {
                 for l in tile.landmarks() {
                     landmarks.push(Landmark { id: landmarks.len() as u32, position: [l.position[0] + ox, l.position[1] + oy], ..l.clone() });
                 }
