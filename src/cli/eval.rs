@@ -63,7 +63,7 @@ pub struct RunArgs {
     /// Also the scaling study: update time against particles (fig4) and object density (fig5) per likelihood method.
     #[arg(long)]
     pub scaling: bool,
-    /// Also the global-localization study (beyond the paper) over seeds 1..=N: hallway, fig4, fig9 and office, RFS(G) at the default particle budget, the default filter, the plain one and each technique off in turn (on fig9 also the exact alias posterior's bound).
+    /// Also the global-localization study (beyond the paper) over seeds 1..=N: hallway, fig4, fig9 and office, RFS(G) at the default particle budget, the default filter, the plain one and each technique off in turn (on fig9 also the copy of the path the exact alias posterior favours).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub global_seeds: Option<u64>,
     /// Also the kidnapping study over seeds 1..=N: fig4 from a local start, the robot carried away at frame 150; default and plain filter.
@@ -124,7 +124,7 @@ use crate::eval::{GLOBAL_SCENARIOS, KIDNAP};
 /// The global study's columns: every study filter at the default budget,
 /// then the default and the plain filter at Table I's RFS(G) particle count
 /// where the paper has one (the Table I comparison of the default filter),
-/// and on maps that repeat themselves the exact alias posterior (a bound).
+/// and on maps that repeat themselves the exact alias posterior's choice.
 fn global_columns(scenario: &str) -> Vec<Column> {
     let at = |filter, particles| Column { filter, ..Column::plain(Assoc::Rfs, Init::Global, particles) };
     let mut columns: Vec<Column> = eval::Filter::STUDY.map(|f| at(f, crate::filter::DEFAULT_PARTICLES)).to_vec();
@@ -133,8 +133,8 @@ fn global_columns(scenario: &str) -> Vec<Column> {
     {
         columns.extend([at(eval::Filter::Adaptive, paper.particles), at(eval::Filter::Plain, paper.particles)]);
     }
-    // Where the map repeats itself, what the exact alias posterior allows.
-    if crate::sim::scenarios::scenario(scenario, 1).is_ok_and(|s| !s.aliases().is_empty()) {
+    // Where the map repeats itself, the copy the exact alias posterior favours.
+    if !crate::sim::scenarios::aliases(scenario).is_empty() {
         columns.push(at(eval::Filter::AliasOracle, 0));
     }
     columns
@@ -390,7 +390,7 @@ fn write_outputs(r: &Results, dir: &Path, results_md: Option<&Path>, out: &mut d
     let kidnapped: Vec<CellResult> = r.cells.iter().filter(|c| c.cell.kidnap_frame.is_some()).cloned().collect();
     let kidnap_md = if kidnapped.is_empty() { String::new() } else { table::kidnap_markdown(&kidnapped) };
     let studies = [
-        ("Global localization (beyond the paper)", &global_md, format!("Fresh simulations of seeds 1..={}, global start, RFS, at most {} particles: semloc's default filter (`adaptive`), the paper's plain filter at the same particle count, and the default with each technique off in turn; then the default and the plain filter at Table I's RFS(G) particle count (hallway 3K, fig4 5K, fig9 24K; the paper's RFS(G) PE / OE there: 0.26 m / 2.69 deg on its real hallway data, 0.72 m / 9.17 deg, 2.35 m / 4.05 deg). `converged within 60 s`: 10 consecutive frames under 1 m, the last of them at most 60 s into the recording. RMSE after convergence: from the first of those frames to the end. Where the map repeats itself (fig9), the `exact alias posterior` row is no filter but a bound: each frame it takes the true path or the copy of it shifted by one tile that the exact posterior over those copies favours (`eval::alias`; the truth only when it leads outright), i.e. where an exact filter's heaviest mode would be.", r.spec.global_seeds.unwrap_or(0), crate::filter::DEFAULT_PARTICLES)),
+        ("Global localization (beyond the paper)", &global_md, format!("Fresh simulations of seeds 1..={}, global start, RFS, at most {} particles: semloc's default filter (`adaptive`), the paper's plain filter at the same particle count, and the default with each technique off in turn; then the default and the plain filter at Table I's RFS(G) particle count (hallway 3K, fig4 5K, fig9 24K; the paper's RFS(G) PE / OE there: 0.26 m / 2.69 deg on its real hallway data, 0.72 m / 9.17 deg, 2.35 m / 4.05 deg). `converged within 60 s`: 10 consecutive frames under 1 m, the last of them at most 60 s into the recording. RMSE after convergence: from the first of those frames to the end. Where the map repeats itself (fig9), the `exact alias posterior` row is no filter: each frame it takes the true path or the copy of it shifted by one tile that the exact posterior over those copies favours (its MAP; `eval::alias`; the truth only when it leads outright, a tie counts as the copy), about where an exact filter's heaviest mode would be. It is not a strict bound: a filter may land on the truth by chance where the copies tie or the truth trails narrowly.", r.spec.global_seeds.unwrap_or(0), crate::filter::DEFAULT_PARTICLES)),
         ("Kidnapping", &kidnap_md, format!("{} from a local start; just before frame {} the robot is carried to the mirror image of its pose through the map's centre, turned round (`eval::kidnap_pose`), {} frames in all. `stopped reporting converged`: frames from the kidnapping to the filter's own first report of `uncertain` or `lost` (no ground truth used); `reported lost`: runs with a `lost` report after the kidnapping, and frames to it. `re-converged`: 10 consecutive frames under 1 m after the kidnapping, seconds from the kidnapping to the last of them.", KIDNAP.0, KIDNAP.1, KIDNAP.2)),
     ];
     for (title, md, text) in studies {

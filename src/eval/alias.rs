@@ -10,11 +10,15 @@
 //! uniform start prior over the mapped area, so the posterior of copy `a` is
 //! proportional to `prod_t p(Z_t | x_t + a)` (eq. (8) at the shifted poses)
 //! while the copy stays inside the mapped area, and zero once it has left.
-//! The copy this posterior favours is the mode an exact filter's heaviest
-//! cluster would sit on; the frames where the truth is favoured outright
-//! bound how soon a filter that follows its posterior can settle on the
-//! right copy (a ranking of exact paths, not of the smeared modes a filter
-//! holds, so a lucky filter can do better on a seed, not on average).
+//! The copy this posterior favours (its MAP) is about where an exact filter's
+//! heaviest cluster would sit: it ranks exact paths, not the mass of the
+//! smeared modes a filter holds, which differ a little near the map's
+//! edges. The frames where the truth is favoured outright show when a
+//! filter that follows its posterior can settle on the right copy. It is
+//! not a strict bound: where the copies tie (counted as the copy here) or
+//! the truth trails narrowly, a filter may still land on the truth by chance.
+//! This holds for a filter with the mapped-area prior (semloc's default):
+//! without it, a copy that leaves the area is not ruled out.
 
 use crate::geometry::Pose2;
 use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, set_log_likelihood};
@@ -30,7 +34,7 @@ pub const TIE_NATS: f64 = 1e-9;
 /// every copy still inside the mapped area (by more than [`TIE_NATS`]), else
 /// the translation of the copy it favours most (ties between copies go to the
 /// first in `aliases`). `truths[t]` is the true pose at frame `t` and
-/// `frames[t]` its detections.
+/// `frames[t]` its detections (one per frame: the shorter of the two sets the length).
 pub fn favoured_copies(
     model: &SensorModel,
     map: &SemanticMap,
@@ -44,6 +48,7 @@ pub fn favoured_copies(
     // Cumulative log-likelihood of each copy; None once it has left the area.
     let mut copies: Vec<Option<f64>> = vec![Some(0.0); aliases.len()];
     let mut truth = 0.0;
+    debug_assert_eq!(truths.len(), frames.len(), "one true pose per frame");
     let mut out = Vec::with_capacity(truths.len());
     for (x, z) in truths.iter().zip(frames) {
         truth += ll(x, z)?;
@@ -89,10 +94,11 @@ mod tests {
     }
 
     #[test]
-    fn a_perfect_copy_is_a_tie_until_something_tells_them_apart() {
+    fn a_copy_leads_or_ties_until_something_tells_them_apart() {
         let (model, map) = world(true);
         let truth = Pose2::new(1.0, 5.0, 0.0);
-        // The door straight ahead (both copies see it), then the chair at
+        // The door straight ahead (both copies see it; the truth also misses
+        // the chair it should see, so the copy leads), then the chair at
         // (3, 7) from (1, 5): bearing 45 deg, which only the true copy explains.
         let frames = [frame(&model, &[(0, 0.0)]), frame(&model, &[(0, 0.0)]), frame(&model, &[(0, 0.0), (1, std::f64::consts::FRAC_PI_4)])];
         let favoured = favoured_copies(&model, &map, &[truth; 3], &frames, &[[10.0, 0.0]], &LikelihoodConfig::default()).unwrap();
@@ -106,11 +112,15 @@ mod tests {
     #[test]
     fn a_copy_that_leaves_the_mapped_area_is_out_for_good() {
         let (model, map) = world(false);
+        // Facing west, the truth at x = 9.5 sees the door at 4 and its copy
+        // at 19.5 the door at 14, both 5.5 m ahead: a tie. Then the copy is
+        // at 20.5 (outside), then back at 19.5: a copy let back in would lead
+        // (it skipped the middle frame's term) and be favoured again.
+        let west = std::f64::consts::PI;
         let frames = vec![frame(&model, &[(0, 0.0)]); 3];
-        // The copy of (9.5, 5) is at 19.5, then 20.5 (outside), then back at 19.5.
-        let truths = [Pose2::new(9.5, 5.0, 0.0), Pose2::new(10.5, 5.0, 0.0), Pose2::new(9.5, 5.0, 0.0)];
+        let truths = [Pose2::new(9.5, 5.0, west), Pose2::new(10.5, 5.0, west), Pose2::new(9.5, 5.0, west)];
         let favoured = favoured_copies(&model, &map, &truths, &frames, &[[10.0, 0.0]], &LikelihoodConfig::default()).unwrap();
-        assert_eq!(favoured[1..], [None, None]);
+        assert_eq!(favoured, [Some([10.0, 0.0]), None, None]);
     }
 
     #[test]

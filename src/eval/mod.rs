@@ -77,7 +77,7 @@ pub enum Filter {
     NoAugmented,
     NoKld,
     NoCheck,
-    /// No filter: the exact alias posterior's choice of copy (`alias`), a bound.
+    /// No filter: the copy of the true path the exact alias posterior favours (`alias`).
     AliasOracle,
 }
 
@@ -329,8 +329,8 @@ pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -
 /// ([`alias::favoured_copies`]), the true pose where it favours the truth.
 /// Scenarios without aliases have nothing to rank: the truth throughout.
 fn run_alias_cell(cell: &Cell, frames: Option<usize>, config: &LikelihoodConfig) -> Result<CellResult, String> {
-    if cell.kidnap_frame.is_some() || cell.column.init != Init::Global {
-        return Err("the alias oracle ranks copies of a global start's path, without kidnapping".into());
+    if cell.kidnap_frame.is_some() || cell.column.init != Init::Global || cell.column.association != Assoc::Rfs {
+        return Err("the alias oracle ranks copies of a global start's path by eq. (8) (RFS), without kidnapping".into());
     }
     let (sc, model, run) = simulated(&cell.scenario, cell.seed, frames)?;
     let frames = run.frames(sc.sim.robot).map_err(|e| e.to_string())?;
@@ -383,7 +383,7 @@ impl Track {
         let run = DivergenceParams::default().converge_frames as usize;
         let completed_s = |frame: u64| times.get(frame as usize - 1 + run - 1).map(|t| *t as f64 * 1e-9);
         let reconvergence_frame = after.first_convergence().map(|c| c.0);
-        let kidnap_s = kidnap_frame.and_then(|k| times.get(k - 1)).map(|t| *t as f64 * 1e-9);
+        let kidnap_s = kidnap_frame.and_then(|k| times.get(k.checked_sub(1)?)).map(|t| *t as f64 * 1e-9);
         CellResult {
             cell: cell.clone(),
             frames: pe.len(),

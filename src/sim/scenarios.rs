@@ -118,18 +118,23 @@ pub struct Scenario {
 }
 
 impl Scenario {
-    /// Translations that carry the map's repeated structure onto itself
-    /// (fig9: its tile, one step in x, y or both, either way; empty for the
-    /// others, which repeat nothing exactly). `eval::alias` compares the
-    /// true path with its copies shifted by these.
+    /// This scenario's [`aliases`].
     pub fn aliases(&self) -> Vec<[f64; 2]> {
-        match self.name {
-            "fig9" => {
-                let steps = [-FIG9_TILE_M, 0.0, FIG9_TILE_M];
-                steps.iter().flat_map(|&dx| steps.iter().map(move |&dy| [dx, dy])).filter(|d| *d != [0.0, 0.0]).collect()
-            }
-            _ => Vec::new(),
+        aliases(self.name)
+    }
+}
+
+/// Translations that carry scenario `name`'s repeated structure onto itself
+/// (fig9: its tile, one step in x, y or both, either way; empty for the
+/// others, which repeat nothing exactly, and for unknown names).
+/// `eval::alias` compares the true path with its copies shifted by these.
+pub fn aliases(name: &str) -> Vec<[f64; 2]> {
+    match name {
+        "fig9" => {
+            let steps = [-FIG9_TILE_M, 0.0, FIG9_TILE_M];
+            steps.iter().flat_map(|&dx| steps.iter().map(move |&dy| [dx, dy])).filter(|d| *d != [0.0, 0.0]).collect()
         }
+        _ => Vec::new(),
     }
 }
 
