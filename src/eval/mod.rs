@@ -291,7 +291,7 @@ pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -
         Init::Local => Initialisation::local(run.truth_at_frames.first().map_or(sc.start, |t| t.1)),
     };
     let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init).map_err(|e| e.to_string())?;
-    let mut track = Track::new(cell.kidnap_frame);
+    let mut track = Track::new(cell);
     let mut ut = Vec::new();
     let (mut self_converged, mut lost, mut unconverged, mut particles) = (None, Vec::new(), Vec::new(), 0usize);
     for (k, f) in run.frames(sc.sim.robot).map_err(|e| e.to_string())?.iter().enumerate() {
@@ -320,7 +320,7 @@ pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -
         mean_particles: particles as f64 / ut.len().max(1) as f64,
         ut_median_ms: if ut.is_empty() { f64::NAN } else { quantile(&ut, 0.5) },
         ut_mean_ms: mean(&ut),
-        ..track.finish(cell)
+        ..track.finish()
     })
 }
 
@@ -337,18 +337,18 @@ fn run_alias_cell(cell: &Cell, frames: Option<usize>, config: &LikelihoodConfig)
     let prepared = frames.iter().map(|f| model.prepare(&f.detections)).collect::<Result<Vec<_>, _>>().map_err(|e| e.to_string())?;
     let truths: Vec<Pose2> = frames.iter().map(|f| f.truth).collect();
     let favoured = alias::favoured_copies(&model, &run.map, &truths, &prepared, &sc.aliases(), config).map_err(|e| e.to_string())?;
-    let mut track = Track::new(None);
+    let mut track = Track::new(cell);
     for (f, copy) in frames.iter().zip(favoured) {
         let [dx, dy] = copy.unwrap_or([0.0, 0.0]);
         track.push(f, &Pose2::new(f.truth.x + dx, f.truth.y + dy, f.truth.theta));
     }
-    Ok(CellResult { ut_median_ms: 0.0, ut_mean_ms: 0.0, ..track.finish(cell) })
+    Ok(track.finish())
 }
 
-/// The errors of a run's estimates against the truth, frame by frame, and
-/// the convergence they show (before and after a kidnapping).
+/// The errors of a cell's estimates against the truth, frame by frame, and
+/// the convergence they show (before and after its kidnapping, if any).
 struct Track {
-    kidnap_frame: Option<usize>,
+    cell: Cell,
     detector: DivergenceDetector,
     after: DivergenceDetector,
     pe: Vec<f64>,
@@ -357,16 +357,16 @@ struct Track {
 }
 
 impl Track {
-    fn new(kidnap_frame: Option<usize>) -> Self {
+    fn new(cell: &Cell) -> Self {
         let d = || DivergenceDetector::new(DivergenceParams::default());
-        Self { kidnap_frame, detector: d(), after: d(), pe: Vec::new(), oe: Vec::new(), times: Vec::new() }
+        Self { cell: cell.clone(), detector: d(), after: d(), pe: Vec::new(), oe: Vec::new(), times: Vec::new() }
     }
 
     fn push(&mut self, f: &crate::sim::SimFrame, estimate: &Pose2) {
         let frame = self.pe.len() as u64 + 1;
         let (p, o) = pose_error(estimate, &f.truth);
         self.detector.observe(frame, f.t_ns, Some(p));
-        if self.kidnap_frame.is_some_and(|kf| frame as usize >= kf) {
+        if self.cell.kidnap_frame.is_some_and(|kf| frame as usize >= kf) {
             self.after.observe(frame, f.t_ns, Some(p));
         }
         self.pe.push(p);
@@ -375,17 +375,17 @@ impl Track {
     }
 
     /// The cell's result from the errors (no status, particle or timing figures).
-    fn finish(self, cell: &Cell) -> CellResult {
-        let Self { kidnap_frame, detector, after, pe, oe, times } = self;
+    fn finish(self) -> CellResult {
+        let Self { cell, detector, after, pe, oe, times } = self;
         let mean = |v: &[f64]| Spread::of(v).mean;
         let convergence_frame = detector.first_convergence().map(|c| c.0);
         // Seconds at the last of the 10 frames that make a convergence at `frame`.
         let run = DivergenceParams::default().converge_frames as usize;
         let completed_s = |frame: u64| times.get(frame as usize - 1 + run - 1).map(|t| *t as f64 * 1e-9);
         let reconvergence_frame = after.first_convergence().map(|c| c.0);
-        let kidnap_s = kidnap_frame.and_then(|k| times.get(k.checked_sub(1)?)).map(|t| *t as f64 * 1e-9);
+        let kidnap_s = cell.kidnap_frame.and_then(|k| times.get(k.checked_sub(1)?)).map(|t| *t as f64 * 1e-9);
         CellResult {
-            cell: cell.clone(),
+            cell,
             frames: pe.len(),
             pe_m: mean(&pe),
             oe_deg: mean(&oe),
