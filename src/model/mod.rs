@@ -431,13 +431,8 @@ impl SensorModel {
     /// (for scoring several detection sets at one pose). Rejects a
     /// non-finite pose and landmarks whose class is not one of the model's.
     pub fn in_view_among(&self, pose: &Pose2, landmarks: &[Landmark], candidates: &[u32], out: &mut Vec<InView>) -> Result<(), ModelError> {
-        self.in_view_from(pose, candidates.iter().map(|&k| (k as usize, &landmarks[k as usize])), out)
-    }
-
-    #[inline]
-    fn in_view_from<'a>(&self, pose: &Pose2, landmarks: impl Iterator<Item = (usize, &'a Landmark)>, out: &mut Vec<InView>) -> Result<(), ModelError> {
         out.clear();
-        self.for_each_in_view(pose, landmarks, |v| {
+        self.for_each_in_view(pose, candidates.iter().map(|&k| (k as usize, &landmarks[k as usize])), |v| {
             out.push(v);
             Ok(())
         })
