@@ -66,7 +66,7 @@ pub struct RunArgs {
     /// Also the global-localization study (beyond the paper) over seeds 1..=N: hallway, fig4, fig9 and office, RFS(G) at the default particle budget, the default filter, the plain one and each technique off in turn (on fig9 also the copy of the path the exact alias posterior favours).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub global_seeds: Option<u64>,
-    /// Also the kidnapping study over seeds 1..=N: fig4 from a local start, the robot carried away at frame 150; default and plain filter.
+    /// Also the kidnapping study over seeds 1..=N: fig4 from a local start, the robot carried away at frame 150; the default filter, the plain one, the default without its check, and a detector knowing both poses (how soon the frames tell the kidnapping at all).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub kidnap_seeds: Option<u64>,
     /// Leave out the Table I grid (run only the studies asked for).
@@ -140,10 +140,14 @@ fn global_columns(scenario: &str) -> Vec<Column> {
     columns
 }
 
+/// The default, the paper's filter, the default without its check, and the
+/// clairvoyant detector (how soon the frames tell the kidnapping at all).
 fn kidnap_columns(_: &str) -> Vec<Column> {
-    [eval::Filter::Adaptive, eval::Filter::Plain, eval::Filter::NoCheck]
+    let mut columns: Vec<Column> = [eval::Filter::Adaptive, eval::Filter::Plain, eval::Filter::NoCheck]
         .map(|filter| Column { filter, ..Column::plain(Assoc::Rfs, Init::Local, crate::filter::DEFAULT_PARTICLES) })
-        .to_vec()
+        .to_vec();
+    columns.push(Column { filter: eval::Filter::KidnapOracle, ..Column::plain(Assoc::Rfs, Init::Local, 0) });
+    columns
 }
 
 /// The contents of results.json.
@@ -391,7 +395,7 @@ fn write_outputs(r: &Results, dir: &Path, results_md: Option<&Path>, out: &mut d
     let kidnap_md = if kidnapped.is_empty() { String::new() } else { table::kidnap_markdown(&kidnapped) };
     let studies = [
         ("Global localization (beyond the paper)", &global_md, format!("Fresh simulations of seeds 1..={}, global start, RFS, at most {} particles: semloc's default filter (`adaptive`), the paper's plain filter at the same particle count, and the default with each technique off in turn; then the default and the plain filter at Table I's RFS(G) particle count (hallway 3K, fig4 5K, fig9 24K; the paper's RFS(G) PE / OE there: 0.26 m / 2.69 deg on its real hallway data, 0.72 m / 9.17 deg, 2.35 m / 4.05 deg). `converged within 60 s`: 10 consecutive frames under 1 m, the last of them at most 60 s into the recording. RMSE after convergence: from the first of those frames to the end. Where the map repeats itself (fig9), the `exact alias posterior` row is no filter: each frame it takes the true path or the copy of it shifted by one tile that the exact posterior over those copies favours (its MAP; `eval::alias`; the truth only when it leads outright, a tie counts as the copy), about where an exact filter's heaviest mode would be. It is not a strict bound: a filter may land on the truth by chance where the copies tie or the truth trails narrowly.", r.spec.global_seeds.unwrap_or(0), crate::filter::DEFAULT_PARTICLES)),
-        ("Kidnapping", &kidnap_md, format!("{} from a local start; just before frame {} the robot is carried to the mirror image of its pose through the map's centre, turned round (`eval::kidnap_pose`), {} frames in all. `stopped reporting converged`: frames from the kidnapping to the filter's own first report of `uncertain` or `lost` (no ground truth used); `reported lost`: runs with a `lost` report after the kidnapping, and frames to it. `re-converged`: 10 consecutive frames under 1 m after the kidnapping, seconds from the kidnapping to the last of them.", KIDNAP.0, KIDNAP.1, KIDNAP.2)),
+        ("Kidnapping", &kidnap_md, format!("{} from a local start; just before frame {} the robot is carried to the mirror image of its pose through the map's centre, turned round (`eval::kidnap_pose`), {} frames in all. `stopped reporting converged`: frames from the kidnapping to the filter's own first report of `uncertain` or `lost` (no ground truth used); `reported lost`: runs with a `lost` report after the kidnapping, and frames to it. `re-converged`: 10 consecutive frames under 1 m after the kidnapping, seconds from the kidnapping to the last of them. The `likelihood ratio knowing both poses` row is no filter (`eval::kidnap`): Page's CUSUM of the exact log-likelihood ratio (eq. (8)) of each frame between the pose it believes (the truth, then the stale track) and the other one, an alarm at {} nats (at least e^{} frames between false alarms on average, Lorden 1971). Between two known poses no detector has a smaller worst-case delay at the same false-alarm rate, so its delays say how soon the frames tell a kidnapping at all; it never re-localises.", KIDNAP.0, KIDNAP.1, KIDNAP.2, eval::kidnap::CLAIRVOYANT_THRESHOLD_NATS, eval::kidnap::CLAIRVOYANT_THRESHOLD_NATS)),
     ];
     for (title, md, text) in studies {
         if !md.is_empty() {

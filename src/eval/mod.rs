@@ -11,16 +11,21 @@
 //! (timing fields aside: results do not depend on thread count).
 
 pub mod alias;
+pub mod kidnap;
 pub mod table;
+
+pub use kidnap::kidnap_pose;
 
 use serde::{Deserialize, Serialize};
 
 use crate::filter::{Association, FilterParams, Initialisation, Localization, ParticleFilter, Technique};
-use crate::geometry::{Pose2, wrap_angle};
+use crate::geometry::Pose2;
 use crate::likelihood::{LikelihoodConfig, LikelihoodMethod};
 use crate::replay::{DivergenceDetector, DivergenceParams, pose_error};
 use crate::report::{ErrorStats, quantile};
-use crate::sim::scenarios::simulated;
+use crate::model::{PreparedDetections, SensorModel};
+use crate::sim::scenarios::{Scenario, simulated};
+use crate::sim::{SimFrame, SimRun};
 
 /// Initialisation of a run: global (Table I "G") or local around the true start ("L").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -79,6 +84,8 @@ pub enum Filter {
     NoCheck,
     /// No filter: the copy of the true path the exact alias posterior favours (`alias`).
     AliasOracle,
+    /// No filter: the kidnapping's clairvoyant detector (`kidnap`), knowing both poses.
+    KidnapOracle,
 }
 
 impl Filter {
@@ -95,14 +102,20 @@ impl Filter {
             Filter::NoKld => "adaptive without KLD",
             Filter::NoCheck => "adaptive without predictive check",
             Filter::AliasOracle => "exact alias posterior (oracle)",
+            Filter::KidnapOracle => "likelihood ratio knowing both poses (oracle)",
         }
     }
 
-    /// The filter settings with at most `particles` particles (`None` for the oracle).
+    /// No filter runs: an oracle that knows the truth.
+    pub fn is_oracle(self) -> bool {
+        matches!(self, Filter::AliasOracle | Filter::KidnapOracle)
+    }
+
+    /// The filter settings with at most `particles` particles (`None` for an oracle).
     pub fn params(self, particles: usize) -> Option<FilterParams> {
         let a = FilterParams::adaptive(particles);
         Some(match self {
-            Filter::AliasOracle => return None,
+            Filter::AliasOracle | Filter::KidnapOracle => return None,
             Filter::Plain => FilterParams::plain(particles),
             Filter::Adaptive => a,
             Filter::NoArea => a.without(Technique::AreaPrior),
@@ -167,15 +180,6 @@ pub const GLOBAL_SCENARIOS: [&str; 4] = ["hallway", "fig4", "fig9", "office"];
 /// The kidnapping study (`semloc eval --kidnap-seeds`): scenario, camera
 /// frame of the kidnapping, frames per run.
 pub const KIDNAP: (&str, usize, usize) = ("fig4", 150, 300);
-
-/// Where a kidnapped robot is carried: the mirror image of its true pose
-/// through the centre of the map's bounds, turned round (far from where the
-/// filter believes it is, inside the bounds; for open maps like fig4: it
-/// is not checked against free-space polygons).
-pub fn kidnap_pose(map: &crate::map::SemanticMap, truth: Pose2) -> Pose2 {
-    let ([x0, y0], [x1, y1]) = map.robot_bounds().unwrap_or(([0.0, 0.0], [0.0, 0.0]));
-    Pose2::new(x0 + x1 - truth.x, y0 + y1 - truth.y, wrap_angle(truth.theta + std::f64::consts::PI))
-}
 
 /// Table I's columns for a scenario, with the paper's particle counts
 /// (hallway stands for its real-robot column).
@@ -267,7 +271,7 @@ impl CellResult {
 pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod) -> Result<CellResult, String> {
     let config = LikelihoodConfig::with_method(likelihood);
     let Some(params) = cell.column.filter.params(cell.column.particles) else {
-        return run_alias_cell(cell, frames, &config);
+        return if cell.column.filter == Filter::KidnapOracle { run_kidnap_oracle_cell(cell, frames, &config) } else { run_alias_cell(cell, frames, &config) };
     };
     run_cell_with(cell, frames, FilterParams { association: cell.column.association.filter(), likelihood: config, seed: cell.seed, ..params })
 }
@@ -275,29 +279,18 @@ pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod
 /// As [`run_cell`] with the filter settings given (the cell's association,
 /// particle count and filter are not applied).
 pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -> Result<CellResult, String> {
-    let (sc, model, run) = match cell.kidnap_frame {
-        None => simulated(&cell.scenario, cell.seed, frames)?,
-        Some(k) => {
-            // The same run up to the kidnapping, then carried to kidnap_pose.
-            let (_, _, before) = simulated(&cell.scenario, cell.seed, Some(k))?;
-            let truth = before.truth_at_frames.last().ok_or("kidnapping before the first frame")?.1;
-            let sc = crate::sim::scenarios::scenario(&cell.scenario, cell.seed)?;
-            let to = kidnap_pose(&sc.map, truth);
-            crate::sim::scenarios::simulated_with(&cell.scenario, cell.seed, frames, |sc| sc.sim.kidnap = Some((k, to)))?
-        }
-    };
+    let CellRun { sc, model, run, frames, prepared } = CellRun::new(cell, frames)?;
     let init = match cell.column.init {
         Init::Global => Initialisation::Global,
         Init::Local => Initialisation::local(run.truth_at_frames.first().map_or(sc.start, |t| t.1)),
     };
-    let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init).map_err(|e| e.to_string())?;
+    let mut filter = ParticleFilter::new(params, model, run.map.clone(), init).map_err(|e| e.to_string())?;
     let mut track = Track::new(cell);
     let mut ut = Vec::new();
     let (mut self_converged, mut lost, mut unconverged, mut particles) = (None, Vec::new(), Vec::new(), 0usize);
-    for (k, f) in run.frames(sc.sim.robot).map_err(|e| e.to_string())?.iter().enumerate() {
+    for (k, (f, prepared)) in frames.iter().zip(&prepared).enumerate() {
         let frame = k as u64 + 1;
-        let prepared = model.prepare(&f.detections).map_err(|e| e.to_string())?;
-        let report = filter.step(&f.motion, &prepared).map_err(|e| e.to_string())?;
+        let report = filter.step(&f.motion, prepared).map_err(|e| e.to_string())?;
         track.push(f, &report.estimate.robust);
         if let Some(previous) = report.status_changed_from {
             if previous == Localization::Converged {
@@ -324,6 +317,58 @@ pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -
     })
 }
 
+/// The simulation of a cell: its scenario and seed, and when kidnapped, the
+/// same run up to the kidnapping, then carried to [`kidnap_pose`].
+fn simulate_cell(cell: &Cell, frames: Option<usize>) -> Result<(Scenario, SensorModel, SimRun), String> {
+    let Some(k) = cell.kidnap_frame else { return simulated(&cell.scenario, cell.seed, frames) };
+    let (_, _, before) = simulated(&cell.scenario, cell.seed, Some(k))?;
+    let truth = before.truth_at_frames.last().ok_or("kidnapping before the first frame")?.1;
+    let sc = crate::sim::scenarios::scenario(&cell.scenario, cell.seed)?;
+    let to = kidnap_pose(&sc.map, truth);
+    crate::sim::scenarios::simulated_with(&cell.scenario, cell.seed, frames, |sc| sc.sim.kidnap = Some((k, to)))
+}
+
+/// A cell's simulation, its camera frames and their detections prepared.
+struct CellRun {
+    sc: Scenario,
+    model: SensorModel,
+    run: SimRun,
+    frames: Vec<SimFrame>,
+    prepared: Vec<PreparedDetections>,
+}
+
+impl CellRun {
+    fn new(cell: &Cell, frames: Option<usize>) -> Result<Self, String> {
+        let (sc, model, run) = simulate_cell(cell, frames)?;
+        let frames = run.frames(sc.sim.robot).map_err(|e| e.to_string())?;
+        let prepared = frames.iter().map(|f| model.prepare(&f.detections)).collect::<Result<Vec<_>, _>>().map_err(|e| e.to_string())?;
+        Ok(Self { sc, model, run, frames, prepared })
+    }
+
+    fn truths(&self) -> Vec<Pose2> {
+        self.frames.iter().map(|f| f.truth).collect()
+    }
+}
+
+/// The [`Filter::KidnapOracle`] column: no filter; its alarms
+/// ([`kidnap::clairvoyant_alarms`], threshold
+/// [`kidnap::CLAIRVOYANT_THRESHOLD_NATS`]) are its "lost" reports (and
+/// the frames it stops reporting converged), its estimate the pose it
+/// believes (the truth, then the stale track: it never re-localises).
+fn run_kidnap_oracle_cell(cell: &Cell, frames: Option<usize>, config: &LikelihoodConfig) -> Result<CellResult, String> {
+    let Some(kidnap_frame) = cell.kidnap_frame.filter(|_| cell.column.association == Assoc::Rfs) else {
+        return Err("the kidnapping oracle weighs a kidnapped run's two poses by eq. (8) (RFS)".into());
+    };
+    let c = CellRun::new(cell, frames)?;
+    let map = &c.run.map;
+    let alarms = kidnap::clairvoyant_alarms(&c.model, map, &c.truths(), &c.prepared, kidnap_frame, kidnap::CLAIRVOYANT_THRESHOLD_NATS, config).map_err(|e| e.to_string())?;
+    let mut track = Track::new(cell);
+    for (k, f) in c.frames.iter().enumerate() {
+        track.push(f, &if k + 1 < kidnap_frame { f.truth } else { kidnap_pose(map, f.truth) });
+    }
+    Ok(CellResult { lost_frames: alarms.clone(), unconverged_frames: alarms, ..track.finish() })
+}
+
 /// The [`Filter::AliasOracle`] column: no filter; the estimate of each frame
 /// is the true pose shifted to the copy the exact alias posterior favours
 /// ([`alias::favoured_copies`]), the true pose where it favours the truth.
@@ -332,13 +377,10 @@ fn run_alias_cell(cell: &Cell, frames: Option<usize>, config: &LikelihoodConfig)
     if cell.kidnap_frame.is_some() || cell.column.init != Init::Global || cell.column.association != Assoc::Rfs {
         return Err("the alias oracle ranks copies of a global start's path by eq. (8) (RFS), without kidnapping".into());
     }
-    let (sc, model, run) = simulated(&cell.scenario, cell.seed, frames)?;
-    let frames = run.frames(sc.sim.robot).map_err(|e| e.to_string())?;
-    let prepared = frames.iter().map(|f| model.prepare(&f.detections)).collect::<Result<Vec<_>, _>>().map_err(|e| e.to_string())?;
-    let truths: Vec<Pose2> = frames.iter().map(|f| f.truth).collect();
-    let favoured = alias::favoured_copies(&model, &run.map, &truths, &prepared, &sc.aliases(), config).map_err(|e| e.to_string())?;
+    let c = CellRun::new(cell, frames)?;
+    let favoured = alias::favoured_copies(&c.model, &c.run.map, &c.truths(), &c.prepared, &c.sc.aliases(), config).map_err(|e| e.to_string())?;
     let mut track = Track::new(cell);
-    for (f, copy) in frames.iter().zip(favoured) {
+    for (f, copy) in c.frames.iter().zip(favoured) {
         let [dx, dy] = copy.unwrap_or([0.0, 0.0]);
         track.push(f, &Pose2::new(f.truth.x + dx, f.truth.y + dy, f.truth.theta));
     }
@@ -583,6 +625,27 @@ mod tests {
         assert!(run_cell(&kidnapped, Some(20), LikelihoodMethod::Auto).is_err());
     }
 
+    #[test]
+    fn the_kidnap_oracle_alarms_after_the_kidnapping_and_never_relocalises() {
+        let column = Column { filter: Filter::KidnapOracle, ..Column::plain(Assoc::Rfs, Init::Local, 0) };
+        let cell = |seed| Cell { scenario: KIDNAP.0.into(), column, seed, kidnap_frame: Some(KIDNAP.1) };
+        // The first alarm after the kidnapping (measured): seed 1 4 frames
+        // after it; seed 10 12 frames (the frames after it fit both poses alike).
+        for (seed, first) in [(1, 154), (10, 162)] {
+            let r = run_cell(&cell(seed), Some(KIDNAP.2), LikelihoodMethod::Auto).unwrap();
+            assert_eq!(r.lost_frames.iter().find(|f| **f >= KIDNAP.1 as u64), Some(&first), "seed {seed}: {:?}", r.lost_frames);
+            assert_eq!(r.lost_frames, r.unconverged_frames);
+            // Its estimate: the truth before, the stale track after (twice the
+            // robot's distance from the centre off: over 5 m in the first 20 frames).
+            let (before, after) = r.position_errors_m.split_at(KIDNAP.1 - 1);
+            assert!(before.iter().all(|e| *e == 0.0), "{before:?}");
+            assert!(after[..20].iter().all(|e| *e > 5.0), "{after:?}");
+            assert_eq!(r.reconverged_after_s, None);
+        }
+        assert!(run_cell(&Cell { kidnap_frame: None, ..cell(1) }, Some(20), LikelihoodMethod::Auto).is_err());
+        assert!(run_cell(&Cell { column: Column { association: Assoc::Mld, ..column }, ..cell(1) }, Some(20), LikelihoodMethod::Auto).is_err());
+    }
+
     /// A two-frame result of `cell` (errors 3, 1 m and 0, 2 deg).
     fn two_frames(cell: Cell) -> CellResult {
         CellResult {
@@ -608,7 +671,7 @@ mod tests {
 
     #[test]
     fn every_filter_is_one_csv_field() {
-        let filters = Filter::STUDY.into_iter().chain([Filter::AliasOracle]);
+        let filters = Filter::STUDY.into_iter().chain([Filter::AliasOracle, Filter::KidnapOracle]);
         let rows: Vec<CellResult> =
             filters.map(|filter| two_frames(Cell { scenario: "fig9".into(), column: Column { filter, ..Column::plain(Assoc::Rfs, Init::Global, 1) }, seed: 1, kidnap_frame: None })).collect();
         let csv = table::results_csv(&rows);

@@ -113,7 +113,7 @@ pub fn global_markdown(results: &[CellResult]) -> String {
             format!("{:.2} +- {:.2}", s.mean, s.std)
         };
         // The oracle runs no filter: no particles, status or update time.
-        let filter = column.filter != crate::eval::Filter::AliasOracle;
+        let filter = !column.filter.is_oracle();
         let or_dash = |s: String| if filter { s } else { "-".into() };
         let _ = writeln!(
             out,
@@ -134,24 +134,37 @@ pub fn global_markdown(results: &[CellResult]) -> String {
 }
 
 /// The kidnapping study: per filter, how fast the filter reported itself
-/// lost and whether it re-converged on the new pose within 60 s.
+/// lost (and how often it did before the kidnapping) and whether it
+/// re-converged on the new pose within 60 s (an oracle never does: "-").
 pub fn kidnap_markdown(results: &[CellResult]) -> String {
     let mut out = String::from(
-        "| scenario | filter | kidnapped at frame | stopped reporting converged within 5 frames | frames to that report, median | reported lost (frames after the kidnapping, median) | re-converged within 60 s | re-converged after (s), median | RMSE after re-convergence (m), mean |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | filter | kidnapped at frame | stopped reporting converged within 5 frames | frames to that report, median | reported lost (frames after the kidnapping, median) | false lost reports before the kidnapping, all runs | re-converged within 60 s | re-converged after (s), median | RMSE after re-convergence (m), mean |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (scenario, column, rs) in crate::eval::groups(results) {
         let kf = rs[0].cell.kidnap_frame.unwrap_or(0) as u64;
         let first_after = |frames: &[u64]| frames.iter().find(|f| **f >= kf).map(|f| (f - kf) as f64);
         let to_report: Vec<f64> = rs.iter().filter_map(|r| first_after(&r.unconverged_frames)).collect();
         let to_lost: Vec<f64> = rs.iter().filter_map(|r| first_after(&r.lost_frames)).collect();
+        let false_lost = rs.iter().map(|r| r.lost_frames.iter().filter(|f| **f < kf).count()).sum::<usize>();
         let after: Vec<f64> = rs.iter().filter_map(|r| r.reconverged_after_s).collect();
         let rmse: Vec<f64> = rs
             .iter()
             .filter_map(|r| r.reconvergence_frame.and_then(|f| crate::report::ErrorStats::of(&r.position_errors_m[f as usize - 1..]).map(|e| e.rmse)))
             .collect();
+        let reconverged = if column.filter.is_oracle() {
+            "- | - | -".to_string()
+        } else {
+            format!(
+                "{}/{} | {} | {}",
+                after.iter().filter(|t| **t <= CONVERGE_WITHIN_S).count(),
+                rs.len(),
+                median_of(&after),
+                if rmse.is_empty() { "-".into() } else { format!("{:.3}", rmse.iter().sum::<f64>() / rmse.len() as f64) },
+            )
+        };
         let _ = writeln!(
             out,
-            "| {scenario} | {} | {kf} | {}/{} | {} | {}/{}: {} | {}/{} | {} | {} |",
+            "| {scenario} | {} | {kf} | {}/{} | {} | {}/{}: {} | {false_lost} | {reconverged} |",
             column.filter.name(),
             to_report.iter().filter(|d| **d <= 5.0).count(),
             rs.len(),
@@ -159,10 +172,6 @@ pub fn kidnap_markdown(results: &[CellResult]) -> String {
             to_lost.len(),
             rs.len(),
             median_of(&to_lost),
-            after.iter().filter(|t| **t <= CONVERGE_WITHIN_S).count(),
-            rs.len(),
-            median_of(&after),
-            if rmse.is_empty() { "-".into() } else { format!("{:.3}", rmse.iter().sum::<f64>() / rmse.len() as f64) },
         );
     }
     out
