@@ -250,6 +250,10 @@ pub struct CellResult {
     /// Mean particle count over the frames (KLD sampling varies it).
     #[serde(default)]
     pub mean_particles: f64,
+    /// The kidnapping oracle's per-frame log-likelihood ratios (nats,
+    /// `eval::kidnap::log_ratios`; empty for every other column).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub log_ratios_nats: Vec<f64>,
     /// Per-frame errors (m, deg), for Fig. 6.
     pub position_errors_m: Vec<f64>,
     pub orientation_errors_deg: Vec<f64>,
@@ -268,12 +272,17 @@ impl CellResult {
 /// Runs one cell: simulates `cell.scenario` with `cell.seed` (`frames`
 /// frames, default the scenario's) and filters it with the paper's
 /// Algorithm 1 at the column's settings; the filter's seed is the cell's seed.
+/// The oracles compute eq. (8) exactly, whatever `likelihood` says.
 pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod) -> Result<CellResult, String> {
-    let config = LikelihoodConfig::with_method(likelihood);
-    let Some(params) = cell.column.filter.params(cell.column.particles) else {
-        return if cell.column.filter == Filter::KidnapOracle { run_kidnap_oracle_cell(cell, frames, &config) } else { run_alias_cell(cell, frames, &config) };
-    };
-    run_cell_with(cell, frames, FilterParams { association: cell.column.association.filter(), likelihood: config, seed: cell.seed, ..params })
+    match cell.column.filter {
+        Filter::AliasOracle => run_alias_cell(cell, frames),
+        Filter::KidnapOracle => run_kidnap_oracle_cell(cell, frames),
+        f => {
+            let params = f.params(cell.column.particles).ok_or_else(|| format!("{} runs no filter", f.name()))?;
+            let likelihood = LikelihoodConfig::with_method(likelihood);
+            run_cell_with(cell, frames, FilterParams { association: cell.column.association.filter(), likelihood, seed: cell.seed, ..params })
+        }
+    }
 }
 
 /// As [`run_cell`] with the filter settings given (the cell's association,
@@ -350,35 +359,40 @@ impl CellRun {
     }
 }
 
-/// The [`Filter::KidnapOracle`] column: no filter; its alarms
-/// ([`kidnap::clairvoyant_alarms`], threshold
-/// [`kidnap::CLAIRVOYANT_THRESHOLD_NATS`]) are its "lost" reports (and
-/// the frames it stops reporting converged), its estimate the pose it
-/// believes (the truth, then the stale track: it never re-localises).
-fn run_kidnap_oracle_cell(cell: &Cell, frames: Option<usize>, config: &LikelihoodConfig) -> Result<CellResult, String> {
-    let Some(kidnap_frame) = cell.kidnap_frame.filter(|_| cell.column.association == Assoc::Rfs) else {
-        return Err("the kidnapping oracle weighs a kidnapped run's two poses by eq. (8) (RFS)".into());
+/// The [`Filter::KidnapOracle`] column: no filter; the CUSUM alarms of
+/// its log-likelihood ratios ([`kidnap::log_ratios`], kept in the result,
+/// threshold [`kidnap::CLAIRVOYANT_THRESHOLD_NATS`]) are its "lost"
+/// reports (and the frames it stops reporting converged), its estimate the
+/// pose it believes (the truth, then the stale track: it never re-localises).
+fn run_kidnap_oracle_cell(cell: &Cell, frames: Option<usize>) -> Result<CellResult, String> {
+    let (Some(kidnap_frame), Assoc::Rfs, Init::Local) = (cell.kidnap_frame, cell.column.association, cell.column.init) else {
+        return Err("the kidnapping oracle needs a kidnapped run with RFS association from a local start (it weighs the run's two poses by eq. (8))".into());
     };
     let c = CellRun::new(cell, frames)?;
+    if c.frames.len() < kidnap_frame {
+        return Err(format!("the run ends at frame {}, before its kidnapping at frame {kidnap_frame}", c.frames.len()));
+    }
     let map = &c.run.map;
-    let alarms = kidnap::clairvoyant_alarms(&c.model, map, &c.truths(), &c.prepared, kidnap_frame, kidnap::CLAIRVOYANT_THRESHOLD_NATS, config).map_err(|e| e.to_string())?;
+    let ratios = kidnap::log_ratios(&c.model, map, &c.truths(), &c.prepared, kidnap_frame).map_err(|e| e.to_string())?;
+    let alarms = kidnap::cusum_alarms(&ratios, kidnap::CLAIRVOYANT_THRESHOLD_NATS);
     let mut track = Track::new(cell);
     for (k, f) in c.frames.iter().enumerate() {
-        track.push(f, &if k + 1 < kidnap_frame { f.truth } else { kidnap_pose(map, f.truth) });
+        track.push(f, &kidnap::believed_pose(map, f.truth, k + 1, kidnap_frame));
     }
-    Ok(CellResult { lost_frames: alarms.clone(), unconverged_frames: alarms, ..track.finish() })
+    Ok(CellResult { lost_frames: alarms.clone(), unconverged_frames: alarms, log_ratios_nats: ratios, ..track.finish() })
 }
 
 /// The [`Filter::AliasOracle`] column: no filter; the estimate of each frame
 /// is the true pose shifted to the copy the exact alias posterior favours
 /// ([`alias::favoured_copies`]), the true pose where it favours the truth.
 /// Scenarios without aliases have nothing to rank: the truth throughout.
-fn run_alias_cell(cell: &Cell, frames: Option<usize>, config: &LikelihoodConfig) -> Result<CellResult, String> {
+fn run_alias_cell(cell: &Cell, frames: Option<usize>) -> Result<CellResult, String> {
     if cell.kidnap_frame.is_some() || cell.column.init != Init::Global || cell.column.association != Assoc::Rfs {
         return Err("the alias oracle ranks copies of a global start's path by eq. (8) (RFS), without kidnapping".into());
     }
     let c = CellRun::new(cell, frames)?;
-    let favoured = alias::favoured_copies(&c.model, &c.run.map, &c.truths(), &c.prepared, &c.sc.aliases(), config).map_err(|e| e.to_string())?;
+    let exact = LikelihoodConfig::with_method(LikelihoodMethod::Exact);
+    let favoured = alias::favoured_copies(&c.model, &c.run.map, &c.truths(), &c.prepared, &c.sc.aliases(), &exact).map_err(|e| e.to_string())?;
     let mut track = Track::new(cell);
     for (f, copy) in c.frames.iter().zip(favoured) {
         let [dx, dy] = copy.unwrap_or([0.0, 0.0]);
@@ -440,6 +454,7 @@ impl Track {
             reconvergence_frame,
             reconverged_after_s: reconvergence_frame.and_then(completed_s).zip(kidnap_s).map(|(a, b)| a - b),
             mean_particles: 0.0,
+            log_ratios_nats: Vec::new(),
             ut_median_ms: 0.0,
             ut_mean_ms: 0.0,
             position_errors_m: pe,
@@ -634,7 +649,7 @@ mod tests {
         for (seed, first) in [(1, 154), (10, 162)] {
             let r = run_cell(&cell(seed), Some(KIDNAP.2), LikelihoodMethod::Auto).unwrap();
             assert_eq!(r.lost_frames.iter().find(|f| **f >= KIDNAP.1 as u64), Some(&first), "seed {seed}: {:?}", r.lost_frames);
-            assert_eq!(r.lost_frames, r.unconverged_frames);
+            assert_eq!(r.lost_frames, kidnap::cusum_alarms(&r.log_ratios_nats, kidnap::CLAIRVOYANT_THRESHOLD_NATS));
             // Its estimate: the truth before, the stale track after (twice the
             // robot's distance from the centre off: over 5 m in the first 20 frames).
             let (before, after) = r.position_errors_m.split_at(KIDNAP.1 - 1);
@@ -643,6 +658,9 @@ mod tests {
             assert_eq!(r.reconverged_after_s, None);
         }
         assert!(run_cell(&Cell { kidnap_frame: None, ..cell(1) }, Some(20), LikelihoodMethod::Auto).is_err());
+        assert!(run_cell(&Cell { column: Column { init: Init::Global, ..column }, ..cell(1) }, Some(20), LikelihoodMethod::Auto).is_err());
+        let early = run_cell(&cell(1), Some(KIDNAP.1 - 50), LikelihoodMethod::Auto).unwrap_err();
+        assert!(early.contains("before its kidnapping"), "{early}");
         assert!(run_cell(&Cell { column: Column { association: Assoc::Mld, ..column }, ..cell(1) }, Some(20), LikelihoodMethod::Auto).is_err());
     }
 
@@ -662,6 +680,7 @@ mod tests {
             reconvergence_frame: None,
             reconverged_after_s: None,
             mean_particles: 1.0,
+            log_ratios_nats: Vec::new(),
             position_errors_m: vec![3.0, 1.0],
             orientation_errors_deg: vec![0.0, 2.0],
             ut_median_ms: 0.0,
@@ -679,6 +698,26 @@ mod tests {
         let mut lines = csv.lines();
         let header = fields(lines.next().unwrap());
         assert!(lines.all(|l| fields(l) == header), "{csv}");
+    }
+
+    #[test]
+    fn the_kidnapping_table_counts_reports_before_and_after() {
+        // Kidnapped at frame 3 of 8: the filter stops reporting converged at
+        // 2 (false) and 5, is lost at 6 and re-converges; the oracle's ratios
+        // alarm at 4 nats on frame 4 (1.5 + 1 + 3), at 1 nat on frames 2
+        // (false) and 3, and never at 8 nats.
+        let kidnapped = |filter| Cell { scenario: "fig4".into(), column: Column { filter, ..Column::plain(Assoc::Rfs, Init::Local, 1) }, seed: 1, kidnap_frame: Some(3) };
+        let mut f = two_frames(kidnapped(Filter::Adaptive));
+        (f.unconverged_frames, f.lost_frames, f.reconverged_after_s, f.reconvergence_frame) = (vec![2, 5], vec![6], Some(30.0), Some(2));
+        let mut o = two_frames(kidnapped(Filter::KidnapOracle));
+        o.log_ratios_nats = vec![0.0, 1.5, 1.0, 3.0, -1.0, 0.0, 0.0, 0.0];
+        (o.unconverged_frames, o.lost_frames) = (vec![4], vec![4]);
+        let md = table::kidnap_markdown(&[f, o]);
+        assert!(md.contains("| fig4 | adaptive | 3 | 1/1 | 2.0 | 1/1: 3.0 | 1 / 0 | 1/1 | 30.0 | 1.000 |"), "{md}");
+        assert!(md.contains("| fig4 | likelihood ratio knowing both poses (oracle) | 3 | 1/1 | 1.0 | 1/1: 1.0 | 0 / 0 | - | - | - |"), "{md}");
+        assert!(md.contains("| 1 | 1 | 1/1 | 0.0 | 1: 0 |") && md.contains("| 4 | 0 | 1/1 | 1.0 | 1: 1 |"), "{md}");
+        assert!(md.contains("| 8 | 0 | 0/1 | - | 1: - |"), "{md}");
+        assert!(md.contains("per seed: 1: 3.0."), "{md}");
     }
 
     #[test]

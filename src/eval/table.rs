@@ -135,25 +135,26 @@ pub fn global_markdown(results: &[CellResult]) -> String {
 
 /// The kidnapping study: per filter, how fast the filter reported itself
 /// lost (and how often it did before the kidnapping) and whether it
-/// re-converged on the new pose within 60 s (an oracle never does: "-").
+/// re-converged on the new pose within 60 s (an oracle never does: "-");
+/// then, when the kidnapping oracle ran, its delays and false alarms at
+/// other thresholds and the evidence of the first frames after the kidnapping.
 pub fn kidnap_markdown(results: &[CellResult]) -> String {
     let mut out = String::from(
-        "| scenario | filter | kidnapped at frame | stopped reporting converged within 5 frames | frames to that report, median | reported lost (frames after the kidnapping, median) | false lost reports before the kidnapping, all runs | re-converged within 60 s | re-converged after (s), median | RMSE after re-convergence (m), mean |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | filter | kidnapped at frame | stopped reporting converged within 5 frames | frames to that report, median | reported lost (frames after the kidnapping, median) | before the kidnapping, all runs: stopped reporting converged / reported lost | re-converged within 60 s | re-converged after (s), median | RMSE after re-convergence (m), mean |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (scenario, column, rs) in crate::eval::groups(results) {
-        let kf = rs[0].cell.kidnap_frame.unwrap_or(0) as u64;
-        let first_after = |frames: &[u64]| frames.iter().find(|f| **f >= kf).map(|f| (f - kf) as f64);
-        let to_report: Vec<f64> = rs.iter().filter_map(|r| first_after(&r.unconverged_frames)).collect();
-        let to_lost: Vec<f64> = rs.iter().filter_map(|r| first_after(&r.lost_frames)).collect();
-        let false_lost = rs.iter().map(|r| r.lost_frames.iter().filter(|f| **f < kf).count()).sum::<usize>();
-        let after: Vec<f64> = rs.iter().filter_map(|r| r.reconverged_after_s).collect();
-        let rmse: Vec<f64> = rs
-            .iter()
-            .filter_map(|r| r.reconvergence_frame.and_then(|f| crate::report::ErrorStats::of(&r.position_errors_m[f as usize - 1..]).map(|e| e.rmse)))
-            .collect();
+        let kf = kidnap_frame(&rs);
+        let to_report: Vec<f64> = rs.iter().filter_map(|r| first_after(&r.unconverged_frames, kf)).collect();
+        let to_lost: Vec<f64> = rs.iter().filter_map(|r| first_after(&r.lost_frames, kf)).collect();
+        let before = |f: fn(&CellResult) -> &Vec<u64>| rs.iter().map(|r| f(r).iter().filter(|x| **x < kf).count()).sum::<usize>();
         let reconverged = if column.filter.is_oracle() {
             "- | - | -".to_string()
         } else {
+            let after: Vec<f64> = rs.iter().filter_map(|r| r.reconverged_after_s).collect();
+            let rmse: Vec<f64> = rs
+                .iter()
+                .filter_map(|r| r.reconvergence_frame.and_then(|f| crate::report::ErrorStats::of(&r.position_errors_m[f as usize - 1..]).map(|e| e.rmse)))
+                .collect();
             format!(
                 "{}/{} | {} | {}",
                 after.iter().filter(|t| **t <= CONVERGE_WITHIN_S).count(),
@@ -164,7 +165,7 @@ pub fn kidnap_markdown(results: &[CellResult]) -> String {
         };
         let _ = writeln!(
             out,
-            "| {scenario} | {} | {kf} | {}/{} | {} | {}/{}: {} | {false_lost} | {reconverged} |",
+            "| {scenario} | {} | {kf} | {}/{} | {} | {}/{}: {} | {} / {} | {reconverged} |",
             column.filter.name(),
             to_report.iter().filter(|d| **d <= 5.0).count(),
             rs.len(),
@@ -172,8 +173,54 @@ pub fn kidnap_markdown(results: &[CellResult]) -> String {
             to_lost.len(),
             rs.len(),
             median_of(&to_lost),
+            before(|r| &r.unconverged_frames),
+            before(|r| &r.lost_frames),
         );
     }
+    let oracle: Vec<&CellResult> = results.iter().filter(|r| !r.log_ratios_nats.is_empty()).collect();
+    if !oracle.is_empty() {
+        out.push_str(&kidnap_oracle_markdown(&oracle));
+    }
+    out
+}
+
+/// The kidnapping frame of a group's runs (0 when not kidnapped).
+fn kidnap_frame(rs: &[&CellResult]) -> u64 {
+    rs.first().and_then(|r| r.cell.kidnap_frame).unwrap_or(0) as u64
+}
+
+/// Frames from `kf` to the first of `frames` at or after it.
+fn first_after(frames: &[u64], kf: u64) -> Option<f64> {
+    frames.iter().find(|f| **f >= kf).map(|f| (f - kf) as f64)
+}
+
+/// The kidnapping oracle at each of `eval::kidnap::THRESHOLDS_NATS` (its
+/// CUSUM rerun on the stored ratios), and per seed the log-likelihood
+/// ratio summed over the first 5 frames from the kidnapping.
+fn kidnap_oracle_markdown(rs: &[&CellResult]) -> String {
+    let kf = kidnap_frame(rs);
+    let mut out = String::from(
+        "\nThe likelihood-ratio reference at other thresholds (the same runs):\n\n| threshold (nats) | false alarms before the kidnapping, all runs | alarm within 5 frames | frames to the alarm, median | frames to the alarm, per seed |\n|---|---|---|---|---|\n",
+    );
+    for h in crate::eval::kidnap::THRESHOLDS_NATS {
+        let alarms: Vec<Vec<u64>> = rs.iter().map(|r| crate::eval::kidnap::cusum_alarms(&r.log_ratios_nats, h)).collect();
+        let delays: Vec<Option<f64>> = alarms.iter().map(|a| first_after(a, kf)).collect();
+        let found: Vec<f64> = delays.iter().flatten().copied().collect();
+        let _ = writeln!(
+            out,
+            "| {h} | {} | {}/{} | {} | {} |",
+            alarms.iter().map(|a| a.iter().filter(|f| **f < kf).count()).sum::<usize>(),
+            found.iter().filter(|d| **d <= 5.0).count(),
+            rs.len(),
+            median_of(&found),
+            rs.iter().zip(&delays).map(|(r, d)| format!("{}: {}", r.cell.seed, d.map_or("-".into(), |d| d.to_string()))).collect::<Vec<_>>().join(", "),
+        );
+    }
+    let evidence: Vec<String> = rs
+        .iter()
+        .map(|r| format!("{}: {:.1}", r.cell.seed, r.log_ratios_nats.iter().skip(kf.saturating_sub(1) as usize).take(5).sum::<f64>()))
+        .collect();
+    let _ = writeln!(out, "\nLog-likelihood ratio of the kidnapped pose against the stale track over the first 5 frames from the kidnapping (nats), per seed: {}.", evidence.join(", "));
     out
 }
 
