@@ -18,9 +18,11 @@
 //! reaches `h` (then starts again from 0). For independent, identically
 //! distributed frames this is the detector with the smallest worst-case
 //! mean delay at a given mean run to a false alarm (Lorden 1971,
-//! asymptotically; Moustakides 1986, exactly). Here the frames are
-//! independent but each has its own pair of poses, so it is a reference,
-//! not a bound: in one run another detector may alarm sooner by chance.
+//! asymptotically; Moustakides 1986, exactly). It is a reference, not a
+//! bound: one run of another detector may alarm sooner by chance, and here
+//! the frames are independent but each has its own pair of poses, so
+//! another detector (weighing frames differently, say) may be sooner even
+//! on average.
 //! What holds whatever the frames: the mean run to a false alarm is at
 //! least `e^h` frames (the CUSUM alarms no sooner than the Shiryaev-Roberts
 //! procedure at `e^h`, whose statistic minus `t` is a martingale while the
@@ -39,7 +41,7 @@ use crate::model::{PreparedDetections, SensorModel};
 pub const CLAIRVOYANT_THRESHOLD_NATS: f64 = 4.0;
 
 /// Thresholds of the study's trade-off table (nats).
-pub const THRESHOLDS_NATS: [f64; 6] = [1.0, 2.0, 3.0, 4.0, 6.0, 8.0];
+pub const THRESHOLDS_NATS: [f64; 7] = [1.0, 2.0, 2.5, 3.0, 4.0, 6.0, 8.0];
 
 /// Where a kidnapped robot is carried: the mirror image of its true pose
 /// through the centre of the map's bounds, turned round (far from where the
@@ -75,6 +77,17 @@ pub fn log_ratios(model: &SensorModel, map: &SemanticMap, truths: &[Pose2], fram
             Ok(ll(&kidnap_pose(map, believed))? - ll(&believed)?)
         })
         .collect()
+}
+
+/// The largest value Page's CUSUM of `ratios` takes over `frames` frames
+/// from frame `from` (1-based), started afresh there: a fresh CUSUM with
+/// threshold `h` alarms within them exactly when this is at least `h`.
+pub fn peak_cusum(ratios: &[f64], from: usize, frames: usize) -> f64 {
+    let mut sum = 0.0f64;
+    ratios.iter().skip(from.saturating_sub(1)).take(frames).fold(0.0, |peak, l| {
+        sum = (sum + l).max(0.0);
+        peak.max(sum)
+    })
 }
 
 /// The frames (1-based) at which Page's CUSUM of `ratios` reaches `h`,
@@ -133,6 +146,19 @@ mod tests {
     fn the_cusum_restarts_after_each_alarm() {
         assert_eq!(cusum_alarms(&[1.0, 1.0, -5.0, 3.0, 0.5, 4.0], 2.0), vec![2, 4, 6]);
         assert_eq!(cusum_alarms(&[1.5, -2.0, 1.5], 2.0), Vec::<u64>::new());
+    }
+
+    #[test]
+    fn the_peak_is_where_a_fresh_cusum_would_alarm() {
+        let ratios = [9.0, -3.0, 1.0, 2.5, -0.5, 1.0, 7.0];
+        // From frame 2: 0, 1, 3.5, 3, 4 over five frames (frame 7 is the sixth).
+        assert_eq!(peak_cusum(&ratios, 2, 5), 4.0);
+        assert_eq!(peak_cusum(&ratios, 2, 6), 11.0);
+        for h in [3.0, 4.0, 4.5] {
+            let fresh = cusum_alarms(&ratios[1..6], h);
+            assert_eq!(!fresh.is_empty(), peak_cusum(&ratios, 2, 5) >= h, "h {h}");
+        }
+        assert_eq!(peak_cusum(&ratios, 8, 5), 0.0);
     }
 
     #[test]

@@ -645,11 +645,13 @@ mod tests {
         let column = Column { filter: Filter::KidnapOracle, ..Column::plain(Assoc::Rfs, Init::Local, 0) };
         let cell = |seed| Cell { scenario: KIDNAP.0.into(), column, seed, kidnap_frame: Some(KIDNAP.1) };
         // The first alarm after the kidnapping (measured): seed 1 4 frames
-        // after it; seed 10 12 frames (the frames after it fit both poses alike).
+        // after it; seed 10 12 frames (the frames after it favour neither pose overall).
         for (seed, first) in [(1, 154), (10, 162)] {
             let r = run_cell(&cell(seed), Some(KIDNAP.2), LikelihoodMethod::Auto).unwrap();
             assert_eq!(r.lost_frames.iter().find(|f| **f >= KIDNAP.1 as u64), Some(&first), "seed {seed}: {:?}", r.lost_frames);
+            assert_eq!(r.log_ratios_nats.len(), KIDNAP.2);
             assert_eq!(r.lost_frames, kidnap::cusum_alarms(&r.log_ratios_nats, kidnap::CLAIRVOYANT_THRESHOLD_NATS));
+            assert_eq!(r.unconverged_frames, r.lost_frames);
             // Its estimate: the truth before, the stale track after (twice the
             // robot's distance from the centre off: over 5 m in the first 20 frames).
             let (before, after) = r.position_errors_m.split_at(KIDNAP.1 - 1);
@@ -702,22 +704,26 @@ mod tests {
 
     #[test]
     fn the_kidnapping_table_counts_reports_before_and_after() {
-        // Kidnapped at frame 3 of 8: the filter stops reporting converged at
-        // 2 (false) and 5, is lost at 6 and re-converges; the oracle's ratios
-        // alarm at 4 nats on frame 4 (1.5 + 1 + 3), at 1 nat on frames 2
-        // (false) and 3, and never at 8 nats.
+        // Kidnapped at frame 3 of 9: the filter stops reporting converged at
+        // 2 (false) and 5, is lost at 6 and re-converges from frame 6.
         let kidnapped = |filter| Cell { scenario: "fig4".into(), column: Column { filter, ..Column::plain(Assoc::Rfs, Init::Local, 1) }, seed: 1, kidnap_frame: Some(3) };
         let mut f = two_frames(kidnapped(Filter::Adaptive));
-        (f.unconverged_frames, f.lost_frames, f.reconverged_after_s, f.reconvergence_frame) = (vec![2, 5], vec![6], Some(30.0), Some(2));
+        (f.unconverged_frames, f.lost_frames, f.reconverged_after_s, f.reconvergence_frame) = (vec![2, 5], vec![6], Some(30.0), Some(6));
+        f.position_errors_m = vec![3.0, 1.0, 9.0, 9.0, 9.0, 1.0, 1.0, 1.0, 1.0];
+        // The oracle's CUSUM alarms at 1 nat on frames 2 (false) and 3, at 4
+        // on frame 4 (1.5 + 1 + 3), at 6 on frame 8 (5 frames after the
+        // kidnapping: within 5), at 8 on frame 9 (6 frames: not within).
         let mut o = two_frames(kidnapped(Filter::KidnapOracle));
-        o.log_ratios_nats = vec![0.0, 1.5, 1.0, 3.0, -1.0, 0.0, 0.0, 0.0];
+        o.log_ratios_nats = vec![0.0, 1.5, 1.0, 3.0, -1.0, 0.5, 0.5, 2.0, 2.0];
         (o.unconverged_frames, o.lost_frames) = (vec![4], vec![4]);
         let md = table::kidnap_markdown(&[f, o]);
         assert!(md.contains("| fig4 | adaptive | 3 | 1/1 | 2.0 | 1/1: 3.0 | 1 / 0 | 1/1 | 30.0 | 1.000 |"), "{md}");
         assert!(md.contains("| fig4 | likelihood ratio knowing both poses (oracle) | 3 | 1/1 | 1.0 | 1/1: 1.0 | 0 / 0 | - | - | - |"), "{md}");
-        assert!(md.contains("| 1 | 1 | 1/1 | 0.0 | 1: 0 |") && md.contains("| 4 | 0 | 1/1 | 1.0 | 1: 1 |"), "{md}");
-        assert!(md.contains("| 8 | 0 | 0/1 | - | 1: - |"), "{md}");
-        assert!(md.contains("per seed: 1: 3.0."), "{md}");
+        for row in ["| 1 | 1 | 1/1 | 0.0 | 1: 0 |", "| 4 | 0 | 1/1 | 1.0 | 1: 1 |", "| 6 | 0 | 1/1 | 5.0 | 1: 5 |", "| 8 | 0 | 0/1 | 6.0 | 1: 6 |"] {
+            assert!(md.contains(row), "{row} in {md}");
+        }
+        // A fresh CUSUM over frames 3-8: 1, 4, 3, 3.5, 4, 6 (frame 9 is beyond).
+        assert!(md.contains("frames 3-8") && md.contains("per seed: 1: 6.00."), "{md}");
     }
 
     #[test]

@@ -177,10 +177,8 @@ pub fn kidnap_markdown(results: &[CellResult]) -> String {
             before(|r| &r.lost_frames),
         );
     }
-    let oracle: Vec<&CellResult> = results.iter().filter(|r| !r.log_ratios_nats.is_empty()).collect();
-    if !oracle.is_empty() {
-        out.push_str(&kidnap_oracle_markdown(&oracle));
-    }
+    let oracle: Vec<CellResult> = results.iter().filter(|r| !r.log_ratios_nats.is_empty()).cloned().collect();
+    out.push_str(&kidnap_oracle_markdown(&oracle));
     out
 }
 
@@ -195,32 +193,40 @@ fn first_after(frames: &[u64], kf: u64) -> Option<f64> {
 }
 
 /// The kidnapping oracle at each of `eval::kidnap::THRESHOLDS_NATS` (its
-/// CUSUM rerun on the stored ratios), and per seed the log-likelihood
-/// ratio summed over the first 5 frames from the kidnapping.
-fn kidnap_oracle_markdown(rs: &[&CellResult]) -> String {
-    let kf = kidnap_frame(rs);
-    let mut out = String::from(
-        "\nThe likelihood-ratio reference at other thresholds (the same runs):\n\n| threshold (nats) | false alarms before the kidnapping, all runs | alarm within 5 frames | frames to the alarm, median | frames to the alarm, per seed |\n|---|---|---|---|---|\n",
-    );
-    for h in crate::eval::kidnap::THRESHOLDS_NATS {
-        let alarms: Vec<Vec<u64>> = rs.iter().map(|r| crate::eval::kidnap::cusum_alarms(&r.log_ratios_nats, h)).collect();
-        let delays: Vec<Option<f64>> = alarms.iter().map(|a| first_after(a, kf)).collect();
-        let found: Vec<f64> = delays.iter().flatten().copied().collect();
+/// CUSUM rerun on the stored ratios), and per seed the evidence a report
+/// within 5 frames could use: the peak of a CUSUM started afresh at the
+/// kidnapping over its first 6 frames. One table per scenario.
+fn kidnap_oracle_markdown(results: &[CellResult]) -> String {
+    let mut out = String::new();
+    for (scenario, _, rs) in crate::eval::groups(results) {
+        let kf = kidnap_frame(&rs);
+        let _ = write!(
+            out,
+            "\nThe likelihood-ratio reference on {scenario} at other thresholds (the same runs; medians over the runs with an alarm after the kidnapping):\n\n| threshold (nats) | false alarms before the kidnapping, all runs | alarm within 5 frames | frames to the alarm, median | frames to the alarm, per seed |\n|---|---|---|---|---|\n"
+        );
+        for h in crate::eval::kidnap::THRESHOLDS_NATS {
+            let alarms: Vec<Vec<u64>> = rs.iter().map(|r| crate::eval::kidnap::cusum_alarms(&r.log_ratios_nats, h)).collect();
+            let delays: Vec<Option<f64>> = alarms.iter().map(|a| first_after(a, kf)).collect();
+            let found: Vec<f64> = delays.iter().flatten().copied().collect();
+            let _ = writeln!(
+                out,
+                "| {h} | {} | {}/{} | {} | {} |",
+                alarms.iter().map(|a| a.iter().filter(|f| **f < kf).count()).sum::<usize>(),
+                found.iter().filter(|d| **d <= 5.0).count(),
+                rs.len(),
+                median_of(&found),
+                rs.iter().zip(&delays).map(|(r, d)| format!("{}: {}", r.cell.seed, d.map_or("-".into(), |d| d.to_string()))).collect::<Vec<_>>().join(", "),
+            );
+        }
+        let peaks: Vec<String> =
+            rs.iter().map(|r| format!("{}: {:.2}", r.cell.seed, crate::eval::kidnap::peak_cusum(&r.log_ratios_nats, kf as usize, 6))).collect();
         let _ = writeln!(
             out,
-            "| {h} | {} | {}/{} | {} | {} |",
-            alarms.iter().map(|a| a.iter().filter(|f| **f < kf).count()).sum::<usize>(),
-            found.iter().filter(|d| **d <= 5.0).count(),
-            rs.len(),
-            median_of(&found),
-            rs.iter().zip(&delays).map(|(r, d)| format!("{}: {}", r.cell.seed, d.map_or("-".into(), |d| d.to_string()))).collect::<Vec<_>>().join(", "),
+            "\nEvidence for a report within 5 frames: the peak of the reference's CUSUM started afresh at the kidnapping, over frames {kf}-{} (nats; a report within 5 frames at threshold h needs a peak of at least h), per seed: {}.",
+            kf + 5,
+            peaks.join(", ")
         );
     }
-    let evidence: Vec<String> = rs
-        .iter()
-        .map(|r| format!("{}: {:.1}", r.cell.seed, r.log_ratios_nats.iter().skip(kf.saturating_sub(1) as usize).take(5).sum::<f64>()))
-        .collect();
-    let _ = writeln!(out, "\nLog-likelihood ratio of the kidnapped pose against the stale track over the first 5 frames from the kidnapping (nats), per seed: {}.", evidence.join(", "));
     out
 }
 
