@@ -139,8 +139,8 @@ pub fn global_markdown(results: &[CellResult]) -> String {
 /// then, when the kidnapping oracle ran, its delays and false alarms at
 /// other thresholds and the evidence of the first frames after the kidnapping.
 pub fn kidnap_markdown(results: &[CellResult]) -> String {
-    let mut out = String::from(
-        "| scenario | filter | kidnapped at frame | stopped reporting converged within 5 frames | frames to that report, median | reported lost (frames after the kidnapping, median) | before the kidnapping, all runs: stopped reporting converged / reported lost | re-converged within 60 s | re-converged after (s), median | RMSE after re-convergence (m), mean |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    let mut out = format!(
+        "| scenario | filter | kidnapped at frame | stopped reporting converged within {REPORT_WITHIN} frames | frames to that report, median | reported lost (frames after the kidnapping, median) | before the kidnapping, all runs: stopped reporting converged / reported lost | re-converged within 60 s | re-converged after (s), median | RMSE after re-convergence (m), mean |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (scenario, column, rs) in crate::eval::groups(results) {
         let kf = kidnap_frame(&rs);
@@ -167,7 +167,7 @@ pub fn kidnap_markdown(results: &[CellResult]) -> String {
             out,
             "| {scenario} | {} | {kf} | {}/{} | {} | {}/{}: {} | {} / {} | {reconverged} |",
             column.filter.name(),
-            to_report.iter().filter(|d| **d <= 5.0).count(),
+            within(&to_report),
             rs.len(),
             median_of(&to_report),
             to_lost.len(),
@@ -177,9 +177,16 @@ pub fn kidnap_markdown(results: &[CellResult]) -> String {
             before(|r| &r.lost_frames),
         );
     }
-    let oracle: Vec<CellResult> = results.iter().filter(|r| !r.log_ratios_nats.is_empty()).cloned().collect();
-    out.push_str(&kidnap_oracle_markdown(&oracle));
+    out.push_str(&kidnap_oracle_markdown(results));
     out
+}
+
+/// Frames after the kidnapping within which a report counts as prompt.
+const REPORT_WITHIN: u64 = 5;
+
+/// How many of `delays` (frames) are within [`REPORT_WITHIN`].
+fn within(delays: &[f64]) -> usize {
+    delays.iter().filter(|d| **d <= REPORT_WITHIN as f64).count()
 }
 
 /// The kidnapping frame of a group's runs (0 when not kidnapped).
@@ -192,17 +199,21 @@ fn first_after(frames: &[u64], kf: u64) -> Option<f64> {
     frames.iter().find(|f| **f >= kf).map(|f| (f - kf) as f64)
 }
 
-/// The kidnapping oracle at each of `eval::kidnap::THRESHOLDS_NATS` (its
-/// CUSUM rerun on the stored ratios), and per seed the evidence a report
-/// within 5 frames could use: the peak of a CUSUM started afresh at the
-/// kidnapping over its first 6 frames. One table per scenario.
+/// The kidnapping oracle's runs among `results` at each of
+/// `eval::kidnap::THRESHOLDS_NATS` (its CUSUM rerun on the stored ratios),
+/// and per seed the evidence a prompt report could use: the peak of a
+/// CUSUM started afresh at the kidnapping over the frames up to
+/// [`REPORT_WITHIN`] after it. One table per scenario.
 fn kidnap_oracle_markdown(results: &[CellResult]) -> String {
     let mut out = String::new();
-    for (scenario, _, rs) in crate::eval::groups(results) {
+    for (scenario, column, rs) in crate::eval::groups(results) {
+        if column.filter != crate::eval::Filter::KidnapOracle {
+            continue;
+        }
         let kf = kidnap_frame(&rs);
         let _ = write!(
             out,
-            "\nThe likelihood-ratio reference on {scenario} at other thresholds (the same runs; medians over the runs with an alarm after the kidnapping):\n\n| threshold (nats) | false alarms before the kidnapping, all runs | alarm within 5 frames | frames to the alarm, median | frames to the alarm, per seed |\n|---|---|---|---|---|\n"
+            "\nThe likelihood-ratio reference on {scenario} at other thresholds (the same runs; medians over the runs with an alarm after the kidnapping):\n\n| threshold (nats) | false alarms before the kidnapping, all runs | alarm within {REPORT_WITHIN} frames | frames to the alarm, median | frames to the alarm, per seed |\n|---|---|---|---|---|\n"
         );
         for h in crate::eval::kidnap::THRESHOLDS_NATS {
             let alarms: Vec<Vec<u64>> = rs.iter().map(|r| crate::eval::kidnap::cusum_alarms(&r.log_ratios_nats, h)).collect();
@@ -212,18 +223,18 @@ fn kidnap_oracle_markdown(results: &[CellResult]) -> String {
                 out,
                 "| {h} | {} | {}/{} | {} | {} |",
                 alarms.iter().map(|a| a.iter().filter(|f| **f < kf).count()).sum::<usize>(),
-                found.iter().filter(|d| **d <= 5.0).count(),
+                within(&found),
                 rs.len(),
                 median_of(&found),
                 rs.iter().zip(&delays).map(|(r, d)| format!("{}: {}", r.cell.seed, d.map_or("-".into(), |d| d.to_string()))).collect::<Vec<_>>().join(", "),
             );
         }
         let peaks: Vec<String> =
-            rs.iter().map(|r| format!("{}: {:.2}", r.cell.seed, crate::eval::kidnap::peak_cusum(&r.log_ratios_nats, kf as usize, 6))).collect();
+            rs.iter().map(|r| format!("{}: {:.2}", r.cell.seed, crate::eval::kidnap::peak_cusum(&r.log_ratios_nats, kf as usize, REPORT_WITHIN as usize + 1))).collect();
         let _ = writeln!(
             out,
-            "\nEvidence for a report within 5 frames: the peak of the reference's CUSUM started afresh at the kidnapping, over frames {kf}-{} (nats; a report within 5 frames at threshold h needs a peak of at least h), per seed: {}.",
-            kf + 5,
+            "\nEvidence for a report within {REPORT_WITHIN} frames: the peak of the reference's CUSUM started afresh at the kidnapping, over frames {kf}-{} (nats; a report within {REPORT_WITHIN} frames at threshold h needs a peak of at least h), per seed: {}.",
+            kf + REPORT_WITHIN,
             peaks.join(", ")
         );
     }
