@@ -57,7 +57,7 @@ pub struct RunArgs {
     /// Frames per run (default: each scenario's).
     #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub frames: Option<usize>,
-    /// Also Fig. 6: fig4, RMSE per iteration across this many seeds for RFS(L), RFS(G) and MLD(G).
+    /// Also Fig. 6: fig4, RMSE per iteration across this many seeds for RFS(L), RFS(G) and MLD(G) (the plain filter), and for the default filter's RFS(G), without and with a tempered search.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub fig6_seeds: Option<u64>,
     /// Also the scaling study: update time against particles (fig4) and object density (fig5) per likelihood method.
@@ -173,7 +173,9 @@ fn fig6_columns(spec: &Spec) -> Vec<Column> {
         return quick_columns("fig4");
     }
     let all = eval::table1_columns("fig4");
-    vec![all[3], all[4], all[1]]
+    // The paper's three curves (plain filter), then semloc's default at
+    // RFS(G)'s count, without and with a tempered search.
+    vec![all[3], all[4], all[1], Column { filter: eval::Filter::Adaptive, ..all[4] }, Column { filter: eval::Filter::Tempered, ..all[4] }]
 }
 
 /// Every cell of a spec: Table I's grid, then Fig. 6's (without repeats), in a fixed order.
@@ -487,22 +489,25 @@ fn results_page(r: &Results, table_md: &str, dir: &Path, page: &Path, fig6: &[(S
     }
     s.push_str(table_md);
     if !fig6.is_empty() {
-        s.push_str(&format!("## Fig. 6\n\nRMSE per iteration across {} seeds of fig4 ([CSV]({}), plot below).\n\n", r.spec.fig6_seeds.unwrap_or(0), relative_to(page, &dir.join("fig6.csv"))));
+        s.push_str(&format!("## Fig. 6\n\nRMSE per iteration across {} seeds of fig4 ([CSV]({}), plot below): the paper's three curves with its plain filter, and semloc's default filter (`adaptive`) from the same global start with as many particles, without and with a tempered search (`FilterParams::search_tempering` = {}: the likelihood to that power until the first convergence, off by default). Per-seed PE / OE as Table I's (the error averaged over all frames of a run); the paper's Table I gives RFS(G) with 5K particles on its Fig. 4 scene PE 0.72 m, OE 9.17 deg.\n\n", r.spec.fig6_seeds.unwrap_or(0), relative_to(page, &dir.join("fig6.csv")), crate::filter::FilterParams::SEARCH_TEMPERING));
         s.push_str(&format!("![Fig. 6]({})\n\n", relative_to(page, &dir.join("fig6.png"))));
-        s.push_str("| curve | per-iteration RMSE, mean over the last half: position (m) | orientation (deg) | converged seeds | per-seed PE: median (m) | per-seed OE: median (deg) |\n|---|---|---|---|---|---|\n");
+        s.push_str("| curve | per-iteration RMSE, mean over the last half: position (m) | orientation (deg) | converged seeds | per-seed PE: mean (m) | median (m) | per-seed OE: mean (deg) | median (deg) |\n|---|---|---|---|---|---|---|---|\n");
         for ((name, rows), column) in fig6.iter().zip(fig6_columns(&r.spec)) {
             let half = &rows[rows.len() / 2..];
             let n = half.len().max(1) as f64;
             let runs: Vec<&CellResult> =
                 r.cells.iter().filter(|c| c.cell.scenario == "fig4" && c.cell.column == column && c.cell.seed <= r.spec.fig6_seeds.unwrap_or(0)).collect();
             let median = |f: fn(&CellResult) -> f64| crate::report::quantile(&runs.iter().map(|c| f(c)).collect::<Vec<_>>(), 0.5);
+            let mean = |f: fn(&CellResult) -> f64| runs.iter().map(|c| f(c)).sum::<f64>() / runs.len().max(1) as f64;
             s.push_str(&format!(
-                "| {name} | {:.3} | {:.2} | {}/{} | {:.2} | {:.2} |\n",
+                "| {name} | {:.3} | {:.2} | {}/{} | {:.2} | {:.2} | {:.2} | {:.2} |\n",
                 half.iter().map(|r| r.1).sum::<f64>() / n,
                 half.iter().map(|r| r.2).sum::<f64>() / n,
                 runs.iter().filter(|c| c.convergence_frame.is_some()).count(),
                 runs.len(),
+                mean(|c| c.pe_m),
                 median(|c| c.pe_m),
+                mean(|c| c.oe_deg),
                 median(|c| c.oe_deg)
             ));
         }

@@ -116,6 +116,9 @@ pub struct Args {
     /// Switch techniques of the adaptive filter off: area, proposal, augmented, kld, check (comma-separated).
     #[arg(long, value_delimiter = ',', value_parser = parse_technique)]
     pub without: Vec<Technique>,
+    /// Temper a global search: the likelihood to this power in (0, 1] until the filter first reports itself converged (off by default; 0.5 helps a few thousand particles, see the README).
+    #[arg(long)]
+    pub search_tempering: Option<f64>,
     /// Seed of every random draw (particle streams are derived from it, the frame and the index).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -243,6 +246,11 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     if !args.without.is_empty() && args.filter != Preset::Adaptive {
         bail!("--without switches techniques of --filter adaptive off; --filter {} has none", args.filter.name());
     }
+    if let Some(beta) = args.search_tempering
+        && !(beta > 0.0 && beta <= 1.0)
+    {
+        bail!("--search-tempering {beta}: the exponent must be in (0, 1]");
+    }
     let preset = match args.filter {
         Preset::Adaptive => args.without.iter().fold(FilterParams::adaptive(args.particles), |p, t| p.without(*t)),
         Preset::Plain => FilterParams::plain(args.particles),
@@ -256,6 +264,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         likelihood: crate::likelihood::LikelihoodConfig::with_method(args.likelihood),
         motion_noise: config.motion_noise,
         seed: args.seed,
+        search_tempering: args.search_tempering,
         ..preset
     };
     let params = ReplayParams {
@@ -279,7 +288,11 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         particles: args.particles,
         association: format!("{:?}", args.association).to_lowercase(),
         init: format!("{:?}", args.init).to_lowercase(),
-        filter: std::iter::once(args.filter.name().to_string()).chain(args.without.iter().map(|t| format!("without {}", t.name()))).collect::<Vec<_>>().join(", "),
+        filter: std::iter::once(args.filter.name().to_string())
+            .chain(args.without.iter().map(|t| format!("without {}", t.name())))
+            .chain(args.search_tempering.map(|b| format!("search tempered to the power {b}")))
+            .collect::<Vec<_>>()
+            .join(", "),
         likelihood: args.likelihood.name().into(),
         seed: args.seed,
     };

@@ -82,6 +82,8 @@ pub enum Filter {
     NoAugmented,
     NoKld,
     NoCheck,
+    /// The default with a tempered search (`FilterParams::SEARCH_TEMPERING`; not in the study).
+    Tempered,
     /// No filter: the copy of the true path the exact alias posterior favours (`alias`).
     AliasOracle,
     /// No filter: the kidnapping's clairvoyant detector (`kidnap`), knowing both poses.
@@ -101,6 +103,7 @@ impl Filter {
             Filter::NoAugmented => "adaptive without augmented MCL",
             Filter::NoKld => "adaptive without KLD",
             Filter::NoCheck => "adaptive without predictive check",
+            Filter::Tempered => "adaptive with tempered search",
             Filter::AliasOracle => "exact alias posterior (oracle)",
             Filter::KidnapOracle => "likelihood ratio knowing both poses (oracle)",
         }
@@ -123,6 +126,7 @@ impl Filter {
             Filter::NoAugmented => a.without(Technique::Augmented),
             Filter::NoKld => a.without(Technique::Kld),
             Filter::NoCheck => a.without(Technique::Check),
+            Filter::Tempered => FilterParams { search_tempering: Some(FilterParams::SEARCH_TEMPERING), ..a },
         })
     }
 }
@@ -692,7 +696,7 @@ mod tests {
 
     #[test]
     fn every_filter_is_one_csv_field() {
-        let filters = Filter::STUDY.into_iter().chain([Filter::AliasOracle, Filter::KidnapOracle]);
+        let filters = Filter::STUDY.into_iter().chain([Filter::Tempered, Filter::AliasOracle, Filter::KidnapOracle]);
         let rows: Vec<CellResult> =
             filters.map(|filter| two_frames(Cell { scenario: "fig9".into(), column: Column { filter, ..Column::plain(Assoc::Rfs, Init::Global, 1) }, seed: 1, kidnap_frame: None })).collect();
         let csv = table::results_csv(&rows);

@@ -37,6 +37,18 @@
 //! - the lost / converged indicator (`status`), always computed (without
 //!   the check from the fit trend and the cloud's concentration alone).
 //!
+//! Also beyond the paper, and off in both presets: a tempered search
+//! (`search_tempering`). From a global start and until the filter first
+//! reports itself converged, the weights are multiplied by `p(Z | x)^beta`
+//! instead of `p(Z | x)`: the power posterior of annealed importance
+//! sampling (Neal 2001), held at one temperature. A few thousand particles
+//! spread over the whole map otherwise give all the weight to the
+//! best-fitting few wrong modes before the evidence separates them from the
+//! truth, and resampling loses the truth's neighbourhood. It is the wider
+//! belief of weaker evidence, an approximation the filter leaves at its
+//! first convergence (from then on every frame counts in full); the
+//! reported `log_mean_likelihood` and the status fit stay untempered.
+//!
 //! No I/O here: the filter takes motion and prepared detections and returns
 //! a [`StepReport`]. Randomness comes from `crate::rng` streams keyed by
 //! (seed, frame, particle index); sums run in particle order and maxima break
@@ -141,6 +153,13 @@ pub struct FilterParams {
     pub kld: Option<KldSampling>,
     /// The lost / converged indicator (and the averages augmented MCL reads).
     pub status: StatusParams,
+    /// Exponent `beta` in (0, 1] of the likelihood while a global start has
+    /// not yet converged (module doc); `None` (both presets) for the exact
+    /// update. For small particle budgets: with the adaptive filter at 5K
+    /// particles on fig4, [`Self::SEARCH_TEMPERING`] brought the mean PE of
+    /// seeds 1-50 from 1.11 m to 0.83 m (`docs/results.md`, Fig. 6), but at
+    /// 20K it slowed the searches on the hallway and fig9 (see the README).
+    pub search_tempering: Option<f64>,
     /// The one seed of the run.
     pub seed: u64,
 }
@@ -159,6 +178,7 @@ impl FilterParams {
             augmented: None,
             kld: None,
             status: StatusParams { check: None, ..StatusParams::default() },
+            search_tempering: None,
             seed: 0,
         }
     }
@@ -168,6 +188,15 @@ impl FilterParams {
     pub fn with_recovery(particles: usize) -> Self {
         Self { augmented: Some(AugmentedMcl { min_injection: 0.02, ..AugmentedMcl::default() }), ..Self::plain(particles) }
     }
+
+    /// The `search_tempering` exponent semloc suggests for small particle
+    /// budgets. Chosen on fig4 at 5K with a first version that also gave
+    /// the status the tempered evidence (scratch runs): mean PE over seeds
+    /// 1-200 0.85 m at 0.5, 0.95 m at 0.7, 1.16 m untempered; seeds 1-50
+    /// 0.82 m at 0.6, 1.17 m at 0.3. An exponent chosen per frame to keep
+    /// the update's effective sample size (0.5-0.85 of the prior's) did
+    /// worse: 1.06-1.31 m on seeds 1-50.
+    pub const SEARCH_TEMPERING: f64 = 0.5;
 
     /// semloc's default mix: the plain filter with the mapped-area prior,
     /// detection-driven resets, augmented MCL, KLD sampling (at most
@@ -263,6 +292,9 @@ pub struct StepReport {
     /// `eps` they stand for (the "could be anywhere" part of the prior).
     pub reset_fraction: f64,
     pub reset_mass: f64,
+    /// Exponent of this frame's likelihood in the weights (`search_tempering`
+    /// while a global start searches, else 1).
+    pub tempering: f64,
     pub injected: usize,
     /// Whether the redrawn particles came from the detection-driven proposal (else uniform).
     pub from_proposal: bool,
@@ -329,6 +361,11 @@ impl ParticleFilter {
         params.status.validate().map_err(FilterError::InvalidParams)?;
         params.proposal.map_or(Ok(()), |p| p.validate()).map_err(FilterError::InvalidParams)?;
         params.kld.map_or(Ok(()), |k| k.validate()).map_err(FilterError::InvalidParams)?;
+        if let Some(beta) = params.search_tempering
+            && !(beta > 0.0 && beta <= 1.0)
+        {
+            return Err(FilterError::InvalidParams(format!("search_tempering = {beta} must be in (0, 1]")));
+        }
         if map.classes() != model.classes() {
             return Err(FilterError::InvalidParams(format!(
                 "the map's classes {:?} differ from the sensor model's {:?}",
@@ -472,7 +509,8 @@ impl ParticleFilter {
         self.frame = frame;
         self.poses = poses;
         self.log_weights = log_weights;
-        let (log_mean_likelihood, degenerate) = self.apply_likelihoods(&lls);
+        let tempering = self.tempering();
+        let (log_mean_likelihood, degenerate) = self.apply_likelihoods(&lls, tempering.unwrap_or(1.0));
         let weights = self.weights();
         let cloud = estimate::Cloud::new(&self.poses);
         let estimate = cloud.estimate(&weights);
@@ -502,6 +540,7 @@ impl ParticleFilter {
             resampled,
             reset_fraction,
             reset_mass,
+            tempering: tempering.unwrap_or(1.0),
             injected,
             from_proposal,
             particles: self.poses.len(),
@@ -659,6 +698,12 @@ impl ParticleFilter {
         self.evaluate(scratch)
     }
 
+    /// The likelihood's exponent this frame when it is not 1: a global
+    /// start that has not converged yet, with `search_tempering` on.
+    fn tempering(&self) -> Option<f64> {
+        self.params.search_tempering.filter(|b| *b != 1.0 && self.global_start && !self.tracker.has_converged())
+    }
+
     /// Whether the mapped-area prior (when on) gives `pose` zero weight.
     fn outside(&self, pose: &Pose2) -> bool {
         self.params.area_prior && !self.area.contains([pose.x, pose.y])
@@ -703,13 +748,18 @@ impl ParticleFilter {
         check::residual(&self.model, &pick_poses, &picks, &observed, n_detections, self.params.seed, frame, &CheckScoring(self))
     }
 
-    /// Multiplies each weight by its likelihood and normalises in log space.
-    /// Returns `ln sum_k w_k p(Z | x_k)` and whether no particle had a
+    /// Multiplies each weight by its likelihood raised to `beta` (1 but
+    /// while the search is tempered) and normalises in log space. Returns
+    /// `ln sum_k w_k p(Z | x_k)` (untempered) and whether no particle had a
     /// positive likelihood, in which case the weights stay as they were.
-    fn apply_likelihoods(&mut self, lls: &[f64]) -> (f64, bool) {
-        let updated: Vec<f64> =
-            self.log_weights.iter().zip(lls).map(|(lw, ll)| if ll.is_nan() || lw.is_nan() { f64::NEG_INFINITY } else { lw + ll }).collect();
+    fn apply_likelihoods(&mut self, lls: &[f64], beta: f64) -> (f64, bool) {
+        let updated_with = |beta: f64| -> Vec<f64> {
+            self.log_weights.iter().zip(lls).map(|(lw, ll)| if ll.is_nan() || lw.is_nan() { f64::NEG_INFINITY } else { lw + beta * ll }).collect()
+        };
+        let updated = updated_with(beta);
         let log_norm = log_sum_exp(&updated);
+        // The same support: finite exactly when `log_norm` is.
+        let log_evidence = if beta == 1.0 { log_norm } else { log_sum_exp(&updated_with(1.0)) };
         if !log_norm.is_finite() {
             // Keep the prior weights, normalised (resets may have changed their sum).
             let prior_norm = log_sum_exp(&self.log_weights);
@@ -722,7 +772,7 @@ impl ParticleFilter {
             return (f64::NEG_INFINITY, true);
         }
         self.log_weights = updated.into_iter().map(|w| w - log_norm).collect();
-        (log_norm, false)
+        (log_evidence, false)
     }
 
     /// Measurement update alone (no motion, no resampling): multiplies each
@@ -731,7 +781,7 @@ impl ParticleFilter {
     /// because every likelihood was zero.
     pub fn update(&mut self, detections: &PreparedDetections) -> Result<(f64, bool), FilterError> {
         let lls = self.likelihoods(&self.poses, detections)?;
-        Ok(self.apply_likelihoods(&lls))
+        Ok(self.apply_likelihoods(&lls, 1.0))
     }
 
     /// Systematic resampling when ESS is low, to the KLD sample size when

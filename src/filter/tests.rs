@@ -192,3 +192,43 @@ fn the_mapped_area_prior_draws_inside_and_zeroes_outside() {
     let (_, degenerate) = g.update(&frame).unwrap();
     assert!(!degenerate);
 }
+
+#[test]
+fn a_tempered_search_weights_by_a_power_of_the_likelihood_until_the_first_convergence() {
+    let (model, map, frame) = one_frame_world();
+    let beta = 0.5;
+    // Never resample, so the weights after the step are the update's.
+    let params = FilterParams { seed: 4, resample_threshold: 0.0, search_tempering: Some(beta), ..FilterParams::plain(500) };
+    let run = |init: Initialisation, converged_before: bool| {
+        let mut f = ParticleFilter::new(params, model.clone(), map.clone(), init).unwrap();
+        if converged_before {
+            // Three frames of a concentrated cloud that fits: the tracker reports convergence.
+            let tight = Estimate { mean: Pose2::default(), covariance: nalgebra::Matrix3::zeros(), robust: Pose2::default(), cluster_weight: 1.0, ess: 1.0 };
+            for _ in 0..3 {
+                f.tracker.observe(&f.params.status, Some(0.0), None, &tight);
+            }
+            assert!(f.tracker.has_converged());
+        }
+        let prior = f.log_weights.clone();
+        let r = f.step(&RelativeMotion::default(), &frame).unwrap();
+        assert!(!r.resampled && !r.degenerate);
+        // The likelihoods of the moved particles, recomputed.
+        let lls = f.likelihoods(&f.poses, &frame).unwrap();
+        let evidence = log_sum_exp(&prior.iter().zip(&lls).map(|(w, l)| w + l).collect::<Vec<_>>());
+        assert!((r.log_mean_likelihood - evidence).abs() < 1e-9, "the reported evidence is untempered: {} vs {evidence}", r.log_mean_likelihood);
+        let spread = lls.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - lls.iter().cloned().fold(f64::INFINITY, f64::min);
+        assert!(spread > 1.0, "the frame must tell the particles apart ({spread} nats)");
+        let weights_with = |b: f64| {
+            let raw: Vec<f64> = prior.iter().zip(&lls).map(|(w, l)| w + b * l).collect();
+            let norm = log_sum_exp(&raw);
+            raw.into_iter().map(|x| x - norm).collect::<Vec<f64>>()
+        };
+        let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
+        (r.tempering, close(&f.log_weights, &weights_with(beta)), close(&f.log_weights, &weights_with(1.0)))
+    };
+    assert_eq!(run(Initialisation::Global, false), (beta, true, false), "a global start searching: p(Z | x)^beta");
+    assert_eq!(run(Initialisation::Global, true), (1.0, false, true), "after the first convergence: the full likelihood");
+    assert_eq!(run(Initialisation::local(Pose2::new(6.0, 5.0, 0.6)), false), (1.0, false, true), "a local start is not a search");
+    assert!(ParticleFilter::new(FilterParams { search_tempering: Some(0.0), ..params }, model.clone(), map.clone(), Initialisation::Global).is_err());
+    assert!(ParticleFilter::new(FilterParams { search_tempering: Some(1.5), ..params }, model, map, Initialisation::Global).is_err());
+}
