@@ -489,7 +489,12 @@ fn results_page(r: &Results, table_md: &str, dir: &Path, page: &Path, fig6: &[(S
     }
     s.push_str(table_md);
     if !fig6.is_empty() {
-        s.push_str(&format!("## Fig. 6\n\nRMSE per iteration across {} seeds of fig4 ([CSV]({}), plot below): the paper's three curves with its plain filter, and semloc's default filter (`adaptive`) from the same global start with as many particles, without and with a tempered search (`FilterParams::search_tempering` = {}: the likelihood to that power until the first convergence, off by default). Per-seed PE / OE as Table I's (the error averaged over all frames of a run); the paper's Table I gives RFS(G) with 5K particles on its Fig. 4 scene PE 0.72 m, OE 9.17 deg.\n\n", r.spec.fig6_seeds.unwrap_or(0), relative_to(page, &dir.join("fig6.csv")), crate::filter::FilterParams::SEARCH_TEMPERING));
+        let curves = if r.spec.quick {
+            "the quick grid's two columns with the paper's plain filter".to_string()
+        } else {
+            format!("the paper's three curves with its plain filter, and semloc's default filter (`adaptive`) from the same global start with as many particles, without and with a tempered search (`FilterParams::search_tempering` = {}: the likelihood to that power until the first convergence, off by default)", crate::filter::FilterParams::SEARCH_TEMPERING)
+        };
+        s.push_str(&format!("## Fig. 6\n\nRMSE per iteration across {} seeds of fig4 ([CSV]({}), plot below): {curves}. Per-seed PE / OE as Table I's (the error averaged over all frames of a run); the paper's Table I gives RFS(G) with 5K particles on its Fig. 4 scene PE 0.72 m, OE 9.17 deg.\n\n", r.spec.fig6_seeds.unwrap_or(0), relative_to(page, &dir.join("fig6.csv"))));
         s.push_str(&format!("![Fig. 6]({})\n\n", relative_to(page, &dir.join("fig6.png"))));
         s.push_str("| curve | per-iteration RMSE, mean over the last half: position (m) | orientation (deg) | converged seeds | per-seed PE: mean (m) | median (m) | per-seed OE: mean (deg) | median (deg) |\n|---|---|---|---|---|---|---|---|\n");
         for ((name, rows), column) in fig6.iter().zip(fig6_columns(&r.spec)) {

@@ -116,7 +116,7 @@ pub struct Args {
     /// Switch techniques of the adaptive filter off: area, proposal, augmented, kld, check (comma-separated).
     #[arg(long, value_delimiter = ',', value_parser = parse_technique)]
     pub without: Vec<Technique>,
-    /// Temper a global search: the likelihood to this power in (0, 1] until the filter first reports itself converged (off by default; 0.5 helps a few thousand particles, see the README).
+    /// Temper a global search: the likelihood to this power in (0, 1] until the filter first reports itself converged (off by default; 0.5 helped the adaptive filter at 5K particles on fig4, not everywhere: see the README).
     #[arg(long)]
     pub search_tempering: Option<f64>,
     /// Seed of every random draw (particle streams are derived from it, the frame and the index).
@@ -250,6 +250,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         && !(beta > 0.0 && beta <= 1.0)
     {
         bail!("--search-tempering {beta}: the exponent must be in (0, 1]");
+    }
+    if args.search_tempering.is_some() && args.init == Init::Local {
+        bail!("--search-tempering tempers a global search; a local start (--init local) is never tempered");
     }
     let preset = match args.filter {
         Preset::Adaptive => args.without.iter().fold(FilterParams::adaptive(args.particles), |p, t| p.without(*t)),

@@ -69,8 +69,9 @@ impl Assoc {
 }
 
 /// Which filter a run uses: the paper's Algorithm 1 (`plain`), semloc's
-/// default mix (`adaptive`, `filter::FilterParams::adaptive`), or that mix
-/// with one technique off (the ablation).
+/// default mix (`adaptive`, `filter::FilterParams::adaptive`), that mix
+/// with one technique off (the ablation) or with the tempered search, or an
+/// oracle (no filter).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Filter {

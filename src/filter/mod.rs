@@ -37,7 +37,7 @@
 //! - the lost / converged indicator (`status`), always computed (without
 //!   the check from the fit trend and the cloud's concentration alone).
 //!
-//! Also beyond the paper, and off in both presets: a tempered search
+//! Also beyond the paper, and off in every preset: a tempered search
 //! (`search_tempering`). From a global start and until the filter first
 //! reports itself converged, the weights are multiplied by `p(Z | x)^beta`
 //! instead of `p(Z | x)`: the power posterior of annealed importance
@@ -46,8 +46,10 @@
 //! best-fitting few wrong modes before the evidence separates them from the
 //! truth, and resampling loses the truth's neighbourhood. It is the wider
 //! belief of weaker evidence, an approximation the filter leaves at its
-//! first convergence (from then on every frame counts in full); the
-//! reported `log_mean_likelihood` and the status fit stay untempered.
+//! first convergence (from then on every frame counts in full; never, for
+//! a global start that never converges). The reported
+//! `log_mean_likelihood` and the status fit take this frame's likelihood
+//! untempered, under weights that the earlier tempered frames shaped.
 //!
 //! No I/O here: the filter takes motion and prepared detections and returns
 //! a [`StepReport`]. Randomness comes from `crate::rng` streams keyed by
@@ -154,7 +156,7 @@ pub struct FilterParams {
     /// The lost / converged indicator (and the averages augmented MCL reads).
     pub status: StatusParams,
     /// Exponent `beta` in (0, 1] of the likelihood while a global start has
-    /// not yet converged (module doc); `None` (both presets) for the exact
+    /// not yet converged (module doc); `None` (every preset) for the exact
     /// update. For small particle budgets: with the adaptive filter at 5K
     /// particles on fig4, [`Self::SEARCH_TEMPERING`] brought the mean PE of
     /// seeds 1-50 from 1.11 m to 0.83 m (`docs/results.md`, Fig. 6), but at
@@ -776,7 +778,7 @@ impl ParticleFilter {
     }
 
     /// Measurement update alone (no motion, no resampling): multiplies each
-    /// weight by the likelihood of `detections` and normalises. Returns
+    /// weight by the likelihood of `detections` (never tempered) and normalises. Returns
     /// `ln sum_k w_k p(Z | x_k)` and whether the weights had to be kept
     /// because every likelihood was zero.
     pub fn update(&mut self, detections: &PreparedDetections) -> Result<(f64, bool), FilterError> {

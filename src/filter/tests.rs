@@ -209,6 +209,10 @@ fn a_tempered_search_weights_by_a_power_of_the_likelihood_until_the_first_conver
             }
             assert!(f.tracker.has_converged());
         }
+        // A non-uniform prior: tempering must not touch it.
+        let raw: Vec<f64> = (0..500).map(|k| 1.0 + (k % 5) as f64).collect();
+        let total: f64 = raw.iter().sum();
+        f.log_weights = raw.iter().map(|w| (w / total).ln()).collect();
         let prior = f.log_weights.clone();
         let r = f.step(&RelativeMotion::default(), &frame).unwrap();
         assert!(!r.resampled && !r.degenerate);
@@ -229,6 +233,12 @@ fn a_tempered_search_weights_by_a_power_of_the_likelihood_until_the_first_conver
     assert_eq!(run(Initialisation::Global, false), (beta, true, false), "a global start searching: p(Z | x)^beta");
     assert_eq!(run(Initialisation::Global, true), (1.0, false, true), "after the first convergence: the full likelihood");
     assert_eq!(run(Initialisation::local(Pose2::new(6.0, 5.0, 0.6)), false), (1.0, false, true), "a local start is not a search");
+    // The measurement update alone is never tempered.
+    let mut g = ParticleFilter::new(params, model.clone(), map.clone(), Initialisation::Global).unwrap();
+    let lls = g.likelihoods(&g.poses, &frame).unwrap();
+    g.update(&frame).unwrap();
+    let norm = log_sum_exp(&lls);
+    assert!(g.log_weights.iter().zip(&lls).all(|(w, l)| (w - (l - norm)).abs() < 1e-9));
     assert!(ParticleFilter::new(FilterParams { search_tempering: Some(0.0), ..params }, model.clone(), map.clone(), Initialisation::Global).is_err());
     assert!(ParticleFilter::new(FilterParams { search_tempering: Some(1.5), ..params }, model, map, Initialisation::Global).is_err());
 }

@@ -236,7 +236,7 @@ fn stdout_streams_an_rrd_that_rerun_reads() {
 
 #[test]
 fn replay_errors_name_the_file_the_topic_or_the_flag() {
-    let cases: [(&[&str], &str); 9] = [
+    let cases: [(&[&str], &str); 10] = [
         (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--connect", "rerun+http://127.0.0.1:1/proxy", "--quiet"], "no Rerun viewer is listening"),
         (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--particles", "0", "--no-rrd", "--quiet"], "--particles 0"),
         (&["replay", "recordings/missing.mcap", "--map", "maps/hallway.json", "--quiet"], "recordings/missing.mcap"),
@@ -246,6 +246,7 @@ fn replay_errors_name_the_file_the_topic_or_the_flag() {
         (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--detections-topic", "/nope", "--no-rrd", "--quiet"], "/nope"),
         (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--initial-pose", "1,2,3", "--no-rrd", "--quiet"], "--init local"),
         (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--search-tempering", "0", "--no-rrd", "--quiet"], "--search-tempering 0"),
+        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--search-tempering", "0.5", "--init", "local", "--no-rrd", "--quiet"], "--init local"),
     ];
     for (args, expected) in cases {
         let o = semloc(args);
