@@ -409,7 +409,7 @@ fn write_outputs(r: &Results, dir: &Path, results_md: Option<&Path>, out: &mut d
     let mut fig6 = Vec::new();
     if let Some(n) = r.spec.fig6_seeds {
         for column in fig6_columns(&r.spec) {
-            let runs: Vec<&CellResult> = r.cells.iter().filter(|c| c.cell.scenario == "fig4" && c.cell.column == column && c.cell.seed <= n).collect();
+            let runs = fig6_runs(r, column);
             fig6.push((format!("{} {}K", column.label(), column.particles as f64 / 1000.0), eval::rmse_per_iteration(&runs)));
         }
         write(&dir.join("fig6.csv"), &table::fig6_csv(&fig6))?;
@@ -449,6 +449,12 @@ fn write_outputs(r: &Results, dir: &Path, results_md: Option<&Path>, out: &mut d
         write(path, &results_page(r, &table_md, dir, path, &fig6))?;
     }
     Ok(())
+}
+
+/// Fig. 6's runs of `column`: fig4, seeds 1..=`--fig6-seeds`.
+fn fig6_runs(r: &Results, column: Column) -> Vec<&CellResult> {
+    let n = r.spec.fig6_seeds.unwrap_or(0);
+    r.cells.iter().filter(|c| c.cell.scenario == "fig4" && c.cell.column == column && c.cell.seed <= n).collect()
 }
 
 /// `target` as a link from the folder of `page` (both exist or are about to:
@@ -500,10 +506,10 @@ fn results_page(r: &Results, table_md: &str, dir: &Path, page: &Path, fig6: &[(S
         for ((name, rows), column) in fig6.iter().zip(fig6_columns(&r.spec)) {
             let half = &rows[rows.len() / 2..];
             let n = half.len().max(1) as f64;
-            let runs: Vec<&CellResult> =
-                r.cells.iter().filter(|c| c.cell.scenario == "fig4" && c.cell.column == column && c.cell.seed <= r.spec.fig6_seeds.unwrap_or(0)).collect();
-            let median = |f: fn(&CellResult) -> f64| crate::report::quantile(&runs.iter().map(|c| f(c)).collect::<Vec<_>>(), 0.5);
-            let mean = |f: fn(&CellResult) -> f64| runs.iter().map(|c| f(c)).sum::<f64>() / runs.len().max(1) as f64;
+            let runs = fig6_runs(r, column);
+            let values = |f: fn(&CellResult) -> f64| runs.iter().map(|c| f(c)).collect::<Vec<_>>();
+            let median = |f| crate::report::quantile(&values(f), 0.5);
+            let mean = |f| eval::Spread::of(&values(f)).mean;
             s.push_str(&format!(
                 "| {name} | {:.3} | {:.2} | {}/{} | {:.2} | {:.2} | {:.2} | {:.2} |\n",
                 half.iter().map(|r| r.1).sum::<f64>() / n,
