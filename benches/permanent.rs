@@ -1,6 +1,6 @@
 //! Criterion benchmarks of `semloc::permanent::permanent` for n = 8..24
 //! (random positive matrices). Reference points on this machine kind are in
-//! the README ("Performance").
+//! docs/performance.md.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::DMatrix;

@@ -1,5 +1,5 @@
 //! Planar geometry shared by every module: the robot pose `x = (px, py, theta)`
-//! of `../shared/docs/model.md` ("State, map, detections"), angle wrapping and the
+//! of `docs/model.md` ("State, map, detections"), angle wrapping and the
 //! signed bearing `beta(x, y)` used by the field-of-view test and eq. (3).
 //!
 //! Angles are radians throughout; `wrap_angle` maps to `[-pi, pi)`.

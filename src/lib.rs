@@ -40,7 +40,7 @@
 //! ```
 
 pub mod calibrate;
-pub mod cli;
+pub mod choice;
 pub mod eval;
 pub mod filter;
 pub mod geometry;
@@ -49,9 +49,11 @@ pub mod likelihood;
 pub mod map;
 pub mod model;
 pub mod motion;
+pub mod param;
 pub mod permanent;
 pub mod replay;
 pub mod report;
 pub mod rng;
 pub mod sim;
+pub mod stats;
 pub mod viz;

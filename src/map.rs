@@ -1,4 +1,4 @@
-//! The semantic map `Y = {y_1..y_N}` of `../shared/docs/model.md`: landmarks with
+//! The semantic map `Y = {y_1..y_N}` of `docs/model.md`: landmarks with
 //! a position (m, map frame), an orientation (rad) and a class. Only position
 //! and class enter the observation model (eq. (2)-(3)).
 //!
@@ -9,20 +9,8 @@
 //! This module holds the in-memory types and their validation; reading map
 //! files belongs to `io`.
 
-use crate::model::{ClassId, ModelError};
-
-/// One map object `y_i`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Landmark {
-    /// Identifier from the map file (unique within a map).
-    pub id: u32,
-    /// Index into the map's class list.
-    pub class: ClassId,
-    /// Position in the map frame, metres.
-    pub position: [f64; 2],
-    /// Orientation in the map frame, radians (unused by the paper's model).
-    pub yaw_rad: f64,
-}
+pub use crate::model::Landmark;
+use crate::model::ModelError;
 
 /// A validated semantic map: class names and landmarks.
 #[derive(Clone, Debug, PartialEq)]
@@ -253,6 +241,7 @@ impl LandmarkGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::ClassId;
 
     fn lm(id: u32, class: usize, x: f64, y: f64) -> Landmark {
         Landmark { id, class: ClassId(class), position: [x, y], yaw_rad: 0.0 }

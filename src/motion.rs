@@ -11,6 +11,7 @@
 //! relative motion [`RelativeMotion::between`] and [`OdometryNoise::sample`]
 //! perturbs it once per particle, so the noise does not depend on sensor rates.
 
+use crate::param::ParamError;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
@@ -33,11 +34,9 @@ impl Default for DiffDriveParams {
 
 impl DiffDriveParams {
     /// Rejects non-positive or non-finite geometry.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ParamError> {
         for (name, v) in [("wheel_radius_m", self.wheel_radius_m), ("track_width_m", self.track_width_m)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("motion.{name} = {v}: expected a length > 0 (metres)"));
-            }
+            ParamError::check(v.is_finite() && v > 0.0, format!("motion.{name}"), v, "a length > 0 (metres)")?;
         }
         Ok(())
     }
@@ -263,7 +262,7 @@ impl OdometryNoise {
     /// No noise at all: `sample` returns the motion unchanged.
     pub const ZERO: Self = Self { alpha1: 0.0, alpha2: 0.0, alpha3: 0.0, alpha4: 0.0, translation_floor_m: 0.0, rotation_floor_rad: 0.0 };
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ParamError> {
         let fields = [
             ("alpha1", self.alpha1),
             ("alpha2", self.alpha2),
@@ -273,9 +272,7 @@ impl OdometryNoise {
             ("rotation_floor_rad", self.rotation_floor_rad),
         ];
         for (name, v) in fields {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("motion noise {name} = {v}: expected a finite value >= 0"));
-            }
+            ParamError::check(v.is_finite() && v >= 0.0, format!("motion noise {name}"), v, "a finite value >= 0")?;
         }
         Ok(())
     }

@@ -105,7 +105,7 @@ fn permanent_square(a: &[f64], n: usize) -> f64 {
     }
 }
 
-/// Algorithm 2 as printed in the paper (and `../shared/docs/model.md`), for small `n`.
+/// Algorithm 2 as printed in the paper (and `docs/model.md`), for small `n`.
 fn glynn_scalar(a: &[f64], n: usize) -> f64 {
     let col = |j: usize| &a[j * n..(j + 1) * n];
     // x_i = A(i, n) - (1/2) sum_j A(i, j): all free columns start with delta = -1.

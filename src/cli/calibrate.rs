@@ -19,12 +19,11 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use serde::Serialize;
 
-use crate::calibrate::{CalibrationFrame, CalibrationParams, CalibrationReport, calibrate};
-use crate::io::config::{Config, ConfigFile, ScoreSection, TabulatedSection};
-use crate::io::recording::{Input, ReadOptions, Recording};
-use crate::io::ros2::Role;
-use crate::model::SensorModel;
-use crate::replay::{GroundTruthTrack, Resolved, known_detections};
+use semloc::calibrate::{CalibrationParams, CalibrationReport, PairedFrames, calibrate, pair_with_ground_truth};
+use semloc::io::config::{Config, ConfigFile, ScoreSection, TabulatedSection};
+use semloc::io::recording::{ReadOptions, Recording};
+use semloc::replay::input::Role;
+use semloc::model::SensorModel;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -86,7 +85,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         [lo, hi] if lo.is_finite() && hi.is_finite() && lo > 0.0 && hi >= lo => Some([lo, hi]),
         _ => bail!("--estimate-range-m {:?}: expected LO,HI in metres with 0 < LO <= HI", args.estimate_range_m),
     };
-    let map = crate::io::map::read_map(&args.map)?;
+    let map = semloc::io::map::read_map(&args.map)?;
     let file = match &args.config {
         Some(path) => ConfigFile::read(path)?,
         None => ConfigFile { classes: Some(map.classes().to_vec()), ..ConfigFile::default() },
@@ -106,28 +105,10 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     topics.extend(args.topics.overrides());
     let mut recording = Recording::open(&args.recording, &ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()) })?;
     recording.require(&[Role::Detections, Role::GroundTruth])?;
-    let mut track = GroundTruthTrack::new((args.ground_truth_tolerance_s * 1e9).round() as i64);
-    let mut sets = Vec::new();
-    let mut unknown: BTreeMap<String, u64> = BTreeMap::new();
-    let mut camera = None;
     let model = &config.sensor;
-    recording.inputs_by_stamp(config.reorder_window_ns, |input| -> anyhow::Result<()> {
-        match input {
-            Input::GroundTruth { t_ns, pose } if pose.is_finite() => track.push(t_ns, pose),
-            Input::CameraInfo { camera: c, .. } => camera = Some(c),
-            Input::Detections { t_ns, detections } => sets.push((t_ns, known_detections(model, &detections, &mut unknown).0)),
-            _ => {}
-        }
-        Ok(())
-    })?;
-    let mut frames = Vec::with_capacity(sets.len());
-    let mut without_ground_truth = 0;
-    for (t_ns, detections) in sets {
-        match track.resolve_final(t_ns) {
-            Resolved::Pose(pose) => frames.push(CalibrationFrame { t_ns, pose, detections }),
-            Resolved::Missing => without_ground_truth += 1,
-        }
-    }
+    let tolerance_ns = (args.ground_truth_tolerance_s * 1e9).round() as i64;
+    let PairedFrames { frames, without_ground_truth, unknown_class_detections: unknown, camera } =
+        pair_with_ground_truth(recording.inputs_by_stamp(config.reorder_window_ns)?, model, tolerance_ns)?;
     if frames.iter().all(|f| f.detections.is_empty()) && !unknown.is_empty() {
         bail!(
             "{}: every detection is of a class not in the map ({:?}; the map has {:?}): use the map of the place and detector recorded",
@@ -185,7 +166,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     }
     if let Some(path) = &args.plot {
         let title = format!("{}: learned observation model", args.recording.display());
-        crate::report::plot::write_calibration_png(path, &title, &fitted.params, &fitted.report)?;
+        semloc::report::plot::write_calibration_png(path, &title, &fitted.params, &fitted.report)?;
     }
     Ok(())
 }

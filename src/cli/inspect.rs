@@ -6,9 +6,9 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 
-use crate::io::mcap_file::McapFile;
-use crate::io::recording::{ReadOptions, Recording, role_of};
-use crate::io::ros2::Role;
+use semloc::io::mcap_file::McapFile;
+use semloc::io::recording::{ReadOptions, Recording, role_of};
+use semloc::replay::input::Role;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

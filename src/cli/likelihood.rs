@@ -7,13 +7,13 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 
-use crate::geometry::Pose2;
-use crate::likelihood::{LikelihoodConfig, LikelihoodMethod, Scratch, set_association_marginals, set_log_likelihood};
-use crate::model::{Detection, SensorModel, SensorModelParams};
+use semloc::geometry::Pose2;
+use semloc::likelihood::{LikelihoodConfig, LikelihoodMethod, Scratch, set_association_marginals, set_log_likelihood};
+use semloc::model::{Detection, SensorModel, SensorModelParams};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Semantic map (JSON, see README "Map files").
+    /// Semantic map (JSON, see docs/recordings.md, "Map files").
     #[arg(long)]
     pub map: PathBuf,
     /// Robot pose as X,Y,YAW_DEG (metres, metres, degrees).
@@ -26,12 +26,8 @@ pub struct Args {
     #[arg(long, allow_hyphen_values = true)]
     pub clutter_rate: Option<f64>,
     /// Method whose association marginals are printed.
-    #[arg(long, default_value = "auto", value_parser = parse_method)]
+    #[arg(long, default_value_t = LikelihoodMethod::Auto, value_parser = super::choice::<LikelihoodMethod>())]
     pub method: LikelihoodMethod,
-}
-
-pub(crate) fn parse_method(s: &str) -> Result<LikelihoodMethod, String> {
-    s.parse().map_err(|e: crate::likelihood::LikelihoodError| e.to_string())
 }
 
 /// A pose given as X,Y,YAW_DEG on the command line; `flag` names it in errors.
@@ -58,7 +54,7 @@ fn parse_detection(s: &str, model: &SensorModel) -> anyhow::Result<Detection> {
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
-    let map = crate::io::map::read_map(&args.map)?;
+    let map = semloc::io::map::read_map(&args.map)?;
     let mut params = SensorModelParams::for_classes(map.classes());
     let paper_classes = map.classes() == ["door", "chair"];
     if let Some(rate) = args.clutter_rate {

@@ -8,7 +8,16 @@ pub mod replay;
 pub mod simulate;
 pub mod topics;
 
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Parser, Subcommand};
+
+use semloc::choice::Choice;
+
+/// The value parser of a named choice (`semloc::choice`): its names are the
+/// possible values clap lists and checks.
+pub fn choice<T: Choice + Send + Sync>() -> impl TypedValueParser<Value = T> {
+    PossibleValuesParser::new(T::ALL.iter().map(|c| c.name())).try_map(|s| semloc::choice::parse::<T>(&s))
+}
 
 /// Semantic localization via the matrix permanent (Atanasov et al., RSS 2014).
 #[derive(Debug, Parser)]

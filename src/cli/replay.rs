@@ -7,62 +7,23 @@
 //! record (written by `semloc simulate`), else the defaults for the map's
 //! classes; flags override the filter's settings.
 
-use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
 
-use crate::filter::{Association, FilterParams, Technique};
-use crate::io::config::{Config, ConfigFile};
-use crate::io::mcap_file::McapFile;
-use crate::io::recording::{ReadOptions, Recording};
-use crate::io::ros2::Role;
-use crate::likelihood::LikelihoodMethod;
-use crate::map::SemanticMap;
-use crate::replay::{Event, FrameRecord, Replay, ReplayParams, Start};
-use crate::report::{Extra, RunInfo, Summary, SummaryBuilder, TopicCounts};
-use crate::viz::{Scene, VizParams};
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Init {
-    Global,
-    Local,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum AssociationArg {
-    Rfs,
-    Mld,
-}
-
-/// Filter presets.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Preset {
-    /// semloc's default: Algorithm 1 plus the mapped-area prior, detection-driven resets, augmented MCL and KLD sampling.
-    Adaptive,
-    /// The paper's Algorithm 1.
-    Plain,
-    /// Algorithm 1 plus augmented-MCL recovery with uniform resets (Probabilistic Robotics Table 8.3).
-    Recovery,
-}
-
-impl Preset {
-    fn name(self) -> &'static str {
-        match self {
-            Preset::Adaptive => "adaptive",
-            Preset::Plain => "plain",
-            Preset::Recovery => "recovery",
-        }
-    }
-}
-
-fn parse_technique(s: &str) -> Result<Technique, String> {
-    Technique::from_name(s).ok_or_else(|| {
-        format!("unknown technique {s:?} (expected one of {})", Technique::ALL.map(|t| t.name()).join(", "))
-    })
-}
+use semloc::choice::Choice;
+use semloc::filter::{Association, FilterParams, Init, Preset, Technique};
+use semloc::io::config::{Config, ConfigFile};
+use semloc::io::mcap_file::McapFile;
+use semloc::io::recording::{ReadOptions, Recording};
+use semloc::replay::input::Role;
+use semloc::likelihood::LikelihoodMethod;
+use semloc::map::SemanticMap;
+use semloc::replay::{Event, FrameRecord, Replay, ReplayParams, Start};
+use semloc::report::{Extra, RunInfo, Summary, SummaryBuilder, TopicCounts};
+use semloc::viz::{Scene, VizParams};
 
 /// Rerun's default gRPC proxy address (a viewer started with `rerun`).
 pub const DEFAULT_CONNECT_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
@@ -71,7 +32,7 @@ pub const DEFAULT_CONNECT_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
 pub struct Args {
     /// The MCAP recording.
     pub recording: PathBuf,
-    /// Semantic map (JSON, see README "Map files").
+    /// Semantic map (JSON, see docs/recordings.md, "Map files").
     #[arg(long)]
     pub map: PathBuf,
     /// Configuration JSON (default: the recording's `semloc` metadata, else the defaults).
@@ -99,31 +60,31 @@ pub struct Args {
     #[arg(long)]
     pub plot: Option<PathBuf>,
     /// Particles (with the adaptive filter's KLD sampling: the most it uses).
-    #[arg(long, default_value_t = crate::filter::DEFAULT_PARTICLES)]
+    #[arg(long, default_value_t = semloc::filter::DEFAULT_PARTICLES)]
     pub particles: usize,
     /// Where the particles start: over the whole map, or around --initial-pose.
-    #[arg(long, value_enum, default_value_t = Init::Global)]
+    #[arg(long, default_value_t = Init::Global, value_parser = super::choice::<Init>())]
     pub init: Init,
     /// Start pose for --init local as X,Y,YAW_DEG (default: the ground truth at the first frame).
     #[arg(long, allow_hyphen_values = true)]
     pub initial_pose: Option<String>,
     /// Data association: random finite sets (eq. 8) or maximum-likelihood (the paper's baseline).
-    #[arg(long, value_enum, default_value_t = AssociationArg::Rfs)]
-    pub association: AssociationArg,
-    /// Filter preset.
-    #[arg(long, value_enum, default_value_t = Preset::Adaptive)]
+    #[arg(long, default_value_t = Association::Rfs, value_parser = super::choice::<Association>())]
+    pub association: Association,
+    /// Filter preset: adaptive (semloc's default: Algorithm 1 plus the techniques of docs/filter.md), plain (the paper's Algorithm 1), recovery (plain plus augmented-MCL uniform resets).
+    #[arg(long, default_value_t = Preset::Adaptive, value_parser = super::choice::<Preset>())]
     pub filter: Preset,
     /// Switch techniques of the adaptive filter off: area, proposal, augmented, kld, check (comma-separated).
-    #[arg(long, value_delimiter = ',', value_parser = parse_technique)]
+    #[arg(long, value_delimiter = ',', value_parser = super::choice::<Technique>())]
     pub without: Vec<Technique>,
-    /// Temper a global search: the likelihood to this power in (0, 1] until the filter first reports itself converged (off by default; 0.5 helped the adaptive filter at 5K particles on fig4, not everywhere: see the README).
+    /// Temper a global search: the likelihood to this power in (0, 1] until the filter first reports itself converged (off by default; 0.5 helped the adaptive filter at 5K particles on fig4, not everywhere: see docs/filter.md, "The filter").
     #[arg(long)]
     pub search_tempering: Option<f64>,
     /// Seed of every random draw (particle streams are derived from it, the frame and the index).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Method of the set likelihood: auto, exact, gated, approximate, theorem1-ryser.
-    #[arg(long, default_value = "auto", value_parser = super::likelihood::parse_method)]
+    #[arg(long, default_value_t = LikelihoodMethod::Auto, value_parser = super::choice::<LikelihoodMethod>())]
     pub likelihood: LikelihoodMethod,
     /// Largest time (s) between a frame and a ground-truth pose used for it.
     #[arg(long, default_value_t = 0.5)]
@@ -140,9 +101,12 @@ pub struct Args {
     /// Exit non-zero when a divergence is detected.
     #[arg(long)]
     pub fail_on_divergence: bool,
-    /// No progress bar and no configuration header.
+    /// No progress bar and no settings line.
     #[arg(long)]
     pub quiet: bool,
+    /// Print the full effective configuration (JSON) to stderr before the run (it is in the .rrd either way).
+    #[arg(long)]
+    pub print_config: bool,
     #[command(flatten)]
     pub topics: super::topics::TopicArgs,
 }
@@ -169,7 +133,7 @@ fn open_stream(args: &Args) -> anyhow::Result<Option<rerun::RecordingStream>> {
     if args.no_rrd {
         return Ok(None);
     }
-    let builder = rerun::RecordingStreamBuilder::new("semloc").with_blueprint(crate::viz::blueprint());
+    let builder = rerun::RecordingStreamBuilder::new("semloc").with_blueprint(semloc::viz::blueprint());
     // Files and pipes: chunks of 64 rows per entity (not cut by a wall-clock
     // tick or by estimated sizes), so the same replay gives the same chunks.
     // At most 64 frames of particles (64 x 5,000 x 24 bytes) wait in memory.
@@ -219,7 +183,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     if !(args.ground_truth_tolerance_s.is_finite() && args.ground_truth_tolerance_s >= 0.0) {
         bail!("--ground-truth-tolerance-s {}: expected seconds >= 0", args.ground_truth_tolerance_s);
     }
-    let map = crate::io::map::read_map(&args.map)?;
+    let map = semloc::io::map::read_map(&args.map)?;
     // Roles are assigned after the configuration is known (it may name topics).
     let (config, config_source) = load_config(args, &mut McapFile::open(&args.recording)?, map.classes())?;
     if map.classes() != config.sensor.classes() {
@@ -254,17 +218,10 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     if args.search_tempering.is_some() && args.init == Init::Local {
         bail!("--search-tempering tempers a global search; a local start (--init local) is never tempered");
     }
-    let preset = match args.filter {
-        Preset::Adaptive => args.without.iter().fold(FilterParams::adaptive(args.particles), |p, t| p.without(*t)),
-        Preset::Plain => FilterParams::plain(args.particles),
-        Preset::Recovery => FilterParams::with_recovery(args.particles),
-    };
+    let preset = args.without.iter().fold(args.filter.params(args.particles), |p, t| p.without(*t));
     let filter = FilterParams {
-        association: match args.association {
-            AssociationArg::Rfs => Association::Rfs,
-            AssociationArg::Mld => Association::Mld,
-        },
-        likelihood: crate::likelihood::LikelihoodConfig::with_method(args.likelihood),
+        association: args.association,
+        likelihood: semloc::likelihood::LikelihoodConfig::with_method(args.likelihood),
         motion_noise: config.motion_noise,
         seed: args.seed,
         search_tempering: args.search_tempering,
@@ -289,8 +246,8 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         map: args.map.display().to_string(),
         config: config_source,
         particles: args.particles,
-        association: format!("{:?}", args.association).to_lowercase(),
-        init: format!("{:?}", args.init).to_lowercase(),
+        association: args.association.name().into(),
+        init: args.init.name().into(),
         filter: std::iter::once(args.filter.name().to_string())
             .chain(args.without.iter().map(|t| format!("without {}", t.name())))
             .chain(args.search_tempering.map(|b| format!("search tempered to the power {b}")))
@@ -300,11 +257,14 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         seed: args.seed,
     };
     if !args.quiet {
-        eprintln!("semloc replay: {}; configuration from {}:\n{describe}", run_line(&run_info), run_info.config);
+        eprintln!("semloc replay: {}; configuration from {} (--print-config shows it)", run_line(&run_info), run_info.config);
+    }
+    if args.print_config {
+        eprintln!("{describe}");
     }
     if let Some(rec) = &rec {
-        crate::viz::log_map(rec, &map)?;
-        crate::viz::log_config(rec, &format!("# semloc replay\n\n{}\n\nconfiguration from {}:\n\n```json\n{describe}\n```\n", run_line(&run_info), run_info.config))?;
+        semloc::viz::log_map(rec, &map)?;
+        semloc::viz::log_config(rec, &format!("# semloc replay\n\n{}\n\nconfiguration from {}:\n\n```json\n{describe}\n```\n", run_line(&run_info), run_info.config))?;
     }
     let detection_topic = roles.iter().find(|(r, _)| *r == Role::Detections).map(|(_, t)| t.clone());
     let total = recording
@@ -345,35 +305,26 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         }
         for event in &events {
             if let Some(rec) = &rec {
-                crate::viz::log_event(rec, event)?;
+                semloc::viz::log_event(rec, event)?;
             }
         }
         Ok(())
     };
-    let late = recording.inputs_by_stamp(config.reorder_window_ns, |input| -> anyhow::Result<()> {
-        replay.push(input, &mut frames).with_context(|| format!("{} (detections from {})", args.recording.display(), detection_topic.as_deref().unwrap_or("?")))?;
+    let mut inputs = recording.inputs_by_stamp(config.reorder_window_ns)?;
+    for input in inputs.by_ref() {
+        replay.push(input?, &mut frames).with_context(|| format!("{} (detections from {})", args.recording.display(), detection_topic.as_deref().unwrap_or("?")))?;
         let events = replay.take_events();
-        emit(replay.map(), &mut frames, events)
-    })?;
+        emit(replay.map(), &mut frames, events)?;
+    }
+    let late = inputs.late();
+    drop(inputs);
     let map = replay.map().clone();
     // The frames still waiting for ground truth when the input ended.
     let (counts, detector, events) = replay.finish(&mut frames).with_context(|| args.recording.display().to_string())?;
     emit(&map, &mut frames, events)?;
     progress.finish_and_clear();
 
-    let mut messages = BTreeMap::new();
-    for (role, topic) in &roles {
-        let mut c = TopicCounts { role: role.name().into(), read: counts.inputs.get(role).copied().unwrap_or(0), ..TopicCounts::default() };
-        if let Some((n, reason)) = recording.skipped().get(topic) {
-            c.skipped = *n;
-            c.skip_reason = Some(reason.clone());
-        }
-        if *role == Role::Odometry && counts.odometry_messages_unused > 0 {
-            c.skipped += counts.odometry_messages_unused;
-            c.skip_reason = Some("not used: the wheel encoders are the motion source".into());
-        }
-        messages.insert(topic.clone(), c);
-    }
+    let messages = TopicCounts::per_topic(&roles, &counts, recording.skipped());
     let summary = data.summary(
         run_info,
         &detector,
@@ -389,13 +340,13 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     if let Some(rec) = &rec {
         let (frame, t) = last_frame;
         for (topic, c) in summary.messages.iter().filter(|(_, c)| c.skipped > 0) {
-            crate::viz::log_warning(rec, frame, t, format!("{topic}: {} messages skipped ({})", c.skipped, c.skip_reason.as_deref().unwrap_or("")))?;
+            semloc::viz::log_warning(rec, frame, t, format!("{topic}: {} messages skipped ({})", c.skipped, c.skip_reason.as_deref().unwrap_or("")))?;
         }
         if late > 0 {
-            crate::viz::log_warning(rec, frame, t, format!("{late} messages dropped as late (beyond the reorder window)"))?;
+            semloc::viz::log_warning(rec, frame, t, format!("{late} messages dropped as late (beyond the reorder window)"))?;
         }
         if counts.frames_without_ground_truth > 0 {
-            crate::viz::log_warning(rec, frame, t, format!("{} frames had no ground truth within the tolerance", counts.frames_without_ground_truth))?;
+            semloc::viz::log_warning(rec, frame, t, format!("{} frames had no ground truth within the tolerance", counts.frames_without_ground_truth))?;
         }
     }
     let table = summary.table();
@@ -409,7 +360,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     }
     if let Some(path) = &args.plot {
         let title = format!("{}: semantic ({}) vs lidar and odometry", args.recording.display(), summary.run.association);
-        crate::report::plot::write_png(path, &title, &map, &data)?;
+        semloc::report::plot::write_png(path, &title, &map, &data)?;
     }
     if let Some(rec) = &rec {
         if args.connect.is_some() || args.spawn {

@@ -10,9 +10,11 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::io::config::{Config, ConfigFile};
-use crate::io::recording::{Camera, MessageEncoding, write_sim_run};
-use crate::sim::scenarios;
+use semloc::io::config::{Config, ConfigFile};
+use semloc::io::recording::MessageEncoding;
+use semloc::replay::input::Camera;
+use semloc::sim::write::write_sim_run;
+use semloc::sim::scenarios;
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum Format {
@@ -64,7 +66,6 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             sc.sim.robot = c.robot;
         }
     })
-    .map_err(anyhow::Error::msg)
     .with_context(|| args.config.as_ref().map_or_else(String::new, |p| format!("simulating with {}", p.display())))?;
     let frames = args.frames.unwrap_or(sc.frames);
     // Everything the recording does not decide at the configuration's (or the defaults').
@@ -90,7 +91,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     };
     write_sim_run(&args.output, &run, encoding, &camera, (sc.sim.ground_truth_noise_m, sc.sim.ground_truth_noise_rad), &metadata)?;
     if let Some(p) = &args.map_output {
-        std::fs::write(p, crate::io::map::map_to_json(&sc.map)).with_context(|| format!("{}: cannot write the map", p.display()))?;
+        std::fs::write(p, semloc::io::map::map_to_json(&sc.map)).with_context(|| format!("{}: cannot write the map", p.display()))?;
     }
     let size = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
     writeln!(

@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::io::ros2::Role;
+use semloc::replay::input::Role;
 
 #[derive(Debug, Default, Clone, clap::Args)]
 pub struct TopicArgs {
@@ -29,7 +29,7 @@ pub struct TopicArgs {
 impl TopicArgs {
     /// The overrides given, by role.
     pub fn overrides(&self) -> BTreeMap<Role, String> {
-        crate::io::ros2::role_topics([
+        semloc::io::ros2::role_topics([
             &self.imu_topic,
             &self.encoder_topic,
             &self.odom_topic,

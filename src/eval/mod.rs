@@ -11,6 +11,7 @@
 //! (timing fields aside: results do not depend on thread count).
 
 pub mod alias;
+pub mod study;
 pub mod kidnap;
 pub mod table;
 
@@ -18,54 +19,34 @@ pub use kidnap::kidnap_pose;
 
 use serde::{Deserialize, Serialize};
 
-use crate::filter::{Association, FilterParams, Initialisation, Localization, ParticleFilter, Technique};
+use crate::filter::{Association, FilterParams, Init, Initialisation, Localization, ParticleFilter, Preset, Technique};
 use crate::geometry::Pose2;
 use crate::likelihood::{LikelihoodConfig, LikelihoodMethod};
 use crate::replay::{DivergenceDetector, DivergenceParams, pose_error};
-use crate::report::{ErrorStats, quantile};
+use crate::stats::{ErrorStats, Spread, quantile};
 use crate::model::{PreparedDetections, SensorModel};
 use crate::sim::scenarios::{Scenario, simulated};
 use crate::sim::{SimFrame, SimRun};
 
-/// Initialisation of a run: global (Table I "G") or local around the true start ("L").
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Init {
-    Local,
-    Global,
-}
-
-/// Association, as a serialisable name.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Assoc {
-    Mld,
-    Rfs,
-}
-
-impl Init {
-    pub fn name(self) -> &'static str {
-        match self {
-            Init::Local => "local",
-            Init::Global => "global",
-        }
-    }
-}
-
-impl Assoc {
-    pub fn name(self) -> &'static str {
-        match self {
-            Assoc::Mld => "mld",
-            Assoc::Rfs => "rfs",
-        }
-    }
-
-    pub fn filter(self) -> Association {
-        match self {
-            Assoc::Mld => Association::Mld,
-            Assoc::Rfs => Association::Rfs,
-        }
-    }
+/// Why a cell, a study or a merge cannot be run.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Sim(#[from] crate::sim::SimError),
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
+    #[error(transparent)]
+    Filter(#[from] crate::filter::FilterError),
+    #[error(transparent)]
+    Likelihood(#[from] crate::likelihood::LikelihoodError),
+    #[error(transparent)]
+    Motion(#[from] crate::motion::InvalidSample),
+    /// A cell this study cannot run (what it needs, or why not).
+    #[error("{0}")]
+    Cell(String),
+    /// Shards that do not merge into one grid.
+    #[error("{0}")]
+    Merge(String),
 }
 
 /// Which filter a run uses: the paper's Algorithm 1 (`plain`), semloc's
@@ -117,10 +98,10 @@ impl Filter {
 
     /// The filter settings with at most `particles` particles (`None` for an oracle).
     pub fn params(self, particles: usize) -> Option<FilterParams> {
-        let a = FilterParams::adaptive(particles);
+        let a = Preset::Adaptive.params(particles);
         Some(match self {
             Filter::AliasOracle | Filter::KidnapOracle => return None,
-            Filter::Plain => FilterParams::plain(particles),
+            Filter::Plain => Preset::Plain.params(particles),
             Filter::Adaptive => a,
             Filter::NoArea => a.without(Technique::AreaPrior),
             Filter::NoProposal => a.without(Technique::Proposal),
@@ -135,7 +116,7 @@ impl Filter {
 /// One column of Table I: association, initialisation, particle count (and filter).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Column {
-    pub association: Assoc,
+    pub association: Association,
     pub init: Init,
     pub particles: usize,
     #[serde(default, skip_serializing_if = "is_plain")]
@@ -148,15 +129,15 @@ fn is_plain(f: &Filter) -> bool {
 
 impl Column {
     /// `RFS(G)`, `MLD(L)`, ... (the paper's plain filter).
-    pub fn plain(association: Assoc, init: Init, particles: usize) -> Self {
+    pub fn plain(association: Association, init: Init, particles: usize) -> Self {
         Self { association, init, particles, filter: Filter::Plain }
     }
 
     /// `RFS(G)`, `MLD(L)`, ..., then the filter unless plain.
     pub fn label(&self) -> String {
         let a = match self.association {
-            Assoc::Mld => "MLD",
-            Assoc::Rfs => "RFS",
+            Association::Mld => "MLD",
+            Association::Rfs => "RFS",
         };
         let i = match self.init {
             Init::Local => "L",
@@ -196,11 +177,11 @@ pub fn table1_columns(scenario: &str) -> Vec<Column> {
     };
     let c = Column::plain;
     vec![
-        c(Assoc::Mld, Init::Local, 500),
-        c(Assoc::Mld, Init::Global, g),
-        c(Assoc::Mld, Init::Global, big),
-        c(Assoc::Rfs, Init::Local, 500),
-        c(Assoc::Rfs, Init::Global, g),
+        c(Association::Mld, Init::Local, 500),
+        c(Association::Mld, Init::Global, g),
+        c(Association::Mld, Init::Global, big),
+        c(Association::Rfs, Init::Local, 500),
+        c(Association::Rfs, Init::Global, g),
     ]
 }
 
@@ -278,33 +259,33 @@ impl CellResult {
 /// frames, default the scenario's) and filters it with the paper's
 /// Algorithm 1 at the column's settings; the filter's seed is the cell's seed.
 /// The oracles compute eq. (8) exactly, whatever `likelihood` says.
-pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod) -> Result<CellResult, String> {
+pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod) -> Result<CellResult, EvalError> {
     match cell.column.filter {
         Filter::AliasOracle => run_alias_cell(cell, frames),
         Filter::KidnapOracle => run_kidnap_oracle_cell(cell, frames),
         f => {
-            let params = f.params(cell.column.particles).ok_or_else(|| format!("{} runs no filter", f.name()))?;
+            let params = f.params(cell.column.particles).ok_or_else(|| EvalError::Cell(format!("{} runs no filter", f.name())))?;
             let likelihood = LikelihoodConfig::with_method(likelihood);
-            run_cell_with(cell, frames, FilterParams { association: cell.column.association.filter(), likelihood, seed: cell.seed, ..params })
+            run_cell_with(cell, frames, FilterParams { association: cell.column.association, likelihood, seed: cell.seed, ..params })
         }
     }
 }
 
 /// As [`run_cell`] with the filter settings given (the cell's association,
 /// particle count and filter are not applied).
-pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -> Result<CellResult, String> {
+pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -> Result<CellResult, EvalError> {
     let CellRun { sc, model, run, frames, prepared } = CellRun::new(cell, frames)?;
     let init = match cell.column.init {
         Init::Global => Initialisation::Global,
         Init::Local => Initialisation::local(run.truth_at_frames.first().map_or(sc.start, |t| t.1)),
     };
-    let mut filter = ParticleFilter::new(params, model, run.map.clone(), init).map_err(|e| e.to_string())?;
+    let mut filter = ParticleFilter::new(params, model, run.map.clone(), init)?;
     let mut track = Track::new(cell);
     let mut ut = Vec::new();
     let (mut self_converged, mut lost, mut unconverged, mut particles) = (None, Vec::new(), Vec::new(), 0usize);
     for (k, (f, prepared)) in frames.iter().zip(&prepared).enumerate() {
         let frame = k as u64 + 1;
-        let report = filter.step(&f.motion, prepared).map_err(|e| e.to_string())?;
+        let report = filter.step(&f.motion, prepared)?;
         track.push(f, &report.estimate.robust);
         if let Some(previous) = report.status_changed_from {
             if previous == Localization::Converged {
@@ -333,13 +314,13 @@ pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -
 
 /// The simulation of a cell: its scenario and seed, and when kidnapped, the
 /// same run up to the kidnapping, then carried to [`kidnap_pose`].
-fn simulate_cell(cell: &Cell, frames: Option<usize>) -> Result<(Scenario, SensorModel, SimRun), String> {
-    let Some(k) = cell.kidnap_frame else { return simulated(&cell.scenario, cell.seed, frames) };
+fn simulate_cell(cell: &Cell, frames: Option<usize>) -> Result<(Scenario, SensorModel, SimRun), EvalError> {
+    let Some(k) = cell.kidnap_frame else { return Ok(simulated(&cell.scenario, cell.seed, frames)?) };
     let (_, _, before) = simulated(&cell.scenario, cell.seed, Some(k))?;
-    let truth = before.truth_at_frames.last().ok_or("kidnapping before the first frame")?.1;
+    let truth = before.truth_at_frames.last().ok_or_else(|| EvalError::Cell("kidnapping before the first frame".into()))?.1;
     let sc = crate::sim::scenarios::scenario(&cell.scenario, cell.seed)?;
     let to = kidnap_pose(&sc.map, truth);
-    crate::sim::scenarios::simulated_with(&cell.scenario, cell.seed, frames, |sc| sc.sim.kidnap = Some((k, to)))
+    Ok(crate::sim::scenarios::simulated_with(&cell.scenario, cell.seed, frames, |sc| sc.sim.kidnap = Some((k, to)))?)
 }
 
 /// A cell's simulation, its camera frames and their detections prepared.
@@ -352,10 +333,10 @@ struct CellRun {
 }
 
 impl CellRun {
-    fn new(cell: &Cell, frames: Option<usize>) -> Result<Self, String> {
+    fn new(cell: &Cell, frames: Option<usize>) -> Result<Self, EvalError> {
         let (sc, model, run) = simulate_cell(cell, frames)?;
-        let frames = run.frames(sc.sim.robot).map_err(|e| e.to_string())?;
-        let prepared = frames.iter().map(|f| model.prepare(&f.detections)).collect::<Result<Vec<_>, _>>().map_err(|e| e.to_string())?;
+        let frames = run.frames(sc.sim.robot)?;
+        let prepared = frames.iter().map(|f| model.prepare(&f.detections)).collect::<Result<Vec<_>, _>>()?;
         Ok(Self { sc, model, run, frames, prepared })
     }
 
@@ -369,16 +350,16 @@ impl CellRun {
 /// threshold [`kidnap::CLAIRVOYANT_THRESHOLD_NATS`]) are its "lost"
 /// reports (and the frames it stops reporting converged), its estimate the
 /// pose it believes (the truth, then the stale track: it never re-localises).
-fn run_kidnap_oracle_cell(cell: &Cell, frames: Option<usize>) -> Result<CellResult, String> {
-    let (Some(kidnap_frame), Assoc::Rfs, Init::Local) = (cell.kidnap_frame, cell.column.association, cell.column.init) else {
-        return Err("the kidnapping oracle needs a kidnapped run with RFS association from a local start (it weighs the run's two poses by eq. (8))".into());
+fn run_kidnap_oracle_cell(cell: &Cell, frames: Option<usize>) -> Result<CellResult, EvalError> {
+    let (Some(kidnap_frame), Association::Rfs, Init::Local) = (cell.kidnap_frame, cell.column.association, cell.column.init) else {
+        return Err(EvalError::Cell("the kidnapping oracle needs a kidnapped run with RFS association from a local start (it weighs the run's two poses by eq. (8))".into()));
     };
     let c = CellRun::new(cell, frames)?;
     if c.frames.len() < kidnap_frame {
-        return Err(format!("the run ends at frame {}, before its kidnapping at frame {kidnap_frame}", c.frames.len()));
+        return Err(EvalError::Cell(format!("the run ends at frame {}, before its kidnapping at frame {kidnap_frame}", c.frames.len())));
     }
     let map = &c.run.map;
-    let ratios = kidnap::log_ratios(&c.model, map, &c.truths(), &c.prepared, kidnap_frame).map_err(|e| e.to_string())?;
+    let ratios = kidnap::log_ratios(&c.model, map, &c.truths(), &c.prepared, kidnap_frame)?;
     let alarms = kidnap::cusum_alarms(&ratios, kidnap::CLAIRVOYANT_THRESHOLD_NATS);
     let mut track = Track::new(cell);
     for (k, f) in c.frames.iter().enumerate() {
@@ -391,13 +372,13 @@ fn run_kidnap_oracle_cell(cell: &Cell, frames: Option<usize>) -> Result<CellResu
 /// is the true pose shifted to the copy the exact alias posterior favours
 /// ([`alias::favoured_copies`]), the true pose where it favours the truth.
 /// Scenarios without aliases have nothing to rank: the truth throughout.
-fn run_alias_cell(cell: &Cell, frames: Option<usize>) -> Result<CellResult, String> {
-    if cell.kidnap_frame.is_some() || cell.column.init != Init::Global || cell.column.association != Assoc::Rfs {
-        return Err("the alias oracle ranks copies of a global start's path by eq. (8) (RFS), without kidnapping".into());
+fn run_alias_cell(cell: &Cell, frames: Option<usize>) -> Result<CellResult, EvalError> {
+    if cell.kidnap_frame.is_some() || cell.column.init != Init::Global || cell.column.association != Association::Rfs {
+        return Err(EvalError::Cell("the alias oracle ranks copies of a global start's path by eq. (8) (RFS), without kidnapping".into()));
     }
     let c = CellRun::new(cell, frames)?;
     let exact = LikelihoodConfig::with_method(LikelihoodMethod::Exact);
-    let favoured = alias::favoured_copies(&c.model, &c.run.map, &c.truths(), &c.prepared, &c.sc.aliases(), &exact).map_err(|e| e.to_string())?;
+    let favoured = alias::favoured_copies(&c.model, &c.run.map, &c.truths(), &c.prepared, &c.sc.aliases(), &exact)?;
     let mut track = Track::new(cell);
     for (f, copy) in c.frames.iter().zip(favoured) {
         let [dx, dy] = copy.unwrap_or([0.0, 0.0]);
@@ -465,20 +446,6 @@ impl Track {
             position_errors_m: pe,
             orientation_errors_deg: oe,
         }
-    }
-}
-
-/// Mean and (population) standard deviation across seeds.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Spread {
-    pub mean: f64,
-    pub std: f64,
-}
-
-impl Spread {
-    /// NaN for an empty series.
-    pub fn of(v: &[f64]) -> Self {
-        ErrorStats::of(v).map_or(Self { mean: f64::NAN, std: f64::NAN }, |e| Self { mean: e.mean, std: e.std })
     }
 }
 
@@ -558,14 +525,14 @@ pub struct ScalingRow {
 /// Update time of `method` with `particles` particles tracking (local start)
 /// through `frames` frames of `scenario` (seed 1): the cost of the update at
 /// the object density of the scenario.
-pub fn scaling_point(scenario_name: &str, method: LikelihoodMethod, particles: usize, frames: usize) -> Result<ScalingRow, String> {
+pub fn scaling_point(scenario_name: &str, method: LikelihoodMethod, particles: usize, frames: usize) -> Result<ScalingRow, EvalError> {
     let (sc, model, run) = simulated(scenario_name, 1, Some(frames))?;
     let params = FilterParams { likelihood: LikelihoodConfig::with_method(method), seed: 1, ..FilterParams::plain(particles) };
     let init = Initialisation::local(run.truth_at_frames.first().map_or(sc.start, |t| t.1));
-    let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init).map_err(|e| e.to_string())?;
+    let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init)?;
     let (mut times, mut objects, mut detections) = (Vec::new(), 0.0, 0.0);
     let mut terms = crate::model::AssociationTerms::default();
-    let frames_run = run.frames(sc.sim.robot).map_err(|e| e.to_string())?;
+    let frames_run = run.frames(sc.sim.robot)?;
     let mut row = ScalingRow {
         scenario: scenario_name.into(),
         method: method.name().into(),
@@ -576,7 +543,7 @@ pub fn scaling_point(scenario_name: &str, method: LikelihoodMethod, particles: u
         error: None,
     };
     for (k, f) in frames_run.iter().enumerate() {
-        let prepared = model.prepare(&f.detections).map_err(|e| e.to_string())?;
+        let prepared = model.prepare(&f.detections)?;
         match filter.step(&f.motion, &prepared) {
             Ok(r) if k >= 5 => times.push(r.predict_ms + r.update_ms + r.resample_ms),
             Ok(_) => {}
@@ -585,7 +552,7 @@ pub fn scaling_point(scenario_name: &str, method: LikelihoodMethod, particles: u
                 return Ok(row);
             }
         }
-        model.association_terms(&f.truth, run.map.landmarks(), &prepared, &mut terms).map_err(|e| e.to_string())?;
+        model.association_terms(&f.truth, run.map.landmarks(), &prepared, &mut terms)?;
         objects += terms.n() as f64;
         detections += terms.m() as f64;
     }
@@ -614,7 +581,7 @@ mod tests {
 
     #[test]
     fn a_cell_is_deterministic_and_local_starts_converged() {
-        let cell = Cell { scenario: "fig4".into(), column: Column::plain(Assoc::Rfs, Init::Local, 300), seed: 4, kidnap_frame: None };
+        let cell = Cell { scenario: "fig4".into(), column: Column::plain(Association::Rfs, Init::Local, 300), seed: 4, kidnap_frame: None };
         let a = run_cell(&cell, Some(30), LikelihoodMethod::Auto).unwrap();
         let b = run_cell(&cell, Some(30), LikelihoodMethod::Auto).unwrap();
         assert_eq!(a.without_timing(), b.without_timing());
@@ -627,7 +594,7 @@ mod tests {
     #[test]
     fn the_alias_oracle_errs_by_whole_tiles_and_only_on_fig9() {
         let oracle = |scenario: &str, seed| {
-            let column = Column { filter: Filter::AliasOracle, ..Column::plain(Assoc::Rfs, Init::Global, 0) };
+            let column = Column { filter: Filter::AliasOracle, ..Column::plain(Association::Rfs, Init::Global, 0) };
             run_cell(&Cell { scenario: scenario.into(), column, seed, kidnap_frame: None }, Some(60), LikelihoodMethod::Auto).unwrap()
         };
         // Seed 5: the first frames are ties (20 m or more off: a tile or
@@ -641,13 +608,13 @@ mod tests {
         // Nothing repeats in fig4: the oracle is the truth throughout.
         assert!(oracle("fig4", 1).position_errors_m.iter().all(|e| *e == 0.0));
         // It has no kidnapping or local start to rank.
-        let kidnapped = Cell { kidnap_frame: Some(10), ..Cell { scenario: "fig9".into(), column: Column { filter: Filter::AliasOracle, ..Column::plain(Assoc::Rfs, Init::Global, 0) }, seed: 1, kidnap_frame: None } };
+        let kidnapped = Cell { kidnap_frame: Some(10), ..Cell { scenario: "fig9".into(), column: Column { filter: Filter::AliasOracle, ..Column::plain(Association::Rfs, Init::Global, 0) }, seed: 1, kidnap_frame: None } };
         assert!(run_cell(&kidnapped, Some(20), LikelihoodMethod::Auto).is_err());
     }
 
     #[test]
     fn the_kidnap_oracle_alarms_after_the_kidnapping_and_never_relocalises() {
-        let column = Column { filter: Filter::KidnapOracle, ..Column::plain(Assoc::Rfs, Init::Local, 0) };
+        let column = Column { filter: Filter::KidnapOracle, ..Column::plain(Association::Rfs, Init::Local, 0) };
         let cell = |seed| Cell { scenario: KIDNAP.0.into(), column, seed, kidnap_frame: Some(KIDNAP.1) };
         // The first alarm after the kidnapping (measured): seed 1 4 frames
         // after it; seed 10 12 frames (the frames after it favour neither pose overall).
@@ -667,8 +634,8 @@ mod tests {
         assert!(run_cell(&Cell { kidnap_frame: None, ..cell(1) }, Some(20), LikelihoodMethod::Auto).is_err());
         assert!(run_cell(&Cell { column: Column { init: Init::Global, ..column }, ..cell(1) }, Some(20), LikelihoodMethod::Auto).is_err());
         let early = run_cell(&cell(1), Some(KIDNAP.1 - 50), LikelihoodMethod::Auto).unwrap_err();
-        assert!(early.contains("before its kidnapping"), "{early}");
-        assert!(run_cell(&Cell { column: Column { association: Assoc::Mld, ..column }, ..cell(1) }, Some(20), LikelihoodMethod::Auto).is_err());
+        assert!(early.to_string().contains("before its kidnapping"), "{early}");
+        assert!(run_cell(&Cell { column: Column { association: Association::Mld, ..column }, ..cell(1) }, Some(20), LikelihoodMethod::Auto).is_err());
     }
 
     /// A two-frame result of `cell` (errors 3, 1 m and 0, 2 deg).
@@ -699,7 +666,7 @@ mod tests {
     fn every_filter_is_one_csv_field() {
         let filters = Filter::STUDY.into_iter().chain([Filter::Tempered, Filter::AliasOracle, Filter::KidnapOracle]);
         let rows: Vec<CellResult> =
-            filters.map(|filter| two_frames(Cell { scenario: "fig9".into(), column: Column { filter, ..Column::plain(Assoc::Rfs, Init::Global, 1) }, seed: 1, kidnap_frame: None })).collect();
+            filters.map(|filter| two_frames(Cell { scenario: "fig9".into(), column: Column { filter, ..Column::plain(Association::Rfs, Init::Global, 1) }, seed: 1, kidnap_frame: None })).collect();
         let csv = table::results_csv(&rows);
         let fields = |line: &str| line.split(',').count();
         let mut lines = csv.lines();
@@ -711,7 +678,7 @@ mod tests {
     fn the_kidnapping_table_counts_reports_before_and_after() {
         // Kidnapped at frame 3 of 9: the filter stops reporting converged at
         // 2 (false) and 5, is lost at 6 and re-converges from frame 6.
-        let kidnapped = |filter| Cell { scenario: "fig4".into(), column: Column { filter, ..Column::plain(Assoc::Rfs, Init::Local, 1) }, seed: 1, kidnap_frame: Some(3) };
+        let kidnapped = |filter| Cell { scenario: "fig4".into(), column: Column { filter, ..Column::plain(Association::Rfs, Init::Local, 1) }, seed: 1, kidnap_frame: Some(3) };
         let mut f = two_frames(kidnapped(Filter::Adaptive));
         (f.unconverged_frames, f.lost_frames, f.reconverged_after_s, f.reconvergence_frame) = (vec![2, 5], vec![6], Some(30.0), Some(6));
         f.position_errors_m = vec![3.0, 1.0, 9.0, 9.0, 9.0, 1.0, 1.0, 1.0, 1.0];
@@ -733,7 +700,7 @@ mod tests {
 
     #[test]
     fn rmse_per_iteration_is_over_runs() {
-        let mut r = two_frames(Cell { scenario: "x".into(), column: Column::plain(Assoc::Rfs, Init::Local, 1), seed: 0, kidnap_frame: None });
+        let mut r = two_frames(Cell { scenario: "x".into(), column: Column::plain(Association::Rfs, Init::Local, 1), seed: 0, kidnap_frame: None });
         let a = r.clone();
         r.position_errors_m = vec![4.0, 1.0];
         let rows = rmse_per_iteration(&[&a, &r]);

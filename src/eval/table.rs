@@ -2,6 +2,7 @@
 //! column, mean +- spread across seeds) beside the paper's own figures, and
 //! the CSV files. Strings only; `cli::eval` writes them.
 
+use crate::choice::Choice;
 use std::fmt::Write as _;
 
 use super::{CellResult, ColumnSummary, ScalingRow};
@@ -93,7 +94,7 @@ pub fn results_csv(results: &[CellResult]) -> String {
 pub const CONVERGE_WITHIN_S: f64 = 60.0;
 
 fn median_of(v: &[f64]) -> String {
-    if v.is_empty() { "-".into() } else { format!("{:.1}", crate::report::quantile(v, 0.5)) }
+    if v.is_empty() { "-".into() } else { format!("{:.1}", crate::stats::quantile(v, 0.5)) }
 }
 
 /// The global-localization study: per scenario and filter, how many seeds
@@ -109,7 +110,7 @@ pub fn global_markdown(results: &[CellResult]) -> String {
         let selfc: Vec<f64> = rs.iter().filter_map(|r| r.self_converged_frame.map(|f| f as f64)).collect();
         let mean = |v: &[f64]| if v.is_empty() { "-".to_string() } else { format!("{:.3}", v.iter().sum::<f64>() / v.len() as f64) };
         let spread = |v: &[f64]| {
-            let s = crate::eval::Spread::of(v);
+            let s = crate::stats::Spread::of(v);
             format!("{:.2} +- {:.2}", s.mean, s.std)
         };
         // The oracle runs no filter: no particles, status or update time.
@@ -153,7 +154,7 @@ pub fn kidnap_markdown(results: &[CellResult]) -> String {
             let after: Vec<f64> = rs.iter().filter_map(|r| r.reconverged_after_s).collect();
             let rmse: Vec<f64> = rs
                 .iter()
-                .filter_map(|r| r.reconvergence_frame.and_then(|f| crate::report::ErrorStats::of(&r.position_errors_m[f as usize - 1..]).map(|e| e.rmse)))
+                .filter_map(|r| r.reconvergence_frame.and_then(|f| crate::stats::ErrorStats::of(&r.position_errors_m[f as usize - 1..]).map(|e| e.rmse)))
                 .collect();
             format!(
                 "{}/{} | {} | {}",

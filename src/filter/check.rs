@@ -32,6 +32,9 @@ use crate::likelihood::reference::log_sum_exp;
 use crate::model::{Detection, PreparedDetections, SensorModel};
 use crate::rng::{Purpose, stream};
 
+/// Fit of a frame nothing explains (and the floor of every fit), nats.
+pub const WORST_FIT_NATS: f64 = -50.0;
+
 /// Settings of the predictive check. The defaults were chosen on the
 /// kidnapping study's fig4 runs (seeds 1-10, 2920 tracking frames before
 /// the kidnapping; `semloc eval --kidnap-seeds 10`).
@@ -178,7 +181,7 @@ pub fn residual(
     // A replicated set no other pose explains at all is the worst fit of `status`.
     let replicated: Vec<f64> = replicated?
         .into_iter()
-        .map(|r| r.max(super::status::WORST_FIT_NATS))
+        .map(|r| r.max(WORST_FIT_NATS))
         .collect();
     let n = replicated.len() as f64;
     let expected = replicated.iter().sum::<f64>() / n;

@@ -84,14 +84,51 @@ use crate::model::{InView, PreparedDetections, SensorModel, sample_detections};
 use crate::motion::{OdometryNoise, RelativeMotion};
 use crate::rng::{Purpose, stream};
 
-/// How detections are associated with map objects.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// How detections are associated with map objects (named `rfs` / `mld`:
+/// `crate::choice`). Ordered as Table I lists them, MLD first.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Association {
+    /// Maximum-likelihood data association, detection by detection (the paper's baseline).
+    Mld,
     /// Random finite sets: the permanent likelihood of eq. (8) (the paper's method).
     #[default]
     Rfs,
-    /// Maximum-likelihood data association, detection by detection (the paper's baseline).
-    Mld,
+}
+
+/// Where the particles start, as a choice (named `global` / `local`:
+/// `crate::choice`); [`Initialisation`] carries the local start's pose.
+/// Ordered as Table I lists them, local first.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Init {
+    /// Around a known pose (Table I, "L").
+    Local,
+    /// Anywhere in the map (Table I, "G").
+    #[default]
+    Global,
+}
+
+/// The filter presets (named `adaptive` / `plain` / `recovery`:
+/// `crate::choice`); [`Preset::params`] is the one mapping to settings.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Preset {
+    /// semloc's default: Algorithm 1 plus the mapped-area prior, detection-driven resets, augmented MCL, KLD sampling and the predictive check.
+    #[default]
+    Adaptive,
+    /// The paper's Algorithm 1.
+    Plain,
+    /// Algorithm 1 plus augmented-MCL recovery with uniform resets (Probabilistic Robotics Table 8.3).
+    Recovery,
+}
+
+impl Preset {
+    /// The preset's settings with at most `particles` particles.
+    pub fn params(self, particles: usize) -> FilterParams {
+        match self {
+            Preset::Adaptive => FilterParams::adaptive(particles),
+            Preset::Plain => FilterParams::plain(particles),
+            Preset::Recovery => FilterParams::with_recovery(particles),
+        }
+    }
 }
 
 /// Where the particles start.
@@ -160,7 +197,7 @@ pub struct FilterParams {
     /// update. For small particle budgets: with the adaptive filter at 5K
     /// particles on fig4, [`Self::SEARCH_TEMPERING`] brought the mean PE of
     /// seeds 1-50 from 1.11 m to 0.83 m (`docs/results.md`, Fig. 6), but at
-    /// 20K it slowed the searches on the hallway and fig9 (see the README).
+    /// 20K it slowed the searches on the hallway and fig9 (see docs/filter.md, "The filter").
     pub search_tempering: Option<f64>,
     /// The one seed of the run.
     pub seed: u64,
@@ -222,7 +259,8 @@ impl Default for FilterParams {
     }
 }
 
-/// The techniques beyond the paper, for switching one off (ablation).
+/// The techniques beyond the paper, for switching one off (ablation; named
+/// `area`, `proposal`, `augmented`, `kld`, `check`: `crate::choice`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Technique {
     AreaPrior,
@@ -230,25 +268,6 @@ pub enum Technique {
     Augmented,
     Kld,
     Check,
-}
-
-impl Technique {
-    pub const ALL: [Technique; 5] = [Technique::AreaPrior, Technique::Proposal, Technique::Augmented, Technique::Kld, Technique::Check];
-
-    /// `area`, `proposal`, `augmented`, `kld`, `check`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Technique::AreaPrior => "area",
-            Technique::Proposal => "proposal",
-            Technique::Augmented => "augmented",
-            Technique::Kld => "kld",
-            Technique::Check => "check",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|t| t.name() == name)
-    }
 }
 
 impl FilterParams {
@@ -353,7 +372,7 @@ impl ParticleFilter {
         if !(params.resample_threshold >= 0.0 && params.resample_threshold <= 1.0) {
             return Err(FilterError::InvalidParams(format!("resample_threshold = {} must be in [0, 1]", params.resample_threshold)));
         }
-        params.motion_noise.validate().map_err(FilterError::InvalidParams)?;
+        params.motion_noise.validate().map_err(|e| FilterError::InvalidParams(e.to_string()))?;
         params.likelihood.validate()?;
         if let Some(a) = params.augmented
             && !((0.0..=1.0).contains(&a.max_injection) && (0.0..=1.0).contains(&a.min_injection))

@@ -32,6 +32,7 @@
 //! sinks to the wrong mode's fit, and if that fit is above the floor the
 //! filter reports itself converged again (the check's CUSUM does not sink).
 
+pub use super::check::WORST_FIT_NATS;
 use super::check::{PredictiveCheck, Residual};
 use super::estimate::Estimate;
 
@@ -134,9 +135,6 @@ pub struct StatusTracker {
     ever_converged: bool,
     evidence: f64,
 }
-
-/// Fit of a frame nothing explains (and the floor of every fit), nats.
-pub const WORST_FIT_NATS: f64 = -50.0;
 
 impl StatusTracker {
     /// `w_fast - w_slow`: negative when the recent frames fit worse than usual.

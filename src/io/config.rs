@@ -32,7 +32,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::InputError;
-use super::ros2::Role;
+use crate::replay::input::Role;
 use crate::model::{ConfusionMatrix, ModelError, Normal, ScoreModel, ScoreTable, SensorModel, SensorModelParams};
 use crate::motion::{DiffDriveParams, OdometryNoise};
 
@@ -198,7 +198,7 @@ impl ConfigFile {
         if let Some(v) = self.robot.track_width_m {
             robot.track_width_m = v;
         }
-        robot.validate().map_err(|message| InputError::Parse { path: path.into(), message })?;
+        robot.validate().map_err(|e| InputError::Parse { path: path.into(), message: e.to_string() })?;
         let n = &self.motion_noise;
         let d = OdometryNoise::default();
         let motion_noise = OdometryNoise {
@@ -209,7 +209,7 @@ impl ConfigFile {
             translation_floor_m: n.translation_floor_m.unwrap_or(d.translation_floor_m),
             rotation_floor_rad: n.rotation_floor_rad.unwrap_or(d.rotation_floor_rad),
         };
-        motion_noise.validate().map_err(|message| InputError::Parse { path: path.into(), message })?;
+        motion_noise.validate().map_err(|e| InputError::Parse { path: path.into(), message: e.to_string() })?;
         let t = &self.topics;
         let topics = super::ros2::role_topics([&t.imu, &t.encoders, &t.odometry, &t.ground_truth, &t.detections, &t.camera_info]);
         let window = self.reorder_window_s.unwrap_or(super::reorder::DEFAULT_WINDOW_NS as f64 * 1e-9);

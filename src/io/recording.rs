@@ -1,6 +1,6 @@
-//! Recordings as semloc uses them: writing simulated runs to MCAP (ROS 2 CDR
-//! or semloc's JSON messages, zstd chunks, a `semloc` metadata record) and
-//! reading a recording back as time-stamped inputs for the filter.
+//! Recordings as semloc reads them: an MCAP file's channels given roles, and
+//! its messages decoded into the replay's time-stamped inputs
+//! (`replay::input`). Writing simulated runs is `sim::write`'s.
 //!
 //! semloc's JSON messages (`message_encoding` "json", schema encoding
 //! "jsonschema"); times are nanoseconds (`stamp_ns` optional: the log time
@@ -13,17 +13,16 @@
 //! | `semloc/GroundTruthPose` | `stamp_ns`, `x_m`, `y_m`, `yaw_rad` |
 //! | `semloc/Detections` | `stamp_ns`, `detections`: `[{ "class", "score", "bearing_rad" }]` |
 
+use super::reorder::ByStamp;
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use super::InputError;
-use super::ros2::{self, schemas};
+use super::ros2;
 use crate::geometry::Pose2;
-use crate::sim::{SensorEvent, SimRun};
+use crate::replay::input::{Camera, Input, NamedDetection, Role};
 
 /// How messages are encoded in a written recording.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -32,38 +31,6 @@ pub enum MessageEncoding {
     Ros2,
     /// semloc's JSON messages (see the module doc).
     Json,
-}
-
-/// A pinhole camera for turning bearings into pixel columns and back:
-/// `bearing = atan2(cx - u, fx)`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Camera {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f64,
-    pub cx: f64,
-}
-
-impl Camera {
-    /// A 640 x 480 camera whose horizontal angle of view is `fov_rad`.
-    pub fn with_fov(fov_rad: f64) -> Self {
-        let cx = 320.0;
-        Self { width: 640, height: 480, fx: cx / (0.5 * fov_rad).tan(), cx }
-    }
-
-    pub fn bearing_of_column(&self, u: f64) -> f64 {
-        (self.cx - u).atan2(self.fx)
-    }
-
-    pub fn column_of_bearing(&self, bearing_rad: f64) -> f64 {
-        self.cx - self.fx * bearing_rad.tan()
-    }
-
-    /// The symmetric angle of view `2 alpha` that holds every column's
-    /// bearing (the wider side when the principal point is off centre).
-    pub fn fov_rad(&self) -> f64 {
-        2.0 * self.bearing_of_column(0.0).abs().max(self.bearing_of_column(self.width as f64).abs())
-    }
 }
 
 /// Topic names of recordings semloc writes.
@@ -133,277 +100,22 @@ pub fn json_schema(name: &str) -> Option<&'static str> {
     })
 }
 
-fn header(t_ns: i64, frame: &str) -> ros2::Header {
-    ros2::Header {
-        stamp: ros2::Time { sec: t_ns.div_euclid(1_000_000_000) as i32, nanosec: t_ns.rem_euclid(1_000_000_000) as u32 },
-        frame_id: frame.into(),
-    }
-}
-
-fn yaw_quaternion(yaw: f64) -> ros2::Quaternion {
-    ros2::Quaternion { x: 0.0, y: 0.0, z: (0.5 * yaw).sin(), w: (0.5 * yaw).cos() }
-}
-
-fn zero_pose_cov() -> ros2::PoseWithCovariance {
-    ros2::PoseWithCovariance {
-        pose: ros2::Pose { position: ros2::Vector3 { x: 0.0, y: 0.0, z: 0.0 }, orientation: yaw_quaternion(0.0) },
-        covariance: [0.0; 36],
-    }
-}
-
-/// The ROS 2 message of one simulated sensor event, as (topic, role, CDR bytes).
-pub fn ros2_message(event: &SensorEvent, classes: &[String], camera: &Camera, gt_sigma_m: f64, gt_sigma_rad: f64) -> (&'static str, ros2::Role, Vec<u8>) {
-    match event {
-        SensorEvent::Imu { t_ns, yaw_rate_rad_s } => {
-            let mut orientation_covariance = [0.0; 9];
-            orientation_covariance[0] = -1.0; // REP 145: orientation not provided
-            let m = ros2::Imu {
-                header: header(*t_ns, "base_link"),
-                orientation: yaw_quaternion(0.0),
-                orientation_covariance,
-                angular_velocity: ros2::Vector3 { x: 0.0, y: 0.0, z: *yaw_rate_rad_s },
-                angular_velocity_covariance: [0.0; 9],
-                linear_acceleration: ros2::Vector3 { x: 0.0, y: 0.0, z: 0.0 },
-                linear_acceleration_covariance: [0.0; 9],
-            };
-            (topics::IMU, ros2::Role::Imu, ros2::encode(&m))
-        }
-        SensorEvent::Encoders { t_ns, left_rad, right_rad } => {
-            let m = ros2::JointState {
-                header: header(*t_ns, "base_link"),
-                name: vec![topics::LEFT_WHEEL.into(), topics::RIGHT_WHEEL.into()],
-                position: vec![*left_rad, *right_rad],
-                velocity: vec![],
-                effort: vec![],
-            };
-            (topics::ENCODERS, ros2::Role::Encoders, ros2::encode(&m))
-        }
-        SensorEvent::GroundTruth { t_ns, pose } => {
-            let mut covariance = [0.0; 36];
-            covariance[0] = gt_sigma_m * gt_sigma_m;
-            covariance[7] = gt_sigma_m * gt_sigma_m;
-            covariance[35] = gt_sigma_rad * gt_sigma_rad;
-            let m = ros2::PoseWithCovarianceStamped {
-                header: header(*t_ns, "map"),
-                pose: ros2::PoseWithCovariance {
-                    pose: ros2::Pose { position: ros2::Vector3 { x: pose.x, y: pose.y, z: 0.0 }, orientation: yaw_quaternion(pose.theta) },
-                    covariance,
-                },
-            };
-            (topics::GROUND_TRUTH, ros2::Role::GroundTruth, ros2::encode(&m))
-        }
-        SensorEvent::Detections { t_ns, detections } => {
-            let m = ros2::Detection2DArray {
-                header: header(*t_ns, "camera"),
-                detections: detections
-                    .iter()
-                    .enumerate()
-                    .map(|(k, d)| ros2::Detection2D {
-                        header: header(*t_ns, "camera"),
-                        results: vec![ros2::ObjectHypothesisWithPose {
-                            hypothesis: ros2::ObjectHypothesis { class_id: classes[d.class.0].clone(), score: d.score },
-                            pose: zero_pose_cov(),
-                        }],
-                        bbox: ros2::BoundingBox2D {
-                            center: ros2::Pose2D { position: ros2::Point2D { x: camera.column_of_bearing(d.bearing_rad), y: 240.0 }, theta: 0.0 },
-                            size_x: 40.0,
-                            size_y: 80.0,
-                        },
-                        id: k.to_string(),
-                    })
-                    .collect(),
-            };
-            (topics::DETECTIONS, ros2::Role::Detections, ros2::encode(&m))
-        }
-    }
-}
-
-/// The camera's `CameraInfo` message.
-pub fn camera_info_message(t_ns: i64, camera: &Camera) -> Vec<u8> {
-    let cy = f64::from(camera.height) / 2.0;
-    let m = ros2::CameraInfo {
-        header: header(t_ns, "camera"),
-        height: camera.height,
-        width: camera.width,
-        distortion_model: "plumb_bob".into(),
-        d: vec![0.0; 5],
-        k: [camera.fx, 0.0, camera.cx, 0.0, camera.fx, cy, 0.0, 0.0, 1.0],
-        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [camera.fx, 0.0, camera.cx, 0.0, 0.0, camera.fx, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-        binning_x: 0,
-        binning_y: 0,
-        roi: ros2::RegionOfInterest { x_offset: 0, y_offset: 0, height: 0, width: 0, do_rectify: false },
-    };
-    ros2::encode(&m)
-}
-
-/// The JSON message of one simulated sensor event, as (topic, schema name, bytes).
-pub fn json_message(event: &SensorEvent, classes: &[String]) -> (&'static str, &'static str, Vec<u8>) {
-    let bytes = |v: &dyn erased::Json| v.to_bytes();
-    match event {
-        SensorEvent::Imu { t_ns, yaw_rate_rad_s } => {
-            (topics::IMU, "semloc/Imu", bytes(&JsonImu { stamp_ns: Some(*t_ns), yaw_rate_rad_s: *yaw_rate_rad_s }))
-        }
-        SensorEvent::Encoders { t_ns, left_rad, right_rad } => (
-            topics::ENCODERS,
-            "semloc/WheelEncoders",
-            bytes(&JsonWheelEncoders { stamp_ns: Some(*t_ns), left_rad: *left_rad, right_rad: *right_rad }),
-        ),
-        SensorEvent::GroundTruth { t_ns, pose } => (
-            topics::GROUND_TRUTH,
-            "semloc/GroundTruthPose",
-            bytes(&JsonGroundTruthPose { stamp_ns: Some(*t_ns), x_m: pose.x, y_m: pose.y, yaw_rad: pose.theta }),
-        ),
-        SensorEvent::Detections { t_ns, detections } => (
-            topics::DETECTIONS,
-            "semloc/Detections",
-            bytes(&JsonDetections {
-                stamp_ns: Some(*t_ns),
-                detections: detections
-                    .iter()
-                    .map(|d| JsonDetection { class: classes[d.class.0].clone(), score: d.score, bearing_rad: d.bearing_rad })
-                    .collect(),
-            }),
-        ),
-    }
-}
-
-mod erased {
-    pub trait Json {
-        fn to_bytes(&self) -> Vec<u8>;
-    }
-    impl<T: serde::Serialize> Json for T {
-        fn to_bytes(&self) -> Vec<u8> {
-            serde_json::to_vec(self).expect("plain structs serialise")
-        }
-    }
-}
-
-/// Writes a simulated run to `path` (zstd chunks) with a `semloc` metadata
-/// record holding `metadata` (e.g. the configuration that replays it).
-pub fn write_sim_run(
-    path: &Path,
-    run: &SimRun,
-    encoding: MessageEncoding,
-    camera: &Camera,
-    ground_truth_sigma: (f64, f64),
-    metadata: &BTreeMap<String, String>,
-) -> Result<(), InputError> {
-    let err = |e: mcap::McapError| InputError::Mcap { path: path.into(), message: format!("writing: {e}") };
-    let file = File::create(path).map_err(|source| InputError::Read { path: path.into(), source })?;
-    let opts = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .profile(if encoding == MessageEncoding::Ros2 { "ros2" } else { "" })
-        .library(concat!("semloc ", env!("CARGO_PKG_VERSION")));
-    let mut w = opts.create(BufWriter::new(file)).map_err(err)?;
-    let classes = run.map.classes();
-    let mut channels: BTreeMap<&'static str, u16> = BTreeMap::new();
-    let mut channel = |w: &mut mcap::Writer<BufWriter<File>>, topic: &'static str, schema: &str| -> Result<u16, InputError> {
-        if let Some(&id) = channels.get(topic) {
-            return Ok(id);
-        }
-        let (enc, schema_enc, text) = match encoding {
-            MessageEncoding::Ros2 => {
-                let text = match schema {
-                    "sensor_msgs/msg/Imu" => schemas::imu(),
-                    "sensor_msgs/msg/JointState" => schemas::joint_state(),
-                    "geometry_msgs/msg/PoseWithCovarianceStamped" => schemas::pose_with_covariance_stamped(),
-                    "vision_msgs/msg/Detection2DArray" => schemas::detection_2d_array(),
-                    "sensor_msgs/msg/CameraInfo" => schemas::camera_info(),
-                    other => unreachable!("semloc writes no {other}"),
-                };
-                ("cdr", "ros2msg", text)
-            }
-            MessageEncoding::Json => ("json", "jsonschema", json_schema(schema).unwrap_or("{}").to_string()),
-        };
-        let sid = w.add_schema(schema, schema_enc, text.as_bytes()).map_err(err)?;
-        let id = w.add_channel(sid, topic, enc, &BTreeMap::new()).map_err(err)?;
-        channels.insert(topic, id);
-        Ok(id)
-    };
-    let mut sequence = 0u32;
-    let mut put = |w: &mut mcap::Writer<BufWriter<File>>, id: u16, t_ns: i64, data: &[u8]| -> Result<(), InputError> {
-        sequence += 1;
-        let t = t_ns.max(0) as u64;
-        let h = mcap::records::MessageHeader { channel_id: id, sequence, log_time: t, publish_time: t };
-        w.write_to_known_channel(&h, data).map_err(err)
-    };
-    if encoding == MessageEncoding::Ros2 {
-        let id = channel(&mut w, topics::CAMERA_INFO, "sensor_msgs/msg/CameraInfo")?;
-        put(&mut w, id, 0, &camera_info_message(0, camera))?;
-    }
-    for event in &run.events {
-        match encoding {
-            MessageEncoding::Ros2 => {
-                let (topic, role, data) = ros2_message(event, classes, camera, ground_truth_sigma.0, ground_truth_sigma.1);
-                let id = channel(&mut w, topic, role.ros2_type())?;
-                put(&mut w, id, event.t_ns(), &data)?;
-            }
-            MessageEncoding::Json => {
-                let (topic, schema, data) = json_message(event, classes);
-                let id = channel(&mut w, topic, schema)?;
-                put(&mut w, id, event.t_ns(), &data)?;
-            }
-        }
-    }
-    w.write_metadata(&mcap::records::Metadata { name: "semloc".into(), metadata: metadata.clone() }).map_err(err)?;
-    w.finish().map_err(err)?;
-    Ok(())
-}
-
 /// Ground-truth pose from a ROS 2 `PoseWithCovarianceStamped`.
 pub fn pose_of(p: &ros2::Pose) -> Pose2 {
     Pose2::new(p.position.x, p.position.y, p.orientation.yaw())
 }
 
-/// One input of a recording, stamped (header stamp when the message has one).
-#[derive(Clone, Debug, PartialEq)]
-pub enum Input {
-    Imu { t_ns: i64, yaw_rate_rad_s: f64 },
-    Encoders { t_ns: i64, left_rad: f64, right_rad: f64 },
-    /// Pre-integrated wheel odometry (pose in the odometry frame).
-    Odometry { t_ns: i64, pose: Pose2 },
-    GroundTruth { t_ns: i64, pose: Pose2 },
-    Detections { t_ns: i64, detections: Vec<JsonDetection> },
-    CameraInfo { t_ns: i64, camera: Camera },
-}
-
-impl Input {
-    /// The role of the topic it came from.
-    pub fn role(&self) -> ros2::Role {
-        match self {
-            Input::Imu { .. } => ros2::Role::Imu,
-            Input::Encoders { .. } => ros2::Role::Encoders,
-            Input::Odometry { .. } => ros2::Role::Odometry,
-            Input::GroundTruth { .. } => ros2::Role::GroundTruth,
-            Input::Detections { .. } => ros2::Role::Detections,
-            Input::CameraInfo { .. } => ros2::Role::CameraInfo,
-        }
-    }
-
-    pub fn t_ns(&self) -> i64 {
-        match self {
-            Input::Imu { t_ns, .. }
-            | Input::Encoders { t_ns, .. }
-            | Input::Odometry { t_ns, .. }
-            | Input::GroundTruth { t_ns, .. }
-            | Input::Detections { t_ns, .. }
-            | Input::CameraInfo { t_ns, .. } => *t_ns,
-        }
-    }
-}
-
 /// Per-role topic overrides and wheel joint names.
 #[derive(Clone, Debug, Default)]
 pub struct ReadOptions {
-    pub topics: BTreeMap<ros2::Role, String>,
+    pub topics: BTreeMap<Role, String>,
     /// Joint names of the left and right wheels in `JointState` (default `left_wheel_joint`, `right_wheel_joint`).
     pub wheel_joints: Option<(String, String)>,
 }
 
 /// The role a channel gets from its encodings and schema name, or why none.
-pub fn role_of(channel: &super::mcap_file::ChannelInfo) -> Result<ros2::Role, String> {
-    use ros2::Role;
+pub fn role_of(channel: &super::mcap_file::ChannelInfo) -> Result<Role, String> {
+    use Role;
     if channel.message_encoding == "json" {
         if channel.schema_encoding != "jsonschema" {
             return Err(format!("schema encoding {:?} is not jsonschema", channel.schema_encoding));
@@ -422,7 +134,7 @@ pub fn role_of(channel: &super::mcap_file::ChannelInfo) -> Result<ros2::Role, St
 /// A recording opened for replay: its channels with their roles.
 pub struct Recording {
     file: super::mcap_file::McapFile,
-    roles: BTreeMap<u16, (ros2::Role, String, bool)>,
+    roles: BTreeMap<u16, (Role, String, bool)>,
     wheel_joints: (String, String),
     camera: Option<Camera>,
     /// Messages passed over, per topic: count and the first reason.
@@ -437,7 +149,7 @@ impl Recording {
         let file = super::mcap_file::McapFile::open(path)?;
         let channels = file.channels();
         let mut roles = BTreeMap::new();
-        for role in ros2::Role::ALL {
+        for role in Role::ALL {
             let chosen: Vec<_> = match options.topics.get(&role) {
                 Some(topic) => {
                     let c = channels.iter().find(|c| &c.topic == topic).ok_or_else(|| InputError::Mcap {
@@ -494,14 +206,14 @@ impl Recording {
     }
 
     /// `(role, topic)` for every assigned role.
-    pub fn roles(&self) -> Vec<(ros2::Role, String)> {
+    pub fn roles(&self) -> Vec<(Role, String)> {
         let mut v: Vec<_> = self.roles.values().map(|(r, t, _)| (*r, t.clone())).collect();
-        v.sort_by_key(|(r, _)| ros2::Role::ALL.iter().position(|x| x == r));
+        v.sort_by_key(|(r, _)| Role::ALL.iter().position(|x| x == r));
         v
     }
 
     /// An error naming the first of `roles` that no topic provides.
-    pub fn require(&self, roles: &[ros2::Role]) -> Result<(), InputError> {
+    pub fn require(&self, roles: &[Role]) -> Result<(), InputError> {
         for role in roles {
             if !self.roles.values().any(|(r, _, _)| r == role) {
                 return Err(InputError::Mcap {
@@ -519,17 +231,15 @@ impl Recording {
     }
 
     /// Every input in stamp order through a reorder window of `window_ns`
-    /// (see `io::reorder`), each passed to `visit` as it is read; returns the
-    /// number of late inputs dropped. Decoding errors, or an error from
-    /// `visit`, stop the read.
-    pub fn inputs_by_stamp<E: From<InputError>>(&mut self, window_ns: i64, mut visit: impl FnMut(Input) -> Result<(), E>) -> Result<u64, E> {
-        let mut window = super::reorder::ReorderWindow::new(window_ns);
-        for item in self.inputs()? {
-            let (_, input) = item?;
-            window.push(input.t_ns(), input).into_iter().try_for_each(&mut visit)?;
-        }
-        window.finish().into_iter().try_for_each(&mut visit)?;
-        Ok(window.late())
+    /// (see `io::reorder`), read as the caller iterates; `late()` on the
+    /// iterator counts the inputs dropped as late.
+    #[allow(clippy::type_complexity)]
+    pub fn inputs_by_stamp(
+        &mut self,
+        window_ns: i64,
+    ) -> Result<ByStamp<impl Iterator<Item = Result<Input, InputError>> + '_, Input, fn(&Input) -> i64>, InputError> {
+        let inputs = self.inputs()?.map(|item| item.map(|(_, input)| input));
+        Ok(ByStamp::new(inputs, window_ns, Input::t_ns as fn(&Input) -> i64))
     }
 
     /// Channel counts and types, as in the file's summary.
@@ -577,14 +287,14 @@ fn stamp_or(h: &ros2::Header, log_time_ns: i64) -> i64 {
 }
 
 fn decode_input(
-    role: ros2::Role,
+    role: Role,
     json: bool,
     data: &[u8],
     wheels: &(String, String),
     camera: &mut Option<Camera>,
     log_time_ns: i64,
 ) -> Result<Decoded, String> {
-    use ros2::Role;
+    use Role;
     let j = |e: serde_json::Error| format!("invalid JSON message: {e}");
     let finite = |what: &str, vals: &[f64]| -> Result<(), String> {
         if vals.iter().all(|v| v.is_finite()) { Ok(()) } else { Err(format!("{what} is not finite: {vals:?}")) }
@@ -604,7 +314,10 @@ fn decode_input(
         }
         (Role::Detections, true) => {
             let m: JsonDetections = serde_json::from_slice(data).map_err(j)?;
-            Input::Detections { t_ns: m.stamp_ns.unwrap_or(log_time_ns), detections: m.detections }
+            Input::Detections {
+                t_ns: m.stamp_ns.unwrap_or(log_time_ns),
+                detections: m.detections.into_iter().map(|d| NamedDetection { class: d.class, score: d.score, bearing_rad: d.bearing_rad }).collect(),
+            }
         }
         (Role::Imu, false) => {
             let m: ros2::Imu = ros2::decode(data)?;
@@ -646,7 +359,7 @@ fn decode_input(
             for d in &m.detections {
                 // The most likely hypothesis is the detection's class and score.
                 let Some(best) = d.results.iter().max_by(|a, b| a.hypothesis.score.total_cmp(&b.hypothesis.score)) else { continue };
-                out.push(JsonDetection {
+                out.push(NamedDetection {
                     class: best.hypothesis.class_id.clone(),
                     score: best.hypothesis.score,
                     bearing_rad: cam.bearing_of_column(d.bbox.center.position.x),

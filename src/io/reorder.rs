@@ -82,6 +82,64 @@ impl<T> ReorderWindow<T> {
     }
 }
 
+/// An iterator of `Result<T, E>` items put in stamp order through a
+/// [`ReorderWindow`]: what a caller loops over. An error from the source is
+/// passed on at once (and ends nothing: the caller decides); [`Self::late`]
+/// counts the items dropped as late so far.
+pub struct ByStamp<I, T, F> {
+    source: I,
+    stamp: F,
+    window: ReorderWindow<T>,
+    ready: std::collections::VecDeque<T>,
+    finished: bool,
+}
+
+impl<I, T, E, F> ByStamp<I, T, F>
+where
+    I: Iterator<Item = Result<T, E>>,
+    F: FnMut(&T) -> i64,
+{
+    /// `source` reordered by `stamp` through a window of `window_ns`.
+    pub fn new(source: I, window_ns: i64, stamp: F) -> Self {
+        Self { source, stamp, window: ReorderWindow::new(window_ns), ready: Default::default(), finished: false }
+    }
+
+    /// Items dropped because they came later than the window allows.
+    pub fn late(&self) -> u64 {
+        self.window.late()
+    }
+}
+
+impl<I, T, E, F> Iterator for ByStamp<I, T, F>
+where
+    I: Iterator<Item = Result<T, E>>,
+    F: FnMut(&T) -> i64,
+{
+    type Item = Result<T, E>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if let Some(item) = self.ready.pop_front() {
+                return Some(Ok(item));
+            }
+            if self.finished {
+                return None;
+            }
+            match self.source.next() {
+                Some(Ok(item)) => {
+                    let stamp = (self.stamp)(&item);
+                    self.ready.extend(self.window.push(stamp, item));
+                }
+                Some(Err(e)) => return Some(Err(e)),
+                None => {
+                    self.finished = true;
+                    self.ready.extend(self.window.finish());
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -5,6 +5,7 @@
 //! gives them. Field order and types follow the `.msg` definitions exactly:
 //! CDR carries no field names.
 
+use crate::replay::input::Role;
 use serde::{Deserialize, Serialize};
 use serde_big_array::BigArray;
 
@@ -210,20 +211,7 @@ pub fn decode<'de, T: Deserialize<'de>>(data: &'de [u8]) -> Result<T, String> {
     super::cdr_reader::from_bytes::<T>(data).map_err(|e| format!("CDR decoding failed: {e}"))
 }
 
-/// What semloc does with a channel.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Role {
-    Imu,
-    Encoders,
-    Odometry,
-    GroundTruth,
-    Detections,
-    CameraInfo,
-}
-
 impl Role {
-    pub const ALL: [Role; 6] = [Role::Imu, Role::Encoders, Role::Odometry, Role::GroundTruth, Role::Detections, Role::CameraInfo];
-
     /// The ROS 2 type accepted for the role.
     pub fn ros2_type(self) -> &'static str {
         match self {
@@ -233,18 +221,6 @@ impl Role {
             Role::GroundTruth => "geometry_msgs/msg/PoseWithCovarianceStamped",
             Role::Detections => "vision_msgs/msg/Detection2DArray",
             Role::CameraInfo => "sensor_msgs/msg/CameraInfo",
-        }
-    }
-
-    /// Lower-case name used on the command line (`--imu-topic`, ...).
-    pub fn name(self) -> &'static str {
-        match self {
-            Role::Imu => "imu",
-            Role::Encoders => "encoders",
-            Role::Odometry => "odometry",
-            Role::GroundTruth => "ground-truth",
-            Role::Detections => "detections",
-            Role::CameraInfo => "camera-info",
         }
     }
 }

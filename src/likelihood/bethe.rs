@@ -1,6 +1,6 @@
 //! Approximate sum over matchings: the Bethe permanent by loopy belief
 //! propagation (beyond the paper, which cites randomised permanent
-//! approximations; see `../shared/docs/model.md`).
+//! approximations; see `docs/model.md`).
 //!
 //! In the normalised form of Theorem 1, `sum over matchings of prod Q_ij` with
 //! `Q_ij = w_ij / (u_i v_j)`, the association problem with missed detections

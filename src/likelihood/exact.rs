@@ -1,6 +1,6 @@
 //! Exact sum of eq. (8) over all partial matchings, by dynamic programming
 //! over subsets of the smaller side (beyond the paper; see
-//! `../shared/docs/model.md`, "Beyond the paper").
+//! `docs/model.md`, "Beyond the paper").
 //!
 //! For an `R x C` block with `C <= R` (swap the roles otherwise), walk the
 //! rows ("outer") one at a time and keep `f[S]`, the weight of all ways to

@@ -579,7 +579,7 @@ fn marginals(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Works
 /// logs: each detection is explained by its single most likely detectable
 /// object, `q_j = max_i p_z(z_j | y_i, x)`, and `ln L = sum_j ln q_j`. With no
 /// detectable object the clutter intensity `lambda kappa(z_j)` stands in (the
-/// paper is silent there; see `../shared/docs/model.md`). Misses and clutter
+/// paper is silent there; see `docs/model.md`). Misses and clutter
 /// are otherwise ignored, which is why it fails under global initialisation.
 pub fn mld_log_likelihood(terms: &AssociationTerms) -> f64 {
     let mut acc = LogAccumulator::new();

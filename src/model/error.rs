@@ -29,6 +29,9 @@ pub enum ModelError {
     InvalidLandmark { index: usize, id: u32, reason: String },
     #[error("detection #{index}: `{field}` = {value} {reason}")]
     InvalidDetection { index: usize, field: &'static str, value: f64, reason: String },
+    /// Detections cannot be drawn from this score model.
+    #[error("{0}")]
+    CannotSample(String),
     #[error("pose ({x}, {y}, {theta}) is not finite")]
     InvalidPose { x: f64, y: f64, theta: f64 },
 }

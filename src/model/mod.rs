@@ -1,5 +1,5 @@
 //! The semantic observation model of the paper (Sec. III), restated in
-//! `../shared/docs/model.md`:
+//! `docs/model.md`:
 //!
 //! - field of view and signed bearing `beta(x, y)` (model page, footnotes 1-2 corrected);
 //! - detection probability `p_d(y | x)`, eq. (2);
@@ -25,11 +25,23 @@ pub use score::{Normal, ScoreDensity, ScoreModel, ScoreTable, tabulated_integral
 use score::ScoreEval;
 
 use crate::geometry::{Pose2, cone_cos, outside_cone, wrap_angle};
-use crate::map::Landmark;
 
 /// Index of a class in the model's (and the map's) class list.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct ClassId(pub usize);
+
+/// One map object `y_i` (the semantic map, `crate::map`, holds them).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Landmark {
+    /// Identifier from the map file (unique within a map).
+    pub id: u32,
+    /// Index into the map's class list.
+    pub class: ClassId,
+    /// Position in the map frame, metres.
+    pub position: [f64; 2],
+    /// Orientation in the map frame, radians (unused by the paper's model).
+    pub yaw_rad: f64,
+}
 
 /// One detection `z = (c, s, b)`.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -11,9 +11,8 @@ use rand::Rng;
 use rand::seq::SliceRandom;
 use rand_distr::{Distribution, Normal as NormalDist, Poisson, StandardNormal};
 
-use super::{ClassId, Detection, ScoreModel, SensorModel};
+use super::{ClassId, Detection, Landmark, ModelError, ScoreModel, SensorModel};
 use crate::geometry::{Pose2, wrap_angle};
-use crate::map::Landmark;
 
 /// Draws one detection set at `pose` among `landmarks` from the model.
 /// Landmarks out of range draw nothing, so any superset of those in range,
@@ -24,12 +23,12 @@ pub fn sample_detections<'a, R: Rng>(
     landmarks: impl IntoIterator<Item = &'a Landmark>,
     pose: &Pose2,
     rng: &mut R,
-) -> Result<Vec<Detection>, String> {
+) -> Result<Vec<Detection>, ModelError> {
     let p = model.params();
     let classes = p.classes.len();
     let [s0, s1] = p.observation.score_range;
     let alpha = model.half_fov_rad();
-    let sample_score = |rng: &mut R, detected: usize, truth: usize| -> Result<f64, String> {
+    let sample_score = |rng: &mut R, detected: usize, truth: usize| -> Result<f64, ModelError> {
         match &p.observation.score {
             ScoreModel::Uniform => Ok(rng.random_range(s0..=s1)),
             ScoreModel::TruncatedNormal {
@@ -41,14 +40,14 @@ pub fn sample_detections<'a, R: Rng>(
                 } else {
                     mismatched
                 };
-                let dist = NormalDist::new(n.mean, n.sd).map_err(|e| e.to_string())?;
+                let dist = NormalDist::new(n.mean, n.sd).map_err(|e| ModelError::CannotSample(e.to_string()))?;
                 for _ in 0..10_000 {
                     let s = dist.sample(rng);
                     if (s0..=s1).contains(&s) {
                         return Ok(s);
                     }
                 }
-                Err("truncated normal score model: rejection sampling failed".into())
+                Err(ModelError::CannotSample("truncated normal score model: rejection sampling failed".into()))
             }
             ScoreModel::Tabulated(table) => {
                 let (c, t) = (ClassId(detected), ClassId(truth));
@@ -59,9 +58,9 @@ pub fn sample_detections<'a, R: Rng>(
                         return Ok(s);
                     }
                 }
-                Err("tabulated score model: rejection sampling failed".into())
+                Err(ModelError::CannotSample("tabulated score model: rejection sampling failed".into()))
             }
-            ScoreModel::Custom(_) => Err("the simulator cannot sample a custom score model".into()),
+            ScoreModel::Custom(_) => Err(ModelError::CannotSample("the simulator cannot sample a custom score model".into())),
         }
     };
     let mut dets = Vec::new();
@@ -100,7 +99,7 @@ pub fn sample_detections<'a, R: Rng>(
     }
     if model.clutter_rate() > 0.0 {
         let k = Poisson::new(model.clutter_rate())
-            .map_err(|e| e.to_string())?
+            .map_err(|e| ModelError::CannotSample(e.to_string()))?
             .sample(rng) as usize;
         for _ in 0..k {
             dets.push(Detection {

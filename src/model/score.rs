@@ -6,7 +6,7 @@
 //! values on a grid over `S`), and an extension point (`ScoreDensity`).
 //! The parametric default (a normal truncated to the score range `S`, mean
 //! 0.6 / sd 0.3 when the detected class is the true class and 0.2 / 0.3
-//! otherwise) is ours, not the paper's: see `../shared/docs/model.md`.
+//! otherwise) is ours, not the paper's: see `docs/model.md`.
 
 use std::fmt::Debug;
 use std::sync::Arc;
@@ -119,7 +119,7 @@ fn interpolate(v: &[f64], s0: f64, inv_step: f64, s: f64) -> f64 {
 
 impl Default for ScoreModel {
     /// Truncated normals: matched N(0.6, 0.3^2), mismatched N(0.2, 0.3^2)
-    /// (the suggested parametric default of `../shared/docs/model.md`).
+    /// (the suggested parametric default of `docs/model.md`).
     fn default() -> Self {
         ScoreModel::TruncatedNormal {
             matched: Normal { mean: 0.6, sd: 0.3 },

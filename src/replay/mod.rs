@@ -17,14 +17,15 @@
 //! Beyond the paper: the convergence / divergence detector of [`divergence`].
 
 pub mod divergence;
+pub mod input;
 pub mod track;
 
 use std::collections::{BTreeMap, VecDeque};
 
 use crate::filter::{FilterError, FilterParams, Initialisation, Localization, ParticleFilter, StepReport};
 use crate::geometry::{Pose2, wrap_angle};
-use crate::io::recording::{Input, JsonDetection};
-use crate::io::ros2::Role;
+use crate::replay::input::{Input, NamedDetection};
+use crate::replay::input::Role;
 use crate::filter::Association;
 use crate::likelihood::{AssociationMarginals, Scratch, mld_assignment, set_association_marginals};
 use crate::map::SemanticMap;
@@ -272,7 +273,7 @@ impl Replay {
         Ok((self.counts, self.detector, self.events))
     }
 
-    fn frame(&mut self, t_ns: i64, detections: &[JsonDetection]) -> Result<(), ReplayError> {
+    fn frame(&mut self, t_ns: i64, detections: &[NamedDetection]) -> Result<(), ReplayError> {
         let frame = self.frames + 1;
         let (known, first_seen) = known_detections(&self.model, detections, &mut self.counts.unknown_class_detections);
         for class in first_seen {
@@ -405,7 +406,7 @@ enum StartError {
 /// The detections of classes the model knows, as the model's `Detection`s;
 /// the others are counted per class name in `unknown`, and the names seen
 /// for the first time returned.
-pub fn known_detections(model: &SensorModel, detections: &[JsonDetection], unknown: &mut BTreeMap<String, u64>) -> (Vec<Detection>, Vec<String>) {
+pub fn known_detections(model: &SensorModel, detections: &[NamedDetection], unknown: &mut BTreeMap<String, u64>) -> (Vec<Detection>, Vec<String>) {
     let mut known = Vec::with_capacity(detections.len());
     let mut first_seen = Vec::new();
     for d in detections {

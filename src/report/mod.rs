@@ -1,6 +1,5 @@
-//! What a replay reports: error statistics under evo's names (`rmse`, `mean`,
-//! `median`, `std`, `min`, `max`; `std` is the population deviation as in
-//! evo's `numpy.std`), the summary of a whole replay (a plain struct written
+//! What a replay reports: error statistics (`crate::stats`, under evo's
+//! names), the summary of a whole replay (a plain struct written
 //! as JSON by `serde` and as a table for people), and the static plot in
 //! [`plot`]. The numbers come from [`SummaryBuilder`], fed one
 //! `replay::FrameRecord` at a time.
@@ -13,52 +12,10 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use crate::filter::Localization;
+use crate::stats::{ErrorStats, quantile};
 use crate::geometry::Pose2;
-use crate::replay::{DivergenceDetector, FrameRecord};
-
-/// Statistics of a series, named as evo names them.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ErrorStats {
-    pub count: usize,
-    pub rmse: f64,
-    pub mean: f64,
-    pub median: f64,
-    pub std: f64,
-    pub min: f64,
-    pub max: f64,
-}
-
-impl ErrorStats {
-    /// `None` for an empty series.
-    pub fn of(values: &[f64]) -> Option<Self> {
-        if values.is_empty() {
-            return None;
-        }
-        let n = values.len() as f64;
-        let mean = values.iter().sum::<f64>() / n;
-        let rmse = (values.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
-        let std = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
-        Some(Self {
-            count: values.len(),
-            rmse,
-            mean,
-            median: quantile(values, 0.5),
-            std,
-            min: values.iter().copied().fold(f64::INFINITY, f64::min),
-            max: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-        })
-    }
-}
-
-/// The `q` quantile with linear interpolation between order statistics
-/// (numpy's default), of a non-empty series.
-pub fn quantile(values: &[f64], q: f64) -> f64 {
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    let h = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
-    let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
-    v[lo] + (h - lo as f64) * (v[hi] - v[lo])
-}
+use crate::replay::input::Role;
+use crate::replay::{DivergenceDetector, FrameRecord, ReplayCounts};
 
 /// Errors over all frames with ground truth and from the first convergence on.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -84,6 +41,29 @@ pub struct TopicCounts {
     /// Why messages were passed over (the first reason seen).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub skip_reason: Option<String>,
+}
+
+impl TopicCounts {
+    /// Per topic of `roles` (role, topic): the inputs the replay read
+    /// (`counts`), and the messages passed over, by the reader (`skipped`,
+    /// per topic: count and first reason) or by the replay (odometry when the
+    /// encoders are the motion source).
+    pub fn per_topic(roles: &[(Role, String)], counts: &ReplayCounts, skipped: &BTreeMap<String, (u64, String)>) -> BTreeMap<String, TopicCounts> {
+        let mut messages = BTreeMap::new();
+        for (role, topic) in roles {
+            let mut c = TopicCounts { role: role.name().into(), read: counts.inputs.get(role).copied().unwrap_or(0), ..TopicCounts::default() };
+            if let Some((n, reason)) = skipped.get(topic) {
+                c.skipped = *n;
+                c.skip_reason = Some(reason.clone());
+            }
+            if *role == Role::Odometry && counts.odometry_messages_unused > 0 {
+                c.skipped += counts.odometry_messages_unused;
+                c.skip_reason = Some("not used: the wheel encoders are the motion source".into());
+            }
+            messages.insert(topic.clone(), c);
+        }
+        messages
+    }
 }
 
 /// How the replay was run (what a reader needs to reproduce it).
@@ -300,22 +280,5 @@ impl Summary {
         }
         let _ = writeln!(s, "  wall time {:.2} s", self.wall_time_s);
         s
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn stats_match_numpy_on_a_small_series() {
-        // numpy: rmse 2.7386, mean 2.5, median 2.5, std 1.1180, min 1, max 4
-        let s = ErrorStats::of(&[4.0, 1.0, 3.0, 2.0]).unwrap();
-        assert!((s.rmse - 7.5f64.sqrt()).abs() < 1e-12);
-        assert_eq!((s.mean, s.median, s.min, s.max, s.count), (2.5, 2.5, 1.0, 4.0, 4));
-        assert!((s.std - 1.25f64.sqrt()).abs() < 1e-12);
-        assert!(ErrorStats::of(&[]).is_none());
-        // numpy.percentile([1, 2, 3, 4], 95) = 3.85
-        assert!((quantile(&[4.0, 1.0, 3.0, 2.0], 0.95) - 3.85).abs() < 1e-12);
     }
 }

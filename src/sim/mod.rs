@@ -7,7 +7,9 @@
 //! objects; Fig. 4: 45 objects, 2 classes, clutter 2.
 
 pub mod scenarios;
+pub mod write;
 
+use crate::param::ParamError;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -82,14 +84,27 @@ impl Default for SimParams {
     }
 }
 
+/// Why a simulation cannot run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Param(#[from] ParamError),
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error("the map's classes {map:?} differ from the sensor model's {model:?}")]
+    ClassMismatch { map: Vec<String>, model: Vec<String> },
+    #[error("start pose and waypoints must be finite")]
+    NonFinitePath,
+    #[error("unknown scenario {name:?} (expected one of {expected})")]
+    UnknownScenario { name: String, expected: String },
+}
+
 impl SimParams {
     /// Rejects rates outside (0, 200] Hz (the simulator's base rate) and
     /// negative or non-finite speeds and noise.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ParamError> {
         for (name, hz) in [("imu_hz", self.imu_hz), ("encoder_hz", self.encoder_hz), ("ground_truth_hz", self.ground_truth_hz), ("camera_hz", self.camera_hz)] {
-            if !(hz.is_finite() && hz > 0.0 && hz <= 200.0) {
-                return Err(format!("sim.{name} = {hz}: expected a rate in (0, 200] Hz"));
-            }
+            ParamError::check(hz.is_finite() && hz > 0.0 && hz <= 200.0, format!("sim.{name}"), hz, "a rate in (0, 200] Hz")?;
         }
         let nonneg = [
             ("speed_m_s", self.speed_m_s),
@@ -100,9 +115,7 @@ impl SimParams {
             ("ground_truth_noise_rad", self.ground_truth_noise_rad),
         ];
         for (name, v) in nonneg {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("sim.{name} = {v}: expected a finite value >= 0"));
-            }
+            ParamError::check(v.is_finite() && v >= 0.0, format!("sim.{name}"), v, "a finite value >= 0")?;
         }
         Ok(())
     }
@@ -184,14 +197,14 @@ pub fn simulate(
     frames: usize,
     params: &SimParams,
     seed: u64,
-) -> Result<SimRun, String> {
+) -> Result<SimRun, SimError> {
     params.robot.validate()?;
     params.validate()?;
     if map.classes() != model.classes() {
-        return Err(format!("the map's classes {:?} differ from the sensor model's {:?}", map.classes(), model.classes()));
+        return Err(SimError::ClassMismatch { map: map.classes().to_vec(), model: model.classes().to_vec() });
     }
     if !start.is_finite() || waypoints.iter().flatten().any(|v| !v.is_finite()) {
-        return Err("start pose and waypoints must be finite".into());
+        return Err(SimError::NonFinitePath);
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5e_10c0_51a1);
     let base_hz = 200.0; // common multiple of 100, 40 and 1 Hz
@@ -317,7 +330,7 @@ mod tests {
         let map = random_map(model.classes(), 45, 25.0, 3).unwrap();
         let run = simulate(&model, &map, Pose2::new(3.0, 3.0, 0.0), &square_tour(25.0), 1, 20, &SimParams::default(), 9).unwrap();
         let bad = SimParams { camera_hz: 0.0, ..SimParams::default() };
-        assert!(simulate(&model, &map, Pose2::default(), &[], 1, 5, &bad, 1).unwrap_err().contains("camera_hz"));
+        assert!(simulate(&model, &map, Pose2::default(), &[], 1, 5, &bad, 1).unwrap_err().to_string().contains("camera_hz"));
         assert!(random_map(&[], 3, 10.0, 1).is_err() && random_map(model.classes(), 3, -1.0, 1).is_err());
         assert_eq!(run.truth_at_frames.len(), 20);
         assert!(run.events.windows(2).all(|w| w[0].t_ns() <= w[1].t_ns()));

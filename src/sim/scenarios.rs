@@ -1,5 +1,5 @@
 //! The named scenarios, mirroring the paper's experiments (Sec. V). Their
-//! parameters are fixed here (and in the README) before any filter is tuned
+//! parameters are fixed here (and in docs/recordings.md, "Scenarios") before any filter is tuned
 //! on them; only the seed varies.
 //!
 //! | name | world | objects | classes | clutter | frames |
@@ -22,6 +22,7 @@
 //! corridor is about 3 m wide, which is what the scenario now is (changed when
 //! the replay issue measured it, before the defaults were chosen).
 
+use super::SimError;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -145,7 +146,7 @@ fn two_classes() -> Vec<String> {
 /// A fresh simulation of scenario `name` with `seed` (map layout and sensor
 /// noise): the scenario, its sensor model and the run of `frames` camera
 /// frames (default: the scenario's).
-pub fn simulated(name: &str, seed: u64, frames: Option<usize>) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), String> {
+pub fn simulated(name: &str, seed: u64, frames: Option<usize>) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), SimError> {
     simulated_with(name, seed, frames, |_| {})
 }
 
@@ -156,19 +157,19 @@ pub fn simulated_with(
     seed: u64,
     frames: Option<usize>,
     adjust: impl FnOnce(&mut Scenario),
-) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), String> {
+) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), SimError> {
     let mut sc = scenario(name, seed)?;
     adjust(&mut sc);
-    let model = crate::model::SensorModel::new(sc.sensor.clone()).map_err(|e| e.to_string())?;
+    let model = crate::model::SensorModel::new(sc.sensor.clone())?;
     let run = super::simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames.unwrap_or(sc.frames), &sc.sim, seed)?;
     Ok((sc, model, run))
 }
 
 /// The scenario `name` with map seed `seed`.
-pub fn scenario(name: &str, seed: u64) -> Result<Scenario, String> {
+pub fn scenario(name: &str, seed: u64) -> Result<Scenario, SimError> {
     let sim = SimParams { ground_truth_hz: 10.0, ..SimParams::default() };
     let sensor = SensorModelParams::default();
-    let err = |e: crate::model::ModelError| e.to_string();
+    let err = SimError::Model;
     Ok(match name {
         "fig4" => Scenario {
             name: "fig4",
@@ -268,6 +269,6 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, String> {
                 sim,
             }
         }
-        other => return Err(format!("unknown scenario {other:?} (expected one of {})", NAMES.join(", "))),
+        other => return Err(SimError::UnknownScenario { name: other.into(), expected: NAMES.join(", ") }),
     })
 }

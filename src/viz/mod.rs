@@ -1,5 +1,5 @@
 //! What a replay looks like in Rerun: the entity paths (the documented
-//! contract users build blueprints against, listed in the README), colours,
+//! contract users build blueprints against, listed in docs/replay.md, "What is in the `.rrd`"), colours,
 //! and one `log_*` helper per thing drawn, each taking a `&RecordingStream`.
 //!
 //! Everything lives in the map frame (`world`, metres, angles in radians);

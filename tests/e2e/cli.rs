@@ -78,13 +78,13 @@ fn bad_input_gives_clear_errors() {
     }
 }
 
-fn shared(name: &str) -> String {
+fn third_party_arg(name: &str) -> String {
     third_party(name).to_string_lossy().into_owned()
 }
 
 #[test]
 fn inspect_lists_channels_counts_rates_and_roles() {
-    let o = semloc(&["inspect", &shared("robot_localization_jackal_test2.mcap")]);
+    let o = semloc(&["inspect", &third_party_arg("robot_localization_jackal_test2.mcap")]);
     let (out, err) = text(&o);
     assert!(o.status.success(), "{err}");
     assert!(out.contains("channels: 2"), "{out}");
@@ -98,14 +98,14 @@ fn inspect_lists_channels_counts_rates_and_roles() {
     let odom = out.lines().find(|l| l.contains("/jackal_velocity_controller/odom")).unwrap();
     assert!(odom.contains("nav_msgs/msg/Odometry") && odom.contains(" 3060 ") && odom.trim_end().ends_with("odometry"), "{odom}");
 
-    let o = semloc(&["inspect", &shared("rosbags-rs_test_bag_mcap.mcap")]);
+    let o = semloc(&["inspect", &third_party_arg("rosbags-rs_test_bag_mcap.mcap")]);
     let (out, _) = text(&o);
     assert!(out.contains("channels: 94"), "{out}");
     let roles = out.lines().filter(|l| !l.contains("none (") && l.contains("/test/")).count();
     assert_eq!(roles, 5, "{out}");
     assert!(out.contains("none (type std_msgs/msg/String has no role)") || out.contains("has no role"), "{out}");
 
-    let o = semloc(&["inspect", &shared("rosbag2_wrong_rmw_test_0.mcap")]);
+    let o = semloc(&["inspect", &third_party_arg("rosbag2_wrong_rmw_test_0.mcap")]);
     let (out, _) = text(&o);
     assert!(out.contains("none (message encoding \"wrong_format\" is not cdr)"), "{out}");
 
@@ -206,10 +206,10 @@ fn bad_recordings_give_errors_naming_the_file_and_topic() {
     let o = semloc(&["inspect", "recordings/hallway.mcap", "--require", "odometry"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).1.contains("hallway.mcap: no topic for the odometry role"), "{}", text(&o).1);
-    let o = semloc(&["inspect", &shared("rosbag2_wrong_rmw_test_0.mcap"), "--require", "imu"]);
+    let o = semloc(&["inspect", &third_party_arg("rosbag2_wrong_rmw_test_0.mcap"), "--require", "imu"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).1.contains("no topic for the imu role"));
-    let o = semloc(&["inspect", &shared("rosbag2_wrong_rmw_test_0.mcap"), "--imu-topic", "/test_topic"]);
+    let o = semloc(&["inspect", &third_party_arg("rosbag2_wrong_rmw_test_0.mcap"), "--imu-topic", "/test_topic"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).1.contains("\"wrong_format\" is not cdr"), "{}", text(&o).1);
     // A chunk whose stored CRC does not match its content.
@@ -242,7 +242,7 @@ fn inspect_tables_match_the_reference_reader_on_every_third_party_file() {
         "robot_localization_jackal_test2.mcap",
     ];
     for name in files {
-        let path = shared(name);
+        let path = third_party_arg(name);
         let o = Command::new(&python).arg(&script).arg(&path).output().unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let expected: Vec<serde_json::Value> =

@@ -1,4 +1,4 @@
-//! Shared helpers of the end-to-end tests: the binary, the shared data, the
+//! Shared helpers of the end-to-end tests: the binary, the third-party data, the
 //! pinned Python tools, and a filter driven by a simulated run in memory.
 
 use std::path::{Path, PathBuf};
@@ -70,10 +70,10 @@ pub fn text(o: &Output) -> (String, String) {
     (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
 }
 
-/// A third-party file of `../shared/data/third_party/` (see its PROVENANCE.md).
+/// A third-party file of `tests/data/third_party/` (see its PROVENANCE.md).
 pub fn third_party(name: &str) -> PathBuf {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/third_party").join(name);
-    assert!(p.exists(), "{} is missing: the tests need the shared/ folder beside the clone", p.display());
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/third_party").join(name);
+    assert!(p.exists(), "{} is missing from the repository", p.display());
     p
 }
 

@@ -6,7 +6,8 @@ use super::common::{errors, fig4_run, last_half_errors, run_filter, run_filter_t
 use semloc::filter::{Association, FilterParams, Initialisation, StepReport};
 use semloc::geometry::Pose2;
 use semloc::model::{SensorModel, SensorModelParams};
-use semloc::eval::{Assoc, Cell, Column, Filter, Init, KIDNAP, run_cell};
+use semloc::eval::{Cell, Column, Filter, KIDNAP, run_cell};
+use semloc::filter::{Association as Assoc, Init};
 use semloc::filter::DEFAULT_PARTICLES;
 use semloc::likelihood::LikelihoodMethod;
 use semloc::sim::{SimParams, random_map, simulate, square_tour};

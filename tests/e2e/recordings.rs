@@ -5,10 +5,13 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use semloc::geometry::{Pose2, wrap_angle};
-use semloc::io::recording::{Camera, Input, MessageEncoding, ReadOptions, Recording, write_sim_run};
-use semloc::io::ros2::Role;
+use semloc::io::recording::{MessageEncoding, ReadOptions, Recording};
+use semloc::replay::input::{Camera, Input};
+use semloc::sim::write::write_sim_run;
+use semloc::replay::input::Role;
 use semloc::model::{SensorModel, SensorModelParams};
 use semloc::sim::{SensorEvent, SimParams, SimRun, random_map, simulate, square_tour};
+use super::common::third_party;
 
 fn temp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("semloc-rec-{}", std::process::id()));
@@ -28,13 +31,10 @@ fn read_all(path: &Path) -> (Vec<(Role, String)>, Vec<Input>) {
     let roles = rec.roles();
     let with_times = rec.inputs().unwrap().collect::<Result<Vec<_>, _>>().unwrap();
     // Stamps equal log times in what the simulator writes: the reorder window changes nothing.
-    let mut by_stamp = Vec::new();
     let mut rec = Recording::open(path, &ReadOptions::default()).unwrap();
-    let late = rec.inputs_by_stamp(500_000_000, |i| {
-        by_stamp.push(i);
-        Ok::<_, semloc::io::InputError>(())
-    })
-    .unwrap();
+    let mut ordered = rec.inputs_by_stamp(500_000_000).unwrap();
+    let by_stamp: Vec<Input> = ordered.by_ref().collect::<Result<_, _>>().unwrap();
+    let late = ordered.late();
     let inputs: Vec<Input> = with_times.into_iter().map(|(t, i)| {
         assert_eq!(t as i64, i.t_ns());
         i
@@ -130,7 +130,7 @@ fn role_errors_name_the_topic_and_the_fix() {
     let (count, why) = &rec.skipped()["/joint_states"];
     assert_eq!(*count, run.events.iter().filter(|e| matches!(e, SensorEvent::Encoders { .. })).count() as u64);
     assert!(why.contains("\"l\""), "{why}");
-    let wrong_rmw = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/third_party/rosbag2_wrong_rmw_test_0.mcap");
+    let wrong_rmw = third_party("rosbag2_wrong_rmw_test_0.mcap");
     let rec = Recording::open(&wrong_rmw, &ReadOptions::default()).unwrap();
     let e = rec.require(&[Role::Imu]).unwrap_err().to_string();
     assert!(e.contains("no topic for the imu role"), "{e}");

@@ -321,3 +321,23 @@ fn connect_streams_to_a_running_rerun_server() {
     assert!(out.contains("240 frames"), "{out}");
     drop(server);
 }
+
+#[test]
+fn stderr_has_one_settings_line_and_print_config_adds_the_configuration() {
+    let base = ["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--no-rrd", "--particles", "500"];
+    let o = semloc(&base);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    // Not a terminal: no progress bar, so stderr is the settings line alone.
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.starts_with("semloc replay: recording `recordings/hallway.mcap`, map `maps/hallway.json`, 500 particles, association rfs, init global, filter adaptive"), "{err}");
+    assert!(err.contains("configuration from recording metadata (--print-config shows it)"), "{err}");
+    assert!(out.contains("position error (m), all frames"), "{out}");
+    let o = semloc(&[&base[..], &["--print-config"]].concat());
+    let (_, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    let json: serde_json::Value = serde_json::from_str(err.split_once('\n').expect("the settings line, then the configuration").1).expect("the configuration is JSON");
+    assert!(json.get("camera").is_some() && json.get("classes").is_some(), "{json}");
+    let o = semloc(&[&base[..], &["--quiet"]].concat());
+    assert!(o.status.success() && o.stderr.is_empty(), "{}", text(&o).1);
+}

@@ -1,4 +1,4 @@
-//! Real MCAP files written by other people's tools (`../shared/data/third_party/`,
+//! Real MCAP files written by other people's tools (`tests/data/third_party/`,
 //! see its PROVENANCE.md) decode to exactly what the reference Python tooling
 //! (mcap 1.6.0 + mcap-ros2-support 0.6.0, pinned in the virtualenv that
 //! `scripts/test` creates) reports; bad files give clear errors.
@@ -7,7 +7,8 @@ use std::path::Path;
 use std::process::Command;
 
 use semloc::io::mcap_file::McapFile;
-use semloc::io::ros2::{self, Role};
+use semloc::io::ros2;
+use semloc::replay::input::Role;
 
 use super::common::{oracle_script, python, third_party};
 

@@ -1,0 +1,113 @@
+//! What the replay consumes: time-stamped inputs (IMU yaw rate, wheel
+//! angles, odometry, ground truth, detections by class name, the camera's
+//! calibration), each from a topic with a [`Role`]. The reader (`io`)
+//! produces them from a recording; the replay (`replay::Replay`) turns them
+//! into motion between camera frames and frames of detections.
+
+use crate::geometry::Pose2;
+
+/// What semloc does with a channel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Role {
+    Imu,
+    Encoders,
+    Odometry,
+    GroundTruth,
+    Detections,
+    CameraInfo,
+}
+
+impl Role {
+    pub const ALL: [Role; 6] = [Role::Imu, Role::Encoders, Role::Odometry, Role::GroundTruth, Role::Detections, Role::CameraInfo];
+
+    /// Lower-case name used on the command line (`--imu-topic`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Imu => "imu",
+            Role::Encoders => "encoders",
+            Role::Odometry => "odometry",
+            Role::GroundTruth => "ground-truth",
+            Role::Detections => "detections",
+            Role::CameraInfo => "camera-info",
+        }
+    }
+}
+
+/// One detection as read, its class still a name (the model turns known
+/// names into `ClassId`s; unknown ones are counted and left out).
+#[derive(Clone, Debug, PartialEq)]
+pub struct NamedDetection {
+    pub class: String,
+    pub score: f64,
+    pub bearing_rad: f64,
+}
+
+/// A pinhole camera for turning bearings into pixel columns and back:
+/// `bearing = atan2(cx - u, fx)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub cx: f64,
+}
+
+impl Camera {
+    /// A 640 x 480 camera whose horizontal angle of view is `fov_rad`.
+    pub fn with_fov(fov_rad: f64) -> Self {
+        let cx = 320.0;
+        Self { width: 640, height: 480, fx: cx / (0.5 * fov_rad).tan(), cx }
+    }
+
+    pub fn bearing_of_column(&self, u: f64) -> f64 {
+        (self.cx - u).atan2(self.fx)
+    }
+
+    pub fn column_of_bearing(&self, bearing_rad: f64) -> f64 {
+        self.cx - self.fx * bearing_rad.tan()
+    }
+
+    /// The symmetric angle of view `2 alpha` that holds every column's
+    /// bearing (the wider side when the principal point is off centre).
+    pub fn fov_rad(&self) -> f64 {
+        2.0 * self.bearing_of_column(0.0).abs().max(self.bearing_of_column(self.width as f64).abs())
+    }
+}
+
+/// One input of a recording, stamped (header stamp when the message has one).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Input {
+    Imu { t_ns: i64, yaw_rate_rad_s: f64 },
+    Encoders { t_ns: i64, left_rad: f64, right_rad: f64 },
+    /// Pre-integrated wheel odometry (pose in the odometry frame).
+    Odometry { t_ns: i64, pose: Pose2 },
+    GroundTruth { t_ns: i64, pose: Pose2 },
+    Detections { t_ns: i64, detections: Vec<NamedDetection> },
+    CameraInfo { t_ns: i64, camera: Camera },
+}
+
+impl Input {
+    /// The role of the topic it came from.
+    pub fn role(&self) -> Role {
+        match self {
+            Input::Imu { .. } => Role::Imu,
+            Input::Encoders { .. } => Role::Encoders,
+            Input::Odometry { .. } => Role::Odometry,
+            Input::GroundTruth { .. } => Role::GroundTruth,
+            Input::Detections { .. } => Role::Detections,
+            Input::CameraInfo { .. } => Role::CameraInfo,
+        }
+    }
+
+    pub fn t_ns(&self) -> i64 {
+        match self {
+            Input::Imu { t_ns, .. }
+            | Input::Encoders { t_ns, .. }
+            | Input::Odometry { t_ns, .. }
+            | Input::GroundTruth { t_ns, .. }
+            | Input::Detections { t_ns, .. }
+            | Input::CameraInfo { t_ns, .. } => *t_ns,
+        }
+    }
+}
+
