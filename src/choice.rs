@@ -1,6 +1,6 @@
 //! Named choices: the settings a user picks by name (the filter's
 //! initialisation, association and preset, a technique to switch off, the
-//! likelihood method). Each has one name per variant, used by `FromStr` /
+//! likelihood method, the encoding a recording is written in). Each has one name per variant, used by `FromStr` /
 //! `Display`, by the command line (`semloc replay --association mld`) and by
 //! serde (the evaluation's results files), so no layer keeps a mirror enum.
 //! The enums themselves live with what they choose (`filter`, `likelihood`);
@@ -11,6 +11,7 @@ use std::fmt;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::filter::{Association, Init, Preset, Technique};
+use crate::io::recording::MessageEncoding;
 use crate::likelihood::LikelihoodMethod;
 
 /// A setting chosen by name.
@@ -82,6 +83,7 @@ macro_rules! named {
 named!(Association, "association", [Rfs => "rfs", Mld => "mld"]);
 named!(Init, "initialisation", [Global => "global", Local => "local"]);
 named!(Preset, "filter preset", [Adaptive => "adaptive", Plain => "plain", Recovery => "recovery"]);
+named!(MessageEncoding, "message encoding", [Ros2 => "ros2", Json => "json"]);
 named!(Technique, "technique", [AreaPrior => "area", Proposal => "proposal", Augmented => "augmented", Kld => "kld", Check => "check"]);
 
 impl Choice for LikelihoodMethod {
@@ -114,6 +116,7 @@ mod tests {
         round_trips::<Init>();
         round_trips::<Preset>();
         round_trips::<Technique>();
+        round_trips::<MessageEncoding>();
     }
 
     #[test]

@@ -13,7 +13,7 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("Error: {e:#}");
+            eprintln!("Error: {}", cli::error_text(&e));
             std::process::ExitCode::FAILURE
         }
     }

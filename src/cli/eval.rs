@@ -14,6 +14,7 @@ use rayon::prelude::*;
 use semloc::eval::study::{self, Results, Spec, cells};
 use semloc::eval::{self, Cell, CellResult, table};
 use semloc::likelihood::LikelihoodMethod;
+use super::{command_line, write_text as write};
 use semloc::report::plot::{Panel, write_lines_png};
 
 #[derive(Debug, clap::Args)]
@@ -166,11 +167,6 @@ fn merge(m: &MergeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     write_outputs(&r, &m.output_dir, m.results_md.as_deref(), out)
 }
 
-/// This process's command line, as `semloc ...`.
-fn command_line() -> String {
-    std::iter::once("semloc".to_string()).chain(std::env::args().skip(1)).collect::<Vec<_>>().join(" ")
-}
-
 /// Creates the output folder and the results page's folder.
 fn prepare_outputs(dir: &Path, results_md: Option<&Path>) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -180,9 +176,6 @@ fn prepare_outputs(dir: &Path, results_md: Option<&Path>) -> anyhow::Result<()> 
     Ok(())
 }
 
-fn write(path: &Path, text: &str) -> anyhow::Result<()> {
-    std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))
-}
 
 /// results.json, results.csv, table.md, fig6.csv/png, scaling.csv/png, and the results page.
 fn write_outputs(r: &Results, dir: &Path, results_md: Option<&Path>, out: &mut dyn Write) -> anyhow::Result<()> {

@@ -1,5 +1,6 @@
 //! Command-line interface: argument definitions and one module per subcommand.
 
+pub mod batch;
 pub mod calibrate;
 pub mod eval;
 pub mod inspect;
@@ -39,8 +40,37 @@ pub enum Command {
     Calibrate(Box<calibrate::Args>),
     /// List an MCAP file's channels, message counts, rates and the role semloc gives each.
     Inspect(inspect::Args),
+    /// Replay many recordings (a manifest or a folder) with one set of settings: a report, and a regression gate against a baseline (`batch merge` combines shards).
+    Batch(Box<batch::Args>),
     /// Simulate a named scenario (hallway, fig4, fig5, fig9, office) and write it as an MCAP recording.
     Simulate(simulate::Args),
+}
+
+/// This process's command line, as `semloc ...` (recorded beside results).
+pub fn command_line() -> String {
+    std::iter::once("semloc".to_string()).chain(std::env::args().skip(1)).collect::<Vec<_>>().join(" ")
+}
+
+/// Writes `text` to `path`, naming the file when it cannot.
+pub fn write_text(path: &std::path::Path, text: &str) -> anyhow::Result<()> {
+    use anyhow::Context;
+    std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))
+}
+
+/// An error and its causes on one line, each cause once (an error that
+/// already quotes its source is not followed by it again).
+pub fn error_text(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if !text.contains(&c) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&c);
+        }
+    }
+    text
 }
 
 /// Runs the parsed command.
@@ -52,26 +82,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Likelihood(args) => likelihood::run(&args, &mut std::io::stdout().lock()),
         Command::Calibrate(args) => calibrate::run(&args, &mut std::io::stdout().lock()),
         Command::Inspect(args) => inspect::run(&args, &mut std::io::stdout().lock()),
+        Command::Batch(args) => batch::run(&args, &mut std::io::stdout().lock()),
         Command::Simulate(args) => simulate::run(&args, &mut std::io::stdout().lock()),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn parses_likelihood_arguments() {
-        let cli = Cli::try_parse_from([
-            "semloc", "likelihood", "--map", "m.json", "--pose", "1,2,30", "--detection", "door:0.8:10", "--detection",
-            "chair:0.5:-20", "--clutter-rate", "1.5",
-        ])
-        .unwrap();
-        let Command::Likelihood(a) = cli.command else { panic!("expected likelihood") };
-        assert_eq!(a.pose, "1,2,30");
-        assert_eq!(a.detection.len(), 2);
-        assert_eq!(a.clutter_rate, Some(1.5));
-        assert!(Cli::try_parse_from(["semloc", "likelihood", "--pose", "1,2,3"]).is_err(), "--map is required");
-        assert!(Cli::try_parse_from(["semloc", "likelihood", "--map", "m", "--pose", "0,0,0", "--method", "magic"]).is_err());
     }
 }

@@ -35,9 +35,6 @@ pub struct Args {
     /// Semantic map (JSON, see docs/recordings.md, "Map files").
     #[arg(long)]
     pub map: PathBuf,
-    /// Configuration JSON (default: the recording's `semloc` metadata, else the defaults).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
     /// The .rrd file to write (default: the recording's name with .rrd, in the current directory).
     #[arg(long, conflicts_with_all = ["connect", "spawn", "stdout", "no_rrd"])]
     pub output: Option<PathBuf>,
@@ -59,15 +56,41 @@ pub struct Args {
     /// Draw the map, the trajectories and the errors over time into this PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Start pose for --init local as X,Y,YAW_DEG (default: the ground truth at the first frame).
+    #[arg(long, allow_hyphen_values = true)]
+    pub initial_pose: Option<String>,
+    /// Exit non-zero unless the filter converged and its position RMSE after convergence is at most this (m).
+    #[arg(long)]
+    pub fail_if_rmse_above: Option<f64>,
+    /// Exit non-zero unless the filter converged and its heading RMSE after convergence is at most this (deg).
+    #[arg(long)]
+    pub fail_if_heading_rmse_above: Option<f64>,
+    /// Exit non-zero when a divergence is detected.
+    #[arg(long)]
+    pub fail_on_divergence: bool,
+    /// No progress bar and no settings line.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Print the full effective configuration (JSON) to stderr before the run (it is in the .rrd either way).
+    #[arg(long)]
+    pub print_config: bool,
+    #[command(flatten)]
+    pub settings: Settings,
+}
+
+/// How a recording is replayed: the settings `semloc replay` and `semloc
+/// batch` share (an entry's own configuration file wins over `--config`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct Settings {
+    /// Configuration JSON (default: the recording's `semloc` metadata, else the defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Particles (with the adaptive filter's KLD sampling: the most it uses).
     #[arg(long, default_value_t = semloc::filter::DEFAULT_PARTICLES)]
     pub particles: usize,
     /// Where the particles start: over the whole map, or around --initial-pose.
     #[arg(long, default_value_t = Init::Global, value_parser = super::choice::<Init>())]
     pub init: Init,
-    /// Start pose for --init local as X,Y,YAW_DEG (default: the ground truth at the first frame).
-    #[arg(long, allow_hyphen_values = true)]
-    pub initial_pose: Option<String>,
     /// Data association: random finite sets (eq. 8) or maximum-likelihood (the paper's baseline).
     #[arg(long, default_value_t = Association::Rfs, value_parser = super::choice::<Association>())]
     pub association: Association,
@@ -92,28 +115,13 @@ pub struct Args {
     /// Particles logged per frame (the most probable).
     #[arg(long, default_value_t = 5000)]
     pub logged_particles: usize,
-    /// Exit non-zero unless the filter converged and its position RMSE after convergence is at most this (m).
-    #[arg(long)]
-    pub fail_if_rmse_above: Option<f64>,
-    /// Exit non-zero unless the filter converged and its heading RMSE after convergence is at most this (deg).
-    #[arg(long)]
-    pub fail_if_heading_rmse_above: Option<f64>,
-    /// Exit non-zero when a divergence is detected.
-    #[arg(long)]
-    pub fail_on_divergence: bool,
-    /// No progress bar and no settings line.
-    #[arg(long)]
-    pub quiet: bool,
-    /// Print the full effective configuration (JSON) to stderr before the run (it is in the .rrd either way).
-    #[arg(long)]
-    pub print_config: bool,
     #[command(flatten)]
     pub topics: super::topics::TopicArgs,
 }
 
 /// The configuration and where it came from.
-fn load_config(args: &Args, recording: &mut McapFile, classes: &[String]) -> anyhow::Result<(Config, String)> {
-    if let Some(path) = &args.config {
+fn load_config(settings: &Settings, recording: &mut McapFile, classes: &[String]) -> anyhow::Result<(Config, String)> {
+    if let Some(path) = &settings.config {
         return Ok((ConfigFile::read(path)?.resolve(path)?, path.display().to_string()));
     }
     if let Some(text) = recording.metadata("semloc")?.and_then(|m| m.get("config").cloned()) {
@@ -129,8 +137,8 @@ fn default_output(recording: &Path) -> PathBuf {
     PathBuf::from(format!("{stem}.rrd"))
 }
 
-fn open_stream(args: &Args) -> anyhow::Result<Option<rerun::RecordingStream>> {
-    if args.no_rrd {
+fn open_stream(sink: &Sink) -> anyhow::Result<Option<rerun::RecordingStream>> {
+    if *sink == Sink::Nothing {
         return Ok(None);
     }
     let builder = rerun::RecordingStreamBuilder::new("semloc").with_blueprint(semloc::viz::blueprint());
@@ -143,19 +151,20 @@ fn open_stream(args: &Args) -> anyhow::Result<Option<rerun::RecordingStream>> {
         flush_num_rows: 64,
         ..rerun::log::ChunkBatcherConfig::DEFAULT
     };
-    let rec = if let Some(url) = &args.connect {
-        check_viewer_listening(url)?;
-        builder.connect_grpc_opts(url.clone()).with_context(|| format!("--connect {url}"))?
-    } else if args.spawn {
-        builder.spawn().context("--spawn: cannot start the Rerun viewer (is `rerun` on PATH?)")?
-    } else if args.stdout {
-        if std::io::stdout().is_terminal() {
-            bail!("--stdout writes a binary stream: pipe it, e.g. `semloc replay ... --stdout | rerun -`");
+    let rec = match sink {
+        Sink::Nothing => return Ok(None),
+        Sink::Connect(url) => {
+            check_viewer_listening(url)?;
+            builder.connect_grpc_opts(url.clone()).with_context(|| format!("--connect {url}"))?
         }
-        builder.batcher_config(by_rows).stdout().context("--stdout")?
-    } else {
-        let path = args.output.clone().unwrap_or_else(|| default_output(&args.recording));
-        builder.batcher_config(by_rows).save(&path).with_context(|| format!("{}: cannot write the .rrd", path.display()))?
+        Sink::Spawn => builder.spawn().context("--spawn: cannot start the Rerun viewer (is `rerun` on PATH?)")?,
+        Sink::Stdout => {
+            if std::io::stdout().is_terminal() {
+                bail!("--stdout writes a binary stream: pipe it, e.g. `semloc replay ... --stdout | rerun -`");
+            }
+            builder.batcher_config(by_rows).stdout().context("--stdout")?
+        }
+        Sink::File(path) => builder.batcher_config(by_rows).save(path).with_context(|| format!("{}: cannot write the .rrd", path.display()))?,
     };
     // The `log_time` timeline is the recording's clock, not the wall clock.
     rec.set_log_time_enabled(false);
@@ -175,91 +184,150 @@ fn check_viewer_listening(url: &str) -> anyhow::Result<()> {
     }
 }
 
+/// Where the replay's Rerun stream goes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Sink {
+    /// `--no-rrd`.
+    Nothing,
+    File(PathBuf),
+    Connect(String),
+    Spawn,
+    Stdout,
+}
+
+/// One replay: a recording, its map, the settings and where the stream goes.
+#[derive(Debug, Clone)]
+pub struct Job<'a> {
+    pub recording: &'a Path,
+    pub map: &'a Path,
+    pub settings: &'a Settings,
+    /// `--initial-pose` as given (X,Y,YAW_DEG).
+    pub initial_pose: Option<&'a str>,
+    pub sink: Sink,
+    /// No settings line and no progress bar.
+    pub quiet: bool,
+    pub print_config: bool,
+}
+
+/// What a replay produced: the summary, the per-frame data behind the plot, and the map.
+pub struct Outcome {
+    pub summary: Summary,
+    pub data: SummaryBuilder,
+    pub map: SemanticMap,
+}
+
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
+    let sink = if args.no_rrd {
+        Sink::Nothing
+    } else if let Some(url) = &args.connect {
+        Sink::Connect(url.clone())
+    } else if args.spawn {
+        Sink::Spawn
+    } else if args.stdout {
+        Sink::Stdout
+    } else {
+        Sink::File(args.output.clone().unwrap_or_else(|| default_output(&args.recording)))
+    };
+    let job = Job {
+        recording: &args.recording,
+        map: &args.map,
+        settings: &args.settings,
+        initial_pose: args.initial_pose.as_deref(),
+        sink,
+        quiet: args.quiet,
+        print_config: args.print_config,
+    };
+    let Outcome { summary, data, map } = replay(&job)?;
+    let table = summary.table();
+    if args.stdout {
+        eprint!("{table}");
+    } else {
+        write!(out, "{table}")?;
+    }
+    write_files(&summary, &data, &map, args.summary.as_deref(), args.plot.as_deref())?;
+    gates(args, &summary)
+}
+
+/// The summary as JSON and the plot, where asked for.
+pub fn write_files(summary: &Summary, data: &SummaryBuilder, map: &SemanticMap, json: Option<&Path>, plot: Option<&Path>) -> anyhow::Result<()> {
+    if let Some(path) = json {
+        std::fs::write(path, summary.to_json() + "\n").with_context(|| format!("{}: cannot write the summary", path.display()))?;
+    }
+    if let Some(path) = plot {
+        let title = format!("{}: semantic ({}) vs lidar and odometry", summary.run.recording, summary.run.association);
+        semloc::report::plot::write_png(path, &title, map, data)?;
+    }
+    Ok(())
+}
+
+/// Replays `job`'s recording through the filter, logging to its sink; the
+/// stream is flushed before it returns.
+pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     let started = Instant::now();
-    if args.particles == 0 {
-        bail!("--particles 0: the filter needs at least one particle");
-    }
-    if !(args.ground_truth_tolerance_s.is_finite() && args.ground_truth_tolerance_s >= 0.0) {
-        bail!("--ground-truth-tolerance-s {}: expected seconds >= 0", args.ground_truth_tolerance_s);
-    }
-    let map = semloc::io::map::read_map(&args.map)?;
+    let settings = job.settings;
+    check_settings(settings)?;
+    let map = semloc::io::map::read_map(&job.map)?;
     // Roles are assigned after the configuration is known (it may name topics).
-    let (config, config_source) = load_config(args, &mut McapFile::open(&args.recording)?, map.classes())?;
+    let (config, config_source) = load_config(settings, &mut McapFile::open(&job.recording)?, map.classes())?;
     if map.classes() != config.sensor.classes() {
         bail!(
             "{}: the map's classes {:?} differ from the configuration's {:?} (from {config_source}); use a map and a configuration of the same detector",
-            args.map.display(),
+            job.map.display(),
             map.classes(),
             config.sensor.classes()
         );
     }
     let mut topics = config.topics.clone();
-    topics.extend(args.topics.overrides());
-    let mut recording = Recording::open(&args.recording, &ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()) })?;
+    topics.extend(settings.topics.overrides());
+    let mut recording = Recording::open(&job.recording, &ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()) })?;
     recording.require(&[Role::Detections])?;
     let roles = recording.roles();
     let has = |r: Role| roles.iter().any(|(x, _)| *x == r);
     if !has(Role::Encoders) && !has(Role::Odometry) {
         recording.require(&[Role::Encoders])?;
     }
-    let initial_pose = args.initial_pose.as_deref().map(|s| super::likelihood::parse_pose("--initial-pose", s)).transpose()?;
-    if initial_pose.is_some() && args.init == Init::Global {
+    let initial_pose = job.initial_pose.map(|s| super::likelihood::parse_pose("--initial-pose", s)).transpose()?;
+    if initial_pose.is_some() && settings.init == Init::Global {
         bail!("--initial-pose is for --init local");
     }
-    if !args.without.is_empty() && args.filter != Preset::Adaptive {
-        bail!("--without switches techniques of --filter adaptive off; --filter {} has none", args.filter.name());
-    }
-    if let Some(beta) = args.search_tempering
-        && !(beta > 0.0 && beta <= 1.0)
-    {
-        bail!("--search-tempering {beta}: the exponent must be in (0, 1]");
-    }
-    if args.search_tempering.is_some() && args.init == Init::Local {
-        bail!("--search-tempering tempers a global search; a local start (--init local) is never tempered");
-    }
-    let preset = args.without.iter().fold(args.filter.params(args.particles), |p, t| p.without(*t));
+    let preset = settings.without.iter().fold(settings.filter.params(settings.particles), |p, t| p.without(*t));
     let filter = FilterParams {
-        association: args.association,
-        likelihood: semloc::likelihood::LikelihoodConfig::with_method(args.likelihood),
+        association: settings.association,
+        likelihood: semloc::likelihood::LikelihoodConfig::with_method(settings.likelihood),
         motion_noise: config.motion_noise,
-        seed: args.seed,
-        search_tempering: args.search_tempering,
+        seed: settings.seed,
+        search_tempering: settings.search_tempering,
         ..preset
     };
     let params = ReplayParams {
         filter,
-        start: match args.init {
+        start: match settings.init {
             Init::Global => Start::Global,
             Init::Local => Start::Local(initial_pose),
         },
-        ground_truth_tolerance_ns: (args.ground_truth_tolerance_s * 1e9).round() as i64,
-        recorded_particles: args.logged_particles,
+        ground_truth_tolerance_ns: (settings.ground_truth_tolerance_s * 1e9).round() as i64,
+        recorded_particles: settings.logged_particles,
         odometry_from_messages: !has(Role::Encoders) && has(Role::Odometry),
         ..ReplayParams::default()
     };
     let model = config.sensor.clone();
-    let rec = open_stream(args)?;
+    let rec = open_stream(&job.sink)?;
     let describe = ConfigFile::describe(&config).to_json();
     let run_info = RunInfo {
-        recording: args.recording.display().to_string(),
-        map: args.map.display().to_string(),
+        recording: job.recording.display().to_string(),
+        map: job.map.display().to_string(),
         config: config_source,
-        particles: args.particles,
-        association: args.association.name().into(),
-        init: args.init.name().into(),
-        filter: std::iter::once(args.filter.name().to_string())
-            .chain(args.without.iter().map(|t| format!("without {}", t.name())))
-            .chain(args.search_tempering.map(|b| format!("search tempered to the power {b}")))
-            .collect::<Vec<_>>()
-            .join(", "),
-        likelihood: args.likelihood.name().into(),
-        seed: args.seed,
+        particles: settings.particles,
+        association: settings.association.name().into(),
+        init: settings.init.name().into(),
+        filter: filter_name(settings),
+        likelihood: settings.likelihood.name().into(),
+        seed: settings.seed,
     };
-    if !args.quiet {
+    if !job.quiet {
         eprintln!("semloc replay: {}; configuration from {} (--print-config shows it)", run_line(&run_info), run_info.config);
     }
-    if args.print_config {
+    if job.print_config {
         eprintln!("{describe}");
     }
     if let Some(rec) = &rec {
@@ -273,7 +341,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         .find(|c| Some(&c.topic) == detection_topic.as_ref())
         .and_then(|c| c.message_count)
         .unwrap_or(0);
-    let progress = if args.quiet || !std::io::stderr().is_terminal() {
+    let progress = if job.quiet || !std::io::stderr().is_terminal() {
         indicatif::ProgressBar::hidden()
     } else {
         // Without statistics in the file the count is unknown: a spinner.
@@ -312,7 +380,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     };
     let mut inputs = recording.inputs_by_stamp(config.reorder_window_ns)?;
     for input in inputs.by_ref() {
-        replay.push(input?, &mut frames).with_context(|| format!("{} (detections from {})", args.recording.display(), detection_topic.as_deref().unwrap_or("?")))?;
+        replay.push(input?, &mut frames).with_context(|| format!("{} (detections from {})", job.recording.display(), detection_topic.as_deref().unwrap_or("?")))?;
         let events = replay.take_events();
         emit(replay.map(), &mut frames, events)?;
     }
@@ -320,7 +388,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     drop(inputs);
     let map = replay.map().clone();
     // The frames still waiting for ground truth when the input ended.
-    let (counts, detector, events) = replay.finish(&mut frames).with_context(|| args.recording.display().to_string())?;
+    let (counts, detector, events) = replay.finish(&mut frames).with_context(|| job.recording.display().to_string())?;
     emit(&map, &mut frames, events)?;
     progress.finish_and_clear();
 
@@ -349,21 +417,8 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             semloc::viz::log_warning(rec, frame, t, format!("{} frames had no ground truth within the tolerance", counts.frames_without_ground_truth))?;
         }
     }
-    let table = summary.table();
-    if args.stdout {
-        eprint!("{table}");
-    } else {
-        write!(out, "{table}")?;
-    }
-    if let Some(path) = &args.summary {
-        std::fs::write(path, summary.to_json() + "\n").with_context(|| format!("{}: cannot write the summary", path.display()))?;
-    }
-    if let Some(path) = &args.plot {
-        let title = format!("{}: semantic ({}) vs lidar and odometry", args.recording.display(), summary.run.association);
-        semloc::report::plot::write_png(path, &title, &map, &data)?;
-    }
     if let Some(rec) = &rec {
-        if args.connect.is_some() || args.spawn {
+        if matches!(job.sink, Sink::Connect(_) | Sink::Spawn) {
             // A viewer that is not there must not hang the run.
             if let Err(e) = rec.flush_with_timeout(std::time::Duration::from_secs(10)) {
                 // Dropping the stream would wait for the viewer forever; the process ends right after.
@@ -374,7 +429,52 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             rec.flush_blocking().context("writing the .rrd")?;
         }
     }
-    gates(args, &summary)
+    Ok(Outcome { summary, data, map })
+}
+
+/// The checks of the settings alone (before any file is read).
+pub fn check_settings(settings: &Settings) -> anyhow::Result<()> {
+    if settings.particles == 0 {
+        bail!("--particles 0: the filter needs at least one particle");
+    }
+    if !(settings.ground_truth_tolerance_s.is_finite() && settings.ground_truth_tolerance_s >= 0.0) {
+        bail!("--ground-truth-tolerance-s {}: expected seconds >= 0", settings.ground_truth_tolerance_s);
+    }
+    if !settings.without.is_empty() && settings.filter != Preset::Adaptive {
+        bail!("--without switches techniques of --filter adaptive off; --filter {} has none", settings.filter.name());
+    }
+    if let Some(beta) = settings.search_tempering
+        && !(beta > 0.0 && beta <= 1.0)
+    {
+        bail!("--search-tempering {beta}: the exponent must be in (0, 1]");
+    }
+    if settings.search_tempering.is_some() && settings.init == Init::Local {
+        bail!("--search-tempering tempers a global search; a local start (--init local) is never tempered");
+    }
+    Ok(())
+}
+
+/// The filter as the summary names it: the preset, the techniques switched off, the tempering.
+fn filter_name(s: &Settings) -> String {
+    std::iter::once(s.filter.name().to_string())
+        .chain(s.without.iter().map(|t| format!("without {}", t.name())))
+        .chain(s.search_tempering.map(|b| format!("search tempered to the power {b}")))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The settings as one line (`semloc batch`'s report).
+pub fn settings_line(s: &Settings) -> String {
+    format!(
+        "{} particles, association {}, init {}, filter {}, likelihood {}, seed {}; configuration {}",
+        s.particles,
+        s.association.name(),
+        s.init.name(),
+        filter_name(s),
+        s.likelihood.name(),
+        s.seed,
+        s.config.as_ref().map_or_else(|| "from each recording (its entry's, else its metadata, else the defaults)".to_string(), |p| format!("{} unless an entry names its own", p.display()))
+    )
 }
 
 fn run_line(r: &RunInfo) -> String {

@@ -16,12 +16,6 @@ use semloc::replay::input::Camera;
 use semloc::sim::write::write_sim_run;
 use semloc::sim::scenarios;
 
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-pub enum Format {
-    Ros2,
-    Json,
-}
-
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Scenario: hallway, fig4, fig5, fig9 or office.
@@ -39,9 +33,9 @@ pub struct Args {
     /// Sensor model and robot to simulate with (configuration JSON; default: the scenario's).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Message encoding.
-    #[arg(long, value_enum, default_value_t = Format::Ros2)]
-    pub format: Format,
+    /// Message encoding: ros2 (CDR) or json (semloc's JSON messages).
+    #[arg(long, default_value_t = MessageEncoding::Ros2, value_parser = super::choice::<MessageEncoding>())]
+    pub format: MessageEncoding,
     /// The recording to write.
     #[arg(long)]
     pub output: PathBuf,
@@ -85,10 +79,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     if let Some(name) = map_name {
         metadata.insert("map".into(), name);
     }
-    let encoding = match args.format {
-        Format::Ros2 => MessageEncoding::Ros2,
-        Format::Json => MessageEncoding::Json,
-    };
+    let encoding = args.format;
     write_sim_run(&args.output, &run, encoding, &camera, (sc.sim.ground_truth_noise_m, sc.sim.ground_truth_noise_rad), &metadata)?;
     if let Some(p) = &args.map_output {
         std::fs::write(p, semloc::io::map::map_to_json(&sc.map)).with_context(|| format!("{}: cannot write the map", p.display()))?;

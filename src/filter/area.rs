@@ -33,7 +33,7 @@ const MAX_TRIES: usize = 100_000;
 impl MappedArea {
     /// The area of `map` inside the box `lo..hi`; `enforce` applies the map's
     /// declared bounds and free space (else the whole box is the area).
-    pub fn new(map: &SemanticMap, lo: [f64; 2], hi: [f64; 2], enforce: bool) -> Result<Self, String> {
+    pub fn new(map: &SemanticMap, lo: [f64; 2], hi: [f64; 2], enforce: bool) -> Result<Self, super::FilterError> {
         let box_area = (hi[0] - lo[0]).max(0.0) * (hi[1] - lo[1]).max(0.0);
         let enforced = (enforce && map.declares_area()).then(|| map.clone());
         let area_m2 = match &enforced {
@@ -44,7 +44,7 @@ impl MappedArea {
                     .filter(|k| m.in_mapped_area([lo[0] + (k % AREA_GRID) as f64 * dx + 0.5 * dx, lo[1] + (k / AREA_GRID) as f64 * dy + 0.5 * dy]))
                     .count();
                 if inside == 0 {
-                    return Err("the map's declared bounds and free space do not overlap: the robot would be nowhere".into());
+                    return Err(super::FilterError::InvalidParams("the map's declared bounds and free space do not overlap: the robot would be nowhere".into()));
                 }
                 box_area * inside as f64 / (AREA_GRID * AREA_GRID) as f64
             }

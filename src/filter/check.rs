@@ -71,7 +71,7 @@ impl Default for PredictiveCheck {
 }
 
 impl PredictiveCheck {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), super::FilterError> {
         let ok = self.samples >= 2
             && self.min_sd_nats.is_finite()
             && self.min_sd_nats > 0.0
@@ -82,9 +82,9 @@ impl PredictiveCheck {
         if ok {
             Ok(())
         } else {
-            Err(format!(
+            Err(super::FilterError::InvalidParams(format!(
                 "the predictive check needs samples >= 2, min_sd_nats > 0, allowance >= 0 and threshold > 0, got {self:?}"
-            ))
+            )))
         }
     }
 

@@ -47,7 +47,7 @@ impl Default for KldSampling {
 }
 
 impl KldSampling {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), super::FilterError> {
         let ok = self.epsilon > 0.0
             && self.epsilon.is_finite()
             && self.z.is_finite()
@@ -56,7 +56,7 @@ impl KldSampling {
             && self.bin_rad > 0.0
             && self.bin_rad.is_finite()
             && self.min_particles >= 1;
-        if ok { Ok(()) } else { Err(format!("KLD sampling needs eps > 0, finite z, bins > 0 and min_particles >= 1, got {self:?}")) }
+        if ok { Ok(()) } else { Err(super::FilterError::InvalidParams(format!("KLD sampling needs eps > 0, finite z, bins > 0 and min_particles >= 1, got {self:?}"))) }
     }
 
     /// Fox's bound `n(k)` for `k` occupied bins.

@@ -379,9 +379,9 @@ impl ParticleFilter {
         {
             return Err(FilterError::InvalidParams(format!("augmented MCL needs max_injection and min_injection in [0, 1], got {a:?}")));
         }
-        params.status.validate().map_err(FilterError::InvalidParams)?;
-        params.proposal.map_or(Ok(()), |p| p.validate()).map_err(FilterError::InvalidParams)?;
-        params.kld.map_or(Ok(()), |k| k.validate()).map_err(FilterError::InvalidParams)?;
+        params.status.validate()?;
+        params.proposal.map_or(Ok(()), |p| p.validate())?;
+        params.kld.map_or(Ok(()), |k| k.validate())?;
         if let Some(beta) = params.search_tempering
             && !(beta > 0.0 && beta <= 1.0)
         {
@@ -411,7 +411,7 @@ impl ParticleFilter {
                 }
             }
         }
-        let area = MappedArea::new(&map, lo, hi, params.area_prior).map_err(FilterError::InvalidParams)?;
+        let area = MappedArea::new(&map, lo, hi, params.area_prior)?;
         let grid = LandmarkGrid::new(&map, model.params().detection.max_range_m);
         let n = params.particles;
         let mut filter = Self {

@@ -67,7 +67,7 @@ impl Default for DetectionProposal {
 }
 
 impl DetectionProposal {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), super::FilterError> {
         // At most 5 sigma_b (20 deg by default): the density keeps only the
         // central term of the wrapped normal, exact while sigma_q << pi.
         let ok = self.heading_sigma_scale.is_finite()
@@ -76,7 +76,7 @@ impl DetectionProposal {
             && [self.startup_fraction, self.lost_fraction, self.tracking_fraction, self.kidnap_prior, self.lost_prior].iter().all(|f| (0.0..=1.0).contains(f))
             && self.defensive_fraction > 0.0
             && self.defensive_fraction <= 1.0;
-        if ok { Ok(()) } else { Err(format!("proposal needs heading_sigma_scale in (0, 5], fractions in [0, 1] and defensive_fraction in (0, 1], got {self:?}")) }
+        if ok { Ok(()) } else { Err(super::FilterError::InvalidParams(format!("proposal needs heading_sigma_scale in (0, 5], fractions in [0, 1] and defensive_fraction in (0, 1], got {self:?}"))) }
     }
 }
 

@@ -101,7 +101,7 @@ impl Default for StatusParams {
 }
 
 impl StatusParams {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), super::FilterError> {
         let ok = (0.0..=1.0).contains(&self.alpha_slow)
             && (0.0..=1.0).contains(&self.alpha_fast)
             && self.alpha_slow <= self.alpha_fast
@@ -117,7 +117,7 @@ impl StatusParams {
         if ok {
             Ok(())
         } else {
-            Err(format!("status needs 0 <= alpha_slow <= alpha_fast <= 1, dead_band_nats >= 0, min_cluster_weight in [0, 1] and frame counts >= 1, got {self:?}"))
+            Err(super::FilterError::InvalidParams(format!("status needs 0 <= alpha_slow <= alpha_fast <= 1, dead_band_nats >= 0, min_cluster_weight in [0, 1] and frame counts >= 1, got {self:?}")))
         }
     }
 }

@@ -114,18 +114,17 @@ pub struct ReadOptions {
 }
 
 /// The role a channel gets from its encodings and schema name, or why none.
-pub fn role_of(channel: &super::mcap_file::ChannelInfo) -> Result<Role, String> {
-    use Role;
+pub fn role_of(channel: &super::mcap_file::ChannelInfo) -> Result<Role, ros2::NoRole> {
     if channel.message_encoding == "json" {
         if channel.schema_encoding != "jsonschema" {
-            return Err(format!("schema encoding {:?} is not jsonschema", channel.schema_encoding));
+            return Err(ros2::NoRole::SchemaEncoding { found: channel.schema_encoding.clone(), expected: "jsonschema" });
         }
         return match channel.schema_name.as_str() {
             "semloc/Imu" => Ok(Role::Imu),
             "semloc/WheelEncoders" => Ok(Role::Encoders),
             "semloc/GroundTruthPose" => Ok(Role::GroundTruth),
             "semloc/Detections" => Ok(Role::Detections),
-            other => Err(format!("JSON schema {other:?} is not one of semloc's")),
+            other => Err(ros2::NoRole::JsonSchema(other.into())),
         };
     }
     ros2::role_for(&channel.message_encoding, &channel.schema_encoding, &channel.schema_name)

@@ -207,8 +207,32 @@ pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {
 
 /// Decodes one CDR message (encapsulation header included), with every
 /// length checked against the message (`io::cdr_reader`).
-pub fn decode<'de, T: Deserialize<'de>>(data: &'de [u8]) -> Result<T, String> {
-    super::cdr_reader::from_bytes::<T>(data).map_err(|e| format!("CDR decoding failed: {e}"))
+pub fn decode<'de, T: Deserialize<'de>>(data: &'de [u8]) -> Result<T, DecodeError> {
+    super::cdr_reader::from_bytes::<T>(data).map_err(|e| DecodeError(e.to_string()))
+}
+
+/// A CDR message that does not decode (what the reader found wrong).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("CDR decoding failed: {0}")]
+pub struct DecodeError(pub String);
+
+impl From<DecodeError> for String {
+    fn from(e: DecodeError) -> String {
+        e.to_string()
+    }
+}
+
+/// Why a channel gets no role.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum NoRole {
+    #[error("message encoding {0:?} is not cdr")]
+    MessageEncoding(String),
+    #[error("schema encoding {found:?} is not {expected}")]
+    SchemaEncoding { found: String, expected: &'static str },
+    #[error("type {0} has no role")]
+    Type(String),
+    #[error("JSON schema {0:?} is not one of semloc's")]
+    JsonSchema(String),
 }
 
 impl Role {
@@ -241,15 +265,15 @@ pub fn normalise_type(name: &str) -> String {
 }
 
 /// The role a ROS 2 channel gets from its schema, or why it gets none.
-pub fn role_for(message_encoding: &str, schema_encoding: &str, schema_name: &str) -> Result<Role, String> {
+pub fn role_for(message_encoding: &str, schema_encoding: &str, schema_name: &str) -> Result<Role, NoRole> {
     if message_encoding != "cdr" {
-        return Err(format!("message encoding {message_encoding:?} is not cdr"));
+        return Err(NoRole::MessageEncoding(message_encoding.into()));
     }
     if schema_encoding != "ros2msg" {
-        return Err(format!("schema encoding {schema_encoding:?} is not ros2msg"));
+        return Err(NoRole::SchemaEncoding { found: schema_encoding.into(), expected: "ros2msg" });
     }
     let ty = normalise_type(schema_name);
-    Role::ALL.into_iter().find(|r| r.ros2_type() == ty).ok_or_else(|| format!("type {schema_name} has no role"))
+    Role::ALL.into_iter().find(|r| r.ros2_type() == ty).ok_or_else(|| NoRole::Type(schema_name.into()))
 }
 
 /// `ros2msg` schema texts (the `.msg` definitions with their dependencies,

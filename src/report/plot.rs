@@ -275,3 +275,69 @@ pub fn write_calibration_png(path: &Path, title: &str, params: &crate::model::Se
     }
     root.present().map_err(|e| fail(&e))
 }
+
+/// A bar chart per panel over named items (`semloc batch`'s report.png):
+/// `series` are (legend, one value per label, `None` drawn as no bar),
+/// side by side for each label.
+pub struct Bars {
+    pub title: String,
+    pub y_desc: String,
+    pub series: Vec<(String, Vec<Option<f64>>)>,
+}
+
+/// `panels` of bars over `labels`, stacked vertically, into a PNG at `path`.
+pub fn write_bars_png(path: &Path, labels: &[String], panels: &[Bars]) -> Result<(), PlotError> {
+    register_font();
+    let fail = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
+    let width = (200 + 90 * labels.len().max(1)).clamp(800, 4000) as u32;
+    let root = BitMapBackend::new(path, (width, 420 * panels.len().max(1) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| fail(&e))?;
+    for (panel, area) in panels.iter().zip(root.split_evenly((panels.len().max(1), 1))) {
+        draw_bars(&area, labels, panel).map_err(|e| fail(&e))?;
+    }
+    root.present().map_err(|e| fail(&e))
+}
+
+fn draw_bars<'a>(area: &Area<'a>, labels: &[String], p: &Bars) -> DrawResult<'a> {
+    let top = p.series.iter().flat_map(|(_, v)| v.iter().flatten()).copied().filter(|v| v.is_finite()).fold(0.0f64, f64::max);
+    let top = if top > 0.0 { top * 1.15 } else { 1.0 };
+    let n = labels.len().max(1) as u32;
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, (FONT, 20))
+        .margin(12)
+        .x_label_area_size(48)
+        .y_label_area_size(64)
+        .build_cartesian_2d((0u32..n - 1).into_segmented(), 0.0..top)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(labels.len().max(1))
+        .x_label_formatter(&|v| match v {
+            SegmentValue::CenterOf(k) => labels.get(*k as usize).cloned().unwrap_or_default(),
+            _ => String::new(),
+        })
+        .y_desc(p.y_desc.as_str())
+        .label_style((FONT, 14))
+        .draw()?;
+    // Side by side within each label's segment: pixel margins from the segment's width.
+    let (w, _) = area.dim_in_pixel();
+    let segment = (w.saturating_sub(100) / n).max(4);
+    let groups = p.series.len().max(1) as u32;
+    let bar = (segment * 8 / 10 / groups).max(1);
+    for (s, (name, values)) in p.series.iter().enumerate() {
+        let color = PALETTE[s % PALETTE.len()];
+        let left = segment / 10 + s as u32 * bar;
+        let right = segment.saturating_sub(left + bar);
+        let bars = values.iter().enumerate().filter_map(|(k, v)| {
+            let v = (*v)?;
+            v.is_finite().then(|| {
+                let mut r = Rectangle::new([(SegmentValue::Exact(k as u32), 0.0), (SegmentValue::Exact(k as u32 + 1), v.max(0.0))], color.filled());
+                r.set_margin(0, 0, left, right);
+                r
+            })
+        });
+        chart.draw_series(bars)?.label(name.as_str()).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
+    }
+    chart.configure_series_labels().label_font((FONT, 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+    Ok(())
+}

@@ -15,6 +15,22 @@ fn version_and_help() {
     assert!(text(&o).0.contains("likelihood"));
 }
 
+#[test]
+fn bad_arguments_are_usage_errors_that_list_the_choices() {
+    for (args, expected) in [
+        (&["likelihood", "--pose", "1,2,3"][..], "--map <MAP>"),
+        (&["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--method", "magic"][..], "[possible values: auto, exact, gated, approximate, theorem1-ryser]"),
+        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--association", "nn"][..], "[possible values: rfs, mld]"),
+        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--without", "kld,magic"][..], "[possible values: area, proposal, augmented, kld, check]"),
+        (&["simulate", "--scenario", "fig4", "--format", "xml", "--output", "x.mcap"][..], "[possible values: ros2, json]"),
+    ] {
+        let o = semloc(args);
+        let (_, err) = text(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(expected), "{args:?}: {err}");
+    }
+}
+
 /// Parses the "method  value" rows of the likelihood table.
 fn table(stdout: &str) -> Vec<(String, f64)> {
     stdout

@@ -3,6 +3,7 @@
 //! binary, end-to-end filter and replay runs, recordings against the
 //! reference Python tools, third-party files.
 
+mod batch;
 mod calibrate;
 mod cli;
 mod common;

@@ -176,7 +176,7 @@ fn roles_follow_schema_names_and_encodings() {
     let wrong = McapFile::open(&third_party("rosbag2_wrong_rmw_test_0.mcap")).unwrap();
     for c in wrong.channels() {
         let e = ros2::role_for(&c.message_encoding, &c.schema_encoding, &c.schema_name).unwrap_err();
-        assert!(e.contains("\"wrong_format\" is not cdr"), "{e}");
+        assert!(e.to_string().contains("\"wrong_format\" is not cdr"), "{e}");
     }
     assert_eq!(ros2::normalise_type("geometry_msgs/Pose"), "geometry_msgs/msg/Pose");
 }

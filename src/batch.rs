@@ -1,0 +1,566 @@
+//! Fleet replay (`semloc batch`): a manifest of recordings, one result per
+//! recording taken from its replay summary, the aggregate report, the
+//! regression verdict of a candidate against a baseline, and shards with
+//! their merge. No I/O: `semloc batch` reads the manifest, runs the replays
+//! and writes the files.
+//!
+//! A shard is every `n`-th entry of the manifest from `i` (as `eval`'s), so
+//! the shards of a manifest are fixed by its order alone, and merged shards
+//! hold every entry exactly once. Results do not depend on the thread count
+//! (per-particle random streams), so a shard's results equal the unsharded
+//! run's apart from the timing fields.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::report::Summary;
+use crate::stats::Spread;
+
+/// Errors of a manifest, of the shard settings or of a merge.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BatchError {
+    #[error("{path}: {message}")]
+    Manifest { path: PathBuf, message: String },
+    #[error("{what}: {message}")]
+    Shard { what: String, message: String },
+    #[error("merge: {0}")]
+    Merge(String),
+}
+
+/// One recording of a batch, its paths resolved against the manifest's folder.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Entry {
+    /// Unique within the manifest; names the recording's output folder.
+    pub name: String,
+    pub recording: PathBuf,
+    pub map: PathBuf,
+    /// The entry's own configuration (wins over `--config`).
+    pub config: Option<PathBuf>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ManifestFile {
+    recordings: Vec<EntryFile>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EntryFile {
+    name: String,
+    recording: PathBuf,
+    map: PathBuf,
+    #[serde(default)]
+    config: Option<PathBuf>,
+}
+
+/// The entries of a JSON manifest (`{"recordings": [{"name", "recording",
+/// "map", "config"?}]}`) whose text is `text`, read from `path`; relative
+/// paths are taken from the manifest's folder.
+pub fn parse_manifest(text: &str, path: &Path) -> Result<Vec<Entry>, BatchError> {
+    let fail = |message: String| BatchError::Manifest { path: path.into(), message };
+    let file: ManifestFile = serde_json::from_str(text).map_err(|e| fail(format!("not a batch manifest: {e}")))?;
+    let base = path.parent().unwrap_or(Path::new(""));
+    let resolve = |p: PathBuf| if p.is_absolute() { p } else { base.join(p) };
+    let entries = file
+        .recordings
+        .into_iter()
+        .map(|e| Entry { name: e.name, recording: resolve(e.recording), map: resolve(e.map), config: e.config.map(resolve) })
+        .collect();
+    check_entries(entries, path)
+}
+
+/// Rejects an empty list, names that cannot be folder names, and repeated names.
+pub fn check_entries(entries: Vec<Entry>, path: &Path) -> Result<Vec<Entry>, BatchError> {
+    let fail = |message: String| BatchError::Manifest { path: path.into(), message };
+    if entries.is_empty() {
+        return Err(fail("no recordings".into()));
+    }
+    for (k, e) in entries.iter().enumerate() {
+        let bad = e.name.is_empty() || e.name == "." || e.name == ".." || e.name.contains(['/', '\\']) || e.name.chars().any(char::is_control);
+        if bad {
+            return Err(fail(format!("recordings[{k}].name {:?} cannot name a folder", e.name)));
+        }
+        if entries[..k].iter().any(|o| o.name == e.name) {
+            return Err(fail(format!("recordings[{k}].name {:?} appears twice", e.name)));
+        }
+    }
+    Ok(entries)
+}
+
+/// Every `count`-th item from `index` (`index < count`).
+pub fn shard<T>(items: Vec<T>, index: usize, count: usize) -> Vec<T> {
+    items.into_iter().enumerate().filter(|(k, _)| k % count == index).map(|(_, t)| t).collect()
+}
+
+/// `I/N` as given to `--shard` (0-based, `I < N`).
+pub fn parse_shard(s: &str) -> Result<(usize, usize), BatchError> {
+    let bad = || BatchError::Shard { what: format!("--shard {s:?}"), message: "expected I/N with 0 <= I < N".into() };
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+    if n == 0 || i >= n { Err(bad()) } else { Ok((i, n)) }
+}
+
+/// The shard a scheduler's job array gives this process, from its
+/// environment (`var` looks a variable up):
+/// - Slurm job arrays: `SLURM_ARRAY_TASK_ID` - `SLURM_ARRAY_TASK_MIN` of `SLURM_ARRAY_TASK_COUNT`
+///   (an array `--array=0-3` or `1-4` alike; the indices must be consecutive);
+/// - Kubernetes Indexed Jobs: `JOB_COMPLETION_INDEX` of `SEMLOC_SHARD_COUNT`
+///   (Kubernetes does not put the completions count into the environment:
+///   the Job sets it beside `completions`, see docs/batch.md).
+///
+/// `None` when neither is set.
+pub fn shard_from_env(var: impl Fn(&str) -> Option<String>) -> Result<Option<(usize, usize)>, BatchError> {
+    let number = |name: &str| -> Result<Option<usize>, BatchError> {
+        var(name)
+            .map(|v| v.trim().parse::<usize>().map_err(|_| BatchError::Shard { what: name.into(), message: format!("{v:?} is not a count") }))
+            .transpose()
+    };
+    let check = |what: &str, i: usize, n: usize| {
+        if n == 0 || i >= n {
+            Err(BatchError::Shard { what: what.into(), message: format!("index {i} is not below the count {n}") })
+        } else {
+            Ok(Some((i, n)))
+        }
+    };
+    if let Some(id) = number("SLURM_ARRAY_TASK_ID")? {
+        let count = number("SLURM_ARRAY_TASK_COUNT")?.ok_or_else(|| BatchError::Shard {
+            what: "SLURM_ARRAY_TASK_ID".into(),
+            message: "set without SLURM_ARRAY_TASK_COUNT (is this a job array?)".into(),
+        })?;
+        let min = number("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
+        let index = id.checked_sub(min).ok_or_else(|| BatchError::Shard { what: "SLURM_ARRAY_TASK_ID".into(), message: format!("{id} is below SLURM_ARRAY_TASK_MIN {min}") })?;
+        return check("the Slurm array", index, count);
+    }
+    if let Some(index) = number("JOB_COMPLETION_INDEX")? {
+        let count = number("SEMLOC_SHARD_COUNT")?.ok_or_else(|| BatchError::Shard {
+            what: "JOB_COMPLETION_INDEX".into(),
+            message: "set without SEMLOC_SHARD_COUNT (set it to the Job's completions)".into(),
+        })?;
+        return check("the Kubernetes Indexed Job", index, count);
+    }
+    Ok(None)
+}
+
+/// What a batch keeps of one recording's replay.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RecordingResult {
+    pub name: String,
+    pub recording: String,
+    /// Why the recording gave no result (a missing or broken file, a bad map); the fields below are then empty.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    pub frames: u64,
+    pub converged: bool,
+    pub convergence_frame: Option<u64>,
+    /// From the first frame to the first frame of the convergence run, s.
+    pub time_to_convergence_s: Option<f64>,
+    /// Position RMSE after convergence, m.
+    pub rmse_m: Option<f64>,
+    /// Heading RMSE after convergence, deg.
+    pub heading_rmse_deg: Option<f64>,
+    pub divergences: usize,
+    /// Frames the filter reported itself lost.
+    pub lost_reports: usize,
+    pub skipped_messages: u64,
+    pub frames_without_ground_truth: u64,
+    /// Median filter step, ms (a timing field).
+    pub median_update_ms: Option<f64>,
+    /// Wall time of the replay, s (a timing field).
+    pub wall_time_s: f64,
+}
+
+impl RecordingResult {
+    /// The result of a replay that ran.
+    pub fn of(name: &str, s: &Summary) -> Self {
+        Self {
+            name: name.into(),
+            recording: s.run.recording.clone(),
+            error: None,
+            frames: s.frames,
+            converged: s.converged,
+            convergence_frame: s.convergence_frame,
+            time_to_convergence_s: s.time_to_convergence_s,
+            rmse_m: s.position_error_m.after_convergence.as_ref().map(|e| e.rmse),
+            heading_rmse_deg: s.orientation_error_deg.after_convergence.as_ref().map(|e| e.rmse),
+            divergences: s.divergence_frames.len(),
+            lost_reports: s.self_lost_frames.len(),
+            skipped_messages: s.messages.values().map(|c| c.skipped).sum(),
+            frames_without_ground_truth: s.frames_without_ground_truth,
+            median_update_ms: s.update_time.as_ref().map(|t| t.median_ms),
+            wall_time_s: s.wall_time_s,
+        }
+    }
+
+    /// A recording that gave no result, and why.
+    pub fn failed(name: &str, recording: &str, error: String) -> Self {
+        Self {
+            name: name.into(),
+            recording: recording.into(),
+            error: Some(error),
+            frames: 0,
+            converged: false,
+            convergence_frame: None,
+            time_to_convergence_s: None,
+            rmse_m: None,
+            heading_rmse_deg: None,
+            divergences: 0,
+            lost_reports: 0,
+            skipped_messages: 0,
+            frames_without_ground_truth: 0,
+            median_update_ms: None,
+            wall_time_s: 0.0,
+        }
+    }
+
+    /// The same result with the timing fields cleared (what shards and reruns must agree on).
+    pub fn without_timing(&self) -> Self {
+        Self { median_update_ms: None, wall_time_s: 0.0, ..self.clone() }
+    }
+}
+
+/// `report.json`: the batch's results, in manifest order.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BatchReport {
+    /// Every entry name of the manifest, in its order (a shard's report too: what a merge checks against).
+    pub manifest: Vec<String>,
+    /// The shard this report holds (`None`: the whole manifest).
+    pub shard: Option<(usize, usize)>,
+    /// The replay settings every recording ran with (one line).
+    pub settings: String,
+    /// The command lines that made it (a merge: every shard's, then its own).
+    pub commands: Vec<String>,
+    pub recordings: Vec<RecordingResult>,
+}
+
+/// The fleet's totals.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Totals {
+    pub recordings: usize,
+    pub failed: usize,
+    pub converged: usize,
+    pub divergences: usize,
+    pub lost_reports: usize,
+    pub skipped_messages: u64,
+    pub frames: u64,
+    /// Mean and spread over the converged recordings of the position RMSE after convergence, m.
+    pub rmse_m: Spread,
+    pub time_to_convergence_s: Spread,
+}
+
+impl BatchReport {
+    pub fn totals(&self) -> Totals {
+        let ok: Vec<&RecordingResult> = self.recordings.iter().filter(|r| r.error.is_none()).collect();
+        let rmse: Vec<f64> = ok.iter().filter_map(|r| r.rmse_m).collect();
+        let ttc: Vec<f64> = ok.iter().filter_map(|r| r.time_to_convergence_s).collect();
+        Totals {
+            recordings: self.recordings.len(),
+            failed: self.recordings.len() - ok.len(),
+            converged: ok.iter().filter(|r| r.converged).count(),
+            divergences: ok.iter().map(|r| r.divergences).sum(),
+            lost_reports: ok.iter().map(|r| r.lost_reports).sum(),
+            skipped_messages: ok.iter().map(|r| r.skipped_messages).sum(),
+            frames: ok.iter().map(|r| r.frames).sum(),
+            rmse_m: Spread::of(&rmse),
+            time_to_convergence_s: Spread::of(&ttc),
+        }
+    }
+
+    /// The report with the timing fields cleared.
+    pub fn without_timing(&self) -> Self {
+        Self { recordings: self.recordings.iter().map(RecordingResult::without_timing).collect(), commands: Vec::new(), ..self.clone() }
+    }
+
+    /// `report.md`: settings, one row per recording, the totals, and the verdict when `deltas` are given.
+    pub fn markdown(&self, deltas: Option<&[Delta]>) -> String {
+        let opt = |v: Option<f64>, digits: usize| v.map_or_else(|| "-".to_string(), |v| format!("{v:.digits$}"));
+        let mut s = String::from("# semloc batch\n\n");
+        s.push_str(&format!("Settings: {}\n\n", self.settings));
+        if let Some((i, n)) = self.shard {
+            s.push_str(&format!("Shard {i}/{n} of a manifest of {} recordings.\n\n", self.manifest.len()));
+        }
+        s.push_str("| recording | frames | converged (frame, s) | RMSE after convergence (m) | heading RMSE (deg) | divergences | lost reports | skipped messages | median update (ms) |\n|---|---|---|---|---|---|---|---|---|\n");
+        for r in &self.recordings {
+            if let Some(e) = &r.error {
+                s.push_str(&format!("| {} | error: {} | | | | | | | |\n", r.name, e.replace(['|', '\n'], " ")));
+                continue;
+            }
+            let conv = match (r.convergence_frame, r.time_to_convergence_s) {
+                (Some(f), Some(t)) => format!("yes ({f}, {t:.1})"),
+                _ => "no".into(),
+            };
+            s.push_str(&format!(
+                "| {} | {} | {conv} | {} | {} | {} | {} | {} | {} |\n",
+                r.name,
+                r.frames,
+                opt(r.rmse_m, 3),
+                opt(r.heading_rmse_deg, 2),
+                r.divergences,
+                r.lost_reports,
+                r.skipped_messages,
+                opt(r.median_update_ms, 2)
+            ));
+        }
+        let t = self.totals();
+        s.push_str(&format!(
+            "\nFleet: {} recordings ({} failed), {} converged, {} frames; RMSE after convergence {:.3} m mean ({:.3} m std) over the converged; time to converge {:.1} s mean; {} divergences, {} lost reports, {} skipped messages.\n",
+            t.recordings, t.failed, t.converged, t.frames, t.rmse_m.mean, t.rmse_m.std, t.time_to_convergence_s.mean, t.divergences, t.lost_reports, t.skipped_messages
+        ));
+        if let Some(deltas) = deltas {
+            let regressed: Vec<&Delta> = deltas.iter().filter(|d| !d.regressions.is_empty()).collect();
+            s.push_str(&format!("\n## Against the baseline\n\n{}\n\n", if regressed.is_empty() { "No recording regressed.".to_string() } else { format!("{} of {} recordings regressed.", regressed.len(), deltas.len()) }));
+            s.push_str("| recording | RMSE (m): baseline, now | time to converge (s): baseline, now | divergences: baseline, now | verdict |\n|---|---|---|---|---|\n");
+            for d in deltas {
+                let pair = |a: Option<f64>, b: Option<f64>, digits: usize| format!("{}, {}", opt(a, digits), opt(b, digits));
+                let verdict = if d.regressions.is_empty() { "ok".to_string() } else { d.regressions.iter().map(|r| r.to_string()).collect::<Vec<_>>().join("; ") };
+                s.push_str(&format!(
+                    "| {} | {} | {} | {} | {verdict} |\n",
+                    d.name,
+                    pair(d.baseline.rmse_m, d.candidate.rmse_m, 3),
+                    pair(d.baseline.time_to_convergence_s, d.candidate.time_to_convergence_s, 1),
+                    format!("{}, {}", d.baseline.divergences, d.candidate.divergences),
+                ));
+            }
+        }
+        s
+    }
+}
+
+/// When a recording counts as regressed against its baseline. Defaults:
+/// position RMSE after convergence up by more than 10 % and more than 2 cm
+/// (both, so that neither noise on a tight track nor a relative wobble on a
+/// loose one alone trips it), convergence lost, a divergence where the
+/// baseline had fewer, the time to converge up by more than 50 % and more
+/// than 2 s (one or two frames at the shipped recordings' 1 Hz).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Thresholds {
+    pub rmse_increase_fraction: f64,
+    pub rmse_increase_m: f64,
+    pub convergence_time_increase_fraction: f64,
+    pub convergence_time_increase_s: f64,
+}
+
+impl Default for Thresholds {
+    fn default() -> Self {
+        Self { rmse_increase_fraction: 0.10, rmse_increase_m: 0.02, convergence_time_increase_fraction: 0.5, convergence_time_increase_s: 2.0 }
+    }
+}
+
+/// Why a recording regressed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum Regression {
+    #[error("failed: {0}")]
+    Failed(String),
+    #[error("not in this batch")]
+    Missing,
+    #[error("no longer converges")]
+    ConvergenceLost,
+    #[error("RMSE after convergence {baseline_m:.3} -> {now_m:.3} m")]
+    Rmse { baseline_m: f64, now_m: f64 },
+    #[error("divergences {baseline} -> {now}")]
+    NewDivergence { baseline: usize, now: usize },
+    #[error("time to converge {baseline_s:.1} -> {now_s:.1} s")]
+    SlowerConvergence { baseline_s: f64, now_s: f64 },
+}
+
+/// One recording of the baseline against the candidate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Delta {
+    pub name: String,
+    pub baseline: RecordingResult,
+    pub candidate: RecordingResult,
+    pub regressions: Vec<Regression>,
+}
+
+/// Each recording of `baseline` against the same name in `candidate`
+/// (recordings only in the candidate are new, not regressions; a baseline
+/// recording that failed is compared with nothing).
+pub fn compare(baseline: &BatchReport, candidate: &BatchReport, t: &Thresholds) -> Vec<Delta> {
+    let mut out = Vec::new();
+    for b in baseline.recordings.iter().filter(|b| b.error.is_none()) {
+        let Some(c) = candidate.recordings.iter().find(|c| c.name == b.name) else {
+            out.push(Delta { name: b.name.clone(), baseline: b.clone(), candidate: RecordingResult::failed(&b.name, &b.recording, "not in this batch".into()), regressions: vec![Regression::Missing] });
+            continue;
+        };
+        let mut r = Vec::new();
+        if let Some(e) = &c.error {
+            r.push(Regression::Failed(e.clone()));
+        } else {
+            if b.converged && !c.converged {
+                r.push(Regression::ConvergenceLost);
+            }
+            if let (Some(bm), Some(cm)) = (b.rmse_m, c.rmse_m)
+                && cm > bm * (1.0 + t.rmse_increase_fraction)
+                && cm > bm + t.rmse_increase_m
+            {
+                r.push(Regression::Rmse { baseline_m: bm, now_m: cm });
+            }
+            if c.divergences > b.divergences {
+                r.push(Regression::NewDivergence { baseline: b.divergences, now: c.divergences });
+            }
+            if let (Some(bs), Some(cs)) = (b.time_to_convergence_s, c.time_to_convergence_s)
+                && cs > bs * (1.0 + t.convergence_time_increase_fraction)
+                && cs > bs + t.convergence_time_increase_s
+            {
+                r.push(Regression::SlowerConvergence { baseline_s: bs, now_s: cs });
+            }
+        }
+        out.push(Delta { name: b.name.clone(), baseline: b.clone(), candidate: c.clone(), regressions: r });
+    }
+    out
+}
+
+/// Shards' reports (name of each input, report) merged into the whole
+/// batch: the same manifest and settings throughout, every shard of one
+/// count exactly once, every entry of the manifest exactly once.
+pub fn merge(inputs: Vec<(String, BatchReport)>, command: String) -> Result<BatchReport, BatchError> {
+    let Some((first_name, first)) = inputs.first().cloned() else { return Err(BatchError::Merge("no reports to merge".into())) };
+    let mut shards = Vec::new();
+    let mut recordings: Vec<RecordingResult> = Vec::new();
+    let mut commands = Vec::new();
+    for (name, r) in inputs {
+        if r.manifest != first.manifest {
+            return Err(BatchError::Merge(format!("{name}: made from another manifest than {first_name}")));
+        }
+        if r.settings != first.settings {
+            return Err(BatchError::Merge(format!("{name}: ran with other settings than {first_name} ({:?} vs {:?})", r.settings, first.settings)));
+        }
+        shards.push(r.shard);
+        commands.extend(r.commands);
+        for rec in r.recordings {
+            if recordings.iter().any(|x| x.name == rec.name) {
+                return Err(BatchError::Merge(format!("{name}: recording {:?} appears in two inputs", rec.name)));
+            }
+            recordings.push(rec);
+        }
+    }
+    if let Some(Some((_, n))) = shards.first() {
+        let mut seen: Vec<usize> = shards.iter().map(|s| s.filter(|(_, m)| m == n).map_or(usize::MAX, |(i, _)| i)).collect();
+        seen.sort_unstable();
+        if seen != (0..*n).collect::<Vec<_>>() {
+            return Err(BatchError::Merge(format!("expected shards 0..{n} of {n} once each, got {shards:?}")));
+        }
+    } else if shards.len() > 1 {
+        return Err(BatchError::Merge(format!("an unsharded report merges with nothing (got {shards:?})")));
+    }
+    let missing: Vec<&String> = first.manifest.iter().filter(|m| !recordings.iter().any(|r| &r.name == *m)).collect();
+    if !missing.is_empty() {
+        return Err(BatchError::Merge(format!("the inputs lack {} of the manifest's {} recordings, e.g. {:?}", missing.len(), first.manifest.len(), missing[0])));
+    }
+    if recordings.len() != first.manifest.len() {
+        return Err(BatchError::Merge("the inputs hold recordings that are not in their manifest".into()));
+    }
+    let ordered = first.manifest.iter().filter_map(|m| recordings.iter().find(|r| &r.name == m).cloned()).collect();
+    commands.push(command);
+    Ok(BatchReport { manifest: first.manifest, shard: None, settings: first.settings, commands, recordings: ordered })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(name: &str, rmse: f64, ttc: f64, divergences: usize) -> RecordingResult {
+        RecordingResult {
+            error: None,
+            converged: true,
+            convergence_frame: Some(3),
+            time_to_convergence_s: Some(ttc),
+            rmse_m: Some(rmse),
+            heading_rmse_deg: Some(2.0),
+            divergences,
+            frames: 100,
+            median_update_ms: Some(1.0),
+            wall_time_s: 1.0,
+            ..RecordingResult::failed(name, "x.mcap", String::new())
+        }
+    }
+
+    fn report(recordings: Vec<RecordingResult>, shard: Option<(usize, usize)>, manifest: &[&str]) -> BatchReport {
+        BatchReport { manifest: manifest.iter().map(|s| s.to_string()).collect(), shard, settings: "s".into(), commands: vec!["c".into()], recordings }
+    }
+
+    #[test]
+    fn manifest_paths_are_relative_to_the_manifest_and_names_are_checked() {
+        let text = r#"{"recordings": [{"name": "a", "recording": "r/a.mcap", "map": "/abs/a.json"}, {"name": "b", "recording": "b.mcap", "map": "m.json", "config": "c.json"}]}"#;
+        let e = parse_manifest(text, Path::new("fleet/manifest.json")).unwrap();
+        assert_eq!(e[0].recording, Path::new("fleet/r/a.mcap"));
+        assert_eq!(e[0].map, Path::new("/abs/a.json"));
+        assert_eq!(e[1].config.as_deref(), Some(Path::new("fleet/c.json")));
+        for (bad, why) in [
+            (r#"{"recordings": []}"#, "no recordings"),
+            (r#"{"recordings": [{"name": "a/b", "recording": "x", "map": "m"}]}"#, "cannot name a folder"),
+            (r#"{"recordings": [{"name": "a", "recording": "x", "map": "m"}, {"name": "a", "recording": "y", "map": "m"}]}"#, "appears twice"),
+            (r#"{"recordings": [{"name": "a", "recording": "x"}]}"#, "missing field `map`"),
+            (r#"{"recordings": [{"name": "a", "recording": "x", "map": "m", "colour": 1}]}"#, "unknown field `colour`"),
+        ] {
+            let err = parse_manifest(bad, Path::new("m.json")).unwrap_err().to_string();
+            assert!(err.starts_with("m.json: ") && err.contains(why), "{bad}: {err}");
+        }
+    }
+
+    #[test]
+    fn shards_come_from_the_flag_slurm_or_kubernetes() {
+        assert_eq!(parse_shard("1/4").unwrap(), (1, 4));
+        assert!(parse_shard("4/4").is_err() && parse_shard("x").is_err() && parse_shard("0/0").is_err());
+        let env = |pairs: &'static [(&'static str, &'static str)]| move |k: &str| pairs.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string());
+        assert_eq!(shard_from_env(env(&[])).unwrap(), None);
+        assert_eq!(shard_from_env(env(&[("SLURM_ARRAY_TASK_ID", "3"), ("SLURM_ARRAY_TASK_COUNT", "4"), ("SLURM_ARRAY_TASK_MIN", "1")])).unwrap(), Some((2, 4)));
+        assert_eq!(shard_from_env(env(&[("SLURM_ARRAY_TASK_ID", "0"), ("SLURM_ARRAY_TASK_COUNT", "2")])).unwrap(), Some((0, 2)));
+        assert!(shard_from_env(env(&[("SLURM_ARRAY_TASK_ID", "0")])).is_err());
+        assert!(shard_from_env(env(&[("SLURM_ARRAY_TASK_ID", "5"), ("SLURM_ARRAY_TASK_COUNT", "4")])).is_err());
+        assert_eq!(shard_from_env(env(&[("JOB_COMPLETION_INDEX", "1"), ("SEMLOC_SHARD_COUNT", "3")])).unwrap(), Some((1, 3)));
+        assert!(shard_from_env(env(&[("JOB_COMPLETION_INDEX", "1")])).unwrap_err().to_string().contains("SEMLOC_SHARD_COUNT"));
+        let all: Vec<usize> = (0..3).flat_map(|i| shard((0..10).collect(), i, 3)).collect();
+        let mut sorted = all.clone();
+        sorted.sort();
+        assert_eq!(sorted, (0..10).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn the_verdict_follows_the_thresholds() {
+        let base = report(vec![result("a", 0.20, 10.0, 0), result("b", 0.20, 10.0, 0), result("c", 0.20, 10.0, 0), result("d", 0.20, 10.0, 0), result("e", 0.20, 10.0, 0)], None, &["a", "b", "c", "d", "e"]);
+        let mut weak_c = result("c", 0.20, 10.0, 0);
+        weak_c.converged = false;
+        let cand = report(
+            vec![
+                result("a", 0.215, 14.0, 0), // +7.5 % and +1.5 cm, +40 %: within
+                result("b", 0.23, 10.0, 0),  // +15 % and +3 cm: regressed
+                weak_c,
+                result("d", 0.20, 16.0, 1), // slower by 60 % and 6 s, and a divergence
+            ],
+            None,
+            &["a", "b", "c", "d"],
+        );
+        let d = compare(&base, &cand, &Thresholds::default());
+        let verdicts: Vec<(&str, Vec<Regression>)> = d.iter().map(|d| (d.name.as_str(), d.regressions.clone())).collect();
+        assert_eq!(verdicts[0], ("a", vec![]));
+        assert_eq!(verdicts[1], ("b", vec![Regression::Rmse { baseline_m: 0.20, now_m: 0.23 }]));
+        assert_eq!(verdicts[2], ("c", vec![Regression::ConvergenceLost]));
+        assert_eq!(verdicts[3], ("d", vec![Regression::NewDivergence { baseline: 0, now: 1 }, Regression::SlowerConvergence { baseline_s: 10.0, now_s: 16.0 }]));
+        assert_eq!(verdicts[4], ("e", vec![Regression::Missing]));
+        // Against itself: nothing.
+        assert!(compare(&base, &base, &Thresholds::default()).iter().all(|d| d.regressions.is_empty()));
+        let md = cand.markdown(Some(&d));
+        assert!(md.contains("4 of 5 recordings regressed") && md.contains("RMSE after convergence 0.200 -> 0.230 m"), "{md}");
+    }
+
+    #[test]
+    fn merge_needs_every_shard_and_recording_once() {
+        let names = ["a", "b", "c"];
+        let s0 = report(vec![result("a", 0.1, 1.0, 0), result("c", 0.1, 1.0, 0)], Some((0, 2)), &names);
+        let s1 = report(vec![result("b", 0.1, 1.0, 0)], Some((1, 2)), &names);
+        let m = merge(vec![("1".into(), s1.clone()), ("0".into(), s0.clone())], "merge".into()).unwrap();
+        assert_eq!(m.recordings.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(), names);
+        assert_eq!(m.commands, vec!["c", "c", "merge"]);
+        assert_eq!(m.shard, None);
+        let e = merge(vec![("0".into(), s0.clone())], "m".into()).unwrap_err().to_string();
+        assert!(e.contains("expected shards 0..2"), "{e}");
+        let e = merge(vec![("0".into(), s0.clone()), ("0 again".into(), s0.clone())], "m".into()).unwrap_err().to_string();
+        assert!(e.contains("appears in two inputs"), "{e}");
+        let other = BatchReport { settings: "other".into(), ..s1.clone() };
+        assert!(merge(vec![("0".into(), s0.clone()), ("1".into(), other)], "m".into()).unwrap_err().to_string().contains("other settings"));
+        let lacking = BatchReport { recordings: vec![], ..s1 };
+        assert!(merge(vec![("0".into(), s0), ("1".into(), lacking)], "m".into()).unwrap_err().to_string().contains("lack 1 of the manifest's 3"));
+    }
+}
