@@ -22,8 +22,8 @@ use crate::stats::Spread;
 pub enum BatchError {
     #[error("{path}: {message}")]
     Manifest { path: PathBuf, message: String },
-    #[error("{what}: {message}")]
-    Shard { what: String, message: String },
+    #[error(transparent)]
+    Shard(#[from] crate::shard::ShardError),
     #[error("merge: {0}")]
     Merge(String),
 }
@@ -34,7 +34,8 @@ pub struct Entry {
     /// Unique within the manifest; names the recording's output folder.
     pub name: String,
     pub recording: PathBuf,
-    pub map: PathBuf,
+    /// `None` (a folder of recordings without `--map`): the map the recording's `semloc` metadata names.
+    pub map: Option<PathBuf>,
     /// The entry's own configuration (wins over `--config`).
     pub config: Option<PathBuf>,
 }
@@ -66,10 +67,13 @@ pub fn parse_manifest(text: &str, path: &Path) -> Result<Vec<Entry>, BatchError>
     let entries = file
         .recordings
         .into_iter()
-        .map(|e| Entry { name: e.name, recording: resolve(e.recording), map: resolve(e.map), config: e.config.map(resolve) })
+        .map(|e| Entry { name: e.name, recording: resolve(e.recording), map: Some(resolve(e.map)), config: e.config.map(resolve) })
         .collect();
     check_entries(entries, path)
 }
+
+/// Names of the batch's own files beside the recordings' folders.
+pub const RESERVED: [&str; 3] = ["report.json", "report.md", "report.png"];
 
 /// Rejects an empty list, names that cannot be folder names, and repeated names.
 pub fn check_entries(entries: Vec<Entry>, path: &Path) -> Result<Vec<Entry>, BatchError> {
@@ -82,65 +86,14 @@ pub fn check_entries(entries: Vec<Entry>, path: &Path) -> Result<Vec<Entry>, Bat
         if bad {
             return Err(fail(format!("recordings[{k}].name {:?} cannot name a folder", e.name)));
         }
+        if RESERVED.contains(&e.name.as_str()) || e.name.starts_with("shard-") {
+            return Err(fail(format!("recordings[{k}].name {:?} is taken by the batch's own outputs ({}, shard-*)", e.name, RESERVED.join(", "))));
+        }
         if entries[..k].iter().any(|o| o.name == e.name) {
             return Err(fail(format!("recordings[{k}].name {:?} appears twice", e.name)));
         }
     }
     Ok(entries)
-}
-
-/// Every `count`-th item from `index` (`index < count`).
-pub fn shard<T>(items: Vec<T>, index: usize, count: usize) -> Vec<T> {
-    items.into_iter().enumerate().filter(|(k, _)| k % count == index).map(|(_, t)| t).collect()
-}
-
-/// `I/N` as given to `--shard` (0-based, `I < N`).
-pub fn parse_shard(s: &str) -> Result<(usize, usize), BatchError> {
-    let bad = || BatchError::Shard { what: format!("--shard {s:?}"), message: "expected I/N with 0 <= I < N".into() };
-    let (i, n) = s.split_once('/').ok_or_else(bad)?;
-    let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
-    if n == 0 || i >= n { Err(bad()) } else { Ok((i, n)) }
-}
-
-/// The shard a scheduler's job array gives this process, from its
-/// environment (`var` looks a variable up):
-/// - Slurm job arrays: `SLURM_ARRAY_TASK_ID` - `SLURM_ARRAY_TASK_MIN` of `SLURM_ARRAY_TASK_COUNT`
-///   (an array `--array=0-3` or `1-4` alike; the indices must be consecutive);
-/// - Kubernetes Indexed Jobs: `JOB_COMPLETION_INDEX` of `SEMLOC_SHARD_COUNT`
-///   (Kubernetes does not put the completions count into the environment:
-///   the Job sets it beside `completions`, see docs/batch.md).
-///
-/// `None` when neither is set.
-pub fn shard_from_env(var: impl Fn(&str) -> Option<String>) -> Result<Option<(usize, usize)>, BatchError> {
-    let number = |name: &str| -> Result<Option<usize>, BatchError> {
-        var(name)
-            .map(|v| v.trim().parse::<usize>().map_err(|_| BatchError::Shard { what: name.into(), message: format!("{v:?} is not a count") }))
-            .transpose()
-    };
-    let check = |what: &str, i: usize, n: usize| {
-        if n == 0 || i >= n {
-            Err(BatchError::Shard { what: what.into(), message: format!("index {i} is not below the count {n}") })
-        } else {
-            Ok(Some((i, n)))
-        }
-    };
-    if let Some(id) = number("SLURM_ARRAY_TASK_ID")? {
-        let count = number("SLURM_ARRAY_TASK_COUNT")?.ok_or_else(|| BatchError::Shard {
-            what: "SLURM_ARRAY_TASK_ID".into(),
-            message: "set without SLURM_ARRAY_TASK_COUNT (is this a job array?)".into(),
-        })?;
-        let min = number("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
-        let index = id.checked_sub(min).ok_or_else(|| BatchError::Shard { what: "SLURM_ARRAY_TASK_ID".into(), message: format!("{id} is below SLURM_ARRAY_TASK_MIN {min}") })?;
-        return check("the Slurm array", index, count);
-    }
-    if let Some(index) = number("JOB_COMPLETION_INDEX")? {
-        let count = number("SEMLOC_SHARD_COUNT")?.ok_or_else(|| BatchError::Shard {
-            what: "JOB_COMPLETION_INDEX".into(),
-            message: "set without SEMLOC_SHARD_COUNT (set it to the Job's completions)".into(),
-        })?;
-        return check("the Kubernetes Indexed Job", index, count);
-    }
-    Ok(None)
 }
 
 /// What a batch keeps of one recording's replay.
@@ -274,7 +227,8 @@ impl BatchReport {
 
     /// `report.md`: settings, one row per recording, the totals, and the verdict when `deltas` are given.
     pub fn markdown(&self, deltas: Option<&[Delta]>) -> String {
-        let opt = |v: Option<f64>, digits: usize| v.map_or_else(|| "-".to_string(), |v| format!("{v:.digits$}"));
+        let opt = |v: Option<f64>, digits: usize| v.filter(|v| v.is_finite()).map_or_else(|| "-".to_string(), |v| format!("{v:.digits$}"));
+        let cell = |s: &str| s.replace(['|', '\n'], " ");
         let mut s = String::from("# semloc batch\n\n");
         s.push_str(&format!("Settings: {}\n\n", self.settings));
         if let Some((i, n)) = self.shard {
@@ -283,7 +237,7 @@ impl BatchReport {
         s.push_str("| recording | frames | converged (frame, s) | RMSE after convergence (m) | heading RMSE (deg) | divergences | lost reports | skipped messages | median update (ms) |\n|---|---|---|---|---|---|---|---|---|\n");
         for r in &self.recordings {
             if let Some(e) = &r.error {
-                s.push_str(&format!("| {} | error: {} | | | | | | | |\n", r.name, e.replace(['|', '\n'], " ")));
+                s.push_str(&format!("| {} | error: {} | | | | | | | |\n", cell(&r.name), cell(e)));
                 continue;
             }
             let conv = match (r.convergence_frame, r.time_to_convergence_s) {
@@ -292,7 +246,7 @@ impl BatchReport {
             };
             s.push_str(&format!(
                 "| {} | {} | {conv} | {} | {} | {} | {} | {} | {} |\n",
-                r.name,
+                cell(&r.name),
                 r.frames,
                 opt(r.rmse_m, 3),
                 opt(r.heading_rmse_deg, 2),
@@ -304,8 +258,17 @@ impl BatchReport {
         }
         let t = self.totals();
         s.push_str(&format!(
-            "\nFleet: {} recordings ({} failed), {} converged, {} frames; RMSE after convergence {:.3} m mean ({:.3} m std) over the converged; time to converge {:.1} s mean; {} divergences, {} lost reports, {} skipped messages.\n",
-            t.recordings, t.failed, t.converged, t.frames, t.rmse_m.mean, t.rmse_m.std, t.time_to_convergence_s.mean, t.divergences, t.lost_reports, t.skipped_messages
+            "\nFleet: {} recordings ({} failed), {} converged, {} frames; RMSE after convergence {} m mean ({} m std) over the converged; time to converge {} s mean; {} divergences, {} lost reports, {} skipped messages.\n",
+            t.recordings,
+            t.failed,
+            t.converged,
+            t.frames,
+            opt(Some(t.rmse_m.mean), 3),
+            opt(Some(t.rmse_m.std), 3),
+            opt(Some(t.time_to_convergence_s.mean), 1),
+            t.divergences,
+            t.lost_reports,
+            t.skipped_messages
         ));
         if let Some(deltas) = deltas {
             let regressed: Vec<&Delta> = deltas.iter().filter(|d| !d.regressions.is_empty()).collect();
@@ -316,7 +279,7 @@ impl BatchReport {
                 let verdict = if d.regressions.is_empty() { "ok".to_string() } else { d.regressions.iter().map(|r| r.to_string()).collect::<Vec<_>>().join("; ") };
                 s.push_str(&format!(
                     "| {} | {} | {} | {} | {verdict} |\n",
-                    d.name,
+                    cell(&d.name),
                     pair(d.baseline.rmse_m, d.candidate.rmse_m, 3),
                     pair(d.baseline.time_to_convergence_s, d.candidate.time_to_convergence_s, 1),
                     format!("{}, {}", d.baseline.divergences, d.candidate.divergences),
@@ -375,10 +338,15 @@ pub struct Delta {
 
 /// Each recording of `baseline` against the same name in `candidate`
 /// (recordings only in the candidate are new, not regressions; a baseline
-/// recording that failed is compared with nothing).
+/// recording that failed is compared with nothing). A sharded candidate is
+/// compared on its own shard of its manifest only.
 pub fn compare(baseline: &BatchReport, candidate: &BatchReport, t: &Thresholds) -> Vec<Delta> {
+    let expected: Vec<String> = match candidate.shard {
+        Some((i, n)) => crate::shard::slice(candidate.manifest.clone(), i, n),
+        None => candidate.manifest.clone(),
+    };
     let mut out = Vec::new();
-    for b in baseline.recordings.iter().filter(|b| b.error.is_none()) {
+    for b in baseline.recordings.iter().filter(|b| b.error.is_none() && (candidate.shard.is_none() || expected.contains(&b.name))) {
         let Some(c) = candidate.recordings.iter().find(|c| c.name == b.name) else {
             out.push(Delta { name: b.name.clone(), baseline: b.clone(), candidate: RecordingResult::failed(&b.name, &b.recording, "not in this batch".into()), regressions: vec![Regression::Missing] });
             continue;
@@ -485,36 +453,20 @@ mod tests {
         let text = r#"{"recordings": [{"name": "a", "recording": "r/a.mcap", "map": "/abs/a.json"}, {"name": "b", "recording": "b.mcap", "map": "m.json", "config": "c.json"}]}"#;
         let e = parse_manifest(text, Path::new("fleet/manifest.json")).unwrap();
         assert_eq!(e[0].recording, Path::new("fleet/r/a.mcap"));
-        assert_eq!(e[0].map, Path::new("/abs/a.json"));
+        assert_eq!(e[0].map.as_deref(), Some(Path::new("/abs/a.json")));
         assert_eq!(e[1].config.as_deref(), Some(Path::new("fleet/c.json")));
         for (bad, why) in [
             (r#"{"recordings": []}"#, "no recordings"),
             (r#"{"recordings": [{"name": "a/b", "recording": "x", "map": "m"}]}"#, "cannot name a folder"),
             (r#"{"recordings": [{"name": "a", "recording": "x", "map": "m"}, {"name": "a", "recording": "y", "map": "m"}]}"#, "appears twice"),
             (r#"{"recordings": [{"name": "a", "recording": "x"}]}"#, "missing field `map`"),
+            (r#"{"recordings": [{"name": "report.json", "recording": "x", "map": "m"}]}"#, "taken by the batch's own outputs"),
+            (r#"{"recordings": [{"name": "shard-0-of-2", "recording": "x", "map": "m"}]}"#, "taken by the batch's own outputs"),
             (r#"{"recordings": [{"name": "a", "recording": "x", "map": "m", "colour": 1}]}"#, "unknown field `colour`"),
         ] {
             let err = parse_manifest(bad, Path::new("m.json")).unwrap_err().to_string();
             assert!(err.starts_with("m.json: ") && err.contains(why), "{bad}: {err}");
         }
-    }
-
-    #[test]
-    fn shards_come_from_the_flag_slurm_or_kubernetes() {
-        assert_eq!(parse_shard("1/4").unwrap(), (1, 4));
-        assert!(parse_shard("4/4").is_err() && parse_shard("x").is_err() && parse_shard("0/0").is_err());
-        let env = |pairs: &'static [(&'static str, &'static str)]| move |k: &str| pairs.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string());
-        assert_eq!(shard_from_env(env(&[])).unwrap(), None);
-        assert_eq!(shard_from_env(env(&[("SLURM_ARRAY_TASK_ID", "3"), ("SLURM_ARRAY_TASK_COUNT", "4"), ("SLURM_ARRAY_TASK_MIN", "1")])).unwrap(), Some((2, 4)));
-        assert_eq!(shard_from_env(env(&[("SLURM_ARRAY_TASK_ID", "0"), ("SLURM_ARRAY_TASK_COUNT", "2")])).unwrap(), Some((0, 2)));
-        assert!(shard_from_env(env(&[("SLURM_ARRAY_TASK_ID", "0")])).is_err());
-        assert!(shard_from_env(env(&[("SLURM_ARRAY_TASK_ID", "5"), ("SLURM_ARRAY_TASK_COUNT", "4")])).is_err());
-        assert_eq!(shard_from_env(env(&[("JOB_COMPLETION_INDEX", "1"), ("SEMLOC_SHARD_COUNT", "3")])).unwrap(), Some((1, 3)));
-        assert!(shard_from_env(env(&[("JOB_COMPLETION_INDEX", "1")])).unwrap_err().to_string().contains("SEMLOC_SHARD_COUNT"));
-        let all: Vec<usize> = (0..3).flat_map(|i| shard((0..10).collect(), i, 3)).collect();
-        let mut sorted = all.clone();
-        sorted.sort();
-        assert_eq!(sorted, (0..10).collect::<Vec<_>>());
     }
 
     #[test]
@@ -541,6 +493,10 @@ mod tests {
         assert_eq!(verdicts[4], ("e", vec![Regression::Missing]));
         // Against itself: nothing.
         assert!(compare(&base, &base, &Thresholds::default()).iter().all(|d| d.regressions.is_empty()));
+        // A shard is compared on its own recordings: a, c, e of shard 0/2.
+        let shard0 = report(vec![result("a", 0.20, 10.0, 0), result("e", 0.20, 10.0, 0)], Some((0, 2)), &["a", "b", "c", "d", "e"]);
+        let d0 = compare(&base, &shard0, &Thresholds::default());
+        assert_eq!(d0.iter().map(|d| (d.name.as_str(), d.regressions.clone())).collect::<Vec<_>>(), [("a", vec![]), ("c", vec![Regression::Missing]), ("e", vec![])]);
         let md = cand.markdown(Some(&d));
         assert!(md.contains("4 of 5 recordings regressed") && md.contains("RMSE after convergence 0.200 -> 0.230 m"), "{md}");
     }

@@ -55,6 +55,7 @@ pub mod permanent;
 pub mod replay;
 pub mod report;
 pub mod rng;
+pub mod shard;
 pub mod sim;
 pub mod stats;
 pub mod viz;

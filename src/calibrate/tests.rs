@@ -249,3 +249,26 @@ fn the_range_is_estimated_by_profile_likelihood() {
     assert!((range - 10.0).abs() <= 0.3, "{range}");
     assert!((value(&c, "p_d0") - 0.8).abs() < 0.05);
 }
+
+#[test]
+fn frames_pair_with_ground_truth_interpolated_within_the_tolerance() {
+    use crate::replay::input::{Input, NamedDetection};
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let det = |class: &str| NamedDetection { class: class.into(), score: 0.7, bearing_rad: 0.1 };
+    let inputs: Vec<Result<Input, &str>> = vec![
+        Ok(Input::GroundTruth { t_ns: 0, pose: Pose2::new(0.0, 0.0, 0.0) }),
+        Ok(Input::Detections { t_ns: 500_000_000, detections: vec![det("door"), det("lamp")] }),
+        Ok(Input::GroundTruth { t_ns: 1_000_000_000, pose: Pose2::new(1.0, 0.0, 0.0) }),
+        // Two seconds from any ground truth: no pose.
+        Ok(Input::Detections { t_ns: 3_000_000_000, detections: vec![det("chair")] }),
+    ];
+    let paired = pair_with_ground_truth(inputs, &model, 600_000_000).unwrap();
+    assert_eq!(paired.frames.len(), 1);
+    assert!((paired.frames[0].pose.x - 0.5).abs() < 1e-12, "interpolated: {:?}", paired.frames[0].pose);
+    assert_eq!(paired.frames[0].detections.len(), 1, "the lamp is not a class of the model");
+    assert_eq!(paired.without_ground_truth, 1);
+    assert_eq!(paired.unknown_class_detections.get("lamp"), Some(&1));
+    assert!(paired.camera.is_none());
+    let broken: Vec<Result<Input, &str>> = vec![Err("decoding failed")];
+    assert_eq!(pair_with_ground_truth(broken, &model, 0).unwrap_err(), "decoding failed");
+}

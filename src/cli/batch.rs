@@ -100,7 +100,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub jobs: u64,
     /// Run only slice I of N (0-based), into DIR/shard-I-of-N/; default: from SLURM_ARRAY_TASK_ID / SLURM_ARRAY_TASK_COUNT or JOB_COMPLETION_INDEX / SEMLOC_SHARD_COUNT when set.
-    #[arg(long, value_parser = |s: &str| batch::parse_shard(s))]
+    #[arg(long, value_parser = |s: &str| semloc::shard::parse(s))]
     pub shard: Option<(usize, usize)>,
     /// Write no .rrd files (summaries, plots and the report only).
     #[arg(long)]
@@ -132,21 +132,23 @@ fn entries_from_dir(dir: &Path, map: Option<&Path>) -> anyhow::Result<Vec<Entry>
     let mut entries = Vec::new();
     for recording in files {
         let name = recording.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        let map = match map {
-            Some(m) => m.to_path_buf(),
-            None => map_of(&recording).unwrap_or_else(|| PathBuf::from(format!("(no map: {} names none in its metadata; give --map)", recording.display()))),
-        };
-        entries.push(Entry { name, recording, map, config: None });
+        entries.push(Entry { name, recording, map: map.map(Path::to_path_buf), config: None });
     }
     Ok(batch::check_entries(entries, dir)?)
 }
 
 /// The map a recording's `semloc` metadata names, beside it or in `../maps/`.
-fn map_of(recording: &Path) -> Option<PathBuf> {
-    let meta = semloc::io::mcap_file::McapFile::open(recording).ok()?.metadata("semloc").ok()??;
-    let name = meta.get("map")?;
+fn map_of(recording: &Path) -> anyhow::Result<PathBuf> {
+    let meta = semloc::io::mcap_file::McapFile::open(recording)?.metadata("semloc")?;
+    let Some(name) = meta.as_ref().and_then(|m| m.get("map")) else {
+        bail!("{}: its `semloc` metadata names no map; give --map", recording.display())
+    };
     let dir = recording.parent().unwrap_or(Path::new(""));
-    [dir.join(name), dir.join("..").join("maps").join(name)].into_iter().find(|p| p.exists())
+    let tried = [dir.join(name), dir.join("..").join("maps").join(name)];
+    match tried.iter().find(|p| p.exists()) {
+        Some(p) => Ok(p.clone()),
+        None => bail!("{}: its map {name:?} is neither at {} nor at {}; give --map", recording.display(), tried[0].display(), tried[1].display()),
+    }
 }
 
 fn run_batch(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
@@ -166,16 +168,21 @@ fn run_batch(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     let names: Vec<String> = entries.iter().map(|e| e.name.clone()).collect();
     let shard = match a.shard {
         Some(s) => Some(s),
-        None => batch::shard_from_env(|k| std::env::var(k).ok())?,
+        None => semloc::shard::from_env(|k| std::env::var(k).ok())?,
     };
     let (todo, dir) = match shard {
-        Some((i, n)) => (batch::shard(entries, i, n), output_dir.join(format!("shard-{i}-of-{n}"))),
+        Some((i, n)) => (semloc::shard::slice(entries, i, n), output_dir.join(format!("shard-{i}-of-{n}"))),
         None => (entries, output_dir.clone()),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let baseline = a.gate.baseline.as_deref().map(read_report).transpose()?;
     let jobs = (a.jobs as usize).min(todo.len().max(1));
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // A Slurm task gets the CPUs it asked for, whatever the node has.
+    let cores = std::env::var("SLURM_CPUS_PER_TASK")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     writeln!(
         out,
         "semloc batch: {} recordings{} with {jobs} at a time into {}; {}",
@@ -218,21 +225,33 @@ fn run_batch(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     finish(&report, &dir, baseline.as_ref(), &thresholds, out)
 }
 
-/// One recording into `dir/NAME/`: the replay (quiet), its summary and plot; an error becomes the result's.
+/// One recording into `dir/NAME/` (cleared first): the replay (quiet), its
+/// summary and plot. An error, or a panic, becomes the result's, and the
+/// folder is removed so that nothing partial stays.
 fn replay_entry(e: &Entry, a: &RunArgs, dir: &Path) -> RecordingResult {
+    let folder = dir.join(&e.name);
     let run = || -> anyhow::Result<RecordingResult> {
-        let folder = dir.join(&e.name);
+        if folder.exists() {
+            std::fs::remove_dir_all(&folder).with_context(|| format!("{}: cannot clear", folder.display()))?;
+        }
         std::fs::create_dir_all(&folder).with_context(|| format!("{}: cannot create", folder.display()))?;
+        let map = match &e.map {
+            Some(m) => m.clone(),
+            None => map_of(&e.recording)?,
+        };
         let settings = Settings { config: e.config.clone().or_else(|| a.settings.config.clone()), ..a.settings.clone() };
         let sink = if a.no_rrd { Sink::Nothing } else { Sink::File(folder.join(format!("{}.rrd", e.name))) };
-        let job = Job { recording: &e.recording, map: &e.map, settings: &settings, initial_pose: None, sink, quiet: true, print_config: false };
+        let job = Job { recording: &e.recording, map: &map, settings: &settings, initial_pose: None, sink, quiet: true, print_config: false };
         let Outcome { summary, data, map } = super::replay::replay(&job)?;
         super::replay::write_files(&summary, &data, &map, Some(&folder.join("summary.json")), Some(&folder.join("plot.png")))?;
         Ok(RecordingResult::of(&e.name, &summary))
     };
-    run().unwrap_or_else(|err| {
-        // Nothing was written for it: no empty folder left behind.
-        std::fs::remove_dir(dir.join(&e.name)).ok();
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)).unwrap_or_else(|panic| {
+        let what = panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned()).unwrap_or_default();
+        Err(anyhow::anyhow!("the replay panicked (a bug in semloc; please report it): {what}"))
+    });
+    outcome.unwrap_or_else(|err| {
+        std::fs::remove_dir_all(&folder).ok();
         RecordingResult::failed(&e.name, &e.recording.display().to_string(), super::error_text(&err))
     })
 }
@@ -287,7 +306,10 @@ fn merge(m: &MergeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
 /// recordings that failed or regressed.
 fn finish(report: &BatchReport, dir: &Path, baseline: Option<&BatchReport>, t: &Thresholds, out: &mut dyn Write) -> anyhow::Result<()> {
     let deltas: Option<Vec<Delta>> = baseline.map(|b| batch::compare(b, report, t));
-    write(&dir.join("report.json"), &(serde_json::to_string_pretty(report)? + "\n"))?;
+    // report.json: the report and, for readers, its totals (recomputed from the recordings when read back).
+    let mut json = serde_json::to_value(report)?;
+    json["totals"] = serde_json::to_value(report.totals())?;
+    write(&dir.join("report.json"), &(serde_json::to_string_pretty(&json)? + "\n"))?;
     let md = report.markdown(deltas.as_deref());
     write(&dir.join("report.md"), &md)?;
     write_png(&dir.join("report.png"), report, baseline)?;

@@ -80,7 +80,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub sequential: bool,
     /// Run only slice I of N (0-based), e.g. `--shard 0/4`; combine with `semloc eval merge`.
-    #[arg(long, value_parser = parse_shard)]
+    #[arg(long, value_parser = |s: &str| semloc::shard::parse(s))]
     pub shard: Option<(usize, usize)>,
     #[arg(long, default_value = "eval-results")]
     pub output_dir: PathBuf,
@@ -89,15 +89,6 @@ pub struct RunArgs {
     pub results_md: Option<PathBuf>,
 }
 
-fn parse_shard(s: &str) -> Result<(usize, usize), String> {
-    let bad = || format!("--shard {s:?}: expected I/N with 0 <= I < N");
-    let (i, n) = s.split_once('/').ok_or_else(bad)?;
-    let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
-    if n == 0 || i >= n {
-        return Err(bad());
-    }
-    Ok((i, n))
-}
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     match &args.merge {
@@ -132,7 +123,7 @@ fn run_grid(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     .with_quick_grid();
     let mut todo = cells(&spec);
     if let Some((i, n)) = a.shard {
-        todo = eval::shard(todo, i, n);
+        todo = semloc::shard::slice(todo, i, n);
     }
     writeln!(out, "semloc eval: {} runs{}", todo.len(), a.shard.map_or(String::new(), |(i, n)| format!(" (shard {i}/{n})")))?;
     // In parallel across cores (each filter also uses the pool) unless

@@ -466,13 +466,15 @@ fn filter_name(s: &Settings) -> String {
 /// The settings as one line (`semloc batch`'s report).
 pub fn settings_line(s: &Settings) -> String {
     format!(
-        "{} particles, association {}, init {}, filter {}, likelihood {}, seed {}; configuration {}",
+        "{} particles, association {}, init {}, filter {}, likelihood {}, seed {}, ground truth within {} s{}; configuration {}",
         s.particles,
         s.association.name(),
         s.init.name(),
         filter_name(s),
         s.likelihood.name(),
         s.seed,
+        s.ground_truth_tolerance_s,
+        s.topics.overrides().iter().map(|(role, topic)| format!(", {} topic {topic}", role.name())).collect::<String>(),
         s.config.as_ref().map_or_else(|| "from each recording (its entry's, else its metadata, else the defaults)".to_string(), |p| format!("{} unless an entry names its own", p.display()))
     )
 }

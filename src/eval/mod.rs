@@ -6,7 +6,7 @@
 //! for Fig. 6 (RMSE per iteration across repetitions). No I/O: `cli::eval`
 //! writes the files.
 //!
-//! Grids are enumerated in a fixed order, so `shard(i, n)` (every n-th cell
+//! Grids are enumerated in a fixed order, so `shard::slice(.., i, n)` (every n-th cell
 //! from i) is a deterministic slice and merged shards equal the whole grid
 //! (timing fields aside: results do not depend on thread count).
 
@@ -196,11 +196,6 @@ pub fn grid(scenarios: &[String], columns: impl Fn(&str) -> Vec<Column>, seeds: 
         }
     }
     cells
-}
-
-/// The deterministic slice `index` of `count` (every `count`-th cell from `index`).
-pub fn shard(cells: Vec<Cell>, index: usize, count: usize) -> Vec<Cell> {
-    cells.into_iter().enumerate().filter(|(k, _)| k % count.max(1) == index).map(|(_, c)| c).collect()
 }
 
 /// What one run gives.
@@ -571,12 +566,12 @@ mod tests {
     fn shards_partition_the_grid_in_order() {
         let cells = grid(&["fig4".to_string(), "hallway".to_string()], table1_columns, &[1, 2, 3]);
         assert_eq!(cells.len(), 2 * 5 * 3);
-        let mut merged: Vec<Cell> = (0..4).flat_map(|i| shard(cells.clone(), i, 4)).collect();
+        let mut merged: Vec<Cell> = (0..4).flat_map(|i| crate::shard::slice(cells.clone(), i, 4)).collect();
         merged.sort();
         let mut all = cells.clone();
         all.sort();
         assert_eq!(merged, all);
-        assert_eq!(shard(cells.clone(), 0, 1), cells);
+        assert_eq!(crate::shard::slice(cells.clone(), 0, 1), cells);
     }
 
     #[test]

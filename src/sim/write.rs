@@ -170,7 +170,7 @@ pub fn write_sim_run(
     metadata: &BTreeMap<String, String>,
 ) -> Result<(), InputError> {
     let err = |e: mcap::McapError| InputError::Mcap { path: path.into(), message: format!("writing: {e}") };
-    let file = File::create(path).map_err(|source| InputError::Read { path: path.into(), source })?;
+    let file = File::create(path).map_err(|source| InputError::Write { path: path.into(), source })?;
     let opts = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .profile(if encoding == MessageEncoding::Ros2 { "ros2" } else { "" })
