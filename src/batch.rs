@@ -339,14 +339,16 @@ pub struct Delta {
 /// Each recording of `baseline` against the same name in `candidate`
 /// (recordings only in the candidate are new, not regressions; a baseline
 /// recording that failed is compared with nothing). A sharded candidate is
-/// compared on its own shard of its manifest only.
+/// compared on its own shard of its manifest, and shard 0 also answers for
+/// the baseline's recordings that no longer are in the manifest, so that
+/// the shards' verdicts together are the whole batch's.
 pub fn compare(baseline: &BatchReport, candidate: &BatchReport, t: &Thresholds) -> Vec<Delta> {
-    let expected: Vec<String> = match candidate.shard {
-        Some((i, n)) => crate::shard::slice(candidate.manifest.clone(), i, n),
-        None => candidate.manifest.clone(),
+    let compared = |name: &String| match candidate.shard {
+        None => true,
+        Some((i, n)) => crate::shard::slice(candidate.manifest.clone(), i, n).contains(name) || (i == 0 && !candidate.manifest.contains(name)),
     };
     let mut out = Vec::new();
-    for b in baseline.recordings.iter().filter(|b| b.error.is_none() && (candidate.shard.is_none() || expected.contains(&b.name))) {
+    for b in baseline.recordings.iter().filter(|b| b.error.is_none() && compared(&b.name)) {
         let Some(c) = candidate.recordings.iter().find(|c| c.name == b.name) else {
             out.push(Delta { name: b.name.clone(), baseline: b.clone(), candidate: RecordingResult::failed(&b.name, &b.recording, "not in this batch".into()), regressions: vec![Regression::Missing] });
             continue;
@@ -497,6 +499,12 @@ mod tests {
         let shard0 = report(vec![result("a", 0.20, 10.0, 0), result("e", 0.20, 10.0, 0)], Some((0, 2)), &["a", "b", "c", "d", "e"]);
         let d0 = compare(&base, &shard0, &Thresholds::default());
         assert_eq!(d0.iter().map(|d| (d.name.as_str(), d.regressions.clone())).collect::<Vec<_>>(), [("a", vec![]), ("c", vec![Regression::Missing]), ("e", vec![])]);
+        // A baseline recording dropped from the manifest: shard 0 answers for it, shard 1 does not.
+        let shard1 = report(vec![result("b", 0.20, 10.0, 0)], Some((1, 2)), &["a", "b", "c"]);
+        let shard0 = report(vec![result("a", 0.20, 10.0, 0), result("c", 0.20, 10.0, 0)], Some((0, 2)), &["a", "b", "c"]);
+        let names = |d: Vec<Delta>| d.into_iter().map(|d| d.name).collect::<Vec<_>>();
+        assert_eq!(names(compare(&base, &shard1, &Thresholds::default())), ["b"]);
+        assert_eq!(names(compare(&base, &shard0, &Thresholds::default())), ["a", "c", "d", "e"]);
         let md = cand.markdown(Some(&d));
         assert!(md.contains("4 of 5 recordings regressed") && md.contains("RMSE after convergence 0.200 -> 0.230 m"), "{md}");
     }

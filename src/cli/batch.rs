@@ -225,25 +225,35 @@ fn run_batch(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     finish(&report, &dir, baseline.as_ref(), &thresholds, out)
 }
 
-/// One recording into `dir/NAME/` (cleared first): the replay (quiet), its
-/// summary and plot. An error, or a panic, becomes the result's, and the
-/// folder is removed so that nothing partial stays.
+/// The files the batch writes into a recording's folder.
+fn own_files(folder: &Path, name: &str) -> [PathBuf; 3] {
+    [folder.join(format!("{name}.rrd")), folder.join("summary.json"), folder.join("plot.png")]
+}
+
+/// One recording into `dir/NAME/`: the replay (quiet), its summary and
+/// plot. The batch's own files from an earlier run are removed first
+/// (nothing else in the folder is touched). An error, or a panic, becomes
+/// the result's, and what this run wrote is removed again.
 fn replay_entry(e: &Entry, a: &RunArgs, dir: &Path) -> RecordingResult {
     let folder = dir.join(&e.name);
-    let run = || -> anyhow::Result<RecordingResult> {
-        if folder.exists() {
-            std::fs::remove_dir_all(&folder).with_context(|| format!("{}: cannot clear", folder.display()))?;
+    let clear = || {
+        for f in own_files(&folder, &e.name) {
+            std::fs::remove_file(f).ok();
         }
+    };
+    let run = || -> anyhow::Result<RecordingResult> {
+        clear();
         std::fs::create_dir_all(&folder).with_context(|| format!("{}: cannot create", folder.display()))?;
         let map = match &e.map {
             Some(m) => m.clone(),
             None => map_of(&e.recording)?,
         };
         let settings = Settings { config: e.config.clone().or_else(|| a.settings.config.clone()), ..a.settings.clone() };
-        let sink = if a.no_rrd { Sink::Nothing } else { Sink::File(folder.join(format!("{}.rrd", e.name))) };
+        let [rrd, summary_json, plot] = own_files(&folder, &e.name);
+        let sink = if a.no_rrd { Sink::Nothing } else { Sink::File(rrd) };
         let job = Job { recording: &e.recording, map: &map, settings: &settings, initial_pose: None, sink, quiet: true, print_config: false };
         let Outcome { summary, data, map } = super::replay::replay(&job)?;
-        super::replay::write_files(&summary, &data, &map, Some(&folder.join("summary.json")), Some(&folder.join("plot.png")))?;
+        super::replay::write_files(&summary, &data, &map, Some(&summary_json), Some(&plot))?;
         Ok(RecordingResult::of(&e.name, &summary))
     };
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)).unwrap_or_else(|panic| {
@@ -251,7 +261,9 @@ fn replay_entry(e: &Entry, a: &RunArgs, dir: &Path) -> RecordingResult {
         Err(anyhow::anyhow!("the replay panicked (a bug in semloc; please report it): {what}"))
     });
     outcome.unwrap_or_else(|err| {
-        std::fs::remove_dir_all(&folder).ok();
+        clear();
+        // Only when nothing else is in it.
+        std::fs::remove_dir(&folder).ok();
         RecordingResult::failed(&e.name, &e.recording.display().to_string(), super::error_text(&err))
     })
 }
@@ -279,18 +291,17 @@ fn merge(m: &MergeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     let thresholds = m.gate.thresholds()?;
     let mut inputs = Vec::new();
     for dir in &m.inputs {
-        let mut reports: Vec<PathBuf> = if dir.join("report.json").exists() {
-            vec![dir.join("report.json")]
-        } else {
-            std::fs::read_dir(dir)
-                .with_context(|| format!("{}: cannot read the folder", dir.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path().join("report.json")))
-                .filter(|p| p.parent().and_then(|d| d.file_name()).is_some_and(|n| n.to_string_lossy().starts_with("shard-")) && p.exists())
-                .collect()
+        let shards: Vec<PathBuf> = std::fs::read_dir(dir)
+            .with_context(|| format!("{}: cannot read the folder", dir.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path().join("report.json")))
+            .filter(|p| p.parent().and_then(|d| d.file_name()).is_some_and(|n| n.to_string_lossy().starts_with("shard-")) && p.exists())
+            .collect();
+        let mut reports = match (dir.join("report.json").exists(), shards.is_empty()) {
+            (true, true) => vec![dir.join("report.json")],
+            (false, false) => shards,
+            (true, false) => bail!("{}: holds both a report.json and shard-*/report.json; name the shard folders (or the report) to merge", dir.display()),
+            (false, true) => bail!("{}: holds no report.json and no shard-*/report.json", dir.display()),
         };
-        if reports.is_empty() {
-            bail!("{}: holds no report.json and no shard-*/report.json", dir.display());
-        }
         reports.sort();
         for path in reports {
             inputs.push((path.display().to_string(), read_report(&path)?));

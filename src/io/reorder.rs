@@ -183,14 +183,14 @@ mod tests {
 
     #[test]
     fn the_iterator_reorders_passes_errors_on_and_flushes_at_the_end() {
-        let source = vec![Ok((10, "imu0")), Ok((5, "det")), Err("broken"), Ok((200, "imu1")), Ok((150, "late"))];
+        let source = vec![Ok((10, "imu0")), Ok((5, "det")), Err("broken"), Ok((200, "imu1")), Ok((150, "lagging")), Ok((20, "late"))];
         let mut it = ByStamp::new(source.into_iter(), 50, |&(stamp, _): &(i64, &str)| stamp);
         let out: Vec<Result<&str, &str>> = it.by_ref().map(|r| r.map(|(_, n)| n)).collect();
         // The error comes as it is read; stamp 200 releases "det" and "imu0"
-        // (up to 150); "late" (150, after nothing released beyond 10) is
-        // released by the same bound; "imu1" at the end.
-        assert_eq!(out, [Err("broken"), Ok("det"), Ok("imu0"), Ok("late"), Ok("imu1")]);
-        assert_eq!(it.late(), 0);
+        // (up to 150); "lagging" (150) is released by the same bound; "late"
+        // (20, after 150 was released) is dropped and counted; "imu1" at the end.
+        assert_eq!(out, [Err("broken"), Ok("det"), Ok("imu0"), Ok("lagging"), Ok("imu1")]);
+        assert_eq!(it.late(), 1);
         assert!(it.next().is_none(), "finished stays finished");
     }
 }

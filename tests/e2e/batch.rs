@@ -155,9 +155,21 @@ fn broken_entries_are_reported_while_the_others_run() {
         ],
     );
     let out_dir = dir.join("out");
+    // A user's own files in the recordings' folders are never touched; an
+    // earlier run's summary of a now failing entry is removed.
+    for name in ["hallway", "missing"] {
+        std::fs::create_dir_all(out_dir.join(name)).unwrap();
+        std::fs::write(out_dir.join(name).join("notes.txt"), "mine").unwrap();
+    }
+    std::fs::write(out_dir.join("missing/summary.json"), "{}").unwrap();
     let o = batch(&[s(&m), "--output-dir", s(&out_dir), "--no-rrd", "--particles", "3000"], &[]);
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(1), "{out}\n{err}");
+    for name in ["hallway", "missing"] {
+        assert_eq!(std::fs::read_to_string(out_dir.join(name).join("notes.txt")).unwrap(), "mine");
+    }
+    assert!(!out_dir.join("missing/summary.json").exists() && out_dir.join("hallway/summary.json").exists());
+    assert!(!out_dir.join("corrupt").exists(), "a failed entry leaves no folder of its own");
     assert!(err.contains("2 of 5 recordings failed: missing, corrupt"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
     let r = report(&out_dir);
@@ -168,6 +180,7 @@ fn broken_entries_are_reported_while_the_others_run() {
         assert!(by_name(n)["error"].is_null() && by_name(n)["converged"].as_bool().unwrap(), "{n}: {r}");
     }
     assert!(out.contains("| missing | error:"), "{out}");
+    assert_eq!((r["totals"]["recordings"].as_u64(), r["totals"]["failed"].as_u64(), r["totals"]["converged"].as_u64()), (Some(5), Some(2), Some(3)), "{}", r["totals"]);
     // A bad manifest is an error naming it and the field.
     std::fs::write(dir.join("bad.json"), r#"{"recordings": [{"name": "a", "recording": "x.mcap"}]}"#).unwrap();
     let o = batch(&[s(&dir.join("bad.json")), "--output-dir", s(&out_dir)], &[]);
