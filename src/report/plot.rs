@@ -300,7 +300,8 @@ pub fn write_bars_png(path: &Path, labels: &[String], panels: &[Bars]) -> Result
 
 fn draw_bars<'a>(area: &Area<'a>, labels: &[String], p: &Bars) -> DrawResult<'a> {
     let top = p.series.iter().flat_map(|(_, v)| v.iter().flatten()).copied().filter(|v| v.is_finite()).fold(0.0f64, f64::max);
-    let top = if top > 0.0 { top * 1.15 } else { 1.0 };
+    // Headroom above the tallest bar for the legend in the upper right.
+    let top = if top > 0.0 { top * 1.4 } else { 1.0 };
     let n = labels.len().max(1) as u32;
     let mut chart = ChartBuilder::on(area)
         .caption(&p.title, (FONT, 20))
@@ -338,6 +339,6 @@ fn draw_bars<'a>(area: &Area<'a>, labels: &[String], p: &Bars) -> DrawResult<'a>
         });
         chart.draw_series(bars)?.label(name.as_str()).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
     }
-    chart.configure_series_labels().label_font((FONT, 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+    chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).label_font((FONT, 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
     Ok(())
 }
