@@ -166,11 +166,6 @@ impl RecordingResult {
             wall_time_s: 0.0,
         }
     }
-
-    /// The same result with the timing fields cleared (what shards and reruns must agree on).
-    pub fn without_timing(&self) -> Self {
-        Self { median_update_ms: None, wall_time_s: 0.0, ..self.clone() }
-    }
 }
 
 /// `report.json`: the batch's results, in manifest order.
@@ -218,11 +213,6 @@ impl BatchReport {
             rmse_m: Spread::of(&rmse),
             time_to_convergence_s: Spread::of(&ttc),
         }
-    }
-
-    /// The report with the timing fields cleared.
-    pub fn without_timing(&self) -> Self {
-        Self { recordings: self.recordings.iter().map(RecordingResult::without_timing).collect(), commands: Vec::new(), ..self.clone() }
     }
 
     /// `report.md`: settings, one row per recording, the totals, and the verdict when `deltas` are given.
@@ -343,9 +333,10 @@ pub struct Delta {
 /// the baseline's recordings that no longer are in the manifest, so that
 /// the shards' verdicts together are the whole batch's.
 pub fn compare(baseline: &BatchReport, candidate: &BatchReport, t: &Thresholds) -> Vec<Delta> {
-    let compared = |name: &String| match candidate.shard {
+    let own: Option<(usize, Vec<String>)> = candidate.shard.map(|(i, n)| (i, crate::shard::slice(candidate.manifest.clone(), i, n)));
+    let compared = |name: &String| match &own {
         None => true,
-        Some((i, n)) => crate::shard::slice(candidate.manifest.clone(), i, n).contains(name) || (i == 0 && !candidate.manifest.contains(name)),
+        Some((i, names)) => names.contains(name) || (*i == 0 && !candidate.manifest.contains(name)),
     };
     let mut out = Vec::new();
     for b in baseline.recordings.iter().filter(|b| b.error.is_none() && compared(&b.name)) {

@@ -325,14 +325,14 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
         seed: settings.seed,
     };
     if !job.quiet {
-        eprintln!("semloc replay: {}; configuration from {} (--print-config shows it)", run_line(&run_info), run_info.config);
+        eprintln!("semloc replay: {}; configuration from {} (--print-config shows it)", run_line(job), run_info.config);
     }
     if job.print_config {
         eprintln!("{describe}");
     }
     if let Some(rec) = &rec {
         semloc::viz::log_map(rec, &map)?;
-        semloc::viz::log_config(rec, &format!("# semloc replay\n\n{}\n\nconfiguration from {}:\n\n```json\n{describe}\n```\n", run_line(&run_info), run_info.config))?;
+        semloc::viz::log_config(rec, &format!("# semloc replay\n\n{}\n\nconfiguration from {}:\n\n```json\n{describe}\n```\n", run_line(job), run_info.config))?;
     }
     let detection_topic = roles.iter().find(|(r, _)| *r == Role::Detections).map(|(_, t)| t.clone());
     let total = recording
@@ -463,27 +463,33 @@ fn filter_name(s: &Settings) -> String {
         .join(", ")
 }
 
-/// The settings as one line (`semloc batch`'s report).
-pub fn settings_line(s: &Settings) -> String {
+/// The filter's choices: particles, association, initialisation, filter, likelihood, seed.
+fn choices(s: &Settings) -> String {
     format!(
-        "{} particles, association {}, init {}, filter {}, likelihood {}, seed {}, ground truth within {} s{}; configuration {}",
+        "{} particles, association {}, init {}, filter {}, likelihood {}, seed {}",
         s.particles,
         s.association.name(),
         s.init.name(),
         filter_name(s),
         s.likelihood.name(),
-        s.seed,
+        s.seed
+    )
+}
+
+/// The settings as one line (`semloc batch`'s report).
+pub fn settings_line(s: &Settings) -> String {
+    format!(
+        "{}, ground truth within {} s{}; configuration {}",
+        choices(s),
         s.ground_truth_tolerance_s,
         s.topics.overrides().iter().map(|(role, topic)| format!(", {} topic {topic}", role.name())).collect::<String>(),
         s.config.as_ref().map_or_else(|| "from each recording (its entry's, else its metadata, else the defaults)".to_string(), |p| format!("{} unless an entry names its own", p.display()))
     )
 }
 
-fn run_line(r: &RunInfo) -> String {
-    format!(
-        "recording `{}`, map `{}`, {} particles, association {}, init {}, filter {}, likelihood {}, seed {}",
-        r.recording, r.map, r.particles, r.association, r.init, r.filter, r.likelihood, r.seed
-    )
+/// The run's line: the recording, the map and the filter's choices.
+fn run_line(job: &Job<'_>) -> String {
+    format!("recording `{}`, map `{}`, {}", job.recording.display(), job.map.display(), choices(job.settings))
 }
 
 /// The CI gates: an error (exit 1) when one fails.
