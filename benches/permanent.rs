@@ -1,25 +1,218 @@
-//! Criterion benchmarks of `semloc::permanent::permanent` for n = 8..24
-//! (random positive matrices). Reference points on this machine kind are in
-//! docs/performance.md.
+//! Criterion benchmarks of `semloc::permanent` (random positive matrices),
+//! preceded by a report of the machine and of each kernel against the
+//! arithmetic limit. Reference figures are in docs/performance.md.
+//!
+//! The report (printed first, on stdout):
+//! - the CPU, its SIMD features and its clock, measured with a chain of
+//!   dependent integer adds (one cycle each);
+//! - for every kernel this CPU supports, at n = 20 and 24, on one thread
+//!   and on all: the time (best of ten), GFLOP/s counting Glynn's
+//!   `2^(n-1) * 2n` flops (one add and one multiply per term and row), and
+//!   the fraction of the machine's peak, `cores * clock * lanes * 2 FMA
+//!   pipes * 2 flops`. The "limit" column is that count at peak.
+//!
+//! Criterion groups: `permanent/{n}` (the default: best kernel, all
+//! threads), `permanent_one_thread/{n}` and `permanent_kernel/{kernel}`
+//! (n = 24, all threads).
 
-use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use criterion::{BenchmarkId, Criterion, criterion_group};
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng, rngs::StdRng};
+use semloc::permanent::{Kernel, Threads, permanent, permanent_with};
 use std::hint::black_box;
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+fn matrix(n: usize) -> DMatrix<f64> {
+    let mut rng = StdRng::seed_from_u64(7 + n as u64);
+    DMatrix::from_fn(n, n, |_, _| rng.random_range(0.0..1.0))
+}
+
+/// Cycles per second, from a chain of dependent one-cycle integer adds.
+fn measured_clock_hz() -> Option<f64> {
+    fn chain(iters: u64) -> Duration {
+        let mut x: u64 = 0;
+        let mut i = iters;
+        let t = Instant::now();
+        // SAFETY: register arithmetic only; 16 dependent adds per iteration.
+        #[cfg(target_arch = "x86_64")]
+        unsafe {
+            std::arch::asm!(
+                "2:",
+                "add {x}, 1", "add {x}, 1", "add {x}, 1", "add {x}, 1",
+                "add {x}, 1", "add {x}, 1", "add {x}, 1", "add {x}, 1",
+                "add {x}, 1", "add {x}, 1", "add {x}, 1", "add {x}, 1",
+                "add {x}, 1", "add {x}, 1", "add {x}, 1", "add {x}, 1",
+                "dec {i}", "jnz 2b",
+                x = inout(reg) x, i = inout(reg) i, options(nomem, nostack)
+            );
+        }
+        #[cfg(target_arch = "aarch64")]
+        unsafe {
+            std::arch::asm!(
+                "2:",
+                "add {x}, {x}, #1", "add {x}, {x}, #1", "add {x}, {x}, #1", "add {x}, {x}, #1",
+                "add {x}, {x}, #1", "add {x}, {x}, #1", "add {x}, {x}, #1", "add {x}, {x}, #1",
+                "add {x}, {x}, #1", "add {x}, {x}, #1", "add {x}, {x}, #1", "add {x}, {x}, #1",
+                "add {x}, {x}, #1", "add {x}, {x}, #1", "add {x}, {x}, #1", "add {x}, {x}, #1",
+                "subs {i}, {i}, #1", "b.ne 2b",
+                x = inout(reg) x, i = inout(reg) i, options(nomem, nostack)
+            );
+        }
+        black_box((x, i));
+        t.elapsed()
+    }
+    if !cfg!(any(target_arch = "x86_64", target_arch = "aarch64")) {
+        return None;
+    }
+    let iters = 20_000_000u64;
+    chain(iters / 10); // warm up (clock ramp)
+    let best = (0..5).map(|_| chain(iters)).min()?;
+    Some((iters * 16) as f64 / best.as_secs_f64())
+}
+
+fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name") || l.starts_with("Model"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
+}
+
+fn simd_features() -> Vec<&'static str> {
+    let mut out = Vec::new();
+    #[cfg(target_arch = "x86_64")]
+    {
+        macro_rules! probe {
+            ($($f:tt)*) => { $(if std::arch::is_x86_feature_detected!($f) { out.push($f); })* };
+        }
+        probe!("sse4.2" "avx" "avx2" "fma" "avx512f" "avx512dq" "avx512vl");
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        if std::arch::is_aarch64_feature_detected!("neon") {
+            out.push("neon");
+        }
+        if std::arch::is_aarch64_feature_detected!("sve") {
+            out.push("sve");
+        }
+    }
+    out
+}
+
+fn best_time(mut f: impl FnMut()) -> Duration {
+    f();
+    (0..10)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed()
+        })
+        .min()
+        .expect("five runs")
+}
+
+/// Prints the machine and every kernel's GFLOP/s against the peak.
+fn report() {
+    let cores = rayon::current_num_threads();
+    let clock = measured_clock_hz();
+    println!("permanent report");
+    println!(
+        "  cpu: {} ({}), {} threads",
+        cpu_name(),
+        std::env::consts::ARCH,
+        cores
+    );
+    println!("  simd features: {}", simd_features().join(" "));
+    match clock {
+        Some(hz) => println!("  measured clock: {:.2} GHz", hz / 1e9),
+        None => println!("  measured clock: unknown on this architecture (no peak fraction)"),
+    }
+    println!("  default kernel: {}", Kernel::best());
+    println!(
+        "  {:<9} {:>3} {:>7} {:>10} {:>8} {:>10} {:>7}",
+        "kernel", "n", "threads", "time", "GFLOP/s", "limit", "of peak"
+    );
+    for kernel in Kernel::ALL.into_iter().filter(|k| k.supported()) {
+        for n in [20usize, 24] {
+            let a = matrix(n);
+            let flops = (1u64 << (n - 1)) as f64 * 2.0 * n as f64;
+            for (threads, used) in [(Threads::One, 1), (Threads::All, cores)] {
+                let t = best_time(|| {
+                    black_box(permanent_with(black_box(&a), kernel, threads));
+                });
+                let gflops = flops / t.as_secs_f64() / 1e9;
+                let (limit, fraction) = match clock {
+                    Some(hz) => {
+                        let peak = used as f64 * hz * kernel.lanes() as f64 * 4.0;
+                        (
+                            format!("{:.2} ms", flops / peak * 1e3),
+                            format!("{:.0} %", 100.0 * flops / t.as_secs_f64() / peak),
+                        )
+                    }
+                    None => ("-".into(), "-".into()),
+                };
+                println!(
+                    "  {:<9} {:>3} {:>7} {:>7.2} ms {:>8.1} {:>10} {:>7}",
+                    kernel.name(),
+                    n,
+                    used,
+                    t.as_secs_f64() * 1e3,
+                    gflops,
+                    limit,
+                    fraction
+                );
+            }
+        }
+    }
+}
 
 fn bench_permanent(c: &mut Criterion) {
-    let mut group = c.benchmark_group("permanent");
-    let mut rng = StdRng::seed_from_u64(7);
-    for n in [8usize, 12, 16, 20, 22, 24] {
-        let a = DMatrix::from_fn(n, n, |_, _| rng.random_range(0.0..1.0));
-        if n >= 20 {
-            group.sample_size(10).measurement_time(Duration::from_secs(4));
+    for (name, threads) in [
+        ("permanent", Threads::All),
+        ("permanent_one_thread", Threads::One),
+    ] {
+        let mut group = c.benchmark_group(name);
+        for n in [6usize, 8, 10, 12, 14, 16, 18, 20, 22, 24] {
+            let a = matrix(n);
+            if n >= 20 {
+                group
+                    .sample_size(10)
+                    .measurement_time(Duration::from_secs(3));
+            }
+            group.bench_with_input(BenchmarkId::from_parameter(n), &a, |b, a| {
+                b.iter(|| match threads {
+                    Threads::All => permanent(black_box(a)),
+                    Threads::One => permanent_with(black_box(a), Kernel::best(), Threads::One)
+                        .expect("supported"),
+                })
+            });
         }
-        group.bench_with_input(BenchmarkId::from_parameter(n), &a, |b, a| b.iter(|| semloc::permanent::permanent(black_box(a))));
+        group.finish();
+    }
+    let mut group = c.benchmark_group("permanent_kernel");
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(3));
+    let a = matrix(24);
+    for kernel in Kernel::ALL.into_iter().filter(|k| k.supported()) {
+        group.bench_with_input(BenchmarkId::new(kernel.name(), 24), &a, |b, a| {
+            b.iter(|| permanent_with(black_box(a), kernel, Threads::All))
+        });
     }
     group.finish();
 }
 
 criterion_group!(benches, bench_permanent);
-criterion_main!(benches);
+
+fn main() {
+    // `cargo bench` passes `--bench`; `cargo test --benches` runs each
+    // benchmark once in test mode, without it: no report then.
+    if std::env::args().any(|a| a == "--bench") {
+        report();
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -1,0 +1,361 @@
+//! The vector kernel of Glynn's formula (paper Algorithm 2, `docs/model.md`),
+//! and the choice of instruction set at run time.
+//!
+//! `per(A) = 2 * sum over delta in {+-1}^n, delta_n = +1, of
+//!  (prod_k delta_k) * prod_i x_i(delta)`, `x_i = (1/2) sum_k delta_k a_ik`.
+//!
+//! The `n - 1` free signs are split in two. The low `b` columns are tabulated
+//! once: `T[i][g] = (1/2) sum_{k < b} delta_k(g) a_ik` for all `2^b` patterns
+//! `g` (bit 0 means `delta = +1`), at most 24 KiB, so it stays in L1. The other
+//! columns make up `H_i`, which changes only between blocks of `2^b` terms
+//! and follows a Gray code there (one column added or subtracted). A term is
+//! then `(-1)^popcount(g) * s_H * prod_i (H_i + T[i][g])`: rows are the outer
+//! loop, and a group of `W` patterns `g` is the inner one, so each row costs
+//! one broadcast of `H_i`, and per vector of patterns one load, one add and
+//! one multiply. The `W / lanes` products of a group are independent
+//! chains that stay in registers, which hides the multiply's latency, and
+//! nothing is stored in the inner loop. Per term and row that is 2 flops, the
+//! `2^(n-1) * 2n` of the arithmetic limit.
+//!
+//! One kernel source, compiled per instruction set (`#[target_feature]`):
+//! AVX-512F (`W` = 64, eight zmm chains), AVX2 + FMA (32, eight ymm), NEON
+//! on aarch64 (32, sixteen q registers) and portable code (16) that any
+//! target's compiler vectorises. Blocks are grouped into chunks of at most
+//! `2^CHUNK_BITS`; each chunk recomputes `H` from scratch (so a Gray-code walk
+//! never drifts far) and keeps Kahan-compensated per-lane sums. Chunks are
+//! the unit of parallel work, and their sums are added in chunk order, so the
+//! result does not depend on the number of threads.
+
+use rayon::prelude::*;
+
+/// An implementation of the permanent's inner loop for one instruction set.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// Plain Rust the compiler vectorises for the target's baseline.
+    Portable,
+    /// x86-64 AVX2 and FMA: four f64 lanes.
+    Avx2,
+    /// x86-64 AVX-512F: eight f64 lanes.
+    Avx512,
+    /// aarch64 Advanced SIMD: two f64 lanes.
+    Neon,
+}
+
+/// Whether the work of one permanent may be spread over the rayon threads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Threads {
+    /// On the calling thread only.
+    One,
+    /// On all of rayon's threads, from the order where that pays.
+    All,
+}
+
+impl Kernel {
+    /// Every kernel, the fastest first.
+    pub const ALL: [Kernel; 4] = [Kernel::Avx512, Kernel::Avx2, Kernel::Neon, Kernel::Portable];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Portable => "portable",
+            Kernel::Avx2 => "avx2+fma",
+            Kernel::Avx512 => "avx512f",
+            Kernel::Neon => "neon",
+        }
+    }
+
+    /// f64 lanes of one vector register.
+    pub fn lanes(self) -> usize {
+        match self {
+            Kernel::Portable | Kernel::Neon => 2,
+            Kernel::Avx2 => 4,
+            Kernel::Avx512 => 8,
+        }
+    }
+
+    /// Patterns evaluated together: the independent products per row.
+    pub(super) fn width(self) -> usize {
+        match self {
+            Kernel::Portable => 16,
+            Kernel::Avx2 | Kernel::Neon => 32,
+            Kernel::Avx512 => 64,
+        }
+    }
+
+    /// Whether this CPU can run the kernel.
+    pub fn supported(self) -> bool {
+        match self {
+            Kernel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(target_arch = "aarch64")]
+            Kernel::Neon => std::arch::is_aarch64_feature_detected!("neon"),
+            #[allow(unreachable_patterns)]
+            _ => false,
+        }
+    }
+
+    /// The fastest kernel this CPU supports (detected once).
+    pub fn best() -> Kernel {
+        static BEST: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
+        *BEST.get_or_init(|| {
+            Kernel::ALL
+                .into_iter()
+                .find(|k| k.supported())
+                .unwrap_or(Kernel::Portable)
+        })
+    }
+}
+
+impl std::fmt::Display for Kernel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Largest table of low-column sums, in bytes: three quarters of a 32 KiB
+/// L1 (16 KiB was about 4 % slower at n = 24).
+const TABLE_BYTES: usize = 24 * 1024;
+/// Smallest order for the kernel: below it the table and set-up cost more
+/// than Algorithm 2's plain loop (at n = 8, 1.06 us against 0.86 us on AVX2).
+const KERNEL_MIN_N: usize = 9;
+/// Blocks per chunk (at most `2^CHUNK_BITS`).
+const CHUNK_BITS: usize = 8;
+/// Smallest order whose chunks are spread over threads (see
+/// `docs/performance.md`: below it one thread is as fast).
+pub(super) const PARALLEL_MIN_N: usize = 19;
+
+/// The work of one `n x n` permanent: the table and the block layout.
+pub(super) struct Plan<'a> {
+    n: usize,
+    /// The matrix, column-major.
+    a: &'a [f64],
+    /// Tabulated low columns `b`, in groups of `width` patterns:
+    /// `T[i][g]` at `table[((g / width) * n + i) * width + g % width]`, so
+    /// one group's rows are contiguous.
+    low_bits: usize,
+    width: usize,
+    table: Aligned,
+    /// `(-1)^popcount(g)`, and its negation.
+    sign_even: Vec<f64>,
+    sign_odd: Vec<f64>,
+    /// Free columns above the table, and how many of them a chunk walks.
+    high_bits: usize,
+    chunk_bits: usize,
+}
+
+impl<'a> Plan<'a> {
+    /// `None` when the order is too small for a group of `width` patterns.
+    pub(super) fn new(a: &'a [f64], n: usize, width: usize) -> Option<Plan<'a>> {
+        let free = n.checked_sub(1)?;
+        let min_bits = width.trailing_zeros() as usize;
+        if n < KERNEL_MIN_N || free < min_bits {
+            return None;
+        }
+        // As many columns as fit the table, but at most a 32nd of the terms
+        // (building the table costs one add per entry).
+        let fit = ((TABLE_BYTES / (8 * n)).max(1).ilog2() as usize).min(free.saturating_sub(5));
+        let low_bits = fit.clamp(min_bits, free);
+        let patterns = 1usize << low_bits;
+        let mut table = Aligned::zeros(n << low_bits);
+        let mut row = vec![0.0; patterns];
+        for i in 0..n {
+            row[0] = 0.5 * (0..low_bits).map(|k| a[k * n + i]).sum::<f64>();
+            for g in 1..patterns {
+                // Setting bit k (delta_k from +1 to -1) subtracts a_ik.
+                let k = g.trailing_zeros() as usize;
+                row[g] = row[g & (g - 1)] - a[k * n + i];
+            }
+            for (q, group) in row.chunks_exact(width).enumerate() {
+                table.as_mut()[(q * n + i) * width..(q * n + i + 1) * width].copy_from_slice(group);
+            }
+        }
+        let sign_even: Vec<f64> = (0..patterns)
+            .map(|g: usize| if g.count_ones() % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
+        let sign_odd = sign_even.iter().map(|s| -s).collect();
+        let high_bits = free - low_bits;
+        // At least 8 chunks where threads may share them; one chunk (one set-up)
+        // where they never do.
+        let chunk_bits = if n >= PARALLEL_MIN_N { high_bits.saturating_sub(3) } else { high_bits }.min(CHUNK_BITS);
+        Some(Plan {
+            n,
+            a,
+            low_bits,
+            width,
+            table,
+            sign_even,
+            sign_odd,
+            high_bits,
+            chunk_bits,
+        })
+    }
+
+    fn chunks(&self) -> usize {
+        1 << (self.high_bits - self.chunk_bits)
+    }
+
+    /// `sum over delta of (prod delta) prod x`, i.e. half the permanent.
+    pub(super) fn half_permanent(&self, kernel: Kernel, threads: Threads) -> f64 {
+        let chunks = self.chunks();
+        let parts: Vec<f64> = if threads == Threads::All && self.n >= PARALLEL_MIN_N && chunks > 1 {
+            (0..chunks)
+                .into_par_iter()
+                .map(|c| self.chunk(kernel, c))
+                .collect()
+        } else {
+            (0..chunks).map(|c| self.chunk(kernel, c)).collect()
+        };
+        neumaier_sum(&parts)
+    }
+
+    fn chunk(&self, kernel: Kernel, chunk: usize) -> f64 {
+        match kernel {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Kernel::supported` was checked by the caller (`permanent_with`).
+            Kernel::Avx512 => unsafe { chunk_avx512(self, chunk) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
+            Kernel::Avx2 => unsafe { chunk_avx2(self, chunk) },
+            #[cfg(target_arch = "aarch64")]
+            // SAFETY: as above.
+            Kernel::Neon => unsafe { chunk_neon(self, chunk) },
+            _ => chunk_kernel::<2, 8>(self, chunk),
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn chunk_avx512(plan: &Plan, chunk: usize) -> f64 {
+    chunk_kernel::<8, 8>(plan, chunk)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn chunk_avx2(plan: &Plan, chunk: usize) -> f64 {
+    chunk_kernel::<4, 8>(plan, chunk)
+}
+
+#[cfg(target_arch = "aarch64")]
+#[target_feature(enable = "neon")]
+unsafe fn chunk_neon(plan: &Plan, chunk: usize) -> f64 {
+    chunk_kernel::<4, 8>(plan, chunk)
+}
+
+/// Sum of the terms of one chunk: `2^chunk_bits` blocks of `2^b` patterns,
+/// in groups of `C` chains of `L` lanes (`width = L * C`).
+#[inline(always)]
+fn chunk_kernel<const L: usize, const C: usize>(plan: &Plan, chunk: usize) -> f64 {
+    debug_assert_eq!(plan.width, L * C);
+    let (n, a, b) = (plan.n, plan.a, plan.low_bits);
+    let (table, patterns) = (plan.table.as_ref(), 1usize << b);
+    let col = |k: usize| &a[k * n..(k + 1) * n];
+    // H at the chunk's first block: the fixed last column (delta = +1) and
+    // the high columns as the chunk index sets them.
+    let first = chunk << plan.chunk_bits;
+    let mut h: Vec<f64> = col(n - 1).iter().map(|v| 0.5 * v).collect();
+    for t in 0..plan.high_bits {
+        let half = if (first >> t) & 1 == 0 { 0.5 } else { -0.5 };
+        h.iter_mut()
+            .zip(col(b + t))
+            .for_each(|(h, v)| *h += half * v);
+    }
+    let mut odd = first.count_ones() % 2 == 1;
+    let (mut sum, mut comp) = ([[0.0f64; L]; C], [[0.0f64; L]; C]);
+    let mut gray = 0usize;
+    for k in 0..1usize << plan.chunk_bits {
+        if k > 0 {
+            let t = k.trailing_zeros() as usize;
+            gray ^= 1 << t;
+            let c = col(b + t);
+            if gray & (1 << t) != 0 {
+                h.iter_mut().zip(c).for_each(|(h, v)| *h -= v);
+            } else {
+                h.iter_mut().zip(c).for_each(|(h, v)| *h += v);
+            }
+            odd = !odd;
+        }
+        let signs = if odd { &plan.sign_odd } else { &plan.sign_even };
+        let mut block = [[0.0f64; L]; C];
+        for q in 0..patterns / (L * C) {
+            let group = &table[q * n * L * C..(q + 1) * n * L * C];
+            let signs = &signs[q * L * C..(q + 1) * L * C];
+            let mut p: [[f64; L]; C] =
+                std::array::from_fn(|c| std::array::from_fn(|l| signs[c * L + l]));
+            for (row, &hi) in group.chunks_exact(L * C).zip(&h) {
+                for (pc, rc) in p.iter_mut().zip(row.chunks_exact(L)) {
+                    for l in 0..L {
+                        pc[l] *= hi + rc[l];
+                    }
+                }
+            }
+            for c in 0..C {
+                for l in 0..L {
+                    block[c][l] += p[c][l];
+                }
+            }
+        }
+        // Kahan: the block sums alternate in sign and cancel.
+        for c in 0..C {
+            for l in 0..L {
+                let y = block[c][l] - comp[c][l];
+                let s = sum[c][l] + y;
+                comp[c][l] = (s - sum[c][l]) - y;
+                sum[c][l] = s;
+            }
+        }
+    }
+    let corrected: Vec<f64> = (0..C)
+        .flat_map(|c| (0..L).map(move |l| (c, l)))
+        .map(|(c, l)| sum[c][l] - comp[c][l])
+        .collect();
+    neumaier_sum(&corrected)
+}
+
+/// f64s starting on a 64-byte boundary: a vector load then never straddles
+/// two cache lines (on AVX2, 25 % slower at n = 24 when it does).
+struct Aligned {
+    data: Vec<f64>,
+    start: usize,
+    len: usize,
+}
+
+impl Aligned {
+    fn zeros(len: usize) -> Aligned {
+        let data = vec![0.0; len + 8];
+        let start = data.as_ptr().align_offset(64).min(8);
+        Aligned { data, start, len }
+    }
+}
+
+impl AsRef<[f64]> for Aligned {
+    fn as_ref(&self) -> &[f64] {
+        &self.data[self.start..self.start + self.len]
+    }
+}
+
+impl AsMut<[f64]> for Aligned {
+    fn as_mut(&mut self) -> &mut [f64] {
+        &mut self.data[self.start..self.start + self.len]
+    }
+}
+
+/// Compensated sum in slice order (Neumaier's variant of Kahan's).
+pub(super) fn neumaier_sum(xs: &[f64]) -> f64 {
+    let (mut s, mut c) = (0.0f64, 0.0f64);
+    for &x in xs {
+        let t = s + x;
+        c += if s.abs() >= x.abs() {
+            (s - t) + x
+        } else {
+            (x - t) + s
+        };
+        s = t;
+    }
+    s + c
+}
