@@ -5,13 +5,15 @@
 //! - `matrices.json`: random positive matrices, n = 16, 20, 24 (seeded);
 //! - `office.json`: the office scenario (seed 1) as the numpy reference of
 //!   Algorithm 1 reads it: the sensor constants, the map, the start, and per
-//!   camera frame the odometry increment and the detections with their
+//!   camera frame the odometry increment, semloc's motion-noise standard
+//!   deviations for it (`motion_sigmas`, rot1 / trans / rot2), and the detections with their
 //!   pose-independent terms of eq. (3)-(4) (`class_score[c]` for each true
 //!   class `c`, the clutter term `lambda kappa`), which semloc's
 //!   `SensorModel::prepare` also computes before a step; plus eq. (8) at a
 //!   few poses of the first frames (`check`), for the reference to match;
 //! - `semloc.json`: semloc's timings on that data. The permanent on one
-//!   thread (best of 5) with the default kernel; the filter step at
+//!   thread with the default kernel (after a 0.2 s warm-up, best of 5
+//!   batches of at least 20 ms); the filter step at
 //!   `PARTICLES` particles, `plain` and the default (`adaptive`, KLD off so
 //!   the count stays fixed), on 1 and on all threads (mean over the frames,
 //!   best of 3 runs), and whether the two thread counts gave bit-identical
@@ -97,8 +99,18 @@ fn permanent_side(dir: &Path, sizes: &[usize], runs: usize) -> Value {
         let rows: Vec<Vec<f64>> = (0..n).map(|_| (0..n).map(|_| rng.random_range(0.0..1.0)).collect()).collect();
         let a = DMatrix::from_fn(n, n, |i, j| rows[i][j]);
         let mut value = 0.0;
-        let t = best_of(runs, || value = black_box(permanent_with(black_box(&a), Kernel::best(), Threads::One).expect("supported")));
-        times.insert(n.to_string(), json!(t.as_secs_f64() * 1e3));
+        let mut once = || value = black_box(permanent_with(black_box(&a), Kernel::best(), Threads::One).expect("supported"));
+        // Warm up for 0.2 s, then time batches of at least 20 ms: one
+        // n = 16 permanent (tens of microseconds) is too short to time alone.
+        let start = Instant::now();
+        let mut calls = 0u32;
+        while start.elapsed() < Duration::from_millis(200) {
+            once();
+            calls += 1;
+        }
+        let batch = ((calls as f64 * 0.1).ceil() as u32).max(1);
+        let t = best_of(runs, || (0..batch).for_each(|_| once()));
+        times.insert(n.to_string(), json!(t.as_secs_f64() * 1e3 / batch as f64));
         matrices.push(json!({"n": n, "rows": rows, "permanent": value}));
     }
     write(&dir.join("matrices.json"), &json!(matrices));
@@ -161,6 +173,9 @@ fn scenario_json(
     let p = model.params();
     let classes = p.classes.len();
     let lambda_kappa = model.clutter_rate() * model.clutter_density();
+    // semloc's motion noise (Prob. Robotics Table 5.6 with floors): the
+    // standard deviations of rot1, trans and rot2 for each frame's increment.
+    let noise = FilterParams::plain(1).motion_noise;
     let frames: Vec<Value> = steps
         .iter()
         .map(|(m, dets)| {
@@ -172,7 +187,7 @@ fn scenario_json(
                     json!({"class": d.class.0, "score": d.score, "bearing": d.bearing_rad, "class_score": cs, "clutter": lambda_kappa})
                 })
                 .collect();
-            json!({"motion": [m.rot1, m.trans, m.rot2], "detections": ds})
+            json!({"motion": [m.rot1, m.trans, m.rot2], "motion_sigmas": noise.sigmas(m), "detections": ds})
         })
         .collect();
     // Eq. (8) at poses around the truth of the first frames, for checking.

@@ -103,7 +103,11 @@ fn simd_features() -> Vec<&'static str> {
 }
 
 fn best_time(mut f: impl FnMut()) -> Duration {
-    f();
+    // Warm up for 0.3 s (clock ramp, caches, rayon's threads awake).
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_millis(300) {
+        f();
+    }
     (0..10)
         .map(|_| {
             let t = Instant::now();
@@ -111,7 +115,7 @@ fn best_time(mut f: impl FnMut()) -> Duration {
             t.elapsed()
         })
         .min()
-        .expect("five runs")
+        .expect("ten runs")
 }
 
 /// Prints the machine and every kernel's GFLOP/s against the peak.

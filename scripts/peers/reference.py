@@ -37,15 +37,18 @@ loop over particles, only over objects and detections.
 The filter (Algorithm 1, semloc's `FilterParams::plain`): N particles uniform
 in a disc of radius `max_position_error_m` around `start`, heading uniform
 within +-`max_heading_error_rad`; per frame predict with the odometry
-increment (rot1, trans, rot2) plus Gaussian noise of standard deviation
-5 % of |trans| + 2 cm on trans and 5 % of |rot| + 1 deg on each rotation,
+increment (rot1, trans, rot2) plus Gaussian noise with semloc's standard
+deviations for it (exported per frame as `motion_sigmas`: Prob. Robotics
+Table 5.6 with floors), so both filters spread their clouds alike,
 multiply the weights by eq. (8) (in logs, normalised by logsumexp), estimate
 (weighted mean, circular mean of the heading), and resample systematically
 when the effective sample size drops below N / 2.
 
 At start-up eq. (8) is checked against semloc's values at the exported
-`check` poses (1e-9 absolute in the log); the script exits non-zero if any
-differs. Then the whole recording is filtered `--runs` times (default 2),
+`check` poses (1e-9 absolute in the log), one pose at a time and inside a
+batch of 2,000 spread-out poses (the batched path the filter takes, also
+checked against the one-pose path at 50 of them); the script exits
+non-zero if any differs. Then the whole recording is filtered `--runs` times (default 2),
 each step (predict + update + resample + estimate) timed with
 time.perf_counter, and the best of the runs' mean ms per step is reported.
 
@@ -107,6 +110,9 @@ class Frame:
 
     def __init__(self, f, classes):
         self.motion = tuple(float(v) for v in f["motion"])
+        # semloc's motion noise for this increment (standard deviations of
+        # rot1, trans, rot2: Prob. Robotics Table 5.6 with floors).
+        self.sigmas = tuple(float(v) for v in f["motion_sigmas"])
         dets = f["detections"]
         self.m = len(dets)
         self.bearing = np.array([d["bearing"] for d in dets], dtype=np.float64)
@@ -236,13 +242,29 @@ def check_against_semloc(sc):
         worst = max(worst, err)
     if not sc.check:
         sys.exit("reference.py: office.json has no `check` poses")
+    # The same poses inside a batch of spread-out poses, so the batched
+    # (sparse) path the timed filter takes is checked too: against semloc at
+    # the check poses, and against the one-pose path at the others.
+    rng = np.random.default_rng(7)
+    for k in sorted({c["frame"] for c in sc.check}):
+        poses = np.array([c["pose"] for c in sc.check if c["frame"] == k], dtype=np.float64)
+        extra = poses[0] + rng.uniform([-6.0, -6.0, -PI], [6.0, 6.0, PI], (2000, 3))
+        batch = np.vstack([poses, extra])
+        got = log_likelihood(sc, sc.frames[k], batch[:, 0].copy(), batch[:, 1].copy(), batch[:, 2].copy())
+        want = [c["log_likelihood"] for c in sc.check if c["frame"] == k]
+        for i in range(len(poses), len(poses) + 50):
+            p1 = batch[i : i + 1]
+            want.append(float(log_likelihood(sc, sc.frames[k], p1[:, 0].copy(), p1[:, 1].copy(), p1[:, 2].copy())[0]))
+        for i, w in enumerate(want):
+            err = abs(float(got[i]) - w)
+            if not err <= CHECK_TOLERANCE:
+                sys.exit(f"reference.py: the batched eq. (8) disagrees at frame {k}, pose {batch[i].tolist()}: {got[i]!r} vs {w!r}")
+            worst = max(worst, err)
     return worst
 
 
 class Filter:
     """Algorithm 1 on N particles held as arrays."""
-
-    DEG = math.radians(1.0)
 
     def __init__(self, sc, n, rng):
         self.sc = sc
@@ -256,12 +278,12 @@ class Filter:
         self.theta = wrap(sc.start[2] + rng.uniform(-sc.max_heading_error, sc.max_heading_error, n))
         self.log_w = np.full(n, -math.log(n))
 
-    def predict(self, motion):
-        rot1, trans, rot2 = motion
+    def predict(self, frame):
+        (rot1, trans, rot2), (s1, st, s2) = frame.motion, frame.sigmas
         rng, n = self.rng, self.n
-        r1 = rot1 + rng.normal(0.0, 0.05 * abs(rot1) + self.DEG, n)
-        tr = trans + rng.normal(0.0, 0.05 * abs(trans) + 0.02, n)
-        r2 = rot2 + rng.normal(0.0, 0.05 * abs(rot2) + self.DEG, n)
+        r1 = rot1 + rng.normal(0.0, s1, n)
+        tr = trans + rng.normal(0.0, st, n)
+        r2 = rot2 + rng.normal(0.0, s2, n)
         heading = self.theta + r1
         self.x += tr * np.cos(heading)
         self.y += tr * np.sin(heading)
@@ -292,7 +314,7 @@ class Filter:
         )
 
     def step(self, frame):
-        self.predict(frame.motion)
+        self.predict(frame)
         self.update(frame)
         w = self.resample_if_needed()
         return self.estimate(w)

@@ -179,8 +179,8 @@ impl<'a> Plan<'a> {
             .collect();
         let sign_odd = sign_even.iter().map(|s| -s).collect();
         let high_bits = free - low_bits;
-        // At least 8 chunks where threads may share them; one chunk (one set-up)
-        // where they never do.
+        // At least 8 chunks where threads may share them; below that as few
+        // as `CHUNK_BITS` allows (one set-up each).
         let chunk_bits = if n >= PARALLEL_MIN_N { high_bits.saturating_sub(3) } else { high_bits }.min(CHUNK_BITS);
         Some(Plan {
             n,
@@ -358,4 +358,35 @@ pub(super) fn neumaier_sum(xs: &[f64]) -> f64 {
         s = t;
     }
     s + c
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every width's layout, compiled for this CPU's baseline: the AVX-512
+    /// layout (8 lanes x 8 chains) runs here even without AVX-512.
+    #[test]
+    fn every_width_sums_the_same_terms() {
+        let n = 14;
+        let a: Vec<f64> = (0..n * n).map(|k| ((k * 37 % 11) as f64 - 4.0) / 3.0).collect();
+        let sums: Vec<f64> = [(2usize, 8usize), (4, 8), (8, 8)]
+            .iter()
+            .map(|&(l, c)| {
+                let plan = Plan::new(&a, n, l * c).expect("n is large enough");
+                let parts: Vec<f64> = (0..plan.chunks())
+                    .map(|k| match (l, c) {
+                        (2, 8) => chunk_kernel::<2, 8>(&plan, k),
+                        (4, 8) => chunk_kernel::<4, 8>(&plan, k),
+                        _ => chunk_kernel::<8, 8>(&plan, k),
+                    })
+                    .collect();
+                2.0 * neumaier_sum(&parts)
+            })
+            .collect();
+        let scalar = super::super::glynn_scalar(&a, n);
+        for s in &sums {
+            assert!((s - scalar).abs() <= 1e-9 * scalar.abs().max(1.0), "{s} vs {scalar} (all widths: {sums:?})");
+        }
+    }
 }

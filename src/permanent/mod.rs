@@ -317,6 +317,25 @@ mod tests {
         }
     }
 
+    /// Mixed signs (cancellation): the error is relative to per(|A|), the
+    /// scale of the terms.
+    #[test]
+    fn every_kernel_matches_exact_arithmetic_with_mixed_signs() {
+        let mut rng = StdRng::seed_from_u64(9);
+        for n in [9usize, 12, 15, 18, 21] {
+            let ints: Vec<i64> = (0..n * n).map(|_| rng.random_range(-3..=3)).collect();
+            let abs: Vec<i64> = ints.iter().map(|v| v.abs()).collect();
+            let exact = exact_integer_permanent(&ints, n) as f64;
+            let scale = exact_integer_permanent(&abs, n) as f64;
+            let a = DMatrix::from_fn(n, n, |i, j| ints[i * n + j] as f64);
+            for kernel in kernels() {
+                let got = permanent_with(&a, kernel, Threads::All).unwrap();
+                let err = (got - exact).abs() / scale;
+                assert!(err < 1e-13, "n={n} {kernel}: {got} vs {exact}, error {err:e} of per(|A|)");
+            }
+        }
+    }
+
     #[test]
     fn unsupported_kernels_are_refused() {
         for kernel in Kernel::ALL.into_iter().filter(|k| !k.supported()) {
@@ -338,6 +357,8 @@ mod tests {
             let expected = (exact as f64) * rs.iter().product::<f64>() * cs.iter().product::<f64>();
             for kernel in kernels() {
                 let got = permanent_with(&a, kernel, Threads::All).unwrap();
+                let one = permanent_with(&a, kernel, Threads::One).unwrap();
+                assert_eq!(got.to_bits(), one.to_bits(), "n={n} {kernel}: threads change the result");
                 let err = rel(got, expected);
                 eprintln!("n={n} {kernel}: relative error {err:e}");
                 assert!(err < 1e-12, "n={n} {kernel}: relative error {err:e}");
