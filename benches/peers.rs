@@ -16,8 +16,9 @@
 //!   batches of at least 20 ms); the filter step at
 //!   `PARTICLES` particles, `plain` and the default (`adaptive`, KLD off so
 //!   the count stays fixed), on 1 and on all threads (mean over the frames,
-//!   best of 3 runs), and whether the two thread counts gave bit-identical
-//!   particles and weights.
+//!   best of 3 runs), whether the two thread counts gave bit-identical
+//!   particles and weights, and a hash of them (`final_state_fnv1a`) to
+//!   compare across builds.
 //!
 //! Without `--bench` (as `cargo test --benches` runs it) it does the same on
 //! a few frames and particles into a temporary folder: a smoke test.
@@ -142,6 +143,10 @@ fn filter_side(dir: &Path, particles: usize, frames: Option<usize>, runs: usize)
             finals.push(last.expect("ran"));
         }
         entry.insert("bit_identical_across_threads".into(), json!(finals[0] == finals[1]));
+        // FNV-1a over the final particles' and weights' bits: equal across
+        // builds when a change keeps the results bit-identical.
+        let fnv = finals[0].iter().fold(0xcbf2_9ce4_8422_2325u64, |h, w| (h ^ w).wrapping_mul(0x0100_0000_01b3));
+        entry.insert("final_state_fnv1a".into(), json!(format!("{fnv:016x}")));
         out.insert(name.into(), Value::Object(entry));
     }
     json!({"particles": particles, "frames": steps.len(), "presets": out})

@@ -152,41 +152,61 @@ pub fn polygon_contains(poly: &[[f64; 2]], p: [f64; 2]) -> bool {
 }
 
 /// A uniform grid over the landmarks for "which landmarks are within `r`
-/// of this point" queries (cells of side `r`, the 3 x 3 block around the
-/// query cell). Each cell's block is gathered and sorted once, when the grid
-/// is built, so a query is a slice: candidates come back in increasing
-/// landmark order.
+/// of this point" queries: cells of side `r / 4`, and for each cell the
+/// block of cells up to 4 away whose nearest point is within `r` of it (77
+/// cells, 4.8 r^2, against 9 r^2 for the 3 x 3 block of cells of side `r`:
+/// about half the candidates to test). Each cell's block is gathered and
+/// sorted once, when the grid is built, so a query is a slice: candidates
+/// come back in increasing landmark order.
+/// Cells per query radius in [`LandmarkGrid`].
+const GRID_SUBDIVISIONS: usize = 4;
+
 #[derive(Clone, Debug)]
 pub struct LandmarkGrid {
     /// The landmarks' lower corner.
     origin: [f64; 2],
     cell: f64,
-    /// The landmarks' cells plus a ring of empty cells around them, so a
-    /// point up to one cell outside still sees the border landmarks.
+    /// How many cells the block reaches (the ring's width).
+    reach: usize,
+    /// The landmarks' cells plus a ring of empty cells around them (as wide
+    /// as the block's reach), so a point up to `r` outside still sees the
+    /// border landmarks.
     cols: usize,
     rows: usize,
-    /// The 3 x 3 block of cell `c` (row-major, ring included) is
+    /// The block of cell `c` (row-major, ring included) is
     /// `items[starts[c]..starts[c + 1]]`.
     starts: Vec<u32>,
     items: Vec<u32>,
 }
 
 impl LandmarkGrid {
-    /// Grid with cells of `radius` metres (the detection range).
+    /// Grid for queries of `radius` metres (the detection range).
     pub fn new(map: &SemanticMap, radius: f64) -> Self {
         let (lo, hi) = map.landmark_bounds().unwrap_or(([0.0, 0.0], [0.0, 0.0]));
-        // At most 4096 cells a side: larger maps get larger cells (never
-        // smaller than the radius, so the 3 x 3 block still covers it).
+        // At most about 4000 cells a side: larger maps get larger cells
+        // (and a shorter reach, at least one cell).
         let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
-        let cell = radius.max(1e-3).max(extent / 4000.0);
+        let radius = radius.max(1e-3);
+        let cell = (radius / GRID_SUBDIVISIONS as f64).max(extent / 4000.0);
+        let reach = ((radius / cell).ceil() as usize).max(1);
         let inner_cols = ((hi[0] - lo[0]) / cell).floor() as usize + 1;
         let inner_rows = ((hi[1] - lo[1]) / cell).floor() as usize + 1;
-        let (cols, rows) = (inner_cols + 2, inner_rows + 2);
+        let (cols, rows) = (inner_cols + 2 * reach, inner_rows + 2 * reach);
         let cell_of = |p: [f64; 2]| {
-            let c = (((p[0] - lo[0]) / cell) as usize).min(inner_cols - 1) + 1;
-            let r = (((p[1] - lo[1]) / cell) as usize).min(inner_rows - 1) + 1;
+            let c = (((p[0] - lo[0]) / cell) as usize).min(inner_cols - 1) + reach;
+            let r = (((p[1] - lo[1]) / cell) as usize).min(inner_rows - 1) + reach;
             r * cols + c
         };
+        // The cell offsets whose cells come within `radius` of the centre
+        // cell (the nearest points of two cells `d` apart are `d - 1` cells
+        // apart in each axis); a hair of slack keeps it a superset.
+        let offsets: Vec<(isize, isize)> = (-(reach as isize)..=reach as isize)
+            .flat_map(|dr| (-(reach as isize)..=reach as isize).map(move |dc| (dr, dc)))
+            .filter(|&(dr, dc)| {
+                let gap = |d: isize| (d.unsigned_abs().saturating_sub(1)) as f64 * cell;
+                gap(dr).hypot(gap(dc)) <= radius * (1.0 + 1e-9)
+            })
+            .collect();
         // Landmarks by cell (a counting sort: `members[first[c]..first[c + 1]]`).
         let mut first = vec![0u32; cols * rows + 1];
         for l in map.landmarks() {
@@ -209,9 +229,10 @@ impl LandmarkGrid {
         for r in 0..rows {
             for c in 0..cols {
                 block.clear();
-                for nr in r.saturating_sub(1)..(r + 2).min(rows) {
-                    for nc in c.saturating_sub(1)..(c + 2).min(cols) {
-                        let n = nr * cols + nc;
+                for &(dr, dc) in &offsets {
+                    let (nr, nc) = (r as isize + dr, c as isize + dc);
+                    if nr >= 0 && nc >= 0 && (nr as usize) < rows && (nc as usize) < cols {
+                        let n = nr as usize * cols + nc as usize;
                         block.extend_from_slice(&members[first[n] as usize..first[n + 1] as usize]);
                     }
                 }
@@ -220,15 +241,15 @@ impl LandmarkGrid {
                 starts.push(items.len() as u32);
             }
         }
-        Self { origin: lo, cell, cols, rows, starts, items }
+        Self { origin: lo, cell, reach, cols, rows, starts, items }
     }
 
     /// Indices of all landmarks within `radius` of `p` (and possibly some
     /// farther ones), sorted.
     pub fn candidates(&self, p: [f64; 2]) -> &[u32] {
-        // The landmarks' cell, one more for the ring.
-        let fc = ((p[0] - self.origin[0]) / self.cell).floor() + 1.0;
-        let fr = ((p[1] - self.origin[1]) / self.cell).floor() + 1.0;
+        // The landmarks' cell, shifted by the ring.
+        let fc = ((p[0] - self.origin[0]) / self.cell).floor() + self.reach as f64;
+        let fr = ((p[1] - self.origin[1]) / self.cell).floor() + self.reach as f64;
         // Also false for NaN.
         if !(fc >= 0.0 && fr >= 0.0 && fc < self.cols as f64 && fr < self.rows as f64) {
             return &[];
