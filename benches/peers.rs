@@ -33,8 +33,10 @@ use semloc::motion::{DiffDriveParams, RelativeMotion};
 use semloc::permanent::{Kernel, Threads, permanent_with};
 use serde_json::{Value, json};
 use std::hint::black_box;
+
+mod common;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 const PARTICLES: usize = 10_000;
 
@@ -54,7 +56,7 @@ fn main() {
     let permanents = permanent_side(&dir, &sizes, if timed { 5 } else { 1 });
     let filter = filter_side(&dir, particles, frames, if timed { 3 } else { 1 });
     let out = json!({
-        "cpu": cpu_name(),
+        "cpu": common::cpu_name(),
         "arch": std::env::consts::ARCH,
         "threads": rayon::current_num_threads(),
         "kernel": Kernel::best().name(),
@@ -72,24 +74,6 @@ fn write(path: &Path, v: &Value) {
     std::fs::write(path, serde_json::to_string(v).expect("json")).unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
 }
 
-fn cpu_name() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
-        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
-}
-
-fn best_of(runs: usize, mut f: impl FnMut()) -> Duration {
-    (0..runs)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed()
-        })
-        .min()
-        .expect("at least one run")
-}
-
 /// Writes the matrices and times semloc's permanent on one thread.
 fn permanent_side(dir: &Path, sizes: &[usize], runs: usize) -> Value {
     let mut rng = StdRng::seed_from_u64(2014);
@@ -103,14 +87,9 @@ fn permanent_side(dir: &Path, sizes: &[usize], runs: usize) -> Value {
         let mut once = || value = black_box(permanent_with(black_box(&a), Kernel::best(), Threads::One).expect("supported"));
         // Warm up for 0.2 s, then time batches of at least 20 ms: one
         // n = 16 permanent (tens of microseconds) is too short to time alone.
-        let start = Instant::now();
-        let mut calls = 0u32;
-        while start.elapsed() < Duration::from_millis(200) {
-            once();
-            calls += 1;
-        }
+        let calls = common::warm_up(Duration::from_millis(200), &mut once);
         let batch = ((calls as f64 * 0.1).ceil() as u32).max(1);
-        let t = best_of(runs, || (0..batch).for_each(|_| once()));
+        let t = common::best_of(runs, || (0..batch).for_each(|_| once()));
         times.insert(n.to_string(), json!(t.as_secs_f64() * 1e3 / batch as f64));
         matrices.push(json!({"n": n, "rows": rows, "permanent": value}));
     }
@@ -136,7 +115,7 @@ fn filter_side(dir: &Path, particles: usize, frames: Option<usize>, runs: usize)
         for (label, threads) in [("1", 1usize), ("all", rayon::current_num_threads())] {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
             let mut last = None;
-            let t = best_of(runs, || {
+            let t = common::best_of(runs, || {
                 last = Some(pool.install(|| run_filter(params, &model, &sc.map, init, &steps)));
             });
             entry.insert(format!("step_ms_{label}_thread"), json!(t.as_secs_f64() * 1e3 / steps.len() as f64));

@@ -20,6 +20,8 @@ use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng, rngs::StdRng};
 use semloc::permanent::{Kernel, Threads, permanent, permanent_with};
 use std::hint::black_box;
+
+mod common;
 use std::time::{Duration, Instant};
 
 fn matrix(n: usize) -> DMatrix<f64> {
@@ -70,17 +72,6 @@ fn measured_clock_hz() -> Option<f64> {
     Some((iters * 16) as f64 / best.as_secs_f64())
 }
 
-fn cpu_name() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name") || l.starts_with("Model"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
-}
-
 fn simd_features() -> Vec<&'static str> {
     let mut out = Vec::new();
     #[cfg(target_arch = "x86_64")]
@@ -102,20 +93,10 @@ fn simd_features() -> Vec<&'static str> {
     out
 }
 
+/// Best of ten after a 0.3 s warm-up.
 fn best_time(mut f: impl FnMut()) -> Duration {
-    // Warm up for 0.3 s (clock ramp, caches, rayon's threads awake).
-    let start = Instant::now();
-    while start.elapsed() < Duration::from_millis(300) {
-        f();
-    }
-    (0..10)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed()
-        })
-        .min()
-        .expect("ten runs")
+    common::warm_up(Duration::from_millis(300), &mut f);
+    common::best_of(10, f)
 }
 
 /// Prints the machine and every kernel's GFLOP/s against the peak.
@@ -125,7 +106,7 @@ fn report() {
     println!("permanent report");
     println!(
         "  cpu: {} ({}), {} threads",
-        cpu_name(),
+        common::cpu_name(),
         std::env::consts::ARCH,
         cores
     );
