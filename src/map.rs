@@ -151,6 +151,9 @@ pub fn polygon_contains(poly: &[[f64; 2]], p: [f64; 2]) -> bool {
     inside
 }
 
+/// Cells per query radius in [`LandmarkGrid`].
+const GRID_SUBDIVISIONS: usize = 4;
+
 /// A uniform grid over the landmarks for "which landmarks are within `r`
 /// of this point" queries: cells of side `r / 4`, and for each cell the
 /// block of cells up to 4 away whose nearest point is within `r` of it (77
@@ -158,9 +161,6 @@ pub fn polygon_contains(poly: &[[f64; 2]], p: [f64; 2]) -> bool {
 /// about half the candidates to test). Each cell's block is gathered and
 /// sorted once, when the grid is built, so a query is a slice: candidates
 /// come back in increasing landmark order.
-/// Cells per query radius in [`LandmarkGrid`].
-const GRID_SUBDIVISIONS: usize = 4;
-
 #[derive(Clone, Debug)]
 pub struct LandmarkGrid {
     /// The landmarks' lower corner.
@@ -183,11 +183,14 @@ impl LandmarkGrid {
     /// Grid for queries of `radius` metres (the detection range).
     pub fn new(map: &SemanticMap, radius: f64) -> Self {
         let (lo, hi) = map.landmark_bounds().unwrap_or(([0.0, 0.0], [0.0, 0.0]));
-        // At most about 4000 cells a side: larger maps get larger cells
-        // (and a shorter reach, at least one cell).
+        // Cells of r / 4 up to about 1000 a side (77 offsets each to gather);
+        // larger maps get larger cells and a shorter reach, and from
+        // 1000 r on the 3 x 3 block of cells of side max(r, extent / 4000),
+        // so building never costs more than that block did.
         let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
         let radius = radius.max(1e-3);
-        let cell = (radius / GRID_SUBDIVISIONS as f64).max(extent / 4000.0);
+        let coarsest = radius.max(extent / 4000.0);
+        let cell = (radius / GRID_SUBDIVISIONS as f64).max(extent / 1000.0).min(coarsest);
         let reach = ((radius / cell).ceil() as usize).max(1);
         let inner_cols = ((hi[0] - lo[0]) / cell).floor() as usize + 1;
         let inner_rows = ((hi[1] - lo[1]) / cell).floor() as usize + 1;
@@ -318,6 +321,19 @@ mod tests {
         let wide_grid = LandmarkGrid::new(&wide, 6.0);
         let out = wide_grid.candidates([1e5 - 2.0, 1.0]);
         assert!(out.contains(&400), "{out:?}");
+        // A 3 km map: cells between r / 4 and r (here 3 m, a reach of 2).
+        let spread: Vec<Landmark> = (0..400).map(|k| lm(k, 0, ((k * 37) % 101) as f64 * 30.0, ((k * 53) % 97) as f64 * 0.4)).collect();
+        let spread = SemanticMap::new(map.classes().to_vec(), spread).unwrap();
+        let spread_grid = LandmarkGrid::new(&spread, 6.0);
+        assert!(spread_grid.cell > 1.5 && spread_grid.cell < 6.0 && spread_grid.reach == 2, "{} {}", spread_grid.cell, spread_grid.reach);
+        for q in (0..200).map(|i| [i as f64 * 15.37 - 10.0, (i % 9) as f64 * 5.1 - 8.0]) {
+            let out = spread_grid.candidates(q);
+            for (k, l) in spread.landmarks().iter().enumerate() {
+                if (l.position[0] - q[0]).hypot(l.position[1] - q[1]) <= 6.0 {
+                    assert!(out.binary_search(&(k as u32)).is_ok(), "landmark {k} missing at {q:?}");
+                }
+            }
+        }
         assert!(grid.candidates([f64::NAN, 0.0]).is_empty() && grid.candidates([1e9, 0.0]).is_empty());
         // In the ring: 3 m beyond the westmost and the eastmost landmarks.
         let west = map.landmarks().iter().map(|l| l.position).fold([f64::INFINITY, 0.0], |a, p| if p[0] < a[0] { p } else { a });
