@@ -83,6 +83,19 @@ macro_rules! named {
 named!(Association, "association", [Rfs => "rfs", Mld => "mld"]);
 named!(Init, "initialisation", [Global => "global", Local => "local"]);
 named!(Preset, "filter preset", [Adaptive => "adaptive", Plain => "plain", Recovery => "recovery"]);
+named!(crate::io::setup::GroundTruthChoice, "ground-truth source", [Auto => "auto", Pose => "pose", Tf => "tf"]);
+named!(crate::sim::write::GroundTruthOut, "ground-truth output", [Pose => "pose", Tf => "tf", Odometry => "odometry"]);
+named!(crate::sim::write::Fault, "fault", [
+    NanImu => "nan-imu",
+    TruncatedImu => "truncated-imu",
+    ForeignJointState => "foreign-joint-state",
+    NanGroundTruth => "nan-ground-truth",
+    BoxOutsideImage => "box-outside-image",
+    BearingOutsideFov => "bearing-outside-fov",
+    UnknownClass => "unknown-class",
+    NoHypothesis => "no-hypothesis",
+    FutureStamp => "future-stamp",
+]);
 named!(MessageEncoding, "message encoding", [Ros2 => "ros2", Json => "json"]);
 named!(Technique, "technique", [AreaPrior => "area", Proposal => "proposal", Augmented => "augmented", Kld => "kld", Check => "check"]);
 

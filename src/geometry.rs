@@ -34,6 +34,17 @@ impl Pose2 {
         (dx.hypot(dy), wrap_angle(dy.atan2(dx) - self.theta))
     }
 
+    /// The world position of the point `offset` given in this pose's frame
+    /// (this pose's own position, exactly, for a zero offset).
+    #[inline]
+    pub fn point_at(&self, offset: [f64; 2]) -> [f64; 2] {
+        if offset == [0.0, 0.0] {
+            return [self.x, self.y];
+        }
+        let (sin, cos) = self.theta.sin_cos();
+        [self.x + cos * offset[0] - sin * offset[1], self.y + sin * offset[0] + cos * offset[1]]
+    }
+
     /// `self ∘ other`: `other` (given in this pose's frame) in the frame this pose lives in.
     pub fn compose(&self, other: &Pose2) -> Pose2 {
         Self::from_isometry(&(self.to_isometry() * other.to_isometry()))

@@ -21,6 +21,7 @@ use serde::Serialize;
 
 use semloc::calibrate::{CalibrationParams, CalibrationReport, PairedFrames, calibrate, pair_with_ground_truth};
 use semloc::io::config::{Config, ConfigFile, ScoreSection, TabulatedSection};
+use semloc::io::faults::DetectionLimits;
 use semloc::io::recording::{ReadOptions, Recording};
 use semloc::replay::input::Role;
 use semloc::model::SensorModel;
@@ -103,12 +104,30 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     }
     let mut topics = config.topics.clone();
     topics.extend(args.topics.overrides());
-    let mut recording = Recording::open(&args.recording, &ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()) })?;
-    recording.require(&[Role::Detections, Role::GroundTruth])?;
     let model = &config.sensor;
+    // Detections outside the image, of unknown classes or with scores outside the range are
+    // skipped by the reader; the angle of view only limits them when the configuration sets it
+    // (else it may be estimated).
+    let mut limits = DetectionLimits::of(model);
+    if file.camera.fov_deg.is_none() {
+        limits.half_fov_rad = std::f64::consts::PI;
+    }
+    let options = ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()), limits: Some(limits), max_stamp_offset_ns: config.max_stamp_offset_ns, ..ReadOptions::default() };
+    let mut recording = Recording::open(&args.recording, &options)?;
+    recording.require(&[Role::Detections, Role::GroundTruth])?;
+    let probe = recording.probe(200_000)?;
+    recording.set_checks(options.limits.clone(), probe.clock_offsets_ns);
     let tolerance_ns = (args.ground_truth_tolerance_s * 1e9).round() as i64;
-    let PairedFrames { frames, without_ground_truth, unknown_class_detections: unknown, camera } =
+    let PairedFrames { frames, without_ground_truth, unknown_class_detections: mut unknown, camera } =
         pair_with_ground_truth(recording.inputs_by_stamp(config.reorder_window_ns)?, model, tolerance_ns)?;
+    let skips = recording.skips();
+    for (class, n) in &skips.borrow().unknown_classes {
+        *unknown.entry(class.clone()).or_default() += n;
+    }
+    let skipped: Vec<String> = skips.borrow().topics.iter().filter(|(_, t)| !t.reasons.is_empty()).map(|(topic, t)| format!("{topic}: {}", t.reason_summary())).collect();
+    if !skipped.is_empty() {
+        eprintln!("semloc calibrate: skipped {}", skipped.join("; "));
+    }
     if frames.iter().all(|f| f.detections.is_empty()) && !unknown.is_empty() {
         bail!(
             "{}: every detection is of a class not in the map ({:?}; the map has {:?}): use the map of the place and detector recorded",

@@ -1,12 +1,16 @@
 //! `semloc inspect FILE`: what an MCAP file holds and what semloc would do
 //! with each channel: topic, schema, encodings, message count and rate, the
-//! time range, and the role semloc assigns (or why it assigns none).
+//! time range, and the role semloc assigns (or why it assigns none); then
+//! the setup a replay would use (`io::setup`): the ground-truth and motion
+//! sources, the frame clock it found, the camera's angle of view and mount.
 
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 
+use semloc::io::config::ConfigFile;
 use semloc::io::mcap_file::McapFile;
+use semloc::io::setup::{GroundTruthChoice, GroundTruthSource, MotionSource, resolve};
 use semloc::io::recording::{ReadOptions, Recording, role_of};
 use semloc::replay::input::Role;
 
@@ -19,6 +23,9 @@ pub struct Args {
     /// Fail (exit 1) unless these roles have a topic, e.g. `--require imu,encoders,detections`.
     #[arg(long, value_delimiter = ',', value_parser = parse_role)]
     pub require: Vec<Role>,
+    /// Configuration JSON for the setup lines (default: the recording's `semloc` metadata, else the defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 fn parse_role(s: &str) -> Result<Role, String> {
@@ -93,5 +100,56 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     for role in &ambiguous {
         writeln!(out, "warning: several topics could be the {} role ({}): choose one with --{}-topic", role.name(), candidates[role].join(", "), role.name())?;
     }
+    match setup(args, &mut file) {
+        Ok(lines) => {
+            for l in lines {
+                writeln!(out, "{l}")?;
+            }
+        }
+        Err(e) => writeln!(out, "setup: a replay could not start: {}", super::error_text(&e))?,
+    }
     Ok(())
+}
+
+/// The setup lines: what a replay of the file would use.
+fn setup(args: &Args, file: &mut McapFile) -> anyhow::Result<Vec<String>> {
+    let config = match &args.config {
+        Some(path) => ConfigFile::read(path)?.resolve(path)?,
+        None => match file.metadata("semloc")?.and_then(|m| m.get("config").cloned()) {
+            Some(text) => {
+                let source = PathBuf::from(format!("{}: semloc metadata record, key config", args.file.display()));
+                ConfigFile::parse(&text, &source)?.resolve(&source)?
+            }
+            None => ConfigFile::default().resolve(std::path::Path::new("(defaults)"))?,
+        },
+    };
+    let mut topics = config.topics.clone();
+    topics.extend(args.topics.overrides());
+    let options = ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()), max_stamp_offset_ns: config.max_stamp_offset_ns, ..ReadOptions::default() };
+    let mut recording = Recording::open(&args.file, &options)?;
+    let probe = recording.probe(200_000)?;
+    let s = resolve(&config, &probe, &recording, GroundTruthChoice::Auto)?;
+    let mut lines = vec![match &s.ground_truth {
+        GroundTruthSource::Topic(t) => format!("ground truth: topic {t}"),
+        GroundTruthSource::Tf { map, base } => format!("ground truth: tf ({map} -> {base})"),
+        GroundTruthSource::None => "ground truth: none (no pose topic, and no transforms link map to base)".into(),
+    }];
+    lines.push(match &s.motion {
+        MotionSource::Encoders => "motion: wheel encoders".into(),
+        MotionSource::Odometry => "motion: odometry messages".into(),
+        MotionSource::Tf { odom, base } => format!("motion: tf ({odom} -> {base})"),
+    });
+    lines.push(format!(
+        "frame clock: {} (at the start: {} detection messages, {} camera stamps, {} detection messages on a camera stamp)",
+        s.clock.describe(),
+        probe.detection_messages,
+        probe.camera_stamps,
+        probe.detections_on_camera_stamps
+    ));
+    if !probe.tf_edges.is_empty() {
+        lines.push(format!("transforms: {}", probe.tf_edges.iter().map(|(p, c)| format!("{p} -> {c}")).collect::<Vec<_>>().join(", ")));
+    }
+    lines.extend(s.notes.iter().map(|n| format!("camera: {n}")));
+    lines.extend(s.warnings.iter().map(|w| format!("warning: {w}")));
+    Ok(lines)
 }

@@ -16,6 +16,8 @@ use anyhow::{Context, bail};
 use semloc::choice::Choice;
 use semloc::filter::{Association, FilterParams, Init, Preset, Technique};
 use semloc::io::config::{Config, ConfigFile};
+use semloc::io::faults::DetectionLimits;
+use semloc::io::setup::{GroundTruthChoice, GroundTruthSource, MotionSource, Setup};
 use semloc::io::mcap_file::McapFile;
 use semloc::io::recording::{ReadOptions, Recording};
 use semloc::replay::input::Role;
@@ -115,6 +117,15 @@ pub struct Settings {
     /// Particles logged per frame (the most probable).
     #[arg(long, default_value_t = 5000)]
     pub logged_particles: usize,
+    /// Ground truth from a pose topic, from the transform tree (map -> base_link), or auto (the topic when there is one).
+    #[arg(long, default_value_t = GroundTruthChoice::Auto, value_parser = super::choice::<GroundTruthChoice>())]
+    pub ground_truth: GroundTruthChoice,
+    /// Stop at the first message (or detection) that cannot be used, naming the file, topic, log time and field.
+    #[arg(long)]
+    pub strict: bool,
+    /// Exit non-zero when more than this fraction of a topic's messages (or of its detections) was skipped.
+    #[arg(long, default_value_t = 0.05)]
+    pub max_skipped_fraction: f64,
     #[command(flatten)]
     pub topics: super::topics::TopicArgs,
 }
@@ -277,15 +288,8 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
             config.sensor.classes()
         );
     }
-    let mut topics = config.topics.clone();
-    topics.extend(settings.topics.overrides());
-    let mut recording = Recording::open(&job.recording, &ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()) })?;
-    recording.require(&[Role::Detections])?;
+    let (mut recording, setup, static_transforms) = open_recording(&job.recording, &config, settings, &[Role::Detections])?;
     let roles = recording.roles();
-    let has = |r: Role| roles.iter().any(|(x, _)| *x == r);
-    if !has(Role::Encoders) && !has(Role::Odometry) {
-        recording.require(&[Role::Encoders])?;
-    }
     let initial_pose = job.initial_pose.map(|s| super::likelihood::parse_pose("--initial-pose", s)).transpose()?;
     if initial_pose.is_some() && settings.init == Init::Global {
         bail!("--initial-pose is for --init local");
@@ -307,12 +311,16 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
         },
         ground_truth_tolerance_ns: (settings.ground_truth_tolerance_s * 1e9).round() as i64,
         recorded_particles: settings.logged_particles,
-        odometry_from_messages: !has(Role::Encoders) && has(Role::Odometry),
+        odometry_from_messages: setup.motion == MotionSource::Odometry,
+        odometry_from_tf: matches!(setup.motion, MotionSource::Tf { .. }),
+        ground_truth_from_tf: matches!(setup.ground_truth, GroundTruthSource::Tf { .. }),
+        frames: config.frames.clone(),
+        clock: setup.clock,
         ..ReplayParams::default()
     };
-    let model = config.sensor.clone();
+    let model = setup.sensor.clone();
     let rec = open_stream(&job.sink)?;
-    let describe = ConfigFile::describe(&config).to_json();
+    let describe = ConfigFile::describe(&Config { sensor: model.clone(), ..config.clone() }).to_json();
     let run_info = RunInfo {
         recording: job.recording.display().to_string(),
         map: job.map.display().to_string(),
@@ -325,14 +333,20 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
         seed: settings.seed,
     };
     if !job.quiet {
-        eprintln!("semloc replay: {}; configuration from {} (--print-config shows it)", run_line(job), run_info.config);
+        eprintln!("semloc replay: {}; configuration from {} (--print-config shows it); {}", run_line(job), run_info.config, setup_line(&setup));
+    }
+    for w in &setup.warnings {
+        eprintln!("warning: {w}");
     }
     if job.print_config {
         eprintln!("{describe}");
     }
     if let Some(rec) = &rec {
         semloc::viz::log_map(rec, &map)?;
-        semloc::viz::log_config(rec, &format!("# semloc replay\n\n{}\n\nconfiguration from {}:\n\n```json\n{describe}\n```\n", run_line(job), run_info.config))?;
+        semloc::viz::log_config(rec, &format!("# semloc replay\n\n{}\n\n{}\n\nconfiguration from {}:\n\n```json\n{describe}\n```\n", run_line(job), setup_line(&setup), run_info.config))?;
+        for w in &setup.warnings {
+            semloc::viz::log_warning(rec, 0, 0, w.clone())?;
+        }
     }
     let detection_topic = roles.iter().find(|(r, _)| *r == Role::Detections).map(|(_, t)| t.clone());
     let total = recording
@@ -355,6 +369,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     };
 
     let mut replay = Replay::new(params, model.clone(), map, config.robot);
+    replay.preload_static(&static_transforms);
     let mut scene = Scene::new(VizParams::default());
     let mut data = SummaryBuilder::default();
     let mut frames = Vec::new();
@@ -378,12 +393,36 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
         }
         Ok(())
     };
+    let skips = recording.skips();
+    let mut warnings_logged = 0usize;
+    // Each skip as a WARN line at the frame it happened in (the first MAX_SKIP_LINES), or --strict's error.
+    let mut report_skips = |frame: u64, t_ns: i64| -> anyhow::Result<()> {
+        for skip in skips.borrow_mut().take_fresh() {
+            if settings.strict {
+                bail!("{}: {skip} (--strict)", job.recording.display());
+            }
+            if let Some(rec) = &rec {
+                warnings_logged += 1;
+                if warnings_logged <= MAX_SKIP_LINES {
+                    semloc::viz::log_warning(rec, frame, t_ns, format!("skipped: {skip}"))?;
+                } else if warnings_logged == MAX_SKIP_LINES + 1 {
+                    semloc::viz::log_warning(rec, frame, t_ns, format!("more than {MAX_SKIP_LINES} skips: the rest are counted in the summary only"))?;
+                }
+            }
+        }
+        Ok(())
+    };
     let mut inputs = recording.inputs_by_stamp(config.reorder_window_ns)?;
+    let mut now = 0i64;
     for input in inputs.by_ref() {
-        replay.push(input?, &mut frames).with_context(|| format!("{} (detections from {})", job.recording.display(), detection_topic.as_deref().unwrap_or("?")))?;
+        let input = input?;
+        now = input.t_ns();
+        replay.push(input, &mut frames).with_context(|| format!("{} (detections from {})", job.recording.display(), detection_topic.as_deref().unwrap_or("?")))?;
+        report_skips(replay.frames_started(), now)?;
         let events = replay.take_events();
         emit(replay.map(), &mut frames, events)?;
     }
+    report_skips(replay.frames_started(), now)?;
     let late = inputs.late();
     drop(inputs);
     let map = replay.map().clone();
@@ -392,7 +431,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     emit(&map, &mut frames, events)?;
     progress.finish_and_clear();
 
-    let messages = TopicCounts::per_topic(&roles, &counts, recording.skipped());
+    let messages = TopicCounts::per_topic(&roles, &counts, &recording.skips().borrow());
     let summary = data.summary(
         run_info,
         &detector,
@@ -401,7 +440,8 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
             frames_without_ground_truth: counts.frames_without_ground_truth,
             frames_before_start: counts.frames_before_start,
             late_messages: late,
-            unknown_class_detections: counts.unknown_class_detections.clone(),
+            unknown_class_detections: merged(&counts.unknown_class_detections, &recording.skips().borrow().unknown_classes),
+            empty_camera_frames: counts.empty_camera_frames,
             wall_time_s: started.elapsed().as_secs_f64(),
         },
     );
@@ -432,6 +472,54 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     Ok(Outcome { summary, data, map })
 }
 
+/// WARN lines logged for skipped messages, at most.
+const MAX_SKIP_LINES: usize = 200;
+
+/// Messages read from the start of a recording for its setup (`Recording::probe`).
+const PROBE_MESSAGES: usize = 200_000;
+
+/// Opens a recording under `config` and `settings`: roles, the probe of its
+/// start and the setup it decides (angle of view, camera mount, sources,
+/// clock), with the reader's checks set from the resolved model, and the
+/// static transforms of its start. `required` roles must have a topic.
+pub fn open_recording(path: &Path, config: &Config, settings: &Settings, required: &[Role]) -> anyhow::Result<(Recording, Setup, Vec<semloc::replay::input::Input>)> {
+    let mut topics = config.topics.clone();
+    topics.extend(settings.topics.overrides());
+    let options = ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()), max_stamp_offset_ns: config.max_stamp_offset_ns, ..ReadOptions::default() };
+    let mut recording = Recording::open(path, &options)?;
+    recording.require(required)?;
+    let probe = recording.probe(PROBE_MESSAGES)?;
+    let setup = semloc::io::setup::resolve(config, &probe, &recording, settings.ground_truth)?;
+    recording.set_checks(Some(DetectionLimits::of(&setup.sensor)), probe.clock_offsets_ns.clone());
+    Ok((recording, setup, probe.static_transforms))
+}
+
+/// One line on the sources the run uses.
+pub fn setup_line(setup: &Setup) -> String {
+    let gt = match &setup.ground_truth {
+        GroundTruthSource::Topic(t) => format!("ground truth from {t}"),
+        GroundTruthSource::Tf { map, base } => format!("ground truth from tf ({map} -> {base})"),
+        GroundTruthSource::None => "no ground truth".into(),
+    };
+    let motion = match &setup.motion {
+        MotionSource::Encoders => "motion from the wheel encoders".to_string(),
+        MotionSource::Odometry => "motion from odometry messages".to_string(),
+        MotionSource::Tf { odom, base } => format!("motion from tf ({odom} -> {base})"),
+    };
+    let mut parts = vec![gt, motion, format!("frames from {}", setup.clock.describe())];
+    parts.extend(setup.notes.iter().cloned());
+    parts.join("; ")
+}
+
+/// Unknown-class counts of the replay and of the reader, together.
+fn merged(a: &std::collections::BTreeMap<String, u64>, b: &std::collections::BTreeMap<String, u64>) -> std::collections::BTreeMap<String, u64> {
+    let mut out = a.clone();
+    for (k, n) in b {
+        *out.entry(k.clone()).or_default() += n;
+    }
+    out
+}
+
 /// The checks of the settings alone (before any file is read).
 pub fn check_settings(settings: &Settings) -> anyhow::Result<()> {
     if settings.particles == 0 {
@@ -450,6 +538,9 @@ pub fn check_settings(settings: &Settings) -> anyhow::Result<()> {
     }
     if settings.search_tempering.is_some() && settings.init == Init::Local {
         bail!("--search-tempering tempers a global search; a local start (--init local) is never tempered");
+    }
+    if !(0.0..=1.0).contains(&settings.max_skipped_fraction) {
+        bail!("--max-skipped-fraction {}: expected a fraction in [0, 1]", settings.max_skipped_fraction);
     }
     Ok(())
 }
@@ -492,6 +583,22 @@ fn run_line(job: &Job<'_>) -> String {
     format!("recording `{}`, map `{}`, {}", job.recording.display(), job.map.display(), choices(job.settings))
 }
 
+/// The topics that skipped more than `limit` of their messages or detections (a bad bag).
+pub fn skipped_too_much(s: &Summary, limit: f64) -> Vec<String> {
+    s.messages
+        .iter()
+        .filter(|(_, c)| c.skipped_fraction() > limit)
+        .map(|(topic, c)| {
+            format!(
+                "{topic} skipped {:.1} % of its {} (more than --max-skipped-fraction {limit}): {}",
+                100.0 * c.skipped_fraction(),
+                if c.skipped_detections > 0 { "messages or detections" } else { "messages" },
+                c.skip_reason.as_deref().unwrap_or("")
+            )
+        })
+        .collect()
+}
+
 /// The CI gates: an error (exit 1) when one fails.
 fn gates(args: &Args, s: &Summary) -> anyhow::Result<()> {
     let mut failed = Vec::new();
@@ -509,5 +616,6 @@ fn gates(args: &Args, s: &Summary) -> anyhow::Result<()> {
     if args.fail_on_divergence && !s.divergence_frames.is_empty() {
         failed.push(format!("divergence detected at frame {:?}", s.divergence_frames));
     }
+    failed.extend(skipped_too_much(s, args.settings.max_skipped_fraction));
     if failed.is_empty() { Ok(()) } else { bail!("{}", failed.join("; ")) }
 }

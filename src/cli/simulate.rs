@@ -13,7 +13,7 @@ use anyhow::Context;
 use semloc::io::config::{Config, ConfigFile};
 use semloc::io::recording::MessageEncoding;
 use semloc::replay::input::Camera;
-use semloc::sim::write::write_sim_run;
+use semloc::sim::write::{Fault, GroundTruthOut, WriteOptions, write_sim_run};
 use semloc::sim::scenarios;
 
 #[derive(Debug, clap::Args)]
@@ -42,11 +42,42 @@ pub struct Args {
     /// Also write the scenario's map (JSON) here.
     #[arg(long)]
     pub map_output: Option<PathBuf>,
+    /// Where the ground truth goes: pose (/amcl_pose), tf (map -> odom on /tf, as AMCL publishes it) or odometry (nav_msgs/Odometry on /ground_truth/odom).
+    #[arg(long, default_value_t = GroundTruthOut::Pose, value_parser = super::choice::<GroundTruthOut>())]
+    pub ground_truth_as: GroundTruthOut,
+    /// Write no IMU or encoders: the motion is only odom -> base_link on /tf.
+    #[arg(long)]
+    pub motion_on_tf_only: bool,
+    /// Mount the camera at X,Y (m) with yaw YAW_DEG in base_link, written on /tf_static (not in the metadata configuration).
+    #[arg(long, allow_hyphen_values = true)]
+    pub camera_mount: Option<String>,
+    /// The detector publishes nothing on frames where it saw nothing (CameraInfo then comes at every frame: the camera's clock).
+    #[arg(long)]
+    pub silent_detector: bool,
+    /// Write CameraInfo at every camera frame, not once.
+    #[arg(long)]
+    pub camera_info_every_frame: bool,
+    /// Detections as vision_msgs/msg/Detection3DArray boxes.
+    #[arg(long)]
+    pub detections_3d: bool,
+    /// Broken messages to write, each 3 times (comma-separated, or `all`): nan-imu, truncated-imu, foreign-joint-state,
+    /// nan-ground-truth, box-outside-image, bearing-outside-fov, unknown-class, no-hypothesis, future-stamp.
+    #[arg(long, value_delimiter = ',')]
+    pub inject_faults: Vec<String>,
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     if args.laps == Some(0) {
         anyhow::bail!("--laps 0: the route must be driven at least once");
+    }
+    let mount = args.camera_mount.as_deref().map(|s| super::likelihood::parse_pose("--camera-mount", s)).transpose()?;
+    let mut faults = Vec::new();
+    for name in &args.inject_faults {
+        if name == "all" {
+            faults.extend(<Fault as semloc::choice::Choice>::ALL.iter().copied());
+        } else {
+            faults.push(semloc::choice::parse::<Fault>(name)?);
+        }
     }
     let given = match &args.config {
         Some(path) => Some(ConfigFile::read(path)?.resolve(path)?),
@@ -59,6 +90,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             sc.sensor = c.sensor.params().clone();
             sc.sim.robot = c.robot;
         }
+        if let Some(m) = mount {
+            (sc.sensor.detection.camera_x_m, sc.sensor.detection.camera_y_m, sc.sensor.detection.camera_yaw_rad) = (m.x, m.y, m.theta);
+        }
     })
     .with_context(|| args.config.as_ref().map_or_else(String::new, |p| format!("simulating with {}", p.display())))?;
     let frames = args.frames.unwrap_or(sc.frames);
@@ -69,8 +103,13 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     };
     let camera = Camera::with_fov(model.params().detection.fov_rad);
     let map_name = args.map_output.as_ref().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned());
+    let mut described = ConfigFile::describe(&config);
+    if mount.is_some() {
+        // The mount is on /tf_static, as a real robot's is: the replay reads it there.
+        (described.camera.x_m, described.camera.y_m, described.camera.yaw_deg) = (None, None, None);
+    }
     let mut metadata = BTreeMap::from([
-        ("config".to_string(), ConfigFile::describe(&config).to_json()),
+        ("config".to_string(), described.to_json()),
         ("scenario".to_string(), sc.name.to_string()),
         ("seed".to_string(), args.seed.to_string()),
         ("frames".to_string(), frames.to_string()),
@@ -80,7 +119,20 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         metadata.insert("map".into(), name);
     }
     let encoding = args.format;
-    write_sim_run(&args.output, &run, encoding, &camera, (sc.sim.ground_truth_noise_m, sc.sim.ground_truth_noise_rad), &metadata)?;
+    let options = WriteOptions {
+        ground_truth: args.ground_truth_as,
+        motion_on_tf_only: args.motion_on_tf_only,
+        camera_mount: mount.map(|m| (m.x, m.y, m.theta)),
+        silent_detector: args.silent_detector,
+        camera_info_every_frame: args.camera_info_every_frame || args.silent_detector,
+        detections_3d: args.detections_3d,
+        faults,
+        robot: config.robot,
+    };
+    if encoding == MessageEncoding::Json && (options.ground_truth != GroundTruthOut::Pose || options.camera_mount.is_some() || args.motion_on_tf_only || args.detections_3d || !options.faults.is_empty() || args.silent_detector) {
+        anyhow::bail!("--format json writes semloc's own messages only; the ROS 2 variants (--ground-truth-as, --camera-mount, --motion-on-tf-only, --silent-detector, --detections-3d, --inject-faults) need --format ros2");
+    }
+    write_sim_run(&args.output, &run, encoding, &camera, (sc.sim.ground_truth_noise_m, sc.sim.ground_truth_noise_rad), &metadata, &options)?;
     if let Some(p) = &args.map_output {
         std::fs::write(p, semloc::io::map::map_to_json(&sc.map)).with_context(|| format!("{}: cannot write the map", p.display()))?;
     }

@@ -697,7 +697,7 @@ impl ParticleFilter {
         if self.outside(pose) {
             return Ok(f64::NEG_INFINITY);
         }
-        self.model.association_terms_among(pose, self.map.landmarks(), self.grid.candidates([pose.x, pose.y]), detections, &mut scratch.terms)?;
+        self.model.association_terms_among(pose, self.map.landmarks(), self.grid.candidates(self.model.camera_position(pose)), detections, &mut scratch.terms)?;
         self.evaluate(scratch)
     }
 
@@ -708,7 +708,7 @@ impl ParticleFilter {
             return Ok(None);
         }
         let mut in_view = Vec::new();
-        self.model.in_view_among(pose, self.map.landmarks(), self.grid.candidates([pose.x, pose.y]), &mut in_view)?;
+        self.model.in_view_among(pose, self.map.landmarks(), self.grid.candidates(self.model.camera_position(pose)), &mut in_view)?;
         Ok(Some(in_view))
     }
 
@@ -842,7 +842,7 @@ impl check::PoseScoring for CheckScoring<'_> {
 
     fn sample(&self, pose: &Pose2, rng: &mut rand_chacha::ChaCha8Rng) -> Option<Vec<crate::model::Detection>> {
         let landmarks = self.0.map.landmarks();
-        sample_detections(&self.0.model, self.0.grid.candidates([pose.x, pose.y]).iter().map(|&k| &landmarks[k as usize]), pose, rng).ok()
+        sample_detections(&self.0.model, self.0.grid.candidates(self.0.model.camera_position(pose)).iter().map(|&k| &landmarks[k as usize]), pose, rng).ok()
     }
 
     fn log_likelihood(&self, view: &Self::View, z: &PreparedDetections, scratch: &mut Scratch) -> Option<f64> {

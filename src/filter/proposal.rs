@@ -96,6 +96,8 @@ pub struct ProposalDensity {
     /// `1 - exp(-r_max^2 / sigma_d^2)`.
     range_mass: f64,
     camera_yaw: f64,
+    /// The camera's position in the robot frame (`DetectionParams::camera_offset`).
+    camera_offset: [f64; 2],
     sigma_q: f64,
     /// `cone_cos(max_j |b_j| + HEADING_CUT sigma_q)`: an object farther than
     /// that from the optical axis is farther than `HEADING_CUT sigma_q` from
@@ -152,6 +154,7 @@ impl ProposalDensity {
             max_range: d.max_range_m,
             range_mass: -(-d.max_range_m * d.max_range_m / sigma_d_sq).exp_m1(),
             camera_yaw: d.camera_yaw_rad,
+            camera_offset: d.camera_offset(),
             sigma_q,
             outside_cos: cone_cos(dets.iter().map(|d| d.bearing_rad.abs()).fold(0.0, f64::max) + HEADING_CUT * sigma_q),
         })
@@ -168,8 +171,11 @@ impl ProposalDensity {
         let phi = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
         let (x, yy) = (y[0] + r * phi.cos(), y[1] + r * phi.sin());
         let noise: f64 = rng.sample(StandardNormal);
-        let theta = (y[1] - yy).atan2(y[0] - x) - self.camera_yaw - self.bearings[j as usize] + self.sigma_q * noise;
-        Pose2::new(x, yy, wrap_angle(theta))
+        let theta = wrap_angle((y[1] - yy).atan2(y[0] - x) - self.camera_yaw - self.bearings[j as usize] + self.sigma_q * noise);
+        // (x, yy) is the camera's position: the robot's is the offset back
+        // (a shift at fixed heading, so the density keeps its value).
+        let [ox, oy] = Pose2::new(0.0, 0.0, theta).point_at(self.camera_offset);
+        Pose2::new(x - ox, yy - oy, theta)
     }
 
     /// `ln q(x | Z)` over the grid's landmarks near `x`, without the objects
@@ -182,9 +188,10 @@ impl ProposalDensity {
         let heading_norm = 1.0 / (self.sigma_q * std::f64::consts::TAU.sqrt());
         let inv_two_sq = 0.5 / (self.sigma_q * self.sigma_q);
         let mut q = 0.0;
-        for &i in grid.candidates([pose.x, pose.y]) {
+        let [px, py] = pose.point_at(self.camera_offset);
+        for &i in grid.candidates([px, py]) {
             let y = map.landmarks()[i as usize].position;
-            let (dx, dy) = (y[0] - pose.x, y[1] - pose.y);
+            let (dx, dy) = (y[0] - px, y[1] - py);
             let r2 = dx * dx + dy * dy;
             let row = &self.weights[i as usize * self.m..(i as usize + 1) * self.m];
             // An object no detection can have come from adds nothing (and costs an atan2).

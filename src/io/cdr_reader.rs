@@ -33,6 +33,21 @@ impl de::Error for CdrError {
 /// Decodes one message, encapsulation header included; trailing bytes
 /// beyond the alignment padding of the last field are an error.
 pub fn from_bytes<'de, T: de::Deserialize<'de>>(data: &'de [u8]) -> Result<T, CdrError> {
+    let (value, rest) = decode_start::<T>(data)?;
+    if rest > 7 {
+        return Err(CdrError(format!("{rest} bytes left over after the message (wrong message type?)")));
+    }
+    Ok(value)
+}
+
+/// Decodes the first fields of a message (`T` is a prefix of its type);
+/// the rest is not read.
+pub fn prefix_from_bytes<'de, T: de::Deserialize<'de>>(data: &'de [u8]) -> Result<T, CdrError> {
+    decode_start::<T>(data).map(|(value, _)| value)
+}
+
+/// `T` from the start of a message, and how many bytes are left after it.
+fn decode_start<'de, T: de::Deserialize<'de>>(data: &'de [u8]) -> Result<(T, usize), CdrError> {
     if data.len() < 4 {
         return Err(CdrError(format!("{} bytes: too short for a CDR encapsulation header", data.len())));
     }
@@ -43,11 +58,7 @@ pub fn from_bytes<'de, T: de::Deserialize<'de>>(data: &'de [u8]) -> Result<T, Cd
     };
     let mut reader = Reader { data: &data[4..], pos: 0, little };
     let value = T::deserialize(&mut reader)?;
-    let rest = reader.data.len() - reader.pos;
-    if rest > 7 {
-        return Err(CdrError(format!("{rest} bytes left over after the message (wrong message type?)")));
-    }
-    Ok(value)
+    Ok((value, reader.data.len() - reader.pos))
 }
 
 struct Reader<'de> {

@@ -23,8 +23,15 @@
 //!                     "translation_floor_m": 0.02, "rotation_floor_rad": 0.01 },
 //!   "topics": { "imu": "/imu/data", "encoders": "/joint_states", "odometry": "/odom",
 //!               "ground_truth": "/amcl_pose", "detections": "/detections", "camera_info": "/camera/camera_info" },
-//!   "reorder_window_s": 0.5 }
+//!   "reorder_window_s": 0.5,
+//!   "frames": { "map": "map", "odom": "odom", "base": "base_link" },
+//!   "max_stamp_offset_s": 10, "frame_clock": "auto" }
 //! ```
+//!
+//! `camera` also takes `x_m`, `y_m` (its position in the robot frame);
+//! without them, and without `yaw_deg`, a camera mount on `/tf_static`
+//! (`frames.base` to the detections' frame) is used. Without `fov_deg`, a
+//! `CameraInfo`'s angle of view is used.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -57,6 +64,27 @@ pub struct ConfigFile {
     pub topics: TopicsSection,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reorder_window_s: Option<f64>,
+    #[serde(default)]
+    pub frames: FramesSection,
+    /// Largest distance of a stamp from its log time beyond the topic's usual offset (s; default 10).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_stamp_offset_s: Option<f64>,
+    /// What numbers the frames: auto (default), detections, camera_info or image.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame_clock: Option<ClockChoice>,
+}
+
+/// The frame clock a configuration asks for (see `replay::FrameClock`).
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ClockChoice {
+    /// The camera's clock when its stamps outnumber the detection messages
+    /// and carry (nearly) all of them, else the detections'.
+    #[default]
+    Auto,
+    Detections,
+    CameraInfo,
+    Image,
 }
 
 macro_rules! section {
@@ -70,12 +98,13 @@ macro_rules! section {
 }
 
 section!(RobotSection { wheel_radius_m: f64, track_width_m: f64, left_wheel_joint: String, right_wheel_joint: String });
-section!(CameraSection { fov_deg: f64, max_range_m: f64, yaw_deg: f64 });
+section!(CameraSection { fov_deg: f64, max_range_m: f64, yaw_deg: f64, x_m: f64, y_m: f64 });
 section!(DetectionSection { p_d0: f64, sigma_d_m: f64 });
 section!(ObservationSection { sigma_bearing_deg: f64, confusion: Vec<Vec<f64>>, score: ScoreSection, score_range: [f64; 2] });
 section!(ClutterSection { rate: f64 });
 section!(NoiseSection { alpha1: f64, alpha2: f64, alpha3: f64, alpha4: f64, translation_floor_m: f64, rotation_floor_rad: f64 });
-section!(TopicsSection { imu: String, encoders: String, odometry: String, ground_truth: String, detections: String, camera_info: String });
+section!(TopicsSection { imu: String, encoders: String, odometry: String, ground_truth: String, detections: String, camera_info: String, image: String });
+section!(FramesSection { map: String, odom: String, base: String });
 
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -121,6 +150,13 @@ pub struct Config {
     pub motion_noise: OdometryNoise,
     pub topics: BTreeMap<Role, String>,
     pub reorder_window_ns: i64,
+    pub frames: crate::replay::Frames,
+    pub max_stamp_offset_ns: i64,
+    pub frame_clock: ClockChoice,
+    /// Whether the file set the angle of view (else a CameraInfo's wins) and
+    /// the camera's position or yaw (else `/tf_static`'s wins).
+    pub fov_given: bool,
+    pub camera_mount_given: bool,
 }
 
 impl ConfigFile {
@@ -150,6 +186,12 @@ impl ConfigFile {
         }
         if let Some(v) = c.yaw_deg {
             p.detection.camera_yaw_rad = v.to_radians();
+        }
+        if let Some(v) = c.x_m {
+            p.detection.camera_x_m = v;
+        }
+        if let Some(v) = c.y_m {
+            p.detection.camera_y_m = v;
         }
         if let Some(v) = self.detection.p_d0 {
             p.detection.p_d0 = v;
@@ -211,12 +253,41 @@ impl ConfigFile {
         };
         motion_noise.validate().map_err(|e| InputError::Parse { path: path.into(), message: e.to_string() })?;
         let t = &self.topics;
-        let topics = super::ros2::role_topics([&t.imu, &t.encoders, &t.odometry, &t.ground_truth, &t.detections, &t.camera_info]);
+        let topics = super::ros2::role_topics(&[
+            (Role::Imu, &t.imu),
+            (Role::Encoders, &t.encoders),
+            (Role::Odometry, &t.odometry),
+            (Role::GroundTruth, &t.ground_truth),
+            (Role::Detections, &t.detections),
+            (Role::CameraInfo, &t.camera_info),
+            (Role::Image, &t.image),
+        ]);
         let window = self.reorder_window_s.unwrap_or(super::reorder::DEFAULT_WINDOW_NS as f64 * 1e-9);
         if !(window.is_finite() && (0.0..=3600.0).contains(&window)) {
             return Err(InputError::Parse { path: path.into(), message: format!("reorder_window_s = {window}: expected seconds in [0, 3600]") });
         }
+        let stamp_bound = self.max_stamp_offset_s.unwrap_or(super::recording::DEFAULT_MAX_STAMP_OFFSET_NS as f64 * 1e-9);
+        if !(stamp_bound.is_finite() && stamp_bound > 0.0 && stamp_bound <= 1e9) {
+            return Err(InputError::Parse { path: path.into(), message: format!("max_stamp_offset_s = {stamp_bound}: expected seconds > 0") });
+        }
+        let d = crate::replay::Frames::default();
+        let fr = &self.frames;
+        let frames = crate::replay::Frames {
+            map: fr.map.clone().unwrap_or(d.map),
+            odom: fr.odom.clone().unwrap_or(d.odom),
+            base: fr.base.clone().unwrap_or(d.base),
+        };
+        for (field, name) in [("frames.map", &frames.map), ("frames.odom", &frames.odom), ("frames.base", &frames.base)] {
+            if name.is_empty() || name.starts_with('/') {
+                return Err(InputError::Parse { path: path.into(), message: format!("{field} = {name:?}: expected a frame name without a leading slash (tf2 frame ids have none)") });
+            }
+        }
         Ok(Config {
+            frames,
+            max_stamp_offset_ns: (stamp_bound * 1e9).round() as i64,
+            frame_clock: self.frame_clock.unwrap_or_default(),
+            fov_given: self.camera.fov_deg.is_some(),
+            camera_mount_given: self.camera.x_m.is_some() || self.camera.y_m.is_some() || self.camera.yaw_deg.is_some(),
             sensor,
             robot,
             wheel_joints: (
@@ -269,6 +340,8 @@ impl ConfigFile {
                 fov_deg: Some(p.detection.fov_rad.to_degrees()),
                 max_range_m: Some(p.detection.max_range_m),
                 yaw_deg: Some(p.detection.camera_yaw_rad.to_degrees()),
+                x_m: Some(p.detection.camera_x_m),
+                y_m: Some(p.detection.camera_y_m),
             },
             detection: DetectionSection { p_d0: Some(p.detection.p_d0), sigma_d_m: Some(p.detection.sigma_d_m) },
             observation: ObservationSection {
@@ -293,7 +366,11 @@ impl ConfigFile {
                 ground_truth: topic(Role::GroundTruth),
                 detections: topic(Role::Detections),
                 camera_info: topic(Role::CameraInfo),
+                image: topic(Role::Image),
             },
+            frames: FramesSection { map: Some(config.frames.map.clone()), odom: Some(config.frames.odom.clone()), base: Some(config.frames.base.clone()) },
+            max_stamp_offset_s: Some(config.max_stamp_offset_ns as f64 * 1e-9),
+            frame_clock: Some(config.frame_clock),
             reorder_window_s: Some(config.reorder_window_ns as f64 * 1e-9),
         }
     }

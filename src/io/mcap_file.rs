@@ -135,6 +135,13 @@ impl McapFile {
             if c.uncompressed_size > MAX_CHUNK_BYTES {
                 return Err(fail(format!("chunk at byte {} claims {} bytes uncompressed (limit {MAX_CHUNK_BYTES})", c.chunk_start_offset, c.uncompressed_size)));
             }
+            // (The mcap crate's reader panics on such a chunk: found by tests/e2e/fuzz.rs.)
+            if c.compression.is_empty() && c.compressed_size != c.uncompressed_size {
+                return Err(fail(format!(
+                    "uncompressed chunk at byte {} has a stored size of {} bytes but claims {} uncompressed",
+                    c.chunk_start_offset, c.compressed_size, c.uncompressed_size
+                )));
+            }
         }
         let options = mcap::sans_io::IndexedReaderOptions::new().with_record_length_limit(MAX_CHUNK_BYTES as usize);
         let reader = IndexedReader::new_with_options(&self.summary, options).map_err(|e| fail(format!("cannot index chunks: {e}")))?;

@@ -4,11 +4,13 @@
 
 pub mod cdr_reader;
 pub mod config;
+pub mod faults;
 pub mod map;
 pub mod mcap_file;
 pub mod recording;
 pub mod reorder;
 pub mod ros2;
+pub mod setup;
 
 use std::path::PathBuf;
 

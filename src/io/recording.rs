@@ -12,15 +12,24 @@
 //! | `semloc/WheelEncoders` | `stamp_ns`, `left_rad`, `right_rad` (cumulative wheel angles) |
 //! | `semloc/GroundTruthPose` | `stamp_ns`, `x_m`, `y_m`, `yaw_rad` |
 //! | `semloc/Detections` | `stamp_ns`, `detections`: `[{ "class", "score", "bearing_rad" }]` |
+//!
+//! A message that cannot be used (it does not decode, a field is not
+//! finite, its stamp is far from its log time, ...) is skipped and counted
+//! with its reason (`io::faults`), and so is one detection in a message
+//! that cannot be (outside the image or the field of view, unknown class,
+//! no hypothesis): reading goes on. Only a damaged file is an error.
 
 use super::reorder::ByStamp;
+use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::rc::Rc;
 
 use serde::{Deserialize, Serialize};
 
 use super::InputError;
-use super::ros2;
+use super::faults::{DetectionLimits, Skip, SkipLog, SkipReason, StampCheck, Unit};
+use super::ros2::{self, MsgType};
 use crate::geometry::Pose2;
 use crate::replay::input::{Camera, Input, NamedDetection, Role};
 
@@ -40,6 +49,8 @@ pub mod topics {
     pub const GROUND_TRUTH: &str = "/amcl_pose";
     pub const DETECTIONS: &str = "/detections";
     pub const CAMERA_INFO: &str = "/camera/camera_info";
+    pub const TF: &str = "/tf";
+    pub const TF_STATIC: &str = "/tf_static";
     /// Wheel joint names in `JointState` messages semloc writes.
     pub const LEFT_WHEEL: &str = "left_wheel_joint";
     pub const RIGHT_WHEEL: &str = "right_wheel_joint";
@@ -105,45 +116,133 @@ pub fn pose_of(p: &ros2::Pose) -> Pose2 {
     Pose2::new(p.position.x, p.position.y, p.orientation.yaw())
 }
 
-/// Per-role topic overrides and wheel joint names.
-#[derive(Clone, Debug, Default)]
+/// The 3D rigid transform of a ROS `Transform` (rotation normalised).
+pub fn isometry_of(t: &ros2::Transform) -> nalgebra::Isometry3<f64> {
+    let q = nalgebra::Quaternion::new(t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z);
+    nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(t.translation.x, t.translation.y, t.translation.z), nalgebra::UnitQuaternion::from_quaternion(q))
+}
+
+/// Default bound on a stamp's distance from its log time, beyond the
+/// topic's usual offset: 10 s.
+pub const DEFAULT_MAX_STAMP_OFFSET_NS: i64 = 10_000_000_000;
+
+/// Per-role topic overrides, wheel joint names and the checks of the fault policy.
+#[derive(Clone, Debug)]
 pub struct ReadOptions {
     pub topics: BTreeMap<Role, String>,
     /// Joint names of the left and right wheels in `JointState` (default `left_wheel_joint`, `right_wheel_joint`).
     pub wheel_joints: Option<(String, String)>,
+    /// What a detection must meet to be used (classes, score range, field
+    /// of view); `None` checks only that its fields are finite.
+    pub limits: Option<DetectionLimits>,
+    /// Largest distance of a stamp from its log time beyond the topic's usual offset (ns).
+    pub max_stamp_offset_ns: i64,
+    /// The usual `stamp - log time` per topic (from [`Recording::probe`]);
+    /// a topic not listed starts from 0.
+    pub clock_offsets_ns: BTreeMap<String, i64>,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        Self { topics: BTreeMap::new(), wheel_joints: None, limits: None, max_stamp_offset_ns: DEFAULT_MAX_STAMP_OFFSET_NS, clock_offsets_ns: BTreeMap::new() }
+    }
+}
+
+/// How a channel's messages are decoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Codec {
+    /// semloc's JSON message of the role.
+    Json,
+    Cdr(MsgType),
 }
 
 /// The role a channel gets from its encodings and schema name, or why none.
 pub fn role_of(channel: &super::mcap_file::ChannelInfo) -> Result<Role, ros2::NoRole> {
+    codec_of(channel).map(|(role, _)| role)
+}
+
+fn codec_of(channel: &super::mcap_file::ChannelInfo) -> Result<(Role, Codec), ros2::NoRole> {
     if channel.message_encoding == "json" {
         if channel.schema_encoding != "jsonschema" {
             return Err(ros2::NoRole::SchemaEncoding { found: channel.schema_encoding.clone(), expected: "jsonschema" });
         }
-        return match channel.schema_name.as_str() {
-            "semloc/Imu" => Ok(Role::Imu),
-            "semloc/WheelEncoders" => Ok(Role::Encoders),
-            "semloc/GroundTruthPose" => Ok(Role::GroundTruth),
-            "semloc/Detections" => Ok(Role::Detections),
-            other => Err(ros2::NoRole::JsonSchema(other.into())),
+        let role = match channel.schema_name.as_str() {
+            "semloc/Imu" => Role::Imu,
+            "semloc/WheelEncoders" => Role::Encoders,
+            "semloc/GroundTruthPose" => Role::GroundTruth,
+            "semloc/Detections" => Role::Detections,
+            other => return Err(ros2::NoRole::JsonSchema(other.into())),
         };
+        return Ok((role, Codec::Json));
     }
-    ros2::role_for(&channel.message_encoding, &channel.schema_encoding, &channel.schema_name)
+    let ty = ros2::type_for(&channel.message_encoding, &channel.schema_encoding, &channel.schema_name)?;
+    Ok((ty.role(), Codec::Cdr(ty)))
+}
+
+/// One channel the reader decodes.
+#[derive(Clone, Debug)]
+struct Assigned {
+    role: Role,
+    topic: String,
+    codec: Codec,
 }
 
 /// A recording opened for replay: its channels with their roles.
 pub struct Recording {
     file: super::mcap_file::McapFile,
-    roles: BTreeMap<u16, (Role, String, bool)>,
+    roles: BTreeMap<u16, Assigned>,
+    options: ReadOptions,
     wheel_joints: (String, String),
-    camera: Option<Camera>,
-    /// Messages passed over, per topic: count and the first reason.
-    skipped: BTreeMap<String, (u64, String)>,
+    skips: Rc<RefCell<SkipLog>>,
+}
+
+/// What the start of a recording tells before it is replayed (see [`Recording::probe`]).
+#[derive(Clone, Debug, Default)]
+pub struct Probe {
+    /// The first camera calibration, with its frame.
+    pub camera: Option<(Camera, String)>,
+    /// The detections' frame (header `frame_id` of the first detection message).
+    pub detections_frame: Option<String>,
+    /// Every static transform seen (`/tf_static`), as read.
+    pub static_transforms: Vec<Input>,
+    /// `(parent, child)` of every transform seen, static or not.
+    pub tf_edges: std::collections::BTreeSet<(String, String)>,
+    /// Median `stamp - log time` per topic.
+    pub clock_offsets_ns: BTreeMap<String, i64>,
+    /// Detection messages and camera stamps (CameraInfo or Image) seen, and
+    /// how many detection stamps equal a camera stamp (within 1 ms).
+    pub detection_messages: u64,
+    /// Detection messages with no detection in them (a detector that publishes
+    /// these is not one that skips empty frames).
+    pub empty_detection_messages: u64,
+    pub camera_stamps: u64,
+    pub detections_on_camera_stamps: u64,
+    /// Where the camera stamps came from (`CameraInfo` or `Image`).
+    pub camera_clock_role: Option<Role>,
+}
+
+impl Probe {
+    /// Whether the camera's own clock should number the frames: its stamps
+    /// outnumber the detection messages, (nearly) every detection message
+    /// carries one of them, no detection message is empty (a detector that
+    /// publishes empty arrays publishes on every frame it looks at), and at
+    /// most half the camera stamps lack one (a detector that looks at every
+    /// third image must not have the other two count as "saw nothing"; a
+    /// silent detector that misses more than half needs `frame_clock`).
+    pub fn camera_clock_usable(&self) -> bool {
+        self.camera_stamps > self.detection_messages
+            && self.camera_stamps <= 2 * self.detection_messages
+            && self.detection_messages > 0
+            && self.empty_detection_messages == 0
+            && self.detections_on_camera_stamps * 10 >= self.detection_messages * 9
+    }
 }
 
 impl Recording {
     /// Opens `path` and assigns roles: a topic given for a role must exist
     /// and carry an accepted type; otherwise each role takes the channels
-    /// whose type it accepts, and two candidates for one role is an error.
+    /// whose type it accepts, and two candidates for one role is an error
+    /// (except transforms: `/tf` and `/tf_static` are both read).
     pub fn open(path: &Path, options: &ReadOptions) -> Result<Self, InputError> {
         let file = super::mcap_file::McapFile::open(path)?;
         let channels = file.channels();
@@ -155,12 +254,13 @@ impl Recording {
                         path: path.into(),
                         message: format!("--{}-topic {topic}: no such topic", role.name()),
                     })?;
-                    match role_of(c) {
-                        Ok(r) if r == role => vec![c],
-                        Ok(r) => {
+                    match codec_of(c) {
+                        Ok((_, codec @ Codec::Cdr(ty))) if role.ros2_types().contains(&ty) => vec![(c, codec)],
+                        Ok((r, _)) if r == role => vec![(c, Codec::Json)],
+                        Ok((r, _)) => {
                             return Err(InputError::Mcap {
                                 path: path.into(),
-                                message: format!("topic {topic} has type {} ({}), not what the {} role accepts ({})", c.schema_name, r.name(), role.name(), role.ros2_type()),
+                                message: format!("topic {topic} has type {} ({}), not what the {} role accepts ({})", c.schema_name, r.name(), role.name(), role.ros2_type_list()),
                             });
                         }
                         Err(why) => {
@@ -171,21 +271,31 @@ impl Recording {
                         }
                     }
                 }
-                None => channels.iter().filter(|c| role_of(c) == Ok(role)).collect(),
+                // A topic named for another role is that role's.
+                None => channels
+                    .iter()
+                    .filter(|c| !options.topics.values().any(|t| *t == c.topic))
+                    .filter_map(|c| codec_of(c).ok().filter(|(r, _)| *r == role).map(|(_, codec)| (c, codec)))
+                    .collect(),
             };
-            if chosen.len() > 1 {
-                let names: Vec<&str> = chosen.iter().map(|c| c.topic.as_str()).collect();
+            // Images are only a frame clock: several image topics (RGB and depth, stereo) mean none unless one is named.
+            if chosen.len() > 1 && role == Role::Image {
+                continue;
+            }
+            if chosen.len() > 1 && role != Role::Tf {
+                let names: Vec<&str> = chosen.iter().map(|(c, _)| c.topic.as_str()).collect();
                 return Err(InputError::Mcap {
                     path: path.into(),
                     message: format!("several topics could be the {} role ({}): choose one with --{}-topic", role.name(), names.join(", "), role.name()),
                 });
             }
-            if let Some(c) = chosen.first() {
-                roles.insert(c.id, (role, c.topic.clone(), c.message_encoding == "json"));
+            for (c, codec) in chosen {
+                roles.insert(c.id, Assigned { role, topic: c.topic.clone(), codec });
             }
         }
         let wheel_joints = options.wheel_joints.clone().unwrap_or((topics::LEFT_WHEEL.into(), topics::RIGHT_WHEEL.into()));
-        Ok(Self { file, roles, wheel_joints, camera: None, skipped: BTreeMap::new() })
+        let skips = Rc::new(RefCell::new(SkipLog::new(options.max_stamp_offset_ns, options.clock_offsets_ns.clone())));
+        Ok(Self { file, roles, options: options.clone(), wheel_joints, skips })
     }
 
     pub fn path(&self) -> &Path {
@@ -197,36 +307,132 @@ impl Recording {
         self.file.metadata("semloc")
     }
 
-    /// Messages passed over so far, per topic: how many and why (e.g. a
-    /// `JointState` from another publisher without the wheel joints, or a
-    /// detection before the first `CameraInfo`).
-    pub fn skipped(&self) -> &BTreeMap<String, (u64, String)> {
-        &self.skipped
+    /// The skip log: every message (or detection) passed over so far, with
+    /// its reason, and the messages read per topic. Shared: hold it while
+    /// iterating the inputs to see each skip as it happens.
+    pub fn skips(&self) -> Rc<RefCell<SkipLog>> {
+        Rc::clone(&self.skips)
+    }
+
+    /// Replaces the checks (e.g. once the model is known after [`Self::probe`]);
+    /// the skip log starts afresh.
+    pub fn set_checks(&mut self, limits: Option<DetectionLimits>, clock_offsets_ns: BTreeMap<String, i64>) {
+        self.options.limits = limits;
+        self.options.clock_offsets_ns = clock_offsets_ns;
+        *self.skips.borrow_mut() = SkipLog::new(self.options.max_stamp_offset_ns, self.options.clock_offsets_ns.clone());
     }
 
     /// `(role, topic)` for every assigned role.
     pub fn roles(&self) -> Vec<(Role, String)> {
-        let mut v: Vec<_> = self.roles.values().map(|(r, t, _)| (*r, t.clone())).collect();
-        v.sort_by_key(|(r, _)| Role::ALL.iter().position(|x| x == r));
+        let mut v: Vec<_> = self.roles.values().map(|a| (a.role, a.topic.clone())).collect();
+        v.sort_by_key(|(r, t)| (Role::ALL.iter().position(|x| x == r), t.clone()));
         v
+    }
+
+    pub fn has(&self, role: Role) -> bool {
+        self.roles.values().any(|a| a.role == role)
     }
 
     /// An error naming the first of `roles` that no topic provides.
     pub fn require(&self, roles: &[Role]) -> Result<(), InputError> {
         for role in roles {
-            if !self.roles.values().any(|(r, _, _)| r == role) {
+            if !self.has(*role) {
                 return Err(InputError::Mcap {
                     path: self.path().into(),
                     message: format!(
                         "no topic for the {} role (type {}); name one with --{}-topic",
                         role.name(),
-                        role.ros2_type(),
+                        role.ros2_type_list(),
                         role.name()
                     ),
                 });
             }
         }
         Ok(())
+    }
+
+    /// Reads the start of the recording (up to `max_messages` messages, or
+    /// 30 s of log time once 50 detection messages were seen) for what the
+    /// replay needs before its first frame: the camera calibration and
+    /// mount, the detections' frame, the frame clock and each topic's usual
+    /// clock offset. Nothing is skipped or counted.
+    pub fn probe(&mut self, max_messages: usize) -> Result<Probe, InputError> {
+        let mut probe = Probe::default();
+        let mut offsets: BTreeMap<String, Vec<i64>> = BTreeMap::new();
+        let (mut detection_stamps, mut camera_stamps) = (Vec::new(), Vec::new());
+        let mut first_log = None;
+        let Recording { file, roles, wheel_joints, .. } = self;
+        let mut camera = None;
+        for (n, m) in file.messages()?.enumerate() {
+            let m = m?;
+            let first = *first_log.get_or_insert(m.log_time_ns);
+            if n >= max_messages || (probe.detection_messages >= 50 && m.log_time_ns > first.saturating_add(30_000_000_000)) {
+                break;
+            }
+            let Some(a) = roles.get(&m.channel_id) else { continue };
+            let ctx = Context { topic: &a.topic, log_time_ns: m.log_time_ns as i64, wheels: wheel_joints, limits: None };
+            let Ok(decoded) = decode(a, &m.data, &ctx, &mut camera) else { continue };
+            if let (Codec::Cdr(MsgType::CameraInfo), Some(c)) = (a.codec, &camera) {
+                if probe.camera.is_none() {
+                    probe.camera = Some((*c, frame_id_of(&m.data).unwrap_or_default()));
+                }
+            }
+            if a.role == Role::Detections && probe.detections_frame.is_none() && matches!(a.codec, Codec::Cdr(_)) {
+                probe.detections_frame = frame_id_of(&m.data);
+            }
+            for input in &decoded.inputs {
+                if let Some(stamp) = decoded.stamp_ns {
+                    let v = offsets.entry(a.topic.clone()).or_default();
+                    if v.len() < 50 {
+                        v.push(stamp.saturating_sub(m.log_time_ns as i64));
+                    }
+                }
+                match input {
+                    Input::Transform { parent, child, is_static, .. } => {
+                        probe.tf_edges.insert((parent.clone(), child.clone()));
+                        if *is_static {
+                            probe.static_transforms.push(input.clone());
+                        }
+                    }
+                    Input::Detections { t_ns, detections } => {
+                        probe.detection_messages += 1;
+                        probe.empty_detection_messages += u64::from(detections.is_empty() && decoded.detections_read == 0);
+                        detection_stamps.push(*t_ns);
+                    }
+                    Input::CameraInfo { t_ns, .. } | Input::CameraImage { t_ns } => {
+                        // One camera clock: CameraInfo's when there is one, else the images'.
+                        let role = input.role();
+                        if probe.camera_clock_role.is_none() || (probe.camera_clock_role == Some(Role::Image) && role == Role::CameraInfo) {
+                            if probe.camera_clock_role != Some(role) {
+                                camera_stamps.clear();
+                            }
+                            probe.camera_clock_role = Some(role);
+                        }
+                        if probe.camera_clock_role == Some(role) {
+                            camera_stamps.push(*t_ns);
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+        probe.camera_stamps = camera_stamps.len() as u64;
+        camera_stamps.sort_unstable();
+        probe.detections_on_camera_stamps = detection_stamps
+            .iter()
+            .filter(|&&t| {
+                let k = camera_stamps.partition_point(|&c| c < t.saturating_sub(1_000_000));
+                camera_stamps.get(k).is_some_and(|&c| c.abs_diff(t) <= 1_000_000)
+            })
+            .count() as u64;
+        probe.clock_offsets_ns = offsets
+            .into_iter()
+            .map(|(topic, mut v)| {
+                v.sort_unstable();
+                (topic, v[v.len() / 2])
+            })
+            .collect();
+        Ok(probe)
     }
 
     /// Every input in stamp order through a reorder window of `window_ns`
@@ -246,35 +452,110 @@ impl Recording {
         self.file.channels()
     }
 
-    /// Every input with its log time, in `log_time` order (stamps as recorded).
+    /// Every input with its log time, in `log_time` order (stamps as
+    /// recorded); what cannot be used goes to the skip log instead.
     pub fn inputs(&mut self) -> Result<impl Iterator<Item = Result<(u64, Input), InputError>> + '_, InputError> {
-        let Recording { file, roles, wheel_joints, camera, skipped } = self;
-        let path = file.path().to_path_buf();
+        let Recording { file, roles, wheel_joints, options, skips, .. } = self;
         let messages = file.messages()?;
-        Ok(messages.filter_map(move |m| {
-            let m = match m {
-                Ok(m) => m,
-                Err(e) => return Some(Err(e)),
-            };
-            let (role, topic, json) = roles.get(&m.channel_id)?;
-            let fail = |message: String| InputError::Decode { path: path.clone(), topic: topic.clone(), log_time_ns: m.log_time_ns, message };
-            match decode_input(*role, *json, &m.data, wheel_joints, camera, m.log_time_ns as i64) {
-                Ok(Decoded::Input(i)) => Some(Ok((m.log_time_ns, i))),
-                Ok(Decoded::Skip(reason)) => {
-                    let e = skipped.entry(topic.clone()).or_insert((0, reason));
-                    e.0 += 1;
-                    None
+        let mut camera: Option<Camera> = None;
+        let mut ready: std::collections::VecDeque<(u64, Input)> = Default::default();
+        let mut messages = messages;
+        Ok(std::iter::from_fn(move || {
+            loop {
+                if let Some(item) = ready.pop_front() {
+                    return Some(Ok(item));
                 }
-                Err(message) => Some(Err(fail(message))),
+                let m = match messages.next()? {
+                    Ok(m) => m,
+                    Err(e) => return Some(Err(e)),
+                };
+                let Some(a) = roles.get(&m.channel_id) else { continue };
+                let ctx = Context { topic: &a.topic, log_time_ns: m.log_time_ns as i64, wheels: wheel_joints, limits: options.limits.as_ref() };
+                let mut log = skips.borrow_mut();
+                let skip = |unit: Unit, reason: SkipReason| Skip { topic: a.topic.clone(), role: a.role, log_time_ns: m.log_time_ns, unit, reason };
+                match decode(a, &m.data, &ctx, &mut camera) {
+                    Err(reason) => log.record(skip(Unit::Message, reason), 0),
+                    Ok(decoded) => {
+                        if let Some(stamp) = decoded.stamp_ns {
+                            if let StampCheck::Outlier(reason) = log.check_stamp(&a.topic, stamp, m.log_time_ns as i64) {
+                                log.record(skip(Unit::Message, reason), decoded.detections_read);
+                                continue;
+                            }
+                        }
+                        for (k, reason) in decoded.detection_skips {
+                            log.record_detection(skip(Unit::Detection(k), reason));
+                        }
+                        let mut outlier = None;
+                        for input in decoded.inputs {
+                            match &input {
+                                // Static transforms come from the probe of the start (`Probe::static_transforms`):
+                                // their stamps and log times say nothing about the stream's clock.
+                                Input::Transform { is_static: true, .. } => {}
+                                Input::Transform { t_ns, .. } => match log.check_stamp(&a.topic, *t_ns, m.log_time_ns as i64) {
+                                    StampCheck::Plausible => ready.push_back((m.log_time_ns, input)),
+                                    StampCheck::Outlier(reason) => outlier = Some(reason),
+                                },
+                                _ => ready.push_back((m.log_time_ns, input)),
+                            }
+                        }
+                        match outlier {
+                            Some(reason) => log.record(skip(Unit::Message, reason), 0),
+                            None => log.read(&a.topic, a.role, decoded.detections_read),
+                        }
+                    }
+                }
             }
         }))
     }
 }
 
-/// A decoded message, or a reason to pass over it.
-enum Decoded {
-    Input(Input),
-    Skip(String),
+/// Decodes one message of `topic` the way the reader does (what the fault
+/// policy skips is the error), `schema_name` being a ROS 2 type or one of
+/// semloc's JSON schemas; `camera` carries the calibration from one
+/// `CameraInfo` to the detections after it. For tests and fuzzing.
+pub fn decode_message(
+    topic: &str,
+    schema_name: &str,
+    data: &[u8],
+    log_time_ns: i64,
+    camera: &mut Option<Camera>,
+    limits: Option<&DetectionLimits>,
+) -> Result<Vec<Input>, SkipReason> {
+    let channel = super::mcap_file::ChannelInfo {
+        id: 0,
+        topic: topic.into(),
+        message_encoding: if schema_name.starts_with("semloc/") { "json" } else { "cdr" }.into(),
+        schema_name: schema_name.into(),
+        schema_encoding: if schema_name.starts_with("semloc/") { "jsonschema" } else { "ros2msg" }.into(),
+        message_count: None,
+    };
+    let (role, codec) = codec_of(&channel).map_err(|e| SkipReason::Undecodable(e.to_string()))?;
+    let wheels = (topics::LEFT_WHEEL.to_string(), topics::RIGHT_WHEEL.to_string());
+    let ctx = Context { topic, log_time_ns, wheels: &wheels, limits };
+    decode(&Assigned { role, topic: topic.into(), codec }, data, &ctx, camera).map(|d| d.inputs)
+}
+
+/// What the decoder needs besides the bytes.
+struct Context<'a> {
+    topic: &'a str,
+    log_time_ns: i64,
+    wheels: &'a (String, String),
+    limits: Option<&'a DetectionLimits>,
+}
+
+/// One message decoded: its inputs (a `TFMessage` holds several), its
+/// header stamp when it has one, and the detections passed over in it.
+struct Decoded {
+    inputs: Vec<Input>,
+    stamp_ns: Option<i64>,
+    detections_read: u64,
+    detection_skips: Vec<(usize, SkipReason)>,
+}
+
+impl Decoded {
+    fn one(input: Input, stamp_ns: Option<i64>) -> Self {
+        Self { inputs: vec![input], stamp_ns, detections_read: 0, detection_skips: Vec::new() }
+    }
 }
 
 /// The stamp of a ROS header, or the log time when the stamp is unset (0).
@@ -285,98 +566,185 @@ fn stamp_or(h: &ros2::Header, log_time_ns: i64) -> i64 {
     }
 }
 
-fn decode_input(
-    role: Role,
-    json: bool,
-    data: &[u8],
-    wheels: &(String, String),
-    camera: &mut Option<Camera>,
-    log_time_ns: i64,
-) -> Result<Decoded, String> {
-    use Role;
-    let j = |e: serde_json::Error| format!("invalid JSON message: {e}");
-    let finite = |what: &str, vals: &[f64]| -> Result<(), String> {
-        if vals.iter().all(|v| v.is_finite()) { Ok(()) } else { Err(format!("{what} is not finite: {vals:?}")) }
-    };
-    let input = match (role, json) {
-        (Role::Imu, true) => {
-            let m: JsonImu = serde_json::from_slice(data).map_err(j)?;
-            Input::Imu { t_ns: m.stamp_ns.unwrap_or(log_time_ns), yaw_rate_rad_s: m.yaw_rate_rad_s }
+/// The header stamp, when set (0 is "unset": the log time stands in and is not checked).
+fn stamp_of(h: &ros2::Header) -> Option<i64> {
+    Some(h.stamp.nanos()).filter(|&t| t != 0)
+}
+
+/// The `frame_id` of a CDR message that starts with a `Header`.
+fn frame_id_of(data: &[u8]) -> Option<String> {
+    #[derive(serde::Deserialize)]
+    struct Start {
+        header: ros2::Header,
+    }
+    ros2::decode_prefix::<Start>(data).ok().map(|s| s.header.frame_id)
+}
+
+fn finite(field: &str, vals: &[f64]) -> Result<(), SkipReason> {
+    if vals.iter().all(|v| v.is_finite()) { Ok(()) } else { Err(SkipReason::NotFinite { field: field.into(), values: vals.to_vec() }) }
+}
+
+/// A detection's class and score from its most likely hypothesis, checked.
+fn hypothesis(results: &[ros2::ObjectHypothesisWithPose]) -> Result<(String, f64), SkipReason> {
+    let best = results.iter().filter(|h| h.hypothesis.score.is_finite()).max_by(|a, b| a.hypothesis.score.total_cmp(&b.hypothesis.score));
+    match best {
+        Some(h) => Ok((h.hypothesis.class_id.clone(), h.hypothesis.score)),
+        None if results.is_empty() => Err(SkipReason::NoHypothesis),
+        None => Err(SkipReason::NotFinite { field: "results[].hypothesis.score".into(), values: results.iter().map(|h| h.hypothesis.score).collect() }),
+    }
+}
+
+fn decode(a: &Assigned, data: &[u8], ctx: &Context<'_>, camera: &mut Option<Camera>) -> Result<Decoded, SkipReason> {
+    let log_time_ns = ctx.log_time_ns;
+    let undecodable = |e: String| SkipReason::Undecodable(e);
+    let json = |e: serde_json::Error| SkipReason::Undecodable(format!("invalid JSON message: {e}"));
+    let cdr = |e: ros2::DecodeError| undecodable(e.to_string());
+    let decoded = match (a.role, a.codec) {
+        (Role::Imu, Codec::Json) => {
+            let m: JsonImu = serde_json::from_slice(data).map_err(json)?;
+            finite("yaw_rate_rad_s", &[m.yaw_rate_rad_s])?;
+            Decoded::one(Input::Imu { t_ns: m.stamp_ns.unwrap_or(log_time_ns), yaw_rate_rad_s: m.yaw_rate_rad_s }, m.stamp_ns)
         }
-        (Role::Encoders, true) => {
-            let m: JsonWheelEncoders = serde_json::from_slice(data).map_err(j)?;
-            Input::Encoders { t_ns: m.stamp_ns.unwrap_or(log_time_ns), left_rad: m.left_rad, right_rad: m.right_rad }
+        (Role::Encoders, Codec::Json) => {
+            let m: JsonWheelEncoders = serde_json::from_slice(data).map_err(json)?;
+            finite("left_rad, right_rad", &[m.left_rad, m.right_rad])?;
+            Decoded::one(Input::Encoders { t_ns: m.stamp_ns.unwrap_or(log_time_ns), left_rad: m.left_rad, right_rad: m.right_rad }, m.stamp_ns)
         }
-        (Role::GroundTruth, true) => {
-            let m: JsonGroundTruthPose = serde_json::from_slice(data).map_err(j)?;
-            Input::GroundTruth { t_ns: m.stamp_ns.unwrap_or(log_time_ns), pose: Pose2::new(m.x_m, m.y_m, m.yaw_rad) }
+        (Role::GroundTruth, Codec::Json) => {
+            let m: JsonGroundTruthPose = serde_json::from_slice(data).map_err(json)?;
+            finite("x_m, y_m, yaw_rad", &[m.x_m, m.y_m, m.yaw_rad])?;
+            Decoded::one(Input::GroundTruth { t_ns: m.stamp_ns.unwrap_or(log_time_ns), pose: Pose2::new(m.x_m, m.y_m, m.yaw_rad) }, m.stamp_ns)
         }
-        (Role::Detections, true) => {
-            let m: JsonDetections = serde_json::from_slice(data).map_err(j)?;
-            Input::Detections {
-                t_ns: m.stamp_ns.unwrap_or(log_time_ns),
-                detections: m.detections.into_iter().map(|d| NamedDetection { class: d.class, score: d.score, bearing_rad: d.bearing_rad }).collect(),
-            }
+        (Role::Detections, Codec::Json) => {
+            let m: JsonDetections = serde_json::from_slice(data).map_err(json)?;
+            let raw = m.detections.into_iter().map(|d| Ok((d.class, d.score, d.bearing_rad, None))).collect();
+            detections(m.stamp_ns.unwrap_or(log_time_ns), m.stamp_ns, raw, ctx)
         }
-        (Role::Imu, false) => {
-            let m: ros2::Imu = ros2::decode(data)?;
-            Input::Imu { t_ns: stamp_or(&m.header, log_time_ns), yaw_rate_rad_s: m.angular_velocity.z }
+        (_, Codec::Json) => return Err(undecodable(format!("no JSON message for the {} role", a.role.name()))),
+        (_, Codec::Cdr(MsgType::Imu)) => {
+            let m: ros2::Imu = ros2::decode(data).map_err(cdr)?;
+            finite("angular_velocity.z", &[m.angular_velocity.z])?;
+            Decoded::one(Input::Imu { t_ns: stamp_or(&m.header, log_time_ns), yaw_rate_rad_s: m.angular_velocity.z }, stamp_of(&m.header))
         }
-        (Role::Encoders, false) => {
-            let m: ros2::JointState = ros2::decode(data)?;
+        (_, Codec::Cdr(MsgType::JointState)) => {
+            let m: ros2::JointState = ros2::decode(data).map_err(cdr)?;
             let find = |name: &str| m.name.iter().position(|n| n == name).and_then(|k| m.position.get(k).copied());
-            let (Some(left_rad), Some(right_rad)) = (find(&wheels.0), find(&wheels.1)) else {
+            let (Some(left_rad), Some(right_rad)) = (find(&ctx.wheels.0), find(&ctx.wheels.1)) else {
                 // Several publishers often share /joint_states: pass over the others.
-                return Ok(Decoded::Skip(format!("no positions for wheel joints {:?}, {:?} in {:?} (set the wheel joint names)", wheels.0, wheels.1, m.name)));
+                return Err(SkipReason::NoWheelJoints { wanted: ctx.wheels.clone(), names: m.name.clone() });
             };
-            Input::Encoders { t_ns: stamp_or(&m.header, log_time_ns), left_rad, right_rad }
+            finite("position (wheel joints)", &[left_rad, right_rad])?;
+            Decoded::one(Input::Encoders { t_ns: stamp_or(&m.header, log_time_ns), left_rad, right_rad }, stamp_of(&m.header))
         }
-        (Role::Odometry, _) => {
-            let m: ros2::Odometry = ros2::decode(data)?;
-            Input::Odometry { t_ns: stamp_or(&m.header, log_time_ns), pose: pose_of(&m.pose.pose) }
+        (role, Codec::Cdr(MsgType::Odometry)) => {
+            let m: ros2::Odometry = ros2::decode(data).map_err(cdr)?;
+            let pose = pose_of(&m.pose.pose);
+            finite("pose.pose", &[pose.x, pose.y, pose.theta])?;
+            let t_ns = stamp_or(&m.header, log_time_ns);
+            let input = if role == Role::GroundTruth { Input::GroundTruth { t_ns, pose } } else { Input::Odometry { t_ns, pose } };
+            Decoded::one(input, stamp_of(&m.header))
         }
-        (Role::GroundTruth, false) => {
-            let m: ros2::PoseWithCovarianceStamped = ros2::decode(data)?;
-            Input::GroundTruth { t_ns: stamp_or(&m.header, log_time_ns), pose: pose_of(&m.pose.pose) }
+        (_, Codec::Cdr(MsgType::PoseWithCovarianceStamped)) => {
+            let m: ros2::PoseWithCovarianceStamped = ros2::decode(data).map_err(cdr)?;
+            let pose = pose_of(&m.pose.pose);
+            finite("pose.pose", &[pose.x, pose.y, pose.theta])?;
+            Decoded::one(Input::GroundTruth { t_ns: stamp_or(&m.header, log_time_ns), pose }, stamp_of(&m.header))
         }
-        (Role::CameraInfo, _) => {
-            let m: ros2::CameraInfo = ros2::decode(data)?;
+        (_, Codec::Cdr(MsgType::CameraInfo)) => {
+            let m: ros2::CameraInfo = ros2::decode(data).map_err(cdr)?;
             let (fx, cx) = m.fx_cx();
-            if !(fx > 0.0 && fx.is_finite() && cx.is_finite()) {
-                return Err(format!("camera matrix K has fx = {fx}, cx = {cx}"));
+            if !(fx > 0.0 && fx.is_finite() && cx.is_finite() && m.width > 0) {
+                return Err(SkipReason::InvalidCamera { fx, cx, width: m.width });
             }
             let c = Camera { width: m.width, height: m.height, fx, cx };
             *camera = Some(c);
-            Input::CameraInfo { t_ns: stamp_or(&m.header, log_time_ns), camera: c }
+            Decoded::one(Input::CameraInfo { t_ns: stamp_or(&m.header, log_time_ns), camera: c }, stamp_of(&m.header))
         }
-        (Role::Detections, false) => {
-            let m: ros2::Detection2DArray = ros2::decode(data)?;
+        (_, Codec::Cdr(MsgType::Image)) => {
+            let m: ros2::ImageStart = ros2::decode_prefix(data).map_err(cdr)?;
+            Decoded::one(Input::CameraImage { t_ns: stamp_or(&m.header, log_time_ns) }, stamp_of(&m.header))
+        }
+        (_, Codec::Cdr(MsgType::Detection2DArray)) => {
+            let m: ros2::Detection2DArray = ros2::decode(data).map_err(cdr)?;
             let Some(cam) = *camera else {
-                return Ok(Decoded::Skip("detections before any CameraInfo message (the bearing needs fx and cx)".into()));
+                return Err(SkipReason::BeforeCameraInfo);
             };
-            let mut out = Vec::new();
-            for d in &m.detections {
-                // The most likely hypothesis is the detection's class and score.
-                let Some(best) = d.results.iter().max_by(|a, b| a.hypothesis.score.total_cmp(&b.hypothesis.score)) else { continue };
-                out.push(NamedDetection {
-                    class: best.hypothesis.class_id.clone(),
-                    score: best.hypothesis.score,
-                    bearing_rad: cam.bearing_of_column(d.bbox.center.position.x),
-                });
+            let raw = m
+                .detections
+                .iter()
+                .map(|d| {
+                    let (class, score) = hypothesis(&d.results)?;
+                    let u = d.bbox.center.position.x;
+                    finite("bbox.center.position.x", &[u])?;
+                    if !(0.0..=f64::from(cam.width)).contains(&u) {
+                        return Err(SkipReason::OutsideImage { column: u, width: cam.width });
+                    }
+                    Ok((class, score, cam.bearing_of_column(u), None))
+                })
+                .collect();
+            detections(stamp_or(&m.header, log_time_ns), stamp_of(&m.header), raw, ctx)
+        }
+        (_, Codec::Cdr(MsgType::Detection3DArray)) => {
+            let m: ros2::Detection3DArray = ros2::decode(data).map_err(cdr)?;
+            let raw = m
+                .detections
+                .iter()
+                .map(|d| {
+                    let (class, score) = hypothesis(&d.results)?;
+                    let c = d.bbox.center.position;
+                    finite("bbox.center.position", &[c.x, c.y, c.z])?;
+                    // The box's own header names its frame when the array's does not.
+                    let frame = if d.header.frame_id.is_empty() { &m.header.frame_id } else { &d.header.frame_id };
+                    let forward = if crate::replay::tf::is_optical(frame) { c.z } else { c.x };
+                    if forward <= 0.0 {
+                        return Err(SkipReason::BehindCamera { forward_m: forward });
+                    }
+                    let range = (c.x * c.x + c.y * c.y + c.z * c.z).sqrt();
+                    Ok((class, score, crate::replay::tf::bearing_in_frame(frame, [c.x, c.y, c.z]), Some(range)))
+                })
+                .collect();
+            detections(stamp_or(&m.header, log_time_ns), stamp_of(&m.header), raw, ctx)
+        }
+        (_, Codec::Cdr(MsgType::TfMessage)) => {
+            let m: ros2::TfMessage = ros2::decode(data).map_err(cdr)?;
+            let is_static = ctx.topic.ends_with("tf_static");
+            let mut inputs = Vec::with_capacity(m.transforms.len());
+            for t in &m.transforms {
+                let (p, q) = (t.transform.translation, t.transform.rotation);
+                finite("transforms[].transform", &[p.x, p.y, p.z, q.x, q.y, q.z, q.w])?;
+                if q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w < 1e-12 {
+                    return Err(SkipReason::NotFinite { field: "transforms[].transform.rotation (zero quaternion)".into(), values: vec![q.x, q.y, q.z, q.w] });
+                }
+                // Static transforms hold at all times (their stamp is often that of the publisher's start).
+                let t_ns = if is_static { log_time_ns } else { stamp_or(&t.header, log_time_ns) };
+                inputs.push(Input::Transform { t_ns, parent: t.header.frame_id.clone(), child: t.child_frame_id.clone(), transform: isometry_of(&t.transform), is_static });
             }
-            Input::Detections { t_ns: stamp_or(&m.header, log_time_ns), detections: out }
+            // Each transform's stamp is checked by itself (`Recording::inputs`).
+            Decoded { inputs, stamp_ns: None, detections_read: 0, detection_skips: Vec::new() }
         }
     };
-    match &input {
-        Input::Imu { yaw_rate_rad_s, .. } => finite("yaw rate", &[*yaw_rate_rad_s])?,
-        Input::Encoders { left_rad, right_rad, .. } => finite("wheel angles", &[*left_rad, *right_rad])?,
-        Input::Odometry { pose, .. } | Input::GroundTruth { pose, .. } => finite("pose", &[pose.x, pose.y, pose.theta])?,
-        Input::Detections { detections, .. } => {
-            for d in detections {
-                finite("detection", &[d.score, d.bearing_rad])?;
+    Ok(decoded)
+}
+
+/// A detection message from its raw detections (class, score, bearing,
+/// range, or why one cannot be used), each checked against the limits.
+#[allow(clippy::type_complexity)]
+fn detections(t_ns: i64, stamp_ns: Option<i64>, raw: Vec<Result<(String, f64, f64, Option<f64>), SkipReason>>, ctx: &Context<'_>) -> Decoded {
+    let detections_read = raw.len() as u64;
+    let mut out = Vec::with_capacity(raw.len());
+    let mut detection_skips = Vec::new();
+    for (k, d) in raw.into_iter().enumerate() {
+        let checked = d.and_then(|(class, score, bearing_rad, range_m)| {
+            finite("score, bearing", &[score, bearing_rad])?;
+            if let Some(limits) = ctx.limits {
+                limits.check(&class, score, bearing_rad)?;
             }
+            Ok(NamedDetection { class, score, bearing_rad, range_m })
+        });
+        match checked {
+            Ok(d) => out.push(d),
+            Err(reason) => detection_skips.push((k, reason)),
         }
-        Input::CameraInfo { .. } => {}
     }
-    Ok(Decoded::Input(input))
+    Decoded { inputs: vec![Input::Detections { t_ns, detections: out }], stamp_ns, detections_read, detection_skips }
 }

@@ -200,6 +200,121 @@ pub struct Detection2DArray {
     pub detections: Vec<Detection2D>,
 }
 
+/// `geometry_msgs/msg/Transform`.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+pub struct Transform {
+    pub translation: Vector3,
+    pub rotation: Quaternion,
+}
+
+/// `geometry_msgs/msg/TransformStamped`: `child_frame_id`'s pose in `header.frame_id`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+pub struct TransformStamped {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub transform: Transform,
+}
+
+/// `tf2_msgs/msg/TFMessage` (`/tf`, `/tf_static`).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+pub struct TfMessage {
+    pub transforms: Vec<TransformStamped>,
+}
+
+/// `vision_msgs/msg/BoundingBox3D`.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+pub struct BoundingBox3D {
+    pub center: Pose,
+    pub size: Vector3,
+}
+
+/// `vision_msgs/msg/Detection3D`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+pub struct Detection3D {
+    pub header: Header,
+    pub results: Vec<ObjectHypothesisWithPose>,
+    pub bbox: BoundingBox3D,
+    pub id: String,
+}
+
+/// `vision_msgs/msg/Detection3DArray`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+pub struct Detection3DArray {
+    pub header: Header,
+    pub detections: Vec<Detection3D>,
+}
+
+/// The first fields of `sensor_msgs/msg/Image` (the pixels are not read).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+pub struct ImageStart {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+}
+
+/// The ROS 2 message types semloc reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum MsgType {
+    Imu,
+    JointState,
+    Odometry,
+    PoseWithCovarianceStamped,
+    Detection2DArray,
+    Detection3DArray,
+    CameraInfo,
+    TfMessage,
+    Image,
+}
+
+impl MsgType {
+    pub const ALL: [MsgType; 9] = [
+        MsgType::Imu,
+        MsgType::JointState,
+        MsgType::Odometry,
+        MsgType::PoseWithCovarianceStamped,
+        MsgType::Detection2DArray,
+        MsgType::Detection3DArray,
+        MsgType::CameraInfo,
+        MsgType::TfMessage,
+        MsgType::Image,
+    ];
+
+    /// `pkg/msg/Type`.
+    pub fn name(self) -> &'static str {
+        match self {
+            MsgType::Imu => "sensor_msgs/msg/Imu",
+            MsgType::JointState => "sensor_msgs/msg/JointState",
+            MsgType::Odometry => "nav_msgs/msg/Odometry",
+            MsgType::PoseWithCovarianceStamped => "geometry_msgs/msg/PoseWithCovarianceStamped",
+            MsgType::Detection2DArray => "vision_msgs/msg/Detection2DArray",
+            MsgType::Detection3DArray => "vision_msgs/msg/Detection3DArray",
+            MsgType::CameraInfo => "sensor_msgs/msg/CameraInfo",
+            MsgType::TfMessage => "tf2_msgs/msg/TFMessage",
+            MsgType::Image => "sensor_msgs/msg/Image",
+        }
+    }
+
+    /// The type of a schema name (`pkg/Type` or `pkg/msg/Type`).
+    pub fn of(schema_name: &str) -> Option<MsgType> {
+        let ty = normalise_type(schema_name);
+        Self::ALL.into_iter().find(|t| t.name() == ty)
+    }
+
+    /// The role a channel of this type gets unless a topic option says otherwise.
+    pub fn role(self) -> Role {
+        match self {
+            MsgType::Imu => Role::Imu,
+            MsgType::JointState => Role::Encoders,
+            MsgType::Odometry => Role::Odometry,
+            MsgType::PoseWithCovarianceStamped => Role::GroundTruth,
+            MsgType::Detection2DArray | MsgType::Detection3DArray => Role::Detections,
+            MsgType::CameraInfo => Role::CameraInfo,
+            MsgType::TfMessage => Role::Tf,
+            MsgType::Image => Role::Image,
+        }
+    }
+}
+
 /// Encodes one message as little-endian CDR with its encapsulation header.
 pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {
     cdr::serialize::<_, _, cdr::CdrLe>(msg, cdr::Infinite).expect("CDR encoding of a plain message cannot fail")
@@ -209,6 +324,11 @@ pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {
 /// length checked against the message (`io::cdr_reader`).
 pub fn decode<'de, T: Deserialize<'de>>(data: &'de [u8]) -> Result<T, DecodeError> {
     super::cdr_reader::from_bytes::<T>(data).map_err(|e| DecodeError(e.to_string()))
+}
+
+/// Decodes the first fields of a CDR message (`T` a prefix of its type, e.g. [`ImageStart`]).
+pub fn decode_prefix<'de, T: Deserialize<'de>>(data: &'de [u8]) -> Result<T, DecodeError> {
+    super::cdr_reader::prefix_from_bytes::<T>(data).map_err(|e| DecodeError(e.to_string()))
 }
 
 /// A CDR message that does not decode (what the reader found wrong).
@@ -236,23 +356,36 @@ pub enum NoRole {
 }
 
 impl Role {
-    /// The ROS 2 type accepted for the role.
-    pub fn ros2_type(self) -> &'static str {
+    /// The ROS 2 types accepted for the role (the first is the one semloc
+    /// writes; a ground-truth `Odometry` topic must be named with
+    /// `--ground-truth-topic`).
+    pub fn ros2_types(self) -> &'static [MsgType] {
         match self {
-            Role::Imu => "sensor_msgs/msg/Imu",
-            Role::Encoders => "sensor_msgs/msg/JointState",
-            Role::Odometry => "nav_msgs/msg/Odometry",
-            Role::GroundTruth => "geometry_msgs/msg/PoseWithCovarianceStamped",
-            Role::Detections => "vision_msgs/msg/Detection2DArray",
-            Role::CameraInfo => "sensor_msgs/msg/CameraInfo",
+            Role::Imu => &[MsgType::Imu],
+            Role::Encoders => &[MsgType::JointState],
+            Role::Odometry => &[MsgType::Odometry],
+            Role::GroundTruth => &[MsgType::PoseWithCovarianceStamped, MsgType::Odometry],
+            Role::Detections => &[MsgType::Detection2DArray, MsgType::Detection3DArray],
+            Role::CameraInfo => &[MsgType::CameraInfo],
+            Role::Tf => &[MsgType::TfMessage],
+            Role::Image => &[MsgType::Image],
         }
+    }
+
+    /// The ROS 2 type semloc writes for the role.
+    pub fn ros2_type(self) -> &'static str {
+        self.ros2_types()[0].name()
+    }
+
+    /// The accepted types for messages (`a or b`).
+    pub fn ros2_type_list(self) -> String {
+        self.ros2_types().iter().map(|t| t.name()).collect::<Vec<_>>().join(" or ")
     }
 }
 
-/// Topic choices per role, in `Role::ALL` order (imu, encoders, odometry,
-/// ground truth, detections, camera info); `None` entries are left out.
-pub fn role_topics(choices: [&Option<String>; 6]) -> std::collections::BTreeMap<Role, String> {
-    Role::ALL.into_iter().zip(choices).filter_map(|(r, t)| t.clone().map(|t| (r, t))).collect()
+/// Topic choices per role; `None` entries are left out.
+pub fn role_topics(choices: &[(Role, &Option<String>)]) -> std::collections::BTreeMap<Role, String> {
+    choices.iter().filter_map(|(r, t)| t.as_ref().map(|t| (*r, t.clone()))).collect()
 }
 
 /// `pkg/msg/Type` for `pkg/Type` or `pkg/msg/Type` (rosbag2 writes both forms).
@@ -264,16 +397,20 @@ pub fn normalise_type(name: &str) -> String {
     }
 }
 
-/// The role a ROS 2 channel gets from its schema, or why it gets none.
-pub fn role_for(message_encoding: &str, schema_encoding: &str, schema_name: &str) -> Result<Role, NoRole> {
+/// The type of a ROS 2 channel from its schema, or why semloc does not read it.
+pub fn type_for(message_encoding: &str, schema_encoding: &str, schema_name: &str) -> Result<MsgType, NoRole> {
     if message_encoding != "cdr" {
         return Err(NoRole::MessageEncoding(message_encoding.into()));
     }
     if schema_encoding != "ros2msg" {
         return Err(NoRole::SchemaEncoding { found: schema_encoding.into(), expected: "ros2msg" });
     }
-    let ty = normalise_type(schema_name);
-    Role::ALL.into_iter().find(|r| r.ros2_type() == ty).ok_or_else(|| NoRole::Type(schema_name.into()))
+    MsgType::of(schema_name).ok_or_else(|| NoRole::Type(schema_name.into()))
+}
+
+/// The role a ROS 2 channel gets from its schema, or why it gets none.
+pub fn role_for(message_encoding: &str, schema_encoding: &str, schema_name: &str) -> Result<Role, NoRole> {
+    type_for(message_encoding, schema_encoding, schema_name).map(MsgType::role)
 }
 
 /// `ros2msg` schema texts (the `.msg` definitions with their dependencies,
@@ -323,6 +460,76 @@ pub mod schemas {
                 HEADER,
                 TIME,
                 ("sensor_msgs/RegionOfInterest", "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n"),
+            ],
+        )
+    }
+
+    pub fn tf_message() -> String {
+        join(
+            "geometry_msgs/TransformStamped[] transforms\n",
+            &[
+                ("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\nTransform transform\n"),
+                HEADER,
+                TIME,
+                ("geometry_msgs/Transform", "Vector3 translation\nQuaternion rotation\n"),
+                VECTOR3,
+                QUATERNION,
+            ],
+        )
+    }
+
+    pub fn detection_3d_array() -> String {
+        join(
+            "std_msgs/Header header\nDetection3D[] detections\n",
+            &[
+                HEADER,
+                TIME,
+                ("vision_msgs/Detection3D", "std_msgs/Header header\nObjectHypothesisWithPose[] results\nBoundingBox3D bbox\nstring id\n"),
+                ("vision_msgs/ObjectHypothesisWithPose", "ObjectHypothesis hypothesis\ngeometry_msgs/PoseWithCovariance pose\n"),
+                ("vision_msgs/ObjectHypothesis", "string class_id\nfloat64 score\n"),
+                POSE_COV,
+                POSE,
+                POINT,
+                QUATERNION,
+                ("vision_msgs/BoundingBox3D", "geometry_msgs/Pose center\ngeometry_msgs/Vector3 size\n"),
+                VECTOR3,
+            ],
+        )
+    }
+
+    pub fn image() -> String {
+        join("std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data\n", &[HEADER, TIME])
+    }
+
+    /// The schema text of a type semloc writes.
+    pub fn of(ty: super::MsgType) -> String {
+        use super::MsgType as T;
+        match ty {
+            T::Imu => imu(),
+            T::JointState => joint_state(),
+            T::Odometry => odometry(),
+            T::PoseWithCovarianceStamped => pose_with_covariance_stamped(),
+            T::Detection2DArray => detection_2d_array(),
+            T::Detection3DArray => detection_3d_array(),
+            T::CameraInfo => camera_info(),
+            T::TfMessage => tf_message(),
+            T::Image => image(),
+        }
+    }
+
+    pub fn odometry() -> String {
+        join(
+            "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n",
+            &[
+                HEADER,
+                TIME,
+                POSE_COV,
+                POSE,
+                POINT,
+                QUATERNION,
+                ("geometry_msgs/TwistWithCovariance", "Twist twist\nfloat64[36] covariance\n"),
+                ("geometry_msgs/Twist", "Vector3 linear\nVector3 angular\n"),
+                VECTOR3,
             ],
         )
     }

@@ -68,6 +68,18 @@ pub struct DetectionParams {
     pub max_range_m: f64,
     /// Yaw of the camera in the robot frame, radians (0: camera looks forward).
     pub camera_yaw_rad: f64,
+    /// Position of the camera in the robot frame (`x` forward, `y` left),
+    /// metres; bearings and ranges are measured from it (beyond the paper,
+    /// whose camera sits at the robot's centre). Default 0, 0.
+    pub camera_x_m: f64,
+    pub camera_y_m: f64,
+}
+
+impl DetectionParams {
+    /// `[camera_x_m, camera_y_m]`.
+    pub fn camera_offset(&self) -> [f64; 2] {
+        [self.camera_x_m, self.camera_y_m]
+    }
 }
 
 impl Default for DetectionParams {
@@ -78,6 +90,8 @@ impl Default for DetectionParams {
             fov_rad: 94f64.to_radians(),
             max_range_m: 10.0,
             camera_yaw_rad: 0.0,
+            camera_x_m: 0.0,
+            camera_y_m: 0.0,
         }
     }
 }
@@ -217,6 +231,8 @@ impl SensorModel {
         check("detection.fov_rad", d.fov_rad, d.fov_rad > 0.0 && d.fov_rad <= 2.0 * PI, "an angle in (0, 2 pi] (radians)")?;
         check("detection.max_range_m", d.max_range_m, d.max_range_m > 0.0, "a range > 0 (metres)")?;
         check("detection.camera_yaw_rad", d.camera_yaw_rad, true, "a finite angle (radians)")?;
+        check("detection.camera_x_m", d.camera_x_m, true, "a finite offset (metres)")?;
+        check("detection.camera_y_m", d.camera_y_m, true, "a finite offset (metres)")?;
         let o = &params.observation;
         check(
             "observation.sigma_bearing_rad",
@@ -296,12 +312,21 @@ impl SensorModel {
         self.half_fov
     }
 
-    /// Range and bearing (sensor frame) from `pose` to `point`; `None` when
-    /// the point is outside the field of view (beyond `r_max` or `|beta| > alpha`).
+    /// The camera's position in the world for the robot at `pose` (the
+    /// robot's own position when the camera sits at its centre, exactly).
+    #[inline]
+    pub fn camera_position(&self, pose: &Pose2) -> [f64; 2] {
+        pose.point_at(self.params.detection.camera_offset())
+    }
+
+    /// Range and bearing (sensor frame) from the camera of the robot at
+    /// `pose` to `point`; `None` when the point is outside the field of view
+    /// (beyond `r_max` or `|beta| > alpha`).
     #[inline]
     pub fn observe(&self, pose: &Pose2, point: [f64; 2]) -> Option<(f64, f64)> {
-        let dx = point[0] - pose.x;
-        let dy = point[1] - pose.y;
+        let [cx, cy] = self.camera_position(pose);
+        let dx = point[0] - cx;
+        let dy = point[1] - cy;
         let r2 = dx * dx + dy * dy;
         if r2 > self.max_range_sq {
             return None;
@@ -462,13 +487,14 @@ impl SensorModel {
         }
         let classes = self.params.classes.len();
         let (sin, cos) = wrap_angle(pose.theta + self.params.detection.camera_yaw_rad).sin_cos();
+        let [cx, cy] = self.camera_position(pose);
         for (index, l) in landmarks {
             if l.class.0 >= classes {
                 return Err(ModelError::ClassIndex { index: l.class.0, classes });
             }
             // Objects out of range or clearly outside the view are skipped
             // without `observe`'s atan2 (most of a grid block is).
-            let (dx, dy) = (l.position[0] - pose.x, l.position[1] - pose.y);
+            let (dx, dy) = (l.position[0] - cx, l.position[1] - cy);
             let r2 = dx * dx + dy * dy;
             if r2 > self.max_range_sq || outside_cone((cos, sin), self.outside_cos, dx, dy, r2) {
                 continue;

@@ -1,6 +1,6 @@
 //! What the replay consumes: time-stamped inputs (IMU yaw rate, wheel
 //! angles, odometry, ground truth, detections by class name, the camera's
-//! calibration), each from a topic with a [`Role`]. The reader (`io`)
+//! calibration, camera image stamps, transforms), each from a topic with a [`Role`]. The reader (`io`)
 //! produces them from a recording; the replay (`replay::Replay`) turns them
 //! into motion between camera frames and frames of detections.
 
@@ -15,10 +15,14 @@ pub enum Role {
     GroundTruth,
     Detections,
     CameraInfo,
+    /// Transforms (`/tf` and `/tf_static`; every such topic is read).
+    Tf,
+    /// Camera images: only their stamps are read (a frame clock).
+    Image,
 }
 
 impl Role {
-    pub const ALL: [Role; 6] = [Role::Imu, Role::Encoders, Role::Odometry, Role::GroundTruth, Role::Detections, Role::CameraInfo];
+    pub const ALL: [Role; 8] = [Role::Imu, Role::Encoders, Role::Odometry, Role::GroundTruth, Role::Detections, Role::CameraInfo, Role::Tf, Role::Image];
 
     /// Lower-case name used on the command line (`--imu-topic`, ...).
     pub fn name(self) -> &'static str {
@@ -29,6 +33,8 @@ impl Role {
             Role::GroundTruth => "ground-truth",
             Role::Detections => "detections",
             Role::CameraInfo => "camera-info",
+            Role::Tf => "tf",
+            Role::Image => "image",
         }
     }
 }
@@ -40,6 +46,9 @@ pub struct NamedDetection {
     pub class: String,
     pub score: f64,
     pub bearing_rad: f64,
+    /// Range from the camera (m), when the detector gives one (3D boxes);
+    /// kept for display, the model is bearing-only.
+    pub range_m: Option<f64>,
 }
 
 /// A pinhole camera for turning bearings into pixel columns and back:
@@ -84,6 +93,11 @@ pub enum Input {
     GroundTruth { t_ns: i64, pose: Pose2 },
     Detections { t_ns: i64, detections: Vec<NamedDetection> },
     CameraInfo { t_ns: i64, camera: Camera },
+    /// A camera image was taken (only its stamp is read: a frame clock).
+    CameraImage { t_ns: i64 },
+    /// `child`'s pose in `parent` (`parent_from_child`), from `/tf` or,
+    /// static (valid at all times), `/tf_static`.
+    Transform { t_ns: i64, parent: String, child: String, transform: nalgebra::Isometry3<f64>, is_static: bool },
 }
 
 impl Input {
@@ -96,6 +110,8 @@ impl Input {
             Input::GroundTruth { .. } => Role::GroundTruth,
             Input::Detections { .. } => Role::Detections,
             Input::CameraInfo { .. } => Role::CameraInfo,
+            Input::CameraImage { .. } => Role::Image,
+            Input::Transform { .. } => Role::Tf,
         }
     }
 
@@ -106,7 +122,9 @@ impl Input {
             | Input::Odometry { t_ns, .. }
             | Input::GroundTruth { t_ns, .. }
             | Input::Detections { t_ns, .. }
-            | Input::CameraInfo { t_ns, .. } => *t_ns,
+            | Input::CameraInfo { t_ns, .. }
+            | Input::CameraImage { t_ns }
+            | Input::Transform { t_ns, .. } => *t_ns,
         }
     }
 }

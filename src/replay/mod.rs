@@ -14,10 +14,16 @@
 //! after it, a frame is held back until its ground truth is settled; frames
 //! come out in order.
 //!
-//! Beyond the paper: the convergence / divergence detector of [`divergence`].
+//! Beyond the paper: the convergence / divergence detector of [`divergence`];
+//! ground truth and motion from a transform tree ([`tf`]: `map -> base`
+//! and `odom -> base`); and a camera frame clock: when the detector
+//! publishes nothing on frames where it saw nothing, the camera's own
+//! stamps (CameraInfo or Image) number the frames, and a camera stamp with
+//! no detection message at it is a frame that saw nothing.
 
 pub mod divergence;
 pub mod input;
+pub mod tf;
 pub mod track;
 
 use std::collections::{BTreeMap, VecDeque};
@@ -59,7 +65,43 @@ pub struct ReplayParams {
     /// Use `nav_msgs/Odometry` poses as the motion source (when the recording
     /// has no wheel encoders).
     pub odometry_from_messages: bool,
+    /// Frame names of the transform tree (`map`, `odom`, `base_link`).
+    pub frames: Frames,
+    /// Take the ground truth from the transform tree (`frames.map -> frames.base`).
+    pub ground_truth_from_tf: bool,
+    /// Take the motion from the transform tree (`frames.odom -> frames.base`).
+    pub odometry_from_tf: bool,
+    /// What numbers the frames.
+    pub clock: FrameClock,
 }
+
+/// Frame names of the transform tree (REP 105).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Frames {
+    pub map: String,
+    pub odom: String,
+    pub base: String,
+}
+
+impl Default for Frames {
+    fn default() -> Self {
+        Self { map: "map".into(), odom: "odom".into(), base: "base_link".into() }
+    }
+}
+
+/// Where frames come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FrameClock {
+    /// Each detection message is a frame.
+    Detections,
+    /// Each stamp of the camera (its `CameraInfo`, or its images: the
+    /// role named) is a frame; a detection message at that stamp (within
+    /// 1 ms) holds its detections, none means it saw nothing.
+    Camera(Role),
+}
+
+/// A detection message belongs to a camera stamp within this (ns).
+pub const CLOCK_MATCH_NS: i64 = 1_000_000;
 
 impl Default for ReplayParams {
     fn default() -> Self {
@@ -70,6 +112,10 @@ impl Default for ReplayParams {
             recorded_particles: 5000,
             divergence: DivergenceParams::default(),
             odometry_from_messages: false,
+            frames: Frames::default(),
+            ground_truth_from_tf: false,
+            odometry_from_tf: false,
+            clock: FrameClock::Detections,
         }
     }
 }
@@ -156,6 +202,11 @@ pub struct ReplayCounts {
     pub odometry_messages_unused: u64,
     /// Detection frames before a local start found its ground-truth pose (not replayed).
     pub frames_before_start: u64,
+    /// Frames of the camera clock with no detection message (they saw nothing).
+    pub empty_camera_frames: u64,
+    /// Ground-truth / odometry samples taken from the transform tree.
+    pub tf_ground_truth_samples: u64,
+    pub tf_odometry_samples: u64,
 }
 
 /// A frame stepped by the filter whose ground truth is not settled yet.
@@ -182,6 +233,11 @@ pub struct Replay {
     frames: u64,
     counts: ReplayCounts,
     events: Vec<Event>,
+    tf: tf::TfTree,
+    /// A camera stamp not yet matched by a detection message.
+    pending_tick: Option<i64>,
+    /// The time of the last frame (a camera stamp at it is that frame's).
+    last_frame_t: Option<i64>,
 }
 
 impl Replay {
@@ -189,7 +245,6 @@ impl Replay {
         Self {
             ground_truth: GroundTruthTrack::new(params.ground_truth_tolerance_ns),
             detector: DivergenceDetector::new(params.divergence),
-            params,
             model,
             map: Some(map),
             filter: None,
@@ -200,6 +255,10 @@ impl Replay {
             frames: 0,
             counts: ReplayCounts::default(),
             events: Vec::new(),
+            tf: tf::TfTree::new(params.ground_truth_tolerance_ns),
+            pending_tick: None,
+            last_frame_t: None,
+            params,
         }
     }
 
@@ -214,6 +273,21 @@ impl Replay {
             (None, Some(m)) => m,
             (None, None) => unreachable!("the map is either held or moved into the filter"),
         }
+    }
+
+    /// Loads static transforms (`/tf_static`, read by the probe of the
+    /// recording's start) into the transform tree before the first input.
+    pub fn preload_static(&mut self, transforms: &[Input]) {
+        for t in transforms {
+            if let Input::Transform { parent, child, transform, t_ns, .. } = t {
+                self.tf.insert(parent, child, *t_ns, *transform, true);
+            }
+        }
+    }
+
+    /// Frames started so far (the one being stepped included).
+    pub fn frames_started(&self) -> u64 {
+        self.frames
     }
 
     pub fn counts(&self) -> &ReplayCounts {
@@ -231,8 +305,18 @@ impl Replay {
 
     /// Consumes one input; appends the frames it finished to `out`.
     pub fn push(&mut self, input: Input, out: &mut Vec<FrameRecord>) -> Result<(), ReplayError> {
-        *self.counts.inputs.entry(input.role()).or_default() += 1;
+        let role = input.role();
+        *self.counts.inputs.entry(role).or_default() += 1;
         let t = input.t_ns();
+        // A camera stamp no detection message came for: a frame that saw nothing.
+        if let Some(tick) = self.pending_tick {
+            let matches_tick = matches!(input, Input::Detections { t_ns, .. } if t_ns.abs_diff(tick) <= CLOCK_MATCH_NS as u64);
+            if !matches_tick && t > tick.saturating_add(CLOCK_MATCH_NS) {
+                self.pending_tick = None;
+                self.counts.empty_camera_frames += 1;
+                self.frame(tick, &[])?;
+            }
+        }
         let motion_error = |e: crate::motion::InvalidSample| ReplayError::Motion { t_ns: e.t_ns, what: e.what, value: e.value };
         match input {
             Input::Imu { t_ns, yaw_rate_rad_s } => self.odometry.integrator.push_imu(t_ns, yaw_rate_rad_s).map_err(motion_error)?,
@@ -249,20 +333,68 @@ impl Replay {
                 }
             }
             Input::GroundTruth { t_ns, pose } => {
-                if pose.is_finite() {
+                // With the ground truth from the transform tree, a pose topic is not mixed in.
+                if pose.is_finite() && !self.params.ground_truth_from_tf {
                     self.ground_truth.push(t_ns, pose);
                 }
             }
-            Input::Detections { t_ns, detections } => self.frame(t_ns, &detections)?,
-            Input::CameraInfo { .. } => {}
+            Input::Detections { t_ns, detections } => {
+                if self.pending_tick.is_some_and(|tick| t_ns.abs_diff(tick) <= CLOCK_MATCH_NS as u64) {
+                    self.pending_tick = None;
+                }
+                self.frame(t_ns, &detections)?
+            }
+            Input::CameraInfo { t_ns, .. } | Input::CameraImage { t_ns } => {
+                if self.params.clock == FrameClock::Camera(role) {
+                    self.tick(t_ns);
+                }
+            }
+            Input::Transform { t_ns, parent, child, transform, is_static } => {
+                self.tf.insert(&parent, &child, t_ns, transform, is_static);
+                self.from_tf(t_ns, &child);
+            }
         }
         self.release(Some(t), out);
         Ok(())
     }
 
+    /// A camera stamp: a frame, once it is clear whether a detection message
+    /// comes for it (one that came first, at the same stamp, took it).
+    fn tick(&mut self, t_ns: i64) {
+        if self.last_frame_t.is_some_and(|t| t.abs_diff(t_ns) <= CLOCK_MATCH_NS as u64) {
+            return;
+        }
+        self.pending_tick = Some(t_ns);
+    }
+
+    /// Ground truth and motion from the transform tree, after `child`'s
+    /// transform at `t_ns` arrived: looked up when it is on the chain.
+    fn from_tf(&mut self, t_ns: i64, child: &str) {
+        let f = &self.params.frames;
+        if !self.tf.is_ancestor_or_self(child, &f.base) {
+            return;
+        }
+        if self.params.ground_truth_from_tf && self.tf.is_ancestor_or_self(&f.map, &f.base) {
+            if let Some(pose) = self.tf.lookup(&f.map, &f.base, t_ns).map(|t| tf::planar(&t)).filter(Pose2::is_finite) {
+                self.ground_truth.push(t_ns, pose);
+                self.counts.tf_ground_truth_samples += 1;
+            }
+        }
+        if self.params.odometry_from_tf && self.tf.is_ancestor_or_self(&f.odom, &f.base) && !self.tf.is_ancestor_or_self(child, &f.odom) {
+            if let Some(pose) = self.tf.lookup(&f.odom, &f.base, t_ns).map(|t| tf::planar(&t)).filter(Pose2::is_finite) {
+                self.odometry.integrator.set_pose(pose);
+                self.counts.tf_odometry_samples += 1;
+            }
+        }
+    }
+
     /// Settles the frames still waiting for ground truth and returns the
     /// counts; an error when a local start never found its pose.
     pub fn finish(mut self, out: &mut Vec<FrameRecord>) -> Result<(ReplayCounts, DivergenceDetector, Vec<Event>), ReplayError> {
+        if let Some(tick) = self.pending_tick.take() {
+            self.counts.empty_camera_frames += 1;
+            self.frame(tick, &[])?;
+        }
         if self.filter.is_none() && self.counts.frames_before_start > 0 {
             return Err(ReplayError::NoStartPose {
                 frames: self.counts.frames_before_start,
@@ -274,6 +406,7 @@ impl Replay {
     }
 
     fn frame(&mut self, t_ns: i64, detections: &[NamedDetection]) -> Result<(), ReplayError> {
+        self.last_frame_t = Some(t_ns);
         let frame = self.frames + 1;
         let (known, first_seen) = known_detections(&self.model, detections, &mut self.counts.unknown_class_detections);
         for class in first_seen {
@@ -394,6 +527,7 @@ impl Replay {
         }
         if let Some(horizon) = self.pending.front().map(|p| p.record.t_ns).or(now) {
             self.ground_truth.forget_before(horizon);
+            self.tf.forget_before(horizon);
         }
     }
 }

@@ -12,6 +12,7 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use crate::filter::Localization;
+use crate::io::faults::SkipLog;
 use crate::stats::{ErrorStats, quantile};
 use crate::geometry::Pose2;
 use crate::replay::input::Role;
@@ -37,24 +38,66 @@ pub struct TimingSummary {
 pub struct TopicCounts {
     pub role: String,
     pub read: u64,
+    /// Messages passed over.
     pub skipped: u64,
-    /// Why messages were passed over (the first reason seen).
+    /// Detections in the topic's messages, and those passed over inside messages that were used.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub detections: u64,
+    #[serde(skip_serializing_if = "is_zero")]
+    pub skipped_detections: u64,
+    /// Of the skipped messages and detections, those skipped for a fault
+    /// (not a benign reason such as another publisher's `JointState`).
+    #[serde(skip)]
+    pub faulty: u64,
+    #[serde(skip)]
+    pub faulty_detections: u64,
+    /// Why (`reason: count, ...`, the most frequent first).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub skip_reason: Option<String>,
+    /// Count per reason, with the first skip's text.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub skip_reasons: BTreeMap<String, SkipCount>,
+}
+
+/// One skip reason on a topic.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct SkipCount {
+    pub count: u64,
+    /// The first one, in full.
+    pub first: String,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 impl TopicCounts {
+    /// The larger of the fractions of messages and of detections skipped
+    /// for a fault (benign skips and unused odometry left out).
+    pub fn skipped_fraction(&self) -> f64 {
+        let frac = |k: u64, n: u64| if n == 0 { 0.0 } else { k as f64 / n as f64 };
+        frac(self.faulty, self.read).max(frac(self.faulty_detections, self.detections))
+    }
+
     /// Per topic of `roles` (role, topic): the inputs the replay read
     /// (`counts`), and the messages passed over, by the reader (`skipped`,
     /// per topic: count and first reason) or by the replay (odometry when the
     /// encoders are the motion source).
-    pub fn per_topic(roles: &[(Role, String)], counts: &ReplayCounts, skipped: &BTreeMap<String, (u64, String)>) -> BTreeMap<String, TopicCounts> {
+    pub fn per_topic(roles: &[(Role, String)], counts: &ReplayCounts, skipped: &SkipLog) -> BTreeMap<String, TopicCounts> {
         let mut messages = BTreeMap::new();
         for (role, topic) in roles {
-            let mut c = TopicCounts { role: role.name().into(), read: counts.inputs.get(role).copied().unwrap_or(0), ..TopicCounts::default() };
-            if let Some((n, reason)) = skipped.get(topic) {
-                c.skipped = *n;
-                c.skip_reason = Some(reason.clone());
+            let mut c = TopicCounts { role: role.name().into(), ..TopicCounts::default() };
+            if let Some(t) = skipped.topics.get(topic) {
+                c.read = t.messages;
+                c.skipped = t.skipped_messages;
+                c.skipped_detections = t.skipped_detections;
+                c.detections = t.detections;
+                c.faulty = t.skipped_messages - t.benign_messages;
+                c.faulty_detections = t.skipped_detections - t.benign_detections;
+                if !t.reasons.is_empty() {
+                    c.skip_reason = Some(t.reason_summary());
+                    c.skip_reasons = t.reasons.iter().map(|(k, (n, first))| (k.to_string(), SkipCount { count: *n, first: first.clone() })).collect();
+                }
             }
             if *role == Role::Odometry && counts.odometry_messages_unused > 0 {
                 c.skipped += counts.odometry_messages_unused;
@@ -114,6 +157,9 @@ pub struct Summary {
     pub late_messages: u64,
     /// Detections of classes the model does not know, by class.
     pub unknown_class_detections: BTreeMap<String, u64>,
+    /// Frames of the camera clock no detection message came for (they saw nothing).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub empty_camera_frames: u64,
     /// Wall time of the whole replay, s (a timing field: differs run to run).
     pub wall_time_s: f64,
 }
@@ -187,6 +233,7 @@ impl SummaryBuilder {
             messages,
             late_messages: extra.late_messages,
             unknown_class_detections: extra.unknown_class_detections,
+            empty_camera_frames: extra.empty_camera_frames,
             wall_time_s: extra.wall_time_s,
         }
     }
@@ -199,6 +246,8 @@ pub struct Extra {
     pub frames_before_start: u64,
     pub late_messages: u64,
     pub unknown_class_detections: BTreeMap<String, u64>,
+    /// Frames of the camera clock that no detection message came for (they saw nothing).
+    pub empty_camera_frames: u64,
     pub wall_time_s: f64,
 }
 
@@ -263,7 +312,8 @@ impl Summary {
         }
         let _ = writeln!(s, "  {:<28}{:<14}{:>10}{:>10}  reason", "topic", "role", "read", "skipped");
         for (topic, c) in &self.messages {
-            let line = format!("  {topic:<28}{:<14}{:>10}{:>10}  {}", c.role, c.read, c.skipped, c.skip_reason.as_deref().unwrap_or(""));
+            let skipped = if c.skipped_detections > 0 { format!("{}+{}d", c.skipped, c.skipped_detections) } else { c.skipped.to_string() };
+            let line = format!("  {topic:<28}{:<14}{:>10}{skipped:>10}  {}", c.role, c.read, c.skip_reason.as_deref().unwrap_or(""));
             let _ = writeln!(s, "{}", line.trim_end());
         }
         if self.frames_without_ground_truth > 0 {
@@ -271,6 +321,9 @@ impl Summary {
         }
         if self.frames_before_start > 0 {
             let _ = writeln!(s, "  frames before the first ground-truth pose (local start, not replayed): {}", self.frames_before_start);
+        }
+        if self.empty_camera_frames > 0 {
+            let _ = writeln!(s, "  camera frames without a detection message (saw nothing): {}", self.empty_camera_frames);
         }
         if self.late_messages > 0 {
             let _ = writeln!(s, "  messages dropped as late (beyond the reorder window): {}", self.late_messages);

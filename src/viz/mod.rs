@@ -417,11 +417,14 @@ impl Scene {
         let det = &model.params().detection;
         let length = self.params.ray_length_m.unwrap_or(det.max_range_m);
         let dirs: Vec<(f64, f64)> = f.detections.iter().map(|d| (est.theta + det.camera_yaw_rad + d.bearing_rad).sin_cos()).collect();
+        // Rays start at the camera (the robot's centre unless it is mounted off it).
+        let camera = est.point_at(det.camera_offset());
+        let origin = [camera[0] as f32, camera[1] as f32];
         let classes = model.classes();
         rec.log(
             paths::DETECTIONS,
             &Arrows2D::from_vectors(dirs.iter().map(|(s, c)| [(length * c) as f32, (length * s) as f32]))
-                .with_origins(std::iter::repeat_n(xy(&est), dirs.len()))
+                .with_origins(std::iter::repeat_n(origin, dirs.len()))
                 .with_colors(f.detections.iter().map(|d| color(class_color(d.class.0))))
                 .with_labels(f.detections.iter().map(|d| format!("{} {:.2}", classes[d.class.0], d.score)))
                 .with_radii([0.03f32]),
@@ -437,8 +440,8 @@ impl Scene {
                     continue;
                 }
                 // From the point of the ray closest to the object, to the object.
-                let along = ((l.position[0] - est.x) * c + (l.position[1] - est.y) * s).max(0.0);
-                let foot = [(est.x + along * c) as f32, (est.y + along * s) as f32];
+                let along = ((l.position[0] - camera[0]) * c + (l.position[1] - camera[1]) * s).max(0.0);
+                let foot = [(camera[0] + along * c) as f32, (camera[1] + along * s) as f32];
                 strips.push(vec![foot, [l.position[0] as f32, l.position[1] as f32]]);
                 let [r, g, b, _] = class_color(l.class.0);
                 colors.push(color([r, g, b, (60.0 + 195.0 * p).round() as u8]));
@@ -452,7 +455,7 @@ impl Scene {
         let third = length / 3.0;
         rec.log(
             paths::ASSOCIATIONS_CLUTTER,
-            &Points2D::new(clutter.iter().map(|&j| [(est.x + third * dirs[j].1) as f32, (est.y + third * dirs[j].0) as f32]))
+            &Points2D::new(clutter.iter().map(|&j| [(camera[0] + third * dirs[j].1) as f32, (camera[1] + third * dirs[j].0) as f32]))
                 .with_colors([color(CLUTTER_COLOR)])
                 .with_radii([0.12f32])
                 .with_labels(clutter.iter().map(|&j| format!("clutter {:.2}", m.clutter[j]))),

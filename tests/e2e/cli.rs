@@ -117,8 +117,10 @@ fn inspect_lists_channels_counts_rates_and_roles() {
     let o = semloc(&["inspect", &third_party_arg("rosbags-rs_test_bag_mcap.mcap")]);
     let (out, _) = text(&o);
     assert!(out.contains("channels: 94"), "{out}");
-    let roles = out.lines().filter(|l| !l.contains("none (") && l.contains("/test/")).count();
-    assert_eq!(roles, 5, "{out}");
+    let roles = out.lines().filter(|l| !l.contains("none (") && l.contains("/test/") && l.starts_with("  ")).count();
+    assert_eq!(roles, 7, "{out}");
+    // Then what a replay would use.
+    assert!(out.contains("ground truth: topic /test/geometry_msgs/pose_with_covariance_stamped") && out.contains("transforms: test_frame -> child_frame"), "{out}");
     assert!(out.contains("none (type std_msgs/msg/String has no role)") || out.contains("has no role"), "{out}");
 
     let o = semloc(&["inspect", &third_party_arg("rosbag2_wrong_rmw_test_0.mcap")]);

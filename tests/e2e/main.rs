@@ -9,6 +9,8 @@ mod cli;
 mod common;
 mod eval;
 mod filter;
+mod fuzz;
 mod recordings;
+mod real_bags;
 mod replay;
 mod third_party;

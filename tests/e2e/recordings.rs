@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use semloc::geometry::{Pose2, wrap_angle};
 use semloc::io::recording::{MessageEncoding, ReadOptions, Recording};
 use semloc::replay::input::{Camera, Input};
-use semloc::sim::write::write_sim_run;
+use semloc::sim::write::{WriteOptions, write_sim_run};
 use semloc::replay::input::Role;
 use semloc::model::{SensorModel, SensorModelParams};
 use semloc::sim::{SensorEvent, SimParams, SimRun, random_map, simulate, square_tour};
@@ -81,7 +81,7 @@ fn simulated_runs_round_trip_through_ros2_and_json_mcap() {
     let meta = BTreeMap::from([("scenario".to_string(), "test".to_string())]);
     for (encoding, exact) in [(MessageEncoding::Json, true), (MessageEncoding::Ros2, false)] {
         let path = temp(&format!("{encoding:?}.mcap"));
-        write_sim_run(&path, &run, encoding, &camera, (0.02, 0.01), &meta).unwrap();
+        write_sim_run(&path, &run, encoding, &camera, (0.02, 0.01), &meta, &WriteOptions::default()).unwrap();
         let (roles, inputs) = read_all(&path);
         let role_names: Vec<Role> = roles.iter().map(|(r, _)| *r).collect();
         let mut expected = vec![Role::Imu, Role::Encoders, Role::GroundTruth, Role::Detections];
@@ -100,7 +100,7 @@ fn ros2_recordings_decode_with_the_reference_tooling() {
     // The Python oracle of tests/e2e/third_party.rs reads what semloc writes.
     let (model, run) = small_run();
     let path = temp("oracle.mcap");
-    write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new()).unwrap();
+    write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new(), &WriteOptions::default()).unwrap();
     let python = super::common::python();
     let script = super::common::oracle_script("ros2_fields.py");
     let out = std::process::Command::new(python).arg(script).arg(&path).output().unwrap();
@@ -113,7 +113,7 @@ fn ros2_recordings_decode_with_the_reference_tooling() {
 fn role_errors_name_the_topic_and_the_fix() {
     let (model, run) = small_run();
     let path = temp("roles.mcap");
-    write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new()).unwrap();
+    write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new(), &WriteOptions::default()).unwrap();
     let rec = Recording::open(&path, &ReadOptions::default()).unwrap();
     let e = rec.require(&[Role::Odometry]).unwrap_err().to_string();
     assert!(e.contains("roles.mcap") && e.contains("no topic for the odometry role") && e.contains("--odometry-topic"), "{e}");
@@ -127,8 +127,10 @@ fn role_errors_name_the_topic_and_the_fix() {
     let mut rec = Recording::open(&path, &joints).unwrap();
     let inputs: Vec<Input> = rec.inputs().unwrap().map(|r| r.unwrap().1).collect();
     assert!(!inputs.iter().any(|i| matches!(i, Input::Encoders { .. })));
-    let (count, why) = &rec.skipped()["/joint_states"];
-    assert_eq!(*count, run.events.iter().filter(|e| matches!(e, SensorEvent::Encoders { .. })).count() as u64);
+    let skips = rec.skips();
+    let t = &skips.borrow().topics["/joint_states"];
+    assert_eq!(t.skipped_messages, run.events.iter().filter(|e| matches!(e, SensorEvent::Encoders { .. })).count() as u64);
+    let (_, why) = &t.reasons["no wheel joints"];
     assert!(why.contains("\"l\""), "{why}");
     let wrong_rmw = third_party("rosbag2_wrong_rmw_test_0.mcap");
     let rec = Recording::open(&wrong_rmw, &ReadOptions::default()).unwrap();
@@ -160,7 +162,7 @@ fn shipped_recordings_are_what_their_readme_command_makes() {
 fn a_chunk_whose_crc_does_not_match_is_an_error() {
     let (model, run) = small_run();
     let path = temp("crc.mcap");
-    write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new()).unwrap();
+    write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new(), &WriteOptions::default()).unwrap();
     let mut bytes = std::fs::read(&path).unwrap();
     let summary = mcap::read::Summary::read(&bytes).unwrap().unwrap();
     let chunk = &summary.chunk_indexes[0];
@@ -182,7 +184,7 @@ fn unset_stamps_fall_back_to_the_log_time() {
     // JSON messages may omit stamp_ns: the log time stands in.
     run.events.truncate(50);
     let path = temp("nostamp.mcap");
-    write_sim_run(&path, &run, MessageEncoding::Json, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new()).unwrap();
+    write_sim_run(&path, &run, MessageEncoding::Json, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new(), &WriteOptions::default()).unwrap();
     let (_, inputs) = read_all(&path);
     assert_eq!(inputs.len(), 50);
     let j: semloc::io::recording::JsonImu = serde_json::from_str(r#"{"yaw_rate_rad_s": 0.5}"#).unwrap();

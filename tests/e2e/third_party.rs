@@ -8,6 +8,7 @@ use std::process::Command;
 
 use semloc::io::mcap_file::McapFile;
 use semloc::io::ros2;
+use semloc::io::ros2::MsgType;
 use semloc::replay::input::Role;
 
 use super::common::{oracle_script, python, third_party};
@@ -48,12 +49,12 @@ fn ours(path: &Path) -> Vec<Flat> {
     for msg in file.messages().unwrap() {
         let msg = msg.unwrap();
         let ch = channels.iter().find(|c| c.id == msg.channel_id).unwrap();
-        let Ok(role) = ros2::role_for(&ch.message_encoding, &ch.schema_encoding, &ch.schema_name) else { continue };
+        let Ok(ty) = ros2::type_for(&ch.message_encoding, &ch.schema_encoding, &ch.schema_name) else { continue };
         let stamp = |h: &ros2::Header| vec![f64::from(h.stamp.sec), f64::from(h.stamp.nanosec)];
         let v3 = |v: &ros2::Vector3| [v.x, v.y, v.z];
         let q = |q: &ros2::Quaternion| [q.x, q.y, q.z, q.w];
-        let (values, strings): (Vec<f64>, Vec<String>) = match role {
-            Role::Imu => {
+        let (values, strings): (Vec<f64>, Vec<String>) = match ty {
+            MsgType::Imu => {
                 let m: ros2::Imu = ros2::decode(&msg.data).unwrap();
                 let mut v = stamp(&m.header);
                 v.extend(q(&m.orientation));
@@ -62,7 +63,7 @@ fn ours(path: &Path) -> Vec<Flat> {
                 v.extend(m.angular_velocity_covariance);
                 (v, vec![m.header.frame_id])
             }
-            Role::Encoders => {
+            MsgType::JointState => {
                 let m: ros2::JointState = ros2::decode(&msg.data).unwrap();
                 let mut v = stamp(&m.header);
                 v.extend(&m.position);
@@ -70,7 +71,7 @@ fn ours(path: &Path) -> Vec<Flat> {
                 v.extend(&m.effort);
                 (v, std::iter::once(m.header.frame_id).chain(m.name).collect())
             }
-            Role::Odometry => {
+            MsgType::Odometry => {
                 let m: ros2::Odometry = ros2::decode(&msg.data).unwrap();
                 let mut v = stamp(&m.header);
                 v.extend(v3(&m.pose.pose.position));
@@ -80,7 +81,7 @@ fn ours(path: &Path) -> Vec<Flat> {
                 v.extend(v3(&m.twist.angular));
                 (v, vec![m.header.frame_id, m.child_frame_id])
             }
-            Role::GroundTruth => {
+            MsgType::PoseWithCovarianceStamped => {
                 let m: ros2::PoseWithCovarianceStamped = ros2::decode(&msg.data).unwrap();
                 let mut v = stamp(&m.header);
                 v.extend(v3(&m.pose.pose.position));
@@ -88,7 +89,7 @@ fn ours(path: &Path) -> Vec<Flat> {
                 v.extend(m.pose.covariance);
                 (v, vec![m.header.frame_id])
             }
-            Role::CameraInfo => {
+            MsgType::CameraInfo => {
                 let m: ros2::CameraInfo = ros2::decode(&msg.data).unwrap();
                 let mut v = stamp(&m.header);
                 v.extend([f64::from(m.height), f64::from(m.width)]);
@@ -97,7 +98,38 @@ fn ours(path: &Path) -> Vec<Flat> {
                 v.extend(m.p);
                 (v, vec![m.header.frame_id, m.distortion_model])
             }
-            Role::Detections => {
+            MsgType::TfMessage => {
+                let m: ros2::TfMessage = ros2::decode(&msg.data).unwrap();
+                let (mut v, mut s) = (Vec::new(), Vec::new());
+                for t in &m.transforms {
+                    v.extend(stamp(&t.header));
+                    v.extend(v3(&t.transform.translation));
+                    v.extend(q(&t.transform.rotation));
+                    s.extend([t.header.frame_id.clone(), t.child_frame_id.clone()]);
+                }
+                (v, s)
+            }
+            MsgType::Image => {
+                let m: ros2::ImageStart = ros2::decode_prefix(&msg.data).unwrap();
+                let mut v = stamp(&m.header);
+                v.extend([f64::from(m.height), f64::from(m.width)]);
+                (v, vec![m.header.frame_id])
+            }
+            MsgType::Detection3DArray => {
+                let m: ros2::Detection3DArray = ros2::decode(&msg.data).unwrap();
+                let mut v = stamp(&m.header);
+                let mut s = vec![m.header.frame_id];
+                for d in &m.detections {
+                    v.extend(v3(&d.bbox.center.position));
+                    v.extend(v3(&d.bbox.size));
+                    for r in &d.results {
+                        v.push(r.hypothesis.score);
+                        s.push(r.hypothesis.class_id.clone());
+                    }
+                }
+                (v, s)
+            }
+            MsgType::Detection2DArray => {
                 let m: ros2::Detection2DArray = ros2::decode(&msg.data).unwrap();
                 let mut v = stamp(&m.header);
                 let mut s = vec![m.header.frame_id];
@@ -111,7 +143,7 @@ fn ours(path: &Path) -> Vec<Flat> {
                 (v, s)
             }
         };
-        out.push(Flat { topic: ch.topic.clone(), log_time: msg.log_time_ns, ty: role.ros2_type().into(), values, strings });
+        out.push(Flat { topic: ch.topic.clone(), log_time: msg.log_time_ns, ty: ty.name().into(), values, strings });
     }
     out
 }
@@ -132,8 +164,8 @@ fn same_as_oracle(path: &Path, expect_at_least: usize) {
 
 #[test]
 fn rosbags_rs_test_bag_decodes_like_the_reference_tooling() {
-    // Imu, JointState, Odometry, PoseWithCovarianceStamped, CameraInfo: 2 each.
-    same_as_oracle(&third_party("rosbags-rs_test_bag_mcap.mcap"), 10);
+    // Imu, JointState, Odometry, PoseWithCovarianceStamped, CameraInfo, TFMessage, Image: 2 each.
+    same_as_oracle(&third_party("rosbags-rs_test_bag_mcap.mcap"), 14);
 }
 
 #[test]
@@ -172,7 +204,9 @@ fn roles_follow_schema_names_and_encodings() {
         .collect();
     assert!(with_role.contains(&("/test/sensor_msgs/imu".into(), Role::Imu)));
     assert!(with_role.contains(&("/test/nav_msgs/odometry".into(), Role::Odometry)));
-    assert_eq!(with_role.len(), 5, "{with_role:?}");
+    assert!(with_role.contains(&("/test/tf2_msgs/tf_message".into(), Role::Tf)));
+    assert!(with_role.contains(&("/test/sensor_msgs/image".into(), Role::Image)));
+    assert_eq!(with_role.len(), 7, "{with_role:?}");
     let wrong = McapFile::open(&third_party("rosbag2_wrong_rmw_test_0.mcap")).unwrap();
     for c in wrong.channels() {
         let e = ros2::role_for(&c.message_encoding, &c.schema_encoding, &c.schema_name).unwrap_err();

@@ -36,6 +36,23 @@ def flatten(ty, m):
         return stamp(m.header) + pose(m.pose.pose) + list(m.pose.covariance), [m.header.frame_id]
     if ty == "sensor_msgs/msg/CameraInfo":
         return stamp(m.header) + [m.height, m.width] + list(m.d) + list(m.k) + list(m.p), [m.header.frame_id, m.distortion_model]
+    if ty == "tf2_msgs/msg/TFMessage":
+        vals, strs = [], []
+        for t in m.transforms:
+            vals += stamp(t.header) + v3(t.transform.translation) + quat(t.transform.rotation)
+            strs += [t.header.frame_id, t.child_frame_id]
+        return vals, strs
+    if ty == "sensor_msgs/msg/Image":
+        return stamp(m.header) + [m.height, m.width], [m.header.frame_id]
+    if ty == "vision_msgs/msg/Detection3DArray":
+        vals = stamp(m.header)
+        strs = [m.header.frame_id]
+        for d in m.detections:
+            vals += v3(d.bbox.center.position) + v3(d.bbox.size)
+            for r in d.results:
+                vals.append(r.hypothesis.score)
+                strs.append(r.hypothesis.class_id)
+        return vals, strs
     if ty == "vision_msgs/msg/Detection2DArray":
         vals = stamp(m.header)
         strs = [m.header.frame_id]
