@@ -8,9 +8,8 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 
-use semloc::io::config::ConfigFile;
 use semloc::io::mcap_file::McapFile;
-use semloc::io::setup::{GroundTruthChoice, GroundTruthSource, MotionSource, resolve};
+use semloc::io::setup::{GroundTruthChoice, GroundTruthSource, MotionSource};
 use semloc::io::recording::{ReadOptions, Recording, role_of};
 use semloc::replay::input::Role;
 
@@ -113,22 +112,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
 
 /// The setup lines: what a replay of the file would use.
 fn setup(args: &Args, file: &mut McapFile) -> anyhow::Result<Vec<String>> {
-    let config = match &args.config {
-        Some(path) => ConfigFile::read(path)?.resolve(path)?,
-        None => match file.metadata("semloc")?.and_then(|m| m.get("config").cloned()) {
-            Some(text) => {
-                let source = PathBuf::from(format!("{}: semloc metadata record, key config", args.file.display()));
-                ConfigFile::parse(&text, &source)?.resolve(&source)?
-            }
-            None => ConfigFile::default().resolve(std::path::Path::new("(defaults)"))?,
-        },
-    };
-    let mut topics = config.topics.clone();
-    topics.extend(args.topics.overrides());
-    let options = ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()), max_stamp_offset_ns: config.max_stamp_offset_ns, ..ReadOptions::default() };
-    let mut recording = Recording::open(&args.file, &options)?;
-    let probe = recording.probe(200_000)?;
-    let s = resolve(&config, &probe, &recording, GroundTruthChoice::Auto)?;
+    let classes = semloc::model::SensorModelParams::default().classes;
+    let (config, _) = super::replay::load_config(args.config.as_deref(), file, &classes)?;
+    let (_, s, probe) = super::replay::open_recording(&args.file, &config, &args.topics, GroundTruthChoice::Auto, &[])?;
     let mut lines = vec![match &s.ground_truth {
         GroundTruthSource::Topic(t) => format!("ground truth: topic {t}"),
         GroundTruthSource::Tf { map, base } => format!("ground truth: tf ({map} -> {base})"),

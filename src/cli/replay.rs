@@ -19,7 +19,7 @@ use semloc::io::config::{Config, ConfigFile};
 use semloc::io::faults::DetectionLimits;
 use semloc::io::setup::{GroundTruthChoice, GroundTruthSource, MotionSource, Setup};
 use semloc::io::mcap_file::McapFile;
-use semloc::io::recording::{ReadOptions, Recording};
+use semloc::io::recording::{Probe, ReadOptions, Recording};
 use semloc::replay::input::Role;
 use semloc::likelihood::LikelihoodMethod;
 use semloc::map::SemanticMap;
@@ -131,8 +131,8 @@ pub struct Settings {
 }
 
 /// The configuration and where it came from.
-fn load_config(settings: &Settings, recording: &mut McapFile, classes: &[String]) -> anyhow::Result<(Config, String)> {
-    if let Some(path) = &settings.config {
+pub fn load_config(config: Option<&Path>, recording: &mut McapFile, classes: &[String]) -> anyhow::Result<(Config, String)> {
+    if let Some(path) = config {
         return Ok((ConfigFile::read(path)?.resolve(path)?, path.display().to_string()));
     }
     if let Some(text) = recording.metadata("semloc")?.and_then(|m| m.get("config").cloned()) {
@@ -279,7 +279,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     check_settings(settings)?;
     let map = semloc::io::map::read_map(&job.map)?;
     // Roles are assigned after the configuration is known (it may name topics).
-    let (config, config_source) = load_config(settings, &mut McapFile::open(&job.recording)?, map.classes())?;
+    let (config, config_source) = load_config(settings.config.as_deref(), &mut McapFile::open(&job.recording)?, map.classes())?;
     if map.classes() != config.sensor.classes() {
         bail!(
             "{}: the map's classes {:?} differ from the configuration's {:?} (from {config_source}); use a map and a configuration of the same detector",
@@ -288,7 +288,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
             config.sensor.classes()
         );
     }
-    let (mut recording, setup, static_transforms) = open_recording(&job.recording, &config, settings, &[Role::Detections])?;
+    let (mut recording, setup, probe) = open_recording(&job.recording, &config, &settings.topics, settings.ground_truth, &[Role::Detections])?;
     let roles = recording.roles();
     let initial_pose = job.initial_pose.map(|s| super::likelihood::parse_pose("--initial-pose", s)).transpose()?;
     if initial_pose.is_some() && settings.init == Init::Global {
@@ -369,7 +369,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     };
 
     let mut replay = Replay::new(params, model.clone(), map, config.robot);
-    replay.preload_static(&static_transforms);
+    replay.preload_static(&probe.static_transforms);
     let mut scene = Scene::new(VizParams::default());
     let mut data = SummaryBuilder::default();
     let mut frames = Vec::new();
@@ -440,7 +440,8 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
             frames_without_ground_truth: counts.frames_without_ground_truth,
             frames_before_start: counts.frames_before_start,
             late_messages: late,
-            unknown_class_detections: merged(&counts.unknown_class_detections, &recording.skips().borrow().unknown_classes),
+            // (The reader leaves out the unknown classes: the replay sees none.)
+            unknown_class_detections: recording.skips().borrow().unknown_classes.clone(),
             empty_camera_frames: counts.empty_camera_frames,
             wall_time_s: started.elapsed().as_secs_f64(),
         },
@@ -478,20 +479,26 @@ const MAX_SKIP_LINES: usize = 200;
 /// Messages read from the start of a recording for its setup (`Recording::probe`).
 const PROBE_MESSAGES: usize = 200_000;
 
-/// Opens a recording under `config` and `settings`: roles, the probe of its
-/// start and the setup it decides (angle of view, camera mount, sources,
-/// clock), with the reader's checks set from the resolved model, and the
-/// static transforms of its start. `required` roles must have a topic.
-pub fn open_recording(path: &Path, config: &Config, settings: &Settings, required: &[Role]) -> anyhow::Result<(Recording, Setup, Vec<semloc::replay::input::Input>)> {
+/// Opens a recording under `config` and the topic flags: roles, the probe
+/// of its start and the setup it decides (angle of view, camera mount,
+/// sources, clock), with the reader's checks set from the resolved model.
+/// `required` roles must have a topic.
+pub fn open_recording(
+    path: &Path,
+    config: &Config,
+    topic_flags: &super::topics::TopicArgs,
+    ground_truth: GroundTruthChoice,
+    required: &[Role],
+) -> anyhow::Result<(Recording, Setup, Probe)> {
     let mut topics = config.topics.clone();
-    topics.extend(settings.topics.overrides());
+    topics.extend(topic_flags.overrides());
     let options = ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()), max_stamp_offset_ns: config.max_stamp_offset_ns, ..ReadOptions::default() };
     let mut recording = Recording::open(path, &options)?;
     recording.require(required)?;
     let probe = recording.probe(PROBE_MESSAGES)?;
-    let setup = semloc::io::setup::resolve(config, &probe, &recording, settings.ground_truth)?;
+    let setup = semloc::io::setup::resolve(config, &probe, &recording, ground_truth)?;
     recording.set_checks(Some(DetectionLimits::of(&setup.sensor)), probe.clock_offsets_ns.clone());
-    Ok((recording, setup, probe.static_transforms))
+    Ok((recording, setup, probe))
 }
 
 /// One line on the sources the run uses.
@@ -509,15 +516,6 @@ pub fn setup_line(setup: &Setup) -> String {
     let mut parts = vec![gt, motion, format!("frames from {}", setup.clock.describe())];
     parts.extend(setup.notes.iter().cloned());
     parts.join("; ")
-}
-
-/// Unknown-class counts of the replay and of the reader, together.
-fn merged(a: &std::collections::BTreeMap<String, u64>, b: &std::collections::BTreeMap<String, u64>) -> std::collections::BTreeMap<String, u64> {
-    let mut out = a.clone();
-    for (k, n) in b {
-        *out.entry(k.clone()).or_default() += n;
-    }
-    out
 }
 
 /// The checks of the settings alone (before any file is read).

@@ -266,40 +266,35 @@ impl SkipLog {
         t.detections += detections;
     }
 
-    /// A whole message skipped (`detections` in it, when known).
+    /// A skip: a whole message (`detections` in it, when known, are
+    /// skipped with it) or one detection in a message that is used (and
+    /// counted in [`Self::read`]; `detections` is then 0).
     pub fn record(&mut self, skip: Skip, detections: u64) {
-        let t = self.entry(&skip.topic, skip.role);
-        t.messages += 1;
-        t.skipped_messages += 1;
-        t.benign_messages += u64::from(skip.reason.is_benign());
-        t.detections += detections;
-        t.skipped_detections += detections;
-        let e = t.reasons.entry(skip.reason.kind()).or_insert((0, skip.reason.to_string()));
-        e.0 += 1;
-        self.fresh.push(skip);
-    }
-
-    /// One detection skipped in a message that is used (counted in [`Self::read`]).
-    pub fn record_detection(&mut self, skip: Skip) {
         if let SkipReason::UnknownClass { class } = &skip.reason {
             *self.unknown_classes.entry(class.clone()).or_default() += 1;
         }
+        let benign = u64::from(skip.reason.is_benign());
         let t = self.entry(&skip.topic, skip.role);
-        t.skipped_detections += 1;
-        t.benign_detections += u64::from(skip.reason.is_benign());
-        let e = t.reasons.entry(skip.reason.kind()).or_insert((0, skip.reason.to_string()));
-        e.0 += 1;
+        match skip.unit {
+            Unit::Message => {
+                t.messages += 1;
+                t.skipped_messages += 1;
+                t.benign_messages += benign;
+                t.detections += detections;
+                t.skipped_detections += detections;
+            }
+            Unit::Detection(_) => {
+                t.skipped_detections += 1;
+                t.benign_detections += benign;
+            }
+        }
+        t.reasons.entry(skip.reason.kind()).or_insert((0, skip.reason.to_string())).0 += 1;
         self.fresh.push(skip);
     }
 
     /// The skips since the last call, in reading order.
     pub fn take_fresh(&mut self) -> Vec<Skip> {
         std::mem::take(&mut self.fresh)
-    }
-
-    /// Messages and detections skipped, over all topics.
-    pub fn total_skipped(&self) -> u64 {
-        self.topics.values().map(|t| t.skipped_messages + t.skipped_detections).sum()
     }
 }
 
@@ -340,7 +335,7 @@ mod tests {
         }
         let skip = |unit| Skip { topic: "/d".into(), role: Role::Detections, log_time_ns: 5, unit, reason: SkipReason::NoHypothesis };
         log.record(skip(Unit::Message), 0);
-        log.record_detection(skip(Unit::Detection(1)));
+        log.record(skip(Unit::Detection(1)), 0);
         let t = &log.topics["/d"];
         assert_eq!((t.messages, t.skipped_messages, t.detections, t.skipped_detections), (10, 1, 18, 1));
         assert_eq!(t.reason_summary(), "no hypothesis: 2");

@@ -31,6 +31,7 @@ use super::InputError;
 use super::faults::{DetectionLimits, Skip, SkipLog, SkipReason, StampCheck, Unit};
 use super::ros2::{self, MsgType};
 use crate::geometry::Pose2;
+use crate::replay::CLOCK_MATCH_NS;
 use crate::replay::input::{Camera, Input, NamedDetection, Role};
 
 /// How messages are encoded in a written recording.
@@ -194,6 +195,12 @@ pub struct Recording {
     options: ReadOptions,
     wheel_joints: (String, String),
     skips: Rc<RefCell<SkipLog>>,
+    /// `stamp - log time` of the recording as a whole (the median of the
+    /// topics' usual offsets): a message with an unset stamp is placed at
+    /// its log time plus this, on the clock of the others' stamps (a bag
+    /// recorded on wall time with simulated stamps would otherwise put it
+    /// decades ahead and push everything else out of the reorder window).
+    stamp_clock_offset_ns: i64,
 }
 
 /// What the start of a recording tells before it is replayed (see [`Recording::probe`]).
@@ -210,7 +217,7 @@ pub struct Probe {
     /// Median `stamp - log time` per topic.
     pub clock_offsets_ns: BTreeMap<String, i64>,
     /// Detection messages and camera stamps (CameraInfo or Image) seen, and
-    /// how many detection stamps equal a camera stamp (within 1 ms).
+    /// how many detection stamps equal a camera stamp (within `CLOCK_MATCH_NS`).
     pub detection_messages: u64,
     /// Detection messages with no detection in them (a detector that publishes
     /// these is not one that skips empty frames).
@@ -295,7 +302,9 @@ impl Recording {
         }
         let wheel_joints = options.wheel_joints.clone().unwrap_or((topics::LEFT_WHEEL.into(), topics::RIGHT_WHEEL.into()));
         let skips = Rc::new(RefCell::new(SkipLog::new(options.max_stamp_offset_ns, options.clock_offsets_ns.clone())));
-        Ok(Self { file, roles, options: options.clone(), wheel_joints, skips })
+        let mut recording = Self { file, roles, options: options.clone(), wheel_joints, skips, stamp_clock_offset_ns: 0 };
+        recording.stamp_clock_offset_ns = recording_offset(&options.clock_offsets_ns);
+        Ok(recording)
     }
 
     pub fn path(&self) -> &Path {
@@ -318,6 +327,7 @@ impl Recording {
     /// the skip log starts afresh.
     pub fn set_checks(&mut self, limits: Option<DetectionLimits>, clock_offsets_ns: BTreeMap<String, i64>) {
         self.options.limits = limits;
+        self.stamp_clock_offset_ns = recording_offset(&clock_offsets_ns);
         self.options.clock_offsets_ns = clock_offsets_ns;
         *self.skips.borrow_mut() = SkipLog::new(self.options.max_stamp_offset_ns, self.options.clock_offsets_ns.clone());
     }
@@ -380,13 +390,18 @@ impl Recording {
             if a.role == Role::Detections && probe.detections_frame.is_none() && matches!(a.codec, Codec::Cdr(_)) {
                 probe.detections_frame = frame_id_of(&m.data);
             }
-            for input in &decoded.inputs {
-                if let Some(stamp) = decoded.stamp_ns {
-                    let v = offsets.entry(a.topic.clone()).or_default();
-                    if v.len() < 50 {
-                        v.push(stamp.saturating_sub(m.log_time_ns as i64));
-                    }
+            // The stamps `inputs` checks: the message's, or each `/tf` transform's.
+            let dynamic_transforms = decoded.inputs.iter().filter_map(|i| match i {
+                Input::Transform { t_ns, is_static: false, .. } => Some(*t_ns),
+                _ => None,
+            });
+            let v = offsets.entry(a.topic.clone()).or_default();
+            for stamp in decoded.stamp_ns.into_iter().chain(dynamic_transforms) {
+                if v.len() < 50 {
+                    v.push(stamp.saturating_sub(m.log_time_ns as i64));
                 }
+            }
+            for input in &decoded.inputs {
                 match input {
                     Input::Transform { parent, child, is_static, .. } => {
                         probe.tf_edges.insert((parent.clone(), child.clone()));
@@ -421,12 +436,13 @@ impl Recording {
         probe.detections_on_camera_stamps = detection_stamps
             .iter()
             .filter(|&&t| {
-                let k = camera_stamps.partition_point(|&c| c < t.saturating_sub(1_000_000));
-                camera_stamps.get(k).is_some_and(|&c| c.abs_diff(t) <= 1_000_000)
+                let k = camera_stamps.partition_point(|&c| c < t.saturating_sub(CLOCK_MATCH_NS));
+                camera_stamps.get(k).is_some_and(|&c| c.abs_diff(t) <= CLOCK_MATCH_NS as u64)
             })
             .count() as u64;
         probe.clock_offsets_ns = offsets
             .into_iter()
+            .filter(|(_, v)| !v.is_empty())
             .map(|(topic, mut v)| {
                 v.sort_unstable();
                 (topic, v[v.len() / 2])
@@ -455,11 +471,10 @@ impl Recording {
     /// Every input with its log time, in `log_time` order (stamps as
     /// recorded); what cannot be used goes to the skip log instead.
     pub fn inputs(&mut self) -> Result<impl Iterator<Item = Result<(u64, Input), InputError>> + '_, InputError> {
-        let Recording { file, roles, wheel_joints, options, skips, .. } = self;
-        let messages = file.messages()?;
+        let Recording { file, roles, wheel_joints, options, skips, stamp_clock_offset_ns } = self;
+        let mut messages = file.messages()?;
         let mut camera: Option<Camera> = None;
         let mut ready: std::collections::VecDeque<(u64, Input)> = Default::default();
-        let mut messages = messages;
         Ok(std::iter::from_fn(move || {
             loop {
                 if let Some(item) = ready.pop_front() {
@@ -470,7 +485,9 @@ impl Recording {
                     Err(e) => return Some(Err(e)),
                 };
                 let Some(a) = roles.get(&m.channel_id) else { continue };
-                let ctx = Context { topic: &a.topic, log_time_ns: m.log_time_ns as i64, wheels: wheel_joints, limits: options.limits.as_ref() };
+                // An unset stamp falls back to the log time, moved onto the stamps' clock.
+                let fallback = (m.log_time_ns as i64).saturating_add(*stamp_clock_offset_ns);
+                let ctx = Context { topic: &a.topic, log_time_ns: fallback, wheels: wheel_joints, limits: options.limits.as_ref() };
                 let mut log = skips.borrow_mut();
                 let skip = |unit: Unit, reason: SkipReason| Skip { topic: a.topic.clone(), role: a.role, log_time_ns: m.log_time_ns, unit, reason };
                 match decode(a, &m.data, &ctx, &mut camera) {
@@ -483,7 +500,7 @@ impl Recording {
                             }
                         }
                         for (k, reason) in decoded.detection_skips {
-                            log.record_detection(skip(Unit::Detection(k), reason));
+                            log.record(skip(Unit::Detection(k), reason), 0);
                         }
                         let mut outlier = None;
                         for input in decoded.inputs {
@@ -535,7 +552,14 @@ pub fn decode_message(
     decode(&Assigned { role, topic: topic.into(), codec }, data, &ctx, camera).map(|d| d.inputs)
 }
 
-/// What the decoder needs besides the bytes.
+/// The median of the topics' usual clock offsets (0 without any).
+fn recording_offset(offsets: &BTreeMap<String, i64>) -> i64 {
+    let mut v: Vec<i64> = offsets.values().copied().collect();
+    v.sort_unstable();
+    v.get(v.len() / 2).copied().unwrap_or(0)
+}
+
+/// What the decoder needs besides the bytes (`log_time_ns`: what an unset stamp falls back to).
 struct Context<'a> {
     topic: &'a str,
     log_time_ns: i64,

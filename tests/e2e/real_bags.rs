@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
-use super::common::{s, semloc, text};
+use super::common::{oracle_script, python, s, semloc, text};
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("semloc-real-bags-{name}-{}", std::process::id()));
@@ -203,4 +203,27 @@ fn a_camera_off_the_axle_on_tf_static_localizes_as_well_and_ignoring_it_hurts() 
     assert!(rmse(&i) > 1.5 * rmse(&m), "ignoring the mount: {} vs {}", rmse(&i), rmse(&m));
     let (out, _) = text(&semloc(&["inspect", s(&mounted)]));
     assert!(out.contains("camera mount from /tf_static (base_link -> camera_optical_frame): x 0.300 m, y 0.000 m, yaw 0.00 deg"), "{out}");
+}
+
+#[test]
+fn a_bag_recorded_on_wall_time_with_simulated_stamps_replays_like_the_original() {
+    // Written by the reference Python writer: log times 1.7e9 s ahead of the
+    // stamps, 0-80 ms of receive jitter; CameraInfo's stamp is unset (0), so
+    // it falls back to its log time, moved onto the stamps' clock.
+    let d = dir("wall");
+    let (sim, map) = simulate(&d, "sim", 120, &["--inject-faults", "nan-imu,future-stamp"]);
+    let wall = d.join("wall.mcap");
+    let o = std::process::Command::new(python()).arg(oracle_script("relog_wall_clock.py")).args([s(&sim), s(&wall)]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (a, _) = replay(&sim, &map, &[]);
+    let (b, o) = replay(&wall, &map, &[]);
+    assert!(o.status.success(), "{:?}", text(&o));
+    assert_eq!(b["frames"], a["frames"]);
+    assert_eq!(b["late_messages"].as_u64(), Some(0), "{b}");
+    // The same faults are found (the stamp test measures against each topic's own clock offset) and nothing else.
+    for (topic, reason) in [("/imu/data", "not finite"), ("/detections", "stamp far from log time")] {
+        assert_eq!(b["messages"][topic]["skip_reasons"][reason]["count"].as_u64(), Some(3), "{topic}: {b}");
+        assert_eq!(b["messages"][topic]["skip_reasons"].as_object().unwrap().len(), 1, "{topic}: {b}");
+    }
+    assert!((rmse(&a) - rmse(&b)).abs() < 0.03, "{} vs {}", rmse(&a), rmse(&b));
 }
