@@ -92,6 +92,15 @@ fn broken_messages_of_every_kind_are_skipped_and_counted_and_strict_names_the_fi
     // Three detection frames lost to their stamps; the accuracy is the clean run's within noise.
     assert_eq!(b["frames"].as_u64().unwrap() + 3, c["frames"].as_u64().unwrap());
     assert!((rmse(&b) - rmse(&c)).abs() < 0.03, "{} vs {}", rmse(&b), rmse(&c));
+    // Each skip is a WARN line in the .rrd's log (read back by the Rerun CLI).
+    let rrd = d.join("broken.rrd");
+    let o = semloc(&["replay", s(&broken), "--map", s(&map), "--output", s(&rrd), "--quiet", "--init", "local", "--particles", "2000"]);
+    assert!(o.status.success(), "{:?}", text(&o));
+    let (ok, out, err) = super::replay::rerun_cli(&["rrd", "print", "-vvv", s(&rrd)]);
+    assert!(ok, "{err}");
+    for line in ["skipped: topic /imu/data: message at log time", "skipped: topic /detections: message at log time", ", detection #"] {
+        assert!(out.contains(line), "{line:?} not in the .rrd's log");
+    }
     // --strict: the first broken message, by file, topic, log time and field.
     let (_, o) = replay(&broken, &map, &["--strict"]);
     let (_, err) = text(&o);

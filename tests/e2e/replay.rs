@@ -17,7 +17,7 @@ fn rerun() -> PathBuf {
     p
 }
 
-fn rerun_cli(args: &[&str]) -> (bool, String, String) {
+pub fn rerun_cli(args: &[&str]) -> (bool, String, String) {
     let o = Command::new(rerun()).args(args).env("RERUN_ANALYTICS", "0").output().expect("run rerun");
     let (out, err) = text(&o);
     (o.status.success(), out, err)
