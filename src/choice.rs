@@ -82,7 +82,8 @@ macro_rules! named {
 
 named!(Association, "association", [Rfs => "rfs", Mld => "mld"]);
 named!(Init, "initialisation", [Global => "global", Local => "local"]);
-named!(Preset, "filter preset", [Adaptive => "adaptive", Plain => "plain", Recovery => "recovery"]);
+named!(Preset, "filter preset", [Adaptive => "adaptive", Plain => "plain", Recovery => "recovery", Reference => "reference"]);
+named!(crate::filter::PointEstimate, "point estimate", [Cluster => "cluster", Mean => "mean"]);
 named!(crate::io::setup::GroundTruthChoice, "ground-truth source", [Auto => "auto", Pose => "pose", Tf => "tf"]);
 named!(crate::sim::write::GroundTruthOut, "ground-truth output", [Pose => "pose", Tf => "tf", Odometry => "odometry"]);
 named!(crate::sim::write::Fault, "fault", [

@@ -302,6 +302,76 @@ impl OdometryNoise {
     }
 }
 
+/// Noise on the distance travelled and the heading change of each frame's
+/// motion, standard deviations linear in them: `distance_fraction |trans| +
+/// distance_floor_m` and `heading_fraction |rot1 + rot2| + heading_floor_rad`
+/// (added to `rot2`; the direction of travel `rot1` is kept). The shape of
+/// the plain reference implementation of the paper (issue "sim-to-real"):
+/// 5 % + 2 cm and 5 % + 1 deg per frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DistanceHeadingNoise {
+    pub distance_fraction: f64,
+    pub distance_floor_m: f64,
+    pub heading_fraction: f64,
+    pub heading_floor_rad: f64,
+}
+
+impl DistanceHeadingNoise {
+    /// The plain reference's values: 5 % + 2 cm, 5 % + 1 deg.
+    pub const REFERENCE: Self = Self { distance_fraction: 0.05, distance_floor_m: 0.02, heading_fraction: 0.05, heading_floor_rad: 0.017_453_292_519_943_295 };
+}
+
+/// The motion model's noise: Probabilistic Robotics Table 5.6 (semloc's
+/// default) or noise on distance and heading per frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MotionNoise {
+    RotTransRot(OdometryNoise),
+    DistanceHeading(DistanceHeadingNoise),
+}
+
+impl Default for MotionNoise {
+    fn default() -> Self {
+        Self::RotTransRot(OdometryNoise::default())
+    }
+}
+
+impl From<OdometryNoise> for MotionNoise {
+    fn from(n: OdometryNoise) -> Self {
+        Self::RotTransRot(n)
+    }
+}
+
+impl MotionNoise {
+    pub fn validate(&self) -> Result<(), ParamError> {
+        match self {
+            Self::RotTransRot(n) => n.validate(),
+            Self::DistanceHeading(n) => {
+                let fields = [
+                    ("distance_fraction", n.distance_fraction),
+                    ("distance_floor_m", n.distance_floor_m),
+                    ("heading_fraction", n.heading_fraction),
+                    ("heading_floor_rad", n.heading_floor_rad),
+                ];
+                for (name, v) in fields {
+                    ParamError::check(v.is_finite() && v >= 0.0, format!("motion noise {name}"), v, "a finite value >= 0")?;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Standard deviations of (rot1, trans, rot2) for a motion (for
+    /// [`OdometryNoise::sample_with_sigmas`]).
+    pub fn sigmas(&self, m: &RelativeMotion) -> [f64; 3] {
+        match self {
+            Self::RotTransRot(n) => n.sigmas(m),
+            Self::DistanceHeading(n) => {
+                [0.0, n.distance_fraction * m.trans.abs() + n.distance_floor_m, n.heading_fraction * wrap_angle(m.rot1 + m.rot2).abs() + n.heading_floor_rad]
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -430,5 +500,21 @@ mod tests {
         }
         assert_eq!(OdometryNoise::ZERO.sample(&m, &mut rng), m);
         assert!(OdometryNoise { alpha1: -1.0, ..noise }.validate().is_err());
+    }
+
+    #[test]
+    fn distance_heading_noise_keeps_the_direction_of_travel() {
+        let n = MotionNoise::DistanceHeading(DistanceHeadingNoise::REFERENCE);
+        let m = RelativeMotion { rot1: 0.1, trans: 0.5, rot2: 0.2 };
+        let [s1, st, s2] = n.sigmas(&m);
+        assert_eq!(s1, 0.0);
+        assert!((st - (0.05 * 0.5 + 0.02)).abs() < 1e-15);
+        assert!((s2 - (0.05 * 0.3 + 1f64.to_radians())).abs() < 1e-15);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let moved = OdometryNoise::sample_with_sigmas(&m, n.sigmas(&m), &mut rng);
+        assert_eq!(moved.rot1, m.rot1);
+        assert!(moved.trans != m.trans && moved.rot2 != m.rot2);
+        assert!(MotionNoise::DistanceHeading(DistanceHeadingNoise { heading_floor_rad: f64::NAN, ..DistanceHeadingNoise::REFERENCE }).validate().is_err());
+        assert_eq!(MotionNoise::default(), MotionNoise::RotTransRot(OdometryNoise::default()));
     }
 }

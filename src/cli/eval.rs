@@ -70,6 +70,10 @@ pub struct RunArgs {
     /// Also the kidnapping study over seeds 1..=N: fig4 from a local start, the robot carried away at frame 150; the default filter, the plain one, the default without its check, and a reference detector knowing both poses (how much the frames after the kidnapping tell).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub kidnap_seeds: Option<u64>,
+    /// Also the sim-to-real study over seeds 1..=N: hallway, fig4 and office as the model draws them and realistic
+    /// (`NAME-realistic`), the default filter and the plain reference, local and global start.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub realistic_seeds: Option<u64>,
     /// Leave out the Table I grid (run only the studies asked for).
     #[arg(long, conflicts_with = "quick")]
     pub skip_table1: bool,
@@ -119,6 +123,7 @@ fn run_grid(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
         global_seeds: a.global_seeds,
         kidnap_seeds: a.kidnap_seeds,
         skip_table1: a.skip_table1,
+        realistic_seeds: a.realistic_seeds,
     }
     .with_quick_grid();
     let mut todo = cells(&spec);

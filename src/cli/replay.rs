@@ -96,12 +96,17 @@ pub struct Settings {
     /// Data association: random finite sets (eq. 8) or maximum-likelihood (the paper's baseline).
     #[arg(long, default_value_t = Association::Rfs, value_parser = super::choice::<Association>())]
     pub association: Association,
-    /// Filter preset: adaptive (semloc's default: Algorithm 1 plus the techniques of docs/filter.md), plain (the paper's Algorithm 1), recovery (plain plus augmented-MCL uniform resets).
+    /// Filter preset: adaptive (semloc's default: Algorithm 1 plus the techniques of docs/filter.md), plain (the paper's Algorithm 1), recovery (plain plus augmented-MCL uniform resets),
+    /// reference (a plain implementation of the paper: eq. (8) exact with --likelihood auto, noise on distance and heading, the weighted mean; use --particles 5000).
     #[arg(long, default_value_t = Preset::Adaptive, value_parser = super::choice::<Preset>())]
     pub filter: Preset,
     /// Switch techniques of the adaptive filter off: area, proposal, augmented, kld, check (comma-separated).
     #[arg(long, value_delimiter = ',', value_parser = super::choice::<Technique>())]
     pub without: Vec<Technique>,
+    /// Point estimate reported: cluster (the mean of the heaviest cluster) or mean (the weighted mean of all
+    /// particles); default: the preset's (cluster, reference: mean).
+    #[arg(long, value_parser = super::choice::<semloc::filter::PointEstimate>())]
+    pub estimate: Option<semloc::filter::PointEstimate>,
     /// Temper a global search: the likelihood to this power in (0, 1] until the filter first reports itself converged (off by default; 0.5 helped the adaptive filter at 5K particles on fig4, not everywhere: see docs/filter.md, "The filter").
     #[arg(long)]
     pub search_tempering: Option<f64>,
@@ -295,10 +300,17 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
         bail!("--initial-pose is for --init local");
     }
     let preset = settings.without.iter().fold(settings.filter.params(settings.particles), |p, t| p.without(*t));
+    // The reference computes eq. (8) exactly unless another method is asked for.
+    let likelihood = if settings.filter == Preset::Reference && settings.likelihood == LikelihoodMethod::Auto {
+        preset.likelihood
+    } else {
+        semloc::likelihood::LikelihoodConfig::with_method(settings.likelihood)
+    };
     let filter = FilterParams {
         association: settings.association,
-        likelihood: semloc::likelihood::LikelihoodConfig::with_method(settings.likelihood),
-        motion_noise: config.motion_noise,
+        likelihood,
+        estimate: settings.estimate.unwrap_or(preset.estimate),
+        motion_noise: config.motion_noise.map_or(preset.motion_noise, Into::into),
         seed: settings.seed,
         search_tempering: settings.search_tempering,
         ..preset
@@ -548,6 +560,7 @@ fn filter_name(s: &Settings) -> String {
     std::iter::once(s.filter.name().to_string())
         .chain(s.without.iter().map(|t| format!("without {}", t.name())))
         .chain(s.search_tempering.map(|b| format!("search tempered to the power {b}")))
+        .chain(s.estimate.map(|e| format!("estimate {}", e.name())))
         .collect::<Vec<_>>()
         .join(", ")
 }

@@ -64,6 +64,11 @@ pub struct Args {
     /// nan-ground-truth, box-outside-image, bearing-outside-fov, unknown-class, no-hypothesis, future-stamp.
     #[arg(long, value_delimiter = ',')]
     pub inject_faults: Vec<String>,
+    /// How the recording departs from the filter's models: a preset (none, realistic) or a realism JSON file
+    /// (docs/recordings.md, "Realism").
+    /// (default: the scenario's: none, or realistic for a `NAME-realistic` scenario)
+    #[arg(long)]
+    pub realism: Option<String>,
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
@@ -79,6 +84,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             faults.push(semloc::choice::parse::<Fault>(name)?);
         }
     }
+    let realism = args.realism.as_deref().map(semloc::io::realism::realism_from_arg).transpose().context("--realism")?;
     let given = match &args.config {
         Some(path) => Some(ConfigFile::read(path)?.resolve(path)?),
         None => None,
@@ -86,6 +92,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     // The file's sensor and robot, or the scenario's (`simulate` checks that the map's classes are the sensor's).
     let (sc, model, run) = scenarios::simulated_with(&args.scenario, args.seed, args.frames, |sc| {
         sc.laps = args.laps.unwrap_or(sc.laps);
+        if let Some(r) = realism {
+            sc.sim.realism = r;
+        }
         if let Some(c) = &given {
             sc.sensor = c.sensor.params().clone();
             sc.sim.robot = c.robot;
@@ -117,6 +126,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     ]);
     if let Some(name) = map_name {
         metadata.insert("map".into(), name);
+    }
+    if !sc.sim.realism.is_none() {
+        metadata.insert("realism".into(), semloc::io::realism::RealismFile::describe(&sc.sim.realism).to_json());
     }
     let encoding = args.format;
     let options = WriteOptions {

@@ -66,6 +66,8 @@ pub enum Filter {
     NoCheck,
     /// The default with a tempered search (`FilterParams::SEARCH_TEMPERING`; not in the study).
     Tempered,
+    /// A plain reference implementation of the paper (`FilterParams::reference`).
+    Reference,
     /// No filter: the copy of the true path the exact alias posterior favours (`alias`).
     AliasOracle,
     /// No filter: the kidnapping's clairvoyant detector (`kidnap`), knowing both poses.
@@ -86,6 +88,7 @@ impl Filter {
             Filter::NoKld => "adaptive without KLD",
             Filter::NoCheck => "adaptive without predictive check",
             Filter::Tempered => "adaptive with tempered search",
+            Filter::Reference => "plain reference",
             Filter::AliasOracle => "exact alias posterior (oracle)",
             Filter::KidnapOracle => "likelihood ratio knowing both poses (oracle)",
         }
@@ -109,6 +112,7 @@ impl Filter {
             Filter::NoKld => a.without(Technique::Kld),
             Filter::NoCheck => a.without(Technique::Check),
             Filter::Tempered => FilterParams { search_tempering: Some(FilterParams::SEARCH_TEMPERING), ..a },
+            Filter::Reference => Preset::Reference.params(particles),
         })
     }
 }
@@ -160,6 +164,10 @@ pub struct Cell {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub kidnap_frame: Option<usize>,
 }
+
+/// Scenarios of the sim-to-real study (`semloc eval --realistic-seeds`):
+/// each as the model draws it and with the realistic preset.
+pub const REALISTIC_SCENARIOS: [&str; 6] = ["hallway", "hallway-realistic", "fig4", "fig4-realistic", "office", "office-realistic"];
 
 /// Scenarios of the global-localization study (`semloc eval --global-seeds`).
 pub const GLOBAL_SCENARIOS: [&str; 4] = ["hallway", "fig4", "fig9", "office"];
@@ -222,6 +230,9 @@ pub struct CellResult {
     /// Frames where the filter stopped reporting itself converged (to uncertain or lost).
     #[serde(default)]
     pub unconverged_frames: Vec<u64>,
+    /// First frames of the divergences after a convergence (3 frames over 2 m, `replay::divergence`).
+    #[serde(default)]
+    pub diverged_frames: Vec<u64>,
     /// Kidnapped runs: the first frame of 10 under 1 m after the kidnapping,
     /// and seconds from the kidnapping to the last of those 10 frames.
     #[serde(default)]
@@ -260,7 +271,8 @@ pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod
         Filter::KidnapOracle => run_kidnap_oracle_cell(cell, frames),
         f => {
             let params = f.params(cell.column.particles).ok_or_else(|| EvalError::Cell(format!("{} runs no filter", f.name())))?;
-            let likelihood = LikelihoodConfig::with_method(likelihood);
+            // The reference computes eq. (8) exactly whatever the grid's method.
+            let likelihood = if f == Filter::Reference { params.likelihood } else { LikelihoodConfig::with_method(likelihood) };
             run_cell_with(cell, frames, FilterParams { association: cell.column.association, likelihood, seed: cell.seed, ..params })
         }
     }
@@ -281,7 +293,7 @@ pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -
     for (k, (f, prepared)) in frames.iter().zip(&prepared).enumerate() {
         let frame = k as u64 + 1;
         let report = filter.step(&f.motion, prepared)?;
-        track.push(f, &report.estimate.robust);
+        track.push(f, &report.estimate.pose);
         if let Some(previous) = report.status_changed_from {
             if previous == Localization::Converged {
                 unconverged.push(frame);
@@ -432,6 +444,7 @@ impl Track {
             self_converged_frame: None,
             lost_frames: Vec::new(),
             unconverged_frames: Vec::new(),
+            diverged_frames: detector.divergence_frames(),
             reconvergence_frame,
             reconverged_after_s: reconvergence_frame.and_then(completed_s).zip(kidnap_s).map(|(a, b)| a - b),
             mean_particles: 0.0,
@@ -646,6 +659,7 @@ mod tests {
             self_converged_frame: None,
             lost_frames: Vec::new(),
             unconverged_frames: Vec::new(),
+            diverged_frames: Vec::new(),
             reconvergence_frame: None,
             reconverged_after_s: None,
             mean_particles: 1.0,

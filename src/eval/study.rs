@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Cell, CellResult, Column, EvalError, Filter, GLOBAL_SCENARIOS, KIDNAP, ScalingRow, Spread, grid, scaling_point, table, table1_columns};
+use super::{Cell, CellResult, Column, EvalError, Filter, GLOBAL_SCENARIOS, KIDNAP, REALISTIC_SCENARIOS, ScalingRow, Spread, grid, scaling_point, table, table1_columns};
 use crate::filter::{Association, Init};
 use crate::likelihood::LikelihoodMethod;
 use crate::stats::quantile;
@@ -30,6 +30,8 @@ pub struct Spec {
     pub kidnap_seeds: Option<u64>,
     #[serde(default)]
     pub skip_table1: bool,
+    #[serde(default)]
+    pub realistic_seeds: Option<u64>,
 }
 
 /// The global study's columns: every study filter at the default budget,
@@ -47,6 +49,18 @@ pub fn global_columns(scenario: &str) -> Vec<Column> {
     // Where the map repeats itself, the copy the exact alias posterior favours.
     if !crate::sim::scenarios::aliases(scenario).is_empty() {
         columns.push(at(Filter::AliasOracle, 0));
+    }
+    columns
+}
+
+/// The sim-to-real study's columns: the default filter at its budget and
+/// the plain reference at its particle count, from a local and a global start.
+pub fn realistic_columns(_: &str) -> Vec<Column> {
+    let mut columns = Vec::new();
+    for init in [Init::Local, Init::Global] {
+        for (filter, particles) in [(Filter::Adaptive, crate::filter::DEFAULT_PARTICLES), (Filter::Reference, crate::filter::REFERENCE_PARTICLES)] {
+            columns.push(Column { filter, ..Column::plain(Association::Rfs, init, particles) });
+        }
     }
     columns
 }
@@ -118,6 +132,14 @@ pub fn cells(spec: &Spec) -> Vec<Cell> {
         let names: Vec<String> = GLOBAL_SCENARIOS.iter().map(|s| s.to_string()).collect();
         // The plain RFS(G) runs at Table I's count are Table I's own: run once.
         for c in grid(&names, global_columns, &(1..=n).collect::<Vec<_>>()) {
+            if !cells.contains(&c) {
+                cells.push(c);
+            }
+        }
+    }
+    if let Some(n) = spec.realistic_seeds {
+        let names: Vec<String> = REALISTIC_SCENARIOS.iter().map(|s| s.to_string()).collect();
+        for c in grid(&names, realistic_columns, &(1..=n).collect::<Vec<_>>()) {
             if !cells.contains(&c) {
                 cells.push(c);
             }
@@ -254,10 +276,19 @@ pub fn tables_markdown(r: &Results) -> String {
         .cloned()
         .collect();
     let global_md = if global.is_empty() { String::new() } else { table::global_markdown(&global) };
+    let realistic: Vec<CellResult> = r
+        .cells
+        .iter()
+        .filter(|c| c.cell.kidnap_frame.is_none() && c.cell.seed <= r.spec.realistic_seeds.unwrap_or(0))
+        .filter(|c| REALISTIC_SCENARIOS.contains(&c.cell.scenario.as_str()) && realistic_columns(&c.cell.scenario).contains(&c.cell.column))
+        .cloned()
+        .collect();
+    let realistic_md = if realistic.is_empty() { String::new() } else { table::realistic_markdown(&realistic) };
     let kidnapped: Vec<CellResult> = r.cells.iter().filter(|c| c.cell.kidnap_frame.is_some()).cloned().collect();
     let kidnap_md = if kidnapped.is_empty() { String::new() } else { table::kidnap_markdown(&kidnapped) };
     let studies = [
         ("Global localization (beyond the paper)", &global_md, format!("Fresh simulations of seeds 1..={}, global start, RFS, at most {} particles: semloc's default filter (`adaptive`), the paper's plain filter at the same particle count, and the default with each technique off in turn; then the default and the plain filter at Table I's RFS(G) particle count (hallway 3K, fig4 5K, fig9 24K; the paper's RFS(G) PE / OE there: 0.26 m / 2.69 deg on its real hallway data, 0.72 m / 9.17 deg, 2.35 m / 4.05 deg). `converged within 60 s`: 10 consecutive frames under 1 m, the last of them at most 60 s into the recording. RMSE after convergence: from the first of those frames to the end. Where the map repeats itself (fig9), the `exact alias posterior` row is no filter: each frame it takes the true path or the copy of it shifted by one tile that the exact posterior over those copies favours (its MAP; `eval::alias`; the truth only when it leads outright, a tie counts as the copy), about where an exact filter's heaviest mode would be. It is not a strict bound: a filter may land on the truth by chance where the copies tie or the truth trails narrowly.", r.spec.global_seeds.unwrap_or(0), crate::filter::DEFAULT_PARTICLES)),
+        ("Sim to real (beyond the paper)", &realistic_md, format!("Fresh simulations of seeds 1..={}: hallway, fig4 and office as the filter's models draw them, and each `-realistic` variant, which departs from them as real robots' recordings do (`sim::Realism::REALISTIC`, docs/recordings.md, \"Realism\": wheels 3 % and 1 % off their radius, a 5 mrad/s gyro bias that wanders, 4096-tick encoders, 3 ms stamp jitter and 1 % of the IMU and encoder samples lost, objects 0.7 m wide seen at the image edge with box centres clipped to it, scores from other densities than the model's, 5 % duplicate detections). RFS; semloc's default filter (at most {} particles) and the plain reference (`FilterParams::reference`: Algorithm 1, eq. (8) exact, noise of 5 % + 2 cm and 5 % + 1 deg per frame, the weighted mean, {} particles), from a local start (1 m / 30 deg) and a global one. Errors against the true pose. `diverged`: runs with 3 consecutive frames over 2 m after converging. `false lost`: the filter's own `lost` reports while its estimate is within 2 m of the truth, per 1,000 frames after convergence.", r.spec.realistic_seeds.unwrap_or(0), crate::filter::DEFAULT_PARTICLES, crate::filter::REFERENCE_PARTICLES)),
         ("Kidnapping", &kidnap_md, format!("{} from a local start; just before frame {} the robot is carried to the mirror image of its pose through the map's centre, turned round (`eval::kidnap_pose`), {} frames in all. `stopped reporting converged`: frames from the kidnapping to the filter's own first report of `uncertain` or `lost` (no ground truth used); `reported lost`: runs with a `lost` report after the kidnapping, and frames to it. `re-converged`: 10 consecutive frames under 1 m after the kidnapping, seconds from the kidnapping to the last of them. No report before the kidnapping is about a kidnapping. The `likelihood ratio knowing both poses` row is no filter but a clairvoyant reference (`eval::kidnap`): it knows the true pose and the stale track, and raises an alarm when Page's CUSUM of each frame's exact log-likelihood ratio (eq. (8)) of the other pose against the one it believes (the truth, then the stale track) reaches {} nats; its mean run to a false alarm is at least e^{} frames (up to the simulator's truncation of bearings at the field of view). For identically distributed frames no detector has a smaller worst-case mean delay at the same false-alarm rate (Lorden 1971; Moustakides 1986). It is a reference, not a bound: one run of another detector may alarm sooner by chance, and these frames are not identically distributed, so another detector may be sooner even on average. It never re-localises.", KIDNAP.0, KIDNAP.1, KIDNAP.2, super::kidnap::CLAIRVOYANT_THRESHOLD_NATS, super::kidnap::CLAIRVOYANT_THRESHOLD_NATS)),
     ];
     for (title, md, text) in studies {

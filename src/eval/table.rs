@@ -134,6 +134,52 @@ pub fn global_markdown(results: &[CellResult]) -> String {
     out
 }
 
+/// `lost` reports while the estimate is within the divergence distance of
+/// the truth, and the frames from the first convergence on (the
+/// sim-to-real study's false alarms and their denominator).
+pub fn false_lost(r: &CellResult) -> (usize, usize) {
+    let Some(c) = r.convergence_frame else { return (0, 0) };
+    let near = crate::replay::DivergenceParams::default().diverge_m;
+    let false_reports = r.lost_frames.iter().filter(|f| **f >= c && r.position_errors_m.get(**f as usize - 1).is_some_and(|e| *e < near)).count();
+    (false_reports, r.frames + 1 - c as usize)
+}
+
+/// The sim-to-real study: per scenario, start and filter, convergence,
+/// accuracy after it, divergences and false `lost` reports.
+pub fn realistic_markdown(results: &[CellResult]) -> String {
+    let mut out = String::from(
+        "| scenario | start | filter | particles (K, at most) | converged within 60 s | RMSE after convergence (m): mean over converged | worst run | diverged | false lost per 1,000 frames | PE all frames (m) | OE all frames (deg) | mean particles |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (scenario, column, rs) in crate::eval::groups(results) {
+        let within = rs.iter().filter(|r| r.converged_by_s.is_some_and(|t| t <= CONVERGE_WITHIN_S)).count();
+        let after: Vec<f64> = rs.iter().filter_map(|r| r.rmse_after_convergence_m).collect();
+        let mean = |v: &[f64]| if v.is_empty() { "-".to_string() } else { format!("{:.3}", v.iter().sum::<f64>() / v.len() as f64) };
+        let worst = after.iter().copied().fold(f64::NAN, f64::max);
+        let diverged = rs.iter().filter(|r| !r.diverged_frames.is_empty()).count();
+        let (lost, frames) = rs.iter().map(|r| false_lost(r)).fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        let spread = |v: &[f64]| {
+            let s = crate::stats::Spread::of(v);
+            format!("{:.2} +- {:.2}", s.mean, s.std)
+        };
+        let _ = writeln!(
+            out,
+            "| {scenario} | {} | {} | {} | {within}/{} | {} | {} | {diverged}/{} | {} | {} | {} | {:.0} |",
+            column.init.name(),
+            column.filter.name(),
+            np(column.particles),
+            rs.len(),
+            mean(&after),
+            if worst.is_nan() { "-".into() } else { format!("{worst:.3}") },
+            rs.len(),
+            if frames == 0 { "-".into() } else { format!("{:.2} ({lost} in {frames})", 1000.0 * lost as f64 / frames as f64) },
+            spread(&rs.iter().map(|r| r.pe_m).collect::<Vec<_>>()),
+            spread(&rs.iter().map(|r| r.oe_deg).collect::<Vec<_>>()),
+            rs.iter().map(|r| r.mean_particles).sum::<f64>() / rs.len().max(1) as f64,
+        );
+    }
+    out
+}
+
 /// The kidnapping study: per filter, how fast the filter reported itself
 /// lost (and how often it did before the kidnapping) and whether it
 /// re-converged on the new pose within 60 s (an oracle never does: "-");

@@ -54,9 +54,35 @@ pub struct PredictiveCheck {
     /// takes off more than the allowance: the sum has no floor per frame.
     pub allowance: f64,
     /// Accumulated shortfall at which the filter reports itself lost
-    /// (default 5). It reports itself converged again only once it has
-    /// fallen below half of that.
+    /// (default 8). It reports itself converged again only once it has
+    /// fallen below half of that. The frames' shortfalls are about N(0, 1)
+    /// while tracking, so with the allowance of 0.25 a threshold of 5 (the
+    /// first default) raised a false report every 100-200 frames; 8, with
+    /// the baseline, fewer than 1 per 1,000 (the sim-to-real study).
     pub threshold: f64,
+    /// Rate of the running baseline of the shortfall (default 0.02 per
+    /// frame, `StatusParams::alpha_slow`'s; 0: no baseline, the shortfall
+    /// is taken at face value). A real detector departs from the model
+    /// (objects seen at the image edge, duplicates, other score densities),
+    /// so even a right belief leaves a steady shortfall, and a CUSUM of it
+    /// reports a correctly tracking filter lost every hundred frames or so
+    /// (issue "sim-to-real": 2.2-11 false reports per 1,000 frames on the
+    /// realistic scenarios). The CUSUM accumulates the shortfall above its
+    /// own level while the filter tracked (the mean of the first frames,
+    /// then an exponential average, updated only while converged with
+    /// little evidence): a change, as Page's test is meant to detect.
+    pub baseline_rate: f64,
+    /// Accumulated shortfall from which the filter already searches as if
+    /// lost, in proportion (`suspicion`: 0 here, 1 at the threshold;
+    /// default 5, the first default's threshold): the search starts as soon
+    /// as it used to while the report waits for more evidence. fig4
+    /// kidnapped at frame 150, seeds 1-20, re-converged within 60 s: 15
+    /// with it, 12 without (the threshold at 5: 16, with 7 false `lost`
+    /// reports in the 2,980 frames before the kidnapping, 0 at 8).
+    pub search_from: f64,
+    /// Largest baseline (in standard deviations; default 1): a belief
+    /// whose frames fall short by more than that still raises evidence.
+    pub max_baseline: f64,
 }
 
 impl Default for PredictiveCheck {
@@ -65,7 +91,10 @@ impl Default for PredictiveCheck {
             samples: 32,
             min_sd_nats: 0.5,
             allowance: 0.25,
-            threshold: 5.0,
+            threshold: 8.0,
+            baseline_rate: 0.02,
+            search_from: 5.0,
+            max_baseline: 1.0,
         }
     }
 }
@@ -78,21 +107,36 @@ impl PredictiveCheck {
             && self.allowance.is_finite()
             && self.allowance >= 0.0
             && self.threshold.is_finite()
-            && self.threshold > 0.0;
+            && self.threshold > 0.0
+            && (0.0..=1.0).contains(&self.baseline_rate)
+            && self.max_baseline.is_finite()
+            && self.max_baseline >= 0.0
+            && self.search_from.is_finite()
+            && self.search_from >= 0.0;
         if ok {
             Ok(())
         } else {
             Err(super::FilterError::InvalidParams(format!(
-                "the predictive check needs samples >= 2, min_sd_nats > 0, allowance >= 0 and threshold > 0, got {self:?}"
+                "the predictive check needs samples >= 2, min_sd_nats > 0, allowance >= 0, threshold > 0, baseline_rate in [0, 1] and max_baseline >= 0, got {self:?}"
             )))
         }
     }
 
-    /// One frame's contribution to the CUSUM: its shortfall minus the allowance.
-    pub fn increment(&self, r: &Residual) -> f64 {
+    /// How far `evidence` is from `search_from` to the threshold, in [0, 1].
+    pub fn suspicion(&self, evidence: f64) -> f64 {
+        if self.threshold <= self.search_from { 0.0 } else { ((evidence - self.search_from) / (self.threshold - self.search_from)).clamp(0.0, 1.0) }
+    }
+
+    /// A frame's shortfall in standard deviations, capped at 3.
+    pub fn shortfall(&self, r: &Residual) -> f64 {
         // An observed set no pick explains at all (`-inf`) is the worst shortfall.
-        let shortfall = if r.fit == f64::NEG_INFINITY { 3.0 } else { ((r.expected - r.fit) / r.sd.max(self.min_sd_nats)).min(3.0) };
-        shortfall - self.allowance
+        if r.fit == f64::NEG_INFINITY { 3.0 } else { ((r.expected - r.fit) / r.sd.max(self.min_sd_nats)).min(3.0) }
+    }
+
+    /// One frame's contribution to the CUSUM: its shortfall above the
+    /// `baseline`, minus the allowance.
+    pub fn increment(&self, r: &Residual, baseline: f64) -> f64 {
+        self.shortfall(r) - baseline - self.allowance
     }
 }
 
@@ -275,7 +319,7 @@ mod tests {
             };
             let picks: Vec<Pose2> = (0..check.samples).map(|_| around(belief)).collect();
             let at = if truth == belief { around(truth) } else { truth };
-            total += check.increment(&scoring.residual(&at, &picks, &ids, &mut rng, 1, frame).unwrap());
+            total += check.increment(&scoring.residual(&at, &picks, &ids, &mut rng, 1, frame).unwrap(), 0.0);
         }
         total / frames as f64
     }
@@ -314,7 +358,7 @@ mod tests {
         let r = s.residual(&picks[0], &picks, &(0..32).collect::<Vec<_>>(), &mut stream(3, 1, Purpose::Simulation, 0), 1, 1).unwrap();
         assert!(r.fit.abs() < 1e-9 && r.expected.abs() < 1e-9 && r.sd < 1e-9, "{r:?}");
         let c = PredictiveCheck::default();
-        assert!((c.increment(&r) + c.allowance).abs() < 1e-6);
+        assert!((c.increment(&r, 0.0) + c.allowance).abs() < 1e-6);
     }
 
     #[test]
@@ -336,7 +380,7 @@ mod tests {
                 fit: 0.0,
                 expected: 0.0,
                 sd: 0.0
-            }),
+            }, 0.0),
             -c.allowance
         );
         assert_eq!(
@@ -344,7 +388,7 @@ mod tests {
                 fit: f64::NEG_INFINITY,
                 expected: 2.0,
                 sd: 1.0
-            }),
+            }, 0.0),
             3.0 - c.allowance
         );
         assert_eq!(
@@ -352,7 +396,7 @@ mod tests {
                 fit: -40.0,
                 expected: 2.0,
                 sd: 1.0
-            }),
+            }, 0.0),
             3.0 - c.allowance
         );
         assert!(
@@ -360,9 +404,20 @@ mod tests {
                 fit: 1.0,
                 expected: 2.0,
                 sd: 2.0
-            }) - (0.5 - c.allowance))
+            }, 0.0) - (0.5 - c.allowance))
                 .abs()
                 < 1e-12
         );
+    }
+
+    #[test]
+    fn the_baseline_is_taken_off_and_the_search_grows_before_the_report() {
+        let c = PredictiveCheck::default();
+        let r = Residual { fit: 0.0, expected: 1.0, sd: 1.0 };
+        assert_eq!(c.increment(&r, 0.0), 1.0 - c.allowance);
+        assert_eq!(c.increment(&r, 0.6), 1.0 - 0.6 - c.allowance);
+        assert_eq!((c.suspicion(c.search_from), c.suspicion(0.5 * (c.search_from + c.threshold)), c.suspicion(c.threshold)), (0.0, 0.5, 1.0));
+        assert_eq!(PredictiveCheck { search_from: c.threshold, ..c }.suspicion(c.threshold), 0.0);
+        assert!(PredictiveCheck { baseline_rate: 1.5, ..c }.validate().is_err());
     }
 }

@@ -12,6 +12,24 @@ use rustc_hash::FxHashMap;
 
 use crate::geometry::{Pose2, wrap_angle};
 
+/// Which point estimate a filter reports (named `cluster` / `mean`: `crate::choice`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum PointEstimate {
+    /// The mean of the heaviest cluster (semloc's default: a multimodal
+    /// cloud does not report a pose between its modes).
+    #[default]
+    Cluster,
+    /// The weighted mean of all particles (the paper's).
+    Mean,
+}
+
+impl Estimate {
+    /// This estimate reporting `choice` as its pose.
+    pub fn reporting(self, choice: PointEstimate) -> Self {
+        Self { pose: match choice { PointEstimate::Cluster => self.robust, PointEstimate::Mean => self.mean }, ..self }
+    }
+}
+
 /// Cluster cells: position cell side (m) and heading sectors.
 const CLUSTER_CELL_M: f64 = 1.0;
 const HEADING_SECTORS: f64 = 8.0;
@@ -25,6 +43,9 @@ pub struct Estimate {
     pub covariance: Matrix3<f64>,
     /// Mean of the heaviest cluster (cells of 1 m x 1 m x 45 deg, with their neighbours).
     pub robust: Pose2,
+    /// The point estimate the filter reports: `robust` or `mean`, as its
+    /// `FilterParams::estimate` chooses (`robust` from [`estimate`]).
+    pub pose: Pose2,
     /// Total weight of that cluster, in [0, 1].
     pub cluster_weight: f64,
     /// Effective sample size `1 / sum w_k^2`.
@@ -157,7 +178,7 @@ impl<'a> Cloud<'a> {
                 (m, cw.iter().sum())
             }
         };
-        Estimate { mean, covariance, robust, cluster_weight, ess }
+        Estimate { mean, covariance, robust, pose: robust, cluster_weight, ess }
     }
 }
 

@@ -71,7 +71,7 @@ use rayon::prelude::*;
 
 pub use area::MappedArea;
 pub use check::PredictiveCheck;
-pub use estimate::Estimate;
+pub use estimate::{Estimate, PointEstimate};
 pub use kld::KldSampling;
 pub use proposal::{DetectionProposal, ProposalDensity};
 pub use status::{Localization, StatusParams, StatusTracker};
@@ -81,7 +81,7 @@ use crate::likelihood::reference::log_sum_exp;
 use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, mld_log_likelihood};
 use crate::map::{LandmarkGrid, SemanticMap};
 use crate::model::{InView, PreparedDetections, SensorModel, sample_detections};
-use crate::motion::{OdometryNoise, RelativeMotion};
+use crate::motion::{DistanceHeadingNoise, MotionNoise, OdometryNoise, RelativeMotion};
 use crate::rng::{Purpose, stream};
 
 /// How detections are associated with map objects (named `rfs` / `mld`:
@@ -118,6 +118,8 @@ pub enum Preset {
     Plain,
     /// Algorithm 1 plus augmented-MCL recovery with uniform resets (Probabilistic Robotics Table 8.3).
     Recovery,
+    /// A plain reference implementation of the paper ([`FilterParams::reference`]).
+    Reference,
 }
 
 impl Preset {
@@ -127,6 +129,7 @@ impl Preset {
             Preset::Adaptive => FilterParams::adaptive(particles),
             Preset::Plain => FilterParams::plain(particles),
             Preset::Recovery => FilterParams::with_recovery(particles),
+            Preset::Reference => FilterParams::reference(particles),
         }
     }
 }
@@ -168,6 +171,10 @@ impl Default for AugmentedMcl {
     }
 }
 
+/// Particles of the plain reference ([`FilterParams::reference`]), as the
+/// issue that measured it ran it.
+pub const REFERENCE_PARTICLES: usize = 5000;
+
 /// Particle budget of the default filter ([`FilterParams::default`]).
 pub const DEFAULT_PARTICLES: usize = 20_000;
 
@@ -181,7 +188,15 @@ pub struct FilterParams {
     pub resample_threshold: f64,
     pub association: Association,
     pub likelihood: LikelihoodConfig,
-    pub motion_noise: OdometryNoise,
+    pub motion_noise: MotionNoise,
+    /// Motion noise of a global start until the filter first reports
+    /// itself converged (`None`: `motion_noise` throughout). Roughening
+    /// (Gordon, Salmond and Smith 1993's jittering): a cloud spread over
+    /// the whole map holds too few particles near the truth to follow it
+    /// with the odometry's own, tight noise. Not while lost: from a local
+    /// start on fig4-realistic (seeds 1-10) that tracked worse (RMSE after
+    /// convergence 0.459 m with 2 divergences, against 0.327 m and 1).
+    pub search_motion_noise: Option<MotionNoise>,
     /// Apply the map's declared area (bounds, free space) as a prior.
     pub area_prior: bool,
     /// Detection-driven reset proposals (and start-up / lost reset mass).
@@ -199,6 +214,8 @@ pub struct FilterParams {
     /// seeds 1-50 from 1.11 m to 0.83 m (`docs/results.md`, Fig. 6), but at
     /// 20K it slowed the searches on the hallway and fig9 (see docs/filter.md, "The filter").
     pub search_tempering: Option<f64>,
+    /// The point estimate reported (`StepReport::estimate.pose`).
+    pub estimate: PointEstimate,
     /// The one seed of the run.
     pub seed: u64,
 }
@@ -211,14 +228,31 @@ impl FilterParams {
             resample_threshold: 0.5,
             association: Association::Rfs,
             likelihood: LikelihoodConfig::default(),
-            motion_noise: OdometryNoise::default(),
+            motion_noise: MotionNoise::default(),
+            search_motion_noise: None,
             area_prior: false,
             proposal: None,
             augmented: None,
             kld: None,
             status: StatusParams { check: None, ..StatusParams::default() },
             search_tempering: None,
+            estimate: PointEstimate::Cluster,
             seed: 0,
+        }
+    }
+
+    /// A plain reference implementation of the paper, as anyone would write
+    /// it from the text: Algorithm 1 with eq. (8) computed exactly,
+    /// systematic resampling at ESS < N/2, generous constant motion noise
+    /// on distance and heading ([`DistanceHeadingNoise::REFERENCE`]: 5 % +
+    /// 2 cm, 5 % + 1 deg per frame) and the weighted mean of all particles
+    /// as the estimate; [`REFERENCE_PARTICLES`] is its usual count.
+    pub fn reference(particles: usize) -> Self {
+        Self {
+            motion_noise: MotionNoise::DistanceHeading(DistanceHeadingNoise::REFERENCE),
+            likelihood: LikelihoodConfig::with_method(crate::likelihood::LikelihoodMethod::Exact),
+            estimate: PointEstimate::Mean,
+            ..Self::plain(particles)
         }
     }
 
@@ -239,10 +273,25 @@ impl FilterParams {
 
     /// semloc's default mix: the plain filter with the mapped-area prior,
     /// detection-driven resets, augmented MCL, KLD sampling (at most
-    /// `particles`) and the predictive check in its status.
+    /// `particles`) and the predictive check in its status, and the motion
+    /// noise on distance and heading of [`DistanceHeadingNoise::REFERENCE`]
+    /// (5 % + 2 cm, 5 % + 1 deg per frame) rather than Table 5.6's: a
+    /// gyro-aided heading drifts by a fraction of a degree per second, and
+    /// Table 5.6's rotation-from-translation term (wheel-only odometry) put
+    /// about 4 deg of heading noise into every 0.5 m frame. That was why
+    /// the default tracked worse than a plain implementation of the paper
+    /// (issue "sim-to-real", docs/evaluation.md, "Sim to real": RMSE after
+    /// convergence from a local start, seeds 1-5, Table 5.6 / this:
+    /// hallway 0.152 / 0.110 m, fig4 0.336 / 0.176 m, office 0.241 /
+    /// 0.162 m; the plain reference 0.111, 0.176, 0.151 m). A global
+    /// start searches with Table 5.6's wider noise (`search_motion_noise`):
+    /// seeds 1-10, converged within 60 s with / without it: fig4 9 / 7,
+    /// office 9 / 8, fig4-realistic 9 / 8, office-realistic 10 / 8.
     pub fn adaptive(particles: usize) -> Self {
         let plain = Self::plain(particles);
         Self {
+            motion_noise: MotionNoise::DistanceHeading(DistanceHeadingNoise::REFERENCE),
+            search_motion_noise: Some(MotionNoise::RotTransRot(OdometryNoise::default())),
             status: StatusParams { check: Some(PredictiveCheck::default()), ..plain.status },
             area_prior: true,
             proposal: Some(DetectionProposal::default()),
@@ -313,6 +362,10 @@ pub struct StepReport {
     /// `eps` they stand for (the "could be anywhere" part of the prior).
     pub reset_fraction: f64,
     pub reset_mass: f64,
+    /// Posterior weight of the redrawn particles after the update (their
+    /// prior share is `reset_mass`; more than that: somewhere else explains
+    /// the frame better than the belief).
+    pub reset_share: f64,
     /// Exponent of this frame's likelihood in the weights (`search_tempering`
     /// while a global start searches, else 1).
     pub tempering: f64,
@@ -372,7 +425,9 @@ impl ParticleFilter {
         if !(params.resample_threshold >= 0.0 && params.resample_threshold <= 1.0) {
             return Err(FilterError::InvalidParams(format!("resample_threshold = {} must be in [0, 1]", params.resample_threshold)));
         }
-        params.motion_noise.validate().map_err(|e| FilterError::InvalidParams(e.to_string()))?;
+        for noise in std::iter::once(&params.motion_noise).chain(&params.search_motion_noise) {
+            noise.validate().map_err(|e| FilterError::InvalidParams(e.to_string()))?;
+        }
         params.likelihood.validate()?;
         if let Some(a) = params.augmented
             && !((0.0..=1.0).contains(&a.max_injection) && (0.0..=1.0).contains(&a.min_injection))
@@ -496,7 +551,7 @@ impl ParticleFilter {
 
     /// The current estimate (weighted mean, covariance, robust mode, ESS).
     pub fn estimate(&self) -> Estimate {
-        estimate::estimate(&self.poses, &self.weights())
+        estimate::estimate(&self.poses, &self.weights()).reporting(self.params.estimate)
     }
 
     /// One camera frame of Algorithm 1: predict with `motion` (odometry since
@@ -534,7 +589,7 @@ impl ParticleFilter {
         let (log_mean_likelihood, degenerate) = self.apply_likelihoods(&lls, tempering.unwrap_or(1.0));
         let weights = self.weights();
         let cloud = estimate::Cloud::new(&self.poses);
-        let estimate = cloud.estimate(&weights);
+        let estimate = cloud.estimate(&weights).reporting(self.params.estimate);
         let t2 = Instant::now();
         // Not timed: the observer's work is not the filter's.
         observe(&self.poses, &self.log_weights);
@@ -542,6 +597,7 @@ impl ParticleFilter {
         let fit_nats = self.fit(log_mean_likelihood, degenerate, detections);
         // Concentration of the belief carried over, without this frame's
         // resets: their mass is the prior's "anywhere" part, not the filter's belief.
+        let reset_share = reset_mask.as_ref().map_or(0.0, |mask| weights.iter().zip(mask).filter(|(_, c)| **c).map(|(w, _)| *w).sum::<f64>());
         let carried = reset_mask.map(|mask| {
             let w: Vec<f64> = weights.iter().zip(&mask).map(|(w, c)| if *c { 0.0 } else { *w }).collect();
             let total: f64 = w.iter().sum();
@@ -561,6 +617,7 @@ impl ParticleFilter {
             resampled,
             reset_fraction,
             reset_mass,
+            reset_share,
             tempering: tempering.unwrap_or(1.0),
             injected,
             from_proposal,
@@ -615,6 +672,13 @@ impl ParticleFilter {
             }
             _ => p.tracking_fraction,
         };
+        // Evidence building up against the belief, short of a report: the
+        // lost search's mass and draws in proportion to it.
+        let suspicion = self.params.status.check.map_or(0.0, |c| c.suspicion(self.tracker.evidence()));
+        if status != Localization::Lost && suspicion > 0.0 {
+            eps = eps.max(suspicion * p.lost_prior);
+            return (phi.max(suspicion * p.lost_fraction).max(eps), eps);
+        }
         (phi.max(eps), eps)
     }
 
@@ -679,7 +743,11 @@ impl ParticleFilter {
     /// depend on `phi`, and one stream per particle serves both).
     fn predicted(&self, motion: &RelativeMotion, frame: u64, phi: f64) -> (Vec<Pose2>, Vec<bool>) {
         let seed = self.params.seed;
-        let sigmas = self.params.motion_noise.sigmas(motion);
+        let noise = match self.params.search_motion_noise {
+            Some(wider) if self.global_start && !self.tracker.has_converged() => wider,
+            _ => self.params.motion_noise,
+        };
+        let sigmas = noise.sigmas(motion);
         self.poses
             .par_iter()
             .enumerate()

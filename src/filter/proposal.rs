@@ -44,7 +44,11 @@ pub struct DetectionProposal {
     pub startup_fraction: f64,
     /// Fraction drawn while the filter reports itself lost (default 0.3).
     pub lost_fraction: f64,
-    /// Fraction drawn otherwise (converged, or a local start; default 0.01): a few explorers.
+    /// Fraction drawn otherwise (converged, or a local start; default
+    /// 0.05): explorers, which re-localise a kidnapped filter before its
+    /// check has the evidence to report it lost. Their prior mass stays
+    /// `kidnap_prior` whatever their number. fig4 kidnapped at frame 150,
+    /// seeds 1-20, re-converged within 60 s: 15 at 0.05, 8 at 0.01.
     pub tracking_fraction: f64,
     /// Smallest prior mass `epsilon` of "the robot is elsewhere" per frame (default 1e-3).
     pub kidnap_prior: f64,
@@ -62,7 +66,7 @@ pub struct DetectionProposal {
 
 impl Default for DetectionProposal {
     fn default() -> Self {
-        Self { heading_sigma_scale: 2.0, startup_fraction: 0.1, lost_fraction: 0.3, tracking_fraction: 0.01, defensive_fraction: 0.2, kidnap_prior: 1e-3, lost_prior: 0.05 }
+        Self { heading_sigma_scale: 2.0, startup_fraction: 0.1, lost_fraction: 0.3, tracking_fraction: 0.05, defensive_fraction: 0.2, kidnap_prior: 1e-3, lost_prior: 0.05 }
     }
 }
 

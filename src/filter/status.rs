@@ -134,6 +134,9 @@ pub struct StatusTracker {
     spread_run: u32,
     ever_converged: bool,
     evidence: f64,
+    /// The check's running baseline of the shortfall, and the frames it holds.
+    baseline: f64,
+    baseline_frames: u32,
 }
 
 impl StatusTracker {
@@ -150,6 +153,12 @@ impl StatusTracker {
     /// detections contradict the belief (0 without the check).
     pub fn evidence(&self) -> f64 {
         self.evidence
+    }
+
+    /// The check's baseline: the shortfall (standard deviations) of the
+    /// frames it tracked well (0 without the check or its baseline).
+    pub fn baseline(&self) -> f64 {
+        self.baseline
     }
 
     /// Whether the filter has reported itself converged at some frame.
@@ -174,12 +183,26 @@ impl StatusTracker {
         // mode keeps the filter lost and a right one brings it back (below
         // half the threshold) in about 10 typical frames.
         if let (Some(c), Some(r)) = (p.check, residual) {
-            self.evidence = (self.evidence + c.increment(r)).clamp(0.0, c.threshold);
+            self.evidence = (self.evidence + c.increment(r, self.baseline)).clamp(0.0, c.threshold);
+            // The shortfall's level while tracking: frames of a converged
+            // filter with little evidence against it (not those of a
+            // wrong mode building up evidence).
+            if c.baseline_rate > 0.0 && self.status == Localization::Converged && self.evidence < 0.5 * c.threshold {
+                self.baseline_frames += 1;
+                let rate = c.baseline_rate.max(1.0 / self.baseline_frames as f64);
+                self.baseline = (self.baseline + rate * (c.shortfall(r) - self.baseline)).clamp(0.0, c.max_baseline);
+            }
         }
         let contradicted = p.check.is_some_and(|c| self.evidence >= c.threshold);
         let settled = p.check.is_none_or(|c| self.evidence < 0.5 * c.threshold);
         let concentrated = estimate.cluster_weight >= p.min_cluster_weight;
-        let dropped = self.trend() < -p.dead_band_nats;
+        // A fit below the long-term average: the check asks the same
+        // question calibrated to what is in view (a stretch with fewer
+        // objects in view fits less and dropped the trend below the dead
+        // band while tracking well: 9 false reports in 10 hallway runs from
+        // a local start, 0 without), so with the check only it and the
+        // floor report a converged filter lost.
+        let dropped = p.check.is_none() && self.trend() < -p.dead_band_nats;
         let fits = self.w_fast >= p.min_fit_nats && !dropped;
         self.concentrated_run = if concentrated && fits { self.concentrated_run + 1 } else { 0 };
         self.bad_run = if fits { 0 } else { self.bad_run + 1 };
@@ -208,12 +231,13 @@ mod tests {
     use nalgebra::Matrix3;
 
     fn est(cluster_weight: f64) -> Estimate {
-        Estimate { mean: Pose2::default(), covariance: Matrix3::zeros(), robust: Pose2::default(), cluster_weight, ess: 1.0 }
+        Estimate { mean: Pose2::default(), covariance: Matrix3::zeros(), robust: Pose2::default(), pose: Pose2::default(), cluster_weight, ess: 1.0 }
     }
 
     #[test]
     fn converges_then_reports_lost_after_a_drop_and_recovers() {
-        let p = StatusParams::default();
+        // The fit trend alone (without the check, as in the plain filter).
+        let p = StatusParams { check: None, ..StatusParams::default() };
         let mut t = StatusTracker::default();
         // Start-up: spread cloud, poor fit.
         for _ in 0..5 {
@@ -244,7 +268,8 @@ mod tests {
 
     #[test]
     fn the_predictive_check_reports_a_quiet_kidnapping_and_holds_lost_until_the_fit_returns() {
-        let check = PredictiveCheck::default();
+        // Without a baseline (the shortfall at face value), as first designed.
+        let check = PredictiveCheck { baseline_rate: 0.0, ..PredictiveCheck::default() };
         let p = StatusParams { check: Some(check), ..StatusParams::default() };
         let mut t = StatusTracker::default();
         let expected = |fit: f64| Residual { fit, expected: 1.0, sd: 1.0 };
@@ -255,14 +280,14 @@ mod tests {
         assert_eq!(t.evidence(), 0.0);
         // Frames that fit about as well as clutter (0 nats, so no trend
         // alarm), one standard deviation below what the belief predicts:
-        // 0.75 per frame over the allowance, lost once 5 have accumulated.
+        // 0.75 per frame over the allowance, lost once 8 have accumulated.
         let mut frames = 0;
         while t.observe(&p, Some(0.0), Some(&expected(0.0)), &est(0.95)) == Localization::Converged {
             frames += 1;
-            assert!(frames < 10, "never lost (evidence {})", t.evidence());
+            assert!(frames < 15, "never lost (evidence {})", t.evidence());
         }
         assert_eq!(t.status(), Localization::Lost);
-        assert_eq!(frames, 6, "lost at the 7th frame: 7 x 0.75 >= 5");
+        assert_eq!(frames, 10, "lost at the 11th frame: 11 x 0.75 >= 8");
         // Without the check the same frames never report it.
         let q = StatusParams { check: None, ..p };
         let mut u = StatusTracker::default();
@@ -272,15 +297,44 @@ mod tests {
         assert!((0..20).all(|_| u.observe(&q, Some(0.0), Some(&expected(0.0)), &est(0.95)) == Localization::Converged));
         // Concentrated and fitting again: lost until the evidence is below
         // half the threshold (each typical frame takes off the allowance).
-        let back: Vec<Localization> = (0..14).map(|_| t.observe(&p, Some(1.0), Some(&expected(1.0)), &est(0.95))).collect();
+        let back: Vec<Localization> = (0..20).map(|_| t.observe(&p, Some(1.0), Some(&expected(1.0)), &est(0.95))).collect();
         let first = back.iter().position(|s| *s == Localization::Converged).expect("converged again");
-        assert_eq!(first, 10, "{back:?}: 5 - 11 x 0.25 < 2.5");
+        assert_eq!(first, 16, "{back:?}: 8 - 17 x 0.25 < 4");
         // Spread out after converging while the detections keep contradicting the belief: lost.
         for _ in 0..3 {
             t.observe(&p, Some(3.0), Some(&expected(3.0)), &est(0.4));
         }
         assert_eq!(t.status(), Localization::Uncertain);
-        let lost: Vec<Localization> = (0..10).map(|_| t.observe(&p, Some(0.0), Some(&expected(-2.0)), &est(0.4))).collect();
+        let lost: Vec<Localization> = (0..15).map(|_| t.observe(&p, Some(0.0), Some(&expected(-2.0)), &est(0.4))).collect();
         assert_eq!(*lost.last().unwrap(), Localization::Lost, "{lost:?}");
+    }
+
+    #[test]
+    fn a_steady_shortfall_becomes_the_baseline_and_a_change_is_still_reported() {
+        // A detector that departs from the model: every frame falls short of
+        // the prediction by 0.8 sd while the belief is right. At face value
+        // that is 0.55 a frame over the allowance: lost within 15 frames.
+        let p = StatusParams::default();
+        let steady = Residual { fit: 0.2, expected: 1.0, sd: 1.0 };
+        let run = |check: PredictiveCheck, frames: usize| {
+            let p = StatusParams { check: Some(check), ..p };
+            let mut t = StatusTracker::default();
+            for _ in 0..5 {
+                t.observe(&p, Some(1.0), None, &est(0.95));
+            }
+            let lost = (0..frames).filter(|_| t.observe(&p, Some(1.0), Some(&steady), &est(0.95)) == Localization::Lost).count();
+            (t, lost)
+        };
+        let check = PredictiveCheck::default();
+        assert!(run(PredictiveCheck { baseline_rate: 0.0, ..check }, 300).1 > 0);
+        let (mut t, lost) = run(check, 300);
+        assert_eq!(lost, 0, "the baseline absorbs it");
+        assert!((t.baseline() - 0.8).abs() < 1e-9, "baseline {}", t.baseline());
+        // Then a kidnapping: 2 sd short, 1.2 above the baseline.
+        let p = StatusParams { check: Some(check), ..p };
+        let worse = Residual { fit: -1.0, ..steady };
+        let frames = (1..30).find(|_| t.observe(&p, Some(1.0), Some(&worse), &est(0.95)) == Localization::Lost).expect("reported");
+        assert!((8..=10).contains(&frames), "about 8 / (1.2 - 0.25) frames: {frames}");
+        assert!((t.baseline() - 0.8).abs() < 0.2, "evidence building up moves the baseline little: {}", t.baseline());
     }
 }

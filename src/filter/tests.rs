@@ -203,7 +203,7 @@ fn a_tempered_search_weights_by_a_power_of_the_likelihood_until_the_first_conver
         let mut f = ParticleFilter::new(params, model.clone(), map.clone(), init).unwrap();
         if converged_before {
             // Three frames of a concentrated cloud that fits: the tracker reports convergence.
-            let tight = Estimate { mean: Pose2::default(), covariance: nalgebra::Matrix3::zeros(), robust: Pose2::default(), cluster_weight: 1.0, ess: 1.0 };
+            let tight = Estimate { mean: Pose2::default(), covariance: nalgebra::Matrix3::zeros(), robust: Pose2::default(), pose: Pose2::default(), cluster_weight: 1.0, ess: 1.0 };
             for _ in 0..3 {
                 f.tracker.observe(&f.params.status, Some(0.0), None, &tight);
             }
@@ -241,4 +241,16 @@ fn a_tempered_search_weights_by_a_power_of_the_likelihood_until_the_first_conver
     assert!(g.log_weights.iter().zip(&lls).all(|(w, l)| (w - (l - norm)).abs() < 1e-9));
     assert!(ParticleFilter::new(FilterParams { search_tempering: Some(0.0), ..params }, model.clone(), map.clone(), Initialisation::Global).is_err());
     assert!(ParticleFilter::new(FilterParams { search_tempering: Some(1.5), ..params }, model, map, Initialisation::Global).is_err());
+}
+
+#[test]
+fn the_reference_is_the_plain_filter_but_for_its_noise_estimate_and_exact_likelihood() {
+    let (plain, reference) = (FilterParams::plain(5000), FilterParams::reference(5000));
+    assert_eq!(FilterParams { motion_noise: plain.motion_noise, estimate: plain.estimate, likelihood: plain.likelihood, ..reference }, plain);
+    assert_eq!(reference.estimate, crate::filter::PointEstimate::Mean);
+    assert_eq!(reference.motion_noise, crate::motion::MotionNoise::DistanceHeading(crate::motion::DistanceHeadingNoise::REFERENCE));
+    // The default tracks with the same noise and searches with Table 5.6's.
+    let adaptive = FilterParams::adaptive(20_000);
+    assert_eq!(adaptive.motion_noise, reference.motion_noise);
+    assert_eq!(adaptive.search_motion_noise, Some(crate::motion::MotionNoise::RotTransRot(crate::motion::OdometryNoise::default())));
 }

@@ -28,6 +28,10 @@
 //!   "max_stamp_offset_s": 10, "frame_clock": "auto" }
 //! ```
 //!
+//! `motion_noise` given (any of its keys) is Table 5.6 noise with those
+//! values (the rest at `motion::OdometryNoise`'s defaults) in place of the
+//! filter preset's (the default filter's is noise on distance and heading).
+//!
 //! `camera` also takes `x_m`, `y_m` (its position in the robot frame);
 //! without them, and without `yaw_deg`, a camera mount on `/tf_static`
 //! (`frames.base` to the detections' frame) is used. Without `fov_deg`, a
@@ -147,7 +151,8 @@ pub struct Config {
     pub sensor: SensorModel,
     pub robot: DiffDriveParams,
     pub wheel_joints: (String, String),
-    pub motion_noise: OdometryNoise,
+    /// The motion noise the file sets (`None`: no `motion_noise` key, the filter preset's).
+    pub motion_noise: Option<OdometryNoise>,
     pub topics: BTreeMap<Role, String>,
     pub reorder_window_ns: i64,
     pub frames: crate::replay::Frames,
@@ -243,15 +248,15 @@ impl ConfigFile {
         robot.validate().map_err(|e| InputError::Parse { path: path.into(), message: e.to_string() })?;
         let n = &self.motion_noise;
         let d = OdometryNoise::default();
-        let motion_noise = OdometryNoise {
+        let motion_noise = (*n != NoiseSection::default()).then_some(OdometryNoise {
             alpha1: n.alpha1.unwrap_or(d.alpha1),
             alpha2: n.alpha2.unwrap_or(d.alpha2),
             alpha3: n.alpha3.unwrap_or(d.alpha3),
             alpha4: n.alpha4.unwrap_or(d.alpha4),
             translation_floor_m: n.translation_floor_m.unwrap_or(d.translation_floor_m),
             rotation_floor_rad: n.rotation_floor_rad.unwrap_or(d.rotation_floor_rad),
-        };
-        motion_noise.validate().map_err(|e| InputError::Parse { path: path.into(), message: e.to_string() })?;
+        });
+        motion_noise.as_ref().map_or(Ok(()), |m| m.validate()).map_err(|e| InputError::Parse { path: path.into(), message: e.to_string() })?;
         let t = &self.topics;
         let topics = super::ros2::role_topics(&[
             (Role::Imu, &t.imu),
@@ -351,14 +356,14 @@ impl ConfigFile {
                 score_range: Some(p.observation.score_range),
             },
             clutter: ClutterSection { rate: Some(p.clutter.rate) },
-            motion_noise: NoiseSection {
-                alpha1: Some(config.motion_noise.alpha1),
-                alpha2: Some(config.motion_noise.alpha2),
-                alpha3: Some(config.motion_noise.alpha3),
-                alpha4: Some(config.motion_noise.alpha4),
-                translation_floor_m: Some(config.motion_noise.translation_floor_m),
-                rotation_floor_rad: Some(config.motion_noise.rotation_floor_rad),
-            },
+            motion_noise: config.motion_noise.map_or_else(NoiseSection::default, |n| NoiseSection {
+                alpha1: Some(n.alpha1),
+                alpha2: Some(n.alpha2),
+                alpha3: Some(n.alpha3),
+                alpha4: Some(n.alpha4),
+                translation_floor_m: Some(n.translation_floor_m),
+                rotation_floor_rad: Some(n.rotation_floor_rad),
+            }),
             topics: TopicsSection {
                 imu: topic(Role::Imu),
                 encoders: topic(Role::Encoders),

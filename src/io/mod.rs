@@ -7,6 +7,7 @@ pub mod config;
 pub mod faults;
 pub mod map;
 pub mod mcap_file;
+pub mod realism;
 pub mod recording;
 pub mod reorder;
 pub mod ros2;

@@ -20,7 +20,7 @@ use std::f64::consts::PI;
 use nalgebra::DMatrix;
 
 pub use error::ModelError;
-pub use sample::sample_detections;
+pub use sample::{DetectorMismatch, ScoreMismatch, sample_detections, sample_detections_mismatched};
 pub use score::{Normal, ScoreDensity, ScoreModel, ScoreTable, tabulated_integral};
 use score::ScoreEval;
 
@@ -324,6 +324,12 @@ impl SensorModel {
     /// (beyond `r_max` or `|beta| > alpha`).
     #[inline]
     pub fn observe(&self, pose: &Pose2, point: [f64; 2]) -> Option<(f64, f64)> {
+        self.range_bearing(pose, point).filter(|(_, beta)| beta.abs() <= self.half_fov)
+    }
+
+    /// As [`Self::observe`] with any bearing: `None` only beyond `r_max`.
+    #[inline]
+    pub fn range_bearing(&self, pose: &Pose2, point: [f64; 2]) -> Option<(f64, f64)> {
         let [cx, cy] = self.camera_position(pose);
         let dx = point[0] - cx;
         let dy = point[1] - cy;
@@ -331,8 +337,7 @@ impl SensorModel {
         if r2 > self.max_range_sq {
             return None;
         }
-        let beta = wrap_angle(dy.atan2(dx) - pose.theta - self.params.detection.camera_yaw_rad);
-        (beta.abs() <= self.half_fov).then(|| (r2.sqrt(), beta))
+        Some((r2.sqrt(), wrap_angle(dy.atan2(dx) - pose.theta - self.params.detection.camera_yaw_rad)))
     }
 
     /// `p_d(y | x)`, eq. (2): `p_d0 exp(-r^2 / sigma_d^2)` inside the field of view, 0 outside.

@@ -162,7 +162,7 @@ pub struct FrameRecord {
     pub particles: Vec<(Pose2, f64)>,
     /// Particles in the filter.
     pub particle_count: usize,
-    /// The associations at the estimate (`report.estimate.robust`): the
+    /// The associations at the estimate (`report.estimate.pose`): the
     /// marginals of eq. (8) (RFS), or MLD's choice as 0/1 (MLD); none when the
     /// estimate explains nothing (every pose had zero likelihood).
     pub marginals: AssociationMarginals,
@@ -435,7 +435,7 @@ impl Replay {
         let cap = self.params.recorded_particles;
         let mut particles = Vec::new();
         let report = filter.step_observed(&motion, &prepared, |poses, lw| particles = most_probable(poses, lw, cap)).map_err(filter_error)?;
-        let marginals = associations(filter, &report.estimate.robust, &prepared, &mut self.scratch);
+        let marginals = associations(filter, &report.estimate.pose, &prepared, &mut self.scratch);
         let event = |kind| Event { frame, t_ns, kind };
         if report.degenerate {
             self.events.push(event(EventKind::WeightsCollapsed));
@@ -511,12 +511,12 @@ impl Replay {
                 let start = match (record.ground_truth, self.params.start) {
                     (Some(gt), _) => gt,
                     (None, Start::Local(Some(pose))) => pose,
-                    (None, _) => record.report.estimate.robust,
+                    (None, _) => record.report.estimate.pose,
                 };
                 (start, odometry_raw)
             });
             record.odometry = origin_world.compose(&origin_raw.between(&odometry_raw));
-            record.error = record.ground_truth.map(|gt| pose_error(&record.report.estimate.robust, &gt));
+            record.error = record.ground_truth.map(|gt| pose_error(&record.report.estimate.pose, &gt));
             if let Some(transition) = self.detector.observe(record.frame, record.t_ns, record.error.map(|e| e.0)) {
                 self.events.push(match transition {
                     Transition::Converged { frame, t_ns } => Event { frame, t_ns, kind: EventKind::Converged },

@@ -54,7 +54,7 @@ fn one_record_per_camera_frame_in_order_with_interpolated_ground_truth() {
         let gt = r.ground_truth.expect("10 Hz ground truth is within 0.5 s of every frame");
         assert!((gt.x - pose.x).hypot(gt.y - pose.y) < 0.2, "frame {k}: {gt:?} vs {pose:?}");
         let (e, _) = r.error.unwrap();
-        assert!((e - pose_error(&r.report.estimate.robust, &gt).0).abs() < 1e-12);
+        assert!((e - pose_error(&r.report.estimate.pose, &gt).0).abs() < 1e-12);
         assert_eq!(r.particles.len(), 300);
         let w: f64 = r.particles.iter().map(|p| p.1).sum();
         assert!((w - 1.0).abs() < 1e-9, "weights of all particles sum to one: {w}");

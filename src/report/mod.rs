@@ -188,7 +188,7 @@ impl SummaryBuilder {
             self.errors.push((f.t_ns, f.frame, p, o));
         }
         self.update_ms.push(f.update_ms);
-        self.estimate.push(f.report.estimate.robust);
+        self.estimate.push(f.report.estimate.pose);
         if let Some(gt) = f.ground_truth {
             self.ground_truth.push(gt);
         }

@@ -1,13 +1,18 @@
 //! The simulator core (no I/O): random semantic maps, trajectories through
 //! waypoints followed by a unicycle controller, and noisy IMU, wheel-encoder,
 //! ground-truth and detection samples. Detections are drawn from the paper's
-//! sensor model itself (eq. (2)-(4), `model::sample_detections`).
+//! sensor model itself (eq. (2)-(4), `model::sample_detections`), and every
+//! sample exactly as the filter models it, unless `SimParams::realism`
+//! departs from the models (`realism`).
 //!
 //! The paper's scenarios (Sec. V-B): a 25 m x 25 m area with randomly placed
 //! objects; Fig. 4: 45 objects, 2 classes, clutter 2.
 
+pub mod realism;
 pub mod scenarios;
 pub mod write;
+
+pub use realism::Realism;
 
 use crate::param::ParamError;
 use rand::{Rng, SeedableRng};
@@ -16,7 +21,7 @@ use rand_distr::StandardNormal;
 
 use crate::geometry::{Pose2, wrap_angle};
 use crate::map::{Landmark, SemanticMap};
-use crate::model::{ClassId, Detection, ModelError, SensorModel, sample_detections};
+use crate::model::{ClassId, Detection, ModelError, SensorModel, sample_detections_mismatched};
 use crate::motion::{DiffDriveParams, FrameOdometry, InvalidSample, RelativeMotion};
 
 /// One sensor sample, times in nanoseconds since the start.
@@ -63,6 +68,8 @@ pub struct SimParams {
     /// Kidnapping: just before camera frame `k` (1-based) the robot is carried
     /// to the given pose without its wheels or gyro noticing.
     pub kidnap: Option<(usize, Pose2)>,
+    /// How the recording departs from the filter's models (default: not at all).
+    pub realism: Realism,
 }
 
 impl Default for SimParams {
@@ -80,6 +87,7 @@ impl Default for SimParams {
             ground_truth_noise_m: 0.02,
             ground_truth_noise_rad: 0.5f64.to_radians(),
             kidnap: None,
+            realism: Realism::NONE,
         }
     }
 }
@@ -117,7 +125,7 @@ impl SimParams {
         for (name, v) in nonneg {
             ParamError::check(v.is_finite() && v >= 0.0, format!("sim.{name}"), v, "a finite value >= 0")?;
         }
-        Ok(())
+        self.realism.validate()
     }
 }
 
@@ -207,6 +215,11 @@ pub fn simulate(
         return Err(SimError::NonFinitePath);
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5e_10c0_51a1);
+    // The realism's own draws come from their own stream: the model's noise
+    // is the same with and without it.
+    let real = params.realism;
+    let mut real_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x4ea1_1500);
+    let mismatch = (real.detector != Realism::NONE.detector).then_some(&real.detector);
     let base_hz = 200.0; // common multiple of 100, 40 and 1 Hz
     let dt = 1.0 / base_hz;
     let every = |hz: f64| ((base_hz / hz).round() as i64).max(1);
@@ -219,25 +232,68 @@ pub fn simulate(
     let mut events = Vec::new();
     let mut truth_at_frames = Vec::new();
     let (r, b) = (params.robot.wheel_radius_m, params.robot.track_width_m);
+    let [el, er] = real.wheel_radius_error;
+    let tick = if real.encoder_ticks_per_rev > 0 { std::f64::consts::TAU / real.encoder_ticks_per_rev as f64 } else { 0.0 };
+    let quantised = |a: f64| if tick > 0.0 { (a / tick).floor() * tick } else { a };
+    let mut gyro_bias = real.gyro_bias_rad_s;
+    let mut gt_drift = [0.0f64; 3];
+    let gt_decay = (-dt * gt_every as f64 / real.ground_truth_drift_time_s).exp();
+    // Poses of the last steps, for the ground truth's latency.
+    let latency_steps = (real.ground_truth_latency_s * base_hz).round() as usize;
+    let mut history = std::collections::VecDeque::with_capacity(latency_steps + 1);
+    // Last stamp per sensor (IMU, encoders, ground truth, camera): jittered stamps stay increasing.
+    let mut last_stamp = [i64::MIN; 4];
+    let mut stamp = |sensor: usize, t_ns: i64, rng: &mut ChaCha8Rng| -> i64 {
+        if real.stamp_jitter_s <= 0.0 {
+            return t_ns;
+        }
+        let n: f64 = rng.sample(StandardNormal);
+        let t = t_ns + (real.stamp_jitter_s * n.clamp(-2.0, 2.0) * 1e9).round() as i64;
+        let t = t.max(last_stamp[sensor] + 1);
+        last_stamp[sensor] = t;
+        t
+    };
+    let dropped = |rng: &mut ChaCha8Rng| real.sample_drop_probability > 0.0 && rng.random::<f64>() < real.sample_drop_probability;
     let mut step: i64 = 0;
     let mut omega = 0.0;
     while truth_at_frames.len() < frames {
         let t_ns = (step as f64 * dt * 1e9).round() as i64;
+        if real.gyro_bias_walk_rad_s_sqrt_s > 0.0 {
+            let n: f64 = real_rng.sample(StandardNormal);
+            gyro_bias += real.gyro_bias_walk_rad_s_sqrt_s * dt.sqrt() * n;
+        }
         if step % imu_every == 0 {
             let n: f64 = rng.sample(StandardNormal);
-            events.push(SensorEvent::Imu { t_ns, yaw_rate_rad_s: omega + params.gyro_noise_rad_s * n });
+            let yaw_rate_rad_s = omega + gyro_bias + params.gyro_noise_rad_s * n;
+            if !dropped(&mut real_rng) {
+                events.push(SensorEvent::Imu { t_ns: stamp(0, t_ns, &mut real_rng), yaw_rate_rad_s });
+            }
         }
-        if step % enc_every == 0 {
-            events.push(SensorEvent::Encoders { t_ns, left_rad: left, right_rad: right });
+        if step % enc_every == 0 && !dropped(&mut real_rng) {
+            events.push(SensorEvent::Encoders { t_ns: stamp(1, t_ns, &mut real_rng), left_rad: quantised(left), right_rad: quantised(right) });
+        }
+        if latency_steps > 0 {
+            history.push_back(pose);
+            if history.len() > latency_steps + 1 {
+                history.pop_front();
+            }
         }
         if step % gt_every == 0 {
             let (nx, ny, nt): (f64, f64, f64) = (rng.sample(StandardNormal), rng.sample(StandardNormal), rng.sample(StandardNormal));
+            if real.ground_truth_drift_m > 0.0 || real.ground_truth_drift_rad > 0.0 {
+                let kick = (1.0 - gt_decay * gt_decay).sqrt();
+                for (k, sd) in [real.ground_truth_drift_m, real.ground_truth_drift_m, real.ground_truth_drift_rad].into_iter().enumerate() {
+                    let n: f64 = real_rng.sample(StandardNormal);
+                    gt_drift[k] = gt_decay * gt_drift[k] + sd * kick * n;
+                }
+            }
+            let seen = history.front().copied().unwrap_or(pose);
             let noisy = Pose2::new(
-                pose.x + params.ground_truth_noise_m * nx,
-                pose.y + params.ground_truth_noise_m * ny,
-                wrap_angle(pose.theta + params.ground_truth_noise_rad * nt),
+                seen.x + params.ground_truth_noise_m * nx + gt_drift[0],
+                seen.y + params.ground_truth_noise_m * ny + gt_drift[1],
+                wrap_angle(seen.theta + params.ground_truth_noise_rad * nt + gt_drift[2]),
             );
-            events.push(SensorEvent::GroundTruth { t_ns, pose: noisy });
+            events.push(SensorEvent::GroundTruth { t_ns: stamp(2, t_ns, &mut real_rng), pose: noisy });
         }
         if step % cam_every == 0 && step > 0 {
             if let Some((frame, to)) = params.kidnap {
@@ -245,7 +301,8 @@ pub fn simulate(
                     pose = to;
                 }
             }
-            let detections = sample_detections(model, map.landmarks(), &pose, &mut rng)?;
+            let detections = sample_detections_mismatched(model, map.landmarks(), &pose, mismatch, &mut rng)?;
+            let t_ns = stamp(3, t_ns, &mut real_rng);
             events.push(SensorEvent::Detections { t_ns, detections });
             truth_at_frames.push((t_ns, pose));
         }
@@ -263,16 +320,21 @@ pub fn simulate(
             v = params.speed_m_s * err.cos().max(0.0);
             break;
         }
-        // Exact unicycle motion over dt, and the wheel angles it implies (with slip).
+        // Exact unicycle motion over dt, and the wheel angles it implies
+        // (with slip, and the true wheel radii).
         let dtheta = omega * dt;
         let ds = v * dt;
         let half = 0.5 * dtheta;
         let chord = if half.abs() < 1e-12 { ds } else { ds * half.sin() / half };
         pose = Pose2::new(pose.x + chord * (pose.theta + half).cos(), pose.y + chord * (pose.theta + half).sin(), wrap_angle(pose.theta + dtheta));
         let (sl, sr): (f64, f64) = (rng.sample(StandardNormal), rng.sample(StandardNormal));
-        left += (ds - 0.5 * b * dtheta) / r * (1.0 + params.wheel_slip * sl);
-        right += (ds + 0.5 * b * dtheta) / r * (1.0 + params.wheel_slip * sr);
+        left += (ds - 0.5 * b * dtheta) / (r * (1.0 + el)) * (1.0 + params.wheel_slip * sl);
+        right += (ds + 0.5 * b * dtheta) / (r * (1.0 + er)) * (1.0 + params.wheel_slip * sr);
         step += 1;
+    }
+    if real.stamp_jitter_s > 0.0 {
+        // Jittered stamps interleave the sensors differently: back in time order.
+        events.sort_by_key(SensorEvent::t_ns);
     }
     Ok(SimRun { map: map.clone(), events, truth_at_frames })
 }
@@ -287,7 +349,7 @@ pub fn square_tour(size_m: f64) -> Vec<[f64; 2]> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::SensorModelParams;
+    use crate::model::{SensorModelParams, sample_detections};
 
     #[test]
     fn detections_follow_the_model_statistics() {

@@ -36,6 +36,8 @@ pub const HALLWAY_WALLS_M: [f64; 2] = [3.5, 6.5];
 
 /// Scenario names, for the CLI.
 pub const NAMES: [&str; 5] = ["hallway", "fig4", "fig5", "fig9", "office"];
+/// [`NAMES`] with [`REALISTIC_SUFFIX`].
+pub const REALISTIC_NAMES: [&str; 5] = ["hallway-realistic", "fig4-realistic", "fig5-realistic", "fig9-realistic", "office-realistic"];
 
 /// The office's corridors (beyond the paper, for global localization):
 /// centre lines of a ring around `[0, 34] x [0, 22]` m and a cross corridor
@@ -130,7 +132,7 @@ impl Scenario {
 /// others, which repeat nothing exactly, and for unknown names).
 /// `eval::alias` compares the true path with its copies shifted by these.
 pub fn aliases(name: &str) -> Vec<[f64; 2]> {
-    match name {
+    match name.strip_suffix(REALISTIC_SUFFIX).unwrap_or(name) {
         "fig9" => {
             let steps = [-FIG9_TILE_M, 0.0, FIG9_TILE_M];
             steps.iter().flat_map(|&dx| steps.iter().map(move |&dy| [dx, dy])).filter(|d| *d != [0.0, 0.0]).collect()
@@ -165,8 +167,19 @@ pub fn simulated_with(
     Ok((sc, model, run))
 }
 
-/// The scenario `name` with map seed `seed`.
+/// Every scenario also exists with [`super::Realism::REALISTIC`] as
+/// `NAME-realistic` (the same map, route and sensor; the recording departs
+/// from the filter's models).
+pub const REALISTIC_SUFFIX: &str = "-realistic";
+
+/// The scenario `name` with map seed `seed` (a `-realistic` name: with the realistic preset).
 pub fn scenario(name: &str, seed: u64) -> Result<Scenario, SimError> {
+    if let Some(base) = name.strip_suffix(REALISTIC_SUFFIX) {
+        let mut sc = scenario(base, seed)?;
+        sc.name = REALISTIC_NAMES.iter().find(|n| n.strip_suffix(REALISTIC_SUFFIX) == Some(sc.name)).expect("every scenario has a realistic name");
+        sc.sim.realism = super::Realism::REALISTIC;
+        return Ok(sc);
+    }
     let sim = SimParams { ground_truth_hz: 10.0, ..SimParams::default() };
     let sensor = SensorModelParams::default();
     let err = SimError::Model;
@@ -269,6 +282,6 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, SimError> {
                 sim,
             }
         }
-        other => return Err(SimError::UnknownScenario { name: other.into(), expected: NAMES.join(", ") }),
+        other => return Err(SimError::UnknownScenario { name: other.into(), expected: format!("{}, each also as NAME{REALISTIC_SUFFIX}", NAMES.join(", ")) }),
     })
 }

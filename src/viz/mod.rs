@@ -341,7 +341,7 @@ impl Scene {
     pub fn log_frame(&mut self, rec: &RecordingStream, f: &FrameRecord, model: &SensorModel, map: &SemanticMap) -> RecordingStreamResult<()> {
         set_time(rec, f.frame, f.t_ns);
         self.log_particles(rec, f)?;
-        let est = f.report.estimate.robust;
+        let est = f.report.estimate.pose;
         let (mean, c) = (f.report.estimate.mean, &f.report.estimate.covariance);
         rec.log(
             paths::ESTIMATE,
@@ -413,7 +413,7 @@ impl Scene {
     /// Rays from the estimate, association lines from each ray to the objects
     /// it probably came from, clutter marks on the rays, missed objects.
     fn log_detections(&self, rec: &RecordingStream, f: &FrameRecord, model: &SensorModel, map: &SemanticMap) -> RecordingStreamResult<()> {
-        let est = f.report.estimate.robust;
+        let est = f.report.estimate.pose;
         let det = &model.params().detection;
         let length = self.params.ray_length_m.unwrap_or(det.max_range_m);
         let dirs: Vec<(f64, f64)> = f.detections.iter().map(|d| (est.theta + det.camera_yaw_rad + d.bearing_rad).sin_cos()).collect();

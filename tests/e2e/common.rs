@@ -21,7 +21,7 @@ pub fn fig4_run(seed: u64, frames: usize) -> (SensorModel, SimRun) {
 
 /// Errors of one step against the true pose: (position m, heading deg), of the robust estimate.
 pub fn errors(report: &StepReport, truth: &Pose2) -> (f64, f64) {
-    let e = report.estimate.robust;
+    let e = report.estimate.pose;
     ((e.x - truth.x).hypot(e.y - truth.y), wrap_angle(e.theta - truth.theta).abs().to_degrees())
 }
 

@@ -78,3 +78,22 @@ fn shards_merged_equal_the_unsharded_run() {
     assert_eq!(o.status.code(), Some(2), "clap rejects it");
     assert!(text(&o).1.contains("--shard"), "{}", text(&o).1);
 }
+
+#[test]
+fn the_sim_to_real_study_puts_the_plain_reference_beside_the_default() {
+    let dir = artifact("eval-realistic");
+    let page = dir.join("sim-to-real.md");
+    let o = semloc(&["eval", "--skip-table1", "--realistic-seeds", "1", "--frames", "40", "--output-dir", s(&dir), "--results-md", s(&page)]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let cells = cells(&dir);
+    assert_eq!(cells.len(), 6 * 4, "6 scenarios x (default, reference) x (local, global)");
+    let md = std::fs::read_to_string(&page).unwrap();
+    assert!(md.contains("## Sim to real"), "{md}");
+    for scenario in ["hallway", "fig4-realistic", "office-realistic"] {
+        for (start, filter) in [("local", "adaptive"), ("local", "plain reference"), ("global", "adaptive"), ("global", "plain reference")] {
+            assert!(md.contains(&format!("| {scenario} | {start} | {filter} |")), "{scenario} {start} {filter}: {md}");
+        }
+    }
+    // The reference runs its own particle count and the weighted mean.
+    assert!(cells.iter().any(|c| c["cell"]["column"]["filter"] == "reference" && c["cell"]["column"]["particles"] == 5000 && c["mean_particles"] == 5000.0));
+}

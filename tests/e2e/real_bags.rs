@@ -236,3 +236,34 @@ fn a_bag_recorded_on_wall_time_with_simulated_stamps_replays_like_the_original()
     }
     assert!((rmse(&a) - rmse(&b)).abs() < 0.03, "{} vs {}", rmse(&a), rmse(&b));
 }
+
+#[test]
+fn a_realistic_recording_departs_from_the_model_and_the_default_tracks_it_as_well_as_the_plain_reference() {
+    // The realistic preset (wheels off their radius, a biased gyro, coarse
+    // encoders, stamp jitter, late drifting ground truth, a detector with
+    // object widths, its own scores and duplicates), recorded like any bag.
+    let d = dir("realism");
+    let (rec, map) = simulate(&d, "realistic", 120, &["--realism", "realistic"]);
+    let mut f = semloc::io::mcap_file::McapFile::open(&rec).unwrap();
+    let meta = f.metadata("semloc").unwrap().expect("a semloc metadata record");
+    let described: Value = serde_json::from_str(&meta["realism"]).unwrap();
+    assert_eq!(described["wheel_radius_error"], serde_json::json!([0.03, 0.01]), "{described}");
+    let (exact, _) = simulate(&d, "exact", 120, &[]);
+    let (default, o) = replay(&rec, &map, &[]);
+    assert!(o.status.success(), "{:?}", text(&o));
+    let (reference, o) = replay(&rec, &map, &["--filter", "reference", "--particles", "5000"]);
+    assert!(o.status.success(), "{:?}", text(&o));
+    assert_eq!(reference["filter"], "reference", "{reference}");
+    let (model, _) = replay(&exact, &map, &[]);
+    let (a, r, m) = (rmse(&default), rmse(&reference), rmse(&model));
+    eprintln!("RMSE after convergence: realistic default {a:.3} m, plain reference {r:.3} m; the model's own recording {m:.3} m");
+    assert!(m < a, "the mismatch costs accuracy: {m} vs {a}");
+    assert!(a <= 1.1 * r, "the default tracks the realistic recording about as well as the plain reference: {a} vs {r}");
+    assert!(a < 0.5, "{a}");
+    // A realism file changes a preset; a bad one names its field.
+    let file = d.join("realism.json");
+    std::fs::write(&file, r#"{"base": "realistic", "gyro_bias_rad_s": 0.0, "detector": {"duplicate_probability": 2}}"#).unwrap();
+    let o = semloc(&["simulate", "--scenario", "hallway", "--frames", "5", "--output", s(&d.join("bad.mcap")), "--realism", s(&file)]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).1.contains("realism.json") && text(&o).1.contains("detector.duplicate_probability"), "{}", text(&o).1);
+}

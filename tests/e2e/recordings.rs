@@ -141,7 +141,7 @@ fn role_errors_name_the_topic_and_the_fix() {
 #[test]
 fn shipped_recordings_are_what_their_readme_command_makes() {
     use semloc::sim::scenarios::scenario;
-    for (name, seed) in [("hallway", 1u64), ("fig4", 1), ("fig5", 1), ("fig9", 1), ("office", 1)] {
+    for (name, seed) in [("hallway", 1u64), ("fig4", 1), ("fig5", 1), ("fig9", 1), ("office", 1), ("hallway-realistic", 1), ("fig4-realistic", 1), ("office-realistic", 1)] {
         let sc = scenario(name, seed).unwrap();
         let model = SensorModel::new(sc.sensor.clone()).unwrap();
         let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, sc.frames, &sc.sim, seed).unwrap();
@@ -153,8 +153,12 @@ fn shipped_recordings_are_what_their_readme_command_makes() {
         assert_eq!(config.sensor.classes(), sc.map.classes());
         let inputs: Vec<Input> = rec.inputs().unwrap().map(|r| r.unwrap().1).collect();
         check_round_trip(&run, sc.map.classes(), &inputs, false);
-        let map = semloc::io::map::read_map(&Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("maps/{name}.json"))).unwrap();
-        assert_eq!(map, sc.map, "{name}: maps/{name}.json");
+        // A realistic variant drives through its scenario's world.
+        let world = name.strip_suffix(semloc::sim::scenarios::REALISTIC_SUFFIX).unwrap_or(name);
+        assert_eq!(meta.get("map").map(String::as_str), Some(format!("{world}.json").as_str()));
+        assert_eq!(meta.contains_key("realism"), world != name, "{name}: the realism is recorded");
+        let map = semloc::io::map::read_map(&Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("maps/{world}.json"))).unwrap();
+        assert_eq!(map, sc.map, "{name}: maps/{world}.json");
     }
 }
 
