@@ -93,6 +93,17 @@ pub fn results_csv(results: &[CellResult]) -> String {
 /// Seconds within which a run must have converged (10 frames under 1 m) to count (issue: "within 60 s").
 pub const CONVERGE_WITHIN_S: f64 = 60.0;
 
+/// The mean to 3 decimals, `-` for none.
+fn mean(v: &[f64]) -> String {
+    if v.is_empty() { "-".to_string() } else { format!("{:.3}", v.iter().sum::<f64>() / v.len() as f64) }
+}
+
+/// `mean +- std` to 2 decimals.
+fn spread(v: &[f64]) -> String {
+    let s = crate::stats::Spread::of(v);
+    format!("{:.2} +- {:.2}", s.mean, s.std)
+}
+
 fn median_of(v: &[f64]) -> String {
     if v.is_empty() { "-".into() } else { format!("{:.1}", crate::stats::quantile(v, 0.5)) }
 }
@@ -108,11 +119,6 @@ pub fn global_markdown(results: &[CellResult]) -> String {
         let by: Vec<f64> = rs.iter().filter_map(|r| r.converged_by_s).collect();
         let after: Vec<f64> = rs.iter().filter_map(|r| r.rmse_after_convergence_m).collect();
         let selfc: Vec<f64> = rs.iter().filter_map(|r| r.self_converged_frame.map(|f| f as f64)).collect();
-        let mean = |v: &[f64]| if v.is_empty() { "-".to_string() } else { format!("{:.3}", v.iter().sum::<f64>() / v.len() as f64) };
-        let spread = |v: &[f64]| {
-            let s = crate::stats::Spread::of(v);
-            format!("{:.2} +- {:.2}", s.mean, s.std)
-        };
         // The oracle runs no filter: no particles, status or update time.
         let filter = !column.filter.is_oracle();
         let or_dash = |s: String| if filter { s } else { "-".into() };
@@ -153,14 +159,9 @@ pub fn realistic_markdown(results: &[CellResult]) -> String {
     for (scenario, column, rs) in crate::eval::groups(results) {
         let within = rs.iter().filter(|r| r.converged_by_s.is_some_and(|t| t <= CONVERGE_WITHIN_S)).count();
         let after: Vec<f64> = rs.iter().filter_map(|r| r.rmse_after_convergence_m).collect();
-        let mean = |v: &[f64]| if v.is_empty() { "-".to_string() } else { format!("{:.3}", v.iter().sum::<f64>() / v.len() as f64) };
         let worst = after.iter().copied().fold(f64::NAN, f64::max);
         let diverged = rs.iter().filter(|r| !r.diverged_frames.is_empty()).count();
         let (lost, frames) = rs.iter().map(|r| false_lost(r)).fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
-        let spread = |v: &[f64]| {
-            let s = crate::stats::Spread::of(v);
-            format!("{:.2} +- {:.2}", s.mean, s.std)
-        };
         let _ = writeln!(
             out,
             "| {scenario} | {} | {} | {} | {within}/{} | {} | {} | {diverged}/{} | {} | {} | {} | {:.0} |",
