@@ -362,10 +362,6 @@ pub struct StepReport {
     /// `eps` they stand for (the "could be anywhere" part of the prior).
     pub reset_fraction: f64,
     pub reset_mass: f64,
-    /// Posterior weight of the redrawn particles after the update (their
-    /// prior share is `reset_mass`; more than that: somewhere else explains
-    /// the frame better than the belief).
-    pub reset_share: f64,
     /// Exponent of this frame's likelihood in the weights (`search_tempering`
     /// while a global start searches, else 1).
     pub tempering: f64,
@@ -597,7 +593,6 @@ impl ParticleFilter {
         let fit_nats = self.fit(log_mean_likelihood, degenerate, detections);
         // Concentration of the belief carried over, without this frame's
         // resets: their mass is the prior's "anywhere" part, not the filter's belief.
-        let reset_share = reset_mask.as_ref().map_or(0.0, |mask| weights.iter().zip(mask).filter(|(_, c)| **c).map(|(w, _)| *w).sum::<f64>());
         let carried = reset_mask.map(|mask| {
             let w: Vec<f64> = weights.iter().zip(&mask).map(|(w, c)| if *c { 0.0 } else { *w }).collect();
             let total: f64 = w.iter().sum();
@@ -617,7 +612,6 @@ impl ParticleFilter {
             resampled,
             reset_fraction,
             reset_mass,
-            reset_share,
             tempering: tempering.unwrap_or(1.0),
             injected,
             from_proposal,

@@ -434,6 +434,8 @@ pub mod schemas {
     const QUATERNION: (&str, &str) = ("geometry_msgs/Quaternion", "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n");
     const POSE: (&str, &str) = ("geometry_msgs/Pose", "Point position\nQuaternion orientation\n");
     const POSE_COV: (&str, &str) = ("geometry_msgs/PoseWithCovariance", "Pose pose\nfloat64[36] covariance\n");
+    const HYPOTHESIS_WITH_POSE: (&str, &str) = ("vision_msgs/ObjectHypothesisWithPose", "ObjectHypothesis hypothesis\ngeometry_msgs/PoseWithCovariance pose\n");
+    const HYPOTHESIS: (&str, &str) = ("vision_msgs/ObjectHypothesis", "string class_id\nfloat64 score\n");
 
     pub fn imu() -> String {
         join(
@@ -485,8 +487,8 @@ pub mod schemas {
                 HEADER,
                 TIME,
                 ("vision_msgs/Detection3D", "std_msgs/Header header\nObjectHypothesisWithPose[] results\nBoundingBox3D bbox\nstring id\n"),
-                ("vision_msgs/ObjectHypothesisWithPose", "ObjectHypothesis hypothesis\ngeometry_msgs/PoseWithCovariance pose\n"),
-                ("vision_msgs/ObjectHypothesis", "string class_id\nfloat64 score\n"),
+                HYPOTHESIS_WITH_POSE,
+                HYPOTHESIS,
                 POSE_COV,
                 POSE,
                 POINT,
@@ -541,8 +543,8 @@ pub mod schemas {
                 HEADER,
                 TIME,
                 ("vision_msgs/Detection2D", "std_msgs/Header header\nObjectHypothesisWithPose[] results\nBoundingBox2D bbox\nstring id\n"),
-                ("vision_msgs/ObjectHypothesisWithPose", "ObjectHypothesis hypothesis\ngeometry_msgs/PoseWithCovariance pose\n"),
-                ("vision_msgs/ObjectHypothesis", "string class_id\nfloat64 score\n"),
+                HYPOTHESIS_WITH_POSE,
+                HYPOTHESIS,
                 POSE_COV,
                 POSE,
                 POINT,
