@@ -16,7 +16,8 @@
 //! - [`viz`], [`report`]: the Rerun entity contract, the summary and plot;
 //! - [`sim`]: simulated worlds and recordings;
 //! - [`eval`]: the paper's Table I, Fig. 6 and a scaling study on fresh simulations;
-//! - [`calibrate`]: the observation model learned by EM from detections at known poses.
+//! - [`calibrate`]: the observation model learned by EM from detections at known poses;
+//! - [`mapping`]: the semantic map built by EM from detections at known poses.
 //!
 //! ```
 //! use semloc::geometry::Pose2;
@@ -48,6 +49,7 @@ pub mod geometry;
 pub mod io;
 pub mod likelihood;
 pub mod map;
+pub mod mapping;
 pub mod model;
 pub mod motion;
 pub mod param;

@@ -14,7 +14,7 @@
 
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use serde::Serialize;
@@ -78,9 +78,6 @@ struct Summary<'a> {
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
-    if !(args.ground_truth_tolerance_s.is_finite() && args.ground_truth_tolerance_s >= 0.0) {
-        bail!("--ground-truth-tolerance-s {}: expected seconds >= 0", args.ground_truth_tolerance_s);
-    }
     let estimate_range_m = match args.estimate_range_m[..] {
         [] => None,
         [lo, hi] if lo.is_finite() && hi.is_finite() && lo > 0.0 && hi >= lo => Some([lo, hi]),
@@ -102,40 +99,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             source.display()
         );
     }
-    let mut topics = config.topics.clone();
-    topics.extend(args.topics.overrides());
+    let PairedFrames { frames, without_ground_truth, unknown_class_detections: unknown, camera } =
+        read_paired(&args.recording, &config, file.camera.fov_deg.is_some(), &args.topics, args.ground_truth_tolerance_s, "calibrate", ("the map", map.classes()))?;
     let model = &config.sensor;
-    // Detections outside the image, of unknown classes or with scores outside the range are
-    // skipped by the reader; the angle of view only limits them when the configuration sets it
-    // (else it may be estimated).
-    let mut limits = DetectionLimits::of(model);
-    if file.camera.fov_deg.is_none() {
-        limits.half_fov_rad = std::f64::consts::PI;
-    }
-    let options = ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()), limits: Some(limits), max_stamp_offset_ns: config.max_stamp_offset_ns, ..ReadOptions::default() };
-    let mut recording = Recording::open(&args.recording, &options)?;
-    recording.require(&[Role::Detections, Role::GroundTruth])?;
-    let probe = recording.probe(200_000)?;
-    recording.set_checks(options.limits.clone(), probe.clock_offsets_ns);
-    let tolerance_ns = (args.ground_truth_tolerance_s * 1e9).round() as i64;
-    let PairedFrames { frames, without_ground_truth, unknown_class_detections: mut unknown, camera } =
-        pair_with_ground_truth(recording.inputs_by_stamp(config.reorder_window_ns)?, model, tolerance_ns)?;
-    let skips = recording.skips();
-    for (class, n) in &skips.borrow().unknown_classes {
-        *unknown.entry(class.clone()).or_default() += n;
-    }
-    let skipped: Vec<String> = skips.borrow().topics.iter().filter(|(_, t)| !t.reasons.is_empty()).map(|(topic, t)| format!("{topic}: {}", t.reason_summary())).collect();
-    if !skipped.is_empty() {
-        eprintln!("semloc calibrate: skipped {}", skipped.join("; "));
-    }
-    if frames.iter().all(|f| f.detections.is_empty()) && !unknown.is_empty() {
-        bail!(
-            "{}: every detection is of a class not in the map ({:?}; the map has {:?}): use the map of the place and detector recorded",
-            args.recording.display(),
-            unknown.keys().collect::<Vec<_>>(),
-            map.classes()
-        );
-    }
     // The angle of view: the configuration's, else the camera calibration's, else estimated.
     let mut initial = model.params().clone();
     let fov_from = match (file.camera.fov_deg, camera) {
@@ -188,6 +154,61 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         semloc::report::plot::write_calibration_png(path, &title, &fitted.params, &fitted.report)?;
     }
     Ok(())
+}
+
+/// Reads `recording`'s detection frames (in stamp order) and pairs each
+/// with the ground truth interpolated to its time within `tolerance_s`
+/// (`calibrate::pair_with_ground_truth`), for `semloc calibrate` and
+/// `semloc map`. Detections outside the image, of unknown classes or with
+/// scores outside the range are skipped by the reader and counted (the
+/// angle of view limits them only when the configuration sets it,
+/// `fov_given`); the skips are reported on stderr by `command`. No ground
+/// truth or detection topic is an error naming it, and so is a recording
+/// whose every detection is of a class not in `classes` (what has them, and their names).
+pub fn read_paired(
+    recording: &Path,
+    config: &Config,
+    fov_given: bool,
+    topic_args: &super::topics::TopicArgs,
+    tolerance_s: f64,
+    command: &str,
+    classes: (&str, &[String]),
+) -> anyhow::Result<PairedFrames> {
+    if !(tolerance_s.is_finite() && tolerance_s >= 0.0) {
+        bail!("--ground-truth-tolerance-s {tolerance_s}: expected seconds >= 0");
+    }
+    let mut topics = config.topics.clone();
+    topics.extend(topic_args.overrides());
+    let model = &config.sensor;
+    let mut limits = DetectionLimits::of(model);
+    if !fov_given {
+        limits.half_fov_rad = std::f64::consts::PI;
+    }
+    let options = ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()), limits: Some(limits), max_stamp_offset_ns: config.max_stamp_offset_ns, ..ReadOptions::default() };
+    let mut file = Recording::open(recording, &options)?;
+    file.require(&[Role::Detections, Role::GroundTruth])?;
+    let probe = file.probe(200_000)?;
+    file.set_checks(options.limits.clone(), probe.clock_offsets_ns);
+    let tolerance_ns = (tolerance_s * 1e9).round() as i64;
+    let mut paired = pair_with_ground_truth(file.inputs_by_stamp(config.reorder_window_ns)?, model, tolerance_ns)?;
+    let skips = file.skips();
+    for (class, n) in &skips.borrow().unknown_classes {
+        *paired.unknown_class_detections.entry(class.clone()).or_default() += n;
+    }
+    let skipped: Vec<String> = skips.borrow().topics.iter().filter(|(_, t)| !t.reasons.is_empty()).map(|(topic, t)| format!("{topic}: {}", t.reason_summary())).collect();
+    if !skipped.is_empty() {
+        eprintln!("semloc {command}: skipped {}", skipped.join("; "));
+    }
+    if paired.frames.iter().all(|f| f.detections.is_empty()) && !paired.unknown_class_detections.is_empty() {
+        bail!(
+            "{}: every detection is of a class not in {} ({:?}; it has {:?}): use a map and a configuration of the place and detector recorded",
+            recording.display(),
+            classes.0,
+            paired.unknown_class_detections.keys().collect::<Vec<_>>(),
+            classes.1
+        );
+    }
+    Ok(paired)
 }
 
 /// Puts each score density's provenance beside its values.

@@ -30,6 +30,45 @@ pub struct Args {
 pub enum MergeCommand {
     /// Combine the results.json of shards into one set of outputs.
     Merge(MergeArgs),
+    /// The mapping study: `semloc map`'s method on fresh simulations, scored against the true map, replayed with the built map, and change detection.
+    Mapping(MappingArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct MappingArgs {
+    /// Scenarios (default: hallway, fig4 and office, each also realistic).
+    #[arg(long, value_delimiter = ',')]
+    pub scenarios: Vec<String>,
+    /// Seeds 1..=N per scenario.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    pub seeds: u64,
+    /// Frames per run (default: each scenario's).
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
+    pub frames: Option<usize>,
+    /// Leave out the replays of a second run with the built and the true map.
+    #[arg(long)]
+    pub no_replays: bool,
+    /// Leave out change detection.
+    #[arg(long)]
+    pub no_changes: bool,
+    /// One seed at a time (the mapping times as on an otherwise idle machine; each map still uses every core).
+    #[arg(long)]
+    pub sequential: bool,
+    /// Nats a landmark must explain to exist (default: BIC, ln of the detections).
+    #[arg(long)]
+    pub penalty_nats: Option<f64>,
+    /// The built maps also declare the free space: the mapping run's path swept by this radius (m), as `semloc map --free-space-radius-m`.
+    #[arg(long)]
+    pub free_space_radius_m: Option<f64>,
+    /// Leave out built landmarks less precise than this (m, sd along the major axis).
+    #[arg(long, default_value_t = semloc::mapping::MappingParams::default().max_position_sd_m)]
+    pub max_position_sd_m: f64,
+    /// Side of the birth grid's cells (m).
+    #[arg(long, default_value_t = semloc::mapping::MappingParams::default().cell_m)]
+    pub cell_m: f64,
+    /// Where results.json and table.md go.
+    #[arg(long, default_value = "eval-mapping")]
+    pub output_dir: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
@@ -97,6 +136,7 @@ pub struct RunArgs {
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     match &args.merge {
         Some(MergeCommand::Merge(m)) => merge(m, out),
+        Some(MergeCommand::Mapping(m)) => mapping(m, out),
         None => run_grid(&args.run, out),
     }
 }
@@ -161,6 +201,38 @@ fn merge(m: &MergeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     let r = study::merge(inputs, command_line())?;
     prepare_outputs(&m.output_dir, m.results_md.as_deref())?;
     write_outputs(&r, &m.output_dir, m.results_md.as_deref(), out)
+}
+
+fn mapping(a: &MappingArgs, out: &mut dyn Write) -> anyhow::Result<()> {
+    use semloc::eval::mapping::{self, Parts, SCENARIOS};
+    let scenarios: Vec<String> = if a.scenarios.is_empty() { SCENARIOS.iter().map(|s| s.to_string()).collect() } else { a.scenarios.clone() };
+    for s in &scenarios {
+        semloc::sim::scenarios::scenario(s, 1).context("--scenarios")?;
+    }
+    std::fs::create_dir_all(&a.output_dir).with_context(|| format!("{}: cannot create", a.output_dir.display()))?;
+    let parts = Parts { replays: !a.no_replays, changes: !a.no_changes, frames: a.frames, free_space_radius_m: a.free_space_radius_m, filters: &mapping::REPLAY_FILTERS };
+    let todo: Vec<(String, u64)> = scenarios.iter().flat_map(|s| (1..=a.seeds).map(move |seed| (s.clone(), seed))).collect();
+    writeln!(out, "semloc eval mapping: {} runs", todo.len())?;
+    let params = semloc::mapping::MappingParams { penalty_nats: a.penalty_nats, cell_m: a.cell_m, max_position_sd_m: a.max_position_sd_m, ..semloc::mapping::MappingParams::default() };
+    let one = |(s, seed): &(String, u64)| {
+        let r = mapping::run_seed(s, *seed, &params, parts).map_err(|e| anyhow::anyhow!("{s} seed {seed}: {e}"));
+        if let Ok(r) = &r {
+            eprintln!("{s} seed {seed}: {} of {} recalled, {} spurious of {}, {:.2} s", r.score.recalled, r.score.eligible, r.score.spurious, r.score.built, r.mapping_s);
+        }
+        r
+    };
+    let results: Vec<mapping::MappingSeed> =
+        if a.sequential { todo.iter().map(one).collect::<anyhow::Result<_>>()? } else { todo.par_iter().map(one).collect::<anyhow::Result<_>>()? };
+    let table_md = mapping::table_markdown(&results);
+    #[derive(serde::Serialize)]
+    struct Written<'a> {
+        command: String,
+        results: &'a [mapping::MappingSeed],
+    }
+    write(&a.output_dir.join("results.json"), &(serde_json::to_string_pretty(&Written { command: command_line(), results: &results })? + "\n"))?;
+    write(&a.output_dir.join("table.md"), &table_md)?;
+    writeln!(out, "{table_md}")?;
+    Ok(())
 }
 
 /// Creates the output folder and the results page's folder.

@@ -5,6 +5,7 @@ pub mod calibrate;
 pub mod eval;
 pub mod inspect;
 pub mod likelihood;
+pub mod map;
 pub mod replay;
 pub mod simulate;
 pub mod topics;
@@ -38,6 +39,8 @@ pub enum Command {
     Likelihood(likelihood::Args),
     /// Learn the observation model (detection, bearing, confusion, scores, clutter) from a recording with ground truth, by EM.
     Calibrate(Box<calibrate::Args>),
+    /// Build the semantic map from a recording with ground truth (EM over the association marginals of eq. 8); with --prior-map, report what was added, moved and is missing.
+    Map(Box<map::Args>),
     /// List an MCAP file's channels, message counts, rates and the role semloc gives each.
     Inspect(inspect::Args),
     /// Replay many recordings (a manifest or a folder) with one set of settings: a report, and a regression gate against a baseline (`batch merge` combines shards).
@@ -81,6 +84,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(&args, &mut std::io::stdout().lock()),
         Command::Likelihood(args) => likelihood::run(&args, &mut std::io::stdout().lock()),
         Command::Calibrate(args) => calibrate::run(&args, &mut std::io::stdout().lock()),
+        Command::Map(args) => map::run(&args, &mut std::io::stdout().lock()),
         Command::Inspect(args) => inspect::run(&args, &mut std::io::stdout().lock()),
         Command::Batch(args) => batch::run(&args, &mut std::io::stdout().lock()),
         Command::Simulate(args) => simulate::run(&args, &mut std::io::stdout().lock()),

@@ -11,6 +11,7 @@
 //! (timing fields aside: results do not depend on thread count).
 
 pub mod alias;
+pub mod mapping;
 pub mod study;
 pub mod kidnap;
 pub mod table;
@@ -41,6 +42,8 @@ pub enum EvalError {
     Likelihood(#[from] crate::likelihood::LikelihoodError),
     #[error(transparent)]
     Motion(#[from] crate::motion::InvalidSample),
+    #[error(transparent)]
+    Mapping(#[from] crate::mapping::MappingError),
     /// A cell this study cannot run (what it needs, or why not).
     #[error("{0}")]
     Cell(String),
@@ -282,15 +285,31 @@ pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod
 /// particle count and filter are not applied).
 pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -> Result<CellResult, EvalError> {
     let CellRun { sc, model, run, frames, prepared } = CellRun::new(cell, frames)?;
+    let start = run.truth_at_frames.first().map_or(sc.start, |t| t.1);
+    filter_frames(cell, model, run.map, start, &frames, &prepared, params)
+}
+
+/// Filters `frames` (their detections `prepared`) in `map` with `params`,
+/// from `cell`'s initialisation (a local start at `start`), and scores the
+/// estimates against the frames' true poses.
+pub fn filter_frames(
+    cell: &Cell,
+    model: SensorModel,
+    map: crate::map::SemanticMap,
+    start: Pose2,
+    frames: &[SimFrame],
+    prepared: &[PreparedDetections],
+    params: FilterParams,
+) -> Result<CellResult, EvalError> {
     let init = match cell.column.init {
         Init::Global => Initialisation::Global,
-        Init::Local => Initialisation::local(run.truth_at_frames.first().map_or(sc.start, |t| t.1)),
+        Init::Local => Initialisation::local(start),
     };
-    let mut filter = ParticleFilter::new(params, model, run.map.clone(), init)?;
+    let mut filter = ParticleFilter::new(params, model, map, init)?;
     let mut track = Track::new(cell);
     let mut ut = Vec::new();
     let (mut self_converged, mut lost, mut unconverged, mut particles) = (None, Vec::new(), Vec::new(), 0usize);
-    for (k, (f, prepared)) in frames.iter().zip(&prepared).enumerate() {
+    for (k, (f, prepared)) in frames.iter().zip(prepared).enumerate() {
         let frame = k as u64 + 1;
         let report = filter.step(&f.motion, prepared)?;
         track.push(f, &report.estimate.pose);

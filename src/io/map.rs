@@ -15,8 +15,10 @@
 //! metres) the robot is always inside one of: corridors and rooms. Global
 //! initialisation draws inside them, and particles outside the bounds or the
 //! free space get zero weight (the mapped-area prior).
-//! Unknown keys are rejected so that a typo (`"yaw_deg"`) is not silently
-//! ignored.
+//! A landmark may also carry `covariance_m2` (`[[xx, xy], [xy, yy]]`, m^2)
+//! and `detections` (expected count), as `semloc map` writes them; readers
+//! ignore both. Unknown keys are rejected so that a typo (`"yaw_deg"`) is
+//! not silently ignored.
 
 use std::path::Path;
 
@@ -55,6 +57,20 @@ struct LandmarkEntry {
     y: f64,
     #[serde(default)]
     yaw_rad: f64,
+    /// Written by `semloc map`, ignored by the readers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    covariance_m2: Option<[[f64; 2]; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    detections: Option<f64>,
+}
+
+/// What `semloc map` writes beside a landmark (optional in the format,
+/// ignored when a map is read): the position covariance (m^2) and the
+/// expected number of detections it explained.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LandmarkExtras {
+    pub covariance_m2: [[f64; 2]; 2],
+    pub detections: f64,
 }
 
 /// Reads and validates a map file.
@@ -98,6 +114,12 @@ pub fn parse_map(text: &str, path: &Path) -> Result<SemanticMap, InputError> {
 
 /// The JSON text of a map (the format [`parse_map`] reads).
 pub fn map_to_json(map: &SemanticMap) -> String {
+    map_to_json_with(map, None)
+}
+
+/// As [`map_to_json`], with `extras[k]` beside landmark `k` when given
+/// (rounded: covariances to 1e-6 m^2, detections to a tenth).
+pub fn map_to_json_with(map: &SemanticMap, extras: Option<&[LandmarkExtras]>) -> String {
     let file = MapFile {
         frame_id: Some("map".into()),
         classes: map.classes().to_vec(),
@@ -106,7 +128,20 @@ pub fn map_to_json(map: &SemanticMap) -> String {
         landmarks: map
             .landmarks()
             .iter()
-            .map(|l| LandmarkEntry { id: l.id, class: map.classes()[l.class.0].clone(), x: l.position[0], y: l.position[1], yaw_rad: l.yaw_rad })
+            .enumerate()
+            .map(|(k, l)| {
+                let extra = extras.and_then(|e| e.get(k));
+                let round = |v: f64, unit: f64| (v / unit).round() * unit;
+                LandmarkEntry {
+                    id: l.id,
+                    class: map.classes()[l.class.0].clone(),
+                    x: l.position[0],
+                    y: l.position[1],
+                    yaw_rad: l.yaw_rad,
+                    covariance_m2: extra.map(|e| e.covariance_m2.map(|row| row.map(|v| round(v, 1e-6)))),
+                    detections: extra.map(|e| round(e.detections, 0.1)),
+                }
+            })
             .collect(),
     };
     serde_json::to_string_pretty(&file).expect("plain data serialises")
@@ -150,5 +185,9 @@ mod tests {
         assert_eq!(map.robot_bounds(), Some(([-1.0, -2.0], [30.0, 20.0])));
         let again = parse(&map_to_json(&map)).unwrap();
         assert_eq!(again, map);
+        let extras = [LandmarkExtras { covariance_m2: [[0.01, 0.002], [0.002, 0.04]], detections: 12.34 }];
+        let with = map_to_json_with(&map, Some(&extras));
+        assert!(with.contains("\"covariance_m2\"") && with.contains("12.3"), "{with}");
+        assert_eq!(parse(&with).unwrap(), map);
     }
 }

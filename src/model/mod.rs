@@ -20,7 +20,7 @@ use std::f64::consts::PI;
 use nalgebra::DMatrix;
 
 pub use error::ModelError;
-pub use sample::{DetectorMismatch, ScoreMismatch, sample_detections, sample_detections_mismatched};
+pub use sample::{DetectorMismatch, ScoreMismatch, sample_detections, sample_detections_mismatched, sample_detections_sourced};
 pub use score::{Normal, ScoreDensity, ScoreModel, ScoreTable, tabulated_integral};
 use score::ScoreEval;
 
@@ -345,6 +345,19 @@ impl SensorModel {
         self.observe(pose, landmark.position).map_or(0.0, |(r, _)| self.pd_at_range_sq(r * r))
     }
 
+    /// `p_d` of eq. (2) at range `r` (m) inside the field of view.
+    #[inline]
+    pub fn detection_probability_at(&self, r: f64) -> f64 {
+        self.pd_at_range_sq(r * r)
+    }
+
+    /// The bearing factor of eq. (3) without its normalisation:
+    /// `exp(-e^2 / (2 sigma_b^2))` for the wrapped error `e` (rad).
+    #[inline]
+    pub fn bearing_factor(&self, e: f64) -> f64 {
+        (-e * e * self.inv_two_sigma_b_sq).exp()
+    }
+
     #[inline]
     fn pd_at_range_sq(&self, r2: f64) -> f64 {
         self.params.detection.p_d0 * (-r2 * self.inv_sigma_d_sq).exp()
@@ -580,6 +593,18 @@ impl PreparedDetections {
 
     pub fn is_empty(&self) -> bool {
         self.detections.is_empty()
+    }
+
+    /// `p_c(c_j | t) p_s(s_j | c_j, t) / (sqrt(2 pi) sigma_b)`: eq. (3) for
+    /// detection `j` and an object of class `t` at exactly its bearing.
+    #[inline]
+    pub fn class_score(&self, j: usize, t: ClassId) -> f64 {
+        self.class_score[j * self.classes + t.0]
+    }
+
+    /// `lambda kappa(z)`, eq. (4): the clutter intensity of every detection.
+    pub fn clutter_intensity(&self) -> f64 {
+        self.clutter_intensity
     }
 }
 

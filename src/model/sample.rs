@@ -72,6 +72,19 @@ pub fn sample_detections_mismatched<'a, R: Rng>(
     mismatch: Option<&DetectorMismatch>,
     rng: &mut R,
 ) -> Result<Vec<Detection>, ModelError> {
+    Ok(sample_detections_sourced(model, landmarks, pose, mismatch, rng)?.into_iter().map(|(d, _)| d).collect())
+}
+
+/// As [`sample_detections_mismatched`], with each detection's source: the
+/// position of its landmark in `landmarks`, `None` for a false alarm (the
+/// same draws: the shuffle permutes the pairs as it did the detections).
+pub fn sample_detections_sourced<'a, R: Rng>(
+    model: &SensorModel,
+    landmarks: impl IntoIterator<Item = &'a Landmark>,
+    pose: &Pose2,
+    mismatch: Option<&DetectorMismatch>,
+    rng: &mut R,
+) -> Result<Vec<(Detection, Option<usize>)>, ModelError> {
     let p = model.params();
     let classes = p.classes.len();
     let [s0, s1] = p.observation.score_range;
@@ -117,8 +130,8 @@ pub fn sample_detections_mismatched<'a, R: Rng>(
     };
     // The edge of the image, a hair inside so the box centre stays in it.
     let edge = alpha * (1.0 - 1e-6);
-    let mut dets = Vec::new();
-    for l in landmarks {
+    let mut dets: Vec<(Detection, Option<usize>)> = Vec::new();
+    for (source, l) in landmarks.into_iter().enumerate() {
         // Bearing of the object (the centre of its visible part when it has
         // a width) and the factor on p_d for the part out of view.
         let (r, beta, seen) = match mismatch.filter(|m| m.object_width_m > 0.0) {
@@ -164,11 +177,7 @@ pub fn sample_detections_mismatched<'a, R: Rng>(
                     break b;
                 }
             };
-            dets.push(Detection {
-                class: ClassId(c),
-                score: sample_score(rng, c, l.class.0)?,
-                bearing_rad: b,
-            });
+            dets.push((Detection { class: ClassId(c), score: sample_score(rng, c, l.class.0)?, bearing_rad: b }, Some(source)));
             continue;
         };
         // A real detector: the box centre is clipped to the image, not redrawn.
@@ -181,10 +190,10 @@ pub fn sample_detections_mismatched<'a, R: Rng>(
             Some(s) => beta_score(rng, if c == l.class.0 { s.matched } else { s.mismatched }),
         };
         let b = noisy(rng, p.observation.sigma_bearing_rad, beta);
-        dets.push(Detection { class: ClassId(c), score: score(rng)?, bearing_rad: b });
+        dets.push((Detection { class: ClassId(c), score: score(rng)?, bearing_rad: b }, Some(source)));
         if m.duplicate_probability > 0.0 && rng.random::<f64>() < m.duplicate_probability {
             let bearing_rad = noisy(rng, m.duplicate_bearing_sd_rad, b);
-            dets.push(Detection { class: ClassId(c), score: score(rng)?, bearing_rad });
+            dets.push((Detection { class: ClassId(c), score: score(rng)?, bearing_rad }, Some(source)));
         }
     }
     if model.clutter_rate() > 0.0 {
@@ -197,7 +206,7 @@ pub fn sample_detections_mismatched<'a, R: Rng>(
                 None => rng.random_range(s0..=s1),
                 Some(s) => beta_score(rng, s.clutter)?,
             };
-            dets.push(Detection { class, score, bearing_rad: rng.random_range(-alpha..=alpha) });
+            dets.push((Detection { class, score, bearing_rad: rng.random_range(-alpha..=alpha) }, None));
         }
     }
     dets.shuffle(rng);

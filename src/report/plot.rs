@@ -342,3 +342,83 @@ fn draw_bars<'a>(area: &Area<'a>, labels: &[String], p: &Bars) -> DrawResult<'a>
     chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).label_font((FONT, 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
     Ok(())
 }
+
+/// What `semloc map --plot` draws: the detection rays, the built landmarks
+/// with their 95 % ellipses, the path, and the true map when given.
+pub struct MappingPlot<'a> {
+    pub classes: &'a [String],
+    /// Robot positions in order (ground truth).
+    pub path: Vec<[f64; 2]>,
+    /// Rays: from, to, detected class, whether a landmark explains it.
+    pub rays: Vec<([f64; 2], [f64; 2], usize, bool)>,
+    /// Built landmarks: class, position, covariance (m^2).
+    pub landmarks: Vec<(usize, [f64; 2], [[f64; 2]; 2])>,
+    pub truth: Option<&'a SemanticMap>,
+}
+
+/// Draws `plot` into a PNG at `path` (1600 pixels wide, a metre as long both ways).
+pub fn write_mapping_png(path: &Path, title: &str, plot: &MappingPlot) -> Result<(), PlotError> {
+    register_font();
+    let fail = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
+    let points = plot.path.iter().chain(plot.landmarks.iter().map(|l| &l.1)).copied().chain(plot.truth.into_iter().flat_map(|m| m.landmarks().iter().map(|l| l.position)));
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for [x, y] in points.filter(|p| p[0].is_finite() && p[1].is_finite()) {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (-1.0, 1.0, -1.0, 1.0);
+    }
+    let margin = 0.05 * (x1 - x0).max(y1 - y0).max(1.0);
+    let aspect = ((x1 - x0) + 2.0 * margin) / ((y1 - y0) + 2.0 * margin);
+    let (width, height) = (1600u32, (1600.0 / aspect).clamp(500.0, 1400.0) as u32);
+    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| fail(&e))?;
+    let draw = || -> DrawResult<'_> {
+        let (xs, ys) = equal_scale((x0 - margin..x1 + margin, y0 - margin..y1 + margin), (width as f64 - 72.0).max(1.0), (height as f64 - 92.0).max(1.0));
+        let mut chart = ChartBuilder::on(&root).caption(title, (FONT, 22)).margin(12).x_label_area_size(36).y_label_area_size(48).build_cartesian_2d(xs, ys)?;
+        chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").label_style((FONT, 14)).draw()?;
+        let rgb = |k: usize| {
+            let [r, g, b, _] = class_color(k);
+            RGBColor(r, g, b)
+        };
+        chart
+            .draw_series(plot.rays.iter().filter(|r| !r.3).map(|r| PathElement::new(vec![(r.0[0], r.0[1]), (r.1[0], r.1[1])], RGBColor(160, 160, 160).mix(0.15))))?
+            .label("detection ray (clutter)")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(160, 160, 160)));
+        for (k, class) in plot.classes.iter().enumerate() {
+            let c = rgb(k);
+            chart
+                .draw_series(plot.rays.iter().filter(|r| r.3 && r.2 == k).map(move |r| PathElement::new(vec![(r.0[0], r.0[1]), (r.1[0], r.1[1])], c.mix(0.12))))?
+                .label(format!("detection ray ({class}, explained)"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
+        }
+        chart
+            .draw_series(LineSeries::new(plot.path.iter().map(|p| (p[0], p[1])), GROUND_TRUTH.stroke_width(2)))?
+            .label("ground-truth path")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], GROUND_TRUTH.stroke_width(2)));
+        if let Some(truth) = plot.truth {
+            chart
+                .draw_series(truth.landmarks().iter().map(|l| Cross::new((l.position[0], l.position[1]), 6, BLACK.stroke_width(2))))?
+                .label("true map")
+                .legend(|(x, y)| Cross::new((x + 10, y), 5, BLACK.stroke_width(2)));
+        }
+        for (k, class) in plot.classes.iter().enumerate() {
+            let c = rgb(k);
+            let mine: Vec<&(usize, [f64; 2], [[f64; 2]; 2])> = plot.landmarks.iter().filter(|l| l.0 == k).collect();
+            chart.draw_series(mine.iter().map(|l| PathElement::new(ellipse_95(l.1, l.2), c.stroke_width(2))))?;
+            chart
+                .draw_series(mine.iter().map(|l| Circle::new((l.1[0], l.1[1]), 4, c.filled())))?
+                .label(format!("built {class} (95 % ellipse)"))
+                .legend(move |(x, y)| Circle::new((x + 10, y), 4, c.filled()));
+        }
+        chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).label_font((FONT, 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+        Ok(())
+    };
+    draw().map_err(|e| fail(&e))?;
+    root.present().map_err(|e| fail(&e))
+}
+
+/// The 95 % ellipse of a 2-D Gaussian, as a closed outline.
+fn ellipse_95(centre: [f64; 2], cov: [[f64; 2]; 2]) -> Vec<(f64, f64)> {
+    crate::geometry::ellipse_outline(centre, cov, crate::viz::ELLIPSE_95_SIGMAS).into_iter().map(|[x, y]| (x, y)).collect()
+}

@@ -21,7 +21,7 @@ use rand_distr::StandardNormal;
 
 use crate::geometry::{Pose2, wrap_angle};
 use crate::map::{Landmark, SemanticMap};
-use crate::model::{ClassId, Detection, ModelError, SensorModel, sample_detections_mismatched};
+use crate::model::{ClassId, Detection, ModelError, SensorModel, sample_detections_sourced};
 use crate::motion::{DiffDriveParams, FrameOdometry, InvalidSample, RelativeMotion};
 
 /// One sensor sample, times in nanoseconds since the start.
@@ -137,6 +137,10 @@ pub struct SimRun {
     pub events: Vec<SensorEvent>,
     /// `(t_ns, true pose)` at each camera frame, in order.
     pub truth_at_frames: Vec<(i64, Pose2)>,
+    /// Per camera frame, the id of the map object behind each detection
+    /// (in the detections' order), `None` for a false alarm: what no
+    /// recording tells, for scoring maps built from the run.
+    pub sources_at_frames: Vec<Vec<Option<u32>>>,
 }
 
 /// One camera frame of a simulated run, as the filter consumes it.
@@ -231,6 +235,7 @@ pub fn simulate(
     let (mut left, mut right) = (0.0f64, 0.0f64);
     let mut events = Vec::new();
     let mut truth_at_frames = Vec::new();
+    let mut sources_at_frames = Vec::new();
     let (r, b) = (params.robot.wheel_radius_m, params.robot.track_width_m);
     let [el, er] = real.wheel_radius_error;
     let tick = if real.encoder_ticks_per_rev > 0 { std::f64::consts::TAU / real.encoder_ticks_per_rev as f64 } else { 0.0 };
@@ -301,10 +306,12 @@ pub fn simulate(
                     pose = to;
                 }
             }
-            let detections = sample_detections_mismatched(model, map.landmarks(), &pose, mismatch, &mut rng)?;
+            let (detections, sources): (Vec<Detection>, Vec<Option<u32>>) =
+                sample_detections_sourced(model, map.landmarks(), &pose, mismatch, &mut rng)?.into_iter().map(|(d, s)| (d, s.map(|k| map.landmarks()[k].id))).unzip();
             let t_ns = stamp(3, t_ns, &mut real_rng);
             events.push(SensorEvent::Detections { t_ns, detections });
             truth_at_frames.push((t_ns, pose));
+            sources_at_frames.push(sources);
         }
         // Unicycle controller towards the current waypoint.
         let mut v = 0.0;
@@ -336,7 +343,7 @@ pub fn simulate(
         // Jittered stamps interleave the sensors differently: back in time order.
         events.sort_by_key(SensorEvent::t_ns);
     }
-    Ok(SimRun { map: map.clone(), events, truth_at_frames })
+    Ok(SimRun { map: map.clone(), events, truth_at_frames, sources_at_frames })
 }
 
 /// A loop of waypoints through a `size` square (inset by 3 m), visiting its

@@ -9,6 +9,8 @@
 //! wall-clock `log_time` is switched off, so the `log_time` timeline is the
 //! recording's and the same replay gives the same data.
 
+pub mod mapping;
+
 use rerun::{Arrows2D, Color, LineStrips2D, Points2D, RecordingStream, RecordingStreamResult, Scalars, TextDocument, TextLog};
 
 use crate::geometry::Pose2;
@@ -195,10 +197,10 @@ pub struct Scene {
 }
 
 const ESTIMATE_COLOR: [u8; 4] = [40, 120, 255, 255];
-const GROUND_TRUTH_COLOR: [u8; 4] = [30, 190, 80, 255];
+pub(crate) const GROUND_TRUTH_COLOR: [u8; 4] = [30, 190, 80, 255];
 const ODOMETRY_COLOR: [u8; 4] = [150, 150, 150, 255];
 const AREA_COLOR: [u8; 4] = [90, 90, 110, 255];
-const CLUTTER_COLOR: [u8; 4] = [160, 160, 160, 255];
+pub(crate) const CLUTTER_COLOR: [u8; 4] = [160, 160, 160, 255];
 const MISSED_COLOR: [u8; 4] = [230, 40, 40, 255];
 
 /// A colour per class (Tableau 10), cycling beyond ten classes.
@@ -229,7 +231,7 @@ pub fn viridis(t: f64) -> [u8; 4] {
     [c(0), c(1), c(2), 255]
 }
 
-fn color(c: [u8; 4]) -> Color {
+pub(crate) fn color(c: [u8; 4]) -> Color {
     Color::from_unmultiplied_rgba(c[0], c[1], c[2], c[3])
 }
 
@@ -315,17 +317,7 @@ pub fn set_time(rec: &RecordingStream, frame: u64, t_ns: i64) {
 }
 
 fn ellipse(center: &Pose2, cov_xy: [[f64; 2]; 2], sigmas: f64) -> Vec<[f32; 2]> {
-    let m = nalgebra::Matrix2::new(cov_xy[0][0], cov_xy[0][1], cov_xy[1][0], cov_xy[1][1]);
-    let eig = m.symmetric_eigen();
-    let (a, b) = (eig.eigenvalues[0].max(0.0).sqrt() * sigmas, eig.eigenvalues[1].max(0.0).sqrt() * sigmas);
-    let (u, v) = (eig.eigenvectors.column(0).into_owned(), eig.eigenvectors.column(1).into_owned());
-    (0..=48)
-        .map(|k| {
-            let t = k as f64 / 48.0 * std::f64::consts::TAU;
-            let p = u * (a * t.cos()) + v * (b * t.sin());
-            [(center.x + p[0]) as f32, (center.y + p[1]) as f32]
-        })
-        .collect()
+    crate::geometry::ellipse_outline([center.x, center.y], cov_xy, sigmas).into_iter().map(|[x, y]| [x as f32, y as f32]).collect()
 }
 
 /// Scale from standard deviations to the 95 % region of a 2-D Gaussian (sqrt of chi^2(2) at 0.95).

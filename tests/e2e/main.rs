@@ -10,6 +10,7 @@ mod common;
 mod eval;
 mod filter;
 mod fuzz;
+mod map;
 mod recordings;
 mod real_bags;
 mod replay;

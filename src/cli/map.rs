@@ -1,0 +1,400 @@
+//! `semloc map RECORDING`: builds the semantic map (`mapping::build_map`,
+//! EM over the association marginals of eq. (8)) from a recording's
+//! detections at its ground-truth (lidar AMCL or TF) poses and writes it in
+//! the `maps/` format, each landmark with its position covariance and
+//! detection count (optional fields replay ignores); `bounds` from the
+//! trajectory padded by the sensor range, `free_space` (optional) the path
+//! swept by `--free-space-radius-m`. `--prior-map` starts from an existing
+//! map and reports what was added, moved and is missing; `--plot` and
+//! `--rrd` show the rays and the landmarks.
+//!
+//! The sensor model comes from `--config` (e.g. what `semloc calibrate`
+//! wrote), else the recording's `semloc` metadata (a simulation's), else
+//! the defaults for the classes of `--prior-map` or `--true-map`. When it
+//! is not known, `--calibrate` alternates: map with the defaults, calibrate
+//! the sensor against that map, map again (docs/mapping.md).
+
+use std::collections::BTreeMap;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use serde::Serialize;
+
+use semloc::calibrate::{CalibrationFrame, CalibrationParams, PairedFrames};
+use semloc::io::config::{Config, ConfigFile};
+use semloc::io::map::{LandmarkExtras, map_to_json_with};
+use semloc::io::mcap_file::McapFile;
+use semloc::map::SemanticMap;
+use semloc::mapping::score::{MATCH_RADIUS_M, score_map};
+use semloc::mapping::{Change, MappingParams, MappingResult, area, build_map};
+use semloc::model::SensorModel;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The MCAP recording (detections and ground-truth poses).
+    pub recording: PathBuf,
+    /// The sensor (classes, camera, observation model; what `semloc calibrate` writes). Default: the recording's semloc metadata, else the defaults for the classes of --prior-map or --true-map.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The map to write (JSON, the maps/ format).
+    #[arg(long, default_value = "map.json")]
+    pub output: PathBuf,
+    /// Draw the rays, the built landmarks with 95 % ellipses (and the true map when given) into this PNG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Write the mapping frame by frame (rays, landmarks appearing) and EM round by round (candidates, landmarks) to this .rrd.
+    #[arg(long)]
+    pub rrd: Option<PathBuf>,
+    /// An existing map to start from: report the objects added, moved (more than 0.5 m) and missing, and write the updated map.
+    #[arg(long)]
+    pub prior_map: Option<PathBuf>,
+    /// The true map, when known (a simulation): drawn in the plot and the .rrd, and the built map scored against it.
+    #[arg(long)]
+    pub true_map: Option<PathBuf>,
+    /// Leave out built landmarks explaining fewer expected detections than this.
+    #[arg(long, default_value_t = MappingParams::default().min_detections)]
+    pub min_detections: f64,
+    /// Leave out built landmarks placed less precisely than this (m, sd along the covariance's major axis).
+    #[arg(long, default_value_t = MappingParams::default().max_position_sd_m)]
+    pub max_position_sd_m: f64,
+    /// Also declare the free space: the ground-truth path swept by this radius (m).
+    #[arg(long)]
+    pub free_space_radius_m: Option<f64>,
+    /// Nats a landmark must explain to exist (default: BIC, ln of the number of detections).
+    #[arg(long)]
+    pub penalty_nats: Option<f64>,
+    /// The sensor is not known: map with the configuration, calibrate it against that map (`semloc calibrate`), map again; write the calibrated sensor here.
+    #[arg(long)]
+    pub calibrate: Option<PathBuf>,
+    /// Write a summary (counts, landmarks, changes, score) as JSON here.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Largest time (s) between a frame and a ground-truth pose used for it.
+    #[arg(long, default_value_t = 0.5)]
+    pub ground_truth_tolerance_s: f64,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    #[command(flatten)]
+    pub topics: super::topics::TopicArgs,
+}
+
+/// What `--summary` writes.
+#[derive(Debug, Serialize)]
+struct Summary<'a> {
+    recording: String,
+    output: String,
+    config_from: String,
+    frames: usize,
+    frames_without_ground_truth: usize,
+    frames_skipped: usize,
+    detections: usize,
+    unknown_class_detections: &'a BTreeMap<String, u64>,
+    expected_matched: f64,
+    expected_clutter: f64,
+    rounds: usize,
+    converged: bool,
+    penalty_nats: f64,
+    seconds: f64,
+    landmarks: Vec<SummaryLandmark>,
+    /// Built landmarks left out: too few detections or too imprecise.
+    dropped: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    changes: Option<Vec<SummaryChange>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    unobserved_prior: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    against_true_map: Option<semloc::mapping::score::MapScore>,
+}
+
+#[derive(Debug, Serialize)]
+struct SummaryLandmark {
+    id: u32,
+    class: String,
+    x: f64,
+    y: f64,
+    detections: f64,
+    /// Position sd along the covariance's major axis (m).
+    sd_m: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct SummaryChange {
+    change: &'static str,
+    id: u32,
+    class: String,
+    /// Where a moved landmark was.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    from: Option<[f64; 2]>,
+    /// Where it is (a missing one: where it was).
+    to: [f64; 2],
+}
+
+pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
+    if let Some(r) = args.free_space_radius_m
+        && !(r.is_finite() && r > 0.0)
+    {
+        bail!("--free-space-radius-m {r}: expected a radius > 0 (metres)");
+    }
+    let prior = args.prior_map.as_deref().map(semloc::io::map::read_map).transpose()?;
+    let truth = args.true_map.as_deref().map(semloc::io::map::read_map).transpose()?;
+    let classes: Option<Vec<String>> = prior.as_ref().or(truth.as_ref()).map(|m| m.classes().to_vec());
+    let (config, config_from, fov_given) = load_sensor(args, classes.as_deref())?;
+    for (flag, m) in [("--prior-map", &prior), ("--true-map", &truth)] {
+        if let Some(m) = m
+            && m.classes() != config.sensor.classes()
+        {
+            bail!("{flag}: the map's classes {:?} differ from the sensor's {:?} ({config_from})", m.classes(), config.sensor.classes());
+        }
+    }
+    let params = MappingParams { min_detections: args.min_detections, max_position_sd_m: args.max_position_sd_m, penalty_nats: args.penalty_nats, ..MappingParams::default() };
+    params.validate().context("--min-detections, --max-position-sd-m or --penalty-nats")?;
+    let classes_from = if args.config.is_some() { "the configuration" } else { "the sensor's classes" };
+    let PairedFrames { mut frames, without_ground_truth, unknown_class_detections: unknown, camera } = super::calibrate::read_paired(
+        &args.recording,
+        &config,
+        fov_given,
+        &args.topics,
+        args.ground_truth_tolerance_s,
+        "map",
+        (classes_from, config.sensor.classes()),
+    )?;
+    // The angle of view: the configuration's, else the camera calibration's, else the model's default;
+    // detections outside it are left out and counted.
+    let mut config = config;
+    if !fov_given {
+        let mut p = config.sensor.params().clone();
+        if let Some(c) = camera {
+            p.detection.fov_rad = c.fov_rad();
+        }
+        config.sensor = SensorModel::new(p).context("the sensor with the camera's angle of view")?;
+        let half = config.sensor.half_fov_rad();
+        let before: usize = frames.iter().map(|f| f.detections.len()).sum();
+        frames.iter_mut().for_each(|f| f.detections.retain(|d| d.bearing_rad.abs() <= half));
+        let outside = before - frames.iter().map(|f| f.detections.len()).sum::<usize>();
+        if outside > 0 {
+            eprintln!("semloc map: {outside} detections outside the angle of view ({:.1} deg, {}) left out", config.sensor.params().detection.fov_rad.to_degrees(), if camera.is_some() { "CameraInfo" } else { "the default" });
+        }
+    }
+    if frames.is_empty() {
+        bail!(
+            "{}: no detection frame has a ground-truth pose within {} s ({without_ground_truth} frames have none): the map needs the robot's poses",
+            args.recording.display(),
+            args.ground_truth_tolerance_s
+        );
+    }
+    for (class, n) in &unknown {
+        eprintln!("semloc map: warning: {n} detections of class {class:?} (not in the configuration) left out");
+    }
+    let started = std::time::Instant::now();
+    let mut model = config.sensor.clone();
+    let mut result = map_with_progress(&model, &frames, prior.as_ref(), &params, args.quiet, &args.recording)?;
+    if let Some(path) = &args.calibrate {
+        model = calibrate_against(&model, &result, &frames, &args.recording)?;
+        result = map_with_progress(&model, &frames, prior.as_ref(), &params, args.quiet, &args.recording)?;
+        let written = ConfigFile::describe(&Config { sensor: model.clone(), ..config.clone() });
+        super::write_text(path, &(written.to_json() + "\n"))?;
+    }
+    let seconds = started.elapsed().as_secs_f64();
+    let bounds = area::bounds_of(frames.iter().map(|f| [f.pose.x, f.pose.y]), model.params().detection.max_range_m);
+    let free_space = args.free_space_radius_m.map_or_else(Vec::new, |r| area::swept_path(&frames.iter().map(|f| [f.pose.x, f.pose.y]).collect::<Vec<_>>(), r));
+    let map = result.to_map(model.classes(), Some(bounds), free_space).context("the built map")?;
+    let extras: Vec<LandmarkExtras> = result.landmarks.iter().map(|l| LandmarkExtras { covariance_m2: l.covariance_m2, detections: l.detections }).collect();
+    super::write_text(&args.output, &(map_to_json_with(&map, Some(&extras)) + "\n"))?;
+    let score = match &truth {
+        Some(t) => {
+            let counts = semloc::mapping::explained_detections(&model, &frames, t.landmarks()).context("--true-map")?;
+            let eligible = |l: &semloc::map::Landmark| t.landmarks().iter().position(|x| x.id == l.id).is_some_and(|k| counts[k] >= 5.0);
+            Some(score_map(map.landmarks(), t.landmarks(), eligible, MATCH_RADIUS_M))
+        }
+        None => None,
+    };
+    let names = model.classes();
+    let summary = Summary {
+        recording: args.recording.display().to_string(),
+        output: args.output.display().to_string(),
+        config_from,
+        frames: frames.len(),
+        frames_without_ground_truth: without_ground_truth,
+        frames_skipped: result.frames_skipped,
+        detections: result.detections,
+        unknown_class_detections: &unknown,
+        expected_matched: result.expected_matched,
+        expected_clutter: result.expected_clutter,
+        rounds: result.rounds.len(),
+        converged: result.converged,
+        penalty_nats: result.penalty_nats,
+        seconds,
+        landmarks: result
+            .landmarks
+            .iter()
+            .map(|l| SummaryLandmark {
+                id: l.landmark.id,
+                class: names[l.landmark.class.0].clone(),
+                x: l.landmark.position[0],
+                y: l.landmark.position[1],
+                detections: l.detections,
+                sd_m: semloc::mapping::major_sd(l.covariance_m2),
+            })
+            .collect(),
+        dropped: result.dropped,
+        changes: prior.as_ref().map(|_| result.changes.iter().map(|c| summary_change(c, names)).collect()),
+        unobserved_prior: prior.as_ref().map(|_| result.unobserved_prior),
+        against_true_map: score,
+    };
+    write!(out, "{}", table(&summary, args))?;
+    if let Some(path) = &args.summary {
+        super::write_text(path, &(serde_json::to_string_pretty(&summary).expect("plain data serialises") + "\n"))?;
+    }
+    if let Some(path) = &args.plot {
+        let plot = semloc::report::plot::MappingPlot {
+            classes: names,
+            path: frames.iter().map(|f| [f.pose.x, f.pose.y]).collect(),
+            rays: rays(&model, &frames, &result),
+            landmarks: result.landmarks.iter().map(|l| (l.landmark.class.0, l.landmark.position, l.covariance_m2)).collect(),
+            truth: truth.as_ref(),
+        };
+        semloc::report::plot::write_mapping_png(path, &format!("{}: built map ({} landmarks)", args.recording.display(), map.landmarks().len()), &plot)?;
+    }
+    if let Some(path) = &args.rrd {
+        let rec = rerun::RecordingStreamBuilder::new("semloc-map")
+            .with_blueprint(semloc::viz::mapping::blueprint())
+            .save(path)
+            .with_context(|| format!("{}: cannot write the .rrd", path.display()))?;
+        rec.set_log_time_enabled(false);
+        semloc::viz::mapping::log_mapping(&rec, &model, &frames, &result, truth.as_ref()).with_context(|| format!("{}: cannot log the mapping", path.display()))?;
+        rec.flush_blocking().with_context(|| format!("{}: cannot write the .rrd", path.display()))?;
+    }
+    Ok(())
+}
+
+/// The sensor: `--config`, else the recording's metadata, else the
+/// defaults for `classes`; and whether it gives the angle of view.
+fn load_sensor(args: &Args, classes: Option<&[String]>) -> anyhow::Result<(Config, String, bool)> {
+    if let Some(path) = &args.config {
+        let file = ConfigFile::read(path)?;
+        let fov = file.camera.fov_deg.is_some();
+        return Ok((file.resolve(path)?, path.display().to_string(), fov));
+    }
+    let mut mcap = McapFile::open(&args.recording)?;
+    if mcap.metadata("semloc")?.is_some_and(|m| m.contains_key("config")) {
+        let (config, from) = super::replay::load_config(None, &mut mcap, &[])?;
+        return Ok((config, from, true));
+    }
+    let Some(classes) = classes else {
+        bail!(
+            "{}: no sensor configuration: give --config (the classes and the observation model; `semloc calibrate` writes one), or --prior-map / --true-map for their classes with the paper's defaults (and --calibrate to learn the rest)",
+            args.recording.display()
+        );
+    };
+    let defaults = ConfigFile { classes: Some(classes.to_vec()), ..ConfigFile::default() };
+    Ok((defaults.resolve(Path::new("(defaults for the map's classes)"))?, "defaults for the map's classes".into(), true))
+}
+
+fn map_with_progress(model: &SensorModel, frames: &[CalibrationFrame], prior: Option<&SemanticMap>, params: &MappingParams, quiet: bool, recording: &Path) -> anyhow::Result<MappingResult> {
+    let bar = if quiet || !std::io::stderr().is_terminal() {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let bar = indicatif::ProgressBar::new(params.max_rounds as u64);
+        bar.set_style(indicatif::ProgressStyle::with_template("{spinner} EM round {pos} (at most {len}) [{elapsed_precise}] {msg}").expect("a valid template"));
+        bar
+    };
+    let result = build_map(model, frames, prior, params, &mut |r| {
+        bar.set_position(r.round as u64);
+        bar.set_message(format!("{} landmarks, {} born, {} merged, {} removed", r.landmarks.len(), r.born, r.merged, r.removed));
+    });
+    bar.finish_and_clear();
+    result.with_context(|| format!("{}: cannot build a map from {} frames with ground truth", recording.display(), frames.len()))
+}
+
+/// The sensor calibrated against the built map (`calibrate`, EM over the
+/// same marginals with the sensor's parameters as the unknowns).
+fn calibrate_against(model: &SensorModel, result: &MappingResult, frames: &[CalibrationFrame], recording: &Path) -> anyhow::Result<SensorModel> {
+    let map = result.to_map(model.classes(), None, Vec::new()).context("the built map")?;
+    let params = CalibrationParams { bootstrap: 0, ..CalibrationParams::default() };
+    let fitted = semloc::calibrate::calibrate(model.params(), &map, frames, &params)
+        .with_context(|| format!("{}: --calibrate: cannot calibrate the sensor against the built map", recording.display()))?;
+    SensorModel::new(fitted.params).context("--calibrate: the fitted sensor")
+}
+
+/// Each detection's ray (`MappingResult::ray`) with its class.
+fn rays(model: &SensorModel, frames: &[CalibrationFrame], result: &MappingResult) -> Vec<([f64; 2], [f64; 2], usize, bool)> {
+    let mut out = Vec::new();
+    for (k, f) in frames.iter().enumerate() {
+        for (j, d) in f.detections.iter().enumerate() {
+            let (from, to, explained) = result.ray(model, k, f, j);
+            out.push((from, to, d.class.0, explained));
+        }
+    }
+    out
+}
+
+fn summary_change(c: &Change, names: &[String]) -> SummaryChange {
+    match *c {
+        Change::Added { id, class, position } => SummaryChange { change: "added", id, class: names[class.0].clone(), from: None, to: position },
+        Change::Moved { id, class, from, to } => SummaryChange { change: "moved", id, class: names[class.0].clone(), from: Some(from), to },
+        Change::Missing { id, class, position } => SummaryChange { change: "missing", id, class: names[class.0].clone(), from: None, to: position },
+    }
+}
+
+fn table(s: &Summary, args: &Args) -> String {
+    let mut t = String::new();
+    let mut line = |l: String| {
+        t.push_str(&l);
+        t.push('\n');
+    };
+    line(format!("map from {} (sensor: {})", s.recording, s.config_from));
+    line(format!(
+        "  frames        {} with ground truth ({} without, {} left out), {} detections: {:.1} from landmarks, {:.1} clutter (expected)",
+        s.frames, s.frames_without_ground_truth, s.frames_skipped, s.detections, s.expected_matched, s.expected_clutter
+    ));
+    line(format!(
+        "  EM            {} rounds{}, penalty {:.2} nats per landmark, {:.2} s",
+        s.rounds,
+        if s.converged { "" } else { " (stopped at the limit: births continued)" },
+        s.penalty_nats,
+        s.seconds
+    ));
+    let mut per_class: BTreeMap<&str, usize> = BTreeMap::new();
+    for l in &s.landmarks {
+        *per_class.entry(l.class.as_str()).or_default() += 1;
+    }
+    let counts: Vec<String> = per_class.iter().map(|(c, n)| format!("{n} {c}")).collect();
+    line(format!(
+        "  landmarks     {} ({}), {} left out (fewer than {} detections, or placed less precisely than {} m)",
+        s.landmarks.len(),
+        counts.join(", "),
+        s.dropped,
+        args.min_detections,
+        args.max_position_sd_m
+    ));
+    if let Some(changes) = &s.changes {
+        let n = |what: &str| changes.iter().filter(|c| c.change == what).count();
+        line(format!(
+            "  changes       {} added, {} moved, {} missing against {} ({} prior landmarks too rarely in view to judge, kept)",
+            n("added"),
+            n("moved"),
+            n("missing"),
+            args.prior_map.as_ref().map_or(String::new(), |p| p.display().to_string()),
+            s.unobserved_prior.unwrap_or(0)
+        ));
+        for c in changes {
+            let at = |p: [f64; 2]| format!("({:.2}, {:.2})", p[0], p[1]);
+            let text = match c.change {
+                "moved" => format!("moved {} -> {} ({:.2} m)", at(c.from.unwrap_or(c.to)), at(c.to), c.from.map_or(0.0, |f| (f[0] - c.to[0]).hypot(f[1] - c.to[1]))),
+                other => format!("{other} at {}", at(c.to)),
+            };
+            line(format!("    {} #{}: {text}", c.class, c.id));
+        }
+    }
+    if let Some(score) = &s.against_true_map {
+        let median = if score.position_errors_m.is_empty() { f64::NAN } else { semloc::stats::quantile(&score.position_errors_m, 0.5) };
+        line(format!(
+            "  vs true map   {} of {} objects with >= 5 expected detections recalled, median error {:.3} m; {} of {} built landmarks match no object",
+            score.recalled, score.eligible, median, score.spurious, score.built
+        ));
+    }
+    line(format!("wrote {} (use it with `semloc replay --map {}`)", s.output, s.output));
+    t
+}

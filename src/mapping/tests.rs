@@ -1,0 +1,135 @@
+use super::*;
+use crate::geometry::Pose2;
+use crate::likelihood::set_log_likelihood;
+use crate::model::{Detection, SensorModelParams};
+use crate::sim::scenarios::simulated;
+
+#[test]
+fn the_birth_score_is_the_single_object_likelihood_ratio_of_eq_8() {
+    // Against an empty map every detection is clutter, and a landmark alone
+    // changes each frame's eq. (8) by exactly the closed form's ratio.
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let d = |class: usize, score: f64, b: f64| Detection { class: ClassId(class), score, bearing_rad: b };
+    let frames = vec![
+        CalibrationFrame { t_ns: 0, pose: Pose2::new(0.0, 0.0, 0.0), detections: vec![d(0, 0.8, 0.3), d(1, 0.2, -0.4), d(0, 0.5, 0.1)] },
+        CalibrationFrame { t_ns: 1, pose: Pose2::new(1.0, 0.5, 0.4), detections: vec![] },
+        CalibrationFrame { t_ns: 2, pose: Pose2::new(2.0, -1.0, 1.2), detections: vec![d(1, 0.9, 0.05)] },
+    ];
+    let problem = Problem::new(&model, &frames).unwrap();
+    let e = problem.e_step(&[]).unwrap();
+    let grid = Grid { origin: [1.0, 0.0], cell: 0.7, cols: 6, rows: 5 };
+    let scores = problem.birth_scores(&e, &grid);
+    let mut scratch = Scratch::default();
+    let config = LikelihoodConfig::with_method(crate::likelihood::LikelihoodMethod::Exact);
+    let mut checked = 0;
+    for t in 0..2 {
+        for r in 0..grid.rows {
+            for c in 0..grid.cols {
+                let y = [Landmark { id: 0, class: ClassId(t), position: grid.centre(r, c), yaw_rad: 0.0 }];
+                let mut ratio = 0.0;
+                for (f, p) in frames.iter().zip(&problem.prepared) {
+                    let with = set_log_likelihood(&model, &f.pose, &y, p, &config, &mut scratch).unwrap().log_likelihood;
+                    let without = set_log_likelihood(&model, &f.pose, &[], p, &config, &mut scratch).unwrap().log_likelihood;
+                    ratio += with - without;
+                }
+                let got = scores[(t * grid.rows + r) * grid.cols + c];
+                assert!((got - ratio).abs() < 1e-9 * (1.0 + ratio.abs()), "class {t} cell ({r}, {c}): {got} vs {ratio}");
+                checked += usize::from(ratio != 0.0);
+            }
+        }
+    }
+    assert!(checked > 20, "most cells are in view of some frame: {checked}");
+}
+
+#[test]
+fn gauss_newton_triangulates_noiseless_bearings() {
+    // A detection probability flat in range: the bearings alone place the object.
+    let mut params = SensorModelParams::default();
+    params.detection.sigma_d_m = 1e5;
+    let model = SensorModel::new(params).unwrap();
+    let object = [4.0, 2.0];
+    let poses = [Pose2::new(0.0, 0.0, 0.3), Pose2::new(1.0, 0.0, 0.4), Pose2::new(2.0, -0.5, 0.6), Pose2::new(3.0, -1.0, 1.0)];
+    let frames: Vec<CalibrationFrame> = poses
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let (_, b) = model.observe(p, object).unwrap();
+            CalibrationFrame { t_ns: k as i64, pose: *p, detections: vec![Detection { class: ClassId(0), score: 0.8, bearing_rad: b }] }
+        })
+        .collect();
+    let problem = Problem::new(&model, &frames).unwrap();
+    let obs: Vec<Obs> = (0..frames.len()).map(|frame| Obs { frame, detection: 0, weight: 1.0 }).collect();
+    let (p, cov) = problem.refine([4.6, 1.5], &obs, &[], 0.5);
+    assert!(distance(p, object) < 1e-6, "{p:?}");
+    assert!(cov[0][0] > 0.0 && cov[1][1] > 0.0 && cov[0][0] * cov[1][1] > cov[0][1] * cov[1][0]);
+}
+
+/// A map built from the hallway finds the objects seen often, where they are.
+#[test]
+fn builds_the_map_of_a_simulation() {
+    let (_, model, run) = simulated("hallway", 3, None).unwrap();
+    let frames = crate::eval::mapping::recorded_frames(&run);
+    let built = build_map(&model, &frames, None, &MappingParams::default(), &mut |_| {}).unwrap();
+    let counts = score::detection_counts(&run.sources_at_frames);
+    let landmarks: Vec<Landmark> = built.landmarks.iter().map(|l| l.landmark.clone()).collect();
+    let s = score::score_map(&landmarks, run.map.landmarks(), |l| counts.get(&l.id).copied().unwrap_or(0) >= 5, score::MATCH_RADIUS_M);
+    assert!(s.eligible >= 25, "{s:?}");
+    assert!(s.recalled as f64 >= 0.9 * s.eligible as f64, "{s:?}");
+    assert!(s.spurious as f64 <= 0.1 * s.built as f64, "{s:?}");
+    assert!(s.class_correct == s.recalled, "{s:?}");
+    assert!(crate::stats::quantile(&s.position_errors_m, 0.5) < 0.2, "{s:?}");
+    assert!(built.converged && built.rounds.len() >= 2, "{} rounds", built.rounds.len());
+    assert_eq!(built.associations.len(), frames.len());
+}
+
+/// With the true map as the prior of a changed world, the changes and only they are reported.
+#[test]
+fn reports_the_changes_against_a_prior_map() {
+    let (sc, model, run) = simulated("hallway", 5, None).unwrap();
+    let counts = score::detection_counts(&run.sources_at_frames);
+    // The two objects seen most: one moved by 1.5 m, one removed.
+    let mut seen: Vec<(usize, u32)> = counts.iter().map(|(id, n)| (*n, *id)).collect();
+    seen.sort_unstable_by(|a, b| b.cmp(a));
+    let (moved, removed) = (seen[0].1, seen[1].1);
+    let world: Vec<Landmark> = sc
+        .map
+        .landmarks()
+        .iter()
+        .filter(|l| l.id != removed)
+        .map(|l| if l.id == moved { Landmark { position: [l.position[0] + 1.5, l.position[1]], ..l.clone() } } else { l.clone() })
+        .collect();
+    let world = SemanticMap::new(sc.map.classes().to_vec(), world).unwrap();
+    let changed = crate::sim::simulate(&model, &world, sc.start, &sc.waypoints, sc.laps, sc.frames, &sc.sim, 5).unwrap();
+    let built = build_map(&model, &crate::eval::mapping::recorded_frames(&changed), Some(&sc.map), &MappingParams::default(), &mut |_| {}).unwrap();
+    let mut got: Vec<(String, u32)> = built
+        .changes
+        .iter()
+        .map(|c| match c {
+            Change::Added { id, .. } => ("added".to_string(), *id),
+            Change::Moved { id, .. } => ("moved".to_string(), *id),
+            Change::Missing { id, .. } => ("missing".to_string(), *id),
+        })
+        .collect();
+    got.sort();
+    assert_eq!(got, vec![("missing".to_string(), removed), ("moved".to_string(), moved)], "{:?}", built.changes);
+    assert!(built.landmarks.iter().all(|l| l.landmark.id != removed));
+}
+
+#[test]
+fn refuses_what_it_cannot_map() {
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let nothing = |frames: &[CalibrationFrame]| build_map(&model, frames, None, &MappingParams::default(), &mut |_| {}).unwrap_err().to_string();
+    assert!(nothing(&[]).contains("no frames"));
+    let empty = [CalibrationFrame { t_ns: 0, pose: Pose2::new(0.0, 0.0, 0.0), detections: vec![] }];
+    assert!(nothing(&empty).contains("not one detection"));
+    // Clutter only, at the configured rate, along fig4's route: no landmark, and an error rather than an empty map.
+    let sc = crate::sim::scenarios::scenario("fig4", 1).unwrap();
+    let fig4 = SensorModel::new(sc.sensor.clone()).unwrap();
+    let empty_world = SemanticMap::new(sc.map.classes().to_vec(), Vec::new()).unwrap();
+    let run = crate::sim::simulate(&fig4, &empty_world, sc.start, &sc.waypoints, sc.laps, sc.frames, &sc.sim, 1).unwrap();
+    let clutter = crate::eval::mapping::recorded_frames(&run);
+    let e = build_map(&fig4, &clutter, None, &MappingParams::default(), &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("no landmark explains"), "{e}");
+    let bad = MappingParams { cell_m: 0.0, ..MappingParams::default() };
+    assert!(build_map(&model, &empty, None, &bad, &mut |_| {}).unwrap_err().to_string().contains("cell_m"));
+}
