@@ -57,7 +57,7 @@ use rayon::prelude::*;
 
 use crate::calibrate::CalibrationFrame;
 use crate::geometry::wrap_angle;
-use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, association_marginals, log_likelihood};
+use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, association_marginals, log_likelihood, set_log_likelihood_among};
 use crate::map::{Landmark, SemanticMap};
 use crate::model::{AssociationTerms, ClassId, ModelError, PreparedDetections, SensorModel};
 
@@ -368,14 +368,11 @@ impl<'a> Problem<'a> {
     /// association explains counts as -1e6 nats: a change that makes one
     /// impossible is never taken).
     fn log_likelihood_of(&self, landmarks: &[Landmark], candidates: &[u32], frames: &[usize], scratch: &mut Scratch) -> Result<f64, MappingError> {
-        let mut terms = std::mem::take(&mut scratch.terms);
         let mut total = 0.0;
         for &f in frames {
-            self.model.association_terms_among(&self.frames[f].pose, landmarks, candidates, &self.prepared[f], &mut terms)?;
-            let ll = log_likelihood(&terms, &self.config, scratch)?.log_likelihood;
+            let ll = set_log_likelihood_among(self.model, &self.frames[f].pose, landmarks, candidates, &self.prepared[f], &self.config, scratch)?.log_likelihood;
             total += if ll.is_finite() { ll } else { -1e6 };
         }
-        scratch.terms = terms;
         Ok(total)
     }
 
