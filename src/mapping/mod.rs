@@ -337,6 +337,11 @@ impl<'a> Problem<'a> {
         })
     }
 
+    /// `sum p_d` of eq. (2) for `landmark` over `frames`: how often they should have detected it.
+    fn expected_detections(&self, landmark: &Landmark, frames: &[usize]) -> f64 {
+        frames.iter().map(|&f| self.model.detection_probability(&self.frames[f].pose, landmark)).sum()
+    }
+
     /// The E-step over all frames, in frame order (`None`: zero likelihood).
     fn e_step(&self, landmarks: &[Landmark]) -> Result<Vec<Option<FrameE>>, MappingError> {
         self.e_step_on(landmarks, None)
@@ -914,7 +919,7 @@ fn remove(
             .map_init(Scratch::default, |scratch, i| -> Result<Option<(f64, usize)>, MappingError> {
                 let frames = &in_view[i];
                 if current[i].prior.is_some() {
-                    let expected: f64 = frames.iter().map(|&f| problem.model.detection_probability(&problem.frames[f].pose, &landmarks[i])).sum();
+                    let expected = problem.expected_detections(&landmarks[i], frames);
                     if expected < params.missing_min_expected {
                         return Ok(None);
                     }
@@ -1147,7 +1152,7 @@ fn finish(
         .iter()
         .enumerate()
         .filter(|(i, c)| {
-            c.prior.is_some() && in_view[*i].iter().map(|&f| problem.model.detection_probability(&problem.frames[f].pose, &landmarks[*i])).sum::<f64>() < params.missing_min_expected
+            c.prior.is_some() && problem.expected_detections(&landmarks[*i], &in_view[*i]) < params.missing_min_expected
         })
         .count();
     let mut associations = Vec::with_capacity(problem.frames.len());
