@@ -26,7 +26,10 @@ use semloc::sim::{SimParams, random_map, simulate, square_tour};
 use std::time::Duration;
 
 /// The map of `seed` and a 50-frame run through it.
-fn frames(model: &SensorModel, seed: u64) -> (semloc::map::SemanticMap, Vec<(RelativeMotion, PreparedDetections)>, Pose2) {
+fn frames(
+    model: &SensorModel,
+    seed: u64,
+) -> (semloc::map::SemanticMap, Vec<(RelativeMotion, PreparedDetections)>, Pose2) {
     let map = random_map(model.classes(), 45, 25.0, seed).unwrap().with_bounds([0.0, 0.0], [25.0, 25.0]).unwrap();
     let start = Pose2::new(3.0, 3.0, 0.0);
     let run = simulate(model, &map, start, &square_tour(25.0), 1, 50, &SimParams::default(), seed).unwrap();
@@ -67,9 +70,15 @@ fn bench_step(c: &mut Criterion) {
     let (map, frames, start) = frames(&model, 1);
     let mut group = c.benchmark_group("filter_step");
     for n in [1_000usize, 5_000, 20_000, 100_000] {
-        group.sample_size(if n >= 20_000 { 10 } else { 30 }).measurement_time(Duration::from_secs(if n >= 20_000 { 6 } else { 3 }));
+        group.sample_size(if n >= 20_000 { 10 } else { 30 }).measurement_time(Duration::from_secs(if n >= 20_000 {
+            6
+        } else {
+            3
+        }));
         group.bench_function(BenchmarkId::from_parameter(n), |b| {
-            b.iter_custom(|iters| time_steps(iters, &model, &map, &frames, FilterParams::plain(n), Initialisation::local(start)))
+            b.iter_custom(|iters| {
+                time_steps(iters, &model, &map, &frames, FilterParams::plain(n), Initialisation::local(start))
+            })
         });
     }
     group.finish();
@@ -82,7 +91,8 @@ fn bench_presets(c: &mut Criterion) {
     let mut group = c.benchmark_group("filter_step_presets");
     for n in [5_000usize, 20_000] {
         group.sample_size(10).measurement_time(Duration::from_secs(if n >= 20_000 { 6 } else { 3 }));
-        let presets = [("plain", FilterParams::plain(n)), ("adaptive", FilterParams::adaptive(n).without(Technique::Kld))];
+        let presets =
+            [("plain", FilterParams::plain(n)), ("adaptive", FilterParams::adaptive(n).without(Technique::Kld))];
         let regimes = [
             ("tracking", &tracked, &tracked_frames, Initialisation::local(start)),
             ("diverging", &diverging, &diverging_frames, Initialisation::local(start)),

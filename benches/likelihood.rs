@@ -24,7 +24,12 @@ fn instance(model: &SensorModel, rng: &mut StdRng, n: usize, m: usize) -> (Vec<L
     let landmarks: Vec<Landmark> = (0..n)
         .map(|id| {
             let (r, b): (f64, f64) = (rng.random_range(1.0..9.5), rng.random_range(-alpha..alpha));
-            Landmark { id: id as u32, class: ClassId(rng.random_range(0..2)), position: [r * b.cos(), r * b.sin()], yaw_rad: 0.0 }
+            Landmark {
+                id: id as u32,
+                class: ClassId(rng.random_range(0..2)),
+                position: [r * b.cos(), r * b.sin()],
+                yaw_rad: 0.0,
+            }
         })
         .collect();
     let true_dets = ((n.min(m) as f64) * 0.8).round() as usize;
@@ -36,7 +41,11 @@ fn instance(model: &SensorModel, rng: &mut StdRng, n: usize, m: usize) -> (Vec<L
                 let b = l.position[1].atan2(l.position[0]) + rng.random_range(-sigma..sigma);
                 Detection { class: l.class, score: rng.random_range(0.4..1.0), bearing_rad: b.clamp(-alpha, alpha) }
             } else {
-                Detection { class: ClassId(rng.random_range(0..2)), score: rng.random_range(0.0..0.6), bearing_rad: rng.random_range(-alpha..alpha) }
+                Detection {
+                    class: ClassId(rng.random_range(0..2)),
+                    score: rng.random_range(0.0..0.6),
+                    bearing_rad: rng.random_range(-alpha..alpha),
+                }
             }
         })
         .collect();
@@ -91,14 +100,18 @@ fn bench_filter_instances(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("auto", format!("{n}x{m}")), |b| {
             b.iter(|| {
                 k = (k + 1) % poses.len();
-                set_log_likelihood(&model, black_box(&poses[k]), &landmarks, &frame, &cfg, &mut scratch).unwrap().log_likelihood
+                set_log_likelihood(&model, black_box(&poses[k]), &landmarks, &frame, &cfg, &mut scratch)
+                    .unwrap()
+                    .log_likelihood
             })
         });
         let cfg = LikelihoodConfig::with_method(LikelihoodMethod::Theorem1Ryser);
         group.bench_function(BenchmarkId::new("theorem1-ryser", format!("{n}x{m}")), |b| {
             b.iter(|| {
                 k = (k + 1) % poses.len();
-                set_log_likelihood(&model, black_box(&poses[k]), &landmarks, &frame, &cfg, &mut scratch).unwrap().log_likelihood
+                set_log_likelihood(&model, black_box(&poses[k]), &landmarks, &frame, &cfg, &mut scratch)
+                    .unwrap()
+                    .log_likelihood
             })
         });
     }

@@ -52,7 +52,8 @@ fn main() {
         None => std::env::temp_dir().join(format!("semloc-peers-smoke-{}", std::process::id())),
     };
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("cannot create {}: {e}", dir.display()));
-    let (sizes, particles, frames) = if timed { (vec![16usize, 20, 24], PARTICLES, None) } else { (vec![12usize], 200, Some(5)) };
+    let (sizes, particles, frames) =
+        if timed { (vec![16usize, 20, 24], PARTICLES, None) } else { (vec![12usize], 200, Some(5)) };
     let permanents = permanent_side(&dir, &sizes, if timed { 5 } else { 1 });
     let filter = filter_side(&dir, particles, frames, if timed { 3 } else { 1 });
     let out = json!({
@@ -71,7 +72,8 @@ fn main() {
 }
 
 fn write(path: &Path, v: &Value) {
-    std::fs::write(path, serde_json::to_string(v).expect("json")).unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
+    std::fs::write(path, serde_json::to_string(v).expect("json"))
+        .unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
 }
 
 /// Writes the matrices and times semloc's permanent on one thread.
@@ -84,7 +86,8 @@ fn permanent_side(dir: &Path, sizes: &[usize], runs: usize) -> Value {
         let rows: Vec<Vec<f64>> = (0..n).map(|_| (0..n).map(|_| rng.random_range(0.0..1.0)).collect()).collect();
         let a = DMatrix::from_fn(n, n, |i, j| rows[i][j]);
         let mut value = 0.0;
-        let mut once = || value = black_box(permanent_with(black_box(&a), Kernel::best(), Threads::One).expect("supported"));
+        let mut once =
+            || value = black_box(permanent_with(black_box(&a), Kernel::best(), Threads::One).expect("supported"));
         // Warm up for 0.2 s, then time batches of at least 20 ms: one
         // n = 16 permanent (tens of microseconds) is too short to time alone.
         let calls = common::warm_up(Duration::from_millis(200), &mut once);
@@ -107,7 +110,10 @@ fn filter_side(dir: &Path, particles: usize, frames: Option<usize>, runs: usize)
     write(&dir.join("office.json"), &scenario_json(&sc, &model, &truth, &steps));
 
     let init = Initialisation::local(sc.start);
-    let presets = [("plain", FilterParams::plain(particles)), ("default", FilterParams { kld: None, ..FilterParams::adaptive(particles) })];
+    let presets = [
+        ("plain", FilterParams::plain(particles)),
+        ("default", FilterParams { kld: None, ..FilterParams::adaptive(particles) }),
+    ];
     let mut out = serde_json::Map::new();
     for (name, params) in presets {
         let mut entry = serde_json::Map::new();
@@ -143,7 +149,8 @@ fn run_filter(
     for (motion, dets) in steps {
         black_box(filter.step(motion, dets).expect("step"));
     }
-    let mut bits: Vec<u64> = filter.poses().iter().flat_map(|p| [p.x.to_bits(), p.y.to_bits(), p.theta.to_bits()]).collect();
+    let mut bits: Vec<u64> =
+        filter.poses().iter().flat_map(|p| [p.x.to_bits(), p.y.to_bits(), p.theta.to_bits()]).collect();
     bits.extend(filter.log_weights().iter().map(|w| w.to_bits()));
     bits
 }
@@ -182,8 +189,14 @@ fn scenario_json(
     for (k, (_, dets)) in steps.iter().enumerate().take(5) {
         let truth = truth[k];
         for _ in 0..4 {
-            let pose = Pose2::new(truth.x + rng.random_range(-0.5..0.5), truth.y + rng.random_range(-0.5..0.5), truth.theta + rng.random_range(-0.2..0.2));
-            let ll = set_log_likelihood(model, &pose, sc.map.landmarks(), dets, &config, &mut scratch).expect("likelihood").log_likelihood;
+            let pose = Pose2::new(
+                truth.x + rng.random_range(-0.5..0.5),
+                truth.y + rng.random_range(-0.5..0.5),
+                truth.theta + rng.random_range(-0.2..0.2),
+            );
+            let ll = set_log_likelihood(model, &pose, sc.map.landmarks(), dets, &config, &mut scratch)
+                .expect("likelihood")
+                .log_likelihood;
             check.push(json!({"frame": k, "pose": [pose.x, pose.y, pose.theta], "log_likelihood": ll}));
         }
     }

@@ -104,12 +104,7 @@ fn report() {
     let cores = rayon::current_num_threads();
     let clock = measured_clock_hz();
     println!("permanent report");
-    println!(
-        "  cpu: {} ({}), {} threads",
-        common::cpu_name(),
-        std::env::consts::ARCH,
-        cores
-    );
+    println!("  cpu: {} ({}), {} threads", common::cpu_name(), std::env::consts::ARCH, cores);
     println!("  simd features: {}", simd_features().join(" "));
     match clock {
         Some(hz) => println!("  measured clock: {:.2} GHz", hz / 1e9),
@@ -155,32 +150,24 @@ fn report() {
 }
 
 fn bench_permanent(c: &mut Criterion) {
-    for (name, threads) in [
-        ("permanent", Threads::All),
-        ("permanent_one_thread", Threads::One),
-    ] {
+    for (name, threads) in [("permanent", Threads::All), ("permanent_one_thread", Threads::One)] {
         let mut group = c.benchmark_group(name);
         for n in [6usize, 8, 10, 12, 14, 16, 18, 20, 22, 24] {
             let a = matrix(n);
             if n >= 20 {
-                group
-                    .sample_size(10)
-                    .measurement_time(Duration::from_secs(3));
+                group.sample_size(10).measurement_time(Duration::from_secs(3));
             }
             group.bench_with_input(BenchmarkId::from_parameter(n), &a, |b, a| {
                 b.iter(|| match threads {
                     Threads::All => permanent(black_box(a)),
-                    Threads::One => permanent_with(black_box(a), Kernel::best(), Threads::One)
-                        .expect("supported"),
+                    Threads::One => permanent_with(black_box(a), Kernel::best(), Threads::One).expect("supported"),
                 })
             });
         }
         group.finish();
     }
     let mut group = c.benchmark_group("permanent_kernel");
-    group
-        .sample_size(10)
-        .measurement_time(Duration::from_secs(3));
+    group.sample_size(10).measurement_time(Duration::from_secs(3));
     let a = matrix(24);
     for kernel in Kernel::ALL.into_iter().filter(|k| k.supported()) {
         group.bench_with_input(BenchmarkId::new(kernel.name(), 24), &a, |b, a| {

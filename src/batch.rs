@@ -67,7 +67,12 @@ pub fn parse_manifest(text: &str, path: &Path) -> Result<Vec<Entry>, BatchError>
     let entries = file
         .recordings
         .into_iter()
-        .map(|e| Entry { name: e.name, recording: resolve(e.recording), map: Some(resolve(e.map)), config: e.config.map(resolve) })
+        .map(|e| Entry {
+            name: e.name,
+            recording: resolve(e.recording),
+            map: Some(resolve(e.map)),
+            config: e.config.map(resolve),
+        })
         .collect();
     check_entries(entries, path)
 }
@@ -82,12 +87,20 @@ pub fn check_entries(entries: Vec<Entry>, path: &Path) -> Result<Vec<Entry>, Bat
         return Err(fail("no recordings".into()));
     }
     for (k, e) in entries.iter().enumerate() {
-        let bad = e.name.is_empty() || e.name == "." || e.name == ".." || e.name.contains(['/', '\\']) || e.name.chars().any(char::is_control);
+        let bad = e.name.is_empty()
+            || e.name == "."
+            || e.name == ".."
+            || e.name.contains(['/', '\\'])
+            || e.name.chars().any(char::is_control);
         if bad {
             return Err(fail(format!("recordings[{k}].name {:?} cannot name a folder", e.name)));
         }
         if RESERVED.contains(&e.name.as_str()) || e.name.starts_with("shard-") {
-            return Err(fail(format!("recordings[{k}].name {:?} is taken by the batch's own outputs ({}, shard-*)", e.name, RESERVED.join(", "))));
+            return Err(fail(format!(
+                "recordings[{k}].name {:?} is taken by the batch's own outputs ({}, shard-*)",
+                e.name,
+                RESERVED.join(", ")
+            )));
         }
         if entries[..k].iter().any(|o| o.name == e.name) {
             return Err(fail(format!("recordings[{k}].name {:?} appears twice", e.name)));
@@ -217,7 +230,9 @@ impl BatchReport {
 
     /// `report.md`: settings, one row per recording, the totals, and the verdict when `deltas` are given.
     pub fn markdown(&self, deltas: Option<&[Delta]>) -> String {
-        let opt = |v: Option<f64>, digits: usize| v.filter(|v| v.is_finite()).map_or_else(|| "-".to_string(), |v| format!("{v:.digits$}"));
+        let opt = |v: Option<f64>, digits: usize| {
+            v.filter(|v| v.is_finite()).map_or_else(|| "-".to_string(), |v| format!("{v:.digits$}"))
+        };
         let cell = |s: &str| s.replace(['|', '\n'], " ");
         let mut s = String::from("# semloc batch\n\n");
         s.push_str(&format!("Settings: {}\n\n", self.settings));
@@ -262,11 +277,23 @@ impl BatchReport {
         ));
         if let Some(deltas) = deltas {
             let regressed: Vec<&Delta> = deltas.iter().filter(|d| !d.regressions.is_empty()).collect();
-            s.push_str(&format!("\n## Against the baseline\n\n{}\n\n", if regressed.is_empty() { "No recording regressed.".to_string() } else { format!("{} of {} recordings regressed.", regressed.len(), deltas.len()) }));
+            s.push_str(&format!(
+                "\n## Against the baseline\n\n{}\n\n",
+                if regressed.is_empty() {
+                    "No recording regressed.".to_string()
+                } else {
+                    format!("{} of {} recordings regressed.", regressed.len(), deltas.len())
+                }
+            ));
             s.push_str("| recording | RMSE (m): baseline, now | time to converge (s): baseline, now | divergences: baseline, now | verdict |\n|---|---|---|---|---|\n");
             for d in deltas {
-                let pair = |a: Option<f64>, b: Option<f64>, digits: usize| format!("{}, {}", opt(a, digits), opt(b, digits));
-                let verdict = if d.regressions.is_empty() { "ok".to_string() } else { d.regressions.iter().map(|r| r.to_string()).collect::<Vec<_>>().join("; ") };
+                let pair =
+                    |a: Option<f64>, b: Option<f64>, digits: usize| format!("{}, {}", opt(a, digits), opt(b, digits));
+                let verdict = if d.regressions.is_empty() {
+                    "ok".to_string()
+                } else {
+                    d.regressions.iter().map(|r| r.to_string()).collect::<Vec<_>>().join("; ")
+                };
                 s.push_str(&format!(
                     "| {} | {} | {} | {} | {verdict} |\n",
                     cell(&d.name),
@@ -296,7 +323,12 @@ pub struct Thresholds {
 
 impl Default for Thresholds {
     fn default() -> Self {
-        Self { rmse_increase_fraction: 0.10, rmse_increase_m: 0.02, convergence_time_increase_fraction: 0.5, convergence_time_increase_s: 2.0 }
+        Self {
+            rmse_increase_fraction: 0.10,
+            rmse_increase_m: 0.02,
+            convergence_time_increase_fraction: 0.5,
+            convergence_time_increase_s: 2.0,
+        }
     }
 }
 
@@ -333,7 +365,8 @@ pub struct Delta {
 /// the baseline's recordings that no longer are in the manifest, so that
 /// the shards' verdicts together are the whole batch's.
 pub fn compare(baseline: &BatchReport, candidate: &BatchReport, t: &Thresholds) -> Vec<Delta> {
-    let own: Option<(usize, Vec<String>)> = candidate.shard.map(|(i, n)| (i, crate::shard::slice(candidate.manifest.clone(), i, n)));
+    let own: Option<(usize, Vec<String>)> =
+        candidate.shard.map(|(i, n)| (i, crate::shard::slice(candidate.manifest.clone(), i, n)));
     let compared = |name: &String| match &own {
         None => true,
         Some((i, names)) => names.contains(name) || (*i == 0 && !candidate.manifest.contains(name)),
@@ -341,7 +374,12 @@ pub fn compare(baseline: &BatchReport, candidate: &BatchReport, t: &Thresholds) 
     let mut out = Vec::new();
     for b in baseline.recordings.iter().filter(|b| b.error.is_none() && compared(&b.name)) {
         let Some(c) = candidate.recordings.iter().find(|c| c.name == b.name) else {
-            out.push(Delta { name: b.name.clone(), baseline: b.clone(), candidate: RecordingResult::failed(&b.name, &b.recording, "not in this batch".into()), regressions: vec![Regression::Missing] });
+            out.push(Delta {
+                name: b.name.clone(),
+                baseline: b.clone(),
+                candidate: RecordingResult::failed(&b.name, &b.recording, "not in this batch".into()),
+                regressions: vec![Regression::Missing],
+            });
             continue;
         };
         let mut r = Vec::new();
@@ -376,7 +414,9 @@ pub fn compare(baseline: &BatchReport, candidate: &BatchReport, t: &Thresholds) 
 /// batch: the same manifest and settings throughout, every shard of one
 /// count exactly once, every entry of the manifest exactly once.
 pub fn merge(inputs: Vec<(String, BatchReport)>, command: String) -> Result<BatchReport, BatchError> {
-    let Some((first_name, first)) = inputs.first().cloned() else { return Err(BatchError::Merge("no reports to merge".into())) };
+    let Some((first_name, first)) = inputs.first().cloned() else {
+        return Err(BatchError::Merge("no reports to merge".into()));
+    };
     let mut shards = Vec::new();
     let mut recordings: Vec<RecordingResult> = Vec::new();
     let mut commands = Vec::new();
@@ -385,7 +425,10 @@ pub fn merge(inputs: Vec<(String, BatchReport)>, command: String) -> Result<Batc
             return Err(BatchError::Merge(format!("{name}: made from another manifest than {first_name}")));
         }
         if r.settings != first.settings {
-            return Err(BatchError::Merge(format!("{name}: ran with other settings than {first_name} ({:?} vs {:?})", r.settings, first.settings)));
+            return Err(BatchError::Merge(format!(
+                "{name}: ran with other settings than {first_name} ({:?} vs {:?})",
+                r.settings, first.settings
+            )));
         }
         shards.push(r.shard);
         commands.extend(r.commands);
@@ -397,7 +440,8 @@ pub fn merge(inputs: Vec<(String, BatchReport)>, command: String) -> Result<Batc
         }
     }
     if let Some(Some((_, n))) = shards.first() {
-        let mut seen: Vec<usize> = shards.iter().map(|s| s.filter(|(_, m)| m == n).map_or(usize::MAX, |(i, _)| i)).collect();
+        let mut seen: Vec<usize> =
+            shards.iter().map(|s| s.filter(|(_, m)| m == n).map_or(usize::MAX, |(i, _)| i)).collect();
         seen.sort_unstable();
         if seen != (0..*n).collect::<Vec<_>>() {
             return Err(BatchError::Merge(format!("expected shards 0..{n} of {n} once each, got {shards:?}")));
@@ -407,7 +451,12 @@ pub fn merge(inputs: Vec<(String, BatchReport)>, command: String) -> Result<Batc
     }
     let missing: Vec<&String> = first.manifest.iter().filter(|m| !recordings.iter().any(|r| &r.name == *m)).collect();
     if !missing.is_empty() {
-        return Err(BatchError::Merge(format!("the inputs lack {} of the manifest's {} recordings, e.g. {:?}", missing.len(), first.manifest.len(), missing[0])));
+        return Err(BatchError::Merge(format!(
+            "the inputs lack {} of the manifest's {} recordings, e.g. {:?}",
+            missing.len(),
+            first.manifest.len(),
+            missing[0]
+        )));
     }
     if recordings.len() != first.manifest.len() {
         return Err(BatchError::Merge("the inputs hold recordings that are not in their manifest".into()));
@@ -438,7 +487,13 @@ mod tests {
     }
 
     fn report(recordings: Vec<RecordingResult>, shard: Option<(usize, usize)>, manifest: &[&str]) -> BatchReport {
-        BatchReport { manifest: manifest.iter().map(|s| s.to_string()).collect(), shard, settings: "s".into(), commands: vec!["c".into()], recordings }
+        BatchReport {
+            manifest: manifest.iter().map(|s| s.to_string()).collect(),
+            shard,
+            settings: "s".into(),
+            commands: vec!["c".into()],
+            recordings,
+        }
     }
 
     #[test]
@@ -451,10 +506,19 @@ mod tests {
         for (bad, why) in [
             (r#"{"recordings": []}"#, "no recordings"),
             (r#"{"recordings": [{"name": "a/b", "recording": "x", "map": "m"}]}"#, "cannot name a folder"),
-            (r#"{"recordings": [{"name": "a", "recording": "x", "map": "m"}, {"name": "a", "recording": "y", "map": "m"}]}"#, "appears twice"),
+            (
+                r#"{"recordings": [{"name": "a", "recording": "x", "map": "m"}, {"name": "a", "recording": "y", "map": "m"}]}"#,
+                "appears twice",
+            ),
             (r#"{"recordings": [{"name": "a", "recording": "x"}]}"#, "missing field `map`"),
-            (r#"{"recordings": [{"name": "report.json", "recording": "x", "map": "m"}]}"#, "taken by the batch's own outputs"),
-            (r#"{"recordings": [{"name": "shard-0-of-2", "recording": "x", "map": "m"}]}"#, "taken by the batch's own outputs"),
+            (
+                r#"{"recordings": [{"name": "report.json", "recording": "x", "map": "m"}]}"#,
+                "taken by the batch's own outputs",
+            ),
+            (
+                r#"{"recordings": [{"name": "shard-0-of-2", "recording": "x", "map": "m"}]}"#,
+                "taken by the batch's own outputs",
+            ),
             (r#"{"recordings": [{"name": "a", "recording": "x", "map": "m", "colour": 1}]}"#, "unknown field `colour`"),
         ] {
             let err = parse_manifest(bad, Path::new("m.json")).unwrap_err().to_string();
@@ -464,7 +528,17 @@ mod tests {
 
     #[test]
     fn the_verdict_follows_the_thresholds() {
-        let base = report(vec![result("a", 0.20, 10.0, 0), result("b", 0.20, 10.0, 0), result("c", 0.20, 10.0, 0), result("d", 0.20, 10.0, 0), result("e", 0.20, 10.0, 0)], None, &["a", "b", "c", "d", "e"]);
+        let base = report(
+            vec![
+                result("a", 0.20, 10.0, 0),
+                result("b", 0.20, 10.0, 0),
+                result("c", 0.20, 10.0, 0),
+                result("d", 0.20, 10.0, 0),
+                result("e", 0.20, 10.0, 0),
+            ],
+            None,
+            &["a", "b", "c", "d", "e"],
+        );
         let mut weak_c = result("c", 0.20, 10.0, 0);
         weak_c.converged = false;
         let cand = report(
@@ -478,26 +552,47 @@ mod tests {
             &["a", "b", "c", "d"],
         );
         let d = compare(&base, &cand, &Thresholds::default());
-        let verdicts: Vec<(&str, Vec<Regression>)> = d.iter().map(|d| (d.name.as_str(), d.regressions.clone())).collect();
+        let verdicts: Vec<(&str, Vec<Regression>)> =
+            d.iter().map(|d| (d.name.as_str(), d.regressions.clone())).collect();
         assert_eq!(verdicts[0], ("a", vec![]));
         assert_eq!(verdicts[1], ("b", vec![Regression::Rmse { baseline_m: 0.20, now_m: 0.23 }]));
         assert_eq!(verdicts[2], ("c", vec![Regression::ConvergenceLost]));
-        assert_eq!(verdicts[3], ("d", vec![Regression::NewDivergence { baseline: 0, now: 1 }, Regression::SlowerConvergence { baseline_s: 10.0, now_s: 16.0 }]));
+        assert_eq!(
+            verdicts[3],
+            (
+                "d",
+                vec![
+                    Regression::NewDivergence { baseline: 0, now: 1 },
+                    Regression::SlowerConvergence { baseline_s: 10.0, now_s: 16.0 }
+                ]
+            )
+        );
         assert_eq!(verdicts[4], ("e", vec![Regression::Missing]));
         // Against itself: nothing.
         assert!(compare(&base, &base, &Thresholds::default()).iter().all(|d| d.regressions.is_empty()));
         // A shard is compared on its own recordings: a, c, e of shard 0/2.
-        let shard0 = report(vec![result("a", 0.20, 10.0, 0), result("e", 0.20, 10.0, 0)], Some((0, 2)), &["a", "b", "c", "d", "e"]);
+        let shard0 = report(
+            vec![result("a", 0.20, 10.0, 0), result("e", 0.20, 10.0, 0)],
+            Some((0, 2)),
+            &["a", "b", "c", "d", "e"],
+        );
         let d0 = compare(&base, &shard0, &Thresholds::default());
-        assert_eq!(d0.iter().map(|d| (d.name.as_str(), d.regressions.clone())).collect::<Vec<_>>(), [("a", vec![]), ("c", vec![Regression::Missing]), ("e", vec![])]);
+        assert_eq!(
+            d0.iter().map(|d| (d.name.as_str(), d.regressions.clone())).collect::<Vec<_>>(),
+            [("a", vec![]), ("c", vec![Regression::Missing]), ("e", vec![])]
+        );
         // A baseline recording dropped from the manifest: shard 0 answers for it, shard 1 does not.
         let shard1 = report(vec![result("b", 0.20, 10.0, 0)], Some((1, 2)), &["a", "b", "c"]);
-        let shard0 = report(vec![result("a", 0.20, 10.0, 0), result("c", 0.20, 10.0, 0)], Some((0, 2)), &["a", "b", "c"]);
+        let shard0 =
+            report(vec![result("a", 0.20, 10.0, 0), result("c", 0.20, 10.0, 0)], Some((0, 2)), &["a", "b", "c"]);
         let names = |d: Vec<Delta>| d.into_iter().map(|d| d.name).collect::<Vec<_>>();
         assert_eq!(names(compare(&base, &shard1, &Thresholds::default())), ["b"]);
         assert_eq!(names(compare(&base, &shard0, &Thresholds::default())), ["a", "c", "d", "e"]);
         let md = cand.markdown(Some(&d));
-        assert!(md.contains("4 of 5 recordings regressed") && md.contains("RMSE after convergence 0.200 -> 0.230 m"), "{md}");
+        assert!(
+            md.contains("4 of 5 recordings regressed") && md.contains("RMSE after convergence 0.200 -> 0.230 m"),
+            "{md}"
+        );
     }
 
     #[test]
@@ -511,11 +606,22 @@ mod tests {
         assert_eq!(m.shard, None);
         let e = merge(vec![("0".into(), s0.clone())], "m".into()).unwrap_err().to_string();
         assert!(e.contains("expected shards 0..2"), "{e}");
-        let e = merge(vec![("0".into(), s0.clone()), ("0 again".into(), s0.clone())], "m".into()).unwrap_err().to_string();
+        let e =
+            merge(vec![("0".into(), s0.clone()), ("0 again".into(), s0.clone())], "m".into()).unwrap_err().to_string();
         assert!(e.contains("appears in two inputs"), "{e}");
         let other = BatchReport { settings: "other".into(), ..s1.clone() };
-        assert!(merge(vec![("0".into(), s0.clone()), ("1".into(), other)], "m".into()).unwrap_err().to_string().contains("other settings"));
+        assert!(
+            merge(vec![("0".into(), s0.clone()), ("1".into(), other)], "m".into())
+                .unwrap_err()
+                .to_string()
+                .contains("other settings")
+        );
         let lacking = BatchReport { recordings: vec![], ..s1 };
-        assert!(merge(vec![("0".into(), s0), ("1".into(), lacking)], "m".into()).unwrap_err().to_string().contains("lack 1 of the manifest's 3"));
+        assert!(
+            merge(vec![("0".into(), s0), ("1".into(), lacking)], "m".into())
+                .unwrap_err()
+                .to_string()
+                .contains("lack 1 of the manifest's 3")
+        );
     }
 }

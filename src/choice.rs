@@ -40,7 +40,11 @@ pub struct UnknownChoice {
 
 /// The variant named `s`.
 pub fn parse<T: Choice>(s: &str) -> Result<T, UnknownChoice> {
-    T::ALL.iter().copied().find(|c| c.name() == s).ok_or_else(|| UnknownChoice { kind: T::KIND, given: s.into(), expected: T::names() })
+    T::ALL.iter().copied().find(|c| c.name() == s).ok_or_else(|| UnknownChoice {
+        kind: T::KIND,
+        given: s.into(),
+        expected: T::names(),
+    })
 }
 
 /// `Choice`, `FromStr`, `Display` and serde for an enum, from its names.

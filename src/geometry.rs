@@ -84,11 +84,7 @@ pub fn cone_cos(a: f64) -> f64 {
 /// Wraps an angle (rad) to `[-pi, pi)`.
 #[inline]
 pub fn wrap_angle(a: f64) -> f64 {
-    if (-PI..PI).contains(&a) {
-        a
-    } else {
-        (a + PI).rem_euclid(TAU) - PI
-    }
+    if (-PI..PI).contains(&a) { a } else { (a + PI).rem_euclid(TAU) - PI }
 }
 
 #[cfg(test)]

@@ -34,7 +34,11 @@ impl SemanticMap {
                 return Err(ModelError::ClassIndex { index: l.class.0, classes: classes.len() });
             }
             if !(l.position[0].is_finite() && l.position[1].is_finite() && l.yaw_rad.is_finite()) {
-                return Err(ModelError::InvalidLandmark { index, id: l.id, reason: "non-finite position or yaw".into() });
+                return Err(ModelError::InvalidLandmark {
+                    index,
+                    id: l.id,
+                    reason: "non-finite position or yaw".into(),
+                });
             }
             if !ids.insert(l.id) {
                 return Err(ModelError::InvalidLandmark { index, id: l.id, reason: "duplicate id".into() });
@@ -47,7 +51,11 @@ impl SemanticMap {
     pub fn with_bounds(mut self, min: [f64; 2], max: [f64; 2]) -> Result<Self, ModelError> {
         let ok = min.iter().chain(&max).all(|v| v.is_finite()) && max[0] > min[0] && max[1] > min[1];
         if !ok {
-            return Err(ModelError::InvalidParameter { name: "bounds", value: f64::NAN, expected: "finite min < max in x and y" });
+            return Err(ModelError::InvalidParameter {
+                name: "bounds",
+                value: f64::NAN,
+                expected: "finite min < max in x and y",
+            });
         }
         self.declared_bounds = Some((min, max));
         Ok(self)
@@ -112,7 +120,9 @@ impl SemanticMap {
     /// The box the robot can be in: the declared bounds, else the free
     /// space's box, else the landmarks' box ([`Self::landmark_bounds`]).
     pub fn robot_bounds(&self) -> Option<([f64; 2], [f64; 2])> {
-        self.declared_bounds.or_else(|| bounding_box(self.free_space.iter().flatten().copied())).or_else(|| self.landmark_bounds())
+        self.declared_bounds
+            .or_else(|| bounding_box(self.free_space.iter().flatten().copied()))
+            .or_else(|| self.landmark_bounds())
     }
 
     /// Axis-aligned bounds `([min_x, min_y], [max_x, max_y])` of the
@@ -124,16 +134,23 @@ impl SemanticMap {
 
 fn bounding_box(mut points: impl Iterator<Item = [f64; 2]>) -> Option<([f64; 2], [f64; 2])> {
     let first = points.next()?;
-    Some(points.fold((first, first), |(lo, hi), p| ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])])))
+    Some(
+        points.fold((first, first), |(lo, hi), p| {
+            ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])])
+        }),
+    )
 }
 
 /// Area of a simple polygon (shoelace formula), m^2.
 pub fn polygon_area(poly: &[[f64; 2]]) -> f64 {
     let n = poly.len();
-    0.5 * (0..n).map(|k| {
-        let (a, b) = (poly[k], poly[(k + 1) % n]);
-        a[0] * b[1] - b[0] * a[1]
-    }).sum::<f64>().abs()
+    0.5 * (0..n)
+        .map(|k| {
+            let (a, b) = (poly[k], poly[(k + 1) % n]);
+            a[0] * b[1] - b[0] * a[1]
+        })
+        .sum::<f64>()
+        .abs()
 }
 
 /// Whether `p` is inside the simple polygon `poly` (even-odd rule; points
@@ -291,7 +308,10 @@ mod tests {
         let map = SemanticMap::new(classes, vec![lm(0, 0, 1.0, 1.0)]).unwrap();
         assert!(map.in_mapped_area([1e6, -1e6]), "no declaration: everywhere");
         // An L-shaped free space: two corridors.
-        let l_shape = vec![vec![[0.0, 0.0], [10.0, 0.0], [10.0, 2.0], [0.0, 2.0]], vec![[0.0, 0.0], [2.0, 0.0], [2.0, 8.0], [0.0, 8.0]]];
+        let l_shape = vec![
+            vec![[0.0, 0.0], [10.0, 0.0], [10.0, 2.0], [0.0, 2.0]],
+            vec![[0.0, 0.0], [2.0, 0.0], [2.0, 8.0], [0.0, 8.0]],
+        ];
         let m = map.clone().with_free_space(l_shape).unwrap();
         assert!(m.in_mapped_area([5.0, 1.0]) && m.in_mapped_area([1.0, 7.0]));
         assert!(!m.in_mapped_area([5.0, 5.0]) && !m.in_mapped_area([-0.1, 1.0]));
@@ -301,8 +321,14 @@ mod tests {
         // A concave polygon (a U) and the shoelace area.
         let u = vec![[0.0, 0.0], [3.0, 0.0], [3.0, 3.0], [2.0, 3.0], [2.0, 1.0], [1.0, 1.0], [1.0, 3.0], [0.0, 3.0]];
         assert!((polygon_area(&u) - 7.0).abs() < 1e-12);
-        assert!(polygon_contains(&u, [0.5, 2.5]) && !polygon_contains(&u, [1.5, 2.0]) && polygon_contains(&u, [1.5, 0.5]));
-        for (bad, what) in [(vec![[0.0, 0.0], [1.0, 1.0]], "2 vertices"), (vec![[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]], "zero area"), (vec![[0.0, 0.0], [f64::NAN, 1.0], [2.0, 0.0]], "non-finite")] {
+        assert!(
+            polygon_contains(&u, [0.5, 2.5]) && !polygon_contains(&u, [1.5, 2.0]) && polygon_contains(&u, [1.5, 0.5])
+        );
+        for (bad, what) in [
+            (vec![[0.0, 0.0], [1.0, 1.0]], "2 vertices"),
+            (vec![[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]], "zero area"),
+            (vec![[0.0, 0.0], [f64::NAN, 1.0], [2.0, 0.0]], "non-finite"),
+        ] {
             let e = map.clone().with_free_space(vec![u.clone(), bad]).unwrap_err().to_string();
             assert!(e.contains("polygon #1") && e.contains(what), "{e}");
         }
@@ -311,8 +337,9 @@ mod tests {
     #[test]
     fn grid_returns_every_landmark_within_the_radius() {
         let classes = vec!["door".to_string()];
-        let landmarks: Vec<Landmark> =
-            (0..400).map(|k| lm(k, 0, ((k * 37) % 101) as f64 * 0.5 - 10.0, ((k * 53) % 97) as f64 * 0.4 - 7.0)).collect();
+        let landmarks: Vec<Landmark> = (0..400)
+            .map(|k| lm(k, 0, ((k * 37) % 101) as f64 * 0.5 - 10.0, ((k * 53) % 97) as f64 * 0.4 - 7.0))
+            .collect();
         let map = SemanticMap::new(classes, landmarks).unwrap();
         let grid = LandmarkGrid::new(&map, 6.0);
         let mut wide: Vec<Landmark> = map.landmarks().to_vec();
@@ -322,10 +349,16 @@ mod tests {
         let out = wide_grid.candidates([1e5 - 2.0, 1.0]);
         assert!(out.contains(&400), "{out:?}");
         // A 3 km map: cells between r / 4 and r (here 3 m, a reach of 2).
-        let spread: Vec<Landmark> = (0..400).map(|k| lm(k, 0, ((k * 37) % 101) as f64 * 30.0, ((k * 53) % 97) as f64 * 0.4)).collect();
+        let spread: Vec<Landmark> =
+            (0..400).map(|k| lm(k, 0, ((k * 37) % 101) as f64 * 30.0, ((k * 53) % 97) as f64 * 0.4)).collect();
         let spread = SemanticMap::new(map.classes().to_vec(), spread).unwrap();
         let spread_grid = LandmarkGrid::new(&spread, 6.0);
-        assert!(spread_grid.cell > 1.5 && spread_grid.cell < 6.0 && spread_grid.reach == 2, "{} {}", spread_grid.cell, spread_grid.reach);
+        assert!(
+            spread_grid.cell > 1.5 && spread_grid.cell < 6.0 && spread_grid.reach == 2,
+            "{} {}",
+            spread_grid.cell,
+            spread_grid.reach
+        );
         for q in (0..200).map(|i| [i as f64 * 15.37 - 10.0, (i % 9) as f64 * 5.1 - 8.0]) {
             let out = spread_grid.candidates(q);
             for (k, l) in spread.landmarks().iter().enumerate() {
@@ -336,9 +369,25 @@ mod tests {
         }
         assert!(grid.candidates([f64::NAN, 0.0]).is_empty() && grid.candidates([1e9, 0.0]).is_empty());
         // In the ring: 3 m beyond the westmost and the eastmost landmarks.
-        let west = map.landmarks().iter().map(|l| l.position).fold([f64::INFINITY, 0.0], |a, p| if p[0] < a[0] { p } else { a });
-        let east = map.landmarks().iter().map(|l| l.position).fold([f64::NEG_INFINITY, 0.0], |a, p| if p[0] > a[0] { p } else { a });
-        for q in [[0.0, 0.0], [-12.0, -9.0], [west[0] - 3.0, west[1]], [east[0] + 3.0, east[1]], [40.0, 30.0], [15.0, -2.0], [3.3, 20.1]] {
+        let west = map
+            .landmarks()
+            .iter()
+            .map(|l| l.position)
+            .fold([f64::INFINITY, 0.0], |a, p| if p[0] < a[0] { p } else { a });
+        let east = map
+            .landmarks()
+            .iter()
+            .map(|l| l.position)
+            .fold([f64::NEG_INFINITY, 0.0], |a, p| if p[0] > a[0] { p } else { a });
+        for q in [
+            [0.0, 0.0],
+            [-12.0, -9.0],
+            [west[0] - 3.0, west[1]],
+            [east[0] + 3.0, east[1]],
+            [40.0, 30.0],
+            [15.0, -2.0],
+            [3.3, 20.1],
+        ] {
             let out = grid.candidates(q);
             assert!(out.windows(2).all(|w| w[0] < w[1]), "sorted, no repeats");
             for (k, l) in map.landmarks().iter().enumerate() {

@@ -254,13 +254,21 @@ pub struct OdometryNoise {
 
 impl Default for OdometryNoise {
     fn default() -> Self {
-        Self { alpha1: 0.02, alpha2: 0.01, alpha3: 0.02, alpha4: 0.01, translation_floor_m: 0.02, rotation_floor_rad: 0.01 }
+        Self {
+            alpha1: 0.02,
+            alpha2: 0.01,
+            alpha3: 0.02,
+            alpha4: 0.01,
+            translation_floor_m: 0.02,
+            rotation_floor_rad: 0.01,
+        }
     }
 }
 
 impl OdometryNoise {
     /// No noise at all: `sample` returns the motion unchanged.
-    pub const ZERO: Self = Self { alpha1: 0.0, alpha2: 0.0, alpha3: 0.0, alpha4: 0.0, translation_floor_m: 0.0, rotation_floor_rad: 0.0 };
+    pub const ZERO: Self =
+        Self { alpha1: 0.0, alpha2: 0.0, alpha3: 0.0, alpha4: 0.0, translation_floor_m: 0.0, rotation_floor_rad: 0.0 };
 
     pub fn validate(&self) -> Result<(), ParamError> {
         let fields = [
@@ -296,7 +304,11 @@ impl OdometryNoise {
 
     /// As [`Self::sample`] with the standard deviations of [`Self::sigmas`]
     /// computed once (they depend only on the motion, not on the particle).
-    pub fn sample_with_sigmas<R: Rng + ?Sized>(m: &RelativeMotion, [s1, st, s2]: [f64; 3], rng: &mut R) -> RelativeMotion {
+    pub fn sample_with_sigmas<R: Rng + ?Sized>(
+        m: &RelativeMotion,
+        [s1, st, s2]: [f64; 3],
+        rng: &mut R,
+    ) -> RelativeMotion {
         let mut n = || -> f64 { rng.sample(StandardNormal) };
         RelativeMotion { rot1: m.rot1 + s1 * n(), trans: m.trans + st * n(), rot2: m.rot2 + s2 * n() }
     }
@@ -318,7 +330,12 @@ pub struct DistanceHeadingNoise {
 
 impl DistanceHeadingNoise {
     /// The plain reference's values: 5 % + 2 cm, 5 % + 1 deg.
-    pub const REFERENCE: Self = Self { distance_fraction: 0.05, distance_floor_m: 0.02, heading_fraction: 0.05, heading_floor_rad: 0.017_453_292_519_943_295 };
+    pub const REFERENCE: Self = Self {
+        distance_fraction: 0.05,
+        distance_floor_m: 0.02,
+        heading_fraction: 0.05,
+        heading_floor_rad: 0.017_453_292_519_943_295,
+    };
 }
 
 /// The motion model's noise: Probabilistic Robotics Table 5.6 (semloc's
@@ -353,7 +370,12 @@ impl MotionNoise {
                     ("heading_floor_rad", n.heading_floor_rad),
                 ];
                 for (name, v) in fields {
-                    ParamError::check(v.is_finite() && v >= 0.0, format!("motion noise {name}"), v, "a finite value >= 0")?;
+                    ParamError::check(
+                        v.is_finite() && v >= 0.0,
+                        format!("motion noise {name}"),
+                        v,
+                        "a finite value >= 0",
+                    )?;
                 }
                 Ok(())
             }
@@ -365,9 +387,11 @@ impl MotionNoise {
     pub fn sigmas(&self, m: &RelativeMotion) -> [f64; 3] {
         match self {
             Self::RotTransRot(n) => n.sigmas(m),
-            Self::DistanceHeading(n) => {
-                [0.0, n.distance_fraction * m.trans.abs() + n.distance_floor_m, n.heading_fraction * wrap_angle(m.rot1 + m.rot2).abs() + n.heading_floor_rad]
-            }
+            Self::DistanceHeading(n) => [
+                0.0,
+                n.distance_fraction * m.trans.abs() + n.distance_floor_m,
+                n.heading_fraction * wrap_angle(m.rot1 + m.rot2).abs() + n.heading_floor_rad,
+            ],
         }
     }
 }
@@ -409,7 +433,8 @@ mod tests {
         assert!(q.x.abs() < 1e-12 && q.y.abs() < 1e-12 && (q.theta - 0.8).abs() < 1e-9, "{q:?}");
         // Arc: v = 0.15 m/s, omega = 0.2 rad/s -> radius 0.75 m; after pi/2 of turn: (0.75, 0.75).
         let (v, w) = (0.15, 0.2);
-        let (wl, wr) = ((v - w * p.track_width_m / 2.0) / p.wheel_radius_m, (v + w * p.track_width_m / 2.0) / p.wheel_radius_m);
+        let (wl, wr) =
+            ((v - w * p.track_width_m / 2.0) / p.wheel_radius_m, (v + w * p.track_width_m / 2.0) / p.wheel_radius_m);
         for gyro in [None, Some(w)] {
             let mut odo = OdometryIntegrator::new(p);
             let t_end = drive(&mut odo, 0, wl, wr, (PI / 2.0) / w, 40.0, gyro);
@@ -419,7 +444,9 @@ mod tests {
             let tol = 1e-9;
             assert!((turned - PI / 2.0).abs() < 0.01);
             assert!(
-                (q.x - radius * turned.sin()).abs() < tol && (q.y - radius * (1.0 - turned.cos())).abs() < tol && (q.theta - turned).abs() < tol,
+                (q.x - radius * turned.sin()).abs() < tol
+                    && (q.y - radius * (1.0 - turned.cos())).abs() < tol
+                    && (q.theta - turned).abs() < tol,
                 "gyro {gyro:?}: {q:?}"
             );
         }
@@ -439,7 +466,9 @@ mod tests {
         for b in [Pose2::new(1.5, 2.6, 1.1), Pose2::new(0.5, 1.4, 0.6), Pose2::new(1.0, 2.0, -2.0)] {
             let m = RelativeMotion::between(&a, &b);
             let c = m.apply(&a);
-            assert!((c.x - b.x).abs() < 1e-12 && (c.y - b.y).abs() < 1e-12 && wrap_angle(c.theta - b.theta).abs() < 1e-12);
+            assert!(
+                (c.x - b.x).abs() < 1e-12 && (c.y - b.y).abs() < 1e-12 && wrap_angle(c.theta - b.theta).abs() < 1e-12
+            );
         }
         // Backing up 0.5 m: a negative translation, not a half turn.
         let back = RelativeMotion::between(&a, &Pose2::new(1.0 - 0.5 * 0.7f64.cos(), 2.0 - 0.5 * 0.7f64.sin(), 0.7));
@@ -496,7 +525,11 @@ mod tests {
             let var = samples.iter().map(|s| (get(s) - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
             // Standard error of the mean is sigma / sqrt(n); of the variance about sigma^2 sqrt(2 / n).
             assert!((mean - truth).abs() < 5.0 * sig[k] / (n as f64).sqrt(), "component {k}: mean {mean} vs {truth}");
-            assert!((var / (sig[k] * sig[k]) - 1.0).abs() < 5.0 * (2.0 / n as f64).sqrt(), "component {k}: variance {var} vs {}", sig[k] * sig[k]);
+            assert!(
+                (var / (sig[k] * sig[k]) - 1.0).abs() < 5.0 * (2.0 / n as f64).sqrt(),
+                "component {k}: variance {var} vs {}",
+                sig[k] * sig[k]
+            );
         }
         assert_eq!(OdometryNoise::ZERO.sample(&m, &mut rng), m);
         assert!(OdometryNoise { alpha1: -1.0, ..noise }.validate().is_err());
@@ -514,7 +547,14 @@ mod tests {
         let moved = OdometryNoise::sample_with_sigmas(&m, n.sigmas(&m), &mut rng);
         assert_eq!(moved.rot1, m.rot1);
         assert!(moved.trans != m.trans && moved.rot2 != m.rot2);
-        assert!(MotionNoise::DistanceHeading(DistanceHeadingNoise { heading_floor_rad: f64::NAN, ..DistanceHeadingNoise::REFERENCE }).validate().is_err());
+        assert!(
+            MotionNoise::DistanceHeading(DistanceHeadingNoise {
+                heading_floor_rad: f64::NAN,
+                ..DistanceHeadingNoise::REFERENCE
+            })
+            .validate()
+            .is_err()
+        );
         assert_eq!(MotionNoise::default(), MotionNoise::RotTransRot(OdometryNoise::default()));
     }
 }

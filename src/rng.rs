@@ -41,7 +41,12 @@ mod tests {
     fn streams_are_reproducible_and_distinct() {
         let a: u64 = stream(1, 2, Purpose::Motion, 3).random();
         assert_eq!(a, stream(1, 2, Purpose::Motion, 3).random::<u64>());
-        for other in [stream(1, 2, Purpose::Motion, 4), stream(1, 3, Purpose::Motion, 3), stream(2, 2, Purpose::Motion, 3), stream(1, 2, Purpose::Init, 3)] {
+        for other in [
+            stream(1, 2, Purpose::Motion, 4),
+            stream(1, 3, Purpose::Motion, 3),
+            stream(2, 2, Purpose::Motion, 3),
+            stream(1, 2, Purpose::Init, 3),
+        ] {
             let mut other = other;
             assert_ne!(a, other.random::<u64>());
         }

@@ -39,7 +39,11 @@ pub fn parse(s: &str) -> Result<(usize, usize), ShardError> {
 pub fn from_env(var: impl Fn(&str) -> Option<String>) -> Result<Option<(usize, usize)>, ShardError> {
     let number = |name: &str| -> Result<Option<usize>, ShardError> {
         var(name)
-            .map(|v| v.trim().parse::<usize>().map_err(|_| ShardError { what: name.into(), message: format!("{v:?} is not a count") }))
+            .map(|v| {
+                v.trim()
+                    .parse::<usize>()
+                    .map_err(|_| ShardError { what: name.into(), message: format!("{v:?} is not a count") })
+            })
             .transpose()
     };
     let check = |what: &str, i: usize, n: usize| {
@@ -55,7 +59,10 @@ pub fn from_env(var: impl Fn(&str) -> Option<String>) -> Result<Option<(usize, u
             message: "set without SLURM_ARRAY_TASK_COUNT (is this a job array?)".into(),
         })?;
         let min = number("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
-        let index = id.checked_sub(min).ok_or_else(|| ShardError { what: "SLURM_ARRAY_TASK_ID".into(), message: format!("{id} is below SLURM_ARRAY_TASK_MIN {min}") })?;
+        let index = id.checked_sub(min).ok_or_else(|| ShardError {
+            what: "SLURM_ARRAY_TASK_ID".into(),
+            message: format!("{id} is below SLURM_ARRAY_TASK_MIN {min}"),
+        })?;
         return check("the Slurm array", index, count);
     }
     if let Some(index) = number("JOB_COMPLETION_INDEX")? {
@@ -76,14 +83,29 @@ mod tests {
     fn shards_come_from_the_flag_slurm_or_kubernetes_and_cover_everything_once() {
         assert_eq!(parse("1/4").unwrap(), (1, 4));
         assert!(parse("4/4").is_err() && parse("x").is_err() && parse("0/0").is_err());
-        let env = |pairs: &'static [(&'static str, &'static str)]| move |k: &str| pairs.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string());
+        let env = |pairs: &'static [(&'static str, &'static str)]| {
+            move |k: &str| pairs.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string())
+        };
         assert_eq!(from_env(env(&[])).unwrap(), None);
-        assert_eq!(from_env(env(&[("SLURM_ARRAY_TASK_ID", "3"), ("SLURM_ARRAY_TASK_COUNT", "4"), ("SLURM_ARRAY_TASK_MIN", "1")])).unwrap(), Some((2, 4)));
-        assert_eq!(from_env(env(&[("SLURM_ARRAY_TASK_ID", "0"), ("SLURM_ARRAY_TASK_COUNT", "2")])).unwrap(), Some((0, 2)));
+        assert_eq!(
+            from_env(env(&[
+                ("SLURM_ARRAY_TASK_ID", "3"),
+                ("SLURM_ARRAY_TASK_COUNT", "4"),
+                ("SLURM_ARRAY_TASK_MIN", "1")
+            ]))
+            .unwrap(),
+            Some((2, 4))
+        );
+        assert_eq!(
+            from_env(env(&[("SLURM_ARRAY_TASK_ID", "0"), ("SLURM_ARRAY_TASK_COUNT", "2")])).unwrap(),
+            Some((0, 2))
+        );
         assert!(from_env(env(&[("SLURM_ARRAY_TASK_ID", "0")])).is_err());
         assert!(from_env(env(&[("SLURM_ARRAY_TASK_ID", "5"), ("SLURM_ARRAY_TASK_COUNT", "4")])).is_err());
         assert_eq!(from_env(env(&[("JOB_COMPLETION_INDEX", "1"), ("SEMLOC_SHARD_COUNT", "3")])).unwrap(), Some((1, 3)));
-        assert!(from_env(env(&[("JOB_COMPLETION_INDEX", "1")])).unwrap_err().to_string().contains("SEMLOC_SHARD_COUNT"));
+        assert!(
+            from_env(env(&[("JOB_COMPLETION_INDEX", "1")])).unwrap_err().to_string().contains("SEMLOC_SHARD_COUNT")
+        );
         let all: Vec<usize> = (0..3).flat_map(|i| slice((0..10).collect(), i, 3)).collect();
         let mut sorted = all.clone();
         sorted.sort();

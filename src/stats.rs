@@ -64,7 +64,6 @@ impl Spread {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;

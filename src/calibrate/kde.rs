@@ -129,7 +129,8 @@ mod tests {
         let h = silverman_bandwidth(&xs, [0.0, 1.0]);
         assert!((h - 0.9 * sd * 1000f64.powf(-0.2)).abs() < 1e-3 * h, "{h}");
         // Half the samples at weight 0 count for nothing.
-        let halved: Vec<(f64, f64)> = xs.iter().enumerate().map(|(k, &(x, _))| (x, if k % 2 == 0 { 1.0 } else { 0.0 })).collect();
+        let halved: Vec<(f64, f64)> =
+            xs.iter().enumerate().map(|(k, &(x, _))| (x, if k % 2 == 0 { 1.0 } else { 0.0 })).collect();
         assert!((effective_samples(&halved) - 500.0).abs() < 1e-9);
     }
 
@@ -150,10 +151,12 @@ mod tests {
         assert!((crate::model::tabulated_integral(&fit.values, range) - 1.0).abs() < 1e-12);
         let cdf = |s: f64| 0.5 * libm::erfc(-(s - 0.9) / (0.3 * std::f64::consts::SQRT_2));
         let mass = cdf(1.5) - cdf(-0.5);
-        let truth = |s: f64| (-0.5 * ((s - 0.9) / 0.3f64).powi(2)).exp() / (0.3 * (2.0 * std::f64::consts::PI).sqrt() * mass);
+        let truth =
+            |s: f64| (-0.5 * ((s - 0.9) / 0.3f64).powi(2)).exp() / (0.3 * (2.0 * std::f64::consts::PI).sqrt() * mass);
         // L1 distance over the range.
         let step = 2.0 / 200.0;
-        let l1: f64 = fit.values.iter().enumerate().map(|(k, v)| (v - truth(-0.5 + k as f64 * step)).abs() * step).sum();
+        let l1: f64 =
+            fit.values.iter().enumerate().map(|(k, v)| (v - truth(-0.5 + k as f64 * step)).abs() * step).sum();
         assert!(l1 < 0.05, "L1 {l1}");
         // At the upper edge a plain KDE would give about half the density; the
         // reflected one is near it (reflection assumes a flat density at the

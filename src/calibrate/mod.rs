@@ -65,7 +65,9 @@ use serde::Serialize;
 use crate::geometry::{Pose2, wrap_angle};
 use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, association_marginals, log_likelihood};
 use crate::map::SemanticMap;
-use crate::model::{AssociationTerms, ConfusionMatrix, Detection, ModelError, ScoreModel, ScoreTable, SensorModel, SensorModelParams};
+use crate::model::{
+    AssociationTerms, ConfusionMatrix, Detection, ModelError, ScoreModel, ScoreTable, SensorModel, SensorModelParams,
+};
 
 /// A recording's detection frames paired with its ground truth: the
 /// frames EM learns from, and what was left out.
@@ -99,7 +101,9 @@ pub fn pair_with_ground_truth<E>(
         match input? {
             Input::GroundTruth { t_ns, pose } if pose.is_finite() => track.push(t_ns, pose),
             Input::CameraInfo { camera, .. } => out.camera = Some(camera),
-            Input::Detections { t_ns, detections } => sets.push((t_ns, known_detections(model, &detections, &mut out.unknown_class_detections).0)),
+            Input::Detections { t_ns, detections } => {
+                sets.push((t_ns, known_detections(model, &detections, &mut out.unknown_class_detections).0))
+            }
             _ => {}
         }
     }
@@ -322,7 +326,12 @@ const NEGLIGIBLE: f64 = 1e-9;
 /// Fits the observation model to `frames` taken in `map`, starting from
 /// `initial` (its classes, range, camera yaw and score range are kept; its
 /// other values are EM's starting point).
-pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[CalibrationFrame], params: &CalibrationParams) -> Result<Calibration, CalibrationError> {
+pub fn calibrate(
+    initial: &SensorModelParams,
+    map: &SemanticMap,
+    frames: &[CalibrationFrame],
+    params: &CalibrationParams,
+) -> Result<Calibration, CalibrationError> {
     if frames.is_empty() {
         return Err(CalibrationError::NoFrames);
     }
@@ -337,7 +346,12 @@ pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[Calib
     }
     let mut warnings = Vec::new();
     if params.estimate_fov {
-        let widest = frames.iter().flat_map(|f| &f.detections).map(|d| d.bearing_rad.abs()).filter(|b| b.is_finite()).fold(0.0, f64::max);
+        let widest = frames
+            .iter()
+            .flat_map(|f| &f.detections)
+            .map(|d| d.bearing_rad.abs())
+            .filter(|b| b.is_finite())
+            .fold(0.0, f64::max);
         if widest > 0.0 {
             // Rounded up to a tenth of a degree: never narrower than a bearing seen,
             // so later recordings of the same camera fit in it too.
@@ -354,9 +368,13 @@ pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[Calib
     if let Some([lo, hi]) = params.estimate_range_m {
         theta.detection.max_range_m = profile_range(&theta, landmarks, frames, params, [lo, hi])?;
     }
-    let Fit { theta, stats, iterations, converged, scores } = em(theta, landmarks, frames, params, params.max_iterations)?;
+    let Fit { theta, stats, iterations, converged, scores } =
+        em(theta, landmarks, frames, params, params.max_iterations)?;
     if !converged {
-        warnings.push(format!("EM stopped after {iterations} iterations without converging to {} nats per frame", params.tolerance_nats_per_frame));
+        warnings.push(format!(
+            "EM stopped after {iterations} iterations without converging to {} nats per frame",
+            params.tolerance_nats_per_frame
+        ));
     }
     // The final parameters are those the last E-step used; the report's counts are from it.
     let fitted = scalars(&stats, None, k, params.confusion_prior, theta.detection.max_range_m);
@@ -365,7 +383,8 @@ pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[Calib
     // The gain over explaining every detection as clutter (lambda = mean count, eq. (5)).
     let counted: usize = used.iter().map(|s| s.detections).sum();
     let rate = counted as f64 / used.len().max(1) as f64;
-    let kappa = 1.0 / (k as f64 * (theta.observation.score_range[1] - theta.observation.score_range[0]) * theta.detection.fov_rad);
+    let kappa = 1.0
+        / (k as f64 * (theta.observation.score_range[1] - theta.observation.score_range[0]) * theta.detection.fov_rad);
     let all_clutter: f64 = used.iter().map(|s| -rate + s.detections as f64 * (rate * kappa).ln()).sum();
     let gain = (total_log_likelihood(&stats) - all_clutter) / matched.max(1.0);
     let alpha = 0.5 * theta.detection.fov_rad;
@@ -389,15 +408,21 @@ pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[Calib
     let frames_skipped = frames.len() - used.len();
     let frames_approximate = used.iter().filter(|s| s.approximate).count();
     if frames_approximate > 0 {
-        warnings.push(format!("{frames_approximate} frames had a component too large for exact marginals: their E-step used Bethe beliefs"));
+        warnings.push(format!(
+            "{frames_approximate} frames had a component too large for exact marginals: their E-step used Bethe beliefs"
+        ));
     }
     if frames_skipped > 0 {
-        warnings.push(format!("{frames_skipped} frames left out: no association explains them under the fitted parameters"));
+        warnings.push(format!(
+            "{frames_skipped} frames left out: no association explains them under the fitted parameters"
+        ));
     }
     for (t, name) in theta.classes.iter().enumerate() {
         let seen: f64 = (0..k).map(|c| fitted.counts[c * k + t]).sum();
         if seen < 1.0 {
-            warnings.push(format!("class {name:?} was (almost) never detected: its confusion column is the prior's (uniform)"));
+            warnings.push(format!(
+                "class {name:?} was (almost) never detected: its confusion column is the prior's (uniform)"
+            ));
         }
     }
     for s in scores.iter().filter_map(|s| s.fallback.as_ref().map(|f| (s, f))) {
@@ -417,20 +442,40 @@ pub fn calibrate(initial: &SensorModelParams, map: &SemanticMap, frames: &[Calib
     };
     let mut estimates = vec![
         Estimate { name: "p_d0".into(), value: theta.detection.p_d0, ci95: ci(&|s| Some(s.p_d0)), unit: "" },
-        Estimate { name: "sigma_d".into(), value: theta.detection.sigma_d_m, ci95: ci(&|s| Some(s.sigma_d_m)), unit: "m" },
+        Estimate {
+            name: "sigma_d".into(),
+            value: theta.detection.sigma_d_m,
+            ci95: ci(&|s| Some(s.sigma_d_m)),
+            unit: "m",
+        },
         Estimate {
             name: "sigma_bearing".into(),
             value: theta.observation.sigma_bearing_rad.to_degrees(),
             ci95: ci(&|s| Some(s.sigma_bearing_rad.to_degrees())),
             unit: "deg",
         },
-        Estimate { name: "clutter_rate".into(), value: theta.clutter.rate, ci95: ci(&|s| Some(s.clutter_rate)), unit: "per frame" },
+        Estimate {
+            name: "clutter_rate".into(),
+            value: theta.clutter.rate,
+            ci95: ci(&|s| Some(s.clutter_rate)),
+            unit: "per frame",
+        },
     ];
     if params.estimate_fov {
-        estimates.push(Estimate { name: "fov".into(), value: theta.detection.fov_rad.to_degrees(), ci95: None, unit: "deg" });
+        estimates.push(Estimate {
+            name: "fov".into(),
+            value: theta.detection.fov_rad.to_degrees(),
+            ci95: None,
+            unit: "deg",
+        });
     }
     if params.estimate_range_m.is_some() {
-        estimates.push(Estimate { name: "max_range".into(), value: theta.detection.max_range_m, ci95: None, unit: "m" });
+        estimates.push(Estimate {
+            name: "max_range".into(),
+            value: theta.detection.max_range_m,
+            ci95: None,
+            unit: "m",
+        });
     }
     for t in 0..k {
         for c in 0..k {
@@ -486,10 +531,18 @@ struct Fit {
 }
 
 /// EM from `theta` for at most `max_iterations` M-steps (each followed by its E-step).
-fn em(mut theta: SensorModelParams, landmarks: &[crate::map::Landmark], frames: &[CalibrationFrame], params: &CalibrationParams, max_iterations: usize) -> Result<Fit, CalibrationError> {
+fn em(
+    mut theta: SensorModelParams,
+    landmarks: &[crate::map::Landmark],
+    frames: &[CalibrationFrame],
+    params: &CalibrationParams,
+    max_iterations: usize,
+) -> Result<Fit, CalibrationError> {
     let k = theta.classes.len();
     let likelihood = LikelihoodConfig::default();
-    let model = |theta: &SensorModelParams, iteration: usize| SensorModel::new(theta.clone()).map_err(|source| CalibrationError::Model { iteration, source });
+    let model = |theta: &SensorModelParams, iteration: usize| {
+        SensorModel::new(theta.clone()).map_err(|source| CalibrationError::Model { iteration, source })
+    };
     let mut stats = e_step(&model(&theta, 0)?, landmarks, frames, &likelihood)?;
     if stats.iter().flatten().all(|s| s.in_view.is_empty()) {
         return Err(CalibrationError::NoObjectsInView {
@@ -523,11 +576,21 @@ fn em(mut theta: SensorModelParams, landmarks: &[crate::map::Landmark], frames: 
 /// converged at the given range, then from there at each candidate (1 m
 /// steps, then 0.25 m steps within 1 m of the best), so every candidate's
 /// likelihood is a converged one from the same start.
-fn profile_range(theta: &SensorModelParams, landmarks: &[crate::map::Landmark], frames: &[CalibrationFrame], params: &CalibrationParams, [lo, hi]: [f64; 2]) -> Result<f64, CalibrationError> {
+fn profile_range(
+    theta: &SensorModelParams,
+    landmarks: &[crate::map::Landmark],
+    frames: &[CalibrationFrame],
+    params: &CalibrationParams,
+    [lo, hi]: [f64; 2],
+) -> Result<f64, CalibrationError> {
     if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi >= lo) {
         return Err(CalibrationError::Model {
             iteration: 0,
-            source: ModelError::InvalidParameter { name: "estimate_range_m", value: lo, expected: "an interval 0 < lo <= hi (metres)" },
+            source: ModelError::InvalidParameter {
+                name: "estimate_range_m",
+                value: lo,
+                expected: "an interval 0 < lo <= hi (metres)",
+            },
         });
     }
     let start = em(theta.clone(), landmarks, frames, params, params.max_iterations)?.theta;
@@ -551,7 +614,8 @@ fn profile_range(theta: &SensorModelParams, landmarks: &[crate::map::Landmark], 
     let coarse = (0..=((hi - lo).floor() as usize)).map(|k| lo + k as f64).collect();
     scan(coarse, &mut best)?;
     let centre = best.1;
-    let fine = (-4..=4).filter(|k| *k != 0).map(|k| centre + 0.25 * k as f64).filter(|r| (lo..=hi).contains(r)).collect();
+    let fine =
+        (-4..=4).filter(|k| *k != 0).map(|k| centre + 0.25 * k as f64).filter(|r| (lo..=hi).contains(r)).collect();
     scan(fine, &mut best)?;
     Ok(best.1)
 }
@@ -563,7 +627,12 @@ fn total_log_likelihood(stats: &[Option<FrameStats>]) -> f64 {
 /// The E-step over all frames (in parallel; the result is in frame order, so
 /// it does not depend on the thread count). `None` for a frame no
 /// association explains.
-fn e_step(model: &SensorModel, landmarks: &[crate::map::Landmark], frames: &[CalibrationFrame], config: &LikelihoodConfig) -> Result<Vec<Option<FrameStats>>, CalibrationError> {
+fn e_step(
+    model: &SensorModel,
+    landmarks: &[crate::map::Landmark],
+    frames: &[CalibrationFrame],
+    config: &LikelihoodConfig,
+) -> Result<Vec<Option<FrameStats>>, CalibrationError> {
     frames
         .par_iter()
         .enumerate()
@@ -611,7 +680,13 @@ fn e_step(model: &SensorModel, landmarks: &[crate::map::Landmark], frames: &[Cal
 
 /// The M-step's closed forms and 1-D searches, with frame `f` counted
 /// `multiplicity[f]` times (a bootstrap resample), or once each.
-fn scalars(stats: &[Option<FrameStats>], multiplicity: Option<&[u32]>, k: usize, prior: f64, max_range_m: f64) -> Scalars {
+fn scalars(
+    stats: &[Option<FrameStats>],
+    multiplicity: Option<&[u32]>,
+    k: usize,
+    prior: f64,
+    max_range_m: f64,
+) -> Scalars {
     let times = |f: usize| multiplicity.map_or(1.0, |m| m[f] as f64);
     let mut frames = 0.0;
     let mut clutter = 0.0;
@@ -686,7 +761,8 @@ fn fit_detection(bins: &[(f64, f64, f64)], max_range_m: f64) -> (f64, f64) {
             }
         }
         let p = lo;
-        let ll = bins.iter().zip(&g).map(|(b, g)| b.0 * (p * g).ln() + b.1 * (1.0 - p * g).max(1e-300).ln()).sum::<f64>();
+        let ll =
+            bins.iter().zip(&g).map(|(b, g)| b.0 * (p * g).ln() + b.1 * (1.0 - p * g).max(1e-300).ln()).sum::<f64>();
         (p, ll)
     };
     let profile = |t: f64| best_p((-2.0 * t).exp());
@@ -724,7 +800,11 @@ fn apply(theta: &mut SensorModelParams, s: &Scalars) {
 }
 
 /// The score densities of the M-step, one per (detected, true) pair.
-fn score_densities(stats: &[Option<FrameStats>], theta: &SensorModelParams, params: &CalibrationParams) -> (ScoreTable, Vec<ScorePair>) {
+fn score_densities(
+    stats: &[Option<FrameStats>],
+    theta: &SensorModelParams,
+    params: &CalibrationParams,
+) -> (ScoreTable, Vec<ScorePair>) {
     let k = theta.classes.len();
     let range = theta.observation.score_range;
     let mut samples: Vec<Vec<(f64, f64)>> = vec![Vec::new(); k * k];
@@ -743,7 +823,13 @@ fn score_densities(stats: &[Option<FrameStats>], theta: &SensorModelParams, para
             let fit = (n_eff >= params.min_score_samples).then(|| kde::fit(s, range, nodes)).flatten();
             match fit {
                 Some(fit) => {
-                    pairs.push(ScorePair { detected, truth, effective_samples: n_eff, bandwidth: Some(fit.bandwidth), fallback: None });
+                    pairs.push(ScorePair {
+                        detected,
+                        truth,
+                        effective_samples: n_eff,
+                        bandwidth: Some(fit.bandwidth),
+                        fallback: None,
+                    });
                     fit.values.iter().map(|v| (1.0 - params.score_floor) * v + params.score_floor * uniform).collect()
                 }
                 None => {
@@ -753,7 +839,10 @@ fn score_densities(stats: &[Option<FrameStats>], theta: &SensorModelParams, para
                         effective_samples: n_eff,
                         bandwidth: None,
                         fallback: Some(if n_eff < params.min_score_samples {
-                            format!("{n_eff:.1} effective samples (fewer than {}): uniform over the score range", params.min_score_samples)
+                            format!(
+                                "{n_eff:.1} effective samples (fewer than {}): uniform over the score range",
+                                params.min_score_samples
+                            )
                         } else {
                             "no usable kernel density: uniform over the score range".to_string()
                         }),
@@ -787,8 +876,14 @@ fn bootstrap(stats: &[Option<FrameStats>], k: usize, params: &CalibrationParams,
 fn detection_curve(stats: &[&FrameStats], max_range_m: f64) -> Vec<DistanceBin> {
     let width = 0.5;
     let count = (max_range_m / width).ceil().max(1.0) as usize;
-    let mut bins: Vec<DistanceBin> =
-        (0..count).map(|b| DistanceBin { from_m: b as f64 * width, to_m: ((b + 1) as f64 * width).min(max_range_m), objects: 0, detected: 0.0 }).collect();
+    let mut bins: Vec<DistanceBin> = (0..count)
+        .map(|b| DistanceBin {
+            from_m: b as f64 * width,
+            to_m: ((b + 1) as f64 * width).min(max_range_m),
+            objects: 0,
+            detected: 0.0,
+        })
+        .collect();
     for &(r, d) in stats.iter().flat_map(|s| &s.in_view) {
         let b = &mut bins[((r / width) as usize).min(count - 1)];
         b.objects += 1;

@@ -33,7 +33,13 @@ fn relabelled(
     class_of: impl Fn(usize, &crate::map::Landmark) -> ClassId,
 ) -> (SemanticMap, Vec<CalibrationFrame>) {
     let sc = scenarios::scenario("fig4", seed).unwrap();
-    let landmarks = sc.map.landmarks().iter().enumerate().map(|(k, l)| crate::map::Landmark { class: class_of(k, l), ..*l }).collect();
+    let landmarks = sc
+        .map
+        .landmarks()
+        .iter()
+        .enumerate()
+        .map(|(k, l)| crate::map::Landmark { class: class_of(k, l), ..*l })
+        .collect();
     let map = SemanticMap::new(truth.classes.clone(), landmarks).unwrap();
     let model = SensorModel::new(truth.clone()).unwrap();
     let run = simulate(&model, &map, sc.start, &sc.waypoints, 40, frames, &sc.sim, seed).unwrap();
@@ -46,7 +52,11 @@ fn frames_of(run: &crate::sim::SimRun) -> Vec<CalibrationFrame> {
         SensorEvent::Detections { detections, .. } => Some(detections.clone()),
         _ => None,
     });
-    run.truth_at_frames.iter().zip(sets).map(|(&(t_ns, pose), detections)| CalibrationFrame { t_ns, pose, detections }).collect()
+    run.truth_at_frames
+        .iter()
+        .zip(sets)
+        .map(|(&(t_ns, pose), detections)| CalibrationFrame { t_ns, pose, detections })
+        .collect()
 }
 
 fn value(c: &Calibration, name: &str) -> f64 {
@@ -75,16 +85,30 @@ fn em_recovers_known_parameters_at_clutter_2_and_4() {
     for (seed, clutter) in [(1, 2.0), (2, 2.0), (3, 4.0), (4, 4.0)] {
         let truth = truth(clutter);
         let (map, frames) = simulated(&truth, seed, 4000);
-        let c = calibrate(&SensorModelParams::default(), &map, &frames, &CalibrationParams { bootstrap: 50, ..CalibrationParams::default() }).unwrap();
+        let c = calibrate(
+            &SensorModelParams::default(),
+            &map,
+            &frames,
+            &CalibrationParams { bootstrap: 50, ..CalibrationParams::default() },
+        )
+        .unwrap();
         let r = &c.report;
-        let at = format!("seed {seed}, clutter {clutter}: {:?}", r.estimates.iter().map(|e| (&e.name, e.value)).collect::<Vec<_>>());
+        let at = format!(
+            "seed {seed}, clutter {clutter}: {:?}",
+            r.estimates.iter().map(|e| (&e.name, e.value)).collect::<Vec<_>>()
+        );
         eprintln!("{at}: {} iterations", r.iterations);
         assert!(r.converged, "{at}: {} iterations", r.iterations);
         assert!((value(&c, "p_d0") - 0.8).abs() < 0.05, "{at}");
         assert!((value(&c, "sigma_d") / 6.0 - 1.0).abs() < 0.15, "{at}");
         assert!((value(&c, "sigma_bearing") / 3.0 - 1.0).abs() < 0.15, "{at}");
         assert!((value(&c, "clutter_rate") / clutter - 1.0).abs() < 0.2, "{at}");
-        for (name, v) in [("confusion[door | door]", 0.9), ("confusion[chair | door]", 0.1), ("confusion[door | chair]", 0.2), ("confusion[chair | chair]", 0.8)] {
+        for (name, v) in [
+            ("confusion[door | door]", 0.9),
+            ("confusion[chair | door]", 0.1),
+            ("confusion[door | chair]", 0.2),
+            ("confusion[chair | chair]", 0.8),
+        ] {
             assert!((value(&c, name) - v).abs() < 0.05, "{at}: {name}");
         }
         // The score densities: the correct-class ones are well sampled and close to the truth.
@@ -114,7 +138,13 @@ fn em_climbs_from_the_papers_values_to_the_truth() {
     let truth = truth(4.0);
     let (map, frames) = simulated(&truth, 5, 1500);
     let params = CalibrationParams { bootstrap: 0, ..CalibrationParams::default() };
-    let one = calibrate(&SensorModelParams::default(), &map, &frames, &CalibrationParams { max_iterations: 1, ..params.clone() }).unwrap();
+    let one = calibrate(
+        &SensorModelParams::default(),
+        &map,
+        &frames,
+        &CalibrationParams { max_iterations: 1, ..params.clone() },
+    )
+    .unwrap();
     let full = calibrate(&SensorModelParams::default(), &map, &frames, &params).unwrap();
     assert!(!one.report.converged && full.report.converged);
     assert!(full.report.log_likelihood > one.report.log_likelihood);
@@ -127,7 +157,13 @@ fn the_field_of_view_is_estimated_from_the_bearings() {
     truth.detection.fov_rad = 70f64.to_radians();
     let (map, frames) = simulated(&truth, 6, 1500);
     let initial = SensorModelParams::default(); // 94 deg: wider than the camera
-    let c = calibrate(&initial, &map, &frames, &CalibrationParams { bootstrap: 0, estimate_fov: true, ..CalibrationParams::default() }).unwrap();
+    let c = calibrate(
+        &initial,
+        &map,
+        &frames,
+        &CalibrationParams { bootstrap: 0, estimate_fov: true, ..CalibrationParams::default() },
+    )
+    .unwrap();
     let fov = value(&c, "fov");
     assert!(fov <= 70.0 && fov > 69.5, "{fov}");
     assert!((value(&c, "p_d0") - 0.8).abs() < 0.05);
@@ -140,7 +176,8 @@ fn a_single_class_works() {
     truth.observation.confusion = ConfusionMatrix::identity(1);
     let (map, frames) = relabelled(&truth, 7, 1500, |_, _| ClassId(0));
     let initial = SensorModelParams::for_classes(&truth.classes);
-    let c = calibrate(&initial, &map, &frames, &CalibrationParams { bootstrap: 20, ..CalibrationParams::default() }).unwrap();
+    let c = calibrate(&initial, &map, &frames, &CalibrationParams { bootstrap: 20, ..CalibrationParams::default() })
+        .unwrap();
     assert_eq!(c.params.observation.confusion.0[(0, 0)], 1.0);
     assert!((value(&c, "p_d0") - 0.8).abs() < 0.05);
     for e in c.report.estimates.iter().chain(&c.report.bearing_per_class) {
@@ -155,9 +192,16 @@ fn a_rare_class_gets_no_nan_and_the_prior_where_it_was_never_seen() {
     let classes: Vec<String> = ["door", "chair", "plant", "lamp"].iter().map(|c| c.to_string()).collect();
     let mut truth = truth(2.0);
     truth.classes = classes.clone();
-    truth.observation.confusion = ConfusionMatrix(nalgebra::DMatrix::from_fn(4, 4, |c, t| if c == t { 0.85 } else { 0.05 }));
+    truth.observation.confusion =
+        ConfusionMatrix(nalgebra::DMatrix::from_fn(4, 4, |c, t| if c == t { 0.85 } else { 0.05 }));
     let (map, frames) = relabelled(&truth, 12, 1500, |k, l| if k < 2 { ClassId(2) } else { l.class });
-    let c = calibrate(&SensorModelParams::for_classes(&classes), &map, &frames, &CalibrationParams { bootstrap: 50, ..CalibrationParams::default() }).unwrap();
+    let c = calibrate(
+        &SensorModelParams::for_classes(&classes),
+        &map,
+        &frames,
+        &CalibrationParams { bootstrap: 50, ..CalibrationParams::default() },
+    )
+    .unwrap();
     let r = &c.report;
     for e in r.estimates.iter().chain(&r.bearing_per_class) {
         assert!(e.value.is_finite(), "{e:?}");
@@ -186,10 +230,16 @@ fn degenerate_inputs_are_errors_that_say_why() {
     let silent: Vec<_> = frames.iter().map(|f| CalibrationFrame { detections: vec![], ..f.clone() }).collect();
     assert!(err(&silent).contains("not one detection"), "{}", err(&silent));
     // Poses far outside the map: nothing is ever in view.
-    let away: Vec<_> = frames.iter().map(|f| CalibrationFrame { pose: Pose2::new(f.pose.x + 500.0, f.pose.y, f.pose.theta), ..f.clone() }).collect();
+    let away: Vec<_> = frames
+        .iter()
+        .map(|f| CalibrationFrame { pose: Pose2::new(f.pose.x + 500.0, f.pose.y, f.pose.theta), ..f.clone() })
+        .collect();
     assert!(err(&away).contains("no map object is ever in the field of view"), "{}", err(&away));
     // The ground truth turned by 90 degrees: the detections never match what is in view.
-    let turned: Vec<_> = frames.iter().map(|f| CalibrationFrame { pose: Pose2::new(f.pose.x, f.pose.y, f.pose.theta + 1.6), ..f.clone() }).collect();
+    let turned: Vec<_> = frames
+        .iter()
+        .map(|f| CalibrationFrame { pose: Pose2::new(f.pose.x, f.pose.y, f.pose.theta + 1.6), ..f.clone() })
+        .collect();
     let e = err(&turned);
     assert!(e.contains("do not match the map objects in view"), "{e}");
     // A bearing outside the field of view names the frame and the field.
@@ -206,7 +256,11 @@ fn the_fit_does_not_depend_on_the_thread_count() {
     let (map, frames) = simulated(&truth, 9, 400);
     let params = CalibrationParams { bootstrap: 10, ..CalibrationParams::default() };
     let run = |threads: usize| {
-        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| calibrate(&SensorModelParams::default(), &map, &frames, &params).unwrap())
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| calibrate(&SensorModelParams::default(), &map, &frames, &params).unwrap())
     };
     let (a, b) = (run(1), run(2));
     assert_eq!(a.report, b.report);
@@ -225,8 +279,10 @@ fn without_a_field_of_view_edge_the_fit_is_unbiased() {
         let mut initial = SensorModelParams::default();
         initial.detection.fov_rad = truth.detection.fov_rad;
         let (map, frames) = simulated(&truth, seed, 4000);
-        let c = calibrate(&initial, &map, &frames, &CalibrationParams { bootstrap: 0, ..CalibrationParams::default() }).unwrap();
-        let at = format!("seed {seed}: {:?}", c.report.estimates.iter().map(|e| (&e.name, e.value)).collect::<Vec<_>>());
+        let c = calibrate(&initial, &map, &frames, &CalibrationParams { bootstrap: 0, ..CalibrationParams::default() })
+            .unwrap();
+        let at =
+            format!("seed {seed}: {:?}", c.report.estimates.iter().map(|e| (&e.name, e.value)).collect::<Vec<_>>());
         assert!((value(&c, "p_d0") - 0.8).abs() < 0.02, "{at}");
         assert!((value(&c, "sigma_bearing") / 3.0 - 1.0).abs() < 0.03, "{at}");
         assert!((value(&c, "sigma_d") / 6.0 - 1.0).abs() < 0.03, "{at}");
@@ -243,7 +299,8 @@ fn the_range_is_estimated_by_profile_likelihood() {
     let (map, frames) = simulated(&truth, 10, 1500);
     let mut initial = SensorModelParams::default();
     initial.detection.max_range_m = 15.0; // wrong on purpose: the search ignores it
-    let params = CalibrationParams { bootstrap: 0, estimate_range_m: Some([6.0, 16.0]), ..CalibrationParams::default() };
+    let params =
+        CalibrationParams { bootstrap: 0, estimate_range_m: Some([6.0, 16.0]), ..CalibrationParams::default() };
     let c = calibrate(&initial, &map, &frames, &params).unwrap();
     let range = value(&c, "max_range");
     assert!((range - 10.0).abs() <= 0.3, "{range}");

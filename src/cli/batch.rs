@@ -147,12 +147,19 @@ fn map_of(recording: &Path) -> anyhow::Result<PathBuf> {
     let tried = [dir.join(name), dir.join("..").join("maps").join(name)];
     match tried.iter().find(|p| p.exists()) {
         Some(p) => Ok(p.clone()),
-        None => bail!("{}: its map {name:?} is neither at {} nor at {}; give --map", recording.display(), tried[0].display(), tried[1].display()),
+        None => bail!(
+            "{}: its map {name:?} is neither at {} nor at {}; give --map",
+            recording.display(),
+            tried[0].display(),
+            tried[1].display()
+        ),
     }
 }
 
 fn run_batch(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
-    let Some(manifest) = &a.manifest else { bail!("semloc batch: give a MANIFEST (a JSON manifest or a folder of recordings), or use `semloc batch merge`") };
+    let Some(manifest) = &a.manifest else {
+        bail!("semloc batch: give a MANIFEST (a JSON manifest or a folder of recordings), or use `semloc batch merge`")
+    };
     let Some(output_dir) = &a.output_dir else { bail!("semloc batch: --output-dir is required") };
     let thresholds = a.gate.thresholds()?;
     check_settings(&a.settings)?;
@@ -162,7 +169,8 @@ fn run_batch(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
         if a.map.is_some() {
             bail!("--map is for a folder of recordings; a manifest names each recording's map");
         }
-        let text = std::fs::read_to_string(manifest).with_context(|| format!("{}: cannot read the manifest", manifest.display()))?;
+        let text = std::fs::read_to_string(manifest)
+            .with_context(|| format!("{}: cannot read the manifest", manifest.display()))?;
         batch::parse_manifest(&text, manifest)?
     };
     let names: Vec<String> = entries.iter().map(|e| e.name.clone()).collect();
@@ -198,7 +206,10 @@ fn run_batch(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
         let mut workers = Vec::new();
         for _ in 0..jobs {
             // Each worker's replays share its slice of the cores.
-            let pool = rayon::ThreadPoolBuilder::new().num_threads((cores / jobs).max(1)).build().context("cannot start the worker threads")?;
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads((cores / jobs).max(1))
+                .build()
+                .context("cannot start the worker threads")?;
             let (todo, results, next, printed, dir) = (&todo, &results, &next, &printed, &dir);
             workers.push(scope.spawn(move || {
                 loop {
@@ -221,7 +232,13 @@ fn run_batch(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
         Ok(())
     })?;
     let recordings = results.into_inner().expect("the workers are done").into_iter().flatten().collect();
-    let report = BatchReport { manifest: names, shard, settings: settings_line(&a.settings), commands: vec![command_line()], recordings };
+    let report = BatchReport {
+        manifest: names,
+        shard,
+        settings: settings_line(&a.settings),
+        commands: vec![command_line()],
+        recordings,
+    };
     finish(&report, &dir, baseline.as_ref(), &thresholds, out)
 }
 
@@ -248,16 +265,29 @@ fn replay_entry(e: &Entry, a: &RunArgs, dir: &Path) -> RecordingResult {
             Some(m) => m.clone(),
             None => map_of(&e.recording)?,
         };
-        let settings = Settings { config: e.config.clone().or_else(|| a.settings.config.clone()), ..a.settings.clone() };
+        let settings =
+            Settings { config: e.config.clone().or_else(|| a.settings.config.clone()), ..a.settings.clone() };
         let [rrd, summary_json, plot] = own_files(&folder, &e.name);
         let sink = if a.no_rrd { Sink::Nothing } else { Sink::File(rrd) };
-        let job = Job { recording: &e.recording, map: &map, settings: &settings, initial_pose: None, sink, quiet: true, print_config: false };
+        let job = Job {
+            recording: &e.recording,
+            map: &map,
+            settings: &settings,
+            initial_pose: None,
+            sink,
+            quiet: true,
+            print_config: false,
+        };
         let Outcome { summary, data, map } = super::replay::replay(&job)?;
         super::replay::write_files(&summary, &data, &map, Some(&summary_json), Some(&plot))?;
         Ok(RecordingResult::of(&e.name, &summary))
     };
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)).unwrap_or_else(|panic| {
-        let what = panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned()).unwrap_or_default();
+        let what = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_default();
         Err(anyhow::anyhow!("the replay panicked (a bug in semloc; please report it): {what}"))
     });
     outcome.unwrap_or_else(|err| {
@@ -283,7 +313,8 @@ fn one_line(r: &RecordingResult) -> String {
 
 fn read_report(dir: &Path) -> anyhow::Result<BatchReport> {
     let path = if dir.is_dir() { dir.join("report.json") } else { dir.to_path_buf() };
-    let text = std::fs::read_to_string(&path).with_context(|| format!("{}: cannot read the batch report", path.display()))?;
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("{}: cannot read the batch report", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("{}: not a semloc batch report.json", path.display()))
 }
 
@@ -294,12 +325,18 @@ fn merge(m: &MergeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
         let shards: Vec<PathBuf> = std::fs::read_dir(dir)
             .with_context(|| format!("{}: cannot read the folder", dir.display()))?
             .filter_map(|e| e.ok().map(|e| e.path().join("report.json")))
-            .filter(|p| p.parent().and_then(|d| d.file_name()).is_some_and(|n| n.to_string_lossy().starts_with("shard-")) && p.exists())
+            .filter(|p| {
+                p.parent().and_then(|d| d.file_name()).is_some_and(|n| n.to_string_lossy().starts_with("shard-"))
+                    && p.exists()
+            })
             .collect();
         let mut reports = match (dir.join("report.json").exists(), shards.is_empty()) {
             (true, true) => vec![dir.join("report.json")],
             (false, false) => shards,
-            (true, false) => bail!("{}: holds both a report.json and shard-*/report.json; name the shard folders (or the report) to merge", dir.display()),
+            (true, false) => bail!(
+                "{}: holds both a report.json and shard-*/report.json; name the shard folders (or the report) to merge",
+                dir.display()
+            ),
             (false, true) => bail!("{}: holds no report.json and no shard-*/report.json", dir.display()),
         };
         reports.sort();
@@ -315,7 +352,13 @@ fn merge(m: &MergeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
 
 /// Writes report.json / .md / .png, prints the report, and fails naming the
 /// recordings that failed or regressed.
-fn finish(report: &BatchReport, dir: &Path, baseline: Option<&BatchReport>, t: &Thresholds, out: &mut dyn Write) -> anyhow::Result<()> {
+fn finish(
+    report: &BatchReport,
+    dir: &Path,
+    baseline: Option<&BatchReport>,
+    t: &Thresholds,
+    out: &mut dyn Write,
+) -> anyhow::Result<()> {
     let deltas: Option<Vec<Delta>> = baseline.map(|b| batch::compare(b, report, t));
     // report.json: the report and, for readers, its totals (recomputed from the recordings when read back).
     let mut json = serde_json::to_value(report)?;
@@ -334,9 +377,19 @@ fn finish(report: &BatchReport, dir: &Path, baseline: Option<&BatchReport>, t: &
         .collect();
     match (failed.is_empty(), regressed.is_empty()) {
         (true, true) => Ok(()),
-        (false, true) => bail!("{} of {} recordings failed: {}", failed.len(), report.recordings.len(), failed.join(", ")),
-        (true, false) => bail!("{} recordings regressed against the baseline: {}", regressed.len(), regressed.join(", ")),
-        (false, false) => bail!("{} recordings failed ({}) and {} regressed against the baseline: {}", failed.len(), failed.join(", "), regressed.len(), regressed.join(", ")),
+        (false, true) => {
+            bail!("{} of {} recordings failed: {}", failed.len(), report.recordings.len(), failed.join(", "))
+        }
+        (true, false) => {
+            bail!("{} recordings regressed against the baseline: {}", regressed.len(), regressed.join(", "))
+        }
+        (false, false) => bail!(
+            "{} recordings failed ({}) and {} regressed against the baseline: {}",
+            failed.len(),
+            failed.join(", "),
+            regressed.len(),
+            regressed.join(", ")
+        ),
     }
 }
 
@@ -363,4 +416,3 @@ fn write_png(path: &Path, r: &BatchReport, baseline: Option<&BatchReport>) -> an
     )?;
     Ok(())
 }
-

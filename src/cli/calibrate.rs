@@ -23,8 +23,8 @@ use semloc::calibrate::{CalibrationParams, CalibrationReport, PairedFrames, cali
 use semloc::io::config::{Config, ConfigFile, ScoreSection, TabulatedSection};
 use semloc::io::faults::DetectionLimits;
 use semloc::io::recording::{ReadOptions, Recording};
-use semloc::replay::input::Role;
 use semloc::model::SensorModel;
+use semloc::replay::input::Role;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -99,8 +99,15 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             source.display()
         );
     }
-    let PairedFrames { frames, without_ground_truth, unknown_class_detections: unknown, camera } =
-        read_paired(&args.recording, &config, file.camera.fov_deg.is_some(), &args.topics, args.ground_truth_tolerance_s, "calibrate", ("the map", map.classes()))?;
+    let PairedFrames { frames, without_ground_truth, unknown_class_detections: unknown, camera } = read_paired(
+        &args.recording,
+        &config,
+        file.camera.fov_deg.is_some(),
+        &args.topics,
+        args.ground_truth_tolerance_s,
+        "calibrate",
+        ("the map", map.classes()),
+    )?;
     let model = &config.sensor;
     // The angle of view: the configuration's, else the camera calibration's, else estimated.
     let mut initial = model.params().clone();
@@ -132,7 +139,8 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     if let Some(ScoreSection::Tabulated { densities }) = &mut written.observation.score {
         annotate(densities, &fitted.report);
     }
-    std::fs::write(&args.output, written.to_json() + "\n").with_context(|| format!("{}: cannot write the configuration", args.output.display()))?;
+    std::fs::write(&args.output, written.to_json() + "\n")
+        .with_context(|| format!("{}: cannot write the configuration", args.output.display()))?;
     let summary = Summary {
         recording: args.recording.display().to_string(),
         map: args.map.display().to_string(),
@@ -184,7 +192,13 @@ pub fn read_paired(
     if !fov_given {
         limits.half_fov_rad = std::f64::consts::PI;
     }
-    let options = ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()), limits: Some(limits), max_stamp_offset_ns: config.max_stamp_offset_ns, ..ReadOptions::default() };
+    let options = ReadOptions {
+        topics,
+        wheel_joints: Some(config.wheel_joints.clone()),
+        limits: Some(limits),
+        max_stamp_offset_ns: config.max_stamp_offset_ns,
+        ..ReadOptions::default()
+    };
     let mut file = Recording::open(recording, &options)?;
     file.require(&[Role::Detections, Role::GroundTruth])?;
     let probe = file.probe(200_000)?;
@@ -195,7 +209,13 @@ pub fn read_paired(
     for (class, n) in &skips.borrow().unknown_classes {
         *paired.unknown_class_detections.entry(class.clone()).or_default() += n;
     }
-    let skipped: Vec<String> = skips.borrow().topics.iter().filter(|(_, t)| !t.reasons.is_empty()).map(|(topic, t)| format!("{topic}: {}", t.reason_summary())).collect();
+    let skipped: Vec<String> = skips
+        .borrow()
+        .topics
+        .iter()
+        .filter(|(_, t)| !t.reasons.is_empty())
+        .map(|(topic, t)| format!("{topic}: {}", t.reason_summary()))
+        .collect();
     if !skipped.is_empty() {
         eprintln!("semloc {command}: skipped {}", skipped.join("; "));
     }
@@ -239,7 +259,12 @@ fn table(s: &Summary) -> String {
         "  associations      {:.1} detections from objects, {:.1} clutter (expected); {:.2} nats gained per explained detection over all clutter",
         r.expected_matched, r.expected_clutter, r.gain_per_explained_detection
     ));
-    line(format!("  EM                {} iterations, {}, log-likelihood {:.1}", r.iterations, if r.converged { "converged" } else { "NOT converged" }, r.log_likelihood));
+    line(format!(
+        "  EM                {} iterations, {}, log-likelihood {:.1}",
+        r.iterations,
+        if r.converged { "converged" } else { "NOT converged" },
+        r.log_likelihood
+    ));
     line(format!("  estimates         value   95 % interval ({} bootstrap resamples of the frames)", r.bootstrap));
     for e in r.estimates.iter().chain(&r.bearing_per_class) {
         let ci = e.ci95.map_or(String::new(), |[lo, hi]| format!("[{lo:.4}, {hi:.4}]"));
@@ -251,7 +276,10 @@ fn table(s: &Summary) -> String {
             (None, Some(h)) => format!("kernel density, bandwidth {h:.4}"),
             (None, None) => String::new(),
         };
-        line(format!("    score (detected {}, true {}): {:.1} effective samples, {how}", p.detected, p.truth, p.effective_samples));
+        line(format!(
+            "    score (detected {}, true {}): {:.1} effective samples, {how}",
+            p.detected, p.truth, p.effective_samples
+        ));
     }
     for (class, n) in &s.unknown_class_detections {
         line(format!("  warning: {n} detections of class {class:?} (not in the map) left out"));

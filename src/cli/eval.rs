@@ -11,10 +11,10 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use rayon::prelude::*;
 
+use super::{command_line, write_text as write};
 use semloc::eval::study::{self, Results, Spec, cells};
 use semloc::eval::{self, Cell, CellResult, table};
 use semloc::likelihood::LikelihoodMethod;
-use super::{command_line, write_text as write};
 use semloc::report::plot::{Panel, write_lines_png};
 
 #[derive(Debug, clap::Args)]
@@ -132,7 +132,6 @@ pub struct RunArgs {
     pub results_md: Option<PathBuf>,
 }
 
-
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     match &args.merge {
         Some(MergeCommand::Merge(m)) => merge(m, out),
@@ -170,22 +169,38 @@ fn run_grid(a: &RunArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     if let Some((i, n)) = a.shard {
         todo = semloc::shard::slice(todo, i, n);
     }
-    writeln!(out, "semloc eval: {} runs{}", todo.len(), a.shard.map_or(String::new(), |(i, n)| format!(" (shard {i}/{n})")))?;
+    writeln!(
+        out,
+        "semloc eval: {} runs{}",
+        todo.len(),
+        a.shard.map_or(String::new(), |(i, n)| format!(" (shard {i}/{n})"))
+    )?;
     // In parallel across cores (each filter also uses the pool) unless
     // --sequential; results do not depend on it, only the update times do.
-    let one = |c: &Cell| eval::run_cell(c, spec.frames_of(c), a.likelihood).map_err(|e| anyhow::anyhow!("{} {} seed {}: {e}", c.scenario, c.column.label(), c.seed));
-    let results: Vec<CellResult> =
-        if spec.sequential { todo.iter().map(one).collect::<anyhow::Result<_>>()? } else { todo.par_iter().map(one).collect::<anyhow::Result<_>>()? };
+    let one = |c: &Cell| {
+        eval::run_cell(c, spec.frames_of(c), a.likelihood)
+            .map_err(|e| anyhow::anyhow!("{} {} seed {}: {e}", c.scenario, c.column.label(), c.seed))
+    };
+    let results: Vec<CellResult> = if spec.sequential {
+        todo.iter().map(one).collect::<anyhow::Result<_>>()?
+    } else {
+        todo.par_iter().map(one).collect::<anyhow::Result<_>>()?
+    };
     // Timing study: run alone, one point at a time, in the first shard only.
-    let scaling = if spec.scaling && a.shard.is_none_or(|(i, _)| i == 0) { study::scaling_study(spec.quick, |row, seconds| {
+    let scaling = if spec.scaling && a.shard.is_none_or(|(i, _)| i == 0) {
+        study::scaling_study(spec.quick, |row, seconds| {
             eprintln!(
                 "scaling: {} {} {} particles: {} ({seconds:.1} s)",
                 row.scenario,
                 row.method,
                 row.particles,
-                row.median_ms.map_or_else(|| row.error.clone().unwrap_or_default(), |ms| format!("{ms:.2} ms per step"))
+                row.median_ms
+                    .map_or_else(|| row.error.clone().unwrap_or_default(), |ms| format!("{ms:.2} ms per step"))
             )
-        })? } else { Vec::new() };
+        })?
+    } else {
+        Vec::new()
+    };
     let command = command_line();
     let results = Results { spec, commands: vec![command], shard: a.shard, cells: results, scaling };
     write_outputs(&results, &a.output_dir, a.results_md.as_deref(), out)
@@ -195,7 +210,8 @@ fn merge(m: &MergeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     let mut inputs = Vec::new();
     for path in &m.inputs {
         let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
-        let r: Results = serde_json::from_str(&text).with_context(|| format!("{}: not a semloc eval results.json", path.display()))?;
+        let r: Results = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a semloc eval results.json", path.display()))?;
         inputs.push((path.display().to_string(), r));
     }
     let r = study::merge(inputs, command_line())?;
@@ -205,31 +221,53 @@ fn merge(m: &MergeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
 
 fn mapping(a: &MappingArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     use semloc::eval::mapping::{self, Parts, SCENARIOS};
-    let scenarios: Vec<String> = if a.scenarios.is_empty() { SCENARIOS.iter().map(|s| s.to_string()).collect() } else { a.scenarios.clone() };
+    let scenarios: Vec<String> =
+        if a.scenarios.is_empty() { SCENARIOS.iter().map(|s| s.to_string()).collect() } else { a.scenarios.clone() };
     for s in &scenarios {
         semloc::sim::scenarios::scenario(s, 1).context("--scenarios")?;
     }
     std::fs::create_dir_all(&a.output_dir).with_context(|| format!("{}: cannot create", a.output_dir.display()))?;
-    let parts = Parts { replays: !a.no_replays, changes: !a.no_changes, frames: a.frames, free_space_radius_m: a.free_space_radius_m, filters: &mapping::REPLAY_FILTERS };
-    let todo: Vec<(String, u64)> = scenarios.iter().flat_map(|s| (1..=a.seeds).map(move |seed| (s.clone(), seed))).collect();
+    let parts = Parts {
+        replays: !a.no_replays,
+        changes: !a.no_changes,
+        frames: a.frames,
+        free_space_radius_m: a.free_space_radius_m,
+        filters: &mapping::REPLAY_FILTERS,
+    };
+    let todo: Vec<(String, u64)> =
+        scenarios.iter().flat_map(|s| (1..=a.seeds).map(move |seed| (s.clone(), seed))).collect();
     writeln!(out, "semloc eval mapping: {} runs", todo.len())?;
-    let params = semloc::mapping::MappingParams { penalty_nats: a.penalty_nats, cell_m: a.cell_m, max_position_sd_m: a.max_position_sd_m, ..semloc::mapping::MappingParams::default() };
+    let params = semloc::mapping::MappingParams {
+        penalty_nats: a.penalty_nats,
+        cell_m: a.cell_m,
+        max_position_sd_m: a.max_position_sd_m,
+        ..semloc::mapping::MappingParams::default()
+    };
     let one = |(s, seed): &(String, u64)| {
         let r = mapping::run_seed(s, *seed, &params, parts).map_err(|e| anyhow::anyhow!("{s} seed {seed}: {e}"));
         if let Ok(r) = &r {
-            eprintln!("{s} seed {seed}: {} of {} recalled, {} spurious of {}, {:.2} s", r.score.recalled, r.score.eligible, r.score.spurious, r.score.built, r.mapping_s);
+            eprintln!(
+                "{s} seed {seed}: {} of {} recalled, {} spurious of {}, {:.2} s",
+                r.score.recalled, r.score.eligible, r.score.spurious, r.score.built, r.mapping_s
+            );
         }
         r
     };
-    let results: Vec<mapping::MappingSeed> =
-        if a.sequential { todo.iter().map(one).collect::<anyhow::Result<_>>()? } else { todo.par_iter().map(one).collect::<anyhow::Result<_>>()? };
+    let results: Vec<mapping::MappingSeed> = if a.sequential {
+        todo.iter().map(one).collect::<anyhow::Result<_>>()?
+    } else {
+        todo.par_iter().map(one).collect::<anyhow::Result<_>>()?
+    };
     let table_md = mapping::table_markdown(&results);
     #[derive(serde::Serialize)]
     struct Written<'a> {
         command: String,
         results: &'a [mapping::MappingSeed],
     }
-    write(&a.output_dir.join("results.json"), &(serde_json::to_string_pretty(&Written { command: command_line(), results: &results })? + "\n"))?;
+    write(
+        &a.output_dir.join("results.json"),
+        &(serde_json::to_string_pretty(&Written { command: command_line(), results: &results })? + "\n"),
+    )?;
     write(&a.output_dir.join("table.md"), &table_md)?;
     writeln!(out, "{table_md}")?;
     Ok(())
@@ -244,7 +282,6 @@ fn prepare_outputs(dir: &Path, results_md: Option<&Path>) -> anyhow::Result<()> 
     Ok(())
 }
 
-
 /// results.json, results.csv, table.md, fig6.csv/png, scaling.csv/png, and the results page.
 fn write_outputs(r: &Results, dir: &Path, results_md: Option<&Path>, out: &mut dyn Write) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -257,14 +294,31 @@ fn write_outputs(r: &Results, dir: &Path, results_md: Option<&Path>, out: &mut d
     if let Some(n) = r.spec.fig6_seeds {
         write(&dir.join("fig6.csv"), &table::fig6_csv(&fig6))?;
         let series = |pick: fn(&(usize, f64, f64)) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
-            fig6.iter().map(|(name, rows)| (name.clone(), rows.iter().map(|row| (row.0 as f64, pick(row))).collect())).collect()
+            fig6.iter()
+                .map(|(name, rows)| (name.clone(), rows.iter().map(|row| (row.0 as f64, pick(row))).collect()))
+                .collect()
         };
-        let panel = |title: &str, y: &str, s| Panel { title: title.into(), x_desc: "iteration".into(), y_desc: y.into(), log_x: false, log_y: true, series: s };
+        let panel = |title: &str, y: &str, s| Panel {
+            title: title.into(),
+            x_desc: "iteration".into(),
+            y_desc: y.into(),
+            log_x: false,
+            log_y: true,
+            series: s,
+        };
         write_lines_png(
             &dir.join("fig6.png"),
             &[
-                panel(&format!("fig4: position RMSE per iteration over {n} seeds"), "position RMSE (m, log scale)", series(|row| row.1)),
-                panel(&format!("fig4: orientation RMSE per iteration over {n} seeds"), "orientation RMSE (deg, log scale)", series(|row| row.2)),
+                panel(
+                    &format!("fig4: position RMSE per iteration over {n} seeds"),
+                    "position RMSE (m, log scale)",
+                    series(|row| row.1),
+                ),
+                panel(
+                    &format!("fig4: orientation RMSE per iteration over {n} seeds"),
+                    "orientation RMSE (deg, log scale)",
+                    series(|row| row.2),
+                ),
             ],
         )?;
     }
@@ -317,4 +371,3 @@ fn relative_to(page: &Path, target: &Path) -> String {
     to[common..].iter().for_each(|c| link.push(c));
     link.to_string_lossy().into_owned()
 }
-

@@ -9,8 +9,8 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use semloc::io::mcap_file::McapFile;
-use semloc::io::setup::{GroundTruthChoice, GroundTruthSource, MotionSource};
 use semloc::io::recording::{ReadOptions, Recording, role_of};
+use semloc::io::setup::{GroundTruthChoice, GroundTruthSource, MotionSource};
 use semloc::replay::input::Role;
 
 #[derive(Debug, clap::Args)]
@@ -28,9 +28,10 @@ pub struct Args {
 }
 
 fn parse_role(s: &str) -> Result<Role, String> {
-    Role::ALL.into_iter().find(|r| r.name() == s).ok_or_else(|| {
-        format!("unknown role {s:?} (expected one of {})", Role::ALL.map(|r| r.name()).join(", "))
-    })
+    Role::ALL
+        .into_iter()
+        .find(|r| r.name() == s)
+        .ok_or_else(|| format!("unknown role {s:?} (expected one of {})", Role::ALL.map(|r| r.name()).join(", ")))
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
@@ -54,10 +55,22 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         candidates.iter().filter(|(r, t)| t.len() > 1 && !overrides.contains_key(r)).map(|(r, _)| *r).collect();
     for role in &args.require {
         if ambiguous.contains(role) {
-            anyhow::bail!("{}: several topics could be the {} role ({}): choose one with --{}-topic", args.file.display(), role.name(), candidates[role].join(", "), role.name());
+            anyhow::bail!(
+                "{}: several topics could be the {} role ({}): choose one with --{}-topic",
+                args.file.display(),
+                role.name(),
+                candidates[role].join(", "),
+                role.name()
+            );
         }
         if !assigned.iter().any(|(r, _)| r == role) {
-            anyhow::bail!("{}: no topic for the {} role (type {}); name one with --{}-topic", args.file.display(), role.name(), role.ros2_type(), role.name());
+            anyhow::bail!(
+                "{}: no topic for the {} role (type {}); name one with --{}-topic",
+                args.file.display(),
+                role.name(),
+                role.ros2_type(),
+                role.name()
+            );
         }
     }
     let channels = file.channels();
@@ -80,13 +93,23 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     writeln!(out, "channels: {}", channels.len())?;
     let tw = channels.iter().map(|c| c.topic.len()).max().unwrap_or(5).max(5);
     let sw = channels.iter().map(|c| c.schema_name.len()).max().unwrap_or(6).max(6);
-    writeln!(out, "{:>4}  {:<tw$}  {:<sw$}  {:<8} {:<10} {:>8} {:>9}  role", "id", "topic", "schema", "encoding", "schema-enc", "messages", "rate Hz")?;
+    writeln!(
+        out,
+        "{:>4}  {:<tw$}  {:<sw$}  {:<8} {:<10} {:>8} {:>9}  role",
+        "id", "topic", "schema", "encoding", "schema-enc", "messages", "rate Hz"
+    )?;
     for c in &channels {
         let (count, first, last) = seen.get(&c.id).copied().unwrap_or((0, 0, 0));
-        let rate = if count > 1 && last > first { format!("{:.2}", (count - 1) as f64 / ((last - first) as f64 * 1e-9)) } else { "-".into() };
+        let rate = if count > 1 && last > first {
+            format!("{:.2}", (count - 1) as f64 / ((last - first) as f64 * 1e-9))
+        } else {
+            "-".into()
+        };
         let role = match (assigned.iter().find(|(_, t)| *t == c.topic), role_of(c)) {
             (Some((r, _)), _) => r.name().to_string(),
-            (None, Ok(r)) if ambiguous.contains(&r) => format!("{}? (ambiguous: choose with --{}-topic)", r.name(), r.name()),
+            (None, Ok(r)) if ambiguous.contains(&r) => {
+                format!("{}? (ambiguous: choose with --{}-topic)", r.name(), r.name())
+            }
             (None, Ok(r)) => format!("none (another topic is the {} role)", r.name()),
             (None, Err(why)) => format!("none ({why})"),
         };
@@ -97,7 +120,13 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         )?;
     }
     for role in &ambiguous {
-        writeln!(out, "warning: several topics could be the {} role ({}): choose one with --{}-topic", role.name(), candidates[role].join(", "), role.name())?;
+        writeln!(
+            out,
+            "warning: several topics could be the {} role ({}): choose one with --{}-topic",
+            role.name(),
+            candidates[role].join(", "),
+            role.name()
+        )?;
     }
     match setup(args, &mut file) {
         Ok(lines) => {
@@ -133,7 +162,10 @@ fn setup(args: &Args, file: &mut McapFile) -> anyhow::Result<Vec<String>> {
         probe.detections_on_camera_stamps
     ));
     if !probe.tf_edges.is_empty() {
-        lines.push(format!("transforms: {}", probe.tf_edges.iter().map(|(p, c)| format!("{p} -> {c}")).collect::<Vec<_>>().join(", ")));
+        lines.push(format!(
+            "transforms: {}",
+            probe.tf_edges.iter().map(|(p, c)| format!("{p} -> {c}")).collect::<Vec<_>>().join(", ")
+        ));
     }
     lines.extend(s.notes.iter().map(|n| format!("camera: {n}")));
     lines.extend(s.warnings.iter().map(|w| format!("warning: {w}")));

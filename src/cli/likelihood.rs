@@ -34,7 +34,9 @@ pub struct Args {
 pub(crate) fn parse_pose(flag: &str, s: &str) -> anyhow::Result<Pose2> {
     let parts: Vec<&str> = s.split(',').collect();
     let [x, y, yaw] = parts.as_slice() else { bail!("{flag} {s:?}: expected X,Y,YAW_DEG") };
-    let num = |v: &str, what: &str| v.trim().parse::<f64>().with_context(|| format!("{flag} {s:?}: {what} {v:?} is not a number"));
+    let num = |v: &str, what: &str| {
+        v.trim().parse::<f64>().with_context(|| format!("{flag} {s:?}: {what} {v:?} is not a number"))
+    };
     let pose = Pose2::new(num(x, "X")?, num(y, "Y")?, num(yaw, "YAW_DEG")?.to_radians());
     if !pose.is_finite() {
         bail!("{flag} {s:?}: values must be finite");
@@ -44,8 +46,12 @@ pub(crate) fn parse_pose(flag: &str, s: &str) -> anyhow::Result<Pose2> {
 
 fn parse_detection(s: &str, model: &SensorModel) -> anyhow::Result<Detection> {
     let parts: Vec<&str> = s.split(':').collect();
-    let [class, score, bearing] = parts.as_slice() else { bail!("--detection {s:?}: expected CLASS:SCORE:BEARING_DEG") };
-    let num = |v: &str, what: &str| v.trim().parse::<f64>().with_context(|| format!("--detection {s:?}: {what} {v:?} is not a number"));
+    let [class, score, bearing] = parts.as_slice() else {
+        bail!("--detection {s:?}: expected CLASS:SCORE:BEARING_DEG")
+    };
+    let num = |v: &str, what: &str| {
+        v.trim().parse::<f64>().with_context(|| format!("--detection {s:?}: {what} {v:?} is not a number"))
+    };
     Ok(Detection {
         class: model.class_id(class).with_context(|| format!("--detection {s:?}"))?,
         score: num(score, "SCORE")?,
@@ -77,7 +83,11 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         if paper_classes { "" } else { ", identity confusion matrix (classes are not the paper's door, chair)" }
     )?;
     model.association_terms(&pose, landmarks, &frame, &mut scratch.terms)?;
-    writeln!(out, "detectable objects: {}", scratch.terms.objects.iter().map(|&k| landmarks[k].id.to_string()).collect::<Vec<_>>().join(", "))?;
+    writeln!(
+        out,
+        "detectable objects: {}",
+        scratch.terms.objects.iter().map(|&k| landmarks[k].id.to_string()).collect::<Vec<_>>().join(", ")
+    )?;
     writeln!(out, "{:<16} {:>16} {:>12} {:>12}", "method", "log-likelihood", "error bound", "time")?;
     for method in LikelihoodMethod::ALL {
         let cfg = LikelihoodConfig::with_method(method);

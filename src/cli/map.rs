@@ -145,21 +145,31 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         if let Some(m) = m
             && m.classes() != config.sensor.classes()
         {
-            bail!("{flag}: the map's classes {:?} differ from the sensor's {:?} ({config_from})", m.classes(), config.sensor.classes());
+            bail!(
+                "{flag}: the map's classes {:?} differ from the sensor's {:?} ({config_from})",
+                m.classes(),
+                config.sensor.classes()
+            );
         }
     }
-    let params = MappingParams { min_detections: args.min_detections, max_position_sd_m: args.max_position_sd_m, penalty_nats: args.penalty_nats, ..MappingParams::default() };
+    let params = MappingParams {
+        min_detections: args.min_detections,
+        max_position_sd_m: args.max_position_sd_m,
+        penalty_nats: args.penalty_nats,
+        ..MappingParams::default()
+    };
     params.validate().context("--min-detections, --max-position-sd-m or --penalty-nats")?;
     let classes_from = if args.config.is_some() { "the configuration" } else { "the sensor's classes" };
-    let PairedFrames { mut frames, without_ground_truth, unknown_class_detections: unknown, camera } = super::calibrate::read_paired(
-        &args.recording,
-        &config,
-        fov_given,
-        &args.topics,
-        args.ground_truth_tolerance_s,
-        "map",
-        (classes_from, config.sensor.classes()),
-    )?;
+    let PairedFrames { mut frames, without_ground_truth, unknown_class_detections: unknown, camera } =
+        super::calibrate::read_paired(
+            &args.recording,
+            &config,
+            fov_given,
+            &args.topics,
+            args.ground_truth_tolerance_s,
+            "map",
+            (classes_from, config.sensor.classes()),
+        )?;
     // The angle of view: the configuration's, else the camera calibration's, else the model's default;
     // detections outside it are left out and counted.
     let mut config = config;
@@ -174,7 +184,11 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         frames.iter_mut().for_each(|f| f.detections.retain(|d| d.bearing_rad.abs() <= half));
         let outside = before - frames.iter().map(|f| f.detections.len()).sum::<usize>();
         if outside > 0 {
-            eprintln!("semloc map: {outside} detections outside the angle of view ({:.1} deg, {}) left out", config.sensor.params().detection.fov_rad.to_degrees(), if camera.is_some() { "CameraInfo" } else { "the default" });
+            eprintln!(
+                "semloc map: {outside} detections outside the angle of view ({:.1} deg, {}) left out",
+                config.sensor.params().detection.fov_rad.to_degrees(),
+                if camera.is_some() { "CameraInfo" } else { "the default" }
+            );
         }
     }
     if frames.is_empty() {
@@ -198,14 +212,22 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     }
     let seconds = started.elapsed().as_secs_f64();
     let bounds = area::bounds_of(frames.iter().map(|f| [f.pose.x, f.pose.y]), model.params().detection.max_range_m);
-    let free_space = args.free_space_radius_m.map_or_else(Vec::new, |r| area::swept_path(&frames.iter().map(|f| [f.pose.x, f.pose.y]).collect::<Vec<_>>(), r));
+    let free_space = args.free_space_radius_m.map_or_else(Vec::new, |r| {
+        area::swept_path(&frames.iter().map(|f| [f.pose.x, f.pose.y]).collect::<Vec<_>>(), r)
+    });
     let map = result.to_map(model.classes(), Some(bounds), free_space).context("the built map")?;
-    let extras: Vec<LandmarkExtras> = result.landmarks.iter().map(|l| LandmarkExtras { covariance_m2: l.covariance_m2, detections: l.detections }).collect();
+    let extras: Vec<LandmarkExtras> = result
+        .landmarks
+        .iter()
+        .map(|l| LandmarkExtras { covariance_m2: l.covariance_m2, detections: l.detections })
+        .collect();
     super::write_text(&args.output, &(map_to_json_with(&map, Some(&extras)) + "\n"))?;
     let score = match &truth {
         Some(t) => {
             let counts = semloc::mapping::explained_detections(&model, &frames, t.landmarks()).context("--true-map")?;
-            let eligible = |l: &semloc::map::Landmark| t.landmarks().iter().position(|x| x.id == l.id).is_some_and(|k| counts[k] >= 5.0);
+            let eligible = |l: &semloc::map::Landmark| {
+                t.landmarks().iter().position(|x| x.id == l.id).is_some_and(|k| counts[k] >= 5.0)
+            };
             Some(score_map(map.landmarks(), t.landmarks(), eligible, MATCH_RADIUS_M))
         }
         None => None,
@@ -252,10 +274,18 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             classes: names,
             path: frames.iter().map(|f| [f.pose.x, f.pose.y]).collect(),
             rays: rays(&model, &frames, &result),
-            landmarks: result.landmarks.iter().map(|l| (l.landmark.class.0, l.landmark.position, l.covariance_m2)).collect(),
+            landmarks: result
+                .landmarks
+                .iter()
+                .map(|l| (l.landmark.class.0, l.landmark.position, l.covariance_m2))
+                .collect(),
             truth: truth.as_ref(),
         };
-        semloc::report::plot::write_mapping_png(path, &format!("{}: built map ({} landmarks)", args.recording.display(), map.landmarks().len()), &plot)?;
+        semloc::report::plot::write_mapping_png(
+            path,
+            &format!("{}: built map ({} landmarks)", args.recording.display(), map.landmarks().len()),
+            &plot,
+        )?;
     }
     if let Some(path) = &args.rrd {
         let rec = rerun::RecordingStreamBuilder::new("semloc-map")
@@ -263,7 +293,8 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             .save(path)
             .with_context(|| format!("{}: cannot write the .rrd", path.display()))?;
         rec.set_log_time_enabled(false);
-        semloc::viz::mapping::log_mapping(&rec, &model, &frames, &result, truth.as_ref()).with_context(|| format!("{}: cannot log the mapping", path.display()))?;
+        semloc::viz::mapping::log_mapping(&rec, &model, &frames, &result, truth.as_ref())
+            .with_context(|| format!("{}: cannot log the mapping", path.display()))?;
         rec.flush_blocking().with_context(|| format!("{}: cannot write the .rrd", path.display()))?;
     }
     Ok(())
@@ -289,37 +320,71 @@ fn load_sensor(args: &Args, classes: Option<&[String]>) -> anyhow::Result<(Confi
         );
     };
     let defaults = ConfigFile { classes: Some(classes.to_vec()), ..ConfigFile::default() };
-    Ok((defaults.resolve(Path::new("(defaults for the map's classes)"))?, "defaults for the map's classes".into(), true))
+    Ok((
+        defaults.resolve(Path::new("(defaults for the map's classes)"))?,
+        "defaults for the map's classes".into(),
+        true,
+    ))
 }
 
-fn map_with_progress(model: &SensorModel, frames: &[CalibrationFrame], prior: Option<&SemanticMap>, params: &MappingParams, quiet: bool, recording: &Path) -> anyhow::Result<MappingResult> {
+fn map_with_progress(
+    model: &SensorModel,
+    frames: &[CalibrationFrame],
+    prior: Option<&SemanticMap>,
+    params: &MappingParams,
+    quiet: bool,
+    recording: &Path,
+) -> anyhow::Result<MappingResult> {
     let bar = if quiet || !std::io::stderr().is_terminal() {
         indicatif::ProgressBar::hidden()
     } else {
         let bar = indicatif::ProgressBar::new(params.max_rounds as u64);
-        bar.set_style(indicatif::ProgressStyle::with_template("{spinner} EM round {pos} (at most {len}) [{elapsed_precise}] {msg}").expect("a valid template"));
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} EM round {pos} (at most {len}) [{elapsed_precise}] {msg}",
+            )
+            .expect("a valid template"),
+        );
         bar
     };
     let result = build_map(model, frames, prior, params, &mut |r| {
         bar.set_position(r.round as u64);
-        bar.set_message(format!("{} landmarks, {} born, {} merged, {} removed", r.landmarks.len(), r.born, r.merged, r.removed));
+        bar.set_message(format!(
+            "{} landmarks, {} born, {} merged, {} removed",
+            r.landmarks.len(),
+            r.born,
+            r.merged,
+            r.removed
+        ));
     });
     bar.finish_and_clear();
-    result.with_context(|| format!("{}: cannot build a map from {} frames with ground truth", recording.display(), frames.len()))
+    result.with_context(|| {
+        format!("{}: cannot build a map from {} frames with ground truth", recording.display(), frames.len())
+    })
 }
 
 /// The sensor calibrated against the built map (`calibrate`, EM over the
 /// same marginals with the sensor's parameters as the unknowns).
-fn calibrate_against(model: &SensorModel, result: &MappingResult, frames: &[CalibrationFrame], recording: &Path) -> anyhow::Result<SensorModel> {
+fn calibrate_against(
+    model: &SensorModel,
+    result: &MappingResult,
+    frames: &[CalibrationFrame],
+    recording: &Path,
+) -> anyhow::Result<SensorModel> {
     let map = result.to_map(model.classes(), None, Vec::new()).context("the built map")?;
     let params = CalibrationParams { bootstrap: 0, ..CalibrationParams::default() };
-    let fitted = semloc::calibrate::calibrate(model.params(), &map, frames, &params)
-        .with_context(|| format!("{}: --calibrate: cannot calibrate the sensor against the built map", recording.display()))?;
+    let fitted = semloc::calibrate::calibrate(model.params(), &map, frames, &params).with_context(|| {
+        format!("{}: --calibrate: cannot calibrate the sensor against the built map", recording.display())
+    })?;
     SensorModel::new(fitted.params).context("--calibrate: the fitted sensor")
 }
 
 /// Each detection's ray (`MappingResult::ray`) with its class.
-fn rays(model: &SensorModel, frames: &[CalibrationFrame], result: &MappingResult) -> Vec<([f64; 2], [f64; 2], usize, bool)> {
+fn rays(
+    model: &SensorModel,
+    frames: &[CalibrationFrame],
+    result: &MappingResult,
+) -> Vec<([f64; 2], [f64; 2], usize, bool)> {
     let mut out = Vec::new();
     for (k, f) in frames.iter().enumerate() {
         for (j, d) in f.detections.iter().enumerate() {
@@ -332,9 +397,15 @@ fn rays(model: &SensorModel, frames: &[CalibrationFrame], result: &MappingResult
 
 fn summary_change(c: &Change, names: &[String]) -> SummaryChange {
     match *c {
-        Change::Added { id, class, position } => SummaryChange { change: "added", id, class: names[class.0].clone(), from: None, to: position },
-        Change::Moved { id, class, from, to } => SummaryChange { change: "moved", id, class: names[class.0].clone(), from: Some(from), to },
-        Change::Missing { id, class, position } => SummaryChange { change: "missing", id, class: names[class.0].clone(), from: None, to: position },
+        Change::Added { id, class, position } => {
+            SummaryChange { change: "added", id, class: names[class.0].clone(), from: None, to: position }
+        }
+        Change::Moved { id, class, from, to } => {
+            SummaryChange { change: "moved", id, class: names[class.0].clone(), from: Some(from), to }
+        }
+        Change::Missing { id, class, position } => {
+            SummaryChange { change: "missing", id, class: names[class.0].clone(), from: None, to: position }
+        }
     }
 }
 
@@ -382,14 +453,23 @@ fn table(s: &Summary, args: &Args) -> String {
         for c in changes {
             let at = |p: [f64; 2]| format!("({:.2}, {:.2})", p[0], p[1]);
             let text = match c.change {
-                "moved" => format!("moved {} -> {} ({:.2} m)", at(c.from.unwrap_or(c.to)), at(c.to), c.from.map_or(0.0, |f| (f[0] - c.to[0]).hypot(f[1] - c.to[1]))),
+                "moved" => format!(
+                    "moved {} -> {} ({:.2} m)",
+                    at(c.from.unwrap_or(c.to)),
+                    at(c.to),
+                    c.from.map_or(0.0, |f| (f[0] - c.to[0]).hypot(f[1] - c.to[1]))
+                ),
                 other => format!("{other} at {}", at(c.to)),
             };
             line(format!("    {} #{}: {text}", c.class, c.id));
         }
     }
     if let Some(score) = &s.against_true_map {
-        let median = if score.position_errors_m.is_empty() { f64::NAN } else { semloc::stats::quantile(&score.position_errors_m, 0.5) };
+        let median = if score.position_errors_m.is_empty() {
+            f64::NAN
+        } else {
+            semloc::stats::quantile(&score.position_errors_m, 0.5)
+        };
         line(format!(
             "  vs true map   {} of {} objects with >= 5 expected detections recalled, median error {:.3} m; {} of {} built landmarks match no object",
             score.recalled, score.eligible, median, score.spurious, score.built

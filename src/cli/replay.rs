@@ -17,12 +17,12 @@ use semloc::choice::Choice;
 use semloc::filter::{Association, FilterParams, Init, Preset, Technique};
 use semloc::io::config::{Config, ConfigFile};
 use semloc::io::faults::DetectionLimits;
-use semloc::io::setup::{GroundTruthChoice, GroundTruthSource, MotionSource, Setup};
 use semloc::io::mcap_file::McapFile;
 use semloc::io::recording::{Probe, ReadOptions, Recording};
-use semloc::replay::input::Role;
+use semloc::io::setup::{GroundTruthChoice, GroundTruthSource, MotionSource, Setup};
 use semloc::likelihood::LikelihoodMethod;
 use semloc::map::SemanticMap;
+use semloc::replay::input::Role;
 use semloc::replay::{Event, FrameRecord, Replay, ReplayParams, Start};
 use semloc::report::{Extra, RunInfo, Summary, SummaryBuilder, TopicCounts};
 use semloc::viz::{Scene, VizParams};
@@ -136,7 +136,11 @@ pub struct Settings {
 }
 
 /// The configuration and where it came from.
-pub fn load_config(config: Option<&Path>, recording: &mut McapFile, classes: &[String]) -> anyhow::Result<(Config, String)> {
+pub fn load_config(
+    config: Option<&Path>,
+    recording: &mut McapFile,
+    classes: &[String],
+) -> anyhow::Result<(Config, String)> {
     if let Some(path) = config {
         return Ok((ConfigFile::read(path)?.resolve(path)?, path.display().to_string()));
     }
@@ -180,7 +184,10 @@ fn open_stream(sink: &Sink) -> anyhow::Result<Option<rerun::RecordingStream>> {
             }
             builder.batcher_config(by_rows).stdout().context("--stdout")?
         }
-        Sink::File(path) => builder.batcher_config(by_rows).save(path).with_context(|| format!("{}: cannot write the .rrd", path.display()))?,
+        Sink::File(path) => builder
+            .batcher_config(by_rows)
+            .save(path)
+            .with_context(|| format!("{}: cannot write the .rrd", path.display()))?,
     };
     // The `log_time` timeline is the recording's clock, not the wall clock.
     rec.set_log_time_enabled(false);
@@ -192,7 +199,10 @@ fn open_stream(sink: &Sink) -> anyhow::Result<Option<rerun::RecordingStream>> {
 fn check_viewer_listening(url: &str) -> anyhow::Result<()> {
     use std::net::{TcpStream, ToSocketAddrs};
     let authority = url.split_once("://").map_or(url, |(_, rest)| rest).split('/').next().unwrap_or("");
-    let addrs: Vec<_> = authority.to_socket_addrs().with_context(|| format!("--connect {url}: cannot resolve {authority:?}"))?.collect();
+    let addrs: Vec<_> = authority
+        .to_socket_addrs()
+        .with_context(|| format!("--connect {url}: cannot resolve {authority:?}"))?
+        .collect();
     if addrs.iter().any(|a| TcpStream::connect_timeout(a, std::time::Duration::from_secs(2)).is_ok()) {
         Ok(())
     } else {
@@ -265,9 +275,16 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
 }
 
 /// The summary as JSON and the plot, where asked for.
-pub fn write_files(summary: &Summary, data: &SummaryBuilder, map: &SemanticMap, json: Option<&Path>, plot: Option<&Path>) -> anyhow::Result<()> {
+pub fn write_files(
+    summary: &Summary,
+    data: &SummaryBuilder,
+    map: &SemanticMap,
+    json: Option<&Path>,
+    plot: Option<&Path>,
+) -> anyhow::Result<()> {
     if let Some(path) = json {
-        std::fs::write(path, summary.to_json() + "\n").with_context(|| format!("{}: cannot write the summary", path.display()))?;
+        std::fs::write(path, summary.to_json() + "\n")
+            .with_context(|| format!("{}: cannot write the summary", path.display()))?;
     }
     if let Some(path) = plot {
         let title = format!("{}: semantic ({}) vs lidar and odometry", summary.run.recording, summary.run.association);
@@ -284,7 +301,8 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     check_settings(settings)?;
     let map = semloc::io::map::read_map(&job.map)?;
     // Roles are assigned after the configuration is known (it may name topics).
-    let (config, config_source) = load_config(settings.config.as_deref(), &mut McapFile::open(&job.recording)?, map.classes())?;
+    let (config, config_source) =
+        load_config(settings.config.as_deref(), &mut McapFile::open(&job.recording)?, map.classes())?;
     if map.classes() != config.sensor.classes() {
         bail!(
             "{}: the map's classes {:?} differ from the configuration's {:?} (from {config_source}); use a map and a configuration of the same detector",
@@ -293,7 +311,8 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
             config.sensor.classes()
         );
     }
-    let (mut recording, setup, probe) = open_recording(&job.recording, &config, &settings.topics, settings.ground_truth, &[Role::Detections])?;
+    let (mut recording, setup, probe) =
+        open_recording(&job.recording, &config, &settings.topics, settings.ground_truth, &[Role::Detections])?;
     let roles = recording.roles();
     let initial_pose = job.initial_pose.map(|s| super::likelihood::parse_pose("--initial-pose", s)).transpose()?;
     if initial_pose.is_some() && settings.init == Init::Global {
@@ -345,7 +364,12 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
         seed: settings.seed,
     };
     if !job.quiet {
-        eprintln!("semloc replay: {}; configuration from {} (--print-config shows it); {}", run_line(job), run_info.config, setup_line(&setup));
+        eprintln!(
+            "semloc replay: {}; configuration from {} (--print-config shows it); {}",
+            run_line(job),
+            run_info.config,
+            setup_line(&setup)
+        );
     }
     for w in &setup.warnings {
         eprintln!("warning: {w}");
@@ -355,7 +379,15 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     }
     if let Some(rec) = &rec {
         semloc::viz::log_map(rec, &map)?;
-        semloc::viz::log_config(rec, &format!("# semloc replay\n\n{}\n\n{}\n\nconfiguration from {}:\n\n```json\n{describe}\n```\n", run_line(job), setup_line(&setup), run_info.config))?;
+        semloc::viz::log_config(
+            rec,
+            &format!(
+                "# semloc replay\n\n{}\n\n{}\n\nconfiguration from {}:\n\n```json\n{describe}\n```\n",
+                run_line(job),
+                setup_line(&setup),
+                run_info.config
+            ),
+        )?;
         for w in &setup.warnings {
             semloc::viz::log_warning(rec, 0, 0, w.clone())?;
         }
@@ -372,7 +404,10 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     } else {
         // Without statistics in the file the count is unknown: a spinner.
         let (bar, template) = if total > 0 {
-            (indicatif::ProgressBar::new(total), "{spinner} {pos}/{len} frames [{elapsed_precise} < {eta_precise}] {msg}")
+            (
+                indicatif::ProgressBar::new(total),
+                "{spinner} {pos}/{len} frames [{elapsed_precise} < {eta_precise}] {msg}",
+            )
         } else {
             (indicatif::ProgressBar::new_spinner(), "{spinner} {pos} frames [{elapsed_precise}] {msg}")
         };
@@ -418,7 +453,12 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
                 if warnings_logged <= MAX_SKIP_LINES {
                     semloc::viz::log_warning(rec, frame, t_ns, format!("skipped: {skip}"))?;
                 } else if warnings_logged == MAX_SKIP_LINES + 1 {
-                    semloc::viz::log_warning(rec, frame, t_ns, format!("more than {MAX_SKIP_LINES} skips: the rest are counted in the summary only"))?;
+                    semloc::viz::log_warning(
+                        rec,
+                        frame,
+                        t_ns,
+                        format!("more than {MAX_SKIP_LINES} skips: the rest are counted in the summary only"),
+                    )?;
                 }
             }
         }
@@ -429,7 +469,9 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     for input in inputs.by_ref() {
         let input = input?;
         now = input.t_ns();
-        replay.push(input, &mut frames).with_context(|| format!("{} (detections from {})", job.recording.display(), detection_topic.as_deref().unwrap_or("?")))?;
+        replay.push(input, &mut frames).with_context(|| {
+            format!("{} (detections from {})", job.recording.display(), detection_topic.as_deref().unwrap_or("?"))
+        })?;
         report_skips(replay.frames_started(), now)?;
         let events = replay.take_events();
         emit(replay.map(), &mut frames, events)?;
@@ -461,13 +503,28 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     if let Some(rec) = &rec {
         let (frame, t) = last_frame;
         for (topic, c) in summary.messages.iter().filter(|(_, c)| c.skipped > 0) {
-            semloc::viz::log_warning(rec, frame, t, format!("{topic}: {} messages skipped ({})", c.skipped, c.skip_reason.as_deref().unwrap_or("")))?;
+            semloc::viz::log_warning(
+                rec,
+                frame,
+                t,
+                format!("{topic}: {} messages skipped ({})", c.skipped, c.skip_reason.as_deref().unwrap_or("")),
+            )?;
         }
         if late > 0 {
-            semloc::viz::log_warning(rec, frame, t, format!("{late} messages dropped as late (beyond the reorder window)"))?;
+            semloc::viz::log_warning(
+                rec,
+                frame,
+                t,
+                format!("{late} messages dropped as late (beyond the reorder window)"),
+            )?;
         }
         if counts.frames_without_ground_truth > 0 {
-            semloc::viz::log_warning(rec, frame, t, format!("{} frames had no ground truth within the tolerance", counts.frames_without_ground_truth))?;
+            semloc::viz::log_warning(
+                rec,
+                frame,
+                t,
+                format!("{} frames had no ground truth within the tolerance", counts.frames_without_ground_truth),
+            )?;
         }
     }
     if let Some(rec) = &rec {
@@ -504,7 +561,12 @@ pub fn open_recording(
 ) -> anyhow::Result<(Recording, Setup, Probe)> {
     let mut topics = config.topics.clone();
     topics.extend(topic_flags.overrides());
-    let options = ReadOptions { topics, wheel_joints: Some(config.wheel_joints.clone()), max_stamp_offset_ns: config.max_stamp_offset_ns, ..ReadOptions::default() };
+    let options = ReadOptions {
+        topics,
+        wheel_joints: Some(config.wheel_joints.clone()),
+        max_stamp_offset_ns: config.max_stamp_offset_ns,
+        ..ReadOptions::default()
+    };
     let mut recording = Recording::open(path, &options)?;
     recording.require(required)?;
     let probe = recording.probe(PROBE_MESSAGES)?;
@@ -585,7 +647,10 @@ pub fn settings_line(s: &Settings) -> String {
         choices(s),
         s.ground_truth_tolerance_s,
         s.topics.overrides().iter().map(|(role, topic)| format!(", {} topic {topic}", role.name())).collect::<String>(),
-        s.config.as_ref().map_or_else(|| "from each recording (its entry's, else its metadata, else the defaults)".to_string(), |p| format!("{} unless an entry names its own", p.display()))
+        s.config.as_ref().map_or_else(
+            || "from each recording (its entry's, else its metadata, else the defaults)".to_string(),
+            |p| format!("{} unless an entry names its own", p.display())
+        )
     )
 }
 
@@ -620,7 +685,9 @@ fn gates(args: &Args, s: &Summary) -> anyhow::Result<()> {
         let Some(limit) = limit else { continue };
         match stats {
             Some(st) if st.rmse <= limit => {}
-            Some(st) => failed.push(format!("{what} RMSE after convergence {:.3} {unit} is above {limit} {unit}", st.rmse)),
+            Some(st) => {
+                failed.push(format!("{what} RMSE after convergence {:.3} {unit} is above {limit} {unit}", st.rmse))
+            }
             None => failed.push(format!("the filter never converged, so the {what} RMSE gate ({limit} {unit}) fails")),
         }
     }

@@ -13,8 +13,8 @@ use anyhow::Context;
 use semloc::io::config::{Config, ConfigFile};
 use semloc::io::recording::MessageEncoding;
 use semloc::replay::input::Camera;
-use semloc::sim::write::{Fault, GroundTruthOut, WriteOptions, write_sim_run};
 use semloc::sim::scenarios;
+use semloc::sim::write::{Fault, GroundTruthOut, WriteOptions, write_sim_run};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -84,7 +84,8 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             faults.push(semloc::choice::parse::<Fault>(name)?);
         }
     }
-    let realism = args.realism.as_deref().map(semloc::io::realism::realism_from_arg).transpose().context("--realism")?;
+    let realism =
+        args.realism.as_deref().map(semloc::io::realism::realism_from_arg).transpose().context("--realism")?;
     let given = match &args.config {
         Some(path) => Some(ConfigFile::read(path)?.resolve(path)?),
         None => None,
@@ -100,7 +101,8 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             sc.sim.robot = c.robot;
         }
         if let Some(m) = mount {
-            (sc.sensor.detection.camera_x_m, sc.sensor.detection.camera_y_m, sc.sensor.detection.camera_yaw_rad) = (m.x, m.y, m.theta);
+            (sc.sensor.detection.camera_x_m, sc.sensor.detection.camera_y_m, sc.sensor.detection.camera_yaw_rad) =
+                (m.x, m.y, m.theta);
         }
     })
     .with_context(|| args.config.as_ref().map_or_else(String::new, |p| format!("simulating with {}", p.display())))?;
@@ -108,7 +110,11 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     // Everything the recording does not decide at the configuration's (or the defaults').
     let config = match given {
         Some(c) => c,
-        None => Config { sensor: model.clone(), robot: sc.sim.robot, ..ConfigFile::default().resolve(std::path::Path::new("(defaults)"))? },
+        None => Config {
+            sensor: model.clone(),
+            robot: sc.sim.robot,
+            ..ConfigFile::default().resolve(std::path::Path::new("(defaults)"))?
+        },
     };
     let camera = Camera::with_fov(model.params().detection.fov_rad);
     let map_name = args.map_output.as_ref().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned());
@@ -141,12 +147,30 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         faults,
         robot: config.robot,
     };
-    if encoding == MessageEncoding::Json && (options.ground_truth != GroundTruthOut::Pose || options.camera_mount.is_some() || args.motion_on_tf_only || args.detections_3d || !options.faults.is_empty() || args.silent_detector) {
-        anyhow::bail!("--format json writes semloc's own messages only; the ROS 2 variants (--ground-truth-as, --camera-mount, --motion-on-tf-only, --silent-detector, --detections-3d, --inject-faults) need --format ros2");
+    if encoding == MessageEncoding::Json
+        && (options.ground_truth != GroundTruthOut::Pose
+            || options.camera_mount.is_some()
+            || args.motion_on_tf_only
+            || args.detections_3d
+            || !options.faults.is_empty()
+            || args.silent_detector)
+    {
+        anyhow::bail!(
+            "--format json writes semloc's own messages only; the ROS 2 variants (--ground-truth-as, --camera-mount, --motion-on-tf-only, --silent-detector, --detections-3d, --inject-faults) need --format ros2"
+        );
     }
-    write_sim_run(&args.output, &run, encoding, &camera, (sc.sim.ground_truth_noise_m, sc.sim.ground_truth_noise_rad), &metadata, &options)?;
+    write_sim_run(
+        &args.output,
+        &run,
+        encoding,
+        &camera,
+        (sc.sim.ground_truth_noise_m, sc.sim.ground_truth_noise_rad),
+        &metadata,
+        &options,
+    )?;
     if let Some(p) = &args.map_output {
-        std::fs::write(p, semloc::io::map::map_to_json(&sc.map)).with_context(|| format!("{}: cannot write the map", p.display()))?;
+        std::fs::write(p, semloc::io::map::map_to_json(&sc.map))
+            .with_context(|| format!("{}: cannot write the map", p.display()))?;
     }
     let size = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
     writeln!(

@@ -44,7 +44,9 @@ pub fn favoured_copies(
     config: &LikelihoodConfig,
 ) -> Result<Vec<Option<[f64; 2]>>, LikelihoodError> {
     let mut scratch = Scratch::default();
-    let mut ll = |pose: &Pose2, z: &PreparedDetections| set_log_likelihood(model, pose, map.landmarks(), z, config, &mut scratch).map(|s| s.log_likelihood);
+    let mut ll = |pose: &Pose2, z: &PreparedDetections| {
+        set_log_likelihood(model, pose, map.landmarks(), z, config, &mut scratch).map(|s| s.log_likelihood)
+    };
     // Cumulative log-likelihood of each copy; None once it has left the area.
     let mut copies: Vec<Option<f64>> = vec![Some(0.0); aliases.len()];
     let mut truth = 0.0;
@@ -85,12 +87,21 @@ mod tests {
         if breaker {
             landmarks.push(Landmark { id: 2, class: ClassId(1), position: [3.0, 7.0], yaw_rad: 0.0 });
         }
-        let map = SemanticMap::new(vec!["door".into(), "chair".into()], landmarks).unwrap().with_bounds([0.0, 0.0], [20.0, 10.0]).unwrap();
+        let map = SemanticMap::new(vec!["door".into(), "chair".into()], landmarks)
+            .unwrap()
+            .with_bounds([0.0, 0.0], [20.0, 10.0])
+            .unwrap();
         (SensorModel::new(SensorModelParams::default()).unwrap(), map)
     }
 
     fn frame(model: &SensorModel, d: &[(usize, f64)]) -> PreparedDetections {
-        model.prepare(&d.iter().map(|&(c, b)| Detection { class: ClassId(c), score: 0.9, bearing_rad: b }).collect::<Vec<_>>()).unwrap()
+        model
+            .prepare(
+                &d.iter()
+                    .map(|&(c, b)| Detection { class: ClassId(c), score: 0.9, bearing_rad: b })
+                    .collect::<Vec<_>>(),
+            )
+            .unwrap()
     }
 
     #[test]
@@ -100,12 +111,18 @@ mod tests {
         // The door straight ahead (both copies see it; the truth also misses
         // the chair it should see, so the copy leads), then the chair at
         // (3, 7) from (1, 5): bearing 45 deg, which only the true copy explains.
-        let frames = [frame(&model, &[(0, 0.0)]), frame(&model, &[(0, 0.0)]), frame(&model, &[(0, 0.0), (1, std::f64::consts::FRAC_PI_4)])];
-        let favoured = favoured_copies(&model, &map, &[truth; 3], &frames, &[[10.0, 0.0]], &LikelihoodConfig::default()).unwrap();
+        let frames = [
+            frame(&model, &[(0, 0.0)]),
+            frame(&model, &[(0, 0.0)]),
+            frame(&model, &[(0, 0.0), (1, std::f64::consts::FRAC_PI_4)]),
+        ];
+        let favoured =
+            favoured_copies(&model, &map, &[truth; 3], &frames, &[[10.0, 0.0]], &LikelihoodConfig::default()).unwrap();
         assert_eq!(favoured, vec![Some([10.0, 0.0]), Some([10.0, 0.0]), None]);
         // Without the chair in the map the copies stay tied (the truth is never favoured).
         let (model, map) = world(false);
-        let favoured = favoured_copies(&model, &map, &[truth; 3], &frames, &[[10.0, 0.0]], &LikelihoodConfig::default()).unwrap();
+        let favoured =
+            favoured_copies(&model, &map, &[truth; 3], &frames, &[[10.0, 0.0]], &LikelihoodConfig::default()).unwrap();
         assert_eq!(favoured, vec![Some([10.0, 0.0]); 3]);
     }
 
@@ -119,7 +136,8 @@ mod tests {
         let west = std::f64::consts::PI;
         let frames = vec![frame(&model, &[(0, 0.0)]); 3];
         let truths = [Pose2::new(9.5, 5.0, west), Pose2::new(10.5, 5.0, west), Pose2::new(9.5, 5.0, west)];
-        let favoured = favoured_copies(&model, &map, &truths, &frames, &[[10.0, 0.0]], &LikelihoodConfig::default()).unwrap();
+        let favoured =
+            favoured_copies(&model, &map, &truths, &frames, &[[10.0, 0.0]], &LikelihoodConfig::default()).unwrap();
         assert_eq!(favoured, [Some([10.0, 0.0]), None, None]);
     }
 
@@ -130,28 +148,45 @@ mod tests {
         use rand::SeedableRng;
         let (model, map) = world(true);
         let n = 12;
-        let truths: Vec<Pose2> = (0..n).map(|k| Pose2::new(0.5 + 0.8 * k as f64, 5.0 + 0.05 * k as f64, 0.1 - 0.02 * k as f64)).collect();
+        let truths: Vec<Pose2> =
+            (0..n).map(|k| Pose2::new(0.5 + 0.8 * k as f64, 5.0 + 0.05 * k as f64, 0.1 - 0.02 * k as f64)).collect();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let frames: Vec<PreparedDetections> =
-            truths.iter().map(|x| model.prepare(&crate::model::sample_detections(&model, map.landmarks(), x, &mut rng).unwrap()).unwrap()).collect();
+        let frames: Vec<PreparedDetections> = truths
+            .iter()
+            .map(|x| {
+                model.prepare(&crate::model::sample_detections(&model, map.landmarks(), x, &mut rng).unwrap()).unwrap()
+            })
+            .collect();
         // (12, 0) leaves the area at frame 10 (x = 8.5 + 12), (-1, 0) at once, (0.5, 0) stays.
         let aliases = [[12.0, 0.0], [-1.0, 0.0], [0.5, 0.0]];
         let config = LikelihoodConfig::default();
         let favoured = favoured_copies(&model, &map, &truths, &frames, &aliases, &config).unwrap();
         let mut scratch = Scratch::default();
-        let ll = |p: Pose2, z: &PreparedDetections, s: &mut Scratch| set_log_likelihood(&model, &p, map.landmarks(), z, &config, s).unwrap().log_likelihood;
+        let ll = |p: Pose2, z: &PreparedDetections, s: &mut Scratch| {
+            set_log_likelihood(&model, &p, map.landmarks(), z, &config, s).unwrap().log_likelihood
+        };
         for t in 0..n {
             let cum = |a: [f64; 2], s: &mut Scratch| -> Option<f64> {
-                let shifted: Vec<Pose2> = truths[..=t].iter().map(|x| Pose2::new(x.x + a[0], x.y + a[1], x.theta)).collect();
-                shifted.iter().all(|p| map.in_mapped_area([p.x, p.y])).then(|| shifted.iter().zip(&frames).map(|(p, z)| ll(*p, z, s)).sum())
+                let shifted: Vec<Pose2> =
+                    truths[..=t].iter().map(|x| Pose2::new(x.x + a[0], x.y + a[1], x.theta)).collect();
+                shifted
+                    .iter()
+                    .all(|p| map.in_mapped_area([p.x, p.y]))
+                    .then(|| shifted.iter().zip(&frames).map(|(p, z)| ll(*p, z, s)).sum())
             };
             let truth = cum([0.0, 0.0], &mut scratch).unwrap();
-            let best = aliases.iter().filter_map(|&a| cum(a, &mut scratch).map(|c| (a, c))).fold(None, |b: Option<([f64; 2], f64)>, (a, c)| if b.is_none_or(|(_, bc)| c > bc) { Some((a, c)) } else { b });
+            let best = aliases.iter().filter_map(|&a| cum(a, &mut scratch).map(|c| (a, c))).fold(
+                None,
+                |b: Option<([f64; 2], f64)>, (a, c)| if b.is_none_or(|(_, bc)| c > bc) { Some((a, c)) } else { b },
+            );
             let expected = best.filter(|(_, c)| *c >= truth - TIE_NATS).map(|(a, _)| a);
             assert_eq!(favoured[t], expected, "frame {t}");
         }
         // Both outcomes occur, and the copy that left is not chosen after it left.
         assert!(favoured.contains(&None) && favoured.iter().any(|f| f.is_some()), "{favoured:?}");
-        assert!(favoured[10..].iter().all(|f| *f != Some([12.0, 0.0])) && !favoured.contains(&Some([-1.0, 0.0])), "{favoured:?}");
+        assert!(
+            favoured[10..].iter().all(|f| *f != Some([12.0, 0.0])) && !favoured.contains(&Some([-1.0, 0.0])),
+            "{favoured:?}"
+        );
     }
 }

@@ -63,7 +63,13 @@ pub fn believed_pose(map: &SemanticMap, truth: Pose2, frame: usize, kidnap_frame
 /// the other pose against the believed one, for a robot at `truths[t]`
 /// observing `frames[t]` and carried by [`kidnap_pose`] just before frame
 /// `kidnap_frame`. Eq. (8) exactly (`LikelihoodMethod::Exact`).
-pub fn log_ratios(model: &SensorModel, map: &SemanticMap, truths: &[Pose2], frames: &[PreparedDetections], kidnap_frame: usize) -> Result<Vec<f64>, LikelihoodError> {
+pub fn log_ratios(
+    model: &SensorModel,
+    map: &SemanticMap,
+    truths: &[Pose2],
+    frames: &[PreparedDetections],
+    kidnap_frame: usize,
+) -> Result<Vec<f64>, LikelihoodError> {
     debug_assert_eq!(truths.len(), frames.len(), "one true pose per frame");
     let config = LikelihoodConfig::with_method(LikelihoodMethod::Exact);
     let mut scratch = Scratch::default();
@@ -73,7 +79,9 @@ pub fn log_ratios(model: &SensorModel, map: &SemanticMap, truths: &[Pose2], fram
         .enumerate()
         .map(|(t, (x, z))| {
             let believed = believed_pose(map, *x, t + 1, kidnap_frame);
-            let mut ll = |p: &Pose2| set_log_likelihood(model, p, map.landmarks(), z, &config, &mut scratch).map(|s| s.log_likelihood);
+            let mut ll = |p: &Pose2| {
+                set_log_likelihood(model, p, map.landmarks(), z, &config, &mut scratch).map(|s| s.log_likelihood)
+            };
             Ok(ll(&kidnap_pose(map, believed))? - ll(&believed)?)
         })
         .collect()
@@ -115,13 +123,19 @@ mod tests {
     /// east sees it 4 m ahead; its kidnap image (8, 5) facing west sees nothing.
     fn world() -> (SensorModel, SemanticMap) {
         let door = Landmark { id: 0, class: ClassId(0), position: [16.0, 5.0], yaw_rad: 0.0 };
-        let map = SemanticMap::new(vec!["door".into(), "chair".into()], vec![door]).unwrap().with_bounds([0.0, 0.0], [20.0, 10.0]).unwrap();
+        let map = SemanticMap::new(vec!["door".into(), "chair".into()], vec![door])
+            .unwrap()
+            .with_bounds([0.0, 0.0], [20.0, 10.0])
+            .unwrap();
         (SensorModel::new(SensorModelParams::default()).unwrap(), map)
     }
 
     fn draws(model: &SensorModel, map: &SemanticMap, truths: &[Pose2], seed: u64) -> Vec<PreparedDetections> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        truths.iter().map(|x| model.prepare(&sample_detections(model, map.landmarks(), x, &mut rng).unwrap()).unwrap()).collect()
+        truths
+            .iter()
+            .map(|x| model.prepare(&sample_detections(model, map.landmarks(), x, &mut rng).unwrap()).unwrap())
+            .collect()
     }
 
     #[test]
@@ -129,7 +143,12 @@ mod tests {
         let (_, map) = world();
         let x = Pose2::new(12.0, 3.0, 0.5);
         let k = kidnap_pose(&map, x);
-        assert!((k.x - 8.0).abs() < 1e-12 && (k.y - 7.0).abs() < 1e-12 && (k.theta - (0.5 - std::f64::consts::PI)).abs() < 1e-12, "{k:?}");
+        assert!(
+            (k.x - 8.0).abs() < 1e-12
+                && (k.y - 7.0).abs() < 1e-12
+                && (k.theta - (0.5 - std::f64::consts::PI)).abs() < 1e-12,
+            "{k:?}"
+        );
         let back = kidnap_pose(&map, k);
         assert!((back.x - x.x).abs() < 1e-12 && (back.y - x.y).abs() < 1e-12 && (back.theta - x.theta).abs() < 1e-12);
     }
@@ -176,7 +195,9 @@ mod tests {
         // frame early or late flips the sign of that frame's ratio.
         let config = LikelihoodConfig::with_method(LikelihoodMethod::Exact);
         let mut s = Scratch::default();
-        let mut ll = |p: &Pose2, z: &PreparedDetections| set_log_likelihood(&model, p, map.landmarks(), z, &config, &mut s).unwrap().log_likelihood;
+        let mut ll = |p: &Pose2, z: &PreparedDetections| {
+            set_log_likelihood(&model, p, map.landmarks(), z, &config, &mut s).unwrap().log_likelihood
+        };
         let expected: Vec<f64> = frames.iter().map(|z| ll(&truths[30], z) - ll(&east, z)).collect();
         assert_eq!(ratios, expected);
         assert!(ratios.iter().all(|l| *l != 0.0), "the door is in view of the belief every frame");
@@ -192,7 +213,8 @@ mod tests {
         // drawn at a truth that sees the door from 2-6 m, whose kidnap image
         // (facing west, 6-10 m from the door) sees nothing; never kidnapped.
         let (model, map) = world();
-        let truths: Vec<Pose2> = (0..2000).map(|t| Pose2::new(10.0 + 4.0 * ((t % 7) as f64 / 6.0), 4.0 + (t % 3) as f64, 0.0)).collect();
+        let truths: Vec<Pose2> =
+            (0..2000).map(|t| Pose2::new(10.0 + 4.0 * ((t % 7) as f64 / 6.0), 4.0 + (t % 3) as f64, 0.0)).collect();
         let frames = draws(&model, &map, &truths, 11);
         let h = 2.0;
         let alarms = cusum_alarms(&log_ratios(&model, &map, &truths, &frames, usize::MAX).unwrap(), h);

@@ -28,7 +28,8 @@ use crate::sim::scenarios::{Scenario, scenario};
 use crate::sim::{SensorEvent, SimRun, simulate};
 
 /// Scenarios of the study: each as the model draws it and realistic.
-pub const SCENARIOS: [&str; 6] = ["hallway", "hallway-realistic", "fig4", "fig4-realistic", "office", "office-realistic"];
+pub const SCENARIOS: [&str; 6] =
+    ["hallway", "hallway-realistic", "fig4", "fig4-realistic", "office", "office-realistic"];
 /// Objects detected in at least this many frames are the ones the map must have.
 pub const MIN_DETECTIONS: usize = 5;
 /// Objects moved and removed for the change-detection check.
@@ -144,14 +145,25 @@ fn recorded_frames_indexed(run: &SimRun) -> Vec<(usize, CalibrationFrame)> {
 
 /// The built map as `semloc map` writes it: bounds from the trajectory
 /// padded by the range, and with a radius the free space (`--free-space-radius-m`).
-pub fn built_map(result: &MappingResult, model: &SensorModel, frames: &[CalibrationFrame], free_space_radius_m: Option<f64>) -> Result<SemanticMap, EvalError> {
+pub fn built_map(
+    result: &MappingResult,
+    model: &SensorModel,
+    frames: &[CalibrationFrame],
+    free_space_radius_m: Option<f64>,
+) -> Result<SemanticMap, EvalError> {
     let path: Vec<[f64; 2]> = frames.iter().map(|f| [f.pose.x, f.pose.y]).collect();
     let bounds = area::bounds_of(path.iter().copied(), model.params().detection.max_range_m);
     let free_space = free_space_radius_m.map_or_else(Vec::new, |r| area::swept_path(&path, r));
     Ok(result.to_map(model.classes(), Some(bounds), free_space)?)
 }
 
-fn simulate_in(sc: &Scenario, model: &SensorModel, world: &SemanticMap, frames: Option<usize>, seed: u64) -> Result<SimRun, EvalError> {
+fn simulate_in(
+    sc: &Scenario,
+    model: &SensorModel,
+    world: &SemanticMap,
+    frames: Option<usize>,
+    seed: u64,
+) -> Result<SimRun, EvalError> {
     Ok(simulate(model, world, sc.start, &sc.waypoints, sc.laps, frames.unwrap_or(sc.frames), &sc.sim, seed)?)
 }
 
@@ -178,18 +190,40 @@ pub fn run_seed(name: &str, seed: u64, params: &MappingParams, parts: Parts) -> 
         let start = sim_frames.first().map_or(sc.start, |f| f.truth);
         for &filter in parts.filters {
             for (init, label) in [(Init::Local, "local"), (Init::Global, "global")] {
-                let particles = if filter == Filter::Reference { crate::filter::REFERENCE_PARTICLES } else { DEFAULT_PARTICLES };
-                let cell = Cell { scenario: name.to_string(), column: Column { association: Association::Rfs, init, particles, filter }, seed, kidnap_frame: None };
-                let filter_params = FilterParams { seed, ..filter.params(particles).ok_or_else(|| EvalError::Cell(format!("{} runs no filter", filter.name())))? };
-                let figures = |m: SemanticMap| -> Result<ReplayFigures, EvalError> {
-                    let r = filter_frames(&cell, model.clone(), m, start, &sim_frames, &prepared, filter_params.clone())?;
-                    Ok(ReplayFigures { rmse_after_convergence_m: r.rmse_after_convergence_m, converged_by_s: r.converged_by_s, divergences: r.diverged_frames.len() })
+                let particles =
+                    if filter == Filter::Reference { crate::filter::REFERENCE_PARTICLES } else { DEFAULT_PARTICLES };
+                let cell = Cell {
+                    scenario: name.to_string(),
+                    column: Column { association: Association::Rfs, init, particles, filter },
+                    seed,
+                    kidnap_frame: None,
                 };
-                replays.push(ReplayPair { filter: filter.name(), init: label, true_map: figures(sc.map.clone())?, built_map: figures(map.clone())? });
+                let filter_params = FilterParams {
+                    seed,
+                    ..filter
+                        .params(particles)
+                        .ok_or_else(|| EvalError::Cell(format!("{} runs no filter", filter.name())))?
+                };
+                let figures = |m: SemanticMap| -> Result<ReplayFigures, EvalError> {
+                    let r =
+                        filter_frames(&cell, model.clone(), m, start, &sim_frames, &prepared, filter_params.clone())?;
+                    Ok(ReplayFigures {
+                        rmse_after_convergence_m: r.rmse_after_convergence_m,
+                        converged_by_s: r.converged_by_s,
+                        divergences: r.diverged_frames.len(),
+                    })
+                };
+                replays.push(ReplayPair {
+                    filter: filter.name(),
+                    init: label,
+                    true_map: figures(sc.map.clone())?,
+                    built_map: figures(map.clone())?,
+                });
             }
         }
     }
-    let change = if parts.changes { Some(change_detection(&sc, &model, &counts, params, parts.frames, seed)?) } else { None };
+    let change =
+        if parts.changes { Some(change_detection(&sc, &model, &counts, params, parts.frames, seed)?) } else { None };
     Ok(MappingSeed {
         scenario: name.to_string(),
         seed,
@@ -219,7 +253,13 @@ fn known_association_errors(
         let assigned: Vec<(usize, usize)> = indexed
             .iter()
             .enumerate()
-            .flat_map(|(k, (sim_frame, _))| run.sources_at_frames[*sim_frame].iter().enumerate().filter(|(_, s)| **s == Some(l.id)).map(move |(j, _)| (k, j)))
+            .flat_map(|(k, (sim_frame, _))| {
+                run.sources_at_frames[*sim_frame]
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, s)| **s == Some(l.id))
+                    .map(move |(j, _)| (k, j))
+            })
             .collect();
         let (p, _) = crate::mapping::locate_known(model, &frames, &assigned, l.position, params.max_step_m)?;
         errors.push((p[0] - l.position[0]).hypot(p[1] - l.position[1]));
@@ -239,9 +279,19 @@ fn change_detection(
     seed: u64,
 ) -> Result<ChangeFigures, EvalError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xc4a9_6e00);
-    let mut often: Vec<u32> = sc.map.landmarks().iter().filter(|l| counts.get(&l.id).copied().unwrap_or(0) >= MIN_DETECTIONS).map(|l| l.id).collect();
+    let mut often: Vec<u32> = sc
+        .map
+        .landmarks()
+        .iter()
+        .filter(|l| counts.get(&l.id).copied().unwrap_or(0) >= MIN_DETECTIONS)
+        .map(|l| l.id)
+        .collect();
     if often.len() < MOVED + REMOVED {
-        return Err(EvalError::Cell(format!("{}: only {} objects detected {MIN_DETECTIONS} times or more", sc.name, often.len())));
+        return Err(EvalError::Cell(format!(
+            "{}: only {} objects detected {MIN_DETECTIONS} times or more",
+            sc.name,
+            often.len()
+        )));
     }
     often.shuffle(&mut rng);
     let (moved, removed) = (often[..MOVED].to_vec(), often[MOVED..MOVED + REMOVED].to_vec());
@@ -271,9 +321,19 @@ fn change_detection(
             Change::Added { id, .. } => reported_added.push(*id),
         }
     }
-    let found = reported_moved.iter().filter(|id| moved.contains(id)).count() + reported_missing.iter().filter(|id| removed.contains(id)).count();
+    let found = reported_moved.iter().filter(|id| moved.contains(id)).count()
+        + reported_missing.iter().filter(|id| removed.contains(id)).count();
     let false_reports = reported_moved.len() + reported_missing.len() + reported_added.len() - found;
-    Ok(ChangeFigures { moved, removed, reported_moved, reported_missing, reported_added, found, false_reports, mapping_s })
+    Ok(ChangeFigures {
+        moved,
+        removed,
+        reported_moved,
+        reported_missing,
+        reported_added,
+        found,
+        false_reports,
+        mapping_s,
+    })
 }
 
 /// The study's tables (Markdown): the map against the truth, the replays
@@ -289,7 +349,8 @@ pub fn table_markdown(results: &[MappingSeed]) -> String {
     fn of<'a>(results: &'a [MappingSeed], name: &'a str) -> impl Iterator<Item = &'a MappingSeed> {
         results.iter().filter(move |r| r.scenario == name)
     }
-    let pct = |a: usize, b: usize| if b == 0 { "-".to_string() } else { format!("{:.1} %", 100.0 * a as f64 / b as f64) };
+    let pct =
+        |a: usize, b: usize| if b == 0 { "-".to_string() } else { format!("{:.1} %", 100.0 * a as f64 / b as f64) };
     let mut t = format!(
         "| scenario | seeds | objects seen >= {MIN_DETECTIONS} times | recall | position error median / p95 (m) | known associations: median / p95 (m) | class correct | spurious | mapping time median / max (s) |\n|---|---|---|---|---|---|---|---|---|\n"
     );
@@ -332,16 +393,23 @@ pub fn table_markdown(results: &[MappingSeed]) -> String {
             for filter in &filters {
                 let pick = |init: &str, built: bool| -> Vec<&ReplayFigures> {
                     of(results, name)
-                        .flat_map(|r| r.replays.iter().filter(|p| p.init == init && p.filter == *filter).map(move |p| if built { &p.built_map } else { &p.true_map }))
+                        .flat_map(|r| {
+                            r.replays
+                                .iter()
+                                .filter(|p| p.init == init && p.filter == *filter)
+                                .map(move |p| if built { &p.built_map } else { &p.true_map })
+                        })
                         .collect()
                 };
                 let rmse = |v: &[&ReplayFigures]| {
                     let x: Vec<f64> = v.iter().filter_map(|f| f.rmse_after_convergence_m).collect();
                     if x.is_empty() { f64::NAN } else { x.iter().sum::<f64>() / x.len() as f64 }
                 };
-                let within = |v: &[&ReplayFigures]| v.iter().filter(|f| f.converged_by_s.is_some_and(|s| s <= 60.0)).count();
+                let within =
+                    |v: &[&ReplayFigures]| v.iter().filter(|f| f.converged_by_s.is_some_and(|s| s <= 60.0)).count();
                 let div = |v: &[&ReplayFigures]| v.iter().map(|f| f.divergences).sum::<usize>();
-                let (lt, lb, gt, gb) = (pick("local", false), pick("local", true), pick("global", false), pick("global", true));
+                let (lt, lb, gt, gb) =
+                    (pick("local", false), pick("local", true), pick("global", false), pick("global", true));
                 t += &format!(
                     "| {name} | {filter} | {:.3} / {:.3} | {:.2} | {}/{} / {}/{} | {:.3} / {:.3} | {} / {} |\n",
                     rmse(&lt),

@@ -11,9 +11,9 @@
 //! (timing fields aside: results do not depend on thread count).
 
 pub mod alias;
+pub mod kidnap;
 pub mod mapping;
 pub mod study;
-pub mod kidnap;
 pub mod table;
 
 pub use kidnap::kidnap_pose;
@@ -23,11 +23,11 @@ use serde::{Deserialize, Serialize};
 use crate::filter::{Association, FilterParams, Init, Initialisation, Localization, ParticleFilter, Preset, Technique};
 use crate::geometry::Pose2;
 use crate::likelihood::{LikelihoodConfig, LikelihoodMethod};
-use crate::replay::{DivergenceDetector, DivergenceParams, pose_error};
-use crate::stats::{ErrorStats, Spread, quantile};
 use crate::model::{PreparedDetections, SensorModel};
+use crate::replay::{DivergenceDetector, DivergenceParams, pose_error};
 use crate::sim::scenarios::{Scenario, simulated};
 use crate::sim::{SimFrame, SimRun};
+use crate::stats::{ErrorStats, Spread, quantile};
 
 /// Why a cell, a study or a merge cannot be run.
 #[derive(Debug, thiserror::Error)]
@@ -79,7 +79,15 @@ pub enum Filter {
 
 impl Filter {
     /// The global-localization study's filters: the default, the paper's, and each technique off in turn.
-    pub const STUDY: [Filter; 7] = [Filter::Adaptive, Filter::Plain, Filter::NoArea, Filter::NoProposal, Filter::NoAugmented, Filter::NoKld, Filter::NoCheck];
+    pub const STUDY: [Filter; 7] = [
+        Filter::Adaptive,
+        Filter::Plain,
+        Filter::NoArea,
+        Filter::NoProposal,
+        Filter::NoAugmented,
+        Filter::NoKld,
+        Filter::NoCheck,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -170,7 +178,8 @@ pub struct Cell {
 
 /// Scenarios of the sim-to-real study (`semloc eval --realistic-seeds`):
 /// each as the model draws it and with the realistic preset.
-pub const REALISTIC_SCENARIOS: [&str; 6] = ["hallway", "hallway-realistic", "fig4", "fig4-realistic", "office", "office-realistic"];
+pub const REALISTIC_SCENARIOS: [&str; 6] =
+    ["hallway", "hallway-realistic", "fig4", "fig4-realistic", "office", "office-realistic"];
 
 /// Scenarios of the global-localization study (`semloc eval --global-seeds`).
 pub const GLOBAL_SCENARIOS: [&str; 4] = ["hallway", "fig4", "fig9", "office"];
@@ -273,10 +282,17 @@ pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod
         Filter::AliasOracle => run_alias_cell(cell, frames),
         Filter::KidnapOracle => run_kidnap_oracle_cell(cell, frames),
         f => {
-            let params = f.params(cell.column.particles).ok_or_else(|| EvalError::Cell(format!("{} runs no filter", f.name())))?;
+            let params = f
+                .params(cell.column.particles)
+                .ok_or_else(|| EvalError::Cell(format!("{} runs no filter", f.name())))?;
             // The reference computes eq. (8) exactly whatever the grid's method.
-            let likelihood = if f == Filter::Reference { params.likelihood } else { LikelihoodConfig::with_method(likelihood) };
-            run_cell_with(cell, frames, FilterParams { association: cell.column.association, likelihood, seed: cell.seed, ..params })
+            let likelihood =
+                if f == Filter::Reference { params.likelihood } else { LikelihoodConfig::with_method(likelihood) };
+            run_cell_with(
+                cell,
+                frames,
+                FilterParams { association: cell.column.association, likelihood, seed: cell.seed, ..params },
+            )
         }
     }
 }
@@ -343,7 +359,8 @@ pub fn filter_frames(
 fn simulate_cell(cell: &Cell, frames: Option<usize>) -> Result<(Scenario, SensorModel, SimRun), EvalError> {
     let Some(k) = cell.kidnap_frame else { return Ok(simulated(&cell.scenario, cell.seed, frames)?) };
     let (_, _, before) = simulated(&cell.scenario, cell.seed, Some(k))?;
-    let truth = before.truth_at_frames.last().ok_or_else(|| EvalError::Cell("kidnapping before the first frame".into()))?.1;
+    let truth =
+        before.truth_at_frames.last().ok_or_else(|| EvalError::Cell("kidnapping before the first frame".into()))?.1;
     let sc = crate::sim::scenarios::scenario(&cell.scenario, cell.seed)?;
     let to = kidnap_pose(&sc.map, truth);
     Ok(crate::sim::scenarios::simulated_with(&cell.scenario, cell.seed, frames, |sc| sc.sim.kidnap = Some((k, to)))?)
@@ -377,12 +394,17 @@ impl CellRun {
 /// reports (and the frames it stops reporting converged), its estimate the
 /// pose it believes (the truth, then the stale track: it never re-localises).
 fn run_kidnap_oracle_cell(cell: &Cell, frames: Option<usize>) -> Result<CellResult, EvalError> {
-    let (Some(kidnap_frame), Association::Rfs, Init::Local) = (cell.kidnap_frame, cell.column.association, cell.column.init) else {
+    let (Some(kidnap_frame), Association::Rfs, Init::Local) =
+        (cell.kidnap_frame, cell.column.association, cell.column.init)
+    else {
         return Err(EvalError::Cell("the kidnapping oracle needs a kidnapped run with RFS association from a local start (it weighs the run's two poses by eq. (8))".into()));
     };
     let c = CellRun::new(cell, frames)?;
     if c.frames.len() < kidnap_frame {
-        return Err(EvalError::Cell(format!("the run ends at frame {}, before its kidnapping at frame {kidnap_frame}", c.frames.len())));
+        return Err(EvalError::Cell(format!(
+            "the run ends at frame {}, before its kidnapping at frame {kidnap_frame}",
+            c.frames.len()
+        )));
     }
     let map = &c.run.map;
     let ratios = kidnap::log_ratios(&c.model, map, &c.truths(), &c.prepared, kidnap_frame)?;
@@ -391,7 +413,12 @@ fn run_kidnap_oracle_cell(cell: &Cell, frames: Option<usize>) -> Result<CellResu
     for (k, f) in c.frames.iter().enumerate() {
         track.push(f, &kidnap::believed_pose(map, f.truth, k + 1, kidnap_frame));
     }
-    Ok(CellResult { lost_frames: alarms.clone(), unconverged_frames: alarms, log_ratios_nats: ratios, ..track.finish() })
+    Ok(CellResult {
+        lost_frames: alarms.clone(),
+        unconverged_frames: alarms,
+        log_ratios_nats: ratios,
+        ..track.finish()
+    })
 }
 
 /// The [`Filter::AliasOracle`] column: no filter; the estimate of each frame
@@ -400,7 +427,9 @@ fn run_kidnap_oracle_cell(cell: &Cell, frames: Option<usize>) -> Result<CellResu
 /// Scenarios without aliases have nothing to rank: the truth throughout.
 fn run_alias_cell(cell: &Cell, frames: Option<usize>) -> Result<CellResult, EvalError> {
     if cell.kidnap_frame.is_some() || cell.column.init != Init::Global || cell.column.association != Association::Rfs {
-        return Err(EvalError::Cell("the alias oracle ranks copies of a global start's path by eq. (8) (RFS), without kidnapping".into()));
+        return Err(EvalError::Cell(
+            "the alias oracle ranks copies of a global start's path by eq. (8) (RFS), without kidnapping".into(),
+        ));
     }
     let c = CellRun::new(cell, frames)?;
     let exact = LikelihoodConfig::with_method(LikelihoodMethod::Exact);
@@ -459,7 +488,8 @@ impl Track {
             oe_deg: mean(&oe),
             convergence_frame,
             converged_by_s: convergence_frame.and_then(completed_s),
-            rmse_after_convergence_m: convergence_frame.and_then(|c| ErrorStats::of(&pe[c as usize - 1..]).map(|e| e.rmse)),
+            rmse_after_convergence_m: convergence_frame
+                .and_then(|c| ErrorStats::of(&pe[c as usize - 1..]).map(|e| e.rmse)),
             self_converged_frame: None,
             lost_frames: Vec::new(),
             unconverged_frames: Vec::new(),
@@ -552,9 +582,15 @@ pub struct ScalingRow {
 /// Update time of `method` with `particles` particles tracking (local start)
 /// through `frames` frames of `scenario` (seed 1): the cost of the update at
 /// the object density of the scenario.
-pub fn scaling_point(scenario_name: &str, method: LikelihoodMethod, particles: usize, frames: usize) -> Result<ScalingRow, EvalError> {
+pub fn scaling_point(
+    scenario_name: &str,
+    method: LikelihoodMethod,
+    particles: usize,
+    frames: usize,
+) -> Result<ScalingRow, EvalError> {
     let (sc, model, run) = simulated(scenario_name, 1, Some(frames))?;
-    let params = FilterParams { likelihood: LikelihoodConfig::with_method(method), seed: 1, ..FilterParams::plain(particles) };
+    let params =
+        FilterParams { likelihood: LikelihoodConfig::with_method(method), seed: 1, ..FilterParams::plain(particles) };
     let init = Initialisation::local(run.truth_at_frames.first().map_or(sc.start, |t| t.1));
     let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), init)?;
     let (mut times, mut objects, mut detections) = (Vec::new(), 0.0, 0.0);
@@ -608,7 +644,12 @@ mod tests {
 
     #[test]
     fn a_cell_is_deterministic_and_local_starts_converged() {
-        let cell = Cell { scenario: "fig4".into(), column: Column::plain(Association::Rfs, Init::Local, 300), seed: 4, kidnap_frame: None };
+        let cell = Cell {
+            scenario: "fig4".into(),
+            column: Column::plain(Association::Rfs, Init::Local, 300),
+            seed: 4,
+            kidnap_frame: None,
+        };
         let a = run_cell(&cell, Some(30), LikelihoodMethod::Auto).unwrap();
         let b = run_cell(&cell, Some(30), LikelihoodMethod::Auto).unwrap();
         assert_eq!(a.without_timing(), b.without_timing());
@@ -622,20 +663,39 @@ mod tests {
     fn the_alias_oracle_errs_by_whole_tiles_and_only_on_fig9() {
         let oracle = |scenario: &str, seed| {
             let column = Column { filter: Filter::AliasOracle, ..Column::plain(Association::Rfs, Init::Global, 0) };
-            run_cell(&Cell { scenario: scenario.into(), column, seed, kidnap_frame: None }, Some(60), LikelihoodMethod::Auto).unwrap()
+            run_cell(
+                &Cell { scenario: scenario.into(), column, seed, kidnap_frame: None },
+                Some(60),
+                LikelihoodMethod::Auto,
+            )
+            .unwrap()
         };
         // Seed 5: the first frames are ties (20 m or more off: a tile or
         // its diagonal), and the truth leads from frame 34 on (measured).
         let r = oracle("fig9", 5);
         let tile = crate::sim::scenarios::FIG9_TILE_M;
-        assert!(r.position_errors_m.iter().all(|e| *e < 1e-9 || (*e - tile).abs() < 1e-9 || (*e - tile * 2f64.sqrt()).abs() < 1e-9), "{:?}", r.position_errors_m);
+        assert!(
+            r.position_errors_m
+                .iter()
+                .all(|e| *e < 1e-9 || (*e - tile).abs() < 1e-9 || (*e - tile * 2f64.sqrt()).abs() < 1e-9),
+            "{:?}",
+            r.position_errors_m
+        );
         assert!(r.position_errors_m[0] > 1.0 && r.orientation_errors_deg.iter().all(|e| *e < 1e-9));
         assert_eq!(r.convergence_frame, Some(34), "{:?}", r.position_errors_m);
         assert!(r.position_errors_m[33..].iter().all(|e| *e < 1e-9));
         // Nothing repeats in fig4: the oracle is the truth throughout.
         assert!(oracle("fig4", 1).position_errors_m.iter().all(|e| *e == 0.0));
         // It has no kidnapping or local start to rank.
-        let kidnapped = Cell { kidnap_frame: Some(10), ..Cell { scenario: "fig9".into(), column: Column { filter: Filter::AliasOracle, ..Column::plain(Association::Rfs, Init::Global, 0) }, seed: 1, kidnap_frame: None } };
+        let kidnapped = Cell {
+            kidnap_frame: Some(10),
+            ..Cell {
+                scenario: "fig9".into(),
+                column: Column { filter: Filter::AliasOracle, ..Column::plain(Association::Rfs, Init::Global, 0) },
+                seed: 1,
+                kidnap_frame: None,
+            }
+        };
         assert!(run_cell(&kidnapped, Some(20), LikelihoodMethod::Auto).is_err());
     }
 
@@ -647,7 +707,12 @@ mod tests {
         // after it; seed 10 12 frames (the frames after it favour neither pose overall).
         for (seed, first) in [(1, 154), (10, 162)] {
             let r = run_cell(&cell(seed), Some(KIDNAP.2), LikelihoodMethod::Auto).unwrap();
-            assert_eq!(r.lost_frames.iter().find(|f| **f >= KIDNAP.1 as u64), Some(&first), "seed {seed}: {:?}", r.lost_frames);
+            assert_eq!(
+                r.lost_frames.iter().find(|f| **f >= KIDNAP.1 as u64),
+                Some(&first),
+                "seed {seed}: {:?}",
+                r.lost_frames
+            );
             assert_eq!(r.log_ratios_nats.len(), KIDNAP.2);
             assert_eq!(r.lost_frames, kidnap::cusum_alarms(&r.log_ratios_nats, kidnap::CLAIRVOYANT_THRESHOLD_NATS));
             assert_eq!(r.unconverged_frames, r.lost_frames);
@@ -659,10 +724,24 @@ mod tests {
             assert_eq!(r.reconverged_after_s, None);
         }
         assert!(run_cell(&Cell { kidnap_frame: None, ..cell(1) }, Some(20), LikelihoodMethod::Auto).is_err());
-        assert!(run_cell(&Cell { column: Column { init: Init::Global, ..column }, ..cell(1) }, Some(20), LikelihoodMethod::Auto).is_err());
+        assert!(
+            run_cell(
+                &Cell { column: Column { init: Init::Global, ..column }, ..cell(1) },
+                Some(20),
+                LikelihoodMethod::Auto
+            )
+            .is_err()
+        );
         let early = run_cell(&cell(1), Some(KIDNAP.1 - 50), LikelihoodMethod::Auto).unwrap_err();
         assert!(early.to_string().contains("before its kidnapping"), "{early}");
-        assert!(run_cell(&Cell { column: Column { association: Association::Mld, ..column }, ..cell(1) }, Some(20), LikelihoodMethod::Auto).is_err());
+        assert!(
+            run_cell(
+                &Cell { column: Column { association: Association::Mld, ..column }, ..cell(1) },
+                Some(20),
+                LikelihoodMethod::Auto
+            )
+            .is_err()
+        );
     }
 
     /// A two-frame result of `cell` (errors 3, 1 m and 0, 2 deg).
@@ -693,8 +772,16 @@ mod tests {
     #[test]
     fn every_filter_is_one_csv_field() {
         let filters = Filter::STUDY.into_iter().chain([Filter::Tempered, Filter::AliasOracle, Filter::KidnapOracle]);
-        let rows: Vec<CellResult> =
-            filters.map(|filter| two_frames(Cell { scenario: "fig9".into(), column: Column { filter, ..Column::plain(Association::Rfs, Init::Global, 1) }, seed: 1, kidnap_frame: None })).collect();
+        let rows: Vec<CellResult> = filters
+            .map(|filter| {
+                two_frames(Cell {
+                    scenario: "fig9".into(),
+                    column: Column { filter, ..Column::plain(Association::Rfs, Init::Global, 1) },
+                    seed: 1,
+                    kidnap_frame: None,
+                })
+            })
+            .collect();
         let csv = table::results_csv(&rows);
         let fields = |line: &str| line.split(',').count();
         let mut lines = csv.lines();
@@ -706,9 +793,15 @@ mod tests {
     fn the_kidnapping_table_counts_reports_before_and_after() {
         // Kidnapped at frame 3 of 9: the filter stops reporting converged at
         // 2 (false) and 5, is lost at 6 and re-converges from frame 6.
-        let kidnapped = |filter| Cell { scenario: "fig4".into(), column: Column { filter, ..Column::plain(Association::Rfs, Init::Local, 1) }, seed: 1, kidnap_frame: Some(3) };
+        let kidnapped = |filter| Cell {
+            scenario: "fig4".into(),
+            column: Column { filter, ..Column::plain(Association::Rfs, Init::Local, 1) },
+            seed: 1,
+            kidnap_frame: Some(3),
+        };
         let mut f = two_frames(kidnapped(Filter::Adaptive));
-        (f.unconverged_frames, f.lost_frames, f.reconverged_after_s, f.reconvergence_frame) = (vec![2, 5], vec![6], Some(30.0), Some(6));
+        (f.unconverged_frames, f.lost_frames, f.reconverged_after_s, f.reconvergence_frame) =
+            (vec![2, 5], vec![6], Some(30.0), Some(6));
         f.position_errors_m = vec![3.0, 1.0, 9.0, 9.0, 9.0, 1.0, 1.0, 1.0, 1.0];
         // The oracle's CUSUM alarms at 1 nat on frames 2 (false) and 3, at 4
         // on frame 4 (1.5 + 1 + 3), at 6 on frame 8 (5 frames after the
@@ -718,8 +811,18 @@ mod tests {
         (o.unconverged_frames, o.lost_frames) = (vec![4], vec![4]);
         let md = table::kidnap_markdown(&[f, o]);
         assert!(md.contains("| fig4 | adaptive | 3 | 1/1 | 2.0 | 1/1: 3.0 | 1 / 0 | 1/1 | 30.0 | 1.000 |"), "{md}");
-        assert!(md.contains("| fig4 | likelihood ratio knowing both poses (oracle) | 3 | 1/1 | 1.0 | 1/1: 1.0 | 0 / 0 | - | - | - |"), "{md}");
-        for row in ["| 1 | 1 | 1/1 | 0.0 | 1: 0 |", "| 4 | 0 | 1/1 | 1.0 | 1: 1 |", "| 6 | 0 | 1/1 | 5.0 | 1: 5 |", "| 8 | 0 | 0/1 | 6.0 | 1: 6 |"] {
+        assert!(
+            md.contains(
+                "| fig4 | likelihood ratio knowing both poses (oracle) | 3 | 1/1 | 1.0 | 1/1: 1.0 | 0 / 0 | - | - | - |"
+            ),
+            "{md}"
+        );
+        for row in [
+            "| 1 | 1 | 1/1 | 0.0 | 1: 0 |",
+            "| 4 | 0 | 1/1 | 1.0 | 1: 1 |",
+            "| 6 | 0 | 1/1 | 5.0 | 1: 5 |",
+            "| 8 | 0 | 0/1 | 6.0 | 1: 6 |",
+        ] {
             assert!(md.contains(row), "{row} in {md}");
         }
         // A fresh CUSUM over frames 3-8: 1, 4, 3, 3.5, 4, 6 (frame 9 is beyond).
@@ -728,11 +831,20 @@ mod tests {
 
     #[test]
     fn rmse_per_iteration_is_over_runs() {
-        let mut r = two_frames(Cell { scenario: "x".into(), column: Column::plain(Association::Rfs, Init::Local, 1), seed: 0, kidnap_frame: None });
+        let mut r = two_frames(Cell {
+            scenario: "x".into(),
+            column: Column::plain(Association::Rfs, Init::Local, 1),
+            seed: 0,
+            kidnap_frame: None,
+        });
         let a = r.clone();
         r.position_errors_m = vec![4.0, 1.0];
         let rows = rmse_per_iteration(&[&a, &r]);
-        assert!((rows[0].1 - 12.5f64.sqrt()).abs() < 1e-12 && (rows[1].1 - 1.0).abs() < 1e-12 && (rows[1].2 - 2.0).abs() < 1e-12);
+        assert!(
+            (rows[0].1 - 12.5f64.sqrt()).abs() < 1e-12
+                && (rows[1].1 - 1.0).abs() < 1e-12
+                && (rows[1].2 - 2.0).abs() < 1e-12
+        );
         let s = summarise(&[a, r]);
         assert_eq!((s.len(), s[0].seeds), (1, 2));
     }

@@ -6,7 +6,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Cell, CellResult, Column, EvalError, Filter, GLOBAL_SCENARIOS, KIDNAP, REALISTIC_SCENARIOS, ScalingRow, Spread, grid, scaling_point, table, table1_columns};
+use super::{
+    Cell, CellResult, Column, EvalError, Filter, GLOBAL_SCENARIOS, KIDNAP, REALISTIC_SCENARIOS, ScalingRow, Spread,
+    grid, scaling_point, table, table1_columns,
+};
 use crate::filter::{Association, Init};
 use crate::likelihood::LikelihoodMethod;
 use crate::stats::quantile;
@@ -41,7 +44,8 @@ pub struct Spec {
 pub fn global_columns(scenario: &str) -> Vec<Column> {
     let at = |filter, particles| Column { filter, ..Column::plain(Association::Rfs, Init::Global, particles) };
     let mut columns: Vec<Column> = Filter::STUDY.map(|f| at(f, crate::filter::DEFAULT_PARTICLES)).to_vec();
-    if let Some(paper) = table1_columns(scenario).into_iter().find(|c| c.association == Association::Rfs && c.init == Init::Global)
+    if let Some(paper) =
+        table1_columns(scenario).into_iter().find(|c| c.association == Association::Rfs && c.init == Init::Global)
         && table::paper_table1(scenario).is_some()
     {
         columns.extend([at(Filter::Adaptive, paper.particles), at(Filter::Plain, paper.particles)]);
@@ -58,7 +62,10 @@ pub fn global_columns(scenario: &str) -> Vec<Column> {
 pub fn realistic_columns(_: &str) -> Vec<Column> {
     let mut columns = Vec::new();
     for init in [Init::Local, Init::Global] {
-        for (filter, particles) in [(Filter::Adaptive, crate::filter::DEFAULT_PARTICLES), (Filter::Reference, crate::filter::REFERENCE_PARTICLES)] {
+        for (filter, particles) in [
+            (Filter::Adaptive, crate::filter::DEFAULT_PARTICLES),
+            (Filter::Reference, crate::filter::REFERENCE_PARTICLES),
+        ] {
             columns.push(Column { filter, ..Column::plain(Association::Rfs, init, particles) });
         }
     }
@@ -69,7 +76,10 @@ pub fn realistic_columns(_: &str) -> Vec<Column> {
 /// clairvoyant reference detector (how much the frames after the kidnapping tell).
 pub fn kidnap_columns(_: &str) -> Vec<Column> {
     let mut columns: Vec<Column> = [Filter::Adaptive, Filter::Plain, Filter::NoCheck]
-        .map(|filter| Column { filter, ..Column::plain(Association::Rfs, Init::Local, crate::filter::DEFAULT_PARTICLES) })
+        .map(|filter| Column {
+            filter,
+            ..Column::plain(Association::Rfs, Init::Local, crate::filter::DEFAULT_PARTICLES)
+        })
         .to_vec();
     columns.push(Column { filter: Filter::KidnapOracle, ..Column::plain(Association::Rfs, Init::Local, 0) });
     columns
@@ -105,7 +115,9 @@ pub const QUICK_PARTICLES: usize = 2000;
 pub const QUICK_FRAMES: usize = 150;
 
 pub fn quick_columns(_: &str) -> Vec<Column> {
-    [Association::Mld, Association::Rfs].map(|association| Column::plain(association, Init::Global, QUICK_PARTICLES)).to_vec()
+    [Association::Mld, Association::Rfs]
+        .map(|association| Column::plain(association, Init::Global, QUICK_PARTICLES))
+        .to_vec()
 }
 
 pub fn fig6_columns(spec: &Spec) -> Vec<Column> {
@@ -115,7 +127,13 @@ pub fn fig6_columns(spec: &Spec) -> Vec<Column> {
     let all = table1_columns("fig4");
     // The paper's three curves (plain filter), then semloc's default at
     // RFS(G)'s count, without and with a tempered search.
-    vec![all[3], all[4], all[1], Column { filter: Filter::Adaptive, ..all[4] }, Column { filter: Filter::Tempered, ..all[4] }]
+    vec![
+        all[3],
+        all[4],
+        all[1],
+        Column { filter: Filter::Adaptive, ..all[4] },
+        Column { filter: Filter::Tempered, ..all[4] },
+    ]
 }
 
 /// Every cell of a spec: Table I's grid, then Fig. 6's (without repeats), in a fixed order.
@@ -147,7 +165,11 @@ pub fn cells(spec: &Spec) -> Vec<Cell> {
     }
     if let Some(n) = spec.kidnap_seeds {
         let seeds: Vec<u64> = (1..=n).collect();
-        cells.extend(grid(&[KIDNAP.0.to_string()], kidnap_columns, &seeds).into_iter().map(|c| Cell { kidnap_frame: Some(KIDNAP.1), ..c }));
+        cells.extend(
+            grid(&[KIDNAP.0.to_string()], kidnap_columns, &seeds)
+                .into_iter()
+                .map(|c| Cell { kidnap_frame: Some(KIDNAP.1), ..c }),
+        );
     }
     if let Some(n) = spec.fig6_seeds {
         let seeds: Vec<u64> = (1..=n).collect();
@@ -162,7 +184,8 @@ pub fn cells(spec: &Spec) -> Vec<Cell> {
 
 /// Update time per likelihood method: against particles on fig4, and at fig5's object density.
 pub fn scaling_study(quick: bool, mut progress: impl FnMut(&ScalingRow, f64)) -> Result<Vec<ScalingRow>, EvalError> {
-    let (counts, frames): (&[usize], usize) = if quick { (&[1000, 5000], 12) } else { (&[1000, 5000, 20_000, 50_000, 100_000, 200_000], 25) };
+    let (counts, frames): (&[usize], usize) =
+        if quick { (&[1000, 5000], 12) } else { (&[1000, 5000, 20_000, 50_000, 100_000, 200_000], 25) };
     let mut rows = Vec::new();
     for method in LikelihoodMethod::ALL {
         for (scenario, n) in counts.iter().map(|&n| ("fig4", n)).chain([("fig5", 5000)]) {
@@ -188,7 +211,6 @@ pub fn scaling_study(quick: bool, mut progress: impl FnMut(&ScalingRow, f64)) ->
     Ok(rows)
 }
 
-
 /// Merges shards' results into the whole grid: the same spec, every cell of
 /// the grid exactly once (copies of a cell must agree apart from timing),
 /// scaling rows without repeats. `inputs` are (name, results) in the order given.
@@ -202,7 +224,10 @@ pub fn merge(inputs: Vec<(String, Results)>, command: String) -> Result<Results,
             None => merged = Some(r),
             Some(acc) => {
                 if acc.spec != r.spec {
-                    return Err(EvalError::Merge(format!("{name}: made with a different grid than {first} ({:?} vs {:?})", r.spec, acc.spec)));
+                    return Err(EvalError::Merge(format!(
+                        "{name}: made with a different grid than {first} ({:?} vs {:?})",
+                        r.spec, acc.spec
+                    )));
                 }
                 acc.commands.extend(r.commands);
                 acc.cells.extend(r.cells);
@@ -216,7 +241,12 @@ pub fn merge(inputs: Vec<(String, Results)>, command: String) -> Result<Results,
     for c in std::mem::take(&mut r.cells) {
         match by_cell.get(&c.cell) {
             Some(prev) if prev.without_timing() != c.without_timing() => {
-                return Err(EvalError::Merge(format!("two inputs hold different results for {} {} seed {}", c.cell.scenario, c.cell.column.label(), c.cell.seed)));
+                return Err(EvalError::Merge(format!(
+                    "two inputs hold different results for {} {} seed {}",
+                    c.cell.scenario,
+                    c.cell.column.label(),
+                    c.cell.seed
+                )));
             }
             Some(_) => {}
             None => {
@@ -225,8 +255,11 @@ pub fn merge(inputs: Vec<(String, Results)>, command: String) -> Result<Results,
         }
     }
     let grid = cells(&r.spec);
-    let missing: Vec<String> =
-        grid.iter().filter(|c| !by_cell.contains_key(c)).map(|c| format!("{} {} seed {}", c.scenario, c.column.label(), c.seed)).collect();
+    let missing: Vec<String> = grid
+        .iter()
+        .filter(|c| !by_cell.contains_key(c))
+        .map(|c| format!("{} {} seed {}", c.scenario, c.column.label(), c.seed))
+        .collect();
     if !missing.is_empty() {
         return Err(EvalError::Merge(format!(
             "the inputs (shards {:?}) lack {} of the grid's {} runs, e.g. {}: a shard is missing",
@@ -256,7 +289,10 @@ pub fn tables_markdown(r: &Results) -> String {
     let table_cells: Vec<CellResult> = r
         .cells
         .iter()
-        .filter(|c| c.cell.seed <= r.spec.seeds && (r.spec.quick || (!r.spec.skip_table1 && r.spec.scenarios.contains(&c.cell.scenario))))
+        .filter(|c| {
+            c.cell.seed <= r.spec.seeds
+                && (r.spec.quick || (!r.spec.skip_table1 && r.spec.scenarios.contains(&c.cell.scenario)))
+        })
         .filter(|c| c.cell.column.filter == Filter::Plain && c.cell.kidnap_frame.is_none())
         .cloned()
         .collect();
@@ -272,7 +308,10 @@ pub fn tables_markdown(r: &Results) -> String {
         .cells
         .iter()
         .filter(|c| c.cell.kidnap_frame.is_none() && c.cell.seed <= r.spec.global_seeds.unwrap_or(0))
-        .filter(|c| GLOBAL_SCENARIOS.contains(&c.cell.scenario.as_str()) && global_columns(&c.cell.scenario).contains(&c.cell.column))
+        .filter(|c| {
+            GLOBAL_SCENARIOS.contains(&c.cell.scenario.as_str())
+                && global_columns(&c.cell.scenario).contains(&c.cell.column)
+        })
         .cloned()
         .collect();
     let global_md = if global.is_empty() { String::new() } else { table::global_markdown(&global) };
@@ -280,20 +319,52 @@ pub fn tables_markdown(r: &Results) -> String {
         .cells
         .iter()
         .filter(|c| c.cell.kidnap_frame.is_none() && c.cell.seed <= r.spec.realistic_seeds.unwrap_or(0))
-        .filter(|c| REALISTIC_SCENARIOS.contains(&c.cell.scenario.as_str()) && realistic_columns(&c.cell.scenario).contains(&c.cell.column))
+        .filter(|c| {
+            REALISTIC_SCENARIOS.contains(&c.cell.scenario.as_str())
+                && realistic_columns(&c.cell.scenario).contains(&c.cell.column)
+        })
         .cloned()
         .collect();
     let realistic_md = if realistic.is_empty() { String::new() } else { table::realistic_markdown(&realistic) };
     let kidnapped: Vec<CellResult> = r.cells.iter().filter(|c| c.cell.kidnap_frame.is_some()).cloned().collect();
     let kidnap_md = if kidnapped.is_empty() { String::new() } else { table::kidnap_markdown(&kidnapped) };
     let studies = [
-        ("Global localization (beyond the paper)", &global_md, format!("Fresh simulations of seeds 1..={}, global start, RFS, at most {} particles: semloc's default filter (`adaptive`), the paper's plain filter at the same particle count, and the default with each technique off in turn; then the default and the plain filter at Table I's RFS(G) particle count (hallway 3K, fig4 5K, fig9 24K; the paper's RFS(G) PE / OE there: 0.26 m / 2.69 deg on its real hallway data, 0.72 m / 9.17 deg, 2.35 m / 4.05 deg). `converged within 60 s`: 10 consecutive frames under 1 m, the last of them at most 60 s into the recording. RMSE after convergence: from the first of those frames to the end. Where the map repeats itself (fig9), the `exact alias posterior` row is no filter: each frame it takes the true path or the copy of it shifted by one tile that the exact posterior over those copies favours (its MAP; `eval::alias`; the truth only when it leads outright, a tie counts as the copy), about where an exact filter's heaviest mode would be. It is not a strict bound: a filter may land on the truth by chance where the copies tie or the truth trails narrowly.", r.spec.global_seeds.unwrap_or(0), crate::filter::DEFAULT_PARTICLES)),
-        ("Sim to real (beyond the paper)", &realistic_md, format!("Fresh simulations of seeds 1..={}: hallway, fig4 and office as the filter's models draw them, and each `-realistic` variant, which departs from them as real robots' recordings do (`sim::Realism::REALISTIC`, docs/recordings.md, \"Realism\": wheels 3 % and 1 % off their radius, a 5 mrad/s gyro bias that wanders, 4096-tick encoders, 3 ms stamp jitter and 1 % of the IMU and encoder samples lost, objects 0.7 m wide seen at the image edge with box centres clipped to it, scores from other densities than the model's, 5 % duplicate detections). RFS; semloc's default filter (at most {} particles) and the plain reference (`FilterParams::reference`: Algorithm 1, eq. (8) exact, noise of 5 % + 2 cm and 5 % + 1 deg per frame, the weighted mean, {} particles), from a local start (1 m / 30 deg) and a global one. Errors against the true pose. `diverged`: runs with 3 consecutive frames over 2 m after converging. `false lost`: the filter's own `lost` reports while its estimate is within 2 m of the truth, per 1,000 frames after convergence.", r.spec.realistic_seeds.unwrap_or(0), crate::filter::DEFAULT_PARTICLES, crate::filter::REFERENCE_PARTICLES)),
-        ("Kidnapping", &kidnap_md, format!("{} from a local start; just before frame {} the robot is carried to the mirror image of its pose through the map's centre, turned round (`eval::kidnap_pose`), {} frames in all. `stopped reporting converged`: frames from the kidnapping to the filter's own first report of `uncertain` or `lost` (no ground truth used); `reported lost`: runs with a `lost` report after the kidnapping, and frames to it. `re-converged`: 10 consecutive frames under 1 m after the kidnapping, seconds from the kidnapping to the last of them. No report before the kidnapping is about a kidnapping. The `likelihood ratio knowing both poses` row is no filter but a clairvoyant reference (`eval::kidnap`): it knows the true pose and the stale track, and raises an alarm when Page's CUSUM of each frame's exact log-likelihood ratio (eq. (8)) of the other pose against the one it believes (the truth, then the stale track) reaches {} nats; its mean run to a false alarm is at least e^{} frames (up to the simulator's truncation of bearings at the field of view). For identically distributed frames no detector has a smaller worst-case mean delay at the same false-alarm rate (Lorden 1971; Moustakides 1986). It is a reference, not a bound: one run of another detector may alarm sooner by chance, and these frames are not identically distributed, so another detector may be sooner even on average. It never re-localises.", KIDNAP.0, KIDNAP.1, KIDNAP.2, super::kidnap::CLAIRVOYANT_THRESHOLD_NATS, super::kidnap::CLAIRVOYANT_THRESHOLD_NATS)),
+        (
+            "Global localization (beyond the paper)",
+            &global_md,
+            format!(
+                "Fresh simulations of seeds 1..={}, global start, RFS, at most {} particles: semloc's default filter (`adaptive`), the paper's plain filter at the same particle count, and the default with each technique off in turn; then the default and the plain filter at Table I's RFS(G) particle count (hallway 3K, fig4 5K, fig9 24K; the paper's RFS(G) PE / OE there: 0.26 m / 2.69 deg on its real hallway data, 0.72 m / 9.17 deg, 2.35 m / 4.05 deg). `converged within 60 s`: 10 consecutive frames under 1 m, the last of them at most 60 s into the recording. RMSE after convergence: from the first of those frames to the end. Where the map repeats itself (fig9), the `exact alias posterior` row is no filter: each frame it takes the true path or the copy of it shifted by one tile that the exact posterior over those copies favours (its MAP; `eval::alias`; the truth only when it leads outright, a tie counts as the copy), about where an exact filter's heaviest mode would be. It is not a strict bound: a filter may land on the truth by chance where the copies tie or the truth trails narrowly.",
+                r.spec.global_seeds.unwrap_or(0),
+                crate::filter::DEFAULT_PARTICLES
+            ),
+        ),
+        (
+            "Sim to real (beyond the paper)",
+            &realistic_md,
+            format!(
+                "Fresh simulations of seeds 1..={}: hallway, fig4 and office as the filter's models draw them, and each `-realistic` variant, which departs from them as real robots' recordings do (`sim::Realism::REALISTIC`, docs/recordings.md, \"Realism\": wheels 3 % and 1 % off their radius, a 5 mrad/s gyro bias that wanders, 4096-tick encoders, 3 ms stamp jitter and 1 % of the IMU and encoder samples lost, objects 0.7 m wide seen at the image edge with box centres clipped to it, scores from other densities than the model's, 5 % duplicate detections). RFS; semloc's default filter (at most {} particles) and the plain reference (`FilterParams::reference`: Algorithm 1, eq. (8) exact, noise of 5 % + 2 cm and 5 % + 1 deg per frame, the weighted mean, {} particles), from a local start (1 m / 30 deg) and a global one. Errors against the true pose. `diverged`: runs with 3 consecutive frames over 2 m after converging. `false lost`: the filter's own `lost` reports while its estimate is within 2 m of the truth, per 1,000 frames after convergence.",
+                r.spec.realistic_seeds.unwrap_or(0),
+                crate::filter::DEFAULT_PARTICLES,
+                crate::filter::REFERENCE_PARTICLES
+            ),
+        ),
+        (
+            "Kidnapping",
+            &kidnap_md,
+            format!(
+                "{} from a local start; just before frame {} the robot is carried to the mirror image of its pose through the map's centre, turned round (`eval::kidnap_pose`), {} frames in all. `stopped reporting converged`: frames from the kidnapping to the filter's own first report of `uncertain` or `lost` (no ground truth used); `reported lost`: runs with a `lost` report after the kidnapping, and frames to it. `re-converged`: 10 consecutive frames under 1 m after the kidnapping, seconds from the kidnapping to the last of them. No report before the kidnapping is about a kidnapping. The `likelihood ratio knowing both poses` row is no filter but a clairvoyant reference (`eval::kidnap`): it knows the true pose and the stale track, and raises an alarm when Page's CUSUM of each frame's exact log-likelihood ratio (eq. (8)) of the other pose against the one it believes (the truth, then the stale track) reaches {} nats; its mean run to a false alarm is at least e^{} frames (up to the simulator's truncation of bearings at the field of view). For identically distributed frames no detector has a smaller worst-case mean delay at the same false-alarm rate (Lorden 1971; Moustakides 1986). It is a reference, not a bound: one run of another detector may alarm sooner by chance, and these frames are not identically distributed, so another detector may be sooner even on average. It never re-localises.",
+                KIDNAP.0,
+                KIDNAP.1,
+                KIDNAP.2,
+                super::kidnap::CLAIRVOYANT_THRESHOLD_NATS,
+                super::kidnap::CLAIRVOYANT_THRESHOLD_NATS
+            ),
+        ),
     ];
     for (title, md, text) in studies {
         if !md.is_empty() {
-            table_md.push_str(&format!("{}## {title}\n\n{text}\n\n{md}\n", if table_md.is_empty() { "" } else { "\n" }));
+            table_md
+                .push_str(&format!("{}## {title}\n\n{text}\n\n{md}\n", if table_md.is_empty() { "" } else { "\n" }));
         }
     }
     table_md
@@ -306,7 +377,12 @@ pub fn fig6_curves(r: &Results) -> Vec<(String, Vec<(usize, f64, f64)>)> {
     }
     fig6_columns(&r.spec)
         .into_iter()
-        .map(|column| (format!("{} {}K", column.label(), column.particles as f64 / 1000.0), super::rmse_per_iteration(&fig6_runs(r, column))))
+        .map(|column| {
+            (
+                format!("{} {}K", column.label(), column.particles as f64 / 1000.0),
+                super::rmse_per_iteration(&fig6_runs(r, column)),
+            )
+        })
         .collect()
 }
 
@@ -327,8 +403,16 @@ pub struct PageLinks {
 
 /// The results page (docs/results.md): the commands, Table I, the studies, Fig. 6 and the scaling study.
 /// `cores`: the machine's, for the timing note.
-pub fn results_page(r: &Results, table_md: &str, links: &PageLinks, fig6: &[(String, Vec<(usize, f64, f64)>)], cores: usize) -> String {
-    let mut s = String::from("# Evaluation results\n\nGenerated by `semloc eval` (do not edit by hand); made with (a merge lists its shards' commands, then its own):\n\n```\n");
+pub fn results_page(
+    r: &Results,
+    table_md: &str,
+    links: &PageLinks,
+    fig6: &[(String, Vec<(usize, f64, f64)>)],
+    cores: usize,
+) -> String {
+    let mut s = String::from(
+        "# Evaluation results\n\nGenerated by `semloc eval` (do not edit by hand); made with (a merge lists its shards' commands, then its own):\n\n```\n",
+    );
     for c in &r.commands {
         s.push_str(c);
         s.push('\n');
@@ -351,7 +435,10 @@ pub fn results_page(r: &Results, table_md: &str, links: &PageLinks, fig6: &[(Str
         let curves = if r.spec.quick {
             "the quick grid's two columns with the paper's plain filter".to_string()
         } else {
-            format!("the paper's three curves with its plain filter, and semloc's default filter (`adaptive`) from the same global start with as many particles, without and with a tempered search (`FilterParams::search_tempering` = {}: the likelihood to that power until the first convergence, off by default)", crate::filter::FilterParams::SEARCH_TEMPERING)
+            format!(
+                "the paper's three curves with its plain filter, and semloc's default filter (`adaptive`) from the same global start with as many particles, without and with a tempered search (`FilterParams::search_tempering` = {}: the likelihood to that power until the first convergence, off by default)",
+                crate::filter::FilterParams::SEARCH_TEMPERING
+            )
         };
         s.push_str(&format!("## Fig. 6\n\nRMSE per iteration across {} seeds of fig4 ([CSV]({}), plot below): {curves}. Per-seed PE / OE as Table I's (the error averaged over all frames of a run); the paper's Table I gives RFS(G) with 5K particles on its Fig. 4 scene PE 0.72 m, OE 9.17 deg.\n\n", r.spec.fig6_seeds.unwrap_or(0), links.fig6_csv));
         s.push_str(&format!("![Fig. 6]({})\n\n", links.fig6_png));
@@ -390,7 +477,10 @@ pub fn results_page(r: &Results, table_md: &str, links: &PageLinks, fig6: &[(Str
                 (None, Some(e)) => e.replace(['|', '\n'], " "),
                 (None, None) => "-".into(),
             };
-            s.push_str(&format!("| {} | {} | {} | {:.1} / {:.1} | {t} |\n", row.scenario, row.method, row.particles, row.objects_per_frame, row.detections_per_frame));
+            s.push_str(&format!(
+                "| {} | {} | {} | {:.1} / {:.1} | {t} |\n",
+                row.scenario, row.method, row.particles, row.objects_per_frame, row.detections_per_frame
+            ));
         }
     }
     s

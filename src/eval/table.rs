@@ -12,9 +12,27 @@ use super::{CellResult, ColumnSummary, ScalingRow};
 /// real-robot column.
 pub fn paper_table1(scenario: &str) -> Option<[(f64, f64, f64, f64); 5]> {
     Some(match scenario {
-        "hallway" => [(0.5, 0.26, 2.54, 0.023), (3.0, 22.9, 107.0, 0.060), (40.0, 0.31, 2.75, 0.600), (0.5, 0.26, 2.67, 0.065), (3.0, 0.26, 2.69, 0.320)],
-        "fig4" => [(0.5, 15.3, 67.0, 0.012), (5.0, 24.9, 68.8, 0.062), (100.0, 17.3, 72.8, 1.100), (0.5, 0.32, 4.58, 0.042), (5.0, 0.72, 9.17, 0.400)],
-        "fig9" => [(0.5, 0.27, 3.68, 0.027), (24.0, 48.8, 112.0, 0.760), (100.0, 26.9, 74.9, 3.340), (0.5, 0.11, 2.08, 0.062), (24.0, 2.35, 4.05, 2.620)],
+        "hallway" => [
+            (0.5, 0.26, 2.54, 0.023),
+            (3.0, 22.9, 107.0, 0.060),
+            (40.0, 0.31, 2.75, 0.600),
+            (0.5, 0.26, 2.67, 0.065),
+            (3.0, 0.26, 2.69, 0.320),
+        ],
+        "fig4" => [
+            (0.5, 15.3, 67.0, 0.012),
+            (5.0, 24.9, 68.8, 0.062),
+            (100.0, 17.3, 72.8, 1.100),
+            (0.5, 0.32, 4.58, 0.042),
+            (5.0, 0.72, 9.17, 0.400),
+        ],
+        "fig9" => [
+            (0.5, 0.27, 3.68, 0.027),
+            (24.0, 48.8, 112.0, 0.760),
+            (100.0, 26.9, 74.9, 3.340),
+            (0.5, 0.11, 2.08, 0.062),
+            (24.0, 2.35, 4.05, 2.620),
+        ],
         _ => return None,
     })
 }
@@ -36,18 +54,31 @@ pub fn table1_markdown(summaries: &[ColumnSummary]) -> String {
     }
     for scenario in scenarios {
         let cols: Vec<&ColumnSummary> = summaries.iter().filter(|s| s.scenario == scenario).collect();
-        let _ = writeln!(out, "| {scenario} | metric | {} |", cols.iter().map(|c| c.column.label()).collect::<Vec<_>>().join(" | "));
+        let _ = writeln!(
+            out,
+            "| {scenario} | metric | {} |",
+            cols.iter().map(|c| c.column.label()).collect::<Vec<_>>().join(" | ")
+        );
         let _ = writeln!(out, "|---|---|{}", "---|".repeat(cols.len()));
         let paper = paper_table1(scenario).filter(|_| cols.len() == 5);
-        let row = |out: &mut String, name: &str, ours: &dyn Fn(&ColumnSummary) -> String, theirs: Option<&dyn Fn(&(f64, f64, f64, f64)) -> String>| {
-            let _ = writeln!(out, "| semloc | {name} | {} |", cols.iter().map(|c| ours(c)).collect::<Vec<_>>().join(" | "));
+        let row = |out: &mut String,
+                   name: &str,
+                   ours: &dyn Fn(&ColumnSummary) -> String,
+                   theirs: Option<&dyn Fn(&(f64, f64, f64, f64)) -> String>| {
+            let _ =
+                writeln!(out, "| semloc | {name} | {} |", cols.iter().map(|c| ours(c)).collect::<Vec<_>>().join(" | "));
             if let (Some(p), Some(f)) = (paper, theirs) {
                 let _ = writeln!(out, "| paper | {name} | {} |", p.iter().map(f).collect::<Vec<_>>().join(" | "));
             }
         };
         row(&mut out, "NP [K]", &|c| np(c.column.particles), Some(&|p| format!("{:.2}", p.0)));
         row(&mut out, "PE [m]", &|c| format!("{:.2} +- {:.2}", c.pe_m.mean, c.pe_m.std), Some(&|p| format!("{}", p.1)));
-        row(&mut out, "OE [deg]", &|c| format!("{:.2} +- {:.2}", c.oe_deg.mean, c.oe_deg.std), Some(&|p| format!("{}", p.2)));
+        row(
+            &mut out,
+            "OE [deg]",
+            &|c| format!("{:.2} +- {:.2}", c.oe_deg.mean, c.oe_deg.std),
+            Some(&|p| format!("{}", p.2)),
+        );
         row(&mut out, "UT [s]", &|c| format!("{:.4}", c.ut_ms.mean / 1000.0), Some(&|p| format!("{}", p.3)));
         row(&mut out, "converged", &|c| format!("{}/{}", c.converged, c.seeds), None);
         out.push('\n');
@@ -146,7 +177,11 @@ pub fn global_markdown(results: &[CellResult]) -> String {
 pub fn false_lost(r: &CellResult) -> (usize, usize) {
     let Some(c) = r.convergence_frame else { return (0, 0) };
     let near = crate::replay::DivergenceParams::default().diverge_m;
-    let false_reports = r.lost_frames.iter().filter(|f| **f >= c && r.position_errors_m.get(**f as usize - 1).is_some_and(|e| *e < near)).count();
+    let false_reports = r
+        .lost_frames
+        .iter()
+        .filter(|f| **f >= c && r.position_errors_m.get(**f as usize - 1).is_some_and(|e| *e < near))
+        .count();
     (false_reports, r.frames + 1 - c as usize)
 }
 
@@ -172,7 +207,11 @@ pub fn realistic_markdown(results: &[CellResult]) -> String {
             mean(&after),
             if worst.is_nan() { "-".into() } else { format!("{worst:.3}") },
             rs.len(),
-            if frames == 0 { "-".into() } else { format!("{:.2} ({lost} in {frames})", 1000.0 * lost as f64 / frames as f64) },
+            if frames == 0 {
+                "-".into()
+            } else {
+                format!("{:.2} ({lost} in {frames})", 1000.0 * lost as f64 / frames as f64)
+            },
             spread(&rs.iter().map(|r| r.pe_m).collect::<Vec<_>>()),
             spread(&rs.iter().map(|r| r.oe_deg).collect::<Vec<_>>()),
             rs.iter().map(|r| r.mean_particles).sum::<f64>() / rs.len().max(1) as f64,
@@ -194,21 +233,31 @@ pub fn kidnap_markdown(results: &[CellResult]) -> String {
         let kf = kidnap_frame(&rs);
         let to_report: Vec<f64> = rs.iter().filter_map(|r| first_after(&r.unconverged_frames, kf)).collect();
         let to_lost: Vec<f64> = rs.iter().filter_map(|r| first_after(&r.lost_frames, kf)).collect();
-        let before = |f: fn(&CellResult) -> &Vec<u64>| rs.iter().map(|r| f(r).iter().filter(|x| **x < kf).count()).sum::<usize>();
+        let before = |f: fn(&CellResult) -> &Vec<u64>| {
+            rs.iter().map(|r| f(r).iter().filter(|x| **x < kf).count()).sum::<usize>()
+        };
         let reconverged = if column.filter.is_oracle() {
             "- | - | -".to_string()
         } else {
             let after: Vec<f64> = rs.iter().filter_map(|r| r.reconverged_after_s).collect();
             let rmse: Vec<f64> = rs
                 .iter()
-                .filter_map(|r| r.reconvergence_frame.and_then(|f| crate::stats::ErrorStats::of(&r.position_errors_m[f as usize - 1..]).map(|e| e.rmse)))
+                .filter_map(|r| {
+                    r.reconvergence_frame.and_then(|f| {
+                        crate::stats::ErrorStats::of(&r.position_errors_m[f as usize - 1..]).map(|e| e.rmse)
+                    })
+                })
                 .collect();
             format!(
                 "{}/{} | {} | {}",
                 after.iter().filter(|t| **t <= CONVERGE_WITHIN_S).count(),
                 rs.len(),
                 median_of(&after),
-                if rmse.is_empty() { "-".into() } else { format!("{:.3}", rmse.iter().sum::<f64>() / rmse.len() as f64) },
+                if rmse.is_empty() {
+                    "-".into()
+                } else {
+                    format!("{:.3}", rmse.iter().sum::<f64>() / rmse.len() as f64)
+                },
             )
         };
         let _ = writeln!(
@@ -264,7 +313,8 @@ fn kidnap_oracle_markdown(results: &[CellResult]) -> String {
             "\nThe likelihood-ratio reference on {scenario} at other thresholds (the same runs; medians over the runs with an alarm after the kidnapping):\n\n| threshold (nats) | false alarms before the kidnapping, all runs | alarm within {REPORT_WITHIN} frames | frames to the alarm, median | frames to the alarm, per seed |\n|---|---|---|---|---|\n"
         );
         for h in crate::eval::kidnap::THRESHOLDS_NATS {
-            let alarms: Vec<Vec<u64>> = rs.iter().map(|r| crate::eval::kidnap::cusum_alarms(&r.log_ratios_nats, h)).collect();
+            let alarms: Vec<Vec<u64>> =
+                rs.iter().map(|r| crate::eval::kidnap::cusum_alarms(&r.log_ratios_nats, h)).collect();
             let delays: Vec<Option<f64>> = alarms.iter().map(|a| first_after(a, kf)).collect();
             let found: Vec<f64> = delays.iter().flatten().copied().collect();
             let _ = writeln!(
@@ -274,11 +324,23 @@ fn kidnap_oracle_markdown(results: &[CellResult]) -> String {
                 within(&found),
                 rs.len(),
                 median_of(&found),
-                rs.iter().zip(&delays).map(|(r, d)| format!("{}: {}", r.cell.seed, d.map_or("-".into(), |d| d.to_string()))).collect::<Vec<_>>().join(", "),
+                rs.iter()
+                    .zip(&delays)
+                    .map(|(r, d)| format!("{}: {}", r.cell.seed, d.map_or("-".into(), |d| d.to_string())))
+                    .collect::<Vec<_>>()
+                    .join(", "),
             );
         }
-        let peaks: Vec<String> =
-            rs.iter().map(|r| format!("{}: {:.2}", r.cell.seed, crate::eval::kidnap::peak_cusum(&r.log_ratios_nats, kf as usize, REPORT_WITHIN as usize + 1))).collect();
+        let peaks: Vec<String> = rs
+            .iter()
+            .map(|r| {
+                format!(
+                    "{}: {:.2}",
+                    r.cell.seed,
+                    crate::eval::kidnap::peak_cusum(&r.log_ratios_nats, kf as usize, REPORT_WITHIN as usize + 1)
+                )
+            })
+            .collect();
         let _ = writeln!(
             out,
             "\nEvidence for a report within {REPORT_WITHIN} frames: the peak of the reference's CUSUM started afresh at the kidnapping, over frames {kf}-{} (nats; a report within {REPORT_WITHIN} frames at threshold h needs a peak of at least h), per seed: {}.",

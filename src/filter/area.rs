@@ -41,10 +41,17 @@ impl MappedArea {
             Some(m) => {
                 let (dx, dy) = ((hi[0] - lo[0]) / AREA_GRID as f64, (hi[1] - lo[1]) / AREA_GRID as f64);
                 let inside = (0..AREA_GRID * AREA_GRID)
-                    .filter(|k| m.in_mapped_area([lo[0] + (k % AREA_GRID) as f64 * dx + 0.5 * dx, lo[1] + (k / AREA_GRID) as f64 * dy + 0.5 * dy]))
+                    .filter(|k| {
+                        m.in_mapped_area([
+                            lo[0] + (k % AREA_GRID) as f64 * dx + 0.5 * dx,
+                            lo[1] + (k / AREA_GRID) as f64 * dy + 0.5 * dy,
+                        ])
+                    })
                     .count();
                 if inside == 0 {
-                    return Err(super::FilterError::InvalidParams("the map's declared bounds and free space do not overlap: the robot would be nowhere".into()));
+                    return Err(super::FilterError::InvalidParams(
+                        "the map's declared bounds and free space do not overlap: the robot would be nowhere".into(),
+                    ));
                 }
                 box_area * inside as f64 / (AREA_GRID * AREA_GRID) as f64
             }
@@ -80,7 +87,10 @@ impl MappedArea {
         let ([x0, y0], [x1, y1]) = (self.lo, self.hi);
         let mut p = [x0, y0];
         for _ in 0..MAX_TRIES {
-            p = [if x1 > x0 { rng.random_range(x0..x1) } else { x0 }, if y1 > y0 { rng.random_range(y0..y1) } else { y0 }];
+            p = [
+                if x1 > x0 { rng.random_range(x0..x1) } else { x0 },
+                if y1 > y0 { rng.random_range(y0..y1) } else { y0 },
+            ];
             if self.contains(p) {
                 break;
             }
@@ -98,11 +108,17 @@ mod tests {
 
     #[test]
     fn draws_stay_inside_and_the_area_is_measured() {
-        let map = SemanticMap::new(vec!["door".into()], vec![Landmark { id: 0, class: ClassId(0), position: [5.0, 5.0], yaw_rad: 0.0 }])
-            .unwrap()
-            // Two overlapping corridors: an L of 10 x 2 and 2 x 10 sharing a 2 x 2 corner (area 36).
-            .with_free_space(vec![vec![[0.0, 0.0], [10.0, 0.0], [10.0, 2.0], [0.0, 2.0]], vec![[0.0, 0.0], [2.0, 0.0], [2.0, 10.0], [0.0, 10.0]]])
-            .unwrap();
+        let map = SemanticMap::new(
+            vec!["door".into()],
+            vec![Landmark { id: 0, class: ClassId(0), position: [5.0, 5.0], yaw_rad: 0.0 }],
+        )
+        .unwrap()
+        // Two overlapping corridors: an L of 10 x 2 and 2 x 10 sharing a 2 x 2 corner (area 36).
+        .with_free_space(vec![
+            vec![[0.0, 0.0], [10.0, 0.0], [10.0, 2.0], [0.0, 2.0]],
+            vec![[0.0, 0.0], [2.0, 0.0], [2.0, 10.0], [0.0, 10.0]],
+        ])
+        .unwrap();
         let (lo, hi) = map.robot_bounds().unwrap();
         let a = MappedArea::new(&map, lo, hi, true).unwrap();
         assert!((a.area_m2() - 36.0).abs() < 0.5, "{}", a.area_m2());

@@ -124,7 +124,11 @@ impl PredictiveCheck {
 
     /// How far `evidence` is from `search_from` to the threshold, in [0, 1].
     pub fn suspicion(&self, evidence: f64) -> f64 {
-        if self.threshold <= self.search_from { 0.0 } else { ((evidence - self.search_from) / (self.threshold - self.search_from)).clamp(0.0, 1.0) }
+        if self.threshold <= self.search_from {
+            0.0
+        } else {
+            ((evidence - self.search_from) / (self.threshold - self.search_from)).clamp(0.0, 1.0)
+        }
     }
 
     /// A frame's shortfall in standard deviations, capped at 3.
@@ -206,35 +210,24 @@ pub fn residual(
     let replicated: Option<Vec<f64>> = (0..picks.len())
         .into_par_iter()
         .with_min_len(8)
-        .map_init(
-            Scratch::default,
-            |scratch, m| {
-                let mut rng = stream(seed, frame, Purpose::Check, m as u64);
-                let z = model.prepare(&scoring.sample(&picks[m], &mut rng)?).ok()?;
-                let lls: Option<Vec<f64>> = views
-                    .iter()
-                    .zip(ids)
-                    .filter(|(_, id)| **id != ids[m])
-                    .map(|(v, _)| scoring.log_likelihood(v, &z, scratch))
-                    .collect();
-                let r = log_mean_exp(&lls?) - log_clutter_only(model, z.len());
-                (!r.is_nan() && r != f64::INFINITY).then_some(r)
-            },
-        )
+        .map_init(Scratch::default, |scratch, m| {
+            let mut rng = stream(seed, frame, Purpose::Check, m as u64);
+            let z = model.prepare(&scoring.sample(&picks[m], &mut rng)?).ok()?;
+            let lls: Option<Vec<f64>> = views
+                .iter()
+                .zip(ids)
+                .filter(|(_, id)| **id != ids[m])
+                .map(|(v, _)| scoring.log_likelihood(v, &z, scratch))
+                .collect();
+            let r = log_mean_exp(&lls?) - log_clutter_only(model, z.len());
+            (!r.is_nan() && r != f64::INFINITY).then_some(r)
+        })
         .collect();
     // A replicated set no other pose explains at all is the worst fit of `status`.
-    let replicated: Vec<f64> = replicated?
-        .into_iter()
-        .map(|r| r.max(WORST_FIT_NATS))
-        .collect();
+    let replicated: Vec<f64> = replicated?.into_iter().map(|r| r.max(WORST_FIT_NATS)).collect();
     let n = replicated.len() as f64;
     let expected = replicated.iter().sum::<f64>() / n;
-    let sd = (replicated
-        .iter()
-        .map(|r| (r - expected).powi(2))
-        .sum::<f64>()
-        / (n - 1.0))
-        .sqrt();
+    let sd = (replicated.iter().map(|r| (r - expected).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
     Some(Residual { fit, expected, sd })
 }
 
@@ -256,10 +249,7 @@ mod tests {
                 yaw_rad: 0.0,
             })
             .collect();
-        (
-            model.clone(),
-            SemanticMap::new(model.classes().to_vec(), landmarks).unwrap(),
-        )
+        (model.clone(), SemanticMap::new(model.classes().to_vec(), landmarks).unwrap())
     }
 
     /// The check's view of a test world: every landmark scored, the pose its own view.
@@ -278,7 +268,9 @@ mod tests {
         }
         fn log_likelihood(&self, x: &Pose2, z: &PreparedDetections, scratch: &mut Scratch) -> Option<f64> {
             let all: Vec<u32> = (0..self.landmarks.len() as u32).collect();
-            set_log_likelihood_among(&self.model, x, &self.landmarks, &all, z, &LikelihoodConfig::default(), scratch).ok().map(|s| s.log_likelihood)
+            set_log_likelihood_among(&self.model, x, &self.landmarks, &all, z, &LikelihoodConfig::default(), scratch)
+                .ok()
+                .map(|s| s.log_likelihood)
         }
     }
 
@@ -296,7 +288,15 @@ mod tests {
         }
 
         /// [`residual`] of a frame at `at` for `picks` (particles `ids`).
-        fn residual(&self, at: &Pose2, picks: &[Pose2], ids: &[usize], rng: &mut ChaCha8Rng, seed: u64, frame: u64) -> Option<Residual> {
+        fn residual(
+            &self,
+            at: &Pose2,
+            picks: &[Pose2],
+            ids: &[usize],
+            rng: &mut ChaCha8Rng,
+            seed: u64,
+            frame: u64,
+        ) -> Option<Residual> {
             let (z, observed) = self.frame(at, picks, rng);
             residual(&self.model, picks, ids, &observed, z.len(), seed, frame, self)
         }
@@ -355,7 +355,9 @@ mod tests {
         let s = Scoring::new();
         // Far outside the map, looking away: no object within range.
         let picks: Vec<Pose2> = (0..32).map(|k| Pose2::new(200.0 + 0.01 * k as f64, 200.0, 0.0)).collect();
-        let r = s.residual(&picks[0], &picks, &(0..32).collect::<Vec<_>>(), &mut stream(3, 1, Purpose::Simulation, 0), 1, 1).unwrap();
+        let r = s
+            .residual(&picks[0], &picks, &(0..32).collect::<Vec<_>>(), &mut stream(3, 1, Purpose::Simulation, 0), 1, 1)
+            .unwrap();
         assert!(r.fit.abs() < 1e-9 && r.expected.abs() < 1e-9 && r.sd < 1e-9, "{r:?}");
         let c = PredictiveCheck::default();
         assert!((c.increment(&r, 0.0) + c.allowance).abs() < 1e-6);
@@ -367,47 +369,27 @@ mod tests {
         let picks: Vec<Pose2> = (0..32).map(|k| Pose2::new(8.0 + 0.02 * k as f64, 6.0, 0.4)).collect();
         let (z, observed) = s.frame(&picks[5], &picks, &mut stream(4, 1, Purpose::Simulation, 0));
         let ids: Vec<usize> = (0..32).collect();
-        let run = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| residual(&s.model, &picks, &ids, &observed, z.len(), 9, 3, &s));
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| residual(&s.model, &picks, &ids, &observed, z.len(), 9, 3, &s))
+        };
         let (one, two) = (run(1).unwrap(), run(2).unwrap());
-        assert_eq!((one.fit.to_bits(), one.expected.to_bits(), one.sd.to_bits()), (two.fit.to_bits(), two.expected.to_bits(), two.sd.to_bits()));
+        assert_eq!(
+            (one.fit.to_bits(), one.expected.to_bits(), one.sd.to_bits()),
+            (two.fit.to_bits(), two.expected.to_bits(), two.sd.to_bits())
+        );
     }
 
     #[test]
     fn an_unexplained_frame_is_the_most_evidence() {
         let c = PredictiveCheck::default();
-        assert_eq!(
-            c.increment(&Residual {
-                fit: 0.0,
-                expected: 0.0,
-                sd: 0.0
-            }, 0.0),
-            -c.allowance
-        );
-        assert_eq!(
-            c.increment(&Residual {
-                fit: f64::NEG_INFINITY,
-                expected: 2.0,
-                sd: 1.0
-            }, 0.0),
-            3.0 - c.allowance
-        );
-        assert_eq!(
-            c.increment(&Residual {
-                fit: -40.0,
-                expected: 2.0,
-                sd: 1.0
-            }, 0.0),
-            3.0 - c.allowance
-        );
-        assert!(
-            (c.increment(&Residual {
-                fit: 1.0,
-                expected: 2.0,
-                sd: 2.0
-            }, 0.0) - (0.5 - c.allowance))
-                .abs()
-                < 1e-12
-        );
+        assert_eq!(c.increment(&Residual { fit: 0.0, expected: 0.0, sd: 0.0 }, 0.0), -c.allowance);
+        assert_eq!(c.increment(&Residual { fit: f64::NEG_INFINITY, expected: 2.0, sd: 1.0 }, 0.0), 3.0 - c.allowance);
+        assert_eq!(c.increment(&Residual { fit: -40.0, expected: 2.0, sd: 1.0 }, 0.0), 3.0 - c.allowance);
+        assert!((c.increment(&Residual { fit: 1.0, expected: 2.0, sd: 2.0 }, 0.0) - (0.5 - c.allowance)).abs() < 1e-12);
     }
 
     #[test]
@@ -416,7 +398,10 @@ mod tests {
         let r = Residual { fit: 0.0, expected: 1.0, sd: 1.0 };
         assert_eq!(c.increment(&r, 0.0), 1.0 - c.allowance);
         assert_eq!(c.increment(&r, 0.6), 1.0 - 0.6 - c.allowance);
-        assert_eq!((c.suspicion(c.search_from), c.suspicion(0.5 * (c.search_from + c.threshold)), c.suspicion(c.threshold)), (0.0, 0.5, 1.0));
+        assert_eq!(
+            (c.suspicion(c.search_from), c.suspicion(0.5 * (c.search_from + c.threshold)), c.suspicion(c.threshold)),
+            (0.0, 0.5, 1.0)
+        );
         assert_eq!(PredictiveCheck { search_from: c.threshold, ..c }.suspicion(c.threshold), 0.0);
         assert!(PredictiveCheck { baseline_rate: 1.5, ..c }.validate().is_err());
     }

@@ -26,7 +26,13 @@ pub enum PointEstimate {
 impl Estimate {
     /// This estimate reporting `choice` as its pose.
     pub fn reporting(self, choice: PointEstimate) -> Self {
-        Self { pose: match choice { PointEstimate::Cluster => self.robust, PointEstimate::Mean => self.mean }, ..self }
+        Self {
+            pose: match choice {
+                PointEstimate::Cluster => self.robust,
+                PointEstimate::Mean => self.mean,
+            },
+            ..self
+        }
     }
 }
 
@@ -88,13 +94,20 @@ fn weighted_mean_with(poses: &[Pose2], trig: &[(f64, f64)], w: &[f64]) -> (Pose2
 type Cell = (i64, i64, i64);
 
 fn cell_of(p: &Pose2) -> Cell {
-    let sector = ((wrap_angle(p.theta) + std::f64::consts::PI) / (2.0 * std::f64::consts::PI) * HEADING_SECTORS).floor() as i64;
-    ((p.x / CLUSTER_CELL_M).floor() as i64, (p.y / CLUSTER_CELL_M).floor() as i64, sector.rem_euclid(HEADING_SECTORS as i64))
+    let sector =
+        ((wrap_angle(p.theta) + std::f64::consts::PI) / (2.0 * std::f64::consts::PI) * HEADING_SECTORS).floor() as i64;
+    (
+        (p.x / CLUSTER_CELL_M).floor() as i64,
+        (p.y / CLUSTER_CELL_M).floor() as i64,
+        sector.rem_euclid(HEADING_SECTORS as i64),
+    )
 }
 
 fn neighbours((cx, cy, cs): Cell) -> impl Iterator<Item = Cell> {
     let sectors = HEADING_SECTORS as i64;
-    (-1..=1).flat_map(move |dx| (-1..=1).flat_map(move |dy| (-1..=1).map(move |ds| (cx + dx, cy + dy, (cs + ds).rem_euclid(sectors)))))
+    (-1..=1).flat_map(move |dx| {
+        (-1..=1).flat_map(move |dy| (-1..=1).map(move |ds| (cx + dx, cy + dy, (cs + ds).rem_euclid(sectors))))
+    })
 }
 
 /// Whether cell `c` is one of [`neighbours`]`(key)`.
@@ -164,7 +177,9 @@ impl<'a> Cloud<'a> {
             .neighbourhood
             .par_iter()
             .zip(self.cells.par_iter())
-            .map(|(near, &key)| (key, near.iter().map(|&n| if n == u32::MAX { 0.0 } else { mass[n as usize] }).sum::<f64>()))
+            .map(|(near, &key)| {
+                (key, near.iter().map(|&n| if n == u32::MAX { 0.0 } else { mass[n as usize] }).sum::<f64>())
+            })
             .reduce_with(|a, b| match b.1.total_cmp(&a.1) {
                 std::cmp::Ordering::Greater => b,
                 std::cmp::Ordering::Equal if b.0 < a.0 => b,
@@ -173,7 +188,12 @@ impl<'a> Cloud<'a> {
         let (robust, cluster_weight) = match best {
             None => (mean, 0.0),
             Some((key, _)) => {
-                let cw: Vec<f64> = self.cell_of_pose.iter().zip(w).map(|(&c, &wk)| if is_neighbour(key, self.cells[c as usize]) { wk } else { 0.0 }).collect();
+                let cw: Vec<f64> = self
+                    .cell_of_pose
+                    .iter()
+                    .zip(w)
+                    .map(|(&c, &wk)| if is_neighbour(key, self.cells[c as usize]) { wk } else { 0.0 })
+                    .collect();
                 let (m, _) = weighted_mean_with(self.poses, &self.trig, &cw);
                 (m, cw.iter().sum())
             }
@@ -218,11 +238,21 @@ mod tests {
 
     #[test]
     fn a_cloud_estimates_as_the_plain_function_and_the_same_with_any_thread_count() {
-        let poses: Vec<Pose2> = (0..3000).map(|k| Pose2::new((k as f64 * 0.618).fract() * 20.0, (k as f64 * 0.414).fract() * 9.0, (k as f64 * 0.7).sin() * 3.1)).collect();
+        let poses: Vec<Pose2> = (0..3000)
+            .map(|k| {
+                Pose2::new(
+                    (k as f64 * 0.618).fract() * 20.0,
+                    (k as f64 * 0.414).fract() * 9.0,
+                    (k as f64 * 0.7).sin() * 3.1,
+                )
+            })
+            .collect();
         let raw: Vec<f64> = (0..3000).map(|k| 1.0 + (k % 7) as f64).collect();
         let total: f64 = raw.iter().sum();
         let w: Vec<f64> = raw.iter().map(|x| x / total).collect();
-        let run = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| estimate(&poses, &w));
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| estimate(&poses, &w))
+        };
         let (one, two) = (run(1), run(2));
         assert_eq!(format!("{one:?}"), format!("{two:?}"));
         // The mean and covariance written out directly.
@@ -231,7 +261,11 @@ mod tests {
         let mt = sum(&|p| p.theta.sin()).atan2(sum(&|p| p.theta.cos()));
         let cxy = sum(&|p| (p.x - mx) * (p.y - my));
         let ctt = sum(&|p| wrap_angle(p.theta - mt).powi(2));
-        assert!((one.mean.x - mx).abs() < 1e-12 && (one.mean.y - my).abs() < 1e-12 && (one.mean.theta - mt).abs() < 1e-12, "{:?}", one.mean);
+        assert!(
+            (one.mean.x - mx).abs() < 1e-12 && (one.mean.y - my).abs() < 1e-12 && (one.mean.theta - mt).abs() < 1e-12,
+            "{:?}",
+            one.mean
+        );
         assert!((one.covariance[(0, 1)] - cxy).abs() < 1e-9 && (one.covariance[(2, 2)] - ctt).abs() < 1e-9);
         assert!(one.cluster_weight > 0.0 && one.cluster_weight < 1.0);
     }
@@ -248,7 +282,11 @@ mod tests {
                 1 => (8.0, 1.0, 0.2),
                 _ => (5.0, 7.0, -1.5),
             };
-            poses.push(Pose2::new(cx + (t * 0.37).sin() * 1.4, cy + (t * 0.91).cos() * 1.4, wrap_angle(ch + (t * 0.53).sin() * 0.9)));
+            poses.push(Pose2::new(
+                cx + (t * 0.37).sin() * 1.4,
+                cy + (t * 0.91).cos() * 1.4,
+                wrap_angle(ch + (t * 0.53).sin() * 0.9),
+            ));
         }
         let raw: Vec<f64> = (0..600).map(|k| if k % 17 == 0 { 0.0 } else { [1.0, 1.6, 1.3][k % 3] }).collect();
         let total: f64 = raw.iter().sum();
@@ -256,19 +294,31 @@ mod tests {
         let e = estimate(&poses, &w);
         // Brute force: every particle's cell as a centre, its neighbourhood's weight summed over all particles.
         let cells: Vec<Cell> = poses.iter().map(cell_of).collect();
-        let score = |key: Cell| cells.iter().zip(&w).filter(|(c, _)| is_neighbour(key, **c)).map(|(_, wk)| wk).sum::<f64>();
+        let score =
+            |key: Cell| cells.iter().zip(&w).filter(|(c, _)| is_neighbour(key, **c)).map(|(_, wk)| wk).sum::<f64>();
         let scores: Vec<(Cell, f64)> = cells.iter().map(|&c| (c, score(c))).collect();
         let weight = scores.iter().map(|s| s.1).fold(0.0, f64::max);
         assert!((e.cluster_weight - weight).abs() < 1e-12, "{} vs {weight}", e.cluster_weight);
         // The robust estimate is the mean of one of the heaviest
         // neighbourhoods (ties within rounding may go either way).
         let robust_of = |key: Cell| {
-            let cw: Vec<f64> = cells.iter().zip(&w).map(|(c, wk)| if is_neighbour(key, *c) { *wk } else { 0.0 }).collect();
+            let cw: Vec<f64> =
+                cells.iter().zip(&w).map(|(c, wk)| if is_neighbour(key, *c) { *wk } else { 0.0 }).collect();
             weighted_mean(&poses, &cw).0
         };
-        let close = |a: Pose2, b: Pose2| (a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9 && wrap_angle(a.theta - b.theta).abs() < 1e-9;
-        assert!(scores.iter().filter(|s| s.1 > weight - 1e-12).any(|s| close(e.robust, robust_of(s.0))), "{:?}", e.robust);
-        assert!((e.robust.x - 8.0).abs() < 1.5 && (e.robust.y - 1.0).abs() < 1.5, "in the heaviest blob, at (8, 1): {:?}", e.robust);
+        let close = |a: Pose2, b: Pose2| {
+            (a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9 && wrap_angle(a.theta - b.theta).abs() < 1e-9
+        };
+        assert!(
+            scores.iter().filter(|s| s.1 > weight - 1e-12).any(|s| close(e.robust, robust_of(s.0))),
+            "{:?}",
+            e.robust
+        );
+        assert!(
+            (e.robust.x - 8.0).abs() < 1.5 && (e.robust.y - 1.0).abs() < 1.5,
+            "in the heaviest blob, at (8, 1): {:?}",
+            e.robust
+        );
     }
 
     #[test]

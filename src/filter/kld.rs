@@ -56,7 +56,13 @@ impl KldSampling {
             && self.bin_rad > 0.0
             && self.bin_rad.is_finite()
             && self.min_particles >= 1;
-        if ok { Ok(()) } else { Err(super::FilterError::InvalidParams(format!("KLD sampling needs eps > 0, finite z, bins > 0 and min_particles >= 1, got {self:?}"))) }
+        if ok {
+            Ok(())
+        } else {
+            Err(super::FilterError::InvalidParams(format!(
+                "KLD sampling needs eps > 0, finite z, bins > 0 and min_particles >= 1, got {self:?}"
+            )))
+        }
     }
 
     /// Fox's bound `n(k)` for `k` occupied bins.
@@ -119,8 +125,11 @@ mod tests {
     fn concentrated_clouds_need_fewer_particles() {
         let kld = KldSampling { min_particles: 100, ..Default::default() };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let spread: Vec<Pose2> = (0..20_000).map(|k| Pose2::new((k % 150) as f64 * 0.2, (k / 150) as f64 * 0.2, (k % 7) as f64 - 3.0)).collect();
-        let tight: Vec<Pose2> = (0..20_000).map(|k| Pose2::new(5.0 + (k % 10) as f64 * 0.03, 5.0 + (k % 13) as f64 * 0.03, 0.1)).collect();
+        let spread: Vec<Pose2> = (0..20_000)
+            .map(|k| Pose2::new((k % 150) as f64 * 0.2, (k / 150) as f64 * 0.2, (k % 7) as f64 - 3.0))
+            .collect();
+        let tight: Vec<Pose2> =
+            (0..20_000).map(|k| Pose2::new(5.0 + (k % 10) as f64 * 0.03, 5.0 + (k % 13) as f64 * 0.03, 0.1)).collect();
         let w = vec![1.0 / 20_000.0; 20_000];
         let n_spread = kld.sample_size(&spread, &w, 20_000, &mut rng);
         let n_tight = kld.sample_size(&tight, &w, 20_000, &mut rng);

@@ -259,7 +259,10 @@ impl FilterParams {
     /// The plain filter plus augmented-MCL recovery with uniform resets and
     /// the book's "random particles" (a floor of 0.02 per frame).
     pub fn with_recovery(particles: usize) -> Self {
-        Self { augmented: Some(AugmentedMcl { min_injection: 0.02, ..AugmentedMcl::default() }), ..Self::plain(particles) }
+        Self {
+            augmented: Some(AugmentedMcl { min_injection: 0.02, ..AugmentedMcl::default() }),
+            ..Self::plain(particles)
+        }
     }
 
     /// The `search_tempering` exponent semloc suggests for small particle
@@ -391,7 +394,11 @@ pub struct StepReport {
 }
 
 fn check_motion(m: &RelativeMotion) -> Result<(), FilterError> {
-    if m.rot1.is_finite() && m.trans.is_finite() && m.rot2.is_finite() { Ok(()) } else { Err(FilterError::InvalidMotion(*m)) }
+    if m.rot1.is_finite() && m.trans.is_finite() && m.rot2.is_finite() {
+        Ok(())
+    } else {
+        Err(FilterError::InvalidMotion(*m))
+    }
 }
 
 /// The particle filter. Particles are poses with log-weights (normalised
@@ -414,12 +421,20 @@ pub struct ParticleFilter {
 
 impl ParticleFilter {
     /// A filter over `map`, initialised by `init`.
-    pub fn new(params: FilterParams, model: SensorModel, map: SemanticMap, init: Initialisation) -> Result<Self, FilterError> {
+    pub fn new(
+        params: FilterParams,
+        model: SensorModel,
+        map: SemanticMap,
+        init: Initialisation,
+    ) -> Result<Self, FilterError> {
         if params.particles == 0 {
             return Err(FilterError::InvalidParams("particles must be at least 1".into()));
         }
         if !(params.resample_threshold >= 0.0 && params.resample_threshold <= 1.0) {
-            return Err(FilterError::InvalidParams(format!("resample_threshold = {} must be in [0, 1]", params.resample_threshold)));
+            return Err(FilterError::InvalidParams(format!(
+                "resample_threshold = {} must be in [0, 1]",
+                params.resample_threshold
+            )));
         }
         for noise in std::iter::once(&params.motion_noise).chain(&params.search_motion_noise) {
             noise.validate().map_err(|e| FilterError::InvalidParams(e.to_string()))?;
@@ -428,7 +443,9 @@ impl ParticleFilter {
         if let Some(a) = params.augmented
             && !((0.0..=1.0).contains(&a.max_injection) && (0.0..=1.0).contains(&a.min_injection))
         {
-            return Err(FilterError::InvalidParams(format!("augmented MCL needs max_injection and min_injection in [0, 1], got {a:?}")));
+            return Err(FilterError::InvalidParams(format!(
+                "augmented MCL needs max_injection and min_injection in [0, 1], got {a:?}"
+            )));
         }
         params.status.validate()?;
         params.proposal.map_or(Ok(()), |p| p.validate())?;
@@ -479,10 +496,14 @@ impl ParticleFilter {
             next_reset: (0.0, 0.0),
         };
         filter.poses = match init {
-            Initialisation::Global => (0..n).map(|k| filter.area.draw(&mut stream(params.seed, 0, Purpose::Init, k as u64))).collect(),
+            Initialisation::Global => {
+                (0..n).map(|k| filter.area.draw(&mut stream(params.seed, 0, Purpose::Init, k as u64))).collect()
+            }
             Initialisation::Local { pose, max_position_error_m: r, max_heading_error_rad: h } => {
                 if !(pose.is_finite() && r.is_finite() && r >= 0.0 && h.is_finite() && h >= 0.0) {
-                    return Err(FilterError::InvalidParams(format!("local initialisation around {pose:?} with spread {r} m, {h} rad")));
+                    return Err(FilterError::InvalidParams(format!(
+                        "local initialisation around {pose:?} with spread {r} m, {h} rad"
+                    )));
                 }
                 if filter.outside(&pose) {
                     return Err(FilterError::InvalidParams(format!(
@@ -493,7 +514,8 @@ impl ParticleFilter {
                 (0..n)
                     .map(|k| {
                         let mut rng = stream(params.seed, 0, Purpose::Init, k as u64);
-                        let (rad, ang): (f64, f64) = (r * rng.random::<f64>().sqrt(), rng.random_range(0.0..std::f64::consts::TAU));
+                        let (rad, ang): (f64, f64) =
+                            (r * rng.random::<f64>().sqrt(), rng.random_range(0.0..std::f64::consts::TAU));
                         let dh = if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
                         Pose2::new(pose.x + rad * ang.cos(), pose.y + rad * ang.sin(), wrap_angle(pose.theta + dh))
                     })
@@ -553,7 +575,11 @@ impl ParticleFilter {
     /// One camera frame of Algorithm 1: predict with `motion` (odometry since
     /// the last frame), update with `detections`, resample when needed. On
     /// error the filter is left exactly as it was.
-    pub fn step(&mut self, motion: &RelativeMotion, detections: &PreparedDetections) -> Result<StepReport, FilterError> {
+    pub fn step(
+        &mut self,
+        motion: &RelativeMotion,
+        detections: &PreparedDetections,
+    ) -> Result<StepReport, FilterError> {
         self.step_observed(motion, detections, |_, _| {})
     }
 
@@ -573,11 +599,13 @@ impl ParticleFilter {
         let redraw = if reset_mass > 0.0 { reset_fraction } else { 0.0 };
         let (mut poses, chosen) = self.predicted(motion, frame, redraw);
         let mut log_weights = self.log_weights.clone();
-        let (reset_mask, from_proposal) = self.reset(frame, chosen, reset_mass, &mut poses, &mut log_weights, detections);
+        let (reset_mask, from_proposal) =
+            self.reset(frame, chosen, reset_mass, &mut poses, &mut log_weights, detections);
         let injected = reset_mask.as_ref().map_or(0, |m| m.iter().filter(|c| **c).count());
         let t1 = Instant::now();
         let lls = self.likelihoods(&poses, detections)?;
-        let residual = self.predictive_residual(frame, &poses, &log_weights, reset_mask.as_deref(), &lls, detections.len());
+        let residual =
+            self.predictive_residual(frame, &poses, &log_weights, reset_mask.as_deref(), &lls, detections.len());
         self.frame = frame;
         self.poses = poses;
         self.log_weights = log_weights;
@@ -599,7 +627,12 @@ impl ParticleFilter {
             cloud.estimate(&w.iter().map(|x| x / total).collect::<Vec<_>>())
         });
         let before = self.tracker.status();
-        let status = self.tracker.observe(&self.params.status, fit_nats, residual.as_ref(), carried.as_ref().filter(|e| e.cluster_weight.is_finite()).unwrap_or(&estimate));
+        let status = self.tracker.observe(
+            &self.params.status,
+            fit_nats,
+            residual.as_ref(),
+            carried.as_ref().filter(|e| e.cluster_weight.is_finite()).unwrap_or(&estimate),
+        );
         self.next_reset = self.reset_mass(status);
         let resampled = self.resample_if_needed(&weights, estimate.ess);
         let t3 = Instant::now();
@@ -701,32 +734,36 @@ impl ParticleFilter {
         // No particle left for bel (or none with weight): the reset carries all the mass.
         let eps = if log_kept.is_finite() { eps.min(1.0) } else { 1.0 };
         let log_keep_share = if log_kept.is_finite() { (1.0 - eps).ln() - log_kept } else { f64::NEG_INFINITY };
-        let proposal =
-            self.params.proposal.and_then(|p| ProposalDensity::new(&p, &self.model, &self.map, detections).map(|q| (q, p.defensive_fraction)));
+        let proposal = self.params.proposal.and_then(|p| {
+            ProposalDensity::new(&p, &self.model, &self.map, detections).map(|q| (q, p.defensive_fraction))
+        });
         let log_share = eps.ln() - (n_q as f64).ln();
         let (area, map, grid) = (&self.area, &self.map, &self.grid);
-        poses.par_iter_mut().zip(log_weights.par_iter_mut()).zip(chosen.par_iter()).enumerate().for_each(|(k, ((pose, lw), &c))| {
-            if !c {
-                *lw += log_keep_share;
-                return;
-            }
-            let mut rng = stream(seed, frame, Purpose::Reset, k as u64);
-            match &proposal {
-                Some((q, beta)) => {
-                    // Defensive mixture (Hesterberg 1995): `beta u + (1 - beta) q`
-                    // covers every pose `u` does, so no part of the prior is missed
-                    // and the weights stay below `1 / beta`.
-                    *pose = if rng.random::<f64>() < *beta { area.draw(&mut rng) } else { q.sample(map, &mut rng) };
-                    let log_u = area.log_uniform_at([pose.x, pose.y]);
-                    let log_mix = log_sum_exp(&[beta.ln() + log_u, (1.0 - beta).ln() + q.log_density(pose, map, grid)]);
-                    *lw = log_share + log_u - log_mix;
+        poses.par_iter_mut().zip(log_weights.par_iter_mut()).zip(chosen.par_iter()).enumerate().for_each(
+            |(k, ((pose, lw), &c))| {
+                if !c {
+                    *lw += log_keep_share;
+                    return;
                 }
-                None => {
-                    *pose = area.draw(&mut rng);
-                    *lw = log_share;
+                let mut rng = stream(seed, frame, Purpose::Reset, k as u64);
+                match &proposal {
+                    Some((q, beta)) => {
+                        // Defensive mixture (Hesterberg 1995): `beta u + (1 - beta) q`
+                        // covers every pose `u` does, so no part of the prior is missed
+                        // and the weights stay below `1 / beta`.
+                        *pose = if rng.random::<f64>() < *beta { area.draw(&mut rng) } else { q.sample(map, &mut rng) };
+                        let log_u = area.log_uniform_at([pose.x, pose.y]);
+                        let log_mix =
+                            log_sum_exp(&[beta.ln() + log_u, (1.0 - beta).ln() + q.log_density(pose, map, grid)]);
+                        *lw = log_share + log_u - log_mix;
+                    }
+                    None => {
+                        *pose = area.draw(&mut rng);
+                        *lw = log_share;
+                    }
                 }
-            }
-        });
+            },
+        );
         (Some(chosen), proposal.is_some())
     }
 
@@ -755,11 +792,22 @@ impl ParticleFilter {
 
     /// `ln p(Z | x)` of one pose (RFS or MLD); `-inf` outside the mapped
     /// area when its prior is on.
-    fn log_likelihood(&self, pose: &Pose2, detections: &PreparedDetections, scratch: &mut Scratch) -> Result<f64, LikelihoodError> {
+    fn log_likelihood(
+        &self,
+        pose: &Pose2,
+        detections: &PreparedDetections,
+        scratch: &mut Scratch,
+    ) -> Result<f64, LikelihoodError> {
         if self.outside(pose) {
             return Ok(f64::NEG_INFINITY);
         }
-        self.model.association_terms_among(pose, self.map.landmarks(), self.grid.candidates(self.model.camera_position(pose)), detections, &mut scratch.terms)?;
+        self.model.association_terms_among(
+            pose,
+            self.map.landmarks(),
+            self.grid.candidates(self.model.camera_position(pose)),
+            detections,
+            &mut scratch.terms,
+        )?;
         self.evaluate(scratch)
     }
 
@@ -770,12 +818,22 @@ impl ParticleFilter {
             return Ok(None);
         }
         let mut in_view = Vec::new();
-        self.model.in_view_among(pose, self.map.landmarks(), self.grid.candidates(self.model.camera_position(pose)), &mut in_view)?;
+        self.model.in_view_among(
+            pose,
+            self.map.landmarks(),
+            self.grid.candidates(self.model.camera_position(pose)),
+            &mut in_view,
+        )?;
         Ok(Some(in_view))
     }
 
     /// [`Self::log_likelihood`] of a pose's [`Self::view`].
-    fn log_likelihood_in_view(&self, view: Option<&[InView]>, detections: &PreparedDetections, scratch: &mut Scratch) -> Result<f64, LikelihoodError> {
+    fn log_likelihood_in_view(
+        &self,
+        view: Option<&[InView]>,
+        detections: &PreparedDetections,
+        scratch: &mut Scratch,
+    ) -> Result<f64, LikelihoodError> {
         let Some(in_view) = view else { return Ok(f64::NEG_INFINITY) };
         self.model.terms_in_view(in_view, detections, &mut scratch.terms)?;
         self.evaluate(scratch)
@@ -815,20 +873,46 @@ impl ParticleFilter {
     /// u64::MAX)`), leaving out this frame's resets (drawn from `q(x | Z)`,
     /// they have seen `Z`; their mass is the prior's "anywhere" part, not
     /// the belief's), `lls` their likelihoods of the frame.
-    fn predictive_residual(&self, frame: u64, poses: &[Pose2], log_weights: &[f64], reset: Option<&[bool]>, lls: &[f64], n_detections: usize) -> Option<check::Residual> {
+    fn predictive_residual(
+        &self,
+        frame: u64,
+        poses: &[Pose2],
+        log_weights: &[f64],
+        reset: Option<&[bool]>,
+        lls: &[f64],
+        n_detections: usize,
+    ) -> Option<check::Residual> {
         let check = self.params.status.check?;
         if !self.tracker.has_converged() {
             return None;
         }
-        let weights: Vec<f64> = log_weights.iter().enumerate().map(|(k, l)| if reset.is_some_and(|r| r[k]) { 0.0 } else { l.exp() }).collect();
+        let weights: Vec<f64> = log_weights
+            .iter()
+            .enumerate()
+            .map(|(k, l)| if reset.is_some_and(|r| r[k]) { 0.0 } else { l.exp() })
+            .collect();
         let total: f64 = weights.iter().sum();
         if !(total > 0.0 && total.is_finite()) {
             return None;
         }
-        let picks = systematic(&weights, total, check.samples, stream(self.params.seed, frame, Purpose::Check, u64::MAX).random());
+        let picks = systematic(
+            &weights,
+            total,
+            check.samples,
+            stream(self.params.seed, frame, Purpose::Check, u64::MAX).random(),
+        );
         let observed: Vec<f64> = picks.iter().map(|&i| lls[i]).collect();
         let pick_poses: Vec<Pose2> = picks.iter().map(|&i| poses[i]).collect();
-        check::residual(&self.model, &pick_poses, &picks, &observed, n_detections, self.params.seed, frame, &CheckScoring(self))
+        check::residual(
+            &self.model,
+            &pick_poses,
+            &picks,
+            &observed,
+            n_detections,
+            self.params.seed,
+            frame,
+            &CheckScoring(self),
+        )
     }
 
     /// Multiplies each weight by its likelihood raised to `beta` (1 but
@@ -837,7 +921,11 @@ impl ParticleFilter {
     /// positive likelihood, in which case the weights stay as they were.
     fn apply_likelihoods(&mut self, lls: &[f64], beta: f64) -> (f64, bool) {
         let updated_with = |beta: f64| -> Vec<f64> {
-            self.log_weights.iter().zip(lls).map(|(lw, ll)| if ll.is_nan() || lw.is_nan() { f64::NEG_INFINITY } else { lw + beta * ll }).collect()
+            self.log_weights
+                .iter()
+                .zip(lls)
+                .map(|(lw, ll)| if ll.is_nan() || lw.is_nan() { f64::NEG_INFINITY } else { lw + beta * ll })
+                .collect()
         };
         let updated = updated_with(beta);
         let log_norm = log_sum_exp(&updated);
@@ -847,7 +935,9 @@ impl ParticleFilter {
             // Keep the prior weights, normalised (resets may have changed their sum).
             let prior_norm = log_sum_exp(&self.log_weights);
             if prior_norm.is_finite() {
-                self.log_weights.iter_mut().for_each(|w| *w = if w.is_nan() { f64::NEG_INFINITY } else { *w - prior_norm });
+                self.log_weights
+                    .iter_mut()
+                    .for_each(|w| *w = if w.is_nan() { f64::NEG_INFINITY } else { *w - prior_norm });
             } else {
                 let uniform = -(self.log_weights.len() as f64).ln();
                 self.log_weights.iter_mut().for_each(|w| *w = uniform);
@@ -880,9 +970,12 @@ impl ParticleFilter {
         // wrong modes occupies few bins, and shrinking it would lose the
         // true mode before the evidence arrives.
         let n_out = match self.params.kld {
-            Some(kld) if self.tracker.status() == Localization::Converged => {
-                kld.sample_size(&self.poses, weights, self.params.particles, &mut stream(self.params.seed, self.frame, Purpose::Resample, 1))
-            }
+            Some(kld) if self.tracker.status() == Localization::Converged => kld.sample_size(
+                &self.poses,
+                weights,
+                self.params.particles,
+                &mut stream(self.params.seed, self.frame, Purpose::Resample, 1),
+            ),
             _ => self.params.particles,
         };
         self.poses = systematic(weights, 1.0, n_out, rng.random()).into_iter().map(|i| self.poses[i]).collect();
@@ -904,7 +997,13 @@ impl check::PoseScoring for CheckScoring<'_> {
 
     fn sample(&self, pose: &Pose2, rng: &mut rand_chacha::ChaCha8Rng) -> Option<Vec<crate::model::Detection>> {
         let landmarks = self.0.map.landmarks();
-        sample_detections(&self.0.model, self.0.grid.candidates(self.0.model.camera_position(pose)).iter().map(|&k| &landmarks[k as usize]), pose, rng).ok()
+        sample_detections(
+            &self.0.model,
+            self.0.grid.candidates(self.0.model.camera_position(pose)).iter().map(|&k| &landmarks[k as usize]),
+            pose,
+            rng,
+        )
+        .ok()
     }
 
     fn log_likelihood(&self, view: &Self::View, z: &PreparedDetections, scratch: &mut Scratch) -> Option<f64> {

@@ -66,7 +66,15 @@ pub struct DetectionProposal {
 
 impl Default for DetectionProposal {
     fn default() -> Self {
-        Self { heading_sigma_scale: 2.0, startup_fraction: 0.1, lost_fraction: 0.3, tracking_fraction: 0.05, defensive_fraction: 0.2, kidnap_prior: 1e-3, lost_prior: 0.05 }
+        Self {
+            heading_sigma_scale: 2.0,
+            startup_fraction: 0.1,
+            lost_fraction: 0.3,
+            tracking_fraction: 0.05,
+            defensive_fraction: 0.2,
+            kidnap_prior: 1e-3,
+            lost_prior: 0.05,
+        }
     }
 }
 
@@ -77,10 +85,18 @@ impl DetectionProposal {
         let ok = self.heading_sigma_scale.is_finite()
             && self.heading_sigma_scale > 0.0
             && self.heading_sigma_scale <= 5.0
-            && [self.startup_fraction, self.lost_fraction, self.tracking_fraction, self.kidnap_prior, self.lost_prior].iter().all(|f| (0.0..=1.0).contains(f))
+            && [self.startup_fraction, self.lost_fraction, self.tracking_fraction, self.kidnap_prior, self.lost_prior]
+                .iter()
+                .all(|f| (0.0..=1.0).contains(f))
             && self.defensive_fraction > 0.0
             && self.defensive_fraction <= 1.0;
-        if ok { Ok(()) } else { Err(super::FilterError::InvalidParams(format!("proposal needs heading_sigma_scale in (0, 5], fractions in [0, 1] and defensive_fraction in (0, 1], got {self:?}"))) }
+        if ok {
+            Ok(())
+        } else {
+            Err(super::FilterError::InvalidParams(format!(
+                "proposal needs heading_sigma_scale in (0, 5], fractions in [0, 1] and defensive_fraction in (0, 1], got {self:?}"
+            )))
+        }
     }
 }
 
@@ -122,7 +138,12 @@ const HEADING_CUT: f64 = 8.0;
 impl ProposalDensity {
     /// The proposal for `detections` on `map`, or `None` when no detection
     /// can be paired with any object (empty set, or classes never confused).
-    pub fn new(params: &DetectionProposal, model: &SensorModel, map: &SemanticMap, detections: &PreparedDetections) -> Option<Self> {
+    pub fn new(
+        params: &DetectionProposal,
+        model: &SensorModel,
+        map: &SemanticMap,
+        detections: &PreparedDetections,
+    ) -> Option<Self> {
         let dets = detections.detections();
         let m = dets.len();
         if m == 0 {
@@ -175,7 +196,9 @@ impl ProposalDensity {
         let phi = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
         let (x, yy) = (y[0] + r * phi.cos(), y[1] + r * phi.sin());
         let noise: f64 = rng.sample(StandardNormal);
-        let theta = wrap_angle((y[1] - yy).atan2(y[0] - x) - self.camera_yaw - self.bearings[j as usize] + self.sigma_q * noise);
+        let theta = wrap_angle(
+            (y[1] - yy).atan2(y[0] - x) - self.camera_yaw - self.bearings[j as usize] + self.sigma_q * noise,
+        );
         // (x, yy) is the camera's position: the robot's is the offset back
         // (a shift at fixed heading, so the density keeps its value).
         let [ox, oy] = Pose2::new(0.0, 0.0, theta).point_at(self.camera_offset);
@@ -199,7 +222,10 @@ impl ProposalDensity {
             let r2 = dx * dx + dy * dy;
             let row = &self.weights[i as usize * self.m..(i as usize + 1) * self.m];
             // An object no detection can have come from adds nothing (and costs an atan2).
-            if r2 > self.max_range * self.max_range || outside_cone((cos, sin), self.outside_cos, dx, dy, r2) || row.iter().all(|w| *w <= 0.0) {
+            if r2 > self.max_range * self.max_range
+                || outside_cone((cos, sin), self.outside_cos, dx, dy, r2)
+                || row.iter().all(|w| *w <= 0.0)
+            {
                 continue;
             }
             let radial = radial_norm * (-r2 / self.sigma_d_sq).exp();
@@ -225,9 +251,16 @@ mod tests {
     fn world() -> (SensorModel, SemanticMap, LandmarkGrid, PreparedDetections) {
         let model = SensorModel::new(SensorModelParams::default()).unwrap();
         let lm = |id: u32, c: usize, x: f64, y: f64| Landmark { id, class: ClassId(c), position: [x, y], yaw_rad: 0.0 };
-        let map = SemanticMap::new(model.classes().to_vec(), vec![lm(0, 0, 0.0, 0.0), lm(1, 1, 6.0, 1.0), lm(2, 0, 3.0, 8.0)]).unwrap();
+        let map = SemanticMap::new(
+            model.classes().to_vec(),
+            vec![lm(0, 0, 0.0, 0.0), lm(1, 1, 6.0, 1.0), lm(2, 0, 3.0, 8.0)],
+        )
+        .unwrap();
         let grid = LandmarkGrid::new(&map, model.params().detection.max_range_m);
-        let dets = [Detection { class: ClassId(0), score: 0.8, bearing_rad: 0.3 }, Detection { class: ClassId(1), score: 0.4, bearing_rad: -0.5 }];
+        let dets = [
+            Detection { class: ClassId(0), score: 0.8, bearing_rad: 0.3 },
+            Detection { class: ClassId(1), score: 0.4, bearing_rad: -0.5 },
+        ];
         (model.clone(), map, grid, model.prepare(&dets).unwrap())
     }
 
@@ -235,7 +268,10 @@ mod tests {
     /// likelihood of eq. (2)-(3) of the first detection, summed over objects.
     fn single_likelihood(model: &SensorModel, map: &SemanticMap, dets: &PreparedDetections, pose: &Pose2) -> f64 {
         let z = &dets.detections()[0];
-        map.landmarks().iter().map(|l| model.detection_probability(pose, l) * model.observation_likelihood(pose, l, z)).sum()
+        map.landmarks()
+            .iter()
+            .map(|l| model.detection_probability(pose, l) * model.observation_likelihood(pose, l, z))
+            .sum()
     }
 
     #[test]
@@ -271,7 +307,8 @@ mod tests {
             let p = q.sample(&map, &mut rng);
             let inside = p.x >= -11.0 && p.x < 17.0 && p.y >= -11.0 && p.y < 19.0;
             if inside {
-                sum += single_likelihood(&model, &map, &dets, &p) / box_volume * (-q.log_density(&p, &map, &grid)).exp();
+                sum +=
+                    single_likelihood(&model, &map, &dets, &p) / box_volume * (-q.log_density(&p, &map, &grid)).exp();
             }
         }
         let estimate = sum / n as f64;
@@ -293,7 +330,8 @@ mod tests {
                 }
                 for (j, b) in q.bearings.iter().enumerate() {
                     let e = wrap_angle(p.theta - (dy.atan2(dx) - q.camera_yaw - b));
-                    sum += q.weights[i * q.m + j] * (-r2 / q.sigma_d_sq).exp() / (std::f64::consts::PI * q.sigma_d_sq * q.range_mass)
+                    sum += q.weights[i * q.m + j] * (-r2 / q.sigma_d_sq).exp()
+                        / (std::f64::consts::PI * q.sigma_d_sq * q.range_mass)
                         * (-e * e / (2.0 * q.sigma_q * q.sigma_q)).exp()
                         / (q.sigma_q * std::f64::consts::TAU.sqrt());
                 }
@@ -301,12 +339,17 @@ mod tests {
             sum
         };
         // Scale of the density: the peak of one pair's kernel at full weight.
-        let peak = 1.0 / (std::f64::consts::PI * q.sigma_d_sq * q.range_mass) / (q.sigma_q * std::f64::consts::TAU.sqrt());
+        let peak =
+            1.0 / (std::f64::consts::PI * q.sigma_d_sq * q.range_mass) / (q.sigma_q * std::f64::consts::TAU.sqrt());
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
         let mut cut_all = false;
         for k in 0..4000 {
             // Draws from q, and poses around the objects at any heading.
-            let p = if k % 2 == 0 { q.sample(&map, &mut rng) } else { Pose2::new(rng.random_range(-6.0..12.0), rng.random_range(-6.0..14.0), rng.random_range(-3.2..3.2)) };
+            let p = if k % 2 == 0 {
+                q.sample(&map, &mut rng)
+            } else {
+                Pose2::new(rng.random_range(-6.0..12.0), rng.random_range(-6.0..14.0), rng.random_range(-3.2..3.2))
+            };
             let (got, want) = (q.log_density(&p, &map, &grid).exp(), full(&p));
             // The cut's bound, plus rounding (the sums are ordered differently).
             assert!((got - want).abs() <= 1.3e-14 * peak + 1e-14 * want, "{p:?}: {got:e} vs {want:e}");
@@ -319,7 +362,9 @@ mod tests {
     #[test]
     fn no_pairs_no_proposal() {
         let (model, map, _, _) = world();
-        assert!(ProposalDensity::new(&DetectionProposal::default(), &model, &map, &model.prepare(&[]).unwrap()).is_none());
+        assert!(
+            ProposalDensity::new(&DetectionProposal::default(), &model, &map, &model.prepare(&[]).unwrap()).is_none()
+        );
         assert!(DetectionProposal { startup_fraction: 1.5, ..Default::default() }.validate().is_err());
     }
 }

@@ -96,7 +96,16 @@ pub struct StatusParams {
 
 impl Default for StatusParams {
     fn default() -> Self {
-        Self { alpha_slow: 0.02, alpha_fast: 0.3, dead_band_nats: 2.0, min_fit_nats: -3.0, min_cluster_weight: 0.8, frames_to_converge: 3, frames_to_lose: 2, check: Some(PredictiveCheck::default()) }
+        Self {
+            alpha_slow: 0.02,
+            alpha_fast: 0.3,
+            dead_band_nats: 2.0,
+            min_fit_nats: -3.0,
+            min_cluster_weight: 0.8,
+            frames_to_converge: 3,
+            frames_to_lose: 2,
+            check: Some(PredictiveCheck::default()),
+        }
     }
 }
 
@@ -117,7 +126,9 @@ impl StatusParams {
         if ok {
             Ok(())
         } else {
-            Err(super::FilterError::InvalidParams(format!("status needs 0 <= alpha_slow <= alpha_fast <= 1, dead_band_nats >= 0, min_cluster_weight in [0, 1] and frame counts >= 1, got {self:?}")))
+            Err(super::FilterError::InvalidParams(format!(
+                "status needs 0 <= alpha_slow <= alpha_fast <= 1, dead_band_nats >= 0, min_cluster_weight in [0, 1] and frame counts >= 1, got {self:?}"
+            )))
         }
     }
 }
@@ -170,7 +181,13 @@ impl StatusTracker {
     /// frame gives no reference: no clutter model), the check's CUSUM with
     /// its residual (`None` when it did not run) and the status from the
     /// estimate after the update.
-    pub fn observe(&mut self, p: &StatusParams, fit: Option<f64>, residual: Option<&Residual>, estimate: &Estimate) -> Localization {
+    pub fn observe(
+        &mut self,
+        p: &StatusParams,
+        fit: Option<f64>,
+        residual: Option<&Residual>,
+        estimate: &Estimate,
+    ) -> Localization {
         if let Some(fit) = fit.map(|f| f.max(WORST_FIT_NATS)) {
             if !self.started {
                 (self.w_slow, self.w_fast, self.started) = (fit, fit, true);
@@ -208,7 +225,9 @@ impl StatusTracker {
         self.bad_run = if fits { 0 } else { self.bad_run + 1 };
         self.spread_run = if concentrated { 0 } else { self.spread_run + 1 };
         self.status = match self.status {
-            Localization::Uncertain | Localization::Lost if self.concentrated_run >= p.frames_to_converge && settled => {
+            Localization::Uncertain | Localization::Lost
+                if self.concentrated_run >= p.frames_to_converge && settled =>
+            {
                 self.ever_converged = true;
                 Localization::Converged
             }
@@ -231,7 +250,14 @@ mod tests {
     use nalgebra::Matrix3;
 
     fn est(cluster_weight: f64) -> Estimate {
-        Estimate { mean: Pose2::default(), covariance: Matrix3::zeros(), robust: Pose2::default(), pose: Pose2::default(), cluster_weight, ess: 1.0 }
+        Estimate {
+            mean: Pose2::default(),
+            covariance: Matrix3::zeros(),
+            robust: Pose2::default(),
+            pose: Pose2::default(),
+            cluster_weight,
+            ess: 1.0,
+        }
     }
 
     #[test]
@@ -297,7 +323,8 @@ mod tests {
         assert!((0..20).all(|_| u.observe(&q, Some(0.0), Some(&expected(0.0)), &est(0.95)) == Localization::Converged));
         // Concentrated and fitting again: lost until the evidence is below
         // half the threshold (each typical frame takes off the allowance).
-        let back: Vec<Localization> = (0..20).map(|_| t.observe(&p, Some(1.0), Some(&expected(1.0)), &est(0.95))).collect();
+        let back: Vec<Localization> =
+            (0..20).map(|_| t.observe(&p, Some(1.0), Some(&expected(1.0)), &est(0.95))).collect();
         let first = back.iter().position(|s| *s == Localization::Converged).expect("converged again");
         assert_eq!(first, 16, "{back:?}: 8 - 17 x 0.25 < 4");
         // Spread out after converging while the detections keep contradicting the belief: lost.
@@ -305,7 +332,8 @@ mod tests {
             t.observe(&p, Some(3.0), Some(&expected(3.0)), &est(0.4));
         }
         assert_eq!(t.status(), Localization::Uncertain);
-        let lost: Vec<Localization> = (0..15).map(|_| t.observe(&p, Some(0.0), Some(&expected(-2.0)), &est(0.4))).collect();
+        let lost: Vec<Localization> =
+            (0..15).map(|_| t.observe(&p, Some(0.0), Some(&expected(-2.0)), &est(0.4))).collect();
         assert_eq!(*lost.last().unwrap(), Localization::Lost, "{lost:?}");
     }
 
@@ -322,7 +350,9 @@ mod tests {
             for _ in 0..5 {
                 t.observe(&p, Some(1.0), None, &est(0.95));
             }
-            let lost = (0..frames).filter(|_| t.observe(&p, Some(1.0), Some(&steady), &est(0.95)) == Localization::Lost).count();
+            let lost = (0..frames)
+                .filter(|_| t.observe(&p, Some(1.0), Some(&steady), &est(0.95)) == Localization::Lost)
+                .count();
             (t, lost)
         };
         let check = PredictiveCheck::default();
@@ -333,7 +363,9 @@ mod tests {
         // Then a kidnapping: 2 sd short, 1.2 above the baseline.
         let p = StatusParams { check: Some(check), ..p };
         let worse = Residual { fit: -1.0, ..steady };
-        let frames = (1..30).find(|_| t.observe(&p, Some(1.0), Some(&worse), &est(0.95)) == Localization::Lost).expect("reported");
+        let frames = (1..30)
+            .find(|_| t.observe(&p, Some(1.0), Some(&worse), &est(0.95)) == Localization::Lost)
+            .expect("reported");
         assert!((8..=10).contains(&frames), "about 8 / (1.2 - 0.25) frames: {frames}");
         assert!((t.baseline() - 0.8).abs() < 0.2, "evidence building up moves the baseline little: {}", t.baseline());
     }

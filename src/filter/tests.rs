@@ -59,9 +59,16 @@ fn a_frame_nothing_can_explain_keeps_the_prior_weights() {
     params.clutter.rate = 0.0;
     let model = SensorModel::new(params).unwrap();
     let map = small_filter(1).map.clone();
-    let far = Initialisation::Local { pose: Pose2::new(30.0, -30.0, 0.0), max_position_error_m: 1.0, max_heading_error_rad: 0.3 };
+    let far = Initialisation::Local {
+        pose: Pose2::new(30.0, -30.0, 0.0),
+        max_position_error_m: 1.0,
+        max_heading_error_rad: 0.3,
+    };
     let mut f = ParticleFilter::new(FilterParams::plain(200), model, map, far).unwrap();
-    f.log_weights.iter_mut().enumerate().for_each(|(k, w)| *w = if k % 2 == 0 { (1.5f64 / 200.0).ln() } else { (0.5f64 / 200.0).ln() });
+    f.log_weights
+        .iter_mut()
+        .enumerate()
+        .for_each(|(k, w)| *w = if k % 2 == 0 { (1.5f64 / 200.0).ln() } else { (0.5f64 / 200.0).ln() });
     let before = f.log_weights.clone();
     let chair = crate::model::Detection { class: ClassId(1), score: 0.7, bearing_rad: 0.0 };
     let frame = f.model.prepare(&[chair]).unwrap();
@@ -88,7 +95,8 @@ fn non_finite_motion_is_rejected_and_leaves_the_filter_unchanged() {
 #[test]
 fn global_prior_of_collinear_landmarks_is_not_degenerate() {
     let model = SensorModel::new(SensorModelParams::default()).unwrap();
-    let doors: Vec<Landmark> = (0..5).map(|k| Landmark { id: k, class: ClassId(0), position: [k as f64 * 4.0, 2.0], yaw_rad: 0.0 }).collect();
+    let doors: Vec<Landmark> =
+        (0..5).map(|k| Landmark { id: k, class: ClassId(0), position: [k as f64 * 4.0, 2.0], yaw_rad: 0.0 }).collect();
     let map = SemanticMap::new(model.classes().to_vec(), doors).unwrap();
     let f = ParticleFilter::new(FilterParams::plain(1000), model, map, Initialisation::Global).unwrap();
     let (ymin, ymax) = f.poses().iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.y), b.max(p.y)));
@@ -102,13 +110,25 @@ fn global_prior_of_collinear_landmarks_is_not_degenerate() {
 fn rejects_bad_parameters() {
     let model = SensorModel::new(SensorModelParams::default()).unwrap();
     let map = small_filter(1).map.clone();
-    let err = |p: FilterParams, init: Initialisation| ParticleFilter::new(p, model.clone(), map.clone(), init).unwrap_err().to_string();
+    let err = |p: FilterParams, init: Initialisation| {
+        ParticleFilter::new(p, model.clone(), map.clone(), init).unwrap_err().to_string()
+    };
     assert!(err(FilterParams::plain(0), Initialisation::Global).contains("particles"));
-    assert!(err(FilterParams { resample_threshold: 2.0, ..FilterParams::plain(10) }, Initialisation::Global).contains("resample_threshold"));
-    let bad_local = Initialisation::Local { pose: Pose2::new(f64::NAN, 0.0, 0.0), max_position_error_m: 1.0, max_heading_error_rad: 0.5 };
+    assert!(
+        err(FilterParams { resample_threshold: 2.0, ..FilterParams::plain(10) }, Initialisation::Global)
+            .contains("resample_threshold")
+    );
+    let bad_local = Initialisation::Local {
+        pose: Pose2::new(f64::NAN, 0.0, 0.0),
+        max_position_error_m: 1.0,
+        max_heading_error_rad: 0.5,
+    };
     assert!(err(FilterParams::plain(10), bad_local).contains("local initialisation"));
     let empty = SemanticMap::new(model.classes().to_vec(), vec![]).unwrap();
-    assert!(matches!(ParticleFilter::new(FilterParams::plain(10), model.clone(), empty, Initialisation::Global), Err(FilterError::EmptyMap)));
+    assert!(matches!(
+        ParticleFilter::new(FilterParams::plain(10), model.clone(), empty, Initialisation::Global),
+        Err(FilterError::EmptyMap)
+    ));
 }
 
 #[test]
@@ -127,9 +147,15 @@ fn local_initialisation_respects_the_paper_spread() {
 fn one_frame_world() -> (SensorModel, SemanticMap, crate::model::PreparedDetections) {
     let model = SensorModel::new(SensorModelParams::default()).unwrap();
     let landmarks = (0..12)
-        .map(|k| Landmark { id: k, class: ClassId((k % 2) as usize), position: [((k * 7) % 19) as f64 + 0.5, ((k * 11) % 17) as f64 + 1.5], yaw_rad: 0.0 })
+        .map(|k| Landmark {
+            id: k,
+            class: ClassId((k % 2) as usize),
+            position: [((k * 7) % 19) as f64 + 0.5, ((k * 11) % 17) as f64 + 1.5],
+            yaw_rad: 0.0,
+        })
         .collect();
-    let map = SemanticMap::new(model.classes().to_vec(), landmarks).unwrap().with_bounds([0.0, 0.0], [20.0, 20.0]).unwrap();
+    let map =
+        SemanticMap::new(model.classes().to_vec(), landmarks).unwrap().with_bounds([0.0, 0.0], [20.0, 20.0]).unwrap();
     let truth = Pose2::new(6.0, 5.0, 0.6);
     let mut rng = crate::rng::stream(3, 0, Purpose::Simulation, 0);
     let dets = crate::model::sample_detections(&model, map.landmarks(), &truth, &mut rng).unwrap();
@@ -147,7 +173,9 @@ fn detection_driven_resets_keep_the_filter_consistent() {
     let (model, map, frame) = one_frame_world();
     let n = 200_000;
     let evidence = |params: FilterParams| {
-        let mut f = ParticleFilter::new(FilterParams { seed: 5, ..params }, model.clone(), map.clone(), Initialisation::Global).unwrap();
+        let mut f =
+            ParticleFilter::new(FilterParams { seed: 5, ..params }, model.clone(), map.clone(), Initialisation::Global)
+                .unwrap();
         let r = f.step(&RelativeMotion::default(), &frame).unwrap();
         (r.log_mean_likelihood, r.injected, r.from_proposal)
     };
@@ -155,11 +183,16 @@ fn detection_driven_resets_keep_the_filter_consistent() {
     let mut params = FilterParams::adaptive(n);
     params.proposal.as_mut().unwrap().startup_fraction = 0.5;
     let (mixed, injected, from_proposal) = evidence(params);
-    assert!(none == 0 && from_proposal && (injected as f64 - 0.5 * n as f64).abs() < 0.01 * n as f64, "{injected} redrawn");
+    assert!(
+        none == 0 && from_proposal && (injected as f64 - 0.5 * n as f64).abs() < 0.01 * n as f64,
+        "{injected} redrawn"
+    );
     assert!((plain - mixed).abs() < 0.05, "evidence: uniform cloud {plain}, half from the proposal {mixed}");
     // The same draws with the weights of a naive sensor reset (uniform
     // weights) overstate the evidence: the test can tell them apart.
-    let mut f = ParticleFilter::new(FilterParams { seed: 5, ..params }, model.clone(), map.clone(), Initialisation::Global).unwrap();
+    let mut f =
+        ParticleFilter::new(FilterParams { seed: 5, ..params }, model.clone(), map.clone(), Initialisation::Global)
+            .unwrap();
     let (mut poses, chosen) = f.predicted(&RelativeMotion::default(), 1, 0.5);
     let mut lw = f.log_weights.clone();
     let (mask, _) = f.reset(1, chosen, 0.5, &mut poses, &mut lw, &frame);
@@ -173,8 +206,19 @@ fn detection_driven_resets_keep_the_filter_consistent() {
 fn the_mapped_area_prior_draws_inside_and_zeroes_outside() {
     let (model, map, frame) = one_frame_world();
     // Two corridors of the 20 m square.
-    let map = map.with_free_space(vec![vec![[0.0, 0.0], [20.0, 0.0], [20.0, 3.0], [0.0, 3.0]], vec![[0.0, 0.0], [3.0, 0.0], [3.0, 20.0], [0.0, 20.0]]]).unwrap();
-    let mut f = ParticleFilter::new(FilterParams { seed: 2, ..FilterParams::adaptive(4000) }, model.clone(), map.clone(), Initialisation::Global).unwrap();
+    let map = map
+        .with_free_space(vec![
+            vec![[0.0, 0.0], [20.0, 0.0], [20.0, 3.0], [0.0, 3.0]],
+            vec![[0.0, 0.0], [3.0, 0.0], [3.0, 20.0], [0.0, 20.0]],
+        ])
+        .unwrap();
+    let mut f = ParticleFilter::new(
+        FilterParams { seed: 2, ..FilterParams::adaptive(4000) },
+        model.clone(),
+        map.clone(),
+        Initialisation::Global,
+    )
+    .unwrap();
     assert!(f.poses().iter().all(|p| map.in_mapped_area([p.x, p.y])), "the initial cloud is drawn inside");
     assert!((f.area().area_m2() - 111.0).abs() < 1.0, "{}", f.area().area_m2());
     for k in (0..4000).step_by(2) {
@@ -182,12 +226,19 @@ fn the_mapped_area_prior_draws_inside_and_zeroes_outside() {
     }
     let mut outside_weight = f64::NAN;
     f.step_observed(&RelativeMotion::default(), &frame, |poses, lw| {
-        outside_weight = poses.iter().zip(lw).filter(|(p, _)| !map.in_mapped_area([p.x, p.y])).map(|(_, w)| w.exp()).sum();
+        outside_weight =
+            poses.iter().zip(lw).filter(|(p, _)| !map.in_mapped_area([p.x, p.y])).map(|(_, w)| w.exp()).sum();
     })
     .unwrap();
     assert_eq!(outside_weight, 0.0);
     // Without the prior the same particles keep their weight.
-    let mut g = ParticleFilter::new(FilterParams { seed: 2, ..FilterParams::plain(4000) }, model, map.clone(), Initialisation::Global).unwrap();
+    let mut g = ParticleFilter::new(
+        FilterParams { seed: 2, ..FilterParams::plain(4000) },
+        model,
+        map.clone(),
+        Initialisation::Global,
+    )
+    .unwrap();
     g.poses.iter_mut().for_each(|p| *p = Pose2::new(10.0, 10.0, p.theta));
     let (_, degenerate) = g.update(&frame).unwrap();
     assert!(!degenerate);
@@ -198,12 +249,20 @@ fn a_tempered_search_weights_by_a_power_of_the_likelihood_until_the_first_conver
     let (model, map, frame) = one_frame_world();
     let beta = 0.5;
     // Never resample, so the weights after the step are the update's.
-    let params = FilterParams { seed: 4, resample_threshold: 0.0, search_tempering: Some(beta), ..FilterParams::plain(500) };
+    let params =
+        FilterParams { seed: 4, resample_threshold: 0.0, search_tempering: Some(beta), ..FilterParams::plain(500) };
     let run = |init: Initialisation, converged_before: bool| {
         let mut f = ParticleFilter::new(params, model.clone(), map.clone(), init).unwrap();
         if converged_before {
             // Three frames of a concentrated cloud that fits: the tracker reports convergence.
-            let tight = Estimate { mean: Pose2::default(), covariance: nalgebra::Matrix3::zeros(), robust: Pose2::default(), pose: Pose2::default(), cluster_weight: 1.0, ess: 1.0 };
+            let tight = Estimate {
+                mean: Pose2::default(),
+                covariance: nalgebra::Matrix3::zeros(),
+                robust: Pose2::default(),
+                pose: Pose2::default(),
+                cluster_weight: 1.0,
+                ess: 1.0,
+            };
             for _ in 0..3 {
                 f.tracker.observe(&f.params.status, Some(0.0), None, &tight);
             }
@@ -219,8 +278,13 @@ fn a_tempered_search_weights_by_a_power_of_the_likelihood_until_the_first_conver
         // The likelihoods of the moved particles, recomputed.
         let lls = f.likelihoods(&f.poses, &frame).unwrap();
         let evidence = log_sum_exp(&prior.iter().zip(&lls).map(|(w, l)| w + l).collect::<Vec<_>>());
-        assert!((r.log_mean_likelihood - evidence).abs() < 1e-9, "the reported evidence is untempered: {} vs {evidence}", r.log_mean_likelihood);
-        let spread = lls.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - lls.iter().cloned().fold(f64::INFINITY, f64::min);
+        assert!(
+            (r.log_mean_likelihood - evidence).abs() < 1e-9,
+            "the reported evidence is untempered: {} vs {evidence}",
+            r.log_mean_likelihood
+        );
+        let spread =
+            lls.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - lls.iter().cloned().fold(f64::INFINITY, f64::min);
         assert!(spread > 1.0, "the frame must tell the particles apart ({spread} nats)");
         let weights_with = |b: f64| {
             let raw: Vec<f64> = prior.iter().zip(&lls).map(|(w, l)| w + b * l).collect();
@@ -231,26 +295,59 @@ fn a_tempered_search_weights_by_a_power_of_the_likelihood_until_the_first_conver
         (r.tempering, close(&f.log_weights, &weights_with(beta)), close(&f.log_weights, &weights_with(1.0)))
     };
     assert_eq!(run(Initialisation::Global, false), (beta, true, false), "a global start searching: p(Z | x)^beta");
-    assert_eq!(run(Initialisation::Global, true), (1.0, false, true), "after the first convergence: the full likelihood");
-    assert_eq!(run(Initialisation::local(Pose2::new(6.0, 5.0, 0.6)), false), (1.0, false, true), "a local start is not a search");
+    assert_eq!(
+        run(Initialisation::Global, true),
+        (1.0, false, true),
+        "after the first convergence: the full likelihood"
+    );
+    assert_eq!(
+        run(Initialisation::local(Pose2::new(6.0, 5.0, 0.6)), false),
+        (1.0, false, true),
+        "a local start is not a search"
+    );
     // The measurement update alone is never tempered.
     let mut g = ParticleFilter::new(params, model.clone(), map.clone(), Initialisation::Global).unwrap();
     let lls = g.likelihoods(&g.poses, &frame).unwrap();
     g.update(&frame).unwrap();
     let norm = log_sum_exp(&lls);
     assert!(g.log_weights.iter().zip(&lls).all(|(w, l)| (w - (l - norm)).abs() < 1e-9));
-    assert!(ParticleFilter::new(FilterParams { search_tempering: Some(0.0), ..params }, model.clone(), map.clone(), Initialisation::Global).is_err());
-    assert!(ParticleFilter::new(FilterParams { search_tempering: Some(1.5), ..params }, model, map, Initialisation::Global).is_err());
+    assert!(
+        ParticleFilter::new(
+            FilterParams { search_tempering: Some(0.0), ..params },
+            model.clone(),
+            map.clone(),
+            Initialisation::Global
+        )
+        .is_err()
+    );
+    assert!(
+        ParticleFilter::new(FilterParams { search_tempering: Some(1.5), ..params }, model, map, Initialisation::Global)
+            .is_err()
+    );
 }
 
 #[test]
 fn the_reference_is_the_plain_filter_but_for_its_noise_estimate_and_exact_likelihood() {
     let (plain, reference) = (FilterParams::plain(5000), FilterParams::reference(5000));
-    assert_eq!(FilterParams { motion_noise: plain.motion_noise, estimate: plain.estimate, likelihood: plain.likelihood, ..reference }, plain);
+    assert_eq!(
+        FilterParams {
+            motion_noise: plain.motion_noise,
+            estimate: plain.estimate,
+            likelihood: plain.likelihood,
+            ..reference
+        },
+        plain
+    );
     assert_eq!(reference.estimate, crate::filter::PointEstimate::Mean);
-    assert_eq!(reference.motion_noise, crate::motion::MotionNoise::DistanceHeading(crate::motion::DistanceHeadingNoise::REFERENCE));
+    assert_eq!(
+        reference.motion_noise,
+        crate::motion::MotionNoise::DistanceHeading(crate::motion::DistanceHeadingNoise::REFERENCE)
+    );
     // The default tracks with the same noise and searches with Table 5.6's.
     let adaptive = FilterParams::adaptive(20_000);
     assert_eq!(adaptive.motion_noise, reference.motion_noise);
-    assert_eq!(adaptive.search_motion_noise, Some(crate::motion::MotionNoise::RotTransRot(crate::motion::OdometryNoise::default())));
+    assert_eq!(
+        adaptive.search_motion_noise,
+        Some(crate::motion::MotionNoise::RotTransRot(crate::motion::OdometryNoise::default()))
+    );
 }

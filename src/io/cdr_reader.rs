@@ -104,7 +104,11 @@ impl<'de> Reader<'de> {
     fn length(&mut self, min_size: usize) -> Result<usize, CdrError> {
         let n = self.u32()? as usize;
         if n.saturating_mul(min_size) > self.remaining() {
-            return Err(CdrError(format!("length {n} at offset {} exceeds the {} bytes left", self.pos - 4, self.remaining())));
+            return Err(CdrError(format!(
+                "length {n} at offset {} exceeds the {} bytes left",
+                self.pos - 4,
+                self.remaining()
+            )));
         }
         Ok(n)
     }
@@ -165,11 +169,21 @@ impl<'de> de::Deserializer<'de> for &mut Reader<'de> {
         visitor.visit_seq(Elements { reader: self, left: len })
     }
 
-    fn deserialize_tuple_struct<V: Visitor<'de>>(self, _: &'static str, len: usize, visitor: V) -> Result<V::Value, CdrError> {
+    fn deserialize_tuple_struct<V: Visitor<'de>>(
+        self,
+        _: &'static str,
+        len: usize,
+        visitor: V,
+    ) -> Result<V::Value, CdrError> {
         self.deserialize_tuple(len, visitor)
     }
 
-    fn deserialize_struct<V: Visitor<'de>>(self, _: &'static str, fields: &'static [&'static str], visitor: V) -> Result<V::Value, CdrError> {
+    fn deserialize_struct<V: Visitor<'de>>(
+        self,
+        _: &'static str,
+        fields: &'static [&'static str],
+        visitor: V,
+    ) -> Result<V::Value, CdrError> {
         self.deserialize_tuple(fields.len(), visitor)
     }
 
@@ -177,7 +191,12 @@ impl<'de> de::Deserializer<'de> for &mut Reader<'de> {
         visitor.visit_newtype_struct(self)
     }
 
-    fn deserialize_enum<V: Visitor<'de>>(self, _: &'static str, _: &'static [&'static str], visitor: V) -> Result<V::Value, CdrError> {
+    fn deserialize_enum<V: Visitor<'de>>(
+        self,
+        _: &'static str,
+        _: &'static [&'static str],
+        visitor: V,
+    ) -> Result<V::Value, CdrError> {
         let index = self.u32()?;
         visitor.visit_enum(index.into_deserializer())
     }

@@ -43,9 +43,9 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::InputError;
-use crate::replay::input::Role;
 use crate::model::{ConfusionMatrix, ModelError, Normal, ScoreModel, ScoreTable, SensorModel, SensorModelParams};
 use crate::motion::{DiffDriveParams, OdometryNoise};
+use crate::replay::input::Role;
 
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -106,8 +106,23 @@ section!(CameraSection { fov_deg: f64, max_range_m: f64, yaw_deg: f64, x_m: f64,
 section!(DetectionSection { p_d0: f64, sigma_d_m: f64 });
 section!(ObservationSection { sigma_bearing_deg: f64, confusion: Vec<Vec<f64>>, score: ScoreSection, score_range: [f64; 2] });
 section!(ClutterSection { rate: f64 });
-section!(NoiseSection { alpha1: f64, alpha2: f64, alpha3: f64, alpha4: f64, translation_floor_m: f64, rotation_floor_rad: f64 });
-section!(TopicsSection { imu: String, encoders: String, odometry: String, ground_truth: String, detections: String, camera_info: String, image: String });
+section!(NoiseSection {
+    alpha1: f64,
+    alpha2: f64,
+    alpha3: f64,
+    alpha4: f64,
+    translation_floor_m: f64,
+    rotation_floor_rad: f64
+});
+section!(TopicsSection {
+    imu: String,
+    encoders: String,
+    odometry: String,
+    ground_truth: String,
+    detections: String,
+    camera_info: String,
+    image: String
+});
 section!(FramesSection { map: String, odom: String, base: String });
 
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
@@ -121,9 +136,14 @@ pub struct NormalSection {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ScoreSection {
     Uniform,
-    TruncatedNormal { matched: NormalSection, mismatched: NormalSection },
+    TruncatedNormal {
+        matched: NormalSection,
+        mismatched: NormalSection,
+    },
     /// One density per (detected, true) class pair on a grid over the score range.
-    Tabulated { densities: Vec<TabulatedSection> },
+    Tabulated {
+        densities: Vec<TabulatedSection>,
+    },
 }
 
 /// One tabulated score density `p_s(s | detected, true)`.
@@ -172,12 +192,14 @@ impl ConfigFile {
     }
 
     pub fn parse(text: &str, path: &Path) -> Result<Self, InputError> {
-        serde_json::from_str(text).map_err(|e| InputError::Parse { path: path.into(), message: format!("invalid configuration: {e}") })
+        serde_json::from_str(text)
+            .map_err(|e| InputError::Parse { path: path.into(), message: format!("invalid configuration: {e}") })
     }
 
     /// Fills in defaults and validates; `path` names the source in errors.
     pub fn resolve(&self, path: &Path) -> Result<Config, InputError> {
-        let invalid = |field: &str, source: ModelError| InputError::Invalid { path: path.into(), field: field.into(), source };
+        let invalid =
+            |field: &str, source: ModelError| InputError::Invalid { path: path.into(), field: field.into(), source };
         let mut p = match &self.classes {
             Some(c) => SensorModelParams::for_classes(c),
             None => SensorModelParams::default(),
@@ -211,7 +233,14 @@ impl ConfigFile {
         if let Some(rows) = &o.confusion {
             let k = rows.len();
             if rows.iter().any(|r| r.len() != k) {
-                return Err(invalid("observation.confusion", ModelError::ConfusionShape { rows: k, cols: rows.first().map_or(0, Vec::len), classes: p.classes.len() }));
+                return Err(invalid(
+                    "observation.confusion",
+                    ModelError::ConfusionShape {
+                        rows: k,
+                        cols: rows.first().map_or(0, Vec::len),
+                        classes: p.classes.len(),
+                    },
+                ));
             }
             p.observation.confusion = ConfusionMatrix(nalgebra::DMatrix::from_fn(k, k, |i, j| rows[i][j]));
         }
@@ -223,11 +252,13 @@ impl ConfigFile {
                     mismatched: Normal { mean: mismatched.mean, sd: mismatched.sd },
                 },
                 ScoreSection::Tabulated { densities } => ScoreModel::Tabulated(
-                    tabulated(densities, &p.classes, o.score_range.unwrap_or(p.observation.score_range)).map_err(|(field, message)| InputError::Invalid {
-                        path: path.into(),
-                        field,
-                        source: ModelError::ScoreModel(message),
-                    })?,
+                    tabulated(densities, &p.classes, o.score_range.unwrap_or(p.observation.score_range)).map_err(
+                        |(field, message)| InputError::Invalid {
+                            path: path.into(),
+                            field,
+                            source: ModelError::ScoreModel(message),
+                        },
+                    )?,
                 ),
             };
         }
@@ -256,7 +287,10 @@ impl ConfigFile {
             translation_floor_m: n.translation_floor_m.unwrap_or(d.translation_floor_m),
             rotation_floor_rad: n.rotation_floor_rad.unwrap_or(d.rotation_floor_rad),
         });
-        motion_noise.as_ref().map_or(Ok(()), |m| m.validate()).map_err(|e| InputError::Parse { path: path.into(), message: e.to_string() })?;
+        motion_noise
+            .as_ref()
+            .map_or(Ok(()), |m| m.validate())
+            .map_err(|e| InputError::Parse { path: path.into(), message: e.to_string() })?;
         let t = &self.topics;
         let topics = super::ros2::role_topics(&[
             (Role::Imu, &t.imu),
@@ -269,11 +303,18 @@ impl ConfigFile {
         ]);
         let window = self.reorder_window_s.unwrap_or(super::reorder::DEFAULT_WINDOW_NS as f64 * 1e-9);
         if !(window.is_finite() && (0.0..=3600.0).contains(&window)) {
-            return Err(InputError::Parse { path: path.into(), message: format!("reorder_window_s = {window}: expected seconds in [0, 3600]") });
+            return Err(InputError::Parse {
+                path: path.into(),
+                message: format!("reorder_window_s = {window}: expected seconds in [0, 3600]"),
+            });
         }
-        let stamp_bound = self.max_stamp_offset_s.unwrap_or(super::recording::DEFAULT_MAX_STAMP_OFFSET_NS as f64 * 1e-9);
+        let stamp_bound =
+            self.max_stamp_offset_s.unwrap_or(super::recording::DEFAULT_MAX_STAMP_OFFSET_NS as f64 * 1e-9);
         if !(stamp_bound.is_finite() && stamp_bound > 0.0 && stamp_bound <= 1e9) {
-            return Err(InputError::Parse { path: path.into(), message: format!("max_stamp_offset_s = {stamp_bound}: expected seconds > 0") });
+            return Err(InputError::Parse {
+                path: path.into(),
+                message: format!("max_stamp_offset_s = {stamp_bound}: expected seconds > 0"),
+            });
         }
         let d = crate::replay::Frames::default();
         let fr = &self.frames;
@@ -282,9 +323,15 @@ impl ConfigFile {
             odom: fr.odom.clone().unwrap_or(d.odom),
             base: fr.base.clone().unwrap_or(d.base),
         };
-        for (field, name) in [("frames.map", &frames.map), ("frames.odom", &frames.odom), ("frames.base", &frames.base)] {
+        for (field, name) in [("frames.map", &frames.map), ("frames.odom", &frames.odom), ("frames.base", &frames.base)]
+        {
             if name.is_empty() || name.starts_with('/') {
-                return Err(InputError::Parse { path: path.into(), message: format!("{field} = {name:?}: expected a frame name without a leading slash (tf2 frame ids have none)") });
+                return Err(InputError::Parse {
+                    path: path.into(),
+                    message: format!(
+                        "{field} = {name:?}: expected a frame name without a leading slash (tf2 frame ids have none)"
+                    ),
+                });
             }
         }
         Ok(Config {
@@ -373,7 +420,11 @@ impl ConfigFile {
                 camera_info: topic(Role::CameraInfo),
                 image: topic(Role::Image),
             },
-            frames: FramesSection { map: Some(config.frames.map.clone()), odom: Some(config.frames.odom.clone()), base: Some(config.frames.base.clone()) },
+            frames: FramesSection {
+                map: Some(config.frames.map.clone()),
+                odom: Some(config.frames.odom.clone()),
+                base: Some(config.frames.base.clone()),
+            },
             max_stamp_offset_s: Some(config.max_stamp_offset_ns as f64 * 1e-9),
             frame_clock: Some(config.frame_clock),
             reorder_window_s: Some(config.reorder_window_ns as f64 * 1e-9),
@@ -387,26 +438,42 @@ impl ConfigFile {
 
 /// The model's table from the file's entries: one per (detected, true) pair
 /// of `classes`, each exactly once; errors name the entry.
-fn tabulated(entries: &[TabulatedSection], classes: &[String], range: [f64; 2]) -> Result<ScoreTable, (String, String)> {
+fn tabulated(
+    entries: &[TabulatedSection],
+    classes: &[String],
+    range: [f64; 2],
+) -> Result<ScoreTable, (String, String)> {
     let k = classes.len();
     let mut densities: Vec<Option<Vec<f64>>> = vec![None; k * k];
     for (n, e) in entries.iter().enumerate() {
         let field = format!("observation.score.densities[{n}]");
         let index = |name: &str, what: &str| {
-            classes.iter().position(|c| c == name).ok_or_else(|| (field.clone(), format!("{what} class {name:?} is not one of {classes:?}")))
+            classes
+                .iter()
+                .position(|c| c == name)
+                .ok_or_else(|| (field.clone(), format!("{what} class {name:?} is not one of {classes:?}")))
         };
         let slot = index(&e.detected, "detected")? * k + index(&e.truth, "true")?;
         let pair = format!("(detected {:?}, true {:?})", e.detected, e.truth);
         let nodes = entries[0].values.len();
         if e.values.len() < 2 || e.values.len() != nodes {
-            return Err((field, format!("{pair}: {} values; expected at least 2, and as many as densities[0] ({nodes})", e.values.len())));
+            return Err((
+                field,
+                format!(
+                    "{pair}: {} values; expected at least 2, and as many as densities[0] ({nodes})",
+                    e.values.len()
+                ),
+            ));
         }
         if let Some(bad) = e.values.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
             return Err((field, format!("{pair}: the value {bad} is not a finite density >= 0")));
         }
         let integral = crate::model::tabulated_integral(&e.values, range);
         if range[1] > range[0] && !((integral - 1.0).abs() <= 0.01) {
-            return Err((field, format!("{pair}: the values integrate to {integral:.4} over the score range {range:?}, expected 1")));
+            return Err((
+                field,
+                format!("{pair}: the values integrate to {integral:.4} over the score range {range:?}, expected 1"),
+            ));
         }
         if densities[slot].replace(e.values.clone()).is_some() {
             return Err((field, format!("a second density for (detected {:?}, true {:?})", e.detected, e.truth)));
@@ -417,7 +484,14 @@ fn tabulated(entries: &[TabulatedSection], classes: &[String], range: [f64; 2]) 
         .enumerate()
         .map(|(slot, v)| {
             v.ok_or_else(|| {
-                ("observation.score.densities".to_string(), format!("no density for (detected {:?}, true {:?}): one per class pair is needed", classes[slot / k], classes[slot % k]))
+                (
+                    "observation.score.densities".to_string(),
+                    format!(
+                        "no density for (detected {:?}, true {:?}): one per class pair is needed",
+                        classes[slot / k],
+                        classes[slot % k]
+                    ),
+                )
             })
         })
         .collect::<Result<_, _>>()?;
@@ -471,9 +545,13 @@ mod tests {
     fn tabulated_scores_round_trip_and_errors_name_the_entry() {
         let entry = |d: &str, t: &str, v: &str| format!(r#"{{"detected":"{d}","true":"{t}","values":{v}}}"#);
         let config = |entries: &[String]| {
-            format!(r#"{{"classes":["a","b"],"observation":{{"score_range":[0,1],"score":{{"kind":"tabulated","densities":[{}]}}}}}}"#, entries.join(","))
+            format!(
+                r#"{{"classes":["a","b"],"observation":{{"score_range":[0,1],"score":{{"kind":"tabulated","densities":[{}]}}}}}}"#,
+                entries.join(",")
+            )
         };
-        let all = [entry("a", "a", "[0,2]"), entry("a", "b", "[1,1]"), entry("b", "a", "[1,1]"), entry("b", "b", "[2,0]")];
+        let all =
+            [entry("a", "a", "[0,2]"), entry("a", "b", "[1,1]"), entry("b", "a", "[1,1]"), entry("b", "b", "[2,0]")];
         let c = parse(&config(&all)).unwrap();
         let ScoreModel::Tabulated(t) = &c.sensor.params().observation.score else { panic!("tabulated expected") };
         assert_eq!(t.densities[0], vec![0.0, 2.0]);
@@ -489,7 +567,10 @@ mod tests {
         let mut bad = all.clone();
         bad[1] = entry("a", "b", "[3,3]");
         let e = parse(&config(&bad)).unwrap_err();
-        assert!(e.contains("densities[1]") && e.contains("(detected \"a\", true \"b\")") && e.contains("integrate to 3"), "{e}");
+        assert!(
+            e.contains("densities[1]") && e.contains("(detected \"a\", true \"b\")") && e.contains("integrate to 3"),
+            "{e}"
+        );
         bad[1] = entry("a", "b", "[1,1,1]");
         let e = parse(&config(&bad)).unwrap_err();
         assert!(e.contains("densities[1]") && e.contains("as many as densities[0] (2)"), "{e}");

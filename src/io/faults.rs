@@ -31,7 +31,11 @@ pub struct DetectionLimits {
 impl DetectionLimits {
     /// The limits of `model`.
     pub fn of(model: &SensorModel) -> Self {
-        Self { classes: model.classes().to_vec(), score_range: model.params().observation.score_range, half_fov_rad: model.half_fov_rad() }
+        Self {
+            classes: model.classes().to_vec(),
+            score_range: model.params().observation.score_range,
+            half_fov_rad: model.half_fov_rad(),
+        }
     }
 
     /// `Ok` when a detection of `class`, `score` and `bearing_rad` can be used.
@@ -55,23 +59,50 @@ impl DetectionLimits {
 pub enum SkipReason {
     /// The bytes do not decode as the channel's type.
     Undecodable(String),
-    NotFinite { field: String, values: Vec<f64> },
+    NotFinite {
+        field: String,
+        values: Vec<f64>,
+    },
     /// A 2D box centre column outside `[0, width]`.
-    OutsideImage { column: f64, width: u32 },
+    OutsideImage {
+        column: f64,
+        width: u32,
+    },
     /// A 3D box centre at or behind the camera's image plane.
-    BehindCamera { forward_m: f64 },
-    OutsideFov { bearing_rad: f64, half_fov_rad: f64 },
-    UnknownClass { class: String },
-    ScoreOutOfRange { score: f64, range: [f64; 2] },
+    BehindCamera {
+        forward_m: f64,
+    },
+    OutsideFov {
+        bearing_rad: f64,
+        half_fov_rad: f64,
+    },
+    UnknownClass {
+        class: String,
+    },
+    ScoreOutOfRange {
+        score: f64,
+        range: [f64; 2],
+    },
     /// A detection with no class hypothesis.
     NoHypothesis,
     /// A `JointState` from another publisher: no positions for the wheel joints.
-    NoWheelJoints { wanted: (String, String), names: Vec<String> },
+    NoWheelJoints {
+        wanted: (String, String),
+        names: Vec<String>,
+    },
     /// A 2D detection before any `CameraInfo` (its bearing needs `fx` and `cx`).
     BeforeCameraInfo,
-    InvalidCamera { fx: f64, cx: f64, width: u32 },
+    InvalidCamera {
+        fx: f64,
+        cx: f64,
+        width: u32,
+    },
     /// `stamp - log time` is `offset_s`, the topic's usual offset `usual_s`.
-    StampOffset { offset_s: f64, usual_s: f64, bound_s: f64 },
+    StampOffset {
+        offset_s: f64,
+        usual_s: f64,
+        bound_s: f64,
+    },
 }
 
 impl SkipReason {
@@ -124,8 +155,12 @@ impl std::fmt::Display for SkipReason {
         match self {
             SkipReason::Undecodable(e) => write!(f, "does not decode: {e}"),
             SkipReason::NotFinite { field, values } => write!(f, "`{field}` is not finite: {values:?}"),
-            SkipReason::OutsideImage { column, width } => write!(f, "box centre column {column} is outside the image [0, {width}]"),
-            SkipReason::BehindCamera { forward_m } => write!(f, "box centre is {forward_m} m along the optical axis (at or behind the camera)"),
+            SkipReason::OutsideImage { column, width } => {
+                write!(f, "box centre column {column} is outside the image [0, {width}]")
+            }
+            SkipReason::BehindCamera { forward_m } => {
+                write!(f, "box centre is {forward_m} m along the optical axis (at or behind the camera)")
+            }
             SkipReason::OutsideFov { bearing_rad, half_fov_rad } => write!(
                 f,
                 "bearing {:.2} deg is outside the field of view of +-{:.2} deg (camera.fov_deg narrower than the camera's?)",
@@ -133,13 +168,26 @@ impl std::fmt::Display for SkipReason {
                 half_fov_rad.to_degrees()
             ),
             SkipReason::UnknownClass { class } => write!(f, "class {class:?} is not in the map"),
-            SkipReason::ScoreOutOfRange { score, range } => write!(f, "score {score} is outside the score range [{}, {}]", range[0], range[1]),
+            SkipReason::ScoreOutOfRange { score, range } => {
+                write!(f, "score {score} is outside the score range [{}, {}]", range[0], range[1])
+            }
             SkipReason::NoHypothesis => write!(f, "detection has no class hypothesis"),
-            SkipReason::NoWheelJoints { wanted, names } => write!(f, "no positions for wheel joints {:?}, {:?} in {names:?} (set the wheel joint names)", wanted.0, wanted.1),
-            SkipReason::BeforeCameraInfo => write!(f, "detections before any CameraInfo message (the bearing needs fx and cx)"),
-            SkipReason::InvalidCamera { fx, cx, width } => write!(f, "camera matrix K has fx = {fx}, cx = {cx} (width {width})"),
+            SkipReason::NoWheelJoints { wanted, names } => write!(
+                f,
+                "no positions for wheel joints {:?}, {:?} in {names:?} (set the wheel joint names)",
+                wanted.0, wanted.1
+            ),
+            SkipReason::BeforeCameraInfo => {
+                write!(f, "detections before any CameraInfo message (the bearing needs fx and cx)")
+            }
+            SkipReason::InvalidCamera { fx, cx, width } => {
+                write!(f, "camera matrix K has fx = {fx}, cx = {cx} (width {width})")
+            }
             SkipReason::StampOffset { offset_s, usual_s, bound_s } => {
-                write!(f, "stamp is {offset_s:.3} s from the log time, the topic's usual offset being {usual_s:.3} s (bound {bound_s} s)")
+                write!(
+                    f,
+                    "stamp is {offset_s:.3} s from the log time, the topic's usual offset being {usual_s:.3} s (bound {bound_s} s)"
+                )
             }
         }
     }
@@ -247,7 +295,11 @@ impl SkipLog {
         }
         history.push_back(offset);
         if offset.saturating_sub(usual).saturating_abs() > self.bound_ns {
-            StampCheck::Outlier(SkipReason::StampOffset { offset_s: offset as f64 * 1e-9, usual_s: usual as f64 * 1e-9, bound_s: self.bound_ns as f64 * 1e-9 })
+            StampCheck::Outlier(SkipReason::StampOffset {
+                offset_s: offset as f64 * 1e-9,
+                usual_s: usual as f64 * 1e-9,
+                bound_s: self.bound_ns as f64 * 1e-9,
+            })
         } else {
             StampCheck::Plausible
         }
@@ -318,7 +370,9 @@ mod tests {
         assert_eq!(outliers, [(20, "stamp far from log time")]);
         // Without the probe's offset, the first stamps of such a topic are outliers until the history takes over.
         let mut fresh = SkipLog::new(10 * s, BTreeMap::new());
-        let flagged = (0..20).filter(|k| matches!(fresh.check_stamp("/x", k * s - 1_000_000 * s, k * s), StampCheck::Outlier(_))).count();
+        let flagged = (0..20)
+            .filter(|k| matches!(fresh.check_stamp("/x", k * s - 1_000_000 * s, k * s), StampCheck::Outlier(_)))
+            .count();
         assert_eq!(flagged, OFFSET_MIN_HISTORY);
     }
 
@@ -333,7 +387,13 @@ mod tests {
         for _ in 0..9 {
             log.read("/d", Role::Detections, 2);
         }
-        let skip = |unit| Skip { topic: "/d".into(), role: Role::Detections, log_time_ns: 5, unit, reason: SkipReason::NoHypothesis };
+        let skip = |unit| Skip {
+            topic: "/d".into(),
+            role: Role::Detections,
+            log_time_ns: 5,
+            unit,
+            reason: SkipReason::NoHypothesis,
+        };
         log.record(skip(Unit::Message), 0);
         log.record(skip(Unit::Detection(1)), 0);
         let t = &log.topics["/d"];
@@ -341,7 +401,10 @@ mod tests {
         assert_eq!(t.reason_summary(), "no hypothesis: 2");
         let fresh = log.take_fresh();
         assert_eq!(fresh.len(), 2);
-        assert_eq!(fresh[1].to_string(), "topic /d: message at log time 5 ns, detection #1: field `results`: detection has no class hypothesis");
+        assert_eq!(
+            fresh[1].to_string(),
+            "topic /d: message at log time 5 ns, detection #1: field `results`: detection has no class hypothesis"
+        );
         assert!(log.take_fresh().is_empty());
     }
 }

@@ -81,8 +81,8 @@ pub fn read_map(path: &Path) -> Result<SemanticMap, InputError> {
 
 /// Parses map JSON; `path` is only used in error messages.
 pub fn parse_map(text: &str, path: &Path) -> Result<SemanticMap, InputError> {
-    let file: MapFile =
-        serde_json::from_str(text).map_err(|e| InputError::Parse { path: path.into(), message: format!("invalid map JSON: {e}") })?;
+    let file: MapFile = serde_json::from_str(text)
+        .map_err(|e| InputError::Parse { path: path.into(), message: format!("invalid map JSON: {e}") })?;
     let invalid = |field: String, source: ModelError| InputError::Invalid { path: path.into(), field, source };
     let mut landmarks = Vec::with_capacity(file.landmarks.len());
     for (k, l) in file.landmarks.iter().enumerate() {
@@ -163,7 +163,8 @@ mod tests {
         assert_eq!(map.landmarks()[0].position, [1.0, 2.0]);
         let e = parse(r#"{"classes":["door"],"landmarks":[{"id":3,"class":"sofa","x":1,"y":2}]}"#).unwrap_err();
         assert!(e.contains("m.json: landmarks[0].class: unknown class \"sofa\""), "{e}");
-        let e = parse(r#"{"classes":["door"],"landmarks":[{"id":3,"class":"door","x":1,"y":2,"yaw_deg":5}]}"#).unwrap_err();
+        let e =
+            parse(r#"{"classes":["door"],"landmarks":[{"id":3,"class":"door","x":1,"y":2,"yaw_deg":5}]}"#).unwrap_err();
         assert!(e.contains("m.json") && e.contains("yaw_deg"), "{e}");
         let e = parse(r#"{"classes":["door"],"landmarks":[{"id":3,"class":"door","x":"a","y":2}]}"#).unwrap_err();
         assert!(e.contains("line 1"), "{e}");
@@ -174,7 +175,8 @@ mod tests {
         assert!(e.contains("classes: the class list is empty"), "{e}");
         let e = parse(r#"{"classes":["door"],"bounds":{"min":[0,0],"max":[0,5]},"landmarks":[]}"#).unwrap_err();
         assert!(e.contains("m.json: bounds"), "{e}");
-        let e = parse(r#"{"classes":["door"],"free_space":[[[0,0],[1,0],[1,1]],[[0,0],[1,1]]],"landmarks":[]}"#).unwrap_err();
+        let e = parse(r#"{"classes":["door"],"free_space":[[[0,0],[1,0],[1,1]],[[0,0],[1,1]]],"landmarks":[]}"#)
+            .unwrap_err();
         assert!(e.contains("m.json: free_space[1]") && e.contains("2 vertices"), "{e}");
     }
 

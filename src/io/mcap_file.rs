@@ -56,10 +56,14 @@ impl McapFile {
         let mut magic = [0u8; 8];
         let n = file.read(&mut magic).map_err(io_err)?;
         if n < 8 || &magic != b"\x89MCAP0\r\n" {
-            return Err(InputError::Mcap { path: path.into(), message: "not an MCAP file (no MCAP magic at the start)".into() });
+            return Err(InputError::Mcap {
+                path: path.into(),
+                message: "not an MCAP file (no MCAP magic at the start)".into(),
+            });
         }
         let size = file.metadata().map_err(io_err)?.len();
-        let mut reader = SummaryReader::new_with_options(mcap::sans_io::SummaryReaderOptions::default().with_file_size(size));
+        let mut reader =
+            SummaryReader::new_with_options(mcap::sans_io::SummaryReaderOptions::default().with_file_size(size));
         while let Some(event) = reader.next_event() {
             match event.map_err(err)? {
                 SummaryReadEvent::SeekRequest(pos) => reader.notify_seeked(file.seek(pos).map_err(io_err)?),
@@ -102,10 +106,15 @@ impl McapFile {
 
     /// The key-value pairs of the first metadata record called `name`.
     pub fn metadata(&mut self, name: &str) -> Result<Option<std::collections::BTreeMap<String, String>>, InputError> {
-        let Some(index) = self.summary.metadata_indexes.iter().find(|m| m.name == name).cloned() else { return Ok(None) };
+        let Some(index) = self.summary.metadata_indexes.iter().find(|m| m.name == name).cloned() else {
+            return Ok(None);
+        };
         let size = self.file.metadata().map_err(|source| InputError::Read { path: self.path.clone(), source })?.len();
         if index.offset.saturating_add(index.length) > size {
-            return Err(InputError::Mcap { path: self.path.clone(), message: format!("metadata record {name:?} points past the end of the file") });
+            return Err(InputError::Mcap {
+                path: self.path.clone(),
+                message: format!("metadata record {name:?} points past the end of the file"),
+            });
         }
         let mut buf = vec![0u8; index.length as usize];
         let f = &mut self.file;
@@ -113,8 +122,10 @@ impl McapFile {
             .and_then(|_| f.read_exact(&mut buf))
             .map_err(|source| InputError::Read { path: self.path.clone(), source })?;
         let local = mcap::records::MetadataIndex { offset: 0, ..index };
-        let record = mcap::read::metadata(&buf, &local)
-            .map_err(|e| InputError::Mcap { path: self.path.clone(), message: format!("metadata record {name:?}: {e}") })?;
+        let record = mcap::read::metadata(&buf, &local).map_err(|e| InputError::Mcap {
+            path: self.path.clone(),
+            message: format!("metadata record {name:?}: {e}"),
+        })?;
         Ok(Some(record.metadata))
     }
 
@@ -130,10 +141,16 @@ impl McapFile {
         let size = self.file.metadata().map_err(|source| InputError::Read { path: self.path.clone(), source })?.len();
         for c in &self.summary.chunk_indexes {
             if c.chunk_start_offset.saturating_add(c.chunk_length) > size || c.compressed_size > size {
-                return Err(fail(format!("chunk index at byte {} points past the end of the file ({size} bytes)", c.chunk_start_offset)));
+                return Err(fail(format!(
+                    "chunk index at byte {} points past the end of the file ({size} bytes)",
+                    c.chunk_start_offset
+                )));
             }
             if c.uncompressed_size > MAX_CHUNK_BYTES {
-                return Err(fail(format!("chunk at byte {} claims {} bytes uncompressed (limit {MAX_CHUNK_BYTES})", c.chunk_start_offset, c.uncompressed_size)));
+                return Err(fail(format!(
+                    "chunk at byte {} claims {} bytes uncompressed (limit {MAX_CHUNK_BYTES})",
+                    c.chunk_start_offset, c.uncompressed_size
+                )));
             }
             // (The mcap crate's reader panics on such a chunk: found by tests/e2e/fuzz.rs.)
             if c.compression.is_empty() && c.compressed_size != c.uncompressed_size {
@@ -144,13 +161,15 @@ impl McapFile {
             }
         }
         let options = mcap::sans_io::IndexedReaderOptions::new().with_record_length_limit(MAX_CHUNK_BYTES as usize);
-        let reader = IndexedReader::new_with_options(&self.summary, options).map_err(|e| fail(format!("cannot index chunks: {e}")))?;
+        let reader = IndexedReader::new_with_options(&self.summary, options)
+            .map_err(|e| fail(format!("cannot index chunks: {e}")))?;
         Ok(Messages { file: self, reader, buf: Vec::new(), failed: false, read: 0, expected })
     }
 
     /// Checks the CRC of the chunk whose compressed data starts at `offset`.
     fn check_chunk_crc(&mut self, offset: u64, compressed: &[u8]) -> Result<(), String> {
-        let Some(index) = self.summary.chunk_indexes.iter().find(|c| c.compressed_data_offset().ok() == Some(offset)) else {
+        let Some(index) = self.summary.chunk_indexes.iter().find(|c| c.compressed_data_offset().ok() == Some(offset))
+        else {
             return Ok(());
         };
         // Chunk record: opcode (1), length (8), start (8), end (8), uncompressed size (8), CRC (4), ...
@@ -169,13 +188,19 @@ impl McapFile {
             "zstd" => zstd::bulk::decompress(compressed, n).map_err(|e| format!("zstd: {e}"))?,
             "lz4" => {
                 let mut out = Vec::with_capacity(n);
-                lz4::Decoder::new(compressed).and_then(|mut d| d.read_to_end(&mut out)).map_err(|e| format!("lz4: {e}"))?;
+                lz4::Decoder::new(compressed)
+                    .and_then(|mut d| d.read_to_end(&mut out))
+                    .map_err(|e| format!("lz4: {e}"))?;
                 out
             }
             other => return Err(format!("unknown compression {other:?}")),
         };
         let computed = crc32fast::hash(&data);
-        if computed != stored { Err(format!("CRC mismatch (stored {stored:#010x}, computed {computed:#010x})")) } else { Ok(()) }
+        if computed != stored {
+            Err(format!("CRC mismatch (stored {stored:#010x}, computed {computed:#010x})"))
+        } else {
+            Ok(())
+        }
     }
 }
 
@@ -206,7 +231,10 @@ impl Iterator for Messages<'_> {
                 // The end: every message the statistics announce must have been seen.
                 if let Some(n) = self.expected.filter(|&n| n > self.read) {
                     self.failed = true;
-                    let message = format!("read {} of the {n} messages the statistics announce (messages outside chunks are not read)", self.read);
+                    let message = format!(
+                        "read {} of the {n} messages the statistics announce (messages outside chunks are not read)",
+                        self.read
+                    );
                     return Some(Err(InputError::Mcap { path, message }));
                 }
                 return None;

@@ -85,7 +85,8 @@ pub fn realism_from_arg(arg: &str) -> Result<Realism, InputError> {
 
 impl RealismFile {
     pub fn parse(text: &str, path: &Path) -> Result<Self, InputError> {
-        serde_json::from_str(text).map_err(|e| InputError::Parse { path: path.into(), message: format!("invalid realism file: {e}") })
+        serde_json::from_str(text)
+            .map_err(|e| InputError::Parse { path: path.into(), message: format!("invalid realism file: {e}") })
     }
 
     /// The base preset with the file's fields applied, validated.
@@ -93,7 +94,8 @@ impl RealismFile {
         let parse_error = |message: String| InputError::Parse { path: path.into(), message };
         let base = self.base.as_deref().unwrap_or("none");
         let names = Realism::PRESETS.map(|(n, _)| n).join(", ");
-        let mut r = Realism::preset(base).ok_or_else(|| parse_error(format!("base: unknown realism preset {base:?} (expected one of {names})")))?;
+        let mut r = Realism::preset(base)
+            .ok_or_else(|| parse_error(format!("base: unknown realism preset {base:?} (expected one of {names})")))?;
         macro_rules! set {
             ($($field:ident),*) => { $(if let Some(v) = self.$field { r.$field = v; })* };
         }
@@ -166,7 +168,11 @@ mod tests {
     #[test]
     fn a_file_changes_its_base_and_round_trips() {
         let p = Path::new("r.json");
-        let r = RealismFile::parse(r#"{"base": "realistic", "gyro_bias_rad_s": -0.002, "detector": {"scores": null}}"#, p).unwrap().resolve(p).unwrap();
+        let r =
+            RealismFile::parse(r#"{"base": "realistic", "gyro_bias_rad_s": -0.002, "detector": {"scores": null}}"#, p)
+                .unwrap()
+                .resolve(p)
+                .unwrap();
         assert_eq!(r.gyro_bias_rad_s, -0.002);
         assert_eq!(r.wheel_radius_error, Realism::REALISTIC.wheel_radius_error);
         assert_eq!(r.detector.scores, None);
@@ -177,6 +183,9 @@ mod tests {
         assert!(bad(r#"{"gyro_bias": 1}"#).contains("unknown field `gyro_bias`"));
         assert!(bad(r#"{"base": "rough"}"#).contains("unknown realism preset \"rough\""));
         assert!(bad(r#"{"sample_drop_probability": 1.5}"#).contains("realism.sample_drop_probability"));
-        assert!(bad(r#"{"detector": {"scores": {"matched": [0, 1], "mismatched": [1, 1], "clutter": [1, 1]}}}"#).contains("detector.scores.matched.a"));
+        assert!(
+            bad(r#"{"detector": {"scores": {"matched": [0, 1], "mismatched": [1, 1], "clutter": [1, 1]}}}"#)
+                .contains("detector.scores.matched.a")
+        );
     }
 }

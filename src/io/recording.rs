@@ -104,10 +104,18 @@ pub struct JsonDetections {
 /// JSON schemas of semloc's messages, by schema name.
 pub fn json_schema(name: &str) -> Option<&'static str> {
     Some(match name {
-        "semloc/Imu" => r#"{"type":"object","required":["yaw_rate_rad_s"],"properties":{"stamp_ns":{"type":"integer"},"yaw_rate_rad_s":{"type":"number"}},"additionalProperties":false}"#,
-        "semloc/WheelEncoders" => r#"{"type":"object","required":["left_rad","right_rad"],"properties":{"stamp_ns":{"type":"integer"},"left_rad":{"type":"number"},"right_rad":{"type":"number"}},"additionalProperties":false}"#,
-        "semloc/GroundTruthPose" => r#"{"type":"object","required":["x_m","y_m","yaw_rad"],"properties":{"stamp_ns":{"type":"integer"},"x_m":{"type":"number"},"y_m":{"type":"number"},"yaw_rad":{"type":"number"}},"additionalProperties":false}"#,
-        "semloc/Detections" => r#"{"type":"object","required":["detections"],"properties":{"stamp_ns":{"type":"integer"},"detections":{"type":"array","items":{"type":"object","required":["class","score","bearing_rad"],"properties":{"class":{"type":"string"},"score":{"type":"number"},"bearing_rad":{"type":"number"}},"additionalProperties":false}}},"additionalProperties":false}"#,
+        "semloc/Imu" => {
+            r#"{"type":"object","required":["yaw_rate_rad_s"],"properties":{"stamp_ns":{"type":"integer"},"yaw_rate_rad_s":{"type":"number"}},"additionalProperties":false}"#
+        }
+        "semloc/WheelEncoders" => {
+            r#"{"type":"object","required":["left_rad","right_rad"],"properties":{"stamp_ns":{"type":"integer"},"left_rad":{"type":"number"},"right_rad":{"type":"number"}},"additionalProperties":false}"#
+        }
+        "semloc/GroundTruthPose" => {
+            r#"{"type":"object","required":["x_m","y_m","yaw_rad"],"properties":{"stamp_ns":{"type":"integer"},"x_m":{"type":"number"},"y_m":{"type":"number"},"yaw_rad":{"type":"number"}},"additionalProperties":false}"#
+        }
+        "semloc/Detections" => {
+            r#"{"type":"object","required":["detections"],"properties":{"stamp_ns":{"type":"integer"},"detections":{"type":"array","items":{"type":"object","required":["class","score","bearing_rad"],"properties":{"class":{"type":"string"},"score":{"type":"number"},"bearing_rad":{"type":"number"}},"additionalProperties":false}}},"additionalProperties":false}"#
+        }
         _ => return None,
     })
 }
@@ -120,7 +128,10 @@ pub fn pose_of(p: &ros2::Pose) -> Pose2 {
 /// The 3D rigid transform of a ROS `Transform` (rotation normalised).
 pub fn isometry_of(t: &ros2::Transform) -> nalgebra::Isometry3<f64> {
     let q = nalgebra::Quaternion::new(t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z);
-    nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(t.translation.x, t.translation.y, t.translation.z), nalgebra::UnitQuaternion::from_quaternion(q))
+    nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::new(t.translation.x, t.translation.y, t.translation.z),
+        nalgebra::UnitQuaternion::from_quaternion(q),
+    )
 }
 
 /// Default bound on a stamp's distance from its log time, beyond the
@@ -145,7 +156,13 @@ pub struct ReadOptions {
 
 impl Default for ReadOptions {
     fn default() -> Self {
-        Self { topics: BTreeMap::new(), wheel_joints: None, limits: None, max_stamp_offset_ns: DEFAULT_MAX_STAMP_OFFSET_NS, clock_offsets_ns: BTreeMap::new() }
+        Self {
+            topics: BTreeMap::new(),
+            wheel_joints: None,
+            limits: None,
+            max_stamp_offset_ns: DEFAULT_MAX_STAMP_OFFSET_NS,
+            clock_offsets_ns: BTreeMap::new(),
+        }
     }
 }
 
@@ -165,7 +182,10 @@ pub fn role_of(channel: &super::mcap_file::ChannelInfo) -> Result<Role, ros2::No
 fn codec_of(channel: &super::mcap_file::ChannelInfo) -> Result<(Role, Codec), ros2::NoRole> {
     if channel.message_encoding == "json" {
         if channel.schema_encoding != "jsonschema" {
-            return Err(ros2::NoRole::SchemaEncoding { found: channel.schema_encoding.clone(), expected: "jsonschema" });
+            return Err(ros2::NoRole::SchemaEncoding {
+                found: channel.schema_encoding.clone(),
+                expected: "jsonschema",
+            });
         }
         let role = match channel.schema_name.as_str() {
             "semloc/Imu" => Role::Imu,
@@ -267,7 +287,13 @@ impl Recording {
                         Ok((r, _)) => {
                             return Err(InputError::Mcap {
                                 path: path.into(),
-                                message: format!("topic {topic} has type {} ({}), not what the {} role accepts ({})", c.schema_name, r.name(), role.name(), role.ros2_type_list()),
+                                message: format!(
+                                    "topic {topic} has type {} ({}), not what the {} role accepts ({})",
+                                    c.schema_name,
+                                    r.name(),
+                                    role.name(),
+                                    role.ros2_type_list()
+                                ),
                             });
                         }
                         Err(why) => {
@@ -293,16 +319,23 @@ impl Recording {
                 let names: Vec<&str> = chosen.iter().map(|(c, _)| c.topic.as_str()).collect();
                 return Err(InputError::Mcap {
                     path: path.into(),
-                    message: format!("several topics could be the {} role ({}): choose one with --{}-topic", role.name(), names.join(", "), role.name()),
+                    message: format!(
+                        "several topics could be the {} role ({}): choose one with --{}-topic",
+                        role.name(),
+                        names.join(", "),
+                        role.name()
+                    ),
                 });
             }
             for (c, codec) in chosen {
                 roles.insert(c.id, Assigned { role, topic: c.topic.clone(), codec });
             }
         }
-        let wheel_joints = options.wheel_joints.clone().unwrap_or((topics::LEFT_WHEEL.into(), topics::RIGHT_WHEEL.into()));
+        let wheel_joints =
+            options.wheel_joints.clone().unwrap_or((topics::LEFT_WHEEL.into(), topics::RIGHT_WHEEL.into()));
         let skips = Rc::new(RefCell::new(SkipLog::new(options.max_stamp_offset_ns, options.clock_offsets_ns.clone())));
-        let mut recording = Self { file, roles, options: options.clone(), wheel_joints, skips, stamp_clock_offset_ns: 0 };
+        let mut recording =
+            Self { file, roles, options: options.clone(), wheel_joints, skips, stamp_clock_offset_ns: 0 };
         recording.stamp_clock_offset_ns = recording_offset(&options.clock_offsets_ns);
         Ok(recording)
     }
@@ -329,7 +362,8 @@ impl Recording {
         self.options.limits = limits;
         self.stamp_clock_offset_ns = recording_offset(&clock_offsets_ns);
         self.options.clock_offsets_ns = clock_offsets_ns;
-        *self.skips.borrow_mut() = SkipLog::new(self.options.max_stamp_offset_ns, self.options.clock_offsets_ns.clone());
+        *self.skips.borrow_mut() =
+            SkipLog::new(self.options.max_stamp_offset_ns, self.options.clock_offsets_ns.clone());
     }
 
     /// `(role, topic)` for every assigned role.
@@ -376,11 +410,14 @@ impl Recording {
         for (n, m) in file.messages()?.enumerate() {
             let m = m?;
             let first = *first_log.get_or_insert(m.log_time_ns);
-            if n >= max_messages || (probe.detection_messages >= 50 && m.log_time_ns > first.saturating_add(30_000_000_000)) {
+            if n >= max_messages
+                || (probe.detection_messages >= 50 && m.log_time_ns > first.saturating_add(30_000_000_000))
+            {
                 break;
             }
             let Some(a) = roles.get(&m.channel_id) else { continue };
-            let ctx = Context { topic: &a.topic, log_time_ns: m.log_time_ns as i64, wheels: wheel_joints, limits: None };
+            let ctx =
+                Context { topic: &a.topic, log_time_ns: m.log_time_ns as i64, wheels: wheel_joints, limits: None };
             let Ok(decoded) = decode(a, &m.data, &ctx, &mut camera) else { continue };
             if let (Codec::Cdr(MsgType::CameraInfo), Some(c)) = (a.codec, &camera) {
                 if probe.camera.is_none() {
@@ -411,13 +448,16 @@ impl Recording {
                     }
                     Input::Detections { t_ns, detections } => {
                         probe.detection_messages += 1;
-                        probe.empty_detection_messages += u64::from(detections.is_empty() && decoded.detections_read == 0);
+                        probe.empty_detection_messages +=
+                            u64::from(detections.is_empty() && decoded.detections_read == 0);
                         detection_stamps.push(*t_ns);
                     }
                     Input::CameraInfo { t_ns, .. } | Input::CameraImage { t_ns } => {
                         // One camera clock: CameraInfo's when there is one, else the images'.
                         let role = input.role();
-                        if probe.camera_clock_role.is_none() || (probe.camera_clock_role == Some(Role::Image) && role == Role::CameraInfo) {
+                        if probe.camera_clock_role.is_none()
+                            || (probe.camera_clock_role == Some(Role::Image) && role == Role::CameraInfo)
+                        {
                             if probe.camera_clock_role != Some(role) {
                                 camera_stamps.clear();
                             }
@@ -458,7 +498,8 @@ impl Recording {
     pub fn inputs_by_stamp(
         &mut self,
         window_ns: i64,
-    ) -> Result<ByStamp<impl Iterator<Item = Result<Input, InputError>> + '_, Input, fn(&Input) -> i64>, InputError> {
+    ) -> Result<ByStamp<impl Iterator<Item = Result<Input, InputError>> + '_, Input, fn(&Input) -> i64>, InputError>
+    {
         let inputs = self.inputs()?.map(|item| item.map(|(_, input)| input));
         Ok(ByStamp::new(inputs, window_ns, Input::t_ns as fn(&Input) -> i64))
     }
@@ -487,14 +528,26 @@ impl Recording {
                 let Some(a) = roles.get(&m.channel_id) else { continue };
                 // An unset stamp falls back to the log time, moved onto the stamps' clock.
                 let fallback = (m.log_time_ns as i64).saturating_add(*stamp_clock_offset_ns);
-                let ctx = Context { topic: &a.topic, log_time_ns: fallback, wheels: wheel_joints, limits: options.limits.as_ref() };
+                let ctx = Context {
+                    topic: &a.topic,
+                    log_time_ns: fallback,
+                    wheels: wheel_joints,
+                    limits: options.limits.as_ref(),
+                };
                 let mut log = skips.borrow_mut();
-                let skip = |unit: Unit, reason: SkipReason| Skip { topic: a.topic.clone(), role: a.role, log_time_ns: m.log_time_ns, unit, reason };
+                let skip = |unit: Unit, reason: SkipReason| Skip {
+                    topic: a.topic.clone(),
+                    role: a.role,
+                    log_time_ns: m.log_time_ns,
+                    unit,
+                    reason,
+                };
                 match decode(a, &m.data, &ctx, &mut camera) {
                     Err(reason) => log.record(skip(Unit::Message, reason), 0),
                     Ok(decoded) => {
                         if let Some(stamp) = decoded.stamp_ns {
-                            if let StampCheck::Outlier(reason) = log.check_stamp(&a.topic, stamp, m.log_time_ns as i64) {
+                            if let StampCheck::Outlier(reason) = log.check_stamp(&a.topic, stamp, m.log_time_ns as i64)
+                            {
                                 log.record(skip(Unit::Message, reason), decoded.detections_read);
                                 continue;
                             }
@@ -508,10 +561,12 @@ impl Recording {
                                 // Static transforms come from the probe of the start (`Probe::static_transforms`):
                                 // their stamps and log times say nothing about the stream's clock.
                                 Input::Transform { is_static: true, .. } => {}
-                                Input::Transform { t_ns, .. } => match log.check_stamp(&a.topic, *t_ns, m.log_time_ns as i64) {
-                                    StampCheck::Plausible => ready.push_back((m.log_time_ns, input)),
-                                    StampCheck::Outlier(reason) => outlier = Some(reason),
-                                },
+                                Input::Transform { t_ns, .. } => {
+                                    match log.check_stamp(&a.topic, *t_ns, m.log_time_ns as i64) {
+                                        StampCheck::Plausible => ready.push_back((m.log_time_ns, input)),
+                                        StampCheck::Outlier(reason) => outlier = Some(reason),
+                                    }
+                                }
                                 _ => ready.push_back((m.log_time_ns, input)),
                             }
                         }
@@ -605,16 +660,26 @@ fn frame_id_of(data: &[u8]) -> Option<String> {
 }
 
 fn finite(field: &str, vals: &[f64]) -> Result<(), SkipReason> {
-    if vals.iter().all(|v| v.is_finite()) { Ok(()) } else { Err(SkipReason::NotFinite { field: field.into(), values: vals.to_vec() }) }
+    if vals.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(SkipReason::NotFinite { field: field.into(), values: vals.to_vec() })
+    }
 }
 
 /// A detection's class and score from its most likely hypothesis, checked.
 fn hypothesis(results: &[ros2::ObjectHypothesisWithPose]) -> Result<(String, f64), SkipReason> {
-    let best = results.iter().filter(|h| h.hypothesis.score.is_finite()).max_by(|a, b| a.hypothesis.score.total_cmp(&b.hypothesis.score));
+    let best = results
+        .iter()
+        .filter(|h| h.hypothesis.score.is_finite())
+        .max_by(|a, b| a.hypothesis.score.total_cmp(&b.hypothesis.score));
     match best {
         Some(h) => Ok((h.hypothesis.class_id.clone(), h.hypothesis.score)),
         None if results.is_empty() => Err(SkipReason::NoHypothesis),
-        None => Err(SkipReason::NotFinite { field: "results[].hypothesis.score".into(), values: results.iter().map(|h| h.hypothesis.score).collect() }),
+        None => Err(SkipReason::NotFinite {
+            field: "results[].hypothesis.score".into(),
+            values: results.iter().map(|h| h.hypothesis.score).collect(),
+        }),
     }
 }
 
@@ -627,17 +692,33 @@ fn decode(a: &Assigned, data: &[u8], ctx: &Context<'_>, camera: &mut Option<Came
         (Role::Imu, Codec::Json) => {
             let m: JsonImu = serde_json::from_slice(data).map_err(json)?;
             finite("yaw_rate_rad_s", &[m.yaw_rate_rad_s])?;
-            Decoded::one(Input::Imu { t_ns: m.stamp_ns.unwrap_or(log_time_ns), yaw_rate_rad_s: m.yaw_rate_rad_s }, m.stamp_ns)
+            Decoded::one(
+                Input::Imu { t_ns: m.stamp_ns.unwrap_or(log_time_ns), yaw_rate_rad_s: m.yaw_rate_rad_s },
+                m.stamp_ns,
+            )
         }
         (Role::Encoders, Codec::Json) => {
             let m: JsonWheelEncoders = serde_json::from_slice(data).map_err(json)?;
             finite("left_rad, right_rad", &[m.left_rad, m.right_rad])?;
-            Decoded::one(Input::Encoders { t_ns: m.stamp_ns.unwrap_or(log_time_ns), left_rad: m.left_rad, right_rad: m.right_rad }, m.stamp_ns)
+            Decoded::one(
+                Input::Encoders {
+                    t_ns: m.stamp_ns.unwrap_or(log_time_ns),
+                    left_rad: m.left_rad,
+                    right_rad: m.right_rad,
+                },
+                m.stamp_ns,
+            )
         }
         (Role::GroundTruth, Codec::Json) => {
             let m: JsonGroundTruthPose = serde_json::from_slice(data).map_err(json)?;
             finite("x_m, y_m, yaw_rad", &[m.x_m, m.y_m, m.yaw_rad])?;
-            Decoded::one(Input::GroundTruth { t_ns: m.stamp_ns.unwrap_or(log_time_ns), pose: Pose2::new(m.x_m, m.y_m, m.yaw_rad) }, m.stamp_ns)
+            Decoded::one(
+                Input::GroundTruth {
+                    t_ns: m.stamp_ns.unwrap_or(log_time_ns),
+                    pose: Pose2::new(m.x_m, m.y_m, m.yaw_rad),
+                },
+                m.stamp_ns,
+            )
         }
         (Role::Detections, Codec::Json) => {
             let m: JsonDetections = serde_json::from_slice(data).map_err(json)?;
@@ -648,7 +729,10 @@ fn decode(a: &Assigned, data: &[u8], ctx: &Context<'_>, camera: &mut Option<Came
         (_, Codec::Cdr(MsgType::Imu)) => {
             let m: ros2::Imu = ros2::decode(data).map_err(cdr)?;
             finite("angular_velocity.z", &[m.angular_velocity.z])?;
-            Decoded::one(Input::Imu { t_ns: stamp_or(&m.header, log_time_ns), yaw_rate_rad_s: m.angular_velocity.z }, stamp_of(&m.header))
+            Decoded::one(
+                Input::Imu { t_ns: stamp_or(&m.header, log_time_ns), yaw_rate_rad_s: m.angular_velocity.z },
+                stamp_of(&m.header),
+            )
         }
         (_, Codec::Cdr(MsgType::JointState)) => {
             let m: ros2::JointState = ros2::decode(data).map_err(cdr)?;
@@ -658,14 +742,21 @@ fn decode(a: &Assigned, data: &[u8], ctx: &Context<'_>, camera: &mut Option<Came
                 return Err(SkipReason::NoWheelJoints { wanted: ctx.wheels.clone(), names: m.name.clone() });
             };
             finite("position (wheel joints)", &[left_rad, right_rad])?;
-            Decoded::one(Input::Encoders { t_ns: stamp_or(&m.header, log_time_ns), left_rad, right_rad }, stamp_of(&m.header))
+            Decoded::one(
+                Input::Encoders { t_ns: stamp_or(&m.header, log_time_ns), left_rad, right_rad },
+                stamp_of(&m.header),
+            )
         }
         (role, Codec::Cdr(MsgType::Odometry)) => {
             let m: ros2::Odometry = ros2::decode(data).map_err(cdr)?;
             let pose = pose_of(&m.pose.pose);
             finite("pose.pose", &[pose.x, pose.y, pose.theta])?;
             let t_ns = stamp_or(&m.header, log_time_ns);
-            let input = if role == Role::GroundTruth { Input::GroundTruth { t_ns, pose } } else { Input::Odometry { t_ns, pose } };
+            let input = if role == Role::GroundTruth {
+                Input::GroundTruth { t_ns, pose }
+            } else {
+                Input::Odometry { t_ns, pose }
+            };
             Decoded::one(input, stamp_of(&m.header))
         }
         (_, Codec::Cdr(MsgType::PoseWithCovarianceStamped)) => {
@@ -737,11 +828,20 @@ fn decode(a: &Assigned, data: &[u8], ctx: &Context<'_>, camera: &mut Option<Came
                 let (p, q) = (t.transform.translation, t.transform.rotation);
                 finite("transforms[].transform", &[p.x, p.y, p.z, q.x, q.y, q.z, q.w])?;
                 if q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w < 1e-12 {
-                    return Err(SkipReason::NotFinite { field: "transforms[].transform.rotation (zero quaternion)".into(), values: vec![q.x, q.y, q.z, q.w] });
+                    return Err(SkipReason::NotFinite {
+                        field: "transforms[].transform.rotation (zero quaternion)".into(),
+                        values: vec![q.x, q.y, q.z, q.w],
+                    });
                 }
                 // Static transforms hold at all times (their stamp is often that of the publisher's start).
                 let t_ns = if is_static { log_time_ns } else { stamp_or(&t.header, log_time_ns) };
-                inputs.push(Input::Transform { t_ns, parent: t.header.frame_id.clone(), child: t.child_frame_id.clone(), transform: isometry_of(&t.transform), is_static });
+                inputs.push(Input::Transform {
+                    t_ns,
+                    parent: t.header.frame_id.clone(),
+                    child: t.child_frame_id.clone(),
+                    transform: isometry_of(&t.transform),
+                    is_static,
+                });
             }
             // Each transform's stamp is checked by itself (`Recording::inputs`).
             Decoded { inputs, stamp_ns: None, detections_read: 0, detection_skips: Vec::new() }
@@ -753,7 +853,12 @@ fn decode(a: &Assigned, data: &[u8], ctx: &Context<'_>, camera: &mut Option<Came
 /// A detection message from its raw detections (class, score, bearing,
 /// range, or why one cannot be used), each checked against the limits.
 #[allow(clippy::type_complexity)]
-fn detections(t_ns: i64, stamp_ns: Option<i64>, raw: Vec<Result<(String, f64, f64, Option<f64>), SkipReason>>, ctx: &Context<'_>) -> Decoded {
+fn detections(
+    t_ns: i64,
+    stamp_ns: Option<i64>,
+    raw: Vec<Result<(String, f64, f64, Option<f64>), SkipReason>>,
+    ctx: &Context<'_>,
+) -> Decoded {
     let detections_read = raw.len() as u64;
     let mut out = Vec::with_capacity(raw.len());
     let mut detection_skips = Vec::new();

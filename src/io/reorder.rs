@@ -45,7 +45,14 @@ impl<T> Ord for Slot<T> {
 
 impl<T> ReorderWindow<T> {
     pub fn new(window_ns: i64) -> Self {
-        Self { window_ns: window_ns.max(0), heap: BinaryHeap::new(), sequence: 0, newest_stamp: i64::MIN, released_up_to: None, late: 0 }
+        Self {
+            window_ns: window_ns.max(0),
+            heap: BinaryHeap::new(),
+            sequence: 0,
+            newest_stamp: i64::MIN,
+            released_up_to: None,
+            late: 0,
+        }
     }
 
     /// Items dropped because they came later than the window allows.
@@ -183,7 +190,14 @@ mod tests {
 
     #[test]
     fn the_iterator_reorders_passes_errors_on_and_flushes_at_the_end() {
-        let source = vec![Ok((10, "imu0")), Ok((5, "det")), Err("broken"), Ok((200, "imu1")), Ok((150, "lagging")), Ok((20, "late"))];
+        let source = vec![
+            Ok((10, "imu0")),
+            Ok((5, "det")),
+            Err("broken"),
+            Ok((200, "imu1")),
+            Ok((150, "lagging")),
+            Ok((20, "late")),
+        ];
         let mut it = ByStamp::new(source.into_iter(), 50, |&(stamp, _): &(i64, &str)| stamp);
         let out: Vec<Result<&str, &str>> = it.by_ref().map(|r| r.map(|(_, n)| n)).collect();
         // The error comes as it is read; stamp 200 releases "det" and "imu0"

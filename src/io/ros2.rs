@@ -431,10 +431,14 @@ pub mod schemas {
     const HEADER: (&str, &str) = ("std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id\n");
     const VECTOR3: (&str, &str) = ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n");
     const POINT: (&str, &str) = ("geometry_msgs/Point", "float64 x\nfloat64 y\nfloat64 z\n");
-    const QUATERNION: (&str, &str) = ("geometry_msgs/Quaternion", "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n");
+    const QUATERNION: (&str, &str) =
+        ("geometry_msgs/Quaternion", "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n");
     const POSE: (&str, &str) = ("geometry_msgs/Pose", "Point position\nQuaternion orientation\n");
     const POSE_COV: (&str, &str) = ("geometry_msgs/PoseWithCovariance", "Pose pose\nfloat64[36] covariance\n");
-    const HYPOTHESIS_WITH_POSE: (&str, &str) = ("vision_msgs/ObjectHypothesisWithPose", "ObjectHypothesis hypothesis\ngeometry_msgs/PoseWithCovariance pose\n");
+    const HYPOTHESIS_WITH_POSE: (&str, &str) = (
+        "vision_msgs/ObjectHypothesisWithPose",
+        "ObjectHypothesis hypothesis\ngeometry_msgs/PoseWithCovariance pose\n",
+    );
     const HYPOTHESIS: (&str, &str) = ("vision_msgs/ObjectHypothesis", "string class_id\nfloat64 score\n");
 
     pub fn imu() -> String {
@@ -447,7 +451,10 @@ pub mod schemas {
     }
 
     pub fn joint_state() -> String {
-        join("std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n", &[HEADER, TIME])
+        join(
+            "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n",
+            &[HEADER, TIME],
+        )
     }
 
     pub fn pose_with_covariance_stamped() -> String {
@@ -461,7 +468,10 @@ pub mod schemas {
             &[
                 HEADER,
                 TIME,
-                ("sensor_msgs/RegionOfInterest", "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n"),
+                (
+                    "sensor_msgs/RegionOfInterest",
+                    "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n",
+                ),
             ],
         )
     }
@@ -470,7 +480,10 @@ pub mod schemas {
         join(
             "geometry_msgs/TransformStamped[] transforms\n",
             &[
-                ("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\nTransform transform\n"),
+                (
+                    "geometry_msgs/TransformStamped",
+                    "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
+                ),
                 HEADER,
                 TIME,
                 ("geometry_msgs/Transform", "Vector3 translation\nQuaternion rotation\n"),
@@ -486,7 +499,10 @@ pub mod schemas {
             &[
                 HEADER,
                 TIME,
-                ("vision_msgs/Detection3D", "std_msgs/Header header\nObjectHypothesisWithPose[] results\nBoundingBox3D bbox\nstring id\n"),
+                (
+                    "vision_msgs/Detection3D",
+                    "std_msgs/Header header\nObjectHypothesisWithPose[] results\nBoundingBox3D bbox\nstring id\n",
+                ),
                 HYPOTHESIS_WITH_POSE,
                 HYPOTHESIS,
                 POSE_COV,
@@ -500,7 +516,10 @@ pub mod schemas {
     }
 
     pub fn image() -> String {
-        join("std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data\n", &[HEADER, TIME])
+        join(
+            "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data\n",
+            &[HEADER, TIME],
+        )
     }
 
     /// The schema text of a type semloc writes.
@@ -542,7 +561,10 @@ pub mod schemas {
             &[
                 HEADER,
                 TIME,
-                ("vision_msgs/Detection2D", "std_msgs/Header header\nObjectHypothesisWithPose[] results\nBoundingBox2D bbox\nstring id\n"),
+                (
+                    "vision_msgs/Detection2D",
+                    "std_msgs/Header header\nObjectHypothesisWithPose[] results\nBoundingBox2D bbox\nstring id\n",
+                ),
                 HYPOTHESIS_WITH_POSE,
                 HYPOTHESIS,
                 POSE_COV,

@@ -12,9 +12,9 @@ use super::InputError;
 use super::config::{ClockChoice, Config};
 use super::recording::{Probe, Recording};
 use crate::model::SensorModel;
+use crate::replay::FrameClock;
 use crate::replay::input::{Input, Role};
 use crate::replay::tf::{TfTree, camera_mount, is_optical};
-use crate::replay::FrameClock;
 
 /// Where the ground truth comes from (`--ground-truth`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -74,7 +74,12 @@ fn linked(probe: &Probe, from: &str, to: &str) -> bool {
 
 /// Resolves the setup of `recording` under `config`; an error when a
 /// source asked for is not there.
-pub fn resolve(config: &Config, probe: &Probe, recording: &Recording, ground_truth: GroundTruthChoice) -> Result<Setup, InputError> {
+pub fn resolve(
+    config: &Config,
+    probe: &Probe,
+    recording: &Recording,
+    ground_truth: GroundTruthChoice,
+) -> Result<Setup, InputError> {
     let path = recording.path();
     let fail = |message: String| InputError::Mcap { path: path.into(), message };
     let mut params = config.sensor.params().clone();
@@ -94,7 +99,11 @@ pub fn resolve(config: &Config, probe: &Probe, recording: &Recording, ground_tru
         }
     }
     // The camera mount: base -> the detections' frame (else CameraInfo's) on /tf_static.
-    let camera_frame = probe.detections_frame.clone().filter(|f| !f.is_empty()).or_else(|| probe.camera.as_ref().map(|(_, f)| f.clone()).filter(|f| !f.is_empty()));
+    let camera_frame = probe
+        .detections_frame
+        .clone()
+        .filter(|f| !f.is_empty())
+        .or_else(|| probe.camera.as_ref().map(|(_, f)| f.clone()).filter(|f| !f.is_empty()));
     let mut tree = TfTree::new(0);
     for t in &probe.static_transforms {
         if let Input::Transform { parent, child, transform, t_ns, .. } = t {
@@ -102,15 +111,22 @@ pub fn resolve(config: &Config, probe: &Probe, recording: &Recording, ground_tru
         }
     }
     let base = &config.frames.base;
-    let from_tf = camera_frame.as_ref().and_then(|f| tree.lookup(base, f, 0).map(|t| (f.clone(), camera_mount(&t, is_optical(f)))));
+    let from_tf = camera_frame
+        .as_ref()
+        .and_then(|f| tree.lookup(base, f, 0).map(|t| (f.clone(), camera_mount(&t, is_optical(f)))));
     let d = &mut params.detection;
     match (from_tf, config.camera_mount_given) {
         (Some((frame, (x, y, yaw))), false) => {
             (d.camera_x_m, d.camera_y_m, d.camera_yaw_rad) = (x, y, yaw);
-            notes.push(format!("camera mount from /tf_static ({base} -> {frame}): x {x:.3} m, y {y:.3} m, yaw {:.2} deg", yaw.to_degrees()));
+            notes.push(format!(
+                "camera mount from /tf_static ({base} -> {frame}): x {x:.3} m, y {y:.3} m, yaw {:.2} deg",
+                yaw.to_degrees()
+            ));
         }
         (Some((frame, (x, y, yaw))), true) => {
-            if (x - d.camera_x_m).hypot(y - d.camera_y_m) > 0.01 || crate::geometry::wrap_angle(yaw - d.camera_yaw_rad).abs() > 1f64.to_radians() {
+            if (x - d.camera_x_m).hypot(y - d.camera_y_m) > 0.01
+                || crate::geometry::wrap_angle(yaw - d.camera_yaw_rad).abs() > 1f64.to_radians()
+            {
                 warnings.push(format!(
                     "the configuration's camera mount (x {:.3} m, y {:.3} m, yaw {:.2} deg) differs from /tf_static's {base} -> {frame} (x {x:.3} m, y {y:.3} m, yaw {:.2} deg); the configuration's is used",
                     d.camera_x_m,
@@ -122,17 +138,33 @@ pub fn resolve(config: &Config, probe: &Probe, recording: &Recording, ground_tru
         }
         (None, _) => {}
     }
-    let sensor = SensorModel::new(params).map_err(|source| InputError::Invalid { path: path.into(), field: "camera (from CameraInfo / tf_static)".into(), source })?;
+    let sensor = SensorModel::new(params).map_err(|source| InputError::Invalid {
+        path: path.into(),
+        field: "camera (from CameraInfo / tf_static)".into(),
+        source,
+    })?;
     let f = &config.frames;
     let tf_gt = linked(probe, &f.map, &f.base);
     let ground_truth = match ground_truth {
         GroundTruthChoice::Pose | GroundTruthChoice::Auto if recording.has(Role::GroundTruth) => {
-            GroundTruthSource::Topic(recording.roles().into_iter().find(|(r, _)| *r == Role::GroundTruth).map(|(_, t)| t).unwrap_or_default())
+            GroundTruthSource::Topic(
+                recording
+                    .roles()
+                    .into_iter()
+                    .find(|(r, _)| *r == Role::GroundTruth)
+                    .map(|(_, t)| t)
+                    .unwrap_or_default(),
+            )
         }
         GroundTruthChoice::Pose => {
-            return Err(fail(format!("--ground-truth pose: no topic for the ground-truth role (type {}); name one with --ground-truth-topic", Role::GroundTruth.ros2_type_list())));
+            return Err(fail(format!(
+                "--ground-truth pose: no topic for the ground-truth role (type {}); name one with --ground-truth-topic",
+                Role::GroundTruth.ros2_type_list()
+            )));
         }
-        GroundTruthChoice::Tf | GroundTruthChoice::Auto if tf_gt => GroundTruthSource::Tf { map: f.map.clone(), base: f.base.clone() },
+        GroundTruthChoice::Tf | GroundTruthChoice::Auto if tf_gt => {
+            GroundTruthSource::Tf { map: f.map.clone(), base: f.base.clone() }
+        }
         GroundTruthChoice::Tf => {
             return Err(fail(format!(
                 "--ground-truth tf: the transforms at the start of the recording do not link {} to {} (seen: {}); set frames.map / frames.base",
@@ -187,7 +219,9 @@ impl FrameClock {
     pub fn describe(&self) -> String {
         match self {
             FrameClock::Detections => "detection messages".into(),
-            FrameClock::Camera(role) => format!("the camera's {} stamps", if *role == Role::Image { "image" } else { "CameraInfo" }),
+            FrameClock::Camera(role) => {
+                format!("the camera's {} stamps", if *role == Role::Image { "image" } else { "CameraInfo" })
+            }
         }
     }
 }

@@ -60,7 +60,8 @@ pub(crate) fn normalised_weights(block: Block) -> Option<Vec<f64>> {
     if block.u.iter().chain(block.v).any(|&x| !(x > 0.0)) {
         return None;
     }
-    let q: Vec<f64> = (0..block.w.len()).map(|k| normalised_weight(block.w[k], block.u[k / m], block.v[k % m])).collect();
+    let q: Vec<f64> =
+        (0..block.w.len()).map(|k| normalised_weight(block.w[k], block.u[k / m], block.v[k % m])).collect();
     q.iter().all(|x| x.is_finite()).then_some(q)
 }
 

@@ -53,7 +53,8 @@ pub enum LikelihoodMethod {
 }
 
 impl LikelihoodMethod {
-    pub const ALL: [LikelihoodMethod; 5] = [Self::Auto, Self::Exact, Self::Gated, Self::Approximate, Self::Theorem1Ryser];
+    pub const ALL: [LikelihoodMethod; 5] =
+        [Self::Auto, Self::Exact, Self::Gated, Self::Approximate, Self::Theorem1Ryser];
 
     /// The name used on the command line and in configuration files.
     pub fn name(self) -> &'static str {
@@ -76,10 +77,11 @@ impl fmt::Display for LikelihoodMethod {
 impl FromStr for LikelihoodMethod {
     type Err = LikelihoodError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::ALL
-            .into_iter()
-            .find(|m| m.name() == s)
-            .ok_or_else(|| LikelihoodError::InvalidConfig(format!("unknown likelihood method {s:?} (expected one of auto, exact, gated, approximate, theorem1-ryser)")))
+        Self::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
+            LikelihoodError::InvalidConfig(format!(
+                "unknown likelihood method {s:?} (expected one of auto, exact, gated, approximate, theorem1-ryser)"
+            ))
+        })
     }
 }
 
@@ -319,7 +321,11 @@ enum Solver {
     Bethe(Vec<f64>),
 }
 
-fn evaluate(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Workspace) -> Result<SetLikelihood, LikelihoodError> {
+fn evaluate(
+    terms: &AssociationTerms,
+    config: &LikelihoodConfig,
+    ws: &mut Workspace,
+) -> Result<SetLikelihood, LikelihoodError> {
     config.validate()?;
     ws.scaled.fill(terms)?;
     let s = &ws.scaled;
@@ -503,7 +509,11 @@ fn sub_block<'a>(
     Block { u, v, w }
 }
 
-fn marginals(terms: &AssociationTerms, config: &LikelihoodConfig, ws: &mut Workspace) -> Result<AssociationMarginals, LikelihoodError> {
+fn marginals(
+    terms: &AssociationTerms,
+    config: &LikelihoodConfig,
+    ws: &mut Workspace,
+) -> Result<AssociationMarginals, LikelihoodError> {
     config.validate()?;
     ws.scaled.fill(terms)?;
     let (n, m) = (ws.scaled.n, ws.scaled.m);

@@ -79,7 +79,10 @@ fn exact_handles_lambda_zero_and_pd_one() {
                 assert!(close(other, brute, 1e-9), "{method} lambda=0 n={n} m={m}");
             }
             if m > 0 {
-                assert!(matches!(eval(&t, LikelihoodMethod::Theorem1Ryser), Err(LikelihoodError::Theorem1Undefined(_))));
+                assert!(matches!(
+                    eval(&t, LikelihoodMethod::Theorem1Ryser),
+                    Err(LikelihoodError::Theorem1Undefined(_))
+                ));
             }
             // p_d = 1 for the first object: it must be matched.
             if n > 0 {
@@ -113,7 +116,11 @@ fn gated_stays_within_the_bound_it_reports() {
                 // Dropping edges only removes non-negative terms.
                 assert!(g.log_likelihood <= exact + 1e-12 * exact.abs().max(1.0));
                 let err = exact - g.log_likelihood;
-                assert!(err <= g.log_error_bound() + 1e-11 * exact.abs().max(1.0), "n={n} m={m} cap={cap}: error {err} > bound {}", g.log_error_bound());
+                assert!(
+                    err <= g.log_error_bound() + 1e-11 * exact.abs().max(1.0),
+                    "n={n} m={m} cap={cap}: error {err} > bound {}",
+                    g.log_error_bound()
+                );
                 if g.relative_error_bound > 0.0 {
                     dropped_somewhere += 1;
                 }
@@ -178,7 +185,8 @@ fn bethe_error_on_random_instances() {
             assert!(err >= -1e-9, "Bethe above exact by {} at n={n} m={m}", -err);
             worst = worst.max(err);
             if size <= 8 {
-                let em = association_marginals(&t, &LikelihoodConfig::with_method(LikelihoodMethod::Exact), &mut s).unwrap();
+                let em =
+                    association_marginals(&t, &LikelihoodConfig::with_method(LikelihoodMethod::Exact), &mut s).unwrap();
                 let am = association_marginals(&t, &cfg, &mut s).unwrap();
                 for (a, b) in em.assoc.iter().zip(&am.assoc) {
                     worst_marginal = worst_marginal.max((a - b).abs());
@@ -231,7 +239,8 @@ fn marginals_sum_to_one_and_match_brute_force() {
                 let t = random_terms(&mut rng, n, m, [1.0, 6.0, 30.0][rep]);
                 let brute = brute_force_marginals(&t);
                 for method in [LikelihoodMethod::Exact, LikelihoodMethod::Gated, LikelihoodMethod::Auto] {
-                    let mg = association_marginals(&t, &LikelihoodConfig::with_method(method), &mut Scratch::default()).unwrap();
+                    let mg = association_marginals(&t, &LikelihoodConfig::with_method(method), &mut Scratch::default())
+                        .unwrap();
                     check_marginals_sum(&mg);
                     for k in 0..n * m {
                         assert!((mg.assoc[k] - brute.assoc[k]).abs() < 1e-9, "{method} n={n} m={m} assoc[{k}]");
@@ -292,7 +301,9 @@ fn marginals_of_an_impossible_set_are_an_error() {
 fn extreme_magnitudes_neither_overflow_nor_underflow() {
     // Column maxima far apart (1e149 and 1e200): the scale product must not overflow.
     let t = AssociationTerms::from_parts(&[0.5], &[1e149, 1e200], &[1e140, 1e190], 1.0);
-    for method in [LikelihoodMethod::Exact, LikelihoodMethod::Auto, LikelihoodMethod::Gated, LikelihoodMethod::Theorem1Ryser] {
+    for method in
+        [LikelihoodMethod::Exact, LikelihoodMethod::Auto, LikelihoodMethod::Gated, LikelihoodMethod::Theorem1Ryser]
+    {
         let got = eval(&t, method).unwrap().log_likelihood;
         assert!(close(got, brute_force_log_likelihood(&t), 1e-9), "{method}: {got}");
     }
@@ -378,19 +389,21 @@ fn model_instances_agree_across_methods() {
             let cfg = LikelihoodConfig::with_method(method);
             let got = set_log_likelihood(&model, &pose, &landmarks, &frame, &cfg, &mut scratch).unwrap();
             // Exact methods: relative 1e-9; Bethe: its documented absolute bound in nats.
-            let tol = if method == LikelihoodMethod::Approximate { BETHE_DOCUMENTED_MAX_LOG_ERROR } else { 1e-9 * brute.abs().max(1.0) };
+            let tol = if method == LikelihoodMethod::Approximate {
+                BETHE_DOCUMENTED_MAX_LOG_ERROR
+            } else {
+                1e-9 * brute.abs().max(1.0)
+            };
             let slack = got.log_error_bound();
-            assert!(
-                (got.log_likelihood - brute).abs() <= tol + slack,
-                "{method}: {} vs {brute}",
-                got.log_likelihood
-            );
+            assert!((got.log_likelihood - brute).abs() <= tol + slack, "{method}: {} vs {brute}", got.log_likelihood);
         }
     }
     assert!(checked > 200);
     let nan_pose = Pose2::new(f64::NAN, 0.0, 0.0);
     let frame = model.prepare(&[]).unwrap();
-    assert!(set_log_likelihood(&model, &nan_pose, &landmarks, &frame, &LikelihoodConfig::default(), &mut scratch).is_err());
+    assert!(
+        set_log_likelihood(&model, &nan_pose, &landmarks, &frame, &LikelihoodConfig::default(), &mut scratch).is_err()
+    );
 }
 
 #[test]

@@ -9,7 +9,8 @@ use crate::map::polygon_contains;
 pub fn bounds_of(points: impl IntoIterator<Item = [f64; 2]>, pad: f64) -> ([f64; 2], [f64; 2]) {
     let mut it = points.into_iter();
     let Some(first) = it.next() else { return ([-pad, -pad], [pad, pad]) };
-    let (lo, hi) = it.fold((first, first), |(lo, hi), p| ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])]));
+    let (lo, hi) =
+        it.fold((first, first), |(lo, hi), p| ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])]));
     ([lo[0] - pad, lo[1] - pad], [hi[0] + pad, hi[1] + pad])
 }
 
@@ -26,7 +27,8 @@ pub fn swept_path(points: &[[f64; 2]], radius: f64) -> Vec<Vec<[f64; 2]>> {
     let path = simplify(points, 0.25 * radius);
     let mut out: Vec<Vec<[f64; 2]>> = Vec::new();
     let covered = |out: &[Vec<[f64; 2]>], p: [f64; 2]| out.iter().any(|poly| polygon_contains(poly, p));
-    let segments: Vec<([f64; 2], [f64; 2])> = if path.len() == 1 { vec![(path[0], path[0])] } else { path.windows(2).map(|w| (w[0], w[1])).collect() };
+    let segments: Vec<([f64; 2], [f64; 2])> =
+        if path.len() == 1 { vec![(path[0], path[0])] } else { path.windows(2).map(|w| (w[0], w[1])).collect() };
     for (a, b) in segments {
         let mid = [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])];
         if covered(&out, a) && covered(&out, b) && covered(&out, mid) {
@@ -58,7 +60,8 @@ fn simplify(points: &[[f64; 2]], tolerance: f64) -> Vec<[f64; 2]> {
             let t = if len2 > 0.0 { (((p[0] - pa[0]) * dx + (p[1] - pa[1]) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
             (p[0] - pa[0] - t * dx).hypot(p[1] - pa[1] - t * dy)
         };
-        let (far, d) = (a + 1..b).map(|k| (k, distance(points[k]))).fold((a, 0.0), |best, c| if c.1 > best.1 { c } else { best });
+        let (far, d) =
+            (a + 1..b).map(|k| (k, distance(points[k]))).fold((a, 0.0), |best, c| if c.1 > best.1 { c } else { best });
         if d > tolerance {
             keep[far] = true;
             stack.push((a, far));
@@ -75,7 +78,8 @@ mod tests {
     #[test]
     fn the_swept_path_covers_the_path_and_little_more() {
         // An L: 10 m east, then 6 m north, driven twice.
-        let mut points: Vec<[f64; 2]> = (0..=20).map(|k| [0.5 * k as f64, 0.0]).chain((1..=12).map(|k| [10.0, 0.5 * k as f64])).collect();
+        let mut points: Vec<[f64; 2]> =
+            (0..=20).map(|k| [0.5 * k as f64, 0.0]).chain((1..=12).map(|k| [10.0, 0.5 * k as f64])).collect();
         let back: Vec<[f64; 2]> = points.iter().rev().copied().collect();
         points.extend(back);
         let polys = swept_path(&points, 1.0);

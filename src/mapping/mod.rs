@@ -57,7 +57,9 @@ use rayon::prelude::*;
 
 use crate::calibrate::CalibrationFrame;
 use crate::geometry::wrap_angle;
-use crate::likelihood::{LikelihoodConfig, LikelihoodError, Scratch, association_marginals, log_likelihood, set_log_likelihood_among};
+use crate::likelihood::{
+    LikelihoodConfig, LikelihoodError, Scratch, association_marginals, log_likelihood, set_log_likelihood_among,
+};
 use crate::map::{Landmark, SemanticMap};
 use crate::model::{AssociationTerms, ClassId, ModelError, PreparedDetections, SensorModel};
 
@@ -156,7 +158,11 @@ impl MappingParams {
                 return Err(MappingError::Param { name, value, expected: "a finite value >= 0" });
             }
         }
-        for (name, value) in [("em_iterations", self.em_iterations), ("max_rounds", self.max_rounds), ("max_births_per_round", self.max_births_per_round)] {
+        for (name, value) in [
+            ("em_iterations", self.em_iterations),
+            ("max_rounds", self.max_rounds),
+            ("max_births_per_round", self.max_births_per_round),
+        ] {
             if value == 0 {
                 return Err(MappingError::Param { name, value: 0.0, expected: "a count >= 1" });
             }
@@ -322,7 +328,9 @@ impl<'a> Problem<'a> {
         let prepared = frames
             .iter()
             .enumerate()
-            .map(|(frame, f)| model.prepare(&f.detections).map_err(|source| MappingError::Detection { frame, t_ns: f.t_ns, source }))
+            .map(|(frame, f)| {
+                model.prepare(&f.detections).map_err(|source| MappingError::Detection { frame, t_ns: f.t_ns, source })
+            })
             .collect::<Result<Vec<_>, _>>()?;
         let yaw = model.params().detection.camera_yaw_rad;
         let sigma = model.params().observation.sigma_bearing_rad;
@@ -363,7 +371,13 @@ impl<'a> Problem<'a> {
                         return Ok(None);
                     }
                     let m = association_marginals(terms, &self.config, scratch)?;
-                    Ok(Some(FrameE { log_likelihood: ll, objects: m.objects, assoc: m.assoc, clutter: m.clutter, missed: m.missed }))
+                    Ok(Some(FrameE {
+                        log_likelihood: ll,
+                        objects: m.objects,
+                        assoc: m.assoc,
+                        clutter: m.clutter,
+                        missed: m.missed,
+                    }))
                 },
             )
             .collect()
@@ -372,10 +386,25 @@ impl<'a> Problem<'a> {
     /// `sum ln p(Z_f | landmarks[candidates])` over `frames` (a frame no
     /// association explains counts as -1e6 nats: a change that makes one
     /// impossible is never taken).
-    fn log_likelihood_of(&self, landmarks: &[Landmark], candidates: &[u32], frames: &[usize], scratch: &mut Scratch) -> Result<f64, MappingError> {
+    fn log_likelihood_of(
+        &self,
+        landmarks: &[Landmark],
+        candidates: &[u32],
+        frames: &[usize],
+        scratch: &mut Scratch,
+    ) -> Result<f64, MappingError> {
         let mut total = 0.0;
         for &f in frames {
-            let ll = set_log_likelihood_among(self.model, &self.frames[f].pose, landmarks, candidates, &self.prepared[f], &self.config, scratch)?.log_likelihood;
+            let ll = set_log_likelihood_among(
+                self.model,
+                &self.frames[f].pose,
+                landmarks,
+                candidates,
+                &self.prepared[f],
+                &self.config,
+                scratch,
+            )?
+            .log_likelihood;
             total += if ll.is_finite() { ll } else { -1e6 };
         }
         Ok(total)
@@ -405,14 +434,18 @@ impl<'a> Problem<'a> {
         let seen_from = |p: [f64; 2], f: usize| -> Option<(f64, f64)> {
             let c = self.cameras[f];
             let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
-            (dx * dx + dy * dy <= range2 && wrap_angle(dy.atan2(dx) - self.headings[f]).abs() <= alpha).then_some((dx, dy))
+            (dx * dx + dy * dy <= range2 && wrap_angle(dy.atan2(dx) - self.headings[f]).abs() <= alpha)
+                .then_some((dx, dy))
         };
         let objective = |p: [f64; 2]| -> f64 {
             let mut q = 0.0;
             for o in obs {
                 let c = self.cameras[o.frame];
                 let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
-                let e = wrap_angle(self.frames[o.frame].detections[o.detection].bearing_rad - wrap_angle(dy.atan2(dx) - self.headings[o.frame]));
+                let e = wrap_angle(
+                    self.frames[o.frame].detections[o.detection].bearing_rad
+                        - wrap_angle(dy.atan2(dx) - self.headings[o.frame]),
+                );
                 q += o.weight * (-0.5 * e * e * self.inv_sigma_b_sq - (dx * dx + dy * dy) * inv_sd2);
             }
             for f in 0..self.frames.len() {
@@ -424,7 +457,8 @@ impl<'a> Problem<'a> {
         };
         let weight: f64 = obs.iter().map(|o| o.weight).sum();
         let newton = |p: [f64; 2]| {
-            let (mut h, mut g) = ([POSITION_PRIOR + 2.0 * weight * inv_sd2, 0.0, POSITION_PRIOR + 2.0 * weight * inv_sd2], [0.0, 0.0]);
+            let (mut h, mut g) =
+                ([POSITION_PRIOR + 2.0 * weight * inv_sd2, 0.0, POSITION_PRIOR + 2.0 * weight * inv_sd2], [0.0, 0.0]);
             for o in obs {
                 let c = self.cameras[o.frame];
                 let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
@@ -486,7 +520,10 @@ impl<'a> Problem<'a> {
         let k = self.model.classes().len();
         let mut best = (f64::NEG_INFINITY, current);
         for t in (0..k).map(ClassId) {
-            let q: f64 = obs.iter().map(|o| o.weight * self.prepared[o.frame].class_score(o.detection, t).max(1e-300).ln()).sum();
+            let q: f64 = obs
+                .iter()
+                .map(|o| o.weight * self.prepared[o.frame].class_score(o.detection, t).max(1e-300).ln())
+                .sum();
             // Ties keep the current class.
             if q > best.0 + 1e-12 || (t == current && q >= best.0 - 1e-12) {
                 best = (q, t);
@@ -513,7 +550,12 @@ impl<'a> Problem<'a> {
                 let scale = 1.0 / p.clutter_intensity().max(1e-300);
                 (0..p.len())
                     .filter(|&j| fe.clutter[j] > 1e-4)
-                    .map(|j| (p.detections()[j].bearing_rad, (0..k).map(|t| fe.clutter[j] * p.class_score(j, ClassId(t)) * scale).collect()))
+                    .map(|j| {
+                        (
+                            p.detections()[j].bearing_rad,
+                            (0..k).map(|t| fe.clutter[j] * p.class_score(j, ClassId(t)) * scale).collect(),
+                        )
+                    })
                     .collect()
             })
             .collect();
@@ -620,7 +662,12 @@ fn local_maxima(scores: &[f64], grid: &Grid, classes: usize, floor: f64) -> Vec<
             }
         }
     }
-    out.sort_by(|a, b| b.score_nats.total_cmp(&a.score_nats).then(a.position[0].total_cmp(&b.position[0])).then(a.position[1].total_cmp(&b.position[1])));
+    out.sort_by(|a, b| {
+        b.score_nats
+            .total_cmp(&a.score_nats)
+            .then(a.position[0].total_cmp(&b.position[0]))
+            .then(a.position[1].total_cmp(&b.position[1]))
+    });
     out
 }
 
@@ -644,12 +691,20 @@ fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 fn as_landmarks(current: &[Current]) -> Vec<Landmark> {
-    current.iter().enumerate().map(|(k, c)| Landmark { id: k as u32, class: c.class, position: c.position, yaw_rad: 0.0 }).collect()
+    current
+        .iter()
+        .enumerate()
+        .map(|(k, c)| Landmark { id: k as u32, class: c.class, position: c.position, yaw_rad: 0.0 })
+        .collect()
 }
 
 /// Per landmark, the detections the E-step gave it and the frames that
 /// had it in view with its probability of being missed there.
-fn observations(e: &[Option<FrameE>], landmarks: usize, prepared: &[PreparedDetections]) -> (Vec<Vec<Obs>>, Vec<Vec<(usize, f64)>>) {
+fn observations(
+    e: &[Option<FrameE>],
+    landmarks: usize,
+    prepared: &[PreparedDetections],
+) -> (Vec<Vec<Obs>>, Vec<Vec<(usize, f64)>>) {
     let mut obs = vec![Vec::new(); landmarks];
     let mut in_view = vec![Vec::new(); landmarks];
     for (f, fe) in e.iter().enumerate() {
@@ -698,17 +753,36 @@ pub fn build_map(
     }
     if !(model.clutter_rate() > 0.0) {
         // Every frame with a detection no landmark explains would be impossible: nothing could be born.
-        return Err(MappingError::Param { name: "clutter.rate", value: model.clutter_rate(), expected: "a clutter rate > 0 (false alarms per frame): the map is built from detections clutter explains first" });
+        return Err(MappingError::Param {
+            name: "clutter.rate",
+            value: model.clutter_rate(),
+            expected: "a clutter rate > 0 (false alarms per frame): the map is built from detections clutter explains first",
+        });
     }
     let problem = Problem::new(model, frames)?;
     let penalty = params.penalty_nats.unwrap_or_else(|| (detections.max(2) as f64).ln());
     let mut current: Vec<Current> = prior
-        .map(|p| p.landmarks().iter().map(|l| Current { class: l.class, position: l.position, prior: Some((l.id, l.position)), covariance: [[0.0; 2]; 2], born_at: None }).collect())
+        .map(|p| {
+            p.landmarks()
+                .iter()
+                .map(|l| Current {
+                    class: l.class,
+                    position: l.position,
+                    prior: Some((l.id, l.position)),
+                    covariance: [[0.0; 2]; 2],
+                    born_at: None,
+                })
+                .collect()
+        })
         .unwrap_or_default();
     let grid = birth_grid(&problem, params.cell_m);
     let cells = (grid.rows as f64) * (grid.cols as f64) * model.classes().len() as f64;
     if cells > MAX_GRID_CELLS {
-        return Err(MappingError::Param { name: "cell_m", value: params.cell_m, expected: "cells large enough for the area seen (at most 50 million cells x classes; the area is the trajectory padded by the range)" });
+        return Err(MappingError::Param {
+            name: "cell_m",
+            value: params.cell_m,
+            expected: "cells large enough for the area seen (at most 50 million cells x classes; the area is the trajectory padded by the range)",
+        });
     }
     let k = model.classes().len();
     let mut rounds = Vec::new();
@@ -743,11 +817,19 @@ pub fn build_map(
             if born < params.max_births_per_round
                 && c.score_nats > penalty
                 && accepted.iter().all(|a| distance(*a, c.position) >= params.birth_separation_m)
-                && !rejected.iter().any(|(class, p)| *class == c.class && distance(*p, c.position) < 0.5 * params.birth_separation_m)
+                && !rejected
+                    .iter()
+                    .any(|(class, p)| *class == c.class && distance(*p, c.position) < 0.5 * params.birth_separation_m)
             {
                 c.born = true;
                 accepted.push(c.position);
-                current.push(Current { class: c.class, position: c.position, prior: None, covariance: [[0.0; 2]; 2], born_at: Some(c.position) });
+                current.push(Current {
+                    class: c.class,
+                    position: c.position,
+                    prior: None,
+                    covariance: [[0.0; 2]; 2],
+                    born_at: Some(c.position),
+                });
                 born += 1;
             }
         }
@@ -838,7 +920,13 @@ fn frames_seeing(in_view: &[Vec<usize>], which: &[usize]) -> Vec<usize> {
 /// weighted mean; the prior one survives, else the one explaining more) when
 /// the pair explains less than one landmark's penalty more than the merged
 /// one; returns the merges made.
-fn merge(problem: &Problem, current: &mut Vec<Current>, params: &MappingParams, penalty: f64, rejected: &mut Vec<(ClassId, [f64; 2])>) -> Result<usize, MappingError> {
+fn merge(
+    problem: &Problem,
+    current: &mut Vec<Current>,
+    params: &MappingParams,
+    penalty: f64,
+    rejected: &mut Vec<(ClassId, [f64; 2])>,
+) -> Result<usize, MappingError> {
     if current.len() < 2 || params.merge_radius_m <= 0.0 {
         return Ok(0);
     }
@@ -852,7 +940,10 @@ fn merge(problem: &Problem, current: &mut Vec<Current>, params: &MappingParams, 
         for b in a + 1..current.len() {
             let d = distance(current[a].position, current[b].position);
             // Two prior landmarks are two objects by the prior; removal judges each.
-            if current[a].class == current[b].class && d < params.merge_radius_m && !(current[a].prior.is_some() && current[b].prior.is_some()) {
+            if current[a].class == current[b].class
+                && d < params.merge_radius_m
+                && !(current[a].prior.is_some() && current[b].prior.is_some())
+            {
                 pairs.push((d, a, b));
             }
         }
@@ -873,7 +964,8 @@ fn merge(problem: &Problem, current: &mut Vec<Current>, params: &MappingParams, 
         let (pa, pb) = (current[a].position, current[b].position);
         let joined = [(wa * pa[0] + wb * pb[0]) / (wa + wb), (wa * pa[1] + wb * pb[1]) / (wa + wb)];
         // The survivor: the prior one, else the one explaining more.
-        let (keep, drop) = if current[b].prior.is_some() || (current[a].prior.is_none() && wb > wa) { (b, a) } else { (a, b) };
+        let (keep, drop) =
+            if current[b].prior.is_some() || (current[a].prior.is_none() && wb > wa) { (b, a) } else { (a, b) };
         let mut trial = landmarks.clone();
         trial[keep].position = joined;
         let without: Vec<u32> = all.iter().copied().filter(|&i| i as usize != drop).collect();
@@ -984,13 +1076,21 @@ fn relocate(problem: &Problem, current: &mut [Current]) -> Result<usize, Mapping
         }
         let landmarks = as_landmarks(current);
         let all: Vec<u32> = (0..current.len() as u32).collect();
-        let others: Vec<Landmark> = landmarks.iter().enumerate().filter(|(k, _)| *k != i).map(|(_, l)| l.clone()).collect();
+        let others: Vec<Landmark> =
+            landmarks.iter().enumerate().filter(|(k, _)| *k != i).map(|(_, l)| l.clone()).collect();
         let e = problem.e_step_on(&others, Some(&near))?;
-        let grid = Grid { origin: [p[0] - RELOCATE_RADIUS_M, p[1] - RELOCATE_RADIUS_M], cell: RELOCATE_CELL_M, cols: cells, rows: cells };
+        let grid = Grid {
+            origin: [p[0] - RELOCATE_RADIUS_M, p[1] - RELOCATE_RADIUS_M],
+            cell: RELOCATE_CELL_M,
+            cols: cells,
+            rows: cells,
+        };
         let scores = problem.birth_scores(&e, &grid);
         // A prior landmark keeps its class.
         let classes = if current[i].prior.is_some() { current[i].class.0..current[i].class.0 + 1 } else { 0..k };
-        let best = (classes.start * cells * cells..classes.end * cells * cells).max_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(b.cmp(&a))).expect("a window has cells");
+        let best = (classes.start * cells * cells..classes.end * cells * cells)
+            .max_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(b.cmp(&a)))
+            .expect("a window has cells");
         let (t, cell) = (best / (cells * cells), best % (cells * cells));
         let q = grid.centre(cell / cells, cell % cells);
         if distance(p, q) < 0.3 {
@@ -1025,7 +1125,12 @@ fn relocate(problem: &Problem, current: &mut [Current]) -> Result<usize, Mapping
 /// a landmark seen a few times far away drifts by chance, and one whose
 /// object is gone drifts out of the frames that missed it; back where the
 /// prior has it, the removal test finds it missing).
-fn keep_prior_unless_moved(problem: &Problem, current: &mut [Current], penalty: f64, change_nats: f64) -> Result<(), MappingError> {
+fn keep_prior_unless_moved(
+    problem: &Problem,
+    current: &mut [Current],
+    penalty: f64,
+    change_nats: f64,
+) -> Result<(), MappingError> {
     let mut scratch = Scratch::default();
     let all: Vec<u32> = (0..current.len() as u32).collect();
     for i in 0..current.len() {
@@ -1038,7 +1143,9 @@ fn keep_prior_unless_moved(problem: &Problem, current: &mut [Current], penalty: 
         back[i].position = from;
         // The frames that see it at either place.
         let mut frames: Vec<usize> = (0..problem.frames.len())
-            .filter(|&f| [from, current[i].position].iter().any(|&p| problem.model.observe(&problem.frames[f].pose, p).is_some()))
+            .filter(|&f| {
+                [from, current[i].position].iter().any(|&p| problem.model.observe(&problem.frames[f].pose, p).is_some())
+            })
             .collect();
         frames.dedup();
         let with = problem.log_likelihood_of(&moved, &all, &frames, &mut scratch)?;
@@ -1072,7 +1179,9 @@ fn finish(
     let keep: Vec<bool> = current
         .iter()
         .zip(&explained)
-        .map(|(c, &d)| c.prior.is_some() || (d >= params.min_detections && major_sd(c.covariance) <= params.max_position_sd_m))
+        .map(|(c, &d)| {
+            c.prior.is_some() || (d >= params.min_detections && major_sd(c.covariance) <= params.max_position_sd_m)
+        })
         .collect();
     let dropped = keep.iter().filter(|k| !**k).count();
     retain_where(&mut current, |k| keep[k]);
@@ -1120,10 +1229,18 @@ fn finish(
     // New ids after the prior's, in order of position.
     let mut next = match prior.and_then(|p| p.landmarks().iter().map(|l| l.id).max()) {
         None => 0,
-        Some(m) => m.checked_add(1).ok_or(MappingError::Param { name: "prior map ids", value: m as f64, expected: "ids below 4294967295, so that new landmarks get ids" })?,
+        Some(m) => m.checked_add(1).ok_or(MappingError::Param {
+            name: "prior map ids",
+            value: m as f64,
+            expected: "ids below 4294967295, so that new landmarks get ids",
+        })?,
     };
     let mut order: Vec<usize> = (0..current.len()).collect();
-    order.sort_by(|&a, &b| current[a].position[0].total_cmp(&current[b].position[0]).then(current[a].position[1].total_cmp(&current[b].position[1])));
+    order.sort_by(|&a, &b| {
+        current[a].position[0]
+            .total_cmp(&current[b].position[0])
+            .then(current[a].position[1].total_cmp(&current[b].position[1]))
+    });
     for &i in &order {
         if ids[i].is_none() {
             ids[i] = Some(next);
@@ -1141,7 +1258,10 @@ fn finish(
         .iter()
         .zip(&ids)
         .map(|(c, &id)| {
-            let yaw_rad = c.prior.and_then(|(pid, _)| prior.and_then(|p| p.landmarks().iter().find(|l| l.id == pid)).map(|l| l.yaw_rad)).unwrap_or(0.0);
+            let yaw_rad = c
+                .prior
+                .and_then(|(pid, _)| prior.and_then(|p| p.landmarks().iter().find(|l| l.id == pid)).map(|l| l.yaw_rad))
+                .unwrap_or(0.0);
             Landmark { id, class: c.class, position: c.position, yaw_rad }
         })
         .collect();
@@ -1170,7 +1290,13 @@ fn finish(
         matched += fe.assoc.iter().sum::<f64>();
         // The most likely source of each detection (clutter on ties).
         let best: Vec<Option<usize>> = (0..m)
-            .map(|j| (0..fe.objects.len()).fold((None, fe.clutter[j]), |b, i| if fe.assoc[i * m + j] > b.1 { (Some(fe.objects[i]), fe.assoc[i * m + j]) } else { b }).0)
+            .map(|j| {
+                (0..fe.objects.len())
+                    .fold((None, fe.clutter[j]), |b, i| {
+                        if fe.assoc[i * m + j] > b.1 { (Some(fe.objects[i]), fe.assoc[i * m + j]) } else { b }
+                    })
+                    .0
+            })
             .collect();
         for &o in best.iter().flatten() {
             first_frame[o].get_or_insert(f);
@@ -1178,7 +1304,12 @@ fn finish(
         associations.push(best);
     }
     if landmarks.is_empty() {
-        return Err(MappingError::NoLandmarks { detections: problem.frames.iter().map(|f| f.detections.len()).sum(), frames: problem.frames.len(), rate: problem.model.clutter_rate(), dropped });
+        return Err(MappingError::NoLandmarks {
+            detections: problem.frames.iter().map(|f| f.detections.len()).sum(),
+            frames: problem.frames.len(),
+            rate: problem.model.clutter_rate(),
+            dropped,
+        });
     }
     Ok(MappingResult {
         landmarks: landmarks
@@ -1214,7 +1345,13 @@ fn finish(
 /// `start`, the frames that had it in view there and did not detect it
 /// counting as misses. What the map could be with no association
 /// uncertainty (the mapping study's oracle).
-pub fn locate_known(model: &SensorModel, frames: &[CalibrationFrame], assigned: &[(usize, usize)], start: [f64; 2], max_step: f64) -> Result<([f64; 2], [[f64; 2]; 2]), MappingError> {
+pub fn locate_known(
+    model: &SensorModel,
+    frames: &[CalibrationFrame],
+    assigned: &[(usize, usize)],
+    start: [f64; 2],
+    max_step: f64,
+) -> Result<([f64; 2], [[f64; 2]; 2]), MappingError> {
     let problem = Problem::new(model, frames)?;
     let obs: Vec<Obs> = assigned.iter().map(|&(frame, detection)| Obs { frame, detection, weight: 1.0 }).collect();
     // The frames that see it at `start`: missed unless one of its detections is there.
@@ -1228,7 +1365,11 @@ pub fn locate_known(model: &SensorModel, frames: &[CalibrationFrame], assigned: 
 /// The expected detections each of `landmarks` explains in `frames` (the
 /// sum of its association marginals of eq. (8)): how often a map's objects
 /// were seen, when the sources are not known.
-pub fn explained_detections(model: &SensorModel, frames: &[CalibrationFrame], landmarks: &[Landmark]) -> Result<Vec<f64>, MappingError> {
+pub fn explained_detections(
+    model: &SensorModel,
+    frames: &[CalibrationFrame],
+    landmarks: &[Landmark],
+) -> Result<Vec<f64>, MappingError> {
     let problem = Problem::new(model, frames)?;
     let e = problem.e_step(landmarks)?;
     let (obs, _) = observations(&e, landmarks.len(), &problem.prepared);
@@ -1252,7 +1393,12 @@ impl MappingResult {
     }
 
     /// The built map with `classes`, the area `bounds` and `free_space` (see [`area`]).
-    pub fn to_map(&self, classes: &[String], bounds: Option<([f64; 2], [f64; 2])>, free_space: Vec<Vec<[f64; 2]>>) -> Result<SemanticMap, ModelError> {
+    pub fn to_map(
+        &self,
+        classes: &[String],
+        bounds: Option<([f64; 2], [f64; 2])>,
+        free_space: Vec<Vec<[f64; 2]>>,
+    ) -> Result<SemanticMap, ModelError> {
         let map = SemanticMap::new(classes.to_vec(), self.landmarks.iter().map(|l| l.landmark.clone()).collect())?;
         let map = match bounds {
             Some((lo, hi)) => map.with_bounds(lo, hi)?,

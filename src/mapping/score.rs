@@ -40,7 +40,12 @@ impl MapScore {
 
 /// Pairs `built` with `truth` (nearest first, one to one, within `radius`)
 /// and counts; `eligible(l)` says which true landmarks recall is over.
-pub fn score_map(built: &[Landmark], truth: &[Landmark], eligible: impl Fn(&Landmark) -> bool, radius: f64) -> MapScore {
+pub fn score_map(
+    built: &[Landmark],
+    truth: &[Landmark],
+    eligible: impl Fn(&Landmark) -> bool,
+    radius: f64,
+) -> MapScore {
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (b, lb) in built.iter().enumerate() {
         for (t, lt) in truth.iter().enumerate() {
@@ -58,7 +63,8 @@ pub fn score_map(built: &[Landmark], truth: &[Landmark], eligible: impl Fn(&Land
             truth_paired[t] = Some((b, d));
         }
     }
-    let mut score = MapScore { built: built.len(), spurious: built_paired.iter().filter(|p| !**p).count(), ..MapScore::default() };
+    let mut score =
+        MapScore { built: built.len(), spurious: built_paired.iter().filter(|p| !**p).count(), ..MapScore::default() };
     for (t, lt) in truth.iter().enumerate() {
         if !eligible(lt) {
             continue;

@@ -11,7 +11,11 @@ fn the_birth_score_is_the_single_object_likelihood_ratio_of_eq_8() {
     let model = SensorModel::new(SensorModelParams::default()).unwrap();
     let d = |class: usize, score: f64, b: f64| Detection { class: ClassId(class), score, bearing_rad: b };
     let frames = vec![
-        CalibrationFrame { t_ns: 0, pose: Pose2::new(0.0, 0.0, 0.0), detections: vec![d(0, 0.8, 0.3), d(1, 0.2, -0.4), d(0, 0.5, 0.1)] },
+        CalibrationFrame {
+            t_ns: 0,
+            pose: Pose2::new(0.0, 0.0, 0.0),
+            detections: vec![d(0, 0.8, 0.3), d(1, 0.2, -0.4), d(0, 0.5, 0.1)],
+        },
         CalibrationFrame { t_ns: 1, pose: Pose2::new(1.0, 0.5, 0.4), detections: vec![] },
         CalibrationFrame { t_ns: 2, pose: Pose2::new(2.0, -1.0, 1.2), detections: vec![d(1, 0.9, 0.05)] },
     ];
@@ -28,12 +32,17 @@ fn the_birth_score_is_the_single_object_likelihood_ratio_of_eq_8() {
                 let y = [Landmark { id: 0, class: ClassId(t), position: grid.centre(r, c), yaw_rad: 0.0 }];
                 let mut ratio = 0.0;
                 for (f, p) in frames.iter().zip(&problem.prepared) {
-                    let with = set_log_likelihood(&model, &f.pose, &y, p, &config, &mut scratch).unwrap().log_likelihood;
-                    let without = set_log_likelihood(&model, &f.pose, &[], p, &config, &mut scratch).unwrap().log_likelihood;
+                    let with =
+                        set_log_likelihood(&model, &f.pose, &y, p, &config, &mut scratch).unwrap().log_likelihood;
+                    let without =
+                        set_log_likelihood(&model, &f.pose, &[], p, &config, &mut scratch).unwrap().log_likelihood;
                     ratio += with - without;
                 }
                 let got = scores[(t * grid.rows + r) * grid.cols + c];
-                assert!((got - ratio).abs() < 1e-9 * (1.0 + ratio.abs()), "class {t} cell ({r}, {c}): {got} vs {ratio}");
+                assert!(
+                    (got - ratio).abs() < 1e-9 * (1.0 + ratio.abs()),
+                    "class {t} cell ({r}, {c}): {got} vs {ratio}"
+                );
                 checked += usize::from(ratio != 0.0);
             }
         }
@@ -48,13 +57,18 @@ fn gauss_newton_triangulates_noiseless_bearings() {
     params.detection.sigma_d_m = 1e5;
     let model = SensorModel::new(params).unwrap();
     let object = [4.0, 2.0];
-    let poses = [Pose2::new(0.0, 0.0, 0.3), Pose2::new(1.0, 0.0, 0.4), Pose2::new(2.0, -0.5, 0.6), Pose2::new(3.0, -1.0, 1.0)];
+    let poses =
+        [Pose2::new(0.0, 0.0, 0.3), Pose2::new(1.0, 0.0, 0.4), Pose2::new(2.0, -0.5, 0.6), Pose2::new(3.0, -1.0, 1.0)];
     let frames: Vec<CalibrationFrame> = poses
         .iter()
         .enumerate()
         .map(|(k, p)| {
             let (_, b) = model.observe(p, object).unwrap();
-            CalibrationFrame { t_ns: k as i64, pose: *p, detections: vec![Detection { class: ClassId(0), score: 0.8, bearing_rad: b }] }
+            CalibrationFrame {
+                t_ns: k as i64,
+                pose: *p,
+                detections: vec![Detection { class: ClassId(0), score: 0.8, bearing_rad: b }],
+            }
         })
         .collect();
     let problem = Problem::new(&model, &frames).unwrap();
@@ -72,7 +86,12 @@ fn builds_the_map_of_a_simulation() {
     let built = build_map(&model, &frames, None, &MappingParams::default(), &mut |_| {}).unwrap();
     let counts = score::detection_counts(&run.sources_at_frames);
     let landmarks: Vec<Landmark> = built.landmarks.iter().map(|l| l.landmark.clone()).collect();
-    let s = score::score_map(&landmarks, run.map.landmarks(), |l| counts.get(&l.id).copied().unwrap_or(0) >= 5, score::MATCH_RADIUS_M);
+    let s = score::score_map(
+        &landmarks,
+        run.map.landmarks(),
+        |l| counts.get(&l.id).copied().unwrap_or(0) >= 5,
+        score::MATCH_RADIUS_M,
+    );
     assert!(s.eligible >= 25, "{s:?}");
     assert!(s.recalled as f64 >= 0.9 * s.eligible as f64, "{s:?}");
     assert!(s.spurious as f64 <= 0.1 * s.built as f64, "{s:?}");
@@ -96,11 +115,25 @@ fn reports_the_changes_against_a_prior_map() {
         .landmarks()
         .iter()
         .filter(|l| l.id != removed)
-        .map(|l| if l.id == moved { Landmark { position: [l.position[0] + 1.5, l.position[1]], ..l.clone() } } else { l.clone() })
+        .map(|l| {
+            if l.id == moved {
+                Landmark { position: [l.position[0] + 1.5, l.position[1]], ..l.clone() }
+            } else {
+                l.clone()
+            }
+        })
         .collect();
     let world = SemanticMap::new(sc.map.classes().to_vec(), world).unwrap();
-    let changed = crate::sim::simulate(&model, &world, sc.start, &sc.waypoints, sc.laps, sc.frames, &sc.sim, 5).unwrap();
-    let built = build_map(&model, &crate::eval::mapping::recorded_frames(&changed), Some(&sc.map), &MappingParams::default(), &mut |_| {}).unwrap();
+    let changed =
+        crate::sim::simulate(&model, &world, sc.start, &sc.waypoints, sc.laps, sc.frames, &sc.sim, 5).unwrap();
+    let built = build_map(
+        &model,
+        &crate::eval::mapping::recorded_frames(&changed),
+        Some(&sc.map),
+        &MappingParams::default(),
+        &mut |_| {},
+    )
+    .unwrap();
     let mut got: Vec<(String, u32)> = built
         .changes
         .iter()
@@ -118,7 +151,9 @@ fn reports_the_changes_against_a_prior_map() {
 #[test]
 fn refuses_what_it_cannot_map() {
     let model = SensorModel::new(SensorModelParams::default()).unwrap();
-    let nothing = |frames: &[CalibrationFrame]| build_map(&model, frames, None, &MappingParams::default(), &mut |_| {}).unwrap_err().to_string();
+    let nothing = |frames: &[CalibrationFrame]| {
+        build_map(&model, frames, None, &MappingParams::default(), &mut |_| {}).unwrap_err().to_string()
+    };
     assert!(nothing(&[]).contains("no frames"));
     let empty = [CalibrationFrame { t_ns: 0, pose: Pose2::new(0.0, 0.0, 0.0), detections: vec![] }];
     assert!(nothing(&empty).contains("not one detection"));
@@ -126,7 +161,8 @@ fn refuses_what_it_cannot_map() {
     let sc = crate::sim::scenarios::scenario("fig4", 1).unwrap();
     let fig4 = SensorModel::new(sc.sensor.clone()).unwrap();
     let empty_world = SemanticMap::new(sc.map.classes().to_vec(), Vec::new()).unwrap();
-    let run = crate::sim::simulate(&fig4, &empty_world, sc.start, &sc.waypoints, sc.laps, sc.frames, &sc.sim, 1).unwrap();
+    let run =
+        crate::sim::simulate(&fig4, &empty_world, sc.start, &sc.waypoints, sc.laps, sc.frames, &sc.sim, 1).unwrap();
     let clutter = crate::eval::mapping::recorded_frames(&run);
     let e = build_map(&fig4, &clutter, None, &MappingParams::default(), &mut |_| {}).unwrap_err().to_string();
     assert!(e.contains("no landmark explains"), "{e}");

@@ -19,7 +19,9 @@ pub enum ModelError {
     ConfusionShape { rows: usize, cols: usize, classes: usize },
     #[error("confusion matrix entry ({detected}, {truth}) = {value} is not a probability in [0, 1]")]
     ConfusionEntry { detected: String, truth: String, value: f64 },
-    #[error("confusion matrix column for true class {truth:?} sums to {sum}, expected 1 (columns are p(detected | true))")]
+    #[error(
+        "confusion matrix column for true class {truth:?} sums to {sum}, expected 1 (columns are p(detected | true))"
+    )]
     ConfusionColumn { truth: String, sum: f64 },
     #[error("score model: {0}")]
     ScoreModel(String),

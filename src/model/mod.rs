@@ -20,9 +20,11 @@ use std::f64::consts::PI;
 use nalgebra::DMatrix;
 
 pub use error::ModelError;
-pub use sample::{DetectorMismatch, ScoreMismatch, sample_detections, sample_detections_mismatched, sample_detections_sourced};
-pub use score::{Normal, ScoreDensity, ScoreModel, ScoreTable, tabulated_integral};
+pub use sample::{
+    DetectorMismatch, ScoreMismatch, sample_detections, sample_detections_mismatched, sample_detections_sourced,
+};
 use score::ScoreEval;
+pub use score::{Normal, ScoreDensity, ScoreModel, ScoreTable, tabulated_integral};
 
 use crate::geometry::{Pose2, cone_cos, outside_cone, wrap_angle};
 
@@ -228,7 +230,12 @@ impl SensorModel {
         let d = &params.detection;
         check("detection.p_d0", d.p_d0, (0.0..=1.0).contains(&d.p_d0), "a probability in [0, 1]")?;
         check("detection.sigma_d_m", d.sigma_d_m, d.sigma_d_m > 0.0, "a length > 0 (metres)")?;
-        check("detection.fov_rad", d.fov_rad, d.fov_rad > 0.0 && d.fov_rad <= 2.0 * PI, "an angle in (0, 2 pi] (radians)")?;
+        check(
+            "detection.fov_rad",
+            d.fov_rad,
+            d.fov_rad > 0.0 && d.fov_rad <= 2.0 * PI,
+            "an angle in (0, 2 pi] (radians)",
+        )?;
         check("detection.max_range_m", d.max_range_m, d.max_range_m > 0.0, "a range > 0 (metres)")?;
         check("detection.camera_yaw_rad", d.camera_yaw_rad, true, "a finite angle (radians)")?;
         check("detection.camera_x_m", d.camera_x_m, true, "a finite offset (metres)")?;
@@ -287,7 +294,12 @@ impl SensorModel {
             ("observation.score_range[1]", s1, model.kappa),
         ];
         for (name, value, constant) in derived {
-            check(name, value, constant.is_finite() && constant > 0.0, "a value whose derived constants are finite (too small or too large)")?;
+            check(
+                name,
+                value,
+                constant.is_finite() && constant > 0.0,
+                "a value whose derived constants are finite (too small or too large)",
+            )?;
         }
         Ok(model)
     }
@@ -302,9 +314,12 @@ impl SensorModel {
 
     /// The `ClassId` of a class name, or an error listing the known classes.
     pub fn class_id(&self, name: &str) -> Result<ClassId, ModelError> {
-        self.params.classes.iter().position(|c| c == name).map(ClassId).ok_or_else(|| {
-            ModelError::UnknownClass { name: name.to_string(), known: self.params.classes.clone() }
-        })
+        self.params
+            .classes
+            .iter()
+            .position(|c| c == name)
+            .map(ClassId)
+            .ok_or_else(|| ModelError::UnknownClass { name: name.to_string(), known: self.params.classes.clone() })
     }
 
     /// Half angle of view `alpha`, radians.
@@ -366,8 +381,7 @@ impl SensorModel {
     /// `p_c(c | y.class) * p_s(s | c, y.class)`: the pose-independent part of eq. (3).
     #[inline]
     pub fn class_score_term(&self, det: &Detection, truth: ClassId) -> f64 {
-        self.params.observation.confusion.0[(det.class.0, truth.0)]
-            * self.score.density(det.score, det.class, truth)
+        self.params.observation.confusion.0[(det.class.0, truth.0)] * self.score.density(det.score, det.class, truth)
     }
 
     /// `p_z(z | y, x)`, eq. (3), for an object in the field of view (0 outside).
@@ -485,7 +499,13 @@ impl SensorModel {
     /// the part of eq. (8)'s factors that does not depend on the detections
     /// (for scoring several detection sets at one pose). Rejects a
     /// non-finite pose and landmarks whose class is not one of the model's.
-    pub fn in_view_among(&self, pose: &Pose2, landmarks: &[Landmark], candidates: &[u32], out: &mut Vec<InView>) -> Result<(), ModelError> {
+    pub fn in_view_among(
+        &self,
+        pose: &Pose2,
+        landmarks: &[Landmark],
+        candidates: &[u32],
+        out: &mut Vec<InView>,
+    ) -> Result<(), ModelError> {
         out.clear();
         self.for_each_in_view(pose, candidates.iter().map(|&k| (k as usize, &landmarks[k as usize])), |v| {
             out.push(v);
@@ -528,7 +548,12 @@ impl SensorModel {
 
     /// The factors of eq. (8) for the objects `in_view` of a pose (from
     /// [`Self::in_view_among`]) and one detection set.
-    pub fn terms_in_view(&self, in_view: &[InView], frame: &PreparedDetections, out: &mut AssociationTerms) -> Result<(), ModelError> {
+    pub fn terms_in_view(
+        &self,
+        in_view: &[InView],
+        frame: &PreparedDetections,
+        out: &mut AssociationTerms,
+    ) -> Result<(), ModelError> {
         self.start_terms(frame, out);
         in_view.iter().try_for_each(|v| self.push_object(v, frame, out))
     }
@@ -541,7 +566,12 @@ impl SensorModel {
 
     /// One object's row of eq. (8)'s factors.
     #[inline]
-    fn push_object(&self, v: &InView, frame: &PreparedDetections, out: &mut AssociationTerms) -> Result<(), ModelError> {
+    fn push_object(
+        &self,
+        v: &InView,
+        frame: &PreparedDetections,
+        out: &mut AssociationTerms,
+    ) -> Result<(), ModelError> {
         if v.class.0 >= frame.classes {
             return Err(ModelError::ClassIndex { index: v.class.0, classes: frame.classes });
         }
@@ -763,7 +793,8 @@ mod tests {
         assert!(bad(&|p| p.clutter.rate = -1.0).contains("clutter.rate"));
         assert!(bad(&|p| p.clutter.rate = f64::INFINITY).contains("clutter.rate"));
         assert!(bad(&|p| p.observation.score_range = [1.0, 0.0]).contains("score_range"));
-        let col = bad(&|p| p.observation.confusion = ConfusionMatrix(DMatrix::from_row_slice(2, 2, &[0.9, 0.1, 0.2, 0.9])));
+        let col =
+            bad(&|p| p.observation.confusion = ConfusionMatrix(DMatrix::from_row_slice(2, 2, &[0.9, 0.1, 0.2, 0.9])));
         assert!(col.contains("\"door\" sums to 1.1"), "{col}");
         assert!(bad(&|p| p.observation.confusion = ConfusionMatrix::identity(3)).contains("3x3"));
         assert!(bad(&|p| p.classes = vec![]).contains("empty"));
@@ -790,7 +821,8 @@ mod tests {
     fn association_terms_match_the_single_object_functions() {
         let m = model();
         let pose = Pose2::new(0.5, -0.5, 0.3);
-        let landmarks = vec![landmark(0, 4.0, 1.0), landmark(1, 3.0, 3.0), landmark(0, -4.0, 0.0), landmark(1, 6.0, 0.0)];
+        let landmarks =
+            vec![landmark(0, 4.0, 1.0), landmark(1, 3.0, 3.0), landmark(0, -4.0, 0.0), landmark(1, 6.0, 0.0)];
         let dets = [
             Detection { class: ClassId(0), score: 0.7, bearing_rad: 0.1 },
             Detection { class: ClassId(1), score: 0.3, bearing_rad: -0.4 },
@@ -814,7 +846,15 @@ mod tests {
     fn the_quick_view_rejection_keeps_exactly_the_objects_observe_sees() {
         // Narrow, wide, about 180 deg and full views, with a camera yaw; points
         // on a ring, many of them within rounding of the field-of-view edge.
-        for (fov, yaw) in [(0.05, 0.0), (1.2, 0.4), (PI - 1e-7, -1.0), (PI, 0.0), (2.0 * PI - 3e-6, 5.0), (2.0 * PI - 1e-7, 0.3), (2.0 * PI, 0.0)] {
+        for (fov, yaw) in [
+            (0.05, 0.0),
+            (1.2, 0.4),
+            (PI - 1e-7, -1.0),
+            (PI, 0.0),
+            (2.0 * PI - 3e-6, 5.0),
+            (2.0 * PI - 1e-7, 0.3),
+            (2.0 * PI, 0.0),
+        ] {
             let mut params = SensorModelParams::default();
             params.detection.fov_rad = fov;
             params.detection.camera_yaw_rad = yaw;
@@ -832,7 +872,8 @@ mod tests {
             let frame = m.prepare(&[Detection { class: ClassId(0), score: 0.7, bearing_rad: 0.0 }]).unwrap();
             let mut t = AssociationTerms::default();
             m.association_terms(&pose, &landmarks, &frame, &mut t).unwrap();
-            let seen: Vec<usize> = (0..landmarks.len()).filter(|&k| m.observe(&pose, landmarks[k].position).is_some()).collect();
+            let seen: Vec<usize> =
+                (0..landmarks.len()).filter(|&k| m.observe(&pose, landmarks[k].position).is_some()).collect();
             assert_eq!(t.objects, seen, "fov {fov}");
             assert!(!seen.is_empty());
         }
@@ -841,7 +882,8 @@ mod tests {
     #[test]
     fn terms_from_the_objects_in_view_are_the_association_terms() {
         let m = model();
-        let landmarks: Vec<Landmark> = (0..60).map(|k| landmark(k % 2, ((k * 7) % 23) as f64 - 8.0, ((k * 11) % 19) as f64 - 6.0)).collect();
+        let landmarks: Vec<Landmark> =
+            (0..60).map(|k| landmark(k % 2, ((k * 7) % 23) as f64 - 8.0, ((k * 11) % 19) as f64 - 6.0)).collect();
         let all: Vec<u32> = (0..60).collect();
         let dets = [
             Detection { class: ClassId(0), score: 0.7, bearing_rad: 0.1 },
@@ -861,9 +903,17 @@ mod tests {
         let nan = Pose2::new(f64::NAN, 0.0, 0.0);
         let bad = vec![landmark(5, 1.0, 0.0)];
         let classes = m.classes().len();
-        assert!(matches!(m.in_view_among(&Pose2::default(), &bad, &[0], &mut in_view), Err(ModelError::ClassIndex { index: 5, classes: c }) if c == classes));
-        assert!(matches!(m.association_terms_among(&Pose2::default(), &bad, &[0], &frame, &mut a), Err(ModelError::ClassIndex { index: 5, .. })));
-        for r in [m.association_terms_among(&nan, &landmarks, &all, &frame, &mut a), m.in_view_among(&nan, &landmarks, &all, &mut in_view)] {
+        assert!(
+            matches!(m.in_view_among(&Pose2::default(), &bad, &[0], &mut in_view), Err(ModelError::ClassIndex { index: 5, classes: c }) if c == classes)
+        );
+        assert!(matches!(
+            m.association_terms_among(&Pose2::default(), &bad, &[0], &frame, &mut a),
+            Err(ModelError::ClassIndex { index: 5, .. })
+        ));
+        for r in [
+            m.association_terms_among(&nan, &landmarks, &all, &frame, &mut a),
+            m.in_view_among(&nan, &landmarks, &all, &mut in_view),
+        ] {
             assert!(matches!(r, Err(ModelError::InvalidPose { .. })), "{r:?}");
         }
     }

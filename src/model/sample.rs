@@ -92,15 +92,8 @@ pub fn sample_detections_sourced<'a, R: Rng>(
     let sample_score = |rng: &mut R, detected: usize, truth: usize| -> Result<f64, ModelError> {
         match &p.observation.score {
             ScoreModel::Uniform => Ok(rng.random_range(s0..=s1)),
-            ScoreModel::TruncatedNormal {
-                matched,
-                mismatched,
-            } => {
-                let n = if detected == truth {
-                    matched
-                } else {
-                    mismatched
-                };
+            ScoreModel::TruncatedNormal { matched, mismatched } => {
+                let n = if detected == truth { matched } else { mismatched };
                 let dist = NormalDist::new(n.mean, n.sd).map_err(|e| ModelError::CannotSample(e.to_string()))?;
                 for _ in 0..10_000 {
                     let s = dist.sample(rng);
@@ -121,7 +114,9 @@ pub fn sample_detections_sourced<'a, R: Rng>(
                 }
                 Err(ModelError::CannotSample("tabulated score model: rejection sampling failed".into()))
             }
-            ScoreModel::Custom(_) => Err(ModelError::CannotSample("the simulator cannot sample a custom score model".into())),
+            ScoreModel::Custom(_) => {
+                Err(ModelError::CannotSample("the simulator cannot sample a custom score model".into()))
+            }
         }
     };
     let beta_score = |rng: &mut R, (a, b): (f64, f64)| -> Result<f64, ModelError> {
@@ -177,7 +172,10 @@ pub fn sample_detections_sourced<'a, R: Rng>(
                     break b;
                 }
             };
-            dets.push((Detection { class: ClassId(c), score: sample_score(rng, c, l.class.0)?, bearing_rad: b }, Some(source)));
+            dets.push((
+                Detection { class: ClassId(c), score: sample_score(rng, c, l.class.0)?, bearing_rad: b },
+                Some(source),
+            ));
             continue;
         };
         // A real detector: the box centre is clipped to the image, not redrawn.
@@ -197,9 +195,8 @@ pub fn sample_detections_sourced<'a, R: Rng>(
         }
     }
     if model.clutter_rate() > 0.0 {
-        let k = Poisson::new(model.clutter_rate())
-            .map_err(|e| ModelError::CannotSample(e.to_string()))?
-            .sample(rng) as usize;
+        let k = Poisson::new(model.clutter_rate()).map_err(|e| ModelError::CannotSample(e.to_string()))?.sample(rng)
+            as usize;
         for _ in 0..k {
             let class = ClassId(rng.random_range(0..classes));
             let score = match mismatch.and_then(|m| m.scores) {
@@ -221,16 +218,32 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn one_object(at: [f64; 2]) -> (SensorModel, Vec<Landmark>) {
-        let model = SensorModel::new(SensorModelParams { clutter: crate::model::ClutterParams { rate: 0.0 }, ..SensorModelParams::default() }).unwrap();
+        let model = SensorModel::new(SensorModelParams {
+            clutter: crate::model::ClutterParams { rate: 0.0 },
+            ..SensorModelParams::default()
+        })
+        .unwrap();
         (model, vec![Landmark { id: 0, class: ClassId(0), position: at, yaw_rad: 0.0 }])
     }
 
-    fn draws(model: &SensorModel, landmarks: &[Landmark], m: Option<&DetectorMismatch>, n: usize) -> Vec<Vec<Detection>> {
+    fn draws(
+        model: &SensorModel,
+        landmarks: &[Landmark],
+        m: Option<&DetectorMismatch>,
+        n: usize,
+    ) -> Vec<Vec<Detection>> {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        (0..n).map(|_| sample_detections_mismatched(model, landmarks, &Pose2::default(), m, &mut rng).unwrap()).collect()
+        (0..n)
+            .map(|_| sample_detections_mismatched(model, landmarks, &Pose2::default(), m, &mut rng).unwrap())
+            .collect()
     }
 
-    const WIDE: DetectorMismatch = DetectorMismatch { object_width_m: 0.8, scores: None, duplicate_probability: 0.0, duplicate_bearing_sd_rad: 0.0 };
+    const WIDE: DetectorMismatch = DetectorMismatch {
+        object_width_m: 0.8,
+        scores: None,
+        duplicate_probability: 0.0,
+        duplicate_bearing_sd_rad: 0.0,
+    };
 
     #[test]
     fn without_a_mismatch_it_is_the_model_draw_for_draw() {
@@ -239,7 +252,10 @@ mod tests {
         let (mut a, mut b) = (ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(1));
         for k in 0..50 {
             let pose = Pose2::new(6.0, 6.0, 0.1 * k as f64);
-            assert_eq!(sample_detections(&model, map.landmarks(), &pose, &mut a).unwrap(), sample_detections_mismatched(&model, map.landmarks(), &pose, None, &mut b).unwrap());
+            assert_eq!(
+                sample_detections(&model, map.landmarks(), &pose, &mut a).unwrap(),
+                sample_detections_mismatched(&model, map.landmarks(), &pose, None, &mut b).unwrap()
+            );
         }
     }
 
@@ -286,7 +302,8 @@ mod tests {
         let twice = seen.iter().filter(|d| d.len() == 2).count() as f64 / seen.len() as f64;
         assert!((twice - 0.2).abs() < 0.02, "{twice}");
         // Beta(5, 2) on [-0.5, 1.5] has mean -0.5 + 2 * 5 / 7 for the object's own class.
-        let own: Vec<f64> = seen.iter().flat_map(|d| d.iter()).filter(|d| d.class == ClassId(0)).map(|d| d.score).collect();
+        let own: Vec<f64> =
+            seen.iter().flat_map(|d| d.iter()).filter(|d| d.class == ClassId(0)).map(|d| d.score).collect();
         let mean = own.iter().sum::<f64>() / own.len() as f64;
         assert!((mean - (-0.5 + 2.0 * 5.0 / 7.0)).abs() < 0.02, "{mean}");
     }

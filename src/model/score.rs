@@ -87,7 +87,10 @@ impl ScoreTable {
                     return Err(format!("{pair} has {} values; expected at least 2", v.len()));
                 }
                 if v.len() != nodes {
-                    return Err(format!("{pair} has {} values, density #0 {nodes}; every density needs the same nodes", v.len()));
+                    return Err(format!(
+                        "{pair} has {} values, density #0 {nodes}; every density needs the same nodes",
+                        v.len()
+                    ));
                 }
                 if let Some(bad) = v.iter().find(|x| !(x.is_finite() && **x >= 0.0)) {
                     return Err(format!("{pair} has the value {bad}; expected finite values >= 0"));
@@ -195,7 +198,11 @@ impl ScoreEval {
         match self {
             ScoreEval::Uniform { density } => *density,
             ScoreEval::TruncatedNormal { matched, mismatched } => {
-                if detected == truth { matched.density(s) } else { mismatched.density(s) }
+                if detected == truth {
+                    matched.density(s)
+                } else {
+                    mismatched.density(s)
+                }
             }
             ScoreEval::Tabulated { classes, s0, inv_step, densities } => {
                 interpolate(&densities[detected.0 * classes + truth.0], *s0, *inv_step, s)
@@ -216,9 +223,8 @@ mod tests {
         for (d, t) in [(0, 0), (0, 1)] {
             let steps = 20_000;
             let h = (range[1] - range[0]) / steps as f64;
-            let integral: f64 = (0..steps)
-                .map(|k| eval.density(range[0] + (k as f64 + 0.5) * h, ClassId(d), ClassId(t)) * h)
-                .sum();
+            let integral: f64 =
+                (0..steps).map(|k| eval.density(range[0] + (k as f64 + 0.5) * h, ClassId(d), ClassId(t)) * h).sum();
             assert!((integral - 1.0).abs() < 1e-6, "({d},{t}): {integral}");
         }
         // Correct-class scores are likelier high, wrong-class likelier low.
@@ -230,7 +236,10 @@ mod tests {
     fn tabulated_densities_interpolate_and_are_normalised() {
         let range = [0.0, 2.0];
         // Detected-major: (0,0) rises linearly, (0,1) and (1,1) flat, (1,0) falls; each integrates to 1.
-        let table = ScoreTable { classes: 2, densities: vec![vec![0.0, 0.5, 1.0], vec![0.5; 3], vec![1.0, 0.5, 0.0], vec![0.5; 3]] };
+        let table = ScoreTable {
+            classes: 2,
+            densities: vec![vec![0.0, 0.5, 1.0], vec![0.5; 3], vec![1.0, 0.5, 0.0], vec![0.5; 3]],
+        };
         let eval = ScoreEval::new(&ScoreModel::Tabulated(table.clone()), 2, range).unwrap();
         assert!((eval.density(0.5, ClassId(0), ClassId(0)) - 0.25).abs() < 1e-12);
         assert!((eval.density(1.5, ClassId(1), ClassId(0)) - 0.25).abs() < 1e-12);

@@ -86,10 +86,7 @@ impl Kernel {
         match self {
             Kernel::Portable => true,
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx2 => {
-                std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("fma")
-            }
+            Kernel::Avx2 => std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"),
             #[cfg(target_arch = "x86_64")]
             Kernel::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
             #[cfg(target_arch = "aarch64")]
@@ -102,12 +99,7 @@ impl Kernel {
     /// The fastest kernel this CPU supports (detected once).
     pub fn best() -> Kernel {
         static BEST: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
-        *BEST.get_or_init(|| {
-            Kernel::ALL
-                .into_iter()
-                .find(|k| k.supported())
-                .unwrap_or(Kernel::Portable)
-        })
+        *BEST.get_or_init(|| Kernel::ALL.into_iter().find(|k| k.supported()).unwrap_or(Kernel::Portable))
     }
 }
 
@@ -174,25 +166,14 @@ impl<'a> Plan<'a> {
                 table.as_mut()[(q * n + i) * width..(q * n + i + 1) * width].copy_from_slice(group);
             }
         }
-        let sign_even: Vec<f64> = (0..patterns)
-            .map(|g: usize| if g.count_ones() % 2 == 0 { 1.0 } else { -1.0 })
-            .collect();
+        let sign_even: Vec<f64> =
+            (0..patterns).map(|g: usize| if g.count_ones() % 2 == 0 { 1.0 } else { -1.0 }).collect();
         let sign_odd = sign_even.iter().map(|s| -s).collect();
         let high_bits = free - low_bits;
         // At least 8 chunks where threads may share them; below that as few
         // as `CHUNK_BITS` allows (one set-up each).
         let chunk_bits = if n >= PARALLEL_MIN_N { high_bits.saturating_sub(3) } else { high_bits }.min(CHUNK_BITS);
-        Some(Plan {
-            n,
-            a,
-            low_bits,
-            width,
-            table,
-            sign_even,
-            sign_odd,
-            high_bits,
-            chunk_bits,
-        })
+        Some(Plan { n, a, low_bits, width, table, sign_even, sign_odd, high_bits, chunk_bits })
     }
 
     fn chunks(&self) -> usize {
@@ -203,10 +184,7 @@ impl<'a> Plan<'a> {
     pub(super) fn half_permanent(&self, kernel: Kernel, threads: Threads) -> f64 {
         let chunks = self.chunks();
         let parts: Vec<f64> = if threads == Threads::All && self.n >= PARALLEL_MIN_N && chunks > 1 {
-            (0..chunks)
-                .into_par_iter()
-                .map(|c| self.chunk(kernel, c))
-                .collect()
+            (0..chunks).into_par_iter().map(|c| self.chunk(kernel, c)).collect()
         } else {
             (0..chunks).map(|c| self.chunk(kernel, c)).collect()
         };
@@ -261,9 +239,7 @@ fn chunk_kernel<const L: usize, const C: usize>(plan: &Plan, chunk: usize) -> f6
     let mut h: Vec<f64> = col(n - 1).iter().map(|v| 0.5 * v).collect();
     for t in 0..plan.high_bits {
         let half = if (first >> t) & 1 == 0 { 0.5 } else { -0.5 };
-        h.iter_mut()
-            .zip(col(b + t))
-            .for_each(|(h, v)| *h += half * v);
+        h.iter_mut().zip(col(b + t)).for_each(|(h, v)| *h += half * v);
     }
     let mut odd = first.count_ones() % 2 == 1;
     let (mut sum, mut comp) = ([[0.0f64; L]; C], [[0.0f64; L]; C]);
@@ -285,8 +261,7 @@ fn chunk_kernel<const L: usize, const C: usize>(plan: &Plan, chunk: usize) -> f6
         for q in 0..patterns / (L * C) {
             let group = &table[q * n * L * C..(q + 1) * n * L * C];
             let signs = &signs[q * L * C..(q + 1) * L * C];
-            let mut p: [[f64; L]; C] =
-                std::array::from_fn(|c| std::array::from_fn(|l| signs[c * L + l]));
+            let mut p: [[f64; L]; C] = std::array::from_fn(|c| std::array::from_fn(|l| signs[c * L + l]));
             for (row, &hi) in group.chunks_exact(L * C).zip(&h) {
                 for (pc, rc) in p.iter_mut().zip(row.chunks_exact(L)) {
                     for l in 0..L {
@@ -310,10 +285,8 @@ fn chunk_kernel<const L: usize, const C: usize>(plan: &Plan, chunk: usize) -> f6
             }
         }
     }
-    let corrected: Vec<f64> = (0..C)
-        .flat_map(|c| (0..L).map(move |l| (c, l)))
-        .map(|(c, l)| sum[c][l] - comp[c][l])
-        .collect();
+    let corrected: Vec<f64> =
+        (0..C).flat_map(|c| (0..L).map(move |l| (c, l))).map(|(c, l)| sum[c][l] - comp[c][l]).collect();
     neumaier_sum(&corrected)
 }
 
@@ -350,11 +323,7 @@ pub(super) fn neumaier_sum(xs: &[f64]) -> f64 {
     let (mut s, mut c) = (0.0f64, 0.0f64);
     for &x in xs {
         let t = s + x;
-        c += if s.abs() >= x.abs() {
-            (s - t) + x
-        } else {
-            (x - t) + s
-        };
+        c += if s.abs() >= x.abs() { (s - t) + x } else { (x - t) + s };
         s = t;
     }
     s + c

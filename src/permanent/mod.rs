@@ -91,11 +91,7 @@ pub fn log_permanent(a: &DMatrix<f64>) -> f64 {
         }
     }
     let p = permanent_square(m.as_slice(), n, Kernel::best(), Threads::All);
-    if p > 0.0 {
-        p.ln() + log_scale
-    } else {
-        f64::NEG_INFINITY
-    }
+    if p > 0.0 { p.ln() + log_scale } else { f64::NEG_INFINITY }
 }
 
 /// Permanent of the `n x n` matrix stored column-major in `a`.
@@ -116,9 +112,8 @@ fn permanent_square(a: &[f64], n: usize, kernel: Kernel, threads: Threads) -> f6
 fn glynn_scalar(a: &[f64], n: usize) -> f64 {
     let col = |j: usize| &a[j * n..(j + 1) * n];
     // x_i = A(i, n) - (1/2) sum_j A(i, j): all free columns start with delta = -1.
-    let mut x: Vec<f64> = (0..n)
-        .map(|i| a[(n - 1) * n + i] - 0.5 * (0..n).map(|j| a[j * n + i]).sum::<f64>())
-        .collect();
+    let mut x: Vec<f64> =
+        (0..n).map(|i| a[(n - 1) * n + i] - 0.5 * (0..n).map(|j| a[j * n + i]).sum::<f64>()).collect();
     let mut sign = -1.0;
     let mut p = sign * x.iter().product::<f64>();
     let mut g: u64 = 0;

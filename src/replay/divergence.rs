@@ -125,7 +125,10 @@ mod tests {
         let t = feed(&mut d, &errors.map(Some));
         assert_eq!(
             t,
-            vec![Transition::Converged { frame: 5, t_ns: 40 }, Transition::Diverged { frame: 11, t_ns: 100, position_error_m: 2.5 }]
+            vec![
+                Transition::Converged { frame: 5, t_ns: 40 },
+                Transition::Diverged { frame: 11, t_ns: 100, position_error_m: 2.5 }
+            ]
         );
         assert!(!d.is_converged());
         assert_eq!(d.first_convergence(), Some((5, 40)));

@@ -22,7 +22,16 @@ pub enum Role {
 }
 
 impl Role {
-    pub const ALL: [Role; 8] = [Role::Imu, Role::Encoders, Role::Odometry, Role::GroundTruth, Role::Detections, Role::CameraInfo, Role::Tf, Role::Image];
+    pub const ALL: [Role; 8] = [
+        Role::Imu,
+        Role::Encoders,
+        Role::Odometry,
+        Role::GroundTruth,
+        Role::Detections,
+        Role::CameraInfo,
+        Role::Tf,
+        Role::Image,
+    ];
 
     /// Lower-case name used on the command line (`--imu-topic`, ...).
     pub fn name(self) -> &'static str {
@@ -86,18 +95,45 @@ impl Camera {
 /// One input of a recording, stamped (header stamp when the message has one).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Input {
-    Imu { t_ns: i64, yaw_rate_rad_s: f64 },
-    Encoders { t_ns: i64, left_rad: f64, right_rad: f64 },
+    Imu {
+        t_ns: i64,
+        yaw_rate_rad_s: f64,
+    },
+    Encoders {
+        t_ns: i64,
+        left_rad: f64,
+        right_rad: f64,
+    },
     /// Pre-integrated wheel odometry (pose in the odometry frame).
-    Odometry { t_ns: i64, pose: Pose2 },
-    GroundTruth { t_ns: i64, pose: Pose2 },
-    Detections { t_ns: i64, detections: Vec<NamedDetection> },
-    CameraInfo { t_ns: i64, camera: Camera },
+    Odometry {
+        t_ns: i64,
+        pose: Pose2,
+    },
+    GroundTruth {
+        t_ns: i64,
+        pose: Pose2,
+    },
+    Detections {
+        t_ns: i64,
+        detections: Vec<NamedDetection>,
+    },
+    CameraInfo {
+        t_ns: i64,
+        camera: Camera,
+    },
     /// A camera image was taken (only its stamp is read: a frame clock).
-    CameraImage { t_ns: i64 },
+    CameraImage {
+        t_ns: i64,
+    },
     /// `child`'s pose in `parent` (`parent_from_child`), from `/tf` or,
     /// static (valid at all times), `/tf_static`.
-    Transform { t_ns: i64, parent: String, child: String, transform: nalgebra::Isometry3<f64>, is_static: bool },
+    Transform {
+        t_ns: i64,
+        parent: String,
+        child: String,
+        transform: nalgebra::Isometry3<f64>,
+        is_static: bool,
+    },
 }
 
 impl Input {
@@ -128,4 +164,3 @@ impl Input {
         }
     }
 }
-

@@ -28,15 +28,15 @@ pub mod track;
 
 use std::collections::{BTreeMap, VecDeque};
 
+use crate::filter::Association;
 use crate::filter::{FilterError, FilterParams, Initialisation, Localization, ParticleFilter, StepReport};
 use crate::geometry::{Pose2, wrap_angle};
-use crate::replay::input::{Input, NamedDetection};
-use crate::replay::input::Role;
-use crate::filter::Association;
 use crate::likelihood::{AssociationMarginals, Scratch, mld_assignment, set_association_marginals};
 use crate::map::SemanticMap;
 use crate::model::{Detection, ModelError, SensorModel};
 use crate::motion::{DiffDriveParams, FrameOdometry, RelativeMotion};
+use crate::replay::input::Role;
+use crate::replay::input::{Input, NamedDetection};
 
 pub use divergence::{DivergenceDetector, DivergenceParams, Transition};
 pub use track::{GroundTruthTrack, Resolved};
@@ -185,7 +185,9 @@ pub enum ReplayError {
     Motion { t_ns: i64, what: &'static str, value: f64 },
     #[error("filter at frame {frame} (t = {t_ns} ns): {cause}")]
     Filter { frame: u64, t_ns: i64, cause: FilterError },
-    #[error("--init local needs a start pose: no ground-truth pose within {tolerance_s} s before any of the {frames} detection frames; give --initial-pose")]
+    #[error(
+        "--init local needs a start pose: no ground-truth pose within {tolerance_s} s before any of the {frames} detection frames; give --initial-pose"
+    )]
     NoStartPose { frames: u64, tolerance_s: f64 },
 }
 
@@ -310,16 +312,20 @@ impl Replay {
         let t = input.t_ns();
         // A camera stamp no detection message came for: a frame that saw nothing.
         if let Some(tick) = self.pending_tick {
-            let matches_tick = matches!(input, Input::Detections { t_ns, .. } if t_ns.abs_diff(tick) <= CLOCK_MATCH_NS as u64);
+            let matches_tick =
+                matches!(input, Input::Detections { t_ns, .. } if t_ns.abs_diff(tick) <= CLOCK_MATCH_NS as u64);
             if !matches_tick && t > tick.saturating_add(CLOCK_MATCH_NS) {
                 self.pending_tick = None;
                 self.counts.empty_camera_frames += 1;
                 self.frame(tick, &[])?;
             }
         }
-        let motion_error = |e: crate::motion::InvalidSample| ReplayError::Motion { t_ns: e.t_ns, what: e.what, value: e.value };
+        let motion_error =
+            |e: crate::motion::InvalidSample| ReplayError::Motion { t_ns: e.t_ns, what: e.what, value: e.value };
         match input {
-            Input::Imu { t_ns, yaw_rate_rad_s } => self.odometry.integrator.push_imu(t_ns, yaw_rate_rad_s).map_err(motion_error)?,
+            Input::Imu { t_ns, yaw_rate_rad_s } => {
+                self.odometry.integrator.push_imu(t_ns, yaw_rate_rad_s).map_err(motion_error)?
+            }
             Input::Encoders { t_ns, left_rad, right_rad } => {
                 self.odometry.integrator.push_encoders(t_ns, left_rad, right_rad).map_err(motion_error)?
             }
@@ -380,8 +386,12 @@ impl Replay {
                 self.counts.tf_ground_truth_samples += 1;
             }
         }
-        if self.params.odometry_from_tf && self.tf.is_ancestor_or_self(&f.odom, &f.base) && !self.tf.is_ancestor_or_self(child, &f.odom) {
-            if let Some(pose) = self.tf.lookup(&f.odom, &f.base, t_ns).map(|t| tf::planar(&t)).filter(Pose2::is_finite) {
+        if self.params.odometry_from_tf
+            && self.tf.is_ancestor_or_self(&f.odom, &f.base)
+            && !self.tf.is_ancestor_or_self(child, &f.odom)
+        {
+            if let Some(pose) = self.tf.lookup(&f.odom, &f.base, t_ns).map(|t| tf::planar(&t)).filter(Pose2::is_finite)
+            {
                 self.odometry.integrator.set_pose(pose);
                 self.counts.tf_odometry_samples += 1;
             }
@@ -390,7 +400,10 @@ impl Replay {
 
     /// Settles the frames still waiting for ground truth and returns the
     /// counts; an error when a local start never found its pose.
-    pub fn finish(mut self, out: &mut Vec<FrameRecord>) -> Result<(ReplayCounts, DivergenceDetector, Vec<Event>), ReplayError> {
+    pub fn finish(
+        mut self,
+        out: &mut Vec<FrameRecord>,
+    ) -> Result<(ReplayCounts, DivergenceDetector, Vec<Event>), ReplayError> {
         if let Some(tick) = self.pending_tick.take() {
             self.counts.empty_camera_frames += 1;
             self.frame(tick, &[])?;
@@ -434,7 +447,9 @@ impl Replay {
         let filter = self.filter.as_mut().expect("created above");
         let cap = self.params.recorded_particles;
         let mut particles = Vec::new();
-        let report = filter.step_observed(&motion, &prepared, |poses, lw| particles = most_probable(poses, lw, cap)).map_err(filter_error)?;
+        let report = filter
+            .step_observed(&motion, &prepared, |poses, lw| particles = most_probable(poses, lw, cap))
+            .map_err(filter_error)?;
         let marginals = associations(filter, &report.estimate.pose, &prepared, &mut self.scratch);
         let event = |kind| Event { frame, t_ns, kind };
         if report.degenerate {
@@ -444,7 +459,11 @@ impl Replay {
             self.events.push(event(EventKind::Resampled { ess: report.estimate.ess }));
         }
         if report.injected > 0 && (report.status != Localization::Converged || report.reset_mass > 0.01) {
-            self.events.push(event(EventKind::Injected { particles: report.injected, from_proposal: report.from_proposal, prior_mass: report.reset_mass }));
+            self.events.push(event(EventKind::Injected {
+                particles: report.injected,
+                from_proposal: report.from_proposal,
+                prior_mass: report.reset_mass,
+            }));
         }
         if report.status_changed_from.is_some() {
             self.events.push(event(EventKind::Status { status: report.status }));
@@ -475,7 +494,9 @@ impl Replay {
         let init = match self.params.start {
             Start::Global => Initialisation::Global,
             Start::Local(Some(pose)) => Initialisation::local(pose),
-            Start::Local(None) => Initialisation::local(self.ground_truth.latest_before(t_ns).ok_or(StartError::NoPose)?),
+            Start::Local(None) => {
+                Initialisation::local(self.ground_truth.latest_before(t_ns).ok_or(StartError::NoPose)?)
+            }
         };
         let map = self.map.take().expect("the filter is created once");
         match ParticleFilter::new(self.params.filter.clone(), self.model.clone(), map.clone(), init) {
@@ -520,7 +541,9 @@ impl Replay {
             if let Some(transition) = self.detector.observe(record.frame, record.t_ns, record.error.map(|e| e.0)) {
                 self.events.push(match transition {
                     Transition::Converged { frame, t_ns } => Event { frame, t_ns, kind: EventKind::Converged },
-                    Transition::Diverged { frame, t_ns, position_error_m } => Event { frame, t_ns, kind: EventKind::Diverged { position_error_m } },
+                    Transition::Diverged { frame, t_ns, position_error_m } => {
+                        Event { frame, t_ns, kind: EventKind::Diverged { position_error_m } }
+                    }
                 });
             }
             out.push(record);
@@ -540,7 +563,11 @@ enum StartError {
 /// The detections of classes the model knows, as the model's `Detection`s;
 /// the others are counted per class name in `unknown`, and the names seen
 /// for the first time returned.
-pub fn known_detections(model: &SensorModel, detections: &[NamedDetection], unknown: &mut BTreeMap<String, u64>) -> (Vec<Detection>, Vec<String>) {
+pub fn known_detections(
+    model: &SensorModel,
+    detections: &[NamedDetection],
+    unknown: &mut BTreeMap<String, u64>,
+) -> (Vec<Detection>, Vec<String>) {
     let mut known = Vec::with_capacity(detections.len());
     let mut first_seen = Vec::new();
     for d in detections {
@@ -559,12 +586,20 @@ pub fn known_detections(model: &SensorModel, detections: &[NamedDetection], unkn
 }
 
 /// The associations drawn for a frame, at `pose` (see [`FrameRecord::marginals`]).
-fn associations(filter: &ParticleFilter, pose: &Pose2, frame: &crate::model::PreparedDetections, scratch: &mut Scratch) -> AssociationMarginals {
+fn associations(
+    filter: &ParticleFilter,
+    pose: &Pose2,
+    frame: &crate::model::PreparedDetections,
+    scratch: &mut Scratch,
+) -> AssociationMarginals {
     let (model, landmarks) = (filter.model(), filter.map().landmarks());
     // Zero everywhere, with the detectable objects kept (for `metrics/detectable_objects`).
     let none = |scratch: &Scratch| AssociationMarginals::empty(scratch.terms.objects.clone(), frame.len());
     match filter.params().association {
-        Association::Rfs => set_association_marginals(model, pose, landmarks, frame, &filter.params().likelihood, scratch).unwrap_or_else(|_| none(scratch)),
+        Association::Rfs => {
+            set_association_marginals(model, pose, landmarks, frame, &filter.params().likelihood, scratch)
+                .unwrap_or_else(|_| none(scratch))
+        }
         Association::Mld => match model.association_terms(pose, landmarks, frame, &mut scratch.terms) {
             Ok(()) => mld_assignment(&scratch.terms),
             Err(_) => none(scratch),
@@ -576,7 +611,6 @@ fn associations(filter: &ParticleFilter, pose: &Pose2, frame: &crate::model::Pre
 pub fn pose_error(estimate: &Pose2, truth: &Pose2) -> (f64, f64) {
     ((estimate.x - truth.x).hypot(estimate.y - truth.y), wrap_angle(estimate.theta - truth.theta).abs().to_degrees())
 }
-
 
 /// The `cap` particles of largest weight with their normalised weights, in particle order.
 pub fn most_probable(poses: &[Pose2], log_weights: &[f64], cap: usize) -> Vec<(Pose2, f64)> {

@@ -2,12 +2,16 @@
 //! odometry, particles, starts, bad input.
 
 use super::*;
-use crate::replay::input::Role;
 use crate::filter::FilterParams;
+use crate::replay::input::Role;
 use crate::sim::{SensorEvent, scenarios::simulated};
 
 /// A scenario's run as the inputs a recording yields (detections by class name).
-fn inputs(name: &str, seed: u64, frames: usize) -> (SensorModel, SemanticMap, DiffDriveParams, Vec<Input>, Vec<(i64, Pose2)>) {
+fn inputs(
+    name: &str,
+    seed: u64,
+    frames: usize,
+) -> (SensorModel, SemanticMap, DiffDriveParams, Vec<Input>, Vec<(i64, Pose2)>) {
     let (sc, model, run) = simulated(name, seed, Some(frames)).unwrap();
     let classes = model.classes().to_vec();
     let inputs = run
@@ -15,13 +19,20 @@ fn inputs(name: &str, seed: u64, frames: usize) -> (SensorModel, SemanticMap, Di
         .iter()
         .map(|e| match e {
             SensorEvent::Imu { t_ns, yaw_rate_rad_s } => Input::Imu { t_ns: *t_ns, yaw_rate_rad_s: *yaw_rate_rad_s },
-            SensorEvent::Encoders { t_ns, left_rad, right_rad } => Input::Encoders { t_ns: *t_ns, left_rad: *left_rad, right_rad: *right_rad },
+            SensorEvent::Encoders { t_ns, left_rad, right_rad } => {
+                Input::Encoders { t_ns: *t_ns, left_rad: *left_rad, right_rad: *right_rad }
+            }
             SensorEvent::GroundTruth { t_ns, pose } => Input::GroundTruth { t_ns: *t_ns, pose: *pose },
             SensorEvent::Detections { t_ns, detections } => Input::Detections {
                 t_ns: *t_ns,
                 detections: detections
                     .iter()
-                    .map(|d| NamedDetection { class: classes[d.class.0].clone(), score: d.score, bearing_rad: d.bearing_rad, range_m: None })
+                    .map(|d| NamedDetection {
+                        class: classes[d.class.0].clone(),
+                        score: d.score,
+                        bearing_rad: d.bearing_rad,
+                        range_m: None,
+                    })
                     .collect(),
             },
         })
@@ -29,7 +40,11 @@ fn inputs(name: &str, seed: u64, frames: usize) -> (SensorModel, SemanticMap, Di
     (model, sc.map, sc.sim.robot, inputs, run.truth_at_frames)
 }
 
-fn replay(params: ReplayParams, name: &str, frames: usize) -> (Vec<FrameRecord>, ReplayCounts, DivergenceDetector, Vec<(i64, Pose2)>) {
+fn replay(
+    params: ReplayParams,
+    name: &str,
+    frames: usize,
+) -> (Vec<FrameRecord>, ReplayCounts, DivergenceDetector, Vec<(i64, Pose2)>) {
     let (model, map, robot, inputs, truth) = inputs(name, 1, frames);
     let mut r = Replay::new(params, model, map, robot);
     let mut out = Vec::new();
@@ -68,19 +83,27 @@ fn one_record_per_camera_frame_in_order_with_interpolated_ground_truth() {
 
 #[test]
 fn dead_reckoning_starts_at_the_first_ground_truth_and_follows_the_truth_early_on() {
-    let (records, ..) = replay(ReplayParams { filter: FilterParams::plain(100), ..ReplayParams::default() }, "hallway", 15);
+    let (records, ..) =
+        replay(ReplayParams { filter: FilterParams::plain(100), ..ReplayParams::default() }, "hallway", 15);
     assert_eq!(records[0].odometry, records[0].ground_truth.unwrap());
     for r in &records {
         let gt = r.ground_truth.unwrap();
         // Odometry drifts slowly (wheel slip, gyro noise) in the simulator.
-        assert!((r.odometry.x - gt.x).hypot(r.odometry.y - gt.y) < 1.0, "frame {}: {:?} vs {:?}", r.frame, r.odometry, gt);
+        assert!(
+            (r.odometry.x - gt.x).hypot(r.odometry.y - gt.y) < 1.0,
+            "frame {}: {:?} vs {:?}",
+            r.frame,
+            r.odometry,
+            gt
+        );
     }
 }
 
 #[test]
 fn the_recorded_particles_are_the_most_probable_ones() {
     let poses: Vec<Pose2> = (0..10).map(|k| Pose2::new(k as f64, 0.0, 0.0)).collect();
-    let lw: Vec<f64> = [1.0, 5.0, 3.0, 5.0, 0.0, 9.0, 2.0, 8.0, 7.0, 4.0].iter().map(|w: &f64| (w / 44.0).ln()).collect();
+    let lw: Vec<f64> =
+        [1.0, 5.0, 3.0, 5.0, 0.0, 9.0, 2.0, 8.0, 7.0, 4.0].iter().map(|w: &f64| (w / 44.0).ln()).collect();
     let kept: Vec<f64> = most_probable(&poses, &lw, 4).iter().map(|(p, _)| p.x).collect();
     // Weights 9, 8, 7 and the first of the two 5s (ties go to the lower index), in particle order.
     assert_eq!(kept, vec![1.0, 5.0, 7.0, 8.0]);
@@ -90,7 +113,8 @@ fn the_recorded_particles_are_the_most_probable_ones() {
 #[test]
 fn local_start_takes_the_ground_truth_or_fails_naming_the_flag() {
     let (model, map, robot, inputs, _) = inputs("hallway", 1, 3);
-    let params = ReplayParams { filter: FilterParams::plain(200), start: Start::Local(None), ..ReplayParams::default() };
+    let params =
+        ReplayParams { filter: FilterParams::plain(200), start: Start::Local(None), ..ReplayParams::default() };
     let mut out = Vec::new();
     let mut r = Replay::new(params.clone(), model.clone(), map.clone(), robot);
     for i in inputs.iter().cloned() {
@@ -122,7 +146,8 @@ fn local_start_takes_the_ground_truth_or_fails_naming_the_flag() {
 #[test]
 fn unknown_classes_are_counted_and_reported_once_and_bad_scores_name_the_time() {
     let (model, map, robot, _, _) = inputs("hallway", 1, 1);
-    let mut r = Replay::new(ReplayParams { filter: FilterParams::plain(50), ..ReplayParams::default() }, model, map, robot);
+    let mut r =
+        Replay::new(ReplayParams { filter: FilterParams::plain(50), ..ReplayParams::default() }, model, map, robot);
     let mut out = Vec::new();
     let det = |class: &str, score| NamedDetection { class: class.into(), score, bearing_rad: 0.1, range_m: None };
     r.push(Input::Detections { t_ns: 1, detections: vec![det("person", 0.5), det("door", 0.5)] }, &mut out).unwrap();
@@ -137,4 +162,3 @@ fn unknown_classes_are_counted_and_reported_once_and_bad_scores_name_the_time() 
     assert!(out.iter().all(|f| f.ground_truth.is_none() && f.error.is_none()));
     assert_eq!(counts.frames_without_ground_truth, 2, "frames with no ground truth are counted");
 }
-

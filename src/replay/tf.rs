@@ -44,7 +44,11 @@ impl TfTree {
         if parent == child || parent.is_empty() || child.is_empty() {
             return;
         }
-        let edge = self.edges.entry(child.to_string()).or_insert_with(|| Edge { parent: parent.to_string(), fixed: None, samples: VecDeque::new() });
+        let edge = self.edges.entry(child.to_string()).or_insert_with(|| Edge {
+            parent: parent.to_string(),
+            fixed: None,
+            samples: VecDeque::new(),
+        });
         if edge.parent != parent {
             *edge = Edge { parent: parent.to_string(), fixed: None, samples: VecDeque::new() };
         }
@@ -89,7 +93,11 @@ impl TfTree {
             (Some((tb, b)), Some((ta, a))) if ta > tb => {
                 let w = (t_ns - tb) as f64 / (ta - tb) as f64;
                 let translation = b.translation.vector.lerp(&a.translation.vector, w);
-                let rotation = b.rotation.try_slerp(&a.rotation, w, 1e-12).unwrap_or(if w < 0.5 { b.rotation } else { a.rotation });
+                let rotation = b.rotation.try_slerp(&a.rotation, w, 1e-12).unwrap_or(if w < 0.5 {
+                    b.rotation
+                } else {
+                    a.rotation
+                });
                 Some(Isometry3::from_parts(Translation3::from(translation), rotation))
             }
             (Some((_, p)), _) | (None, Some((_, p))) => Some(p),

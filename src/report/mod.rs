@@ -12,11 +12,11 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use crate::filter::Localization;
-use crate::io::faults::SkipLog;
-use crate::stats::{ErrorStats, quantile};
 use crate::geometry::Pose2;
+use crate::io::faults::SkipLog;
 use crate::replay::input::Role;
 use crate::replay::{DivergenceDetector, FrameRecord, ReplayCounts};
+use crate::stats::{ErrorStats, quantile};
 
 /// Errors over all frames with ground truth and from the first convergence on.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -83,7 +83,11 @@ impl TopicCounts {
     /// (`counts`), and the messages passed over, by the reader (`skipped`,
     /// per topic: count and first reason) or by the replay (odometry when the
     /// encoders are the motion source).
-    pub fn per_topic(roles: &[(Role, String)], counts: &ReplayCounts, skipped: &SkipLog) -> BTreeMap<String, TopicCounts> {
+    pub fn per_topic(
+        roles: &[(Role, String)],
+        counts: &ReplayCounts,
+        skipped: &SkipLog,
+    ) -> BTreeMap<String, TopicCounts> {
         let mut messages = BTreeMap::new();
         for (role, topic) in roles {
             let mut c = TopicCounts { role: role.name().into(), ..TopicCounts::default() };
@@ -96,7 +100,11 @@ impl TopicCounts {
                 c.faulty_detections = t.skipped_detections - t.benign_detections;
                 if !t.reasons.is_empty() {
                     c.skip_reason = Some(t.reason_summary());
-                    c.skip_reasons = t.reasons.iter().map(|(k, (n, first))| (k.to_string(), SkipCount { count: *n, first: first.clone() })).collect();
+                    c.skip_reasons = t
+                        .reasons
+                        .iter()
+                        .map(|(k, (n, first))| (k.to_string(), SkipCount { count: *n, first: first.clone() }))
+                        .collect();
                 }
             }
             if *role == Role::Odometry && counts.odometry_messages_unused > 0 {
@@ -199,7 +207,13 @@ impl SummaryBuilder {
     }
 
     /// The summary, given the detector's verdicts and the message counts.
-    pub fn summary(&self, run: RunInfo, detector: &DivergenceDetector, messages: BTreeMap<String, TopicCounts>, extra: Extra) -> Summary {
+    pub fn summary(
+        &self,
+        run: RunInfo,
+        detector: &DivergenceDetector,
+        messages: BTreeMap<String, TopicCounts>,
+        extra: Extra,
+    ) -> Summary {
         let convergence = detector.first_convergence();
         let split = |pick: fn(&(i64, u64, f64, f64)) -> f64| {
             let all: Vec<f64> = self.errors.iter().map(pick).collect();
@@ -285,12 +299,23 @@ impl Summary {
         let _ = writeln!(
             s,
             "  the filter's own view: {}{}; {} at the end",
-            self.self_converged_frame.map_or("never reported converged".to_string(), |f| format!("reported converged at frame {f}")),
-            if lost.is_empty() { ", never lost".to_string() } else { format!(", lost at frame{} {}", if lost.len() > 1 { "s" } else { "" }, lost.join(", ")) },
+            self.self_converged_frame
+                .map_or("never reported converged".to_string(), |f| format!("reported converged at frame {f}")),
+            if lost.is_empty() {
+                ", never lost".to_string()
+            } else {
+                format!(", lost at frame{} {}", if lost.len() > 1 { "s" } else { "" }, lost.join(", "))
+            },
             self.final_status
         );
-        let _ = writeln!(s, "  {:<40}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}", "", "rmse", "mean", "median", "std", "min", "max", "frames");
-        for (name, e) in [("position error (m)", &self.position_error_m), ("heading error (deg)", &self.orientation_error_deg)] {
+        let _ = writeln!(
+            s,
+            "  {:<40}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}{:>8}",
+            "", "rmse", "mean", "median", "std", "min", "max", "frames"
+        );
+        for (name, e) in
+            [("position error (m)", &self.position_error_m), ("heading error (deg)", &self.orientation_error_deg)]
+        {
             for (part, stats) in [("all frames", &e.all), ("after convergence", &e.after_convergence)] {
                 let label = format!("{name}, {part}");
                 match stats {
@@ -308,22 +333,41 @@ impl Summary {
             }
         }
         if let Some(t) = &self.update_time {
-            let _ = writeln!(s, "  update time: median {:.2} ms, p95 {:.2} ms, max {:.2} ms", t.median_ms, t.p95_ms, t.max_ms);
+            let _ = writeln!(
+                s,
+                "  update time: median {:.2} ms, p95 {:.2} ms, max {:.2} ms",
+                t.median_ms, t.p95_ms, t.max_ms
+            );
         }
         let _ = writeln!(s, "  {:<28}{:<14}{:>10}{:>10}  reason", "topic", "role", "read", "skipped");
         for (topic, c) in &self.messages {
-            let skipped = if c.skipped_detections > 0 { format!("{}+{}d", c.skipped, c.skipped_detections) } else { c.skipped.to_string() };
-            let line = format!("  {topic:<28}{:<14}{:>10}{skipped:>10}  {}", c.role, c.read, c.skip_reason.as_deref().unwrap_or(""));
+            let skipped = if c.skipped_detections > 0 {
+                format!("{}+{}d", c.skipped, c.skipped_detections)
+            } else {
+                c.skipped.to_string()
+            };
+            let line = format!(
+                "  {topic:<28}{:<14}{:>10}{skipped:>10}  {}",
+                c.role,
+                c.read,
+                c.skip_reason.as_deref().unwrap_or("")
+            );
             let _ = writeln!(s, "{}", line.trim_end());
         }
         if self.frames_without_ground_truth > 0 {
-            let _ = writeln!(s, "  frames without ground truth within the tolerance: {}", self.frames_without_ground_truth);
+            let _ =
+                writeln!(s, "  frames without ground truth within the tolerance: {}", self.frames_without_ground_truth);
         }
         if self.frames_before_start > 0 {
-            let _ = writeln!(s, "  frames before the first ground-truth pose (local start, not replayed): {}", self.frames_before_start);
+            let _ = writeln!(
+                s,
+                "  frames before the first ground-truth pose (local start, not replayed): {}",
+                self.frames_before_start
+            );
         }
         if self.empty_camera_frames > 0 {
-            let _ = writeln!(s, "  camera frames without a detection message (saw nothing): {}", self.empty_camera_frames);
+            let _ =
+                writeln!(s, "  camera frames without a detection message (saw nothing): {}", self.empty_camera_frames);
         }
         if self.late_messages > 0 {
             let _ = writeln!(s, "  messages dropped as late (beyond the reorder window): {}", self.late_messages);

@@ -85,7 +85,11 @@ fn bounds(map: &SemanticMap, data: &SummaryBuilder) -> (std::ops::Range<f64>, st
 }
 
 /// `bounds` widened along one axis so a metre is as long both ways in a `w` x `h` pixel plot.
-fn equal_scale((xs, ys): (std::ops::Range<f64>, std::ops::Range<f64>), w: f64, h: f64) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+fn equal_scale(
+    (xs, ys): (std::ops::Range<f64>, std::ops::Range<f64>),
+    w: f64,
+    h: f64,
+) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
     let (dx, dy) = (xs.end - xs.start, ys.end - ys.start);
     let scale = (dx / w).max(dy / h);
     let (cx, cy) = (0.5 * (xs.start + xs.end), 0.5 * (ys.start + ys.end));
@@ -114,13 +118,20 @@ fn draw_map<'a>(
         let [r, g, b, _] = class_color(k);
         let c = RGBColor(r, g, b);
         chart
-            .draw_series(map.landmarks().iter().filter(|l| l.class.0 == k).map(|l| Circle::new((l.position[0], l.position[1]), 4, c.filled())))?
+            .draw_series(
+                map.landmarks()
+                    .iter()
+                    .filter(|l| l.class.0 == k)
+                    .map(|l| Circle::new((l.position[0], l.position[1]), 4, c.filled())),
+            )?
             .label(class.as_str())
             .legend(move |(x, y)| Circle::new((x + 10, y), 4, c.filled()));
     }
-    for (name, color, path) in
-        [("odometry", ODOMETRY, &data.odometry), ("lidar (AMCL)", GROUND_TRUTH, &data.ground_truth), ("semantic estimate", ESTIMATE, &data.estimate)]
-    {
+    for (name, color, path) in [
+        ("odometry", ODOMETRY, &data.odometry),
+        ("lidar (AMCL)", GROUND_TRUTH, &data.ground_truth),
+        ("semantic estimate", ESTIMATE, &data.estimate),
+    ] {
         chart
             .draw_series(LineSeries::new(path.iter().map(|p| (p.x, p.y)), color.stroke_width(2)))?
             .label(name)
@@ -146,7 +157,12 @@ fn draw_errors<'a>(area: &Area<'a>, what: &str, unit: &str, floor: f64, points: 
         .x_label_area_size(36)
         .y_label_area_size(56)
         .build_cartesian_2d(0.0..t_max, (floor..y_max).log_scale())?;
-    chart.configure_mesh().x_desc("time (s)").y_desc(format!("{what} ({unit}, log scale)")).label_style((FONT, 14)).draw()?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_desc(format!("{what} ({unit}, log scale)"))
+        .label_style((FONT, 14))
+        .draw()?;
     chart.draw_series(LineSeries::new(points.iter().map(|&(t, v)| (t, v.max(floor))), ESTIMATE.stroke_width(2)))?;
     Ok(())
 }
@@ -161,8 +177,14 @@ pub struct Panel {
     pub series: Vec<(String, Vec<(f64, f64)>)>,
 }
 
-const PALETTE: [RGBColor; 6] =
-    [RGBColor(40, 120, 255), RGBColor(230, 80, 30), RGBColor(30, 170, 80), RGBColor(150, 80, 200), RGBColor(200, 160, 0), RGBColor(90, 90, 90)];
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(40, 120, 255),
+    RGBColor(230, 80, 30),
+    RGBColor(30, 170, 80),
+    RGBColor(150, 80, 200),
+    RGBColor(200, 160, 0),
+    RGBColor(90, 90, 90),
+];
 
 /// Panels stacked vertically in a 1200-pixel wide PNG (evaluation figures).
 pub fn write_lines_png(path: &Path, panels: &[Panel]) -> Result<(), PlotError> {
@@ -186,17 +208,25 @@ fn draw_panel<'a>(area: &Area<'a>, p: &Panel) -> DrawResult<'a> {
     if !x0.is_finite() {
         (x0, x1, y0, y1) = (1.0, 2.0, 1.0, 2.0);
     }
-    let pad = |lo: f64, hi: f64, log: bool| if log { (lo / 1.3, hi * 1.3) } else { (lo.min(0.0), hi + 0.05 * (hi - lo).max(1e-9)) };
+    let pad = |lo: f64, hi: f64, log: bool| {
+        if log { (lo / 1.3, hi * 1.3) } else { (lo.min(0.0), hi + 0.05 * (hi - lo).max(1e-9)) }
+    };
     let ((x0, x1), (y0, y1)) = (pad(x0, x1, p.log_x), pad(y0, y1, p.log_y));
     let mut builder = ChartBuilder::on(area);
     builder.caption(&p.title, (FONT, 20)).margin(12).x_label_area_size(36).y_label_area_size(64);
     macro_rules! draw {
         ($chart:expr) => {{
             let mut chart = $chart;
-            chart.configure_mesh().x_desc(p.x_desc.as_str()).y_desc(p.y_desc.as_str()).label_style((FONT, 14)).draw()?;
+            chart
+                .configure_mesh()
+                .x_desc(p.x_desc.as_str())
+                .y_desc(p.y_desc.as_str())
+                .label_style((FONT, 14))
+                .draw()?;
             for (k, (name, s)) in p.series.iter().enumerate() {
                 let color = PALETTE[k % PALETTE.len()];
-                let keep: Vec<(f64, f64)> = s.iter().copied().filter(|(x, y)| positive(*x, p.log_x) && positive(*y, p.log_y)).collect();
+                let keep: Vec<(f64, f64)> =
+                    s.iter().copied().filter(|(x, y)| positive(*x, p.log_x) && positive(*y, p.log_y)).collect();
                 chart
                     .draw_series(LineSeries::new(keep.iter().copied(), color.stroke_width(2)))?
                     .label(name.as_str())
@@ -206,7 +236,12 @@ fn draw_panel<'a>(area: &Area<'a>, p: &Panel) -> DrawResult<'a> {
                     chart.draw_series(keep.iter().map(|&(x, y)| Circle::new((x, y), 3, color.filled())))?;
                 }
             }
-            chart.configure_series_labels().label_font((FONT, 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+            chart
+                .configure_series_labels()
+                .label_font((FONT, 14))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()?;
         }};
     }
     match (p.log_x, p.log_y) {
@@ -222,7 +257,12 @@ fn draw_panel<'a>(area: &Area<'a>, p: &Panel) -> DrawResult<'a> {
 /// the score densities `p_s(s | detected, true)`, as in the paper's Fig. 7;
 /// on the right eq. (2)'s detection probability against distance, fitted,
 /// beside the observed rate (expected detections per object in view).
-pub fn write_calibration_png(path: &Path, title: &str, params: &crate::model::SensorModelParams, report: &crate::calibrate::CalibrationReport) -> Result<(), PlotError> {
+pub fn write_calibration_png(
+    path: &Path,
+    title: &str,
+    params: &crate::model::SensorModelParams,
+    report: &crate::calibrate::CalibrationReport,
+) -> Result<(), PlotError> {
     register_font();
     let fail = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
     let classes = &params.classes;
@@ -247,7 +287,12 @@ pub fn write_calibration_png(path: &Path, title: &str, params: &crate::model::Se
             (r, d.p_d0 * (-r * r / (d.sigma_d_m * d.sigma_d_m)).exp())
         })
         .collect();
-    let observed = report.detection_curve.iter().filter(|b| b.objects > 0).map(|b| (0.5 * (b.from_m + b.to_m), b.detected / b.objects as f64)).collect();
+    let observed = report
+        .detection_curve
+        .iter()
+        .filter(|b| b.objects > 0)
+        .map(|b| (0.5 * (b.from_m + b.to_m), b.detected / b.objects as f64))
+        .collect();
     let panels = [
         Panel {
             title: "score densities p_s(s | detected, true) (Fig. 7)".into(),
@@ -263,7 +308,10 @@ pub fn write_calibration_png(path: &Path, title: &str, params: &crate::model::Se
             y_desc: "probability of a detection".into(),
             log_x: false,
             log_y: false,
-            series: vec![("fitted".into(), fitted), ("observed (expected detections per object in view)".into(), observed)],
+            series: vec![
+                ("fitted".into(), fitted),
+                ("observed (expected detections per object in view)".into(), observed),
+            ],
         },
     ];
     let root = BitMapBackend::new(path, (1600, 640)).into_drawing_area();
@@ -299,7 +347,8 @@ pub fn write_bars_png(path: &Path, labels: &[String], panels: &[Bars]) -> Result
 }
 
 fn draw_bars<'a>(area: &Area<'a>, labels: &[String], p: &Bars) -> DrawResult<'a> {
-    let top = p.series.iter().flat_map(|(_, v)| v.iter().flatten()).copied().filter(|v| v.is_finite()).fold(0.0f64, f64::max);
+    let top =
+        p.series.iter().flat_map(|(_, v)| v.iter().flatten()).copied().filter(|v| v.is_finite()).fold(0.0f64, f64::max);
     // Headroom above the tallest bar for the legend in the upper right.
     let top = if top > 0.0 { top * 1.4 } else { 1.0 };
     let n = labels.len().max(1) as u32;
@@ -332,14 +381,26 @@ fn draw_bars<'a>(area: &Area<'a>, labels: &[String], p: &Bars) -> DrawResult<'a>
         let bars = values.iter().enumerate().filter_map(|(k, v)| {
             let v = (*v)?;
             v.is_finite().then(|| {
-                let mut r = Rectangle::new([(SegmentValue::Exact(k as u32), 0.0), (SegmentValue::Exact(k as u32 + 1), v.max(0.0))], color.filled());
+                let mut r = Rectangle::new(
+                    [(SegmentValue::Exact(k as u32), 0.0), (SegmentValue::Exact(k as u32 + 1), v.max(0.0))],
+                    color.filled(),
+                );
                 r.set_margin(0, 0, left, right);
                 r
             })
         });
-        chart.draw_series(bars)?.label(name.as_str()).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
+        chart
+            .draw_series(bars)?
+            .label(name.as_str())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
     }
-    chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).label_font((FONT, 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font((FONT, 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
     Ok(())
 }
 
@@ -360,7 +421,12 @@ pub struct MappingPlot<'a> {
 pub fn write_mapping_png(path: &Path, title: &str, plot: &MappingPlot) -> Result<(), PlotError> {
     register_font();
     let fail = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
-    let points = plot.path.iter().chain(plot.landmarks.iter().map(|l| &l.1)).copied().chain(plot.truth.into_iter().flat_map(|m| m.landmarks().iter().map(|l| l.position)));
+    let points = plot
+        .path
+        .iter()
+        .chain(plot.landmarks.iter().map(|l| &l.1))
+        .copied()
+        .chain(plot.truth.into_iter().flat_map(|m| m.landmarks().iter().map(|l| l.position)));
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for [x, y] in points.filter(|p| p[0].is_finite() && p[1].is_finite()) {
         (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
@@ -374,21 +440,37 @@ pub fn write_mapping_png(path: &Path, title: &str, plot: &MappingPlot) -> Result
     let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| fail(&e))?;
     let draw = || -> DrawResult<'_> {
-        let (xs, ys) = equal_scale((x0 - margin..x1 + margin, y0 - margin..y1 + margin), (width as f64 - 72.0).max(1.0), (height as f64 - 92.0).max(1.0));
-        let mut chart = ChartBuilder::on(&root).caption(title, (FONT, 22)).margin(12).x_label_area_size(36).y_label_area_size(48).build_cartesian_2d(xs, ys)?;
+        let (xs, ys) = equal_scale(
+            (x0 - margin..x1 + margin, y0 - margin..y1 + margin),
+            (width as f64 - 72.0).max(1.0),
+            (height as f64 - 92.0).max(1.0),
+        );
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FONT, 22))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(48)
+            .build_cartesian_2d(xs, ys)?;
         chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").label_style((FONT, 14)).draw()?;
         let rgb = |k: usize| {
             let [r, g, b, _] = class_color(k);
             RGBColor(r, g, b)
         };
         chart
-            .draw_series(plot.rays.iter().filter(|r| !r.3).map(|r| PathElement::new(vec![(r.0[0], r.0[1]), (r.1[0], r.1[1])], RGBColor(160, 160, 160).mix(0.15))))?
+            .draw_series(plot.rays.iter().filter(|r| !r.3).map(|r| {
+                PathElement::new(vec![(r.0[0], r.0[1]), (r.1[0], r.1[1])], RGBColor(160, 160, 160).mix(0.15))
+            }))?
             .label("detection ray (clutter)")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(160, 160, 160)));
         for (k, class) in plot.classes.iter().enumerate() {
             let c = rgb(k);
             chart
-                .draw_series(plot.rays.iter().filter(|r| r.3 && r.2 == k).map(move |r| PathElement::new(vec![(r.0[0], r.0[1]), (r.1[0], r.1[1])], c.mix(0.12))))?
+                .draw_series(
+                    plot.rays
+                        .iter()
+                        .filter(|r| r.3 && r.2 == k)
+                        .map(move |r| PathElement::new(vec![(r.0[0], r.0[1]), (r.1[0], r.1[1])], c.mix(0.12))),
+                )?
                 .label(format!("detection ray ({class}, explained)"))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
         }
@@ -398,7 +480,12 @@ pub fn write_mapping_png(path: &Path, title: &str, plot: &MappingPlot) -> Result
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], GROUND_TRUTH.stroke_width(2)));
         if let Some(truth) = plot.truth {
             chart
-                .draw_series(truth.landmarks().iter().map(|l| Cross::new((l.position[0], l.position[1]), 6, BLACK.stroke_width(2))))?
+                .draw_series(
+                    truth
+                        .landmarks()
+                        .iter()
+                        .map(|l| Cross::new((l.position[0], l.position[1]), 6, BLACK.stroke_width(2))),
+                )?
                 .label("true map")
                 .legend(|(x, y)| Cross::new((x + 10, y), 5, BLACK.stroke_width(2)));
         }
@@ -411,7 +498,13 @@ pub fn write_mapping_png(path: &Path, title: &str, plot: &MappingPlot) -> Result
                 .label(format!("built {class} (95 % ellipse)"))
                 .legend(move |(x, y)| Circle::new((x + 10, y), 4, c.filled()));
         }
-        chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).label_font((FONT, 14)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font((FONT, 14))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()?;
         Ok(())
     };
     draw().map_err(|e| fail(&e))?;
@@ -420,5 +513,8 @@ pub fn write_mapping_png(path: &Path, title: &str, plot: &MappingPlot) -> Result
 
 /// The 95 % ellipse of a 2-D Gaussian, as a closed outline.
 fn ellipse_95(centre: [f64; 2], cov: [[f64; 2]; 2]) -> Vec<(f64, f64)> {
-    crate::geometry::ellipse_outline(centre, cov, crate::viz::ELLIPSE_95_SIGMAS).into_iter().map(|[x, y]| (x, y)).collect()
+    crate::geometry::ellipse_outline(centre, cov, crate::viz::ELLIPSE_95_SIGMAS)
+        .into_iter()
+        .map(|[x, y]| (x, y))
+        .collect()
 }

@@ -40,7 +40,10 @@ pub enum SensorEvent {
 impl SensorEvent {
     pub fn t_ns(&self) -> i64 {
         match self {
-            Self::Imu { t_ns, .. } | Self::Encoders { t_ns, .. } | Self::GroundTruth { t_ns, .. } | Self::Detections { t_ns, .. } => *t_ns,
+            Self::Imu { t_ns, .. }
+            | Self::Encoders { t_ns, .. }
+            | Self::GroundTruth { t_ns, .. }
+            | Self::Detections { t_ns, .. } => *t_ns,
         }
     }
 }
@@ -111,8 +114,18 @@ impl SimParams {
     /// Rejects rates outside (0, 200] Hz (the simulator's base rate) and
     /// negative or non-finite speeds and noise.
     pub fn validate(&self) -> Result<(), ParamError> {
-        for (name, hz) in [("imu_hz", self.imu_hz), ("encoder_hz", self.encoder_hz), ("ground_truth_hz", self.ground_truth_hz), ("camera_hz", self.camera_hz)] {
-            ParamError::check(hz.is_finite() && hz > 0.0 && hz <= 200.0, format!("sim.{name}"), hz, "a rate in (0, 200] Hz")?;
+        for (name, hz) in [
+            ("imu_hz", self.imu_hz),
+            ("encoder_hz", self.encoder_hz),
+            ("ground_truth_hz", self.ground_truth_hz),
+            ("camera_hz", self.camera_hz),
+        ] {
+            ParamError::check(
+                hz.is_finite() && hz > 0.0 && hz <= 200.0,
+                format!("sim.{name}"),
+                hz,
+                "a rate in (0, 200] Hz",
+            )?;
         }
         let nonneg = [
             ("speed_m_s", self.speed_m_s),
@@ -163,7 +176,9 @@ impl SimRun {
         for event in &self.events {
             match event {
                 SensorEvent::Imu { t_ns, yaw_rate_rad_s } => odo.integrator.push_imu(*t_ns, *yaw_rate_rad_s)?,
-                SensorEvent::Encoders { t_ns, left_rad, right_rad } => odo.integrator.push_encoders(*t_ns, *left_rad, *right_rad)?,
+                SensorEvent::Encoders { t_ns, left_rad, right_rad } => {
+                    odo.integrator.push_encoders(*t_ns, *left_rad, *right_rad)?
+                }
                 SensorEvent::GroundTruth { .. } => {}
                 SensorEvent::Detections { t_ns, detections } => out.push(SimFrame {
                     t_ns: *t_ns,
@@ -238,7 +253,8 @@ pub fn simulate(
     let mut sources_at_frames = Vec::new();
     let (r, b) = (params.robot.wheel_radius_m, params.robot.track_width_m);
     let [el, er] = real.wheel_radius_error;
-    let tick = if real.encoder_ticks_per_rev > 0 { std::f64::consts::TAU / real.encoder_ticks_per_rev as f64 } else { 0.0 };
+    let tick =
+        if real.encoder_ticks_per_rev > 0 { std::f64::consts::TAU / real.encoder_ticks_per_rev as f64 } else { 0.0 };
     let quantised = |a: f64| if tick > 0.0 { (a / tick).floor() * tick } else { a };
     let mut gyro_bias = real.gyro_bias_rad_s;
     let mut gt_drift = [0.0f64; 3];
@@ -258,7 +274,8 @@ pub fn simulate(
         last_stamp[sensor] = t;
         t
     };
-    let dropped = |rng: &mut ChaCha8Rng| real.sample_drop_probability > 0.0 && rng.random::<f64>() < real.sample_drop_probability;
+    let dropped =
+        |rng: &mut ChaCha8Rng| real.sample_drop_probability > 0.0 && rng.random::<f64>() < real.sample_drop_probability;
     let mut step: i64 = 0;
     let mut omega = 0.0;
     while truth_at_frames.len() < frames {
@@ -275,7 +292,11 @@ pub fn simulate(
             }
         }
         if step % enc_every == 0 && !dropped(&mut real_rng) {
-            events.push(SensorEvent::Encoders { t_ns: stamp(1, t_ns, &mut real_rng), left_rad: quantised(left), right_rad: quantised(right) });
+            events.push(SensorEvent::Encoders {
+                t_ns: stamp(1, t_ns, &mut real_rng),
+                left_rad: quantised(left),
+                right_rad: quantised(right),
+            });
         }
         if latency_steps > 0 {
             history.push_back(pose);
@@ -284,10 +305,14 @@ pub fn simulate(
             }
         }
         if step % gt_every == 0 {
-            let (nx, ny, nt): (f64, f64, f64) = (rng.sample(StandardNormal), rng.sample(StandardNormal), rng.sample(StandardNormal));
+            let (nx, ny, nt): (f64, f64, f64) =
+                (rng.sample(StandardNormal), rng.sample(StandardNormal), rng.sample(StandardNormal));
             if real.ground_truth_drift_m > 0.0 || real.ground_truth_drift_rad > 0.0 {
                 let kick = (1.0 - gt_decay * gt_decay).sqrt();
-                for (k, sd) in [real.ground_truth_drift_m, real.ground_truth_drift_m, real.ground_truth_drift_rad].into_iter().enumerate() {
+                for (k, sd) in [real.ground_truth_drift_m, real.ground_truth_drift_m, real.ground_truth_drift_rad]
+                    .into_iter()
+                    .enumerate()
+                {
                     let n: f64 = real_rng.sample(StandardNormal);
                     gt_drift[k] = gt_decay * gt_drift[k] + sd * kick * n;
                 }
@@ -307,7 +332,10 @@ pub fn simulate(
                 }
             }
             let (detections, sources): (Vec<Detection>, Vec<Option<u32>>) =
-                sample_detections_sourced(model, map.landmarks(), &pose, mismatch, &mut rng)?.into_iter().map(|(d, s)| (d, s.map(|k| map.landmarks()[k].id))).unzip();
+                sample_detections_sourced(model, map.landmarks(), &pose, mismatch, &mut rng)?
+                    .into_iter()
+                    .map(|(d, s)| (d, s.map(|k| map.landmarks()[k].id)))
+                    .unzip();
             let t_ns = stamp(3, t_ns, &mut real_rng);
             events.push(SensorEvent::Detections { t_ns, detections });
             truth_at_frames.push((t_ns, pose));
@@ -333,7 +361,11 @@ pub fn simulate(
         let ds = v * dt;
         let half = 0.5 * dtheta;
         let chord = if half.abs() < 1e-12 { ds } else { ds * half.sin() / half };
-        pose = Pose2::new(pose.x + chord * (pose.theta + half).cos(), pose.y + chord * (pose.theta + half).sin(), wrap_angle(pose.theta + dtheta));
+        pose = Pose2::new(
+            pose.x + chord * (pose.theta + half).cos(),
+            pose.y + chord * (pose.theta + half).sin(),
+            wrap_angle(pose.theta + dtheta),
+        );
         let (sl, sr): (f64, f64) = (rng.sample(StandardNormal), rng.sample(StandardNormal));
         left += (ds - 0.5 * b * dtheta) / (r * (1.0 + el)) * (1.0 + params.wheel_slip * sl);
         right += (ds + 0.5 * b * dtheta) / (r * (1.0 + er)) * (1.0 + params.wheel_slip * sr);
@@ -362,11 +394,9 @@ mod tests {
     fn detections_follow_the_model_statistics() {
         let model = SensorModel::new(SensorModelParams::default()).unwrap();
         let classes = model.classes().to_vec();
-        let map = SemanticMap::new(
-            classes,
-            vec![Landmark { id: 0, class: ClassId(0), position: [3.0, 0.0], yaw_rad: 0.0 }],
-        )
-        .unwrap();
+        let map =
+            SemanticMap::new(classes, vec![Landmark { id: 0, class: ClassId(0), position: [3.0, 0.0], yaw_rad: 0.0 }])
+                .unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let pose = Pose2::default();
         let trials = 20_000;
@@ -397,9 +427,13 @@ mod tests {
     fn simulation_emits_sensors_at_their_rates_in_time_order() {
         let model = SensorModel::new(SensorModelParams::default()).unwrap();
         let map = random_map(model.classes(), 45, 25.0, 3).unwrap();
-        let run = simulate(&model, &map, Pose2::new(3.0, 3.0, 0.0), &square_tour(25.0), 1, 20, &SimParams::default(), 9).unwrap();
+        let run =
+            simulate(&model, &map, Pose2::new(3.0, 3.0, 0.0), &square_tour(25.0), 1, 20, &SimParams::default(), 9)
+                .unwrap();
         let bad = SimParams { camera_hz: 0.0, ..SimParams::default() };
-        assert!(simulate(&model, &map, Pose2::default(), &[], 1, 5, &bad, 1).unwrap_err().to_string().contains("camera_hz"));
+        assert!(
+            simulate(&model, &map, Pose2::default(), &[], 1, 5, &bad, 1).unwrap_err().to_string().contains("camera_hz")
+        );
         assert!(random_map(&[], 3, 10.0, 1).is_err() && random_map(model.classes(), 3, -1.0, 1).is_err());
         assert_eq!(run.truth_at_frames.len(), 20);
         assert!(run.events.windows(2).all(|w| w[0].t_ns() <= w[1].t_ns()));

@@ -59,7 +59,12 @@ impl Realism {
         ground_truth_drift_rad: 0.0,
         ground_truth_drift_time_s: 1.0,
         ground_truth_latency_s: 0.0,
-        detector: DetectorMismatch { object_width_m: 0.0, scores: None, duplicate_probability: 0.0, duplicate_bearing_sd_rad: 0.0 },
+        detector: DetectorMismatch {
+            object_width_m: 0.0,
+            scores: None,
+            duplicate_probability: 0.0,
+            duplicate_bearing_sd_rad: 0.0,
+        },
     };
 
     /// A small indoor robot as its bags show it (docs/recordings.md, "Realism").
@@ -107,9 +112,16 @@ impl Realism {
 
     /// Rejects non-finite or out-of-range values, naming the field.
     pub fn validate(&self) -> Result<(), ParamError> {
-        let check = |name: &str, v: f64, ok: bool, expected: &'static str| ParamError::check(v.is_finite() && ok, format!("realism.{name}"), v, expected);
+        let check = |name: &str, v: f64, ok: bool, expected: &'static str| {
+            ParamError::check(v.is_finite() && ok, format!("realism.{name}"), v, expected)
+        };
         for (k, e) in self.wheel_radius_error.iter().enumerate() {
-            check(["wheel_radius_error[0]", "wheel_radius_error[1]"][k], *e, e.abs() < 0.5, "a relative error in (-0.5, 0.5)")?;
+            check(
+                ["wheel_radius_error[0]", "wheel_radius_error[1]"][k],
+                *e,
+                e.abs() < 0.5,
+                "a relative error in (-0.5, 0.5)",
+            )?;
         }
         check("gyro_bias_rad_s", self.gyro_bias_rad_s, true, "a finite rate")?;
         let d = &self.detector;
@@ -124,9 +136,17 @@ impl Realism {
         ] {
             check(name, v, v >= 0.0, "a finite value >= 0")?;
         }
-        check("ground_truth_drift_time_s", self.ground_truth_drift_time_s, self.ground_truth_drift_time_s > 0.0, "a time > 0 (s)")?;
+        check(
+            "ground_truth_drift_time_s",
+            self.ground_truth_drift_time_s,
+            self.ground_truth_drift_time_s > 0.0,
+            "a time > 0 (s)",
+        )?;
         check("stamp_jitter_s", self.stamp_jitter_s, self.stamp_jitter_s <= 0.05, "a jitter <= 0.05 s")?;
-        for (name, v) in [("sample_drop_probability", self.sample_drop_probability), ("detector.duplicate_probability", d.duplicate_probability)] {
+        for (name, v) in [
+            ("sample_drop_probability", self.sample_drop_probability),
+            ("detector.duplicate_probability", d.duplicate_probability),
+        ] {
             check(name, v, (0.0..1.0).contains(&v), "a probability in [0, 1)")?;
         }
         if let Some(s) = d.scores {
@@ -170,18 +190,34 @@ mod tests {
         let exact = run(Realism::NONE, 60);
         let real = run(Realism::REALISTIC, 60);
         // The robot drives the same path (the model's own noise is drawn alike).
-        assert_eq!(exact.truth_at_frames.iter().map(|t| t.1).collect::<Vec<_>>(), real.truth_at_frames.iter().map(|t| t.1).collect::<Vec<_>>());
+        assert_eq!(
+            exact.truth_at_frames.iter().map(|t| t.1).collect::<Vec<_>>(),
+            real.truth_at_frames.iter().map(|t| t.1).collect::<Vec<_>>()
+        );
         // Odometry: the wheels are 3 % and 1 % large, so the distance is 2 % short.
         let robot = SimParams::default().robot;
-        let odo = |r: &crate::sim::SimRun| r.frames(robot).unwrap()[1..].iter().map(|f| f.motion.trans.abs()).sum::<f64>();
+        let odo =
+            |r: &crate::sim::SimRun| r.frames(robot).unwrap()[1..].iter().map(|f| f.motion.trans.abs()).sum::<f64>();
         let truth = path_length(real.truth_at_frames.iter().map(|t| t.1));
         let (short_exact, short_real) = (odo(&exact) / truth, odo(&real) / truth);
         assert!((short_exact - 1.0).abs() < 0.005, "{short_exact}");
         assert!((short_real - 1.0 / 1.02).abs() < 0.005, "{short_real}");
         // The gyro reads 5 mrad/s (wandering a little) on top of the truth.
-        let yaw = |r: &crate::sim::SimRun| r.events.iter().filter_map(|e| if let SensorEvent::Imu { yaw_rate_rad_s, .. } = e { Some(*yaw_rate_rad_s) } else { None }).collect::<Vec<f64>>();
+        let yaw = |r: &crate::sim::SimRun| {
+            r.events
+                .iter()
+                .filter_map(
+                    |e| if let SensorEvent::Imu { yaw_rate_rad_s, .. } = e { Some(*yaw_rate_rad_s) } else { None },
+                )
+                .collect::<Vec<f64>>()
+        };
         let (a, b) = (yaw(&exact), yaw(&real));
-        assert!(b.len() < a.len() && b.len() as f64 > 0.97 * a.len() as f64, "1 % of the samples lost: {} of {}", b.len(), a.len());
+        assert!(
+            b.len() < a.len() && b.len() as f64 > 0.97 * a.len() as f64,
+            "1 % of the samples lost: {} of {}",
+            b.len(),
+            a.len()
+        );
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         assert!((mean(&b) - mean(&a) - 0.005).abs() < 0.002, "bias {}", mean(&b) - mean(&a));
         // Encoder angles on 4096 ticks a turn.
@@ -197,8 +233,18 @@ mod tests {
         assert!(real.events.windows(2).all(|w| w[0].t_ns() <= w[1].t_ns()));
         assert!(real.events.iter().filter(|e| e.t_ns() % 5_000_000 != 0).count() > real.events.len() / 2);
         // Ground truth 50 ms late with a drifting error: it trails the robot.
-        let gt: Vec<(i64, Pose2)> = real.events.iter().filter_map(|e| if let SensorEvent::GroundTruth { t_ns, pose } = e { Some((*t_ns, *pose)) } else { None }).collect();
-        let errors: Vec<f64> = real.truth_at_frames.iter().filter_map(|(t, truth)| gt.iter().min_by_key(|g| (g.0 - t).abs()).map(|g| (g.1.x - truth.x).hypot(g.1.y - truth.y))).collect();
+        let gt: Vec<(i64, Pose2)> = real
+            .events
+            .iter()
+            .filter_map(|e| if let SensorEvent::GroundTruth { t_ns, pose } = e { Some((*t_ns, *pose)) } else { None })
+            .collect();
+        let errors: Vec<f64> = real
+            .truth_at_frames
+            .iter()
+            .filter_map(|(t, truth)| {
+                gt.iter().min_by_key(|g| (g.0 - t).abs()).map(|g| (g.1.x - truth.x).hypot(g.1.y - truth.y))
+            })
+            .collect();
         let mean_error = mean(&errors);
         assert!(mean_error > 0.04 && mean_error < 0.15, "ground truth error {mean_error} m");
     }
@@ -210,7 +256,8 @@ mod tests {
         Realism::REALISTIC.validate().unwrap();
         let bad = Realism { gyro_bias_walk_rad_s_sqrt_s: -1.0, ..Realism::REALISTIC };
         assert!(bad.validate().unwrap_err().to_string().contains("realism.gyro_bias_walk_rad_s_sqrt_s"));
-        let params = SimParams { realism: Realism { ground_truth_drift_time_s: 0.0, ..Realism::NONE }, ..SimParams::default() };
+        let params =
+            SimParams { realism: Realism { ground_truth_drift_time_s: 0.0, ..Realism::NONE }, ..SimParams::default() };
         assert!(params.validate().unwrap_err().to_string().contains("ground_truth_drift_time_s"));
     }
 }

@@ -37,7 +37,8 @@ pub const HALLWAY_WALLS_M: [f64; 2] = [3.5, 6.5];
 /// Scenario names, for the CLI.
 pub const NAMES: [&str; 5] = ["hallway", "fig4", "fig5", "fig9", "office"];
 /// [`NAMES`] with [`REALISTIC_SUFFIX`].
-pub const REALISTIC_NAMES: [&str; 5] = ["hallway-realistic", "fig4-realistic", "fig5-realistic", "fig9-realistic", "office-realistic"];
+pub const REALISTIC_NAMES: [&str; 5] =
+    ["hallway-realistic", "fig4-realistic", "fig5-realistic", "fig9-realistic", "office-realistic"];
 
 /// The office's corridors (beyond the paper, for global localization):
 /// centre lines of a ring around `[0, 34] x [0, 22]` m and a cross corridor
@@ -69,7 +70,11 @@ fn office_map(seed: u64) -> Result<SemanticMap, crate::model::ModelError> {
     let corridors = office_corridors();
     let in_other_corridor = |p: [f64; 2], own: usize| {
         corridors.iter().enumerate().any(|(k, (a, b))| {
-            k != own && p[0] > a[0].min(b[0]) - h - 0.3 && p[0] < a[0].max(b[0]) + h + 0.3 && p[1] > a[1].min(b[1]) - h - 0.3 && p[1] < a[1].max(b[1]) + h + 0.3
+            k != own
+                && p[0] > a[0].min(b[0]) - h - 0.3
+                && p[0] < a[0].max(b[0]) + h + 0.3
+                && p[1] > a[1].min(b[1]) - h - 0.3
+                && p[1] < a[1].max(b[1]) + h + 0.3
         })
     };
     for (k, (a, b)) in corridors.iter().enumerate() {
@@ -88,7 +93,12 @@ fn office_map(seed: u64) -> Result<SemanticMap, crate::model::ModelError> {
                 let p = [a[0] + ux * s - side * uy * h, a[1] + uy * s + side * ux * h];
                 if !in_other_corridor(p, k) {
                     let yaw = (side * ux).atan2(-side * uy);
-                    landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(0), position: p, yaw_rad: yaw });
+                    landmarks.push(Landmark {
+                        id: landmarks.len() as u32,
+                        class: ClassId(0),
+                        position: p,
+                        yaw_rad: yaw,
+                    });
                 }
                 s += rng.random_range(3.0..9.0);
             }
@@ -98,7 +108,12 @@ fn office_map(seed: u64) -> Result<SemanticMap, crate::model::ModelError> {
     for c in [[30.5, 1.9], [12.4, 9.0], [22.0, 20.3]] {
         for _ in 0..3 {
             let p = [c[0] + rng.random_range(-0.6..0.6), c[1] + rng.random_range(-0.3..0.3)];
-            landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(1), position: p, yaw_rad: rng.random_range(-3.1..3.1) });
+            landmarks.push(Landmark {
+                id: landmarks.len() as u32,
+                class: ClassId(1),
+                position: p,
+                yaw_rad: rng.random_range(-3.1..3.1),
+            });
         }
     }
     SemanticMap::new(two_classes(), landmarks)?.with_bounds([0.0, 0.0], OFFICE_SIZE_M)?.with_free_space(free_space)
@@ -148,7 +163,11 @@ fn two_classes() -> Vec<String> {
 /// A fresh simulation of scenario `name` with `seed` (map layout and sensor
 /// noise): the scenario, its sensor model and the run of `frames` camera
 /// frames (default: the scenario's).
-pub fn simulated(name: &str, seed: u64, frames: Option<usize>) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), SimError> {
+pub fn simulated(
+    name: &str,
+    seed: u64,
+    frames: Option<usize>,
+) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), SimError> {
     simulated_with(name, seed, frames, |_| {})
 }
 
@@ -163,7 +182,8 @@ pub fn simulated_with(
     let mut sc = scenario(name, seed)?;
     adjust(&mut sc);
     let model = crate::model::SensorModel::new(sc.sensor.clone())?;
-    let run = super::simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames.unwrap_or(sc.frames), &sc.sim, seed)?;
+    let run =
+        super::simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames.unwrap_or(sc.frames), &sc.sim, seed)?;
     Ok((sc, model, run))
 }
 
@@ -176,7 +196,10 @@ pub const REALISTIC_SUFFIX: &str = "-realistic";
 pub fn scenario(name: &str, seed: u64) -> Result<Scenario, SimError> {
     if let Some(base) = name.strip_suffix(REALISTIC_SUFFIX) {
         let mut sc = scenario(base, seed)?;
-        sc.name = REALISTIC_NAMES.iter().find(|n| n.strip_suffix(REALISTIC_SUFFIX) == Some(sc.name)).expect("every scenario has a realistic name");
+        sc.name = REALISTIC_NAMES
+            .iter()
+            .find(|n| n.strip_suffix(REALISTIC_SUFFIX) == Some(sc.name))
+            .expect("every scenario has a realistic name");
         sc.sim.realism = super::Realism::REALISTIC;
         return Ok(sc);
     }
@@ -186,7 +209,9 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, SimError> {
     Ok(match name {
         "fig4" => Scenario {
             name: "fig4",
-            map: random_map(&two_classes(), 45, 25.0, seed).and_then(|m| m.with_bounds([0.0, 0.0], [25.0, 25.0])).map_err(err)?,
+            map: random_map(&two_classes(), 45, 25.0, seed)
+                .and_then(|m| m.with_bounds([0.0, 0.0], [25.0, 25.0]))
+                .map_err(err)?,
             sensor,
             start: Pose2::new(3.0, 3.0, 0.0),
             waypoints: square_tour(25.0),
@@ -195,13 +220,17 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, SimError> {
             sim,
         },
         "fig5" => {
-            let classes: Vec<String> = ["door", "chair", "table", "window", "plant"].iter().map(|s| s.to_string()).collect();
+            let classes: Vec<String> =
+                ["door", "chair", "table", "window", "plant"].iter().map(|s| s.to_string()).collect();
             let mut sensor = SensorModelParams { classes: classes.clone(), ..sensor };
             sensor.clutter.rate = 4.0;
-            sensor.observation.confusion = ConfusionMatrix(nalgebra::DMatrix::from_fn(5, 5, |i, j| if i == j { 0.88 } else { 0.03 }));
+            sensor.observation.confusion =
+                ConfusionMatrix(nalgebra::DMatrix::from_fn(5, 5, |i, j| if i == j { 0.88 } else { 0.03 }));
             Scenario {
                 name: "fig5",
-                map: random_map(&classes, 150, 25.0, seed).and_then(|m| m.with_bounds([0.0, 0.0], [25.0, 25.0])).map_err(err)?,
+                map: random_map(&classes, 150, 25.0, seed)
+                    .and_then(|m| m.with_bounds([0.0, 0.0], [25.0, 25.0]))
+                    .map_err(err)?,
                 sensor,
                 start: Pose2::new(3.0, 3.0, 0.0),
                 waypoints: square_tour(25.0),
@@ -218,13 +247,28 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, SimError> {
             let mut landmarks = Vec::new();
             for k in 0..12 {
                 let x = 2.5 + 5.0 * k as f64;
-                landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(0), position: [x, HALLWAY_WALLS_M[0]], yaw_rad: std::f64::consts::FRAC_PI_2 });
-                landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(0), position: [x + 2.5, HALLWAY_WALLS_M[1]], yaw_rad: -std::f64::consts::FRAC_PI_2 });
+                landmarks.push(Landmark {
+                    id: landmarks.len() as u32,
+                    class: ClassId(0),
+                    position: [x, HALLWAY_WALLS_M[0]],
+                    yaw_rad: std::f64::consts::FRAC_PI_2,
+                });
+                landmarks.push(Landmark {
+                    id: landmarks.len() as u32,
+                    class: ClassId(0),
+                    position: [x + 2.5, HALLWAY_WALLS_M[1]],
+                    yaw_rad: -std::f64::consts::FRAC_PI_2,
+                });
             }
             for _ in 0..10 {
                 let y = if rng.random::<bool>() { rng.random_range(3.8..4.3) } else { rng.random_range(5.7..6.2) };
                 let p = [rng.random_range(1.0..59.0), y];
-                landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(1), position: p, yaw_rad: rng.random_range(-3.1..3.1) });
+                landmarks.push(Landmark {
+                    id: landmarks.len() as u32,
+                    class: ClassId(1),
+                    position: p,
+                    yaw_rad: rng.random_range(-3.1..3.1),
+                });
             }
             let mut sensor = sensor;
             sensor.clutter.rate = 1.0;
@@ -246,15 +290,26 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, SimError> {
             let mut landmarks = Vec::new();
             for (ox, oy) in [(0.0, 0.0), (FIG9_TILE_M, 0.0), (0.0, FIG9_TILE_M), (FIG9_TILE_M, FIG9_TILE_M)] {
                 for l in tile.landmarks() {
-                    landmarks.push(Landmark { id: landmarks.len() as u32, position: [l.position[0] + ox, l.position[1] + oy], ..l.clone() });
+                    landmarks.push(Landmark {
+                        id: landmarks.len() as u32,
+                        position: [l.position[0] + ox, l.position[1] + oy],
+                        ..l.clone()
+                    });
                 }
             }
             for (k, p) in [[5.0, 35.0], [33.0, 8.0], [27.0, 27.0]].iter().enumerate() {
-                landmarks.push(Landmark { id: landmarks.len() as u32, class: ClassId(k % 2), position: *p, yaw_rad: 0.0 });
+                landmarks.push(Landmark {
+                    id: landmarks.len() as u32,
+                    class: ClassId(k % 2),
+                    position: *p,
+                    yaw_rad: 0.0,
+                });
             }
             Scenario {
                 name: "fig9",
-                map: SemanticMap::new(two_classes(), landmarks).and_then(|m| m.with_bounds([0.0, 0.0], [40.0, 40.0])).map_err(err)?,
+                map: SemanticMap::new(two_classes(), landmarks)
+                    .and_then(|m| m.with_bounds([0.0, 0.0], [40.0, 40.0]))
+                    .map_err(err)?,
                 sensor,
                 start: Pose2::new(3.0, 3.0, 0.0),
                 waypoints: square_tour(40.0),
@@ -276,12 +331,25 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, SimError> {
                 // East along the bottom, north, west along the top to the
                 // cross corridor, down it, west, north up the left side and
                 // east along the top again.
-                waypoints: vec![[w - h, h], [w - h, t - h], [OFFICE_CROSS_X_M, t - h], [OFFICE_CROSS_X_M, h], [h, h], [h, t - h], [w - h, t - h]],
+                waypoints: vec![
+                    [w - h, h],
+                    [w - h, t - h],
+                    [OFFICE_CROSS_X_M, t - h],
+                    [OFFICE_CROSS_X_M, h],
+                    [h, h],
+                    [h, t - h],
+                    [w - h, t - h],
+                ],
                 laps: 1,
                 frames: 300,
                 sim,
             }
         }
-        other => return Err(SimError::UnknownScenario { name: other.into(), expected: format!("{}, each also as NAME{REALISTIC_SUFFIX}", NAMES.join(", ")) }),
+        other => {
+            return Err(SimError::UnknownScenario {
+                name: other.into(),
+                expected: format!("{}, each also as NAME{REALISTIC_SUFFIX}", NAMES.join(", ")),
+            });
+        }
     })
 }

@@ -17,15 +17,21 @@ use std::path::Path;
 
 use super::{SensorEvent, SimRun};
 use crate::geometry::Pose2;
-use crate::motion::{DiffDriveParams, OdometryIntegrator};
 use crate::io::InputError;
-use crate::io::recording::{JsonDetection, JsonDetections, JsonGroundTruthPose, JsonImu, JsonWheelEncoders, MessageEncoding, json_schema, topics};
+use crate::io::recording::{
+    JsonDetection, JsonDetections, JsonGroundTruthPose, JsonImu, JsonWheelEncoders, MessageEncoding, json_schema,
+    topics,
+};
 use crate::io::ros2::{self, MsgType, schemas};
+use crate::motion::{DiffDriveParams, OdometryIntegrator};
 use crate::replay::input::{Camera, Role};
 
 fn header(t_ns: i64, frame: &str) -> ros2::Header {
     ros2::Header {
-        stamp: ros2::Time { sec: t_ns.div_euclid(1_000_000_000) as i32, nanosec: t_ns.rem_euclid(1_000_000_000) as u32 },
+        stamp: ros2::Time {
+            sec: t_ns.div_euclid(1_000_000_000) as i32,
+            nanosec: t_ns.rem_euclid(1_000_000_000) as u32,
+        },
         frame_id: frame.into(),
     }
 }
@@ -138,7 +144,13 @@ pub struct WriteOptions {
 const OPTICAL_FRAME: &str = "camera_optical_frame";
 
 /// The ROS 2 message of one simulated sensor event, as (topic, role, CDR bytes).
-pub fn ros2_message(event: &SensorEvent, classes: &[String], camera: &Camera, gt_sigma_m: f64, gt_sigma_rad: f64) -> (&'static str, Role, Vec<u8>) {
+pub fn ros2_message(
+    event: &SensorEvent,
+    classes: &[String],
+    camera: &Camera,
+    gt_sigma_m: f64,
+    gt_sigma_rad: f64,
+) -> (&'static str, Role, Vec<u8>) {
     match event {
         SensorEvent::Imu { t_ns, yaw_rate_rad_s } => {
             let mut orientation_covariance = [0.0; 9];
@@ -172,7 +184,10 @@ pub fn ros2_message(event: &SensorEvent, classes: &[String], camera: &Camera, gt
             let m = ros2::PoseWithCovarianceStamped {
                 header: header(*t_ns, "map"),
                 pose: ros2::PoseWithCovariance {
-                    pose: ros2::Pose { position: ros2::Vector3 { x: pose.x, y: pose.y, z: 0.0 }, orientation: yaw_quaternion(pose.theta) },
+                    pose: ros2::Pose {
+                        position: ros2::Vector3 { x: pose.x, y: pose.y, z: 0.0 },
+                        orientation: yaw_quaternion(pose.theta),
+                    },
                     covariance,
                 },
             };
@@ -191,7 +206,10 @@ pub fn ros2_message(event: &SensorEvent, classes: &[String], camera: &Camera, gt
                             pose: zero_pose_cov(),
                         }],
                         bbox: ros2::BoundingBox2D {
-                            center: ros2::Pose2D { position: ros2::Point2D { x: camera.column_of_bearing(d.bearing_rad), y: 240.0 }, theta: 0.0 },
+                            center: ros2::Pose2D {
+                                position: ros2::Point2D { x: camera.column_of_bearing(d.bearing_rad), y: 240.0 },
+                                theta: 0.0,
+                            },
                             size_x: 40.0,
                             size_y: 80.0,
                         },
@@ -247,7 +265,11 @@ pub fn json_message(event: &SensorEvent, classes: &[String]) -> (&'static str, &
                 stamp_ns: Some(*t_ns),
                 detections: detections
                     .iter()
-                    .map(|d| JsonDetection { class: classes[d.class.0].clone(), score: d.score, bearing_rad: d.bearing_rad })
+                    .map(|d| JsonDetection {
+                        class: classes[d.class.0].clone(),
+                        score: d.score,
+                        bearing_rad: d.bearing_rad,
+                    })
                     .collect(),
             }),
         ),
@@ -283,25 +305,57 @@ pub fn write_sim_run(
         .compression(Some(mcap::Compression::Zstd))
         .profile(if encoding == MessageEncoding::Ros2 { "ros2" } else { "" })
         .library(concat!("semloc ", env!("CARGO_PKG_VERSION")));
-    let mut w = Writer { w: opts.create(BufWriter::new(file)).map_err(err)?, encoding, channels: BTreeMap::new(), sequence: 0, path };
+    let mut w = Writer {
+        w: opts.create(BufWriter::new(file)).map_err(err)?,
+        encoding,
+        channels: BTreeMap::new(),
+        sequence: 0,
+        path,
+    };
     let classes = run.map.classes();
     if encoding == MessageEncoding::Json {
         for event in &run.events {
             let (topic, schema, data) = json_message(event, classes);
             w.put(topic, schema, event.t_ns(), &data)?;
         }
-        w.w.write_metadata(&mcap::records::Metadata { name: "semloc".into(), metadata: metadata.clone() }).map_err(err)?;
+        w.w.write_metadata(&mcap::records::Metadata { name: "semloc".into(), metadata: metadata.clone() })
+            .map_err(err)?;
         w.w.finish().map_err(err)?;
         return Ok(());
     }
     // The camera the messages are written with: 6 deg wider than the model's when a detection beyond its view is injected.
-    let camera = if options.faults.contains(&Fault::BearingOutsideFov) { Camera::with_fov(camera.fov_rad() + 6f64.to_radians()) } else { *camera };
+    let camera = if options.faults.contains(&Fault::BearingOutsideFov) {
+        Camera::with_fov(camera.fov_rad() + 6f64.to_radians())
+    } else {
+        *camera
+    };
     let frame = if options.camera_mount.is_some() { OPTICAL_FRAME } else { "camera" };
     if let Some((x, y, yaw)) = options.camera_mount {
         // REP 103: the optical frame is the camera link turned so that z looks forward and x right.
-        let link = transform("base_link", "camera_link", 0, [x, y, 0.4], nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw));
-        let optical = transform("camera_link", OPTICAL_FRAME, 0, [0.0; 3], nalgebra::UnitQuaternion::from_euler_angles(-std::f64::consts::FRAC_PI_2, 0.0, -std::f64::consts::FRAC_PI_2));
-        w.put(topics::TF_STATIC, MsgType::TfMessage.name(), 0, &ros2::encode(&ros2::TfMessage { transforms: vec![link, optical] }))?;
+        let link = transform(
+            "base_link",
+            "camera_link",
+            0,
+            [x, y, 0.4],
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+        );
+        let optical = transform(
+            "camera_link",
+            OPTICAL_FRAME,
+            0,
+            [0.0; 3],
+            nalgebra::UnitQuaternion::from_euler_angles(
+                -std::f64::consts::FRAC_PI_2,
+                0.0,
+                -std::f64::consts::FRAC_PI_2,
+            ),
+        );
+        w.put(
+            topics::TF_STATIC,
+            MsgType::TfMessage.name(),
+            0,
+            &ros2::encode(&ros2::TfMessage { transforms: vec![link, optical] }),
+        )?;
     }
     if !options.camera_info_every_frame {
         w.put(topics::CAMERA_INFO, MsgType::CameraInfo.name(), 0, &camera_info_message(0, &camera, frame))?;
@@ -324,7 +378,8 @@ pub fn write_sim_run(
         let t = event.t_ns();
         let role = event_role(event);
         let k = *seen.entry(role).and_modify(|k| *k += 1).or_insert(0);
-        let faults: Vec<Fault> = options.faults.iter().copied().filter(|f| f.role() == role && marks(*f).contains(&k)).collect();
+        let faults: Vec<Fault> =
+            options.faults.iter().copied().filter(|f| f.role() == role && marks(*f).contains(&k)).collect();
         match event {
             SensorEvent::Imu { yaw_rate_rad_s, .. } => {
                 odometry.push_imu(t, *yaw_rate_rad_s).expect("simulated rates are finite");
@@ -391,10 +446,26 @@ pub fn write_sim_run(
                 Fault::NanImu | Fault::NanGroundTruth => {
                     // Both messages end in a float64 array; put the NaN in their first float of interest.
                     data = match event {
-                        SensorEvent::Imu { .. } => ros2_message(&SensorEvent::Imu { t_ns: t, yaw_rate_rad_s: f64::NAN }, classes, &camera, 0.0, 0.0).2,
+                        SensorEvent::Imu { .. } => {
+                            ros2_message(
+                                &SensorEvent::Imu { t_ns: t, yaw_rate_rad_s: f64::NAN },
+                                classes,
+                                &camera,
+                                0.0,
+                                0.0,
+                            )
+                            .2
+                        }
                         SensorEvent::GroundTruth { pose, .. } => {
                             let nan = Pose2 { x: f64::NAN, ..*pose };
-                            ros2_message(&SensorEvent::GroundTruth { t_ns: t, pose: nan }, classes, &camera, ground_truth_sigma.0, ground_truth_sigma.1).2
+                            ros2_message(
+                                &SensorEvent::GroundTruth { t_ns: t, pose: nan },
+                                classes,
+                                &camera,
+                                ground_truth_sigma.0,
+                                ground_truth_sigma.1,
+                            )
+                            .2
                         }
                         _ => data,
                     }
@@ -447,7 +518,9 @@ impl Writer<'_> {
             Some(&id) => id,
             None => {
                 let (enc, schema_enc, text) = match self.encoding {
-                    MessageEncoding::Ros2 => ("cdr", "ros2msg", schemas::of(MsgType::of(schema).expect("semloc writes only types it reads"))),
+                    MessageEncoding::Ros2 => {
+                        ("cdr", "ros2msg", schemas::of(MsgType::of(schema).expect("semloc writes only types it reads")))
+                    }
                     MessageEncoding::Json => ("json", "jsonschema", json_schema(schema).unwrap_or("{}").to_string()),
                 };
                 let sid = self.w.add_schema(schema, schema_enc, text.as_bytes()).map_err(err)?;
@@ -472,10 +545,22 @@ fn pose_with_covariance(pose: &Pose2, (sigma_m, sigma_rad): (f64, f64)) -> ros2:
     covariance[0] = sigma_m * sigma_m;
     covariance[7] = sigma_m * sigma_m;
     covariance[35] = sigma_rad * sigma_rad;
-    ros2::PoseWithCovariance { pose: ros2::Pose { position: ros2::Vector3 { x: pose.x, y: pose.y, z: 0.0 }, orientation: yaw_quaternion(pose.theta) }, covariance }
+    ros2::PoseWithCovariance {
+        pose: ros2::Pose {
+            position: ros2::Vector3 { x: pose.x, y: pose.y, z: 0.0 },
+            orientation: yaw_quaternion(pose.theta),
+        },
+        covariance,
+    }
 }
 
-fn transform(parent: &str, child: &str, t_ns: i64, p: [f64; 3], q: nalgebra::UnitQuaternion<f64>) -> ros2::TransformStamped {
+fn transform(
+    parent: &str,
+    child: &str,
+    t_ns: i64,
+    p: [f64; 3],
+    q: nalgebra::UnitQuaternion<f64>,
+) -> ros2::TransformStamped {
     ros2::TransformStamped {
         header: header(t_ns, parent),
         child_frame_id: child.into(),
@@ -487,29 +572,56 @@ fn transform(parent: &str, child: &str, t_ns: i64, p: [f64; 3], q: nalgebra::Uni
 }
 
 fn planar_transform(parent: &str, child: &str, t_ns: i64, pose: &Pose2) -> ros2::TransformStamped {
-    transform(parent, child, t_ns, [pose.x, pose.y, 0.0], nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, pose.theta))
+    transform(
+        parent,
+        child,
+        t_ns,
+        [pose.x, pose.y, 0.0],
+        nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, pose.theta),
+    )
 }
 
 fn hypothesis(class: &str, score: f64) -> ros2::ObjectHypothesisWithPose {
-    ros2::ObjectHypothesisWithPose { hypothesis: ros2::ObjectHypothesis { class_id: class.into(), score }, pose: zero_pose_cov() }
+    ros2::ObjectHypothesisWithPose {
+        hypothesis: ros2::ObjectHypothesis { class_id: class.into(), score },
+        pose: zero_pose_cov(),
+    }
 }
 
 /// The detections of a frame as 2D boxes, with the detection-level `faults` added.
-fn detection_2d_array(t_ns: i64, frame: &str, detections: &[crate::model::Detection], classes: &[String], camera: &Camera, faults: &[Fault]) -> ros2::Detection2DArray {
+fn detection_2d_array(
+    t_ns: i64,
+    frame: &str,
+    detections: &[crate::model::Detection],
+    classes: &[String],
+    camera: &Camera,
+    faults: &[Fault],
+) -> ros2::Detection2DArray {
     let boxed = |k: usize, results: Vec<ros2::ObjectHypothesisWithPose>, u: f64| ros2::Detection2D {
         header: header(t_ns, frame),
         results,
-        bbox: ros2::BoundingBox2D { center: ros2::Pose2D { position: ros2::Point2D { x: u, y: 240.0 }, theta: 0.0 }, size_x: 40.0, size_y: 80.0 },
+        bbox: ros2::BoundingBox2D {
+            center: ros2::Pose2D { position: ros2::Point2D { x: u, y: 240.0 }, theta: 0.0 },
+            size_x: 40.0,
+            size_y: 80.0,
+        },
         id: k.to_string(),
     };
-    let mut out: Vec<ros2::Detection2D> =
-        detections.iter().enumerate().map(|(k, d)| boxed(k, vec![hypothesis(&classes[d.class.0], d.score)], camera.column_of_bearing(d.bearing_rad))).collect();
+    let mut out: Vec<ros2::Detection2D> = detections
+        .iter()
+        .enumerate()
+        .map(|(k, d)| boxed(k, vec![hypothesis(&classes[d.class.0], d.score)], camera.column_of_bearing(d.bearing_rad)))
+        .collect();
     let n = out.len();
     for f in faults {
         match f {
             Fault::BoxOutsideImage => out.push(boxed(n, vec![hypothesis(&classes[0], 0.7)], -50.0)),
             // Inside the (wider) image, 1 deg beyond the model's half angle (3 deg inside the camera's).
-            Fault::BearingOutsideFov => out.push(boxed(n, vec![hypothesis(&classes[0], 0.7)], camera.column_of_bearing(0.5 * camera.fov_rad() - 2f64.to_radians()))),
+            Fault::BearingOutsideFov => out.push(boxed(
+                n,
+                vec![hypothesis(&classes[0], 0.7)],
+                camera.column_of_bearing(0.5 * camera.fov_rad() - 2f64.to_radians()),
+            )),
             Fault::UnknownClass => out.push(boxed(n, vec![hypothesis("person", 0.9)], camera.cx)),
             Fault::NoHypothesis => out.push(boxed(n, vec![], camera.cx)),
             _ => {}
@@ -519,7 +631,13 @@ fn detection_2d_array(t_ns: i64, frame: &str, detections: &[crate::model::Detect
 }
 
 /// The detections of a frame as 3D boxes 4 m away in the optical frame (z forward, x right).
-fn detection_3d_array(t_ns: i64, frame: &str, detections: &[crate::model::Detection], classes: &[String], faults: &[Fault]) -> ros2::Detection3DArray {
+fn detection_3d_array(
+    t_ns: i64,
+    frame: &str,
+    detections: &[crate::model::Detection],
+    classes: &[String],
+    faults: &[Fault],
+) -> ros2::Detection3DArray {
     let boxed = |k: usize, results: Vec<ros2::ObjectHypothesisWithPose>, bearing: f64| {
         let (s, c) = bearing.sin_cos();
         let center = if frame.contains("optical") { [-4.0 * s, 0.0, 4.0 * c] } else { [4.0 * c, 4.0 * s, 0.0] };
@@ -527,13 +645,20 @@ fn detection_3d_array(t_ns: i64, frame: &str, detections: &[crate::model::Detect
             header: header(t_ns, frame),
             results,
             bbox: ros2::BoundingBox3D {
-                center: ros2::Pose { position: ros2::Vector3 { x: center[0], y: center[1], z: center[2] }, orientation: yaw_quaternion(0.0) },
+                center: ros2::Pose {
+                    position: ros2::Vector3 { x: center[0], y: center[1], z: center[2] },
+                    orientation: yaw_quaternion(0.0),
+                },
                 size: ros2::Vector3 { x: 0.5, y: 1.0, z: 0.5 },
             },
             id: k.to_string(),
         }
     };
-    let mut out: Vec<ros2::Detection3D> = detections.iter().enumerate().map(|(k, d)| boxed(k, vec![hypothesis(&classes[d.class.0], d.score)], d.bearing_rad)).collect();
+    let mut out: Vec<ros2::Detection3D> = detections
+        .iter()
+        .enumerate()
+        .map(|(k, d)| boxed(k, vec![hypothesis(&classes[d.class.0], d.score)], d.bearing_rad))
+        .collect();
     let n = out.len();
     for f in faults {
         match f {

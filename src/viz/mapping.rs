@@ -45,7 +45,9 @@ pub const TIMELINE_ROUND: &str = "em_round";
 /// timeline's series, `metrics/em/*`, are in the streams panel).
 pub fn blueprint() -> rerun::blueprint::Blueprint {
     use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TimePanel, TimeSeriesView, Vertical};
-    let series = |name: &str, paths: &[&str]| TimeSeriesView::new(name).with_origin("/").with_contents(paths.iter().map(|p| format!("+ /{p}"))).into();
+    let series = |name: &str, paths: &[&str]| {
+        TimeSeriesView::new(name).with_origin("/").with_contents(paths.iter().map(|p| format!("+ /{p}"))).into()
+    };
     Blueprint::new(
         Horizontal::new([
             Spatial2DView::new("map").with_origin("/world").into(),
@@ -65,7 +67,13 @@ fn xy(p: [f64; 2]) -> [f32; 2] {
 }
 
 /// Logs the whole mapping (module doc) of `frames` with `model`'s camera.
-pub fn log_mapping(rec: &RecordingStream, model: &SensorModel, frames: &[CalibrationFrame], result: &MappingResult, truth: Option<&SemanticMap>) -> RecordingStreamResult<()> {
+pub fn log_mapping(
+    rec: &RecordingStream,
+    model: &SensorModel,
+    frames: &[CalibrationFrame],
+    result: &MappingResult,
+    truth: Option<&SemanticMap>,
+) -> RecordingStreamResult<()> {
     let classes = model.classes();
     if let Some(truth) = truth {
         let lm = truth.landmarks();
@@ -73,7 +81,9 @@ pub fn log_mapping(rec: &RecordingStream, model: &SensorModel, frames: &[Calibra
             paths::TRUE_MAP,
             &Points2D::new(lm.iter().map(|l| xy(l.position)))
                 .with_colors([color(TRUE_MAP_COLOR)])
-                .with_labels(lm.iter().map(|l| format!("true {} #{}", classes.get(l.class.0).map_or("?", |c| c.as_str()), l.id)))
+                .with_labels(
+                    lm.iter().map(|l| format!("true {} #{}", classes.get(l.class.0).map_or("?", |c| c.as_str()), l.id)),
+                )
                 .with_radii([0.1f32])
                 .with_show_labels(false),
         )?;
@@ -83,7 +93,10 @@ pub fn log_mapping(rec: &RecordingStream, model: &SensorModel, frames: &[Calibra
         set_time(rec, k as u64 + 1, f.t_ns);
         path.push([f.pose.x as f32, f.pose.y as f32]);
         rec.log(paths::ROBOT, &Points2D::new([path[k]]).with_colors([color(GROUND_TRUTH_COLOR)]).with_radii([0.2f32]))?;
-        rec.log(paths::PATH, &LineStrips2D::new([path.clone()]).with_colors([color(GROUND_TRUTH_COLOR)]).with_radii([0.03f32]))?;
+        rec.log(
+            paths::PATH,
+            &LineStrips2D::new([path.clone()]).with_colors([color(GROUND_TRUTH_COLOR)]).with_radii([0.03f32]),
+        )?;
         let (mut strips, mut colors) = (Vec::new(), Vec::new());
         let mut explained = 0;
         for (j, d) in f.detections.iter().enumerate() {
@@ -95,12 +108,15 @@ pub fn log_mapping(rec: &RecordingStream, model: &SensorModel, frames: &[Calibra
         rec.log(paths::RAYS, &LineStrips2D::new(strips).with_colors(colors).with_radii([0.02f32]))?;
         rec.log(paths::EXPLAINED, &Scalars::new([explained as f64]))?;
         rec.log(paths::CLUTTER, &Scalars::new([(f.detections.len() - explained) as f64]))?;
-        let known: Vec<&crate::mapping::MappedLandmark> = result.landmarks.iter().filter(|l| l.first_frame.is_some_and(|first| first <= k) || l.prior).collect();
+        let known: Vec<&crate::mapping::MappedLandmark> =
+            result.landmarks.iter().filter(|l| l.first_frame.is_some_and(|first| first <= k) || l.prior).collect();
         rec.log(
             paths::LANDMARKS,
             &Points2D::new(known.iter().map(|l| xy(l.landmark.position)))
                 .with_colors(known.iter().map(|l| color(class_color(l.landmark.class.0))))
-                .with_labels(known.iter().map(|l| format!("{} #{} ({:.1} detections)", classes[l.landmark.class.0], l.landmark.id, l.detections)))
+                .with_labels(known.iter().map(|l| {
+                    format!("{} #{} ({:.1} detections)", classes[l.landmark.class.0], l.landmark.id, l.detections)
+                }))
                 .with_radii([0.25f32])
                 .with_show_labels(false),
         )?;
@@ -108,7 +124,10 @@ pub fn log_mapping(rec: &RecordingStream, model: &SensorModel, frames: &[Calibra
         rec.log(
             paths::ELLIPSES,
             &LineStrips2D::new(known.iter().map(|l| {
-                crate::geometry::ellipse_outline(l.landmark.position, l.covariance_m2, super::ELLIPSE_95_SIGMAS).into_iter().map(xy).collect::<Vec<_>>()
+                crate::geometry::ellipse_outline(l.landmark.position, l.covariance_m2, super::ELLIPSE_95_SIGMAS)
+                    .into_iter()
+                    .map(xy)
+                    .collect::<Vec<_>>()
             }))
             .with_colors(known.iter().map(|l| color(class_color(l.landmark.class.0))))
             .with_radii([0.02f32]),
@@ -120,14 +139,20 @@ pub fn log_mapping(rec: &RecordingStream, model: &SensorModel, frames: &[Calibra
         rec.log(
             paths::CANDIDATES,
             &Points2D::new(r.candidates.iter().map(|c| xy(c.position)))
-                .with_colors(r.candidates.iter().map(|c| color(if c.born { class_color(c.class.0) } else { CLUTTER_COLOR })))
+                .with_colors(
+                    r.candidates.iter().map(|c| color(if c.born { class_color(c.class.0) } else { CLUTTER_COLOR })),
+                )
                 .with_radii(r.candidates.iter().map(|c| if c.born { 0.3f32 } else { 0.12 }))
-                .with_labels(r.candidates.iter().map(|c| format!("{} {:.1} nats{}", classes[c.class.0], c.score_nats, if c.born { " (born)" } else { "" })))
+                .with_labels(r.candidates.iter().map(|c| {
+                    format!("{} {:.1} nats{}", classes[c.class.0], c.score_nats, if c.born { " (born)" } else { "" })
+                }))
                 .with_show_labels(false),
         )?;
         rec.log(
             paths::ROUND_LANDMARKS,
-            &Points2D::new(r.landmarks.iter().map(|l| xy(l.1))).with_colors(r.landmarks.iter().map(|l| color(class_color(l.0 .0)))).with_radii([0.2f32]),
+            &Points2D::new(r.landmarks.iter().map(|l| xy(l.1)))
+                .with_colors(r.landmarks.iter().map(|l| color(class_color(l.0.0))))
+                .with_radii([0.2f32]),
         )?;
         rec.log(paths::ROUND_LANDMARK_COUNT, &Scalars::new([r.landmarks.len() as f64]))?;
         rec.log(paths::ROUND_LOG_LIKELIHOOD, &Scalars::new([r.log_likelihood]))?;

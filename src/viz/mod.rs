@@ -11,7 +11,9 @@
 
 pub mod mapping;
 
-use rerun::{Arrows2D, Color, LineStrips2D, Points2D, RecordingStream, RecordingStreamResult, Scalars, TextDocument, TextLog};
+use rerun::{
+    Arrows2D, Color, LineStrips2D, Points2D, RecordingStream, RecordingStreamResult, Scalars, TextDocument, TextLog,
+};
 
 use crate::geometry::Pose2;
 use crate::map::SemanticMap;
@@ -94,7 +96,8 @@ pub mod paths {
 /// `frame` timeline selected.
 pub fn blueprint() -> rerun::blueprint::Blueprint {
     use rerun::blueprint::{
-        Blueprint, ContainerLike, Horizontal, Spatial2DView, Tabs, TextDocumentView, TextLogView, TimePanel, TimeSeriesView, Vertical,
+        Blueprint, ContainerLike, Horizontal, Spatial2DView, Tabs, TextDocumentView, TextLogView, TimePanel,
+        TimeSeriesView, Vertical,
     };
     let series = |name: &str, paths: &[&str]| -> ContainerLike {
         TimeSeriesView::new(name).with_origin("/").with_contents(paths.iter().map(|p| format!("+ /{p}"))).into()
@@ -117,9 +120,12 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
         ])
         .into(),
     ]);
-    Blueprint::new(Horizontal::new([Spatial2DView::new("map").with_origin("/world").into(), right.into()]).with_column_shares([0.62, 0.38]))
-        // Frame by frame: the camera frame timeline, not the clock with its gaps.
-        .with_time_panel(TimePanel::new().with_timeline(TIMELINE_FRAME))
+    Blueprint::new(
+        Horizontal::new([Spatial2DView::new("map").with_origin("/world").into(), right.into()])
+            .with_column_shares([0.62, 0.38]),
+    )
+    // Frame by frame: the camera frame timeline, not the clock with its gaps.
+    .with_time_panel(TimePanel::new().with_timeline(TIMELINE_FRAME))
 }
 
 /// The recording's clock: message stamps as timestamps (ns since the Unix
@@ -223,7 +229,8 @@ pub fn class_color(class: usize) -> [u8; 4] {
 
 /// Viridis at `t` in `[0, 1]` (five stops, linear between them): particle weights.
 pub fn viridis(t: f64) -> [u8; 4] {
-    const STOPS: [[f64; 3]; 5] = [[68.0, 1.0, 84.0], [59.0, 82.0, 139.0], [33.0, 145.0, 140.0], [94.0, 201.0, 98.0], [253.0, 231.0, 37.0]];
+    const STOPS: [[f64; 3]; 5] =
+        [[68.0, 1.0, 84.0], [59.0, 82.0, 139.0], [33.0, 145.0, 140.0], [94.0, 201.0, 98.0], [253.0, 231.0, 37.0]];
     let x = t.clamp(0.0, 1.0) * 4.0;
     let k = (x.floor() as usize).min(3);
     let f = x - k as f64;
@@ -257,7 +264,12 @@ pub fn log_map(rec: &RecordingStream, map: &SemanticMap) -> RecordingStreamResul
     // The mapped area, when the map declares one: bounds and free-space polygons, closed.
     let mut outlines: Vec<Vec<[f32; 2]>> = Vec::new();
     if let Some((lo, hi)) = map.declared_bounds() {
-        outlines.push(vec![[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]], [lo[0], lo[1]]].into_iter().map(|[x, y]| [x as f32, y as f32]).collect());
+        outlines.push(
+            vec![[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]], [lo[0], lo[1]]]
+                .into_iter()
+                .map(|[x, y]| [x as f32, y as f32])
+                .collect(),
+        );
     }
     for poly in map.free_space() {
         outlines.push(poly.iter().chain(poly.first()).map(|p| [p[0] as f32, p[1] as f32]).collect());
@@ -265,7 +277,10 @@ pub fn log_map(rec: &RecordingStream, map: &SemanticMap) -> RecordingStreamResul
     if outlines.is_empty() {
         return Ok(());
     }
-    rec.log_static(paths::MAPPED_AREA, &LineStrips2D::new(outlines).with_colors([color(AREA_COLOR)]).with_radii([0.03f32]))
+    rec.log_static(
+        paths::MAPPED_AREA,
+        &LineStrips2D::new(outlines).with_colors([color(AREA_COLOR)]).with_radii([0.03f32]),
+    )
 }
 
 /// The effective configuration as static text.
@@ -278,14 +293,23 @@ pub fn log_event(rec: &RecordingStream, event: &Event) -> RecordingStreamResult<
     set_time(rec, event.frame, event.t_ns);
     let frame = event.frame;
     let (level, text) = match &event.kind {
-        EventKind::Converged => (rerun::TextLogLevel::INFO, format!("converged at frame {frame} (position error below the threshold from here)")),
-        EventKind::Diverged { position_error_m } => {
-            (rerun::TextLogLevel::ERROR, format!("divergence detected: from frame {frame} the position error stays above the threshold ({position_error_m:.2} m here)"))
+        EventKind::Converged => (
+            rerun::TextLogLevel::INFO,
+            format!("converged at frame {frame} (position error below the threshold from here)"),
+        ),
+        EventKind::Diverged { position_error_m } => (
+            rerun::TextLogLevel::ERROR,
+            format!(
+                "divergence detected: from frame {frame} the position error stays above the threshold ({position_error_m:.2} m here)"
+            ),
+        ),
+        EventKind::WeightsCollapsed => (
+            rerun::TextLogLevel::WARN,
+            format!("frame {frame}: every particle had zero likelihood; the update was skipped and the weights kept"),
+        ),
+        EventKind::Resampled { ess } => {
+            (rerun::TextLogLevel::DEBUG, format!("frame {frame}: resampled (ESS {ess:.0})"))
         }
-        EventKind::WeightsCollapsed => {
-            (rerun::TextLogLevel::WARN, format!("frame {frame}: every particle had zero likelihood; the update was skipped and the weights kept"))
-        }
-        EventKind::Resampled { ess } => (rerun::TextLogLevel::DEBUG, format!("frame {frame}: resampled (ESS {ess:.0})")),
         EventKind::Injected { particles, from_proposal, prior_mass } => (
             rerun::TextLogLevel::DEBUG,
             format!(
@@ -294,12 +318,20 @@ pub fn log_event(rec: &RecordingStream, event: &Event) -> RecordingStreamResult<
             ),
         ),
         EventKind::Status { status } => (
-            if *status == crate::filter::Localization::Lost { rerun::TextLogLevel::WARN } else { rerun::TextLogLevel::INFO },
-            format!("frame {frame}: the filter reports itself {} (its own state: cluster weight, likelihood trend and predictive check, no ground truth)", status.name()),
+            if *status == crate::filter::Localization::Lost {
+                rerun::TextLogLevel::WARN
+            } else {
+                rerun::TextLogLevel::INFO
+            },
+            format!(
+                "frame {frame}: the filter reports itself {} (its own state: cluster weight, likelihood trend and predictive check, no ground truth)",
+                status.name()
+            ),
         ),
-        EventKind::UnknownClass { class } => {
-            (rerun::TextLogLevel::WARN, format!("frame {frame}: detections of class {class:?} are not in the model's classes and are skipped"))
-        }
+        EventKind::UnknownClass { class } => (
+            rerun::TextLogLevel::WARN,
+            format!("frame {frame}: detections of class {class:?} are not in the model's classes and are skipped"),
+        ),
     };
     rec.log(paths::LOG, &TextLog::new(text).with_level(level))
 }
@@ -317,7 +349,10 @@ pub fn set_time(rec: &RecordingStream, frame: u64, t_ns: i64) {
 }
 
 fn ellipse(center: &Pose2, cov_xy: [[f64; 2]; 2], sigmas: f64) -> Vec<[f32; 2]> {
-    crate::geometry::ellipse_outline([center.x, center.y], cov_xy, sigmas).into_iter().map(|[x, y]| [x as f32, y as f32]).collect()
+    crate::geometry::ellipse_outline([center.x, center.y], cov_xy, sigmas)
+        .into_iter()
+        .map(|[x, y]| [x as f32, y as f32])
+        .collect()
 }
 
 /// Scale from standard deviations to the 95 % region of a 2-D Gaussian (sqrt of chi^2(2) at 0.95).
@@ -330,21 +365,34 @@ impl Scene {
     }
 
     /// Everything of one frame, at its time.
-    pub fn log_frame(&mut self, rec: &RecordingStream, f: &FrameRecord, model: &SensorModel, map: &SemanticMap) -> RecordingStreamResult<()> {
+    pub fn log_frame(
+        &mut self,
+        rec: &RecordingStream,
+        f: &FrameRecord,
+        model: &SensorModel,
+        map: &SemanticMap,
+    ) -> RecordingStreamResult<()> {
         set_time(rec, f.frame, f.t_ns);
         self.log_particles(rec, f)?;
         let est = f.report.estimate.pose;
         let (mean, c) = (f.report.estimate.mean, &f.report.estimate.covariance);
         rec.log(
             paths::ESTIMATE,
-            &Arrows2D::from_vectors([heading(&est, 1.0)]).with_origins([xy(&est)]).with_colors([color(ESTIMATE_COLOR)]).with_labels(["estimate"]),
+            &Arrows2D::from_vectors([heading(&est, 1.0)])
+                .with_origins([xy(&est)])
+                .with_colors([color(ESTIMATE_COLOR)])
+                .with_labels(["estimate"]),
         )?;
         rec.log(
             paths::ESTIMATE_COVARIANCE,
-            &LineStrips2D::new([ellipse(&mean, [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]], ELLIPSE_95_SIGMAS)]).with_colors([color(ESTIMATE_COLOR)]),
+            &LineStrips2D::new([ellipse(&mean, [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]], ELLIPSE_95_SIGMAS)])
+                .with_colors([color(ESTIMATE_COLOR)]),
         )?;
         self.estimate.push(xy(&est));
-        rec.log(paths::ESTIMATE_TRAJECTORY, &LineStrips2D::new([self.estimate.strip()]).with_colors([color(ESTIMATE_COLOR)]))?;
+        rec.log(
+            paths::ESTIMATE_TRAJECTORY,
+            &LineStrips2D::new([self.estimate.strip()]).with_colors([color(ESTIMATE_COLOR)]),
+        )?;
         if let Some(gt) = f.ground_truth {
             rec.log(
                 paths::GROUND_TRUTH,
@@ -354,13 +402,19 @@ impl Scene {
                     .with_labels(["ground truth"]),
             )?;
             self.ground_truth.push(xy(&gt));
-            rec.log(paths::GROUND_TRUTH_TRAJECTORY, &LineStrips2D::new([self.ground_truth.strip()]).with_colors([color(GROUND_TRUTH_COLOR)]))?;
+            rec.log(
+                paths::GROUND_TRUTH_TRAJECTORY,
+                &LineStrips2D::new([self.ground_truth.strip()]).with_colors([color(GROUND_TRUTH_COLOR)]),
+            )?;
         } else {
             // No stale pose on a frame without ground truth.
             rec.log(paths::GROUND_TRUTH, &rerun::Clear::flat())?;
         }
         self.odometry.push(xy(&f.odometry));
-        rec.log(paths::ODOMETRY_TRAJECTORY, &LineStrips2D::new([self.odometry.strip()]).with_colors([color(ODOMETRY_COLOR)]))?;
+        rec.log(
+            paths::ODOMETRY_TRAJECTORY,
+            &LineStrips2D::new([self.odometry.strip()]).with_colors([color(ODOMETRY_COLOR)]),
+        )?;
         self.log_detections(rec, f, model, map)?;
         if let Some((pos, deg)) = f.error {
             rec.log(paths::POSITION_ERROR, &Scalars::single(pos))?;
@@ -388,7 +442,8 @@ impl Scene {
 
     fn log_particles(&self, rec: &RecordingStream, f: &FrameRecord) -> RecordingStreamResult<()> {
         let max_w = f.particles.iter().map(|p| p.1).fold(0.0, f64::max);
-        let colors: Vec<Color> = f.particles.iter().map(|(_, w)| color(viridis(if max_w > 0.0 { w / max_w } else { 0.0 }))).collect();
+        let colors: Vec<Color> =
+            f.particles.iter().map(|(_, w)| color(viridis(if max_w > 0.0 { w / max_w } else { 0.0 }))).collect();
         rec.log(
             paths::PARTICLES,
             &Points2D::new(f.particles.iter().map(|(p, _)| xy(p))).with_colors(colors.clone()).with_radii([0.05f32]),
@@ -404,11 +459,18 @@ impl Scene {
 
     /// Rays from the estimate, association lines from each ray to the objects
     /// it probably came from, clutter marks on the rays, missed objects.
-    fn log_detections(&self, rec: &RecordingStream, f: &FrameRecord, model: &SensorModel, map: &SemanticMap) -> RecordingStreamResult<()> {
+    fn log_detections(
+        &self,
+        rec: &RecordingStream,
+        f: &FrameRecord,
+        model: &SensorModel,
+        map: &SemanticMap,
+    ) -> RecordingStreamResult<()> {
         let est = f.report.estimate.pose;
         let det = &model.params().detection;
         let length = self.params.ray_length_m.unwrap_or(det.max_range_m);
-        let dirs: Vec<(f64, f64)> = f.detections.iter().map(|d| (est.theta + det.camera_yaw_rad + d.bearing_rad).sin_cos()).collect();
+        let dirs: Vec<(f64, f64)> =
+            f.detections.iter().map(|d| (est.theta + det.camera_yaw_rad + d.bearing_rad).sin_cos()).collect();
         // Rays start at the camera (the robot's centre unless it is mounted off it).
         let camera = est.point_at(det.camera_offset());
         let origin = [camera[0] as f32, camera[1] as f32];
@@ -441,16 +503,24 @@ impl Scene {
                 labels.push(format!("{p:.2}"));
             }
         }
-        rec.log(paths::ASSOCIATIONS, &LineStrips2D::new(strips).with_colors(colors).with_radii(radii).with_labels(labels))?;
-        let clutter: Vec<usize> = (0..dirs.len()).filter(|&j| m.clutter[j] > self.params.association_threshold).collect();
+        rec.log(
+            paths::ASSOCIATIONS,
+            &LineStrips2D::new(strips).with_colors(colors).with_radii(radii).with_labels(labels),
+        )?;
+        let clutter: Vec<usize> =
+            (0..dirs.len()).filter(|&j| m.clutter[j] > self.params.association_threshold).collect();
         // Clutter marks at a third of the ray, apart from the objects' end of it.
         let third = length / 3.0;
         rec.log(
             paths::ASSOCIATIONS_CLUTTER,
-            &Points2D::new(clutter.iter().map(|&j| [(camera[0] + third * dirs[j].1) as f32, (camera[1] + third * dirs[j].0) as f32]))
-                .with_colors([color(CLUTTER_COLOR)])
-                .with_radii([0.12f32])
-                .with_labels(clutter.iter().map(|&j| format!("clutter {:.2}", m.clutter[j]))),
+            &Points2D::new(
+                clutter
+                    .iter()
+                    .map(|&j| [(camera[0] + third * dirs[j].1) as f32, (camera[1] + third * dirs[j].0) as f32]),
+            )
+            .with_colors([color(CLUTTER_COLOR)])
+            .with_radii([0.12f32])
+            .with_labels(clutter.iter().map(|&j| format!("clutter {:.2}", m.clutter[j]))),
         )?;
         let missed: Vec<usize> = (0..m.objects.len()).filter(|&i| m.missed[i] > self.params.missed_threshold).collect();
         rec.log(
@@ -496,7 +566,12 @@ mod tests {
         let e = ellipse(&Pose2::new(0.0, 0.0, 0.0), [[2.5, 1.5], [1.5, 2.5]], 1.0);
         let along = |d: [f32; 2]| e.iter().map(|p| (p[0] * d[0] + p[1] * d[1]).abs()).fold(0.0f32, f32::max);
         let s = std::f32::consts::FRAC_1_SQRT_2;
-        assert!((along([s, s]) - 2.0).abs() < 1e-2 && (along([s, -s]) - 1.0).abs() < 1e-2, "{} {}", along([s, s]), along([s, -s]));
+        assert!(
+            (along([s, s]) - 2.0).abs() < 1e-2 && (along([s, -s]) - 1.0).abs() < 1e-2,
+            "{} {}",
+            along([s, s]),
+            along([s, -s])
+        );
     }
 
     #[test]

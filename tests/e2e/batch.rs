@@ -18,7 +18,13 @@ fn folder(name: &str) -> PathBuf {
 fn batch(args: &[&str], env: &[(&str, &str)]) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_semloc"));
     c.arg("batch").args(args).current_dir(env!("CARGO_MANIFEST_DIR"));
-    for k in ["SLURM_ARRAY_TASK_ID", "SLURM_ARRAY_TASK_COUNT", "SLURM_ARRAY_TASK_MIN", "JOB_COMPLETION_INDEX", "SEMLOC_SHARD_COUNT"] {
+    for k in [
+        "SLURM_ARRAY_TASK_ID",
+        "SLURM_ARRAY_TASK_COUNT",
+        "SLURM_ARRAY_TASK_MIN",
+        "JOB_COMPLETION_INDEX",
+        "SEMLOC_SHARD_COUNT",
+    ] {
         c.env_remove(k);
     }
     c.envs(env.iter().copied()).output().expect("run semloc batch")
@@ -33,7 +39,8 @@ fn manifest(dir: &Path, extra: &[serde_json::Value]) -> PathBuf {
         .collect();
     recordings.extend(extra.iter().cloned());
     let path = dir.join("manifest.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&serde_json::json!({ "recordings": recordings })).unwrap()).unwrap();
+    std::fs::write(&path, serde_json::to_string_pretty(&serde_json::json!({ "recordings": recordings })).unwrap())
+        .unwrap();
     path
 }
 
@@ -81,7 +88,8 @@ fn a_batch_reports_each_recording_passes_its_own_baseline_and_catches_a_weak_can
         assert!(x["converged"].as_bool().unwrap() && x["rmse_m"].as_f64().unwrap() < 0.4, "{x}");
     }
     // The per-recording summary is the replay's own.
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(base.join("fig4/summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(base.join("fig4/summary.json")).unwrap()).unwrap();
     assert_eq!(summary["position_error_m"]["after_convergence"]["rmse"], r["recordings"][1]["rmse_m"]);
     assert!(out.contains("| hallway |") && out.contains("Fleet: 3 recordings (0 failed), 3 converged"), "{out}");
 
@@ -96,12 +104,28 @@ fn a_batch_reports_each_recording_passes_its_own_baseline_and_catches_a_weak_can
 
     // A deliberately weak candidate: exit 1 naming what regressed.
     let weak = dir.join("weak");
-    let o = batch(&[s(&m), "--output-dir", s(&weak), "--no-rrd", "--quiet", "--particles", "300", "--filter", "plain", "--baseline", s(&base)], &[]);
+    let o = batch(
+        &[
+            s(&m),
+            "--output-dir",
+            s(&weak),
+            "--no-rrd",
+            "--quiet",
+            "--particles",
+            "300",
+            "--filter",
+            "plain",
+            "--baseline",
+            s(&base),
+        ],
+        &[],
+    );
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(1), "{out}\n{err}");
     assert!(err.contains("regressed against the baseline"), "{err}");
     let deltas = std::fs::read_to_string(weak.join("report.md")).unwrap();
-    let regressed: Vec<&str> = ["hallway", "fig4", "office"].into_iter().filter(|n| err.contains(&format!("{n} ("))).collect();
+    let regressed: Vec<&str> =
+        ["hallway", "fig4", "office"].into_iter().filter(|n| err.contains(&format!("{n} ("))).collect();
     assert!(!regressed.is_empty(), "{err}");
     for n in &regressed {
         assert!(deltas.contains(&format!("| {n} |")), "{deltas}");
@@ -119,9 +143,14 @@ fn shards_by_flag_and_by_slurm_array_merge_into_the_unsharded_report() {
     assert!(o.status.success(), "{}", text(&o).1);
     let sharded = dir.join("sharded");
     // Task 1 of a Slurm array --array=1-2, then shard 1/2 by the flag.
-    let o = batch(&[&[s(&m), "--output-dir", s(&sharded)][..], &common].concat(), &[("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_COUNT", "2"), ("SLURM_ARRAY_TASK_MIN", "1")]);
+    let o = batch(
+        &[&[s(&m), "--output-dir", s(&sharded)][..], &common].concat(),
+        &[("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_COUNT", "2"), ("SLURM_ARRAY_TASK_MIN", "1")],
+    );
     assert!(o.status.success(), "{}", text(&o).1);
-    assert!(sharded.join("shard-0-of-2/report.json").exists() && sharded.join("shard-0-of-2/hallway/summary.json").exists());
+    assert!(
+        sharded.join("shard-0-of-2/report.json").exists() && sharded.join("shard-0-of-2/hallway/summary.json").exists()
+    );
     assert!(!sharded.join("shard-0-of-2/fig4").exists(), "fig4 is shard 1's");
     // Only one shard: the merge says which is missing.
     let merged = dir.join("merged");
@@ -134,10 +163,16 @@ fn shards_by_flag_and_by_slurm_array_merge_into_the_unsharded_report() {
     assert!(o.status.success(), "{}", text(&o).1);
     let (a, b) = (report(&whole), report(&merged));
     assert_eq!(without_timing(&a), without_timing(&b));
-    assert_eq!((&a["manifest"], &a["settings"], &b["shard"]), (&b["manifest"], &b["settings"], &serde_json::Value::Null));
+    assert_eq!(
+        (&a["manifest"], &a["settings"], &b["shard"]),
+        (&b["manifest"], &b["settings"], &serde_json::Value::Null)
+    );
     assert_eq!(b["commands"].as_array().unwrap().len(), 3, "both shards' commands and the merge's");
     // Merging a shard twice is refused.
-    let o = batch(&["merge", s(&sharded.join("shard-0-of-2")), s(&sharded.join("shard-0-of-2")), "--output-dir", s(&merged)], &[]);
+    let o = batch(
+        &["merge", s(&sharded.join("shard-0-of-2")), s(&sharded.join("shard-0-of-2")), "--output-dir", s(&merged)],
+        &[],
+    );
     assert!(text(&o).1.contains("appears in two inputs"), "{}", text(&o).1);
 }
 
@@ -180,7 +215,12 @@ fn broken_entries_are_reported_while_the_others_run() {
         assert!(by_name(n)["error"].is_null() && by_name(n)["converged"].as_bool().unwrap(), "{n}: {r}");
     }
     assert!(out.contains("| missing | error:"), "{out}");
-    assert_eq!((r["totals"]["recordings"].as_u64(), r["totals"]["failed"].as_u64(), r["totals"]["converged"].as_u64()), (Some(5), Some(2), Some(3)), "{}", r["totals"]);
+    assert_eq!(
+        (r["totals"]["recordings"].as_u64(), r["totals"]["failed"].as_u64(), r["totals"]["converged"].as_u64()),
+        (Some(5), Some(2), Some(3)),
+        "{}",
+        r["totals"]
+    );
     // A bad manifest is an error naming it and the field.
     std::fs::write(dir.join("bad.json"), r#"{"recordings": [{"name": "a", "recording": "x.mcap"}]}"#).unwrap();
     let o = batch(&[s(&dir.join("bad.json")), "--output-dir", s(&out_dir)], &[]);

@@ -45,7 +45,21 @@ fn simulate(dir: &Path, truth: &Path, seed: u64, frames: Option<usize>) -> (Path
 fn simulate_as(dir: &Path, truth: &Path, seed: u64, frames: Option<usize>, format: &str) -> (PathBuf, PathBuf) {
     let (rec, map) = (dir.join(format!("fig4-{seed}-{format}.mcap")), dir.join(format!("fig4-{seed}.json")));
     let seed = seed.to_string();
-    let mut args = vec!["simulate", "--scenario", "fig4", "--seed", &seed, "--config", s(truth), "--format", format, "--output", s(&rec), "--map-output", s(&map)];
+    let mut args = vec![
+        "simulate",
+        "--scenario",
+        "fig4",
+        "--seed",
+        &seed,
+        "--config",
+        s(truth),
+        "--format",
+        format,
+        "--output",
+        s(&rec),
+        "--map-output",
+        s(&map),
+    ];
     let frames = frames.map(|f| f.to_string());
     if let Some(f) = &frames {
         args.extend(["--frames", f, "--laps", "30"]);
@@ -68,7 +82,18 @@ fn calibrate_recovers_a_known_detector_and_its_config_localizes_as_well_as_the_t
     let (dir, truth) = setup("recovers");
     let (rec, map) = simulate(&dir, &truth, 31, Some(4000));
     let (fitted, summary, plot) = (dir.join("fitted.json"), dir.join("summary.json"), artifact("calibration.png"));
-    let out = run_ok(&["calibrate", s(&rec), "--map", s(&map), "--output", s(&fitted), "--summary", s(&summary), "--plot", s(&plot)]);
+    let out = run_ok(&[
+        "calibrate",
+        s(&rec),
+        "--map",
+        s(&map),
+        "--output",
+        s(&fitted),
+        "--summary",
+        s(&summary),
+        "--plot",
+        s(&plot),
+    ]);
     assert!(out.contains("converged") && out.contains("95 % interval") && out.contains("wrote"), "{out}");
     let v = read_json(&summary);
     assert_eq!(v["frames"], 4000);
@@ -95,7 +120,19 @@ fn calibrate_recovers_a_known_detector_and_its_config_localizes_as_well_as_the_t
                 let summary = dir.join(format!("replay-{seed}.json"));
                 let seed = seed.to_string();
                 run_ok(&[
-                    "replay", s(&held), "--map", s(&held_map), "--config", s(config), "--init", "local", "--seed", &seed, "--no-rrd", "--quiet", "--summary",
+                    "replay",
+                    s(&held),
+                    "--map",
+                    s(&held_map),
+                    "--config",
+                    s(config),
+                    "--init",
+                    "local",
+                    "--seed",
+                    &seed,
+                    "--no-rrd",
+                    "--quiet",
+                    "--summary",
                     s(&summary),
                 ]);
                 rmse_after_convergence(&summary)
@@ -105,8 +142,13 @@ fn calibrate_recovers_a_known_detector_and_its_config_localizes_as_well_as_the_t
         medians.push(rmse[1]);
     }
     let [with_truth, with_fitted] = [medians[0], medians[1]];
-    eprintln!("held-out fig4 seed 32, local start, median of 3 filter seeds: RMSE after convergence {with_fitted:.3} m fitted, {with_truth:.3} m true");
-    assert!(with_fitted <= 1.1 * with_truth, "median RMSE after convergence: fitted {with_fitted:.3} m, true {with_truth:.3} m");
+    eprintln!(
+        "held-out fig4 seed 32, local start, median of 3 filter seeds: RMSE after convergence {with_fitted:.3} m fitted, {with_truth:.3} m true"
+    );
+    assert!(
+        with_fitted <= 1.1 * with_truth,
+        "median RMSE after convergence: fitted {with_fitted:.3} m, true {with_truth:.3} m"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -116,7 +158,18 @@ fn without_a_camera_calibration_the_angle_of_view_is_estimated() {
     let (dir, truth) = setup("json");
     let (rec, map) = simulate_as(&dir, &truth, 34, Some(1500), "json");
     let summary = dir.join("summary.json");
-    let out = run_ok(&["calibrate", s(&rec), "--map", s(&map), "--output", s(&dir.join("fitted.json")), "--summary", s(&summary), "--bootstrap", "0"]);
+    let out = run_ok(&[
+        "calibrate",
+        s(&rec),
+        "--map",
+        s(&map),
+        "--output",
+        s(&dir.join("fitted.json")),
+        "--summary",
+        s(&summary),
+        "--bootstrap",
+        "0",
+    ]);
     let v = read_json(&summary);
     assert_eq!(v["fov_from"], "estimated from the bearings", "{out}");
     assert_eq!(estimate(&v, "fov"), 94.0, "{out}");
@@ -138,7 +191,16 @@ fn calibrate_errors_name_what_is_missing() {
         text(&o).1
     };
     // No ground truth on the topic named.
-    let e = fail(&["calibrate", s(&rec), "--map", s(&map), "--ground-truth-topic", "/lidar_pose", "--output", s(&dir.join("x.json"))]);
+    let e = fail(&[
+        "calibrate",
+        s(&rec),
+        "--map",
+        s(&map),
+        "--ground-truth-topic",
+        "/lidar_pose",
+        "--output",
+        s(&dir.join("x.json")),
+    ]);
     assert!(e.contains("/lidar_pose"), "{e}");
     // A map of another detector.
     let other = dir.join("other.json");

@@ -19,10 +19,22 @@ fn version_and_help() {
 fn bad_arguments_are_usage_errors_that_list_the_choices() {
     for (args, expected) in [
         (&["likelihood", "--pose", "1,2,3"][..], "--map <MAP>"),
-        (&["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--method", "magic"][..], "[possible values: auto, exact, gated, approximate, theorem1-ryser]"),
-        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--association", "nn"][..], "[possible values: rfs, mld]"),
-        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--without", "kld,magic"][..], "[possible values: area, proposal, augmented, kld, check]"),
-        (&["simulate", "--scenario", "fig4", "--format", "xml", "--output", "x.mcap"][..], "[possible values: ros2, json]"),
+        (
+            &["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--method", "magic"][..],
+            "[possible values: auto, exact, gated, approximate, theorem1-ryser]",
+        ),
+        (
+            &["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--association", "nn"][..],
+            "[possible values: rfs, mld]",
+        ),
+        (
+            &["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--without", "kld,magic"][..],
+            "[possible values: area, proposal, augmented, kld, check]",
+        ),
+        (
+            &["simulate", "--scenario", "fig4", "--format", "xml", "--output", "x.mcap"][..],
+            "[possible values: ros2, json]",
+        ),
     ] {
         let o = semloc(args);
         let (_, err) = text(&o);
@@ -39,7 +51,9 @@ fn table(stdout: &str) -> Vec<(String, f64)> {
             let mut it = l.split_whitespace();
             let name = it.next()?.to_string();
             let value: f64 = it.next()?.parse().ok()?;
-            ["auto", "exact", "gated", "approximate", "theorem1-ryser"].contains(&name.as_str()).then_some((name, value))
+            ["auto", "exact", "gated", "approximate", "theorem1-ryser"]
+                .contains(&name.as_str())
+                .then_some((name, value))
         })
         .collect()
 }
@@ -79,9 +93,18 @@ fn bad_input_gives_clear_errors() {
         (&["likelihood", "--map", "maps/missing.json", "--pose", "0,0,0"], "maps/missing.json: cannot read"),
         (&["likelihood", "--map", "maps/demo.json", "--pose", "0,0"], "expected X,Y,YAW_DEG"),
         (&["likelihood", "--map", "maps/demo.json", "--pose", "0,a,0"], "Y \"a\" is not a number"),
-        (&["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--detection", "sofa:0.5:3"], "unknown class \"sofa\""),
-        (&["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--detection", "door:0.5:80"], "outside the field of view"),
-        (&["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--detection", "door:5:3"], "outside the score range"),
+        (
+            &["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--detection", "sofa:0.5:3"],
+            "unknown class \"sofa\"",
+        ),
+        (
+            &["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--detection", "door:0.5:80"],
+            "outside the field of view",
+        ),
+        (
+            &["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--detection", "door:5:3"],
+            "outside the score range",
+        ),
         (&["likelihood", "--map", "maps/demo.json", "--pose", "0,0,0", "--clutter-rate", "-1"], "clutter.rate"),
         (&["likelihood", "--map", "Cargo.toml", "--pose", "0,0,0"], "Cargo.toml: invalid map JSON"),
     ];
@@ -112,7 +135,10 @@ fn inspect_lists_channels_counts_rates_and_roles() {
     assert!((rate - 50.0).abs() < 1.0, "the Jackal IMU runs at about 50 Hz: {rate}");
     assert_eq!(cols[7], "imu");
     let odom = out.lines().find(|l| l.contains("/jackal_velocity_controller/odom")).unwrap();
-    assert!(odom.contains("nav_msgs/msg/Odometry") && odom.contains(" 3060 ") && odom.trim_end().ends_with("odometry"), "{odom}");
+    assert!(
+        odom.contains("nav_msgs/msg/Odometry") && odom.contains(" 3060 ") && odom.trim_end().ends_with("odometry"),
+        "{odom}"
+    );
 
     let o = semloc(&["inspect", &third_party_arg("rosbags-rs_test_bag_mcap.mcap")]);
     let (out, _) = text(&o);
@@ -120,7 +146,11 @@ fn inspect_lists_channels_counts_rates_and_roles() {
     let roles = out.lines().filter(|l| !l.contains("none (") && l.contains("/test/") && l.starts_with("  ")).count();
     assert_eq!(roles, 7, "{out}");
     // Then what a replay would use.
-    assert!(out.contains("ground truth: topic /test/geometry_msgs/pose_with_covariance_stamped") && out.contains("transforms: test_frame -> child_frame"), "{out}");
+    assert!(
+        out.contains("ground truth: topic /test/geometry_msgs/pose_with_covariance_stamped")
+            && out.contains("transforms: test_frame -> child_frame"),
+        "{out}"
+    );
     assert!(out.contains("none (type std_msgs/msg/String has no role)") || out.contains("has no role"), "{out}");
 
     let o = semloc(&["inspect", &third_party_arg("rosbag2_wrong_rmw_test_0.mcap")]);
@@ -152,11 +182,17 @@ fn inspect_reports_every_shipped_recording() {
             ("/detections", "vision_msgs/msg/Detection2DArray", frames, "1.00", "detections"),
         ];
         for (topic, schema, count, rate, role) in expect {
-            let line = out.lines().find(|l| l.split_whitespace().nth(1) == Some(topic)).unwrap_or_else(|| panic!("{path}: no {topic}"));
+            let line = out
+                .lines()
+                .find(|l| l.split_whitespace().nth(1) == Some(topic))
+                .unwrap_or_else(|| panic!("{path}: no {topic}"));
             let cols: Vec<&str> = line.split_whitespace().collect();
             assert_eq!(cols[2..8], [schema, "cdr", "ros2msg", &count.to_string(), rate, role], "{path}: {line}");
         }
-        assert!(out.lines().any(|l| l.contains("/camera/camera_info") && l.trim_end().ends_with("camera-info")), "{out}");
+        assert!(
+            out.lines().any(|l| l.contains("/camera/camera_info") && l.trim_end().ends_with("camera-info")),
+            "{out}"
+        );
     }
 }
 
@@ -168,7 +204,16 @@ fn simulate_writes_json_and_ros2_recordings_with_their_map() {
         let rec = dir.join(format!("fig4-{format}.mcap"));
         let map = dir.join("fig4.json");
         let o = semloc(&[
-            "simulate", "--scenario", "fig4", "--frames", "5", "--format", format, "--output", rec.to_str().unwrap(), "--map-output",
+            "simulate",
+            "--scenario",
+            "fig4",
+            "--frames",
+            "5",
+            "--format",
+            format,
+            "--output",
+            rec.to_str().unwrap(),
+            "--map-output",
             map.to_str().unwrap(),
         ]);
         let (out, err) = text(&o);
@@ -204,8 +249,14 @@ fn bad_recordings_give_errors_naming_the_file_and_topic() {
     let cases: Vec<(Vec<String>, &str)> = vec![
         (vec!["inspect".into(), truncated.to_string_lossy().into()], "truncated.mcap: cannot read the summary"),
         (vec!["inspect".into(), corrupt_path.to_string_lossy().into()], "corrupt.mcap: chunk at byte"),
-        (vec!["inspect".into(), "recordings/hallway.mcap".into(), "--imu-topic".into(), "/amcl_pose".into()], "topic /amcl_pose has type geometry_msgs/msg/PoseWithCovarianceStamped"),
-        (vec!["inspect".into(), "recordings/hallway.mcap".into(), "--detections-topic".into(), "/nope".into()], "--detections-topic /nope: no such topic"),
+        (
+            vec!["inspect".into(), "recordings/hallway.mcap".into(), "--imu-topic".into(), "/amcl_pose".into()],
+            "topic /amcl_pose has type geometry_msgs/msg/PoseWithCovarianceStamped",
+        ),
+        (
+            vec!["inspect".into(), "recordings/hallway.mcap".into(), "--detections-topic".into(), "/nope".into()],
+            "--detections-topic /nope: no such topic",
+        ),
         (vec!["inspect".into(), "missing.mcap".into()], "missing.mcap: cannot read"),
     ];
     for (args, expected) in cases {
@@ -271,9 +322,17 @@ fn inspect_tables_match_the_reference_reader_on_every_third_party_file() {
         assert!(out.contains(&format!("channels: {}", expected.len())), "{name}: {out}");
         for ch in &expected {
             let id = ch["id"].as_u64().unwrap().to_string();
-            let line = out.lines().find(|l| l.split_whitespace().next() == Some(id.as_str())).unwrap_or_else(|| panic!("{name}: channel {id}"));
+            let line = out
+                .lines()
+                .find(|l| l.split_whitespace().next() == Some(id.as_str()))
+                .unwrap_or_else(|| panic!("{name}: channel {id}"));
             let cols: Vec<&str> = line.split_whitespace().collect();
-            let want = [ch["topic"].as_str().unwrap(), ch["schema"].as_str().unwrap(), ch["encoding"].as_str().unwrap(), ch["schema_encoding"].as_str().unwrap()];
+            let want = [
+                ch["topic"].as_str().unwrap(),
+                ch["schema"].as_str().unwrap(),
+                ch["encoding"].as_str().unwrap(),
+                ch["schema_encoding"].as_str().unwrap(),
+            ];
             assert_eq!(cols[1..5], want, "{name}: {line}");
             assert_eq!(cols[5], ch["count"].as_u64().unwrap().to_string(), "{name}: {line}");
         }
@@ -291,7 +350,12 @@ fn inspect_shows_an_ambiguous_role_instead_of_failing() {
         for (k, (topic, schema)) in [("/imu1", sid), ("/imu2", sid), ("/wheels", enc)].into_iter().enumerate() {
             let ch = w.add_channel(schema, topic, "json", &Default::default()).unwrap();
             let body = if schema == sid { r#"{"yaw_rate_rad_s": 0.1}"# } else { r#"{"left_rad": 0, "right_rad": 0}"# };
-            let h = mcap::records::MessageHeader { channel_id: ch, sequence: k as u32, log_time: k as u64, publish_time: k as u64 };
+            let h = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: k as u32,
+                log_time: k as u64,
+                publish_time: k as u64,
+            };
             w.write_to_known_channel(&h, body.as_bytes()).unwrap();
         }
         w.finish().unwrap();

@@ -15,7 +15,9 @@ use semloc::sim::{SimParams, SimRun, random_map, simulate, square_tour};
 pub fn fig4_run(seed: u64, frames: usize) -> (SensorModel, SimRun) {
     let model = SensorModel::new(SensorModelParams::default()).unwrap();
     let map = random_map(model.classes(), 45, 25.0, seed).unwrap();
-    let run = simulate(&model, &map, Pose2::new(3.0, 3.0, 0.0), &square_tour(25.0), 3, frames, &SimParams::default(), seed).unwrap();
+    let run =
+        simulate(&model, &map, Pose2::new(3.0, 3.0, 0.0), &square_tour(25.0), 3, frames, &SimParams::default(), seed)
+            .unwrap();
     (model, run)
 }
 
@@ -26,7 +28,12 @@ pub fn errors(report: &StepReport, truth: &Pose2) -> (f64, f64) {
 }
 
 /// Runs the filter over every camera frame; returns each step's report and the true pose.
-pub fn run_filter(model: &SensorModel, run: &SimRun, params: FilterParams, init: Initialisation) -> Vec<(StepReport, Pose2)> {
+pub fn run_filter(
+    model: &SensorModel,
+    run: &SimRun,
+    params: FilterParams,
+    init: Initialisation,
+) -> Vec<(StepReport, Pose2)> {
     run_filter_to_end(model, run, params, init).0
 }
 
@@ -62,7 +69,11 @@ pub fn last_half_errors(steps: &[(StepReport, Pose2)]) -> (f64, f64, f64, f64) {
 
 /// Runs the `semloc` binary in the crate root.
 pub fn semloc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_semloc")).args(args).current_dir(env!("CARGO_MANIFEST_DIR")).output().expect("run semloc")
+    Command::new(env!("CARGO_BIN_EXE_semloc"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run semloc")
 }
 
 /// `(stdout, stderr)` as text.
@@ -79,7 +90,8 @@ pub fn third_party(name: &str) -> PathBuf {
 
 /// The pinned Python of the test virtualenv (set by `scripts/test`).
 pub fn python() -> String {
-    std::env::var("SEMLOC_PYTHON").expect("SEMLOC_PYTHON is not set: run the tests with scripts/test, which creates the pinned virtualenv")
+    std::env::var("SEMLOC_PYTHON")
+        .expect("SEMLOC_PYTHON is not set: run the tests with scripts/test, which creates the pinned virtualenv")
 }
 
 /// A script of `tests/e2e/oracle/`.

@@ -69,7 +69,10 @@ fn shards_merged_equal_the_unsharded_run() {
     let o = semloc(&args);
     assert!(o.status.success(), "{}", text(&o).1);
     assert_eq!(cells(&merged), cells(&whole));
-    assert_eq!(std::fs::read_to_string(merged.join("table.md")).unwrap().lines().count(), std::fs::read_to_string(whole.join("table.md")).unwrap().lines().count());
+    assert_eq!(
+        std::fs::read_to_string(merged.join("table.md")).unwrap().lines().count(),
+        std::fs::read_to_string(whole.join("table.md")).unwrap().lines().count()
+    );
     // A missing shard is an error, and so is a bad slice.
     let o = semloc(&["eval", "merge", &inputs[0], &inputs[1], "--output-dir", s(&artifact("eval-incomplete"))]);
     assert_eq!(o.status.code(), Some(1));
@@ -83,39 +86,77 @@ fn shards_merged_equal_the_unsharded_run() {
 fn the_sim_to_real_study_puts_the_plain_reference_beside_the_default() {
     let dir = artifact("eval-realistic");
     let page = dir.join("sim-to-real.md");
-    let o = semloc(&["eval", "--skip-table1", "--realistic-seeds", "1", "--frames", "40", "--output-dir", s(&dir), "--results-md", s(&page)]);
+    let o = semloc(&[
+        "eval",
+        "--skip-table1",
+        "--realistic-seeds",
+        "1",
+        "--frames",
+        "40",
+        "--output-dir",
+        s(&dir),
+        "--results-md",
+        s(&page),
+    ]);
     assert!(o.status.success(), "{}", text(&o).1);
     let cells = cells(&dir);
     assert_eq!(cells.len(), 6 * 4, "6 scenarios x (default, reference) x (local, global)");
     let md = std::fs::read_to_string(&page).unwrap();
     assert!(md.contains("## Sim to real"), "{md}");
     for scenario in ["hallway", "fig4-realistic", "office-realistic"] {
-        for (start, filter) in [("local", "adaptive"), ("local", "plain reference"), ("global", "adaptive"), ("global", "plain reference")] {
+        for (start, filter) in
+            [("local", "adaptive"), ("local", "plain reference"), ("global", "adaptive"), ("global", "plain reference")]
+        {
             assert!(md.contains(&format!("| {scenario} | {start} | {filter} |")), "{scenario} {start} {filter}: {md}");
         }
     }
     // The reference runs its own particle count and the weighted mean.
-    assert!(cells.iter().any(|c| c["cell"]["column"]["filter"] == "reference" && c["cell"]["column"]["particles"] == 5000 && c["mean_particles"] == 5000.0));
+    assert!(cells.iter().any(|c| c["cell"]["column"]["filter"] == "reference"
+        && c["cell"]["column"]["particles"] == 5000
+        && c["mean_particles"] == 5000.0));
 }
 
 #[test]
 fn the_mapping_study_scores_maps_replays_them_and_detects_changes() {
     let dir = artifact("eval-mapping");
-    let o = semloc(&["eval", "mapping", "--scenarios", "hallway,office-realistic", "--seeds", "1", "--frames", "120", "--output-dir", s(&dir)]);
+    let o = semloc(&[
+        "eval",
+        "mapping",
+        "--scenarios",
+        "hallway,office-realistic",
+        "--seeds",
+        "1",
+        "--frames",
+        "120",
+        "--output-dir",
+        s(&dir),
+    ]);
     let (out, err) = text(&o);
     assert!(o.status.success(), "{err}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
     let results = v["results"].as_array().unwrap();
     assert_eq!(results.len(), 2);
     for r in results {
         let score = &r["score"];
         assert!(score["eligible"].as_u64().unwrap() >= 5 && score["recalled"].as_u64().unwrap() >= 3, "{score}");
-        assert_eq!(r["replays"].as_array().unwrap().len(), 3 * 2, "(default, without proposals, reference) x (local, global)");
+        assert_eq!(
+            r["replays"].as_array().unwrap().len(),
+            3 * 2,
+            "(default, without proposals, reference) x (local, global)"
+        );
         let change = &r["change"];
         assert_eq!((change["moved"].as_array().unwrap().len(), change["removed"].as_array().unwrap().len()), (3, 2));
-        assert!(r["known_association_errors_m"].as_array().unwrap().len() == score["eligible"].as_u64().unwrap() as usize);
+        assert!(
+            r["known_association_errors_m"].as_array().unwrap().len() == score["eligible"].as_u64().unwrap() as usize
+        );
     }
-    for header in ["| hallway | 1 |", "| office-realistic |", "local RMSE after convergence", "seeds with all 5 changes and nothing else"] {
+    for header in [
+        "| hallway | 1 |",
+        "| office-realistic |",
+        "local RMSE after convergence",
+        "seeds with all 5 changes and nothing else",
+    ] {
         assert!(out.contains(header), "{header}: {out}");
     }
     let e = text(&semloc(&["eval", "mapping", "--scenarios", "nowhere", "--output-dir", s(&dir)])).1;

@@ -3,13 +3,13 @@
 //! 2 classes, clutter 2, paper sensor constants, 300 camera frames, 5000 particles.
 
 use super::common::{errors, fig4_run, last_half_errors, run_filter, run_filter_to_end};
-use semloc::filter::{Association, FilterParams, Initialisation, StepReport};
-use semloc::geometry::Pose2;
-use semloc::model::{SensorModel, SensorModelParams};
 use semloc::eval::{Cell, Column, Filter, KIDNAP, run_cell};
-use semloc::filter::{Association as Assoc, Init};
 use semloc::filter::DEFAULT_PARTICLES;
+use semloc::filter::{Association, FilterParams, Initialisation, StepReport};
+use semloc::filter::{Association as Assoc, Init};
+use semloc::geometry::Pose2;
 use semloc::likelihood::LikelihoodMethod;
+use semloc::model::{SensorModel, SensorModelParams};
 use semloc::sim::{SimParams, random_map, simulate, square_tour};
 
 const KIDNAP_SCENARIO: &str = KIDNAP.0;
@@ -24,7 +24,8 @@ fn rfs_global_converges_and_mld_global_does_worse() {
     // Seeds 1-6 were looked at while choosing the motion-noise defaults; 7 and 8 were not.
     for seed in [1u64, 2, 3, 7, 8] {
         let (model, run) = fig4_run(seed, FRAMES);
-        let rfs = run_filter(&model, &run, FilterParams { seed, ..FilterParams::plain(PARTICLES) }, Initialisation::Global);
+        let rfs =
+            run_filter(&model, &run, FilterParams { seed, ..FilterParams::plain(PARTICLES) }, Initialisation::Global);
         let (pe, oe, _, _) = last_half_errors(&rfs);
         eprintln!("seed {seed}: RFS(G) last-half mean errors {pe:.3} m, {oe:.2} deg");
         // Acceptance: position under 1 m and heading under 10 deg over the last half.
@@ -83,8 +84,18 @@ fn augmented_mcl_recovers_from_a_kidnapped_robot() {
         let start = Pose2::new(3.0, 3.0, 0.0);
         let sim = SimParams { kidnap: Some((60, Pose2::new(5.0, 20.0, -1.0))), ..SimParams::default() };
         let run = simulate(&model, &map, start, &square_tour(25.0), 3, 240, &sim, seed).unwrap();
-        let plain = run_filter(&model, &run, FilterParams { seed, ..FilterParams::plain(PARTICLES) }, Initialisation::local(start));
-        let recovering = run_filter(&model, &run, FilterParams { seed, ..FilterParams::with_recovery(PARTICLES) }, Initialisation::local(start));
+        let plain = run_filter(
+            &model,
+            &run,
+            FilterParams { seed, ..FilterParams::plain(PARTICLES) },
+            Initialisation::local(start),
+        );
+        let recovering = run_filter(
+            &model,
+            &run,
+            FilterParams { seed, ..FilterParams::with_recovery(PARTICLES) },
+            Initialisation::local(start),
+        );
         // Frame 60 is index 59: compare the mean error over frames 11..=58.
         let before = |s: &[(StepReport, Pose2)]| s[10..58].iter().map(|(r, t)| errors(r, t).0).sum::<f64>() / 48.0;
         let (bp, br) = (before(&plain), before(&recovering));
@@ -92,7 +103,9 @@ fn augmented_mcl_recovers_from_a_kidnapped_robot() {
         let (pp, _, _, _) = last_half_errors(&plain);
         let (rp, ro, _, _) = last_half_errors(&recovering);
         let injected: usize = recovering.iter().map(|(r, _)| r.injected).sum();
-        eprintln!("seed {seed}: before {bp:.2} / {br:.2} m; kidnapped: plain {pp:.2} m; augmented {rp:.2} m {ro:.2} deg, {injected} particles injected");
+        eprintln!(
+            "seed {seed}: before {bp:.2} / {br:.2} m; kidnapped: plain {pp:.2} m; augmented {rp:.2} m {ro:.2} deg, {injected} particles injected"
+        );
         assert!(injected > 0, "seed {seed}: augmented MCL injected nothing");
         assert!(pp > 2.0, "seed {seed}: the plain filter should stay lost after the kidnapping ({pp} m)");
         recovered += usize::from(rp < 1.0 && ro < 10.0);
@@ -118,22 +131,38 @@ fn the_default_filter_notices_a_kidnapping_and_relocalizes() {
             "seed {seed}: self-converged at {:?}, no longer converged at {:?}, lost at {:?}, re-converged {:?} s after the kidnapping, mean particles {:.0}",
             r.self_converged_frame, r.unconverged_frames, r.lost_frames, r.reconverged_after_s, r.mean_particles
         );
-        assert!(r.self_converged_frame.is_some_and(|f| f < KIDNAP_FRAME as u64), "seed {seed}: never reported converged before the kidnapping");
+        assert!(
+            r.self_converged_frame.is_some_and(|f| f < KIDNAP_FRAME as u64),
+            "seed {seed}: never reported converged before the kidnapping"
+        );
         let left = left.unwrap_or_else(|| panic!("seed {seed}: still reported itself converged after the kidnapping"));
         assert!(left <= KIDNAP_FRAME as u64 + 60, "seed {seed}: stopped reporting converged only at frame {left}");
-        let back = r.reconverged_after_s.unwrap_or_else(|| panic!("seed {seed}: did not re-localize after the kidnapping"));
+        let back =
+            r.reconverged_after_s.unwrap_or_else(|| panic!("seed {seed}: did not re-localize after the kidnapping"));
         reconverged_within_60_s += usize::from(back <= 60.0);
         // Before the kidnapping (tracking), the check's false alarms are
         // rare (the sim-to-real study: under 1 per 1,000 frames); the
         // explorers re-localise, often before the report.
         false_lost += r.lost_frames.iter().filter(|f| **f < KIDNAP_FRAME as u64).count();
         // KLD sampling: fewer particles than the budget on average (tracking most of the run).
-        assert!(r.mean_particles < 0.8 * DEFAULT_PARTICLES as f64, "seed {seed}: {} particles on average", r.mean_particles);
+        assert!(
+            r.mean_particles < 0.8 * DEFAULT_PARTICLES as f64,
+            "seed {seed}: {} particles on average",
+            r.mean_particles
+        );
         let p = run_cell(&cell(seed, Filter::Plain), Some(KIDNAP_FRAMES), LikelihoodMethod::Auto).unwrap();
         eprintln!("seed {seed}: plain re-converged {:?} s after the kidnapping", p.reconverged_after_s);
         plain_reconverged += usize::from(p.reconverged_after_s.is_some_and(|t| t <= r.reconverged_after_s.unwrap()));
     }
     assert!(plain_reconverged <= 1, "the plain filter re-localized as fast in {plain_reconverged} of 4 seeds");
-    assert_eq!(false_lost, 0, "{false_lost} lost reports in 4 x {} frames of tracking before the kidnapping", KIDNAP_FRAME - 1);
-    assert!(reconverged_within_60_s >= 3, "re-converged within 60 s of the kidnapping in {reconverged_within_60_s} of 4 seeds");
+    assert_eq!(
+        false_lost,
+        0,
+        "{false_lost} lost reports in 4 x {} frames of tracking before the kidnapping",
+        KIDNAP_FRAME - 1
+    );
+    assert!(
+        reconverged_within_60_s >= 3,
+        "re-converged within 60 s of the kidnapping in {reconverged_within_60_s} of 4 seeds"
+    );
 }

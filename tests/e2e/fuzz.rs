@@ -40,7 +40,10 @@ struct Seeds {
 }
 
 fn seeds(dir: &Path) -> Seeds {
-    let mut paths: Vec<PathBuf> = ["rosbags-rs_test_bag_mcap.mcap", "rosbag2_cdr_test_0.mcap", "rosbag2_talker.mcap"].iter().map(|n| third_party(n)).collect();
+    let mut paths: Vec<PathBuf> = ["rosbags-rs_test_bag_mcap.mcap", "rosbag2_cdr_test_0.mcap", "rosbag2_talker.mcap"]
+        .iter()
+        .map(|n| third_party(n))
+        .collect();
     for (name, flags) in [
         ("plain", vec![]),
         ("json", vec!["--format", "json"]),
@@ -100,7 +103,9 @@ fn mutate(data: &[u8], rng: &mut ChaCha8Rng, other: &[u8]) -> Vec<u8> {
             }
             3 if n >= 8 => {
                 let k = rng.random_range(0..n - 7);
-                d[k..k + 8].copy_from_slice(&[f64::NAN, f64::INFINITY, -0.0, 1e308, f64::MIN_POSITIVE][rng.random_range(0..5)].to_le_bytes());
+                d[k..k + 8].copy_from_slice(
+                    &[f64::NAN, f64::INFINITY, -0.0, 1e308, f64::MIN_POSITIVE][rng.random_range(0..5)].to_le_bytes(),
+                );
             }
             4 => {
                 let k = rng.random_range(0..=n);
@@ -175,14 +180,21 @@ const FUZZ_THREAD: &str = "semloc-fuzz";
 #[test]
 fn fuzz_the_decoders_for_a_bounded_time_without_a_panic() {
     let env = |k: &str, d: u64| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
-    let (seconds, max_execs, seed) = (env("SEMLOC_FUZZ_SECONDS", 20), env("SEMLOC_FUZZ_EXECS", u64::MAX), env("SEMLOC_FUZZ_SEED", 1));
+    let (seconds, max_execs, seed) =
+        (env("SEMLOC_FUZZ_SECONDS", 20), env("SEMLOC_FUZZ_EXECS", u64::MAX), env("SEMLOC_FUZZ_SEED", 1));
     let dir = std::env::temp_dir().join(format!("semloc-fuzz-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let seeds = seeds(&dir);
     let scratch = dir.join("mutated.mcap");
     if let Ok(only) = std::env::var("SEMLOC_FUZZ_ONLY") {
         // One execution, uncaught: its panic prints with a backtrace.
-        exec(&seeds, only.parse().expect("SEMLOC_FUZZ_ONLY is an execution index"), seed, &scratch, &mut Counts::default());
+        exec(
+            &seeds,
+            only.parse().expect("SEMLOC_FUZZ_ONLY is an execution index"),
+            seed,
+            &scratch,
+            &mut Counts::default(),
+        );
         return;
     }
     // Panics in the fuzzing thread are caught and collected (their messages
@@ -201,7 +213,9 @@ fn fuzz_the_decoders_for_a_bounded_time_without_a_panic() {
             let mut panics = Vec::new();
             let mut index = 0u64;
             while index < max_execs && started.elapsed() < Duration::from_secs(seconds) {
-                if std::panic::catch_unwind(AssertUnwindSafe(|| exec(&seeds, index, seed, &scratch, &mut counts))).is_err() {
+                if std::panic::catch_unwind(AssertUnwindSafe(|| exec(&seeds, index, seed, &scratch, &mut counts)))
+                    .is_err()
+                {
                     panics.push(index);
                 }
                 index += 1;
@@ -212,7 +226,15 @@ fn fuzz_the_decoders_for_a_bounded_time_without_a_panic() {
         .join()
         .unwrap();
     let started = Instant::now() - elapsed;
-    println!("fuzz: {index} executions in {:.1} s (seed {seed}): {counts:?}; {} panics", started.elapsed().as_secs_f64(), panics.len());
-    assert!(panics.is_empty(), "panics at executions {:?} (replay one with SEMLOC_FUZZ_SEED={seed} SEMLOC_FUZZ_ONLY=index)", &panics[..panics.len().min(20)]);
+    println!(
+        "fuzz: {index} executions in {:.1} s (seed {seed}): {counts:?}; {} panics",
+        started.elapsed().as_secs_f64(),
+        panics.len()
+    );
+    assert!(
+        panics.is_empty(),
+        "panics at executions {:?} (replay one with SEMLOC_FUZZ_SEED={seed} SEMLOC_FUZZ_ONLY=index)",
+        &panics[..panics.len().min(20)]
+    );
     assert!(counts.mcap > 0 && counts.message > 0 && counts.text > 0, "{counts:?}");
 }

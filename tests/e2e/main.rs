@@ -11,7 +11,7 @@ mod eval;
 mod filter;
 mod fuzz;
 mod map;
-mod recordings;
 mod real_bags;
+mod recordings;
 mod replay;
 mod third_party;

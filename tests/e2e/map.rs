@@ -40,26 +40,49 @@ fn score(summary: &serde_json::Value) -> (f64, f64, f64) {
 }
 
 fn rmse_after_convergence(summary: &serde_json::Value) -> f64 {
-    summary["position_error_m"]["after_convergence"]["rmse"].as_f64().unwrap_or_else(|| panic!("no RMSE after convergence in {summary}"))
+    summary["position_error_m"]["after_convergence"]["rmse"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no RMSE after convergence in {summary}"))
 }
 
 #[test]
 fn maps_the_hallway_and_localizes_with_the_map() {
     let d = dir("hallway");
-    let (map, plot, rrd, summary) = (d.join("built.json"), d.join("built.png"), d.join("built.rrd"), d.join("summary.json"));
+    let (map, plot, rrd, summary) =
+        (d.join("built.json"), d.join("built.png"), d.join("built.rrd"), d.join("summary.json"));
     let out = run_ok(&[
-        "map", "recordings/hallway.mcap", "--true-map", "maps/hallway.json", "--output", s(&map), "--plot", s(&plot), "--rrd", s(&rrd), "--summary", s(&summary),
-        "--free-space-radius-m", "1.5", "--quiet",
+        "map",
+        "recordings/hallway.mcap",
+        "--true-map",
+        "maps/hallway.json",
+        "--output",
+        s(&map),
+        "--plot",
+        s(&plot),
+        "--rrd",
+        s(&rrd),
+        "--summary",
+        s(&summary),
+        "--free-space-radius-m",
+        "1.5",
+        "--quiet",
     ]);
     assert!(out.contains("wrote") && out.contains("landmarks"), "{out}");
     let sm = read_json(&summary);
     let (recall, spurious, median) = score(&sm);
-    assert!(recall >= 0.9 && spurious <= 0.1 && median <= 0.2, "recall {recall}, spurious {spurious}, median {median} m: {out}");
+    assert!(
+        recall >= 0.9 && spurious <= 0.1 && median <= 0.2,
+        "recall {recall}, spurious {spurious}, median {median} m: {out}"
+    );
     // The maps/ format, with each landmark's covariance and detection count, bounds and free space.
     let m = read_json(&map);
     let landmarks = m["landmarks"].as_array().unwrap();
     assert!(landmarks.len() >= 25, "{} landmarks", landmarks.len());
-    assert!(landmarks.iter().all(|l| l["covariance_m2"][0][0].as_f64().unwrap() > 0.0 && l["detections"].as_f64().unwrap() >= 3.0));
+    assert!(
+        landmarks
+            .iter()
+            .all(|l| l["covariance_m2"][0][0].as_f64().unwrap() > 0.0 && l["detections"].as_f64().unwrap() >= 3.0)
+    );
     assert!(m["bounds"]["min"][0].as_f64().unwrap() < -5.0 && !m["free_space"].as_array().unwrap().is_empty());
     // Replayed with the built map it localizes about as well as with the true
     // one, by the default without its detection-driven proposals (with them,
@@ -67,10 +90,25 @@ fn maps_the_hallway_and_localizes_with_the_map() {
     // away: docs/mapping.md, "Replaying with a built map").
     let (with_built, with_true) = (d.join("replay-built.json"), d.join("replay-true.json"));
     for (m, out) in [(&map, &with_built), (&PathBuf::from("maps/hallway.json"), &with_true)] {
-        run_ok(&["replay", "recordings/hallway.mcap", "--map", s(m), "--without", "proposal", "--no-rrd", "--quiet", "--summary", s(out)]);
+        run_ok(&[
+            "replay",
+            "recordings/hallway.mcap",
+            "--map",
+            s(m),
+            "--without",
+            "proposal",
+            "--no-rrd",
+            "--quiet",
+            "--summary",
+            s(out),
+        ]);
     }
-    let (built, truth) = (rmse_after_convergence(&read_json(&with_built)), rmse_after_convergence(&read_json(&with_true)));
-    assert!(built <= 1.5 * truth + 0.05, "RMSE after convergence {built} m with the built map, {truth} m with the true one");
+    let (built, truth) =
+        (rmse_after_convergence(&read_json(&with_built)), rmse_after_convergence(&read_json(&with_true)));
+    assert!(
+        built <= 1.5 * truth + 0.05,
+        "RMSE after convergence {built} m with the built map, {truth} m with the true one"
+    );
     // The pinned Rerun CLI reads the .rrd; the rays, landmarks and rounds are in it.
     let (ok, _, err) = super::replay::rerun_cli(&["rrd", "verify", s(&rrd)]);
     assert!(ok, "rerun rrd verify: {err}");
@@ -96,7 +134,17 @@ fn reports_what_changed_against_a_prior_map() {
     landmarks.push(serde_json::json!({ "id": 100, "class": "door", "x": 27.5, "y": 6.5 }));
     let (prior_path, map, summary) = (d.join("prior.json"), d.join("updated.json"), d.join("summary.json"));
     std::fs::write(&prior_path, serde_json::to_string(&prior).unwrap()).unwrap();
-    let out = run_ok(&["map", "recordings/hallway.mcap", "--prior-map", s(&prior_path), "--output", s(&map), "--summary", s(&summary), "--quiet"]);
+    let out = run_ok(&[
+        "map",
+        "recordings/hallway.mcap",
+        "--prior-map",
+        s(&prior_path),
+        "--output",
+        s(&map),
+        "--summary",
+        s(&summary),
+        "--quiet",
+    ]);
     let changes: Vec<(String, u64)> = read_json(&summary)["changes"]
         .as_array()
         .unwrap()
@@ -123,9 +171,22 @@ fn maps_a_realistic_recording() {
     // Wheels, gyro, stamps, a drifting late ground truth and a detector unlike the model.
     let d = dir("realistic");
     let summary = d.join("summary.json");
-    run_ok(&["map", "recordings/hallway-realistic.mcap", "--true-map", "maps/hallway.json", "--output", s(&d.join("m.json")), "--summary", s(&summary), "--quiet"]);
+    run_ok(&[
+        "map",
+        "recordings/hallway-realistic.mcap",
+        "--true-map",
+        "maps/hallway.json",
+        "--output",
+        s(&d.join("m.json")),
+        "--summary",
+        s(&summary),
+        "--quiet",
+    ]);
     let (recall, spurious, median) = score(&read_json(&summary));
-    assert!(recall >= 0.8 && spurious <= 0.15 && median <= 0.3, "recall {recall}, spurious {spurious}, median {median} m");
+    assert!(
+        recall >= 0.8 && spurious <= 0.15 && median <= 0.3,
+        "recall {recall}, spurious {spurious}, median {median} m"
+    );
 }
 
 #[test]
@@ -162,7 +223,19 @@ fn calibrates_an_unknown_sensor_while_mapping() {
     let classes = d.join("classes.json");
     std::fs::write(&classes, r#"{ "classes": ["door", "chair"] }"#).unwrap();
     let (rec, true_map) = (d.join("h.mcap"), d.join("h-map.json"));
-    run_ok(&["simulate", "--scenario", "hallway", "--seed", "4", "--config", s(&truth), "--output", s(&rec), "--map-output", s(&true_map)]);
+    run_ok(&[
+        "simulate",
+        "--scenario",
+        "hallway",
+        "--seed",
+        "4",
+        "--config",
+        s(&truth),
+        "--output",
+        s(&rec),
+        "--map-output",
+        s(&true_map),
+    ]);
     let (sensor, summary, known) = (d.join("sensor.json"), d.join("summary.json"), d.join("known.json"));
     let built = d.join("m.json");
     let common = ["map", s(&rec), "--true-map", s(&true_map), "--output", s(&built), "--quiet"];
@@ -173,5 +246,8 @@ fn calibrates_an_unknown_sensor_while_mapping() {
     let rate = fitted["clutter"]["rate"].as_f64().unwrap();
     assert!((sigma - 3.0).abs() < 0.6 && (rate - 2.0).abs() < 0.5, "{fitted}");
     let (calibrated, with_truth) = (score(&read_json(&summary)), score(&read_json(&known)));
-    assert!(calibrated.0 >= with_truth.0 - 0.07 && calibrated.2 <= with_truth.2 + 0.05, "calibrated {calibrated:?}, known sensor {with_truth:?}");
+    assert!(
+        calibrated.0 >= with_truth.0 - 0.07 && calibrated.2 <= with_truth.2 + 0.05,
+        "calibrated {calibrated:?}, known sensor {with_truth:?}"
+    );
 }

@@ -22,7 +22,19 @@ fn dir(name: &str) -> PathBuf {
 fn simulate(d: &Path, name: &str, frames: usize, extra: &[&str]) -> (PathBuf, PathBuf) {
     let (rec, map) = (d.join(format!("{name}.mcap")), d.join("hallway.json"));
     let frames = frames.to_string();
-    let mut args = vec!["simulate", "--scenario", "hallway", "--seed", "1", "--frames", &frames, "--output", s(&rec), "--map-output", s(&map)];
+    let mut args = vec![
+        "simulate",
+        "--scenario",
+        "hallway",
+        "--seed",
+        "1",
+        "--frames",
+        &frames,
+        "--output",
+        s(&rec),
+        "--map-output",
+        s(&map),
+    ];
     args.extend(extra);
     let o = semloc(&args);
     assert!(o.status.success(), "{:?}", text(&o));
@@ -32,7 +44,8 @@ fn simulate(d: &Path, name: &str, frames: usize, extra: &[&str]) -> (PathBuf, Pa
 /// Replays to a summary JSON; returns it with the process output.
 fn replay(rec: &Path, map: &Path, extra: &[&str]) -> (Value, std::process::Output) {
     let summary = rec.with_extension(format!("{}.json", extra.len()));
-    let mut args = vec!["replay", s(rec), "--map", s(map), "--no-rrd", "--quiet", "--summary", s(&summary), "--init", "local"];
+    let mut args =
+        vec!["replay", s(rec), "--map", s(map), "--no-rrd", "--quiet", "--summary", s(&summary), "--init", "local"];
     args.extend(extra);
     let o = semloc(&args);
     let v = std::fs::read_to_string(&summary).map(|t| serde_json::from_str(&t).unwrap()).unwrap_or(Value::Null);
@@ -61,7 +74,14 @@ fn same_stats(a: &Value, b: &Value, what: &str) {
             _ => assert_eq!(a, b, "{what}: {path}"),
         }
     }
-    for key in ["frames", "frames_with_ground_truth", "position_error_m", "orientation_error_deg", "convergence_frame", "divergence_frames"] {
+    for key in [
+        "frames",
+        "frames_with_ground_truth",
+        "position_error_m",
+        "orientation_error_deg",
+        "convergence_frame",
+        "divergence_frames",
+    ] {
         close(&a[key], &b[key], key, what);
     }
 }
@@ -80,7 +100,16 @@ fn broken_messages_of_every_kind_are_skipped_and_counted_and_strict_names_the_fi
         ("/imu/data", vec!["not finite", "undecodable"]),
         ("/joint_states", vec!["no wheel joints"]),
         ("/amcl_pose", vec!["not finite"]),
-        ("/detections", vec!["box centre outside the image", "bearing outside the field of view", "unknown class", "no hypothesis", "stamp far from log time"]),
+        (
+            "/detections",
+            vec![
+                "box centre outside the image",
+                "bearing outside the field of view",
+                "unknown class",
+                "no hypothesis",
+                "stamp far from log time",
+            ],
+        ),
     ] {
         let t = &b["messages"][topic];
         for r in reasons {
@@ -94,22 +123,49 @@ fn broken_messages_of_every_kind_are_skipped_and_counted_and_strict_names_the_fi
     assert!((rmse(&b) - rmse(&c)).abs() < 0.03, "{} vs {}", rmse(&b), rmse(&c));
     // Each skip is a WARN line in the .rrd's log (read back by the Rerun CLI).
     let rrd = d.join("broken.rrd");
-    let o = semloc(&["replay", s(&broken), "--map", s(&map), "--output", s(&rrd), "--quiet", "--init", "local", "--particles", "2000"]);
+    let o = semloc(&[
+        "replay",
+        s(&broken),
+        "--map",
+        s(&map),
+        "--output",
+        s(&rrd),
+        "--quiet",
+        "--init",
+        "local",
+        "--particles",
+        "2000",
+    ]);
     assert!(o.status.success(), "{:?}", text(&o));
     let (ok, out, err) = super::replay::rerun_cli(&["rrd", "print", "-vvv", s(&rrd)]);
     assert!(ok, "{err}");
-    for line in ["skipped: topic /imu/data: message at log time", "skipped: topic /detections: message at log time", ", detection #"] {
+    for line in [
+        "skipped: topic /imu/data: message at log time",
+        "skipped: topic /detections: message at log time",
+        ", detection #",
+    ] {
         assert!(out.contains(line), "{line:?} not in the .rrd's log");
     }
     // --strict: the first broken message, by file, topic, log time and field.
     let (_, o) = replay(&broken, &map, &["--strict"]);
     let (_, err) = text(&o);
     assert!(!o.status.success());
-    assert!(err.contains("broken.mcap: topic /") && err.contains("log time") && err.contains("field `") && err.contains("--strict"), "{err}");
+    assert!(
+        err.contains("broken.mcap: topic /")
+            && err.contains("log time")
+            && err.contains("field `")
+            && err.contains("--strict"),
+        "{err}"
+    );
     // A bag that skipped more than the allowed fraction fails (after writing its summary).
     let (v, o) = replay(&broken, &map, &["--max-skipped-fraction", "0.0001"]);
     let (_, err) = text(&o);
-    assert!(!o.status.success() && err.contains("/imu/data skipped 0.0 % of its messages") && err.contains("--max-skipped-fraction 0.0001"), "{err}");
+    assert!(
+        !o.status.success()
+            && err.contains("/imu/data skipped 0.0 % of its messages")
+            && err.contains("--max-skipped-fraction 0.0001"),
+        "{err}"
+    );
     assert!(v["messages"]["/imu/data"]["skipped"].as_u64() == Some(6));
 }
 
@@ -155,7 +211,11 @@ fn ground_truth_on_tf_or_as_odometry_gives_the_statistics_of_amcl_pose() {
     assert!(o.status.success(), "{:?}", text(&o));
     same_stats(&a, &c, "ground truth as Odometry");
     let (out, _) = text(&semloc(&["inspect", s(&tf)]));
-    assert!(out.contains("ground truth: tf (map -> base_link)") && out.contains("transforms: map -> odom, odom -> base_link"), "{out}");
+    assert!(
+        out.contains("ground truth: tf (map -> base_link)")
+            && out.contains("transforms: map -> odom, odom -> base_link"),
+        "{out}"
+    );
     // --ground-truth tf on a recording without the chain names what it saw.
     let (_, o) = replay(&pose, &map, &["--ground-truth", "tf"]);
     let (_, err) = text(&o);
@@ -211,7 +271,12 @@ fn a_camera_off_the_axle_on_tf_static_localizes_as_well_and_ignoring_it_hurts() 
     assert!(rmse(&m) < rmse(&c) * 1.35 + 0.02, "mounted {} vs centred {}", rmse(&m), rmse(&c));
     assert!(rmse(&i) > 1.5 * rmse(&m), "ignoring the mount: {} vs {}", rmse(&i), rmse(&m));
     let (out, _) = text(&semloc(&["inspect", s(&mounted)]));
-    assert!(out.contains("camera mount from /tf_static (base_link -> camera_optical_frame): x 0.300 m, y 0.000 m, yaw 0.00 deg"), "{out}");
+    assert!(
+        out.contains(
+            "camera mount from /tf_static (base_link -> camera_optical_frame): x 0.300 m, y 0.000 m, yaw 0.00 deg"
+        ),
+        "{out}"
+    );
 }
 
 #[test]
@@ -222,7 +287,11 @@ fn a_bag_recorded_on_wall_time_with_simulated_stamps_replays_like_the_original()
     let d = dir("wall");
     let (sim, map) = simulate(&d, "sim", 120, &["--inject-faults", "nan-imu,future-stamp"]);
     let wall = d.join("wall.mcap");
-    let o = std::process::Command::new(python()).arg(oracle_script("relog_wall_clock.py")).args([s(&sim), s(&wall)]).output().unwrap();
+    let o = std::process::Command::new(python())
+        .arg(oracle_script("relog_wall_clock.py"))
+        .args([s(&sim), s(&wall)])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (a, _) = replay(&sim, &map, &[]);
     let (b, o) = replay(&wall, &map, &[]);
@@ -256,14 +325,34 @@ fn a_realistic_recording_departs_from_the_model_and_the_default_tracks_it_as_wel
     assert_eq!(reference["filter"], "reference", "{reference}");
     let (model, _) = replay(&exact, &map, &[]);
     let (a, r, m) = (rmse(&default), rmse(&reference), rmse(&model));
-    eprintln!("RMSE after convergence: realistic default {a:.3} m, plain reference {r:.3} m; the model's own recording {m:.3} m");
+    eprintln!(
+        "RMSE after convergence: realistic default {a:.3} m, plain reference {r:.3} m; the model's own recording {m:.3} m"
+    );
     assert!(m < a, "the mismatch costs accuracy: {m} vs {a}");
-    assert!(a <= 1.1 * r, "the default tracks the realistic recording about as well as the plain reference: {a} vs {r}");
+    assert!(
+        a <= 1.1 * r,
+        "the default tracks the realistic recording about as well as the plain reference: {a} vs {r}"
+    );
     assert!(a < 0.5, "{a}");
     // A realism file changes a preset; a bad one names its field.
     let file = d.join("realism.json");
-    std::fs::write(&file, r#"{"base": "realistic", "gyro_bias_rad_s": 0.0, "detector": {"duplicate_probability": 2}}"#).unwrap();
-    let o = semloc(&["simulate", "--scenario", "hallway", "--frames", "5", "--output", s(&d.join("bad.mcap")), "--realism", s(&file)]);
+    std::fs::write(&file, r#"{"base": "realistic", "gyro_bias_rad_s": 0.0, "detector": {"duplicate_probability": 2}}"#)
+        .unwrap();
+    let o = semloc(&[
+        "simulate",
+        "--scenario",
+        "hallway",
+        "--frames",
+        "5",
+        "--output",
+        s(&d.join("bad.mcap")),
+        "--realism",
+        s(&file),
+    ]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(text(&o).1.contains("realism.json") && text(&o).1.contains("detector.duplicate_probability"), "{}", text(&o).1);
+    assert!(
+        text(&o).1.contains("realism.json") && text(&o).1.contains("detector.duplicate_probability"),
+        "{}",
+        text(&o).1
+    );
 }

@@ -4,14 +4,14 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use super::common::third_party;
 use semloc::geometry::{Pose2, wrap_angle};
 use semloc::io::recording::{MessageEncoding, ReadOptions, Recording};
+use semloc::model::{SensorModel, SensorModelParams};
+use semloc::replay::input::Role;
 use semloc::replay::input::{Camera, Input};
 use semloc::sim::write::{WriteOptions, write_sim_run};
-use semloc::replay::input::Role;
-use semloc::model::{SensorModel, SensorModelParams};
 use semloc::sim::{SensorEvent, SimParams, SimRun, random_map, simulate, square_tour};
-use super::common::third_party;
 
 fn temp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("semloc-rec-{}", std::process::id()));
@@ -22,7 +22,8 @@ fn temp(name: &str) -> PathBuf {
 fn small_run() -> (SensorModel, SimRun) {
     let model = SensorModel::new(SensorModelParams::default()).unwrap();
     let map = random_map(model.classes(), 45, 25.0, 5).unwrap();
-    let run = simulate(&model, &map, Pose2::new(3.0, 3.0, 0.0), &square_tour(25.0), 1, 12, &SimParams::default(), 5).unwrap();
+    let run =
+        simulate(&model, &map, Pose2::new(3.0, 3.0, 0.0), &square_tour(25.0), 1, 12, &SimParams::default(), 5).unwrap();
     (model, run)
 }
 
@@ -35,10 +36,13 @@ fn read_all(path: &Path) -> (Vec<(Role, String)>, Vec<Input>) {
     let mut ordered = rec.inputs_by_stamp(500_000_000).unwrap();
     let by_stamp: Vec<Input> = ordered.by_ref().collect::<Result<_, _>>().unwrap();
     let late = ordered.late();
-    let inputs: Vec<Input> = with_times.into_iter().map(|(t, i)| {
-        assert_eq!(t as i64, i.t_ns());
-        i
-    }).collect();
+    let inputs: Vec<Input> = with_times
+        .into_iter()
+        .map(|(t, i)| {
+            assert_eq!(t as i64, i.t_ns());
+            i
+        })
+        .collect();
     assert_eq!(late, 0);
     assert_eq!(by_stamp, inputs);
     (roles, inputs)
@@ -53,7 +57,9 @@ fn check_round_trip(run: &SimRun, classes: &[String], inputs: &[Input], exact: b
     for (i, e) in inputs.iter().zip(&run.events) {
         assert_eq!(i.t_ns(), e.t_ns());
         match (i, e) {
-            (Input::Imu { yaw_rate_rad_s: a, .. }, SensorEvent::Imu { yaw_rate_rad_s: b, .. }) => assert_eq!(a.to_bits(), b.to_bits()),
+            (Input::Imu { yaw_rate_rad_s: a, .. }, SensorEvent::Imu { yaw_rate_rad_s: b, .. }) => {
+                assert_eq!(a.to_bits(), b.to_bits())
+            }
             (Input::Encoders { left_rad, right_rad, .. }, SensorEvent::Encoders { left_rad: l, right_rad: r, .. }) => {
                 assert_eq!((left_rad.to_bits(), right_rad.to_bits()), (l.to_bits(), r.to_bits()))
             }
@@ -100,7 +106,16 @@ fn ros2_recordings_decode_with_the_reference_tooling() {
     // The Python oracle of tests/e2e/third_party.rs reads what semloc writes.
     let (model, run) = small_run();
     let path = temp("oracle.mcap");
-    write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new(), &WriteOptions::default()).unwrap();
+    write_sim_run(
+        &path,
+        &run,
+        MessageEncoding::Ros2,
+        &Camera::with_fov(model.params().detection.fov_rad),
+        (0.02, 0.01),
+        &BTreeMap::new(),
+        &WriteOptions::default(),
+    )
+    .unwrap();
     let python = super::common::python();
     let script = super::common::oracle_script("ros2_fields.py");
     let out = std::process::Command::new(python).arg(script).arg(&path).output().unwrap();
@@ -113,10 +128,22 @@ fn ros2_recordings_decode_with_the_reference_tooling() {
 fn role_errors_name_the_topic_and_the_fix() {
     let (model, run) = small_run();
     let path = temp("roles.mcap");
-    write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new(), &WriteOptions::default()).unwrap();
+    write_sim_run(
+        &path,
+        &run,
+        MessageEncoding::Ros2,
+        &Camera::with_fov(model.params().detection.fov_rad),
+        (0.02, 0.01),
+        &BTreeMap::new(),
+        &WriteOptions::default(),
+    )
+    .unwrap();
     let rec = Recording::open(&path, &ReadOptions::default()).unwrap();
     let e = rec.require(&[Role::Odometry]).unwrap_err().to_string();
-    assert!(e.contains("roles.mcap") && e.contains("no topic for the odometry role") && e.contains("--odometry-topic"), "{e}");
+    assert!(
+        e.contains("roles.mcap") && e.contains("no topic for the odometry role") && e.contains("--odometry-topic"),
+        "{e}"
+    );
     let wrong = ReadOptions { topics: BTreeMap::from([(Role::Imu, "/amcl_pose".to_string())]), ..Default::default() };
     let e = Recording::open(&path, &wrong).err().unwrap().to_string();
     assert!(e.contains("topic /amcl_pose has type geometry_msgs/msg/PoseWithCovarianceStamped"), "{e}");
@@ -129,7 +156,10 @@ fn role_errors_name_the_topic_and_the_fix() {
     assert!(!inputs.iter().any(|i| matches!(i, Input::Encoders { .. })));
     let skips = rec.skips();
     let t = &skips.borrow().topics["/joint_states"];
-    assert_eq!(t.skipped_messages, run.events.iter().filter(|e| matches!(e, SensorEvent::Encoders { .. })).count() as u64);
+    assert_eq!(
+        t.skipped_messages,
+        run.events.iter().filter(|e| matches!(e, SensorEvent::Encoders { .. })).count() as u64
+    );
     let (_, why) = &t.reasons["no wheel joints"];
     assert!(why.contains("\"l\""), "{why}");
     let wrong_rmw = third_party("rosbag2_wrong_rmw_test_0.mcap");
@@ -141,7 +171,16 @@ fn role_errors_name_the_topic_and_the_fix() {
 #[test]
 fn shipped_recordings_are_what_their_readme_command_makes() {
     use semloc::sim::scenarios::scenario;
-    for (name, seed) in [("hallway", 1u64), ("fig4", 1), ("fig5", 1), ("fig9", 1), ("office", 1), ("hallway-realistic", 1), ("fig4-realistic", 1), ("office-realistic", 1)] {
+    for (name, seed) in [
+        ("hallway", 1u64),
+        ("fig4", 1),
+        ("fig5", 1),
+        ("fig9", 1),
+        ("office", 1),
+        ("hallway-realistic", 1),
+        ("fig4-realistic", 1),
+        ("office-realistic", 1),
+    ] {
         let sc = scenario(name, seed).unwrap();
         let model = SensorModel::new(sc.sensor.clone()).unwrap();
         let run = simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, sc.frames, &sc.sim, seed).unwrap();
@@ -157,7 +196,8 @@ fn shipped_recordings_are_what_their_readme_command_makes() {
         let world = name.strip_suffix(semloc::sim::scenarios::REALISTIC_SUFFIX).unwrap_or(name);
         assert_eq!(meta.get("map").map(String::as_str), Some(format!("{world}.json").as_str()));
         assert_eq!(meta.contains_key("realism"), world != name, "{name}: the realism is recorded");
-        let map = semloc::io::map::read_map(&Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("maps/{world}.json"))).unwrap();
+        let map = semloc::io::map::read_map(&Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("maps/{world}.json")))
+            .unwrap();
         assert_eq!(map, sc.map, "{name}: maps/{world}.json");
     }
 }
@@ -166,7 +206,16 @@ fn shipped_recordings_are_what_their_readme_command_makes() {
 fn a_chunk_whose_crc_does_not_match_is_an_error() {
     let (model, run) = small_run();
     let path = temp("crc.mcap");
-    write_sim_run(&path, &run, MessageEncoding::Ros2, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new(), &WriteOptions::default()).unwrap();
+    write_sim_run(
+        &path,
+        &run,
+        MessageEncoding::Ros2,
+        &Camera::with_fov(model.params().detection.fov_rad),
+        (0.02, 0.01),
+        &BTreeMap::new(),
+        &WriteOptions::default(),
+    )
+    .unwrap();
     let mut bytes = std::fs::read(&path).unwrap();
     let summary = mcap::read::Summary::read(&bytes).unwrap().unwrap();
     let chunk = &summary.chunk_indexes[0];
@@ -188,7 +237,16 @@ fn unset_stamps_fall_back_to_the_log_time() {
     // JSON messages may omit stamp_ns: the log time stands in.
     run.events.truncate(50);
     let path = temp("nostamp.mcap");
-    write_sim_run(&path, &run, MessageEncoding::Json, &Camera::with_fov(model.params().detection.fov_rad), (0.02, 0.01), &BTreeMap::new(), &WriteOptions::default()).unwrap();
+    write_sim_run(
+        &path,
+        &run,
+        MessageEncoding::Json,
+        &Camera::with_fov(model.params().detection.fov_rad),
+        (0.02, 0.01),
+        &BTreeMap::new(),
+        &WriteOptions::default(),
+    )
+    .unwrap();
     let (_, inputs) = read_all(&path);
     assert_eq!(inputs.len(), 50);
     let j: semloc::io::recording::JsonImu = serde_json::from_str(r#"{"yaw_rate_rad_s": 0.5}"#).unwrap();

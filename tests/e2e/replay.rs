@@ -33,7 +33,10 @@ fn assert_localized(sum: &serde_json::Value, what: &str, max_position_m: f64, ma
     assert_eq!(sum["converged"], true, "{what}: did not converge: {sum:#}");
     let pe = sum["position_error_m"]["after_convergence"]["mean"].as_f64().unwrap();
     let oe = sum["orientation_error_deg"]["after_convergence"]["mean"].as_f64().unwrap();
-    println!("{what}: converged at frame {}, mean errors after convergence {pe:.3} m, {oe:.2} deg", sum["convergence_frame"]);
+    println!(
+        "{what}: converged at frame {}, mean errors after convergence {pe:.3} m, {oe:.2} deg",
+        sum["convergence_frame"]
+    );
     assert!(pe < max_position_m, "{what}: mean position error after convergence {pe} m");
     assert!(oe < max_heading_deg, "{what}: mean heading error after convergence {oe} deg");
 }
@@ -106,7 +109,8 @@ fn the_same_seed_gives_the_same_summary_and_the_same_rrd_data() {
         sum.as_object_mut().unwrap().remove("update_time");
         // The update time is the only data that may differ.
         let filtered = artifact(&format!("{name}-without-update-ms.rrd"));
-        let (ok, _, err) = rerun_cli(&["rrd", "filter", "--drop-entity", "/metrics/update_ms", "-o", s(&filtered), s(&rrd)]);
+        let (ok, _, err) =
+            rerun_cli(&["rrd", "filter", "--drop-entity", "/metrics/update_ms", "-o", s(&filtered), s(&rrd)]);
         assert!(ok, "rerun rrd filter: {err}");
         (sum, filtered)
     };
@@ -125,7 +129,16 @@ fn the_same_seed_gives_the_same_summary_and_the_same_rrd_data() {
 #[test]
 fn fig4_rfs_localizes_from_a_global_start_and_mld_does_not() {
     let json = artifact("fig4-rfs-summary.json");
-    let o = semloc(&["replay", "recordings/fig4.mcap", "--map", "maps/fig4.json", "--no-rrd", "--summary", s(&json), "--quiet"]);
+    let o = semloc(&[
+        "replay",
+        "recordings/fig4.mcap",
+        "--map",
+        "maps/fig4.json",
+        "--no-rrd",
+        "--summary",
+        s(&json),
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", text(&o).1);
     let rfs = summary(&json);
     assert_localized(&rfs, "fig4 RFS(G)", 0.35, 10.0);
@@ -162,7 +175,16 @@ fn office_replay_localizes_from_a_global_start_at_the_defaults() {
     // The office (beyond the paper): corridors declared as free space, about
     // one true detection and 1.5 false alarms per frame.
     let json = artifact("office-summary.json");
-    let o = semloc(&["replay", "recordings/office.mcap", "--map", "maps/office.json", "--no-rrd", "--summary", s(&json), "--quiet"]);
+    let o = semloc(&[
+        "replay",
+        "recordings/office.mcap",
+        "--map",
+        "maps/office.json",
+        "--no-rrd",
+        "--summary",
+        s(&json),
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", text(&o).1);
     let sum = summary(&json);
     assert_localized(&sum, "office seed 1", 0.35, 10.0);
@@ -171,7 +193,18 @@ fn office_replay_localizes_from_a_global_start_at_the_defaults() {
     assert!(sum["self_converged_frame"].as_u64().is_some(), "{sum:#}");
     assert_eq!(sum["filter"], "adaptive");
     // --without switches techniques of the adaptive filter off; the plain filter has none.
-    let o = semloc(&["replay", "recordings/office.mcap", "--map", "maps/office.json", "--filter", "plain", "--without", "kld", "--no-rrd", "--quiet"]);
+    let o = semloc(&[
+        "replay",
+        "recordings/office.mcap",
+        "--map",
+        "maps/office.json",
+        "--filter",
+        "plain",
+        "--without",
+        "kld",
+        "--no-rrd",
+        "--quiet",
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).1.contains("--without switches techniques of --filter adaptive off"), "{}", text(&o).1);
 }
@@ -179,9 +212,22 @@ fn office_replay_localizes_from_a_global_start_at_the_defaults() {
 #[test]
 fn two_more_hallway_seeds_localize_at_the_defaults() {
     for seed in ["2", "3"] {
-        let (mcap, map, json) =
-            (artifact(&format!("hallway{seed}.mcap")), artifact(&format!("hallway{seed}.json")), artifact(&format!("hallway{seed}-summary.json")));
-        let o = semloc(&["simulate", "--scenario", "hallway", "--seed", seed, "--output", s(&mcap), "--map-output", s(&map)]);
+        let (mcap, map, json) = (
+            artifact(&format!("hallway{seed}.mcap")),
+            artifact(&format!("hallway{seed}.json")),
+            artifact(&format!("hallway{seed}-summary.json")),
+        );
+        let o = semloc(&[
+            "simulate",
+            "--scenario",
+            "hallway",
+            "--seed",
+            seed,
+            "--output",
+            s(&mcap),
+            "--map-output",
+            s(&map),
+        ]);
         assert!(o.status.success(), "{}", text(&o).1);
         let o = semloc(&["replay", s(&mcap), "--map", s(&map), "--no-rrd", "--summary", s(&json), "--quiet"]);
         assert!(o.status.success(), "{}", text(&o).1);
@@ -213,8 +259,22 @@ fn gates_fail_the_exit_code_after_writing_the_summary() {
     assert!(out.contains("semloc replay:"), "the summary is printed before failing: {out}");
     assert!(json.exists(), "the summary is written before failing");
     // A local start is converged from the first frame: generous gates pass, a tight heading gate fails.
-    let local = ["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--init", "local", "--particles", "2000", "--no-rrd", "--quiet"];
-    let o = semloc(&[&local[..], &["--fail-if-rmse-above", "1", "--fail-if-heading-rmse-above", "20", "--fail-on-divergence"]].concat());
+    let local = [
+        "replay",
+        "recordings/hallway.mcap",
+        "--map",
+        "maps/hallway.json",
+        "--init",
+        "local",
+        "--particles",
+        "2000",
+        "--no-rrd",
+        "--quiet",
+    ];
+    let o = semloc(
+        &[&local[..], &["--fail-if-rmse-above", "1", "--fail-if-heading-rmse-above", "20", "--fail-on-divergence"]]
+            .concat(),
+    );
     assert!(o.status.success(), "{}", text(&o).1);
     let o = semloc(&[&local[..], &["--fail-if-heading-rmse-above", "0.01"]].concat());
     let err = text(&o).1;
@@ -224,7 +284,16 @@ fn gates_fail_the_exit_code_after_writing_the_summary() {
 
 #[test]
 fn stdout_streams_an_rrd_that_rerun_reads() {
-    let o = semloc(&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--particles", "500", "--stdout", "--quiet"]);
+    let o = semloc(&[
+        "replay",
+        "recordings/hallway.mcap",
+        "--map",
+        "maps/hallway.json",
+        "--particles",
+        "500",
+        "--stdout",
+        "--quiet",
+    ]);
     let (_, err) = text(&o);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("semloc replay:"), "the summary goes to stderr with --stdout: {err}");
@@ -237,16 +306,103 @@ fn stdout_streams_an_rrd_that_rerun_reads() {
 #[test]
 fn replay_errors_name_the_file_the_topic_or_the_flag() {
     let cases: [(&[&str], &str); 10] = [
-        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--connect", "rerun+http://127.0.0.1:1/proxy", "--quiet"], "no Rerun viewer is listening"),
-        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--particles", "0", "--no-rrd", "--quiet"], "--particles 0"),
+        (
+            &[
+                "replay",
+                "recordings/hallway.mcap",
+                "--map",
+                "maps/hallway.json",
+                "--connect",
+                "rerun+http://127.0.0.1:1/proxy",
+                "--quiet",
+            ],
+            "no Rerun viewer is listening",
+        ),
+        (
+            &[
+                "replay",
+                "recordings/hallway.mcap",
+                "--map",
+                "maps/hallway.json",
+                "--particles",
+                "0",
+                "--no-rrd",
+                "--quiet",
+            ],
+            "--particles 0",
+        ),
         (&["replay", "recordings/missing.mcap", "--map", "maps/hallway.json", "--quiet"], "recordings/missing.mcap"),
         (&["replay", "recordings/hallway.mcap", "--map", "maps/missing.json", "--quiet"], "maps/missing.json"),
         (&["replay", "recordings/hallway.mcap", "--map", "maps/fig5.json", "--no-rrd", "--quiet"], "classes"),
-        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--init", "local", "--initial-pose", "1,2", "--no-rrd", "--quiet"], "--initial-pose"),
-        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--detections-topic", "/nope", "--no-rrd", "--quiet"], "/nope"),
-        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--initial-pose", "1,2,3", "--no-rrd", "--quiet"], "--init local"),
-        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--search-tempering", "0", "--no-rrd", "--quiet"], "--search-tempering 0"),
-        (&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--search-tempering", "0.5", "--init", "local", "--no-rrd", "--quiet"], "--init local"),
+        (
+            &[
+                "replay",
+                "recordings/hallway.mcap",
+                "--map",
+                "maps/hallway.json",
+                "--init",
+                "local",
+                "--initial-pose",
+                "1,2",
+                "--no-rrd",
+                "--quiet",
+            ],
+            "--initial-pose",
+        ),
+        (
+            &[
+                "replay",
+                "recordings/hallway.mcap",
+                "--map",
+                "maps/hallway.json",
+                "--detections-topic",
+                "/nope",
+                "--no-rrd",
+                "--quiet",
+            ],
+            "/nope",
+        ),
+        (
+            &[
+                "replay",
+                "recordings/hallway.mcap",
+                "--map",
+                "maps/hallway.json",
+                "--initial-pose",
+                "1,2,3",
+                "--no-rrd",
+                "--quiet",
+            ],
+            "--init local",
+        ),
+        (
+            &[
+                "replay",
+                "recordings/hallway.mcap",
+                "--map",
+                "maps/hallway.json",
+                "--search-tempering",
+                "0",
+                "--no-rrd",
+                "--quiet",
+            ],
+            "--search-tempering 0",
+        ),
+        (
+            &[
+                "replay",
+                "recordings/hallway.mcap",
+                "--map",
+                "maps/hallway.json",
+                "--search-tempering",
+                "0.5",
+                "--init",
+                "local",
+                "--no-rrd",
+                "--quiet",
+            ],
+            "--init local",
+        ),
     ];
     for (args, expected) in cases {
         let o = semloc(args);
@@ -315,7 +471,17 @@ fn connect_streams_to_a_running_rerun_server() {
         assert!(std::time::Instant::now() < deadline, "rerun --serve-grpc did not start listening on {port}");
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
-    let o = semloc(&["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--particles", "1000", "--connect", &url, "--quiet"]);
+    let o = semloc(&[
+        "replay",
+        "recordings/hallway.mcap",
+        "--map",
+        "maps/hallway.json",
+        "--particles",
+        "1000",
+        "--connect",
+        &url,
+        "--quiet",
+    ]);
     let (out, err) = text(&o);
     assert!(o.status.success(), "{err}");
     assert!(out.contains("240 frames"), "{out}");
@@ -336,7 +502,9 @@ fn stderr_has_one_settings_line_and_print_config_adds_the_configuration() {
     let o = semloc(&[&base[..], &["--print-config"]].concat());
     let (_, err) = text(&o);
     assert!(o.status.success(), "{err}");
-    let json: serde_json::Value = serde_json::from_str(err.split_once('\n').expect("the settings line, then the configuration").1).expect("the configuration is JSON");
+    let json: serde_json::Value =
+        serde_json::from_str(err.split_once('\n').expect("the settings line, then the configuration").1)
+            .expect("the configuration is JSON");
     assert!(json.get("camera").is_some() && json.get("classes").is_some(), "{json}");
     let o = semloc(&[&base[..], &["--quiet"]].concat());
     assert!(o.status.success() && o.stderr.is_empty(), "{}", text(&o).1);

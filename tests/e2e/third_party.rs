@@ -23,7 +23,8 @@ struct Flat {
 }
 
 fn oracle(path: &Path) -> Vec<Flat> {
-    let out = Command::new(python()).arg(oracle_script("ros2_fields.py")).arg(path).output().expect("run the Python oracle");
+    let out =
+        Command::new(python()).arg(oracle_script("ros2_fields.py")).arg(path).output().expect("run the Python oracle");
     assert!(out.status.success(), "oracle failed: {}", String::from_utf8_lossy(&out.stderr));
     String::from_utf8(out.stdout)
         .unwrap()
@@ -200,7 +201,9 @@ fn roles_follow_schema_names_and_encodings() {
     let with_role: Vec<(String, Role)> = f
         .channels()
         .iter()
-        .filter_map(|c| ros2::role_for(&c.message_encoding, &c.schema_encoding, &c.schema_name).ok().map(|r| (c.topic.clone(), r)))
+        .filter_map(|c| {
+            ros2::role_for(&c.message_encoding, &c.schema_encoding, &c.schema_name).ok().map(|r| (c.topic.clone(), r))
+        })
         .collect();
     assert!(with_role.contains(&("/test/sensor_msgs/imu".into(), Role::Imu)));
     assert!(with_role.contains(&("/test/nav_msgs/odometry".into(), Role::Odometry)));
