@@ -295,11 +295,12 @@ impl BatchReport {
                     d.regressions.iter().map(|r| r.to_string()).collect::<Vec<_>>().join("; ")
                 };
                 s.push_str(&format!(
-                    "| {} | {} | {} | {} | {verdict} |\n",
+                    "| {} | {} | {} | {}, {} | {verdict} |\n",
                     cell(&d.name),
                     pair(d.baseline.rmse_m, d.candidate.rmse_m, 3),
                     pair(d.baseline.time_to_convergence_s, d.candidate.time_to_convergence_s, 1),
-                    format!("{}, {}", d.baseline.divergences, d.candidate.divergences),
+                    d.baseline.divergences,
+                    d.candidate.divergences,
                 ));
             }
         }

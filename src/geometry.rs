@@ -87,6 +87,22 @@ pub fn wrap_angle(a: f64) -> f64 {
     if (-PI..PI).contains(&a) { a } else { (a + PI).rem_euclid(TAU) - PI }
 }
 
+/// The closed outline (49 points) of the ellipse `sigmas` standard
+/// deviations out of a 2-D Gaussian at `centre` with covariance `cov`.
+pub fn ellipse_outline(centre: [f64; 2], cov: [[f64; 2]; 2], sigmas: f64) -> Vec<[f64; 2]> {
+    let m = nalgebra::Matrix2::new(cov[0][0], cov[0][1], cov[1][0], cov[1][1]);
+    let eig = m.symmetric_eigen();
+    let (a, b) = (eig.eigenvalues[0].max(0.0).sqrt() * sigmas, eig.eigenvalues[1].max(0.0).sqrt() * sigmas);
+    let (u, v) = (eig.eigenvectors.column(0).into_owned(), eig.eigenvectors.column(1).into_owned());
+    (0..=48)
+        .map(|k| {
+            let t = k as f64 / 48.0 * std::f64::consts::TAU;
+            let p = u * (a * t.cos()) + v * (b * t.sin());
+            [centre[0] + p[0], centre[1] + p[1]]
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -129,20 +145,4 @@ mod tests {
         let (_, b) = pose.range_bearing_to([-1.0, -0.2]);
         assert!(b.abs() <= PI);
     }
-}
-
-/// The closed outline (49 points) of the ellipse `sigmas` standard
-/// deviations out of a 2-D Gaussian at `centre` with covariance `cov`.
-pub fn ellipse_outline(centre: [f64; 2], cov: [[f64; 2]; 2], sigmas: f64) -> Vec<[f64; 2]> {
-    let m = nalgebra::Matrix2::new(cov[0][0], cov[0][1], cov[1][0], cov[1][1]);
-    let eig = m.symmetric_eigen();
-    let (a, b) = (eig.eigenvalues[0].max(0.0).sqrt() * sigmas, eig.eigenvalues[1].max(0.0).sqrt() * sigmas);
-    let (u, v) = (eig.eigenvectors.column(0).into_owned(), eig.eigenvectors.column(1).into_owned());
-    (0..=48)
-        .map(|k| {
-            let t = k as f64 / 48.0 * std::f64::consts::TAU;
-            let p = u * (a * t.cos()) + v * (b * t.sin());
-            [centre[0] + p[0], centre[1] + p[1]]
-        })
-        .collect()
 }

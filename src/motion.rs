@@ -104,7 +104,7 @@ impl OdometryIntegrator {
     fn gyro_heading(&self, t_ns: i64) -> Option<f64> {
         let (t0, w0) = self.last_gyro?;
         let gap = (t_ns - t0).max(0);
-        (gap <= GYRO_TIMEOUT_NS).then(|| self.pose.theta + w0 * gap as f64 * 1e-9)
+        (gap <= GYRO_TIMEOUT_NS).then_some(self.pose.theta + w0 * gap as f64 * 1e-9)
     }
 
     /// An encoder sample: cumulative left and right wheel angles (radians).

@@ -299,10 +299,10 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     let started = Instant::now();
     let settings = job.settings;
     check_settings(settings)?;
-    let map = semloc::io::map::read_map(&job.map)?;
+    let map = semloc::io::map::read_map(job.map)?;
     // Roles are assigned after the configuration is known (it may name topics).
     let (config, config_source) =
-        load_config(settings.config.as_deref(), &mut McapFile::open(&job.recording)?, map.classes())?;
+        load_config(settings.config.as_deref(), &mut McapFile::open(job.recording)?, map.classes())?;
     if map.classes() != config.sensor.classes() {
         bail!(
             "{}: the map's classes {:?} differ from the configuration's {:?} (from {config_source}); use a map and a configuration of the same detector",
@@ -312,7 +312,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
         );
     }
     let (mut recording, setup, probe) =
-        open_recording(&job.recording, &config, &settings.topics, settings.ground_truth, &[Role::Detections])?;
+        open_recording(job.recording, &config, &settings.topics, settings.ground_truth, &[Role::Detections])?;
     let roles = recording.roles();
     let initial_pose = job.initial_pose.map(|s| super::likelihood::parse_pose("--initial-pose", s)).transpose()?;
     if initial_pose.is_some() && settings.init == Init::Global {

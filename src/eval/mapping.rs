@@ -205,8 +205,7 @@ pub fn run_seed(name: &str, seed: u64, params: &MappingParams, parts: Parts) -> 
                         .ok_or_else(|| EvalError::Cell(format!("{} runs no filter", filter.name())))?
                 };
                 let figures = |m: SemanticMap| -> Result<ReplayFigures, EvalError> {
-                    let r =
-                        filter_frames(&cell, model.clone(), m, start, &sim_frames, &prepared, filter_params.clone())?;
+                    let r = filter_frames(&cell, model.clone(), m, start, &sim_frames, &prepared, filter_params)?;
                     Ok(ReplayFigures {
                         rmse_after_convergence_m: r.rmse_after_convergence_m,
                         converged_by_s: r.converged_by_s,

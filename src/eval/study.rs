@@ -371,7 +371,7 @@ pub fn tables_markdown(r: &Results) -> String {
 }
 
 /// Fig. 6's curves: (label, per-iteration (iteration, position RMSE, orientation RMSE)) per column.
-pub fn fig6_curves(r: &Results) -> Vec<(String, Vec<(usize, f64, f64)>)> {
+pub fn fig6_curves(r: &Results) -> Vec<(String, super::RmseCurve)> {
     if r.spec.fig6_seeds.is_none() {
         return Vec::new();
     }
@@ -407,7 +407,7 @@ pub fn results_page(
     r: &Results,
     table_md: &str,
     links: &PageLinks,
-    fig6: &[(String, Vec<(usize, f64, f64)>)],
+    fig6: &[(String, super::RmseCurve)],
     cores: usize,
 ) -> String {
     let mut s = String::from(

@@ -7,10 +7,13 @@ use std::fmt::Write as _;
 
 use super::{CellResult, ColumnSummary, ScalingRow};
 
+/// One column of the paper's Table I for a scenario: `(NP [K], PE [m], OE [deg], UT [s])`.
+pub type PaperCell = (f64, f64, f64, f64);
+
 /// The paper's Table I (MATLAB, i7 2.3 GHz): `(NP [K], PE [m], OE [deg], UT [s])`
 /// per column MLD(L), MLD(G), MLD(G), RFS(L), RFS(G); `hallway` stands for its
 /// real-robot column.
-pub fn paper_table1(scenario: &str) -> Option<[(f64, f64, f64, f64); 5]> {
+pub fn paper_table1(scenario: &str) -> Option<[PaperCell; 5]> {
     Some(match scenario {
         "hallway" => [
             (0.5, 0.26, 2.54, 0.023),
@@ -64,7 +67,7 @@ pub fn table1_markdown(summaries: &[ColumnSummary]) -> String {
         let row = |out: &mut String,
                    name: &str,
                    ours: &dyn Fn(&ColumnSummary) -> String,
-                   theirs: Option<&dyn Fn(&(f64, f64, f64, f64)) -> String>| {
+                   theirs: Option<&dyn Fn(&PaperCell) -> String>| {
             let _ =
                 writeln!(out, "| semloc | {name} | {} |", cols.iter().map(|c| ours(c)).collect::<Vec<_>>().join(" | "));
             if let (Some(p), Some(f)) = (paper, theirs) {
@@ -352,7 +355,7 @@ fn kidnap_oracle_markdown(results: &[CellResult]) -> String {
 }
 
 /// Fig. 6 as CSV: iteration, then position and orientation RMSE per curve.
-pub fn fig6_csv(curves: &[(String, Vec<(usize, f64, f64)>)]) -> String {
+pub fn fig6_csv(curves: &[(String, super::RmseCurve)]) -> String {
     let mut out = String::from("iteration");
     for (name, _) in curves {
         let _ = write!(out, ",{name} position_rmse_m,{name} orientation_rmse_deg");

@@ -187,7 +187,6 @@ pub trait PoseScoring: Sync {
 /// detections. `None` when a view, a replicated set or its score cannot be
 /// had, when all picks are one particle, without clutter (no reference),
 /// or when `ids` is not one per pick.
-#[allow(clippy::too_many_arguments)]
 pub fn residual(
     model: &SensorModel,
     picks: &[Pose2],

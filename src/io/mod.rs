@@ -4,7 +4,9 @@
 
 pub mod cdr_reader;
 pub mod config;
+pub mod decode;
 pub mod faults;
+pub mod json;
 pub mod map;
 pub mod mcap_file;
 pub mod realism;

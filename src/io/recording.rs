@@ -1,17 +1,7 @@
 //! Recordings as semloc reads them: an MCAP file's channels given roles, and
 //! its messages decoded into the replay's time-stamped inputs
-//! (`replay::input`). Writing simulated runs is `sim::write`'s.
-//!
-//! semloc's JSON messages (`message_encoding` "json", schema encoding
-//! "jsonschema"); times are nanoseconds (`stamp_ns` optional: the log time
-//! stands in; a ROS header stamp of 0 likewise), angles radians, lengths metres:
-//!
-//! | schema name | fields |
-//! |---|---|
-//! | `semloc/Imu` | `stamp_ns`, `yaw_rate_rad_s` |
-//! | `semloc/WheelEncoders` | `stamp_ns`, `left_rad`, `right_rad` (cumulative wheel angles) |
-//! | `semloc/GroundTruthPose` | `stamp_ns`, `x_m`, `y_m`, `yaw_rad` |
-//! | `semloc/Detections` | `stamp_ns`, `detections`: `[{ "class", "score", "bearing_rad" }]` |
+//! (`replay::input`). Writing simulated runs is `sim::write`'s. semloc's
+//! JSON messages are `io::json`'s; decoding one message is `io::decode`'s.
 //!
 //! A message that cannot be used (it does not decode, a field is not
 //! finite, its stamp is far from its log time, ...) is skipped and counted
@@ -25,23 +15,16 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::rc::Rc;
 
-use serde::{Deserialize, Serialize};
-
 use super::InputError;
+use super::decode::{Context, decode, frame_id_of};
+pub use super::decode::{decode_message, isometry_of, pose_of};
 use super::faults::{DetectionLimits, Skip, SkipLog, SkipReason, StampCheck, Unit};
+pub use super::json::{
+    JsonDetection, JsonDetections, JsonGroundTruthPose, JsonImu, JsonWheelEncoders, MessageEncoding, json_schema,
+};
 use super::ros2::{self, MsgType};
-use crate::geometry::Pose2;
 use crate::replay::CLOCK_MATCH_NS;
-use crate::replay::input::{Camera, Input, NamedDetection, Role};
-
-/// How messages are encoded in a written recording.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MessageEncoding {
-    /// ROS 2 CDR with `ros2msg` schemas (what `ros2 bag record -s mcap` writes).
-    Ros2,
-    /// semloc's JSON messages (see the module doc).
-    Json,
-}
+use crate::replay::input::{Camera, Input, Role};
 
 /// Topic names of recordings semloc writes.
 pub mod topics {
@@ -55,83 +38,6 @@ pub mod topics {
     /// Wheel joint names in `JointState` messages semloc writes.
     pub const LEFT_WHEEL: &str = "left_wheel_joint";
     pub const RIGHT_WHEEL: &str = "right_wheel_joint";
-}
-
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct JsonImu {
-    /// Optional: the log time stands in.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub stamp_ns: Option<i64>,
-    pub yaw_rate_rad_s: f64,
-}
-
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct JsonWheelEncoders {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub stamp_ns: Option<i64>,
-    pub left_rad: f64,
-    pub right_rad: f64,
-}
-
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct JsonGroundTruthPose {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub stamp_ns: Option<i64>,
-    pub x_m: f64,
-    pub y_m: f64,
-    pub yaw_rad: f64,
-}
-
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct JsonDetection {
-    pub class: String,
-    pub score: f64,
-    pub bearing_rad: f64,
-}
-
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct JsonDetections {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub stamp_ns: Option<i64>,
-    pub detections: Vec<JsonDetection>,
-}
-
-/// JSON schemas of semloc's messages, by schema name.
-pub fn json_schema(name: &str) -> Option<&'static str> {
-    Some(match name {
-        "semloc/Imu" => {
-            r#"{"type":"object","required":["yaw_rate_rad_s"],"properties":{"stamp_ns":{"type":"integer"},"yaw_rate_rad_s":{"type":"number"}},"additionalProperties":false}"#
-        }
-        "semloc/WheelEncoders" => {
-            r#"{"type":"object","required":["left_rad","right_rad"],"properties":{"stamp_ns":{"type":"integer"},"left_rad":{"type":"number"},"right_rad":{"type":"number"}},"additionalProperties":false}"#
-        }
-        "semloc/GroundTruthPose" => {
-            r#"{"type":"object","required":["x_m","y_m","yaw_rad"],"properties":{"stamp_ns":{"type":"integer"},"x_m":{"type":"number"},"y_m":{"type":"number"},"yaw_rad":{"type":"number"}},"additionalProperties":false}"#
-        }
-        "semloc/Detections" => {
-            r#"{"type":"object","required":["detections"],"properties":{"stamp_ns":{"type":"integer"},"detections":{"type":"array","items":{"type":"object","required":["class","score","bearing_rad"],"properties":{"class":{"type":"string"},"score":{"type":"number"},"bearing_rad":{"type":"number"}},"additionalProperties":false}}},"additionalProperties":false}"#
-        }
-        _ => return None,
-    })
-}
-
-/// Ground-truth pose from a ROS 2 `PoseWithCovarianceStamped`.
-pub fn pose_of(p: &ros2::Pose) -> Pose2 {
-    Pose2::new(p.position.x, p.position.y, p.orientation.yaw())
-}
-
-/// The 3D rigid transform of a ROS `Transform` (rotation normalised).
-pub fn isometry_of(t: &ros2::Transform) -> nalgebra::Isometry3<f64> {
-    let q = nalgebra::Quaternion::new(t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z);
-    nalgebra::Isometry3::from_parts(
-        nalgebra::Translation3::new(t.translation.x, t.translation.y, t.translation.z),
-        nalgebra::UnitQuaternion::from_quaternion(q),
-    )
 }
 
 /// Default bound on a stamp's distance from its log time, beyond the
@@ -168,7 +74,7 @@ impl Default for ReadOptions {
 
 /// How a channel's messages are decoded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Codec {
+pub(super) enum Codec {
     /// semloc's JSON message of the role.
     Json,
     Cdr(MsgType),
@@ -179,7 +85,7 @@ pub fn role_of(channel: &super::mcap_file::ChannelInfo) -> Result<Role, ros2::No
     codec_of(channel).map(|(role, _)| role)
 }
 
-fn codec_of(channel: &super::mcap_file::ChannelInfo) -> Result<(Role, Codec), ros2::NoRole> {
+pub(super) fn codec_of(channel: &super::mcap_file::ChannelInfo) -> Result<(Role, Codec), ros2::NoRole> {
     if channel.message_encoding == "json" {
         if channel.schema_encoding != "jsonschema" {
             return Err(ros2::NoRole::SchemaEncoding {
@@ -202,11 +108,17 @@ fn codec_of(channel: &super::mcap_file::ChannelInfo) -> Result<(Role, Codec), ro
 
 /// One channel the reader decodes.
 #[derive(Clone, Debug)]
-struct Assigned {
-    role: Role,
-    topic: String,
-    codec: Codec,
+pub(super) struct Assigned {
+    pub(super) role: Role,
+    pub(super) topic: String,
+    pub(super) codec: Codec,
 }
+
+/// One input read, or the error that ended the read.
+pub type InputResult = Result<Input, InputError>;
+
+/// How [`Recording::inputs_by_stamp`] orders inputs: by their stamp.
+pub type StampOf = fn(&Input) -> i64;
 
 /// A recording opened for replay: its channels with their roles.
 pub struct Recording {
@@ -419,10 +331,10 @@ impl Recording {
             let ctx =
                 Context { topic: &a.topic, log_time_ns: m.log_time_ns as i64, wheels: wheel_joints, limits: None };
             let Ok(decoded) = decode(a, &m.data, &ctx, &mut camera) else { continue };
-            if let (Codec::Cdr(MsgType::CameraInfo), Some(c)) = (a.codec, &camera) {
-                if probe.camera.is_none() {
-                    probe.camera = Some((*c, frame_id_of(&m.data).unwrap_or_default()));
-                }
+            if let (Codec::Cdr(MsgType::CameraInfo), Some(c)) = (a.codec, &camera)
+                && probe.camera.is_none()
+            {
+                probe.camera = Some((*c, frame_id_of(&m.data).unwrap_or_default()));
             }
             if a.role == Role::Detections && probe.detections_frame.is_none() && matches!(a.codec, Codec::Cdr(_)) {
                 probe.detections_frame = frame_id_of(&m.data);
@@ -494,14 +406,12 @@ impl Recording {
     /// Every input in stamp order through a reorder window of `window_ns`
     /// (see `io::reorder`), read as the caller iterates; `late()` on the
     /// iterator counts the inputs dropped as late.
-    #[allow(clippy::type_complexity)]
     pub fn inputs_by_stamp(
         &mut self,
         window_ns: i64,
-    ) -> Result<ByStamp<impl Iterator<Item = Result<Input, InputError>> + '_, Input, fn(&Input) -> i64>, InputError>
-    {
+    ) -> Result<ByStamp<impl Iterator<Item = InputResult> + '_, Input, StampOf>, InputError> {
         let inputs = self.inputs()?.map(|item| item.map(|(_, input)| input));
-        Ok(ByStamp::new(inputs, window_ns, Input::t_ns as fn(&Input) -> i64))
+        Ok(ByStamp::new(inputs, window_ns, Input::t_ns as StampOf))
     }
 
     /// Channel counts and types, as in the file's summary.
@@ -545,12 +455,11 @@ impl Recording {
                 match decode(a, &m.data, &ctx, &mut camera) {
                     Err(reason) => log.record(skip(Unit::Message, reason), 0),
                     Ok(decoded) => {
-                        if let Some(stamp) = decoded.stamp_ns {
-                            if let StampCheck::Outlier(reason) = log.check_stamp(&a.topic, stamp, m.log_time_ns as i64)
-                            {
-                                log.record(skip(Unit::Message, reason), decoded.detections_read);
-                                continue;
-                            }
+                        if let Some(stamp) = decoded.stamp_ns
+                            && let StampCheck::Outlier(reason) = log.check_stamp(&a.topic, stamp, m.log_time_ns as i64)
+                        {
+                            log.record(skip(Unit::Message, reason), decoded.detections_read);
+                            continue;
                         }
                         for (k, reason) in decoded.detection_skips {
                             log.record(skip(Unit::Detection(k), reason), 0);
@@ -581,299 +490,9 @@ impl Recording {
     }
 }
 
-/// Decodes one message of `topic` the way the reader does (what the fault
-/// policy skips is the error), `schema_name` being a ROS 2 type or one of
-/// semloc's JSON schemas; `camera` carries the calibration from one
-/// `CameraInfo` to the detections after it. For tests and fuzzing.
-pub fn decode_message(
-    topic: &str,
-    schema_name: &str,
-    data: &[u8],
-    log_time_ns: i64,
-    camera: &mut Option<Camera>,
-    limits: Option<&DetectionLimits>,
-) -> Result<Vec<Input>, SkipReason> {
-    let channel = super::mcap_file::ChannelInfo {
-        id: 0,
-        topic: topic.into(),
-        message_encoding: if schema_name.starts_with("semloc/") { "json" } else { "cdr" }.into(),
-        schema_name: schema_name.into(),
-        schema_encoding: if schema_name.starts_with("semloc/") { "jsonschema" } else { "ros2msg" }.into(),
-        message_count: None,
-    };
-    let (role, codec) = codec_of(&channel).map_err(|e| SkipReason::Undecodable(e.to_string()))?;
-    let wheels = (topics::LEFT_WHEEL.to_string(), topics::RIGHT_WHEEL.to_string());
-    let ctx = Context { topic, log_time_ns, wheels: &wheels, limits };
-    decode(&Assigned { role, topic: topic.into(), codec }, data, &ctx, camera).map(|d| d.inputs)
-}
-
 /// The median of the topics' usual clock offsets (0 without any).
 fn recording_offset(offsets: &BTreeMap<String, i64>) -> i64 {
     let mut v: Vec<i64> = offsets.values().copied().collect();
     v.sort_unstable();
     v.get(v.len() / 2).copied().unwrap_or(0)
-}
-
-/// What the decoder needs besides the bytes (`log_time_ns`: what an unset stamp falls back to).
-struct Context<'a> {
-    topic: &'a str,
-    log_time_ns: i64,
-    wheels: &'a (String, String),
-    limits: Option<&'a DetectionLimits>,
-}
-
-/// One message decoded: its inputs (a `TFMessage` holds several), its
-/// header stamp when it has one, and the detections passed over in it.
-struct Decoded {
-    inputs: Vec<Input>,
-    stamp_ns: Option<i64>,
-    detections_read: u64,
-    detection_skips: Vec<(usize, SkipReason)>,
-}
-
-impl Decoded {
-    fn one(input: Input, stamp_ns: Option<i64>) -> Self {
-        Self { inputs: vec![input], stamp_ns, detections_read: 0, detection_skips: Vec::new() }
-    }
-}
-
-/// The stamp of a ROS header, or the log time when the stamp is unset (0).
-fn stamp_or(h: &ros2::Header, log_time_ns: i64) -> i64 {
-    match h.stamp.nanos() {
-        0 => log_time_ns,
-        t => t,
-    }
-}
-
-/// The header stamp, when set (0 is "unset": the log time stands in and is not checked).
-fn stamp_of(h: &ros2::Header) -> Option<i64> {
-    Some(h.stamp.nanos()).filter(|&t| t != 0)
-}
-
-/// The `frame_id` of a CDR message that starts with a `Header`.
-fn frame_id_of(data: &[u8]) -> Option<String> {
-    #[derive(serde::Deserialize)]
-    struct Start {
-        header: ros2::Header,
-    }
-    ros2::decode_prefix::<Start>(data).ok().map(|s| s.header.frame_id)
-}
-
-fn finite(field: &str, vals: &[f64]) -> Result<(), SkipReason> {
-    if vals.iter().all(|v| v.is_finite()) {
-        Ok(())
-    } else {
-        Err(SkipReason::NotFinite { field: field.into(), values: vals.to_vec() })
-    }
-}
-
-/// A detection's class and score from its most likely hypothesis, checked.
-fn hypothesis(results: &[ros2::ObjectHypothesisWithPose]) -> Result<(String, f64), SkipReason> {
-    let best = results
-        .iter()
-        .filter(|h| h.hypothesis.score.is_finite())
-        .max_by(|a, b| a.hypothesis.score.total_cmp(&b.hypothesis.score));
-    match best {
-        Some(h) => Ok((h.hypothesis.class_id.clone(), h.hypothesis.score)),
-        None if results.is_empty() => Err(SkipReason::NoHypothesis),
-        None => Err(SkipReason::NotFinite {
-            field: "results[].hypothesis.score".into(),
-            values: results.iter().map(|h| h.hypothesis.score).collect(),
-        }),
-    }
-}
-
-fn decode(a: &Assigned, data: &[u8], ctx: &Context<'_>, camera: &mut Option<Camera>) -> Result<Decoded, SkipReason> {
-    let log_time_ns = ctx.log_time_ns;
-    let undecodable = |e: String| SkipReason::Undecodable(e);
-    let json = |e: serde_json::Error| SkipReason::Undecodable(format!("invalid JSON message: {e}"));
-    let cdr = |e: ros2::DecodeError| undecodable(e.to_string());
-    let decoded = match (a.role, a.codec) {
-        (Role::Imu, Codec::Json) => {
-            let m: JsonImu = serde_json::from_slice(data).map_err(json)?;
-            finite("yaw_rate_rad_s", &[m.yaw_rate_rad_s])?;
-            Decoded::one(
-                Input::Imu { t_ns: m.stamp_ns.unwrap_or(log_time_ns), yaw_rate_rad_s: m.yaw_rate_rad_s },
-                m.stamp_ns,
-            )
-        }
-        (Role::Encoders, Codec::Json) => {
-            let m: JsonWheelEncoders = serde_json::from_slice(data).map_err(json)?;
-            finite("left_rad, right_rad", &[m.left_rad, m.right_rad])?;
-            Decoded::one(
-                Input::Encoders {
-                    t_ns: m.stamp_ns.unwrap_or(log_time_ns),
-                    left_rad: m.left_rad,
-                    right_rad: m.right_rad,
-                },
-                m.stamp_ns,
-            )
-        }
-        (Role::GroundTruth, Codec::Json) => {
-            let m: JsonGroundTruthPose = serde_json::from_slice(data).map_err(json)?;
-            finite("x_m, y_m, yaw_rad", &[m.x_m, m.y_m, m.yaw_rad])?;
-            Decoded::one(
-                Input::GroundTruth {
-                    t_ns: m.stamp_ns.unwrap_or(log_time_ns),
-                    pose: Pose2::new(m.x_m, m.y_m, m.yaw_rad),
-                },
-                m.stamp_ns,
-            )
-        }
-        (Role::Detections, Codec::Json) => {
-            let m: JsonDetections = serde_json::from_slice(data).map_err(json)?;
-            let raw = m.detections.into_iter().map(|d| Ok((d.class, d.score, d.bearing_rad, None))).collect();
-            detections(m.stamp_ns.unwrap_or(log_time_ns), m.stamp_ns, raw, ctx)
-        }
-        (_, Codec::Json) => return Err(undecodable(format!("no JSON message for the {} role", a.role.name()))),
-        (_, Codec::Cdr(MsgType::Imu)) => {
-            let m: ros2::Imu = ros2::decode(data).map_err(cdr)?;
-            finite("angular_velocity.z", &[m.angular_velocity.z])?;
-            Decoded::one(
-                Input::Imu { t_ns: stamp_or(&m.header, log_time_ns), yaw_rate_rad_s: m.angular_velocity.z },
-                stamp_of(&m.header),
-            )
-        }
-        (_, Codec::Cdr(MsgType::JointState)) => {
-            let m: ros2::JointState = ros2::decode(data).map_err(cdr)?;
-            let find = |name: &str| m.name.iter().position(|n| n == name).and_then(|k| m.position.get(k).copied());
-            let (Some(left_rad), Some(right_rad)) = (find(&ctx.wheels.0), find(&ctx.wheels.1)) else {
-                // Several publishers often share /joint_states: pass over the others.
-                return Err(SkipReason::NoWheelJoints { wanted: ctx.wheels.clone(), names: m.name.clone() });
-            };
-            finite("position (wheel joints)", &[left_rad, right_rad])?;
-            Decoded::one(
-                Input::Encoders { t_ns: stamp_or(&m.header, log_time_ns), left_rad, right_rad },
-                stamp_of(&m.header),
-            )
-        }
-        (role, Codec::Cdr(MsgType::Odometry)) => {
-            let m: ros2::Odometry = ros2::decode(data).map_err(cdr)?;
-            let pose = pose_of(&m.pose.pose);
-            finite("pose.pose", &[pose.x, pose.y, pose.theta])?;
-            let t_ns = stamp_or(&m.header, log_time_ns);
-            let input = if role == Role::GroundTruth {
-                Input::GroundTruth { t_ns, pose }
-            } else {
-                Input::Odometry { t_ns, pose }
-            };
-            Decoded::one(input, stamp_of(&m.header))
-        }
-        (_, Codec::Cdr(MsgType::PoseWithCovarianceStamped)) => {
-            let m: ros2::PoseWithCovarianceStamped = ros2::decode(data).map_err(cdr)?;
-            let pose = pose_of(&m.pose.pose);
-            finite("pose.pose", &[pose.x, pose.y, pose.theta])?;
-            Decoded::one(Input::GroundTruth { t_ns: stamp_or(&m.header, log_time_ns), pose }, stamp_of(&m.header))
-        }
-        (_, Codec::Cdr(MsgType::CameraInfo)) => {
-            let m: ros2::CameraInfo = ros2::decode(data).map_err(cdr)?;
-            let (fx, cx) = m.fx_cx();
-            if !(fx > 0.0 && fx.is_finite() && cx.is_finite() && m.width > 0) {
-                return Err(SkipReason::InvalidCamera { fx, cx, width: m.width });
-            }
-            let c = Camera { width: m.width, height: m.height, fx, cx };
-            *camera = Some(c);
-            Decoded::one(Input::CameraInfo { t_ns: stamp_or(&m.header, log_time_ns), camera: c }, stamp_of(&m.header))
-        }
-        (_, Codec::Cdr(MsgType::Image)) => {
-            let m: ros2::ImageStart = ros2::decode_prefix(data).map_err(cdr)?;
-            Decoded::one(Input::CameraImage { t_ns: stamp_or(&m.header, log_time_ns) }, stamp_of(&m.header))
-        }
-        (_, Codec::Cdr(MsgType::Detection2DArray)) => {
-            let m: ros2::Detection2DArray = ros2::decode(data).map_err(cdr)?;
-            let Some(cam) = *camera else {
-                return Err(SkipReason::BeforeCameraInfo);
-            };
-            let raw = m
-                .detections
-                .iter()
-                .map(|d| {
-                    let (class, score) = hypothesis(&d.results)?;
-                    let u = d.bbox.center.position.x;
-                    finite("bbox.center.position.x", &[u])?;
-                    if !(0.0..=f64::from(cam.width)).contains(&u) {
-                        return Err(SkipReason::OutsideImage { column: u, width: cam.width });
-                    }
-                    Ok((class, score, cam.bearing_of_column(u), None))
-                })
-                .collect();
-            detections(stamp_or(&m.header, log_time_ns), stamp_of(&m.header), raw, ctx)
-        }
-        (_, Codec::Cdr(MsgType::Detection3DArray)) => {
-            let m: ros2::Detection3DArray = ros2::decode(data).map_err(cdr)?;
-            let raw = m
-                .detections
-                .iter()
-                .map(|d| {
-                    let (class, score) = hypothesis(&d.results)?;
-                    let c = d.bbox.center.position;
-                    finite("bbox.center.position", &[c.x, c.y, c.z])?;
-                    // The box's own header names its frame when the array's does not.
-                    let frame = if d.header.frame_id.is_empty() { &m.header.frame_id } else { &d.header.frame_id };
-                    let forward = if crate::replay::tf::is_optical(frame) { c.z } else { c.x };
-                    if forward <= 0.0 {
-                        return Err(SkipReason::BehindCamera { forward_m: forward });
-                    }
-                    let range = (c.x * c.x + c.y * c.y + c.z * c.z).sqrt();
-                    Ok((class, score, crate::replay::tf::bearing_in_frame(frame, [c.x, c.y, c.z]), Some(range)))
-                })
-                .collect();
-            detections(stamp_or(&m.header, log_time_ns), stamp_of(&m.header), raw, ctx)
-        }
-        (_, Codec::Cdr(MsgType::TfMessage)) => {
-            let m: ros2::TfMessage = ros2::decode(data).map_err(cdr)?;
-            let is_static = ctx.topic.ends_with("tf_static");
-            let mut inputs = Vec::with_capacity(m.transforms.len());
-            for t in &m.transforms {
-                let (p, q) = (t.transform.translation, t.transform.rotation);
-                finite("transforms[].transform", &[p.x, p.y, p.z, q.x, q.y, q.z, q.w])?;
-                if q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w < 1e-12 {
-                    return Err(SkipReason::NotFinite {
-                        field: "transforms[].transform.rotation (zero quaternion)".into(),
-                        values: vec![q.x, q.y, q.z, q.w],
-                    });
-                }
-                // Static transforms hold at all times (their stamp is often that of the publisher's start).
-                let t_ns = if is_static { log_time_ns } else { stamp_or(&t.header, log_time_ns) };
-                inputs.push(Input::Transform {
-                    t_ns,
-                    parent: t.header.frame_id.clone(),
-                    child: t.child_frame_id.clone(),
-                    transform: isometry_of(&t.transform),
-                    is_static,
-                });
-            }
-            // Each transform's stamp is checked by itself (`Recording::inputs`).
-            Decoded { inputs, stamp_ns: None, detections_read: 0, detection_skips: Vec::new() }
-        }
-    };
-    Ok(decoded)
-}
-
-/// A detection message from its raw detections (class, score, bearing,
-/// range, or why one cannot be used), each checked against the limits.
-#[allow(clippy::type_complexity)]
-fn detections(
-    t_ns: i64,
-    stamp_ns: Option<i64>,
-    raw: Vec<Result<(String, f64, f64, Option<f64>), SkipReason>>,
-    ctx: &Context<'_>,
-) -> Decoded {
-    let detections_read = raw.len() as u64;
-    let mut out = Vec::with_capacity(raw.len());
-    let mut detection_skips = Vec::new();
-    for (k, d) in raw.into_iter().enumerate() {
-        let checked = d.and_then(|(class, score, bearing_rad, range_m)| {
-            finite("score, bearing", &[score, bearing_rad])?;
-            if let Some(limits) = ctx.limits {
-                limits.check(&class, score, bearing_rad)?;
-            }
-            Ok(NamedDetection { class, score, bearing_rad, range_m })
-        });
-        match checked {
-            Ok(d) => out.push(d),
-            Err(reason) => detection_skips.push((k, reason)),
-        }
-    }
-    Decoded { inputs: vec![Input::Detections { t_ns, detections: out }], stamp_ns, detections_read, detection_skips }
 }

@@ -326,8 +326,8 @@ pub(crate) fn marginals(
                 }
             }
             options[inner] = alone * b.outer_alone(o);
-            for k in 0..inner {
-                options[k] *= b.weight(o, k);
+            for (k, option) in options[..inner].iter_mut().enumerate() {
+                *option *= b.weight(o, k);
             }
         }
         let total: f64 = options.iter().sum();

@@ -407,10 +407,8 @@ fn choose_solver(method: LikelihoodMethod, config: &LikelihoodConfig, block: Blo
         LikelihoodMethod::Auto => block.min_side() > config.exact_max_min_side,
         _ => false,
     };
-    if wants_bethe {
-        if let Some(q) = bethe::normalised_weights(block) {
-            return Ok(Solver::Bethe(q));
-        }
+    if wants_bethe && let Some(q) = bethe::normalised_weights(block) {
+        return Ok(Solver::Bethe(q));
     }
     // The Bethe form needs p_d < 1 and lambda > 0; otherwise only exact is possible.
     check_exact_size(block, method.name())?;

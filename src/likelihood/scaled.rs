@@ -131,7 +131,7 @@ impl Scaled {
         self.w.clear();
         self.w.extend_from_slice(&t.weight);
         // One branch-free validity pass; the slow search only names the culprit.
-        let valid = |x: f64| x >= 0.0 && x < f64::INFINITY;
+        let valid = |x: f64| (0.0..f64::INFINITY).contains(&x);
         if !(self.v.iter().all(|&x| valid(x)) && self.w.iter().all(|&x| valid(x))) {
             let j = self.v.iter().position(|&x| !valid(x));
             return Err(match j {

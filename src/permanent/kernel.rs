@@ -91,7 +91,7 @@ impl Kernel {
             Kernel::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
             #[cfg(target_arch = "aarch64")]
             Kernel::Neon => std::arch::is_aarch64_feature_detected!("neon"),
-            #[allow(unreachable_patterns)]
+            // the other instruction sets' kernels on this target
             _ => false,
         }
     }
@@ -167,7 +167,7 @@ impl<'a> Plan<'a> {
             }
         }
         let sign_even: Vec<f64> =
-            (0..patterns).map(|g: usize| if g.count_ones() % 2 == 0 { 1.0 } else { -1.0 }).collect();
+            (0..patterns).map(|g: usize| if g.count_ones().is_multiple_of(2) { 1.0 } else { -1.0 }).collect();
         let sign_odd = sign_even.iter().map(|s| -s).collect();
         let high_bits = free - low_bits;
         // At least 8 chunks where threads may share them; below that as few

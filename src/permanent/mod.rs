@@ -129,7 +129,7 @@ fn glynn_scalar(a: &[f64], n: usize) -> f64 {
         }
         p += sign * x.iter().product::<f64>();
     }
-    let parity = if n % 2 == 0 { 1.0 } else { -1.0 };
+    let parity = if n.is_multiple_of(2) { 1.0 } else { -1.0 };
     2.0 * parity * p
 }
 

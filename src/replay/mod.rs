@@ -357,7 +357,7 @@ impl Replay {
             }
             Input::Transform { t_ns, parent, child, transform, is_static } => {
                 self.tf.insert(&parent, &child, t_ns, transform, is_static);
-                self.from_tf(t_ns, &child);
+                self.follow_tf(t_ns, &child);
             }
         }
         self.release(Some(t), out);
@@ -375,26 +375,25 @@ impl Replay {
 
     /// Ground truth and motion from the transform tree, after `child`'s
     /// transform at `t_ns` arrived: looked up when it is on the chain.
-    fn from_tf(&mut self, t_ns: i64, child: &str) {
+    fn follow_tf(&mut self, t_ns: i64, child: &str) {
         let f = &self.params.frames;
         if !self.tf.is_ancestor_or_self(child, &f.base) {
             return;
         }
-        if self.params.ground_truth_from_tf && self.tf.is_ancestor_or_self(&f.map, &f.base) {
-            if let Some(pose) = self.tf.lookup(&f.map, &f.base, t_ns).map(|t| tf::planar(&t)).filter(Pose2::is_finite) {
-                self.ground_truth.push(t_ns, pose);
-                self.counts.tf_ground_truth_samples += 1;
-            }
+        if self.params.ground_truth_from_tf
+            && self.tf.is_ancestor_or_self(&f.map, &f.base)
+            && let Some(pose) = self.tf.lookup(&f.map, &f.base, t_ns).map(|t| tf::planar(&t)).filter(Pose2::is_finite)
+        {
+            self.ground_truth.push(t_ns, pose);
+            self.counts.tf_ground_truth_samples += 1;
         }
         if self.params.odometry_from_tf
             && self.tf.is_ancestor_or_self(&f.odom, &f.base)
             && !self.tf.is_ancestor_or_self(child, &f.odom)
+            && let Some(pose) = self.tf.lookup(&f.odom, &f.base, t_ns).map(|t| tf::planar(&t)).filter(Pose2::is_finite)
         {
-            if let Some(pose) = self.tf.lookup(&f.odom, &f.base, t_ns).map(|t| tf::planar(&t)).filter(Pose2::is_finite)
-            {
-                self.odometry.integrator.set_pose(pose);
-                self.counts.tf_odometry_samples += 1;
-            }
+            self.odometry.integrator.set_pose(pose);
+            self.counts.tf_odometry_samples += 1;
         }
     }
 
@@ -499,7 +498,7 @@ impl Replay {
             }
         };
         let map = self.map.take().expect("the filter is created once");
-        match ParticleFilter::new(self.params.filter.clone(), self.model.clone(), map.clone(), init) {
+        match ParticleFilter::new(self.params.filter, self.model.clone(), map.clone(), init) {
             Ok(f) => {
                 self.filter = Some(f);
                 Ok(())

@@ -491,7 +491,7 @@ pub fn write_mapping_png(path: &Path, title: &str, plot: &MappingPlot) -> Result
         }
         for (k, class) in plot.classes.iter().enumerate() {
             let c = rgb(k);
-            let mine: Vec<&(usize, [f64; 2], [[f64; 2]; 2])> = plot.landmarks.iter().filter(|l| l.0 == k).collect();
+            let mine: Vec<&_> = plot.landmarks.iter().filter(|l| l.0 == k).collect();
             chart.draw_series(mine.iter().map(|l| PathElement::new(ellipse_95(l.1, l.2), c.stroke_width(2))))?;
             chart
                 .draw_series(mine.iter().map(|l| Circle::new((l.1[0], l.1[1]), 4, c.filled())))?

@@ -326,10 +326,10 @@ pub fn simulate(
             events.push(SensorEvent::GroundTruth { t_ns: stamp(2, t_ns, &mut real_rng), pose: noisy });
         }
         if step % cam_every == 0 && step > 0 {
-            if let Some((frame, to)) = params.kidnap {
-                if truth_at_frames.len() + 1 == frame {
-                    pose = to;
-                }
+            if let Some((frame, to)) = params.kidnap
+                && truth_at_frames.len() + 1 == frame
+            {
+                pose = to;
             }
             let (detections, sources): (Vec<Detection>, Vec<Option<u32>>) =
                 sample_detections_sourced(model, map.landmarks(), &pose, mismatch, &mut rng)?

@@ -361,14 +361,14 @@ pub fn write_sim_run(
         w.put(topics::CAMERA_INFO, MsgType::CameraInfo.name(), 0, &camera_info_message(0, &camera, frame))?;
     }
     // Where each fault goes: the 1/4, 1/2 and 3/4 marks of its topic's events,
-    // shifted by the fault's place in `Fault::ALL` so that no two share a message.
+    // shifted by the fault's place in the enum (its discriminant) so that no two share a message.
     let mut per_role: BTreeMap<Role, usize> = BTreeMap::new();
     for e in &run.events {
         *per_role.entry(event_role(e)).or_default() += 1;
     }
     let marks = |fault: Fault| {
         let n = per_role.get(&fault.role()).copied().unwrap_or(0);
-        let shift = <Fault as crate::choice::Choice>::ALL.iter().position(|f| *f == fault).unwrap_or(0);
+        let shift = fault as usize;
         [n / 4 + shift, n / 2 + shift, 3 * n / 4 + shift]
     };
     let mut seen: BTreeMap<Role, usize> = BTreeMap::new();

@@ -171,12 +171,12 @@ impl Trail {
     }
 
     pub fn push(&mut self, p: [f32; 2]) {
-        if self.seen % self.stride == 0 {
+        if self.seen.is_multiple_of(self.stride) {
             if self.points.len() == self.capacity {
                 self.points = self.points.iter().step_by(2).copied().collect();
                 self.stride *= 2;
             }
-            if self.seen % self.stride == 0 {
+            if self.seen.is_multiple_of(self.stride) {
                 self.points.push(p);
             }
         }

@@ -1,0 +1,55 @@
+//! The training data of the calibration (Sec. III-A: detections recorded
+//! at known poses): each detection frame of a recording paired with the
+//! ground-truth pose interpolated to its time, as the replay does, with
+//! what was left out. No I/O here: the caller decodes the recording.
+
+use crate::model::SensorModel;
+
+use super::CalibrationFrame;
+
+/// A recording's detection frames paired with its ground truth: the
+/// frames EM learns from, and what was left out.
+#[derive(Clone, Debug, Default)]
+pub struct PairedFrames {
+    /// Detection frames with a ground-truth pose within the tolerance (interpolated to the frame time).
+    pub frames: Vec<CalibrationFrame>,
+    /// Detection frames with none.
+    pub without_ground_truth: usize,
+    /// Detections of classes the model does not have, by class (left out).
+    pub unknown_class_detections: std::collections::BTreeMap<String, u64>,
+    /// The camera calibration, when the recording has one.
+    pub camera: Option<crate::replay::input::Camera>,
+}
+
+/// Pairs each detection frame of `inputs` (in stamp order) with the ground
+/// truth interpolated to its time from the samples either side within
+/// `tolerance_ns` (`replay::GroundTruthTrack`, as the replay does); the
+/// first error of `inputs` stops the pairing.
+pub fn pair_with_ground_truth<E>(
+    inputs: impl IntoIterator<Item = Result<crate::replay::input::Input, E>>,
+    model: &SensorModel,
+    tolerance_ns: i64,
+) -> Result<PairedFrames, E> {
+    use crate::replay::input::Input;
+    use crate::replay::{GroundTruthTrack, Resolved, known_detections};
+    let mut track = GroundTruthTrack::new(tolerance_ns);
+    let mut sets = Vec::new();
+    let mut out = PairedFrames::default();
+    for input in inputs {
+        match input? {
+            Input::GroundTruth { t_ns, pose } if pose.is_finite() => track.push(t_ns, pose),
+            Input::CameraInfo { camera, .. } => out.camera = Some(camera),
+            Input::Detections { t_ns, detections } => {
+                sets.push((t_ns, known_detections(model, &detections, &mut out.unknown_class_detections).0))
+            }
+            _ => {}
+        }
+    }
+    for (t_ns, detections) in sets {
+        match track.resolve_final(t_ns) {
+            Resolved::Pose(pose) => out.frames.push(CalibrationFrame { t_ns, pose, detections }),
+            Resolved::Missing => out.without_ground_truth += 1,
+        }
+    }
+    Ok(out)
+}

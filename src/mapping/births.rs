@@ -1,0 +1,165 @@
+//! Births ("Births" in the module doc of `mapping`): the birth score of one
+//! more landmark, eq. (8) with a single object, `sum_f ln(1 - p_d + p_d
+//! sum_j P(z_j clutter) p_z(z_j | y) / (lambda kappa))` over the frames that
+//! see it, evaluated on a grid of cells over the area the camera saw, per
+//! class; and the grid's local maxima, the candidates `build_map` gives
+//! birth to.
+
+use rayon::prelude::*;
+
+use super::em::{FrameE, Problem};
+use super::{Candidate, area};
+use crate::geometry::wrap_angle;
+use crate::model::ClassId;
+
+/// The birth grid's cells (times classes) at most (8 bytes each, twice).
+pub(super) const MAX_GRID_CELLS: f64 = 5e7;
+
+impl Problem<'_> {
+    /// The birth score of a landmark of each class at each cell of `grid`
+    /// (index `(t * rows + r) * cols + c`), detections counted with their
+    /// clutter probabilities in `e`. Rows in parallel; each cell sums its
+    /// frames in order, so the result does not depend on the thread count.
+    pub(super) fn birth_scores(&self, e: &[Option<FrameE>], grid: &Grid) -> Vec<f64> {
+        let k = self.model.classes().len();
+        let range = self.model.params().detection.max_range_m;
+        let alpha = self.model.half_fov_rad();
+        // Per frame: (bearing, weight per class) of each detection that clutter may explain.
+        let weighted: Vec<Vec<(f64, Vec<f64>)>> = e
+            .iter()
+            .enumerate()
+            .map(|(f, fe)| {
+                let Some(fe) = fe else { return Vec::new() };
+                let p = &self.prepared[f];
+                let scale = 1.0 / p.clutter_intensity().max(1e-300);
+                (0..p.len())
+                    .filter(|&j| fe.clutter[j] > 1e-4)
+                    .map(|j| {
+                        (
+                            p.detections()[j].bearing_rad,
+                            (0..k).map(|t| fe.clutter[j] * p.class_score(j, ClassId(t)) * scale).collect(),
+                        )
+                    })
+                    .collect()
+            })
+            .collect();
+        let rows: Vec<Vec<f64>> = (0..grid.rows)
+            .into_par_iter()
+            .map(|r| {
+                let mut row = vec![0.0; k * grid.cols];
+                let y = grid.origin[1] + (r as f64 + 0.5) * grid.cell;
+                let mut sums = vec![0.0; k];
+                for (f, fe) in e.iter().enumerate() {
+                    if fe.is_none() {
+                        continue;
+                    }
+                    let c = self.cameras[f];
+                    let dy = y - c[1];
+                    if dy.abs() > range {
+                        continue;
+                    }
+                    let half = (range * range - dy * dy).sqrt();
+                    let lo = (((c[0] - half - grid.origin[0]) / grid.cell).floor().max(0.0)) as usize;
+                    let hi = (((c[0] + half - grid.origin[0]) / grid.cell).ceil().max(0.0) as usize).min(grid.cols);
+                    for col in lo..hi {
+                        let dx = grid.origin[0] + (col as f64 + 0.5) * grid.cell - c[0];
+                        let r2 = dx * dx + dy * dy;
+                        if r2 > range * range {
+                            continue;
+                        }
+                        let beta = wrap_angle(dy.atan2(dx) - self.headings[f]);
+                        if beta.abs() > alpha {
+                            continue;
+                        }
+                        let pd = self.model.detection_probability_at(r2.sqrt());
+                        sums.iter_mut().for_each(|s| *s = 0.0);
+                        for (b, w) in &weighted[f] {
+                            let g = self.model.bearing_factor(wrap_angle(b - beta));
+                            if g > 1e-12 {
+                                sums.iter_mut().zip(w).for_each(|(s, w)| *s += w * g);
+                            }
+                        }
+                        for t in 0..k {
+                            row[t * grid.cols + col] += (pd * (sums[t] - 1.0)).ln_1p();
+                        }
+                    }
+                }
+                row
+            })
+            .collect();
+        let mut out = vec![0.0; k * grid.rows * grid.cols];
+        for (r, row) in rows.iter().enumerate() {
+            for t in 0..k {
+                let at = (t * grid.rows + r) * grid.cols;
+                out[at..at + grid.cols].copy_from_slice(&row[t * grid.cols..(t + 1) * grid.cols]);
+            }
+        }
+        out
+    }
+}
+
+/// The birth grid: cells of side `cell` from `origin`.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Grid {
+    pub(super) origin: [f64; 2],
+    pub(super) cell: f64,
+    pub(super) cols: usize,
+    pub(super) rows: usize,
+}
+
+impl Grid {
+    pub(super) fn centre(&self, r: usize, c: usize) -> [f64; 2] {
+        [self.origin[0] + (c as f64 + 0.5) * self.cell, self.origin[1] + (r as f64 + 0.5) * self.cell]
+    }
+}
+
+/// Cells over the area the camera saw: its positions padded by the range.
+pub(super) fn birth_grid(problem: &Problem, cell: f64) -> Grid {
+    let range = problem.model.params().detection.max_range_m;
+    let (lo, hi) = area::bounds_of(problem.cameras.iter().copied(), range);
+    let cols = (((hi[0] - lo[0]) / cell).ceil() as usize).max(1);
+    let rows = (((hi[1] - lo[1]) / cell).ceil() as usize).max(1);
+    Grid { origin: lo, cell, cols, rows }
+}
+
+/// Local maxima of the birth score (strictly above their 8 neighbours,
+/// ties to the lower index) above `floor`, best first.
+pub(super) fn local_maxima(scores: &[f64], grid: &Grid, classes: usize, floor: f64) -> Vec<Candidate> {
+    let mut out = Vec::new();
+    for t in 0..classes {
+        let at = |r: usize, c: usize| scores[(t * grid.rows + r) * grid.cols + c];
+        for r in 0..grid.rows {
+            for c in 0..grid.cols {
+                let v = at(r, c);
+                if !(v > floor) {
+                    continue;
+                }
+                let mut peak = true;
+                'n: for dr in -1i64..=1 {
+                    for dc in -1i64..=1 {
+                        let (nr, nc) = (r as i64 + dr, c as i64 + dc);
+                        if (dr, dc) == (0, 0) || nr < 0 || nc < 0 || nr >= grid.rows as i64 || nc >= grid.cols as i64 {
+                            continue;
+                        }
+                        let u = at(nr as usize, nc as usize);
+                        let earlier = (nr, nc) < (r as i64, c as i64);
+                        if u > v || (u == v && earlier) {
+                            peak = false;
+                            break 'n;
+                        }
+                    }
+                }
+                if peak {
+                    out.push(Candidate { class: ClassId(t), position: grid.centre(r, c), score_nats: v, born: false });
+                }
+            }
+        }
+    }
+    out.sort_by(|a, b| {
+        b.score_nats
+            .total_cmp(&a.score_nats)
+            .then(a.position[0].total_cmp(&b.position[0]))
+            .then(a.position[1].total_cmp(&b.position[1]))
+    });
+    out
+}
