@@ -138,6 +138,17 @@ mod tests {
     }
 
     #[test]
+    fn faults_are_listed_in_declaration_order() {
+        // `sim::write` shifts each fault's messages by its discriminant, which
+        // must be its place in the list the CLI names them by.
+        use crate::sim::write::Fault;
+        round_trips::<Fault>();
+        for (k, f) in Fault::ALL.iter().enumerate() {
+            assert_eq!(*f as usize, k, "{f}");
+        }
+    }
+
+    #[test]
     fn unknown_names_say_what_was_expected() {
         let e = "magic".parse::<Association>().unwrap_err();
         assert_eq!(e.to_string(), "unknown association \"magic\" (expected one of rfs, mld)");

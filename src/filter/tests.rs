@@ -76,10 +76,11 @@ fn a_frame_nothing_can_explain_keeps_the_prior_weights() {
     assert!(report.degenerate && report.log_mean_likelihood == f64::NEG_INFINITY);
     assert!(report.estimate.mean.is_finite() && report.estimate.robust.is_finite() && report.estimate.ess.is_finite());
     assert!(f.poses().iter().all(|p| p.is_finite()));
-    if !report.resampled {
-        // Kept (renormalised: resets may change their sum; here it was 1 already).
-        assert!(f.log_weights.iter().zip(&before).all(|(a, b)| (a - b).abs() < 1e-12), "the prior weights are kept");
-    }
+    // Nothing to resample on: the weights stay as they were (renormalised,
+    // and their sum was 1 already), and so do the particles' number.
+    assert!(!report.resampled, "a frame nothing explains must not resample");
+    assert_eq!(f.log_weights.len(), before.len());
+    assert!(f.log_weights.iter().zip(&before).all(|(a, b)| (a - b).abs() < 1e-12), "the prior weights are kept");
 }
 
 #[test]

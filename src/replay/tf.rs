@@ -218,9 +218,21 @@ mod tests {
     #[test]
     fn a_cycle_in_a_broken_tree_does_not_hang() {
         let mut tf = TfTree::new(10);
-        tf.insert("a", "b", 0, Isometry3::identity(), true);
-        tf.insert("b", "a", 0, Isometry3::identity(), true);
-        let _ = tf.lookup("a", "c", 0);
-        assert!(tf.is_ancestor_or_self("a", "b"));
+        tf.insert("a", "b", 0, planar_iso(1.0, 0.0, 0.0), true);
+        tf.insert("b", "a", 0, planar_iso(2.0, 0.0, 0.0), true);
+        // The lookups run on a thread so that a hang fails the test instead of stalling it.
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let results = (tf.lookup("a", "c", 0), tf.lookup("a", "b", 0), tf.is_ancestor_or_self("a", "b"));
+            tx.send(results).ok();
+        });
+        let (unconnected, within, ancestor) =
+            rx.recv_timeout(std::time::Duration::from_secs(10)).expect("lookups in a cyclic tree return");
+        assert!(unconnected.is_none(), "a frame outside the tree is not found");
+        // b is the first common frame of the two walks up (each stops where the
+        // cycle closes), so b's pose in a comes from a's edge: (b_from_a)^-1.
+        let p = planar(&within.expect("a and b are connected"));
+        assert!((p.x + 2.0).abs() < 1e-12 && p.y.abs() < 1e-12 && p.theta.abs() < 1e-12, "{p:?}");
+        assert!(ancestor);
     }
 }

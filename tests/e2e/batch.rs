@@ -120,8 +120,7 @@ fn a_batch_reports_each_recording_passes_its_own_baseline_and_catches_a_weak_can
         ],
         &[],
     );
-    let (out, err) = text(&o);
-    assert_eq!(o.status.code(), Some(1), "{out}\n{err}");
+    let err = super::common::failed(&o, 1);
     assert!(err.contains("regressed against the baseline"), "{err}");
     let deltas = std::fs::read_to_string(weak.join("report.md")).unwrap();
     let regressed: Vec<&str> =
@@ -155,7 +154,7 @@ fn shards_by_flag_and_by_slurm_array_merge_into_the_unsharded_report() {
     // Only one shard: the merge says which is missing.
     let merged = dir.join("merged");
     let o = batch(&["merge", s(&sharded), "--output-dir", s(&merged)], &[]);
-    assert_eq!(o.status.code(), Some(1));
+    super::common::failed(&o, 1);
     assert!(text(&o).1.contains("expected shards 0..2 of 2 once each"), "{}", text(&o).1);
     let o = batch(&[&[s(&m), "--output-dir", s(&sharded), "--shard", "1/2"][..], &common].concat(), &[]);
     assert!(o.status.success(), "{}", text(&o).1);
@@ -199,7 +198,7 @@ fn broken_entries_are_reported_while_the_others_run() {
     std::fs::write(out_dir.join("missing/summary.json"), "{}").unwrap();
     let o = batch(&[s(&m), "--output-dir", s(&out_dir), "--no-rrd", "--particles", "3000"], &[]);
     let (out, err) = text(&o);
-    assert_eq!(o.status.code(), Some(1), "{out}\n{err}");
+    super::common::failed(&o, 1);
     for name in ["hallway", "missing"] {
         assert_eq!(std::fs::read_to_string(out_dir.join(name).join("notes.txt")).unwrap(), "mine");
     }

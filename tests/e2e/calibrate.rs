@@ -187,7 +187,7 @@ fn calibrate_errors_name_what_is_missing() {
     let (rec, map) = simulate(&dir, &truth, 33, Some(50));
     let fail = |args: &[&str]| {
         let o = semloc(args);
-        assert_eq!(o.status.code(), Some(1), "{args:?} should fail");
+        super::common::failed(&o, 1);
         text(&o).1
     };
     // No ground truth on the topic named.

@@ -76,6 +76,15 @@ pub fn semloc(args: &[&str]) -> Output {
         .expect("run semloc")
 }
 
+/// The stderr of a run that must fail with exit `code` (1: an error semloc
+/// reports; 2: one clap reports), never by a panic (exit 101, "panicked").
+pub fn failed(o: &Output, code: i32) -> String {
+    let (out, err) = text(o);
+    assert_eq!(o.status.code(), Some(code), "expected exit {code}\nstdout: {out}\nstderr: {err}");
+    assert!(!err.contains("panicked") && !out.contains("panicked"), "a panic: {err}");
+    err
+}
+
 /// `(stdout, stderr)` as text.
 pub fn text(o: &Output) -> (String, String) {
     (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())

@@ -25,9 +25,7 @@ fn run_ok(args: &[&str]) -> String {
 }
 
 fn run_err(args: &[&str]) -> String {
-    let o = semloc(args);
-    assert!(!o.status.success(), "semloc {args:?} should fail");
-    text(&o).1
+    super::common::failed(&semloc(args), 1)
 }
 
 /// `(recalled / eligible, spurious / built, median error m)` of a summary's score.

@@ -148,8 +148,7 @@ fn broken_messages_of_every_kind_are_skipped_and_counted_and_strict_names_the_fi
     }
     // --strict: the first broken message, by file, topic, log time and field.
     let (_, o) = replay(&broken, &map, &["--strict"]);
-    let (_, err) = text(&o);
-    assert!(!o.status.success());
+    let err = super::common::failed(&o, 1);
     assert!(
         err.contains("broken.mcap: topic /")
             && err.contains("log time")
@@ -159,11 +158,9 @@ fn broken_messages_of_every_kind_are_skipped_and_counted_and_strict_names_the_fi
     );
     // A bag that skipped more than the allowed fraction fails (after writing its summary).
     let (v, o) = replay(&broken, &map, &["--max-skipped-fraction", "0.0001"]);
-    let (_, err) = text(&o);
+    let err = super::common::failed(&o, 1);
     assert!(
-        !o.status.success()
-            && err.contains("/imu/data skipped 0.0 % of its messages")
-            && err.contains("--max-skipped-fraction 0.0001"),
+        err.contains("/imu/data skipped 0.0 % of its messages") && err.contains("--max-skipped-fraction 0.0001"),
         "{err}"
     );
     assert!(v["messages"]["/imu/data"]["skipped"].as_u64() == Some(6));
@@ -191,8 +188,8 @@ fn the_broken_input_corpus_one_recording_per_kind_gives_its_reason() {
         assert_eq!(t["skip_reasons"][reason]["count"].as_u64(), Some(3), "{fault}: {t}");
         assert_eq!(t["skip_reasons"].as_object().unwrap().len(), 1, "{fault}: only its own reason: {t}");
         let (_, o) = replay(&rec, &map, &["--strict"]);
-        let (_, err) = text(&o);
-        assert!(!o.status.success() && err.contains(topic) && err.contains("--strict"), "{fault}: {err}");
+        let err = super::common::failed(&o, 1);
+        assert!(err.contains(topic) && err.contains("--strict"), "{fault}: {err}");
     }
 }
 
@@ -218,8 +215,8 @@ fn ground_truth_on_tf_or_as_odometry_gives_the_statistics_of_amcl_pose() {
     );
     // --ground-truth tf on a recording without the chain names what it saw.
     let (_, o) = replay(&pose, &map, &["--ground-truth", "tf"]);
-    let (_, err) = text(&o);
-    assert!(!o.status.success() && err.contains("do not link map to base_link (seen: none)"), "{err}");
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("do not link map to base_link (seen: none)"), "{err}");
 }
 
 #[test]
@@ -349,7 +346,7 @@ fn a_realistic_recording_departs_from_the_model_and_the_default_tracks_it_as_wel
         "--realism",
         s(&file),
     ]);
-    assert_eq!(o.status.code(), Some(1));
+    super::common::failed(&o, 1);
     assert!(
         text(&o).1.contains("realism.json") && text(&o).1.contains("detector.duplicate_probability"),
         "{}",

@@ -103,7 +103,9 @@ fn simulated_runs_round_trip_through_ros2_and_json_mcap() {
 
 #[test]
 fn ros2_recordings_decode_with_the_reference_tooling() {
-    // The Python oracle of tests/e2e/third_party.rs reads what semloc writes.
+    // The reference Python tooling (mcap-ros2-support) reads what semloc writes,
+    // field for field as semloc's own decoder does, and its values are the
+    // simulated ones.
     let (model, run) = small_run();
     let path = temp("oracle.mcap");
     write_sim_run(
@@ -116,12 +118,50 @@ fn ros2_recordings_decode_with_the_reference_tooling() {
         &WriteOptions::default(),
     )
     .unwrap();
-    let python = super::common::python();
-    let script = super::common::oracle_script("ros2_fields.py");
-    let out = std::process::Command::new(python).arg(script).arg(&path).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let lines = String::from_utf8(out.stdout).unwrap().lines().count();
-    assert_eq!(lines, run.events.len() + 1, "every message (and the CameraInfo) decodes in Python");
+    // Every message and the CameraInfo, every field equal to semloc's decoding.
+    super::third_party::same_as_oracle(&path, run.events.len() + 1);
+    // And the values are what was simulated: Python's yaw rates, wheel angles,
+    // poses and detection classes / scores against the events, in log-time order.
+    let flat = super::third_party::oracle(&path);
+    let (mut imu, mut wheels, mut poses, mut dets) = (0, 0, 0, 0);
+    let mut messages = flat.iter().filter(|f| f.ty != "sensor_msgs/msg/CameraInfo");
+    for event in &run.events {
+        let m = messages.next().expect("as many messages as events");
+        let t = |sec: f64, ns: f64| (sec * 1e9 + ns) as i64;
+        assert_eq!(t(m.values[0], m.values[1]), event.t_ns(), "{m:?}");
+        match event {
+            SensorEvent::Imu { yaw_rate_rad_s, .. } => {
+                assert_eq!(m.ty, "sensor_msgs/msg/Imu");
+                // stamp (2), orientation (4), angular velocity x, y, z
+                assert_eq!(m.values[8], *yaw_rate_rad_s);
+                imu += 1;
+            }
+            SensorEvent::Encoders { left_rad, right_rad, .. } => {
+                assert_eq!(m.ty, "sensor_msgs/msg/JointState");
+                assert_eq!(m.values[2..4], [*left_rad, *right_rad]);
+                wheels += 1;
+            }
+            SensorEvent::GroundTruth { pose, .. } => {
+                assert_eq!(m.ty, "geometry_msgs/msg/PoseWithCovarianceStamped");
+                assert_eq!(m.values[2..4], [pose.x, pose.y]);
+                let (qz, qw) = (m.values[7], m.values[8]);
+                let yaw = 2.0 * qz.atan2(qw);
+                assert!(wrap_angle(yaw - pose.theta).abs() < 1e-12, "{yaw} vs {}", pose.theta);
+                poses += 1;
+            }
+            SensorEvent::Detections { detections, .. } => {
+                assert_eq!(m.ty, "vision_msgs/msg/Detection2DArray");
+                let classes: Vec<&str> = detections.iter().map(|d| model.classes()[d.class.0].as_str()).collect();
+                assert_eq!(m.strings[1..], classes);
+                // per detection: centre x, centre y, size x, size y, then its score
+                let scores: Vec<f64> = m.values[2..].chunks(5).map(|c| c[4]).collect();
+                assert_eq!(scores, detections.iter().map(|d| d.score).collect::<Vec<_>>());
+                dets += 1;
+            }
+        }
+    }
+    assert!(messages.next().is_none());
+    assert!(imu > 100 && wheels > 100 && poses > 10 && dets > 10, "{imu} {wheels} {poses} {dets}");
 }
 
 #[test]
@@ -231,24 +271,97 @@ fn a_chunk_whose_crc_does_not_match_is_an_error() {
     assert_eq!(ok, run.events.len() + 1);
 }
 
+/// A copy of the MCAP file at `src` in which every message is logged
+/// `shift_ns` later and every other message of each topic has its stamp
+/// unset (`unset` rewrites the payload); returns, per message in log-time
+/// order, whether its stamp was unset.
+fn relog_with_unset_stamps(src: &Path, dst: &Path, shift_ns: u64, unset: impl Fn(&str, &[u8]) -> Vec<u8>) -> Vec<bool> {
+    let bytes = std::fs::read(src).unwrap();
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(dst).unwrap())).unwrap();
+    let mut ids: BTreeMap<u16, u16> = BTreeMap::new();
+    let mut per_topic: BTreeMap<String, usize> = BTreeMap::new();
+    let mut unsets = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let ch = &m.channel;
+        let id = *ids.entry(ch.id).or_insert_with(|| {
+            let s = ch.schema.as_ref().unwrap();
+            let sid = w.add_schema(&s.name, &s.encoding, &s.data).unwrap();
+            w.add_channel(sid, &ch.topic, &ch.message_encoding, &ch.metadata).unwrap()
+        });
+        let k = per_topic.entry(ch.topic.clone()).or_default();
+        let strip = *k % 2 == 1;
+        *k += 1;
+        let data = if strip { unset(&ch.message_encoding, &m.data) } else { m.data.to_vec() };
+        let t = m.log_time + shift_ns;
+        let h = mcap::records::MessageHeader { channel_id: id, sequence: m.sequence, log_time: t, publish_time: t };
+        w.write_to_known_channel(&h, &data).unwrap();
+        unsets.push(strip);
+    }
+    w.finish().unwrap();
+    unsets
+}
+
 #[test]
 fn unset_stamps_fall_back_to_the_log_time() {
+    // A JSON message may omit stamp_ns and a ROS 2 header may carry a zero
+    // stamp: the log time stands in. Every message is re-logged 3 ms late and
+    // every other one loses its stamp, so a message read at its log time can
+    // only be one whose stamp was unset, and one read at its stamp one that kept it.
     let (model, mut run) = small_run();
-    // JSON messages may omit stamp_ns: the log time stands in.
-    run.events.truncate(50);
-    let path = temp("nostamp.mcap");
-    write_sim_run(
-        &path,
-        &run,
-        MessageEncoding::Json,
-        &Camera::with_fov(model.params().detection.fov_rad),
-        (0.02, 0.01),
-        &BTreeMap::new(),
-        &WriteOptions::default(),
-    )
-    .unwrap();
-    let (_, inputs) = read_all(&path);
-    assert_eq!(inputs.len(), 50);
+    run.events.truncate(200);
+    const SHIFT_NS: u64 = 3_000_000;
+    for encoding in [MessageEncoding::Json, MessageEncoding::Ros2] {
+        let path = temp(&format!("stamped-{encoding}.mcap"));
+        write_sim_run(
+            &path,
+            &run,
+            encoding,
+            &Camera::with_fov(model.params().detection.fov_rad),
+            (0.02, 0.01),
+            &BTreeMap::new(),
+            &WriteOptions::default(),
+        )
+        .unwrap();
+        let (_, stamped) = read_all(&path);
+        let relogged = temp(&format!("unstamped-{encoding}.mcap"));
+        let unset = relog_with_unset_stamps(&path, &relogged, SHIFT_NS, |enc, data| {
+            if enc == "json" {
+                let mut v: serde_json::Value = serde_json::from_slice(data).unwrap();
+                assert!(v.as_object_mut().unwrap().remove("stamp_ns").is_some(), "the simulator writes stamps");
+                serde_json::to_vec(&v).unwrap()
+            } else {
+                // CDR: the 4-byte encapsulation, then the header's sec (int32) and nanosec (uint32).
+                let mut d = data.to_vec();
+                assert!(d[4..12].iter().any(|b| *b != 0), "the simulator writes stamps");
+                d[4..12].fill(0);
+                d
+            }
+        });
+        let mut rec = Recording::open(&relogged, &ReadOptions::default()).unwrap();
+        let read: Vec<(u64, Input)> = rec.inputs().unwrap().collect::<Result<_, _>>().unwrap();
+        assert_eq!(read.len(), stamped.len(), "{encoding}: nothing skipped");
+        let skipped =
+            rec.skips().borrow().topics.values().map(|t| t.skipped_messages + t.skipped_detections).sum::<u64>();
+        assert_eq!(skipped, 0, "{encoding}");
+        let (mut fell_back, mut kept) = (0, 0);
+        for (((log_time, got), want), unset) in read.iter().zip(&stamped).zip(&unset) {
+            assert_eq!(std::mem::discriminant(got), std::mem::discriminant(want), "{encoding}");
+            if matches!(got, Input::CameraInfo { .. }) {
+                // written once, with its stamp unset by the simulator itself
+                assert_eq!((got.t_ns(), want.t_ns()), (*log_time as i64, *log_time as i64 - SHIFT_NS as i64));
+            } else if *unset || (encoding == MessageEncoding::Ros2 && want.t_ns() == 0) {
+                // (a ROS 2 stamp of 0 is unset too: the first messages, at time 0)
+                assert_eq!(got.t_ns(), *log_time as i64, "{encoding}: an unset stamp takes the log time");
+                assert_eq!(got.t_ns(), want.t_ns() + SHIFT_NS as i64, "{encoding}");
+                fell_back += 1;
+            } else {
+                assert_eq!(got.t_ns(), want.t_ns(), "{encoding}: a set stamp is kept");
+                kept += 1;
+            }
+        }
+        assert!(fell_back > 50 && kept > 50, "{encoding}: {fell_back} fell back, {kept} kept");
+    }
     let j: semloc::io::recording::JsonImu = serde_json::from_str(r#"{"yaw_rate_rad_s": 0.5}"#).unwrap();
     assert_eq!(j.stamp_ns, None);
 }

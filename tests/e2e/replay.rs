@@ -163,7 +163,7 @@ fn fig4_rfs_localizes_from_a_global_start_and_mld_does_not() {
     // MLD drifts through a convergence and out again: the divergence gate fails the run.
     let diverged = !mld["divergence_frames"].as_array().unwrap().is_empty();
     assert!(diverged, "{mld:#}");
-    assert_eq!(o.status.code(), Some(1), "--fail-on-divergence fails the run");
+    super::common::failed(&o, 1);
     assert!(text(&o).1.contains("divergence detected at frame"), "{}", text(&o).1);
     let all = |s: &serde_json::Value| s["position_error_m"]["all"]["mean"].as_f64().unwrap();
     println!("fig4 mean position error over all frames: RFS {:.2} m, MLD {:.2} m", all(&rfs), all(&mld));
@@ -205,7 +205,7 @@ fn office_replay_localizes_from_a_global_start_at_the_defaults() {
         "--no-rrd",
         "--quiet",
     ]);
-    assert_eq!(o.status.code(), Some(1));
+    super::common::failed(&o, 1);
     assert!(text(&o).1.contains("--without switches techniques of --filter adaptive off"), "{}", text(&o).1);
 }
 
@@ -254,7 +254,7 @@ fn gates_fail_the_exit_code_after_writing_the_summary() {
         "--quiet",
     ]);
     let (out, err) = text(&o);
-    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    super::common::failed(&o, 1);
     assert!(err.contains("--fail-if-rmse-above") || err.contains("RMSE"), "{err}");
     assert!(out.contains("semloc replay:"), "the summary is printed before failing: {out}");
     assert!(json.exists(), "the summary is written before failing");
@@ -278,7 +278,7 @@ fn gates_fail_the_exit_code_after_writing_the_summary() {
     assert!(o.status.success(), "{}", text(&o).1);
     let o = semloc(&[&local[..], &["--fail-if-heading-rmse-above", "0.01"]].concat());
     let err = text(&o).1;
-    assert_eq!(o.status.code(), Some(1), "{err}");
+    super::common::failed(&o, 1);
     assert!(err.contains("heading RMSE after convergence"), "{err}");
 }
 
@@ -407,7 +407,7 @@ fn replay_errors_name_the_file_the_topic_or_the_flag() {
     for (args, expected) in cases {
         let o = semloc(args);
         let err = text(&o).1;
-        assert_eq!(o.status.code(), Some(1), "{args:?} should fail: {err}");
+        super::common::failed(&o, 1);
         assert!(err.starts_with("Error: ") && err.contains(expected), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
@@ -415,7 +415,7 @@ fn replay_errors_name_the_file_the_topic_or_the_flag() {
     let bag = third_party("robot_localization_jackal_test2.mcap");
     let o = semloc(&["replay", bag.to_str().unwrap(), "--map", "maps/hallway.json", "--no-rrd", "--quiet"]);
     let err = text(&o).1;
-    assert_eq!(o.status.code(), Some(1), "{err}");
+    super::common::failed(&o, 1);
     assert!(err.contains("detections") && err.contains("--detections-topic"), "{err}");
 }
 
@@ -444,31 +444,65 @@ fn local_start_from_the_first_ground_truth_tracks_from_the_first_frame() {
 }
 
 /// Kills the child process when dropped.
-struct Killed(std::process::Child);
+/// A process started in a process group of its own, stopped with the whole
+/// group when dropped: the venv's `rerun` is a Python script that starts the
+/// viewer binary as its child, and killing the script alone leaves that child.
+struct ProcessGroup(std::process::Child);
 
-impl Drop for Killed {
-    fn drop(&mut self) {
-        self.0.kill().ok();
+impl ProcessGroup {
+    fn spawn(command: &mut Command) -> Self {
+        use std::os::unix::process::CommandExt;
+        Self(command.process_group(0).spawn().expect("start the process"))
+    }
+
+    /// Whether any process of the group is still alive.
+    fn alive(&self) -> bool {
+        // SAFETY: kill(2) with signal 0 only checks that the group exists.
+        unsafe { libc::kill(-(self.0.id() as libc::pid_t), 0) == 0 }
+    }
+
+    /// Asks the group to stop (SIGTERM), and kills what is left after `grace`.
+    fn stop(&mut self, grace: std::time::Duration) {
+        let group = -(self.0.id() as libc::pid_t);
+        // SAFETY: signals our own process group, started by `spawn`.
+        unsafe { libc::kill(group, libc::SIGTERM) };
+        let deadline = std::time::Instant::now() + grace;
+        while self.0.try_wait().ok().flatten().is_none() && std::time::Instant::now() < deadline {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        // SAFETY: as above; whatever is left of the group is killed.
+        unsafe { libc::kill(group, libc::SIGKILL) };
         self.0.wait().ok();
+        while self.alive() && std::time::Instant::now() < deadline + grace {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for ProcessGroup {
+    fn drop(&mut self) {
+        self.stop(std::time::Duration::from_secs(10));
     }
 }
 
 #[test]
 fn connect_streams_to_a_running_rerun_server() {
+    // A Rerun server that writes what it receives to an .rrd file; semloc
+    // streams a replay to it, and the file must hold the entity contract.
     let port = 20_000 + std::process::id() % 10_000;
-    let server = Killed(
+    let received = artifact("connect-received.rrd");
+    std::fs::remove_file(&received).ok();
+    let mut server = ProcessGroup::spawn(
         Command::new(rerun())
-            .args(["--serve-grpc", "--port", &port.to_string()])
+            .args(["--save", s(&received), "--port", &port.to_string()])
             .env("RERUN_ANALYTICS", "0")
             .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .expect("start rerun --serve-grpc"),
+            .stderr(std::process::Stdio::null()),
     );
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
     while std::net::TcpStream::connect(("127.0.0.1", port as u16)).is_err() {
-        assert!(std::time::Instant::now() < deadline, "rerun --serve-grpc did not start listening on {port}");
+        assert!(std::time::Instant::now() < deadline, "rerun --save did not start listening on {port}");
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
     let o = semloc(&[
@@ -485,7 +519,27 @@ fn connect_streams_to_a_running_rerun_server() {
     let (out, err) = text(&o);
     assert!(o.status.success(), "{err}");
     assert!(out.contains("240 frames"), "{out}");
-    drop(server);
+    // The server writes what it receives as it comes: wait until the file
+    // stops growing, then stop the server with its children.
+    let mut size = 0;
+    let settle = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    loop {
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        let now = std::fs::metadata(&received).map(|m| m.len()).unwrap_or(0);
+        if (now > 0 && now == size) || std::time::Instant::now() > settle {
+            break;
+        }
+        size = now;
+    }
+    server.stop(std::time::Duration::from_secs(10));
+    assert!(!server.alive(), "the server and its children are stopped");
+    // A saved stream has no footer for `rrd verify`; `rrd print` decodes every chunk of it.
+    let (ok, out, err) = rerun_cli(&["rrd", "print", "-v", s(&received)]);
+    assert!(ok, "rerun rrd print failed: {err}");
+    for (path, archetype) in CONTRACT {
+        let column = format!("/{path}@{archetype}:");
+        assert!(out.contains(&column), "the server received no {archetype} at {path}");
+    }
 }
 
 #[test]

@@ -13,16 +13,17 @@ use semloc::replay::input::Role;
 
 use super::common::{oracle_script, python, third_party};
 
+/// One message as `tests/e2e/oracle/ros2_fields.py` flattens it.
 #[derive(Debug, PartialEq)]
-struct Flat {
-    topic: String,
-    log_time: u64,
-    ty: String,
-    values: Vec<f64>,
-    strings: Vec<String>,
+pub(super) struct Flat {
+    pub topic: String,
+    pub log_time: u64,
+    pub ty: String,
+    pub values: Vec<f64>,
+    pub strings: Vec<String>,
 }
 
-fn oracle(path: &Path) -> Vec<Flat> {
+pub(super) fn oracle(path: &Path) -> Vec<Flat> {
     let out =
         Command::new(python()).arg(oracle_script("ros2_fields.py")).arg(path).output().expect("run the Python oracle");
     assert!(out.status.success(), "oracle failed: {}", String::from_utf8_lossy(&out.stderr));
@@ -149,7 +150,8 @@ fn ours(path: &Path) -> Vec<Flat> {
     out
 }
 
-fn same_as_oracle(path: &Path, expect_at_least: usize) {
+/// semloc's decoder and the reference Python tooling agree on every field of every message.
+pub(super) fn same_as_oracle(path: &Path, expect_at_least: usize) {
     let key = |f: &Flat| (f.log_time, f.topic.clone());
     let mut a = ours(path);
     let mut b = oracle(path);
