@@ -76,9 +76,13 @@ fn a_frame_nothing_can_explain_keeps_the_prior_weights() {
     assert!(report.degenerate && report.log_mean_likelihood == f64::NEG_INFINITY);
     assert!(report.estimate.mean.is_finite() && report.estimate.robust.is_finite() && report.estimate.ess.is_finite());
     assert!(f.poses().iter().all(|p| p.is_finite()));
-    // Nothing to resample on: the weights stay as they were (renormalised,
-    // and their sum was 1 already), and so do the particles' number.
-    assert!(!report.resampled, "a frame nothing explains must not resample");
+    // The prior's effective sample size (160 of 200) is above the
+    // resampling threshold (half), and a frame nothing explains must not
+    // change it: no resampling, and the weights stay as they were
+    // (renormalised; their sum was 1 already).
+    let ess = 1.0 / before.iter().map(|w| (2.0 * w).exp()).sum::<f64>();
+    assert!(ess / 200.0 > f.params.resample_threshold, "the test's premise: ESS {ess}");
+    assert!(!report.resampled, "a frame nothing explains keeps the prior, which needs no resampling");
     assert_eq!(f.log_weights.len(), before.len());
     assert!(f.log_weights.iter().zip(&before).all(|(a, b)| (a - b).abs() < 1e-12), "the prior weights are kept");
 }

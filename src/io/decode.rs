@@ -5,9 +5,9 @@
 //! of view, unknown class, no hypothesis) is passed over with its reason,
 //! and a message that cannot be is the error (`io::faults`).
 
+use super::channels::{Assigned, Codec, codec_of, topics};
 use super::faults::{DetectionLimits, SkipReason};
 use super::json::{JsonDetections, JsonGroundTruthPose, JsonImu, JsonWheelEncoders};
-use super::recording::{Assigned, Codec, codec_of, topics};
 use super::ros2::{self, MsgType};
 use crate::geometry::Pose2;
 use crate::replay::input::{Camera, Input, NamedDetection, Role};

@@ -3,6 +3,7 @@
 //! that knows file formats). Errors name the file, the topic and the field.
 
 pub mod cdr_reader;
+pub mod channels;
 pub mod config;
 pub mod decode;
 pub mod faults;

@@ -16,29 +16,17 @@ use std::path::Path;
 use std::rc::Rc;
 
 use super::InputError;
+use super::channels::{Assigned, Codec, codec_of};
+pub use super::channels::{role_of, topics};
 use super::decode::{Context, decode, frame_id_of};
 pub use super::decode::{decode_message, isometry_of, pose_of};
 use super::faults::{DetectionLimits, Skip, SkipLog, SkipReason, StampCheck, Unit};
 pub use super::json::{
     JsonDetection, JsonDetections, JsonGroundTruthPose, JsonImu, JsonWheelEncoders, MessageEncoding, json_schema,
 };
-use super::ros2::{self, MsgType};
+use super::ros2::MsgType;
 use crate::replay::CLOCK_MATCH_NS;
 use crate::replay::input::{Camera, Input, Role};
-
-/// Topic names of recordings semloc writes.
-pub mod topics {
-    pub const IMU: &str = "/imu/data";
-    pub const ENCODERS: &str = "/joint_states";
-    pub const GROUND_TRUTH: &str = "/amcl_pose";
-    pub const DETECTIONS: &str = "/detections";
-    pub const CAMERA_INFO: &str = "/camera/camera_info";
-    pub const TF: &str = "/tf";
-    pub const TF_STATIC: &str = "/tf_static";
-    /// Wheel joint names in `JointState` messages semloc writes.
-    pub const LEFT_WHEEL: &str = "left_wheel_joint";
-    pub const RIGHT_WHEEL: &str = "right_wheel_joint";
-}
 
 /// Default bound on a stamp's distance from its log time, beyond the
 /// topic's usual offset: 10 s.
@@ -70,48 +58,6 @@ impl Default for ReadOptions {
             clock_offsets_ns: BTreeMap::new(),
         }
     }
-}
-
-/// How a channel's messages are decoded.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(super) enum Codec {
-    /// semloc's JSON message of the role.
-    Json,
-    Cdr(MsgType),
-}
-
-/// The role a channel gets from its encodings and schema name, or why none.
-pub fn role_of(channel: &super::mcap_file::ChannelInfo) -> Result<Role, ros2::NoRole> {
-    codec_of(channel).map(|(role, _)| role)
-}
-
-pub(super) fn codec_of(channel: &super::mcap_file::ChannelInfo) -> Result<(Role, Codec), ros2::NoRole> {
-    if channel.message_encoding == "json" {
-        if channel.schema_encoding != "jsonschema" {
-            return Err(ros2::NoRole::SchemaEncoding {
-                found: channel.schema_encoding.clone(),
-                expected: "jsonschema",
-            });
-        }
-        let role = match channel.schema_name.as_str() {
-            "semloc/Imu" => Role::Imu,
-            "semloc/WheelEncoders" => Role::Encoders,
-            "semloc/GroundTruthPose" => Role::GroundTruth,
-            "semloc/Detections" => Role::Detections,
-            other => return Err(ros2::NoRole::JsonSchema(other.into())),
-        };
-        return Ok((role, Codec::Json));
-    }
-    let ty = ros2::type_for(&channel.message_encoding, &channel.schema_encoding, &channel.schema_name)?;
-    Ok((ty.role(), Codec::Cdr(ty)))
-}
-
-/// One channel the reader decodes.
-#[derive(Clone, Debug)]
-pub(super) struct Assigned {
-    pub(super) role: Role,
-    pub(super) topic: String,
-    pub(super) codec: Codec,
 }
 
 /// One input read, or the error that ended the read.

@@ -2,14 +2,18 @@
 //! more landmark, eq. (8) with a single object, `sum_f ln(1 - p_d + p_d
 //! sum_j P(z_j clutter) p_z(z_j | y) / (lambda kappa))` over the frames that
 //! see it, evaluated on a grid of cells over the area the camera saw, per
-//! class; and the grid's local maxima, the candidates `build_map` gives
-//! birth to.
+//! class; the grid's local maxima, the candidates `build_map` gives
+//! birth to; and the same score of one landmark alone, with the others
+//! fixed, over a window around it, where EM's local optima jump to
+//! (`relocate`).
 
 use rayon::prelude::*;
 
-use super::em::{FrameE, Problem};
-use super::{Candidate, area};
+use super::em::{FrameE, Problem, observations};
+use super::{Candidate, Current, MappingError, area, as_landmarks, distance};
 use crate::geometry::wrap_angle;
+use crate::likelihood::Scratch;
+use crate::map::Landmark;
 use crate::model::ClassId;
 
 /// The birth grid's cells (times classes) at most (8 bytes each, twice).
@@ -162,4 +166,73 @@ pub(super) fn local_maxima(scores: &[f64], grid: &Grid, classes: usize, floor: f
             .then(a.position[1].total_cmp(&b.position[1]))
     });
     out
+}
+
+/// Half the side of the window a landmark may jump within (m), and its cells (m).
+const RELOCATE_RADIUS_M: f64 = 2.0;
+const RELOCATE_CELL_M: f64 = 0.1;
+
+/// Escapes EM's local optima one landmark at a time: with the others
+/// fixed, the birth score of a landmark alone over a window around it
+/// (their clutter probabilities without it) points to where it explains
+/// most; it jumps there (and takes that class) when, after a Newton
+/// refinement, the frames' log-likelihood is higher. A landmark between two
+/// objects, explaining part of each, moves onto one of them; the other is
+/// born next round. Returns the jumps made.
+pub(super) fn relocate(problem: &Problem, current: &mut [Current]) -> Result<usize, MappingError> {
+    let range = problem.model.params().detection.max_range_m;
+    let cells = (2.0 * RELOCATE_RADIUS_M / RELOCATE_CELL_M).round() as usize;
+    let k = problem.model.classes().len();
+    let mut scratch = Scratch::default();
+    let mut jumps = 0;
+    for i in 0..current.len() {
+        let p = current[i].position;
+        let near: Vec<bool> = problem.cameras.iter().map(|c| distance(*c, p) <= range + RELOCATE_RADIUS_M).collect();
+        let frames: Vec<usize> = (0..near.len()).filter(|&f| near[f]).collect();
+        if frames.is_empty() {
+            continue;
+        }
+        let landmarks = as_landmarks(current);
+        let all: Vec<u32> = (0..current.len() as u32).collect();
+        let others: Vec<Landmark> =
+            landmarks.iter().enumerate().filter(|(k, _)| *k != i).map(|(_, l)| l.clone()).collect();
+        let e = problem.e_step_on(&others, Some(&near))?;
+        let grid = Grid {
+            origin: [p[0] - RELOCATE_RADIUS_M, p[1] - RELOCATE_RADIUS_M],
+            cell: RELOCATE_CELL_M,
+            cols: cells,
+            rows: cells,
+        };
+        let scores = problem.birth_scores(&e, &grid);
+        // A prior landmark keeps its class.
+        let classes = if current[i].prior.is_some() { current[i].class.0..current[i].class.0 + 1 } else { 0..k };
+        let best = (classes.start * cells * cells..classes.end * cells * cells)
+            .max_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(b.cmp(&a)))
+            .expect("a window has cells");
+        let (t, cell) = (best / (cells * cells), best % (cells * cells));
+        let q = grid.centre(cell / cells, cell % cells);
+        if distance(p, q) < 0.3 {
+            continue;
+        }
+        // Refine at the new place, then compare.
+        let mut trial = landmarks.clone();
+        trial[i].position = q;
+        trial[i].class = ClassId(t);
+        let et = problem.e_step_on(&trial, Some(&near))?;
+        let (obs, views) = observations(&et, current.len(), &problem.prepared);
+        if obs[i].is_empty() {
+            continue;
+        }
+        let (refined, covariance) = problem.refine(q, &obs[i], &views[i], 0.5);
+        trial[i].position = refined;
+        let now = problem.log_likelihood_of(&landmarks, &all, &frames, &mut scratch)?;
+        let then = problem.log_likelihood_of(&trial, &all, &frames, &mut scratch)?;
+        if then > now + 1e-6 {
+            current[i].position = refined;
+            current[i].class = ClassId(t);
+            current[i].covariance = covariance;
+            jumps += 1;
+        }
+    }
+    Ok(jumps)
 }

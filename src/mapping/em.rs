@@ -3,14 +3,12 @@
 //! once, with the E-step (eq. (8)'s association marginals at each frame's
 //! pose) and the M-step (a landmark's position by Newton steps on its part
 //! of the expected complete-data log-likelihood, eq. (2)-(3), and its class
-//! by the class and score terms of eq. (3)); the EM loop; the jumps out of
-//! its local optima (`relocate`, by the birth score of module `births`);
-//! and, public, the M-step with the associations known and the E-step's
+//! by the class and score terms of eq. (3)); the EM loop (its jumps out of
+//! local optima, by the birth score, are `births::relocate`); and, public, the M-step with the associations known and the E-step's
 //! expected detections per landmark.
 
 use rayon::prelude::*;
 
-use super::births::Grid;
 use super::{Current, MappingError, MappingParams, as_landmarks, distance};
 use crate::calibrate::CalibrationFrame;
 use crate::geometry::wrap_angle;
@@ -89,7 +87,11 @@ impl<'a> Problem<'a> {
     }
 
     /// The E-step over `only` frames (all when `None`); the others are `None`.
-    fn e_step_on(&self, landmarks: &[Landmark], only: Option<&[bool]>) -> Result<Vec<Option<FrameE>>, MappingError> {
+    pub(super) fn e_step_on(
+        &self,
+        landmarks: &[Landmark],
+        only: Option<&[bool]>,
+    ) -> Result<Vec<Option<FrameE>>, MappingError> {
         (0..self.frames.len())
             .into_par_iter()
             .map_init(
@@ -341,75 +343,6 @@ pub(super) fn em(problem: &Problem, current: &mut [Current], params: &MappingPar
         }
     }
     Ok(params.em_iterations)
-}
-
-/// Half the side of the window a landmark may jump within (m), and its cells (m).
-const RELOCATE_RADIUS_M: f64 = 2.0;
-const RELOCATE_CELL_M: f64 = 0.1;
-
-/// Escapes EM's local optima one landmark at a time: with the others
-/// fixed, the birth score of a landmark alone over a window around it
-/// (their clutter probabilities without it) points to where it explains
-/// most; it jumps there (and takes that class) when, after a Newton
-/// refinement, the frames' log-likelihood is higher. A landmark between two
-/// objects, explaining part of each, moves onto one of them; the other is
-/// born next round. Returns the jumps made.
-pub(super) fn relocate(problem: &Problem, current: &mut [Current]) -> Result<usize, MappingError> {
-    let range = problem.model.params().detection.max_range_m;
-    let cells = (2.0 * RELOCATE_RADIUS_M / RELOCATE_CELL_M).round() as usize;
-    let k = problem.model.classes().len();
-    let mut scratch = Scratch::default();
-    let mut jumps = 0;
-    for i in 0..current.len() {
-        let p = current[i].position;
-        let near: Vec<bool> = problem.cameras.iter().map(|c| distance(*c, p) <= range + RELOCATE_RADIUS_M).collect();
-        let frames: Vec<usize> = (0..near.len()).filter(|&f| near[f]).collect();
-        if frames.is_empty() {
-            continue;
-        }
-        let landmarks = as_landmarks(current);
-        let all: Vec<u32> = (0..current.len() as u32).collect();
-        let others: Vec<Landmark> =
-            landmarks.iter().enumerate().filter(|(k, _)| *k != i).map(|(_, l)| l.clone()).collect();
-        let e = problem.e_step_on(&others, Some(&near))?;
-        let grid = Grid {
-            origin: [p[0] - RELOCATE_RADIUS_M, p[1] - RELOCATE_RADIUS_M],
-            cell: RELOCATE_CELL_M,
-            cols: cells,
-            rows: cells,
-        };
-        let scores = problem.birth_scores(&e, &grid);
-        // A prior landmark keeps its class.
-        let classes = if current[i].prior.is_some() { current[i].class.0..current[i].class.0 + 1 } else { 0..k };
-        let best = (classes.start * cells * cells..classes.end * cells * cells)
-            .max_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(b.cmp(&a)))
-            .expect("a window has cells");
-        let (t, cell) = (best / (cells * cells), best % (cells * cells));
-        let q = grid.centre(cell / cells, cell % cells);
-        if distance(p, q) < 0.3 {
-            continue;
-        }
-        // Refine at the new place, then compare.
-        let mut trial = landmarks.clone();
-        trial[i].position = q;
-        trial[i].class = ClassId(t);
-        let et = problem.e_step_on(&trial, Some(&near))?;
-        let (obs, views) = observations(&et, current.len(), &problem.prepared);
-        if obs[i].is_empty() {
-            continue;
-        }
-        let (refined, covariance) = problem.refine(q, &obs[i], &views[i], 0.5);
-        trial[i].position = refined;
-        let now = problem.log_likelihood_of(&landmarks, &all, &frames, &mut scratch)?;
-        let then = problem.log_likelihood_of(&trial, &all, &frames, &mut scratch)?;
-        if then > now + 1e-6 {
-            current[i].position = refined;
-            current[i].class = ClassId(t);
-            current[i].covariance = covariance;
-            jumps += 1;
-        }
-    }
-    Ok(jumps)
 }
 
 /// The M-step with the associations known: the position of an object

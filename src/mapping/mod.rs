@@ -64,9 +64,10 @@ mod em;
 pub mod score;
 
 use bic::{merge, remove};
+use births::relocate;
 use births::{MAX_GRID_CELLS, birth_grid, local_maxima};
 use change::{finish, keep_prior_unless_moved};
-use em::{Problem, em, relocate};
+use em::{Problem, em};
 pub use em::{explained_detections, locate_known};
 
 use crate::calibrate::CalibrationFrame;

@@ -172,7 +172,8 @@ fn shards_by_flag_and_by_slurm_array_merge_into_the_unsharded_report() {
         &["merge", s(&sharded.join("shard-0-of-2")), s(&sharded.join("shard-0-of-2")), "--output-dir", s(&merged)],
         &[],
     );
-    assert!(text(&o).1.contains("appears in two inputs"), "{}", text(&o).1);
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("appears in two inputs"), "{err}");
 }
 
 #[test]
@@ -223,7 +224,8 @@ fn broken_entries_are_reported_while_the_others_run() {
     // A bad manifest is an error naming it and the field.
     std::fs::write(dir.join("bad.json"), r#"{"recordings": [{"name": "a", "recording": "x.mcap"}]}"#).unwrap();
     let o = batch(&[s(&dir.join("bad.json")), "--output-dir", s(&out_dir)], &[]);
-    assert!(text(&o).1.contains("bad.json: not a batch manifest: missing field `map`"), "{}", text(&o).1);
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("bad.json: not a batch manifest: missing field `map`"), "{err}");
 }
 
 #[test]

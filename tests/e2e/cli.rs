@@ -141,6 +141,7 @@ fn inspect_lists_channels_counts_rates_and_roles() {
     );
 
     let o = semloc(&["inspect", &third_party_arg("rosbags-rs_test_bag_mcap.mcap")]);
+    assert!(o.status.success(), "{:?}", text(&o));
     let (out, _) = text(&o);
     assert!(out.contains("channels: 94"), "{out}");
     let roles = out.lines().filter(|l| !l.contains("none (") && l.contains("/test/") && l.starts_with("  ")).count();
@@ -220,6 +221,7 @@ fn simulate_writes_json_and_ros2_recordings_with_their_map() {
         assert!(o.status.success(), "{err}");
         assert!(out.contains("5 frames"), "{out}");
         let o = semloc(&["inspect", rec.to_str().unwrap()]);
+        assert!(o.status.success(), "{:?}", text(&o));
         let (out, _) = text(&o);
         let enc = if format == "json" { "json" } else { "cdr" };
         let detections = out.lines().find(|l| l.contains("/detections")).unwrap();

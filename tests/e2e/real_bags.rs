@@ -253,16 +253,20 @@ fn a_camera_off_the_axle_on_tf_static_localizes_as_well_and_ignoring_it_hurts() 
     let d = dir("mount");
     let (centred, map) = simulate(&d, "centred", 120, &[]);
     let (mounted, _) = simulate(&d, "mounted", 120, &["--camera-mount", "0.3,0,0"]);
-    let (c, _) = replay(&centred, &map, &[]);
+    let (c, o) = replay(&centred, &map, &[]);
+    assert!(o.status.success(), "{:?}", text(&o));
     let (m, o) = replay(&mounted, &map, &[]);
     assert!(o.status.success(), "{:?}", text(&o));
     // The configuration that ignores the mount: the centred recording's, with the camera at the centre.
-    let (_, err) = text(&semloc(&["replay", s(&centred), "--map", s(&map), "--no-rrd", "--print-config"]));
+    let o = semloc(&["replay", s(&centred), "--map", s(&map), "--no-rrd", "--print-config"]);
+    assert!(o.status.success(), "{:?}", text(&o));
+    let (_, err) = text(&o);
     let described = &err[err.find('{').unwrap()..=err.rfind('}').unwrap()];
     let ignore = d.join("centred-camera.json");
     std::fs::write(&ignore, described).unwrap();
     assert!(described.contains("\"x_m\": 0.0"), "{described}");
     let (i, o) = replay(&mounted, &map, &["--config", s(&ignore)]);
+    assert!(o.status.success(), "{:?}", text(&o));
     let (_, err) = text(&o);
     assert!(err.contains("differs from /tf_static's base_link -> camera_optical_frame (x 0.300 m"), "{err}");
     assert!(rmse(&m) < rmse(&c) * 1.35 + 0.02, "mounted {} vs centred {}", rmse(&m), rmse(&c));
@@ -320,7 +324,8 @@ fn a_realistic_recording_departs_from_the_model_and_the_default_tracks_it_as_wel
     let (reference, o) = replay(&rec, &map, &["--filter", "reference", "--particles", "5000"]);
     assert!(o.status.success(), "{:?}", text(&o));
     assert_eq!(reference["filter"], "reference", "{reference}");
-    let (model, _) = replay(&exact, &map, &[]);
+    let (model, o) = replay(&exact, &map, &[]);
+    assert!(o.status.success(), "{:?}", text(&o));
     let (a, r, m) = (rmse(&default), rmse(&reference), rmse(&model));
     eprintln!(
         "RMSE after convergence: realistic default {a:.3} m, plain reference {r:.3} m; the model's own recording {m:.3} m"

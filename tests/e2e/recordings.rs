@@ -341,6 +341,7 @@ fn unset_stamps_fall_back_to_the_log_time() {
         let mut rec = Recording::open(&relogged, &ReadOptions::default()).unwrap();
         let read: Vec<(u64, Input)> = rec.inputs().unwrap().collect::<Result<_, _>>().unwrap();
         assert_eq!(read.len(), stamped.len(), "{encoding}: nothing skipped");
+        assert_eq!(unset.len(), read.len(), "{encoding}: every message relogged");
         let skipped =
             rec.skips().borrow().topics.values().map(|t| t.skipped_messages + t.skipped_detections).sum::<u64>();
         assert_eq!(skipped, 0, "{encoding}");

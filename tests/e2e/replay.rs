@@ -445,37 +445,55 @@ fn local_start_from_the_first_ground_truth_tracks_from_the_first_frame() {
 
 /// Kills the child process when dropped.
 /// A process started in a process group of its own, stopped with the whole
-/// group when dropped: the venv's `rerun` is a Python script that starts the
-/// viewer binary as its child, and killing the script alone leaves that child.
-struct ProcessGroup(std::process::Child);
+/// group: the venv's `rerun` is a Python script that starts the viewer
+/// binary as its child, and killing the script alone leaves that child.
+struct ProcessGroup {
+    leader: std::process::Child,
+    stopped: bool,
+}
 
 impl ProcessGroup {
     fn spawn(command: &mut Command) -> Self {
         use std::os::unix::process::CommandExt;
-        Self(command.process_group(0).spawn().expect("start the process"))
+        Self { leader: command.process_group(0).spawn().expect("start the process"), stopped: false }
     }
 
-    /// Whether any process of the group is still alive.
-    fn alive(&self) -> bool {
+    fn group(&self) -> libc::pid_t {
+        -(self.leader.id() as libc::pid_t)
+    }
+
+    /// Whether any process of the group is still alive (the leader's exit
+    /// is collected first, so that it does not count as a zombie).
+    fn alive(&mut self) -> bool {
+        self.leader.try_wait().ok();
         // SAFETY: kill(2) with signal 0 only checks that the group exists.
-        unsafe { libc::kill(-(self.0.id() as libc::pid_t), 0) == 0 }
+        unsafe { libc::kill(self.group(), 0) == 0 }
+    }
+
+    /// Waits until no process of the group is left, at most until `deadline`.
+    fn wait_until_gone(&mut self, deadline: std::time::Instant) -> bool {
+        while self.alive() {
+            if std::time::Instant::now() > deadline {
+                return false;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        true
     }
 
     /// Asks the group to stop (SIGTERM), and kills what is left after `grace`.
     fn stop(&mut self, grace: std::time::Duration) {
-        let group = -(self.0.id() as libc::pid_t);
-        // SAFETY: signals our own process group, started by `spawn`.
-        unsafe { libc::kill(group, libc::SIGTERM) };
-        let deadline = std::time::Instant::now() + grace;
-        while self.0.try_wait().ok().flatten().is_none() && std::time::Instant::now() < deadline {
-            std::thread::sleep(std::time::Duration::from_millis(50));
+        if std::mem::replace(&mut self.stopped, true) {
+            return;
         }
-        // SAFETY: as above; whatever is left of the group is killed.
-        unsafe { libc::kill(group, libc::SIGKILL) };
-        self.0.wait().ok();
-        while self.alive() && std::time::Instant::now() < deadline + grace {
-            std::thread::sleep(std::time::Duration::from_millis(50));
+        // SAFETY: signals our own process group, started by `spawn` and not yet reaped.
+        unsafe { libc::kill(self.group(), libc::SIGTERM) };
+        if !self.wait_until_gone(std::time::Instant::now() + grace) {
+            // SAFETY: as above; whatever is left of the group is killed.
+            unsafe { libc::kill(self.group(), libc::SIGKILL) };
+            self.wait_until_gone(std::time::Instant::now() + grace);
         }
+        self.leader.wait().ok();
     }
 }
 
@@ -489,7 +507,8 @@ impl Drop for ProcessGroup {
 fn connect_streams_to_a_running_rerun_server() {
     // A Rerun server that writes what it receives to an .rrd file; semloc
     // streams a replay to it, and the file must hold the entity contract.
-    let port = 20_000 + std::process::id() % 10_000;
+    // A port that was free a moment ago (the server binds it right after).
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let received = artifact("connect-received.rrd");
     std::fs::remove_file(&received).ok();
     let mut server = ProcessGroup::spawn(
@@ -501,7 +520,8 @@ fn connect_streams_to_a_running_rerun_server() {
     );
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
-    while std::net::TcpStream::connect(("127.0.0.1", port as u16)).is_err() {
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(server.alive(), "rerun --save exited before listening on {port}");
         assert!(std::time::Instant::now() < deadline, "rerun --save did not start listening on {port}");
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
