@@ -202,7 +202,7 @@ impl<'a> Plan<'a> {
             #[cfg(target_arch = "aarch64")]
             // SAFETY: as above.
             Kernel::Neon => unsafe { chunk_neon(self, chunk) },
-            _ => chunk_kernel::<2, 8>(self, chunk),
+            _ => chunk_kernel::<2, 8, false>(self, chunk),
         }
     }
 }
@@ -210,25 +210,30 @@ impl<'a> Plan<'a> {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn chunk_avx512(plan: &Plan, chunk: usize) -> f64 {
-    chunk_kernel::<8, 8>(plan, chunk)
+    // The Kahan step over the flattened lanes: written per chain, LLVM
+    // vectorised it across the chains with gathers and scatters, and the
+    // kernel ran at 17 % of peak, 1.7x slower than AVX2 (Zen 5, n = 24); the
+    // flat form made the AVX2 kernel's inner loop 1.7x slower instead.
+    chunk_kernel::<8, 8, true>(plan, chunk)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn chunk_avx2(plan: &Plan, chunk: usize) -> f64 {
-    chunk_kernel::<4, 8>(plan, chunk)
+    chunk_kernel::<4, 8, false>(plan, chunk)
 }
 
 #[cfg(target_arch = "aarch64")]
 #[target_feature(enable = "neon")]
 unsafe fn chunk_neon(plan: &Plan, chunk: usize) -> f64 {
-    chunk_kernel::<4, 8>(plan, chunk)
+    chunk_kernel::<4, 8, false>(plan, chunk)
 }
 
 /// Sum of the terms of one chunk: `2^chunk_bits` blocks of `2^b` patterns,
-/// in groups of `C` chains of `L` lanes (`width = L * C`).
+/// in groups of `C` chains of `L` lanes (`width = L * C`); `FLAT`: the
+/// block's Kahan step over the flattened lanes (the same arithmetic).
 #[inline(always)]
-fn chunk_kernel<const L: usize, const C: usize>(plan: &Plan, chunk: usize) -> f64 {
+fn chunk_kernel<const L: usize, const C: usize, const FLAT: bool>(plan: &Plan, chunk: usize) -> f64 {
     debug_assert_eq!(plan.width, L * C);
     let (n, a, b) = (plan.n, plan.a, plan.low_bits);
     let (table, patterns) = (plan.table.as_ref(), 1usize << b);
@@ -275,13 +280,25 @@ fn chunk_kernel<const L: usize, const C: usize>(plan: &Plan, chunk: usize) -> f6
                 }
             }
         }
-        // Kahan: the block sums alternate in sign and cancel.
-        for c in 0..C {
-            for l in 0..L {
-                let y = block[c][l] - comp[c][l];
-                let s = sum[c][l] + y;
-                comp[c][l] = (s - sum[c][l]) - y;
-                sum[c][l] = s;
+        // Kahan: the block sums alternate in sign and cancel. The same sums
+        // lane by lane either way; `FLAT` only changes how the compiler
+        // vectorises them (see `chunk_avx512`).
+        if FLAT {
+            let lanes = sum.as_flattened_mut().iter_mut().zip(comp.as_flattened_mut());
+            for ((sum, comp), &b) in lanes.zip(block.as_flattened()) {
+                let y = b - *comp;
+                let s = *sum + y;
+                *comp = (s - *sum) - y;
+                *sum = s;
+            }
+        } else {
+            for c in 0..C {
+                for l in 0..L {
+                    let y = block[c][l] - comp[c][l];
+                    let s = sum[c][l] + y;
+                    comp[c][l] = (s - sum[c][l]) - y;
+                    sum[c][l] = s;
+                }
             }
         }
     }
@@ -334,7 +351,8 @@ mod tests {
     use super::*;
 
     /// Every width's layout, compiled for this CPU's baseline: the AVX-512
-    /// layout (8 lanes x 8 chains) runs here even without AVX-512.
+    /// layout (8 lanes x 8 chains) runs here even without AVX-512, with
+    /// either form of the Kahan step.
     #[test]
     fn every_width_sums_the_same_terms() {
         let n = 14;
@@ -343,14 +361,23 @@ mod tests {
             .iter()
             .map(|&(l, c)| {
                 let plan = Plan::new(&a, n, l * c).expect("n is large enough");
-                let parts: Vec<f64> = (0..plan.chunks())
-                    .map(|k| match (l, c) {
-                        (2, 8) => chunk_kernel::<2, 8>(&plan, k),
-                        (4, 8) => chunk_kernel::<4, 8>(&plan, k),
-                        _ => chunk_kernel::<8, 8>(&plan, k),
-                    })
-                    .collect();
-                2.0 * neumaier_sum(&parts)
+                let parts = |flat: bool| -> Vec<f64> {
+                    (0..plan.chunks())
+                        .map(|k| match (l, c, flat) {
+                            (2, 8, false) => chunk_kernel::<2, 8, false>(&plan, k),
+                            (2, 8, true) => chunk_kernel::<2, 8, true>(&plan, k),
+                            (4, 8, false) => chunk_kernel::<4, 8, false>(&plan, k),
+                            (4, 8, true) => chunk_kernel::<4, 8, true>(&plan, k),
+                            (_, _, false) => chunk_kernel::<8, 8, false>(&plan, k),
+                            (_, _, true) => chunk_kernel::<8, 8, true>(&plan, k),
+                        })
+                        .collect()
+                };
+                // The flat Kahan step is the same arithmetic: the same bits.
+                let (nested, flat) = (parts(false), parts(true));
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&nested), bits(&flat), "{l} lanes x {c} chains");
+                2.0 * neumaier_sum(&nested)
             })
             .collect();
         let scalar = super::super::glynn_scalar(&a, n);
