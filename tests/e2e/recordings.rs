@@ -27,6 +27,13 @@ fn small_run() -> (SensorModel, SimRun) {
     (model, run)
 }
 
+/// Writes `run` as the simulator does by default (the model's angle of view,
+/// no metadata, no faults).
+fn write_plain(path: &Path, run: &SimRun, model: &SensorModel, encoding: MessageEncoding) {
+    let camera = Camera::with_fov(model.params().detection.fov_rad);
+    write_sim_run(path, run, encoding, &camera, (0.02, 0.01), &BTreeMap::new(), &WriteOptions::default()).unwrap();
+}
+
 fn read_all(path: &Path) -> (Vec<(Role, String)>, Vec<Input>) {
     let mut rec = Recording::open(path, &ReadOptions::default()).unwrap();
     let roles = rec.roles();
@@ -108,16 +115,7 @@ fn ros2_recordings_decode_with_the_reference_tooling() {
     // simulated ones.
     let (model, run) = small_run();
     let path = temp("oracle.mcap");
-    write_sim_run(
-        &path,
-        &run,
-        MessageEncoding::Ros2,
-        &Camera::with_fov(model.params().detection.fov_rad),
-        (0.02, 0.01),
-        &BTreeMap::new(),
-        &WriteOptions::default(),
-    )
-    .unwrap();
+    write_plain(&path, &run, &model, MessageEncoding::Ros2);
     // Every message and the CameraInfo, every field equal to semloc's decoding.
     super::third_party::same_as_oracle(&path, run.events.len() + 1);
     // And the values are what was simulated: Python's yaw rates, wheel angles,
@@ -168,16 +166,7 @@ fn ros2_recordings_decode_with_the_reference_tooling() {
 fn role_errors_name_the_topic_and_the_fix() {
     let (model, run) = small_run();
     let path = temp("roles.mcap");
-    write_sim_run(
-        &path,
-        &run,
-        MessageEncoding::Ros2,
-        &Camera::with_fov(model.params().detection.fov_rad),
-        (0.02, 0.01),
-        &BTreeMap::new(),
-        &WriteOptions::default(),
-    )
-    .unwrap();
+    write_plain(&path, &run, &model, MessageEncoding::Ros2);
     let rec = Recording::open(&path, &ReadOptions::default()).unwrap();
     let e = rec.require(&[Role::Odometry]).unwrap_err().to_string();
     assert!(
@@ -246,16 +235,7 @@ fn shipped_recordings_are_what_their_readme_command_makes() {
 fn a_chunk_whose_crc_does_not_match_is_an_error() {
     let (model, run) = small_run();
     let path = temp("crc.mcap");
-    write_sim_run(
-        &path,
-        &run,
-        MessageEncoding::Ros2,
-        &Camera::with_fov(model.params().detection.fov_rad),
-        (0.02, 0.01),
-        &BTreeMap::new(),
-        &WriteOptions::default(),
-    )
-    .unwrap();
+    write_plain(&path, &run, &model, MessageEncoding::Ros2);
     let mut bytes = std::fs::read(&path).unwrap();
     let summary = mcap::read::Summary::read(&bytes).unwrap().unwrap();
     let chunk = &summary.chunk_indexes[0];
@@ -313,16 +293,7 @@ fn unset_stamps_fall_back_to_the_log_time() {
     const SHIFT_NS: u64 = 3_000_000;
     for encoding in [MessageEncoding::Json, MessageEncoding::Ros2] {
         let path = temp(&format!("stamped-{encoding}.mcap"));
-        write_sim_run(
-            &path,
-            &run,
-            encoding,
-            &Camera::with_fov(model.params().detection.fov_rad),
-            (0.02, 0.01),
-            &BTreeMap::new(),
-            &WriteOptions::default(),
-        )
-        .unwrap();
+        write_plain(&path, &run, &model, encoding);
         let (_, stamped) = read_all(&path);
         let relogged = temp(&format!("unstamped-{encoding}.mcap"));
         let unset = relog_with_unset_stamps(&path, &relogged, SHIFT_NS, |enc, data| {
