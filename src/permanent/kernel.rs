@@ -286,18 +286,12 @@ fn chunk_kernel<const L: usize, const C: usize, const FLAT: bool>(plan: &Plan, c
         if FLAT {
             let lanes = sum.as_flattened_mut().iter_mut().zip(comp.as_flattened_mut());
             for ((sum, comp), &b) in lanes.zip(block.as_flattened()) {
-                let y = b - *comp;
-                let s = *sum + y;
-                *comp = (s - *sum) - y;
-                *sum = s;
+                kahan_add(sum, comp, b);
             }
         } else {
             for c in 0..C {
                 for l in 0..L {
-                    let y = block[c][l] - comp[c][l];
-                    let s = sum[c][l] + y;
-                    comp[c][l] = (s - sum[c][l]) - y;
-                    sum[c][l] = s;
+                    kahan_add(&mut sum[c][l], &mut comp[c][l], block[c][l]);
                 }
             }
         }
@@ -305,6 +299,16 @@ fn chunk_kernel<const L: usize, const C: usize, const FLAT: bool>(plan: &Plan, c
     let corrected: Vec<f64> =
         (0..C).flat_map(|c| (0..L).map(move |l| (c, l))).map(|(c, l)| sum[c][l] - comp[c][l]).collect();
     neumaier_sum(&corrected)
+}
+
+/// One step of Kahan's compensated sum: `x` added to `sum`, whose lost
+/// low-order part `comp` carries.
+#[inline(always)]
+fn kahan_add(sum: &mut f64, comp: &mut f64, x: f64) {
+    let y = x - *comp;
+    let s = *sum + y;
+    *comp = (s - *sum) - y;
+    *sum = s;
 }
 
 /// f64s starting on a 64-byte boundary: a vector load then never straddles
