@@ -154,8 +154,8 @@ fn shards_by_flag_and_by_slurm_array_merge_into_the_unsharded_report() {
     // Only one shard: the merge says which is missing.
     let merged = dir.join("merged");
     let o = batch(&["merge", s(&sharded), "--output-dir", s(&merged)], &[]);
-    super::common::failed(&o, 1);
-    assert!(text(&o).1.contains("expected shards 0..2 of 2 once each"), "{}", text(&o).1);
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("expected shards 0..2 of 2 once each"), "{err}");
     let o = batch(&[&[s(&m), "--output-dir", s(&sharded), "--shard", "1/2"][..], &common].concat(), &[]);
     assert!(o.status.success(), "{}", text(&o).1);
     let o = batch(&["merge", s(&sharded), "--output-dir", s(&merged)], &[]);

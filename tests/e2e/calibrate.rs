@@ -185,11 +185,7 @@ fn without_a_camera_calibration_the_angle_of_view_is_estimated() {
 fn calibrate_errors_name_what_is_missing() {
     let (dir, truth) = setup("errors");
     let (rec, map) = simulate(&dir, &truth, 33, Some(50));
-    let fail = |args: &[&str]| {
-        let o = semloc(args);
-        super::common::failed(&o, 1);
-        text(&o).1
-    };
+    let fail = |args: &[&str]| super::common::failed(&semloc(args), 1);
     // No ground truth on the topic named.
     let e = fail(&[
         "calibrate",

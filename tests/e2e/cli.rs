@@ -37,8 +37,7 @@ fn bad_arguments_are_usage_errors_that_list_the_choices() {
         ),
     ] {
         let o = semloc(args);
-        let (_, err) = text(&o);
-        super::common::failed(&o, 2);
+        let err = super::common::failed(&o, 2);
         assert!(err.contains(expected), "{args:?}: {err}");
     }
 }
@@ -110,8 +109,7 @@ fn bad_input_gives_clear_errors() {
     ];
     for (args, expected) in cases {
         let o = semloc(args);
-        let (_, err) = text(&o);
-        super::common::failed(&o, 1);
+        let err = super::common::failed(&o, 1);
         assert!(err.starts_with("Error: ") && err.contains(expected), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
@@ -159,8 +157,7 @@ fn inspect_lists_channels_counts_rates_and_roles() {
     assert!(out.contains("none (message encoding \"wrong_format\" is not cdr)"), "{out}");
 
     let o = semloc(&["inspect", "Cargo.toml"]);
-    let (_, err) = text(&o);
-    super::common::failed(&o, 1);
+    let err = super::common::failed(&o, 1);
     assert!(err.contains("Cargo.toml: not an MCAP file"), "{err}");
 }
 
@@ -230,8 +227,8 @@ fn simulate_writes_json_and_ros2_recordings_with_their_map() {
         assert_eq!(std::fs::read_to_string(&map).unwrap(), std::fs::read_to_string("maps/fig4.json").unwrap());
     }
     let o = semloc(&["simulate", "--scenario", "mars", "--output", dir.join("x.mcap").to_str().unwrap()]);
-    super::common::failed(&o, 1);
-    assert!(text(&o).1.contains("unknown scenario \"mars\""));
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("unknown scenario \"mars\""), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -264,8 +261,7 @@ fn bad_recordings_give_errors_naming_the_file_and_topic() {
     for (args, expected) in cases {
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let o = semloc(&args);
-        let (_, err) = text(&o);
-        super::common::failed(&o, 1);
+        let err = super::common::failed(&o, 1);
         assert!(err.contains(expected) && !err.contains("panicked"), "{args:?}: {err}");
     }
     // An override that fits moves the role.
@@ -275,14 +271,14 @@ fn bad_recordings_give_errors_naming_the_file_and_topic() {
     let o = semloc(&["inspect", "recordings/hallway.mcap", "--require", "imu,encoders,detections,camera-info"]);
     assert!(o.status.success(), "{}", text(&o).1);
     let o = semloc(&["inspect", "recordings/hallway.mcap", "--require", "odometry"]);
-    super::common::failed(&o, 1);
-    assert!(text(&o).1.contains("hallway.mcap: no topic for the odometry role"), "{}", text(&o).1);
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("hallway.mcap: no topic for the odometry role"), "{err}");
     let o = semloc(&["inspect", &third_party_arg("rosbag2_wrong_rmw_test_0.mcap"), "--require", "imu"]);
-    super::common::failed(&o, 1);
-    assert!(text(&o).1.contains("no topic for the imu role"));
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("no topic for the imu role"), "{err}");
     let o = semloc(&["inspect", &third_party_arg("rosbag2_wrong_rmw_test_0.mcap"), "--imu-topic", "/test_topic"]);
-    super::common::failed(&o, 1);
-    assert!(text(&o).1.contains("\"wrong_format\" is not cdr"), "{}", text(&o).1);
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("\"wrong_format\" is not cdr"), "{err}");
     // A chunk whose stored CRC does not match its content.
     let summary = mcap::read::Summary::read(&full).unwrap().unwrap();
     let mut bad_crc = full.clone();
@@ -290,14 +286,14 @@ fn bad_recordings_give_errors_naming_the_file_and_topic() {
     let crc_path = dir.join("crc.mcap");
     std::fs::write(&crc_path, &bad_crc).unwrap();
     let o = semloc(&["inspect", crc_path.to_str().unwrap()]);
-    super::common::failed(&o, 1);
-    assert!(text(&o).1.contains("crc.mcap: chunk at byte") && text(&o).1.contains("CRC mismatch"), "{}", text(&o).1);
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("crc.mcap: chunk at byte") && err.contains("CRC mismatch"), "{err}");
     // A map with an unknown class.
     let bad_map = dir.join("bad-map.json");
     std::fs::write(&bad_map, r#"{"classes":["door"],"landmarks":[{"id":1,"class":"sofa","x":1,"y":2}]}"#).unwrap();
     let o = semloc(&["likelihood", "--map", bad_map.to_str().unwrap(), "--pose", "0,0,0"]);
-    super::common::failed(&o, 1);
-    assert!(text(&o).1.contains("bad-map.json: landmarks[0].class: unknown class \"sofa\""), "{}", text(&o).1);
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("bad-map.json: landmarks[0].class: unknown class \"sofa\""), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -370,8 +366,8 @@ fn inspect_shows_an_ambiguous_role_instead_of_failing() {
     assert!(out.lines().any(|l| l.contains("/wheels") && l.trim_end().ends_with("encoders")), "{out}");
     assert!(out.contains("warning: several topics could be the imu role (/imu1, /imu2)"), "{out}");
     let o = semloc(&["inspect", p, "--require", "imu"]);
-    super::common::failed(&o, 1);
-    assert!(text(&o).1.contains("several topics could be the imu role"), "{}", text(&o).1);
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("several topics could be the imu role"), "{err}");
     let o = semloc(&["inspect", p, "--imu-topic", "/imu2", "--require", "imu,encoders"]);
     let (out, err) = text(&o);
     assert!(o.status.success(), "{err}");

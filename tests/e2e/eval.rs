@@ -75,11 +75,11 @@ fn shards_merged_equal_the_unsharded_run() {
     );
     // A missing shard is an error, and so is a bad slice.
     let o = semloc(&["eval", "merge", &inputs[0], &inputs[1], "--output-dir", s(&artifact("eval-incomplete"))]);
-    super::common::failed(&o, 1);
-    assert!(text(&o).1.contains("a shard is missing"), "{}", text(&o).1);
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("a shard is missing"), "{err}");
     let o = semloc(&["eval", "--quick", "--shard", "3/3"]);
-    super::common::failed(&o, 2);
-    assert!(text(&o).1.contains("--shard"), "{}", text(&o).1);
+    let err = super::common::failed(&o, 2);
+    assert!(err.contains("--shard"), "{err}");
 }
 
 #[test]

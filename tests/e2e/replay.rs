@@ -163,8 +163,8 @@ fn fig4_rfs_localizes_from_a_global_start_and_mld_does_not() {
     // MLD drifts through a convergence and out again: the divergence gate fails the run.
     let diverged = !mld["divergence_frames"].as_array().unwrap().is_empty();
     assert!(diverged, "{mld:#}");
-    super::common::failed(&o, 1);
-    assert!(text(&o).1.contains("divergence detected at frame"), "{}", text(&o).1);
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("divergence detected at frame"), "{err}");
     let all = |s: &serde_json::Value| s["position_error_m"]["all"]["mean"].as_f64().unwrap();
     println!("fig4 mean position error over all frames: RFS {:.2} m, MLD {:.2} m", all(&rfs), all(&mld));
     assert!(all(&mld) > 5.0 * all(&rfs) && all(&mld) > 5.0, "MLD(G) fails as in the paper: {mld:#}");
@@ -205,8 +205,8 @@ fn office_replay_localizes_from_a_global_start_at_the_defaults() {
         "--no-rrd",
         "--quiet",
     ]);
-    super::common::failed(&o, 1);
-    assert!(text(&o).1.contains("--without switches techniques of --filter adaptive off"), "{}", text(&o).1);
+    let err = super::common::failed(&o, 1);
+    assert!(err.contains("--without switches techniques of --filter adaptive off"), "{err}");
 }
 
 #[test]
@@ -277,8 +277,7 @@ fn gates_fail_the_exit_code_after_writing_the_summary() {
     );
     assert!(o.status.success(), "{}", text(&o).1);
     let o = semloc(&[&local[..], &["--fail-if-heading-rmse-above", "0.01"]].concat());
-    let err = text(&o).1;
-    super::common::failed(&o, 1);
+    let err = super::common::failed(&o, 1);
     assert!(err.contains("heading RMSE after convergence"), "{err}");
 }
 
@@ -406,16 +405,14 @@ fn replay_errors_name_the_file_the_topic_or_the_flag() {
     ];
     for (args, expected) in cases {
         let o = semloc(args);
-        let err = text(&o).1;
-        super::common::failed(&o, 1);
+        let err = super::common::failed(&o, 1);
         assert!(err.starts_with("Error: ") && err.contains(expected), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
     // A real bag without detections: the missing role is named with its flag.
     let bag = third_party("robot_localization_jackal_test2.mcap");
     let o = semloc(&["replay", bag.to_str().unwrap(), "--map", "maps/hallway.json", "--no-rrd", "--quiet"]);
-    let err = text(&o).1;
-    super::common::failed(&o, 1);
+    let err = super::common::failed(&o, 1);
     assert!(err.contains("detections") && err.contains("--detections-topic"), "{err}");
 }
 
