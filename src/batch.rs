@@ -129,7 +129,11 @@ pub struct RecordingResult {
     pub divergences: usize,
     /// Frames the filter reported itself lost.
     pub lost_reports: usize,
+    /// Messages skipped as broken.
     pub skipped_messages: u64,
+    /// Messages read but not used, nothing wrong with them (a second motion source, another publisher).
+    #[serde(default)]
+    pub unused_messages: u64,
     pub frames_without_ground_truth: u64,
     /// Median filter step, ms (a timing field).
     pub median_update_ms: Option<f64>,
@@ -153,6 +157,7 @@ impl RecordingResult {
             divergences: s.divergence_frames.len(),
             lost_reports: s.self_lost_frames.len(),
             skipped_messages: s.messages.values().map(|c| c.skipped).sum(),
+            unused_messages: s.messages.values().map(|c| c.unused).sum(),
             frames_without_ground_truth: s.frames_without_ground_truth,
             median_update_ms: s.update_time.as_ref().map(|t| t.median_ms),
             wall_time_s: s.wall_time_s,
@@ -174,6 +179,7 @@ impl RecordingResult {
             divergences: 0,
             lost_reports: 0,
             skipped_messages: 0,
+            unused_messages: 0,
             frames_without_ground_truth: 0,
             median_update_ms: None,
             wall_time_s: 0.0,
@@ -239,10 +245,10 @@ impl BatchReport {
         if let Some((i, n)) = self.shard {
             s.push_str(&format!("Shard {i}/{n} of a manifest of {} recordings.\n\n", self.manifest.len()));
         }
-        s.push_str("| recording | frames | converged (frame, s) | RMSE after convergence (m) | heading RMSE (deg) | divergences | lost reports | skipped messages | median update (ms) |\n|---|---|---|---|---|---|---|---|---|\n");
+        s.push_str("| recording | frames | converged (frame, s) | RMSE after convergence (m) | heading RMSE (deg) | divergences | lost reports | broken messages skipped | unused messages | median update (ms) |\n|---|---|---|---|---|---|---|---|---|---|\n");
         for r in &self.recordings {
             if let Some(e) = &r.error {
-                s.push_str(&format!("| {} | error: {} | | | | | | | |\n", cell(&r.name), cell(e)));
+                s.push_str(&format!("| {} | error: {} | | | | | | | | |\n", cell(&r.name), cell(e)));
                 continue;
             }
             let conv = match (r.convergence_frame, r.time_to_convergence_s) {
@@ -250,7 +256,7 @@ impl BatchReport {
                 _ => "no".into(),
             };
             s.push_str(&format!(
-                "| {} | {} | {conv} | {} | {} | {} | {} | {} | {} |\n",
+                "| {} | {} | {conv} | {} | {} | {} | {} | {} | {} | {} |\n",
                 cell(&r.name),
                 r.frames,
                 opt(r.rmse_m, 3),
@@ -258,12 +264,13 @@ impl BatchReport {
                 r.divergences,
                 r.lost_reports,
                 r.skipped_messages,
+                r.unused_messages,
                 opt(r.median_update_ms, 2)
             ));
         }
         let t = self.totals();
         s.push_str(&format!(
-            "\nFleet: {} recordings ({} failed), {} converged, {} frames; RMSE after convergence {} m mean ({} m std) over the converged; time to converge {} s mean; {} divergences, {} lost reports, {} skipped messages.\n",
+            "\nFleet: {} recordings ({} failed), {} converged, {} frames; RMSE after convergence {} m mean ({} m std) over the converged; time to converge {} s mean; {} divergences, {} lost reports, {} broken messages skipped.\n",
             t.recordings,
             t.failed,
             t.converged,
@@ -525,6 +532,21 @@ mod tests {
             let err = parse_manifest(bad, Path::new("m.json")).unwrap_err().to_string();
             assert!(err.starts_with("m.json: ") && err.contains(why), "{bad}: {err}");
         }
+    }
+
+    #[test]
+    fn the_fleet_line_counts_only_broken_messages() {
+        let mut a = result("a", 0.2, 10.0, 0);
+        a.unused_messages = 38_832;
+        let mut b = result("b", 0.2, 10.0, 0);
+        b.skipped_messages = 3;
+        let md = report(vec![a, b], None, &["a", "b"]).markdown(None);
+        assert!(md.contains("| 0 | 38832 |") && md.contains("| 3 | 0 |"), "{md}");
+        assert!(md.contains("3 broken messages skipped.") && !md.contains("38835"), "{md}");
+        // A baseline written before the split reads (no `unused_messages`).
+        let mut old = serde_json::to_value(result("a", 0.2, 10.0, 0)).unwrap();
+        old.as_object_mut().unwrap().remove("unused_messages");
+        assert_eq!(serde_json::from_value::<RecordingResult>(old).unwrap().unused_messages, 0);
     }
 
     #[test]

@@ -277,6 +277,7 @@ fn replay_entry(e: &Entry, a: &RunArgs, dir: &Path) -> RecordingResult {
             sink,
             quiet: true,
             print_config: false,
+            explain: Vec::new(),
         };
         let Outcome { summary, data, map } = super::replay::replay(&job)?;
         super::replay::write_files(&summary, &data, &map, Some(&summary_json), Some(&plot))?;

@@ -21,7 +21,7 @@ use serde::Serialize;
 
 use semloc::calibrate::{CalibrationParams, CalibrationReport, PairedFrames, calibrate, pair_with_ground_truth};
 use semloc::io::config::{Config, ConfigFile, ScoreSection, TabulatedSection};
-use semloc::io::faults::DetectionLimits;
+use semloc::io::faults::{DetectionLimits, reason_summary};
 use semloc::io::recording::{ReadOptions, Recording};
 use semloc::model::SensorModel;
 use semloc::replay::input::Role;
@@ -209,15 +209,18 @@ pub fn read_paired(
     for (class, n) in &skips.borrow().unknown_classes {
         *paired.unknown_class_detections.entry(class.clone()).or_default() += n;
     }
-    let skipped: Vec<String> = skips
-        .borrow()
-        .topics
-        .iter()
-        .filter(|(_, t)| !t.reasons.is_empty())
-        .map(|(topic, t)| format!("{topic}: {}", t.reason_summary()))
-        .collect();
-    if !skipped.is_empty() {
-        eprintln!("semloc {command}: skipped {}", skipped.join("; "));
+    for (what, benign) in [("skipped (broken)", false), ("not used", true)] {
+        let lines: Vec<String> = skips
+            .borrow()
+            .topics
+            .iter()
+            .map(|(topic, t)| (topic, if benign { &t.benign_reasons } else { &t.reasons }))
+            .filter(|(_, r)| !r.is_empty())
+            .map(|(topic, r)| format!("{topic}: {}", reason_summary(r)))
+            .collect();
+        if !lines.is_empty() {
+            eprintln!("semloc {command}: {what} {}", lines.join("; "));
+        }
     }
     if paired.frames.iter().all(|f| f.detections.is_empty()) && !paired.unknown_class_detections.is_empty() {
         bail!(

@@ -76,6 +76,14 @@ pub struct Args {
     /// Print the full effective configuration (JSON) to stderr before the run (it is in the .rrd either way).
     #[arg(long)]
     pub print_config: bool,
+    /// Write the estimate (every frame) and the ground truth (where there is one) as TUM files,
+    /// `estimate.tum` and `ground_truth.tum`, into this folder (for evo: `evo_ape tum ground_truth.tum estimate.tum`).
+    #[arg(long, value_name = "DIR")]
+    pub export_tum: Option<PathBuf>,
+    /// Explain frames A..B (inclusive; repeatable) as a divergence is explained: the evidence at the ground
+    /// truth and at the estimate, the support, the motion and a verdict (summary, `.rrd` and JSON `explanations`).
+    #[arg(long, value_name = "A..B")]
+    pub explain: Vec<String>,
     #[command(flatten)]
     pub settings: Settings,
 }
@@ -233,6 +241,18 @@ pub struct Job<'a> {
     /// No settings line and no progress bar.
     pub quiet: bool,
     pub print_config: bool,
+    /// Frame ranges to explain (`--explain`).
+    pub explain: Vec<(u64, u64)>,
+}
+
+/// `A..B` of `--explain`.
+pub fn parse_frame_range(s: &str) -> anyhow::Result<(u64, u64)> {
+    let parsed =
+        s.split_once("..").and_then(|(a, b)| Some((a.trim().parse::<u64>().ok()?, b.trim().parse::<u64>().ok()?)));
+    match parsed {
+        Some((a, b)) if a >= 1 && a <= b => Ok((a, b)),
+        _ => bail!("--explain {s:?}: expected frames A..B with 1 <= A <= B (e.g. 40..60)"),
+    }
 }
 
 /// What a replay produced: the summary, the per-frame data behind the plot, and the map.
@@ -262,6 +282,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         sink,
         quiet: args.quiet,
         print_config: args.print_config,
+        explain: args.explain.iter().map(|r| parse_frame_range(r)).collect::<anyhow::Result<_>>()?,
     };
     let Outcome { summary, data, map } = replay(&job)?;
     let table = summary.table();
@@ -271,6 +292,15 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         write!(out, "{table}")?;
     }
     write_files(&summary, &data, &map, args.summary.as_deref(), args.plot.as_deref())?;
+    if let Some(dir) = &args.export_tum {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("--export-tum {}: cannot create the folder", dir.display()))?;
+        let (estimate, truth) = data.tum_files();
+        for (name, text) in [("estimate.tum", estimate), ("ground_truth.tum", truth)] {
+            let path = dir.join(name);
+            std::fs::write(&path, text).with_context(|| format!("{}: cannot write", path.display()))?;
+        }
+    }
     gates(args, &summary)
 }
 
@@ -347,6 +377,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
         ground_truth_from_tf: matches!(setup.ground_truth, GroundTruthSource::Tf { .. }),
         frames: config.frames.clone(),
         clock: setup.clock,
+        explain_ranges: job.explain.clone(),
         ..ReplayParams::default()
     };
     let model = setup.sensor.clone();
@@ -434,8 +465,9 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
             progress.inc(1);
         }
         for event in &events {
+            data.push_event(event, model.classes());
             if let Some(rec) = &rec {
-                semloc::viz::log_event(rec, event)?;
+                semloc::viz::log_event(rec, event, model.classes())?;
             }
         }
         Ok(())

@@ -69,6 +69,66 @@ pub struct Args {
     /// (default: the scenario's: none, or realistic for a `NAME-realistic` scenario)
     #[arg(long)]
     pub realism: Option<String>,
+    /// Kidnap the robot just before this camera frame: carried to the mirror image of its pose through the map's centre, turned round, without its wheels or gyro noticing
+    #[arg(long)]
+    pub kidnap: Option<usize>,
+    /// Wheel slip FIRST,LAST,FACTOR: over camera frames FIRST..=LAST the encoders turn FACTOR times what the robot moves (e.g. 3: spinning wheels, 0: locked)
+    #[arg(long)]
+    pub slip: Option<String>,
+    /// A stretch with no objects FIRST,LAST: the objects detectable from the route over these camera frames are taken out of the world and of the map written
+    #[arg(long)]
+    pub clear_stretch: Option<String>,
+    /// A map error FIRST,LAST,DX,DY: the map written (--map-output) has the objects detectable from the route over these camera frames DX,DY metres from where they are in the world
+    #[arg(long, allow_hyphen_values = true)]
+    pub shift_stretch: Option<String>,
+}
+
+/// `A,B[,F]` of a trouble option.
+fn numbers(flag: &str, s: &str, count: usize) -> anyhow::Result<Vec<f64>> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| anyhow::anyhow!("{flag} {s:?}: {e}"))?;
+    if v.len() != count || v.iter().any(|x| !x.is_finite()) {
+        anyhow::bail!("{flag} {s:?}: expected {count} comma-separated numbers");
+    }
+    Ok(v)
+}
+
+fn frame_range(flag: &str, a: f64, b: f64) -> anyhow::Result<(usize, usize)> {
+    if a < 1.0 || b < a || a.fract() != 0.0 || b.fract() != 0.0 {
+        anyhow::bail!("{flag}: frames {a},{b}: expected whole frames 1 <= FIRST <= LAST");
+    }
+    Ok((a as usize, b as usize))
+}
+
+fn troubles(args: &Args) -> anyhow::Result<scenarios::Troubles> {
+    let slip = match &args.slip {
+        Some(s) => {
+            let v = numbers("--slip", s, 3)?;
+            let (a, b) = frame_range("--slip", v[0], v[1])?;
+            if v[2] < 0.0 {
+                anyhow::bail!("--slip {s:?}: the factor must be >= 0");
+            }
+            Some((a, b, v[2]))
+        }
+        None => None,
+    };
+    let clear_stretch = match &args.clear_stretch {
+        Some(s) => {
+            let v = numbers("--clear-stretch", s, 2)?;
+            Some(frame_range("--clear-stretch", v[0], v[1])?)
+        }
+        None => None,
+    };
+    if args.kidnap == Some(0) || args.kidnap == Some(1) {
+        anyhow::bail!(
+            "--kidnap {}: the robot can be kidnapped before frame 2 at the earliest",
+            args.kidnap.unwrap_or(0)
+        );
+    }
+    Ok(scenarios::Troubles { kidnap_frame: args.kidnap, slip, clear_stretch })
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
@@ -91,20 +151,27 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         None => None,
     };
     // The file's sensor and robot, or the scenario's (`simulate` checks that the map's classes are the sensor's).
-    let (sc, model, run) = scenarios::simulated_with(&args.scenario, args.seed, args.frames, |sc| {
-        sc.laps = args.laps.unwrap_or(sc.laps);
-        if let Some(r) = realism {
-            sc.sim.realism = r;
-        }
-        if let Some(c) = &given {
-            sc.sensor = c.sensor.params().clone();
-            sc.sim.robot = c.robot;
-        }
-        if let Some(m) = mount {
-            (sc.sensor.detection.camera_x_m, sc.sensor.detection.camera_y_m, sc.sensor.detection.camera_yaw_rad) =
-                (m.x, m.y, m.theta);
-        }
-    })
+    let troubles = troubles(args)?;
+    let (sc, model, run) = scenarios::simulated_with_troubles(
+        &args.scenario,
+        args.seed,
+        args.frames,
+        |sc| {
+            sc.laps = args.laps.unwrap_or(sc.laps);
+            if let Some(r) = &realism {
+                sc.sim.realism = *r;
+            }
+            if let Some(c) = &given {
+                sc.sensor = c.sensor.params().clone();
+                sc.sim.robot = c.robot;
+            }
+            if let Some(m) = mount {
+                (sc.sensor.detection.camera_x_m, sc.sensor.detection.camera_y_m, sc.sensor.detection.camera_yaw_rad) =
+                    (m.x, m.y, m.theta);
+            }
+        },
+        troubles,
+    )
     .with_context(|| args.config.as_ref().map_or_else(String::new, |p| format!("simulating with {}", p.display())))?;
     let frames = args.frames.unwrap_or(sc.frames);
     // Everything the recording does not decide at the configuration's (or the defaults').
@@ -132,6 +199,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     ]);
     if let Some(name) = map_name {
         metadata.insert("map".into(), name);
+    }
+    if troubles != scenarios::Troubles::default() {
+        metadata.insert("troubles".into(), format!("{troubles:?}"));
     }
     if !sc.sim.realism.is_none() {
         metadata.insert("realism".into(), semloc::io::realism::RealismFile::describe(&sc.sim.realism).to_json());
@@ -168,8 +238,19 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         &metadata,
         &options,
     )?;
+    let map = match &args.shift_stretch {
+        Some(s) => {
+            let v = numbers("--shift-stretch", s, 4)?;
+            let frames = frame_range("--shift-stretch", v[0], v[1])?;
+            let moved = |l: &semloc::model::Landmark| {
+                Some(semloc::model::Landmark { position: [l.position[0] + v[2], l.position[1] + v[3]], ..l.clone() })
+            };
+            scenarios::edit_stretch(&sc.map, &model, &run.truth_at_frames, frames, moved)?
+        }
+        None => sc.map.clone(),
+    };
     if let Some(p) = &args.map_output {
-        std::fs::write(p, semloc::io::map::map_to_json(&sc.map))
+        std::fs::write(p, semloc::io::map::map_to_json(&map))
             .with_context(|| format!("{}: cannot write the map", p.display()))?;
     }
     let size = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);

@@ -30,7 +30,7 @@
 //! (the simulator also truncates the bearing noise at the field of view's
 //! edge, which eq. (3) does not).
 
-use crate::geometry::{Pose2, wrap_angle};
+use crate::geometry::Pose2;
 use crate::likelihood::{LikelihoodConfig, LikelihoodError, LikelihoodMethod, Scratch, set_log_likelihood};
 use crate::map::SemanticMap;
 use crate::model::{PreparedDetections, SensorModel};
@@ -43,14 +43,7 @@ pub const CLAIRVOYANT_THRESHOLD_NATS: f64 = 4.0;
 /// Thresholds of the study's trade-off table (nats).
 pub const THRESHOLDS_NATS: [f64; 7] = [1.0, 2.0, 2.5, 3.0, 4.0, 6.0, 8.0];
 
-/// Where a kidnapped robot is carried: the mirror image of its true pose
-/// through the centre of the map's bounds, turned round (far from where the
-/// filter believes it is, inside the bounds; for open maps like fig4: it
-/// is not checked against free-space polygons).
-pub fn kidnap_pose(map: &SemanticMap, truth: Pose2) -> Pose2 {
-    let ([x0, y0], [x1, y1]) = map.robot_bounds().unwrap_or(([0.0, 0.0], [0.0, 0.0]));
-    Pose2::new(x0 + x1 - truth.x, y0 + y1 - truth.y, wrap_angle(truth.theta + std::f64::consts::PI))
-}
+pub use crate::sim::scenarios::kidnap_pose;
 
 /// Where a robot kidnapped just before `kidnap_frame` is believed to be at
 /// `frame` (1-based) by a tracker that missed it: the truth before, the

@@ -5,13 +5,13 @@
 //! estimates against the truth frame by frame with the convergence they show
 //! (Table I's PE and OE, `replay::divergence`).
 
-use super::{Cell, CellResult, EvalError, Filter, alias, kidnap, kidnap_pose};
+use super::{Cell, CellResult, EvalError, Filter, alias, kidnap};
 use crate::filter::{Association, FilterParams, Init, Initialisation, Localization, ParticleFilter};
 use crate::geometry::Pose2;
 use crate::likelihood::{LikelihoodConfig, LikelihoodMethod};
 use crate::model::{PreparedDetections, SensorModel};
 use crate::replay::{DivergenceDetector, DivergenceParams, pose_error};
-use crate::sim::scenarios::{Scenario, simulated};
+use crate::sim::scenarios::Scenario;
 use crate::sim::{SimFrame, SimRun};
 use crate::stats::{ErrorStats, Spread, quantile};
 
@@ -99,13 +99,8 @@ pub fn filter_frames(
 /// The simulation of a cell: its scenario and seed, and when kidnapped, the
 /// same run up to the kidnapping, then carried to [`kidnap_pose`].
 fn simulate_cell(cell: &Cell, frames: Option<usize>) -> Result<(Scenario, SensorModel, SimRun), EvalError> {
-    let Some(k) = cell.kidnap_frame else { return Ok(simulated(&cell.scenario, cell.seed, frames)?) };
-    let (_, _, before) = simulated(&cell.scenario, cell.seed, Some(k))?;
-    let truth =
-        before.truth_at_frames.last().ok_or_else(|| EvalError::Cell("kidnapping before the first frame".into()))?.1;
-    let sc = crate::sim::scenarios::scenario(&cell.scenario, cell.seed)?;
-    let to = kidnap_pose(&sc.map, truth);
-    Ok(crate::sim::scenarios::simulated_with(&cell.scenario, cell.seed, frames, |sc| sc.sim.kidnap = Some((k, to)))?)
+    let troubles = crate::sim::scenarios::Troubles { kidnap_frame: cell.kidnap_frame, ..Default::default() };
+    Ok(crate::sim::scenarios::simulated_with_troubles(&cell.scenario, cell.seed, frames, |_| {}, troubles)?)
 }
 
 /// A cell's simulation, its camera frames and their detections prepared.

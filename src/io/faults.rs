@@ -234,17 +234,17 @@ pub struct TopicSkips {
     /// `--max-skipped-fraction` ([`SkipReason::is_benign`]).
     pub benign_messages: u64,
     pub benign_detections: u64,
-    /// Per reason kind: how many, and the first one's text.
+    /// Per reason kind of the faults: how many, and the first one's text.
     pub reasons: BTreeMap<&'static str, (u64, String)>,
+    /// The same for the benign reasons (data not for us, not broken).
+    pub benign_reasons: BTreeMap<&'static str, (u64, String)>,
 }
 
-impl TopicSkips {
-    /// `kind: count` per reason, the most frequent first.
-    pub fn reason_summary(&self) -> String {
-        let mut v: Vec<_> = self.reasons.iter().collect();
-        v.sort_by(|a, b| b.1.0.cmp(&a.1.0).then(a.0.cmp(b.0)));
-        v.iter().map(|(k, (n, _))| format!("{k}: {n}")).collect::<Vec<_>>().join(", ")
-    }
+/// `kind: count` per reason, the most frequent first.
+pub fn reason_summary(reasons: &BTreeMap<&'static str, (u64, String)>) -> String {
+    let mut v: Vec<_> = reasons.iter().collect();
+    v.sort_by(|a, b| b.1.0.cmp(&a.1.0).then(a.0.cmp(b.0)));
+    v.iter().map(|(k, (n, _))| format!("{k}: {n}")).collect::<Vec<_>>().join(", ")
 }
 
 /// Whether a stamp fits its topic's clock.
@@ -340,7 +340,8 @@ impl SkipLog {
                 t.benign_detections += benign;
             }
         }
-        t.reasons.entry(skip.reason.kind()).or_insert((0, skip.reason.to_string())).0 += 1;
+        let reasons = if benign == 1 { &mut t.benign_reasons } else { &mut t.reasons };
+        reasons.entry(skip.reason.kind()).or_insert((0, skip.reason.to_string())).0 += 1;
         self.fresh.push(skip);
     }
 
@@ -398,7 +399,7 @@ mod tests {
         log.record(skip(Unit::Detection(1)), 0);
         let t = &log.topics["/d"];
         assert_eq!((t.messages, t.skipped_messages, t.detections, t.skipped_detections), (10, 1, 18, 1));
-        assert_eq!(t.reason_summary(), "no hypothesis: 2");
+        assert_eq!(reason_summary(&t.reasons), "no hypothesis: 2");
         let fresh = log.take_fresh();
         assert_eq!(fresh.len(), 2);
         assert_eq!(

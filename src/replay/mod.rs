@@ -22,6 +22,7 @@
 //! no detection message at it is a frame that saw nothing.
 
 pub mod divergence;
+pub mod explain;
 pub mod input;
 pub mod tf;
 pub mod track;
@@ -39,6 +40,7 @@ use crate::replay::input::Role;
 use crate::replay::input::{Input, NamedDetection};
 
 pub use divergence::{DivergenceDetector, DivergenceParams, Transition};
+pub use explain::{Cause, ExplainParams, Explanation, FrameEvidence};
 pub use track::{GroundTruthTrack, Resolved};
 
 /// Where the particles start.
@@ -73,6 +75,10 @@ pub struct ReplayParams {
     pub odometry_from_tf: bool,
     /// What numbers the frames.
     pub clock: FrameClock,
+    /// How divergences are explained ([`explain`]).
+    pub explain: ExplainParams,
+    /// Frame ranges (first, last; inclusive) explained on demand, divergence or not.
+    pub explain_ranges: Vec<(u64, u64)>,
 }
 
 /// Frame names of the transform tree (REP 105).
@@ -116,6 +122,8 @@ impl Default for ReplayParams {
             ground_truth_from_tf: false,
             odometry_from_tf: false,
             clock: FrameClock::Detections,
+            explain: ExplainParams::default(),
+            explain_ranges: Vec::new(),
         }
     }
 }
@@ -145,6 +153,9 @@ pub enum EventKind {
     Status { status: Localization },
     /// Detections of a class the model does not know were left out.
     UnknownClass { class: String },
+    /// Why the frames of `explanation.frames` went wrong: after each
+    /// divergence (`divergence`: its first frame), or a range asked for.
+    Explained { divergence: Option<u64>, explanation: Box<Explanation> },
 }
 
 /// Everything one camera frame did, owned (the filter has moved on when it is read).
@@ -172,6 +183,8 @@ pub struct FrameRecord {
     pub ground_truth: Option<Pose2>,
     /// `(position m, heading deg)` of the estimate against `ground_truth`.
     pub error: Option<(f64, f64)>,
+    /// Eq. (8) at the ground truth and at the estimate, and the particles' support of the truth.
+    pub evidence: Option<FrameEvidence>,
     /// The filter step's wall time: predict + update + resample (ms).
     pub update_ms: f64,
 }
@@ -216,6 +229,8 @@ struct Pending {
     record: FrameRecord,
     /// Integrator pose at the frame (odometry frame).
     odometry_raw: Pose2,
+    /// Every particle and its normalised weight after the update (for the support of the ground truth).
+    cloud: (Vec<Pose2>, Vec<f64>),
 }
 
 /// The replay state machine: feed [`Input`]s in stamp order with
@@ -240,6 +255,10 @@ pub struct Replay {
     pending_tick: Option<i64>,
     /// The time of the last frame (a camera stamp at it is that frame's).
     last_frame_t: Option<i64>,
+    /// The last released frames (for a divergence's explanation).
+    window: VecDeque<explain::WindowFrame>,
+    /// Released frames of the ranges asked for (`params.explain_ranges`).
+    asked: Vec<explain::WindowFrame>,
 }
 
 impl Replay {
@@ -260,6 +279,8 @@ impl Replay {
             tf: tf::TfTree::new(params.ground_truth_tolerance_ns),
             pending_tick: None,
             last_frame_t: None,
+            window: VecDeque::new(),
+            asked: Vec::new(),
             params,
         }
     }
@@ -414,6 +435,11 @@ impl Replay {
             });
         }
         self.release(None, out);
+        // A range that ran past the last frame is explained as far as it went.
+        let ends: Vec<u64> = self.params.explain_ranges.iter().map(|r| r.1).collect();
+        for end in ends {
+            self.explain_asked(end, true);
+        }
         Ok((self.counts, self.detector, self.events))
     }
 
@@ -446,8 +472,12 @@ impl Replay {
         let filter = self.filter.as_mut().expect("created above");
         let cap = self.params.recorded_particles;
         let mut particles = Vec::new();
+        let mut cloud = (Vec::new(), Vec::new());
         let report = filter
-            .step_observed(&motion, &prepared, |poses, lw| particles = most_probable(poses, lw, cap))
+            .step_observed(&motion, &prepared, |poses, lw| {
+                particles = most_probable(poses, lw, cap);
+                cloud = (poses.to_vec(), lw.iter().map(|l| l.exp()).collect());
+            })
             .map_err(filter_error)?;
         let marginals = associations(filter, &report.estimate.pose, &prepared, &mut self.scratch);
         let event = |kind| Event { frame, t_ns, kind };
@@ -481,9 +511,11 @@ impl Replay {
                 odometry: Pose2::default(),
                 ground_truth: None,
                 error: None,
+                evidence: None,
                 update_ms,
             },
             odometry_raw: self.odometry.integrator.pose(),
+            cloud,
         });
         Ok(())
     }
@@ -519,7 +551,7 @@ impl Replay {
                 None => Some(self.ground_truth.resolve_final(p.record.t_ns)),
             };
             let Some(resolved) = resolved else { break };
-            let Pending { mut record, odometry_raw } = self.pending.pop_front().expect("front exists");
+            let Pending { mut record, odometry_raw, cloud } = self.pending.pop_front().expect("front exists");
             record.ground_truth = match resolved {
                 Resolved::Pose(pose) => Some(pose),
                 Resolved::Missing => {
@@ -537,19 +569,88 @@ impl Replay {
             });
             record.odometry = origin_world.compose(&origin_raw.between(&odometry_raw));
             record.error = record.ground_truth.map(|gt| pose_error(&record.report.estimate.pose, &gt));
+            record.evidence = self.evidence(&record, &cloud);
+            self.remember(&record);
             if let Some(transition) = self.detector.observe(record.frame, record.t_ns, record.error.map(|e| e.0)) {
-                self.events.push(match transition {
-                    Transition::Converged { frame, t_ns } => Event { frame, t_ns, kind: EventKind::Converged },
-                    Transition::Diverged { frame, t_ns, position_error_m } => {
-                        Event { frame, t_ns, kind: EventKind::Diverged { position_error_m } }
+                match transition {
+                    Transition::Converged { frame, t_ns } => {
+                        self.events.push(Event { frame, t_ns, kind: EventKind::Converged })
                     }
-                });
+                    Transition::Diverged { frame, t_ns, position_error_m } => {
+                        self.events.push(Event { frame, t_ns, kind: EventKind::Diverged { position_error_m } });
+                        let window: Vec<_> = self.window.iter().cloned().collect();
+                        self.push_explanation(Some(frame), &window);
+                    }
+                }
             }
+            self.explain_asked(record.frame, false);
             out.push(record);
         }
         if let Some(horizon) = self.pending.front().map(|p| p.record.t_ns).or(now) {
             self.ground_truth.forget_before(horizon);
             self.tf.forget_before(horizon);
+        }
+    }
+}
+
+impl Replay {
+    /// Eq. (8) at the truth and at the estimate, and the support, of a released frame with ground truth.
+    fn evidence(&mut self, record: &FrameRecord, cloud: &(Vec<Pose2>, Vec<f64>)) -> Option<FrameEvidence> {
+        let (truth, filter) = (record.ground_truth?, self.filter.as_ref()?);
+        let prepared = filter.model().prepare(&record.detections).ok()?;
+        Some(explain::frame_evidence(
+            filter.model(),
+            filter.map().landmarks(),
+            &prepared,
+            &truth,
+            &record.report.estimate.pose,
+            (&cloud.0, &cloud.1),
+            &self.params.explain,
+            &mut self.scratch,
+        ))
+    }
+
+    /// Keeps what an explanation needs of a released frame.
+    fn remember(&mut self, record: &FrameRecord) {
+        let kept = explain::WindowFrame {
+            frame: record.frame,
+            t_ns: record.t_ns,
+            detections: record.detections.clone(),
+            truth: record.ground_truth,
+            estimate: record.report.estimate.pose,
+            odometry: record.odometry,
+            evidence: record.evidence,
+        };
+        if self.params.explain_ranges.iter().any(|&(a, b)| (a..=b).contains(&record.frame)) {
+            self.asked.push(kept.clone());
+        }
+        if self.window.len() == self.params.explain.window_frames.max(1) {
+            self.window.pop_front();
+        }
+        self.window.push_back(kept);
+    }
+
+    /// Explains the ranges asked for that end at `frame` (every unexplained one when `all`).
+    fn explain_asked(&mut self, frame: u64, all: bool) {
+        let ranges: Vec<(u64, u64)> =
+            self.params.explain_ranges.iter().copied().filter(|r| r.1 == frame || (all && r.1 > frame)).collect();
+        for (a, b) in ranges {
+            let window: Vec<_> = self.asked.iter().filter(|f| (a..=b).contains(&f.frame)).cloned().collect();
+            self.push_explanation(None, &window);
+        }
+    }
+
+    fn push_explanation(&mut self, divergence: Option<u64>, window: &[explain::WindowFrame]) {
+        let Some(filter) = self.filter.as_ref() else { return };
+        if let Some(explanation) =
+            explain::explain(filter.model(), filter.map().landmarks(), window, &self.params.explain)
+        {
+            let last = window.last().expect("explained windows are not empty");
+            self.events.push(Event {
+                frame: last.frame,
+                t_ns: last.t_ns,
+                kind: EventKind::Explained { divergence, explanation: Box::new(explanation) },
+            });
         }
     }
 }

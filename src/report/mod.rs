@@ -4,6 +4,7 @@
 //! [`plot`]. The numbers come from [`SummaryBuilder`], fed one
 //! `replay::FrameRecord` at a time.
 
+pub mod divergence;
 pub mod plot;
 
 use std::collections::BTreeMap;
@@ -13,10 +14,11 @@ use serde::Serialize;
 
 use crate::filter::Localization;
 use crate::geometry::Pose2;
-use crate::io::faults::SkipLog;
+use crate::io::faults::{SkipLog, reason_summary};
 use crate::replay::input::Role;
-use crate::replay::{DivergenceDetector, FrameRecord, ReplayCounts};
-use crate::stats::{ErrorStats, quantile};
+use crate::replay::{DivergenceDetector, Event, EventKind, FrameRecord, ReplayCounts};
+use crate::stats::{ErrorStats, RpeDelta, RpeStats, quantile};
+pub use divergence::DivergenceReport;
 
 /// Errors over all frames with ground truth and from the first convergence on.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -33,30 +35,37 @@ pub struct TimingSummary {
     pub max_ms: f64,
 }
 
-/// Messages per topic.
+/// Messages per topic: those used, those skipped because they were broken,
+/// and those not used though nothing was wrong with them (a second motion
+/// source, another publisher's `JointState`, detections of classes the map
+/// does not have). Only the broken ones say anything about the data.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct TopicCounts {
     pub role: String,
     pub read: u64,
-    /// Messages passed over.
+    /// Messages skipped as broken (a fault: undecodable, not finite, a glitched stamp, ...).
     pub skipped: u64,
-    /// Detections in the topic's messages, and those passed over inside messages that were used.
+    /// Detections in the topic's messages, and those skipped as broken inside messages that were used.
     #[serde(skip_serializing_if = "is_zero")]
     pub detections: u64,
     #[serde(skip_serializing_if = "is_zero")]
     pub skipped_detections: u64,
-    /// Of the skipped messages and detections, those skipped for a fault
-    /// (not a benign reason such as another publisher's `JointState`).
-    #[serde(skip)]
-    pub faulty: u64,
-    #[serde(skip)]
-    pub faulty_detections: u64,
-    /// Why (`reason: count, ...`, the most frequent first).
+    /// Why they were skipped (`reason: count, ...`, the most frequent first).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub skip_reason: Option<String>,
     /// Count per reason, with the first skip's text.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub skip_reasons: BTreeMap<String, SkipCount>,
+    /// Messages and detections read but not used, nothing wrong with them.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub unused: u64,
+    #[serde(skip_serializing_if = "is_zero")]
+    pub unused_detections: u64,
+    /// Why not (`reason: count, ...`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unused_reason: Option<String>,
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub unused_reasons: BTreeMap<String, SkipCount>,
 }
 
 /// One skip reason on a topic.
@@ -71,50 +80,72 @@ fn is_zero(n: &u64) -> bool {
     *n == 0
 }
 
+/// The odometry topic's reason when the encoders are the motion source.
+pub const ODOMETRY_UNUSED: &str = "not used: the wheel encoders are the motion source";
+
 impl TopicCounts {
     /// The larger of the fractions of messages and of detections skipped
-    /// for a fault (benign skips and unused odometry left out).
+    /// as broken (unused messages left out).
     pub fn skipped_fraction(&self) -> f64 {
         let frac = |k: u64, n: u64| if n == 0 { 0.0 } else { k as f64 / n as f64 };
-        frac(self.faulty, self.read).max(frac(self.faulty_detections, self.detections))
+        frac(self.skipped, self.read).max(frac(self.skipped_detections, self.detections))
     }
 
     /// Per topic of `roles` (role, topic): the inputs the replay read
     /// (`counts`), and the messages passed over, by the reader (`skipped`,
-    /// per topic: count and first reason) or by the replay (odometry when the
-    /// encoders are the motion source).
+    /// per topic: count and first reason, broken and benign apart) or by the
+    /// replay (odometry when the encoders are the motion source: unused).
     pub fn per_topic(
         roles: &[(Role, String)],
         counts: &ReplayCounts,
         skipped: &SkipLog,
     ) -> BTreeMap<String, TopicCounts> {
+        let counted = |reasons: &BTreeMap<&'static str, (u64, String)>| -> BTreeMap<String, SkipCount> {
+            reasons
+                .iter()
+                .map(|(k, (n, first))| (k.to_string(), SkipCount { count: *n, first: first.clone() }))
+                .collect()
+        };
         let mut messages = BTreeMap::new();
         for (role, topic) in roles {
             let mut c = TopicCounts { role: role.name().into(), ..TopicCounts::default() };
             if let Some(t) = skipped.topics.get(topic) {
                 c.read = t.messages;
-                c.skipped = t.skipped_messages;
-                c.skipped_detections = t.skipped_detections;
                 c.detections = t.detections;
-                c.faulty = t.skipped_messages - t.benign_messages;
-                c.faulty_detections = t.skipped_detections - t.benign_detections;
+                c.skipped = t.skipped_messages - t.benign_messages;
+                c.skipped_detections = t.skipped_detections - t.benign_detections;
+                c.unused = t.benign_messages;
+                c.unused_detections = t.benign_detections;
                 if !t.reasons.is_empty() {
-                    c.skip_reason = Some(t.reason_summary());
-                    c.skip_reasons = t
-                        .reasons
-                        .iter()
-                        .map(|(k, (n, first))| (k.to_string(), SkipCount { count: *n, first: first.clone() }))
-                        .collect();
+                    c.skip_reason = Some(reason_summary(&t.reasons));
+                    c.skip_reasons = counted(&t.reasons);
+                }
+                if !t.benign_reasons.is_empty() {
+                    c.unused_reason = Some(reason_summary(&t.benign_reasons));
+                    c.unused_reasons = counted(&t.benign_reasons);
                 }
             }
             if *role == Role::Odometry && counts.odometry_messages_unused > 0 {
-                c.skipped += counts.odometry_messages_unused;
-                c.skip_reason = Some("not used: the wheel encoders are the motion source".into());
+                c.unused += counts.odometry_messages_unused;
+                c.unused_reason = Some(ODOMETRY_UNUSED.into());
             }
             messages.insert(topic.clone(), c);
         }
         messages
     }
+}
+
+/// A planar trajectory as a TUM file: seconds with nine decimals (the
+/// nanoseconds exactly), positions and the yaw quaternion in Rust's
+/// shortest round-trip form (a reader gets the same `f64`s back).
+pub fn tum(poses: &[(i64, Pose2)]) -> String {
+    let mut s = String::from("# timestamp tx ty tz qx qy qz qw\n");
+    for (t, p) in poses {
+        let (secs, nanos) = (t.div_euclid(1_000_000_000), t.rem_euclid(1_000_000_000));
+        let half = 0.5 * p.theta;
+        let _ = writeln!(s, "{secs}.{nanos:09} {} {} 0 0 0 {} {}", p.x, p.y, half.sin(), half.cos());
+    }
+    s
 }
 
 /// How the replay was run (what a reader needs to reproduce it).
@@ -148,8 +179,16 @@ pub struct Summary {
     pub time_to_convergence_s: Option<f64>,
     pub position_error_m: ErrorSummary,
     pub orientation_error_deg: ErrorSummary,
+    /// evo's RPE over the frames with ground truth (`evo_rpe --delta 1 --delta_unit m`, and `f`).
+    pub rpe_per_m: Option<RpeStats>,
+    pub rpe_per_frame: Option<RpeStats>,
     /// First frame of each divergence.
     pub divergence_frames: Vec<u64>,
+    /// Each divergence explained: its cause, verdict and evidence (`replay::explain`).
+    pub divergences: Vec<DivergenceReport>,
+    /// The frame ranges asked for with `--explain`, explained.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub explanations: Vec<DivergenceReport>,
     /// The filter's own assessment (no ground truth): first frame it
     /// reported itself converged, the frames it reported itself lost, and its
     /// status at the last frame.
@@ -186,6 +225,13 @@ pub struct SummaryBuilder {
     pub odometry: Vec<Pose2>,
     /// Frames where the filter's own status changed, with the new status.
     pub status_changes: Vec<(u64, Localization)>,
+    /// `(t_ns, estimate, ground truth)` of the frames with ground truth (evo's APE / RPE, TUM files).
+    pub paired: Vec<(i64, Pose2, Pose2)>,
+    /// Frame times, parallel to `estimate`.
+    pub estimate_t_ns: Vec<i64>,
+    /// Explanations of divergences and of ranges asked for.
+    pub divergences: Vec<DivergenceReport>,
+    pub explanations: Vec<DivergenceReport>,
 }
 
 impl SummaryBuilder {
@@ -197,12 +243,35 @@ impl SummaryBuilder {
         }
         self.update_ms.push(f.update_ms);
         self.estimate.push(f.report.estimate.pose);
+        self.estimate_t_ns.push(f.t_ns);
         if let Some(gt) = f.ground_truth {
             self.ground_truth.push(gt);
+            self.paired.push((f.t_ns, f.report.estimate.pose, gt));
         }
         self.odometry.push(f.odometry);
         if f.report.status_changed_from.is_some() {
             self.status_changes.push((f.frame, f.report.status));
+        }
+    }
+
+    fn rpe(&self, delta: RpeDelta) -> Option<RpeStats> {
+        let (est, truth): (Vec<Pose2>, Vec<Pose2>) = self.paired.iter().map(|p| (p.1, p.2)).unzip();
+        RpeStats::of(&est, &truth, delta)
+    }
+
+    /// The estimate at every frame and the ground truth where there is one, as TUM trajectory
+    /// files (`t x y z qx qy qz qw`; what `evo_ape tum` / `evo_rpe tum` read).
+    pub fn tum_files(&self) -> (String, String) {
+        let est: Vec<(i64, Pose2)> = self.estimate_t_ns.iter().copied().zip(self.estimate.iter().copied()).collect();
+        let truth: Vec<(i64, Pose2)> = self.paired.iter().map(|p| (p.0, p.2)).collect();
+        (tum(&est), tum(&truth))
+    }
+
+    /// Takes the explanations out of the replay's events (`classes`: the model's class names).
+    pub fn push_event(&mut self, event: &Event, classes: &[String]) {
+        if let EventKind::Explained { divergence, explanation } = &event.kind {
+            let r = DivergenceReport::new(*divergence, explanation, classes);
+            if divergence.is_some() { self.divergences.push(r) } else { self.explanations.push(r) }
         }
     }
 
@@ -233,7 +302,11 @@ impl SummaryBuilder {
             time_to_convergence_s: convergence.zip(self.first_t_ns).map(|((_, t), t0)| (t - t0) as f64 * 1e-9),
             position_error_m: split(|e| e.2),
             orientation_error_deg: split(|e| e.3),
+            rpe_per_m: self.rpe(RpeDelta::Metres(1.0)),
+            rpe_per_frame: self.rpe(RpeDelta::Frames(1)),
             divergence_frames: detector.divergence_frames(),
+            divergences: self.divergences.clone(),
+            explanations: self.explanations.clone(),
             self_converged_frame: self.status_changes.iter().find(|s| s.1 == Localization::Converged).map(|s| s.0),
             self_lost_frames: self.status_changes.iter().filter(|s| s.1 == Localization::Lost).map(|s| s.0).collect(),
             final_status: self.status_changes.last().map_or(Localization::Uncertain, |s| s.1).name().into(),
@@ -295,6 +368,9 @@ impl Summary {
             let frames: Vec<String> = self.divergence_frames.iter().map(u64::to_string).collect();
             let _ = writeln!(s, "  DIVERGED at frame{} {}", if frames.len() > 1 { "s" } else { "" }, frames.join(", "));
         }
+        for d in self.divergences.iter().chain(&self.explanations) {
+            let _ = writeln!(s, "    {}", d.headline());
+        }
         let lost: Vec<String> = self.self_lost_frames.iter().map(u64::to_string).collect();
         let _ = writeln!(
             s,
@@ -332,6 +408,15 @@ impl Summary {
                 }
             }
         }
+        for (name, r) in [("per 1 m travelled", &self.rpe_per_m), ("per frame", &self.rpe_per_frame)] {
+            if let Some(r) = r {
+                let _ = writeln!(
+                    s,
+                    "  relative pose error (evo's RPE) {name}: translation rmse {:.3} m, rotation rmse {:.3} deg ({} pairs)",
+                    r.translation_m.rmse, r.rotation_deg.rmse, r.translation_m.count
+                );
+            }
+        }
         if let Some(t) = &self.update_time {
             let _ = writeln!(
                 s,
@@ -339,18 +424,18 @@ impl Summary {
                 t.median_ms, t.p95_ms, t.max_ms
             );
         }
-        let _ = writeln!(s, "  {:<28}{:<14}{:>10}{:>10}  reason", "topic", "role", "read", "skipped");
+        let _ = writeln!(s, "  {:<28}{:<14}{:>10}{:>10}{:>10}  reason", "topic", "role", "read", "skipped", "unused");
+        let with_detections = |m: u64, d: u64| if d > 0 { format!("{m}+{d}d") } else { m.to_string() };
         for (topic, c) in &self.messages {
-            let skipped = if c.skipped_detections > 0 {
-                format!("{}+{}d", c.skipped, c.skipped_detections)
-            } else {
-                c.skipped.to_string()
-            };
+            let reason =
+                [c.skip_reason.as_deref(), c.unused_reason.as_deref()].into_iter().flatten().collect::<Vec<_>>();
             let line = format!(
-                "  {topic:<28}{:<14}{:>10}{skipped:>10}  {}",
+                "  {topic:<28}{:<14}{:>10}{:>10}{:>10}  {}",
                 c.role,
                 c.read,
-                c.skip_reason.as_deref().unwrap_or("")
+                with_detections(c.skipped, c.skipped_detections),
+                with_detections(c.unused, c.unused_detections),
+                reason.join("; ")
             );
             let _ = writeln!(s, "{}", line.trim_end());
         }
@@ -373,9 +458,41 @@ impl Summary {
             let _ = writeln!(s, "  messages dropped as late (beyond the reorder window): {}", self.late_messages);
         }
         for (class, n) in &self.unknown_class_detections {
-            let _ = writeln!(s, "  detections of unknown class {class:?} skipped: {n}");
+            let _ = writeln!(s, "  detections of unknown class {class:?} not used: {n}");
         }
         let _ = writeln!(s, "  wall time {:.2} s", self.wall_time_s);
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::faults::{Skip, SkipReason, Unit};
+
+    #[test]
+    fn unused_messages_are_counted_apart_from_broken_ones() {
+        let mut log = SkipLog::new(1, BTreeMap::new());
+        let skip =
+            |topic: &str, role, reason| Skip { topic: topic.into(), role, log_time_ns: 1, unit: Unit::Message, reason };
+        for _ in 0..4 {
+            log.read("/joint_states", Role::Encoders, 0);
+            log.read("/odom", Role::Odometry, 0);
+        }
+        let foreign = || SkipReason::NoWheelJoints { wanted: ("l".into(), "r".into()), names: vec!["arm".into()] };
+        log.record(skip("/joint_states", Role::Encoders, foreign()), 0);
+        log.record(skip("/joint_states", Role::Encoders, foreign()), 0);
+        log.record(skip("/joint_states", Role::Encoders, SkipReason::Undecodable("short".into())), 0);
+        let counts = ReplayCounts { odometry_messages_unused: 4, ..ReplayCounts::default() };
+        let roles = [(Role::Encoders, "/joint_states".to_string()), (Role::Odometry, "/odom".to_string())];
+        let m = TopicCounts::per_topic(&roles, &counts, &log);
+        let (j, o) = (&m["/joint_states"], &m["/odom"]);
+        assert_eq!((j.read, j.skipped, j.unused), (7, 1, 2));
+        assert_eq!(j.skip_reason.as_deref(), Some("undecodable: 1"));
+        assert_eq!(j.unused_reason.as_deref(), Some("no wheel joints: 2"));
+        assert!((j.skipped_fraction() - 1.0 / 7.0).abs() < 1e-12, "only the broken one counts");
+        assert_eq!((o.read, o.skipped, o.unused), (4, 0, 4));
+        assert_eq!(o.unused_reason.as_deref(), Some(ODOMETRY_UNUSED));
+        assert_eq!(o.skipped_fraction(), 0.0);
     }
 }

@@ -71,6 +71,9 @@ pub struct SimParams {
     /// Kidnapping: just before camera frame `k` (1-based) the robot is carried
     /// to the given pose without its wheels or gyro noticing.
     pub kidnap: Option<(usize, Pose2)>,
+    /// Wheel slip: from camera frame `first` to `last` (1-based, inclusive)
+    /// the encoders turn `factor` times what the robot moves (the wheels spin, or lock at 0).
+    pub slip: Option<(usize, usize, f64)>,
     /// How the recording departs from the filter's models (default: not at all).
     pub realism: Realism,
 }
@@ -90,6 +93,7 @@ impl Default for SimParams {
             ground_truth_noise_m: 0.02,
             ground_truth_noise_rad: 0.5f64.to_radians(),
             kidnap: None,
+            slip: None,
             realism: Realism::NONE,
         }
     }
@@ -108,6 +112,8 @@ pub enum SimError {
     NonFinitePath,
     #[error("unknown scenario {name:?} (expected one of {expected})")]
     UnknownScenario { name: String, expected: String },
+    #[error("{0}")]
+    Trouble(String),
 }
 
 impl SimParams {
@@ -137,6 +143,10 @@ impl SimParams {
         ];
         for (name, v) in nonneg {
             ParamError::check(v.is_finite() && v >= 0.0, format!("sim.{name}"), v, "a finite value >= 0")?;
+        }
+        if let Some((first, last, factor)) = self.slip {
+            ParamError::check(factor.is_finite() && factor >= 0.0, "sim.slip.factor", factor, "a finite value >= 0")?;
+            ParamError::check(first >= 1 && first <= last, "sim.slip.first", first as f64, "1 <= first <= last")?;
         }
         self.realism.validate()
     }
@@ -367,8 +377,13 @@ pub fn simulate(
             wrap_angle(pose.theta + dtheta),
         );
         let (sl, sr): (f64, f64) = (rng.sample(StandardNormal), rng.sample(StandardNormal));
-        left += (ds - 0.5 * b * dtheta) / (r * (1.0 + el)) * (1.0 + params.wheel_slip * sl);
-        right += (ds + 0.5 * b * dtheta) / (r * (1.0 + er)) * (1.0 + params.wheel_slip * sr);
+        // The frame being driven towards is the next camera frame.
+        let spin = match params.slip {
+            Some((first, last, factor)) if (first..=last).contains(&(truth_at_frames.len() + 1)) => factor,
+            _ => 1.0,
+        };
+        left += spin * (ds - 0.5 * b * dtheta) / (r * (1.0 + el)) * (1.0 + params.wheel_slip * sl);
+        right += spin * (ds + 0.5 * b * dtheta) / (r * (1.0 + er)) * (1.0 + params.wheel_slip * sr);
         step += 1;
     }
     if real.stamp_jitter_s > 0.0 {

@@ -187,6 +187,100 @@ pub fn simulated_with(
     Ok((sc, model, run))
 }
 
+/// Where a kidnapped robot is carried: the mirror image of its true pose
+/// through the centre of the map's bounds, turned round (far from where the
+/// filter believes it is, inside the bounds; for open maps like fig4: it
+/// is not checked against free-space polygons).
+pub fn kidnap_pose(map: &SemanticMap, truth: Pose2) -> Pose2 {
+    let ([x0, y0], [x1, y1]) = map.robot_bounds().unwrap_or(([0.0, 0.0], [0.0, 0.0]));
+    Pose2::new(x0 + x1 - truth.x, y0 + y1 - truth.y, crate::geometry::wrap_angle(truth.theta + std::f64::consts::PI))
+}
+
+/// Troubles built into a run (the divergence explanation's constructed cases, the kidnapping study).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Troubles {
+    /// Just before this camera frame the robot is carried to [`kidnap_pose`] of the pose it would have had there.
+    pub kidnap_frame: Option<usize>,
+    /// `(first, last, factor)`: the wheels turn `factor` times the motion over these frames ([`SimParams::slip`]).
+    pub slip: Option<(usize, usize, f64)>,
+    /// `(first, last)`: the objects detectable from the route over these frames are taken out of
+    /// the world and the map (a stretch with no objects).
+    pub clear_stretch: Option<(usize, usize)>,
+}
+
+/// As [`simulated_with`], with `troubles`. A kidnapping and a cleared
+/// stretch need the route first: the run is simulated once without them, then
+/// again with the same seed (the kidnap pose from the frame before it; the
+/// map without the objects of the stretch, which is the map returned).
+pub fn simulated_with_troubles(
+    name: &str,
+    seed: u64,
+    frames: Option<usize>,
+    adjust: impl Fn(&mut Scenario),
+    troubles: Troubles,
+) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), SimError> {
+    let (sc, model, first) = simulated_with(name, seed, frames, &adjust)?;
+    if troubles.kidnap_frame.is_none() && troubles.clear_stretch.is_none() && troubles.slip.is_none() {
+        return Ok((sc, model, first));
+    }
+    let truth = |k: usize| first.truth_at_frames.get(k.saturating_sub(1)).map(|t| t.1);
+    let to = match troubles.kidnap_frame {
+        Some(k) => Some((
+            k,
+            kidnap_pose(
+                &sc.map,
+                truth(k).ok_or_else(|| {
+                    SimError::Trouble(format!(
+                        "kidnapping at frame {k}: the run has {} frames",
+                        first.truth_at_frames.len()
+                    ))
+                })?,
+            ),
+        )),
+        None => None,
+    };
+    let map = match troubles.clear_stretch {
+        Some((a, b)) => Some(edit_stretch(&sc.map, &model, &first.truth_at_frames, (a, b), |_| None)?),
+        None => None,
+    };
+    simulated_with(name, seed, frames, |sc| {
+        adjust(sc);
+        sc.sim.kidnap = to.or(sc.sim.kidnap);
+        sc.sim.slip = troubles.slip.or(sc.sim.slip);
+        if let Some(m) = &map {
+            sc.map = m.clone();
+        }
+    })
+}
+
+/// `map` with each landmark detectable from the poses of frames `first..=last`
+/// (1-based) of `truth_at_frames` replaced by `edit` (`None`: taken out).
+pub fn edit_stretch(
+    map: &SemanticMap,
+    model: &crate::model::SensorModel,
+    truth_at_frames: &[(i64, Pose2)],
+    (first, last): (usize, usize),
+    edit: impl Fn(&Landmark) -> Option<Landmark>,
+) -> Result<SemanticMap, SimError> {
+    let poses: Vec<Pose2> =
+        truth_at_frames.iter().skip(first.saturating_sub(1)).take(last + 1 - first).map(|t| t.1).collect();
+    let landmarks = map
+        .landmarks()
+        .iter()
+        .filter_map(|l| {
+            if poses.iter().any(|p| model.detection_probability(p, l) > 0.0) { edit(l) } else { Some(l.clone()) }
+        })
+        .collect();
+    let mut m = SemanticMap::new(map.classes().to_vec(), landmarks)?;
+    if let Some((lo, hi)) = map.declared_bounds() {
+        m = m.with_bounds(lo, hi)?;
+    }
+    if !map.free_space().is_empty() {
+        m = m.with_free_space(map.free_space().to_vec())?;
+    }
+    Ok(m)
+}
+
 /// Every scenario also exists with [`super::Realism::REALISTIC`] as
 /// `NAME-realistic` (the same map, route and sensor; the recording departs
 /// from the filter's models).

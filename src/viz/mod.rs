@@ -57,9 +57,17 @@ pub mod paths {
     pub const LOST_EVIDENCE: &str = "metrics/check/lost_evidence";
     pub const LOG: &str = "log";
     pub const CONFIG: &str = "config";
+    /// Eq. (8) at the ground truth and at the estimate, and the posterior mass near the truth (frames with ground truth).
+    pub const EVIDENCE_TRUTH: &str = "metrics/evidence/log_likelihood_truth";
+    pub const EVIDENCE_ESTIMATE: &str = "metrics/evidence/log_likelihood_estimate";
+    pub const SUPPORT_MASS: &str = "metrics/evidence/support_mass";
+    /// One TextDocument per divergence, `divergences/frame_<first frame>`, and per range asked for,
+    /// `explanations/frames_<first>_<last>` (logged at the window's last frame).
+    pub const DIVERGENCES: &str = "divergences";
+    pub const EXPLANATIONS: &str = "explanations";
 
     /// Every contract path with the Rerun archetype logged there.
-    pub const CONTRACT: [(&str, &str); 28] = [
+    pub const CONTRACT: [(&str, &str); 31] = [
         (LANDMARKS, "Points2D"),
         (MAPPED_AREA, "LineStrips2D"),
         (PARTICLES, "Points2D"),
@@ -87,6 +95,9 @@ pub mod paths {
         (CHECK_FIT, "Scalars"),
         (CHECK_EXPECTED_FIT, "Scalars"),
         (LOST_EVIDENCE, "Scalars"),
+        (EVIDENCE_TRUTH, "Scalars"),
+        (EVIDENCE_ESTIMATE, "Scalars"),
+        (SUPPORT_MASS, "Scalars"),
         (LOG, "TextLog"),
     ];
 }
@@ -111,6 +122,9 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             series("ESS", &[paths::ESS]),
             series("update time (ms)", &[paths::UPDATE_MS]),
             series("log-likelihood", &[paths::LOG_LIKELIHOOD]),
+            series("eq. (8) at the truth and at the estimate", &[paths::EVIDENCE_TRUTH, paths::EVIDENCE_ESTIMATE]),
+            series("posterior mass near the truth", &[paths::SUPPORT_MASS]),
+            TextDocumentView::new("divergences").with_origin(format!("/{}", paths::DIVERGENCES)).into(),
             series("status (0 uncertain, 1 converged, 2 lost)", &[paths::STATUS]),
             series("particles", &[paths::PARTICLE_COUNT]),
             series("reset prior mass", &[paths::RESET_MASS]),
@@ -289,7 +303,7 @@ pub fn log_config(rec: &RecordingStream, markdown: &str) -> RecordingStreamResul
 }
 
 /// A line in the `log` entity at the time of its frame.
-pub fn log_event(rec: &RecordingStream, event: &Event) -> RecordingStreamResult<()> {
+pub fn log_event(rec: &RecordingStream, event: &Event, classes: &[String]) -> RecordingStreamResult<()> {
     set_time(rec, event.frame, event.t_ns);
     let frame = event.frame;
     let (level, text) = match &event.kind {
@@ -332,6 +346,17 @@ pub fn log_event(rec: &RecordingStream, event: &Event) -> RecordingStreamResult<
             rerun::TextLogLevel::WARN,
             format!("frame {frame}: detections of class {class:?} are not in the model's classes and are skipped"),
         ),
+        EventKind::Explained { divergence, explanation } => {
+            let report = crate::report::DivergenceReport::new(*divergence, explanation, classes);
+            let (a, b) = report.window;
+            let path = match divergence {
+                Some(d) => format!("{}/frame_{d}", paths::DIVERGENCES),
+                None => format!("{}/frames_{a}_{b}", paths::EXPLANATIONS),
+            };
+            rec.log(path, &TextDocument::from_markdown(report.markdown()))?;
+            let level = if divergence.is_some() { rerun::TextLogLevel::ERROR } else { rerun::TextLogLevel::INFO };
+            (level, report.headline())
+        }
     };
     rec.log(paths::LOG, &TextLog::new(text).with_level(level))
 }
@@ -426,6 +451,16 @@ impl Scene {
         rec.log(paths::DETECTABLE_OBJECTS, &Scalars::single(f.marginals.objects.len() as f64))?;
         if f.report.log_mean_likelihood.is_finite() {
             rec.log(paths::LOG_LIKELIHOOD, &Scalars::single(f.report.log_mean_likelihood))?;
+        }
+        if let Some(e) = f.evidence {
+            for (path, v) in
+                [(paths::EVIDENCE_TRUTH, e.log_likelihood_truth), (paths::EVIDENCE_ESTIMATE, e.log_likelihood_estimate)]
+            {
+                if v.is_finite() {
+                    rec.log(path, &Scalars::single(v))?;
+                }
+            }
+            rec.log(paths::SUPPORT_MASS, &Scalars::single(e.support_mass))?;
         }
         rec.log(paths::STATUS, &Scalars::single(f.report.status.code() as f64))?;
         rec.log(paths::PARTICLE_COUNT, &Scalars::single(f.particle_count as f64))?;

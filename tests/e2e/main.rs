@@ -8,6 +8,8 @@ mod calibrate;
 mod cli;
 mod common;
 mod eval;
+mod evo;
+mod explain;
 mod filter;
 mod fuzz;
 mod map;

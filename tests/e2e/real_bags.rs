@@ -113,9 +113,13 @@ fn broken_messages_of_every_kind_are_skipped_and_counted_and_strict_names_the_fi
     ] {
         let t = &b["messages"][topic];
         for r in reasons {
-            assert_eq!(t["skip_reasons"][r]["count"].as_u64(), Some(3), "{topic} {r}: {t}");
+            // Another publisher's JointState and a class the map lacks are not broken data: unused, not skipped.
+            let key = if ["no wheel joints", "unknown class"].contains(&r) { "unused_reasons" } else { "skip_reasons" };
+            assert_eq!(t[key][r]["count"].as_u64(), Some(3), "{topic} {r}: {t}");
         }
     }
+    assert_eq!(b["messages"]["/joint_states"]["skipped"].as_u64(), Some(0), "{b}");
+    assert_eq!(b["messages"]["/joint_states"]["unused"].as_u64(), Some(3), "{b}");
     // The camera is 6 deg wider than the configuration: a warning names both.
     assert!(err.contains("camera.fov_deg 94.00 differs from CameraInfo's angle of view 100.00 deg"), "{err}");
     // Three detection frames lost to their stamps; the accuracy is the clean run's within noise.
@@ -185,8 +189,11 @@ fn the_broken_input_corpus_one_recording_per_kind_gives_its_reason() {
         let (v, o) = replay(&rec, &map, &["--max-skipped-fraction", "0.1"]);
         assert!(o.status.success(), "{fault}: {:?}", text(&o));
         let t = &v["messages"][topic];
-        assert_eq!(t["skip_reasons"][reason]["count"].as_u64(), Some(3), "{fault}: {t}");
-        assert_eq!(t["skip_reasons"].as_object().unwrap().len(), 1, "{fault}: only its own reason: {t}");
+        let benign = ["no wheel joints", "unknown class"].contains(&reason);
+        let (key, other) = if benign { ("unused_reasons", "skip_reasons") } else { ("skip_reasons", "unused_reasons") };
+        assert_eq!(t[key][reason]["count"].as_u64(), Some(3), "{fault}: {t}");
+        assert_eq!(t[key].as_object().unwrap().len(), 1, "{fault}: only its own reason: {t}");
+        assert!(t[other].is_null(), "{fault}: nothing under {other}: {t}");
         let (_, o) = replay(&rec, &map, &["--strict"]);
         let err = super::common::failed(&o, 1);
         assert!(err.contains(topic) && err.contains("--strict"), "{fault}: {err}");
