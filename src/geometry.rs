@@ -87,6 +87,9 @@ pub fn wrap_angle(a: f64) -> f64 {
     if (-PI..PI).contains(&a) { a } else { (a + PI).rem_euclid(TAU) - PI }
 }
 
+/// Scale from standard deviations to the 95 % region of a 2-D Gaussian (sqrt of chi^2(2) at 0.95).
+pub const ELLIPSE_95_SIGMAS: f64 = 2.447_746_830_680_816;
+
 /// The closed outline (49 points) of the ellipse `sigmas` standard
 /// deviations out of a 2-D Gaussian at `centre` with covariance `cov`.
 pub fn ellipse_outline(centre: [f64; 2], cov: [[f64; 2]; 2], sigmas: f64) -> Vec<[f64; 2]> {

@@ -52,6 +52,7 @@ pub mod map;
 pub mod mapping;
 pub mod model;
 pub mod motion;
+pub mod palette;
 pub mod param;
 pub mod permanent;
 pub mod replay;

@@ -311,7 +311,8 @@ fn the_range_is_estimated_by_profile_likelihood() {
 fn frames_pair_with_ground_truth_interpolated_within_the_tolerance() {
     use crate::replay::input::{Input, NamedDetection};
     let model = SensorModel::new(SensorModelParams::default()).unwrap();
-    let det = |class: &str| NamedDetection { class: class.into(), score: 0.7, bearing_rad: 0.1, range_m: None };
+    let det =
+        |class: &str| NamedDetection { class: class.into(), score: 0.7, bearing_rad: 0.1, range_m: None, bbox: None };
     let inputs: Vec<Result<Input, &str>> = vec![
         Ok(Input::GroundTruth { t_ns: 0, pose: Pose2::new(0.0, 0.0, 0.0) }),
         Ok(Input::Detections { t_ns: 500_000_000, detections: vec![det("door"), det("lamp")] }),

@@ -25,6 +25,7 @@ use semloc::map::SemanticMap;
 use semloc::replay::input::Role;
 use semloc::replay::{Event, FrameRecord, Replay, ReplayParams, Start};
 use semloc::report::{Extra, RunInfo, Summary, SummaryBuilder, TopicCounts};
+use semloc::viz::camera::{CameraLog, Images};
 use semloc::viz::{Scene, VizParams};
 
 /// Rerun's default gRPC proxy address (a viewer started with `rerun`).
@@ -130,6 +131,10 @@ pub struct Settings {
     /// Particles logged per frame (the most probable).
     #[arg(long, default_value_t = 5000)]
     pub logged_particles: usize,
+    /// Camera images in the .rrd: none, frames (the image of each detection frame, with the boxes and the
+    /// landmarks projected) or all (every image).
+    #[arg(long, default_value_t = Images::Frames, value_parser = super::choice::<Images>())]
+    pub images: Images,
     /// Ground truth from a pose topic, from the transform tree (map -> base_link), or auto (the topic when there is one).
     #[arg(long, default_value_t = GroundTruthChoice::Auto, value_parser = super::choice::<GroundTruthChoice>())]
     pub ground_truth: GroundTruthChoice,
@@ -165,11 +170,11 @@ fn default_output(recording: &Path) -> PathBuf {
     PathBuf::from(format!("{stem}.rrd"))
 }
 
-fn open_stream(sink: &Sink) -> anyhow::Result<Option<rerun::RecordingStream>> {
+fn open_stream(sink: &Sink, blueprint: rerun::blueprint::Blueprint) -> anyhow::Result<Option<rerun::RecordingStream>> {
     if *sink == Sink::Nothing {
         return Ok(None);
     }
-    let builder = rerun::RecordingStreamBuilder::new("semloc").with_blueprint(semloc::viz::blueprint());
+    let builder = rerun::RecordingStreamBuilder::new("semloc").with_blueprint(blueprint);
     // Files and pipes: chunks of 64 rows per entity (not cut by a wall-clock
     // tick or by estimated sizes), so the same replay gives the same chunks.
     // At most 64 frames of particles (64 x 5,000 x 24 bytes) wait in memory.
@@ -344,6 +349,12 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     let (mut recording, setup, probe) =
         open_recording(job.recording, &config, &settings.topics, settings.ground_truth, &[Role::Detections])?;
     let roles = recording.roles();
+    let images = if job.sink == Sink::Nothing || !roles.iter().any(|(r, _)| *r == Role::Image) {
+        Images::Off
+    } else {
+        settings.images
+    };
+    recording.set_pictures(images != Images::Off);
     let initial_pose = job.initial_pose.map(|s| super::likelihood::parse_pose("--initial-pose", s)).transpose()?;
     if initial_pose.is_some() && settings.init == Init::Global {
         bail!("--initial-pose is for --init local");
@@ -381,7 +392,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
         ..ReplayParams::default()
     };
     let model = setup.sensor.clone();
-    let rec = open_stream(&job.sink)?;
+    let rec = open_stream(&job.sink, semloc::viz::blueprint(&map, images != Images::Off))?;
     let describe = ConfigFile::describe(&Config { sensor: model.clone(), ..config.clone() }).to_json();
     let run_info = RunInfo {
         recording: job.recording.display().to_string(),
@@ -449,13 +460,19 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     let mut replay = Replay::new(params, model.clone(), map, config.robot);
     replay.preload_static(&probe.static_transforms);
     let mut scene = Scene::new(VizParams::default());
+    let mut camera = CameraLog::new(images, probe.camera.as_ref().map(|c| c.0));
     let mut data = SummaryBuilder::default();
     let mut frames = Vec::new();
     let mut last_frame = (0u64, 0i64);
-    let mut emit = |map: &SemanticMap, frames: &mut Vec<FrameRecord>, events: Vec<Event>| -> anyhow::Result<()> {
+    let mut emit = |map: &SemanticMap,
+                    frames: &mut Vec<FrameRecord>,
+                    events: Vec<Event>,
+                    camera: &mut CameraLog|
+     -> anyhow::Result<()> {
         for f in frames.drain(..) {
             if let Some(rec) = &rec {
                 scene.log_frame(rec, &f, &model, map)?;
+                camera.log_frame(rec, &f, &model, map)?;
             }
             data.push(&f);
             last_frame = (f.frame, f.t_ns);
@@ -499,14 +516,14 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     let mut inputs = recording.inputs_by_stamp(config.reorder_window_ns)?;
     let mut now = 0i64;
     for input in inputs.by_ref() {
-        let input = input?;
+        let input = camera.take(rec.as_ref(), input?, replay.frames_started())?;
         now = input.t_ns();
         replay.push(input, &mut frames).with_context(|| {
             format!("{} (detections from {})", job.recording.display(), detection_topic.as_deref().unwrap_or("?"))
         })?;
         report_skips(replay.frames_started(), now)?;
         let events = replay.take_events();
-        emit(replay.map(), &mut frames, events)?;
+        emit(replay.map(), &mut frames, events, &mut camera)?;
     }
     report_skips(replay.frames_started(), now)?;
     let late = inputs.late();
@@ -514,7 +531,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     let map = replay.map().clone();
     // The frames still waiting for ground truth when the input ended.
     let (counts, detector, events) = replay.finish(&mut frames).with_context(|| job.recording.display().to_string())?;
-    emit(&map, &mut frames, events)?;
+    emit(&map, &mut frames, events, &mut camera)?;
     progress.finish_and_clear();
 
     let messages = TopicCounts::per_topic(&roles, &counts, &recording.skips().borrow());

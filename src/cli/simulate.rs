@@ -81,6 +81,9 @@ pub struct Args {
     /// A map error FIRST,LAST,DX,DY: the map written (--map-output) has the objects detectable from the route over these camera frames DX,DY metres from where they are in the world
     #[arg(long, allow_hyphen_values = true)]
     pub shift_stretch: Option<String>,
+    /// Write a synthetic camera image (PNG, sensor_msgs/CompressedImage on /camera/image_raw/compressed) at every camera frame, and detection boxes the size of their objects
+    #[arg(long)]
+    pub images: bool,
 }
 
 /// `A,B[,F]` of a trouble option.
@@ -216,6 +219,13 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         detections_3d: args.detections_3d,
         faults,
         robot: config.robot,
+        images: args.images.then(|| {
+            let d = &model.params().detection;
+            semloc::sim::write::SyntheticImages {
+                camera_mount: (d.camera_x_m, d.camera_y_m, d.camera_yaw_rad),
+                max_range_m: d.max_range_m,
+            }
+        }),
     };
     if encoding == MessageEncoding::Json
         && (options.ground_truth != GroundTruthOut::Pose
@@ -223,10 +233,11 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             || args.motion_on_tf_only
             || args.detections_3d
             || !options.faults.is_empty()
-            || args.silent_detector)
+            || args.silent_detector
+            || args.images)
     {
         anyhow::bail!(
-            "--format json writes semloc's own messages only; the ROS 2 variants (--ground-truth-as, --camera-mount, --motion-on-tf-only, --silent-detector, --detections-3d, --inject-faults) need --format ros2"
+            "--format json writes semloc's own messages only; the ROS 2 variants (--ground-truth-as, --camera-mount, --motion-on-tf-only, --silent-detector, --detections-3d, --inject-faults, --images) need --format ros2"
         );
     }
     write_sim_run(

@@ -10,7 +10,7 @@ use super::faults::{DetectionLimits, SkipReason};
 use super::json::{JsonDetections, JsonGroundTruthPose, JsonImu, JsonWheelEncoders};
 use super::ros2::{self, MsgType};
 use crate::geometry::Pose2;
-use crate::replay::input::{Camera, Input, NamedDetection, Role};
+use crate::replay::input::{Camera, Input, NamedDetection, Picture, Role};
 
 /// Ground-truth pose from a ROS 2 `PoseWithCovarianceStamped`.
 pub fn pose_of(p: &ros2::Pose) -> Pose2 {
@@ -48,7 +48,7 @@ pub fn decode_message(
     };
     let (role, codec) = codec_of(&channel).map_err(|e| SkipReason::Undecodable(e.to_string()))?;
     let wheels = (topics::LEFT_WHEEL.to_string(), topics::RIGHT_WHEEL.to_string());
-    let ctx = Context { topic, log_time_ns, wheels: &wheels, limits };
+    let ctx = Context { topic, log_time_ns, wheels: &wheels, limits, pictures: true };
     decode(&Assigned { role, topic: topic.into(), codec }, data, &ctx, camera).map(|d| d.inputs)
 }
 
@@ -58,6 +58,8 @@ pub(super) struct Context<'a> {
     pub(super) log_time_ns: i64,
     pub(super) wheels: &'a (String, String),
     pub(super) limits: Option<&'a DetectionLimits>,
+    /// Decode the images' pixels, not only their stamps.
+    pub(super) pictures: bool,
 }
 
 /// One message decoded: its inputs (a `TFMessage` holds several), its
@@ -73,6 +75,35 @@ impl Decoded {
     fn one(input: Input, stamp_ns: Option<i64>) -> Self {
         Self { inputs: vec![input], stamp_ns, detections_read: 0, detection_skips: Vec::new() }
     }
+}
+
+/// Bytes per pixel of a ROS image encoding semloc shows (`None`: one it does not).
+pub fn bytes_per_pixel(encoding: &str) -> Option<u32> {
+    Some(match encoding {
+        "mono8" | "8UC1" => 1,
+        "mono16" | "16UC1" => 2,
+        "rgb8" | "bgr8" | "8UC3" => 3,
+        "rgba8" | "bgra8" | "8UC4" | "32FC1" => 4,
+        _ => return None,
+    })
+}
+
+/// A `sensor_msgs/Image` checked: an encoding semloc shows, a step that holds a row, and `step * height`
+/// bytes; else [`Picture::Unshown`] with the reason (the image still ticks the camera clock).
+fn raw_picture(m: ros2::Image) -> Picture {
+    let ros2::Image { width, height, encoding, is_bigendian, step, data, .. } = m;
+    let big_endian = is_bigendian != 0;
+    let Some(bpp) = bytes_per_pixel(&encoding) else {
+        return Picture::Unshown(format!("image encoding {encoding:?} is not one semloc shows"));
+    };
+    let row = u64::from(width) * u64::from(bpp);
+    if width == 0 || height == 0 || u64::from(step) < row || (data.len() as u64) < u64::from(step) * u64::from(height) {
+        return Picture::Unshown(format!(
+            "image {width} x {height} {encoding}: step {step} and {} bytes do not hold it",
+            data.len()
+        ));
+    }
+    Picture::Raw { width, height, encoding, big_endian, step, data }
 }
 
 /// The stamp of a ROS header, or the log time when the stamp is unset (0).
@@ -165,7 +196,7 @@ pub(super) fn decode(
         }
         (Role::Detections, Codec::Json) => {
             let m: JsonDetections = serde_json::from_slice(data).map_err(json)?;
-            let raw = m.detections.into_iter().map(|d| Ok((d.class, d.score, d.bearing_rad, None))).collect();
+            let raw = m.detections.into_iter().map(|d| Ok((d.class, d.score, d.bearing_rad, None, None))).collect();
             detections(m.stamp_ns.unwrap_or(log_time_ns), m.stamp_ns, raw, ctx)
         }
         (_, Codec::Json) => return Err(undecodable(format!("no JSON message for the {} role", a.role.name()))),
@@ -214,13 +245,32 @@ pub(super) fn decode(
             if !(fx > 0.0 && fx.is_finite() && cx.is_finite() && m.width > 0) {
                 return Err(SkipReason::InvalidCamera { fx, cx, width: m.width });
             }
-            let c = Camera { width: m.width, height: m.height, fx, cx };
+            let (fy, cy) = (m.k[4], m.k[5]);
+            let (fy, cy) =
+                if fy > 0.0 && fy.is_finite() && cy.is_finite() { (fy, cy) } else { (fx, f64::from(m.height) / 2.0) };
+            let c = Camera { width: m.width, height: m.height, fx, cx, fy, cy };
             *camera = Some(c);
             Decoded::one(Input::CameraInfo { t_ns: stamp_or(&m.header, log_time_ns), camera: c }, stamp_of(&m.header))
         }
-        (_, Codec::Cdr(MsgType::Image)) => {
+        (_, Codec::Cdr(MsgType::Image)) if !ctx.pictures => {
             let m: ros2::ImageStart = ros2::decode_prefix(data).map_err(cdr)?;
-            Decoded::one(Input::CameraImage { t_ns: stamp_or(&m.header, log_time_ns) }, stamp_of(&m.header))
+            Decoded::one(
+                Input::CameraImage { t_ns: stamp_or(&m.header, log_time_ns), picture: None },
+                stamp_of(&m.header),
+            )
+        }
+        (_, Codec::Cdr(MsgType::Image)) => {
+            let m: ros2::Image = ros2::decode(data).map_err(cdr)?;
+            let t_ns = stamp_or(&m.header, log_time_ns);
+            let stamp = stamp_of(&m.header);
+            let picture = raw_picture(m);
+            Decoded::one(Input::CameraImage { t_ns, picture: Some(Box::new(picture)) }, stamp)
+        }
+        (_, Codec::Cdr(MsgType::CompressedImage)) => {
+            let m: ros2::CompressedImage = ros2::decode(data).map_err(cdr)?;
+            let t_ns = stamp_or(&m.header, log_time_ns);
+            let picture = ctx.pictures.then(|| Box::new(Picture::Encoded { format: m.format, data: m.data }));
+            Decoded::one(Input::CameraImage { t_ns, picture }, stamp_of(&m.header))
         }
         (_, Codec::Cdr(MsgType::Detection2DArray)) => {
             let m: ros2::Detection2DArray = ros2::decode(data).map_err(cdr)?;
@@ -237,7 +287,10 @@ pub(super) fn decode(
                     if !(0.0..=f64::from(cam.width)).contains(&u) {
                         return Err(SkipReason::OutsideImage { column: u, width: cam.width });
                     }
-                    Ok((class, score, cam.bearing_of_column(u), None))
+                    let b = &d.bbox;
+                    let bbox = [u, b.center.position.y, b.size_x, b.size_y];
+                    let bbox = bbox.iter().all(|v| v.is_finite()).then_some(bbox);
+                    Ok((class, score, cam.bearing_of_column(u), None, bbox))
                 })
                 .collect();
             detections(stamp_or(&m.header, log_time_ns), stamp_of(&m.header), raw, ctx)
@@ -258,7 +311,7 @@ pub(super) fn decode(
                         return Err(SkipReason::BehindCamera { forward_m: forward });
                     }
                     let range = (c.x * c.x + c.y * c.y + c.z * c.z).sqrt();
-                    Ok((class, score, crate::replay::tf::bearing_in_frame(frame, [c.x, c.y, c.z]), Some(range)))
+                    Ok((class, score, crate::replay::tf::bearing_in_frame(frame, [c.x, c.y, c.z]), Some(range), None))
                 })
                 .collect();
             detections(stamp_or(&m.header, log_time_ns), stamp_of(&m.header), raw, ctx)
@@ -295,7 +348,7 @@ pub(super) fn decode(
 
 /// One detection as a message gives it, `(class, score, bearing_rad,
 /// range_m)`, or why it cannot be used.
-type RawDetection = Result<(String, f64, f64, Option<f64>), SkipReason>;
+type RawDetection = Result<(String, f64, f64, Option<f64>, Option<[f64; 4]>), SkipReason>;
 
 /// A detection message from its raw detections (class, score, bearing,
 /// range, or why one cannot be used), each checked against the limits.
@@ -304,12 +357,12 @@ fn detections(t_ns: i64, stamp_ns: Option<i64>, raw: Vec<RawDetection>, ctx: &Co
     let mut out = Vec::with_capacity(raw.len());
     let mut detection_skips = Vec::new();
     for (k, d) in raw.into_iter().enumerate() {
-        let checked = d.and_then(|(class, score, bearing_rad, range_m)| {
+        let checked = d.and_then(|(class, score, bearing_rad, range_m, bbox)| {
             finite("score, bearing", &[score, bearing_rad])?;
             if let Some(limits) = ctx.limits {
                 limits.check(&class, score, bearing_rad)?;
             }
-            Ok(NamedDetection { class, score, bearing_rad, range_m })
+            Ok(NamedDetection { class, score, bearing_rad, range_m, bbox })
         });
         match checked {
             Ok(d) => out.push(d),

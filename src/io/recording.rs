@@ -46,6 +46,8 @@ pub struct ReadOptions {
     /// The usual `stamp - log time` per topic (from [`Recording::probe`]);
     /// a topic not listed starts from 0.
     pub clock_offsets_ns: BTreeMap<String, i64>,
+    /// Read the camera images' pixels (`Input::CameraImage::picture`); otherwise only their stamps.
+    pub pictures: bool,
 }
 
 impl Default for ReadOptions {
@@ -56,6 +58,7 @@ impl Default for ReadOptions {
             limits: None,
             max_stamp_offset_ns: DEFAULT_MAX_STAMP_OFFSET_NS,
             clock_offsets_ns: BTreeMap::new(),
+            pictures: false,
         }
     }
 }
@@ -133,7 +136,7 @@ impl Recording {
         let channels = file.channels();
         let mut roles = BTreeMap::new();
         for role in Role::ALL {
-            let chosen: Vec<_> = match options.topics.get(&role) {
+            let mut chosen: Vec<_> = match options.topics.get(&role) {
                 Some(topic) => {
                     let c = channels.iter().find(|c| &c.topic == topic).ok_or_else(|| InputError::Mcap {
                         path: path.into(),
@@ -169,7 +172,17 @@ impl Recording {
                     .filter_map(|c| codec_of(c).ok().filter(|(r, _)| *r == role).map(|(_, codec)| (c, codec)))
                     .collect(),
             };
-            // Images are only a frame clock: several image topics (RGB and depth, stereo) mean none unless one is named.
+            // image_transport's pair, a raw topic and its `/compressed` twin, are the same frames: the
+            // compressed one is taken (passed through to the viewer as it is).
+            if role == Role::Image
+                && chosen.len() == 2
+                && let Some(k) = chosen
+                    .iter()
+                    .position(|(c, _)| chosen.iter().any(|(o, _)| c.topic == format!("{}/compressed", o.topic)))
+            {
+                chosen = vec![chosen.swap_remove(k)];
+            }
+            // Images are a frame clock and a picture: several image topics (RGB and depth, stereo) mean none unless one is named.
             if chosen.len() > 1 && role == Role::Image {
                 continue;
             }
@@ -224,6 +237,11 @@ impl Recording {
             SkipLog::new(self.options.max_stamp_offset_ns, self.options.clock_offsets_ns.clone());
     }
 
+    /// Read the camera images' pixels from here on (`Input::CameraImage::picture`).
+    pub fn set_pictures(&mut self, pictures: bool) {
+        self.options.pictures = pictures;
+    }
+
     /// `(role, topic)` for every assigned role.
     pub fn roles(&self) -> Vec<(Role, String)> {
         let mut v: Vec<_> = self.roles.values().map(|a| (a.role, a.topic.clone())).collect();
@@ -274,8 +292,13 @@ impl Recording {
                 break;
             }
             let Some(a) = roles.get(&m.channel_id) else { continue };
-            let ctx =
-                Context { topic: &a.topic, log_time_ns: m.log_time_ns as i64, wheels: wheel_joints, limits: None };
+            let ctx = Context {
+                topic: &a.topic,
+                log_time_ns: m.log_time_ns as i64,
+                wheels: wheel_joints,
+                limits: None,
+                pictures: false,
+            };
             let Ok(decoded) = decode(a, &m.data, &ctx, &mut camera) else { continue };
             if let (Codec::Cdr(MsgType::CameraInfo), Some(c)) = (a.codec, &camera)
                 && probe.camera.is_none()
@@ -310,7 +333,7 @@ impl Recording {
                             u64::from(detections.is_empty() && decoded.detections_read == 0);
                         detection_stamps.push(*t_ns);
                     }
-                    Input::CameraInfo { t_ns, .. } | Input::CameraImage { t_ns } => {
+                    Input::CameraInfo { t_ns, .. } | Input::CameraImage { t_ns, .. } => {
                         // One camera clock: CameraInfo's when there is one, else the images'.
                         let role = input.role();
                         if probe.camera_clock_role.is_none()
@@ -389,6 +412,7 @@ impl Recording {
                     log_time_ns: fallback,
                     wheels: wheel_joints,
                     limits: options.limits.as_ref(),
+                    pictures: options.pictures,
                 };
                 let mut log = skips.borrow_mut();
                 let skip = |unit: Unit, reason: SkipReason| Skip {

@@ -244,6 +244,26 @@ pub struct Detection3DArray {
     pub detections: Vec<Detection3D>,
 }
 
+/// `sensor_msgs/msg/Image`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+pub struct Image {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: String,
+    pub is_bigendian: u8,
+    pub step: u32,
+    pub data: Vec<u8>,
+}
+
+/// `sensor_msgs/msg/CompressedImage` (`format`: `jpeg`, `png`, or e.g. `rgb8; jpeg compressed bgr8`).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+pub struct CompressedImage {
+    pub header: Header,
+    pub format: String,
+    pub data: Vec<u8>,
+}
+
 /// The first fields of `sensor_msgs/msg/Image` (the pixels are not read).
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct ImageStart {
@@ -264,10 +284,11 @@ pub enum MsgType {
     CameraInfo,
     TfMessage,
     Image,
+    CompressedImage,
 }
 
 impl MsgType {
-    pub const ALL: [MsgType; 9] = [
+    pub const ALL: [MsgType; 10] = [
         MsgType::Imu,
         MsgType::JointState,
         MsgType::Odometry,
@@ -277,6 +298,7 @@ impl MsgType {
         MsgType::CameraInfo,
         MsgType::TfMessage,
         MsgType::Image,
+        MsgType::CompressedImage,
     ];
 
     /// `pkg/msg/Type`.
@@ -291,6 +313,7 @@ impl MsgType {
             MsgType::CameraInfo => "sensor_msgs/msg/CameraInfo",
             MsgType::TfMessage => "tf2_msgs/msg/TFMessage",
             MsgType::Image => "sensor_msgs/msg/Image",
+            MsgType::CompressedImage => "sensor_msgs/msg/CompressedImage",
         }
     }
 
@@ -310,7 +333,7 @@ impl MsgType {
             MsgType::Detection2DArray | MsgType::Detection3DArray => Role::Detections,
             MsgType::CameraInfo => Role::CameraInfo,
             MsgType::TfMessage => Role::Tf,
-            MsgType::Image => Role::Image,
+            MsgType::Image | MsgType::CompressedImage => Role::Image,
         }
     }
 }
@@ -368,7 +391,7 @@ impl Role {
             Role::Detections => &[MsgType::Detection2DArray, MsgType::Detection3DArray],
             Role::CameraInfo => &[MsgType::CameraInfo],
             Role::Tf => &[MsgType::TfMessage],
-            Role::Image => &[MsgType::Image],
+            Role::Image => &[MsgType::Image, MsgType::CompressedImage],
         }
     }
 
@@ -522,6 +545,10 @@ pub mod schemas {
         )
     }
 
+    pub fn compressed_image() -> String {
+        join("std_msgs/Header header\nstring format\nuint8[] data\n", &[HEADER, TIME])
+    }
+
     /// The schema text of a type semloc writes.
     pub fn of(ty: super::MsgType) -> String {
         use super::MsgType as T;
@@ -535,6 +562,7 @@ pub mod schemas {
             T::CameraInfo => camera_info(),
             T::TfMessage => tf_message(),
             T::Image => image(),
+            T::CompressedImage => compressed_image(),
         }
     }
 

@@ -58,6 +58,8 @@ pub struct NamedDetection {
     /// Range from the camera (m), when the detector gives one (3D boxes);
     /// kept for display, the model is bearing-only.
     pub range_m: Option<f64>,
+    /// The 2D box in the image, `[centre u, centre v, width, height]` (pixels), when it has one (display only).
+    pub bbox: Option<[f64; 4]>,
 }
 
 /// A pinhole camera for turning bearings into pixel columns and back:
@@ -68,13 +70,17 @@ pub struct Camera {
     pub height: u32,
     pub fx: f64,
     pub cx: f64,
+    /// The vertical focal length and principal point (for drawing on the image; the model is bearing-only).
+    pub fy: f64,
+    pub cy: f64,
 }
 
 impl Camera {
     /// A 640 x 480 camera whose horizontal angle of view is `fov_rad`.
     pub fn with_fov(fov_rad: f64) -> Self {
         let cx = 320.0;
-        Self { width: 640, height: 480, fx: cx / (0.5 * fov_rad).tan(), cx }
+        let fx = cx / (0.5 * fov_rad).tan();
+        Self { width: 640, height: 480, fx, cx, fy: fx, cy: 240.0 }
     }
 
     pub fn bearing_of_column(&self, u: f64) -> f64 {
@@ -90,6 +96,30 @@ impl Camera {
     pub fn fov_rad(&self) -> f64 {
         2.0 * self.bearing_of_column(0.0).abs().max(self.bearing_of_column(self.width as f64).abs())
     }
+}
+
+/// A camera image as the recording holds it: raw pixels (`sensor_msgs/Image`)
+/// or an encoded file (`sensor_msgs/CompressedImage`), not decoded.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Picture {
+    Raw {
+        width: u32,
+        height: u32,
+        /// ROS encoding name (`rgb8`, `bgr8`, `mono8`, `mono16`, `rgba8`, `bgra8`, `16UC1`, `32FC1`, ...).
+        encoding: String,
+        big_endian: bool,
+        /// Bytes per row (at least `width` times the pixel size).
+        step: u32,
+        data: Vec<u8>,
+    },
+    Encoded {
+        /// `format` of the message (`jpeg`, `png`, `rgb8; jpeg compressed bgr8`, ...).
+        format: String,
+        data: Vec<u8>,
+    },
+    /// An image that cannot be shown (an encoding semloc does not draw, or fewer bytes than its size
+    /// needs), and why; the message still ticks the camera clock.
+    Unshown(String),
 }
 
 /// One input of a recording, stamped (header stamp when the message has one).
@@ -121,9 +151,11 @@ pub enum Input {
         t_ns: i64,
         camera: Camera,
     },
-    /// A camera image was taken (only its stamp is read: a frame clock).
+    /// A camera image was taken: its stamp (a frame clock), and its pixels
+    /// when the reader was asked for them (`ReadOptions::pictures`).
     CameraImage {
         t_ns: i64,
+        picture: Option<Box<Picture>>,
     },
     /// `child`'s pose in `parent` (`parent_from_child`), from `/tf` or,
     /// static (valid at all times), `/tf_static`.
@@ -159,7 +191,7 @@ impl Input {
             | Input::GroundTruth { t_ns, .. }
             | Input::Detections { t_ns, .. }
             | Input::CameraInfo { t_ns, .. }
-            | Input::CameraImage { t_ns }
+            | Input::CameraImage { t_ns, .. }
             | Input::Transform { t_ns, .. } => *t_ns,
         }
     }

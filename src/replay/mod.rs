@@ -167,6 +167,8 @@ pub struct FrameRecord {
     pub t_ns: i64,
     /// The detections used (classes known to the model).
     pub detections: Vec<Detection>,
+    /// Their 2D boxes in the image, `[centre u, centre v, width, height]` (pixels), where the detector gave one.
+    pub boxes: Vec<Option<[f64; 4]>>,
     pub report: StepReport,
     /// The most probable particles (at most `recorded_particles`) with their
     /// normalised weights, in particle order, after the update and before resampling.
@@ -371,7 +373,7 @@ impl Replay {
                 }
                 self.frame(t_ns, &detections)?
             }
-            Input::CameraInfo { t_ns, .. } | Input::CameraImage { t_ns } => {
+            Input::CameraInfo { t_ns, .. } | Input::CameraImage { t_ns, .. } => {
                 if self.params.clock == FrameClock::Camera(role) {
                     self.tick(t_ns);
                 }
@@ -447,6 +449,7 @@ impl Replay {
         self.last_frame_t = Some(t_ns);
         let frame = self.frames + 1;
         let (known, first_seen) = known_detections(&self.model, detections, &mut self.counts.unknown_class_detections);
+        let boxes = detections.iter().filter(|d| self.model.class_id(&d.class).is_ok()).map(|d| d.bbox).collect();
         for class in first_seen {
             self.events.push(Event { frame, t_ns, kind: EventKind::UnknownClass { class } });
         }
@@ -504,6 +507,7 @@ impl Replay {
                 frame,
                 t_ns,
                 detections: known,
+                boxes,
                 particle_count: filter.poses().len(),
                 report,
                 particles,

@@ -32,6 +32,7 @@ fn inputs(
                         score: d.score,
                         bearing_rad: d.bearing_rad,
                         range_m: None,
+                        bbox: None,
                     })
                     .collect(),
             },
@@ -149,7 +150,8 @@ fn unknown_classes_are_counted_and_reported_once_and_bad_scores_name_the_time() 
     let mut r =
         Replay::new(ReplayParams { filter: FilterParams::plain(50), ..ReplayParams::default() }, model, map, robot);
     let mut out = Vec::new();
-    let det = |class: &str, score| NamedDetection { class: class.into(), score, bearing_rad: 0.1, range_m: None };
+    let det =
+        |class: &str, score| NamedDetection { class: class.into(), score, bearing_rad: 0.1, range_m: None, bbox: None };
     r.push(Input::Detections { t_ns: 1, detections: vec![det("person", 0.5), det("door", 0.5)] }, &mut out).unwrap();
     r.push(Input::Detections { t_ns: 2, detections: vec![det("person", 0.5)] }, &mut out).unwrap();
     assert_eq!(r.counts().unknown_class_detections["person"], 2);

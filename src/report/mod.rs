@@ -27,6 +27,14 @@ pub struct ErrorSummary {
     pub after_convergence: Option<ErrorStats>,
 }
 
+/// evo's RPE over all frames with ground truth (what `evo_rpe` gives on the `--export-tum` files) and from
+/// the first convergence on.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RpeSummary {
+    pub all: Option<RpeStats>,
+    pub after_convergence: Option<RpeStats>,
+}
+
 /// Time per filter step (predict + update + resample), ms.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TimingSummary {
@@ -179,9 +187,10 @@ pub struct Summary {
     pub time_to_convergence_s: Option<f64>,
     pub position_error_m: ErrorSummary,
     pub orientation_error_deg: ErrorSummary,
-    /// evo's RPE over the frames with ground truth (`evo_rpe --delta 1 --delta_unit m`, and `f`).
-    pub rpe_per_m: Option<RpeStats>,
-    pub rpe_per_frame: Option<RpeStats>,
+    /// evo's RPE (`evo_rpe --delta 1 --delta_unit m`, and `f`) over the frames with ground truth, and from
+    /// the first convergence on.
+    pub rpe_per_m: RpeSummary,
+    pub rpe_per_frame: RpeSummary,
     /// First frame of each divergence.
     pub divergence_frames: Vec<u64>,
     /// Each divergence explained: its cause, verdict and evidence (`replay::explain`).
@@ -254,9 +263,14 @@ impl SummaryBuilder {
         }
     }
 
-    fn rpe(&self, delta: RpeDelta) -> Option<RpeStats> {
-        let (est, truth): (Vec<Pose2>, Vec<Pose2>) = self.paired.iter().map(|p| (p.1, p.2)).unzip();
-        RpeStats::of(&est, &truth, delta)
+    fn rpe(&self, delta: RpeDelta, converged_at: Option<u64>) -> RpeSummary {
+        let of = |from: usize| {
+            let (est, truth): (Vec<Pose2>, Vec<Pose2>) = self.paired[from..].iter().map(|p| (p.1, p.2)).unzip();
+            RpeStats::of(&est, &truth, delta)
+        };
+        // The frames with ground truth from the first of the convergence run on.
+        let from = converged_at.map(|f| self.errors.iter().position(|e| e.1 >= f).unwrap_or(self.errors.len()));
+        RpeSummary { all: of(0), after_convergence: from.and_then(of) }
     }
 
     /// The estimate at every frame and the ground truth where there is one, as TUM trajectory
@@ -302,8 +316,8 @@ impl SummaryBuilder {
             time_to_convergence_s: convergence.zip(self.first_t_ns).map(|((_, t), t0)| (t - t0) as f64 * 1e-9),
             position_error_m: split(|e| e.2),
             orientation_error_deg: split(|e| e.3),
-            rpe_per_m: self.rpe(RpeDelta::Metres(1.0)),
-            rpe_per_frame: self.rpe(RpeDelta::Frames(1)),
+            rpe_per_m: self.rpe(RpeDelta::Metres(1.0), convergence.map(|c| c.0)),
+            rpe_per_frame: self.rpe(RpeDelta::Frames(1), convergence.map(|c| c.0)),
             divergence_frames: detector.divergence_frames(),
             divergences: self.divergences.clone(),
             explanations: self.explanations.clone(),
@@ -409,11 +423,18 @@ impl Summary {
             }
         }
         for (name, r) in [("per 1 m travelled", &self.rpe_per_m), ("per frame", &self.rpe_per_frame)] {
-            if let Some(r) = r {
+            let line = |r: &RpeStats| {
+                format!(
+                    "{:.3} m, {:.3} deg ({} pairs)",
+                    r.translation_m.rmse, r.rotation_deg.rmse, r.translation_m.count
+                )
+            };
+            if let Some(all) = &r.all {
                 let _ = writeln!(
                     s,
-                    "  relative pose error (evo's RPE) {name}: translation rmse {:.3} m, rotation rmse {:.3} deg ({} pairs)",
-                    r.translation_m.rmse, r.rotation_deg.rmse, r.translation_m.count
+                    "  relative pose error (evo's RPE) {name}, rmse: all frames {}{}",
+                    line(all),
+                    r.after_convergence.as_ref().map_or(String::new(), |a| format!("; after convergence {}", line(a)))
                 );
             }
         }
@@ -424,13 +445,13 @@ impl Summary {
                 t.median_ms, t.p95_ms, t.max_ms
             );
         }
-        let _ = writeln!(s, "  {:<28}{:<14}{:>10}{:>10}{:>10}  reason", "topic", "role", "read", "skipped", "unused");
+        let _ = writeln!(s, "  {:<32}{:<14}{:>10}{:>10}{:>10}  reason", "topic", "role", "read", "skipped", "unused");
         let with_detections = |m: u64, d: u64| if d > 0 { format!("{m}+{d}d") } else { m.to_string() };
         for (topic, c) in &self.messages {
             let reason =
                 [c.skip_reason.as_deref(), c.unused_reason.as_deref()].into_iter().flatten().collect::<Vec<_>>();
             let line = format!(
-                "  {topic:<28}{:<14}{:>10}{:>10}{:>10}  {}",
+                "  {topic:<32}{:<14}{:>10}{:>10}{:>10}  {}",
                 c.role,
                 c.read,
                 with_detections(c.skipped, c.skipped_detections),

@@ -13,7 +13,7 @@ use plotters::prelude::*;
 
 use super::SummaryBuilder;
 use crate::map::SemanticMap;
-use crate::viz::class_color;
+use crate::palette::class_color;
 
 /// Errors of drawing or writing the PNG.
 #[derive(Debug, thiserror::Error)]
@@ -513,7 +513,7 @@ pub fn write_mapping_png(path: &Path, title: &str, plot: &MappingPlot) -> Result
 
 /// The 95 % ellipse of a 2-D Gaussian, as a closed outline.
 fn ellipse_95(centre: [f64; 2], cov: [[f64; 2]; 2]) -> Vec<(f64, f64)> {
-    crate::geometry::ellipse_outline(centre, cov, crate::viz::ELLIPSE_95_SIGMAS)
+    crate::geometry::ellipse_outline(centre, cov, crate::geometry::ELLIPSE_95_SIGMAS)
         .into_iter()
         .map(|[x, y]| (x, y))
         .collect()

@@ -8,6 +8,7 @@
 //! The paper's scenarios (Sec. V-B): a 25 m x 25 m area with randomly placed
 //! objects; Fig. 4: 45 objects, 2 classes, clutter 2.
 
+pub mod image;
 pub mod realism;
 pub mod scenarios;
 pub mod write;

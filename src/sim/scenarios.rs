@@ -219,10 +219,16 @@ pub fn simulated_with_troubles(
     adjust: impl Fn(&mut Scenario),
     troubles: Troubles,
 ) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), SimError> {
-    let (sc, model, first) = simulated_with(name, seed, frames, &adjust)?;
-    if troubles.kidnap_frame.is_none() && troubles.clear_stretch.is_none() && troubles.slip.is_none() {
-        return Ok((sc, model, first));
+    if troubles.kidnap_frame.is_none() && troubles.clear_stretch.is_none() {
+        return simulated_with(name, seed, frames, |sc| {
+            adjust(sc);
+            sc.sim.slip = troubles.slip.or(sc.sim.slip);
+        });
     }
+    // The route as far as the troubles reach (a run's frames are a prefix of a longer run's).
+    let reach = troubles.kidnap_frame.into_iter().chain(troubles.clear_stretch.map(|s| s.1)).max().unwrap_or(0);
+    let length = frames.unwrap_or(scenario(name, seed)?.frames).max(reach);
+    let (sc, model, first) = simulated_with(name, seed, Some(length), &adjust)?;
     let truth = |k: usize| first.truth_at_frames.get(k.saturating_sub(1)).map(|t| t.1);
     let to = match troubles.kidnap_frame {
         Some(k) => Some((

@@ -138,7 +138,19 @@ pub struct WriteOptions {
     pub faults: Vec<Fault>,
     /// The robot whose odometry goes on `/tf` (its wheel geometry).
     pub robot: DiffDriveParams,
+    /// Synthetic camera images at every camera frame (`sim::image`), and boxes to match.
+    pub images: Option<SyntheticImages>,
 }
+
+/// How the synthetic images are drawn: from the camera's mount `(x_m, y_m, yaw_rad)` on the robot, up to a range.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SyntheticImages {
+    pub camera_mount: (f64, f64, f64),
+    pub max_range_m: f64,
+}
+
+/// The topic of the synthetic images (image_transport's compressed twin of `/camera/image_raw`).
+pub const IMAGE_TOPIC: &str = "/camera/image_raw/compressed";
 
 /// Frame names written.
 const OPTICAL_FRAME: &str = "camera_optical_frame";
@@ -372,6 +384,7 @@ pub fn write_sim_run(
         [n / 4 + shift, n / 2 + shift, 3 * n / 4 + shift]
     };
     let mut seen: BTreeMap<Role, usize> = BTreeMap::new();
+    let mut camera_frame = 0usize;
     let mut odometry = OdometryIntegrator::new(options.robot);
     let tf_out = options.ground_truth == GroundTruthOut::Tf || options.motion_on_tf_only;
     for event in &run.events {
@@ -424,6 +437,31 @@ pub fn write_sim_run(
             }
         }
         if let SensorEvent::Detections { detections, .. } = event {
+            let k = camera_frame;
+            camera_frame += 1;
+            // The picture at the frame, and each detection's box from the object behind it.
+            let mut boxes = None;
+            if let (Some(img), Some((_, truth))) = (options.images, run.truth_at_frames.get(k)) {
+                let (x, y, yaw) = img.camera_mount;
+                let [cx, cy] = truth.point_at([x, y]);
+                let cam = Pose2::new(cx, cy, truth.theta + yaw);
+                let m = ros2::CompressedImage {
+                    header: header(t, frame),
+                    format: "png".into(),
+                    data: crate::sim::image::render_png(&camera, &cam, &run.map, img.max_range_m),
+                };
+                w.put(IMAGE_TOPIC, MsgType::CompressedImage.name(), t, &ros2::encode(&m))?;
+                let sources = run.sources_at_frames.get(k);
+                boxes = Some(
+                    (0..detections.len())
+                        .map(|j| {
+                            let id = sources.and_then(|s| s.get(j).copied().flatten())?;
+                            let l = run.map.landmarks().iter().find(|l| l.id == id)?;
+                            crate::sim::image::object_box(&camera, &cam, l.position, l.class.0, f64::INFINITY)
+                        })
+                        .collect::<Vec<_>>(),
+                );
+            }
             if options.camera_info_every_frame {
                 w.put(topics::CAMERA_INFO, MsgType::CameraInfo.name(), t, &camera_info_message(t, &camera, frame))?;
             }
@@ -434,7 +472,7 @@ pub fn write_sim_run(
             let data = if options.detections_3d {
                 ros2::encode(&detection_3d_array(stamp, frame, detections, classes, &faults))
             } else {
-                ros2::encode(&detection_2d_array(stamp, frame, detections, classes, &camera, &faults))
+                ros2::encode(&detection_2d_array(stamp, frame, detections, classes, &camera, &faults, boxes.as_deref()))
             };
             let ty = if options.detections_3d { MsgType::Detection3DArray } else { MsgType::Detection2DArray };
             w.put(topics::DETECTIONS, ty.name(), t, &data)?;
@@ -596,16 +634,22 @@ fn detection_2d_array(
     classes: &[String],
     camera: &Camera,
     faults: &[Fault],
+    boxes: Option<&[Option<crate::sim::image::PixelBox>]>,
 ) -> ros2::Detection2DArray {
-    let boxed = |k: usize, results: Vec<ros2::ObjectHypothesisWithPose>, u: f64| ros2::Detection2D {
-        header: header(t_ns, frame),
-        results,
-        bbox: ros2::BoundingBox2D {
-            center: ros2::Pose2D { position: ros2::Point2D { x: u, y: 240.0 }, theta: 0.0 },
-            size_x: 40.0,
-            size_y: 80.0,
-        },
-        id: k.to_string(),
+    // A box of the object's size where one is known (synthetic images), else 40 x 80 on the horizon;
+    // its centre column is the detection's bearing (what a reader takes from it).
+    let boxed = |k: usize, results: Vec<ros2::ObjectHypothesisWithPose>, u: f64| {
+        let [_, v, size_x, size_y] = boxes.and_then(|b| b.get(k).copied().flatten()).unwrap_or([u, 240.0, 40.0, 80.0]);
+        ros2::Detection2D {
+            header: header(t_ns, frame),
+            results,
+            bbox: ros2::BoundingBox2D {
+                center: ros2::Pose2D { position: ros2::Point2D { x: u, y: v }, theta: 0.0 },
+                size_x,
+                size_y,
+            },
+            id: k.to_string(),
+        }
     };
     let mut out: Vec<ros2::Detection2D> = detections
         .iter()

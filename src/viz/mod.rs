@@ -9,6 +9,7 @@
 //! wall-clock `log_time` is switched off, so the `log_time` timeline is the
 //! recording's and the same replay gives the same data.
 
+pub mod camera;
 pub mod mapping;
 
 use rerun::{
@@ -67,7 +68,7 @@ pub mod paths {
     pub const EXPLANATIONS: &str = "explanations";
 
     /// Every contract path with the Rerun archetype logged there.
-    pub const CONTRACT: [(&str, &str); 31] = [
+    pub const CONTRACT: [(&str, &str); 36] = [
         (LANDMARKS, "Points2D"),
         (MAPPED_AREA, "LineStrips2D"),
         (PARTICLES, "Points2D"),
@@ -98,33 +99,39 @@ pub mod paths {
         (EVIDENCE_TRUTH, "Scalars"),
         (EVIDENCE_ESTIMATE, "Scalars"),
         (SUPPORT_MASS, "Scalars"),
+        (super::camera::paths::IMAGE, "EncodedImage"),
+        (super::camera::paths::IMAGE, "Pinhole"),
+        (super::camera::paths::BOXES, "Boxes2D"),
+        (super::camera::paths::LANDMARKS_ESTIMATE, "Points2D"),
+        (super::camera::paths::LANDMARKS_GROUND_TRUTH, "Points2D"),
         (LOG, "TextLog"),
     ];
 }
 
-/// The layout the viewer opens with: the map large on the left; the errors,
-/// the detections and the log on the right; filter internals in tabs; the
-/// `frame` timeline selected.
-pub fn blueprint() -> rerun::blueprint::Blueprint {
+/// The layout the viewer opens with: the map as large as its shape allows
+/// (a long map such as a corridor across the whole width on top, a squarer
+/// one on the left), the camera view beside it when the recording has
+/// images; the errors, the detections and the log; filter internals and
+/// the divergences' explanations in tabs; the `frame` timeline selected;
+/// the blueprint and selection panels collapsed (the map gets their room).
+pub fn blueprint(map: &SemanticMap, camera: bool) -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::components::PanelState;
     use rerun::blueprint::{
-        Blueprint, ContainerLike, Horizontal, Spatial2DView, Tabs, TextDocumentView, TextLogView, TimePanel,
-        TimeSeriesView, Vertical,
+        Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial2DView, Tabs, TextDocumentView,
+        TextLogView, TimePanel, TimeSeriesView, Vertical,
     };
     let series = |name: &str, paths: &[&str]| -> ContainerLike {
         TimeSeriesView::new(name).with_origin("/").with_contents(paths.iter().map(|p| format!("+ /{p}"))).into()
     };
-    let right = Vertical::new([
-        series("position error (m)", &[paths::POSITION_ERROR]),
-        series("heading error (deg)", &[paths::ORIENTATION_ERROR]),
-        series("detections", &[paths::DETECTIONS_COUNT, paths::DETECTABLE_OBJECTS]),
+    let tabs = || -> ContainerLike {
         Tabs::new([
             TextLogView::new("log").with_origin(format!("/{}", paths::LOG)).into(),
+            TextDocumentView::new("divergences").with_origin(format!("/{}", paths::DIVERGENCES)).into(),
+            series("eq. (8) at the truth and at the estimate", &[paths::EVIDENCE_TRUTH, paths::EVIDENCE_ESTIMATE]),
+            series("posterior mass near the truth", &[paths::SUPPORT_MASS]),
             series("ESS", &[paths::ESS]),
             series("update time (ms)", &[paths::UPDATE_MS]),
             series("log-likelihood", &[paths::LOG_LIKELIHOOD]),
-            series("eq. (8) at the truth and at the estimate", &[paths::EVIDENCE_TRUTH, paths::EVIDENCE_ESTIMATE]),
-            series("posterior mass near the truth", &[paths::SUPPORT_MASS]),
-            TextDocumentView::new("divergences").with_origin(format!("/{}", paths::DIVERGENCES)).into(),
             series("status (0 uncertain, 1 converged, 2 lost)", &[paths::STATUS]),
             series("particles", &[paths::PARTICLE_COUNT]),
             series("reset prior mass", &[paths::RESET_MASS]),
@@ -132,14 +139,48 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             series("lost evidence", &[paths::LOST_EVIDENCE]),
             TextDocumentView::new("configuration").with_origin(format!("/{}", paths::CONFIG)).into(),
         ])
-        .into(),
-    ]);
-    Blueprint::new(
-        Horizontal::new([Spatial2DView::new("map").with_origin("/world").into(), right.into()])
-            .with_column_shares([0.62, 0.38]),
-    )
-    // Frame by frame: the camera frame timeline, not the clock with its gaps.
-    .with_time_panel(TimePanel::new().with_timeline(TIMELINE_FRAME))
+        .into()
+    };
+    let errors = || -> Vec<ContainerLike> {
+        vec![
+            series("position error (m)", &[paths::POSITION_ERROR]),
+            series("heading error (deg)", &[paths::ORIENTATION_ERROR]),
+            series("detections", &[paths::DETECTIONS_COUNT, paths::DETECTABLE_OBJECTS]),
+        ]
+    };
+    let map_view: ContainerLike = Spatial2DView::new("map").with_origin("/world").into();
+    let camera_view =
+        || -> ContainerLike { Spatial2DView::new("camera").with_origin(format!("/{}", camera::paths::IMAGE)).into() };
+    let (w, h) = map
+        .robot_bounds()
+        .or_else(|| map.landmark_bounds())
+        .map_or((1.0, 1.0), |(lo, hi)| ((hi[0] - lo[0]).max(1.0), (hi[1] - lo[1]).max(1.0)));
+    let root: ContainerLike = if w / h > 2.5 {
+        // A long map: the whole width, a third of the height (the rays, the particles and the trajectories
+        // around it need room across it too).
+        let map_share = (h / w * 4.0).clamp(0.34, 0.5) as f32;
+        let mut below = Vec::new();
+        if camera {
+            below.push(camera_view());
+        }
+        below.push(Vertical::new(errors()).into());
+        below.push(tabs());
+        let shares: Vec<f32> = if camera { vec![0.36, 0.32, 0.32] } else { vec![0.5, 0.5] };
+        Vertical::new([map_view, Horizontal::new(below).with_column_shares(shares).into()])
+            .with_row_shares([map_share, 1.0 - map_share])
+            .into()
+    } else {
+        let left: ContainerLike =
+            if camera { Vertical::new([map_view, camera_view()]).with_row_shares([0.6, 0.4]).into() } else { map_view };
+        let mut right = errors();
+        right.push(tabs());
+        Horizontal::new([left, Vertical::new(right).into()]).with_column_shares([0.62, 0.38]).into()
+    };
+    Blueprint::new(root)
+        .with_blueprint_panel(BlueprintPanel::from_state(PanelState::Collapsed))
+        .with_selection_panel(SelectionPanel::from_state(PanelState::Collapsed))
+        // Frame by frame: the camera frame timeline, not the clock with its gaps.
+        .with_time_panel(TimePanel::new().with_timeline(TIMELINE_FRAME))
 }
 
 /// The recording's clock: message stamps as timestamps (ns since the Unix
@@ -223,23 +264,7 @@ const AREA_COLOR: [u8; 4] = [90, 90, 110, 255];
 pub(crate) const CLUTTER_COLOR: [u8; 4] = [160, 160, 160, 255];
 const MISSED_COLOR: [u8; 4] = [230, 40, 40, 255];
 
-/// A colour per class (Tableau 10), cycling beyond ten classes.
-pub fn class_color(class: usize) -> [u8; 4] {
-    const T10: [[u8; 3]; 10] = [
-        [255, 127, 14],
-        [148, 103, 189],
-        [23, 190, 207],
-        [227, 119, 194],
-        [188, 189, 34],
-        [140, 86, 75],
-        [31, 119, 180],
-        [214, 39, 40],
-        [44, 160, 44],
-        [127, 127, 127],
-    ];
-    let [r, g, b] = T10[class % T10.len()];
-    [r, g, b, 255]
-}
+pub use crate::palette::class_color;
 
 /// Viridis at `t` in `[0, 1]` (five stops, linear between them): particle weights.
 pub fn viridis(t: f64) -> [u8; 4] {
@@ -254,6 +279,39 @@ pub fn viridis(t: f64) -> [u8; 4] {
 
 pub(crate) fn color(c: [u8; 4]) -> Color {
     Color::from_unmultiplied_rgba(c[0], c[1], c[2], c[3])
+}
+
+/// The box the map view frames: the landmarks' and the robot's bounds, with 1 m around.
+fn scene_bounds(map: &SemanticMap) -> Option<([f64; 2], [f64; 2])> {
+    let (a, b) = (map.landmark_bounds(), map.robot_bounds());
+    let (lo, hi) = match (a, b) {
+        (Some((l1, h1)), Some((l2, h2))) => {
+            ([l1[0].min(l2[0]), l1[1].min(l2[1])], [h1[0].max(h2[0]), h1[1].max(h2[1])])
+        }
+        (Some(x), None) | (None, Some(x)) => x,
+        (None, None) => return None,
+    };
+    Some(([lo[0] - 1.0, lo[1] - 1.0], [hi[0] + 1.0, hi[1] + 1.0]))
+}
+
+fn inside(p: [f32; 2], lo: [f64; 2], hi: [f64; 2]) -> bool {
+    (lo[0]..=hi[0]).contains(&f64::from(p[0])) && (lo[1]..=hi[1]).contains(&f64::from(p[1]))
+}
+
+/// How far from `p` along the unit direction `d` the box `[lo, hi]` is left (0 when `p` is outside it).
+fn exit_distance(p: [f64; 2], d: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> f64 {
+    let mut t = f64::INFINITY;
+    for k in 0..2 {
+        if !(lo[k]..=hi[k]).contains(&p[k]) {
+            return 0.0;
+        }
+        if d[k] > 1e-12 {
+            t = t.min((hi[k] - p[k]) / d[k]);
+        } else if d[k] < -1e-12 {
+            t = t.min((lo[k] - p[k]) / d[k]);
+        }
+    }
+    t
 }
 
 fn xy(p: &Pose2) -> [f32; 2] {
@@ -380,8 +438,7 @@ fn ellipse(center: &Pose2, cov_xy: [[f64; 2]; 2], sigmas: f64) -> Vec<[f32; 2]> 
         .collect()
 }
 
-/// Scale from standard deviations to the 95 % region of a 2-D Gaussian (sqrt of chi^2(2) at 0.95).
-pub const ELLIPSE_95_SIGMAS: f64 = 2.447_746_830_680_816;
+pub use crate::geometry::ELLIPSE_95_SIGMAS;
 
 impl Scene {
     pub fn new(params: VizParams) -> Self {
@@ -406,13 +463,20 @@ impl Scene {
             &Arrows2D::from_vectors([heading(&est, 1.0)])
                 .with_origins([xy(&est)])
                 .with_colors([color(ESTIMATE_COLOR)])
-                .with_labels(["estimate"]),
+                .with_labels(["estimate"])
+                .with_show_labels(false),
         )?;
-        rec.log(
-            paths::ESTIMATE_COVARIANCE,
-            &LineStrips2D::new([ellipse(&mean, [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]], ELLIPSE_95_SIGMAS)])
-                .with_colors([color(ESTIMATE_COLOR)]),
-        )?;
+        // An ellipse larger than the map (a global start) says nothing the particles do not, and would
+        // make the viewer frame it instead of the map.
+        let ring = ellipse(&mean, [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]], ELLIPSE_95_SIGMAS);
+        match scene_bounds(map) {
+            Some((lo, hi)) if ring.iter().any(|p| !inside(*p, lo, hi)) => {
+                rec.log(paths::ESTIMATE_COVARIANCE, &rerun::Clear::flat())?
+            }
+            _ => {
+                rec.log(paths::ESTIMATE_COVARIANCE, &LineStrips2D::new([ring]).with_colors([color(ESTIMATE_COLOR)]))?
+            }
+        }
         self.estimate.push(xy(&est));
         rec.log(
             paths::ESTIMATE_TRAJECTORY,
@@ -424,7 +488,8 @@ impl Scene {
                 &Arrows2D::from_vectors([heading(&gt, 1.0)])
                     .with_origins([xy(&gt)])
                     .with_colors([color(GROUND_TRUTH_COLOR)])
-                    .with_labels(["ground truth"]),
+                    .with_labels(["ground truth"])
+                    .with_show_labels(false),
             )?;
             self.ground_truth.push(xy(&gt));
             rec.log(
@@ -506,16 +571,23 @@ impl Scene {
         let length = self.params.ray_length_m.unwrap_or(det.max_range_m);
         let dirs: Vec<(f64, f64)> =
             f.detections.iter().map(|d| (est.theta + det.camera_yaw_rad + d.bearing_rad).sin_cos()).collect();
-        // Rays start at the camera (the robot's centre unless it is mounted off it).
+        // Rays start at the camera (the robot's centre unless it is mounted off it), and end where
+        // they leave the map's box (nothing to see beyond; a corridor's rays would make the view frame them).
         let camera = est.point_at(det.camera_offset());
         let origin = [camera[0] as f32, camera[1] as f32];
+        let bounds = scene_bounds(map);
+        let ray = |(s, c): &(f64, f64)| {
+            let l = bounds.map_or(length, |(lo, hi)| length.min(exit_distance(camera, [*c, *s], lo, hi)));
+            [(l * c) as f32, (l * s) as f32]
+        };
         let classes = model.classes();
         rec.log(
             paths::DETECTIONS,
-            &Arrows2D::from_vectors(dirs.iter().map(|(s, c)| [(length * c) as f32, (length * s) as f32]))
+            &Arrows2D::from_vectors(dirs.iter().map(ray))
                 .with_origins(std::iter::repeat_n(origin, dirs.len()))
                 .with_colors(f.detections.iter().map(|d| color(class_color(d.class.0))))
                 .with_labels(f.detections.iter().map(|d| format!("{} {:.2}", classes[d.class.0], d.score)))
+                .with_show_labels(false)
                 .with_radii([0.03f32]),
         )?;
         let m = &f.marginals;
@@ -540,22 +612,25 @@ impl Scene {
         }
         rec.log(
             paths::ASSOCIATIONS,
-            &LineStrips2D::new(strips).with_colors(colors).with_radii(radii).with_labels(labels),
+            &LineStrips2D::new(strips)
+                .with_colors(colors)
+                .with_radii(radii)
+                .with_labels(labels)
+                .with_show_labels(false),
         )?;
         let clutter: Vec<usize> =
             (0..dirs.len()).filter(|&j| m.clutter[j] > self.params.association_threshold).collect();
         // Clutter marks at a third of the ray, apart from the objects' end of it.
-        let third = length / 3.0;
         rec.log(
             paths::ASSOCIATIONS_CLUTTER,
-            &Points2D::new(
-                clutter
-                    .iter()
-                    .map(|&j| [(camera[0] + third * dirs[j].1) as f32, (camera[1] + third * dirs[j].0) as f32]),
-            )
+            &Points2D::new(clutter.iter().map(|&j| {
+                let [dx, dy] = ray(&dirs[j]);
+                [origin[0] + dx / 3.0, origin[1] + dy / 3.0]
+            }))
             .with_colors([color(CLUTTER_COLOR)])
             .with_radii([0.12f32])
-            .with_labels(clutter.iter().map(|&j| format!("clutter {:.2}", m.clutter[j]))),
+            .with_labels(clutter.iter().map(|&j| format!("clutter {:.2}", m.clutter[j])))
+            .with_show_labels(false),
         )?;
         let missed: Vec<usize> = (0..m.objects.len()).filter(|&i| m.missed[i] > self.params.missed_threshold).collect();
         rec.log(
@@ -566,7 +641,8 @@ impl Scene {
             }))
             .with_colors([color(MISSED_COLOR)])
             .with_radii([0.4f32])
-            .with_labels(missed.iter().map(|&i| format!("missed {:.2}", m.missed[i]))),
+            .with_labels(missed.iter().map(|&i| format!("missed {:.2}", m.missed[i])))
+            .with_show_labels(false),
         )
     }
 }
@@ -574,6 +650,15 @@ impl Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_ray_ends_where_it_leaves_the_box() {
+        let (lo, hi) = ([0.0, 0.0], [10.0, 4.0]);
+        assert!((exit_distance([2.0, 1.0], [1.0, 0.0], lo, hi) - 8.0).abs() < 1e-12);
+        let d = [0.6, 0.8];
+        assert!((exit_distance([2.0, 1.0], d, lo, hi) - 3.75).abs() < 1e-12, "through the top: 3 / 0.8");
+        assert_eq!(exit_distance([-1.0, 1.0], d, lo, hi), 0.0);
+    }
 
     #[test]
     fn a_trail_stays_bounded_and_keeps_its_ends() {

@@ -143,7 +143,8 @@ fn inspect_lists_channels_counts_rates_and_roles() {
     let (out, _) = text(&o);
     assert!(out.contains("channels: 94"), "{out}");
     let roles = out.lines().filter(|l| !l.contains("none (") && l.contains("/test/") && l.starts_with("  ")).count();
-    assert_eq!(roles, 7, "{out}");
+    // Imu, JointState, Odometry, PoseWithCovarianceStamped, CameraInfo, TFMessage; Image and CompressedImage (ambiguous).
+    assert_eq!(roles, 8, "{out}");
     // Then what a replay would use.
     assert!(
         out.contains("ground truth: topic /test/geometry_msgs/pose_with_covariance_stamped")
@@ -171,7 +172,8 @@ fn inspect_reports_every_shipped_recording() {
         let o = semloc(&["inspect", &path]);
         let (out, err) = text(&o);
         assert!(o.status.success(), "{path}: {err}");
-        assert!(out.contains("channels: 5"), "{out}");
+        // The hallway also has its camera's images (recordings/README.md).
+        assert!(out.contains(if name == "hallway" { "channels: 6" } else { "channels: 5" }), "{out}");
         assert!(out.contains(&format!("time range: 0 .. {} ns", frames * 1_000_000_000)), "{out}");
         let expect = [
             ("/imu/data", "sensor_msgs/msg/Imu", 100 * frames + 1, "100.00", "imu"),
@@ -191,6 +193,10 @@ fn inspect_reports_every_shipped_recording() {
             out.lines().any(|l| l.contains("/camera/camera_info") && l.trim_end().ends_with("camera-info")),
             "{out}"
         );
+        if name == "hallway" {
+            let line = out.lines().find(|l| l.contains("/camera/image_raw/compressed")).expect("the image topic");
+            assert!(line.contains("sensor_msgs/msg/CompressedImage") && line.trim_end().ends_with("image"), "{line}");
+        }
     }
 }
 
@@ -240,7 +246,9 @@ fn bad_recordings_give_errors_naming_the_file_and_topic() {
     let truncated = dir.join("truncated.mcap");
     std::fs::write(&truncated, &full[..full.len() / 2]).unwrap();
     let mut corrupt = full.clone();
-    for b in &mut corrupt[full.len() / 3..full.len() / 3 + 64] {
+    // 64 bytes inside the first chunk's compressed records (the probe reads it).
+    let first = mcap::read::Summary::read(&full).unwrap().unwrap().chunk_indexes[0].chunk_start_offset as usize + 200;
+    for b in &mut corrupt[first..first + 64] {
         *b ^= 0x5a;
     }
     let corrupt_path = dir.join("corrupt.mcap");

@@ -36,10 +36,10 @@ fn ape_and_rpe_agree_with_evo_on_the_exported_tum_files() {
     let ours = [
         ("ape_translation_m", &v["position_error_m"]["all"]),
         ("ape_rotation_deg", &v["orientation_error_deg"]["all"]),
-        ("rpe_per_m_translation_m", &v["rpe_per_m"]["translation_m"]),
-        ("rpe_per_m_rotation_deg", &v["rpe_per_m"]["rotation_deg"]),
-        ("rpe_per_frame_translation_m", &v["rpe_per_frame"]["translation_m"]),
-        ("rpe_per_frame_rotation_deg", &v["rpe_per_frame"]["rotation_deg"]),
+        ("rpe_per_m_translation_m", &v["rpe_per_m"]["all"]["translation_m"]),
+        ("rpe_per_m_rotation_deg", &v["rpe_per_m"]["all"]["rotation_deg"]),
+        ("rpe_per_frame_translation_m", &v["rpe_per_frame"]["all"]["translation_m"]),
+        ("rpe_per_frame_rotation_deg", &v["rpe_per_frame"]["all"]["rotation_deg"]),
     ];
     for (name, ours) in ours {
         let theirs = &evo[name];

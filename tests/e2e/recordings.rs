@@ -58,7 +58,9 @@ fn read_all(path: &Path) -> (Vec<(Role, String)>, Vec<Input>) {
 /// Compares read-back inputs with the simulated events (`exact`: bit for bit;
 /// otherwise angles through quaternions and pixel columns to 1e-12).
 fn check_round_trip(run: &SimRun, classes: &[String], inputs: &[Input], exact: bool) {
-    let inputs: Vec<&Input> = inputs.iter().filter(|i| !matches!(i, Input::CameraInfo { .. })).collect();
+    // (Camera images are no simulated sensor event: drawn when writing.)
+    let inputs: Vec<&Input> =
+        inputs.iter().filter(|i| !matches!(i, Input::CameraInfo { .. } | Input::CameraImage { .. })).collect();
     assert_eq!(inputs.len(), run.events.len());
     let close = |a: f64, b: f64| if exact { a.to_bits() == b.to_bits() } else { (a - b).abs() < 1e-12 };
     for (i, e) in inputs.iter().zip(&run.events) {
@@ -189,7 +191,7 @@ fn role_errors_name_the_topic_and_the_fix() {
         t.skipped_messages,
         run.events.iter().filter(|e| matches!(e, SensorEvent::Encoders { .. })).count() as u64
     );
-    let (_, why) = &t.reasons["no wheel joints"];
+    let (_, why) = &t.benign_reasons["no wheel joints"];
     assert!(why.contains("\"l\""), "{why}");
     let wrong_rmw = third_party("rosbag2_wrong_rmw_test_0.mcap");
     let rec = Recording::open(&wrong_rmw, &ReadOptions::default()).unwrap();
@@ -221,6 +223,11 @@ fn shipped_recordings_are_what_their_readme_command_makes() {
         assert_eq!(config.sensor.classes(), sc.map.classes());
         let inputs: Vec<Input> = rec.inputs().unwrap().map(|r| r.unwrap().1).collect();
         check_round_trip(&run, sc.map.classes(), &inputs, false);
+        // The hallway has its camera's images (`--images`), one per frame at the detections' stamp.
+        let images: Vec<i64> =
+            inputs.iter().filter(|i| matches!(i, Input::CameraImage { .. })).map(Input::t_ns).collect();
+        let frames: Vec<i64> = run.truth_at_frames.iter().map(|t| t.0).collect();
+        assert_eq!(images, if name == "hallway" { frames } else { Vec::new() }, "{name}: images");
         // A realistic variant drives through its scenario's world.
         let world = name.strip_suffix(semloc::sim::scenarios::REALISTIC_SUFFIX).unwrap_or(name);
         assert_eq!(meta.get("map").map(String::as_str), Some(format!("{world}.json").as_str()));

@@ -580,3 +580,57 @@ fn stderr_has_one_settings_line_and_print_config_adds_the_configuration() {
     let o = semloc(&[&base[..], &["--quiet"]].concat());
     assert!(o.status.success() && o.stderr.is_empty(), "{}", text(&o).1);
 }
+
+#[test]
+fn camera_images_are_logged_at_their_frames_and_cost_no_more_than_their_bytes() {
+    use semloc::io::recording::{ReadOptions, Recording};
+    use semloc::replay::input::{Input, Picture};
+    let dir = std::env::temp_dir().join(format!("semloc-images-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (with, without, all) = (dir.join("frames.rrd"), dir.join("none.rrd"), dir.join("all.rrd"));
+    for (rrd, mode) in [(&with, "frames"), (&without, "none"), (&all, "all")] {
+        let o = semloc(&[
+            "replay",
+            "recordings/hallway.mcap",
+            "--map",
+            "maps/hallway.json",
+            "--particles",
+            "5000",
+            "--logged-particles",
+            "500",
+            "--quiet",
+            "--images",
+            mode,
+            "--output",
+            s(rrd),
+        ]);
+        assert!(o.status.success(), "{mode}: {:?}", text(&o));
+    }
+    // The images' own bytes, as the recording holds them.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/hallway.mcap");
+    let mut rec = Recording::open(&path, &ReadOptions { pictures: true, ..Default::default() }).unwrap();
+    let bytes: usize = rec
+        .inputs()
+        .unwrap()
+        .filter_map(|r| match r.unwrap().1 {
+            Input::CameraImage { picture: Some(p), .. } => match *p {
+                Picture::Encoded { data, .. } => Some(data.len()),
+                Picture::Raw { data, .. } => Some(data.len()),
+                Picture::Unshown(why) => panic!("{why}"),
+            },
+            _ => None,
+        })
+        .sum();
+    assert!(bytes > 100_000, "{bytes}");
+    let size = |p: &Path| std::fs::metadata(p).unwrap().len() as f64;
+    let grown = size(&with) - size(&without);
+    assert!(grown > 0.0 && grown <= 1.1 * bytes as f64, "the .rrd grew by {grown} B for {bytes} B of images");
+    for rrd in [&with, &all] {
+        let (ok, out, err) = rerun_cli(&["rrd", "verify", s(rrd)]);
+        assert!(ok, "{out}\n{err}");
+    }
+    let (ok, out, err) = rerun_cli(&["rrd", "print", "-v", s(&without)]);
+    assert!(ok, "{err}");
+    assert!(!out.contains("/camera/image@EncodedImage"), "--images none logs no image");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -112,10 +112,18 @@ fn ours(path: &Path) -> Vec<Flat> {
                 (v, s)
             }
             MsgType::Image => {
-                let m: ros2::ImageStart = ros2::decode_prefix(&msg.data).unwrap();
+                let m: ros2::Image = ros2::decode(&msg.data).unwrap();
                 let mut v = stamp(&m.header);
-                v.extend([f64::from(m.height), f64::from(m.width)]);
-                (v, vec![m.header.frame_id])
+                let sum = m.data.iter().map(|&b| f64::from(b)).sum::<f64>();
+                v.extend([m.height, m.width, u32::from(m.is_bigendian), m.step].map(f64::from));
+                v.extend([m.data.len() as f64, sum]);
+                (v, vec![m.header.frame_id, m.encoding])
+            }
+            MsgType::CompressedImage => {
+                let m: ros2::CompressedImage = ros2::decode(&msg.data).unwrap();
+                let mut v = stamp(&m.header);
+                v.extend([m.data.len() as f64, m.data.iter().map(|&b| f64::from(b)).sum::<f64>()]);
+                (v, vec![m.header.frame_id, m.format])
             }
             MsgType::Detection3DArray => {
                 let m: ros2::Detection3DArray = ros2::decode(&msg.data).unwrap();
@@ -167,8 +175,8 @@ pub(super) fn same_as_oracle(path: &Path, expect_at_least: usize) {
 
 #[test]
 fn rosbags_rs_test_bag_decodes_like_the_reference_tooling() {
-    // Imu, JointState, Odometry, PoseWithCovarianceStamped, CameraInfo, TFMessage, Image: 2 each.
-    same_as_oracle(&third_party("rosbags-rs_test_bag_mcap.mcap"), 14);
+    // Imu, JointState, Odometry, PoseWithCovarianceStamped, CameraInfo, TFMessage, Image, CompressedImage: 2 each.
+    same_as_oracle(&third_party("rosbags-rs_test_bag_mcap.mcap"), 16);
 }
 
 #[test]
@@ -211,7 +219,8 @@ fn roles_follow_schema_names_and_encodings() {
     assert!(with_role.contains(&("/test/nav_msgs/odometry".into(), Role::Odometry)));
     assert!(with_role.contains(&("/test/tf2_msgs/tf_message".into(), Role::Tf)));
     assert!(with_role.contains(&("/test/sensor_msgs/image".into(), Role::Image)));
-    assert_eq!(with_role.len(), 7, "{with_role:?}");
+    assert!(with_role.contains(&("/test/sensor_msgs/compressed_image".into(), Role::Image)));
+    assert_eq!(with_role.len(), 8, "{with_role:?}");
     let wrong = McapFile::open(&third_party("rosbag2_wrong_rmw_test_0.mcap")).unwrap();
     for c in wrong.channels() {
         let e = ros2::role_for(&c.message_encoding, &c.schema_encoding, &c.schema_name).unwrap_err();
@@ -273,4 +282,40 @@ fn overlapping_chunks_are_merged_in_log_time_order() {
     let times: Vec<u64> = f.messages().unwrap().map(|m| m.unwrap().log_time_ns).collect();
     assert_eq!(times, (0..10).map(|k| 10 * k).collect::<Vec<u64>>());
     std::fs::remove_file(&path).ok();
+}
+
+#[test]
+fn the_rosbags_rs_images_pass_through_or_say_why_not() {
+    use semloc::io::decode::decode_message;
+    use semloc::replay::input::{Input, Picture};
+    use semloc::viz::camera::{Logged, to_rerun};
+    // The fixture's images are stubs: a 640 x 480 rgb8 Image with 30 bytes of pixels, and a CompressedImage
+    // holding the first 10 bytes of a JPEG. The first cannot be shown and says why (the message still ticks
+    // the camera clock); the second is passed through as the JPEG it claims to be, not decoded.
+    let path = third_party("rosbags-rs_test_bag_mcap.mcap");
+    let mut file = McapFile::open(&path).unwrap();
+    let channels = file.channels();
+    let (mut unshown, mut passed) = (Vec::new(), 0);
+    for msg in file.messages().unwrap() {
+        let msg = msg.unwrap();
+        let ch = channels.iter().find(|c| c.id == msg.channel_id).unwrap();
+        if !["sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage"].contains(&ch.schema_name.as_str()) {
+            continue;
+        }
+        let mut camera = None;
+        let inputs = decode_message(&ch.topic, &ch.schema_name, &msg.data, msg.log_time_ns as i64, &mut camera, None)
+            .unwrap_or_else(|e| panic!("{}: {e}", ch.topic));
+        let Input::CameraImage { picture: Some(p), .. } = &inputs[0] else { panic!("{}: no picture", ch.topic) };
+        match (p.as_ref(), to_rerun(p)) {
+            (Picture::Unshown(why), None) => unshown.push(why.clone()),
+            (Picture::Encoded { format, data }, Some(Logged::Encoded(_))) => {
+                assert_eq!((format.as_str(), data.len()), ("jpeg", 10));
+                assert!(data.starts_with(&[0xff, 0xd8]), "the JPEG bytes as they are");
+                passed += 1;
+            }
+            (p, _) => panic!("{}: {p:?}", ch.topic),
+        }
+    }
+    assert_eq!(passed, 2);
+    assert_eq!(unshown, vec!["image 640 x 480 rgb8: step 1920 and 30 bytes do not hold it".to_string(); 2]);
 }

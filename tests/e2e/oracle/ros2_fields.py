@@ -43,7 +43,11 @@ def flatten(ty, m):
             strs += [t.header.frame_id, t.child_frame_id]
         return vals, strs
     if ty == "sensor_msgs/msg/Image":
-        return stamp(m.header) + [m.height, m.width], [m.header.frame_id]
+        data = bytes(m.data)
+        return stamp(m.header) + [m.height, m.width, m.is_bigendian, m.step, len(data), sum(data)], [m.header.frame_id, m.encoding]
+    if ty == "sensor_msgs/msg/CompressedImage":
+        data = bytes(m.data)
+        return stamp(m.header) + [len(data), sum(data)], [m.header.frame_id, m.format]
     if ty == "vision_msgs/msg/Detection3DArray":
         vals = stamp(m.header)
         strs = [m.header.frame_id]

@@ -1,0 +1,21 @@
+//! Colours shared by what semloc draws: one per class (Tableau 10, cycling
+//! beyond ten classes), the same in the viewer, the plots and the
+//! simulator's synthetic camera images.
+
+/// The colour of class `class`, RGBA.
+pub fn class_color(class: usize) -> [u8; 4] {
+    const T10: [[u8; 3]; 10] = [
+        [255, 127, 14],
+        [148, 103, 189],
+        [23, 190, 207],
+        [227, 119, 194],
+        [188, 189, 34],
+        [140, 86, 75],
+        [31, 119, 180],
+        [214, 39, 40],
+        [44, 160, 44],
+        [127, 127, 127],
+    ];
+    let [r, g, b] = T10[class % T10.len()];
+    [r, g, b, 255]
+}
