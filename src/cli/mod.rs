@@ -7,6 +7,7 @@ pub mod inspect;
 pub mod likelihood;
 pub mod map;
 pub mod replay;
+pub mod settings;
 pub mod simulate;
 pub mod topics;
 

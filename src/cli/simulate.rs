@@ -253,6 +253,12 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         Some(s) => {
             let v = numbers("--shift-stretch", s, 4)?;
             let frames = frame_range("--shift-stretch", v[0], v[1])?;
+            if args.map_output.is_none() {
+                anyhow::bail!("--shift-stretch changes the map written: give --map-output");
+            }
+            if frames.0 > run.truth_at_frames.len() {
+                anyhow::bail!("--shift-stretch {s}: the run has {} frames", run.truth_at_frames.len());
+            }
             let moved = |l: &semloc::model::Landmark| {
                 Some(semloc::model::Landmark { position: [l.position[0] + v[2], l.position[1] + v[3]], ..l.clone() })
             };

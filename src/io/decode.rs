@@ -260,11 +260,16 @@ pub(super) fn decode(
             )
         }
         (_, Codec::Cdr(MsgType::Image)) => {
-            let m: ros2::Image = ros2::decode(data).map_err(cdr)?;
-            let t_ns = stamp_or(&m.header, log_time_ns);
-            let stamp = stamp_of(&m.header);
-            let picture = raw_picture(m);
-            Decoded::one(Input::CameraImage { t_ns, picture: Some(Box::new(picture)) }, stamp)
+            // An image whose pixels do not decode still ticks the camera clock, as without pictures.
+            let (header, picture) = match ros2::decode::<ros2::Image>(data) {
+                Ok(m) => (m.header.clone(), raw_picture(m)),
+                Err(e) => {
+                    let m: ros2::ImageStart = ros2::decode_prefix(data).map_err(cdr)?;
+                    (m.header, Picture::Unshown(format!("the image's pixels do not decode: {e}")))
+                }
+            };
+            let t_ns = stamp_or(&header, log_time_ns);
+            Decoded::one(Input::CameraImage { t_ns, picture: Some(Box::new(picture)) }, stamp_of(&header))
         }
         (_, Codec::Cdr(MsgType::CompressedImage)) => {
             let m: ros2::CompressedImage = ros2::decode(data).map_err(cdr)?;

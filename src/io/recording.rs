@@ -172,13 +172,15 @@ impl Recording {
                     .filter_map(|c| codec_of(c).ok().filter(|(r, _)| *r == role).map(|(_, codec)| (c, codec)))
                     .collect(),
             };
-            // image_transport's pair, a raw topic and its `/compressed` twin, are the same frames: the
-            // compressed one is taken (passed through to the viewer as it is).
+            // image_transport's topics of one camera, `X`, `X/compressed` (and `X/compressedDepth`, ...),
+            // are the same frames: `X/compressed` is taken (passed through to the viewer as it is).
             if role == Role::Image
-                && chosen.len() == 2
-                && let Some(k) = chosen
-                    .iter()
-                    .position(|(c, _)| chosen.iter().any(|(o, _)| c.topic == format!("{}/compressed", o.topic)))
+                && chosen.len() > 1
+                && let Some(k) = chosen.iter().position(|(c, _)| {
+                    c.topic.strip_suffix("/compressed").is_some_and(|base| {
+                        chosen.iter().all(|(o, _)| o.topic == base || o.topic.starts_with(&format!("{base}/")))
+                    })
+                })
             {
                 chosen = vec![chosen.swap_remove(k)];
             }

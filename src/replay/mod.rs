@@ -23,6 +23,7 @@
 
 pub mod divergence;
 pub mod explain;
+mod explained;
 pub mod input;
 pub mod tf;
 pub mod track;
@@ -259,8 +260,9 @@ pub struct Replay {
     last_frame_t: Option<i64>,
     /// The last released frames (for a divergence's explanation).
     window: VecDeque<explain::WindowFrame>,
-    /// Released frames of the ranges asked for (`params.explain_ranges`).
+    /// Released frames of the ranges asked for (`params.explain_ranges`), and the ranges explained.
     asked: Vec<explain::WindowFrame>,
+    explained: std::collections::BTreeSet<(u64, u64)>,
 }
 
 impl Replay {
@@ -283,6 +285,7 @@ impl Replay {
             last_frame_t: None,
             window: VecDeque::new(),
             asked: Vec::new(),
+            explained: Default::default(),
             params,
         }
     }
@@ -593,68 +596,6 @@ impl Replay {
         if let Some(horizon) = self.pending.front().map(|p| p.record.t_ns).or(now) {
             self.ground_truth.forget_before(horizon);
             self.tf.forget_before(horizon);
-        }
-    }
-}
-
-impl Replay {
-    /// Eq. (8) at the truth and at the estimate, and the support, of a released frame with ground truth.
-    fn evidence(&mut self, record: &FrameRecord, cloud: &(Vec<Pose2>, Vec<f64>)) -> Option<FrameEvidence> {
-        let (truth, filter) = (record.ground_truth?, self.filter.as_ref()?);
-        let prepared = filter.model().prepare(&record.detections).ok()?;
-        Some(explain::frame_evidence(
-            filter.model(),
-            filter.map().landmarks(),
-            &prepared,
-            &truth,
-            &record.report.estimate.pose,
-            (&cloud.0, &cloud.1),
-            &self.params.explain,
-            &mut self.scratch,
-        ))
-    }
-
-    /// Keeps what an explanation needs of a released frame.
-    fn remember(&mut self, record: &FrameRecord) {
-        let kept = explain::WindowFrame {
-            frame: record.frame,
-            t_ns: record.t_ns,
-            detections: record.detections.clone(),
-            truth: record.ground_truth,
-            estimate: record.report.estimate.pose,
-            odometry: record.odometry,
-            evidence: record.evidence,
-        };
-        if self.params.explain_ranges.iter().any(|&(a, b)| (a..=b).contains(&record.frame)) {
-            self.asked.push(kept.clone());
-        }
-        if self.window.len() == self.params.explain.window_frames.max(1) {
-            self.window.pop_front();
-        }
-        self.window.push_back(kept);
-    }
-
-    /// Explains the ranges asked for that end at `frame` (every unexplained one when `all`).
-    fn explain_asked(&mut self, frame: u64, all: bool) {
-        let ranges: Vec<(u64, u64)> =
-            self.params.explain_ranges.iter().copied().filter(|r| r.1 == frame || (all && r.1 > frame)).collect();
-        for (a, b) in ranges {
-            let window: Vec<_> = self.asked.iter().filter(|f| (a..=b).contains(&f.frame)).cloned().collect();
-            self.push_explanation(None, &window);
-        }
-    }
-
-    fn push_explanation(&mut self, divergence: Option<u64>, window: &[explain::WindowFrame]) {
-        let Some(filter) = self.filter.as_ref() else { return };
-        if let Some(explanation) =
-            explain::explain(filter.model(), filter.map().landmarks(), window, &self.params.explain)
-        {
-            let last = window.last().expect("explained windows are not empty");
-            self.events.push(Event {
-                frame: last.frame,
-                t_ns: last.t_ns,
-                kind: EventKind::Explained { divergence, explanation: Box::new(explanation) },
-            });
         }
     }
 }

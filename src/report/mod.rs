@@ -149,9 +149,10 @@ impl TopicCounts {
 pub fn tum(poses: &[(i64, Pose2)]) -> String {
     let mut s = String::from("# timestamp tx ty tz qx qy qz qw\n");
     for (t, p) in poses {
-        let (secs, nanos) = (t.div_euclid(1_000_000_000), t.rem_euclid(1_000_000_000));
+        let (sign, t) = (if *t < 0 { "-" } else { "" }, t.unsigned_abs());
+        let (secs, nanos) = (t / 1_000_000_000, t % 1_000_000_000);
         let half = 0.5 * p.theta;
-        let _ = writeln!(s, "{secs}.{nanos:09} {} {} 0 0 0 {} {}", p.x, p.y, half.sin(), half.cos());
+        let _ = writeln!(s, "{sign}{secs}.{nanos:09} {} {} 0 0 0 {} {}", p.x, p.y, half.sin(), half.cos());
     }
     s
 }

@@ -97,6 +97,31 @@ pub fn render_png(camera: &Camera, camera_pose: &Pose2, map: &SemanticMap, max_r
     out
 }
 
+/// Frame `k` (0-based) of `run` as `images` draws it: the PNG, and the box of each detection's object
+/// (`None` for a false alarm); `None` past the run.
+pub fn frame(
+    run: &super::SimRun,
+    k: usize,
+    camera: &Camera,
+    images: super::write::SyntheticImages,
+) -> Option<(Vec<u8>, Vec<Option<PixelBox>>)> {
+    let (_, truth) = run.truth_at_frames.get(k)?;
+    let (x, y, yaw) = images.camera_mount;
+    let [cx, cy] = truth.point_at([x, y]);
+    let cam = Pose2::new(cx, cy, truth.theta + yaw);
+    let png = render_png(camera, &cam, &run.map, images.max_range_m);
+    let boxes = run.sources_at_frames.get(k).map_or_else(Vec::new, |sources| {
+        sources
+            .iter()
+            .map(|id| {
+                let l = run.map.landmarks().iter().find(|l| Some(l.id) == *id)?;
+                object_box(camera, &cam, l.position, l.class.0, f64::INFINITY)
+            })
+            .collect()
+    });
+    Some((png, boxes))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -210,8 +210,9 @@ pub struct Troubles {
 
 /// As [`simulated_with`], with `troubles`. A kidnapping and a cleared
 /// stretch need the route first: the run is simulated once without them, then
-/// again with the same seed (the kidnap pose from the frame before it; the
-/// map without the objects of the stretch, which is the map returned).
+/// again with the same seed (the kidnap pose from the pose the robot would
+/// have had at the kidnapping frame; the map without the objects of the
+/// stretch, which is the map returned).
 pub fn simulated_with_troubles(
     name: &str,
     seed: u64,

@@ -441,26 +441,10 @@ pub fn write_sim_run(
             camera_frame += 1;
             // The picture at the frame, and each detection's box from the object behind it.
             let mut boxes = None;
-            if let (Some(img), Some((_, truth))) = (options.images, run.truth_at_frames.get(k)) {
-                let (x, y, yaw) = img.camera_mount;
-                let [cx, cy] = truth.point_at([x, y]);
-                let cam = Pose2::new(cx, cy, truth.theta + yaw);
-                let m = ros2::CompressedImage {
-                    header: header(t, frame),
-                    format: "png".into(),
-                    data: crate::sim::image::render_png(&camera, &cam, &run.map, img.max_range_m),
-                };
+            if let Some((png, b)) = options.images.and_then(|img| crate::sim::image::frame(run, k, &camera, img)) {
+                let m = ros2::CompressedImage { header: header(t, frame), format: "png".into(), data: png };
                 w.put(IMAGE_TOPIC, MsgType::CompressedImage.name(), t, &ros2::encode(&m))?;
-                let sources = run.sources_at_frames.get(k);
-                boxes = Some(
-                    (0..detections.len())
-                        .map(|j| {
-                            let id = sources.and_then(|s| s.get(j).copied().flatten())?;
-                            let l = run.map.landmarks().iter().find(|l| l.id == id)?;
-                            crate::sim::image::object_box(&camera, &cam, l.position, l.class.0, f64::INFINITY)
-                        })
-                        .collect::<Vec<_>>(),
-                );
+                boxes = Some(b);
             }
             if options.camera_info_every_frame {
                 w.put(topics::CAMERA_INFO, MsgType::CameraInfo.name(), t, &camera_info_message(t, &camera, frame))?;

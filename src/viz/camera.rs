@@ -53,12 +53,22 @@ pub enum Logged {
     Encoded(Box<EncodedImage>),
 }
 
-/// The rows of `data` without the padding past `row` bytes (ROS `step`).
-fn pack_rows(data: &[u8], height: usize, step: usize, row: usize) -> Vec<u8> {
-    if step == row {
-        return data[..row * height].to_vec();
+/// The rows of `data` without the padding past `row` bytes (ROS `step`); `None` when `data` does not hold them.
+fn pack_rows(data: &[u8], height: usize, step: usize, row: usize) -> Option<Vec<u8>> {
+    if step < row || data.len() < step.checked_mul(height)? {
+        return None;
     }
-    (0..height).flat_map(|r| &data[r * step..r * step + row]).copied().collect()
+    if step == row {
+        return Some(data[..row * height].to_vec());
+    }
+    Some((0..height).flat_map(|r| &data[r * step..r * step + row]).copied().collect())
+}
+
+/// Words of `word` bytes from big-endian to the little-endian order Rerun reads.
+fn to_little_endian(buf: &mut [u8], word: usize) {
+    if word > 1 {
+        buf.chunks_exact_mut(word).for_each(|c| c.reverse());
+    }
 }
 
 /// `picture` as Rerun shows it; `None` for an encoding Rerun has no format for (the decoder lets through
@@ -89,9 +99,9 @@ pub fn to_rerun(picture: &Picture) -> Option<Logged> {
                 _ => return None,
             };
             let (w, h) = (*width as usize, *height as usize);
-            let mut buf = pack_rows(data, h, *step as usize, w * bpp);
-            if *big_endian && word > 1 {
-                buf.chunks_exact_mut(word).for_each(|c| c.reverse());
+            let mut buf = pack_rows(data, h, *step as usize, w.checked_mul(bpp)?)?;
+            if *big_endian {
+                to_little_endian(&mut buf, word);
             }
             Some(match k {
                 K::C(model, dt) => {
@@ -195,7 +205,11 @@ pub fn log_overlays(
                 .unzip();
             rec.log(
                 paths::LANDMARKS_GROUND_TRUTH,
-                &Points2D::new(pts).with_colors([color(GROUND_TRUTH_COLOR)]).with_labels(ids).with_radii([5.0f32]),
+                &Points2D::new(pts)
+                    .with_colors([color(GROUND_TRUTH_COLOR)])
+                    .with_labels(ids)
+                    .with_show_labels(false)
+                    .with_radii([5.0f32]),
             )
         }
         None => rec.log(paths::LANDMARKS_GROUND_TRUTH, &rerun::Clear::flat()),
@@ -280,7 +294,6 @@ impl CameraLog {
         if self.mode == Images::Off {
             return Ok(());
         }
-        let Some(camera) = self.camera else { return Ok(()) };
         if self.mode == Images::Frames {
             let near = self
                 .pending
@@ -292,6 +305,8 @@ impl CameraLog {
             }
             self.pending = self.pending.split_off(&(f.t_ns - FRAME_IMAGE_TOLERANCE_NS));
         }
+        // Without CameraInfo the image is shown, with nothing drawn over it (no K to project with).
+        let Some(camera) = self.camera else { return Ok(()) };
         if !self.pinhole_logged {
             log_pinhole(rec, &camera)?;
             self.pinhole_logged = true;
@@ -328,17 +343,23 @@ mod tests {
     fn padded_rows_are_packed_and_big_endian_words_swapped() {
         // 2 x 2 mono16, big-endian, rows padded to 6 bytes.
         let data = vec![0, 1, 0, 2, 9, 9, 0, 3, 0, 4, 9, 9];
+        let mut packed = pack_rows(&data, 2, 6, 4).unwrap();
+        assert_eq!(packed, [0, 1, 0, 2, 0, 3, 0, 4]);
+        to_little_endian(&mut packed, 2);
+        assert_eq!(packed, [1, 0, 2, 0, 3, 0, 4, 0]);
         let p = Picture::Raw { width: 2, height: 2, encoding: "mono16".into(), big_endian: true, step: 6, data };
         assert!(matches!(to_rerun(&p), Some(Logged::Color(_))));
-        assert_eq!(pack_rows(&[1, 2, 9, 3, 4, 9], 2, 3, 2), [1, 2, 3, 4]);
-        let unknown = Picture::Raw {
-            width: 1,
-            height: 1,
-            encoding: "yuv422".into(),
+        // Fewer bytes than the size needs, or a step shorter than a row: not shown, no panic.
+        let raw = |width, encoding: &str, step, data| Picture::Raw {
+            width,
+            height: 2,
+            encoding: encoding.into(),
             big_endian: false,
-            step: 2,
-            data: vec![0, 0],
+            step,
+            data,
         };
-        assert!(to_rerun(&unknown).is_none());
+        assert!(to_rerun(&raw(2, "mono16", 6, vec![0; 7])).is_none());
+        assert!(to_rerun(&raw(4, "mono8", 2, vec![0; 8])).is_none());
+        assert!(to_rerun(&raw(1, "yuv422", 2, vec![0; 4])).is_none());
     }
 }

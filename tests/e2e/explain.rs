@@ -165,7 +165,12 @@ fn a_divergence_is_in_the_summary_the_table_and_the_rrd_and_a_range_is_explained
     let d = dir().join("rrd");
     std::fs::create_dir_all(&d).unwrap();
     let rrd = d.join("kidnap.rrd");
-    let v = run(&d, &CASES[0], 1, &["--output", s(&rrd), "--explain", "30..40", "--logged-particles", "200"]);
+    let v = run(
+        &d,
+        &CASES[0],
+        1,
+        &["--output", s(&rrd), "--explain", "30..40", "--explain", "50..55", "--logged-particles", "200"],
+    );
     let x = first_near(&v, CASES[0].frames).expect("the kidnapping diverges");
     assert_eq!(x["cause"], "lost support", "{x:#}");
     // The evidence: per frame of the window, eq. (8) at both poses and the support.
@@ -179,6 +184,9 @@ fn a_divergence_is_in_the_summary_the_table_and_the_rrd_and_a_range_is_explained
     assert_eq!((e["window"][0].as_u64(), e["window"][1].as_u64()), (Some(30), Some(40)), "{v:#}");
     assert_eq!(e["frames"].as_array().unwrap().len(), 11);
     assert!(e["frame"].is_null());
+    // Each range once, in the order their last frames came.
+    let windows: Vec<&serde_json::Value> = v["explanations"].as_array().unwrap().iter().map(|e| &e["window"]).collect();
+    assert_eq!(windows, [&serde_json::json!([30, 40]), &serde_json::json!([50, 55])], "{v:#}");
     // The .rrd: a document per divergence, the log line, the evidence series.
     let (ok, out, err) = rerun_cli(&["rrd", "verify", s(&rrd)]);
     assert!(ok, "{out}\n{err}");

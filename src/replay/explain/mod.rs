@@ -24,8 +24,9 @@
 //!
 //! The verdict, first match ([`Cause`]):
 //! 1. **lost support, carried**: in one frame the ground truth moved
-//!    [`ExplainParams::carried_m`] more than the odometry (a kidnapping, or a
-//!    jump of the ground truth);
+//!    [`ExplainParams::carried_m`] more than the odometry, or turned
+//!    [`ExplainParams::carried_rad`] more (a kidnapping, or a jump of the
+//!    ground truth);
 //! 2. **odometry slip**: the frames whose odometry increment is off the
 //!    truth's by more than `slip_step_m` / `slip_step_rad` add up to
 //!    `slip_total_m` / `slip_total_rad`;
@@ -51,9 +52,10 @@ pub struct ExplainParams {
     pub support_heading_rad: f64,
     /// Mass near the truth below which it has lost support. Default 0.01.
     pub lost_support_mass: f64,
-    /// The truth moving this much more than the odometry in one frame is a carried robot. Default 1 m
-    /// (twice the simulated robot's distance per frame).
+    /// The truth moving this much more than the odometry in one frame, or turning this much more, is a
+    /// carried robot. Default 1 m (twice the simulated robot's distance per frame) and 90 deg.
     pub carried_m: f64,
+    pub carried_rad: f64,
     /// A frame's odometry increment this far off the truth's counts towards a slip: 0.2 m or 10 deg,
     /// ten times the increments' noise on the realistic recordings.
     pub slip_step_m: f64,
@@ -77,6 +79,7 @@ impl Default for ExplainParams {
             support_heading_rad: 10f64.to_radians(),
             lost_support_mass: 0.01,
             carried_m: 1.0,
+            carried_rad: 90f64.to_radians(),
             slip_step_m: 0.2,
             slip_step_rad: 10f64.to_radians(),
             slip_total_m: 1.0,
@@ -129,8 +132,12 @@ fn terms_at(
     model.association_terms(pose, landmarks, frame, out).is_ok()
 }
 
+/// Eq. (8) exactly; where the exact sum is refused (a component too large), the default method's
+/// (gated, approximated beyond its size): a figure, not a zero likelihood.
 fn ll(terms: &AssociationTerms, scratch: &mut Scratch) -> f64 {
-    log_likelihood(terms, &exact(), scratch).map_or(f64::NEG_INFINITY, |l| l.log_likelihood)
+    log_likelihood(terms, &exact(), scratch)
+        .or_else(|_| log_likelihood(terms, &LikelihoodConfig::default(), scratch))
+        .map_or(f64::NEG_INFINITY, |l| l.log_likelihood)
 }
 
 /// The evidence and support of a frame: eq. (8) at `truth` and `estimate`,
@@ -459,8 +466,11 @@ fn motion(window: &[WindowFrame], params: &ExplainParams) -> Motion {
         m.truth_m += tru_m;
         let (dm, dr) = ((odo.x - tru.x).hypot(odo.y - tru.y), wrap_angle(odo.theta - tru.theta).abs());
         let jump = tru_m - odo_m;
-        if jump >= params.carried_m && jump > largest {
-            largest = jump;
+        let turned = tru.theta.abs() - odo.theta.abs();
+        // A jump in metres, or a turn scaled to the same threshold.
+        let size = jump.max(turned / params.carried_rad * params.carried_m);
+        if (jump >= params.carried_m || turned >= params.carried_rad) && size > largest {
+            largest = size;
             m.largest_jump = Some((b.frame, tru_m, odo_m));
         } else if dm > params.slip_step_m || dr > params.slip_step_rad {
             m.slip_frames.push(b.frame);
@@ -478,6 +488,8 @@ fn motion(window: &[WindowFrame], params: &ExplainParams) -> Motion {
 
 fn verdict(e: &Explanation, frames: usize, model: &SensorModel, params: &ExplainParams) -> (Cause, String) {
     let class = |c: ClassId| model.classes().get(c.0).map_or("?", String::as_str);
+    // A figure that is not there (no evidence at that frame) reads as "-".
+    let num = |v: f64, d: usize| if v.is_finite() { format!("{v:.d$}") } else { "-".to_string() };
     let mass_at = |frame: u64| {
         e.rows.iter().find(|r| r.frame == frame).and_then(|r| r.evidence).map_or(f64::NAN, |ev| ev.support_mass)
     };
@@ -498,17 +510,18 @@ fn verdict(e: &Explanation, frames: usize, model: &SensorModel, params: &Explain
         return (
             Cause::LostSupport,
             format!(
-                "lost support: at frame {frame} the ground truth moved {truth_m:.2} m while the odometry moved {odo_m:.2} m (the robot was carried, or the ground truth jumped); the posterior mass within {:.1} m and {:.0} deg of the truth went from {:.3} to {:.3}, the nearest particle {:.2} m away; {favour}",
+                "lost support: at frame {frame} the ground truth moved {truth_m:.2} m while the odometry moved {odo_m:.2} m (the robot was carried, or the ground truth jumped); the posterior mass within {:.1} m and {:.0} deg of the truth went from {} to {}, the nearest particle {} m away; {favour}",
                 params.support_radius_m,
                 params.support_heading_rad.to_degrees(),
-                mass_before(frame),
-                mass_at(frame),
-                nearest_at(frame),
+                num(mass_before(frame), 3),
+                num(mass_at(frame), 3),
+                num(nearest_at(frame), 2),
             ),
         );
     }
-    if m.slip_m >= params.slip_total_m || m.slip_rad >= params.slip_total_rad {
-        let (f0, f1) = (m.slip_frames[0], m.slip_frames[m.slip_frames.len() - 1]);
+    if let (Some(&f0), Some(&f1)) = (m.slip_frames.first(), m.slip_frames.last())
+        && (m.slip_m >= params.slip_total_m || m.slip_rad >= params.slip_total_rad)
+    {
         return (
             Cause::OdometrySlip,
             format!(
@@ -573,18 +586,18 @@ fn verdict(e: &Explanation, frames: usize, model: &SensorModel, params: &Explain
         Some(frame) => (
             Cause::LostSupport,
             format!(
-                "lost support: from frame {frame} the posterior mass within {:.1} m and {:.0} deg of the ground truth was below {} (the nearest particle {:.2} m away) though {favour}: the particles drifted off the truth (too few of them, or too little motion noise)",
+                "lost support: from frame {frame} the posterior mass within {:.1} m and {:.0} deg of the ground truth was below {} (the nearest particle {} m away) though {favour}: the particles drifted off the truth (too few of them, or too little motion noise)",
                 params.support_radius_m,
                 params.support_heading_rad.to_degrees(),
                 params.lost_support_mass,
-                nearest_at(frame),
+                num(nearest_at(frame), 2),
             ),
         ),
         None => (
             Cause::WrongPoseEvidence,
             format!(
-                "evidence for the wrong pose, weakly: the truth kept support (mass {:.3} at frame {b}) but the estimate took another mode; {favour}, most of it from {}",
-                mass_at(b),
+                "evidence for the wrong pose, weakly: the truth kept support (mass {} at frame {b}) but the estimate took another mode; {favour}, most of it from {}",
+                num(mass_at(b), 3),
                 names()
             ),
         ),
@@ -592,123 +605,4 @@ fn verdict(e: &Explanation, frames: usize, model: &SensorModel, params: &Explain
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::model::SensorModelParams;
-
-    fn model() -> SensorModel {
-        SensorModel::new(SensorModelParams::default()).unwrap()
-    }
-
-    /// The leave-one-out share against a brute-force sum over associations of the same frame.
-    #[test]
-    fn a_detections_share_is_its_leave_one_out_difference_of_eq8() {
-        let t = AssociationTerms::from_parts(&[0.8, 0.6], &[0.1, 0.2, 0.05], &[1.0, 0.5, 0.2, 0.3, 2.0, 0.1], 0.4);
-        let mut scratch = Scratch::default();
-        // Brute force: L = e^-lambda * sum over partial matchings.
-        let brute = |t: &AssociationTerms| {
-            let (n, m) = (t.n(), t.m());
-            let mut total = 0.0;
-            // Each detection j picks an object or clutter (n + 1 choices), no object twice.
-            let mut pick = vec![0usize; m];
-            loop {
-                let mut used = vec![false; n];
-                let mut ok = true;
-                let mut w = 1.0;
-                for (j, &p) in pick.iter().enumerate() {
-                    if p == n {
-                        w *= t.clutter[j];
-                    } else if used[p] {
-                        ok = false;
-                    } else {
-                        used[p] = true;
-                        w *= t.w(p, j);
-                    }
-                }
-                if ok {
-                    for (i, u) in used.iter().enumerate() {
-                        if !u {
-                            w *= t.miss[i];
-                        }
-                    }
-                    total += w;
-                }
-                let mut k = 0;
-                while k < m {
-                    pick[k] += 1;
-                    if pick[k] <= n {
-                        break;
-                    }
-                    pick[k] = 0;
-                    k += 1;
-                }
-                if k == m {
-                    break;
-                }
-            }
-            (total * (-t.lambda).exp()).ln()
-        };
-        assert!((ll(&t, &mut scratch) - brute(&t)).abs() < 1e-12);
-        for j in 0..3 {
-            let w = without(&t, None, Some(j));
-            assert_eq!((w.n(), w.m()), (2, 2));
-            assert!((ll(&w, &mut scratch) - brute(&w)).abs() < 1e-12, "detection {j}");
-        }
-        for i in 0..2 {
-            let w = without(&t, Some(i), None);
-            assert_eq!((w.n(), w.m()), (1, 3));
-            assert!((ll(&w, &mut scratch) - brute(&w)).abs() < 1e-12, "object {i}");
-        }
-    }
-
-    fn row(frame: u64, truth: Pose2, odometry: Pose2, detections: Vec<Detection>, mass: f64) -> WindowFrame {
-        WindowFrame {
-            frame,
-            t_ns: frame as i64 * 1_000_000_000,
-            detections,
-            truth: Some(truth),
-            estimate: odometry,
-            odometry,
-            evidence: Some(FrameEvidence {
-                log_likelihood_truth: -1.0,
-                log_likelihood_estimate: -1.0,
-                support_mass: mass,
-                nearest_particle_m: 0.0,
-            }),
-        }
-    }
-
-    #[test]
-    fn the_verdict_names_a_jump_a_slip_and_an_empty_window() {
-        let (model, params) = (model(), ExplainParams::default());
-        let straight = |k: u64, step: f64| Pose2::new(k as f64 * step, 0.0, 0.0);
-        // Carried: the truth jumps 5 m at frame 5, the odometry does not.
-        let w: Vec<WindowFrame> = (1..=10)
-            .map(|k| {
-                let truth = Pose2::new(k as f64 * 0.5 + if k >= 5 { 5.0 } else { 0.0 }, 0.0, 0.0);
-                row(k, truth, straight(k, 0.5), vec![], if k >= 5 { 0.0 } else { 0.9 })
-            })
-            .collect();
-        let e = explain(&model, &[], &w, &params).unwrap();
-        assert_eq!(e.cause, Cause::LostSupport, "{}", e.verdict);
-        assert!(e.verdict.contains("at frame 5 the ground truth moved 5.50 m"), "{}", e.verdict);
-        assert_eq!(e.support_lost_frame, Some(5));
-        // Slip: the wheels report 1.5 m per frame for three frames, the robot moves 0.5 m.
-        let w: Vec<WindowFrame> = (1..=10).map(|k| row(k, straight(k, 0.5), straight(k, 0.5), vec![], 1.0)).collect();
-        let slipped: Vec<WindowFrame> = w
-            .iter()
-            .map(|f| {
-                let extra = (f.frame.clamp(4, 7) - 4) as f64;
-                WindowFrame { odometry: Pose2::new(f.odometry.x + extra, 0.0, 0.0), ..f.clone() }
-            })
-            .collect();
-        let e = explain(&model, &[], &slipped, &params).unwrap();
-        assert_eq!(e.cause, Cause::OdometrySlip, "{}", e.verdict);
-        assert_eq!(e.motion.slip_frames, [5, 6, 7]);
-        assert!((e.motion.slip_m - 3.0).abs() < 1e-9);
-        // Nothing seen, the odometry right: no detections.
-        let e = explain(&model, &[], &w, &params).unwrap();
-        assert_eq!(e.cause, Cause::NoDetections, "{}", e.verdict);
-        assert!(e.verdict.starts_with("no detections: 10 of the 10 frames 1-10 saw no mapped object"), "{}", e.verdict);
-    }
-}
+mod tests;
