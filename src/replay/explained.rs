@@ -43,15 +43,15 @@ impl Replay {
         self.window.push_back(kept);
     }
 
-    /// Explains the ranges asked for that end at `frame` (with `all`, every one not explained yet: the
+    /// Explains the ranges asked for that end at `frame` (`None`: every one not explained yet, the
     /// ranges that ran past the last frame), each once.
-    pub(super) fn explain_asked(&mut self, frame: u64, all: bool) {
+    pub(super) fn explain_asked(&mut self, frame: Option<u64>) {
         let ranges: Vec<(u64, u64)> = self
             .params
             .explain_ranges
             .iter()
             .copied()
-            .filter(|r| (r.1 == frame || all) && !self.explained.contains(r))
+            .filter(|r| frame.is_none_or(|f| r.1 == f) && !self.explained.contains(r))
             .collect();
         for (a, b) in ranges {
             self.explained.insert((a, b));

@@ -91,6 +91,16 @@ impl Camera {
         self.cx - self.fx * bearing_rad.tan()
     }
 
+    /// Map point `p` seen by this camera at `camera_pose` (map frame; the map is 2D, so on the camera's
+    /// plane): `(column u, distance along the optical axis, range)`, with `u = cx - fx left / forward`
+    /// (the inverse of [`Self::bearing_of_column`]); `None` behind the camera.
+    pub fn column_of_point(&self, camera_pose: &Pose2, p: [f64; 2]) -> Option<(f64, f64, f64)> {
+        let (dx, dy) = (p[0] - camera_pose.x, p[1] - camera_pose.y);
+        let (s, c) = camera_pose.theta.sin_cos();
+        let (forward, left) = (dx * c + dy * s, -dx * s + dy * c);
+        (forward > 0.0).then(|| (self.cx - self.fx * left / forward, forward, dx.hypot(dy)))
+    }
+
     /// The symmetric angle of view `2 alpha` that holds every column's
     /// bearing (the wider side when the principal point is off centre).
     pub fn fov_rad(&self) -> f64 {

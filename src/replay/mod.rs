@@ -441,18 +441,15 @@ impl Replay {
         }
         self.release(None, out);
         // A range that ran past the last frame is explained as far as it went.
-        let ends: Vec<u64> = self.params.explain_ranges.iter().map(|r| r.1).collect();
-        for end in ends {
-            self.explain_asked(end, true);
-        }
+        self.explain_asked(None);
         Ok((self.counts, self.detector, self.events))
     }
 
     fn frame(&mut self, t_ns: i64, detections: &[NamedDetection]) -> Result<(), ReplayError> {
         self.last_frame_t = Some(t_ns);
         let frame = self.frames + 1;
-        let (known, first_seen) = known_detections(&self.model, detections, &mut self.counts.unknown_class_detections);
-        let boxes = detections.iter().filter(|d| self.model.class_id(&d.class).is_ok()).map(|d| d.bbox).collect();
+        let (known, boxes, first_seen) =
+            known_detections(&self.model, detections, &mut self.counts.unknown_class_detections);
         for class in first_seen {
             self.events.push(Event { frame, t_ns, kind: EventKind::UnknownClass { class } });
         }
@@ -590,7 +587,7 @@ impl Replay {
                     }
                 }
             }
-            self.explain_asked(record.frame, false);
+            self.explain_asked(Some(record.frame));
             out.push(record);
         }
         if let Some(horizon) = self.pending.front().map(|p| p.record.t_ns).or(now) {
@@ -605,19 +602,23 @@ enum StartError {
     NoPose,
 }
 
-/// The detections of classes the model knows, as the model's `Detection`s;
-/// the others are counted per class name in `unknown`, and the names seen
-/// for the first time returned.
+/// The detections of classes the model knows, as the model's `Detection`s,
+/// with their 2D boxes; the others are counted per class name in `unknown`,
+/// and the names seen for the first time returned.
 pub fn known_detections(
     model: &SensorModel,
     detections: &[NamedDetection],
     unknown: &mut BTreeMap<String, u64>,
-) -> (Vec<Detection>, Vec<String>) {
+) -> (Vec<Detection>, Vec<Option<[f64; 4]>>, Vec<String>) {
     let mut known = Vec::with_capacity(detections.len());
+    let mut boxes = Vec::with_capacity(detections.len());
     let mut first_seen = Vec::new();
     for d in detections {
         match model.class_id(&d.class) {
-            Ok(class) => known.push(Detection { class, score: d.score, bearing_rad: d.bearing_rad }),
+            Ok(class) => {
+                known.push(Detection { class, score: d.score, bearing_rad: d.bearing_rad });
+                boxes.push(d.bbox);
+            }
             Err(_) => {
                 let n = unknown.entry(d.class.clone()).or_default();
                 if *n == 0 {
@@ -627,7 +628,7 @@ pub fn known_detections(
             }
         }
     }
-    (known, first_seen)
+    (known, boxes, first_seen)
 }
 
 /// The associations drawn for a frame, at `pose` (see [`FrameRecord::marginals`]).

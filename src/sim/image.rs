@@ -36,14 +36,11 @@ pub fn object_box(
     class: usize,
     max_range_m: f64,
 ) -> Option<PixelBox> {
-    let (dx, dy) = (p[0] - camera_pose.x, p[1] - camera_pose.y);
-    let (s, c) = camera_pose.theta.sin_cos();
-    let (forward, left) = (dx * c + dy * s, -dx * s + dy * c);
-    if forward <= 0.2 || dx.hypot(dy) > max_range_m {
+    let (u, forward, range) = camera.column_of_point(camera_pose, p)?;
+    if forward <= 0.2 || range > max_range_m {
         return None;
     }
     let [w, h] = size_of(class);
-    let u = camera.cx - camera.fx * left / forward;
     let bottom = camera.cy + camera.fy * CAMERA_HEIGHT_M / forward;
     let (bw, bh) = (camera.fx * w / forward, camera.fy * h / forward);
     Some([u, bottom - 0.5 * bh, bw, bh])

@@ -384,7 +384,6 @@ pub fn write_sim_run(
         [n / 4 + shift, n / 2 + shift, 3 * n / 4 + shift]
     };
     let mut seen: BTreeMap<Role, usize> = BTreeMap::new();
-    let mut camera_frame = 0usize;
     let mut odometry = OdometryIntegrator::new(options.robot);
     let tf_out = options.ground_truth == GroundTruthOut::Tf || options.motion_on_tf_only;
     for event in &run.events {
@@ -437,9 +436,7 @@ pub fn write_sim_run(
             }
         }
         if let SensorEvent::Detections { detections, .. } = event {
-            let k = camera_frame;
-            camera_frame += 1;
-            // The picture at the frame, and each detection's box from the object behind it.
+            // (`k`: this detection event's index, the camera frame's.) The picture at the frame, and each detection's box from the object behind it.
             let mut boxes = None;
             if let Some((png, b)) = options.images.and_then(|img| crate::sim::image::frame(run, k, &camera, img)) {
                 let m = ros2::CompressedImage { header: header(t, frame), format: "png".into(), data: png };

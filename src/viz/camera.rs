@@ -117,21 +117,14 @@ pub fn to_rerun(picture: &Picture) -> Option<Logged> {
 
 /// The column of map point `p` in the image of a camera at `camera_pose` (map frame), if in front, in range and in the image.
 pub fn project(camera: &Camera, camera_pose: &Pose2, p: [f64; 2], max_range_m: f64) -> Option<f64> {
-    let (dx, dy) = (p[0] - camera_pose.x, p[1] - camera_pose.y);
-    let (s, c) = camera_pose.theta.sin_cos();
-    let (forward, left) = (dx * c + dy * s, -dx * s + dy * c);
-    if forward <= 1e-6 || dx.hypot(dy) > max_range_m {
-        return None;
-    }
-    let u = camera.cx - camera.fx * left / forward;
-    (0.0..=f64::from(camera.width)).contains(&u).then_some(u)
+    let (u, forward, range) = camera.column_of_point(camera_pose, p)?;
+    (forward > 1e-6 && range <= max_range_m && (0.0..=f64::from(camera.width)).contains(&u)).then_some(u)
 }
 
 /// The camera's pose in the map frame when the robot is at `pose`.
 fn camera_pose(model: &SensorModel, pose: &Pose2) -> Pose2 {
-    let d = &model.params().detection;
-    let [x, y] = pose.point_at(d.camera_offset());
-    Pose2::new(x, y, pose.theta + d.camera_yaw_rad)
+    let [x, y] = model.camera_position(pose);
+    Pose2::new(x, y, pose.theta + model.params().detection.camera_yaw_rad)
 }
 
 /// The pinhole of `camera` (CameraInfo's K and size), static at [`paths::IMAGE`].

@@ -490,14 +490,11 @@ fn verdict(e: &Explanation, frames: usize, model: &SensorModel, params: &Explain
     let class = |c: ClassId| model.classes().get(c.0).map_or("?", String::as_str);
     // A figure that is not there (no evidence at that frame) reads as "-".
     let num = |v: f64, d: usize| if v.is_finite() { format!("{v:.d$}") } else { "-".to_string() };
-    let mass_at = |frame: u64| {
-        e.rows.iter().find(|r| r.frame == frame).and_then(|r| r.evidence).map_or(f64::NAN, |ev| ev.support_mass)
-    };
+    let at = |frame: u64| e.rows.iter().find(|r| r.frame == frame).and_then(|r| r.evidence);
+    let mass_at = |frame: u64| at(frame).map_or(f64::NAN, |ev| ev.support_mass);
+    let nearest_at = |frame: u64| at(frame).map_or(f64::NAN, |ev| ev.nearest_particle_m);
     let mass_before = |frame: u64| {
         e.rows.iter().rev().filter(|r| r.frame < frame).find_map(|r| r.evidence).map_or(f64::NAN, |ev| ev.support_mass)
-    };
-    let nearest_at = |frame: u64| {
-        e.rows.iter().find(|r| r.frame == frame).and_then(|r| r.evidence).map_or(f64::NAN, |ev| ev.nearest_particle_m)
     };
     let m = &e.motion;
     let favour = if e.cumulative_nats >= 0.0 {
