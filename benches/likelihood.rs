@@ -29,6 +29,7 @@ fn instance(model: &SensorModel, rng: &mut StdRng, n: usize, m: usize) -> (Vec<L
                 class: ClassId(rng.random_range(0..2)),
                 position: [r * b.cos(), r * b.sin()],
                 yaw_rad: 0.0,
+                ..Default::default()
             }
         })
         .collect();

@@ -27,8 +27,8 @@
 //!
 //! let model = SensorModel::new(SensorModelParams::default())?; // the paper's constants
 //! let landmarks = [
-//!     Landmark { id: 0, class: ClassId(0), position: [4.0, 0.5], yaw_rad: 0.0 },
-//!     Landmark { id: 1, class: ClassId(1), position: [3.0, -2.0], yaw_rad: 0.0 },
+//!     Landmark { id: 0, class: ClassId(0), position: [4.0, 0.5], yaw_rad: 0.0, ..Default::default() },
+//!     Landmark { id: 1, class: ClassId(1), position: [3.0, -2.0], yaw_rad: 0.0, ..Default::default() },
 //! ];
 //! let frame = model.prepare(&[Detection { class: ClassId(0), score: 0.8, bearing_rad: 0.12 }])?;
 //! let mut scratch = Scratch::default();
@@ -46,6 +46,7 @@ pub mod choice;
 pub mod eval;
 pub mod filter;
 pub mod geometry;
+pub mod health;
 pub mod io;
 pub mod likelihood;
 pub mod map;

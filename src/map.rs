@@ -1,6 +1,8 @@
 //! The semantic map `Y = {y_1..y_N}` of `docs/model.md`: landmarks with
 //! a position (m, map frame), an orientation (rad) and a class. Only position
-//! and class enter the observation model (eq. (2)-(3)).
+//! and class enter the observation model (eq. (2)-(3)), and beyond the
+//! paper how sure the map is of each landmark (`LandmarkUncertainty`: a
+//! position covariance and an existence probability).
 //!
 //! Beyond the paper, a map may say where the robot can be (the mapped area):
 //! declared bounds and/or free-space polygons. The filter draws its global
@@ -9,8 +11,15 @@
 //! This module holds the in-memory types and their validation; reading map
 //! files belongs to `io`.
 
-pub use crate::model::Landmark;
 use crate::model::ModelError;
+pub use crate::model::{Landmark, LandmarkUncertainty};
+
+/// The uncertainty of a landmark whose map states none (a hand-made or
+/// surveyed map; `io::map`'s `UNSTATED`): its position's standard deviation
+/// per axis (m) and its existence probability, measured in
+/// `docs/inexact-maps.md`.
+pub const UNSTATED_POSITION_SD_M: f64 = 0.1;
+pub const UNSTATED_EXISTENCE: f64 = 0.98;
 
 /// A validated semantic map: class names and landmarks.
 #[derive(Clone, Debug, PartialEq)]
@@ -40,11 +49,27 @@ impl SemanticMap {
                     reason: "non-finite position or yaw".into(),
                 });
             }
+            if let Some(reason) = l.uncertainty.invalid() {
+                return Err(ModelError::InvalidLandmark { index, id: l.id, reason: reason.into() });
+            }
             if !ids.insert(l.id) {
                 return Err(ModelError::InvalidLandmark { index, id: l.id, reason: "duplicate id".into() });
             }
         }
         Ok(Self { classes, landmarks, declared_bounds: None, free_space: Vec::new() })
+    }
+
+    /// The same map with every landmark's uncertainty set to `u`
+    /// ([`LandmarkUncertainty::EXACT`]: the paper's exact map).
+    pub fn with_uncertainty(mut self, u: LandmarkUncertainty) -> Self {
+        self.landmarks.iter_mut().for_each(|l| l.uncertainty = u);
+        self
+    }
+
+    /// The same classes, bounds and free space with other landmarks (validated as by [`Self::new`]).
+    pub fn with_landmarks(&self, landmarks: Vec<Landmark>) -> Result<Self, ModelError> {
+        let map = Self::new(self.classes.clone(), landmarks)?;
+        Ok(Self { declared_bounds: self.declared_bounds, free_space: self.free_space.clone(), ..map })
     }
 
     /// Declares where the robot can be (global initialisation draws inside).
@@ -285,7 +310,7 @@ mod tests {
     use crate::model::ClassId;
 
     fn lm(id: u32, class: usize, x: f64, y: f64) -> Landmark {
-        Landmark { id, class: ClassId(class), position: [x, y], yaw_rad: 0.0 }
+        Landmark { id, class: ClassId(class), position: [x, y], yaw_rad: 0.0, ..Default::default() }
     }
 
     #[test]

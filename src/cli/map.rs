@@ -216,11 +216,8 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         area::swept_path(&frames.iter().map(|f| [f.pose.x, f.pose.y]).collect::<Vec<_>>(), r)
     });
     let map = result.to_map(model.classes(), Some(bounds), free_space).context("the built map")?;
-    let extras: Vec<LandmarkExtras> = result
-        .landmarks
-        .iter()
-        .map(|l| LandmarkExtras { covariance_m2: l.covariance_m2, detections: l.detections })
-        .collect();
+    let extras: Vec<LandmarkExtras> =
+        result.landmarks.iter().map(|l| LandmarkExtras { detections: l.detections }).collect();
     super::write_text(&args.output, &(map_to_json_with(&map, Some(&extras)) + "\n"))?;
     let score = match &truth {
         Some(t) => {

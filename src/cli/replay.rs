@@ -14,7 +14,8 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 
 use semloc::choice::Choice;
-use semloc::filter::{FilterParams, Init, Preset};
+use semloc::filter::{FilterParams, Init, Localization, Preset};
+use semloc::health::{Health, HealthParams, MapHealth};
 use semloc::io::config::{Config, ConfigFile};
 use semloc::io::faults::DetectionLimits;
 use semloc::io::mcap_file::McapFile;
@@ -24,6 +25,7 @@ use semloc::likelihood::LikelihoodMethod;
 use semloc::map::SemanticMap;
 use semloc::replay::input::Role;
 use semloc::replay::{Event, FrameRecord, Replay, ReplayParams, Start};
+use semloc::report::health::HealthReport;
 use semloc::report::{Extra, RunInfo, Summary, SummaryBuilder, TopicCounts};
 use semloc::viz::camera::{CameraLog, Images};
 use semloc::viz::{Scene, VizParams};
@@ -278,6 +280,11 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     let settings = job.settings;
     check_settings(settings)?;
     let map = semloc::io::map::read_map(job.map)?;
+    let map = if settings.map_exact || settings.filter == Preset::Reference {
+        map.with_uncertainty(semloc::map::LandmarkUncertainty::EXACT)
+    } else {
+        map
+    };
     // Roles are assigned after the configuration is known (it may name topics).
     let (config, config_source) =
         load_config(settings.config.as_deref(), &mut McapFile::open(job.recording)?, map.classes())?;
@@ -407,6 +414,8 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     let mut data = SummaryBuilder::default();
     let mut frames = Vec::new();
     let mut last_frame = (0u64, 0i64);
+    let mut health = MapHealth::new(replay.map(), HealthParams::default());
+    let mut verdicts = vec![Health::Unjudged; replay.map().landmarks().len()];
     let mut emit = |map: &SemanticMap,
                     frames: &mut Vec<FrameRecord>,
                     events: Vec<Event>,
@@ -418,6 +427,17 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
                 camera.log_frame(rec, &f, &model, map)?;
             }
             data.push(&f);
+            // The map is judged where the filter says it knows where it is.
+            if f.report.status == Localization::Converged {
+                health.observe(&model, map, (f.t_ns, &f.report.estimate.pose), &f.detections, &f.marginals);
+                let now: Vec<Health> = (0..verdicts.len()).map(|k| health.health(k)).collect();
+                if now != verdicts {
+                    verdicts = now;
+                    if let Some(rec) = &rec {
+                        semloc::viz::log_map_health(rec, f.frame, f.t_ns, map, &verdicts)?;
+                    }
+                }
+            }
             last_frame = (f.frame, f.t_ns);
             if let Some((e, _)) = f.error {
                 progress.set_message(format!("position error {e:.2} m"));
@@ -478,6 +498,8 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     emit(&map, &mut frames, events, &mut camera)?;
     progress.finish_and_clear();
 
+    let suspects = health.suspects(&model, &map).context("the map's health: unmapped objects")?;
+    let map_health = HealthReport::new(&health, &map, &suspects);
     let messages = TopicCounts::per_topic(&roles, &counts, &recording.skips().borrow());
     let summary = data.summary(
         run_info,
@@ -490,6 +512,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
             // (The reader leaves out the unknown classes: the replay sees none.)
             unknown_class_detections: recording.skips().borrow().unknown_classes.clone(),
             empty_camera_frames: counts.empty_camera_frames,
+            map_health,
             wall_time_s: started.elapsed().as_secs_f64(),
         },
     );
@@ -502,6 +525,9 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
                 t,
                 format!("{topic}: {} messages skipped ({})", c.skipped, c.skip_reason.as_deref().unwrap_or("")),
             )?;
+        }
+        for m in &summary.map_suspects {
+            semloc::viz::log_warning(rec, frame, t, format!("map suspect: {}", m.line()))?;
         }
         if late > 0 {
             semloc::viz::log_warning(
@@ -616,6 +642,7 @@ fn filter_name(s: &Settings) -> String {
         .chain(s.without.iter().map(|t| format!("without {}", t.name())))
         .chain(s.search_tempering.map(|b| format!("search tempered to the power {b}")))
         .chain(s.estimate.map(|e| format!("estimate {}", e.name())))
+        .chain((s.map_exact && s.filter != Preset::Reference).then(|| "map taken as exact".to_string()))
         .collect::<Vec<_>>()
         .join(", ")
 }

@@ -31,6 +31,10 @@ pub struct Settings {
     /// Switch techniques of the adaptive filter off: area, proposal, augmented, kld, check (comma-separated).
     #[arg(long, value_delimiter = ',', value_parser = super::choice::<Technique>())]
     pub without: Vec<Technique>,
+    /// Take the map as exact, as the paper does: ignore its landmarks' covariance_m2, existence and
+    /// landmark_defaults (docs/inexact-maps.md); --filter reference always does.
+    #[arg(long)]
+    pub map_exact: bool,
     /// Point estimate reported: cluster (the mean of the heaviest cluster) or mean (the weighted mean of all
     /// particles); default: the preset's (cluster, reference: mean).
     #[arg(long, value_parser = super::choice::<semloc::filter::PointEstimate>())]

@@ -81,6 +81,10 @@ pub struct Args {
     /// A map error FIRST,LAST,DX,DY: the map written (--map-output) has the objects detectable from the route over these camera frames DX,DY metres from where they are in the world
     #[arg(long, allow_hyphen_values = true)]
     pub shift_stretch: Option<String>,
+    /// Also write the map as a user has it: the written map (--map-output's) with the study's seeded errors
+    /// (semloc::sim::map_error: 0.2 m per axis, 10 % left out, 5 % phantoms, 3 % wrong class), seeded by --seed
+    #[arg(long)]
+    pub perturbed_map_output: Option<PathBuf>,
     /// Write a synthetic camera image (PNG, sensor_msgs/CompressedImage on /camera/image_raw/compressed) at every camera frame, and detection boxes the size of their objects
     #[arg(long)]
     pub images: bool,
@@ -221,7 +225,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         robot: config.robot,
         images: args.images.then(|| {
             let d = &model.params().detection;
-            semloc::sim::write::SyntheticImages {
+            semloc::sim::image::SyntheticImages {
                 camera_mount: (d.camera_x_m, d.camera_y_m, d.camera_yaw_rad),
                 max_range_m: d.max_range_m,
             }
@@ -269,6 +273,14 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     if let Some(p) = &args.map_output {
         std::fs::write(p, semloc::io::map::map_to_json(&map))
             .with_context(|| format!("{}: cannot write the map", p.display()))?;
+    }
+    if let Some(p) = &args.perturbed_map_output {
+        let error = semloc::sim::map_error::MapError::STUDY;
+        let (perturbed, _) = semloc::sim::map_error::perturb(&map, &error, args.seed)?;
+        // A user's map states nothing of its errors: the unstated defaults apply when it is read.
+        let perturbed = perturbed.with_uncertainty(semloc::io::map::UNSTATED.uncertainty());
+        std::fs::write(p, semloc::io::map::map_to_json(&perturbed))
+            .with_context(|| format!("{}: cannot write the perturbed map", p.display()))?;
     }
     let size = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
     writeln!(

@@ -81,11 +81,17 @@ mod tests {
     /// second class seen only from the left copy's side.
     fn world(breaker: bool) -> (SensorModel, SemanticMap) {
         let mut landmarks = vec![
-            Landmark { id: 0, class: ClassId(0), position: [4.0, 5.0], yaw_rad: 0.0 },
-            Landmark { id: 1, class: ClassId(0), position: [14.0, 5.0], yaw_rad: 0.0 },
+            Landmark { id: 0, class: ClassId(0), position: [4.0, 5.0], yaw_rad: 0.0, ..Default::default() },
+            Landmark { id: 1, class: ClassId(0), position: [14.0, 5.0], yaw_rad: 0.0, ..Default::default() },
         ];
         if breaker {
-            landmarks.push(Landmark { id: 2, class: ClassId(1), position: [3.0, 7.0], yaw_rad: 0.0 });
+            landmarks.push(Landmark {
+                id: 2,
+                class: ClassId(1),
+                position: [3.0, 7.0],
+                yaw_rad: 0.0,
+                ..Default::default()
+            });
         }
         let map = SemanticMap::new(vec!["door".into(), "chair".into()], landmarks)
             .unwrap()

@@ -115,7 +115,7 @@ mod tests {
     /// A 20 m x 10 m area with a door at (16, 5): a robot at (12, 5) facing
     /// east sees it 4 m ahead; its kidnap image (8, 5) facing west sees nothing.
     fn world() -> (SensorModel, SemanticMap) {
-        let door = Landmark { id: 0, class: ClassId(0), position: [16.0, 5.0], yaw_rad: 0.0 };
+        let door = Landmark { id: 0, class: ClassId(0), position: [16.0, 5.0], yaw_rad: 0.0, ..Default::default() };
         let map = SemanticMap::new(vec!["door".into(), "chair".into()], vec![door])
             .unwrap()
             .with_bounds([0.0, 0.0], [20.0, 10.0])

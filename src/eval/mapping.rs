@@ -5,8 +5,12 @@
 //! scenario's sensor model) and scored against the true map over the
 //! objects detected at least [`MIN_DETECTIONS`] times (`mapping::score`).
 //! Then a second run through the same world with fresh noise is filtered
-//! ([`REPLAY_FILTERS`], local and global start) with the built map and with
-//! the true one; and the world is changed ([`MOVED`] objects moved by 1-2 m,
+//! ([`REPLAY_FILTERS`], local and global start) with the built map, the
+//! true one and the true one perturbed (`sim::map_error::MapError::STUDY`),
+//! the true and the perturbed stating no uncertainty (a hand-made map's
+//! defaults, `map::UNSTATED_*`); the map's health (`crate::health`) of the
+//! default filter's local replays is scored against what is wrong with the
+//! map ([`HealthFigures`]); and the world is changed ([`MOVED`] objects moved by 1-2 m,
 //! [`REMOVED`] removed, among those seen often), simulated again and mapped
 //! with the true map as the prior: every change should be reported, and
 //! nothing else.
@@ -19,11 +23,18 @@ use serde::Serialize;
 use super::{Cell, Column, EvalError, Filter, filter_frames};
 use crate::calibrate::CalibrationFrame;
 use crate::filter::{Association, DEFAULT_PARTICLES, FilterParams, Init};
+use crate::filter::{Localization, ParticleFilter, StepReport};
+use crate::geometry::Pose2;
+use crate::health::{Health, HealthParams, MapHealth, SuspectKind};
+use crate::likelihood::{Scratch, set_association_marginals};
 use crate::map::{Landmark, SemanticMap};
 use crate::mapping::score::{MATCH_RADIUS_M, MapScore, detection_counts, score_map};
 use crate::mapping::{Change, MappingParams, MappingResult, area, build_map};
+use crate::model::PreparedDetections;
 use crate::model::SensorModel;
 use crate::replay::{GroundTruthTrack, Resolved};
+use crate::sim::SimFrame;
+use crate::sim::map_error::{MapError, Perturbation, perturb};
 use crate::sim::scenarios::{Scenario, scenario};
 use crate::sim::{SensorEvent, SimRun, simulate};
 
@@ -50,7 +61,9 @@ pub struct ReplayFigures {
     pub divergences: usize,
 }
 
-/// The second run through the world, filtered with each map.
+/// The second run through the world, filtered with each map: the true
+/// one, the one built from the first run, and the true one with
+/// [`MapError::STUDY`]'s errors (seeded by the seed).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ReplayPair {
     pub filter: &'static str,
@@ -58,6 +71,47 @@ pub struct ReplayPair {
     pub init: &'static str,
     pub true_map: ReplayFigures,
     pub built_map: ReplayFigures,
+    #[serde(default)]
+    pub perturbed_map: Option<ReplayFigures>,
+}
+
+/// An unmapped object reported within this of a left-out object of its class found it (m).
+pub const FOUND_RADIUS_M: f64 = 1.5;
+/// A landmark this far from its object has moved (m; the threshold) ...
+pub const MOVED_M: f64 = 0.5;
+/// ... and a `moved` flag on one closer than this is false (m).
+pub const NOT_MOVED_M: f64 = 0.25;
+
+/// What the map's health (`crate::health`) flagged in one replay (the
+/// default filter from a local start) against what is wrong with the map.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct HealthFigures {
+    /// Phantom landmarks; those judged (enough detections expected at the
+    /// estimates); those flagged missing.
+    pub phantoms: usize,
+    pub phantoms_judged: usize,
+    pub phantoms_flagged: usize,
+    /// Objects left out of the map; those the robot passed within range (at
+    /// least `HealthParams::min_expected` detections expected along the
+    /// true path); those reported unmapped (within [`FOUND_RADIUS_M`], same class).
+    pub left_out: usize,
+    pub left_out_passed: usize,
+    pub left_out_found: usize,
+    /// Landmarks more than [`MOVED_M`] from their object; those judged; those flagged moved.
+    pub moved: usize,
+    pub moved_judged: usize,
+    pub moved_flagged: usize,
+    /// Flags that are none of these: `missing` on a landmark whose object
+    /// is there, `moved` on one within [`NOT_MOVED_M`], `unmapped` with no
+    /// left-out object near.
+    pub false_flags: usize,
+}
+
+/// The map's health with the true map and with the perturbed one.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HealthPair {
+    pub true_map: HealthFigures,
+    pub perturbed_map: HealthFigures,
 }
 
 /// Change detection against the true map as the prior.
@@ -91,6 +145,8 @@ pub struct MappingSeed {
     /// what the recording allows without association uncertainty.
     pub known_association_errors_m: Vec<f64>,
     pub replays: Vec<ReplayPair>,
+    #[serde(default)]
+    pub health: Option<HealthPair>,
     pub change: Option<ChangeFigures>,
 }
 
@@ -107,10 +163,9 @@ pub struct Parts {
     pub filters: &'static [Filter],
 }
 
-/// The replays' filters by default: semloc's, semloc's without its
-/// detection-driven proposals (with a built map they draw poses that fit its
-/// errors: docs/mapping.md), and the plain reference of the paper.
-pub const REPLAY_FILTERS: [Filter; 3] = [Filter::Adaptive, Filter::NoProposal, Filter::Reference];
+/// The replays' filters by default: semloc's and the plain reference of
+/// the paper (which takes every map as exact, as the paper does).
+pub const REPLAY_FILTERS: [Filter; 2] = [Filter::Adaptive, Filter::Reference];
 
 /// The camera frames of a simulated recording as `semloc map` sees them:
 /// the detections paired with the recorded ground truth interpolated to
@@ -182,8 +237,14 @@ pub fn run_seed(name: &str, seed: u64, params: &MappingParams, parts: Parts) -> 
     let score = score_map(&built, sc.map.landmarks(), seen_often, MATCH_RADIUS_M);
     let known_association_errors_m = known_association_errors(&model, &run, &sc.map, &seen_often, params)?;
     let mut replays = Vec::new();
+    let mut health = None;
     if parts.replays {
         let map = built_map(&result, &model, &frames, parts.free_space_radius_m)?;
+        // The true and the perturbed map as a user has them: stating nothing of their errors.
+        let unstated = crate::io::map::UNSTATED.uncertainty();
+        let true_map = sc.map.clone().with_uncertainty(unstated);
+        let (perturbed, perturbation) = perturb(&sc.map, &MapError::STUDY, seed)?;
+        let perturbed = perturbed.with_uncertainty(unstated);
         let again = simulate_in(&sc, &model, &sc.map, parts.frames, seed + REPLAY_SEED_OFFSET)?;
         let sim_frames = again.frames(sc.sim.robot)?;
         let prepared = sim_frames.iter().map(|f| model.prepare(&f.detections)).collect::<Result<Vec<_>, _>>()?;
@@ -204,19 +265,60 @@ pub fn run_seed(name: &str, seed: u64, params: &MappingParams, parts: Parts) -> 
                         .params(particles)
                         .ok_or_else(|| EvalError::Cell(format!("{} runs no filter", filter.name())))?
                 };
-                let figures = |m: SemanticMap| -> Result<ReplayFigures, EvalError> {
-                    let r = filter_frames(&cell, model.clone(), m, start, &sim_frames, &prepared, filter_params)?;
-                    Ok(ReplayFigures {
+                // The map's health is judged with the default filter from a local start.
+                let judge = filter == Filter::Adaptive && init == Init::Local;
+                let figures = |m: &SemanticMap| -> Result<(ReplayFigures, Option<MapHealth>), EvalError> {
+                    // The plain reference takes the map as exact, as the paper does.
+                    let m = if filter == Filter::Reference {
+                        m.clone().with_uncertainty(crate::map::LandmarkUncertainty::EXACT)
+                    } else {
+                        m.clone()
+                    };
+                    let mut h = judge.then(|| (MapHealth::new(&m, HealthParams::default()), Scratch::default()));
+                    let mut observe = |f: &ParticleFilter, _: &SimFrame, z: &PreparedDetections, r: &StepReport| {
+                        let Some((h, scratch)) = h.as_mut().filter(|_| r.status == Localization::Converged) else {
+                            return;
+                        };
+                        let pose = &r.estimate.pose;
+                        let config = &f.params().likelihood;
+                        if let Ok(marginals) =
+                            set_association_marginals(f.model(), pose, f.map().landmarks(), z, config, scratch)
+                        {
+                            h.observe(f.model(), f.map(), (0, pose), z.detections(), &marginals);
+                        }
+                    };
+                    let r = filter_frames(
+                        &cell,
+                        model.clone(),
+                        m,
+                        start,
+                        &sim_frames,
+                        &prepared,
+                        filter_params,
+                        &mut observe,
+                    )?;
+                    let figures = ReplayFigures {
                         rmse_after_convergence_m: r.rmse_after_convergence_m,
                         converged_by_s: r.converged_by_s,
                         divergences: r.diverged_frames.len(),
-                    })
+                    };
+                    Ok((figures, h.map(|h| h.0)))
                 };
+                let (true_figures, true_health) = figures(&true_map)?;
+                let (perturbed_figures, perturbed_health) = figures(&perturbed)?;
+                if let (Some(t), Some(p)) = (true_health, perturbed_health) {
+                    let truth: Vec<Pose2> = sim_frames.iter().map(|f| f.truth).collect();
+                    health = Some(HealthPair {
+                        true_map: score_health(&model, &sc.map, &true_map, None, &t, &truth)?,
+                        perturbed_map: score_health(&model, &sc.map, &perturbed, Some(&perturbation), &p, &truth)?,
+                    });
+                }
                 replays.push(ReplayPair {
                     filter: filter.name(),
                     init: label,
-                    true_map: figures(sc.map.clone())?,
-                    built_map: figures(map.clone())?,
+                    true_map: true_figures,
+                    built_map: figures(&map)?.0,
+                    perturbed_map: Some(perturbed_figures),
                 });
             }
         }
@@ -233,8 +335,67 @@ pub fn run_seed(name: &str, seed: u64, params: &MappingParams, parts: Parts) -> 
         score,
         known_association_errors_m,
         replays,
+        health,
         change,
     })
+}
+
+/// [`HealthFigures`] of one replay with `map` (`world` perturbed as
+/// `perturbation` says; `None`: the true map, where every flag is false),
+/// `truth` the second run's true poses.
+fn score_health(
+    model: &SensorModel,
+    world: &SemanticMap,
+    map: &SemanticMap,
+    perturbation: Option<&Perturbation>,
+    health: &MapHealth,
+    truth: &[Pose2],
+) -> Result<HealthFigures, EvalError> {
+    let suspects = health.suspects(model, map)?;
+    let none = Perturbation::default();
+    let p = perturbation.unwrap_or(&none);
+    let object = |id: u32| world.landmarks().iter().find(|l| l.id == id);
+    let offset =
+        |l: &Landmark| object(l.id).map(|w| (l.position[0] - w.position[0]).hypot(l.position[1] - w.position[1]));
+    let judged = |k: usize| health.health(k) != Health::Unjudged;
+    let flagged = |kind: SuspectKind, id: u32| suspects.iter().any(|s| s.kind == kind && s.landmark == Some(id));
+    let mut f = HealthFigures::default();
+    for (k, l) in map.landmarks().iter().enumerate() {
+        if p.phantoms.contains(&l.id) {
+            f.phantoms += 1;
+            f.phantoms_judged += usize::from(judged(k));
+            f.phantoms_flagged += usize::from(flagged(SuspectKind::Missing, l.id));
+        } else if offset(l).is_some_and(|d| d > MOVED_M) {
+            f.moved += 1;
+            f.moved_judged += usize::from(judged(k));
+            f.moved_flagged += usize::from(flagged(SuspectKind::Moved, l.id));
+        }
+    }
+    let left_out: Vec<&Landmark> = p.left_out.iter().filter_map(|&id| object(id)).collect();
+    let near = |s: &crate::health::Suspect, w: &Landmark| {
+        s.class == w.class && (s.position[0] - w.position[0]).hypot(s.position[1] - w.position[1]) <= FOUND_RADIUS_M
+    };
+    let unmapped: Vec<&crate::health::Suspect> = suspects.iter().filter(|s| s.kind == SuspectKind::Unmapped).collect();
+    for w in &left_out {
+        f.left_out += 1;
+        let expected: f64 = truth.iter().map(|x| model.detection_probability(x, w)).sum();
+        if expected >= health.params.min_expected {
+            f.left_out_passed += 1;
+            f.left_out_found += usize::from(unmapped.iter().any(|s| near(s, w)));
+        }
+    }
+    for s in &suspects {
+        let id = s.landmark.unwrap_or(u32::MAX);
+        let wrong = match s.kind {
+            SuspectKind::Missing => !p.phantoms.contains(&id),
+            SuspectKind::Moved => {
+                map.landmarks().iter().find(|l| l.id == id).and_then(offset).is_none_or(|d| d < NOT_MOVED_M)
+            }
+            SuspectKind::Unmapped => !left_out.iter().any(|w| near(s, w)),
+        };
+        f.false_flags += usize::from(wrong);
+    }
+    Ok(f)
 }
 
 /// [`MappingSeed::known_association_errors_m`] of `run`'s recorded frames.
@@ -381,7 +542,7 @@ pub fn table_markdown(results: &[MappingSeed]) -> String {
         );
     }
     if results.iter().any(|r| !r.replays.is_empty()) {
-        t += "\n| scenario | filter | local RMSE after convergence, true map / built map (m) | ratio | global: converged within 60 s, true / built | global RMSE, true / built (m) | divergences, true / built |\n|---|---|---|---|---|---|---|\n";
+        t += "\n| scenario | filter | local RMSE after convergence, true / built / perturbed map (m) | ratios to the true map's | global: converged within 60 s, true / built / perturbed | global RMSE, true / built / perturbed (m) | divergences, true / built / perturbed |\n|---|---|---|---|---|---|---|\n";
         let mut filters: Vec<&str> = Vec::new();
         for p in results.iter().flat_map(|r| &r.replays) {
             if !filters.contains(&p.filter) {
@@ -390,13 +551,12 @@ pub fn table_markdown(results: &[MappingSeed]) -> String {
         }
         for name in &names {
             for filter in &filters {
-                let pick = |init: &str, built: bool| -> Vec<&ReplayFigures> {
+                let pick = |init: &str, map: usize| -> Vec<&ReplayFigures> {
                     of(results, name)
                         .flat_map(|r| {
-                            r.replays
-                                .iter()
-                                .filter(|p| p.init == init && p.filter == *filter)
-                                .map(move |p| if built { &p.built_map } else { &p.true_map })
+                            r.replays.iter().filter(|p| p.init == init && p.filter == *filter).filter_map(move |p| {
+                                [Some(&p.true_map), Some(&p.built_map), p.perturbed_map.as_ref()][map]
+                            })
                         })
                         .collect()
                 };
@@ -407,21 +567,44 @@ pub fn table_markdown(results: &[MappingSeed]) -> String {
                 let within =
                     |v: &[&ReplayFigures]| v.iter().filter(|f| f.converged_by_s.is_some_and(|s| s <= 60.0)).count();
                 let div = |v: &[&ReplayFigures]| v.iter().map(|f| f.divergences).sum::<usize>();
-                let (lt, lb, gt, gb) =
-                    (pick("local", false), pick("local", true), pick("global", false), pick("global", true));
+                let local: Vec<Vec<&ReplayFigures>> = (0..3).map(|m| pick("local", m)).collect();
+                let global: Vec<Vec<&ReplayFigures>> = (0..3).map(|m| pick("global", m)).collect();
+                let join = |f: &dyn Fn(usize) -> String| (0..3).map(f).collect::<Vec<_>>().join(" / ");
+                let ratio = |m: usize| rmse(&local[m]) / rmse(&local[0]);
                 t += &format!(
-                    "| {name} | {filter} | {:.3} / {:.3} | {:.2} | {}/{} / {}/{} | {:.3} / {:.3} | {} / {} |\n",
-                    rmse(&lt),
-                    rmse(&lb),
-                    rmse(&lb) / rmse(&lt),
-                    within(&gt),
-                    gt.len(),
-                    within(&gb),
-                    gb.len(),
-                    rmse(&gt),
-                    rmse(&gb),
-                    div(&lt) + div(&gt),
-                    div(&lb) + div(&gb),
+                    "| {name} | {filter} | {} | {:.2} / {:.2} | {} | {} | {} |\n",
+                    join(&|m| format!("{:.3}", rmse(&local[m]))),
+                    ratio(1),
+                    ratio(2),
+                    join(&|m| format!("{}/{}", within(&global[m]), global[m].len())),
+                    join(&|m| format!("{:.3}", rmse(&global[m]))),
+                    join(&|m| (div(&local[m]) + div(&global[m])).to_string()),
+                );
+            }
+        }
+    }
+    if results.iter().any(|r| r.health.is_some()) {
+        t += "\n| scenario | map | phantoms flagged missing: of those judged (all) | left-out objects found unmapped: of those passed (all) | landmarks moved > 0.5 m flagged: of those judged (all) | false flags per run |\n|---|---|---|---|---|---|\n";
+        for name in &names {
+            let h: Vec<&HealthPair> = of(results, name).filter_map(|r| r.health.as_ref()).collect();
+            for (label, pick) in [
+                ("true", (|p: &HealthPair| p.true_map.clone()) as fn(&HealthPair) -> HealthFigures),
+                ("perturbed", |p: &HealthPair| p.perturbed_map.clone()),
+            ] {
+                let f: Vec<HealthFigures> = h.iter().map(|p| pick(p)).collect();
+                let sum = |g: fn(&HealthFigures) -> usize| f.iter().map(g).sum::<usize>();
+                t += &format!(
+                    "| {name} | {label} | {} of {} ({}) | {} of {} ({}) | {} of {} ({}) | {:.2} |\n",
+                    sum(|x| x.phantoms_flagged),
+                    sum(|x| x.phantoms_judged),
+                    sum(|x| x.phantoms),
+                    sum(|x| x.left_out_found),
+                    sum(|x| x.left_out_passed),
+                    sum(|x| x.left_out),
+                    sum(|x| x.moved_flagged),
+                    sum(|x| x.moved_judged),
+                    sum(|x| x.moved),
+                    sum(|x| x.false_flags) as f64 / f.len().max(1) as f64,
                 );
             }
         }

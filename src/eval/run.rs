@@ -44,12 +44,13 @@ pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod
 pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -> Result<CellResult, EvalError> {
     let CellRun { sc, model, run, frames, prepared } = CellRun::new(cell, frames)?;
     let start = run.truth_at_frames.first().map_or(sc.start, |t| t.1);
-    filter_frames(cell, model, run.map, start, &frames, &prepared, params)
+    filter_frames(cell, model, run.map, start, &frames, &prepared, params, &mut |_, _, _, _| {})
 }
 
 /// Filters `frames` (their detections `prepared`) in `map` with `params`,
 /// from `cell`'s initialisation (a local start at `start`), and scores the
-/// estimates against the frames' true poses.
+/// estimates against the frames' true poses; `observe` sees the filter,
+/// each frame, its detections and the step's report.
 pub fn filter_frames(
     cell: &Cell,
     model: SensorModel,
@@ -58,6 +59,7 @@ pub fn filter_frames(
     frames: &[SimFrame],
     prepared: &[PreparedDetections],
     params: FilterParams,
+    observe: &mut dyn FnMut(&ParticleFilter, &SimFrame, &PreparedDetections, &crate::filter::StepReport),
 ) -> Result<CellResult, EvalError> {
     let init = match cell.column.init {
         Init::Global => Initialisation::Global,
@@ -70,6 +72,7 @@ pub fn filter_frames(
     for (k, (f, prepared)) in frames.iter().zip(prepared).enumerate() {
         let frame = k as u64 + 1;
         let report = filter.step(&f.motion, prepared)?;
+        observe(&filter, f, prepared, &report);
         track.push(f, &report.estimate.pose);
         if let Some(previous) = report.status_changed_from {
             if previous == Localization::Converged {

@@ -110,7 +110,7 @@ mod tests {
     fn draws_stay_inside_and_the_area_is_measured() {
         let map = SemanticMap::new(
             vec!["door".into()],
-            vec![Landmark { id: 0, class: ClassId(0), position: [5.0, 5.0], yaw_rad: 0.0 }],
+            vec![Landmark { id: 0, class: ClassId(0), position: [5.0, 5.0], yaw_rad: 0.0, ..Default::default() }],
         )
         .unwrap()
         // Two overlapping corridors: an L of 10 x 2 and 2 x 10 sharing a 2 x 2 corner (area 36).

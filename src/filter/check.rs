@@ -246,6 +246,7 @@ mod tests {
                 class: ClassId((k % 2) as usize),
                 position: [((k * 7) % 23) as f64 + 0.5, ((k * 11) % 19) as f64 + 0.5],
                 yaw_rad: 0.0,
+                ..Default::default()
             })
             .collect();
         (model.clone(), SemanticMap::new(model.classes().to_vec(), landmarks).unwrap())

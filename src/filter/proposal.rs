@@ -250,7 +250,13 @@ mod tests {
 
     fn world() -> (SensorModel, SemanticMap, LandmarkGrid, PreparedDetections) {
         let model = SensorModel::new(SensorModelParams::default()).unwrap();
-        let lm = |id: u32, c: usize, x: f64, y: f64| Landmark { id, class: ClassId(c), position: [x, y], yaw_rad: 0.0 };
+        let lm = |id: u32, c: usize, x: f64, y: f64| Landmark {
+            id,
+            class: ClassId(c),
+            position: [x, y],
+            yaw_rad: 0.0,
+            ..Default::default()
+        };
         let map = SemanticMap::new(
             model.classes().to_vec(),
             vec![lm(0, 0, 0.0, 0.0), lm(1, 1, 6.0, 1.0), lm(2, 0, 3.0, 8.0)],

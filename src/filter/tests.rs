@@ -9,8 +9,8 @@ fn small_filter(n: usize) -> ParticleFilter {
     let map = SemanticMap::new(
         model.classes().to_vec(),
         vec![
-            Landmark { id: 0, class: ClassId(0), position: [0.0, 0.0], yaw_rad: 0.0 },
-            Landmark { id: 1, class: ClassId(1), position: [10.0, 10.0], yaw_rad: 0.0 },
+            Landmark { id: 0, class: ClassId(0), position: [0.0, 0.0], yaw_rad: 0.0, ..Default::default() },
+            Landmark { id: 1, class: ClassId(1), position: [10.0, 10.0], yaw_rad: 0.0, ..Default::default() },
         ],
     )
     .unwrap();
@@ -100,8 +100,15 @@ fn non_finite_motion_is_rejected_and_leaves_the_filter_unchanged() {
 #[test]
 fn global_prior_of_collinear_landmarks_is_not_degenerate() {
     let model = SensorModel::new(SensorModelParams::default()).unwrap();
-    let doors: Vec<Landmark> =
-        (0..5).map(|k| Landmark { id: k, class: ClassId(0), position: [k as f64 * 4.0, 2.0], yaw_rad: 0.0 }).collect();
+    let doors: Vec<Landmark> = (0..5)
+        .map(|k| Landmark {
+            id: k,
+            class: ClassId(0),
+            position: [k as f64 * 4.0, 2.0],
+            yaw_rad: 0.0,
+            ..Default::default()
+        })
+        .collect();
     let map = SemanticMap::new(model.classes().to_vec(), doors).unwrap();
     let f = ParticleFilter::new(FilterParams::plain(1000), model, map, Initialisation::Global).unwrap();
     let (ymin, ymax) = f.poses().iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.y), b.max(p.y)));
@@ -157,6 +164,7 @@ fn one_frame_world() -> (SensorModel, SemanticMap, crate::model::PreparedDetecti
             class: ClassId((k % 2) as usize),
             position: [((k * 7) % 19) as f64 + 0.5, ((k * 11) % 17) as f64 + 1.5],
             yaw_rad: 0.0,
+            ..Default::default()
         })
         .collect();
     let map =

@@ -15,18 +15,49 @@
 //! metres) the robot is always inside one of: corridors and rooms. Global
 //! initialisation draws inside them, and particles outside the bounds or the
 //! free space get zero weight (the mapped-area prior).
-//! A landmark may also carry `covariance_m2` (`[[xx, xy], [xy, yy]]`, m^2)
-//! and `detections` (expected count), as `semloc map` writes them; readers
-//! ignore both. Unknown keys are rejected so that a typo (`"yaw_deg"`) is
-//! not silently ignored.
+//! How far the map is sure of a landmark (beyond the paper;
+//! `docs/inexact-maps.md`): a landmark may carry `covariance_m2` (`[[xx, xy], [xy,
+//! yy]]`, m^2, as `semloc map` writes it) and `existence` (the probability
+//! that the object is there, in (0, 1]). A landmark that gives neither takes
+//! the map's `"landmark_defaults": {"position_sd_m": S, "existence": P}`
+//! (`S` per axis), and a map that gives no defaults either (a hand-made map)
+//! takes [`UNSTATED`]. `replay --map-exact` ignores all of it (the paper's
+//! exact map). `detections` (expected count, written by `semloc map`) is
+//! read and ignored. Unknown keys are rejected so that a typo
+//! (`"yaw_deg"`) is not silently ignored.
 
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use super::InputError;
-use crate::map::{Landmark, SemanticMap};
+use crate::map::{Landmark, LandmarkUncertainty, SemanticMap};
 use crate::model::{ClassId, ModelError};
+
+/// The uncertainty of a landmark in a map that states none, neither for
+/// the landmark nor as `landmark_defaults` (a hand-made or surveyed map):
+/// `crate::map::UNSTATED_POSITION_SD_M` per axis and `UNSTATED_EXISTENCE`.
+pub const UNSTATED: LandmarkDefaults =
+    LandmarkDefaults { position_sd_m: crate::map::UNSTATED_POSITION_SD_M, existence: crate::map::UNSTATED_EXISTENCE };
+
+/// A map's `landmark_defaults`: the uncertainty of the landmarks that state none.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct LandmarkDefaults {
+    /// Standard deviation of the position per axis, m (0: exact).
+    pub position_sd_m: f64,
+    /// Probability that the object exists, in (0, 1].
+    pub existence: f64,
+}
+
+impl LandmarkDefaults {
+    /// The paper's exact map.
+    pub const EXACT: Self = Self { position_sd_m: 0.0, existence: 1.0 };
+
+    pub fn uncertainty(&self) -> LandmarkUncertainty {
+        LandmarkUncertainty::isotropic(self.position_sd_m, self.existence)
+    }
+}
 
 #[derive(Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -38,6 +69,8 @@ struct MapFile {
     bounds: Option<BoundsEntry>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     free_space: Vec<Vec<[f64; 2]>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    landmark_defaults: Option<LandmarkDefaults>,
     landmarks: Vec<LandmarkEntry>,
 }
 
@@ -57,19 +90,19 @@ struct LandmarkEntry {
     y: f64,
     #[serde(default)]
     yaw_rad: f64,
-    /// Written by `semloc map`, ignored by the readers.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     covariance_m2: Option<[[f64; 2]; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    existence: Option<f64>,
+    /// Written by `semloc map`, ignored by the readers.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     detections: Option<f64>,
 }
 
 /// What `semloc map` writes beside a landmark (optional in the format,
-/// ignored when a map is read): the position covariance (m^2) and the
-/// expected number of detections it explained.
+/// ignored when a map is read): the expected number of detections it explained.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LandmarkExtras {
-    pub covariance_m2: [[f64; 2]; 2],
     pub detections: f64,
 }
 
@@ -84,6 +117,24 @@ pub fn parse_map(text: &str, path: &Path) -> Result<SemanticMap, InputError> {
     let file: MapFile = serde_json::from_str(text)
         .map_err(|e| InputError::Parse { path: path.into(), message: format!("invalid map JSON: {e}") })?;
     let invalid = |field: String, source: ModelError| InputError::Invalid { path: path.into(), field, source };
+    let defaults = file.landmark_defaults.unwrap_or(UNSTATED);
+    let checks = [
+        ("position_sd_m", defaults.position_sd_m, defaults.position_sd_m >= 0.0, "a length >= 0 (metres)"),
+        (
+            "existence",
+            defaults.existence,
+            defaults.existence > 0.0 && defaults.existence <= 1.0,
+            "a probability in (0, 1]",
+        ),
+    ];
+    for (name, value, ok, expected) in checks {
+        if !(ok && value.is_finite()) {
+            return Err(invalid(
+                format!("landmark_defaults.{name}"),
+                ModelError::InvalidParameter { name, value, expected },
+            ));
+        }
+    }
     let mut landmarks = Vec::with_capacity(file.landmarks.len());
     for (k, l) in file.landmarks.iter().enumerate() {
         let class = file.classes.iter().position(|c| *c == l.class).ok_or_else(|| {
@@ -92,7 +143,18 @@ pub fn parse_map(text: &str, path: &Path) -> Result<SemanticMap, InputError> {
                 ModelError::UnknownClass { name: l.class.clone(), known: file.classes.clone() },
             )
         })?;
-        landmarks.push(Landmark { id: l.id, class: ClassId(class), position: [l.x, l.y], yaw_rad: l.yaw_rad });
+        let fallback = defaults.uncertainty();
+        let uncertainty = LandmarkUncertainty {
+            covariance_m2: l.covariance_m2.unwrap_or(fallback.covariance_m2),
+            existence: l.existence.unwrap_or(fallback.existence),
+        };
+        landmarks.push(Landmark {
+            id: l.id,
+            class: ClassId(class),
+            position: [l.x, l.y],
+            yaw_rad: l.yaw_rad,
+            uncertainty,
+        });
     }
     let field = |e: &ModelError| match e {
         ModelError::InvalidLandmark { index, .. } => format!("landmarks[{index}]"),
@@ -119,8 +181,16 @@ pub fn map_to_json(map: &SemanticMap) -> String {
 
 /// As [`map_to_json`], with `extras[k]` beside landmark `k` when given
 /// (rounded: covariances to 1e-6 m^2, detections to a tenth).
+///
+/// A map whose landmarks are all exact (a simulated world) says so with
+/// `landmark_defaults` of 0 m and 1; otherwise each landmark states what
+/// differs from [`UNSTATED`].
 pub fn map_to_json_with(map: &SemanticMap, extras: Option<&[LandmarkExtras]>) -> String {
+    let all_exact = map.landmarks().iter().all(|l| l.uncertainty == LandmarkUncertainty::EXACT);
+    let unstated = UNSTATED.uncertainty();
+    let round = |v: f64, unit: f64| (v / unit).round() * unit;
     let file = MapFile {
+        landmark_defaults: all_exact.then_some(LandmarkDefaults::EXACT),
         frame_id: Some("map".into()),
         classes: map.classes().to_vec(),
         bounds: map.declared_bounds().map(|(min, max)| BoundsEntry { min, max }),
@@ -131,14 +201,17 @@ pub fn map_to_json_with(map: &SemanticMap, extras: Option<&[LandmarkExtras]>) ->
             .enumerate()
             .map(|(k, l)| {
                 let extra = extras.and_then(|e| e.get(k));
-                let round = |v: f64, unit: f64| (v / unit).round() * unit;
+                let u = &l.uncertainty;
+                let stated = |differs: bool| !all_exact && differs;
                 LandmarkEntry {
                     id: l.id,
                     class: map.classes()[l.class.0].clone(),
                     x: l.position[0],
                     y: l.position[1],
                     yaw_rad: l.yaw_rad,
-                    covariance_m2: extra.map(|e| e.covariance_m2.map(|row| row.map(|v| round(v, 1e-6)))),
+                    covariance_m2: stated(u.covariance_m2 != unstated.covariance_m2)
+                        .then(|| u.covariance_m2.map(|row| row.map(|v| round(v, 1e-6)))),
+                    existence: stated(u.existence != unstated.existence).then_some(u.existence),
                     detections: extra.map(|e| round(e.detections, 0.1)),
                 }
             })
@@ -187,9 +260,45 @@ mod tests {
         assert_eq!(map.robot_bounds(), Some(([-1.0, -2.0], [30.0, 20.0])));
         let again = parse(&map_to_json(&map)).unwrap();
         assert_eq!(again, map);
-        let extras = [LandmarkExtras { covariance_m2: [[0.01, 0.002], [0.002, 0.04]], detections: 12.34 }];
+        let extras = [LandmarkExtras { detections: 12.34 }];
         let with = map_to_json_with(&map, Some(&extras));
-        assert!(with.contains("\"covariance_m2\"") && with.contains("12.3"), "{with}");
+        assert!(!with.contains("\"covariance_m2\"") && with.contains("12.3"), "{with}");
         assert_eq!(parse(&with).unwrap(), map);
+    }
+
+    #[test]
+    fn landmark_uncertainty_is_read_defaulted_and_written() {
+        let lm = |extra: &str| {
+            format!(
+                r#"{{"classes":["door"],{extra}"landmarks":[{{"id":1,"class":"door","x":1,"y":2}},{{"id":2,"class":"door","x":3,"y":2,"covariance_m2":[[0.04,0.01],[0.01,0.09]],"existence":0.5}}]}}"#
+            )
+        };
+        // A hand-made map: the unstated defaults; a stated landmark keeps its own.
+        let map = parse(&lm("")).unwrap();
+        assert_eq!(map.landmarks()[0].uncertainty, UNSTATED.uncertainty());
+        let stated = LandmarkUncertainty { covariance_m2: [[0.04, 0.01], [0.01, 0.09]], existence: 0.5 };
+        assert_eq!(map.landmarks()[1].uncertainty, stated);
+        assert_eq!(parse(&map_to_json(&map)).unwrap(), map);
+        // The map's own defaults.
+        let map = parse(&lm(r#""landmark_defaults":{"position_sd_m":0.3,"existence":0.8},"#)).unwrap();
+        assert_eq!(map.landmarks()[0].uncertainty, LandmarkUncertainty::isotropic(0.3, 0.8));
+        assert_eq!(parse(&map_to_json(&map)).unwrap(), map);
+        // An exact map says so and reads back exact.
+        let exact = parse(&lm(r#""landmark_defaults":{"position_sd_m":0,"existence":1},"#)).unwrap();
+        assert_eq!(exact.landmarks()[0].uncertainty, LandmarkUncertainty::EXACT);
+        let exact = SemanticMap::new(exact.classes().to_vec(), vec![exact.landmarks()[0].clone()]).unwrap();
+        assert!(map_to_json(&exact).contains("landmark_defaults"));
+        assert_eq!(parse(&map_to_json(&exact)).unwrap(), exact);
+        // Bad values name their field.
+        let e = parse(&lm(r#""landmark_defaults":{"position_sd_m":-1,"existence":1},"#)).unwrap_err();
+        assert!(e.contains("m.json: landmark_defaults.position_sd_m"), "{e}");
+        let e = parse(&lm(r#""landmark_defaults":{"position_sd_m":0,"existence":0},"#)).unwrap_err();
+        assert!(e.contains("landmark_defaults.existence"), "{e}");
+        let bad = lm("").replace("0.5}", "1.5}");
+        let e = parse(&bad).unwrap_err();
+        assert!(e.contains("landmarks[1]") && e.contains("existence"), "{e}");
+        let bad = lm("").replace("[0.01,0.09]", "[0.02,0.09]");
+        let e = parse(&bad).unwrap_err();
+        assert!(e.contains("landmarks[1]") && e.contains("symmetric"), "{e}");
     }
 }

@@ -365,6 +365,7 @@ fn model_instances_agree_across_methods() {
             class: ClassId(rng.random_range(0..2)),
             position: [rng.random_range(0.0..25.0), rng.random_range(0.0..25.0)],
             yaw_rad: 0.0,
+            ..Default::default()
         })
         .collect();
     let mut scratch = Scratch::default();

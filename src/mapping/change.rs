@@ -158,7 +158,7 @@ pub(super) fn finish(
                 .prior
                 .and_then(|(pid, _)| prior.and_then(|p| p.landmarks().iter().find(|l| l.id == pid)).map(|l| l.yaw_rad))
                 .unwrap_or(0.0);
-            Landmark { id, class: c.class, position: c.position, yaw_rad }
+            Landmark { id, class: c.class, position: c.position, yaw_rad, ..Default::default() }
         })
         .collect();
     let e = problem.e_step(&landmarks)?;

@@ -72,7 +72,7 @@ pub use em::{explained_detections, locate_known};
 
 use crate::calibrate::CalibrationFrame;
 use crate::likelihood::LikelihoodError;
-use crate::map::{Landmark, SemanticMap};
+use crate::map::{Landmark, LandmarkUncertainty, SemanticMap};
 use crate::model::{ClassId, ModelError, SensorModel};
 
 // What the tests (`use super::*`) name and this file does not.
@@ -327,7 +327,13 @@ fn as_landmarks(current: &[Current]) -> Vec<Landmark> {
     current
         .iter()
         .enumerate()
-        .map(|(k, c)| Landmark { id: k as u32, class: c.class, position: c.position, yaw_rad: 0.0 })
+        .map(|(k, c)| Landmark {
+            id: k as u32,
+            class: c.class,
+            position: c.position,
+            yaw_rad: 0.0,
+            ..Default::default()
+        })
         .collect()
 }
 
@@ -480,14 +486,24 @@ impl MappingResult {
         }
     }
 
-    /// The built map with `classes`, the area `bounds` and `free_space` (see [`area`]).
+    /// The built map with `classes`, the area `bounds` and `free_space` (see
+    /// [`area`]); each landmark with its covariance and the unstated
+    /// existence probability (`map::UNSTATED_EXISTENCE`: a built map has
+    /// spurious landmarks too).
     pub fn to_map(
         &self,
         classes: &[String],
         bounds: Option<([f64; 2], [f64; 2])>,
         free_space: Vec<Vec<[f64; 2]>>,
     ) -> Result<SemanticMap, ModelError> {
-        let map = SemanticMap::new(classes.to_vec(), self.landmarks.iter().map(|l| l.landmark.clone()).collect())?;
+        let landmarks = self.landmarks.iter().map(|l| Landmark {
+            uncertainty: LandmarkUncertainty {
+                covariance_m2: l.covariance_m2,
+                existence: crate::map::UNSTATED_EXISTENCE,
+            },
+            ..l.landmark.clone()
+        });
+        let map = SemanticMap::new(classes.to_vec(), landmarks.collect())?;
         let map = match bounds {
             Some((lo, hi)) => map.with_bounds(lo, hi)?,
             None => map,

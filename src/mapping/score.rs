@@ -100,7 +100,7 @@ mod tests {
     use crate::model::ClassId;
 
     fn lm(id: u32, class: usize, x: f64, y: f64) -> Landmark {
-        Landmark { id, class: ClassId(class), position: [x, y], yaw_rad: 0.0 }
+        Landmark { id, class: ClassId(class), position: [x, y], yaw_rad: 0.0, ..Default::default() }
     }
 
     #[test]

@@ -29,7 +29,13 @@ fn the_birth_score_is_the_single_object_likelihood_ratio_of_eq_8() {
     for t in 0..2 {
         for r in 0..grid.rows {
             for c in 0..grid.cols {
-                let y = [Landmark { id: 0, class: ClassId(t), position: grid.centre(r, c), yaw_rad: 0.0 }];
+                let y = [Landmark {
+                    id: 0,
+                    class: ClassId(t),
+                    position: grid.centre(r, c),
+                    yaw_rad: 0.0,
+                    ..Default::default()
+                }];
                 let mut ratio = 0.0;
                 for (f, p) in frames.iter().zip(&problem.prepared) {
                     let with =

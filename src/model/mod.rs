@@ -10,6 +10,12 @@
 //! values (`params`); [`SensorModel::new`] validates them once and precomputes constants.
 //! [`SensorModel::association_terms`] turns a pose, candidate landmarks and a
 //! detection set into the factors of eq. (8) (`terms`), which `crate::likelihood` sums.
+//!
+//! Beyond the paper, a landmark may be uncertain ([`LandmarkUncertainty`],
+//! `docs/inexact-maps.md`): its position covariance widens the
+//! bearing Gaussian of eq. (3) and its existence probability multiplies
+//! `p_d` of eq. (2). The sum over associations stays eq. (8); a map whose
+//! landmarks are all exact gives the paper's factors bit for bit.
 
 mod error;
 mod params;
@@ -31,11 +37,12 @@ pub use terms::{AssociationTerms, InView, PreparedDetections};
 use crate::geometry::{Pose2, cone_cos, wrap_angle};
 
 /// Index of a class in the model's (and the map's) class list.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct ClassId(pub usize);
 
 /// One map object `y_i` (the semantic map, `crate::map`, holds them).
-#[derive(Clone, Debug, PartialEq)]
+/// `Default` is an exact landmark of class 0 at the origin (for `..Default::default()`).
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Landmark {
     /// Identifier from the map file (unique within a map).
     pub id: u32,
@@ -45,6 +52,82 @@ pub struct Landmark {
     pub position: [f64; 2],
     /// Orientation in the map frame, radians (unused by the paper's model).
     pub yaw_rad: f64,
+    /// How far the map is sure of this landmark (beyond the paper; default: exact).
+    pub uncertainty: LandmarkUncertainty,
+}
+
+/// How far a map is sure of one landmark (beyond the paper). Exact, the
+/// default, is the paper's model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LandmarkUncertainty {
+    /// Covariance of the position, m^2, `[[xx, xy], [xy, yy]]` (symmetric,
+    /// positive semi-definite); zero: the position is exact. The bearing
+    /// variance of eq. (3) becomes `sigma_b^2 + s^2 / (r^2 + s^2)`, with
+    /// `s^2 = u^T C u` the variance across the line of sight (`u` its unit
+    /// normal) and `r` the range: `sigma_b^2 + s^2 / r^2` to first order,
+    /// bounded by `sigma_b^2 + 1` (`sin^2` of the angle `s` subtends) when
+    /// the landmark is near the camera.
+    pub covariance_m2: [[f64; 2]; 2],
+    /// Probability that the object is there at all, in (0, 1]; it
+    /// multiplies `p_d` of eq. (2) (and so its miss probability is `1 -
+    /// existence p_d`).
+    pub existence: f64,
+}
+
+impl LandmarkUncertainty {
+    /// The paper's landmark: an exact position that certainly exists.
+    pub const EXACT: Self = Self { covariance_m2: [[0.0; 2]; 2], existence: 1.0 };
+
+    /// A position known to `sd_m` (m, per axis, uncorrelated) with an
+    /// existence probability.
+    pub fn isotropic(sd_m: f64, existence: f64) -> Self {
+        let v = sd_m * sd_m;
+        Self { covariance_m2: [[v, 0.0], [0.0, v]], existence }
+    }
+
+    /// Whether the position is exact (a zero covariance).
+    pub fn exact_position(&self) -> bool {
+        self.covariance_m2 == [[0.0; 2]; 2]
+    }
+
+    /// Why these values are not a valid uncertainty, if they are not.
+    pub fn invalid(&self) -> Option<&'static str> {
+        let [[xx, xy], [yx, yy]] = self.covariance_m2;
+        if ![xx, xy, yx, yy, self.existence].iter().all(|v| v.is_finite()) {
+            Some("non-finite covariance_m2 or existence")
+        } else if xy != yx || xx < 0.0 || yy < 0.0 || xx * yy - xy * xy < -1e-9 * xx * yy {
+            Some("covariance_m2 is not symmetric positive semi-definite")
+        } else if !(self.existence > 0.0 && self.existence <= 1.0) {
+            Some("existence is not a probability in (0, 1]")
+        } else {
+            None
+        }
+    }
+
+    /// The variance of the position across the line of sight `(dx, dy)`
+    /// (`r2 = dx^2 + dy^2 > 0`), m^2.
+    #[inline]
+    pub fn across_sight_m2(&self, dx: f64, dy: f64, r2: f64) -> f64 {
+        let [[xx, xy], [_, yy]] = self.covariance_m2;
+        (xx * dy * dy - 2.0 * xy * dx * dy + yy * dx * dx) / r2
+    }
+}
+
+impl Default for LandmarkUncertainty {
+    fn default() -> Self {
+        Self::EXACT
+    }
+}
+
+/// The bearing Gaussian of eq. (3) for one landmark seen from one pose:
+/// `exp(-e^2 inv_two_var)` times `norm` relative to the exact landmark's
+/// normalisation `1 / (sqrt(2 pi) sigma_b)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BearingSpread {
+    /// `1 / (2 var)`, var the bearing variance (rad^2).
+    pub inv_two_var: f64,
+    /// `sigma_b / sqrt(var)`: 1 for an exact position.
+    pub norm: f64,
 }
 
 /// One detection `z = (c, s, b)`.
@@ -227,9 +310,39 @@ impl SensorModel {
         Some((r2.sqrt(), wrap_angle(dy.atan2(dx) - pose.theta - self.params.detection.camera_yaw_rad)))
     }
 
-    /// `p_d(y | x)`, eq. (2): `p_d0 exp(-r^2 / sigma_d^2)` inside the field of view, 0 outside.
+    /// `p_d(y | x)`, eq. (2): `p_d0 exp(-r^2 / sigma_d^2)` inside the field
+    /// of view, 0 outside, times the landmark's existence probability.
     pub fn detection_probability(&self, pose: &Pose2, landmark: &Landmark) -> f64 {
-        self.observe(pose, landmark.position).map_or(0.0, |(r, _)| self.pd_at_range_sq(r * r))
+        self.observe(pose, landmark.position)
+            .map_or(0.0, |(r, _)| self.pd_at_range_sq(r * r) * landmark.uncertainty.existence)
+    }
+
+    /// The bearing Gaussian of a landmark whose offset from the camera is
+    /// `(dx, dy)` (`r2 = dx^2 + dy^2`): its position covariance widens
+    /// eq. (3) ([`LandmarkUncertainty::covariance_m2`]); an exact position
+    /// (or a landmark at the camera) gives eq. (3) itself.
+    #[inline]
+    pub fn bearing_spread(&self, landmark: &Landmark, dx: f64, dy: f64, r2: f64) -> BearingSpread {
+        let u = &landmark.uncertainty;
+        if u.exact_position() || r2 <= 0.0 {
+            return BearingSpread { inv_two_var: self.inv_two_sigma_b_sq, norm: 1.0 };
+        }
+        let s2 = u.across_sight_m2(dx, dy, r2);
+        let sb2 = self.params.observation.sigma_bearing_rad.powi(2);
+        let var = sb2 + s2 / (r2 + s2);
+        BearingSpread { inv_two_var: 0.5 / var, norm: (sb2 / var).sqrt() }
+    }
+
+    /// The bearing standard deviation (rad) of a detection of `landmark`
+    /// seen from `pose` ([`Self::bearing_spread`]): `sigma_b` for an exact position.
+    pub fn bearing_sd_rad(&self, pose: &Pose2, landmark: &Landmark) -> f64 {
+        let sb = self.params.observation.sigma_bearing_rad;
+        if landmark.uncertainty.exact_position() {
+            return sb;
+        }
+        let [cx, cy] = self.camera_position(pose);
+        let (dx, dy) = (landmark.position[0] - cx, landmark.position[1] - cy);
+        sb / self.bearing_spread(landmark, dx, dy, dx * dx + dy * dy).norm
     }
 
     /// `p_d` of eq. (2) at range `r` (m) inside the field of view.
@@ -257,7 +370,8 @@ impl SensorModel {
     }
 
     /// `p_z(z | y, x)`, eq. (3), for an object in the field of view (0 outside).
-    /// The bearing term is a Gaussian in the wrapped difference `b - beta(x, y)`.
+    /// The bearing term is a Gaussian in the wrapped difference `b - beta(x, y)`,
+    /// widened by the landmark's position covariance ([`Self::bearing_spread`]).
     /// Class indices out of range give 0 (use [`Self::prepare`] to reject them).
     pub fn observation_likelihood(&self, pose: &Pose2, landmark: &Landmark, det: &Detection) -> f64 {
         let k = self.params.classes.len();
@@ -266,14 +380,15 @@ impl SensorModel {
         }
         match self.observe(pose, landmark.position) {
             None => 0.0,
-            Some((_, beta)) => self.class_score_term(det, landmark.class) * self.bearing_term(det.bearing_rad, beta),
+            Some((_, beta)) => {
+                let [cx, cy] = self.camera_position(pose);
+                let (dx, dy) = (landmark.position[0] - cx, landmark.position[1] - cy);
+                let spread = self.bearing_spread(landmark, dx, dy, dx * dx + dy * dy);
+                let e = wrap_angle(det.bearing_rad - beta);
+                self.class_score_term(det, landmark.class)
+                    * (self.bearing_norm * spread.norm * (-e * e * spread.inv_two_var).exp())
+            }
         }
-    }
-
-    #[inline]
-    fn bearing_term(&self, b: f64, beta: f64) -> f64 {
-        let e = wrap_angle(b - beta);
-        self.bearing_norm * (-e * e * self.inv_two_sigma_b_sq).exp()
     }
 
     /// Clutter spatial density `kappa(z) = 1 / (|C| |S| |B|)`, eq. (4).

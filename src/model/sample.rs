@@ -5,7 +5,10 @@
 //! noise of eq. (3) truncated to the field of view (every detection of an
 //! object in view is reported, so the detection probability is eq. (2)
 //! alone); false alarms are Poisson(`lambda`) with class, score and bearing
-//! uniform (eq. (4)). The set is shuffled: a set has no order.
+//! uniform (eq. (4)). The set is shuffled: a set has no order. An uncertain
+//! landmark (`LandmarkUncertainty`) is detected with its existence
+//! probability times `p_d` and with its widened bearing noise, as the
+//! filter's likelihood has it.
 //!
 //! [`sample_detections_mismatched`] draws what a real detector reports
 //! instead (beyond the paper, for `sim::realism`): objects have a width, so
@@ -148,7 +151,7 @@ pub fn sample_detections_sourced<'a, R: Rng>(
                 (r, 0.5 * (lo + hi), ((hi - lo) / half).min(1.0))
             }
         };
-        if rng.random::<f64>() >= model.pd_at_range_sq(r * r) * seen {
+        if rng.random::<f64>() >= model.pd_at_range_sq(r * r) * seen * l.uncertainty.existence {
             continue;
         }
         let column = p.observation.confusion.0.column(l.class.0);
@@ -164,10 +167,11 @@ pub fn sample_detections_sourced<'a, R: Rng>(
         // Bearing noise of eq. (3), truncated to the field of view B: every
         // detection of an object in view is reported (the detection
         // probability is eq. (2) alone, as the model assumes).
+        let sd = model.bearing_sd_rad(pose, l);
         let Some(m) = mismatch else {
             let b = loop {
                 let noise: f64 = rng.sample(StandardNormal);
-                let b = wrap_angle(beta + p.observation.sigma_bearing_rad * noise);
+                let b = wrap_angle(beta + sd * noise);
                 if b.abs() <= alpha {
                     break b;
                 }
@@ -187,7 +191,7 @@ pub fn sample_detections_sourced<'a, R: Rng>(
             None => sample_score(rng, c, l.class.0),
             Some(s) => beta_score(rng, if c == l.class.0 { s.matched } else { s.mismatched }),
         };
-        let b = noisy(rng, p.observation.sigma_bearing_rad, beta);
+        let b = noisy(rng, sd, beta);
         dets.push((Detection { class: ClassId(c), score: score(rng)?, bearing_rad: b }, Some(source)));
         if m.duplicate_probability > 0.0 && rng.random::<f64>() < m.duplicate_probability {
             let bearing_rad = noisy(rng, m.duplicate_bearing_sd_rad, b);
@@ -223,7 +227,7 @@ mod tests {
             ..SensorModelParams::default()
         })
         .unwrap();
-        (model, vec![Landmark { id: 0, class: ClassId(0), position: at, yaw_rad: 0.0 }])
+        (model, vec![Landmark { id: 0, class: ClassId(0), position: at, yaw_rad: 0.0, ..Default::default() }])
     }
 
     fn draws(
@@ -286,6 +290,22 @@ mod tests {
         assert!((rate - model.pd_at_range_sq(9.0)).abs() < 0.03, "{rate}");
         let mean = sets.iter().flatten().map(|d| d.bearing_rad).sum::<f64>() / sets.iter().flatten().count() as f64;
         assert!(mean.abs() < 0.01, "{mean}");
+    }
+
+    /// An uncertain landmark is detected at its existence times `p_d`, with
+    /// its widened bearing noise: what the likelihood assumes of it.
+    #[test]
+    fn an_uncertain_landmark_draws_as_the_likelihood_has_it() {
+        let (model, mut landmarks) = one_object([3.0, 0.0]);
+        landmarks[0].uncertainty = crate::model::LandmarkUncertainty::isotropic(0.3, 0.6);
+        let sets = draws(&model, &landmarks, None, 20_000);
+        let rate = sets.iter().filter(|d| !d.is_empty()).count() as f64 / sets.len() as f64;
+        assert!((rate - 0.6 * model.pd_at_range_sq(9.0)).abs() < 0.01, "{rate}");
+        let b: Vec<f64> = sets.iter().flatten().map(|d| d.bearing_rad).collect();
+        let sd = (b.iter().map(|x| x * x).sum::<f64>() / b.len() as f64).sqrt();
+        let expected = model.bearing_sd_rad(&Pose2::default(), &landmarks[0]);
+        assert!(expected > 1.2 * model.params().observation.sigma_bearing_rad);
+        assert!((sd / expected - 1.0).abs() < 0.03, "{sd} {expected}");
     }
 
     #[test]

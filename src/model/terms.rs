@@ -6,7 +6,7 @@
 //! `p_d p_z` ([`AssociationTerms`]), with the [`SensorModel`] methods that
 //! build them.
 
-use super::{ClassId, Detection, Landmark, ModelError, SensorModel};
+use super::{BearingSpread, ClassId, Detection, Landmark, ModelError, SensorModel};
 use crate::geometry::{Pose2, outside_cone, wrap_angle};
 
 impl SensorModel {
@@ -134,9 +134,9 @@ impl SensorModel {
                 continue;
             }
             let Some((r, beta)) = self.observe(pose, l.position) else { continue };
-            let pd = self.pd_at_range_sq(r * r);
+            let pd = self.pd_at_range_sq(r * r) * l.uncertainty.existence;
             if pd > 0.0 {
-                f(InView { index, class: l.class, pd, beta })?;
+                f(InView { index, class: l.class, pd, beta, spread: self.bearing_spread(l, dx, dy, r2) })?;
             }
         }
         Ok(())
@@ -177,7 +177,7 @@ impl SensorModel {
         for (j, d) in frame.detections.iter().enumerate() {
             let e = wrap_angle(d.bearing_rad - v.beta);
             let cs = frame.class_score[j * frame.classes + v.class.0];
-            out.weight.push(v.pd * cs * (-e * e * self.inv_two_sigma_b_sq).exp());
+            out.weight.push(v.pd * cs * v.spread.norm * (-e * e * v.spread.inv_two_var).exp());
         }
         Ok(())
     }
@@ -191,10 +191,12 @@ pub struct InView {
     pub index: usize,
     /// The object's class (the map's).
     pub class: ClassId,
-    /// `p_d(y | x)`, eq. (2), positive.
+    /// `p_d(y | x)`, eq. (2), positive (times the landmark's existence probability).
     pub pd: f64,
     /// Bearing in the sensor frame (rad).
     pub beta: f64,
+    /// The bearing Gaussian of eq. (3), widened by the landmark's position covariance.
+    pub spread: BearingSpread,
 }
 
 /// A detection set checked by [`SensorModel::prepare`], with its

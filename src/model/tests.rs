@@ -11,7 +11,7 @@ fn model() -> SensorModel {
 }
 
 fn landmark(class: usize, x: f64, y: f64) -> Landmark {
-    Landmark { id: 0, class: ClassId(class), position: [x, y], yaw_rad: 0.0 }
+    Landmark { id: 0, class: ClassId(class), position: [x, y], yaw_rad: 0.0, ..Default::default() }
 }
 
 #[test]
@@ -216,4 +216,65 @@ fn terms_from_the_objects_in_view_are_the_association_terms() {
     ] {
         assert!(matches!(r, Err(ModelError::InvalidPose { .. })), "{r:?}");
     }
+}
+
+/// An uncertain landmark (beyond the paper): its covariance across the line
+/// of sight widens the bearing Gaussian to `sigma_b^2 + s^2 / (r^2 + s^2)`,
+/// still normalised over the bearing; its existence multiplies `p_d`; a
+/// zero covariance and existence 1 give the paper's factors bit for bit.
+#[test]
+fn an_uncertain_landmark_widens_eq3_and_scales_eq2() {
+    let m = model();
+    let pose = Pose2::new(0.5, -0.5, 0.3);
+    let exact = landmark(0, 4.0, 1.0);
+    // Along x: the line of sight from (0.5, -0.5) to (4, 1) is mostly along x,
+    // so an x-only variance barely widens the bearing and a y-only one does.
+    let with = |cov: [[f64; 2]; 2], existence: f64| Landmark {
+        uncertainty: LandmarkUncertainty { covariance_m2: cov, existence },
+        ..exact.clone()
+    };
+    let det = Detection { class: ClassId(0), score: 0.7, bearing_rad: 0.05 };
+    let frame = m.prepare(&[det]).unwrap();
+    let terms = |l: &Landmark| {
+        let mut t = AssociationTerms::default();
+        m.association_terms(&pose, std::slice::from_ref(l), &frame, &mut t).unwrap();
+        t
+    };
+    // Exact: identical to the paper's factors.
+    let same = with([[0.0; 2]; 2], 1.0);
+    assert_eq!(terms(&same), terms(&exact));
+    // By hand.
+    let cov = [[0.01, 0.004], [0.004, 0.09]];
+    let l = with(cov, 0.8);
+    let (dx, dy) = (4.0 - 0.5, 1.0 + 0.5);
+    let r2: f64 = dx * dx + dy * dy;
+    let s2 = (cov[0][0] * dy * dy - 2.0 * cov[0][1] * dx * dy + cov[1][1] * dx * dx) / r2;
+    let sb = m.params().observation.sigma_bearing_rad;
+    let var = sb * sb + s2 / (r2 + s2);
+    let (_, beta) = m.observe(&pose, l.position).unwrap();
+    let pd = 0.8 * m.params().detection.p_d0 * (-r2 / m.params().detection.sigma_d_m.powi(2)).exp();
+    let e = det.bearing_rad - beta;
+    let pz = m.class_score_term(&det, ClassId(0)) * (-e * e / (2.0 * var)).exp() / (2.0 * PI * var).sqrt();
+    let t = terms(&l);
+    assert!((t.detection_prob[0] - pd).abs() < 1e-15, "{} {pd}", t.detection_prob[0]);
+    assert!((t.miss[0] - (1.0 - pd)).abs() < 1e-15);
+    assert!((t.w(0, 0) - pd * pz).abs() <= 1e-12 * pd * pz, "{} {}", t.w(0, 0), pd * pz);
+    assert!((m.detection_probability(&pose, &l) - pd).abs() < 1e-15);
+    assert!((m.observation_likelihood(&pose, &l, &det) - pz).abs() <= 1e-12 * pz);
+    assert!((m.bearing_sd_rad(&pose, &l) - var.sqrt()).abs() < 1e-15);
+    // Still a density over the bearing (the view is wide enough that the tails do not matter).
+    let n = 20_000;
+    let (lo, hi) = (beta - 1.0, beta + 1.0);
+    let integral: f64 = (0..n)
+        .map(|k| {
+            let b = lo + (k as f64 + 0.5) * (hi - lo) / n as f64;
+            m.observation_likelihood(&pose, &l, &Detection { bearing_rad: b, ..det })
+        })
+        .sum::<f64>()
+        * (hi - lo)
+        / n as f64;
+    assert!((integral / m.class_score_term(&det, ClassId(0)) - 1.0).abs() < 1e-6, "{integral}");
+    // Near the camera the widening stays below 1 rad^2.
+    let close = Landmark { position: [0.55, -0.45], ..with([[4.0, 0.0], [0.0, 4.0]], 1.0) };
+    assert!(m.bearing_sd_rad(&pose, &close) < (sb * sb + 1.0).sqrt());
 }

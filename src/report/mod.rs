@@ -5,6 +5,7 @@
 //! `replay::FrameRecord` at a time.
 
 pub mod divergence;
+pub mod health;
 pub mod plot;
 
 use std::collections::BTreeMap;
@@ -217,6 +218,12 @@ pub struct Summary {
     /// Frames of the camera clock no detection message came for (they saw nothing).
     #[serde(skip_serializing_if = "is_zero")]
     pub empty_camera_frames: u64,
+    /// Landmarks the map's health judged (enough detections expected at the estimate while converged).
+    pub map_landmarks_judged: usize,
+    /// Where the map looks wrong (`crate::health`): landmarks missing or moved, unmapped objects.
+    pub map_suspects: Vec<health::MapSuspect>,
+    /// The evidence of every landmark seen, map order.
+    pub map_landmarks: Vec<health::LandmarkEvidence>,
     /// Wall time of the whole replay, s (a timing field: differs run to run).
     pub wall_time_s: f64,
 }
@@ -336,10 +343,16 @@ impl SummaryBuilder {
             late_messages: extra.late_messages,
             unknown_class_detections: extra.unknown_class_detections,
             empty_camera_frames: extra.empty_camera_frames,
+            map_landmarks_judged: extra.map_health.judged,
+            map_suspects: extra.map_health.suspects,
+            map_landmarks: extra.map_health.landmarks,
             wall_time_s: extra.wall_time_s,
         }
     }
 }
+
+/// Suspects printed at most (the JSON has them all).
+const MAX_SUSPECT_LINES: usize = 12;
 
 /// Counts from outside the frames.
 #[derive(Clone, Debug, Default)]
@@ -350,6 +363,7 @@ pub struct Extra {
     pub unknown_class_detections: BTreeMap<String, u64>,
     /// Frames of the camera clock that no detection message came for (they saw nothing).
     pub empty_camera_frames: u64,
+    pub map_health: health::HealthReport,
     pub wall_time_s: f64,
 }
 
@@ -385,6 +399,21 @@ impl Summary {
         }
         for d in self.divergences.iter().chain(&self.explanations) {
             let _ = writeln!(s, "    {}", d.headline());
+        }
+        let _ = writeln!(
+            s,
+            "  map health: {} landmarks judged, {}",
+            self.map_landmarks_judged,
+            match self.map_suspects.len() {
+                0 => "no suspects".to_string(),
+                n => format!("{n} suspect{}", if n > 1 { "s" } else { "" }),
+            }
+        );
+        for m in self.map_suspects.iter().take(MAX_SUSPECT_LINES) {
+            let _ = writeln!(s, "    {}", m.line());
+        }
+        if self.map_suspects.len() > MAX_SUSPECT_LINES {
+            let _ = writeln!(s, "    ... and {} more in the JSON summary", self.map_suspects.len() - MAX_SUSPECT_LINES);
         }
         let lost: Vec<String> = self.self_lost_frames.iter().map(u64::to_string).collect();
         let _ = writeln!(

@@ -25,6 +25,13 @@ fn size_of(class: usize) -> [f64; 2] {
     OBJECT_SIZE_M[class.min(1)]
 }
 
+/// How the synthetic images are drawn: from the camera's mount `(x_m, y_m, yaw_rad)` on the robot, up to a range.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SyntheticImages {
+    pub camera_mount: (f64, f64, f64),
+    pub max_range_m: f64,
+}
+
 /// A box in the image: `[centre u, centre v, width, height]` (pixels).
 pub type PixelBox = [f64; 4];
 
@@ -100,7 +107,7 @@ pub fn frame(
     run: &super::SimRun,
     k: usize,
     camera: &Camera,
-    images: super::write::SyntheticImages,
+    images: SyntheticImages,
 ) -> Option<(Vec<u8>, Vec<Option<PixelBox>>)> {
     let (_, truth) = run.truth_at_frames.get(k)?;
     let (x, y, yaw) = images.camera_mount;
@@ -134,7 +141,7 @@ mod tests {
         assert!(object_box(&camera, &pose, [-2.0, 0.0], 0, 10.0).is_none());
         let map = SemanticMap::new(
             vec!["door".into(), "chair".into()],
-            vec![Landmark { id: 0, class: ClassId(0), position: [3.0, 0.5], yaw_rad: 0.0 }],
+            vec![Landmark { id: 0, class: ClassId(0), position: [3.0, 0.5], yaw_rad: 0.0, ..Default::default() }],
         )
         .unwrap();
         let png = render_png(&camera, &pose, &map, 10.0);

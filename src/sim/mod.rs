@@ -9,6 +9,7 @@
 //! objects; Fig. 4: 45 objects, 2 classes, clutter 2.
 
 pub mod image;
+pub mod map_error;
 pub mod realism;
 pub mod scenarios;
 pub mod write;
@@ -218,6 +219,7 @@ pub fn random_map(classes: &[String], count: usize, size_m: f64, seed: u64) -> R
             class: ClassId(rng.random_range(0..classes.len())),
             position: [rng.random_range(0.0..size_m), rng.random_range(0.0..size_m)],
             yaw_rad: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            ..Default::default()
         })
         .collect();
     SemanticMap::new(classes.to_vec(), landmarks)
@@ -410,9 +412,11 @@ mod tests {
     fn detections_follow_the_model_statistics() {
         let model = SensorModel::new(SensorModelParams::default()).unwrap();
         let classes = model.classes().to_vec();
-        let map =
-            SemanticMap::new(classes, vec![Landmark { id: 0, class: ClassId(0), position: [3.0, 0.0], yaw_rad: 0.0 }])
-                .unwrap();
+        let map = SemanticMap::new(
+            classes,
+            vec![Landmark { id: 0, class: ClassId(0), position: [3.0, 0.0], yaw_rad: 0.0, ..Default::default() }],
+        )
+        .unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let pose = Pose2::default();
         let trials = 20_000;

@@ -98,6 +98,7 @@ fn office_map(seed: u64) -> Result<SemanticMap, crate::model::ModelError> {
                         class: ClassId(0),
                         position: p,
                         yaw_rad: yaw,
+                        ..Default::default()
                     });
                 }
                 s += rng.random_range(3.0..9.0);
@@ -113,6 +114,7 @@ fn office_map(seed: u64) -> Result<SemanticMap, crate::model::ModelError> {
                 class: ClassId(1),
                 position: p,
                 yaw_rad: rng.random_range(-3.1..3.1),
+                ..Default::default()
             });
         }
     }
@@ -278,14 +280,7 @@ pub fn edit_stretch(
             if poses.iter().any(|p| model.detection_probability(p, l) > 0.0) { edit(l) } else { Some(l.clone()) }
         })
         .collect();
-    let mut m = SemanticMap::new(map.classes().to_vec(), landmarks)?;
-    if let Some((lo, hi)) = map.declared_bounds() {
-        m = m.with_bounds(lo, hi)?;
-    }
-    if !map.free_space().is_empty() {
-        m = m.with_free_space(map.free_space().to_vec())?;
-    }
-    Ok(m)
+    Ok(map.with_landmarks(landmarks)?)
 }
 
 /// Every scenario also exists with [`super::Realism::REALISTIC`] as
@@ -353,12 +348,14 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, SimError> {
                     class: ClassId(0),
                     position: [x, HALLWAY_WALLS_M[0]],
                     yaw_rad: std::f64::consts::FRAC_PI_2,
+                    ..Default::default()
                 });
                 landmarks.push(Landmark {
                     id: landmarks.len() as u32,
                     class: ClassId(0),
                     position: [x + 2.5, HALLWAY_WALLS_M[1]],
                     yaw_rad: -std::f64::consts::FRAC_PI_2,
+                    ..Default::default()
                 });
             }
             for _ in 0..10 {
@@ -369,6 +366,7 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, SimError> {
                     class: ClassId(1),
                     position: p,
                     yaw_rad: rng.random_range(-3.1..3.1),
+                    ..Default::default()
                 });
             }
             let mut sensor = sensor;
@@ -404,6 +402,7 @@ pub fn scenario(name: &str, seed: u64) -> Result<Scenario, SimError> {
                     class: ClassId(k % 2),
                     position: *p,
                     yaw_rad: 0.0,
+                    ..Default::default()
                 });
             }
             Scenario {

@@ -139,14 +139,7 @@ pub struct WriteOptions {
     /// The robot whose odometry goes on `/tf` (its wheel geometry).
     pub robot: DiffDriveParams,
     /// Synthetic camera images at every camera frame (`sim::image`), and boxes to match.
-    pub images: Option<SyntheticImages>,
-}
-
-/// How the synthetic images are drawn: from the camera's mount `(x_m, y_m, yaw_rad)` on the robot, up to a range.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SyntheticImages {
-    pub camera_mount: (f64, f64, f64),
-    pub max_range_m: f64,
+    pub images: Option<super::image::SyntheticImages>,
 }
 
 /// The topic of the synthetic images (image_transport's compressed twin of `/camera/image_raw`).

@@ -27,6 +27,12 @@ pub mod paths {
     pub const LANDMARKS: &str = "world/map/landmarks";
     /// The map's declared bounds and free-space polygons (only when it declares them).
     pub const MAPPED_AREA: &str = "world/map/area";
+    /// The landmarks judged so far by the map's health (`crate::health`), a
+    /// ring each: green healthy, red missing, amber moved (labelled with the
+    /// offset), logged at the frames where a verdict changes.
+    pub const MAP_HEALTH: &str = "world/map/health";
+    /// Where the moved landmarks' objects are thought to be: an arrow from each.
+    pub const MAP_HEALTH_OFFSETS: &str = "world/map/health/offsets";
     pub const PARTICLES: &str = "world/particles";
     pub const PARTICLE_HEADINGS: &str = "world/particles/heading";
     pub const ESTIMATE: &str = "world/estimate";
@@ -69,9 +75,10 @@ pub mod paths {
     pub const EXPLANATIONS: &str = "explanations";
 
     /// Every contract path with the Rerun archetype logged there.
-    pub const CONTRACT: [(&str, &str); 36] = [
+    pub const CONTRACT: [(&str, &str); 37] = [
         (LANDMARKS, "Points2D"),
         (MAPPED_AREA, "LineStrips2D"),
+        (MAP_HEALTH, "Points2D"),
         (PARTICLES, "Points2D"),
         (PARTICLE_HEADINGS, "Arrows2D"),
         (ESTIMATE, "Arrows2D"),
@@ -280,6 +287,57 @@ pub fn log_map(rec: &RecordingStream, map: &SemanticMap) -> RecordingStreamResul
     rec.log_static(
         paths::MAPPED_AREA,
         &LineStrips2D::new(outlines).with_colors([color(AREA_COLOR)]).with_radii([0.03f32]),
+    )
+}
+
+/// The map's health at `frame` (`verdicts[k]` for landmark `k`): a ring
+/// around each judged landmark coloured by its verdict, and an arrow from
+/// each moved one to where its object is thought to be (cleared when none).
+pub fn log_map_health(
+    rec: &RecordingStream,
+    frame: u64,
+    t_ns: i64,
+    map: &SemanticMap,
+    verdicts: &[crate::health::Health],
+) -> RecordingStreamResult<()> {
+    use crate::health::Health;
+    set_time(rec, frame, t_ns);
+    let judged: Vec<(&crate::map::Landmark, &Health)> =
+        map.landmarks().iter().zip(verdicts).filter(|(_, h)| **h != Health::Unjudged).collect();
+    let rgb = |h: &Health| match h {
+        Health::Missing => [214, 39, 40, 255],
+        Health::Moved { .. } => [255, 187, 0, 255],
+        _ => [44, 160, 44, 255],
+    };
+    let label = |l: &crate::map::Landmark, h: &Health| match h {
+        Health::Moved { offset_m: d } => {
+            format!("{} #{}: moved ({:.2}, {:.2}) m", map.classes()[l.class.0], l.id, d[0], d[1])
+        }
+        _ => format!("{} #{}: {}", map.classes()[l.class.0], l.id, h.name()),
+    };
+    rec.log(
+        paths::MAP_HEALTH,
+        &Points2D::new(judged.iter().map(|(l, _)| [l.position[0] as f32, l.position[1] as f32]))
+            .with_colors(judged.iter().map(|(_, h)| color(rgb(h))))
+            .with_labels(judged.iter().map(|(l, h)| label(l, h)))
+            .with_radii([0.4f32])
+            .with_show_labels(false),
+    )?;
+    let moved: Vec<([f32; 2], [f32; 2])> = judged
+        .iter()
+        .filter_map(|(l, h)| match h {
+            Health::Moved { offset_m: d } => {
+                Some(([l.position[0] as f32, l.position[1] as f32], [d[0] as f32, d[1] as f32]))
+            }
+            _ => None,
+        })
+        .collect();
+    rec.log(
+        paths::MAP_HEALTH_OFFSETS,
+        &Arrows2D::from_vectors(moved.iter().map(|m| m.1))
+            .with_origins(moved.iter().map(|m| m.0))
+            .with_colors([color([255, 187, 0, 255])])
+            .with_radii([0.04f32]),
     )
 }
 

@@ -82,24 +82,11 @@ fn maps_the_hallway_and_localizes_with_the_map() {
             .all(|l| l["covariance_m2"][0][0].as_f64().unwrap() > 0.0 && l["detections"].as_f64().unwrap() >= 3.0)
     );
     assert!(m["bounds"]["min"][0].as_f64().unwrap() < -5.0 && !m["free_space"].as_array().unwrap().is_empty());
-    // Replayed with the built map it localizes about as well as with the true
-    // one, by the default without its detection-driven proposals (with them,
-    // a frame that fits an alias of the built map better draws the estimate
-    // away: docs/mapping.md, "Replaying with a built map").
+    // Replayed with the built map (its covariances read from the file) the
+    // default filter localizes about as well as with the true one.
     let (with_built, with_true) = (d.join("replay-built.json"), d.join("replay-true.json"));
     for (m, out) in [(&map, &with_built), (&PathBuf::from("maps/hallway.json"), &with_true)] {
-        run_ok(&[
-            "replay",
-            "recordings/hallway.mcap",
-            "--map",
-            s(m),
-            "--without",
-            "proposal",
-            "--no-rrd",
-            "--quiet",
-            "--summary",
-            s(out),
-        ]);
+        run_ok(&["replay", "recordings/hallway.mcap", "--map", s(m), "--no-rrd", "--quiet", "--summary", s(out)]);
     }
     let (built, truth) =
         (rmse_after_convergence(&read_json(&with_built)), rmse_after_convergence(&read_json(&with_true)));
@@ -116,6 +103,104 @@ fn maps_the_hallway_and_localizes_with_the_map() {
         assert!(listing.contains(path), "{path} missing from the .rrd");
     }
     assert!(std::fs::metadata(&plot).unwrap().len() > 20_000);
+}
+
+/// The ids of a map file's landmarks with their positions and classes.
+fn landmarks_of(map: &serde_json::Value) -> Vec<(u64, String, [f64; 2])> {
+    map["landmarks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| {
+            let f = |k: &str| l[k].as_f64().unwrap();
+            (l["id"].as_u64().unwrap(), l["class"].as_str().unwrap().to_string(), [f("x"), f("y")])
+        })
+        .collect()
+}
+
+/// A realistic recording replayed with the map as a user has it (the
+/// simulator's `--perturbed-map-output`: landmarks 0.2 m off per axis,
+/// objects left out, phantoms, a wrong class; no uncertainty stated) and
+/// with the true map stated as nothing (a hand-made map): the map's health
+/// flags phantoms as missing and left-out objects as unmapped where they
+/// are, raises at most one false flag with the true map, and writes its
+/// verdicts to the `.rrd`; `--map-exact` takes the map as the paper does.
+#[test]
+fn a_perturbed_map_is_flagged_where_it_is_wrong() {
+    let d = dir("perturbed");
+    let (rec, world, perturbed) = (d.join("run.mcap"), d.join("world.json"), d.join("perturbed.json"));
+    run_ok(&[
+        "simulate",
+        "--scenario",
+        "hallway-realistic",
+        "--seed",
+        "3",
+        "--output",
+        s(&rec),
+        "--map-output",
+        s(&world),
+        "--perturbed-map-output",
+        s(&perturbed),
+    ]);
+    let (w, p) = (read_json(&world), read_json(&perturbed));
+    assert!(w["landmark_defaults"]["position_sd_m"].as_f64() == Some(0.0), "the world map says it is exact");
+    assert!(
+        p.get("landmark_defaults").is_none() && !p["landmarks"][0].as_object().unwrap().contains_key("covariance_m2")
+    );
+    let (world_lm, map_lm) = (landmarks_of(&w), landmarks_of(&p));
+    let in_world = |id: u64| world_lm.iter().any(|l| l.0 == id);
+    let phantoms: Vec<u64> = map_lm.iter().map(|l| l.0).filter(|&id| !in_world(id)).collect();
+    let left_out: Vec<&(u64, String, [f64; 2])> =
+        world_lm.iter().filter(|l| !map_lm.iter().any(|m| m.0 == l.0)).collect();
+    assert!(!phantoms.is_empty() && !left_out.is_empty());
+    let replay = |map: &Path, extra: &[&str], name: &str| -> serde_json::Value {
+        let summary = d.join(format!("summary-{name}.json"));
+        let mut args = vec!["replay", s(&rec), "--map", s(map), "--init", "local", "--quiet", "--summary", s(&summary)];
+        args.extend_from_slice(extra);
+        let out = run_ok(&args);
+        assert!(out.contains("map health:"), "{out}");
+        read_json(&summary)
+    };
+    let rrd = d.join("perturbed.rrd");
+    let sm = replay(&perturbed, &["--output", s(&rrd)], "perturbed");
+    let suspects = sm["map_suspects"].as_array().unwrap();
+    let kind = |k: &'static str| suspects.iter().filter(move |x| x["kind"] == k);
+    let phantoms_flagged = kind("missing").filter(|x| phantoms.contains(&x["landmark"].as_u64().unwrap())).count();
+    let found = left_out
+        .iter()
+        .filter(|l| {
+            kind("unmapped").any(|x| {
+                let q = x["position_m"].as_array().unwrap();
+                x["class"] == l.1.as_str()
+                    && (q[0].as_f64().unwrap() - l.2[0]).hypot(q[1].as_f64().unwrap() - l.2[1]) <= 1.5
+            })
+        })
+        .count();
+    assert!(
+        phantoms_flagged >= 1 && found >= 1,
+        "phantoms {phantoms:?} flagged {phantoms_flagged}, left out found {found}: {suspects:?}"
+    );
+    for x in suspects {
+        assert!(x["evidence"].as_str().is_some_and(|e| e.contains("detections")), "{x}");
+    }
+    assert!(sm["map_landmarks"].as_array().unwrap().len() >= 20);
+    // Not as well as with the true map (docs/replay.md, "An inexact map"), but not lost either.
+    assert!(rmse_after_convergence(&sm) < 2.0, "{}", rmse_after_convergence(&sm));
+    let (ok, listing, err) = super::replay::rerun_cli(&["rrd", "print", "-v", s(&rrd)]);
+    assert!(ok, "rerun rrd print: {err}");
+    assert!(listing.contains("/world/map/health"), "no map health in the .rrd");
+    // The map as the paper takes it: another filter, the same health report's shape.
+    let exact = replay(&perturbed, &["--no-rrd", "--map-exact"], "exact");
+    assert_ne!(exact["position_error_m"], sm["position_error_m"]);
+    assert!(exact["filter"].as_str().unwrap().contains("map taken as exact"), "{}", exact["filter"]);
+    // The true map, stating nothing (a hand-made map): at most one false flag.
+    let mut hand = w.clone();
+    hand.as_object_mut().unwrap().remove("landmark_defaults");
+    let hand_path = d.join("hand.json");
+    std::fs::write(&hand_path, hand.to_string()).unwrap();
+    let t = replay(&hand_path, &["--no-rrd"], "true");
+    assert!(t["map_suspects"].as_array().unwrap().len() <= 1, "{}", t["map_suspects"]);
+    std::fs::remove_dir_all(&d).ok();
 }
 
 #[test]
