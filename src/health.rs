@@ -18,8 +18,9 @@
 //!
 //! - the removal gain: `sum_f ln L_f(Y \ y) - ln L_f(Y)`, how much better
 //!   the frames fit eq. (8) without the landmark, from the marginals alone:
-//!   `L(Y \ y) / L(Y) = P(y missed | Z) / (1 - p_d(y))`, since the
-//!   associations that miss `y` are `(1 - p_d) L(Y \ y)` of `L(Y)`.
+//!   `L(Y \ y) / L(Y) = P(y missed | Z) / (1 - e p_d(y))`, since the
+//!   associations that miss `y` are `(1 - e p_d) L(Y \ y)` of `L(Y)` (`e`
+//!   its existence probability).
 //!
 //! Flags ([`Health`]): `missing` where at least `min_expected` detections
 //! were expected and the removal gain is at least `missing_nats`; `moved`
@@ -161,9 +162,10 @@ impl MapHealth {
 
     /// Adds one frame seen from `pose` (the estimate) at `t_ns`, with the
     /// association marginals of eq. (8) there
-    /// (`crate::likelihood::association_marginals`; their rows name the
-    /// detectable objects). The caller adds the frames where the filter
-    /// reports itself converged: elsewhere the estimate says little.
+    /// (`crate::likelihood::association_marginals`, RFS: probabilities, not
+    /// MLD's 0/1 choice; their rows name the detectable objects). The caller
+    /// adds the frames where the filter reports itself converged: elsewhere
+    /// the estimate says little.
     pub fn observe(
         &mut self,
         model: &SensorModel,
@@ -172,6 +174,11 @@ impl MapHealth {
         detections: &[Detection],
         marginals: &AssociationMarginals,
     ) {
+        // Marginals that say nothing (the estimate explained nothing: every
+        // probability 0) are not evidence.
+        if marginals.missed.iter().chain(&marginals.clutter).all(|&p| p == 0.0) {
+            return;
+        }
         self.frames.push(CalibrationFrame { t_ns, pose: *pose, detections: detections.to_vec() });
         let landmarks = map.landmarks();
         let sb2 = model.params().observation.sigma_bearing_rad.powi(2);
@@ -188,7 +195,7 @@ impl MapHealth {
             let r = r.max(1e-6);
             let u = [-dy / r, dx / r];
             for (j, d) in detections.iter().enumerate().take(m) {
-                let w = marginals.assoc[row * marginals.detections + j];
+                let w = marginals.assoc.get(row * marginals.detections + j).copied().unwrap_or(0.0);
                 if !(w > 0.0) {
                     continue;
                 }
@@ -342,6 +349,64 @@ mod tests {
             vec![Landmark { id: 7, class: ClassId(0), position: at, ..Default::default() }],
         )
         .unwrap()
+    }
+
+    /// The removal gain from the marginals is `ln L(Y \ y) - ln L(Y)`
+    /// computed by eq. (8) with and without the landmark, frame by frame,
+    /// for uncertain landmarks (existence 0.7) and clutter.
+    #[test]
+    fn the_removal_gain_is_the_likelihood_ratio_without_the_landmark() {
+        let model = SensorModel::new(SensorModelParams::default()).unwrap();
+        let u = crate::map::LandmarkUncertainty::isotropic(0.2, 0.7);
+        let at = |id: u32, class: usize, x: f64, y: f64| Landmark {
+            id,
+            class: ClassId(class),
+            position: [x, y],
+            uncertainty: u,
+            ..Default::default()
+        };
+        let map = SemanticMap::new(
+            vec!["door".into(), "chair".into()],
+            vec![at(0, 0, 3.0, 0.5), at(1, 1, 4.0, -1.0), at(2, 0, 2.5, 1.5)],
+        )
+        .unwrap();
+        let config = LikelihoodConfig::default();
+        let mut scratch = Scratch::default();
+        let pose = Pose2::new(0.0, 0.0, 0.0);
+        let frames: [&[Detection]; 3] = [
+            &[],
+            &[Detection { class: ClassId(0), score: 0.8, bearing_rad: 0.17 }],
+            &[
+                Detection { class: ClassId(1), score: 0.6, bearing_rad: -0.25 },
+                Detection { class: ClassId(0), score: 0.2, bearing_rad: 0.5 },
+            ],
+        ];
+        for dets in frames {
+            let frame = model.prepare(dets).unwrap();
+            let marginals =
+                set_association_marginals(&model, &pose, map.landmarks(), &frame, &config, &mut scratch).unwrap();
+            let full =
+                crate::likelihood::set_log_likelihood(&model, &pose, map.landmarks(), &frame, &config, &mut scratch)
+                    .unwrap()
+                    .log_likelihood;
+            for k in 0..3 {
+                let mut h = MapHealth::new(&map, HealthParams::default());
+                h.observe(&model, &map, (0, &pose), dets, &marginals);
+                let without: Vec<Landmark> =
+                    map.landmarks().iter().enumerate().filter(|(i, _)| *i != k).map(|(_, l)| l.clone()).collect();
+                let less =
+                    crate::likelihood::set_log_likelihood(&model, &pose, &without, &frame, &config, &mut scratch)
+                        .unwrap()
+                        .log_likelihood;
+                let gain = h.landmarks[k].removal_gain_nats;
+                assert!(
+                    (gain - (less - full)).abs() < 1e-9,
+                    "landmark {k}, {} detections: {gain} against {}",
+                    dets.len(),
+                    less - full
+                );
+            }
+        }
     }
 
     /// Seen from a circle of poses, an object 0.8 m from its landmark is

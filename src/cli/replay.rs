@@ -14,7 +14,7 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 
 use semloc::choice::Choice;
-use semloc::filter::{FilterParams, Init, Localization, Preset};
+use semloc::filter::{Association, FilterParams, Init, Localization, Preset};
 use semloc::health::{Health, HealthParams, MapHealth};
 use semloc::io::config::{Config, ConfigFile};
 use semloc::io::faults::DetectionLimits;
@@ -427,11 +427,13 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
                 camera.log_frame(rec, &f, &model, map)?;
             }
             data.push(&f);
-            // The map is judged where the filter says it knows where it is.
-            if f.report.status == Localization::Converged {
+            // The map is judged where the filter says it knows where it is, from
+            // eq. (8)'s marginals (MLD's 0/1 choice is no probability).
+            if f.report.status == Localization::Converged && settings.association == Association::Rfs {
                 health.observe(&model, map, (f.t_ns, &f.report.estimate.pose), &f.detections, &f.marginals);
                 let now: Vec<Health> = (0..verdicts.len()).map(|k| health.health(k)).collect();
-                if now != verdicts {
+                // A verdict's change, not a moved landmark's offset moving.
+                if now.iter().zip(&verdicts).any(|(a, b)| a.name() != b.name()) {
                     verdicts = now;
                     if let Some(rec) = &rec {
                         semloc::viz::log_map_health(rec, f.frame, f.t_ns, map, &verdicts)?;
@@ -498,7 +500,19 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     emit(&map, &mut frames, events, &mut camera)?;
     progress.finish_and_clear();
 
-    let suspects = health.suspects(&model, &map).context("the map's health: unmapped objects")?;
+    // The unmapped objects come last, from the map builder: a map it cannot
+    // work with (every landmark dropped, say) costs those, not the replay.
+    let mut suspects = health.landmark_suspects(&map);
+    match health.unmapped(&model, &map) {
+        Ok(u) => suspects.extend(u),
+        Err(e) => {
+            let w = format!("the map's health found no unmapped objects: the map builder failed ({e})");
+            eprintln!("warning: {w}");
+            if let Some(rec) = &rec {
+                semloc::viz::log_warning(rec, last_frame.0, last_frame.1, w)?;
+            }
+        }
+    }
     let map_health = HealthReport::new(&health, &map, &suspects);
     let messages = TopicCounts::per_topic(&roles, &counts, &recording.skips().borrow());
     let summary = data.summary(

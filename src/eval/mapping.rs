@@ -102,8 +102,9 @@ pub struct HealthFigures {
     pub moved_judged: usize,
     pub moved_flagged: usize,
     /// Flags that are none of these: `missing` on a landmark whose object
-    /// is there, `moved` on one within [`NOT_MOVED_M`], `unmapped` with no
-    /// left-out object near.
+    /// is there with its class within [`MOVED_M`], `moved` on one within
+    /// [`NOT_MOVED_M`], `unmapped` with no left-out object near (nor the
+    /// object of a wrong-class or moved landmark).
     pub false_flags: usize,
 }
 
@@ -384,14 +385,23 @@ fn score_health(
             f.left_out_found += usize::from(unmapped.iter().any(|s| near(s, w)));
         }
     }
+    // A flag on a landmark that is wrong in another way than the flag says
+    // (a wrong class or a moved one flagged missing, the object of either
+    // reported unmapped) is not false.
+    let wrong_in_map = |id: u32| {
+        p.phantoms.contains(&id)
+            || p.wrong_class.contains(&id)
+            || map.landmarks().iter().find(|l| l.id == id).and_then(offset).is_some_and(|d| d > MOVED_M)
+    };
+    let misplaced: Vec<&Landmark> = world.landmarks().iter().filter(|w| wrong_in_map(w.id)).collect();
     for s in &suspects {
         let id = s.landmark.unwrap_or(u32::MAX);
         let wrong = match s.kind {
-            SuspectKind::Missing => !p.phantoms.contains(&id),
+            SuspectKind::Missing => !wrong_in_map(id),
             SuspectKind::Moved => {
                 map.landmarks().iter().find(|l| l.id == id).and_then(offset).is_none_or(|d| d < NOT_MOVED_M)
             }
-            SuspectKind::Unmapped => !left_out.iter().any(|w| near(s, w)),
+            SuspectKind::Unmapped => !left_out.iter().chain(&misplaced).any(|w| near(s, w)),
         };
         f.false_flags += usize::from(wrong);
     }

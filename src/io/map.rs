@@ -119,7 +119,12 @@ pub fn parse_map(text: &str, path: &Path) -> Result<SemanticMap, InputError> {
     let invalid = |field: String, source: ModelError| InputError::Invalid { path: path.into(), field, source };
     let defaults = file.landmark_defaults.unwrap_or(UNSTATED);
     let checks = [
-        ("position_sd_m", defaults.position_sd_m, defaults.position_sd_m >= 0.0, "a length >= 0 (metres)"),
+        (
+            "position_sd_m",
+            defaults.position_sd_m,
+            defaults.position_sd_m >= 0.0 && (defaults.position_sd_m * defaults.position_sd_m).is_finite(),
+            "a length >= 0 (metres) whose square is finite",
+        ),
         (
             "existence",
             defaults.existence,
@@ -180,7 +185,7 @@ pub fn map_to_json(map: &SemanticMap) -> String {
 }
 
 /// As [`map_to_json`], with `extras[k]` beside landmark `k` when given
-/// (rounded: covariances to 1e-6 m^2, detections to a tenth).
+/// (detections rounded to a tenth).
 ///
 /// A map whose landmarks are all exact (a simulated world) says so with
 /// `landmark_defaults` of 0 m and 1; otherwise each landmark states what
@@ -209,8 +214,8 @@ pub fn map_to_json_with(map: &SemanticMap, extras: Option<&[LandmarkExtras]>) ->
                     x: l.position[0],
                     y: l.position[1],
                     yaw_rad: l.yaw_rad,
-                    covariance_m2: stated(u.covariance_m2 != unstated.covariance_m2)
-                        .then(|| u.covariance_m2.map(|row| row.map(|v| round(v, 1e-6)))),
+                    // Full precision: the model reads it back (serde_json's floats round-trip).
+                    covariance_m2: stated(u.covariance_m2 != unstated.covariance_m2).then_some(u.covariance_m2),
                     existence: stated(u.existence != unstated.existence).then_some(u.existence),
                     detections: extra.map(|e| round(e.detections, 0.1)),
                 }

@@ -240,9 +240,21 @@ fn an_uncertain_landmark_widens_eq3_and_scales_eq2() {
         m.association_terms(&pose, std::slice::from_ref(l), &frame, &mut t).unwrap();
         t
     };
-    // Exact: identical to the paper's factors.
-    let same = with([[0.0; 2]; 2], 1.0);
-    assert_eq!(terms(&same), terms(&exact));
+    // Exact: the paper's factors bit for bit, as the code computed them before
+    // landmarks had an uncertainty: `pd * cs * exp(-e^2 / (2 sigma_b^2))` with
+    // `cs` holding `1 / (sqrt(2 pi) sigma_b)`, and eq. (3) as `class_score_term
+    // * (bearing_norm * exp(...))`.
+    let t = terms(&exact);
+    let (r_exact, beta_exact) = m.observe(&pose, exact.position).unwrap();
+    let pd_paper = m.params().detection.p_d0 * (-(r_exact * r_exact) * m.inv_sigma_d_sq).exp();
+    let e_paper = crate::geometry::wrap_angle(det.bearing_rad - beta_exact);
+    let w_paper = pd_paper * frame.class_score(0, ClassId(0)) * (-e_paper * e_paper * m.inv_two_sigma_b_sq).exp();
+    assert_eq!(t.detection_prob[0].to_bits(), pd_paper.to_bits());
+    assert_eq!(t.w(0, 0).to_bits(), w_paper.to_bits());
+    let pz_paper =
+        m.class_score_term(&det, ClassId(0)) * (m.bearing_norm * (-e_paper * e_paper * m.inv_two_sigma_b_sq).exp());
+    assert_eq!(m.observation_likelihood(&pose, &exact, &det).to_bits(), pz_paper.to_bits());
+    assert_eq!(m.bearing_sd_rad(&pose, &exact).to_bits(), m.params().observation.sigma_bearing_rad.to_bits());
     // By hand.
     let cov = [[0.01, 0.004], [0.004, 0.09]];
     let l = with(cov, 0.8);
@@ -274,7 +286,8 @@ fn an_uncertain_landmark_widens_eq3_and_scales_eq2() {
         * (hi - lo)
         / n as f64;
     assert!((integral / m.class_score_term(&det, ClassId(0)) - 1.0).abs() < 1e-6, "{integral}");
-    // Near the camera the widening stays below 1 rad^2.
+    // Near the camera the widening tends to 1 rad^2 (the first order would blow up).
     let close = Landmark { position: [0.55, -0.45], ..with([[4.0, 0.0], [0.0, 4.0]], 1.0) };
-    assert!(m.bearing_sd_rad(&pose, &close) < (sb * sb + 1.0).sqrt());
+    let var_close = m.bearing_sd_rad(&pose, &close).powi(2) - sb * sb;
+    assert!(var_close > 0.99 && var_close < 1.0, "{var_close}");
 }

@@ -73,12 +73,13 @@ pub fn perturb(map: &SemanticMap, error: &MapError, seed: u64) -> Result<(Semant
     } else {
         0
     };
-    let first = map.landmarks().iter().map(|l| l.id + 1).max().unwrap_or(0);
+    // After the largest id (a map using u32::MAX gets a duplicate id, which validation names).
+    let first = map.landmarks().iter().map(|l| l.id.saturating_add(1)).max().unwrap_or(0);
     let mut rng = stream(u64::MAX);
     for p in 0..count {
         let Some(near) = map.landmarks().get(rng.random_range(0..map.landmarks().len().max(1))) else { break };
         let (d, a) = (rng.random_range(1.0..3.0), rng.random_range(-std::f64::consts::PI..std::f64::consts::PI));
-        let id = first + p as u32;
+        let id = first.saturating_add(p as u32);
         landmarks.push(Landmark {
             id,
             class: ClassId(rng.random_range(0..classes)),

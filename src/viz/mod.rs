@@ -27,9 +27,10 @@ pub mod paths {
     pub const LANDMARKS: &str = "world/map/landmarks";
     /// The map's declared bounds and free-space polygons (only when it declares them).
     pub const MAPPED_AREA: &str = "world/map/area";
-    /// The landmarks judged so far by the map's health (`crate::health`), a
-    /// ring each: green healthy, red missing, amber moved (labelled with the
-    /// offset), logged at the frames where a verdict changes.
+    /// The landmarks judged so far by the map's health (`crate::health`): a
+    /// disc under each, seen as a ring around the landmark, green healthy,
+    /// red missing, amber moved (labelled with the offset), logged at the
+    /// frames where a verdict changes.
     pub const MAP_HEALTH: &str = "world/map/health";
     /// Where the moved landmarks' objects are thought to be: an arrow from each.
     pub const MAP_HEALTH_OFFSETS: &str = "world/map/health/offsets";
@@ -75,10 +76,11 @@ pub mod paths {
     pub const EXPLANATIONS: &str = "explanations";
 
     /// Every contract path with the Rerun archetype logged there.
-    pub const CONTRACT: [(&str, &str); 37] = [
+    pub const CONTRACT: [(&str, &str); 38] = [
         (LANDMARKS, "Points2D"),
         (MAPPED_AREA, "LineStrips2D"),
         (MAP_HEALTH, "Points2D"),
+        (MAP_HEALTH_OFFSETS, "Arrows2D"),
         (PARTICLES, "Points2D"),
         (PARTICLE_HEADINGS, "Arrows2D"),
         (ESTIMATE, "Arrows2D"),
@@ -290,8 +292,9 @@ pub fn log_map(rec: &RecordingStream, map: &SemanticMap) -> RecordingStreamResul
     )
 }
 
-/// The map's health at `frame` (`verdicts[k]` for landmark `k`): a ring
-/// around each judged landmark coloured by its verdict, and an arrow from
+/// The map's health at `frame` (`verdicts[k]` for landmark `k`): a disc
+/// under each judged landmark (a ring around it, drawn over it) coloured by
+/// its verdict, and an arrow from
 /// each moved one to where its object is thought to be (cleared when none).
 pub fn log_map_health(
     rec: &RecordingStream,
@@ -321,6 +324,8 @@ pub fn log_map_health(
             .with_colors(judged.iter().map(|(_, h)| color(rgb(h))))
             .with_labels(judged.iter().map(|(l, h)| label(l, h)))
             .with_radii([0.4f32])
+            // Under the landmarks (Points2D draw at 30 by default): a ring around each.
+            .with_draw_order(29.0)
             .with_show_labels(false),
     )?;
     let moved: Vec<([f32; 2], [f32; 2])> = judged

@@ -184,7 +184,7 @@ fn a_perturbed_map_is_flagged_where_it_is_wrong() {
         assert!(x["evidence"].as_str().is_some_and(|e| e.contains("detections")), "{x}");
     }
     assert!(sm["map_landmarks"].as_array().unwrap().len() >= 20);
-    // Not as well as with the true map (docs/replay.md, "An inexact map"), but not lost either.
+    // Not as well as with the true map (docs/inexact-maps.md), but not lost either.
     assert!(rmse_after_convergence(&sm) < 2.0, "{}", rmse_after_convergence(&sm));
     let (ok, listing, err) = super::replay::rerun_cli(&["rrd", "print", "-v", s(&rrd)]);
     assert!(ok, "rerun rrd print: {err}");
