@@ -140,11 +140,17 @@ fn the_mapping_study_scores_maps_replays_them_and_detects_changes() {
     for r in results {
         let score = &r["score"];
         assert!(score["eligible"].as_u64().unwrap() >= 5 && score["recalled"].as_u64().unwrap() >= 3, "{score}");
-        assert_eq!(
-            r["replays"].as_array().unwrap().len(),
-            3 * 2,
-            "(default, without proposals, reference) x (local, global)"
-        );
+        let replays = r["replays"].as_array().unwrap();
+        assert_eq!(replays.len(), 2 * 2, "(default, reference) x (local, global)");
+        for p in replays {
+            for map in ["true_map", "built_map", "perturbed_map"] {
+                assert!(p[map]["divergences"].as_u64().is_some(), "{map}: {p}");
+            }
+        }
+        // The map's health, scored with the true map and the perturbed one.
+        let h = &r["health"];
+        assert!(h["perturbed_map"]["phantoms"].as_u64().unwrap() >= 1, "{h}");
+        assert!(h["perturbed_map"]["left_out"].as_u64().is_some() && h["true_map"]["phantoms"] == 0, "{h}");
         let change = &r["change"];
         assert_eq!((change["moved"].as_array().unwrap().len(), change["removed"].as_array().unwrap().len()), (3, 2));
         assert!(
@@ -154,7 +160,8 @@ fn the_mapping_study_scores_maps_replays_them_and_detects_changes() {
     for header in [
         "| hallway | 1 |",
         "| office-realistic |",
-        "local RMSE after convergence",
+        "local RMSE after convergence, true / built / perturbed map",
+        "phantoms flagged missing",
         "seeds with all 5 changes and nothing else",
     ] {
         assert!(out.contains(header), "{header}: {out}");
