@@ -280,11 +280,6 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     let settings = job.settings;
     check_settings(settings)?;
     let map = semloc::io::map::read_map(job.map)?;
-    let map = if settings.map_exact || settings.filter == Preset::Reference {
-        map.with_uncertainty(semloc::map::LandmarkUncertainty::EXACT)
-    } else {
-        map
-    };
     // Roles are assigned after the configuration is known (it may name topics).
     let (config, config_source) =
         load_config(settings.config.as_deref(), &mut McapFile::open(job.recording)?, map.classes())?;
@@ -323,6 +318,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
         motion_noise: config.motion_noise.map_or(preset.motion_noise, Into::into),
         seed: settings.seed,
         search_tempering: settings.search_tempering,
+        map_exact: settings.map_exact || preset.map_exact,
         ..preset
     };
     let params = ReplayParams {

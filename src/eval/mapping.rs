@@ -269,13 +269,7 @@ pub fn run_seed(name: &str, seed: u64, params: &MappingParams, parts: Parts) -> 
                 // The map's health is judged with the default filter from a local start.
                 let judge = filter == Filter::Adaptive && init == Init::Local;
                 let figures = |m: &SemanticMap| -> Result<(ReplayFigures, Option<MapHealth>), EvalError> {
-                    // The plain reference takes the map as exact, as the paper does.
-                    let m = if filter == Filter::Reference {
-                        m.clone().with_uncertainty(crate::map::LandmarkUncertainty::EXACT)
-                    } else {
-                        m.clone()
-                    };
-                    let mut h = judge.then(|| (MapHealth::new(&m, HealthParams::default()), Scratch::default()));
+                    let mut h = judge.then(|| (MapHealth::new(m, HealthParams::default()), Scratch::default()));
                     let mut observe = |f: &ParticleFilter, _: &SimFrame, z: &PreparedDetections, r: &StepReport| {
                         let Some((h, scratch)) = h.as_mut().filter(|_| r.status == Localization::Converged) else {
                             return;
@@ -291,7 +285,7 @@ pub fn run_seed(name: &str, seed: u64, params: &MappingParams, parts: Parts) -> 
                     let r = filter_frames(
                         &cell,
                         model.clone(),
-                        m,
+                        m.clone(),
                         start,
                         &sim_frames,
                         &prepared,

@@ -222,6 +222,7 @@ impl ParticleFilter {
         if map.landmarks().is_empty() {
             return Err(FilterError::EmptyMap);
         }
+        let map = if params.map_exact { map.with_uncertainty(crate::map::LandmarkUncertainty::EXACT) } else { map };
         let (mut lo, mut hi) = map.robot_bounds().ok_or(FilterError::EmptyMap)?;
         // Without declared bounds, landmarks on a line (doors along one wall)
         // give a degenerate box: widen any side shorter than the detection

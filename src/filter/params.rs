@@ -145,6 +145,10 @@ pub struct FilterParams {
     pub search_tempering: Option<f64>,
     /// The point estimate reported (`StepReport::estimate.pose`).
     pub estimate: PointEstimate,
+    /// Take the map as exact, as the paper does: every landmark's
+    /// uncertainty (`map::LandmarkUncertainty`, beyond the paper) is
+    /// ignored. Off but for [`Self::reference`].
+    pub map_exact: bool,
     /// The one seed of the run.
     pub seed: u64,
 }
@@ -166,6 +170,7 @@ impl FilterParams {
             status: StatusParams { check: None, ..StatusParams::default() },
             search_tempering: None,
             estimate: PointEstimate::Cluster,
+            map_exact: false,
             seed: 0,
         }
     }
@@ -175,9 +180,11 @@ impl FilterParams {
     /// systematic resampling at ESS < N/2, generous constant motion noise
     /// on distance and heading ([`DistanceHeadingNoise::REFERENCE`]: 5 % +
     /// 2 cm, 5 % + 1 deg per frame) and the weighted mean of all particles
-    /// as the estimate; [`REFERENCE_PARTICLES`] is its usual count.
+    /// as the estimate, with the map taken as exact as the paper does;
+    /// [`REFERENCE_PARTICLES`] is its usual count.
     pub fn reference(particles: usize) -> Self {
         Self {
+            map_exact: true,
             motion_noise: MotionNoise::DistanceHeading(DistanceHeadingNoise::REFERENCE),
             likelihood: LikelihoodConfig::with_method(crate::likelihood::LikelihoodMethod::Exact),
             estimate: PointEstimate::Mean,

@@ -347,10 +347,12 @@ fn the_reference_is_the_plain_filter_but_for_its_noise_estimate_and_exact_likeli
             motion_noise: plain.motion_noise,
             estimate: plain.estimate,
             likelihood: plain.likelihood,
+            map_exact: plain.map_exact,
             ..reference
         },
         plain
     );
+    assert!(reference.map_exact && !plain.map_exact);
     assert_eq!(reference.estimate, crate::filter::PointEstimate::Mean);
     assert_eq!(
         reference.motion_noise,
