@@ -5,11 +5,14 @@
 //! The report (printed first, on stdout):
 //! - the CPU, its SIMD features and its clock, measured with a chain of
 //!   dependent integer adds (one cycle each);
-//! - for every kernel this CPU supports, at n = 20 and 24, on one thread
+//! - the kernel `Kernel::best()` picked, and how (timed, with each time);
+//! - for every kernel this CPU supports, at n = 16, 20 and 24, on one thread
 //!   and on all: the time (best of ten), GFLOP/s counting Glynn's
 //!   `2^(n-1) * 2n` flops (one add and one multiply per term and row), and
-//!   the fraction of the machine's peak, `cores * clock * lanes * 2 FMA
-//!   pipes * 2 flops`. The "limit" column is that count at peak.
+//!   the fraction of the machine's peak, `cores * clock * lanes a cycle * 2
+//!   FMA pipes * 2 flops` (AVX-512 on Zen 4 completes four lanes a cycle,
+//!   not eight). The "limit" column is that count at peak;
+//! - `permanent()` against the fastest kernel at n = 16, 20 and 24.
 //!
 //! Criterion groups: `permanent/{n}` (the default: best kernel, all
 //! threads), `permanent_one_thread/{n}` and `permanent_kernel/{kernel}`
@@ -99,7 +102,31 @@ fn best_time(mut f: impl FnMut()) -> Duration {
     common::best_of(10, f)
 }
 
-/// Prints the machine and every kernel's GFLOP/s against the peak.
+/// `(vendor_id, cpu family)` from Linux's `/proc/cpuinfo`.
+fn cpu_vendor_family() -> Option<(String, u32)> {
+    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    let field = |key: &str| {
+        info.lines().find(|l| l.starts_with(key)).and_then(|l| l.split(':').nth(1)).map(|v| v.trim().to_string())
+    };
+    Some((field("vendor_id")?, field("cpu family")?.parse().ok()?))
+}
+
+/// f64 lanes one FMA pipe completes per cycle for `kernel`: its register's
+/// lanes, except AVX-512 on AMD Zen 4 (family 0x19), whose 512-bit
+/// operations are split into two 256-bit halves (four lanes a cycle, as
+/// AVX2). Zen 5 (family 0x1A) desktop and server parts and Intel's AVX-512
+/// cores run eight.
+fn lanes_per_cycle(kernel: Kernel) -> (usize, Option<&'static str>) {
+    match (kernel, cpu_vendor_family()) {
+        (Kernel::Avx512, Some((vendor, 0x19))) if vendor == "AuthenticAMD" => {
+            (4, Some("512-bit operations split in two 256-bit halves (AMD Zen 4)"))
+        }
+        _ => (kernel.lanes(), None),
+    }
+}
+
+/// Prints the machine, the kernel `Kernel::best()` picked, every kernel's
+/// GFLOP/s against the peak, and `permanent()` against the fastest kernel.
 fn report() {
     let cores = rayon::current_num_threads();
     let clock = measured_clock_hz();
@@ -110,23 +137,44 @@ fn report() {
         Some(hz) => println!("  measured clock: {:.2} GHz", hz / 1e9),
         None => println!("  measured clock: unknown on this architecture (no peak fraction)"),
     }
-    println!("  default kernel: {}", Kernel::best());
+    let pick = semloc::permanent::Pick::get();
+    let how = if pick.from_env {
+        format!("named by {}", semloc::permanent::KERNEL_ENV)
+    } else if pick.timings.is_empty() {
+        "the only one this CPU runs".to_string()
+    } else {
+        let times: Vec<String> =
+            pick.timings.iter().map(|(k, t)| format!("{k} {:.3} ms", t.as_secs_f64() * 1e3)).collect();
+        format!("timed at n = {} on one thread: {}", semloc::permanent::Pick::TIMED_N, times.join(", "))
+    };
+    println!("  default kernel: {} ({how})", pick.kernel);
+    if let (_, Some(note)) = lanes_per_cycle(Kernel::Avx512)
+        && Kernel::Avx512.supported()
+    {
+        println!("  peak of avx512f: {note}");
+    }
     println!(
         "  {:<9} {:>3} {:>7} {:>10} {:>8} {:>10} {:>7}",
         "kernel", "n", "threads", "time", "GFLOP/s", "limit", "of peak"
     );
+    let sizes = [16usize, 20, 24];
+    // The all-thread time of every kernel at every size, for the check below.
+    let mut all_threads: Vec<(Kernel, usize, Duration)> = Vec::new();
     for kernel in Kernel::ALL.into_iter().filter(|k| k.supported()) {
-        for n in [20usize, 24] {
+        for n in sizes {
             let a = matrix(n);
             let flops = (1u64 << (n - 1)) as f64 * 2.0 * n as f64;
             for (threads, used) in [(Threads::One, 1), (Threads::All, cores)] {
                 let t = best_time(|| {
                     black_box(permanent_with(black_box(&a), kernel, threads));
                 });
+                if threads == Threads::All {
+                    all_threads.push((kernel, n, t));
+                }
                 let gflops = flops / t.as_secs_f64() / 1e9;
                 let (limit, fraction) = match clock {
                     Some(hz) => {
-                        let peak = used as f64 * hz * kernel.lanes() as f64 * 4.0;
+                        let peak = used as f64 * hz * lanes_per_cycle(kernel).0 as f64 * 4.0;
                         (
                             format!("{:.2} ms", flops / peak * 1e3),
                             format!("{:.0} %", 100.0 * flops / t.as_secs_f64() / peak),
@@ -146,6 +194,36 @@ fn report() {
                 );
             }
         }
+    }
+    // The fastest kernel of the table, timed again in turn with permanent()
+    // (best of ten each, interleaved) so that the host's noise hits both.
+    println!("  permanent() (the default kernel, all threads) against the fastest kernel above, in turn:");
+    for n in sizes {
+        let a = matrix(n);
+        let fastest = all_threads
+            .iter()
+            .filter(|(_, m, _)| *m == n)
+            .min_by_key(|(_, _, t)| *t)
+            .map(|(k, _, _)| *k)
+            .expect("a supported kernel");
+        let (mut by_default, mut by_fastest) = (Duration::MAX, Duration::MAX);
+        common::warm_up(Duration::from_millis(300), || {
+            black_box(permanent(black_box(&a)));
+        });
+        for _ in 0..10 {
+            by_default = by_default.min(common::best_of(1, || {
+                black_box(permanent(black_box(&a)));
+            }));
+            by_fastest = by_fastest.min(common::best_of(1, || {
+                black_box(permanent_with(black_box(&a), fastest, Threads::All));
+            }));
+        }
+        println!(
+            "  n = {n}: permanent() {:.3} ms, {fastest} {:.3} ms: {:.2}x",
+            by_default.as_secs_f64() * 1e3,
+            by_fastest.as_secs_f64() * 1e3,
+            by_default.as_secs_f64() / by_fastest.as_secs_f64()
+        );
     }
 }
 

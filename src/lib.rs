@@ -62,4 +62,5 @@ pub mod rng;
 pub mod shard;
 pub mod sim;
 pub mod stats;
+#[cfg(feature = "rerun")]
 pub mod viz;

@@ -6,6 +6,11 @@ mod cli;
 
 fn main() -> std::process::ExitCode {
     let cli = cli::Cli::parse();
+    // SEMLOC_KERNEL, if set, must name a kernel this CPU runs.
+    if let Err(e) = semloc::permanent::Kernel::from_env() {
+        eprintln!("Error: {e}");
+        return std::process::ExitCode::FAILURE;
+    }
     match cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         // The reader went away (`semloc inspect f.mcap | head`): not an error.

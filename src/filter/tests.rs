@@ -366,3 +366,60 @@ fn the_reference_is_the_plain_filter_but_for_its_noise_estimate_and_exact_likeli
         Some(crate::motion::MotionNoise::RotTransRot(crate::motion::OdometryNoise::default()))
     );
 }
+
+/// Every estimate, mean likelihood and final weight of two short runs of the
+/// Fig. 4 world, as one CRC-32: the default filter (the set likelihood's
+/// dynamic programme) and the plain one through the permanent
+/// (`theorem1-ryser`). The same digest on every kernel, thread count and
+/// architecture, except that x86-64 and aarch64 differ in the last bits
+/// from the third frame (at most 8e-15 relative in these estimates): glibc's
+/// `hypot` rounds differently on the two (its `exp`, `atan2`, `sin`, `cos`
+/// and `ln` agree; docs/performance.md, "The same result on every kernel").
+/// `scripts/test` runs this on x86-64 and, under qemu, on aarch64 with the
+/// NEON and the portable kernel. A change that moves any bit of a result
+/// changes the digest; record the new values then (and say so: results
+/// change).
+#[test]
+fn short_runs_give_the_committed_bits_on_every_cpu() {
+    use crate::likelihood::LikelihoodMethod;
+    use crate::motion::DiffDriveParams;
+    use crate::sim::{SimParams, random_map, simulate, square_tour};
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let map = random_map(model.classes(), 45, 25.0, 3).unwrap();
+    let run =
+        simulate(&model, &map, Pose2::new(3.0, 3.0, 0.0), &square_tour(25.0), 3, 40, &SimParams::default(), 3).unwrap();
+    let frames = run.frames(DiffDriveParams::default()).unwrap();
+    let mut theorem1 = FilterParams { seed: 5, ..FilterParams::plain(300) };
+    theorem1.likelihood.method = LikelihoodMethod::Theorem1Ryser;
+    let mut digest = crc32fast::Hasher::new();
+    // SEMLOC_DIGEST_DUMP=FILE: every value hashed, one per line, to compare two CPUs.
+    let mut dump = String::new();
+    for (params, frames) in
+        [(FilterParams { seed: 5, ..FilterParams::adaptive(1500) }, &frames[..]), (theorem1, &frames[..15])]
+    {
+        let mut filter = ParticleFilter::new(params, model.clone(), run.map.clone(), Initialisation::Global).unwrap();
+        for f in frames {
+            let report = filter.step(&f.motion, &model.prepare(&f.detections).unwrap()).unwrap();
+            let e = report.estimate.pose;
+            for x in [e.x, e.y, e.theta, report.log_mean_likelihood] {
+                digest.update(&x.to_bits().to_le_bytes());
+                dump.push_str(&format!("{x:e}\n"));
+            }
+        }
+        for w in filter.log_weights() {
+            digest.update(&w.to_bits().to_le_bytes());
+        }
+    }
+    if let Some(path) = std::env::var_os("SEMLOC_DIGEST_DUMP") {
+        std::fs::write(path, dump).unwrap();
+    }
+    let digest = digest.finalize();
+    let committed: u32 = if cfg!(target_arch = "aarch64") { 0x1b7d_ebbf } else { 0x2f19_7ea9 };
+    assert_eq!(
+        digest,
+        committed,
+        "digest {digest:#010x} on {} ({})",
+        std::env::consts::ARCH,
+        crate::permanent::Kernel::best()
+    );
+}

@@ -14,6 +14,7 @@
 //! maximum leaves [1e-100, 1e100] (checked after every outer element).
 
 use super::scaled::LogAccumulator;
+use crate::permanent::Kernel;
 
 /// One block of the association problem: miss weights `u` (rows = objects),
 /// clutter weights `v` (columns = detections), match weights `w` row-major.
@@ -80,20 +81,19 @@ impl Oriented<'_> {
 /// Runs the forward recursion over every outer element except `skip`,
 /// leaving `f` in `buf.f`; returns the log of the factor taken out by
 /// rescaling (`-inf` when every state is zero). Compiled for AVX-512 and
-/// AVX2 as well, chosen at run time.
+/// AVX2 as well, on the instruction set of the permanent's kernel
+/// ([`Kernel::best`]: timed, or named by `SEMLOC_KERNEL`); the same bits on
+/// each (nothing is fused or reordered).
 fn forward(b: &Oriented, skip: Option<usize>, buf: &mut DpBuffers) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F, checked just above.
-            return unsafe { forward_avx512(b, skip, buf) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
-            return unsafe { forward_avx2(b, skip, buf) };
-        }
+    match Kernel::best() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Kernel::best` is a kernel this CPU supports (AVX-512F).
+        Kernel::Avx512 => unsafe { forward_avx512(b, skip, buf) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above (AVX2 and FMA).
+        Kernel::Avx2 => unsafe { forward_avx2(b, skip, buf) },
+        _ => forward_impl(b, skip, buf),
     }
-    forward_impl(b, skip, buf)
 }
 
 #[cfg(target_arch = "x86_64")]

@@ -22,9 +22,17 @@
 //! on aarch64 (32, sixteen q registers) and portable code (16) that any
 //! target's compiler vectorises. Blocks are grouped into chunks of at most
 //! `2^CHUNK_BITS`; each chunk recomputes `H` from scratch (so a Gray-code walk
-//! never drifts far) and keeps Kahan-compensated per-lane sums. Chunks are
-//! the unit of parallel work, and their sums are added in chunk order, so the
-//! result does not depend on the number of threads.
+//! never drifts far) and keeps Kahan-compensated per-pattern-lane sums.
+//! Chunks are the unit of parallel work, and their sums are added in chunk
+//! order, so the result does not depend on the number of threads.
+//!
+//! Nor on the kernel: the table is laid out in groups of `GROUP` = 64
+//! patterns for every kernel, a narrower one walks a group in `64 / W`
+//! passes, and pattern `g` always lands in lane `g % 64` of the sums. The
+//! products are taken in row order and nothing is fused (Rust contracts no
+//! multiply-add), so AVX-512, AVX2, NEON and portable code add the same
+//! numbers in the same order: the same bits on every CPU. Which kernel runs
+//! is therefore a matter of speed only, and [`Pick`] times them.
 
 use rayon::prelude::*;
 
@@ -51,7 +59,7 @@ pub enum Threads {
 }
 
 impl Kernel {
-    /// Every kernel, the fastest first.
+    /// Every kernel, the widest first.
     pub const ALL: [Kernel; 4] = [Kernel::Avx512, Kernel::Avx2, Kernel::Neon, Kernel::Portable];
 
     pub fn name(self) -> &'static str {
@@ -72,15 +80,6 @@ impl Kernel {
         }
     }
 
-    /// Patterns evaluated together: the independent products per row.
-    pub(super) fn width(self) -> usize {
-        match self {
-            Kernel::Portable => 16,
-            Kernel::Avx2 | Kernel::Neon => 32,
-            Kernel::Avx512 => 64,
-        }
-    }
-
     /// Whether this CPU can run the kernel.
     pub fn supported(self) -> bool {
         match self {
@@ -96,10 +95,114 @@ impl Kernel {
         }
     }
 
-    /// The fastest kernel this CPU supports (detected once).
+    /// The kernel a name given by the user means: [`Kernel::name`], or
+    /// `avx2` / `avx512` for short.
+    pub fn from_name(name: &str) -> Option<Kernel> {
+        match name.trim().to_ascii_lowercase().as_str() {
+            "portable" => Some(Kernel::Portable),
+            "avx2+fma" | "avx2" => Some(Kernel::Avx2),
+            "avx512f" | "avx512" => Some(Kernel::Avx512),
+            "neon" => Some(Kernel::Neon),
+            _ => None,
+        }
+    }
+
+    /// The kernel [`KERNEL_ENV`] names, if it is set: an error when it
+    /// names no kernel, or one this CPU cannot run.
+    pub fn from_env() -> Result<Option<Kernel>, KernelChoiceError> {
+        let Some(value) = std::env::var_os(KERNEL_ENV) else {
+            return Ok(None);
+        };
+        let value = value.to_string_lossy().into_owned();
+        match Kernel::from_name(&value) {
+            Some(kernel) if kernel.supported() => Ok(Some(kernel)),
+            Some(kernel) => Err(KernelChoiceError::Unsupported { kernel }),
+            None => Err(KernelChoiceError::Unknown { value }),
+        }
+    }
+
+    /// The kernel every permanent and set likelihood uses, chosen once per
+    /// process (see [`Pick`]).
     pub fn best() -> Kernel {
-        static BEST: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
-        *BEST.get_or_init(|| Kernel::ALL.into_iter().find(|k| k.supported()).unwrap_or(Kernel::Portable))
+        Pick::get().kernel
+    }
+}
+
+/// The environment variable naming the kernel to use in place of the timed
+/// pick (`portable`, `avx2+fma`, `avx512f`, `neon`): for comparing kernels
+/// and for the determinism tests. Every kernel gives the same bits.
+pub const KERNEL_ENV: &str = "SEMLOC_KERNEL";
+
+/// A [`KERNEL_ENV`] value that cannot be used.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum KernelChoiceError {
+    #[error("{KERNEL_ENV}={value:?} names no kernel (portable, avx2+fma, avx512f, neon)")]
+    Unknown { value: String },
+    #[error("{KERNEL_ENV} names {kernel}, which this CPU cannot run")]
+    Unsupported { kernel: Kernel },
+}
+
+/// How [`Kernel::best`] chose: the only kernel this CPU runs, the one
+/// [`KERNEL_ENV`] names, or the fastest of all it runs, timed at first use.
+///
+/// The timing runs every supported kernel on one thread at
+/// [`Pick::TIMED_N`], interleaved, [`Pick::ROUNDS`] times after a warm-up
+/// round, and keeps the least time of each (about 3 ms on an AVX-512 CPU).
+/// A rule by CPU model would have to know every one (on Zen 4 AVX-512 is
+/// split into two 256-bit halves; on Zen 5 it is not); the clock cannot be
+/// wrong about this CPU. Since every kernel gives the same bits, a close call
+/// either way changes the speed only, never a result.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pick {
+    pub kernel: Kernel,
+    /// The least time of each supported kernel, when they were timed.
+    pub timings: Vec<(Kernel, std::time::Duration)>,
+    /// Named by [`KERNEL_ENV`].
+    pub from_env: bool,
+}
+
+impl Pick {
+    /// The order timed: 2^17 terms, long enough to be measured and short
+    /// enough for the inner loop that matters from n = 16 to 24.
+    pub const TIMED_N: usize = 18;
+    pub const ROUNDS: usize = 5;
+
+    /// The process's pick, made at first use.
+    pub fn get() -> &'static Pick {
+        static PICK: std::sync::OnceLock<Pick> = std::sync::OnceLock::new();
+        PICK.get_or_init(|| match Kernel::from_env() {
+            Ok(Some(kernel)) => Pick { kernel, timings: Vec::new(), from_env: true },
+            // An unusable value is the binary's to report (it checks first);
+            // a library caller gets the timed pick.
+            Ok(None) | Err(_) => Pick::timed(),
+        })
+    }
+
+    /// Times every kernel this CPU supports and picks the fastest.
+    pub fn timed() -> Pick {
+        let kernels: Vec<Kernel> = Kernel::ALL.into_iter().filter(|k| k.supported()).collect();
+        if kernels.len() < 2 {
+            return Pick {
+                kernel: kernels.first().copied().unwrap_or(Kernel::Portable),
+                timings: Vec::new(),
+                from_env: false,
+            };
+        }
+        let n = Pick::TIMED_N;
+        let a: Vec<f64> = (0..n * n).map(|k| 0.25 + (k * 37 % 101) as f64 / 101.0).collect();
+        let plan = Plan::new(&a, n).expect("TIMED_N is large enough for the kernel");
+        let mut best = vec![std::time::Duration::MAX; kernels.len()];
+        for round in 0..=Pick::ROUNDS {
+            for (kernel, best) in kernels.iter().zip(&mut best) {
+                let start = std::time::Instant::now();
+                std::hint::black_box(plan.half_permanent(*kernel, Threads::One));
+                if round > 0 {
+                    *best = (*best).min(start.elapsed());
+                }
+            }
+        }
+        let fastest = (0..kernels.len()).min_by_key(|&k| best[k]).expect("two kernels or more");
+        Pick { kernel: kernels[fastest], timings: kernels.into_iter().zip(best).collect(), from_env: false }
     }
 }
 
@@ -115,6 +218,9 @@ const TABLE_BYTES: usize = 24 * 1024;
 /// Smallest order for the kernel: below it the table and set-up cost more
 /// than Algorithm 2's plain loop (at n = 8, 1.06 us against 0.86 us on AVX2).
 const KERNEL_MIN_N: usize = 9;
+/// Patterns per group, one lane each, whatever the kernel's registers (see
+/// `chunk_kernel`): 64, the AVX-512 kernel's eight chains of eight lanes.
+const GROUP: usize = 64;
 /// Blocks per chunk (at most `2^CHUNK_BITS`).
 const CHUNK_BITS: usize = 8;
 /// Smallest order whose chunks are spread over threads (see
@@ -126,11 +232,10 @@ pub(super) struct Plan<'a> {
     n: usize,
     /// The matrix, column-major.
     a: &'a [f64],
-    /// Tabulated low columns `b`, in groups of `width` patterns:
-    /// `T[i][g]` at `table[((g / width) * n + i) * width + g % width]`, so
+    /// Tabulated low columns `b`, in groups of [`GROUP`] patterns:
+    /// `T[i][g]` at `table[((g / GROUP) * n + i) * GROUP + g % GROUP]`, so
     /// one group's rows are contiguous.
     low_bits: usize,
-    width: usize,
     table: Aligned,
     /// `(-1)^popcount(g)`, and its negation.
     sign_even: Vec<f64>,
@@ -141,10 +246,11 @@ pub(super) struct Plan<'a> {
 }
 
 impl<'a> Plan<'a> {
-    /// `None` when the order is too small for a group of `width` patterns.
-    pub(super) fn new(a: &'a [f64], n: usize, width: usize) -> Option<Plan<'a>> {
+    /// `None` when the order is too small for the kernel (a group of
+    /// [`GROUP`] patterns and more).
+    pub(super) fn new(a: &'a [f64], n: usize) -> Option<Plan<'a>> {
         let free = n.checked_sub(1)?;
-        let min_bits = width.trailing_zeros() as usize;
+        let min_bits = GROUP.trailing_zeros() as usize;
         if n < KERNEL_MIN_N || free < min_bits {
             return None;
         }
@@ -162,8 +268,8 @@ impl<'a> Plan<'a> {
                 let k = g.trailing_zeros() as usize;
                 row[g] = row[g & (g - 1)] - a[k * n + i];
             }
-            for (q, group) in row.chunks_exact(width).enumerate() {
-                table.as_mut()[(q * n + i) * width..(q * n + i + 1) * width].copy_from_slice(group);
+            for (q, group) in row.chunks_exact(GROUP).enumerate() {
+                table.as_mut()[(q * n + i) * GROUP..(q * n + i + 1) * GROUP].copy_from_slice(group);
             }
         }
         let sign_even: Vec<f64> =
@@ -173,7 +279,7 @@ impl<'a> Plan<'a> {
         // At least 8 chunks where threads may share them; below that as few
         // as `CHUNK_BITS` allows (one set-up each).
         let chunk_bits = if n >= PARALLEL_MIN_N { high_bits.saturating_sub(3) } else { high_bits }.min(CHUNK_BITS);
-        Some(Plan { n, a, low_bits, width, table, sign_even, sign_odd, high_bits, chunk_bits })
+        Some(Plan { n, a, low_bits, table, sign_even, sign_odd, high_bits, chunk_bits })
     }
 
     fn chunks(&self) -> usize {
@@ -202,7 +308,7 @@ impl<'a> Plan<'a> {
             #[cfg(target_arch = "aarch64")]
             // SAFETY: as above.
             Kernel::Neon => unsafe { chunk_neon(self, chunk) },
-            _ => chunk_kernel::<2, 8, false>(self, chunk),
+            _ => chunk_kernel::<2, 8, 4, false>(self, chunk),
         }
     }
 }
@@ -214,27 +320,31 @@ unsafe fn chunk_avx512(plan: &Plan, chunk: usize) -> f64 {
     // vectorised it across the chains with gathers and scatters, and the
     // kernel ran at 17 % of peak, 1.7x slower than AVX2 (Zen 5, n = 24); the
     // flat form made the AVX2 kernel's inner loop 1.7x slower instead.
-    chunk_kernel::<8, 8, true>(plan, chunk)
+    chunk_kernel::<8, 8, 1, true>(plan, chunk)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn chunk_avx2(plan: &Plan, chunk: usize) -> f64 {
-    chunk_kernel::<4, 8, false>(plan, chunk)
+    chunk_kernel::<4, 8, 2, false>(plan, chunk)
 }
 
 #[cfg(target_arch = "aarch64")]
 #[target_feature(enable = "neon")]
 unsafe fn chunk_neon(plan: &Plan, chunk: usize) -> f64 {
-    chunk_kernel::<4, 8, false>(plan, chunk)
+    chunk_kernel::<4, 8, 2, false>(plan, chunk)
 }
 
 /// Sum of the terms of one chunk: `2^chunk_bits` blocks of `2^b` patterns,
-/// in groups of `C` chains of `L` lanes (`width = L * C`); `FLAT`: the
-/// block's Kahan step over the flattened lanes (the same arithmetic).
+/// in groups of [`GROUP`] patterns, each group in `P` passes of `C` chains of
+/// `L` lanes (`L * C * P = GROUP`); `FLAT`: the block's Kahan step over the
+/// flattened lanes (the same arithmetic). Every pattern has its own lane of
+/// `GROUP`, whatever `L`, `C` and `P`: each product is taken in row order
+/// and each lane sums its patterns in group order, so every layout gives the
+/// same bits.
 #[inline(always)]
-fn chunk_kernel<const L: usize, const C: usize, const FLAT: bool>(plan: &Plan, chunk: usize) -> f64 {
-    debug_assert_eq!(plan.width, L * C);
+fn chunk_kernel<const L: usize, const C: usize, const P: usize, const FLAT: bool>(plan: &Plan, chunk: usize) -> f64 {
+    debug_assert_eq!(L * C * P, GROUP);
     let (n, a, b) = (plan.n, plan.a, plan.low_bits);
     let (table, patterns) = (plan.table.as_ref(), 1usize << b);
     let col = |k: usize| &a[k * n..(k + 1) * n];
@@ -247,7 +357,7 @@ fn chunk_kernel<const L: usize, const C: usize, const FLAT: bool>(plan: &Plan, c
         h.iter_mut().zip(col(b + t)).for_each(|(h, v)| *h += half * v);
     }
     let mut odd = first.count_ones() % 2 == 1;
-    let (mut sum, mut comp) = ([[0.0f64; L]; C], [[0.0f64; L]; C]);
+    let (mut sum, mut comp) = ([[[0.0f64; L]; C]; P], [[[0.0f64; L]; C]; P]);
     let mut gray = 0usize;
     for k in 0..1usize << plan.chunk_bits {
         if k > 0 {
@@ -262,21 +372,24 @@ fn chunk_kernel<const L: usize, const C: usize, const FLAT: bool>(plan: &Plan, c
             odd = !odd;
         }
         let signs = if odd { &plan.sign_odd } else { &plan.sign_even };
-        let mut block = [[0.0f64; L]; C];
-        for q in 0..patterns / (L * C) {
-            let group = &table[q * n * L * C..(q + 1) * n * L * C];
-            let signs = &signs[q * L * C..(q + 1) * L * C];
-            let mut p: [[f64; L]; C] = std::array::from_fn(|c| std::array::from_fn(|l| signs[c * L + l]));
-            for (row, &hi) in group.chunks_exact(L * C).zip(&h) {
-                for (pc, rc) in p.iter_mut().zip(row.chunks_exact(L)) {
-                    for l in 0..L {
-                        pc[l] *= hi + rc[l];
+        let mut block = [[[0.0f64; L]; C]; P];
+        for q in 0..patterns / GROUP {
+            let group = &table[q * n * GROUP..(q + 1) * n * GROUP];
+            let signs = &signs[q * GROUP..(q + 1) * GROUP];
+            for (pass, block) in block.iter_mut().enumerate() {
+                let (lo, signs) = (pass * L * C, &signs[pass * L * C..(pass + 1) * L * C]);
+                let mut p: [[f64; L]; C] = std::array::from_fn(|c| std::array::from_fn(|l| signs[c * L + l]));
+                for (row, &hi) in group.chunks_exact(GROUP).zip(&h) {
+                    for (pc, rc) in p.iter_mut().zip(row[lo..lo + L * C].chunks_exact(L)) {
+                        for l in 0..L {
+                            pc[l] *= hi + rc[l];
+                        }
                     }
                 }
-            }
-            for c in 0..C {
-                for l in 0..L {
-                    block[c][l] += p[c][l];
+                for c in 0..C {
+                    for l in 0..L {
+                        block[c][l] += p[c][l];
+                    }
                 }
             }
         }
@@ -284,20 +397,23 @@ fn chunk_kernel<const L: usize, const C: usize, const FLAT: bool>(plan: &Plan, c
         // lane by lane either way; `FLAT` only changes how the compiler
         // vectorises them (see `chunk_avx512`).
         if FLAT {
-            let lanes = sum.as_flattened_mut().iter_mut().zip(comp.as_flattened_mut());
-            for ((sum, comp), &b) in lanes.zip(block.as_flattened()) {
+            let lanes =
+                sum.as_flattened_mut().as_flattened_mut().iter_mut().zip(comp.as_flattened_mut().as_flattened_mut());
+            for ((sum, comp), &b) in lanes.zip(block.as_flattened().as_flattened()) {
                 kahan_add(sum, comp, b);
             }
         } else {
-            for c in 0..C {
-                for l in 0..L {
-                    kahan_add(&mut sum[c][l], &mut comp[c][l], block[c][l]);
+            for p in 0..P {
+                for c in 0..C {
+                    for l in 0..L {
+                        kahan_add(&mut sum[p][c][l], &mut comp[p][c][l], block[p][c][l]);
+                    }
                 }
             }
         }
     }
     let corrected: Vec<f64> =
-        (0..C).flat_map(|c| (0..L).map(move |l| (c, l))).map(|(c, l)| sum[c][l] - comp[c][l]).collect();
+        sum.as_flattened().as_flattened().iter().zip(comp.as_flattened().as_flattened()).map(|(s, c)| s - c).collect();
     neumaier_sum(&corrected)
 }
 
@@ -354,39 +470,67 @@ pub(super) fn neumaier_sum(xs: &[f64]) -> f64 {
 mod tests {
     use super::*;
 
-    /// Every width's layout, compiled for this CPU's baseline: the AVX-512
-    /// layout (8 lanes x 8 chains) runs here even without AVX-512, with
-    /// either form of the Kahan step.
+    type ChunkFn = fn(&Plan, usize) -> f64;
+
+    /// Every kernel's layout, compiled for this CPU's baseline (so the
+    /// AVX-512 and NEON layouts run here too), with either form of the
+    /// Kahan step: the same bits, and Algorithm 2's value.
     #[test]
-    fn every_width_sums_the_same_terms() {
-        let n = 14;
-        let a: Vec<f64> = (0..n * n).map(|k| ((k * 37 % 11) as f64 - 4.0) / 3.0).collect();
-        let sums: Vec<f64> = [(2usize, 8usize), (4, 8), (8, 8)]
-            .iter()
-            .map(|&(l, c)| {
-                let plan = Plan::new(&a, n, l * c).expect("n is large enough");
-                let parts = |flat: bool| -> Vec<f64> {
-                    (0..plan.chunks())
-                        .map(|k| match (l, c, flat) {
-                            (2, 8, false) => chunk_kernel::<2, 8, false>(&plan, k),
-                            (2, 8, true) => chunk_kernel::<2, 8, true>(&plan, k),
-                            (4, 8, false) => chunk_kernel::<4, 8, false>(&plan, k),
-                            (4, 8, true) => chunk_kernel::<4, 8, true>(&plan, k),
-                            (_, _, false) => chunk_kernel::<8, 8, false>(&plan, k),
-                            (_, _, true) => chunk_kernel::<8, 8, true>(&plan, k),
-                        })
-                        .collect()
-                };
-                // The flat Kahan step is the same arithmetic: the same bits.
-                let (nested, flat) = (parts(false), parts(true));
-                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&nested), bits(&flat), "{l} lanes x {c} chains");
-                2.0 * neumaier_sum(&nested)
-            })
-            .collect();
-        let scalar = super::super::glynn_scalar(&a, n);
-        for s in &sums {
-            assert!((s - scalar).abs() <= 1e-9 * scalar.abs().max(1.0), "{s} vs {scalar} (all widths: {sums:?})");
+    fn every_layout_gives_the_same_bits() {
+        for n in [9usize, 12, 14, 17] {
+            let a: Vec<f64> = (0..n * n).map(|k| ((k * 37 % 11) as f64 - 4.0) / 3.0 + 0.01 * k as f64).collect();
+            let plan = Plan::new(&a, n).expect("n is large enough");
+            let run = |f: ChunkFn| -> Vec<u64> { (0..plan.chunks()).map(|k| f(&plan, k).to_bits()).collect() };
+            let layouts: [(&str, ChunkFn); 6] = [
+                ("2 lanes x 8 chains x 4 passes", chunk_kernel::<2, 8, 4, false>),
+                ("2 x 8 x 4, flat", chunk_kernel::<2, 8, 4, true>),
+                ("4 lanes x 8 chains x 2 passes", chunk_kernel::<4, 8, 2, false>),
+                ("4 x 8 x 2, flat", chunk_kernel::<4, 8, 2, true>),
+                ("8 lanes x 8 chains x 1 pass", chunk_kernel::<8, 8, 1, false>),
+                ("8 x 8 x 1, flat", chunk_kernel::<8, 8, 1, true>),
+            ];
+            let reference = run(layouts[0].1);
+            for (name, f) in &layouts[1..] {
+                assert_eq!(run(*f), reference, "n = {n}: {name}");
+            }
+            let parts: Vec<f64> = reference.iter().map(|&b| f64::from_bits(b)).collect();
+            let (kernel, scalar) = (2.0 * neumaier_sum(&parts), super::super::glynn_scalar(&a, n));
+            assert!((kernel - scalar).abs() <= 1e-9 * scalar.abs().max(1.0), "n = {n}: {kernel} vs {scalar}");
         }
+    }
+
+    /// The kernels this CPU runs, on one thread and on all: the same bits.
+    #[test]
+    fn every_supported_kernel_and_thread_count_gives_the_same_bits() {
+        for n in [9usize, 16, 20] {
+            let a: Vec<f64> = (0..n * n).map(|k| 0.1 + (k * 53 % 97) as f64 / 97.0).collect();
+            let plan = Plan::new(&a, n).expect("n is large enough");
+            let bits: Vec<(Kernel, Threads, u64)> = Kernel::ALL
+                .into_iter()
+                .filter(|k| k.supported())
+                .flat_map(|k| [Threads::One, Threads::All].map(|t| (k, t, plan.half_permanent(k, t).to_bits())))
+                .collect();
+            for &(kernel, threads, b) in &bits {
+                assert_eq!(b, bits[0].2, "n = {n}: {kernel} on {threads:?} against {} on {:?}", bits[0].0, bits[0].1);
+            }
+        }
+    }
+
+    #[test]
+    fn the_pick_is_a_supported_kernel_and_names_parse() {
+        let pick = Pick::timed();
+        assert!(pick.kernel.supported());
+        let timed: Vec<Kernel> = pick.timings.iter().map(|(k, _)| *k).collect();
+        let supported: Vec<Kernel> = Kernel::ALL.into_iter().filter(|k| k.supported()).collect();
+        if supported.len() > 1 {
+            assert_eq!(timed, supported, "every supported kernel is timed");
+            let least = pick.timings.iter().map(|(_, t)| *t).min().expect("timed");
+            assert_eq!(pick.timings.iter().find(|(k, _)| *k == pick.kernel).map(|(_, t)| *t), Some(least));
+        }
+        for kernel in Kernel::ALL {
+            assert_eq!(Kernel::from_name(kernel.name()), Some(kernel));
+        }
+        assert_eq!(Kernel::from_name(" AVX2 "), Some(Kernel::Avx2));
+        assert_eq!(Kernel::from_name("sse"), None);
     }
 }

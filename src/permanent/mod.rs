@@ -9,9 +9,10 @@
 //! Small orders walk the sign vectors in Gray-code order, one column update
 //! and one `n`-fold product per term (`glynn_scalar`, the algorithm as
 //! printed). From the order where a group of patterns fills the vector
-//! registers, `kernel` tabulates the low columns and runs the SIMD kernel the
-//! CPU supports (AVX-512F, AVX2 + FMA, NEON or portable code, chosen at run
-//! time), on all cores from `kernel::PARALLEL_MIN_N`.
+//! registers, `kernel` tabulates the low columns and runs a SIMD kernel
+//! (AVX-512F, AVX2 + FMA, NEON or portable code: the fastest this CPU runs,
+//! timed at first use, [`Pick`]), on all cores from `kernel::PARALLEL_MIN_N`.
+//! Every kernel and thread count gives the same bits.
 //!
 //! Rectangular `r x c` matrices (`r <= c`) follow Definition 1 (the sum over
 //! injective maps from rows to columns) via Lemma 2: `per(A) = per([A; 1]) / (c - r)!`;
@@ -20,7 +21,7 @@
 
 mod kernel;
 
-pub use kernel::{Kernel, Threads};
+pub use kernel::{KERNEL_ENV, Kernel, KernelChoiceError, Pick, Threads};
 
 use nalgebra::DMatrix;
 
@@ -101,7 +102,7 @@ fn permanent_square(a: &[f64], n: usize, kernel: Kernel, threads: Threads) -> f6
         0 => 1.0,
         1 => a[0],
         2 => a[0] * a[3] + a[1] * a[2],
-        _ => match kernel::Plan::new(a, n, kernel.width()) {
+        _ => match kernel::Plan::new(a, n) {
             Some(plan) => 2.0 * plan.half_permanent(kernel, threads),
             None => glynn_scalar(a, n),
         },

@@ -12,6 +12,7 @@ mod evo;
 mod explain;
 mod filter;
 mod fuzz;
+mod kernels;
 mod map;
 mod real_bags;
 mod recordings;
