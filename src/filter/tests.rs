@@ -376,7 +376,10 @@ fn the_reference_is_the_plain_filter_but_for_its_noise_estimate_and_exact_likeli
 /// `hypot` rounds differently on the two (its `exp`, `atan2`, `sin`, `cos`
 /// and `ln` agree; docs/performance.md, "The same result on every kernel").
 /// `scripts/test` runs this on x86-64 and, under qemu, on aarch64 with the
-/// NEON and the portable kernel. A change that moves any bit of a result
+/// NEON and the portable kernel. The digests were recorded with Debian 12's
+/// glibc (2.36) on CPUs with FMA, whose libm variants glibc picks at run
+/// time: another glibc, or an x86-64 CPU without FMA, may round a libm call
+/// differently, and then this test says so. A change that moves any bit of a result
 /// changes the digest; record the new values then (and say so: results
 /// change).
 #[test]
@@ -418,7 +421,7 @@ fn short_runs_give_the_committed_bits_on_every_cpu() {
     assert_eq!(
         digest,
         committed,
-        "digest {digest:#010x} on {} ({})",
+        "a result moved in its last bits (or libm rounds differently here: see above): digest {digest:#010x} on {} ({})",
         std::env::consts::ARCH,
         crate::permanent::Kernel::best()
     );

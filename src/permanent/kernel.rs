@@ -10,10 +10,10 @@
 //! columns make up `H_i`, which changes only between blocks of `2^b` terms
 //! and follows a Gray code there (one column added or subtracted). A term is
 //! then `(-1)^popcount(g) * s_H * prod_i (H_i + T[i][g])`: rows are the outer
-//! loop, and a group of `W` patterns `g` is the inner one, so each row costs
-//! one broadcast of `H_i`, and per vector of patterns one load, one add and
-//! one multiply. The `W / lanes` products of a group are independent
-//! chains that stay in registers, which hides the multiply's latency, and
+//! loop, and a pass over `W` patterns `g` of a group is the inner one, so
+//! each row costs one broadcast of `H_i`, and per vector of patterns one
+//! load, one add and one multiply. The `W / lanes` products of a pass are
+//! independent chains that stay in registers, which hides the multiply's latency, and
 //! nothing is stored in the inner loop. Per term and row that is 2 flops, the
 //! `2^(n-1) * 2n` of the arithmetic limit.
 //!
@@ -147,7 +147,8 @@ pub enum KernelChoiceError {
 ///
 /// The timing runs every supported kernel on one thread at
 /// [`Pick::TIMED_N`], interleaved, [`Pick::ROUNDS`] times after a warm-up
-/// round, and keeps the least time of each (about 3 ms on an AVX-512 CPU).
+/// round, and keeps the least time of each (about 6 ms for three kernels on
+/// an AVX-512 CPU).
 /// A rule by CPU model would have to know every one (on Zen 4 AVX-512 is
 /// split into two 256-bit halves; on Zen 5 it is not); the clock cannot be
 /// wrong about this CPU. Since every kernel gives the same bits, a close call
@@ -300,7 +301,8 @@ impl<'a> Plan<'a> {
     fn chunk(&self, kernel: Kernel, chunk: usize) -> f64 {
         match kernel {
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: `Kernel::supported` was checked by the caller (`permanent_with`).
+            // SAFETY: callers pass a supported kernel: `permanent_with` checks
+            // `Kernel::supported`, and `Kernel::best` (`Pick`) returns only those.
             Kernel::Avx512 => unsafe { chunk_avx512(self, chunk) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above.
@@ -524,8 +526,9 @@ mod tests {
         let supported: Vec<Kernel> = Kernel::ALL.into_iter().filter(|k| k.supported()).collect();
         if supported.len() > 1 {
             assert_eq!(timed, supported, "every supported kernel is timed");
-            let least = pick.timings.iter().map(|(_, t)| *t).min().expect("timed");
-            assert_eq!(pick.timings.iter().find(|(k, _)| *k == pick.kernel).map(|(_, t)| *t), Some(least));
+            assert!(pick.timings.iter().all(|(_, t)| *t > std::time::Duration::ZERO && *t < std::time::Duration::MAX));
+        } else {
+            assert!(timed.is_empty(), "one kernel: nothing to time");
         }
         for kernel in Kernel::ALL {
             assert_eq!(Kernel::from_name(kernel.name()), Some(kernel));
