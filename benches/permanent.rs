@@ -102,25 +102,19 @@ fn best_time(mut f: impl FnMut()) -> Duration {
     common::best_of(10, f)
 }
 
-/// `(vendor_id, cpu family)` from Linux's `/proc/cpuinfo`.
-fn cpu_vendor_family() -> Option<(String, u32)> {
-    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
-    let field = |key: &str| {
-        info.lines().find(|l| l.starts_with(key)).and_then(|l| l.split(':').nth(1)).map(|v| v.trim().to_string())
-    };
-    Some((field("vendor_id")?, field("cpu family")?.parse().ok()?))
-}
-
 /// f64 lanes one FMA pipe completes per cycle for `kernel`: its register's
 /// lanes, except AVX-512 on AMD Zen 4 (family 0x19), whose 512-bit
 /// operations are split into two 256-bit halves (four lanes a cycle, as
 /// AVX2). Zen 5 (family 0x1A) desktop and server parts and Intel's AVX-512
 /// cores run eight.
 fn lanes_per_cycle(kernel: Kernel) -> (usize, Option<&'static str>) {
-    match (kernel, cpu_vendor_family()) {
-        (Kernel::Avx512, Some((vendor, 0x19))) if vendor == "AuthenticAMD" => {
-            (4, Some("512-bit operations split in two 256-bit halves (AMD Zen 4)"))
-        }
+    static ZEN4: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let zen4 = *ZEN4.get_or_init(|| {
+        common::cpuinfo_field("vendor_id").as_deref() == Some("AuthenticAMD")
+            && common::cpuinfo_field("cpu family").and_then(|f| f.parse::<u32>().ok()) == Some(0x19)
+    });
+    match kernel {
+        Kernel::Avx512 if zen4 => (4, Some("512-bit operations split in two 256-bit halves (AMD Zen 4)")),
         _ => (kernel.lanes(), None),
     }
 }

@@ -6,14 +6,13 @@ use std::time::{Duration, Instant};
 /// The CPU's model name from Linux's `/proc/cpuinfo` (`model name`, or
 /// `Model` on some aarch64 kernels); the architecture elsewhere.
 pub fn cpu_name() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name") || l.starts_with("Model"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
+    cpuinfo_field("model name").or_else(|| cpuinfo_field("Model")).unwrap_or_else(|| std::env::consts::ARCH.to_string())
+}
+
+/// The first value of `key` in Linux's `/proc/cpuinfo` (`None` elsewhere).
+pub fn cpuinfo_field(key: &str) -> Option<String> {
+    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    info.lines().find(|l| l.starts_with(key)).and_then(|l| l.split(':').nth(1)).map(|v| v.trim().to_string())
 }
 
 /// Calls `f` for `duration` (clock ramp, caches, rayon's threads awake);

@@ -69,8 +69,14 @@ pub fn last_half_errors(steps: &[(StepReport, Pose2)]) -> (f64, f64, f64, f64) {
 
 /// Runs the `semloc` binary in the crate root.
 pub fn semloc(args: &[&str]) -> Output {
+    semloc_with_env(args, &[])
+}
+
+/// As [`semloc`], with these environment variables set.
+pub fn semloc_with_env(args: &[&str], env: &[(&str, &str)]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_semloc"))
         .args(args)
+        .envs(env.iter().copied())
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .expect("run semloc")

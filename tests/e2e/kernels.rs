@@ -6,22 +6,16 @@
 //! (every update through the permanent's kernels). The NEON kernel runs the
 //! library's unit tests under qemu (`scripts/test`).
 
-use super::common::{artifact, failed, s, text};
+use super::common::{artifact, failed, s, semloc_with_env, text};
 use semloc::permanent::{KERNEL_ENV, Kernel};
-use std::process::Command;
 
 /// The summary JSON of one replay with the kernel and the thread count set,
 /// without its timings.
 fn summary(args: &[&str], kernel: Kernel, threads: usize, tag: &str) -> serde_json::Value {
     let out = artifact(&format!("kernels-{tag}-{}-{threads}.json", kernel.name().replace('+', "-")));
-    let o = Command::new(env!("CARGO_BIN_EXE_semloc"))
-        .args(args)
-        .args(["--no-rrd", "--quiet", "--summary", s(&out)])
-        .env(KERNEL_ENV, kernel.name())
-        .env("RAYON_NUM_THREADS", threads.to_string())
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("run semloc");
+    let args: Vec<&str> = args.iter().copied().chain(["--no-rrd", "--quiet", "--summary", s(&out)]).collect();
+    let threads_value = threads.to_string();
+    let o = semloc_with_env(&args, &[(KERNEL_ENV, kernel.name()), ("RAYON_NUM_THREADS", &threads_value)]);
     assert!(o.status.success(), "{kernel} on {threads} threads: {}", text(&o).1);
     let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     let object = v.as_object_mut().expect("a JSON object");
@@ -66,14 +60,7 @@ fn a_replay_is_the_same_on_every_kernel_and_thread_count() {
 
 #[test]
 fn an_unknown_or_unsupported_kernel_is_refused_by_name() {
-    let run = |value: &str| {
-        Command::new(env!("CARGO_BIN_EXE_semloc"))
-            .args(["inspect", "recordings/hallway.mcap"])
-            .env(KERNEL_ENV, value)
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .output()
-            .expect("run semloc")
-    };
+    let run = |value: &str| semloc_with_env(&["inspect", "recordings/hallway.mcap"], &[(KERNEL_ENV, value)]);
     let err = failed(&run("sse9"), 1);
     assert!(err.contains("SEMLOC_KERNEL=\"sse9\" names no kernel"), "{err}");
     if let Some(missing) = Kernel::ALL.into_iter().find(|k| !k.supported()) {
