@@ -104,7 +104,7 @@ named!(crate::sim::write::Fault, "fault", [
 named!(MessageEncoding, "message encoding", [Ros2 => "ros2", Json => "json"]);
 #[cfg(feature = "rerun")]
 named!(crate::viz::camera::Images, "images", [Off => "none", Frames => "frames", All => "all"]);
-named!(Technique, "technique", [AreaPrior => "area", Proposal => "proposal", Augmented => "augmented", Kld => "kld", Check => "check"]);
+named!(Technique, "technique", [AreaPrior => "area", Proposal => "proposal", Augmented => "augmented", Kld => "kld", Check => "check", Rival => "rival"]);
 
 impl Choice for LikelihoodMethod {
     const KIND: &'static str = "likelihood method";

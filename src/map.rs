@@ -59,6 +59,12 @@ impl SemanticMap {
         Ok(Self { classes, landmarks, declared_bounds: None, free_space: Vec::new() })
     }
 
+    /// Whether every landmark is exact (the paper's map: no position
+    /// covariance, certain to exist).
+    pub fn is_exact(&self) -> bool {
+        self.landmarks.iter().all(|l| l.uncertainty == LandmarkUncertainty::EXACT)
+    }
+
     /// The same map with every landmark's uncertainty set to `u`
     /// ([`LandmarkUncertainty::EXACT`]: the paper's exact map).
     pub fn with_uncertainty(mut self, u: LandmarkUncertainty) -> Self {

@@ -18,6 +18,11 @@ pub enum Purpose {
     Reset = 6,
     Bootstrap = 7,
     Check = 8,
+    /// The rival hypothesis's particles (`filter::rival`): motion and coin, redraws, resampling, first draw.
+    RivalMotion = 9,
+    RivalReset = 10,
+    RivalResample = 11,
+    RivalInit = 12,
 }
 
 /// The stream for `(seed, frame, purpose, index)`.

@@ -258,15 +258,35 @@ fn mapping(a: &MappingArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     } else {
         todo.par_iter().map(one).collect::<anyhow::Result<_>>()?
     };
-    let table_md = mapping::table_markdown(&results);
+    // The kidnapping with the true map exact and hand-made (the rival hypothesis's part).
+    let kidnapping: Vec<mapping::KidnapRun> = if parts.replays {
+        let runs: Vec<(u64, bool)> = (1..=a.seeds).flat_map(|s| [(s, false), (s, true)]).collect();
+        let one = |&(s, hand_made): &(u64, bool)| mapping::kidnap_run(s, hand_made);
+        if a.sequential {
+            runs.iter().map(one).collect::<Result<_, _>>()?
+        } else {
+            runs.par_iter().map(one).collect::<Result<_, _>>()?
+        }
+    } else {
+        Vec::new()
+    };
+    let mut table_md = mapping::table_markdown(&results);
+    if !kidnapping.is_empty() {
+        table_md += &format!("\n{}", mapping::kidnap_table_markdown(&kidnapping));
+    }
     #[derive(serde::Serialize)]
     struct Written<'a> {
         command: String,
         results: &'a [mapping::MappingSeed],
+        kidnapping: &'a [mapping::KidnapRun],
     }
     write(
         &a.output_dir.join("results.json"),
-        &(serde_json::to_string_pretty(&Written { command: command_line(), results: &results })? + "\n"),
+        &(serde_json::to_string_pretty(&Written {
+            command: command_line(),
+            results: &results,
+            kidnapping: &kidnapping,
+        })? + "\n"),
     )?;
     write(&a.output_dir.join("table.md"), &table_md)?;
     writeln!(out, "{table_md}")?;

@@ -632,3 +632,39 @@ pub fn table_markdown(results: &[MappingSeed]) -> String {
     }
     t
 }
+
+/// One kidnapped run of the default filter ([`super::KIDNAP`]: fig4 from a
+/// local start, carried to the mirror pose at frame 150, its full length
+/// whatever the study's `--frames`), with the true map given exactly
+/// (`exact`, as the global-localization study has it) or as a hand-made map
+/// states it (`hand-made`: no uncertainty stated, so the unstated defaults,
+/// and the rival hypothesis runs, `filter::rival`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct KidnapRun {
+    pub map: &'static str,
+    pub result: super::CellResult,
+}
+
+/// The kidnapped run of `seed` (the true map `hand_made` or exact).
+pub fn kidnap_run(seed: u64, hand_made: bool) -> Result<KidnapRun, EvalError> {
+    let (scenario, frame, frames) = super::KIDNAP;
+    let column = Column { filter: Filter::Adaptive, ..Column::plain(Association::Rfs, Init::Local, DEFAULT_PARTICLES) };
+    let cell = Cell { scenario: scenario.into(), column, seed, kidnap_frame: Some(frame) };
+    let params = FilterParams { seed, ..FilterParams::adaptive(DEFAULT_PARTICLES) };
+    let unstated = crate::io::map::UNSTATED.uncertainty();
+    let result =
+        super::run_cell_in(&cell, Some(frames), params, |m| if hand_made { m.with_uncertainty(unstated) } else { m })?;
+    Ok(KidnapRun { map: if hand_made { "hand-made" } else { "exact" }, result })
+}
+
+/// The kidnapping tables (Markdown, `table::kidnap_markdown`), one per way the true map is given.
+pub fn kidnap_table_markdown(runs: &[KidnapRun]) -> String {
+    let mut t = String::new();
+    for map in ["exact", "hand-made"] {
+        let of: Vec<super::CellResult> = runs.iter().filter(|r| r.map == map).map(|r| r.result.clone()).collect();
+        if !of.is_empty() {
+            t += &format!("The true map given as {map}:\n\n{}\n", super::table::kidnap_markdown(&of));
+        }
+    }
+    t
+}

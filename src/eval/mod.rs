@@ -19,7 +19,7 @@ mod summary;
 pub mod table;
 
 pub use kidnap::kidnap_pose;
-pub use run::{filter_frames, run_cell, run_cell_with};
+pub use run::{filter_frames, run_cell, run_cell_in, run_cell_with};
 pub use summary::{ColumnSummary, RmseCurve, ScalingRow, groups, rmse_per_iteration, scaling_point, summarise};
 
 use serde::{Deserialize, Serialize};

@@ -42,9 +42,20 @@ pub fn run_cell(cell: &Cell, frames: Option<usize>, likelihood: LikelihoodMethod
 /// As [`run_cell`] with the filter settings given (the cell's association,
 /// particle count and filter are not applied).
 pub fn run_cell_with(cell: &Cell, frames: Option<usize>, params: FilterParams) -> Result<CellResult, EvalError> {
+    run_cell_in(cell, frames, params, |m| m)
+}
+
+/// As [`run_cell_with`], filtering with the scenario's map as `map` makes it
+/// (the simulation always runs in the true world).
+pub fn run_cell_in(
+    cell: &Cell,
+    frames: Option<usize>,
+    params: FilterParams,
+    map: impl FnOnce(crate::map::SemanticMap) -> crate::map::SemanticMap,
+) -> Result<CellResult, EvalError> {
     let CellRun { sc, model, run, frames, prepared } = CellRun::new(cell, frames)?;
     let start = run.truth_at_frames.first().map_or(sc.start, |t| t.1);
-    filter_frames(cell, model, run.map, start, &frames, &prepared, params, &mut |_, _, _, _| {})
+    filter_frames(cell, model, map(run.map), start, &frames, &prepared, params, &mut |_, _, _, _| {})
 }
 
 /// Filters `frames` (their detections `prepared`) in `map` with `params`,

@@ -28,6 +28,12 @@
 //!   converging) and while lost (`reset_mass`). At the first frame of
 //!   a global start the prior is the uniform cloud itself, so `eps = phi` is
 //!   exact there;
+//! - the rival hypothesis (`rival`): with a map that states errors, once
+//!   converged, "the robot is elsewhere" is a particle set of its own
+//!   beside the belief (a two-component mixture particle filter), whose
+//!   odds to the belief follow a change-point recursion with a small
+//!   kidnapping hazard; it takes the belief's place when the odds pass
+//!   20 to 1, and the belief itself redraws nothing meanwhile;
 //! - KLD-adaptive particle counts at resampling (`kld`, Fox 2003), once
 //!   the filter reports itself converged (the full budget while searching);
 //! - the predictive check (`check`): once the filter has converged, each
@@ -65,6 +71,7 @@ mod params;
 mod predict;
 pub mod proposal;
 mod resample;
+pub mod rival;
 pub mod status;
 mod update;
 
@@ -81,6 +88,7 @@ pub use params::{
     Technique,
 };
 pub use proposal::{DetectionProposal, ProposalDensity};
+pub use rival::{RELOCATION_M, RivalParams, RivalReport};
 pub use status::{Localization, StatusParams, StatusTracker};
 
 use crate::geometry::{Pose2, wrap_angle};
@@ -145,6 +153,8 @@ pub struct StepReport {
     pub status: Localization,
     /// The assessment before this frame, when this frame changed it.
     pub status_changed_from: Option<Localization>,
+    /// The rival hypothesis's odds and whether it took over (`rival`; `None` while it does not run).
+    pub rival: Option<RivalReport>,
     pub predict_ms: f64,
     pub update_ms: f64,
     pub resample_ms: f64,
@@ -174,6 +184,9 @@ pub struct ParticleFilter {
     tracker: StatusTracker,
     /// Redraw fraction and prior mass for the next frame.
     next_reset: (f64, f64),
+    /// Whether the rival hypothesis runs (`params.rival`, with a map that states errors).
+    rival_on: bool,
+    rival: Option<rival::Rival>,
 }
 
 impl ParticleFilter {
@@ -207,6 +220,7 @@ impl ParticleFilter {
         params.status.validate()?;
         params.proposal.map_or(Ok(()), |p| p.validate())?;
         params.kld.map_or(Ok(()), |k| k.validate())?;
+        params.rival.map_or(Ok(()), |r| r.validate())?;
         if let Some(beta) = params.search_tempering
             && !(beta > 0.0 && beta <= 1.0)
         {
@@ -240,6 +254,7 @@ impl ParticleFilter {
         let area = MappedArea::new(&map, lo, hi, params.area_prior)?;
         let grid = LandmarkGrid::new(&map, model.params().detection.max_range_m);
         let n = params.particles;
+        let rival_on = params.rival.is_some() && !map.is_exact();
         let mut filter = Self {
             params,
             model,
@@ -252,6 +267,8 @@ impl ParticleFilter {
             global_start: matches!(init, Initialisation::Global),
             tracker: StatusTracker::default(),
             next_reset: (0.0, 0.0),
+            rival_on,
+            rival: None,
         };
         filter.poses = match init {
             Initialisation::Global => {
@@ -353,15 +370,18 @@ impl ParticleFilter {
         check_motion(motion)?;
         let frame = self.frame + 1;
         let t0 = Instant::now();
-        let (reset_fraction, reset_mass) = self.next_reset;
+        // While the rival runs it is the search: the belief redraws nothing.
+        let rival_runs = self.rival_on && self.tracker.has_converged();
+        let (reset_fraction, reset_mass) = if rival_runs { (0.0, 0.0) } else { self.next_reset };
         let redraw = if reset_mass > 0.0 { reset_fraction } else { 0.0 };
         let (mut poses, chosen) = self.predicted(motion, frame, redraw);
         let mut log_weights = self.log_weights.clone();
         let (reset_mask, from_proposal) =
-            self.reset(frame, chosen, reset_mass, &mut poses, &mut log_weights, detections);
+            self.reset(frame, Purpose::Reset, chosen, reset_mass, &mut poses, &mut log_weights, detections);
         let injected = reset_mask.as_ref().map_or(0, |m| m.iter().filter(|c| **c).count());
         let t1 = Instant::now();
         let lls = self.likelihoods(&poses, detections)?;
+        let rival_draft = self.rival_draft(motion, frame, detections)?;
         let residual =
             self.predictive_residual(frame, &poses, &log_weights, reset_mask.as_deref(), &lls, detections.len());
         self.frame = frame;
@@ -369,6 +389,7 @@ impl ParticleFilter {
         self.log_weights = log_weights;
         let tempering = self.tempering();
         let (log_mean_likelihood, degenerate) = self.apply_likelihoods(&lls, tempering.unwrap_or(1.0));
+        let rival = rival_draft.map(|d| self.rival_commit(d, frame, log_mean_likelihood));
         let weights = self.weights();
         let cloud = estimate::Cloud::new(&self.poses);
         let estimate = cloud.estimate(&weights).reporting(self.params.estimate);
@@ -385,12 +406,15 @@ impl ParticleFilter {
             cloud.estimate(&w.iter().map(|x| x / total).collect::<Vec<_>>())
         });
         let before = self.tracker.status();
-        let status = self.tracker.observe(
+        let mut status = self.tracker.observe(
             &self.params.status,
             fit_nats,
             residual.as_ref(),
             carried.as_ref().filter(|e| e.cluster_weight.is_finite()).unwrap_or(&estimate),
         );
+        if let Some(r) = rival.filter(|r| r.took_over) {
+            status = self.tracker.rival_took_over(r.moved_m >= rival::RELOCATION_M);
+        }
         self.next_reset = self.reset_mass(status);
         let resampled = self.resample_if_needed(&weights, estimate.ess);
         let t3 = Instant::now();
@@ -413,6 +437,7 @@ impl ParticleFilter {
             lost_evidence: self.tracker.evidence(),
             status,
             status_changed_from: (status != before).then_some(before),
+            rival,
             predict_ms: ms(t0, t1),
             update_ms: ms(t1, t2),
             resample_ms: ms(t2_resample, t3),

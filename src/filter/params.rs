@@ -11,7 +11,7 @@ use crate::geometry::Pose2;
 use crate::likelihood::LikelihoodConfig;
 use crate::motion::{DistanceHeadingNoise, MotionNoise, OdometryNoise};
 
-use super::{DetectionProposal, KldSampling, PointEstimate, PredictiveCheck, StatusParams};
+use super::{DetectionProposal, KldSampling, PointEstimate, PredictiveCheck, RivalParams, StatusParams};
 
 /// How detections are associated with map objects (named `rfs` / `mld`:
 /// `crate::choice`). Ordered as Table I lists them, MLD first.
@@ -134,6 +134,8 @@ pub struct FilterParams {
     pub augmented: Option<AugmentedMcl>,
     /// KLD-adaptive particle count at resampling.
     pub kld: Option<KldSampling>,
+    /// The rival hypothesis, once converged, with a map that states errors (`filter::rival`).
+    pub rival: Option<RivalParams>,
     /// The lost / converged indicator (and the averages augmented MCL reads).
     pub status: StatusParams,
     /// Exponent `beta` in (0, 1] of the likelihood while a global start has
@@ -167,6 +169,7 @@ impl FilterParams {
             proposal: None,
             augmented: None,
             kld: None,
+            rival: None,
             status: StatusParams { check: None, ..StatusParams::default() },
             search_tempering: None,
             estimate: PointEstimate::Cluster,
@@ -212,7 +215,8 @@ impl FilterParams {
 
     /// semloc's default mix: the plain filter with the mapped-area prior,
     /// detection-driven resets, augmented MCL, KLD sampling (at most
-    /// `particles`) and the predictive check in its status, and the motion
+    /// `particles`), the predictive check in its status and, with a map
+    /// that states errors, the rival hypothesis (`filter::rival`), and the motion
     /// noise on distance and heading of [`DistanceHeadingNoise::REFERENCE`]
     /// (5 % + 2 cm, 5 % + 1 deg per frame) rather than Table 5.6's: a
     /// gyro-aided heading drifts by a fraction of a degree per second, and
@@ -236,6 +240,7 @@ impl FilterParams {
             proposal: Some(DetectionProposal::default()),
             augmented: Some(AugmentedMcl::default()),
             kld: Some(KldSampling::default()),
+            rival: Some(RivalParams::default()),
             ..plain
         }
     }
@@ -248,7 +253,7 @@ impl Default for FilterParams {
 }
 
 /// The techniques beyond the paper, for switching one off (ablation; named
-/// `area`, `proposal`, `augmented`, `kld`, `check`: `crate::choice`).
+/// `area`, `proposal`, `augmented`, `kld`, `check`, `rival`: `crate::choice`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Technique {
     AreaPrior,
@@ -256,6 +261,7 @@ pub enum Technique {
     Augmented,
     Kld,
     Check,
+    Rival,
 }
 
 impl FilterParams {
@@ -267,6 +273,7 @@ impl FilterParams {
             Technique::Augmented => Self { augmented: None, ..self },
             Technique::Kld => Self { kld: None, ..self },
             Technique::Check => Self { status: StatusParams { check: None, ..self.status }, ..self },
+            Technique::Rival => Self { rival: None, ..self },
         }
     }
 }

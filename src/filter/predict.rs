@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use crate::geometry::Pose2;
 use crate::likelihood::reference::log_sum_exp;
 use crate::model::PreparedDetections;
-use crate::motion::{OdometryNoise, RelativeMotion};
+use crate::motion::{MotionNoise, OdometryNoise, RelativeMotion};
 use crate::rng::{Purpose, stream};
 
 use super::{Localization, ParticleFilter, ProposalDensity};
@@ -26,17 +26,32 @@ impl ParticleFilter {
     /// Motion, k)`, the coin after the motion sample (so the motion does not
     /// depend on `phi`, and one stream per particle serves both).
     pub(super) fn predicted(&self, motion: &RelativeMotion, frame: u64, phi: f64) -> (Vec<Pose2>, Vec<bool>) {
-        let seed = self.params.seed;
         let noise = match self.params.search_motion_noise {
             Some(wider) if self.global_start && !self.tracker.has_converged() => wider,
             _ => self.params.motion_noise,
         };
+        self.moved(&self.poses, motion, noise, frame, Purpose::Motion, phi)
+    }
+
+    /// `poses` moved by one sample of `noise` each, and a coin of
+    /// probability `phi` each (no coin when `phi` is 0), both from stream
+    /// `(seed, frame, purpose, k)`.
+    pub(super) fn moved(
+        &self,
+        poses: &[Pose2],
+        motion: &RelativeMotion,
+        noise: MotionNoise,
+        frame: u64,
+        purpose: Purpose,
+        phi: f64,
+    ) -> (Vec<Pose2>, Vec<bool>) {
+        let seed = self.params.seed;
         let sigmas = noise.sigmas(motion);
-        self.poses
+        poses
             .par_iter()
             .enumerate()
             .map(|(k, pose)| {
-                let mut rng = stream(seed, frame, Purpose::Motion, k as u64);
+                let mut rng = stream(seed, frame, purpose, k as u64);
                 let moved = OdometryNoise::sample_with_sigmas(motion, sigmas, &mut rng).apply(pose);
                 (moved, phi > 0.0 && rng.random::<f64>() < phi)
             })
@@ -48,10 +63,13 @@ impl ParticleFilter {
     /// anywhere" part of the prior, of mass `eps` (module doc): from the
     /// detection-driven proposal when there is one, else uniformly over the
     /// mapped area. Returns which were redrawn (`None` when none) and
-    /// whether from the proposal.
+    /// whether from the proposal. Draws come from stream `(seed, frame,
+    /// purpose, k)`.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn reset(
         &self,
         frame: u64,
+        purpose: Purpose,
         chosen: Vec<bool>,
         eps: f64,
         poses: &mut [Pose2],
@@ -79,7 +97,7 @@ impl ParticleFilter {
                     *lw += log_keep_share;
                     return;
                 }
-                let mut rng = stream(seed, frame, Purpose::Reset, k as u64);
+                let mut rng = stream(seed, frame, purpose, k as u64);
                 match &proposal {
                     Some((q, beta)) => {
                         // Defensive mixture (Hesterberg 1995): `beta u + (1 - beta) q`

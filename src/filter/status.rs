@@ -177,6 +177,18 @@ impl StatusTracker {
         self.ever_converged
     }
 
+    /// The rival hypothesis took the belief's place (`filter::rival`): the
+    /// check starts afresh on the new belief, and when that moved the
+    /// estimate (`relocated`) the filter is lost for this frame.
+    pub fn rival_took_over(&mut self, relocated: bool) -> Localization {
+        self.evidence = 0.0;
+        if relocated {
+            self.status = Localization::Lost;
+            self.concentrated_run = 0;
+        }
+        self.status
+    }
+
     /// Updates the averages with this frame's `fit` (nats, `None` when the
     /// frame gives no reference: no clutter model), the check's CUSUM with
     /// its residual (`None` when it did not run) and the status from the

@@ -208,7 +208,7 @@ fn detection_driven_resets_keep_the_filter_consistent() {
             .unwrap();
     let (mut poses, chosen) = f.predicted(&RelativeMotion::default(), 1, 0.5);
     let mut lw = f.log_weights.clone();
-    let (mask, _) = f.reset(1, chosen, 0.5, &mut poses, &mut lw, &frame);
+    let (mask, _) = f.reset(1, Purpose::Reset, chosen, 0.5, &mut poses, &mut lw, &frame);
     let naive: Vec<f64> = lw.iter().zip(mask.unwrap()).map(|(w, c)| if c { -(n as f64).ln() } else { *w }).collect();
     (f.poses, f.log_weights) = (poses, naive);
     let (naive_evidence, _) = f.update(&frame).unwrap();

@@ -64,6 +64,8 @@ pub mod paths {
     pub const CHECK_FIT: &str = "metrics/check/fit_nats";
     pub const CHECK_EXPECTED_FIT: &str = "metrics/check/expected_fit_nats";
     pub const LOST_EVIDENCE: &str = "metrics/check/lost_evidence";
+    /// The rival hypothesis (`filter::rival`): its log-odds to the belief.
+    pub const RIVAL_LOG_ODDS: &str = "metrics/rival/log_odds";
     pub const LOG: &str = "log";
     pub const CONFIG: &str = "config";
     /// Eq. (8) at the ground truth and at the estimate, and the posterior mass near the truth (frames with ground truth).
@@ -527,6 +529,9 @@ impl Scene {
         }
         if f.report.residual.is_some() || f.report.lost_evidence > 0.0 {
             rec.log(paths::LOST_EVIDENCE, &Scalars::single(f.report.lost_evidence))?;
+        }
+        if let Some(r) = f.report.rival.filter(|r| r.log_odds.is_finite()) {
+            rec.log(paths::RIVAL_LOG_ODDS, &Scalars::single(r.log_odds))?;
         }
         Ok(())
     }

@@ -137,6 +137,10 @@ fn the_mapping_study_scores_maps_replays_them_and_detects_changes() {
         serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
     let results = v["results"].as_array().unwrap();
     assert_eq!(results.len(), 2);
+    // The kidnapping, fig4 at full length whatever --frames says: the true map exact and hand-made.
+    let kidnapping = v["kidnapping"].as_array().unwrap();
+    assert_eq!(kidnapping.iter().map(|k| k["map"].as_str().unwrap()).collect::<Vec<_>>(), ["exact", "hand-made"]);
+    assert!(kidnapping.iter().all(|k| k["result"]["frames"] == 300), "{kidnapping:?}");
     for r in results {
         let score = &r["score"];
         assert!(score["eligible"].as_u64().unwrap() >= 5 && score["recalled"].as_u64().unwrap() >= 3, "{score}");
@@ -163,6 +167,7 @@ fn the_mapping_study_scores_maps_replays_them_and_detects_changes() {
         "local RMSE after convergence, true / built / perturbed map",
         "phantoms flagged missing",
         "seeds with all 5 changes and nothing else",
+        "The true map given as hand-made:",
     ] {
         assert!(out.contains(header), "{header}: {out}");
     }

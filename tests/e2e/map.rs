@@ -1,7 +1,8 @@
 //! `semloc map` as a user runs it: the shipped hallway recording mapped
 //! (scored against its true map, written in the maps/ format and replayed
 //! with), the `.rrd` checked by the pinned Rerun CLI, change detection
-//! against an edited prior map, a realistic recording, and bad input.
+//! against an edited prior map, a realistic recording, a perturbed map's
+//! health, a kidnapping with a hand-made map, and bad input.
 
 use std::path::{Path, PathBuf};
 
@@ -184,8 +185,9 @@ fn a_perturbed_map_is_flagged_where_it_is_wrong() {
         assert!(x["evidence"].as_str().is_some_and(|e| e.contains("detections")), "{x}");
     }
     assert!(sm["map_landmarks"].as_array().unwrap().len() >= 20);
-    // Not as well as with the true map (docs/inexact-maps.md), but not lost either.
-    assert!(rmse_after_convergence(&sm) < 2.0, "{}", rmse_after_convergence(&sm));
+    // Near the true map's (0.31 m measured), the rival keeping the
+    // estimate from the aliases the map's errors favour (measured: 0.41 m).
+    assert!(rmse_after_convergence(&sm) < 0.8, "{}", rmse_after_convergence(&sm));
     let (ok, listing, err) = super::replay::rerun_cli(&["rrd", "print", "-v", s(&rrd)]);
     assert!(ok, "rerun rrd print: {err}");
     assert!(listing.contains("/world/map/health"), "no map health in the .rrd");
@@ -200,6 +202,73 @@ fn a_perturbed_map_is_flagged_where_it_is_wrong() {
     std::fs::write(&hand_path, hand.to_string()).unwrap();
     let t = replay(&hand_path, &["--no-rrd"], "true");
     assert!(t["map_suspects"].as_array().unwrap().len() <= 1, "{}", t["map_suspects"]);
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// The position errors (m) of a replay's `--export-tum` files, frame by frame.
+fn tum_position_errors(dir: &Path) -> Vec<f64> {
+    let rows = |name: &str| -> Vec<[f64; 2]> {
+        std::fs::read_to_string(dir.join(name))
+            .unwrap()
+            .lines()
+            .filter(|l| !l.starts_with('#'))
+            .map(|l| {
+                let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+                [v[1], v[2]]
+            })
+            .collect()
+    };
+    let (e, g) = (rows("estimate.tum"), rows("ground_truth.tum"));
+    assert_eq!(e.len(), g.len());
+    e.iter().zip(&g).map(|(e, g)| (e[0] - g[0]).hypot(e[1] - g[1])).collect()
+}
+
+#[test]
+fn a_kidnapping_with_a_hand_made_map_is_reported_and_recovered_by_the_rival() {
+    let d = dir("kidnap");
+    let (rec, world) = (d.join("run.mcap"), d.join("world.json"));
+    let kidnap = 150;
+    run_ok(&[
+        "simulate",
+        "--scenario",
+        "fig4",
+        "--seed",
+        "2",
+        "--kidnap",
+        &kidnap.to_string(),
+        "--output",
+        s(&rec),
+        "--map-output",
+        s(&world),
+    ]);
+    // The true map as a hand-made one states it: no uncertainty, so the
+    // unstated defaults, and the rival hypothesis runs (docs/filter.md).
+    let mut hand = read_json(&world);
+    hand.as_object_mut().unwrap().remove("landmark_defaults");
+    let hand_path = d.join("hand.json");
+    std::fs::write(&hand_path, hand.to_string()).unwrap();
+    let replay = |extra: &[&str], name: &str| -> (Vec<u64>, Vec<f64>) {
+        let (summary, tum) = (d.join(format!("summary-{name}.json")), d.join(format!("tum-{name}")));
+        let mut args = vec!["replay", s(&rec), "--map", s(&hand_path), "--init", "local", "--quiet", "--no-rrd"];
+        args.extend_from_slice(&["--summary", s(&summary), "--export-tum", s(&tum)]);
+        args.extend_from_slice(extra);
+        run_ok(&args);
+        let sm = read_json(&summary);
+        let lost = sm["self_lost_frames"].as_array().unwrap().iter().map(|f| f.as_u64().unwrap()).collect();
+        (lost, tum_position_errors(&tum))
+    };
+    let (lost, errors) = replay(&[], "rival");
+    // Reported lost within 10 frames of the kidnapping (measured: 7), never before it.
+    assert!(lost.iter().all(|f| *f >= kidnap), "{lost:?}");
+    assert!(lost.first().is_some_and(|f| *f <= kidnap + 10), "{lost:?}");
+    // Carried over 5 m, and found again: the last 100 frames under 1 m (measured: 0.42 m at most).
+    assert!(errors[kidnap as usize] > 5.0, "{}", errors[kidnap as usize]);
+    let worst_end = errors[errors.len() - 100..].iter().copied().fold(0.0, f64::max);
+    assert!(worst_end < 1.0, "{worst_end}");
+    // Without the rival (the explorers inside the belief) it says so later, if at all (measured: never).
+    let (lost_without, _) = replay(&["--without", "rival"], "without");
+    let after = |lost: &[u64]| lost.iter().copied().find(|f| *f >= kidnap).unwrap_or(u64::MAX);
+    assert!(after(&lost_without) > after(&lost), "{lost_without:?} against {lost:?}");
     std::fs::remove_dir_all(&d).ok();
 }
 
