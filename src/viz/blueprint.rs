@@ -34,6 +34,7 @@ pub fn blueprint(map: &SemanticMap, with_camera: bool) -> rerun::blueprint::Blue
             series("reset prior mass", &[paths::RESET_MASS]),
             series("predictive check: fit vs expected (nats)", &[paths::CHECK_FIT, paths::CHECK_EXPECTED_FIT]),
             series("lost evidence", &[paths::LOST_EVIDENCE]),
+            series("rival hypothesis: log-odds (swaps above 3)", &[paths::RIVAL_LOG_ODDS]),
             TextDocumentView::new("configuration").with_origin(format!("/{}", paths::CONFIG)).into(),
         ])
         .into()

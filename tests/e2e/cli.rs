@@ -29,7 +29,7 @@ fn bad_arguments_are_usage_errors_that_list_the_choices() {
         ),
         (
             &["replay", "recordings/hallway.mcap", "--map", "maps/hallway.json", "--without", "kld,magic"][..],
-            "[possible values: area, proposal, augmented, kld, check]",
+            "[possible values: area, proposal, augmented, kld, check, rival]",
         ),
         (
             &["simulate", "--scenario", "fig4", "--format", "xml", "--output", "x.mcap"][..],
