@@ -371,8 +371,7 @@ impl ParticleFilter {
         let frame = self.frame + 1;
         let t0 = Instant::now();
         // While the rival runs it is the search: the belief redraws nothing.
-        let rival_runs = self.rival_on && self.tracker.has_converged();
-        let (reset_fraction, reset_mass) = if rival_runs { (0.0, 0.0) } else { self.next_reset };
+        let (reset_fraction, reset_mass) = if self.rival_runs() { (0.0, 0.0) } else { self.next_reset };
         let redraw = if reset_mass > 0.0 { reset_fraction } else { 0.0 };
         let (mut poses, chosen) = self.predicted(motion, frame, redraw);
         let mut log_weights = self.log_weights.clone();

@@ -153,6 +153,12 @@ pub(super) struct RivalDraft {
 }
 
 impl ParticleFilter {
+    /// Whether the rival runs this frame: a map that states errors, and a
+    /// belief that has converged (module doc).
+    pub(super) fn rival_runs(&self) -> bool {
+        self.rival_on && self.tracker.has_converged()
+    }
+
     /// The rival's prediction and likelihoods for this frame (module doc),
     /// `None` while it does not run. Changes nothing, so a failed step
     /// leaves the filter as it was.
@@ -162,7 +168,7 @@ impl ParticleFilter {
         frame: u64,
         detections: &PreparedDetections,
     ) -> Result<Option<RivalDraft>, FilterError> {
-        let Some(p) = self.params.rival.filter(|_| self.rival_on && self.tracker.has_converged()) else {
+        let Some(p) = self.params.rival.filter(|_| self.rival_runs()) else {
             return Ok(None);
         };
         let seed = self.params.seed;
