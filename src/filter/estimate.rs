@@ -117,6 +117,11 @@ fn is_neighbour(key: Cell, c: Cell) -> bool {
     c.0.abs_diff(key.0) <= 1 && c.1.abs_diff(key.1) <= 1 && (ds <= 1 || ds == sectors - 1)
 }
 
+/// The effective sample size `1 / sum w_k^2` of normalised weights.
+pub(super) fn effective_sample_size(weights: &[f64]) -> f64 {
+    1.0 / weights.iter().map(|x| x * x).sum::<f64>()
+}
+
 /// What the estimates of one set of poses share whatever the weights: the
 /// headings' cosines and sines, the cluster cells the poses occupy and
 /// each occupied cell's occupied neighbours, computed once (in parallel
@@ -165,7 +170,7 @@ impl<'a> Cloud<'a> {
     /// All estimates under normalised weights `w` (one per pose).
     pub fn estimate(&self, w: &[f64]) -> Estimate {
         let (mean, covariance) = weighted_mean_with(self.poses, &self.trig, w);
-        let ess = 1.0 / w.iter().map(|x| x * x).sum::<f64>();
+        let ess = effective_sample_size(w);
         // Summed in particle order per cell.
         let mut mass = vec![0.0; self.cells.len()];
         for (&c, &wk) in self.cell_of_pose.iter().zip(w) {

@@ -53,7 +53,7 @@ use crate::motion::RelativeMotion;
 use crate::rng::{Purpose, stream};
 
 use super::resample::systematic;
-use super::{FilterError, ParticleFilter, estimate};
+use super::{FilterError, ParticleFilter, estimate, update};
 
 /// Settings of the rival hypothesis.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -199,11 +199,7 @@ impl ParticleFilter {
         let p = self.params.rival.expect("a draft comes from the rival's settings");
         let RivalDraft { poses, log_weights, lls, log_odds } = draft;
         let (seed, n) = (self.params.seed, poses.len());
-        let updated: Vec<f64> = log_weights
-            .iter()
-            .zip(&lls)
-            .map(|(w, l)| if w.is_nan() || l.is_nan() { f64::NEG_INFINITY } else { w + l })
-            .collect();
+        let updated = update::weighted_by(&log_weights, &lls, 1.0);
         let rival_log_evidence = log_sum_exp(&updated);
         let mut log_odds = next_log_odds(log_odds, p.hazard, rival_log_evidence, belief_log_evidence);
         let log_weights: Vec<f64> = if rival_log_evidence.is_finite() {
@@ -234,8 +230,7 @@ impl ParticleFilter {
             log_odds = -log_odds;
             Rival { poses: to_rival, log_weights: uniform(n), log_odds }
         } else {
-            let ess = 1.0 / weights.iter().map(|w| w * w).sum::<f64>();
-            if ess < self.params.resample_threshold * n as f64 {
+            if estimate::effective_sample_size(&weights) < self.params.resample_threshold * n as f64 {
                 Rival { poses: draw(2, &weights, &poses, n), log_weights: uniform(n), log_odds }
             } else {
                 Rival { poses, log_weights, log_odds }

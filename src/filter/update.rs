@@ -149,13 +149,7 @@ impl ParticleFilter {
     /// `ln sum_k w_k p(Z | x_k)` (untempered) and whether no particle had a
     /// positive likelihood, in which case the weights stay as they were.
     pub(super) fn apply_likelihoods(&mut self, lls: &[f64], beta: f64) -> (f64, bool) {
-        let updated_with = |beta: f64| -> Vec<f64> {
-            self.log_weights
-                .iter()
-                .zip(lls)
-                .map(|(lw, ll)| if ll.is_nan() || lw.is_nan() { f64::NEG_INFINITY } else { lw + beta * ll })
-                .collect()
-        };
+        let updated_with = |beta: f64| weighted_by(&self.log_weights, lls, beta);
         let updated = updated_with(beta);
         let log_norm = log_sum_exp(&updated);
         // The same support: finite exactly when `log_norm` is.
@@ -203,6 +197,16 @@ impl ParticleFilter {
         let fit = log_mean_likelihood - check::log_clutter_only(&self.model, detections.len());
         fit.is_finite().then_some(fit)
     }
+}
+
+/// Log-weights times likelihoods to the power `beta`, unnormalised: `ln w_k
+/// + beta ln p(Z | x_k)`, and `-inf` where either is NaN (no weight).
+pub(super) fn weighted_by(log_weights: &[f64], lls: &[f64], beta: f64) -> Vec<f64> {
+    log_weights
+        .iter()
+        .zip(lls)
+        .map(|(lw, ll)| if ll.is_nan() || lw.is_nan() { f64::NEG_INFINITY } else { lw + beta * ll })
+        .collect()
 }
 
 /// The predictive check's questions at a pose, answered with the filter's
