@@ -65,7 +65,7 @@ use rand::Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 
-pub use pairing::{PairedFrames, pair_with_ground_truth};
+pub use pairing::{PairedFrames, TruthFrom, pair_with_ground_truth};
 
 use crate::geometry::Pose2;
 use crate::likelihood::LikelihoodError;

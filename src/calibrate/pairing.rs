@@ -17,29 +17,56 @@ pub struct PairedFrames {
     pub without_ground_truth: usize,
     /// Detections of classes the model does not have, by class (left out).
     pub unknown_class_detections: std::collections::BTreeMap<String, u64>,
-    /// The camera calibration, when the recording has one.
-    pub camera: Option<crate::replay::input::Camera>,
+}
+
+/// Where the ground truth of a recording comes from, as the replay takes it
+/// (`io::setup::GroundTruthSource`).
+#[derive(Clone, Copy, Debug)]
+pub enum TruthFrom<'a> {
+    /// The pose inputs (`Input::GroundTruth`: a pose topic, or an `Odometry` named as one).
+    Poses,
+    /// `map -> base` of the transform tree (the pose inputs left out), with
+    /// the static transforms of the recording's start (`Probe::static_transforms`).
+    Tf { map: &'a str, base: &'a str, statics: &'a [crate::replay::input::Input] },
 }
 
 /// Pairs each detection frame of `inputs` (in stamp order) with the ground
 /// truth interpolated to its time from the samples either side within
-/// `tolerance_ns` (`replay::GroundTruthTrack`, as the replay does); the
-/// first error of `inputs` stops the pairing.
+/// `tolerance_ns` (`replay::GroundTruthTrack`, as the replay does), taken
+/// from `truth`; the first error of `inputs` stops the pairing.
 pub fn pair_with_ground_truth<E>(
     inputs: impl IntoIterator<Item = Result<crate::replay::input::Input, E>>,
     model: &SensorModel,
     tolerance_ns: i64,
+    truth: TruthFrom<'_>,
 ) -> Result<PairedFrames, E> {
     use crate::replay::input::Input;
+    use crate::replay::tf::TfTree;
     use crate::replay::{GroundTruthTrack, Resolved, known_detections};
     let mut track = GroundTruthTrack::new(tolerance_ns);
+    let mut tree = TfTree::new(tolerance_ns);
+    if let TruthFrom::Tf { statics, .. } = truth {
+        for t in statics {
+            if let Input::Transform { parent, child, transform, t_ns, .. } = t {
+                tree.insert(parent, child, *t_ns, *transform, true);
+            }
+        }
+    }
     let mut sets = Vec::new();
     let mut out = PairedFrames::default();
     for input in inputs {
-        match input? {
-            Input::GroundTruth { t_ns, pose } if pose.is_finite() => track.push(t_ns, pose),
-            Input::CameraInfo { camera, .. } => out.camera = Some(camera),
-            Input::Detections { t_ns, detections } => {
+        match (input?, truth) {
+            (Input::GroundTruth { t_ns, pose }, TruthFrom::Poses) if pose.is_finite() => track.push(t_ns, pose),
+            (Input::Transform { t_ns, parent, child, transform, is_static }, TruthFrom::Tf { map, base, .. }) => {
+                tree.insert(&parent, &child, t_ns, transform, is_static);
+                // A sample at each transform on the chain, as the replay takes it.
+                if tree.is_ancestor_or_self(&child, base)
+                    && let Some(pose) = tree.planar_pose(map, base, t_ns)
+                {
+                    track.push(t_ns, pose);
+                }
+            }
+            (Input::Detections { t_ns, detections }, _) => {
                 sets.push((t_ns, known_detections(model, &detections, &mut out.unknown_class_detections).0))
             }
             _ => {}

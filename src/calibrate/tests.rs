@@ -320,13 +320,48 @@ fn frames_pair_with_ground_truth_interpolated_within_the_tolerance() {
         // Two seconds from any ground truth: no pose.
         Ok(Input::Detections { t_ns: 3_000_000_000, detections: vec![det("chair")] }),
     ];
-    let paired = pair_with_ground_truth(inputs, &model, 600_000_000).unwrap();
+    let paired = pair_with_ground_truth(inputs, &model, 600_000_000, TruthFrom::Poses).unwrap();
     assert_eq!(paired.frames.len(), 1);
     assert!((paired.frames[0].pose.x - 0.5).abs() < 1e-12, "interpolated: {:?}", paired.frames[0].pose);
     assert_eq!(paired.frames[0].detections.len(), 1, "the lamp is not a class of the model");
     assert_eq!(paired.without_ground_truth, 1);
     assert_eq!(paired.unknown_class_detections.get("lamp"), Some(&1));
-    assert!(paired.camera.is_none());
     let broken: Vec<Result<Input, &str>> = vec![Err("decoding failed")];
-    assert_eq!(pair_with_ground_truth(broken, &model, 0).unwrap_err(), "decoding failed");
+    assert_eq!(pair_with_ground_truth(broken, &model, 0, TruthFrom::Poses).unwrap_err(), "decoding failed");
+}
+
+/// With the ground truth on the transform tree, `map -> odom` static (from
+/// the start's `/tf_static`) and `odom -> base_link` sampled, a frame gets
+/// the chain interpolated to its time; pose inputs are left out, as the
+/// replay leaves them out.
+#[test]
+fn frames_pair_with_ground_truth_from_the_transform_tree() {
+    use crate::replay::input::{Input, NamedDetection};
+    use nalgebra::{Isometry3, Vector3};
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let det = NamedDetection { class: "door".into(), score: 0.7, bearing_rad: 0.1, range_m: None, bbox: None };
+    let planar = |x: f64, y: f64, yaw: f64| Isometry3::new(Vector3::new(x, y, 0.0), Vector3::new(0.0, 0.0, yaw));
+    let tf = |t_ns: i64, parent: &str, child: &str, transform, is_static| Input::Transform {
+        t_ns,
+        parent: parent.into(),
+        child: child.into(),
+        transform,
+        is_static,
+    };
+    let statics = [tf(0, "map", "odom", planar(10.0, 0.0, std::f64::consts::FRAC_PI_2), true)];
+    let inputs: Vec<Result<Input, &str>> = vec![
+        Ok(tf(0, "odom", "base_link", planar(0.0, 0.0, 0.0), false)),
+        Ok(Input::GroundTruth { t_ns: 400_000_000, pose: Pose2::new(-50.0, -50.0, 0.0) }),
+        Ok(Input::Detections { t_ns: 500_000_000, detections: vec![det.clone()] }),
+        Ok(tf(1_000_000_000, "odom", "base_link", planar(2.0, 0.0, 0.2), false)),
+        // Beyond the hold tolerance of the last sample: no pose.
+        Ok(Input::Detections { t_ns: 3_000_000_000, detections: vec![det] }),
+    ];
+    let truth = TruthFrom::Tf { map: "map", base: "base_link", statics: &statics };
+    let paired = pair_with_ground_truth(inputs, &model, 600_000_000, truth).unwrap();
+    assert_eq!((paired.frames.len(), paired.without_ground_truth), (1, 1));
+    let p = paired.frames[0].pose;
+    // odom -> base_link halfway: (1, 0), yaw 0.1; map -> odom turns it a quarter and moves it 10 m along x.
+    assert!((p.x - 10.0).abs() < 1e-9 && (p.y - 1.0).abs() < 1e-9, "{p:?}");
+    assert!((p.theta - (std::f64::consts::FRAC_PI_2 + 0.1)).abs() < 1e-9, "{p:?}");
 }

@@ -14,17 +14,16 @@
 
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use serde::Serialize;
 
-use semloc::calibrate::{CalibrationParams, CalibrationReport, PairedFrames, calibrate, pair_with_ground_truth};
+use semloc::calibrate::{CalibrationParams, CalibrationReport, PairedFrames, calibrate};
 use semloc::io::config::{Config, ConfigFile, ScoreSection, TabulatedSection};
-use semloc::io::faults::{DetectionLimits, reason_summary};
-use semloc::io::recording::{ReadOptions, Recording};
 use semloc::model::SensorModel;
-use semloc::replay::input::Role;
+
+use super::paired::{fail_if_skipped_too_much, read_paired};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -54,11 +53,8 @@ pub struct Args {
     /// Seed of the bootstrap.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Largest time (s) between a frame and a ground-truth pose used for it.
-    #[arg(long, default_value_t = 0.5)]
-    pub ground_truth_tolerance_s: f64,
     #[command(flatten)]
-    pub topics: super::topics::TopicArgs,
+    pub truth: super::paired::TruthArgs,
 }
 
 /// The report with what the reader saw.
@@ -73,6 +69,8 @@ struct Summary<'a> {
     range_m: f64,
     frames_without_ground_truth: usize,
     unknown_class_detections: BTreeMap<String, u64>,
+    /// Where the ground truth, the angle of view and the camera mount came from.
+    sources: Vec<String>,
     #[serde(flatten)]
     calibration: &'a CalibrationReport,
 }
@@ -99,26 +97,13 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             source.display()
         );
     }
-    let PairedFrames { frames, without_ground_truth, unknown_class_detections: unknown, camera } = read_paired(
-        &args.recording,
-        &config,
-        file.camera.fov_deg.is_some(),
-        &args.topics,
-        args.ground_truth_tolerance_s,
-        "calibrate",
-        ("the map", map.classes()),
-    )?;
-    let model = &config.sensor;
-    // The angle of view: the configuration's, else the camera calibration's, else estimated.
-    let mut initial = model.params().clone();
-    let fov_from = match (file.camera.fov_deg, camera) {
-        (Some(_), _) => "configuration",
-        (None, Some(c)) => {
-            initial.detection.fov_rad = c.fov_rad();
-            "camera_info"
-        }
-        (None, None) => "estimated from the bearings",
-    };
+    let read = read_paired(&args.recording, &config, &args.truth, "calibrate", ("the map", map.classes()))?;
+    // The angle of view: the configuration's, else the camera calibration's (the setup's), else estimated.
+    let fov_from = if read.fov_from == "none" { "estimated from the bearings" } else { read.fov_from };
+    let PairedFrames { frames, without_ground_truth, unknown_class_detections: unknown, .. } = &read.paired;
+    let (frames, without_ground_truth) = (frames.as_slice(), *without_ground_truth);
+    // The sensor as the recording sets it up: the angle of view from CameraInfo, the camera mount from /tf_static.
+    let initial = read.setup.sensor.params().clone();
     let params = CalibrationParams {
         bootstrap: args.bootstrap,
         seed: args.seed,
@@ -126,12 +111,12 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         estimate_range_m,
         ..CalibrationParams::default()
     };
-    let fitted = calibrate(&initial, &map, &frames, &params).with_context(|| {
+    let fitted = calibrate(&initial, &map, frames, &params).with_context(|| {
         format!(
             "{}: cannot calibrate from {} frames with ground truth ({without_ground_truth} frames had none within {} s)",
             args.recording.display(),
             frames.len(),
-            args.ground_truth_tolerance_s
+            args.truth.ground_truth_tolerance_s
         )
     })?;
     let sensor = SensorModel::new(fitted.params.clone()).context("the fitted model")?;
@@ -149,7 +134,8 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         fov_deg: fitted.params.detection.fov_rad.to_degrees(),
         range_m: fitted.params.detection.max_range_m,
         frames_without_ground_truth: without_ground_truth,
-        unknown_class_detections: unknown,
+        unknown_class_detections: unknown.clone(),
+        sources: read.sources.clone(),
         calibration: &fitted.report,
     };
     write!(out, "{}", table(&summary))?;
@@ -161,77 +147,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         let title = format!("{}: learned observation model", args.recording.display());
         semloc::report::plot::write_calibration_png(path, &title, &fitted.params, &fitted.report)?;
     }
-    Ok(())
-}
-
-/// Reads `recording`'s detection frames (in stamp order) and pairs each
-/// with the ground truth interpolated to its time within `tolerance_s`
-/// (`calibrate::pair_with_ground_truth`), for `semloc calibrate` and
-/// `semloc map`. Detections outside the image, of unknown classes or with
-/// scores outside the range are skipped by the reader and counted (the
-/// angle of view limits them only when the configuration sets it,
-/// `fov_given`); the skips are reported on stderr by `command`. No ground
-/// truth or detection topic is an error naming it, and so is a recording
-/// whose every detection is of a class not in `classes` (what has them, and their names).
-pub fn read_paired(
-    recording: &Path,
-    config: &Config,
-    fov_given: bool,
-    topic_args: &super::topics::TopicArgs,
-    tolerance_s: f64,
-    command: &str,
-    classes: (&str, &[String]),
-) -> anyhow::Result<PairedFrames> {
-    if !(tolerance_s.is_finite() && tolerance_s >= 0.0) {
-        bail!("--ground-truth-tolerance-s {tolerance_s}: expected seconds >= 0");
-    }
-    let mut topics = config.topics.clone();
-    topics.extend(topic_args.overrides());
-    let model = &config.sensor;
-    let mut limits = DetectionLimits::of(model);
-    if !fov_given {
-        limits.half_fov_rad = std::f64::consts::PI;
-    }
-    let options = ReadOptions {
-        topics,
-        wheel_joints: Some(config.wheel_joints.clone()),
-        limits: Some(limits),
-        max_stamp_offset_ns: config.max_stamp_offset_ns,
-        ..ReadOptions::default()
-    };
-    let mut file = Recording::open(recording, &options)?;
-    file.require(&[Role::Detections, Role::GroundTruth])?;
-    let probe = file.probe(200_000)?;
-    file.set_checks(options.limits.clone(), probe.clock_offsets_ns);
-    let tolerance_ns = (tolerance_s * 1e9).round() as i64;
-    let mut paired = pair_with_ground_truth(file.inputs_by_stamp(config.reorder_window_ns)?, model, tolerance_ns)?;
-    let skips = file.skips();
-    for (class, n) in &skips.borrow().unknown_classes {
-        *paired.unknown_class_detections.entry(class.clone()).or_default() += n;
-    }
-    for (what, benign) in [("skipped (broken)", false), ("not used", true)] {
-        let lines: Vec<String> = skips
-            .borrow()
-            .topics
-            .iter()
-            .map(|(topic, t)| (topic, if benign { &t.benign_reasons } else { &t.reasons }))
-            .filter(|(_, r)| !r.is_empty())
-            .map(|(topic, r)| format!("{topic}: {}", reason_summary(r)))
-            .collect();
-        if !lines.is_empty() {
-            eprintln!("semloc {command}: {what} {}", lines.join("; "));
-        }
-    }
-    if paired.frames.iter().all(|f| f.detections.is_empty()) && !paired.unknown_class_detections.is_empty() {
-        bail!(
-            "{}: every detection is of a class not in {} ({:?}; it has {:?}): use a map and a configuration of the place and detector recorded",
-            recording.display(),
-            classes.0,
-            paired.unknown_class_detections.keys().collect::<Vec<_>>(),
-            classes.1
-        );
-    }
-    Ok(paired)
+    fail_if_skipped_too_much(&read)
 }
 
 /// Puts each score density's provenance beside its values.

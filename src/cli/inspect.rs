@@ -143,7 +143,8 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
 fn setup(args: &Args, file: &mut McapFile) -> anyhow::Result<Vec<String>> {
     let classes = semloc::model::SensorModelParams::default().classes;
     let (config, _) = super::replay::load_config(args.config.as_deref(), file, &classes)?;
-    let (_, s, probe) = super::replay::open_recording(&args.file, &config, &args.topics, GroundTruthChoice::Auto, &[])?;
+    let (_, s, probe) =
+        super::replay::open_recording(&args.file, &config, &args.topics, (GroundTruthChoice::Auto, false), &[])?;
     let mut lines = vec![match &s.ground_truth {
         GroundTruthSource::Topic(t) => format!("ground truth: topic {t}"),
         GroundTruthSource::Tf { map, base } => format!("ground truth: tf ({map} -> {base})"),
@@ -153,6 +154,7 @@ fn setup(args: &Args, file: &mut McapFile) -> anyhow::Result<Vec<String>> {
         MotionSource::Encoders => "motion: wheel encoders".into(),
         MotionSource::Odometry => "motion: odometry messages".into(),
         MotionSource::Tf { odom, base } => format!("motion: tf ({odom} -> {base})"),
+        MotionSource::None => "motion: none (no encoders, no odometry topic, no odom -> base transforms: a replay needs one; semloc map and calibrate do not)".into(),
     });
     lines.push(format!(
         "frame clock: {} (at the start: {} detection messages, {} camera stamps, {} detection messages on a camera stamp)",

@@ -70,14 +70,11 @@ pub struct Args {
     /// Write a summary (counts, landmarks, changes, score) as JSON here.
     #[arg(long)]
     pub summary: Option<PathBuf>,
-    /// Largest time (s) between a frame and a ground-truth pose used for it.
-    #[arg(long, default_value_t = 0.5)]
-    pub ground_truth_tolerance_s: f64,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
     #[command(flatten)]
-    pub topics: super::topics::TopicArgs,
+    pub truth: super::paired::TruthArgs,
 }
 
 /// What `--summary` writes.
@@ -86,6 +83,8 @@ struct Summary<'a> {
     recording: String,
     output: String,
     config_from: String,
+    /// Where the ground truth, the angle of view and the camera mount came from.
+    sources: Vec<String>,
     frames: usize,
     frames_without_ground_truth: usize,
     frames_skipped: usize,
@@ -140,7 +139,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     let prior = args.prior_map.as_deref().map(semloc::io::map::read_map).transpose()?;
     let truth = args.true_map.as_deref().map(semloc::io::map::read_map).transpose()?;
     let classes: Option<Vec<String>> = prior.as_ref().or(truth.as_ref()).map(|m| m.classes().to_vec());
-    let (config, config_from, fov_given) = load_sensor(args, classes.as_deref())?;
+    let (config, config_from) = load_sensor(args, classes.as_deref())?;
     for (flag, m) in [("--prior-map", &prior), ("--true-map", &truth)] {
         if let Some(m) = m
             && m.classes() != config.sensor.classes()
@@ -160,34 +159,27 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     };
     params.validate().context("--min-detections, --max-position-sd-m or --penalty-nats")?;
     let classes_from = if args.config.is_some() { "the configuration" } else { "the sensor's classes" };
-    let PairedFrames { mut frames, without_ground_truth, unknown_class_detections: unknown, camera } =
-        super::calibrate::read_paired(
-            &args.recording,
-            &config,
-            fov_given,
-            &args.topics,
-            args.ground_truth_tolerance_s,
-            "map",
-            (classes_from, config.sensor.classes()),
-        )?;
-    // The angle of view: the configuration's, else the camera calibration's, else the model's default;
-    // detections outside it are left out and counted.
-    let mut config = config;
-    if !fov_given {
-        let mut p = config.sensor.params().clone();
-        if let Some(c) = camera {
-            p.detection.fov_rad = c.fov_rad();
-        }
-        config.sensor = SensorModel::new(p).context("the sensor with the camera's angle of view")?;
+    let read = super::paired::read_paired(
+        &args.recording,
+        &config,
+        &args.truth,
+        "map",
+        (classes_from, config.sensor.classes()),
+    )?;
+    // The sensor as the recording sets it up: the angle of view from CameraInfo, the camera mount from /tf_static.
+    let config = Config { sensor: read.setup.sensor.clone(), ..config };
+    let PairedFrames { mut frames, without_ground_truth, unknown_class_detections: unknown, .. } = read.paired.clone();
+    // Neither the configuration nor a CameraInfo gives the angle of view: the model's default; detections
+    // outside it are left out and counted.
+    if read.fov_from == "none" {
         let half = config.sensor.half_fov_rad();
         let before: usize = frames.iter().map(|f| f.detections.len()).sum();
         frames.iter_mut().for_each(|f| f.detections.retain(|d| d.bearing_rad.abs() <= half));
         let outside = before - frames.iter().map(|f| f.detections.len()).sum::<usize>();
         if outside > 0 {
             eprintln!(
-                "semloc map: {outside} detections outside the angle of view ({:.1} deg, {}) left out",
+                "semloc map: {outside} detections outside the default angle of view ({:.1} deg) left out",
                 config.sensor.params().detection.fov_rad.to_degrees(),
-                if camera.is_some() { "CameraInfo" } else { "the default" }
             );
         }
     }
@@ -195,7 +187,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         bail!(
             "{}: no detection frame has a ground-truth pose within {} s ({without_ground_truth} frames have none): the map needs the robot's poses",
             args.recording.display(),
-            args.ground_truth_tolerance_s
+            args.truth.ground_truth_tolerance_s
         );
     }
     for (class, n) in &unknown {
@@ -234,6 +226,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         recording: args.recording.display().to_string(),
         output: args.output.display().to_string(),
         config_from,
+        sources: read.sources.clone(),
         frames: frames.len(),
         frames_without_ground_truth: without_ground_truth,
         frames_skipped: result.frames_skipped,
@@ -294,21 +287,19 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             .with_context(|| format!("{}: cannot log the mapping", path.display()))?;
         rec.flush_blocking().with_context(|| format!("{}: cannot write the .rrd", path.display()))?;
     }
-    Ok(())
+    super::paired::fail_if_skipped_too_much(&read)
 }
 
 /// The sensor: `--config`, else the recording's metadata, else the
-/// defaults for `classes`; and whether it gives the angle of view.
-fn load_sensor(args: &Args, classes: Option<&[String]>) -> anyhow::Result<(Config, String, bool)> {
+/// defaults for `classes`.
+fn load_sensor(args: &Args, classes: Option<&[String]>) -> anyhow::Result<(Config, String)> {
     if let Some(path) = &args.config {
         let file = ConfigFile::read(path)?;
-        let fov = file.camera.fov_deg.is_some();
-        return Ok((file.resolve(path)?, path.display().to_string(), fov));
+        return Ok((file.resolve(path)?, path.display().to_string()));
     }
     let mut mcap = McapFile::open(&args.recording)?;
     if mcap.metadata("semloc")?.is_some_and(|m| m.contains_key("config")) {
-        let (config, from) = super::replay::load_config(None, &mut mcap, &[])?;
-        return Ok((config, from, true));
+        return super::replay::load_config(None, &mut mcap, &[]);
     }
     let Some(classes) = classes else {
         bail!(
@@ -317,11 +308,7 @@ fn load_sensor(args: &Args, classes: Option<&[String]>) -> anyhow::Result<(Confi
         );
     };
     let defaults = ConfigFile { classes: Some(classes.to_vec()), ..ConfigFile::default() };
-    Ok((
-        defaults.resolve(Path::new("(defaults for the map's classes)"))?,
-        "defaults for the map's classes".into(),
-        true,
-    ))
+    Ok((defaults.resolve(Path::new("(defaults for the map's classes)"))?, "defaults for the map's classes".into()))
 }
 
 fn map_with_progress(

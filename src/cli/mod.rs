@@ -6,6 +6,7 @@ pub mod eval;
 pub mod inspect;
 pub mod likelihood;
 pub mod map;
+pub mod paired;
 pub mod replay;
 pub mod settings;
 pub mod simulate;

@@ -7,6 +7,7 @@
 //! record (written by `semloc simulate`), else the defaults for the map's
 //! classes; flags override the filter's settings.
 
+use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -291,8 +292,13 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
             config.sensor.classes()
         );
     }
-    let (mut recording, setup, probe) =
-        open_recording(job.recording, &config, &settings.topics, settings.ground_truth, &[Role::Detections])?;
+    let (mut recording, setup, probe) = open_recording(
+        job.recording,
+        &config,
+        &settings.truth.topics,
+        (settings.truth.ground_truth, true),
+        &[Role::Detections],
+    )?;
     let roles = recording.roles();
     let images = if job.sink == Sink::Nothing || !roles.iter().any(|(r, _)| *r == Role::Image) {
         Images::Off
@@ -327,7 +333,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
             Init::Global => Start::Global,
             Init::Local => Start::Local(initial_pose),
         },
-        ground_truth_tolerance_ns: (settings.ground_truth_tolerance_s * 1e9).round() as i64,
+        ground_truth_tolerance_ns: (settings.truth.ground_truth_tolerance_s * 1e9).round() as i64,
         recorded_particles: settings.logged_particles,
         odometry_from_messages: setup.motion == MotionSource::Odometry,
         odometry_from_tf: matches!(setup.motion, MotionSource::Tf { .. }),
@@ -455,7 +461,7 @@ pub fn replay(job: &Job<'_>) -> anyhow::Result<Outcome> {
     // Each skip as a WARN line at the frame it happened in (the first MAX_SKIP_LINES), or --strict's error.
     let mut report_skips = |frame: u64, t_ns: i64| -> anyhow::Result<()> {
         for skip in skips.borrow_mut().take_fresh() {
-            if settings.strict {
+            if settings.truth.strict {
                 bail!("{}: {skip} (--strict)", job.recording.display());
             }
             if let Some(rec) = &rec {
@@ -580,12 +586,12 @@ const PROBE_MESSAGES: usize = 200_000;
 /// Opens a recording under `config` and the topic flags: roles, the probe
 /// of its start and the setup it decides (angle of view, camera mount,
 /// sources, clock), with the reader's checks set from the resolved model.
-/// `required` roles must have a topic.
+/// `required` roles must have a topic, and a motion source when `needs_motion`.
 pub fn open_recording(
     path: &Path,
     config: &Config,
     topic_flags: &super::topics::TopicArgs,
-    ground_truth: GroundTruthChoice,
+    (ground_truth, needs_motion): (GroundTruthChoice, bool),
     required: &[Role],
 ) -> anyhow::Result<(Recording, Setup, Probe)> {
     let mut topics = config.topics.clone();
@@ -599,22 +605,28 @@ pub fn open_recording(
     let mut recording = Recording::open(path, &options)?;
     recording.require(required)?;
     let probe = recording.probe(PROBE_MESSAGES)?;
-    let setup = semloc::io::setup::resolve(config, &probe, &recording, ground_truth)?;
+    let setup = semloc::io::setup::resolve(config, &probe, &recording, ground_truth, needs_motion)?;
     recording.set_checks(Some(DetectionLimits::of(&setup.sensor)), probe.clock_offsets_ns.clone());
     Ok((recording, setup, probe))
 }
 
-/// One line on the sources the run uses.
-pub fn setup_line(setup: &Setup) -> String {
-    let gt = match &setup.ground_truth {
+/// Where the ground truth comes from, in words.
+pub fn ground_truth_line(source: &GroundTruthSource) -> String {
+    match source {
         GroundTruthSource::Topic(t) => format!("ground truth from {t}"),
         GroundTruthSource::Tf { map, base } => format!("ground truth from tf ({map} -> {base})"),
         GroundTruthSource::None => "no ground truth".into(),
-    };
+    }
+}
+
+/// One line on the sources the run uses.
+pub fn setup_line(setup: &Setup) -> String {
+    let gt = ground_truth_line(&setup.ground_truth);
     let motion = match &setup.motion {
         MotionSource::Encoders => "motion from the wheel encoders".to_string(),
         MotionSource::Odometry => "motion from odometry messages".to_string(),
         MotionSource::Tf { odom, base } => format!("motion from tf ({odom} -> {base})"),
+        MotionSource::None => "no motion source".into(),
     };
     let mut parts = vec![gt, motion, format!("frames from {}", setup.clock.describe())];
     parts.extend(setup.notes.iter().cloned());
@@ -626,9 +638,7 @@ pub fn check_settings(settings: &Settings) -> anyhow::Result<()> {
     if settings.particles == 0 {
         bail!("--particles 0: the filter needs at least one particle");
     }
-    if !(settings.ground_truth_tolerance_s.is_finite() && settings.ground_truth_tolerance_s >= 0.0) {
-        bail!("--ground-truth-tolerance-s {}: expected seconds >= 0", settings.ground_truth_tolerance_s);
-    }
+    settings.truth.check()?;
     if !settings.without.is_empty() && settings.filter != Preset::Adaptive {
         bail!("--without switches techniques of --filter adaptive off; --filter {} has none", settings.filter.name());
     }
@@ -639,9 +649,6 @@ pub fn check_settings(settings: &Settings) -> anyhow::Result<()> {
     }
     if settings.search_tempering.is_some() && settings.init == Init::Local {
         bail!("--search-tempering tempers a global search; a local start (--init local) is never tempered");
-    }
-    if !(0.0..=1.0).contains(&settings.max_skipped_fraction) {
-        bail!("--max-skipped-fraction {}: expected a fraction in [0, 1]", settings.max_skipped_fraction);
     }
     Ok(())
 }
@@ -675,8 +682,13 @@ pub fn settings_line(s: &Settings) -> String {
     format!(
         "{}, ground truth within {} s{}; configuration {}",
         choices(s),
-        s.ground_truth_tolerance_s,
-        s.topics.overrides().iter().map(|(role, topic)| format!(", {} topic {topic}", role.name())).collect::<String>(),
+        s.truth.ground_truth_tolerance_s,
+        s.truth
+            .topics
+            .overrides()
+            .iter()
+            .map(|(role, topic)| format!(", {} topic {topic}", role.name()))
+            .collect::<String>(),
         s.config.as_ref().map_or_else(
             || "from each recording (its entry's, else its metadata, else the defaults)".to_string(),
             |p| format!("{} unless an entry names its own", p.display())
@@ -690,8 +702,8 @@ fn run_line(job: &Job<'_>) -> String {
 }
 
 /// The topics that skipped more than `limit` of their messages or detections (a bad bag).
-pub fn skipped_too_much(s: &Summary, limit: f64) -> Vec<String> {
-    s.messages
+pub fn skipped_too_much(messages: &BTreeMap<String, TopicCounts>, limit: f64) -> Vec<String> {
+    messages
         .iter()
         .filter(|(_, c)| c.skipped_fraction() > limit)
         .map(|(topic, c)| {
@@ -724,6 +736,6 @@ fn gates(args: &Args, s: &Summary) -> anyhow::Result<()> {
     if args.fail_on_divergence && !s.divergence_frames.is_empty() {
         failed.push(format!("divergence detected at frame {:?}", s.divergence_frames));
     }
-    failed.extend(skipped_too_much(s, args.settings.max_skipped_fraction));
+    failed.extend(skipped_too_much(&s.messages, args.settings.truth.max_skipped_fraction));
     if failed.is_empty() { Ok(()) } else { bail!("{}", failed.join("; ")) }
 }

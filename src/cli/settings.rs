@@ -4,7 +4,6 @@
 use std::path::PathBuf;
 
 use semloc::filter::{Association, Init, Preset, Technique};
-use semloc::io::setup::GroundTruthChoice;
 use semloc::likelihood::LikelihoodMethod;
 use semloc::viz::camera::Images;
 
@@ -48,9 +47,6 @@ pub struct Settings {
     /// Method of the set likelihood: auto, exact, gated, approximate, theorem1-ryser.
     #[arg(long, default_value_t = LikelihoodMethod::Auto, value_parser = super::choice::<LikelihoodMethod>())]
     pub likelihood: LikelihoodMethod,
-    /// Largest time (s) between a frame and a ground-truth pose used for it.
-    #[arg(long, default_value_t = 0.5)]
-    pub ground_truth_tolerance_s: f64,
     /// Particles logged per frame (the most probable).
     #[arg(long, default_value_t = 5000)]
     pub logged_particles: usize,
@@ -58,15 +54,7 @@ pub struct Settings {
     /// landmarks projected) or all (every image).
     #[arg(long, default_value_t = Images::Frames, value_parser = super::choice::<Images>())]
     pub images: Images,
-    /// Ground truth from a pose topic, from the transform tree (map -> base_link), or auto (the topic when there is one).
-    #[arg(long, default_value_t = GroundTruthChoice::Auto, value_parser = super::choice::<GroundTruthChoice>())]
-    pub ground_truth: GroundTruthChoice,
-    /// Stop at the first message (or detection) that cannot be used, naming the file, topic, log time and field.
-    #[arg(long)]
-    pub strict: bool,
-    /// Exit non-zero when more than this fraction of a topic's messages (or of its detections) was skipped.
-    #[arg(long, default_value_t = 0.05)]
-    pub max_skipped_fraction: f64,
+    /// The ground truth, the fault policy and the topics, as `semloc map` and `calibrate` read them.
     #[command(flatten)]
-    pub topics: super::topics::TopicArgs,
+    pub truth: super::paired::TruthArgs,
 }

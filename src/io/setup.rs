@@ -41,7 +41,12 @@ pub enum GroundTruthSource {
 pub enum MotionSource {
     Encoders,
     Odometry,
-    Tf { odom: String, base: String },
+    Tf {
+        odom: String,
+        base: String,
+    },
+    /// None found, for a command that needs none (`semloc map`, `calibrate`, `inspect`).
+    None,
 }
 
 /// Everything decided, with what the user should read about it.
@@ -73,12 +78,14 @@ fn linked(probe: &Probe, from: &str, to: &str) -> bool {
 }
 
 /// Resolves the setup of `recording` under `config`; an error when a
-/// source asked for is not there.
+/// source asked for is not there, or when `needs_motion` and there is no
+/// motion source.
 pub fn resolve(
     config: &Config,
     probe: &Probe,
     recording: &Recording,
     ground_truth: GroundTruthChoice,
+    needs_motion: bool,
 ) -> Result<Setup, InputError> {
     let path = recording.path();
     let fail = |message: String| InputError::Mcap { path: path.into(), message };
@@ -181,6 +188,8 @@ pub fn resolve(
         MotionSource::Odometry
     } else if linked(probe, &f.odom, &f.base) {
         MotionSource::Tf { odom: f.odom.clone(), base: f.base.clone() }
+    } else if !needs_motion {
+        MotionSource::None
     } else {
         return Err(fail(format!(
             "no motion source: no topic for the encoders role ({}) or the odometry role ({}), and no {} -> {} transforms (seen: {})",
@@ -204,6 +213,31 @@ pub fn resolve(
         },
     };
     Ok(Setup { sensor, ground_truth, motion, clock, notes, warnings })
+}
+
+impl Setup {
+    /// An error naming what was looked for when there is no ground truth
+    /// (for the commands that need one: `semloc map`, `calibrate`).
+    pub fn require_ground_truth(
+        &self,
+        probe: &Probe,
+        config: &Config,
+        path: &std::path::Path,
+    ) -> Result<(), InputError> {
+        if self.ground_truth != GroundTruthSource::None {
+            return Ok(());
+        }
+        Err(InputError::Mcap {
+            path: path.into(),
+            message: format!(
+                "no ground truth: no topic for the ground-truth role (type {}; name one with --ground-truth-topic), and the transforms at the start of the recording do not link {} to {} (seen: {}; set frames.map / frames.base)",
+                Role::GroundTruth.ros2_type_list(),
+                config.frames.map,
+                config.frames.base,
+                edges(probe)
+            ),
+        })
+    }
 }
 
 /// The transforms seen, `parent -> child`, for messages.

@@ -407,16 +407,14 @@ impl Replay {
             return;
         }
         if self.params.ground_truth_from_tf
-            && self.tf.is_ancestor_or_self(&f.map, &f.base)
-            && let Some(pose) = self.tf.lookup(&f.map, &f.base, t_ns).map(|t| tf::planar(&t)).filter(Pose2::is_finite)
+            && let Some(pose) = self.tf.planar_pose(&f.map, &f.base, t_ns)
         {
             self.ground_truth.push(t_ns, pose);
             self.counts.tf_ground_truth_samples += 1;
         }
         if self.params.odometry_from_tf
-            && self.tf.is_ancestor_or_self(&f.odom, &f.base)
             && !self.tf.is_ancestor_or_self(child, &f.odom)
-            && let Some(pose) = self.tf.lookup(&f.odom, &f.base, t_ns).map(|t| tf::planar(&t)).filter(Pose2::is_finite)
+            && let Some(pose) = self.tf.planar_pose(&f.odom, &f.base, t_ns)
         {
             self.odometry.integrator.set_pose(pose);
             self.counts.tf_odometry_samples += 1;

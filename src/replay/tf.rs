@@ -116,6 +116,18 @@ impl TfTree {
 
     /// `target_from_source` at `t_ns`: `source`'s pose in `target`; `None`
     /// when they are not connected or an edge has no sample near `t_ns`.
+    /// `below`'s planar pose in `above` at `t_ns` ([`planar`] of the
+    /// lookup), when `above` is an ancestor of `below` and the transform's
+    /// translation and heading are finite: the ground truth (`map -> base`)
+    /// and the odometry (`odom -> base`) a replay, `semloc map` and
+    /// `semloc calibrate` take from the tree.
+    pub fn planar_pose(&self, above: &str, below: &str, t_ns: i64) -> Option<Pose2> {
+        if !self.is_ancestor_or_self(above, below) {
+            return None;
+        }
+        self.lookup(above, below, t_ns).map(|t| planar(&t)).filter(Pose2::is_finite)
+    }
+
     pub fn lookup(&self, target: &str, source: &str, t_ns: i64) -> Option<Isometry3<f64>> {
         let up_source = self.ancestors(source);
         let up_target = self.ancestors(target);

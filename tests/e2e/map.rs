@@ -2,7 +2,9 @@
 //! (scored against its true map, written in the maps/ format and replayed
 //! with), the `.rrd` checked by the pinned Rerun CLI, change detection
 //! against an edited prior map, a realistic recording, a perturbed map's
-//! health, a kidnapping with a hand-made map, and bad input.
+//! health, a kidnapping with a hand-made map, a recording read as the
+//! replay reads it (the camera mount on /tf_static, the ground truth on /tf
+//! or an Odometry topic, the fault policy), and bad input.
 
 use std::path::{Path, PathBuf};
 
@@ -339,6 +341,113 @@ fn maps_a_realistic_recording() {
         recall >= 0.8 && spurious <= 0.15 && median <= 0.3,
         "recall {recall}, spurious {spurious}, median {median} m"
     );
+}
+
+/// Simulates the hallway (seed 3, 240 frames, ROS 2) with `extra`; the true map beside it.
+fn hallway_bag(d: &Path, name: &str, extra: &[&str]) -> (PathBuf, PathBuf) {
+    let (rec, truth) = (d.join(format!("{name}.mcap")), d.join("true.json"));
+    let mut args = vec!["simulate", "--scenario", "hallway", "--seed", "3", "--format", "ros2"];
+    args.extend(["--output", s(&rec), "--map-output", s(&truth)]);
+    args.extend(extra);
+    run_ok(&args);
+    (rec, truth)
+}
+
+/// `semloc map` on `rec` scored against `truth`: the summary and stderr.
+fn map_scored(rec: &Path, truth: &Path, extra: &[&str]) -> (serde_json::Value, String) {
+    let (out, summary) = (rec.with_extension("map.json"), rec.with_extension("summary.json"));
+    let mut args =
+        vec!["map", s(rec), "--true-map", s(truth), "--output", s(&out), "--summary", s(&summary), "--quiet"];
+    args.extend(extra);
+    let o = semloc(&args);
+    let (_, err) = text(&o);
+    assert!(o.status.success(), "semloc {args:?}: {err}");
+    (read_json(&summary), err)
+}
+
+#[test]
+fn a_camera_on_tf_static_and_ground_truth_on_tf_map_as_well_as_a_centred_camera() {
+    let d = dir("mounted");
+    let (centred, truth) = hallway_bag(&d, "centred", &[]);
+    // The camera 0.3 m ahead, 0.15 m left, turned 20 deg, only on /tf_static; the ground truth only on /tf.
+    let (mounted, _) = hallway_bag(&d, "mounted", &["--camera-mount", "0.3,0.15,20", "--ground-truth-as", "tf"]);
+    let (c, _) = map_scored(&centred, &truth, &[]);
+    let (m, err) = map_scored(&mounted, &truth, &[]);
+    for said in [
+        "ground truth from tf (map -> base_link)",
+        "camera mount from /tf_static (base_link -> camera_optical_frame): x 0.300 m, y 0.150 m, yaw 20.00 deg",
+    ] {
+        assert!(err.contains(said), "{err}");
+        assert!(m["sources"].as_array().unwrap().iter().any(|v| v.as_str() == Some(said)), "{}", m["sources"]);
+    }
+    let ((rc, sc, ec), (rm, sm, em)) = (score(&c), score(&m));
+    assert!(rc >= 0.85 && rm >= rc - 0.07, "recall: mounted {rm:.2}, centred {rc:.2}");
+    assert!(sm <= sc + 0.07, "spurious: mounted {sm:.2}, centred {sc:.2}");
+    assert!(em <= 1.25 * ec + 0.03, "median error: mounted {em:.3} m, centred {ec:.3} m");
+    // The mount matters: a configuration that puts the camera at the centre (and wins over /tf_static) maps badly.
+    let o = semloc(&["replay", s(&centred), "--map", s(&truth), "--no-rrd", "--print-config"]);
+    let (_, printed) = text(&o);
+    assert!(o.status.success(), "{printed}");
+    let centre = d.join("centred-camera.json");
+    std::fs::write(&centre, &printed[printed.find('{').unwrap()..=printed.rfind('}').unwrap()]).unwrap();
+    let (i, err) = map_scored(&mounted, &truth, &["--config", s(&centre)]);
+    assert!(err.contains("differs from /tf_static's base_link -> camera_optical_frame"), "{err}");
+    let (ri, _, ei) = score(&i);
+    assert!(ri < 0.5 * rm || ei > 2.0 * em, "ignoring the mount: recall {ri:.2}, median error {ei:.3} m");
+    // calibrate reads the mount and the ground truth the same way, and writes the mount into the configuration.
+    let sensor = d.join("sensor.json");
+    run_ok(&["calibrate", s(&mounted), "--map", s(&truth), "--output", s(&sensor), "--bootstrap", "0"]);
+    let config = read_json(&sensor);
+    let camera = &config["camera"];
+    let f = |k: &str| camera[k].as_f64().unwrap();
+    assert!(
+        (f("x_m") - 0.3).abs() < 1e-9 && (f("y_m") - 0.15).abs() < 1e-9 && (f("yaw_deg") - 20.0).abs() < 1e-6,
+        "{camera}"
+    );
+    let sigma = config["observation"]["sigma_bearing_deg"].as_f64().unwrap();
+    assert!((sigma - 4.0).abs() < 0.5, "the bearing noise with the mount: {sigma} deg (simulated: 4)");
+}
+
+#[test]
+fn ground_truth_as_odometry_and_the_fault_policy() {
+    let d = dir("odometry");
+    // Ground truth as nav_msgs/Odometry on /ground_truth/odom; three NaN gyro readings and three glitched detection stamps.
+    let (rec, truth) =
+        hallway_bag(&d, "odom", &["--ground-truth-as", "odometry", "--inject-faults", "nan-imu,future-stamp"]);
+    let out = d.join("never.json");
+    let base = ["map", s(&rec), "--true-map", s(&truth), "--quiet"];
+    // Not a pose topic: named, it is the ground truth; unnamed, the error says what was looked for.
+    let e = run_err(&[&base[..], &["--output", s(&out)]].concat());
+    assert!(
+        e.contains("no ground truth") && e.contains("--ground-truth-topic") && e.contains("map to base_link"),
+        "{e}"
+    );
+    let gt = ["--ground-truth-topic", "/ground_truth/odom"];
+    let (m, err) = map_scored(&rec, &truth, &gt);
+    assert!(err.contains("ground truth from /ground_truth/odom"), "{err}");
+    assert!(
+        err.contains("skipped (broken) /detections: stamp far from log time: 3; /imu/data: not finite: 3"),
+        "{err}"
+    );
+    let (recall, _, median) = score(&m);
+    assert!(recall >= 0.85 && median < 0.25, "recall {recall:.2}, median error {median:.3} m");
+    // --strict stops at the first broken message, naming it; nothing is written.
+    let e = run_err(&[&base[..], &gt, &["--output", s(&out), "--strict"]].concat());
+    assert!(e.contains("topic /imu/data") && e.contains("angular_velocity.z") && e.contains("(--strict)"), "{e}");
+    assert!(!out.exists());
+    // Past --max-skipped-fraction the map is written and the command fails, naming the topic.
+    let e = run_err(&[&base[..], &gt, &["--output", s(&out), "--max-skipped-fraction", "0.01"]].concat());
+    assert!(e.contains("/detections skipped 2.3 %") && e.contains("--max-skipped-fraction 0.01"), "{e}");
+    assert!(!e.contains("/imu/data skipped"), "3 of 24,000 IMU messages are under 1 %: {e}");
+    assert!(out.exists(), "the map is written before the failure");
+    // calibrate reads the same way.
+    let sensor = d.join("sensor.json");
+    let cal = ["calibrate", s(&rec), "--map", s(&truth), "--output", s(&sensor), "--bootstrap", "0"];
+    let e = run_err(&[&cal[..], &gt, &["--strict"]].concat());
+    assert!(e.contains("(--strict)"), "{e}");
+    let o = semloc(&[&cal[..], &gt].concat());
+    let (_, err) = text(&o);
+    assert!(o.status.success() && err.contains("ground truth from /ground_truth/odom"), "{err}");
 }
 
 #[test]
