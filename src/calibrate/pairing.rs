@@ -59,6 +59,8 @@ pub fn pair_with_ground_truth<E>(
             (Input::GroundTruth { t_ns, pose }, TruthFrom::Poses) if pose.is_finite() => track.push(t_ns, pose),
             (Input::Transform { t_ns, parent, child, transform, is_static }, TruthFrom::Tf { map, base, .. }) => {
                 tree.insert(&parent, &child, t_ns, transform, is_static);
+                // Inputs come in stamp order: older samples are never looked up again.
+                tree.forget_before(t_ns);
                 // A sample at each transform on the chain, as the replay takes it.
                 if tree.is_ancestor_or_self(&child, base)
                     && let Some(pose) = tree.planar_pose(map, base, t_ns)

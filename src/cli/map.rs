@@ -169,17 +169,18 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     // The sensor as the recording sets it up: the angle of view from CameraInfo, the camera mount from /tf_static.
     let config = Config { sensor: read.setup.sensor.clone(), ..config };
     let PairedFrames { mut frames, without_ground_truth, unknown_class_detections: unknown, .. } = read.paired.clone();
-    // Neither the configuration nor a CameraInfo gives the angle of view: the model's default; detections
+    // The angle of view not from the configuration: the CameraInfo's, else the model's default; detections
     // outside it are left out and counted.
-    if read.fov_from == "none" {
+    if read.fov_from != "configuration" {
         let half = config.sensor.half_fov_rad();
         let before: usize = frames.iter().map(|f| f.detections.len()).sum();
         frames.iter_mut().for_each(|f| f.detections.retain(|d| d.bearing_rad.abs() <= half));
         let outside = before - frames.iter().map(|f| f.detections.len()).sum::<usize>();
         if outside > 0 {
             eprintln!(
-                "semloc map: {outside} detections outside the default angle of view ({:.1} deg) left out",
+                "semloc map: {outside} detections outside the angle of view ({:.1} deg, {}) left out",
                 config.sensor.params().detection.fov_rad.to_degrees(),
+                if read.fov_from == "camera_info" { "CameraInfo" } else { "the default" }
             );
         }
     }

@@ -70,9 +70,9 @@ pub struct Read {
 /// with the ground truth interpolated to its time within the tolerance
 /// (`calibrate::pair_with_ground_truth`). Detections outside the image, of
 /// unknown classes or with scores outside the range are skipped by the
-/// reader and counted; where neither the configuration nor a `CameraInfo`
-/// gives the angle of view, none is left out for its bearing (the caller
-/// estimates the angle or applies a default). The skips are reported on stderr by
+/// reader and counted; unless the configuration gives the angle of view,
+/// none is left out for its bearing (the caller applies the `CameraInfo`'s
+/// or a default angle, or estimates it). The skips are reported on stderr by
 /// `command`. No detection topic, no ground truth, a malformed setting, or
 /// a recording whose every detection is of a class not in `classes` (what
 /// has them, and their names) is an error naming it.
@@ -97,7 +97,7 @@ pub fn read_paired(
         (false, true) => "camera_info",
         (false, false) => "none",
     };
-    if fov_from == "none" {
+    if fov_from != "configuration" {
         let mut limits = DetectionLimits::of(&setup.sensor);
         limits.half_fov_rad = std::f64::consts::PI;
         file.set_checks(Some(limits), probe.clock_offsets_ns.clone());

@@ -114,8 +114,6 @@ impl TfTree {
         Some(acc)
     }
 
-    /// `target_from_source` at `t_ns`: `source`'s pose in `target`; `None`
-    /// when they are not connected or an edge has no sample near `t_ns`.
     /// `below`'s planar pose in `above` at `t_ns` ([`planar`] of the
     /// lookup), when `above` is an ancestor of `below` and the transform's
     /// translation and heading are finite: the ground truth (`map -> base`)
@@ -128,6 +126,8 @@ impl TfTree {
         self.lookup(above, below, t_ns).map(|t| planar(&t)).filter(Pose2::is_finite)
     }
 
+    /// `target_from_source` at `t_ns`: `source`'s pose in `target`; `None`
+    /// when they are not connected or an edge has no sample near `t_ns`.
     pub fn lookup(&self, target: &str, source: &str, t_ns: i64) -> Option<Isometry3<f64>> {
         let up_source = self.ancestors(source);
         let up_target = self.ancestors(target);
