@@ -21,19 +21,21 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use serde::Serialize;
 
-use semloc::calibrate::{CalibrationFrame, CalibrationParams, PairedFrames};
+use semloc::calibrate::{CalibrationFrame, CalibrationParams};
 use semloc::io::config::{Config, ConfigFile};
 use semloc::io::map::{LandmarkExtras, map_to_json_with};
 use semloc::io::mcap_file::McapFile;
 use semloc::map::SemanticMap;
 use semloc::mapping::score::{MATCH_RADIUS_M, score_map};
-use semloc::mapping::{Change, MappingParams, MappingResult, area, build_map};
+use semloc::mapping::{Change, ChangeEvidence, MappingParams, MappingResult, area, build_map};
 use semloc::model::SensorModel;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The MCAP recording (detections and ground-truth poses).
-    pub recording: PathBuf,
+    /// The MCAP recordings (detections and ground-truth poses): one map from all of them, each run with its own
+    /// ground truth in the same map frame.
+    #[arg(required = true, num_args = 1..)]
+    pub recordings: Vec<PathBuf>,
     /// The sensor (classes, camera, observation model; what `semloc calibrate` writes). Default: the recording's semloc metadata, else the defaults for the classes of --prior-map or --true-map.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -80,7 +82,9 @@ pub struct Args {
 /// What `--summary` writes.
 #[derive(Debug, Serialize)]
 struct Summary<'a> {
+    /// The first run's recording (`runs` lists them all).
     recording: String,
+    runs: Vec<SummaryRun>,
     output: String,
     config_from: String,
     /// Where the ground truth, the angle of view and the camera mount came from.
@@ -107,6 +111,21 @@ struct Summary<'a> {
     against_true_map: Option<semloc::mapping::score::MapScore>,
 }
 
+/// One run's part in the map.
+#[derive(Debug, Serialize)]
+struct SummaryRun {
+    recording: String,
+    frames: usize,
+    frames_without_ground_truth: usize,
+    detections: usize,
+    /// Its detections whose most likely source is a built landmark.
+    explained_detections: usize,
+    /// Built landmarks it gave at least one detection.
+    landmarks_seen: usize,
+    /// Where its ground truth, angle of view and camera mount came from.
+    sources: Vec<String>,
+}
+
 #[derive(Debug, Serialize)]
 struct SummaryLandmark {
     id: u32,
@@ -116,6 +135,8 @@ struct SummaryLandmark {
     detections: f64,
     /// Position sd along the covariance's major axis (m).
     sd_m: f64,
+    /// Detections each run gave it (most likely source), in `runs` order.
+    per_run: Vec<usize>,
 }
 
 #[derive(Debug, Serialize)]
@@ -128,6 +149,12 @@ struct SummaryChange {
     from: Option<[f64; 2]>,
     /// Where it is (a missing one: where it was).
     to: [f64; 2],
+    /// How much better the frames that see the place fit eq. (8) with the change than without it (nats).
+    nats: f64,
+    /// Detections the landmark explains (added, moved), or that its place was expected to give (missing).
+    detections: f64,
+    /// The runs whose frames see the place (their recordings).
+    seen_by: Vec<String>,
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
@@ -159,54 +186,42 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     };
     params.validate().context("--min-detections, --max-position-sd-m or --penalty-nats")?;
     let classes_from = if args.config.is_some() { "the configuration" } else { "the sensor's classes" };
-    let read = super::paired::read_paired(
-        &args.recording,
-        &config,
-        &args.truth,
-        "map",
-        (classes_from, config.sensor.classes()),
-    )?;
-    // The sensor as the recording sets it up: the angle of view from CameraInfo, the camera mount from /tf_static.
+    let runs = read_runs(args, &config, classes_from)?;
+    let read = &runs[0].read;
+    // The sensor as the recordings set it up: the angle of view from CameraInfo, the camera mount from /tf_static.
     let config = Config { sensor: read.setup.sensor.clone(), ..config };
-    let PairedFrames { mut frames, without_ground_truth, unknown_class_detections: unknown, .. } = read.paired.clone();
-    // The angle of view not from the configuration: the CameraInfo's, else the model's default; detections
-    // outside it are left out and counted.
-    if read.fov_from != "configuration" {
-        let half = config.sensor.half_fov_rad();
-        let before: usize = frames.iter().map(|f| f.detections.len()).sum();
-        frames.iter_mut().for_each(|f| f.detections.retain(|d| d.bearing_rad.abs() <= half));
-        let outside = before - frames.iter().map(|f| f.detections.len()).sum::<usize>();
-        if outside > 0 {
-            eprintln!(
-                "semloc map: {outside} detections outside the angle of view ({:.1} deg, {}) left out",
-                config.sensor.params().detection.fov_rad.to_degrees(),
-                if read.fov_from == "camera_info" { "CameraInfo" } else { "the default" }
-            );
+    let frames: Vec<CalibrationFrame> = runs.iter().flat_map(|r| r.frames.iter().cloned()).collect();
+    let run_of_frame: Vec<usize> =
+        runs.iter().enumerate().flat_map(|(k, r)| std::iter::repeat_n(k, r.frames.len())).collect();
+    let without_ground_truth: usize = runs.iter().map(|r| r.read.paired.without_ground_truth).sum();
+    let mut unknown: BTreeMap<String, u64> = BTreeMap::new();
+    for r in &runs {
+        for (class, n) in &r.read.paired.unknown_class_detections {
+            *unknown.entry(class.clone()).or_default() += n;
         }
-    }
-    if frames.is_empty() {
-        bail!(
-            "{}: no detection frame has a ground-truth pose within {} s ({without_ground_truth} frames have none): the map needs the robot's poses",
-            args.recording.display(),
-            args.truth.ground_truth_tolerance_s
-        );
     }
     for (class, n) in &unknown {
         eprintln!("semloc map: warning: {n} detections of class {class:?} (not in the configuration) left out");
     }
+    let name = recordings_name(&args.recordings);
     let started = std::time::Instant::now();
     let mut model = config.sensor.clone();
-    let mut result = map_with_progress(&model, &frames, prior.as_ref(), &params, args.quiet, &args.recording)?;
+    let mut result = map_with_progress(&model, &frames, prior.as_ref(), &params, args.quiet, &name)?;
     if let Some(path) = &args.calibrate {
-        model = calibrate_against(&model, &result, &frames, &args.recording)?;
-        result = map_with_progress(&model, &frames, prior.as_ref(), &params, args.quiet, &args.recording)?;
+        model = calibrate_against(&model, &result, &frames, &name)?;
+        result = map_with_progress(&model, &frames, prior.as_ref(), &params, args.quiet, &name)?;
         let written = ConfigFile::describe(&Config { sensor: model.clone(), ..config.clone() });
         super::write_text(path, &(written.to_json() + "\n"))?;
     }
     let seconds = started.elapsed().as_secs_f64();
     let bounds = area::bounds_of(frames.iter().map(|f| [f.pose.x, f.pose.y]), model.params().detection.max_range_m);
-    let free_space = args.free_space_radius_m.map_or_else(Vec::new, |r| {
-        area::swept_path(&frames.iter().map(|f| [f.pose.x, f.pose.y]).collect::<Vec<_>>(), r)
+    // Each run's path swept on its own (the end of one and the start of the next are not joined).
+    let free_space = args.free_space_radius_m.map_or_else(Vec::new, |radius| {
+        runs.iter()
+            .flat_map(|run| {
+                area::swept_path(&run.frames.iter().map(|f| [f.pose.x, f.pose.y]).collect::<Vec<_>>(), radius)
+            })
+            .collect()
     });
     let map = result.to_map(model.classes(), Some(bounds), free_space).context("the built map")?;
     let extras: Vec<LandmarkExtras> =
@@ -223,8 +238,31 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         None => None,
     };
     let names = model.classes();
+    let per_run = result.detections_per_run(&run_of_frame, runs.len());
+    let seen_by = |frames: &[usize]| -> Vec<String> {
+        let mut k: Vec<usize> = frames.iter().filter_map(|&f| run_of_frame.get(f).copied()).collect();
+        k.dedup();
+        k.iter().map(|&k| args.recordings[k].display().to_string()).collect()
+    };
     let summary = Summary {
-        recording: args.recording.display().to_string(),
+        recording: args.recordings[0].display().to_string(),
+        runs: runs
+            .iter()
+            .enumerate()
+            .map(|(k, r)| {
+                let first = run_of_frame.iter().position(|&x| x == k).unwrap_or(0);
+                let assoc = &result.associations[first..first + r.frames.len()];
+                SummaryRun {
+                    recording: r.recording.display().to_string(),
+                    frames: r.frames.len(),
+                    frames_without_ground_truth: r.read.paired.without_ground_truth,
+                    detections: r.frames.iter().map(|f| f.detections.len()).sum(),
+                    explained_detections: assoc.iter().flatten().flatten().count(),
+                    landmarks_seen: per_run.iter().filter(|c| c[k] > 0).count(),
+                    sources: r.read.sources.clone(),
+                }
+            })
+            .collect(),
         output: args.output.display().to_string(),
         config_from,
         sources: read.sources.clone(),
@@ -242,17 +280,26 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         landmarks: result
             .landmarks
             .iter()
-            .map(|l| SummaryLandmark {
+            .enumerate()
+            .map(|(i, l)| SummaryLandmark {
                 id: l.landmark.id,
                 class: names[l.landmark.class.0].clone(),
                 x: l.landmark.position[0],
                 y: l.landmark.position[1],
                 detections: l.detections,
                 sd_m: semloc::mapping::major_sd(l.covariance_m2),
+                per_run: per_run[i].clone(),
             })
             .collect(),
         dropped: result.dropped,
-        changes: prior.as_ref().map(|_| result.changes.iter().map(|c| summary_change(c, names)).collect()),
+        changes: prior.as_ref().map(|_| {
+            result
+                .changes
+                .iter()
+                .zip(&result.change_evidence)
+                .map(|(c, e)| summary_change(c, e, names, seen_by(&e.frames)))
+                .collect()
+        }),
         unobserved_prior: prior.as_ref().map(|_| result.unobserved_prior),
         against_true_map: score,
     };
@@ -263,7 +310,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     if let Some(path) = &args.plot {
         let plot = semloc::report::plot::MappingPlot {
             classes: names,
-            path: frames.iter().map(|f| [f.pose.x, f.pose.y]).collect(),
+            paths: runs.iter().map(|r| r.frames.iter().map(|f| [f.pose.x, f.pose.y]).collect()).collect(),
             rays: rays(&model, &frames, &result),
             landmarks: result
                 .landmarks
@@ -274,7 +321,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
         };
         semloc::report::plot::write_mapping_png(
             path,
-            &format!("{}: built map ({} landmarks)", args.recording.display(), map.landmarks().len()),
+            &format!("{}: built map ({} landmarks)", name, map.landmarks().len()),
             &plot,
         )?;
     }
@@ -284,11 +331,90 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             .save(path)
             .with_context(|| format!("{}: cannot write the .rrd", path.display()))?;
         rec.set_log_time_enabled(false);
-        semloc::viz::mapping::log_mapping(&rec, &model, &frames, &result, truth.as_ref())
+        semloc::viz::mapping::log_mapping(&rec, &model, (&frames, &run_of_frame), &result, truth.as_ref())
             .with_context(|| format!("{}: cannot log the mapping", path.display()))?;
         rec.flush_blocking().with_context(|| format!("{}: cannot write the .rrd", path.display()))?;
     }
-    super::paired::fail_if_skipped_too_much(&read)
+    let failed: Vec<String> = runs.iter().flat_map(|r| r.read.too_many_skipped.iter().cloned()).collect();
+    if failed.is_empty() { Ok(()) } else { bail!("{}", failed.join("; ")) }
+}
+
+/// One recording's part: its frames (the angle of view applied) and what its reading found.
+struct Run {
+    recording: PathBuf,
+    frames: Vec<CalibrationFrame>,
+    read: super::paired::Read,
+}
+
+/// Reads every recording (`read_paired`), each with its own ground truth
+/// and setup; one line per run on stderr. Their sensors must agree (the
+/// camera's mount and angle of view from each recording's setup): one map
+/// is built with one model.
+fn read_runs(args: &Args, config: &Config, classes_from: &str) -> anyhow::Result<Vec<Run>> {
+    let n = args.recordings.len();
+    let mut runs: Vec<Run> = Vec::with_capacity(n);
+    for (k, recording) in args.recordings.iter().enumerate() {
+        let read =
+            super::paired::read_paired(recording, config, &args.truth, "map", (classes_from, config.sensor.classes()))?;
+        let mut frames = read.paired.frames.clone();
+        // The angle of view not from the configuration: the CameraInfo's, else the model's default; detections
+        // outside it are left out and counted.
+        if read.fov_from != "configuration" {
+            let half = read.setup.sensor.half_fov_rad();
+            let before: usize = frames.iter().map(|f| f.detections.len()).sum();
+            frames.iter_mut().for_each(|f| f.detections.retain(|d| d.bearing_rad.abs() <= half));
+            let outside = before - frames.iter().map(|f| f.detections.len()).sum::<usize>();
+            if outside > 0 {
+                eprintln!(
+                    "semloc map: {}: {outside} detections outside the angle of view ({:.1} deg, {}) left out",
+                    recording.display(),
+                    read.setup.sensor.params().detection.fov_rad.to_degrees(),
+                    if read.fov_from == "camera_info" { "CameraInfo" } else { "the default" }
+                );
+            }
+        }
+        if frames.is_empty() {
+            bail!(
+                "{}: no detection frame has a ground-truth pose within {} s ({} frames have none): the map needs the robot's poses",
+                recording.display(),
+                args.truth.ground_truth_tolerance_s,
+                read.paired.without_ground_truth
+            );
+        }
+        if let Some(first) = runs.first() {
+            let (a, b) = (&first.read.setup.sensor.params().detection, &read.setup.sensor.params().detection);
+            let camera = |d: &semloc::model::DetectionParams| (d.camera_x_m, d.camera_y_m, d.camera_yaw_rad, d.fov_rad);
+            if camera(a) != camera(b) {
+                bail!(
+                    "{} and {}: the cameras differ (mount x, y, yaw and angle of view {:?} against {:?}, from each recording's setup): one map is built with one sensor; map them apart, or give --config with the camera",
+                    first.recording.display(),
+                    recording.display(),
+                    camera(a),
+                    camera(b)
+                );
+            }
+        }
+        if n > 1 {
+            eprintln!(
+                "semloc map: run {}/{n} {}: {} frames with ground truth, {} detections",
+                k + 1,
+                recording.display(),
+                frames.len(),
+                frames.iter().map(|f| f.detections.len()).sum::<usize>()
+            );
+        }
+        runs.push(Run { recording: recording.clone(), frames, read });
+    }
+    Ok(runs)
+}
+
+/// The recordings as one name: the first, and how many others.
+fn recordings_name(recordings: &[PathBuf]) -> String {
+    match recordings {
+        [one] => one.display().to_string(),
+        [first, rest @ ..] => format!("{} and {} more runs", first.display(), rest.len()),
+        [] => String::new(),
+    }
 }
 
 /// The sensor: `--config`, else the recording's metadata, else the
@@ -298,14 +424,14 @@ fn load_sensor(args: &Args, classes: Option<&[String]>) -> anyhow::Result<(Confi
         let file = ConfigFile::read(path)?;
         return Ok((file.resolve(path)?, path.display().to_string()));
     }
-    let mut mcap = McapFile::open(&args.recording)?;
+    let mut mcap = McapFile::open(&args.recordings[0])?;
     if mcap.metadata("semloc")?.is_some_and(|m| m.contains_key("config")) {
         return super::replay::load_config(None, &mut mcap, &[]);
     }
     let Some(classes) = classes else {
         bail!(
             "{}: no sensor configuration: give --config (the classes and the observation model; `semloc calibrate` writes one), or --prior-map / --true-map for their classes with the paper's defaults (and --calibrate to learn the rest)",
-            args.recording.display()
+            args.recordings[0].display()
         );
     };
     let defaults = ConfigFile { classes: Some(classes.to_vec()), ..ConfigFile::default() };
@@ -318,7 +444,7 @@ fn map_with_progress(
     prior: Option<&SemanticMap>,
     params: &MappingParams,
     quiet: bool,
-    recording: &Path,
+    recordings: &str,
 ) -> anyhow::Result<MappingResult> {
     let bar = if quiet || !std::io::stderr().is_terminal() {
         indicatif::ProgressBar::hidden()
@@ -343,9 +469,7 @@ fn map_with_progress(
         ));
     });
     bar.finish_and_clear();
-    result.with_context(|| {
-        format!("{}: cannot build a map from {} frames with ground truth", recording.display(), frames.len())
-    })
+    result.with_context(|| format!("{recordings}: cannot build a map from {} frames with ground truth", frames.len()))
 }
 
 /// The sensor calibrated against the built map (`calibrate`, EM over the
@@ -354,13 +478,12 @@ fn calibrate_against(
     model: &SensorModel,
     result: &MappingResult,
     frames: &[CalibrationFrame],
-    recording: &Path,
+    recordings: &str,
 ) -> anyhow::Result<SensorModel> {
     let map = result.to_map(model.classes(), None, Vec::new()).context("the built map")?;
     let params = CalibrationParams { bootstrap: 0, ..CalibrationParams::default() };
-    let fitted = semloc::calibrate::calibrate(model.params(), &map, frames, &params).with_context(|| {
-        format!("{}: --calibrate: cannot calibrate the sensor against the built map", recording.display())
-    })?;
+    let fitted = semloc::calibrate::calibrate(model.params(), &map, frames, &params)
+        .with_context(|| format!("{recordings}: --calibrate: cannot calibrate the sensor against the built map"))?;
     SensorModel::new(fitted.params).context("--calibrate: the fitted sensor")
 }
 
@@ -380,17 +503,21 @@ fn rays(
     out
 }
 
-fn summary_change(c: &Change, names: &[String]) -> SummaryChange {
-    match *c {
-        Change::Added { id, class, position } => {
-            SummaryChange { change: "added", id, class: names[class.0].clone(), from: None, to: position }
-        }
-        Change::Moved { id, class, from, to } => {
-            SummaryChange { change: "moved", id, class: names[class.0].clone(), from: Some(from), to }
-        }
-        Change::Missing { id, class, position } => {
-            SummaryChange { change: "missing", id, class: names[class.0].clone(), from: None, to: position }
-        }
+fn summary_change(c: &Change, e: &ChangeEvidence, names: &[String], seen_by: Vec<String>) -> SummaryChange {
+    let (change, class, id, from, to) = match *c {
+        Change::Added { id, class, position } => ("added", class, id, None, position),
+        Change::Moved { id, class, from, to } => ("moved", class, id, Some(from), to),
+        Change::Missing { id, class, position } => ("missing", class, id, None, position),
+    };
+    SummaryChange {
+        change,
+        id,
+        class: names[class.0].clone(),
+        from,
+        to,
+        nats: e.nats,
+        detections: e.detections,
+        seen_by,
     }
 }
 
@@ -400,7 +527,23 @@ fn table(s: &Summary, args: &Args) -> String {
         t.push_str(&l);
         t.push('\n');
     };
-    line(format!("map from {} (sensor: {})", s.recording, s.config_from));
+    match &s.runs[..] {
+        [_] => line(format!("map from {} (sensor: {})", s.recording, s.config_from)),
+        runs => {
+            line(format!("map from {} runs (sensor: {})", runs.len(), s.config_from));
+            for (k, r) in runs.iter().enumerate() {
+                line(format!(
+                    "  run {}         {}: {} frames, {} detections, {} explained by the map, {} landmarks seen",
+                    k + 1,
+                    r.recording,
+                    r.frames,
+                    r.detections,
+                    r.explained_detections,
+                    r.landmarks_seen
+                ));
+            }
+        }
+    }
     line(format!(
         "  frames        {} with ground truth ({} without, {} left out), {} detections: {:.1} from landmarks, {:.1} clutter (expected)",
         s.frames, s.frames_without_ground_truth, s.frames_skipped, s.detections, s.expected_matched, s.expected_clutter
@@ -446,7 +589,15 @@ fn table(s: &Summary, args: &Args) -> String {
                 ),
                 other => format!("{other} at {}", at(c.to)),
             };
-            line(format!("    {} #{}: {text}", c.class, c.id));
+            let runs = if s.runs.len() > 1 {
+                format!(", seen by {} of {} runs", c.seen_by.len(), s.runs.len())
+            } else {
+                String::new()
+            };
+            line(format!(
+                "    {} #{}: {text} ({:.1} nats, {:.1} detections{runs})",
+                c.class, c.id, c.nats, c.detections
+            ));
         }
     }
     if let Some(score) = &s.against_true_map {

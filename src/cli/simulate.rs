@@ -24,6 +24,10 @@ pub struct Args {
     /// Seed of the map layout and of the sensor noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Seed of this run's noise (motion, detector, realism) when it is not --seed's: another run through the
+    /// same world (--seed keeps the map), as a robot drives the same building every day.
+    #[arg(long)]
+    pub run_seed: Option<u64>,
     /// Camera frames to simulate (default: the scenario's).
     #[arg(long)]
     pub frames: Option<usize>,
@@ -135,7 +139,7 @@ fn troubles(args: &Args) -> anyhow::Result<scenarios::Troubles> {
             args.kidnap.unwrap_or(0)
         );
     }
-    Ok(scenarios::Troubles { kidnap_frame: args.kidnap, slip, clear_stretch })
+    Ok(scenarios::Troubles { kidnap_frame: args.kidnap, slip, clear_stretch, run_seed: args.run_seed })
 }
 
 pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
@@ -285,10 +289,11 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     let size = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
     writeln!(
         out,
-        "{}: scenario {} (seed {}), {} frames, {} messages, {:.2} MB",
+        "{}: scenario {} (seed {}{}), {} frames, {} messages, {:.2} MB",
         args.output.display(),
         sc.name,
         args.seed,
+        args.run_seed.map_or(String::new(), |r| format!(", run seed {r}")),
         frames,
         run.events.len(),
         size as f64 / 1e6

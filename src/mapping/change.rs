@@ -9,8 +9,8 @@
 
 use super::em::{Problem, observations, view_frames};
 use super::{
-    Change, Current, MappedLandmark, MappingError, MappingParams, MappingResult, Round, as_landmarks, distance,
-    major_sd, retain_where,
+    Change, ChangeEvidence, Current, MappedLandmark, MappingError, MappingParams, MappingResult, Round, as_landmarks,
+    distance, major_sd, retain_where,
 };
 use crate::likelihood::Scratch;
 use crate::map::{Landmark, SemanticMap};
@@ -199,6 +199,7 @@ pub(super) fn finish(
         }
         associations.push(best);
     }
+    let change_evidence = evidence(problem, &landmarks, &ids, &changes, &obs)?;
     if landmarks.is_empty() {
         return Err(MappingError::NoLandmarks {
             detections: problem.frames.iter().map(|f| f.detections.len()).sum(),
@@ -223,6 +224,7 @@ pub(super) fn finish(
         rounds,
         converged,
         changes,
+        change_evidence,
         unobserved_prior,
         dropped,
         frames: problem.frames.len(),
@@ -234,4 +236,62 @@ pub(super) fn finish(
         penalty_nats: penalty,
         associations,
     })
+}
+
+/// What each change rests on ([`ChangeEvidence`]), against the kept
+/// `landmarks` (ids `ids`) after the final E-step (`obs`: their explained
+/// detections): eq. (8)'s log-likelihood over the frames that see the place
+/// (either place, for a move) with the map as built against the map as the
+/// prior had it there.
+fn evidence(
+    problem: &Problem,
+    landmarks: &[Landmark],
+    ids: &[u32],
+    changes: &[Change],
+    obs: &[Vec<super::em::Obs>],
+) -> Result<Vec<ChangeEvidence>, MappingError> {
+    let mut scratch = Scratch::default();
+    let seeing = |places: &[[f64; 2]]| -> Vec<usize> {
+        (0..problem.frames.len())
+            .filter(|&f| places.iter().any(|&p| problem.model.observe(&problem.frames[f].pose, p).is_some()))
+            .collect()
+    };
+    let all: Vec<u32> = (0..landmarks.len() as u32).collect();
+    let index = |id: u32| ids.iter().position(|&i| i == id);
+    let explained = |i: usize| obs[i].iter().map(|o| o.weight).sum::<f64>();
+    changes
+        .iter()
+        .map(|c| {
+            let ev = match *c {
+                Change::Added { id, position, .. } => {
+                    let i = index(id).expect("an added landmark is kept");
+                    let frames = seeing(&[position]);
+                    let others: Vec<u32> = all.iter().copied().filter(|&k| k as usize != i).collect();
+                    let with = problem.log_likelihood_of(landmarks, &all, &frames, &mut scratch)?;
+                    let without = problem.log_likelihood_of(landmarks, &others, &frames, &mut scratch)?;
+                    ChangeEvidence { nats: with - without, detections: explained(i), frames }
+                }
+                Change::Moved { id, from, to, .. } => {
+                    let i = index(id).expect("a moved landmark is kept");
+                    let frames = seeing(&[from, to]);
+                    let mut back = landmarks.to_vec();
+                    back[i].position = from;
+                    let with = problem.log_likelihood_of(landmarks, &all, &frames, &mut scratch)?;
+                    let before = problem.log_likelihood_of(&back, &all, &frames, &mut scratch)?;
+                    ChangeEvidence { nats: with - before, detections: explained(i), frames }
+                }
+                Change::Missing { id, class, position } => {
+                    let frames = seeing(&[position]);
+                    let mut before = landmarks.to_vec();
+                    before.push(Landmark { id, class, position, ..Default::default() });
+                    let with_it: Vec<u32> = (0..before.len() as u32).collect();
+                    let without = problem.log_likelihood_of(landmarks, &all, &frames, &mut scratch)?;
+                    let with = problem.log_likelihood_of(&before, &with_it, &frames, &mut scratch)?;
+                    let expected = problem.expected_detections(before.last().expect("pushed"), &frames);
+                    ChangeEvidence { nats: without - with, detections: expected, frames }
+                }
+            };
+            Ok(ev)
+        })
+        .collect()
 }

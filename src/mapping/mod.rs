@@ -265,6 +265,21 @@ pub enum Change {
     Missing { id: u32, class: ClassId, position: [f64; 2] },
 }
 
+/// What a [`Change`] rests on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChangeEvidence {
+    /// How much better eq. (8) fits the frames that see the place with the
+    /// change than without it (nats): the map as built against the same
+    /// map with the landmark left out (added), back where the prior had it
+    /// (moved), or put back (missing).
+    pub nats: f64,
+    /// Detections the landmark explains (added, moved); for a missing one,
+    /// the detections its place was expected to give (`sum p_d`).
+    pub detections: f64,
+    /// The frames that see the place (either place, for a move), in frame order.
+    pub frames: Vec<usize>,
+}
+
 /// The built map and how it was built.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MappingResult {
@@ -274,6 +289,8 @@ pub struct MappingResult {
     pub converged: bool,
     /// Against the prior map (empty without one).
     pub changes: Vec<Change>,
+    /// What each of `changes` rests on, in their order.
+    pub change_evidence: Vec<ChangeEvidence>,
     /// Prior landmarks the frames could not judge (too few expected detections): kept as they were.
     pub unobserved_prior: usize,
     /// Built landmarks left out for explaining fewer than [`MappingParams::min_detections`]
@@ -471,6 +488,20 @@ pub fn build_map(
 }
 
 impl MappingResult {
+    /// Per landmark, the detections each run gave it (their most likely
+    /// source, [`Self::associations`]), for frames built from several runs:
+    /// frame `k` is of run `run_of_frame[k]`, `runs` runs in all.
+    pub fn detections_per_run(&self, run_of_frame: &[usize], runs: usize) -> Vec<Vec<usize>> {
+        let mut counts = vec![vec![0; runs]; self.landmarks.len()];
+        for (k, frame) in self.associations.iter().enumerate() {
+            let Some(&run) = run_of_frame.get(k).filter(|&&r| r < runs) else { continue };
+            for &i in frame.iter().flatten() {
+                counts[i][run] += 1;
+            }
+        }
+        counts
+    }
+
     /// Where detection `j` of frame `k` (`frame`) points, from the camera:
     /// to the landmark most likely behind it, or along its bearing to the
     /// range when clutter is; and whether a landmark explains it.

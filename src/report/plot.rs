@@ -408,8 +408,8 @@ fn draw_bars<'a>(area: &Area<'a>, labels: &[String], p: &Bars) -> DrawResult<'a>
 /// with their 95 % ellipses, the path, and the true map when given.
 pub struct MappingPlot<'a> {
     pub classes: &'a [String],
-    /// Robot positions in order (ground truth).
-    pub path: Vec<[f64; 2]>,
+    /// Robot positions in order (ground truth), one path per run.
+    pub paths: Vec<Vec<[f64; 2]>>,
     /// Rays: from, to, detected class, whether a landmark explains it.
     pub rays: Vec<([f64; 2], [f64; 2], usize, bool)>,
     /// Built landmarks: class, position, covariance (m^2).
@@ -422,8 +422,9 @@ pub fn write_mapping_png(path: &Path, title: &str, plot: &MappingPlot) -> Result
     register_font();
     let fail = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
     let points = plot
-        .path
+        .paths
         .iter()
+        .flatten()
         .chain(plot.landmarks.iter().map(|l| &l.1))
         .copied()
         .chain(plot.truth.into_iter().flat_map(|m| m.landmarks().iter().map(|l| l.position)));
@@ -474,10 +475,19 @@ pub fn write_mapping_png(path: &Path, title: &str, plot: &MappingPlot) -> Result
                 .label(format!("detection ray ({class}, explained)"))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
         }
-        chart
-            .draw_series(LineSeries::new(plot.path.iter().map(|p| (p[0], p[1])), GROUND_TRUTH.stroke_width(2)))?
-            .label("ground-truth path")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], GROUND_TRUTH.stroke_width(2)));
+        for (k, path) in plot.paths.iter().enumerate() {
+            let [r, g, b, _] = crate::palette::run_color(k);
+            let c = RGBColor(r, g, b);
+            let label = if plot.paths.len() == 1 {
+                "ground-truth path".to_string()
+            } else {
+                format!("run {}: ground-truth path", k + 1)
+            };
+            chart
+                .draw_series(LineSeries::new(path.iter().map(|p| (p[0], p[1])), c.stroke_width(2)))?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        }
         if let Some(truth) = plot.truth {
             chart
                 .draw_series(

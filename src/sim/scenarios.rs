@@ -181,11 +181,22 @@ pub fn simulated_with(
     frames: Option<usize>,
     adjust: impl FnOnce(&mut Scenario),
 ) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), SimError> {
-    let mut sc = scenario(name, seed)?;
+    simulated_in_world(name, (seed, seed), frames, adjust)
+}
+
+/// As [`simulated_with`], the world (its map) from `world_seed` and the
+/// run's noise from `run_seed`: several runs through one world.
+pub fn simulated_in_world(
+    name: &str,
+    (world_seed, run_seed): (u64, u64),
+    frames: Option<usize>,
+    adjust: impl FnOnce(&mut Scenario),
+) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), SimError> {
+    let mut sc = scenario(name, world_seed)?;
     adjust(&mut sc);
     let model = crate::model::SensorModel::new(sc.sensor.clone())?;
-    let run =
-        super::simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames.unwrap_or(sc.frames), &sc.sim, seed)?;
+    let frames = frames.unwrap_or(sc.frames);
+    let run = super::simulate(&model, &sc.map, sc.start, &sc.waypoints, sc.laps, frames, &sc.sim, run_seed)?;
     Ok((sc, model, run))
 }
 
@@ -208,6 +219,8 @@ pub struct Troubles {
     /// `(first, last)`: the objects detectable from the route over these frames are taken out of
     /// the world and the map (a stretch with no objects).
     pub clear_stretch: Option<(usize, usize)>,
+    /// The run's noise from this seed, the world's from the scenario's (another run through the same world).
+    pub run_seed: Option<u64>,
 }
 
 /// As [`simulated_with`], with `troubles`. A kidnapping and a cleared
@@ -222,8 +235,9 @@ pub fn simulated_with_troubles(
     adjust: impl Fn(&mut Scenario),
     troubles: Troubles,
 ) -> Result<(Scenario, crate::model::SensorModel, super::SimRun), SimError> {
+    let seeds = (seed, troubles.run_seed.unwrap_or(seed));
     if troubles.kidnap_frame.is_none() && troubles.clear_stretch.is_none() {
-        return simulated_with(name, seed, frames, |sc| {
+        return simulated_in_world(name, seeds, frames, |sc| {
             adjust(sc);
             sc.sim.slip = troubles.slip.or(sc.sim.slip);
         });
@@ -231,7 +245,7 @@ pub fn simulated_with_troubles(
     // The route as far as the troubles reach (a run's frames are a prefix of a longer run's).
     let reach = troubles.kidnap_frame.into_iter().chain(troubles.clear_stretch.map(|s| s.1)).max().unwrap_or(0);
     let length = frames.unwrap_or(scenario(name, seed)?.frames).max(reach);
-    let (sc, model, first) = simulated_with(name, seed, Some(length), &adjust)?;
+    let (sc, model, first) = simulated_in_world(name, seeds, Some(length), &adjust)?;
     let truth = |k: usize| first.truth_at_frames.get(k.saturating_sub(1)).map(|t| t.1);
     let to = match troubles.kidnap_frame {
         Some(k) => Some((
@@ -252,7 +266,7 @@ pub fn simulated_with_troubles(
         Some((a, b)) => Some(edit_stretch(&sc.map, &model, &first.truth_at_frames, (a, b), |_| None)?),
         None => None,
     };
-    simulated_with(name, seed, frames, |sc| {
+    simulated_in_world(name, seeds, frames, |sc| {
         adjust(sc);
         sc.sim.kidnap = to.or(sc.sim.kidnap);
         sc.sim.slip = troubles.slip.or(sc.sim.slip);

@@ -1,5 +1,6 @@
 //! The Rerun view of `semloc map` (beyond the paper): the mapping frame by
-//! frame on the recording's timelines (`frame`, `log_time`): the robot at
+//! frame on the recording's timelines (`frame`, `log_time`; several
+//! recordings: `frame` only, each run's path in its own colour): the robot at
 //! its ground-truth pose, its detection rays (in the class colour when a
 //! built landmark explains them, grey when clutter does) and the built
 //! landmarks appearing at the frame that first detected them, with their
@@ -11,11 +12,12 @@
 
 use rerun::{LineStrips2D, Points2D, RecordingStream, RecordingStreamResult, Scalars};
 
-use super::{CLUTTER_COLOR, GROUND_TRUTH_COLOR, class_color, color, set_time};
+use super::{CLUTTER_COLOR, class_color, color, set_time};
 use crate::calibrate::CalibrationFrame;
 use crate::map::SemanticMap;
 use crate::mapping::MappingResult;
 use crate::model::SensorModel;
+use crate::palette::run_color;
 
 /// Entity paths of the mapping view.
 pub mod paths {
@@ -66,14 +68,18 @@ fn xy(p: [f64; 2]) -> [f32; 2] {
     [p[0] as f32, p[1] as f32]
 }
 
-/// Logs the whole mapping (module doc) of `frames` with `model`'s camera.
+/// Logs the whole mapping (module doc) of `frames` with `model`'s camera;
+/// frame `k` is of run `run_of_frame[k]` (several recordings: each run's
+/// path in its colour, `palette::run_color`, the frames numbered on across
+/// the runs and `log_time` left out, since each run has its own clock).
 pub fn log_mapping(
     rec: &RecordingStream,
     model: &SensorModel,
-    frames: &[CalibrationFrame],
+    (frames, run_of_frame): (&[CalibrationFrame], &[usize]),
     result: &MappingResult,
     truth: Option<&SemanticMap>,
 ) -> RecordingStreamResult<()> {
+    let runs = run_of_frame.iter().max().map_or(1, |m| m + 1);
     let classes = model.classes();
     if let Some(truth) = truth {
         let lm = truth.landmarks();
@@ -88,14 +94,28 @@ pub fn log_mapping(
                 .with_show_labels(false),
         )?;
     }
-    let mut path: Vec<[f32; 2]> = Vec::with_capacity(frames.len());
+    // One strip per run so far.
+    let mut strips: Vec<Vec<[f32; 2]>> = Vec::new();
     for (k, f) in frames.iter().enumerate() {
-        set_time(rec, k as u64 + 1, f.t_ns);
-        path.push([f.pose.x as f32, f.pose.y as f32]);
-        rec.log(paths::ROBOT, &Points2D::new([path[k]]).with_colors([color(GROUND_TRUTH_COLOR)]).with_radii([0.2f32]))?;
+        if runs > 1 {
+            rec.set_time_sequence(super::TIMELINE_FRAME, k as i64 + 1);
+        } else {
+            set_time(rec, k as u64 + 1, f.t_ns);
+        }
+        let run = run_of_frame.get(k).copied().unwrap_or(0);
+        if strips.len() <= run {
+            strips.resize(run + 1, Vec::new());
+        }
+        let at = [f.pose.x as f32, f.pose.y as f32];
+        strips[run].push(at);
+        rec.log(paths::ROBOT, &Points2D::new([at]).with_colors([color(run_color(run))]).with_radii([0.2f32]))?;
         rec.log(
             paths::PATH,
-            &LineStrips2D::new([path.clone()]).with_colors([color(GROUND_TRUTH_COLOR)]).with_radii([0.03f32]),
+            &LineStrips2D::new(strips.clone())
+                .with_colors((0..strips.len()).map(|r| color(run_color(r))))
+                .with_labels((0..strips.len()).map(|r| format!("run {}", r + 1)))
+                .with_show_labels(false)
+                .with_radii([0.03f32]),
         )?;
         let (mut strips, mut colors) = (Vec::new(), Vec::new());
         let mut explained = 0;

@@ -307,6 +307,13 @@ fn reports_what_changed_against_a_prior_map() {
         .collect();
     let kinds: Vec<&str> = changes.iter().map(|c| c.0.as_str()).collect();
     assert!(changes.contains(&("moved".into(), 7)) && changes.contains(&("missing".into(), 100)), "{out}");
+    // Each change with its evidence: the frames fit better with it, by the detections it rests on.
+    for c in read_json(&summary)["changes"].as_array().unwrap() {
+        let (nats, detections) = (c["nats"].as_f64().unwrap(), c["detections"].as_f64().unwrap());
+        assert!(nats >= 3.0 && detections >= 3.0, "{c}");
+        assert_eq!(c["seen_by"], serde_json::json!(["recordings/hallway.mcap"]), "{c}");
+    }
+    assert!(out.contains(" nats, ") && out.contains(" detections)"), "{out}");
     assert_eq!(kinds.iter().filter(|k| **k == "added").count(), 1, "{out}");
     assert_eq!(changes.len(), 3, "nothing else changed: {out}");
     // The updated map keeps the prior's ids, drops the missing door and has the new one near (15, 6.5).
@@ -448,6 +455,57 @@ fn ground_truth_as_odometry_and_the_fault_policy() {
     let o = semloc(&[&cal[..], &gt].concat());
     let (_, err) = text(&o);
     assert!(o.status.success() && err.contains("ground truth from /ground_truth/odom"), "{err}");
+}
+
+#[test]
+fn three_runs_through_one_world_map_it_better_than_one() {
+    let d = dir("runs");
+    // The office as the realistic preset records it, driven three times (one world: --seed; fresh noise: --run-seed).
+    let truth = d.join("true.json");
+    let runs: Vec<PathBuf> = (1..=3)
+        .map(|k| {
+            let rec = d.join(format!("run{k}.mcap"));
+            let seed = (100 + k).to_string();
+            run_ok(
+                &["simulate", "--scenario", "office", "--realism", "realistic", "--seed", "1", "--run-seed", &seed]
+                    .iter()
+                    .copied()
+                    .chain(["--format", "ros2", "--output", s(&rec), "--map-output", s(&truth)])
+                    .collect::<Vec<_>>(),
+            );
+            rec
+        })
+        .collect();
+    let (one, _) = map_scored(&runs[0], &truth, &[]);
+    let (plot, rrd) = (d.join("runs.png"), d.join("runs.rrd"));
+    let extra = [s(&runs[1]), s(&runs[2]), "--plot", s(&plot), "--rrd", s(&rrd)];
+    let (three, err) = map_scored(&runs[0], &truth, &extra);
+    for k in 1..=3 {
+        assert!(err.contains(&format!("run {k}/3 ")), "{err}");
+    }
+    let ((r1, s1, e1), (r3, s3, e3)) = (score(&one), score(&three));
+    // One run: 22 of 28 recalled; three: 40 of 45, the objects seen often in any run.
+    assert!(r3 >= 0.85 && r3 >= r1 + 0.05, "recall: three runs {r3:.2}, one {r1:.2}");
+    assert!(s3 <= s1 + 0.05 && e3 <= e1 * 1.2 + 0.02, "spurious {s3:.2} / {s1:.2}, median error {e3:.3} / {e1:.3} m");
+    // Each run's part, and each landmark's detections per run.
+    let parts = three["runs"].as_array().unwrap();
+    assert_eq!(parts.len(), 3);
+    let frames: u64 = parts.iter().map(|r| r["frames"].as_u64().unwrap()).sum();
+    assert_eq!(three["frames"].as_u64(), Some(frames));
+    for (k, r) in parts.iter().enumerate() {
+        assert_eq!(r["recording"].as_str(), Some(s(&runs[k])));
+        assert!(r["explained_detections"].as_u64().unwrap() > 100 && r["landmarks_seen"].as_u64().unwrap() > 25, "{r}");
+    }
+    for l in three["landmarks"].as_array().unwrap() {
+        assert_eq!(l["per_run"].as_array().unwrap().len(), 3, "{l}");
+    }
+    let (ok, _, err) = super::replay::rerun_cli(&["rrd", "verify", s(&rrd)]);
+    assert!(ok && plot.exists(), "rerun rrd verify: {err}");
+    // Runs whose cameras sit apart on /tf_static (the configuration leaving the mount open) are not mixed into one map.
+    let (a, _) = hallway_bag(&d, "mounted-a", &["--camera-mount", "0.3,0,0"]);
+    let (b, _) = hallway_bag(&d, "mounted-b", &["--camera-mount", "0.1,0,0"]);
+    let e = run_err(&["map", s(&a), s(&b), "--output", s(&d.join("never.json")), "--quiet"]);
+    assert!(e.contains("the cameras differ") && e.contains("mounted-b.mcap"), "{e}");
 }
 
 #[test]
