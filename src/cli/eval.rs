@@ -66,6 +66,11 @@ pub struct MappingArgs {
     /// Side of the birth grid's cells (m).
     #[arg(long, default_value_t = semloc::mapping::MappingParams::default().cell_m)]
     pub cell_m: f64,
+    /// Also map each world from 1..=N runs (the first the study's, the others with fresh noise), beside the
+    /// known-association limit of the same runs; replay the second run with the N-run map; and detect the changes
+    /// from one and two runs after them (0: not run).
+    #[arg(long, default_value_t = 0)]
+    pub runs: usize,
     /// Where results.json and table.md go.
     #[arg(long, default_value = "eval-mapping")]
     pub output_dir: PathBuf,
@@ -270,15 +275,43 @@ fn mapping(a: &MappingArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     } else {
         Vec::new()
     };
+    // Several runs per world (issue 33's study).
+    let runs: Vec<semloc::eval::runs::RunsSeed> = if a.runs > 0 {
+        let one = |(s, seed): &(String, u64)| {
+            let r = semloc::eval::runs::runs_seed(s, *seed, a.runs, &params, a.frames)
+                .map_err(|e| anyhow::anyhow!("{s} seed {seed}, {} runs: {e}", a.runs));
+            if let Ok(r) = &r
+                && let Some(m) = r.maps.last()
+            {
+                eprintln!(
+                    "{s} seed {seed}, {} runs: {} of {} recalled, {} spurious of {}, {:.2} s",
+                    m.runs, m.score.recalled, m.score.eligible, m.score.spurious, m.score.built, m.mapping_s
+                );
+            }
+            r
+        };
+        if a.sequential {
+            todo.iter().map(one).collect::<anyhow::Result<_>>()?
+        } else {
+            todo.par_iter().map(one).collect::<anyhow::Result<_>>()?
+        }
+    } else {
+        Vec::new()
+    };
     let mut table_md = mapping::table_markdown(&results);
     if !kidnapping.is_empty() {
         table_md += &format!("\n{}", mapping::kidnap_table_markdown(&kidnapping));
+    }
+    if !runs.is_empty() {
+        table_md += &format!("\n{}", semloc::eval::runs::table_markdown(&runs));
     }
     #[derive(serde::Serialize)]
     struct Written<'a> {
         command: String,
         results: &'a [mapping::MappingSeed],
         kidnapping: &'a [mapping::KidnapRun],
+        #[serde(skip_serializing_if = "<[_]>::is_empty")]
+        runs: &'a [semloc::eval::runs::RunsSeed],
     }
     write(
         &a.output_dir.join("results.json"),
@@ -286,6 +319,7 @@ fn mapping(a: &MappingArgs, out: &mut dyn Write) -> anyhow::Result<()> {
             command: command_line(),
             results: &results,
             kidnapping: &kidnapping,
+            runs: &runs,
         })? + "\n"),
     )?;
     write(&a.output_dir.join("table.md"), &table_md)?;

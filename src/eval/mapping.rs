@@ -47,7 +47,7 @@ pub const MIN_DETECTIONS: usize = 5;
 pub const MOVED: usize = 3;
 pub const REMOVED: usize = 2;
 /// The second run's and the changed world's noise seeds: the map seed plus these.
-const REPLAY_SEED_OFFSET: u64 = 1000;
+pub(super) const REPLAY_SEED_OFFSET: u64 = 1000;
 const CHANGE_SEED_OFFSET: u64 = 2000;
 /// Ground truth within this of a frame is used for it (as `semloc map` defaults to).
 pub const GROUND_TRUTH_TOLERANCE_NS: i64 = 500_000_000;
@@ -213,7 +213,7 @@ pub fn built_map(
     Ok(result.to_map(model.classes(), Some(bounds), free_space)?)
 }
 
-fn simulate_in(
+pub(super) fn simulate_in(
     sc: &Scenario,
     model: &SensorModel,
     world: &SemanticMap,
@@ -221,6 +221,29 @@ fn simulate_in(
     seed: u64,
 ) -> Result<SimRun, EvalError> {
     Ok(simulate(model, world, sc.start, &sc.waypoints, sc.laps, frames.unwrap_or(sc.frames), &sc.sim, seed)?)
+}
+
+/// The cell and the parameters of a replay of the study's second run by
+/// `filter` from `init` (the reference with its particles, the others with
+/// the default's).
+pub(super) fn replay_cell(
+    name: &str,
+    filter: Filter,
+    init: Init,
+    seed: u64,
+) -> Result<(Cell, FilterParams), EvalError> {
+    let particles = if filter == Filter::Reference { crate::filter::REFERENCE_PARTICLES } else { DEFAULT_PARTICLES };
+    let cell = Cell {
+        scenario: name.to_string(),
+        column: Column { association: Association::Rfs, init, particles, filter },
+        seed,
+        kidnap_frame: None,
+    };
+    let params = FilterParams {
+        seed,
+        ..filter.params(particles).ok_or_else(|| EvalError::Cell(format!("{} runs no filter", filter.name())))?
+    };
+    Ok((cell, params))
 }
 
 /// Runs one scenario and seed (module doc).
@@ -236,7 +259,7 @@ pub fn run_seed(name: &str, seed: u64, params: &MappingParams, parts: Parts) -> 
     let seen_often = |l: &Landmark| counts.get(&l.id).copied().unwrap_or(0) >= MIN_DETECTIONS;
     let built: Vec<Landmark> = result.landmarks.iter().map(|l| l.landmark.clone()).collect();
     let score = score_map(&built, sc.map.landmarks(), seen_often, MATCH_RADIUS_M);
-    let known_association_errors_m = known_association_errors(&model, &run, &sc.map, &seen_often, params)?;
+    let known_association_errors_m = known_association_errors(&model, &[&run], &sc.map, &seen_often, params)?;
     let mut replays = Vec::new();
     let mut health = None;
     if parts.replays {
@@ -252,20 +275,7 @@ pub fn run_seed(name: &str, seed: u64, params: &MappingParams, parts: Parts) -> 
         let start = sim_frames.first().map_or(sc.start, |f| f.truth);
         for &filter in parts.filters {
             for (init, label) in [(Init::Local, "local"), (Init::Global, "global")] {
-                let particles =
-                    if filter == Filter::Reference { crate::filter::REFERENCE_PARTICLES } else { DEFAULT_PARTICLES };
-                let cell = Cell {
-                    scenario: name.to_string(),
-                    column: Column { association: Association::Rfs, init, particles, filter },
-                    seed,
-                    kidnap_frame: None,
-                };
-                let filter_params = FilterParams {
-                    seed,
-                    ..filter
-                        .params(particles)
-                        .ok_or_else(|| EvalError::Cell(format!("{} runs no filter", filter.name())))?
-                };
+                let (cell, filter_params) = replay_cell(name, filter, init, seed)?;
                 // The map's health is judged with the default filter from a local start.
                 let judge = filter == Filter::Adaptive && init == Init::Local;
                 let figures = |m: &SemanticMap| -> Result<(ReplayFigures, Option<MapHealth>), EvalError> {
@@ -318,8 +328,11 @@ pub fn run_seed(name: &str, seed: u64, params: &MappingParams, parts: Parts) -> 
             }
         }
     }
-    let change =
-        if parts.changes { Some(change_detection(&sc, &model, &counts, params, parts.frames, seed)?) } else { None };
+    let change = if parts.changes {
+        Some(change_detection(&sc, &model, &counts, params, (parts.frames, 1), seed)?)
+    } else {
+        None
+    };
     Ok(MappingSeed {
         scenario: name.to_string(),
         seed,
@@ -403,26 +416,30 @@ fn score_health(
 }
 
 /// [`MappingSeed::known_association_errors_m`] of `run`'s recorded frames.
-fn known_association_errors(
+/// Of `runs` through one world (their recorded frames one after the other).
+pub(super) fn known_association_errors(
     model: &SensorModel,
-    run: &SimRun,
+    runs: &[&SimRun],
     map: &SemanticMap,
     seen_often: &dyn Fn(&Landmark) -> bool,
     params: &MappingParams,
 ) -> Result<Vec<f64>, EvalError> {
-    let indexed = recorded_frames_indexed(run);
-    let frames: Vec<CalibrationFrame> = indexed.iter().map(|(_, f)| f.clone()).collect();
+    // Each recorded frame with the sources of its detections.
+    let mut frames: Vec<CalibrationFrame> = Vec::new();
+    let mut sources: Vec<&[Option<u32>]> = Vec::new();
+    for run in runs {
+        for (sim_frame, f) in recorded_frames_indexed(run) {
+            frames.push(f);
+            sources.push(&run.sources_at_frames[sim_frame]);
+        }
+    }
     let mut errors = Vec::new();
     for l in map.landmarks().iter().filter(|l| seen_often(l)) {
-        let assigned: Vec<(usize, usize)> = indexed
+        let assigned: Vec<(usize, usize)> = sources
             .iter()
             .enumerate()
-            .flat_map(|(k, (sim_frame, _))| {
-                run.sources_at_frames[*sim_frame]
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, s)| **s == Some(l.id))
-                    .map(move |(j, _)| (k, j))
+            .flat_map(|(k, sources)| {
+                sources.iter().enumerate().filter(|(_, s)| **s == Some(l.id)).map(move |(j, _)| (k, j))
             })
             .collect();
         let (p, _) = crate::mapping::locate_known(model, &frames, &assigned, l.position, params.max_step_m)?;
@@ -434,12 +451,15 @@ fn known_association_errors(
 /// Moves [`MOVED`] objects seen often by 1-2 m (uniform direction) and
 /// removes [`REMOVED`] others, simulates the changed world and maps it
 /// with the true map as the prior.
-fn change_detection(
+/// Change detection from `runs_after` runs through the changed world (seeds
+/// `seed + CHANGE_SEED_OFFSET + 100 j`), mapped together with the true map
+/// as the prior; the objects seen often (`counts`) are the ones changed.
+pub(super) fn change_detection(
     sc: &Scenario,
     model: &SensorModel,
     counts: &std::collections::HashMap<u32, usize>,
     params: &MappingParams,
-    frames: Option<usize>,
+    (frames, runs_after): (Option<usize>, usize),
     seed: u64,
 ) -> Result<ChangeFigures, EvalError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xc4a9_6e00);
@@ -473,9 +493,12 @@ fn change_detection(
         })
         .collect();
     let world = SemanticMap::new(sc.map.classes().to_vec(), world)?;
-    let run = simulate_in(sc, model, &world, frames, seed + CHANGE_SEED_OFFSET)?;
+    let mut recorded = Vec::new();
+    for j in 0..runs_after as u64 {
+        recorded.extend(recorded_frames(&simulate_in(sc, model, &world, frames, seed + CHANGE_SEED_OFFSET + 100 * j)?));
+    }
     let started = std::time::Instant::now();
-    let result = build_map(model, &recorded_frames(&run), Some(&sc.map), params, &mut |_| {})?;
+    let result = build_map(model, &recorded, Some(&sc.map), params, &mut |_| {})?;
     let mapping_s = started.elapsed().as_secs_f64();
     let (mut reported_moved, mut reported_missing, mut reported_added) = (Vec::new(), Vec::new(), Vec::new());
     for c in &result.changes {

@@ -14,6 +14,7 @@ pub mod alias;
 pub mod kidnap;
 pub mod mapping;
 mod run;
+pub mod runs;
 pub mod study;
 mod summary;
 pub mod table;

@@ -116,25 +116,49 @@ fn the_sim_to_real_study_puts_the_plain_reference_beside_the_default() {
         && c["mean_particles"] == 5000.0));
 }
 
+/// `semloc eval mapping ARGS --output-dir DIR`: its results.json and stdout.
+fn mapping_study(args: &[&str], dir: &std::path::Path) -> (serde_json::Value, String) {
+    let o = semloc(&[&["eval", "mapping"][..], args, &["--output-dir", s(dir)]].concat());
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    (serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap(), out)
+}
+
+#[test]
+fn the_study_of_several_runs_maps_each_world_from_one_and_two_runs() {
+    let dir = artifact("eval-mapping-runs");
+    let args = ["--scenarios", "hallway", "--seeds", "1", "--frames", "120", "--no-replays", "--no-changes"];
+    let (v, out) = mapping_study(&[&args[..], &["--runs", "2"]].concat(), &dir);
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 1);
+    let maps = runs[0]["maps"].as_array().unwrap();
+    assert_eq!(maps.len(), 2);
+    // The first run is the mapping study's own: the same map, scored the same.
+    assert_eq!(maps[0]["score"], v["results"][0]["score"]);
+    assert_eq!(maps[0]["frames"], v["results"][0]["frames"]);
+    let n = |m: &serde_json::Value, k: &str| m["score"][k].as_u64().unwrap();
+    assert!(maps[1]["frames"].as_u64() > maps[0]["frames"].as_u64(), "{maps:?}");
+    assert!(n(&maps[1], "eligible") >= n(&maps[0], "eligible") && n(&maps[1], "recalled") >= 5, "{maps:?}");
+    for m in maps {
+        assert_eq!(m["known_association_errors_m"].as_array().unwrap().len() as u64, n(m, "eligible"), "{m}");
+    }
+    for key in ["replay_true_map", "replay_built_map"] {
+        assert!(runs[0][key]["divergences"].as_u64().is_some(), "{key}: {}", runs[0][key]);
+    }
+    let changes = runs[0]["changes"].as_array().unwrap();
+    assert_eq!(changes.iter().map(|c| c[0].as_u64().unwrap()).collect::<Vec<_>>(), [1, 2]);
+    for c in changes {
+        assert_eq!((c[1]["moved"].as_array().unwrap().len(), c[1]["removed"].as_array().unwrap().len()), (3, 2));
+    }
+    for row in ["| hallway | 1 | 1 |", "| hallway | 2 | 1 |", "| hallway | 2 | ", "runs after the change"] {
+        assert!(out.contains(row), "{row}: {out}");
+    }
+}
+
 #[test]
 fn the_mapping_study_scores_maps_replays_them_and_detects_changes() {
     let dir = artifact("eval-mapping");
-    let o = semloc(&[
-        "eval",
-        "mapping",
-        "--scenarios",
-        "hallway,office-realistic",
-        "--seeds",
-        "1",
-        "--frames",
-        "120",
-        "--output-dir",
-        s(&dir),
-    ]);
-    let (out, err) = text(&o);
-    assert!(o.status.success(), "{err}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
+    let (v, out) = mapping_study(&["--scenarios", "hallway,office-realistic", "--seeds", "1", "--frames", "120"], &dir);
     let results = v["results"].as_array().unwrap();
     assert_eq!(results.len(), 2);
     // The kidnapping, fig4 at full length whatever --frames says: the true map exact and hand-made.
