@@ -35,7 +35,7 @@ fn mapping(c: &mut Criterion) {
     for name in ["office", "office-realistic", "fig4-realistic"] {
         let mut frames = Vec::new();
         let mut model = None;
-        for run_seed in [1, 3003, 3004] {
+        for run_seed in [1, 3201, 3301] {
             let (_, m, run) = simulated_in_world(name, (1, run_seed), Some(300), |_| {}).unwrap();
             frames.extend(recorded_frames(&run));
             model = Some(m);

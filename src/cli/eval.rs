@@ -68,7 +68,7 @@ pub struct MappingArgs {
     pub cell_m: f64,
     /// Also map each world from 1..=N runs (the first the study's, the others with fresh noise), beside the
     /// known-association limit of the same runs; replay the second run with the N-run map; and detect the changes
-    /// from one and two runs after them (0: not run).
+    /// from one and two runs after them (whatever --no-replays and --no-changes say of the single-run study; 0: not run).
     #[arg(long, default_value_t = 0)]
     pub runs: usize,
     /// Where results.json and table.md go.

@@ -153,7 +153,7 @@ struct SummaryChange {
     nats: f64,
     /// Detections the landmark explains (added, moved), or that its place was expected to give (missing).
     detections: f64,
-    /// The runs whose frames see the place (their recordings).
+    /// The runs that detected its landmark (added, moved), or whose frames should have (missing): their recordings.
     seen_by: Vec<String>,
 }
 
@@ -239,8 +239,16 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
     };
     let names = model.classes();
     let per_run = result.detections_per_run(&run_of_frame, runs.len());
-    let seen_by = |frames: &[usize]| -> Vec<String> {
-        let mut k: Vec<usize> = frames.iter().filter_map(|&f| run_of_frame.get(f).copied()).collect();
+    // The runs that detected a change's landmark (added, moved), or whose frames should have (missing).
+    let seen_by = |c: &Change, frames: &[usize]| -> Vec<String> {
+        let mut k: Vec<usize> = match c {
+            Change::Added { id, .. } | Change::Moved { id, .. } => result
+                .landmarks
+                .iter()
+                .position(|l| l.landmark.id == *id)
+                .map_or_else(Vec::new, |i| (0..runs.len()).filter(|&k| per_run[i][k] > 0).collect()),
+            Change::Missing { .. } => frames.iter().filter_map(|&f| run_of_frame.get(f).copied()).collect(),
+        };
         k.dedup();
         k.iter().map(|&k| args.recordings[k].display().to_string()).collect()
     };
@@ -297,7 +305,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
                 .changes
                 .iter()
                 .zip(&result.change_evidence)
-                .map(|(c, e)| summary_change(c, e, names, seen_by(&e.frames)))
+                .map(|(c, e)| summary_change(c, e, names, seen_by(c, &e.frames)))
                 .collect()
         }),
         unobserved_prior: prior.as_ref().map(|_| result.unobserved_prior),
@@ -335,7 +343,10 @@ pub fn run(args: &Args, out: &mut dyn Write) -> anyhow::Result<()> {
             .with_context(|| format!("{}: cannot log the mapping", path.display()))?;
         rec.flush_blocking().with_context(|| format!("{}: cannot write the .rrd", path.display()))?;
     }
-    let failed: Vec<String> = runs.iter().flat_map(|r| r.read.too_many_skipped.iter().cloned()).collect();
+    let failed: Vec<String> = runs
+        .iter()
+        .flat_map(|r| r.read.too_many_skipped.iter().map(|m| format!("{}: {m}", r.recording.display())))
+        .collect();
     if failed.is_empty() { Ok(()) } else { bail!("{}", failed.join("; ")) }
 }
 
@@ -384,13 +395,22 @@ fn read_runs(args: &Args, config: &Config, classes_from: &str) -> anyhow::Result
         if let Some(first) = runs.first() {
             let (a, b) = (&first.read.setup.sensor.params().detection, &read.setup.sensor.params().detection);
             let camera = |d: &semloc::model::DetectionParams| (d.camera_x_m, d.camera_y_m, d.camera_yaw_rad, d.fov_rad);
+            let words = |d: &semloc::model::DetectionParams| {
+                format!(
+                    "x {:.3} m, y {:.3} m, yaw {:.2} deg, angle of view {:.2} deg",
+                    d.camera_x_m,
+                    d.camera_y_m,
+                    d.camera_yaw_rad.to_degrees(),
+                    d.fov_rad.to_degrees()
+                )
+            };
             if camera(a) != camera(b) {
                 bail!(
-                    "{} and {}: the cameras differ (mount x, y, yaw and angle of view {:?} against {:?}, from each recording's setup): one map is built with one sensor; map them apart, or give --config with the camera",
+                    "{} and {}: the cameras differ ({} against {}, from each recording's setup): one map is built with one sensor; map them apart, or give --config with the camera",
                     first.recording.display(),
                     recording.display(),
-                    camera(a),
-                    camera(b)
+                    words(a),
+                    words(b)
                 );
             }
         }

@@ -1,7 +1,7 @@
 //! The study of maps from several runs (`semloc eval mapping --runs N`,
 //! beyond the paper): for each scenario and seed, runs 1..=N through one
 //! world (the first run is the mapping study's, the others with fresh noise,
-//! seeds `seed + RUNS_SEED_OFFSET + k`) are mapped together
+//! seeds `seed + RUNS_SEED_OFFSET + 100 k`) are mapped together
 //! (`mapping::build_map` over all their recorded frames, as `semloc map A B
 //! C` does) and scored against the true map over the objects detected at
 //! least [`MIN_DETECTIONS`] times in all those runs, beside the
@@ -26,7 +26,7 @@ use crate::mapping::{MappingParams, build_map};
 use crate::model::SensorModel;
 use crate::sim::scenarios::{Scenario, scenario};
 
-/// Run `k` (from 2) of a world with seed `seed` has seed `seed + RUNS_SEED_OFFSET + k`.
+/// Run `k` (from 2) of a world with seed `seed` has seed `seed + RUNS_SEED_OFFSET + 100 k` (apart for seeds below 100).
 pub const RUNS_SEED_OFFSET: u64 = 3000;
 
 /// The changed world is mapped from this many runs after the change, each.
@@ -69,7 +69,8 @@ pub fn runs_seed(
 ) -> Result<RunsSeed, EvalError> {
     let sc = scenario(name, seed)?;
     let model = SensorModel::new(sc.sensor.clone())?;
-    let seeds: Vec<u64> = (1..=runs as u64).map(|k| if k == 1 { seed } else { seed + RUNS_SEED_OFFSET + k }).collect();
+    let seeds: Vec<u64> =
+        (1..=runs as u64).map(|k| if k == 1 { seed } else { seed + RUNS_SEED_OFFSET + 100 * k }).collect();
     let sims = seeds.iter().map(|&s| simulate_in(&sc, &model, &sc.map, frames, s)).collect::<Result<Vec<_>, _>>()?;
     let mut maps = Vec::with_capacity(runs);
     let mut recorded = Vec::new();
@@ -196,7 +197,7 @@ pub fn table_markdown(results: &[RunsSeed]) -> String {
             div(|r| &r.replay_built_map)
         );
     }
-    t += "\n| scenario | runs after the change | changes found | false reports per run |\n|---|---|---|---|\n";
+    t += "\n| scenario | runs after the change | changes found | false reports per mapping |\n|---|---|---|---|\n";
     for name in &names {
         for after in RUNS_AFTER_CHANGE {
             let c: Vec<&ChangeFigures> =

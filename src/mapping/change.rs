@@ -199,7 +199,6 @@ pub(super) fn finish(
         }
         associations.push(best);
     }
-    let change_evidence = evidence(problem, &landmarks, &ids, &changes, &obs)?;
     if landmarks.is_empty() {
         return Err(MappingError::NoLandmarks {
             detections: problem.frames.iter().map(|f| f.detections.len()).sum(),
@@ -208,6 +207,7 @@ pub(super) fn finish(
             dropped,
         });
     }
+    let change_evidence = evidence(problem, &landmarks, &ids, &changes, &obs)?;
     Ok(MappingResult {
         landmarks: landmarks
             .into_iter()

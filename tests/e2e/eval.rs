@@ -150,7 +150,7 @@ fn the_study_of_several_runs_maps_each_world_from_one_and_two_runs() {
     for c in changes {
         assert_eq!((c[1]["moved"].as_array().unwrap().len(), c[1]["removed"].as_array().unwrap().len()), (3, 2));
     }
-    for row in ["| hallway | 1 | 1 |", "| hallway | 2 | 1 |", "| hallway | 2 | ", "runs after the change"] {
+    for row in ["| hallway | 1 | 1 |", "| hallway | 2 | 1 |", "false reports per mapping |", " of 5 ("] {
         assert!(out.contains(row), "{row}: {out}");
     }
 }

@@ -501,6 +501,33 @@ fn three_runs_through_one_world_map_it_better_than_one() {
     }
     let (ok, _, err) = super::replay::rerun_cli(&["rrd", "verify", s(&rrd)]);
     assert!(ok && plot.exists(), "rerun rrd verify: {err}");
+    // Change detection from two runs: the true map without the object the runs saw most is the prior; both
+    // runs detected what is added there, with the evidence to show for it.
+    let most = three["landmarks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .max_by_key(|l| l["per_run"].as_array().unwrap().iter().map(|n| n.as_u64().unwrap()).sum::<u64>())
+        .unwrap();
+    let at = [most["x"].as_f64().unwrap(), most["y"].as_f64().unwrap()];
+    let mut prior = read_json(&truth);
+    let landmarks = prior["landmarks"].as_array_mut().unwrap();
+    let dist = |l: &serde_json::Value| (l["x"].as_f64().unwrap() - at[0]).hypot(l["y"].as_f64().unwrap() - at[1]);
+    let nearest = landmarks.iter().map(dist).enumerate().min_by(|a, b| a.1.total_cmp(&b.1)).unwrap().0;
+    landmarks.remove(nearest);
+    let prior_path = d.join("prior.json");
+    std::fs::write(&prior_path, serde_json::to_string(&prior).unwrap()).unwrap();
+    let (after, _) = map_scored(&runs[1], &truth, &[s(&runs[2]), "--prior-map", s(&prior_path)]);
+    let changes = after["changes"].as_array().unwrap();
+    let added = changes
+        .iter()
+        .find(|c| {
+            c["change"] == "added"
+                && (c["to"][0].as_f64().unwrap() - at[0]).hypot(c["to"][1].as_f64().unwrap() - at[1]) < 1.0
+        })
+        .unwrap_or_else(|| panic!("the removed object is not reported added near {at:?}: {changes:?}"));
+    assert_eq!(added["seen_by"], serde_json::json!([s(&runs[1]), s(&runs[2])]), "{added}");
+    assert!(added["nats"].as_f64().unwrap() > 10.0 && added["detections"].as_f64().unwrap() > 10.0, "{added}");
     // Runs whose cameras sit apart on /tf_static (the configuration leaving the mount open) are not mixed into one map.
     let (a, _) = hallway_bag(&d, "mounted-a", &["--camera-mount", "0.3,0,0"]);
     let (b, _) = hallway_bag(&d, "mounted-b", &["--camera-mount", "0.1,0,0"]);
