@@ -17,6 +17,8 @@ pub struct PairedFrames {
     pub without_ground_truth: usize,
     /// Detections of classes the model does not have, by class (left out).
     pub unknown_class_detections: std::collections::BTreeMap<String, u64>,
+    /// Camera stamps no detection message came for (with the camera's clock): frames that saw nothing.
+    pub empty_camera_frames: usize,
 }
 
 /// Where the ground truth of a recording comes from, as the replay takes it
@@ -33,16 +35,20 @@ pub enum TruthFrom<'a> {
 /// Pairs each detection frame of `inputs` (in stamp order) with the ground
 /// truth interpolated to its time from the samples either side within
 /// `tolerance_ns` (`replay::GroundTruthTrack`, as the replay does), taken
-/// from `truth`; the first error of `inputs` stops the pairing.
+/// from `truth`; the first error of `inputs` stops the pairing. With the
+/// camera's clock (`FrameClock::Camera`, as the replay numbers frames), a
+/// camera stamp no detection message came for (within
+/// `replay::CLOCK_MATCH_NS`) is a frame that saw nothing: the evidence of
+/// its misses.
 pub fn pair_with_ground_truth<E>(
     inputs: impl IntoIterator<Item = Result<crate::replay::input::Input, E>>,
     model: &SensorModel,
     tolerance_ns: i64,
-    truth: TruthFrom<'_>,
+    (truth, clock): (TruthFrom<'_>, crate::replay::FrameClock),
 ) -> Result<PairedFrames, E> {
-    use crate::replay::input::Input;
+    use crate::replay::input::{Input, Role};
     use crate::replay::tf::TfTree;
-    use crate::replay::{GroundTruthTrack, Resolved, known_detections};
+    use crate::replay::{CLOCK_MATCH_NS, FrameClock, GroundTruthTrack, Resolved, known_detections};
     let mut track = GroundTruthTrack::new(tolerance_ns);
     let mut tree = TfTree::new(tolerance_ns);
     if let TruthFrom::Tf { statics, .. } = truth {
@@ -53,9 +59,21 @@ pub fn pair_with_ground_truth<E>(
         }
     }
     let mut sets = Vec::new();
+    let mut camera_stamps = Vec::new();
     let mut out = PairedFrames::default();
     for input in inputs {
-        match (input?, truth) {
+        let input = input?;
+        let stamp_role = match &input {
+            Input::CameraInfo { t_ns, .. } => Some((*t_ns, Role::CameraInfo)),
+            Input::CameraImage { t_ns, .. } => Some((*t_ns, Role::Image)),
+            _ => None,
+        };
+        if let (Some((t_ns, role)), FrameClock::Camera(clock_role)) = (stamp_role, clock)
+            && role == clock_role
+        {
+            camera_stamps.push(t_ns);
+        }
+        match (input, truth) {
             (Input::GroundTruth { t_ns, pose }, TruthFrom::Poses) if pose.is_finite() => track.push(t_ns, pose),
             (Input::Transform { t_ns, parent, child, transform, is_static }, TruthFrom::Tf { map, base, .. }) => {
                 tree.insert(&parent, &child, t_ns, transform, is_static);
@@ -74,6 +92,19 @@ pub fn pair_with_ground_truth<E>(
             _ => {}
         }
     }
+    // Camera stamps with no detection message: empty frames (each stamp once).
+    camera_stamps.sort_unstable();
+    camera_stamps.dedup_by(|a, b| a.abs_diff(*b) <= CLOCK_MATCH_NS as u64);
+    let mut detected: Vec<i64> = sets.iter().map(|(t, _)| *t).collect();
+    detected.sort_unstable();
+    for t_ns in camera_stamps {
+        let k = detected.partition_point(|&d| d < t_ns - CLOCK_MATCH_NS);
+        if detected.get(k).is_none_or(|&d| d > t_ns + CLOCK_MATCH_NS) {
+            sets.push((t_ns, Vec::new()));
+            out.empty_camera_frames += 1;
+        }
+    }
+    sets.sort_by_key(|(t, _)| *t);
     for (t_ns, detections) in sets {
         match track.resolve_final(t_ns) {
             Resolved::Pose(pose) => out.frames.push(CalibrationFrame { t_ns, pose, detections }),

@@ -3,6 +3,7 @@
 
 use super::*;
 use crate::model::{ClassId, Normal};
+use crate::replay::FrameClock;
 use crate::sim::{SensorEvent, scenarios, simulate};
 
 /// A detector unlike the paper's (the fit starts from the paper's values):
@@ -320,14 +321,18 @@ fn frames_pair_with_ground_truth_interpolated_within_the_tolerance() {
         // Two seconds from any ground truth: no pose.
         Ok(Input::Detections { t_ns: 3_000_000_000, detections: vec![det("chair")] }),
     ];
-    let paired = pair_with_ground_truth(inputs, &model, 600_000_000, TruthFrom::Poses).unwrap();
+    let paired =
+        pair_with_ground_truth(inputs, &model, 600_000_000, (TruthFrom::Poses, FrameClock::Detections)).unwrap();
     assert_eq!(paired.frames.len(), 1);
     assert!((paired.frames[0].pose.x - 0.5).abs() < 1e-12, "interpolated: {:?}", paired.frames[0].pose);
     assert_eq!(paired.frames[0].detections.len(), 1, "the lamp is not a class of the model");
     assert_eq!(paired.without_ground_truth, 1);
     assert_eq!(paired.unknown_class_detections.get("lamp"), Some(&1));
     let broken: Vec<Result<Input, &str>> = vec![Err("decoding failed")];
-    assert_eq!(pair_with_ground_truth(broken, &model, 0, TruthFrom::Poses).unwrap_err(), "decoding failed");
+    assert_eq!(
+        pair_with_ground_truth(broken, &model, 0, (TruthFrom::Poses, FrameClock::Detections)).unwrap_err(),
+        "decoding failed"
+    );
 }
 
 /// With the ground truth on the transform tree, `map -> odom` static (from
@@ -358,10 +363,45 @@ fn frames_pair_with_ground_truth_from_the_transform_tree() {
         Ok(Input::Detections { t_ns: 3_000_000_000, detections: vec![det] }),
     ];
     let truth = TruthFrom::Tf { map: "map", base: "base_link", statics: &statics };
-    let paired = pair_with_ground_truth(inputs, &model, 600_000_000, truth).unwrap();
+    let paired = pair_with_ground_truth(inputs, &model, 600_000_000, (truth, FrameClock::Detections)).unwrap();
     assert_eq!((paired.frames.len(), paired.without_ground_truth), (1, 1));
     let p = paired.frames[0].pose;
     // odom -> base_link halfway: (1, 0), yaw 0.1; map -> odom turns it a quarter and moves it 10 m along x.
     assert!((p.x - 10.0).abs() < 1e-9 && (p.y - 1.0).abs() < 1e-9, "{p:?}");
     assert!((p.theta - (std::f64::consts::FRAC_PI_2 + 0.1)).abs() < 1e-9, "{p:?}");
+}
+
+/// With the camera's clock, a camera stamp no detection message came for is
+/// a frame that saw nothing (a detector that publishes nothing then); one a
+/// detection message came for (within 1 ms) is that message's frame.
+#[test]
+fn camera_stamps_without_detections_are_empty_frames() {
+    use crate::replay::input::{Camera, Input, NamedDetection, Role};
+    let model = SensorModel::new(SensorModelParams::default()).unwrap();
+    let det = NamedDetection { class: "door".into(), score: 0.7, bearing_rad: 0.1, range_m: None, bbox: None };
+    let camera = Camera::with_fov(1.0);
+    let ms = 1_000_000;
+    let inputs: Vec<Result<Input, &str>> = vec![
+        Ok(Input::GroundTruth { t_ns: 0, pose: Pose2::new(0.0, 0.0, 0.0) }),
+        Ok(Input::CameraInfo { t_ns: 1000 * ms, camera }),
+        Ok(Input::Detections { t_ns: 1000 * ms + ms / 2, detections: vec![det] }),
+        Ok(Input::CameraInfo { t_ns: 2000 * ms, camera }),
+        Ok(Input::CameraInfo { t_ns: 3000 * ms, camera }),
+        Ok(Input::GroundTruth { t_ns: 4000 * ms, pose: Pose2::new(4.0, 0.0, 0.0) }),
+    ];
+    let paired = pair_with_ground_truth(
+        inputs.clone(),
+        &model,
+        2_500_000_000,
+        (TruthFrom::Poses, FrameClock::Camera(Role::CameraInfo)),
+    )
+    .unwrap();
+    assert_eq!(paired.empty_camera_frames, 2);
+    let frames: Vec<(i64, usize)> = paired.frames.iter().map(|f| (f.t_ns / ms, f.detections.len())).collect();
+    assert_eq!(frames, [(1000, 1), (2000, 0), (3000, 0)]);
+    assert!((paired.frames[1].pose.x - 2.0).abs() < 1e-12);
+    // With the detections' clock only the detection message is a frame.
+    let paired =
+        pair_with_ground_truth(inputs, &model, 2_500_000_000, (TruthFrom::Poses, FrameClock::Detections)).unwrap();
+    assert_eq!((paired.frames.len(), paired.empty_camera_frames), (1, 0));
 }

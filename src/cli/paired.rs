@@ -4,8 +4,9 @@
 //! [`TruthArgs`]): the same setup
 //! (`io::setup::resolve`: the angle of view from `CameraInfo`, the camera
 //! mount from `/tf_static`, the ground truth from a pose topic, an
-//! `Odometry` named as one, or the transform tree's `map -> base`) and the
-//! same fault policy (broken messages skipped and counted, `--strict`,
+//! `Odometry` named as one, or the transform tree's `map -> base`; the frame
+//! clock: with the camera's, a camera stamp no detection message came for
+//! is a frame that saw nothing) and the same fault policy (broken messages skipped and counted, `--strict`,
 //! `--max-skipped-fraction`).
 
 use std::path::Path;
@@ -113,7 +114,7 @@ pub fn read_paired(
         strict_check(&skips, args.strict, recording)?;
         Ok(input)
     });
-    let mut paired = pair_with_ground_truth(inputs, &setup.sensor, tolerance_ns, truth)?;
+    let mut paired = pair_with_ground_truth(inputs, &setup.sensor, tolerance_ns, (truth, setup.clock))?;
     strict_check(&skips, args.strict, recording)?;
     for (class, n) in &skips.borrow().unknown_classes {
         *paired.unknown_class_detections.entry(class.clone()).or_default() += n;
@@ -143,7 +144,15 @@ pub fn read_paired(
     let counts = TopicCounts::per_topic(&file.roles(), &Default::default(), &skips.borrow());
     let too_many_skipped = super::replay::skipped_too_much(&counts, args.max_skipped_fraction);
     let gt = super::replay::ground_truth_line(&setup.ground_truth);
-    let sources: Vec<String> = std::iter::once(gt).chain(setup.notes.iter().cloned()).collect();
+    let clock = match setup.clock {
+        semloc::replay::FrameClock::Detections => "frames from detection messages".to_string(),
+        semloc::replay::FrameClock::Camera(_) => format!(
+            "frames from {} ({} with no detection message: frames that saw nothing)",
+            setup.clock.describe(),
+            paired.empty_camera_frames
+        ),
+    };
+    let sources: Vec<String> = [gt, clock].into_iter().chain(setup.notes.iter().cloned()).collect();
     eprintln!("semloc {command}: {}", sources.join("; "));
     for w in &setup.warnings {
         eprintln!("semloc {command}: warning: {w}");

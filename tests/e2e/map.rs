@@ -416,6 +416,32 @@ fn a_camera_on_tf_static_and_ground_truth_on_tf_map_as_well_as_a_centred_camera(
 }
 
 #[test]
+fn a_detector_silent_on_empty_frames_maps_and_calibrates_as_one_that_is_not() {
+    let d = dir("silent");
+    let (talking, truth) = hallway_bag(&d, "talking", &[]);
+    // No detection message where the detector saw nothing; CameraInfo at every frame (the camera's clock).
+    let (silent, _) = hallway_bag(&d, "silent", &["--silent-detector"]);
+    let (a, _) = map_scored(&talking, &truth, &[]);
+    let (b, err) = map_scored(&silent, &truth, &[]);
+    assert!(err.contains("with no detection message: frames that saw nothing"), "{err}");
+    for key in ["frames", "detections", "landmarks", "against_true_map"] {
+        assert_eq!(a[key], b[key], "{key}");
+    }
+    let estimates = |rec: &Path| {
+        let (sensor, summary) = (rec.with_extension("sensor.json"), rec.with_extension("calibration.json"));
+        run_ok(
+            &["calibrate", s(rec), "--map", s(&truth), "--output", s(&sensor), "--bootstrap", "0"]
+                .iter()
+                .copied()
+                .chain(["--summary", s(&summary)])
+                .collect::<Vec<_>>(),
+        );
+        read_json(&sensor)["detection"].clone()
+    };
+    assert_eq!(estimates(&talking), estimates(&silent), "the misses of the empty frames count");
+}
+
+#[test]
 fn ground_truth_as_odometry_and_the_fault_policy() {
     let d = dir("odometry");
     // Ground truth as nav_msgs/Odometry on /ground_truth/odom; three NaN gyro readings and three glitched detection stamps.
