@@ -365,9 +365,10 @@ fn read_runs(args: &Args, config: &Config, classes_from: &str) -> anyhow::Result
     let n = args.recordings.len();
     let mut runs: Vec<Run> = Vec::with_capacity(n);
     for (k, recording) in args.recordings.iter().enumerate() {
-        let read =
+        let mut read =
             super::paired::read_paired(recording, config, &args.truth, "map", (classes_from, config.sensor.classes()))?;
-        let mut frames = read.paired.frames.clone();
+        // The run's frames are held once, here.
+        let mut frames = std::mem::take(&mut read.paired.frames);
         // The angle of view not from the configuration: the CameraInfo's, else the model's default; detections
         // outside it are left out and counted.
         if read.fov_from != "configuration" {
