@@ -52,11 +52,7 @@ pub fn pair_with_ground_truth<E>(
     let mut track = GroundTruthTrack::new(tolerance_ns);
     let mut tree = TfTree::new(tolerance_ns);
     if let TruthFrom::Tf { statics, .. } = truth {
-        for t in statics {
-            if let Input::Transform { parent, child, transform, t_ns, .. } = t {
-                tree.insert(parent, child, *t_ns, *transform, true);
-            }
-        }
+        tree.insert_static(statics);
     }
     let mut sets = Vec::new();
     let mut camera_stamps = Vec::new();

@@ -13,7 +13,7 @@ use super::config::{ClockChoice, Config};
 use super::recording::{Probe, Recording};
 use crate::model::SensorModel;
 use crate::replay::FrameClock;
-use crate::replay::input::{Input, Role};
+use crate::replay::input::Role;
 use crate::replay::tf::{TfTree, camera_mount, is_optical};
 
 /// Where the ground truth comes from (`--ground-truth`).
@@ -112,11 +112,7 @@ pub fn resolve(
         .filter(|f| !f.is_empty())
         .or_else(|| probe.camera.as_ref().map(|(_, f)| f.clone()).filter(|f| !f.is_empty()));
     let mut tree = TfTree::new(0);
-    for t in &probe.static_transforms {
-        if let Input::Transform { parent, child, transform, t_ns, .. } = t {
-            tree.insert(parent, child, *t_ns, *transform, true);
-        }
-    }
+    tree.insert_static(&probe.static_transforms);
     let base = &config.frames.base;
     let from_tf = camera_frame
         .as_ref()

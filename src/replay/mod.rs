@@ -306,11 +306,7 @@ impl Replay {
     /// Loads static transforms (`/tf_static`, read by the probe of the
     /// recording's start) into the transform tree before the first input.
     pub fn preload_static(&mut self, transforms: &[Input]) {
-        for t in transforms {
-            if let Input::Transform { parent, child, transform, t_ns, .. } = t {
-                self.tf.insert(parent, child, *t_ns, *transform, true);
-            }
-        }
+        self.tf.insert_static(transforms);
     }
 
     /// Frames started so far (the one being stepped included).

@@ -114,6 +114,17 @@ impl TfTree {
         Some(acc)
     }
 
+    /// Inserts the static transforms among `transforms` (`Input::Transform`,
+    /// as `/tf_static` at the recording's start gives them: valid at all
+    /// times; other inputs are passed over).
+    pub fn insert_static(&mut self, transforms: &[crate::replay::input::Input]) {
+        for t in transforms {
+            if let crate::replay::input::Input::Transform { parent, child, transform, t_ns, .. } = t {
+                self.insert(parent, child, *t_ns, *transform, true);
+            }
+        }
+    }
+
     /// `below`'s planar pose in `above` at `t_ns` ([`planar`] of the
     /// lookup), when `above` is an ancestor of `below` and the transform's
     /// translation and heading are finite: the ground truth (`map -> base`)
