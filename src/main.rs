@@ -11,7 +11,18 @@ fn main() -> std::process::ExitCode {
         eprintln!("Error: {e}");
         return std::process::ExitCode::FAILURE;
     }
-    match cli::run(cli) {
+    // The subcommand runs on a worker of the pool it parallelises over, so a
+    // parallel pass (a filter step makes several) is split between the
+    // workers instead of waking one and putting this thread to sleep.
+    // The main thread's usual stack (8 MiB), not a worker's default 2 MiB.
+    let pool = match rayon::ThreadPoolBuilder::new().stack_size(8 << 20).build() {
+        Ok(pool) => pool,
+        Err(e) => {
+            eprintln!("Error: could not start the worker threads: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    match pool.install(|| cli::run(cli)) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         // The reader went away (`semloc inspect f.mcap | head`): not an error.
         Err(e)
