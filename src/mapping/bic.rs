@@ -96,7 +96,6 @@ pub(super) fn remove(
     current: &mut Vec<Current>,
     params: &MappingParams,
     penalty: f64,
-    removed_prior: &mut Vec<(u32, ClassId, [f64; 2])>,
     rejected: &mut Vec<(ClassId, [f64; 2])>,
 ) -> Result<usize, MappingError> {
     let mut removals = 0;
@@ -141,9 +140,6 @@ pub(super) fn remove(
             }
         }
         for &i in &chosen {
-            if let Some((id, at)) = current[i].prior {
-                removed_prior.push((id, current[i].class, at));
-            }
             if let Some(at) = current[i].born_at {
                 rejected.push((current[i].class, at));
             }

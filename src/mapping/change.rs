@@ -2,10 +2,14 @@
 //! doc of `mapping`): a prior landmark EM carried away goes back unless the
 //! frames' log-likelihood (eq. (8)) prefers its new place by the penalty and
 //! it explains enough there (`keep_prior_unless_moved`); at the end
-//! (`finish`), born landmarks explaining too little are left out, EM's long
-//! moves and missing-and-born pairs of a class are *moved*, the other missing
-//! ones *missing*, the other born ones *added* with ids after the prior's,
-//! and a last E-step gives the result.
+//! (`finish`), born landmarks explaining too little are left out, and the
+//! kept landmarks are paired with the prior's by place (`match_prior`: the
+//! fewest changes, then the least squared displacement): a pair farther
+//! apart than the threshold is *moved*, a prior landmark left unpaired
+//! *missing* where the frames expected to see it (else kept as it was), a
+//! kept one *added* with an id after the prior's (one EM carried from a
+//! prior place must then pay for itself as a birth would); a last E-step
+//! gives the result and each change's evidence.
 
 use super::em::{Problem, observations, view_frames};
 use super::{
@@ -14,7 +18,6 @@ use super::{
 };
 use crate::likelihood::Scratch;
 use crate::map::{Landmark, SemanticMap};
-use crate::model::ClassId;
 
 /// A prior landmark stays where the prior has it unless the frames prefer
 /// where EM carried it by the penalty (as a birth there would need) and it
@@ -61,7 +64,6 @@ pub(super) fn keep_prior_unless_moved(
 pub(super) fn finish(
     problem: &Problem,
     mut current: Vec<Current>,
-    removed_prior: Vec<(u32, ClassId, [f64; 2])>,
     prior: Option<&SemanticMap>,
     params: &MappingParams,
     penalty: f64,
@@ -72,55 +74,70 @@ pub(super) fn finish(
     let e = problem.e_step(&as_landmarks(&current))?;
     let (obs, _) = observations(&e, current.len(), &problem.prepared);
     let explained: Vec<f64> = obs.iter().map(|o| o.iter().map(|o| o.weight).sum()).collect();
-    let keep: Vec<bool> = current
+    let mut pays: Vec<bool> = current
         .iter()
         .zip(&explained)
-        .map(|(c, &d)| {
-            c.prior.is_some() || (d >= params.min_detections && major_sd(c.covariance) <= params.max_position_sd_m)
-        })
+        .map(|(c, &d)| d >= params.min_detections && major_sd(c.covariance) <= params.max_position_sd_m)
         .collect();
-    let dropped = keep.iter().filter(|k| !**k).count();
+    let keep: Vec<bool> = current.iter().zip(&pays).map(|(c, &p)| c.prior.is_some() || p).collect();
+    let mut dropped = keep.iter().filter(|k| !**k).count();
     retain_where(&mut current, |k| keep[k]);
-    // Changes against the prior: EM's moves, then missing-and-born pairs.
+    retain_where(&mut pays, |k| keep[k]);
+    // Changes against the prior: which kept landmark is which prior one.
     let mut changes = Vec::new();
-    let mut ids: Vec<Option<u32>> = current.iter().map(|c| c.prior.map(|p| p.0)).collect();
-    let mut missing: Vec<(u32, ClassId, [f64; 2])> = removed_prior;
-    if prior.is_some() {
-        for c in &current {
-            if let Some((id, from)) = c.prior
-                && distance(from, c.position) > params.moved_threshold_m
-            {
-                changes.push(Change::Moved { id, class: c.class, from, to: c.position });
-            }
+    let mut ids: Vec<Option<u32>> = vec![None; current.len()];
+    if let Some(prior) = prior {
+        let mut paired: Vec<Option<usize>> = vec![None; current.len()];
+        for (p, i) in match_prior(prior.landmarks(), &current, params.moved_threshold_m, params.moved_max_m) {
+            paired[i] = Some(p);
         }
-        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-        for (m, (_, class, from)) in missing.iter().enumerate() {
-            for (i, c) in current.iter().enumerate() {
-                let d = distance(*from, c.position);
-                if c.prior.is_none() && c.class == *class && d <= params.moved_max_m {
-                    pairs.push((d, m, i));
-                }
-            }
-        }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut matched = vec![false; missing.len()];
-        for (d, m, i) in pairs {
-            if matched[m] || ids[i].is_some() {
+        // One EM carried from a prior place that no prior landmark is now
+        // is a birth under another name: it must pay for itself as one.
+        let keep: Vec<bool> = (0..current.len()).map(|i| paired[i].is_some() || pays[i]).collect();
+        dropped += keep.iter().filter(|k| !**k).count();
+        retain_where(&mut current, |k| keep[k]);
+        retain_where(&mut paired, |k| keep[k]);
+        ids = vec![None; current.len()];
+        let mut matched = vec![false; prior.landmarks().len()];
+        for (i, p) in paired.iter().enumerate() {
+            let Some(p) = *p else {
+                current[i].prior = None;
                 continue;
-            }
-            matched[m] = true;
-            let (id, _, from) = missing[m];
-            ids[i] = Some(id);
-            // Removed and born again where it was: the prior's landmark, unchanged.
-            current[i].prior = Some((id, from));
-            if d > params.moved_threshold_m {
-                changes.push(Change::Moved { id, class: current[i].class, from, to: current[i].position });
+            };
+            let l = &prior.landmarks()[p];
+            matched[p] = true;
+            ids[i] = Some(l.id);
+            current[i].prior = Some((l.id, l.position));
+            if distance(l.position, current[i].position) > params.moved_threshold_m {
+                changes.push(Change::Moved { id: l.id, class: l.class, from: l.position, to: current[i].position });
             }
         }
-        retain_where(&mut missing, |k| !matched[k]);
-        for &(id, class, position) in &missing {
-            changes.push(Change::Missing { id, class, position });
+        let unpaired: Vec<usize> = (0..matched.len()).filter(|&p| !matched[p]).collect();
+        for p in unpaired {
+            let l = &prior.landmarks()[p];
+            let seeing: Vec<usize> = (0..problem.frames.len())
+                .filter(|&f| problem.model.observe(&problem.frames[f].pose, l.position).is_some())
+                .collect();
+            if problem.expected_detections(l, &seeing) >= params.missing_min_expected {
+                changes.push(Change::Missing { id: l.id, class: l.class, position: l.position });
+            } else {
+                // Too rarely in view to judge (EM carried its landmark away): kept as it was.
+                current.push(Current {
+                    class: l.class,
+                    position: l.position,
+                    prior: Some((l.id, l.position)),
+                    covariance: [[0.0; 2]; 2],
+                    born_at: None,
+                });
+                ids.push(Some(l.id));
+                matched[p] = true;
+            }
         }
+        changes.sort_by_key(|c| match c {
+            Change::Moved { id, .. } => (0, *id),
+            Change::Missing { id, .. } => (1, *id),
+            Change::Added { id, .. } => (2, *id),
+        });
     }
     // New ids after the prior's, in order of position.
     let mut next = match prior.and_then(|p| p.landmarks().iter().map(|l| l.id).max()) {
@@ -238,6 +255,74 @@ pub(super) fn finish(
     })
 }
 
+/// Which kept landmark (index into `current`) is which prior one (index
+/// into `prior`), in order of the prior's: the assignment (Kuhn-Munkres)
+/// with the fewest changes, and among those the least total squared
+/// displacement. A pair is of one class and within `max_m`; it is a
+/// change (moved) beyond `moved_m`; a prior landmark left unpaired is one
+/// (missing), and so is a kept one (added). The likelihood knows where the
+/// kept landmarks are, not which of them EM carried where from which prior
+/// place: ids follow from places, with the fewest changes the map needs, as
+/// objects mostly stay put. So a prior landmark EM drew onto a moved
+/// neighbour's new place gives it back its id, and a newly born one where a
+/// prior one was is that one, unchanged. Landmarks that cannot pair across
+/// groups are solved group by group (the groups of landmarks linked by
+/// possible pairs), so a large map costs little more than its groups.
+fn match_prior(prior: &[Landmark], current: &[Current], moved_m: f64, max_m: f64) -> Vec<(usize, usize)> {
+    use pathfinding::prelude::{Matrix, kuhn_munkres_min, separate_components};
+    let np = prior.len();
+    // NaN-safe: a pair only where the distance is known to be within `max_m`.
+    let can_pair = |p: usize, c: usize| {
+        prior[p].class == current[c].class && distance(prior[p].position, current[c].position) <= max_m
+    };
+    // Nodes: prior landmark `p` is `p`, kept landmark `c` is `np + c`.
+    let groups: Vec<Vec<usize>> = (0..np)
+        .map(|p| std::iter::once(p).chain((0..current.len()).filter(|&c| can_pair(p, c)).map(|c| np + c)).collect())
+        .collect();
+    let (component_of, group_component) = separate_components(&groups);
+    let mut members: Vec<(usize, Vec<usize>, Vec<usize>)> = Vec::new();
+    for (p, &g) in group_component.iter().enumerate() {
+        match members.iter_mut().find(|m| m.0 == g) {
+            Some(m) => m.1.push(p),
+            None => members.push((g, vec![p], Vec::new())),
+        }
+    }
+    for c in 0..current.len() {
+        if let Some(m) = component_of.get(&(np + c)).and_then(|g| members.iter_mut().find(|m| m.0 == *g)) {
+            m.2.push(c);
+        }
+    }
+    // Integer costs (Kuhn-Munkres needs an exact order): a change costs
+    // more than any sum of squared displacements (at most 10^6 a pair, in
+    // units of `max_m` squared, and fewer than 10^6 pairs).
+    const CHANGE: i64 = 1_000_000_000_000;
+    const NO: i64 = 4 * CHANGE;
+    let scale = if max_m > 0.0 { 1e6 / (max_m * max_m) } else { 0.0 };
+    let mut pairs = Vec::new();
+    for (_, ps, cs) in members.iter().filter(|m| !m.2.is_empty()) {
+        let n = ps.len() + cs.len();
+        let costs = Matrix::from_fn(n, n, |(r, k)| match (ps.get(r), cs.get(k)) {
+            (Some(&p), Some(&c)) if can_pair(p, c) => {
+                let d = distance(prior[p].position, current[c].position);
+                (d * d * scale).round() as i64 + if d > moved_m { CHANGE } else { 0 }
+            }
+            (Some(_), Some(_)) => NO,
+            (None, None) => 0,
+            _ => CHANGE,
+        });
+        let (_, assignment) = kuhn_munkres_min(&costs);
+        for (r, &k) in assignment.iter().enumerate() {
+            if let (Some(&p), Some(&c)) = (ps.get(r), cs.get(k))
+                && costs[(r, k)] < NO
+            {
+                pairs.push((p, c));
+            }
+        }
+    }
+    pairs.sort_unstable();
+    pairs
+}
+
 /// What each change rests on ([`ChangeEvidence`]), against the kept
 /// `landmarks` (ids `ids`) after the final E-step (`obs`: their explained
 /// detections): eq. (8)'s log-likelihood over the frames that see the place
@@ -294,4 +379,58 @@ fn evidence(
             Ok(ev)
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::ClassId;
+
+    fn prior(id: u32, class: usize, position: [f64; 2]) -> Landmark {
+        Landmark { id, class: ClassId(class), position, ..Default::default() }
+    }
+
+    fn kept(class: usize, position: [f64; 2], from: Option<&Landmark>) -> Current {
+        Current {
+            class: ClassId(class),
+            position,
+            prior: from.map(|l| (l.id, l.position)),
+            covariance: [[0.0; 2]; 2],
+            born_at: from.is_none().then_some(position),
+        }
+    }
+
+    #[test]
+    fn kept_landmarks_take_the_ids_of_the_fewest_changes() {
+        // Object 10 moved 1.1 m; EM drew landmark 9 onto its new place and
+        // let 10 go, and a birth took 9's place (as in a study's seed).
+        let p =
+            [prior(9, 0, [25.0, 6.5]), prior(10, 0, [27.5, 3.5]), prior(11, 1, [40.0, 5.0]), prior(12, 0, [50.0, 5.0])];
+        let current = [
+            kept(0, [27.02, 4.5], Some(&p[0])),
+            kept(0, [25.13, 6.3], None),
+            // Where 11 was, but of another class: not 11.
+            kept(0, [40.1, 5.0], None),
+            // 12 is gone; a birth 3.2 m away is not it.
+            kept(0, [53.2, 5.0], None),
+        ];
+        let mut pairs = match_prior(&p, &current, 0.5, 3.0);
+        pairs.sort();
+        assert_eq!(pairs, vec![(0, 1), (1, 0)]);
+        // Prior objects at 0 and 1 m, kept landmarks at 1 and 2 m: one
+        // change (the first moved 2 m, the second in place) rather than two
+        // (each moved 1 m), though the displacements add up to the same.
+        let p = [prior(1, 0, [0.0, 0.0]), prior(2, 0, [1.0, 0.0])];
+        let current = [kept(0, [1.0, 0.0], Some(&p[0])), kept(0, [2.0, 0.0], Some(&p[1]))];
+        assert_eq!(match_prior(&p, &current, 0.5, 3.0), vec![(0, 1), (1, 0)]);
+        // With as many changes either way (none: `moved_m` is 5 m), the
+        // least squared displacement: kept at 3 and 2 m take 2 + 2 m (8 m^2),
+        // not 3 + 1 m (10 m^2), which the plain distance could not tell apart.
+        let current = [kept(0, [3.0, 0.0], None), kept(0, [2.0, 0.0], None)];
+        assert_eq!(match_prior(&p, &current, 5.0, 5.0), vec![(0, 1), (1, 0)]);
+        // NaN pairs with nothing.
+        assert!(match_prior(&p, &[kept(0, [f64::NAN, 0.0], None)], 0.5, 3.0).is_empty());
+        assert!(match_prior(&p, &[], 0.5, 3.0).is_empty());
+        assert!(match_prior(&[], &current, 0.5, 3.0).is_empty());
+    }
 }

@@ -45,16 +45,21 @@
 //!   [`MappingParams::merge_radius_m`] become one when the log-likelihood
 //!   lost by merging them is below the penalty; a landmark whose removal
 //!   costs less than the penalty is removed.
-//! - **Change detection.** With a prior map its landmarks start EM, keep
-//!   their ids and pay no penalty: one is *missing* when the frames should
-//!   have seen it ([`MappingParams::missing_min_expected`] expected
-//!   detections) and explain themselves better without it by
-//!   [`MappingParams::change_nats`]; *moved* when EM carried it more than
-//!   [`MappingParams::moved_threshold_m`] to where the frames prefer it by
-//!   the penalty and it explains that evidence, or when a missing one
-//!   and a newly born one of its class are within
-//!   [`MappingParams::moved_max_m`] (the new one takes its id); *added*
-//!   when born otherwise.
+//! - **Change detection.** With a prior map its landmarks start EM and pay
+//!   no penalty. One is removed when the frames should have seen it
+//!   ([`MappingParams::missing_min_expected`] expected detections) and
+//!   explain themselves better without it by [`MappingParams::change_nats`];
+//!   EM carries one away only to where the frames prefer it by the penalty
+//!   and it explains that evidence. At the end the kept landmarks are
+//!   paired with the prior's by place, of one class and within
+//!   [`MappingParams::moved_max_m`], with the fewest changes and then the
+//!   least squared displacement (Kuhn-Munkres): a pair farther apart than
+//!   [`MappingParams::moved_threshold_m`] is *moved*, a prior landmark left
+//!   unpaired *missing* (where the frames expected
+//!   [`MappingParams::missing_min_expected`] detections of it; else it is
+//!   kept as it was), a kept one *added* (one EM carried from a prior place
+//!   must then pay for itself as a birth). Which landmark EM carried where
+//!   does not matter, only where the kept ones are.
 
 pub mod area;
 mod bic;
@@ -113,9 +118,9 @@ pub struct MappingParams {
     pub merge_radius_m: f64,
     /// Largest position change of one Gauss-Newton step (m). Default 0.5.
     pub max_step_m: f64,
-    /// A prior landmark carried farther than this has moved (m). Default 0.5 (the threshold).
+    /// A prior landmark and the kept one paired with it farther apart than this: moved (m). Default 0.5 (the threshold).
     pub moved_threshold_m: f64,
-    /// A missing prior landmark and a new one of its class within this are one moved object (m). Default 3.
+    /// A prior landmark and a kept one of its class farther apart than this are not one object (m). Default 3.
     pub moved_max_m: f64,
     /// A prior landmark can be missing only where the frames expected this many detections of it. Default 3.
     pub missing_min_expected: f64,
@@ -413,7 +418,6 @@ pub fn build_map(
     let k = model.classes().len();
     let mut rounds = Vec::new();
     let mut converged = false;
-    let mut removed_prior: Vec<(u32, ClassId, [f64; 2])> = Vec::new();
     // Births removed again (class, birth position): not tried twice.
     let mut rejected: Vec<(ClassId, [f64; 2])> = Vec::new();
     for round in 1..=params.max_rounds {
@@ -427,7 +431,7 @@ pub fn build_map(
         }
         keep_prior_unless_moved(&problem, &mut current, penalty, params.change_nats)?;
         let merged = merge(&problem, &mut current, params, penalty, &mut rejected)?;
-        let removed = remove(&problem, &mut current, params, penalty, &mut removed_prior, &mut rejected)?;
+        let removed = remove(&problem, &mut current, params, penalty, &mut rejected)?;
         if merged + removed > 0 {
             em(&problem, &mut current, params)?;
             keep_prior_unless_moved(&problem, &mut current, penalty, params.change_nats)?;
@@ -480,11 +484,11 @@ pub fn build_map(
         em(&problem, &mut current, params)?;
         keep_prior_unless_moved(&problem, &mut current, penalty, params.change_nats)?;
         merge(&problem, &mut current, params, penalty, &mut rejected)?;
-        remove(&problem, &mut current, params, penalty, &mut removed_prior, &mut rejected)?;
+        remove(&problem, &mut current, params, penalty, &mut rejected)?;
         em(&problem, &mut current, params)?;
         keep_prior_unless_moved(&problem, &mut current, penalty, params.change_nats)?;
     }
-    finish(&problem, current, removed_prior, prior, params, penalty, rounds, converged)
+    finish(&problem, current, prior, params, penalty, rounds, converged)
 }
 
 impl MappingResult {

@@ -152,6 +152,30 @@ fn reports_the_changes_against_a_prior_map() {
     got.sort();
     assert_eq!(got, vec![("missing".to_string(), removed), ("moved".to_string(), moved)], "{:?}", built.changes);
     assert!(built.landmarks.iter().all(|l| l.landmark.id != removed));
+    // A move longer than `moved_max_m` is no move: the old place is missing
+    // and the new one added (a landmark EM carried there pays for itself as
+    // a birth would), with an id after the prior's.
+    let params = MappingParams { moved_max_m: 0.7, ..MappingParams::default() };
+    let built =
+        build_map(&model, &crate::eval::mapping::recorded_frames(&changed), Some(&sc.map), &params, &mut |_| {})
+            .unwrap();
+    let next = sc.map.landmarks().iter().map(|l| l.id).max().unwrap() + 1;
+    let mut got: Vec<(&str, u32)> = built
+        .changes
+        .iter()
+        .map(|c| match c {
+            Change::Added { id, .. } => ("added", *id),
+            Change::Moved { id, .. } => ("moved", *id),
+            Change::Missing { id, .. } => ("missing", *id),
+        })
+        .collect();
+    got.sort();
+    let mut want = vec![("added", next), ("missing", moved), ("missing", removed)];
+    want.sort();
+    assert_eq!(got, want, "{:?}", built.changes);
+    let added = built.landmarks.iter().find(|l| l.landmark.id == next).unwrap();
+    let truth = world.landmarks().iter().find(|l| l.id == moved).unwrap().position;
+    assert!(distance(added.landmark.position, truth) < 0.8, "{added:?}");
 }
 
 #[test]
