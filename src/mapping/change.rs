@@ -42,12 +42,7 @@ pub(super) fn keep_prior_unless_moved(
         let mut back = moved.clone();
         back[i].position = from;
         // The frames that see it at either place.
-        let mut frames: Vec<usize> = (0..problem.frames.len())
-            .filter(|&f| {
-                [from, current[i].position].iter().any(|&p| problem.model.observe(&problem.frames[f].pose, p).is_some())
-            })
-            .collect();
-        frames.dedup();
+        let frames = problem.frames_viewing(&[from, current[i].position]);
         let with = problem.log_likelihood_of(&moved, &all, &frames, &mut scratch)?;
         let gain = with - problem.log_likelihood_of(&back, &all, &frames, &mut scratch)?;
         // Where it went, it must also pay for itself as a new landmark would.
@@ -115,10 +110,7 @@ pub(super) fn finish(
         let unpaired: Vec<usize> = (0..matched.len()).filter(|&p| !matched[p]).collect();
         for p in unpaired {
             let l = &prior.landmarks()[p];
-            let seeing: Vec<usize> = (0..problem.frames.len())
-                .filter(|&f| problem.model.observe(&problem.frames[f].pose, l.position).is_some())
-                .collect();
-            if problem.expected_detections(l, &seeing) >= params.missing_min_expected {
+            if problem.expected_detections(l, &problem.frames_viewing(&[l.position])) >= params.missing_min_expected {
                 changes.push(Change::Missing { id: l.id, class: l.class, position: l.position });
             } else {
                 // Too rarely in view to judge (EM carried its landmark away): kept as it was.
@@ -130,7 +122,6 @@ pub(super) fn finish(
                     born_at: None,
                 });
                 ids.push(Some(l.id));
-                matched[p] = true;
             }
         }
         changes.sort_by_key(|c| match c {
@@ -280,16 +271,14 @@ fn match_prior(prior: &[Landmark], current: &[Current], moved_m: f64, max_m: f64
         .map(|p| std::iter::once(p).chain((0..current.len()).filter(|&c| can_pair(p, c)).map(|c| np + c)).collect())
         .collect();
     let (component_of, group_component) = separate_components(&groups);
-    let mut members: Vec<(usize, Vec<usize>, Vec<usize>)> = Vec::new();
+    // Each group's prior and kept landmarks, in order.
+    let mut members: std::collections::BTreeMap<usize, (Vec<usize>, Vec<usize>)> = Default::default();
     for (p, &g) in group_component.iter().enumerate() {
-        match members.iter_mut().find(|m| m.0 == g) {
-            Some(m) => m.1.push(p),
-            None => members.push((g, vec![p], Vec::new())),
-        }
+        members.entry(g).or_default().0.push(p);
     }
     for c in 0..current.len() {
-        if let Some(m) = component_of.get(&(np + c)).and_then(|g| members.iter_mut().find(|m| m.0 == *g)) {
-            m.2.push(c);
+        if let Some(g) = component_of.get(&(np + c)) {
+            members.entry(*g).or_default().1.push(c);
         }
     }
     // Integer costs (Kuhn-Munkres needs an exact order): a change costs
@@ -299,7 +288,7 @@ fn match_prior(prior: &[Landmark], current: &[Current], moved_m: f64, max_m: f64
     const NO: i64 = 4 * CHANGE;
     let scale = if max_m > 0.0 { 1e6 / (max_m * max_m) } else { 0.0 };
     let mut pairs = Vec::new();
-    for (_, ps, cs) in members.iter().filter(|m| !m.2.is_empty()) {
+    for (ps, cs) in members.values().filter(|m| !m.1.is_empty()) {
         let n = ps.len() + cs.len();
         let costs = Matrix::from_fn(n, n, |(r, k)| match (ps.get(r), cs.get(k)) {
             (Some(&p), Some(&c)) if can_pair(p, c) => {
@@ -336,11 +325,6 @@ fn evidence(
     obs: &[Vec<super::em::Obs>],
 ) -> Result<Vec<ChangeEvidence>, MappingError> {
     let mut scratch = Scratch::default();
-    let seeing = |places: &[[f64; 2]]| -> Vec<usize> {
-        (0..problem.frames.len())
-            .filter(|&f| places.iter().any(|&p| problem.model.observe(&problem.frames[f].pose, p).is_some()))
-            .collect()
-    };
     let all: Vec<u32> = (0..landmarks.len() as u32).collect();
     let index = |id: u32| ids.iter().position(|&i| i == id);
     let explained = |i: usize| obs[i].iter().map(|o| o.weight).sum::<f64>();
@@ -350,7 +334,7 @@ fn evidence(
             let ev = match *c {
                 Change::Added { id, position, .. } => {
                     let i = index(id).expect("an added landmark is kept");
-                    let frames = seeing(&[position]);
+                    let frames = problem.frames_viewing(&[position]);
                     let others: Vec<u32> = all.iter().copied().filter(|&k| k as usize != i).collect();
                     let with = problem.log_likelihood_of(landmarks, &all, &frames, &mut scratch)?;
                     let without = problem.log_likelihood_of(landmarks, &others, &frames, &mut scratch)?;
@@ -358,7 +342,7 @@ fn evidence(
                 }
                 Change::Moved { id, from, to, .. } => {
                     let i = index(id).expect("a moved landmark is kept");
-                    let frames = seeing(&[from, to]);
+                    let frames = problem.frames_viewing(&[from, to]);
                     let mut back = landmarks.to_vec();
                     back[i].position = from;
                     let with = problem.log_likelihood_of(landmarks, &all, &frames, &mut scratch)?;
@@ -366,7 +350,7 @@ fn evidence(
                     ChangeEvidence { nats: with - before, detections: explained(i), frames }
                 }
                 Change::Missing { id, class, position } => {
-                    let frames = seeing(&[position]);
+                    let frames = problem.frames_viewing(&[position]);
                     let mut before = landmarks.to_vec();
                     before.push(Landmark { id, class, position, ..Default::default() });
                     let with_it: Vec<u32> = (0..before.len() as u32).collect();

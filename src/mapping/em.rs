@@ -76,6 +76,13 @@ impl<'a> Problem<'a> {
         })
     }
 
+    /// The frames whose camera sees any of `places` (in range and view), in order.
+    pub(super) fn frames_viewing(&self, places: &[[f64; 2]]) -> Vec<usize> {
+        (0..self.frames.len())
+            .filter(|&f| places.iter().any(|&p| self.model.observe(&self.frames[f].pose, p).is_some()))
+            .collect()
+    }
+
     /// `sum p_d` of eq. (2) for `landmark` over `frames`: how often they should have detected it.
     pub(super) fn expected_detections(&self, landmark: &Landmark, frames: &[usize]) -> f64 {
         frames.iter().map(|&f| self.model.detection_probability(&self.frames[f].pose, landmark)).sum()
