@@ -7,6 +7,8 @@
 
 use std::f64::consts::{PI, TAU};
 
+use crate::math;
+
 /// A robot pose in the map frame: position in metres, heading in radians
 /// (counter-clockwise from the map's x axis). `world_from_robot` in Rerun terms.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -32,7 +34,7 @@ impl Pose2 {
     pub fn range_bearing_to(&self, p: [f64; 2]) -> (f64, f64) {
         let dx = p[0] - self.x;
         let dy = p[1] - self.y;
-        (dx.hypot(dy), wrap_angle(dy.atan2(dx) - self.theta))
+        ((dx * dx + dy * dy).sqrt(), wrap_angle(math::atan2(dy, dx) - self.theta))
     }
 
     /// The world position of the point `offset` given in this pose's frame
@@ -42,7 +44,7 @@ impl Pose2 {
         if offset == [0.0, 0.0] {
             return [self.x, self.y];
         }
-        let (sin, cos) = self.theta.sin_cos();
+        let (sin, cos) = math::sin_cos(self.theta);
         [self.x + cos * offset[0] - sin * offset[1], self.y + sin * offset[0] + cos * offset[1]]
     }
 

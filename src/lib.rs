@@ -10,6 +10,7 @@
 //!   methods behind one function, and association marginals;
 //! - [`permanent`]: the matrix permanent (Definition 1, Algorithm 2);
 //! - [`geometry`], [`map`]: poses, angles, the semantic map;
+//! - [`math`]: `exp`, `sin_cos` and `atan2` in IEEE arithmetic only, the same bits on every CPU;
 //! - [`motion`], [`filter`]: odometry and the particle filter (Algorithm 1);
 //! - [`io`]: maps, configuration, MCAP recordings and their ROS 2 messages;
 //! - [`replay`]: a recording's inputs through the filter, frame by frame;
@@ -51,6 +52,7 @@ pub mod io;
 pub mod likelihood;
 pub mod map;
 pub mod mapping;
+pub mod math;
 pub mod model;
 pub mod motion;
 pub mod palette;

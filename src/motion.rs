@@ -16,6 +16,7 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 
 use crate::geometry::{Pose2, wrap_angle};
+use crate::math;
 
 /// Wheel geometry of a differential-drive robot.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -177,9 +178,9 @@ impl FrameOdometry {
 /// the mean heading.
 fn arc(ds: f64, heading: f64, dtheta: f64) -> (f64, f64) {
     let half = 0.5 * dtheta;
-    let chord = if half.abs() < 1e-9 { ds } else { ds * half.sin() / half };
-    let mid = heading + half;
-    (chord * mid.cos(), chord * mid.sin())
+    let chord = if half.abs() < 1e-9 { ds } else { ds * math::sin_cos(half).0 / half };
+    let (sin, cos) = math::sin_cos(heading + half);
+    (chord * cos, chord * sin)
 }
 
 /// Below this translation (1 cm) `rot1` is taken as 0.
@@ -200,14 +201,15 @@ impl RelativeMotion {
     pub fn between(from: &Pose2, to: &Pose2) -> Self {
         let (dx, dy) = (to.x - from.x, to.y - from.y);
         let dtheta = wrap_angle(to.theta - from.theta);
-        let mut trans = dx.hypot(dy);
+        let mut trans = (dx * dx + dy * dy).sqrt();
         if trans < MIN_TRANSLATION_FOR_ROT1_M {
             // Turning in place: the direction of a millimetre of slip is
             // meaningless, so all rotation goes into rot2 (as nav2_amcl does).
-            let along = dx * from.theta.cos() + dy * from.theta.sin();
+            let (sin, cos) = math::sin_cos(from.theta);
+            let along = dx * cos + dy * sin;
             return Self { rot1: 0.0, trans: if along < 0.0 { -trans } else { trans }, rot2: dtheta };
         }
-        let mut rot1 = wrap_angle(dy.atan2(dx) - from.theta);
+        let mut rot1 = wrap_angle(math::atan2(dy, dx) - from.theta);
         if rot1.abs() > std::f64::consts::FRAC_PI_2 {
             rot1 = wrap_angle(rot1 + std::f64::consts::PI);
             trans = -trans;
@@ -217,12 +219,8 @@ impl RelativeMotion {
 
     /// Applies the motion to a pose (in the pose's own frame).
     pub fn apply(&self, pose: &Pose2) -> Pose2 {
-        let heading = pose.theta + self.rot1;
-        Pose2::new(
-            pose.x + self.trans * heading.cos(),
-            pose.y + self.trans * heading.sin(),
-            wrap_angle(pose.theta + self.rot1 + self.rot2),
-        )
+        let (sin, cos) = math::sin_cos(pose.theta + self.rot1);
+        Pose2::new(pose.x + self.trans * cos, pose.y + self.trans * sin, wrap_angle(pose.theta + self.rot1 + self.rot2))
     }
 }
 

@@ -66,7 +66,7 @@ pub fn weighted_mean(poses: &[Pose2], w: &[f64]) -> (Pose2, Matrix3<f64>) {
 /// `(cos theta, sin theta)` of each pose, in parallel (element-wise, so
 /// the same with any thread count).
 fn headings(poses: &[Pose2]) -> Vec<(f64, f64)> {
-    poses.par_iter().map(|p| (p.theta.cos(), p.theta.sin())).collect()
+    poses.par_iter().map(|p| crate::math::sin_cos(p.theta)).map(|(sin, cos)| (cos, sin)).collect()
 }
 
 /// [`weighted_mean`] with the headings' cosines and sines given.
@@ -82,7 +82,7 @@ fn weighted_mean_with(poses: &[Pose2], trig: &[(f64, f64)], w: &[f64]) -> (Pose2
     if !(total > 0.0) {
         return (Pose2::default(), Matrix3::zeros());
     }
-    let mean = Pose2::new(sx / total, sy / total, ss.atan2(sc));
+    let mean = Pose2::new(sx / total, sy / total, crate::math::atan2(ss, sc));
     let mut cov = Matrix3::zeros();
     for (p, &wk) in poses.iter().zip(w) {
         let d = nalgebra::Vector3::new(p.x - mean.x, p.y - mean.y, wrap_angle(p.theta - mean.theta));

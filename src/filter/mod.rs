@@ -292,7 +292,8 @@ impl ParticleFilter {
                         let (rad, ang): (f64, f64) =
                             (r * rng.random::<f64>().sqrt(), rng.random_range(0.0..std::f64::consts::TAU));
                         let dh = if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
-                        Pose2::new(pose.x + rad * ang.cos(), pose.y + rad * ang.sin(), wrap_angle(pose.theta + dh))
+                        let (sin, cos) = crate::math::sin_cos(ang);
+                        Pose2::new(pose.x + rad * cos, pose.y + rad * sin, wrap_angle(pose.theta + dh))
                     })
                     .collect()
             }
@@ -339,7 +340,7 @@ impl ParticleFilter {
 
     /// Normalised weights, one per particle.
     pub fn weights(&self) -> Vec<f64> {
-        self.log_weights.iter().map(|l| l.exp()).collect()
+        self.log_weights.iter().map(|&l| crate::math::exp(l)).collect()
     }
 
     /// The current estimate (weighted mean, covariance, robust mode, ESS).

@@ -30,6 +30,7 @@ use rand_distr::StandardNormal;
 
 use crate::geometry::{Pose2, cone_cos, outside_cone, wrap_angle};
 use crate::map::{LandmarkGrid, SemanticMap};
+use crate::math;
 use crate::model::{PreparedDetections, SensorModel};
 
 /// Settings of the detection-driven proposal.
@@ -194,10 +195,11 @@ impl ProposalDensity {
         // r^2 from the truncated exponential: q_r(r) 2 pi r dr is exp(-r^2 / s^2) d(r^2) up to a constant.
         let r = (-self.sigma_d_sq * (-rng.random::<f64>() * self.range_mass).ln_1p()).sqrt();
         let phi = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-        let (x, yy) = (y[0] + r * phi.cos(), y[1] + r * phi.sin());
+        let (sin, cos) = math::sin_cos(phi);
+        let (x, yy) = (y[0] + r * cos, y[1] + r * sin);
         let noise: f64 = rng.sample(StandardNormal);
         let theta = wrap_angle(
-            (y[1] - yy).atan2(y[0] - x) - self.camera_yaw - self.bearings[j as usize] + self.sigma_q * noise,
+            math::atan2(y[1] - yy, y[0] - x) - self.camera_yaw - self.bearings[j as usize] + self.sigma_q * noise,
         );
         // (x, yy) is the camera's position: the robot's is the offset back
         // (a shift at fixed heading, so the density keeps its value).
@@ -210,7 +212,7 @@ impl ProposalDensity {
     /// scale, far below the uniform part of the filter's defensive
     /// mixture). `-inf` where no pair reaches.
     pub fn log_density(&self, pose: &Pose2, map: &SemanticMap, grid: &LandmarkGrid) -> f64 {
-        let (sin, cos) = wrap_angle(pose.theta + self.camera_yaw).sin_cos();
+        let (sin, cos) = math::sin_cos(wrap_angle(pose.theta + self.camera_yaw));
         let radial_norm = 1.0 / (std::f64::consts::PI * self.sigma_d_sq * self.range_mass);
         let heading_norm = 1.0 / (self.sigma_q * std::f64::consts::TAU.sqrt());
         let inv_two_sq = 0.5 / (self.sigma_q * self.sigma_q);
@@ -228,12 +230,12 @@ impl ProposalDensity {
             {
                 continue;
             }
-            let radial = radial_norm * (-r2 / self.sigma_d_sq).exp();
-            let toward = dy.atan2(dx) - self.camera_yaw;
+            let radial = radial_norm * math::exp(-r2 / self.sigma_d_sq);
+            let toward = math::atan2(dy, dx) - self.camera_yaw;
             for (w, b) in row.iter().zip(&self.bearings) {
                 if *w > 0.0 {
                     let e = wrap_angle(pose.theta - (toward - b));
-                    q += w * radial * heading_norm * (-e * e * inv_two_sq).exp();
+                    q += w * radial * heading_norm * math::exp(-e * e * inv_two_sq);
                 }
             }
         }

@@ -370,18 +370,17 @@ fn the_reference_is_the_plain_filter_but_for_its_noise_estimate_and_exact_likeli
 /// Every estimate, mean likelihood and final weight of two short runs of the
 /// Fig. 4 world, as one CRC-32: the default filter (the set likelihood's
 /// dynamic programme) and the plain one through the permanent
-/// (`theorem1-ryser`). The same digest on every kernel, thread count and
-/// architecture, except that x86-64 and aarch64 differ in the last bits
-/// from the third frame (at most 8e-15 relative in these estimates): glibc's
-/// `hypot` rounds differently on the two (its `exp`, `atan2`, `sin`, `cos`
-/// and `ln` agree; docs/performance.md, "The same result on every kernel").
-/// `scripts/test` runs this on x86-64 and, under qemu, on aarch64 with the
-/// NEON and the portable kernel. The digests were recorded with Debian 12's
-/// glibc (2.36) on CPUs with FMA, whose libm variants glibc picks at run
-/// time: another glibc, or an x86-64 CPU without FMA, may round a libm call
-/// differently, and then this test says so. A change that moves any bit of a result
-/// changes the digest; record the new values then (and say so: results
-/// change).
+/// (`theorem1-ryser`). One digest on every kernel, thread count and
+/// architecture: the filter's `exp`, `sin_cos` and `atan2` are
+/// `crate::math`'s (IEEE arithmetic only), and it calls no `hypot` (glibc's
+/// rounds differently on x86-64 and aarch64); what it still takes from libm
+/// (`ln`, `ln_1p`, `exp_m1`, and `exp` / `ln` in `rand_distr`'s normal
+/// tails) gives the same bits on both (docs/performance.md, "The same
+/// result on every kernel"). `scripts/test` runs this on x86-64 and, under
+/// qemu, on aarch64 with the NEON and the portable kernel. Another glibc may
+/// still round one of those libm calls differently, and then this test says
+/// so. A change that moves any bit of a result changes the digest; record
+/// the new value then (and say so: results change).
 #[test]
 fn short_runs_give_the_committed_bits_on_every_cpu() {
     use crate::likelihood::LikelihoodMethod;
@@ -417,7 +416,7 @@ fn short_runs_give_the_committed_bits_on_every_cpu() {
         std::fs::write(path, dump).unwrap();
     }
     let digest = digest.finalize();
-    let committed: u32 = if cfg!(target_arch = "aarch64") { 0x1b7d_ebbf } else { 0x2f19_7ea9 };
+    let committed: u32 = 0x8ca9_3e17;
     assert_eq!(
         digest,
         committed,

@@ -118,7 +118,7 @@ impl ParticleFilter {
         let weights: Vec<f64> = log_weights
             .iter()
             .enumerate()
-            .map(|(k, l)| if reset.is_some_and(|r| r[k]) { 0.0 } else { l.exp() })
+            .map(|(k, &l)| if reset.is_some_and(|r| r[k]) { 0.0 } else { crate::math::exp(l) })
             .collect();
         let total: f64 = weights.iter().sum();
         if !(total > 0.0 && total.is_finite()) {

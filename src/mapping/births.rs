@@ -14,6 +14,7 @@ use super::{Candidate, Current, MappingError, area, as_landmarks, distance};
 use crate::geometry::wrap_angle;
 use crate::likelihood::Scratch;
 use crate::map::Landmark;
+use crate::math;
 use crate::model::ClassId;
 
 /// The birth grid's cells (times classes) at most (8 bytes each, twice).
@@ -71,7 +72,7 @@ impl Problem<'_> {
                         if r2 > range * range {
                             continue;
                         }
-                        let beta = wrap_angle(dy.atan2(dx) - self.headings[f]);
+                        let beta = wrap_angle(math::atan2(dy, dx) - self.headings[f]);
                         if beta.abs() > alpha {
                             continue;
                         }

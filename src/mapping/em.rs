@@ -11,9 +11,10 @@ use rayon::prelude::*;
 
 use super::{Current, MappingError, MappingParams, as_landmarks, distance};
 use crate::calibrate::CalibrationFrame;
-use crate::geometry::wrap_angle;
+use crate::geometry::{cone_cos, outside_cone, wrap_angle};
 use crate::likelihood::{LikelihoodConfig, Scratch, association_marginals, log_likelihood, set_log_likelihood_among};
 use crate::map::Landmark;
+use crate::math;
 use crate::model::{AssociationTerms, ClassId, PreparedDetections, SensorModel};
 
 /// The E-step's result for one frame.
@@ -48,9 +49,10 @@ pub(super) struct Problem<'a> {
     pub(super) frames: &'a [CalibrationFrame],
     pub(super) prepared: Vec<PreparedDetections>,
     config: LikelihoodConfig,
-    /// Camera position and optical-axis heading per frame.
+    /// Camera position and optical-axis heading per frame, and the axis as `(cos, sin)`.
     pub(super) cameras: Vec<[f64; 2]>,
     pub(super) headings: Vec<f64>,
+    axes: Vec<(f64, f64)>,
     inv_sigma_b_sq: f64,
 }
 
@@ -72,6 +74,7 @@ impl<'a> Problem<'a> {
             config: LikelihoodConfig::default(),
             cameras: frames.iter().map(|f| model.camera_position(&f.pose)).collect(),
             headings: frames.iter().map(|f| f.pose.theta + yaw).collect(),
+            axes: frames.iter().map(|f| math::sin_cos(f.pose.theta + yaw)).map(|(sin, cos)| (cos, sin)).collect(),
             inv_sigma_b_sq: 1.0 / (sigma * sigma),
         })
     }
@@ -177,13 +180,14 @@ impl<'a> Problem<'a> {
             missed[f] = m;
         }
         let range2 = d.max_range_m * d.max_range_m;
-        let alpha = self.model.half_fov_rad();
-        // The frames that have `p` in view, with `P(missed)` and the offset from the camera.
+        let view_cos = cone_cos(self.model.half_fov_rad());
+        // The frames that have `p` in view (within `alpha` of the axis: the
+        // cone test, no atan2), with `P(missed)` and the offset from the camera.
         let seen_from = |p: [f64; 2], f: usize| -> Option<(f64, f64)> {
             let c = self.cameras[f];
             let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
-            (dx * dx + dy * dy <= range2 && wrap_angle(dy.atan2(dx) - self.headings[f]).abs() <= alpha)
-                .then_some((dx, dy))
+            let r2 = dx * dx + dy * dy;
+            (r2 <= range2 && !outside_cone(self.axes[f], view_cos, dx, dy, r2)).then_some((dx, dy))
         };
         let objective = |p: [f64; 2]| -> f64 {
             let mut q = 0.0;
@@ -192,13 +196,13 @@ impl<'a> Problem<'a> {
                 let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
                 let e = wrap_angle(
                     self.frames[o.frame].detections[o.detection].bearing_rad
-                        - wrap_angle(dy.atan2(dx) - self.headings[o.frame]),
+                        - wrap_angle(math::atan2(dy, dx) - self.headings[o.frame]),
                 );
                 q += o.weight * (-0.5 * e * e * self.inv_sigma_b_sq - (dx * dx + dy * dy) * inv_sd2);
             }
             for (f, m) in missed.iter().enumerate() {
                 if let Some((dx, dy)) = seen_from(p, f) {
-                    q += m * (-d.p_d0 * (-(dx * dx + dy * dy) * inv_sd2).exp()).ln_1p();
+                    q += m * (-d.p_d0 * math::exp(-(dx * dx + dy * dy) * inv_sd2)).ln_1p();
                 }
             }
             q
@@ -211,7 +215,7 @@ impl<'a> Problem<'a> {
                 let c = self.cameras[o.frame];
                 let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
                 let r2 = (dx * dx + dy * dy).max(1e-6);
-                let beta = wrap_angle(dy.atan2(dx) - self.headings[o.frame]);
+                let beta = wrap_angle(math::atan2(dy, dx) - self.headings[o.frame]);
                 let e = wrap_angle(self.frames[o.frame].detections[o.detection].bearing_rad - beta);
                 let (jx, jy) = (-dy / r2, dx / r2);
                 let w = o.weight * self.inv_sigma_b_sq;
@@ -223,7 +227,7 @@ impl<'a> Problem<'a> {
             }
             for (f, m) in missed.iter().enumerate() {
                 if let Some((dx, dy)) = seen_from(p, f) {
-                    let pd = d.p_d0 * (-(dx * dx + dy * dy) * inv_sd2).exp();
+                    let pd = d.p_d0 * math::exp(-(dx * dx + dy * dy) * inv_sd2);
                     let k = m * 2.0 * inv_sd2 * pd / (1.0 - pd).max(1e-12);
                     g[0] += k * dx;
                     g[1] += k * dy;

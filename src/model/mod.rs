@@ -35,6 +35,7 @@ pub use score::{Normal, ScoreDensity, ScoreModel, ScoreTable, tabulated_integral
 pub use terms::{AssociationTerms, InView, PreparedDetections};
 
 use crate::geometry::{Pose2, cone_cos, wrap_angle};
+use crate::math;
 
 /// Index of a class in the model's (and the map's) class list.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -307,7 +308,13 @@ impl SensorModel {
         if r2 > self.max_range_sq {
             return None;
         }
-        Some((r2.sqrt(), wrap_angle(dy.atan2(dx) - pose.theta - self.params.detection.camera_yaw_rad)))
+        Some((r2.sqrt(), camera_bearing(self.camera_axis(pose), dx, dy)))
+    }
+
+    /// `(sin, cos)` of the camera's optical axis in the world for the robot at `pose`.
+    #[inline]
+    pub fn camera_axis(&self, pose: &Pose2) -> (f64, f64) {
+        math::sin_cos(wrap_angle(pose.theta + self.params.detection.camera_yaw_rad))
     }
 
     /// `p_d(y | x)`, eq. (2): `p_d0 exp(-r^2 / sigma_d^2)` inside the field
@@ -355,12 +362,12 @@ impl SensorModel {
     /// `exp(-e^2 / (2 sigma_b^2))` for the wrapped error `e` (rad).
     #[inline]
     pub fn bearing_factor(&self, e: f64) -> f64 {
-        (-e * e * self.inv_two_sigma_b_sq).exp()
+        math::exp(-e * e * self.inv_two_sigma_b_sq)
     }
 
     #[inline]
     fn pd_at_range_sq(&self, r2: f64) -> f64 {
-        self.params.detection.p_d0 * (-r2 * self.inv_sigma_d_sq).exp()
+        self.params.detection.p_d0 * math::exp(-r2 * self.inv_sigma_d_sq)
     }
 
     /// `p_c(c | y.class) * p_s(s | c, y.class)`: the pose-independent part of eq. (3).
@@ -386,7 +393,7 @@ impl SensorModel {
                 let spread = self.bearing_spread(landmark, dx, dy, dx * dx + dy * dy);
                 let e = wrap_angle(det.bearing_rad - beta);
                 self.class_score_term(det, landmark.class)
-                    * (self.bearing_norm * spread.norm * (-e * e * spread.inv_two_var).exp())
+                    * (self.bearing_norm * spread.norm * math::exp(-e * e * spread.inv_two_var))
             }
         }
     }
@@ -400,6 +407,16 @@ impl SensorModel {
     pub fn clutter_rate(&self) -> f64 {
         self.params.clutter.rate
     }
+}
+
+/// The bearing (rad, in `[-pi, pi]`, counter-clockwise positive) of the
+/// offset `(dx, dy)` from a camera whose optical axis is `axis = (sin, cos)`:
+/// `beta(x, y)` of eq. (3), as the angle of the offset in the camera's
+/// frame (no wrapping needed).
+#[inline]
+pub fn camera_bearing(axis: (f64, f64), dx: f64, dy: f64) -> f64 {
+    let (sin, cos) = axis;
+    math::atan2(cos * dy - sin * dx, cos * dx + sin * dy)
 }
 
 #[cfg(test)]

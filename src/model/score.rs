@@ -168,7 +168,7 @@ impl TruncNormal {
     #[inline]
     fn density(&self, s: f64) -> f64 {
         let z = (s - self.mean) * self.inv_sd;
-        self.scale * (-0.5 * z * z).exp()
+        self.scale * crate::math::exp(-0.5 * z * z)
     }
 }
 

@@ -6,8 +6,9 @@
 //! `p_d p_z` ([`AssociationTerms`]), with the [`SensorModel`] methods that
 //! build them.
 
-use super::{BearingSpread, ClassId, Detection, Landmark, ModelError, SensorModel};
+use super::{BearingSpread, ClassId, Detection, Landmark, ModelError, SensorModel, camera_bearing};
 use crate::geometry::{Pose2, outside_cone, wrap_angle};
+use crate::math;
 
 impl SensorModel {
     /// Checks a detection set at the boundary (known class, finite score in
@@ -120,20 +121,25 @@ impl SensorModel {
             return Err(ModelError::InvalidPose { x: pose.x, y: pose.y, theta: pose.theta });
         }
         let classes = self.params.classes.len();
-        let (sin, cos) = wrap_angle(pose.theta + self.params.detection.camera_yaw_rad).sin_cos();
+        let axis = self.camera_axis(pose);
         let [cx, cy] = self.camera_position(pose);
         for (index, l) in landmarks {
             if l.class.0 >= classes {
                 return Err(ModelError::ClassIndex { index: l.class.0, classes });
             }
             // Objects out of range or clearly outside the view are skipped
-            // without `observe`'s atan2 (most of a grid block is).
+            // without the bearing's atan2 (most of a grid block is).
             let (dx, dy) = (l.position[0] - cx, l.position[1] - cy);
             let r2 = dx * dx + dy * dy;
-            if r2 > self.max_range_sq || outside_cone((cos, sin), self.outside_cos, dx, dy, r2) {
+            if r2 > self.max_range_sq || outside_cone((axis.1, axis.0), self.outside_cos, dx, dy, r2) {
                 continue;
             }
-            let Some((r, beta)) = self.observe(pose, l.position) else { continue };
+            // The same numbers as `observe`.
+            let beta = camera_bearing(axis, dx, dy);
+            if beta.abs() > self.half_fov {
+                continue;
+            }
+            let r = r2.sqrt();
             let pd = self.pd_at_range_sq(r * r) * l.uncertainty.existence;
             if pd > 0.0 {
                 f(InView { index, class: l.class, pd, beta, spread: self.bearing_spread(l, dx, dy, r2) })?;
@@ -177,7 +183,7 @@ impl SensorModel {
         for (j, d) in frame.detections.iter().enumerate() {
             let e = wrap_angle(d.bearing_rad - v.beta);
             let cs = frame.class_score[j * frame.classes + v.class.0];
-            out.weight.push(v.pd * cs * v.spread.norm * (-e * e * v.spread.inv_two_var).exp());
+            out.weight.push(v.pd * cs * v.spread.norm * math::exp(-e * e * v.spread.inv_two_var));
         }
         Ok(())
     }
