@@ -49,7 +49,7 @@ pub(super) struct Problem<'a> {
     pub(super) frames: &'a [CalibrationFrame],
     pub(super) prepared: Vec<PreparedDetections>,
     config: LikelihoodConfig,
-    /// Camera position and optical-axis heading per frame, and the axis as `(cos, sin)`.
+    /// Camera position, optical-axis heading and axis (`SensorModel::camera_axis`) per frame.
     pub(super) cameras: Vec<[f64; 2]>,
     pub(super) headings: Vec<f64>,
     axes: Vec<(f64, f64)>,
@@ -74,7 +74,7 @@ impl<'a> Problem<'a> {
             config: LikelihoodConfig::default(),
             cameras: frames.iter().map(|f| model.camera_position(&f.pose)).collect(),
             headings: frames.iter().map(|f| f.pose.theta + yaw).collect(),
-            axes: frames.iter().map(|f| math::sin_cos(f.pose.theta + yaw)).map(|(sin, cos)| (cos, sin)).collect(),
+            axes: frames.iter().map(|f| model.camera_axis(&f.pose)).collect(),
             inv_sigma_b_sq: 1.0 / (sigma * sigma),
         })
     }

@@ -311,10 +311,12 @@ impl SensorModel {
         Some((r2.sqrt(), camera_bearing(self.camera_axis(pose), dx, dy)))
     }
 
-    /// `(sin, cos)` of the camera's optical axis in the world for the robot at `pose`.
+    /// The camera's optical axis in the world for the robot at `pose`, as
+    /// the unit vector `(cos, sin)` of its heading.
     #[inline]
     pub fn camera_axis(&self, pose: &Pose2) -> (f64, f64) {
-        math::sin_cos(wrap_angle(pose.theta + self.params.detection.camera_yaw_rad))
+        let (sin, cos) = math::sin_cos(wrap_angle(pose.theta + self.params.detection.camera_yaw_rad));
+        (cos, sin)
     }
 
     /// `p_d(y | x)`, eq. (2): `p_d0 exp(-r^2 / sigma_d^2)` inside the field
@@ -410,12 +412,12 @@ impl SensorModel {
 }
 
 /// The bearing (rad, in `[-pi, pi]`, counter-clockwise positive) of the
-/// offset `(dx, dy)` from a camera whose optical axis is `axis = (sin, cos)`:
+/// offset `(dx, dy)` from a camera whose optical axis is `axis = (cos, sin)`:
 /// `beta(x, y)` of eq. (3), as the angle of the offset in the camera's
 /// frame (no wrapping needed).
 #[inline]
 pub fn camera_bearing(axis: (f64, f64), dx: f64, dy: f64) -> f64 {
-    let (sin, cos) = axis;
+    let (cos, sin) = axis;
     math::atan2(cos * dy - sin * dx, cos * dx + sin * dy)
 }
 

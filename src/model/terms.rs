@@ -131,7 +131,7 @@ impl SensorModel {
             // without the bearing's atan2 (most of a grid block is).
             let (dx, dy) = (l.position[0] - cx, l.position[1] - cy);
             let r2 = dx * dx + dy * dy;
-            if r2 > self.max_range_sq || outside_cone((axis.1, axis.0), self.outside_cos, dx, dy, r2) {
+            if r2 > self.max_range_sq || outside_cone(axis, self.outside_cos, dx, dy, r2) {
                 continue;
             }
             // The same numbers as `observe`.
