@@ -8,6 +8,7 @@
 use std::f64::consts::{PI, TAU};
 
 use crate::math;
+use crate::math::LANES;
 
 /// A robot pose in the map frame: position in metres, heading in radians
 /// (counter-clockwise from the map's x axis). `world_from_robot` in Rerun terms.
@@ -76,6 +77,49 @@ impl Pose2 {
 #[inline]
 pub fn outside_cone(axis: (f64, f64), outside_cos: f64, dx: f64, dy: f64, r2: f64) -> bool {
     axis.0 * dx + axis.1 * dy < r2.sqrt() * outside_cos
+}
+
+/// Blocks of [`Near`].
+pub const NEAR_BLOCKS: usize = 2;
+
+/// Up to `LANES * NEAR_BLOCKS` items (objects) near a camera that passed a
+/// cheap test (in range, near the view: [`outside_cone`]), with their
+/// offsets `(dx, dy)` and squared ranges `r2` from the camera in blocks of
+/// [`LANES`] for a vectorised pass over them (`math::vectorised`).
+pub(crate) struct Near<T> {
+    len: usize,
+    pub item: [T; LANES * NEAR_BLOCKS],
+    pub dx: [[f64; LANES]; NEAR_BLOCKS],
+    pub dy: [[f64; LANES]; NEAR_BLOCKS],
+    pub r2: [[f64; LANES]; NEAR_BLOCKS],
+}
+
+impl<T: Copy> Near<T> {
+    /// Empty, `fill` in the unused items.
+    pub fn new(fill: T) -> Self {
+        let zeros = [[0.0; LANES]; NEAR_BLOCKS];
+        Self { len: 0, item: [fill; LANES * NEAR_BLOCKS], dx: zeros, dy: zeros, r2: zeros }
+    }
+
+    /// Adds one if `keep` (written either way, past the end when not, so
+    /// that nothing branches on `keep`, which is as good as random); true
+    /// when full.
+    #[inline]
+    pub fn push_if(&mut self, keep: bool, item: T, dx: f64, dy: f64, r2: f64) -> bool {
+        let (k, b, i) = (self.len, self.len / LANES, self.len % LANES);
+        self.item[k] = item;
+        (self.dx[b][i], self.dy[b][i], self.r2[b][i]) = (dx, dy, r2);
+        self.len += keep as usize;
+        self.len == LANES * NEAR_BLOCKS
+    }
+
+    /// The count held and the blocks it fills; empties the buffer (the
+    /// values stay readable until the next push).
+    #[inline]
+    pub fn take(&mut self) -> (usize, usize) {
+        let n = std::mem::take(&mut self.len);
+        (n, n.div_ceil(LANES))
+    }
 }
 
 /// `cos(a)` for [`outside_cone`]; `-inf` (nothing is outside) when `a >= pi`.

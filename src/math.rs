@@ -18,6 +18,11 @@
 //! - the range reductions use round-to-nearest by the `1.5 * 2^52` shift,
 //!   which needs no SSE4.1 `roundpd` on baseline x86-64.
 //!
+//! [`vectorised`] runs a loop over them compiled for the process's kernel
+//! (AVX-512, AVX2, or the baseline's SSE2 / NEON), [`exp_in_place`] is one
+//! such loop: the model's factors of eq. (2)-(3) and the proposal's density
+//! take them a block of [`LANES`] at a time, with the same bits.
+//!
 //! The polynomials are fdlibm's (Sun Microsystems, 1993, "Permission to use,
 //! copy, modify, and distribute this software is freely granted, provided
 //! that this notice is preserved"; as in musl's `exp.c`, `__sin.c`,
@@ -29,6 +34,8 @@
 //! most `4.4e-16`), glibc's own being under one ulp.
 
 use std::f64::consts::{FRAC_PI_2, PI};
+
+use crate::permanent::Kernel;
 
 /// `1.5 * 2^52`: adding and subtracting it rounds a double of magnitude
 /// below `2^51` to the nearest integer (ties to even), and the integer sits
@@ -212,6 +219,67 @@ fn atan_poly(z: f64) -> f64 {
     s1 + s2
 }
 
+/// Lanes of a vectorised block: AVX-512's eight f64 (AVX2, SSE2 and NEON
+/// run a block in two or four passes).
+pub const LANES: usize = 8;
+
+/// Runs `f` compiled for the instruction set of the process's kernel
+/// ([`Kernel::best`]: timed at first use, or named by `SEMLOC_KERNEL`), so
+/// that a loop in it over the functions above vectorises as wide as that
+/// allows: eight lanes with AVX-512, four with AVX2, two with baseline
+/// x86-64 (SSE2) or NEON. The functions are IEEE operations and selects,
+/// and nothing is fused, so every width gives each element the bits of one
+/// call at a time (`tests::every_kernel_gives_the_scalar_bits`).
+#[inline(always)]
+pub fn vectorised<R>(f: impl FnOnce() -> R) -> R {
+    vectorised_on(Kernel::best(), f)
+}
+
+/// [`vectorised`] on a given kernel's instruction set; one this CPU does
+/// not run gives baseline code.
+#[inline(always)]
+pub fn vectorised_on<R>(kernel: Kernel, f: impl FnOnce() -> R) -> R {
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: checked just before: this CPU runs AVX-512F.
+        Kernel::Avx512 if kernel.supported() => unsafe { on_avx512(f) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above (AVX2 and FMA).
+        Kernel::Avx2 if kernel.supported() => unsafe { on_avx2(f) },
+        _ => f(),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn on_avx512<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn on_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
+
+/// `exp` of every element, in place, vectorised ([`vectorised`]) in
+/// blocks of eight (the last padded, so no element runs one at a time).
+pub fn exp_in_place(xs: &mut [f64]) {
+    let (blocks, tail) = xs.as_chunks_mut::<LANES>();
+    vectorised(
+        #[inline(always)]
+        || {
+            for block in blocks {
+                block.iter_mut().for_each(|x| *x = exp(*x));
+            }
+            let mut last = [0.0; LANES];
+            last[..tail.len()].copy_from_slice(tail);
+            last.iter_mut().for_each(|x| *x = exp(*x));
+            tail.copy_from_slice(&last[..tail.len()]);
+        },
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -253,6 +321,51 @@ mod tests {
             let (got, want) = (exp(x), x.exp());
             assert!((got.to_bits() as i64 - want.to_bits() as i64).abs() <= 2, "exp({x}) = {got} against {want}");
         }
+    }
+
+    /// The vectorised loops of every kernel this CPU runs against one call
+    /// at a time, to the bit: `exp` over the filter's arguments and
+    /// beyond (subnormal results, overflow), `atan2` over every octant.
+    #[test]
+    fn every_kernel_gives_the_scalar_bits() {
+        let args: Vec<f64> = uniform(11, -800.0, 720.0, 4000)
+            .chain(uniform(12, -40.0, 0.0, 4000))
+            .chain([0.0, -0.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, -745.2, 709.8])
+            .collect();
+        let ys: Vec<f64> = uniform(13, -20.0, 20.0, 4003).chain([0.0, -0.0, 1.0, -1.0, 1e-310]).collect();
+        let xs: Vec<f64> = uniform(14, -20.0, 20.0, 4003).chain([-0.0, 0.0, -0.0, 0.0, -1e-310]).collect();
+        let scalar_exp: Vec<u64> = args.iter().map(|&x| exp(x).to_bits()).collect();
+        let scalar_atan2: Vec<u64> = ys.iter().zip(&xs).map(|(&y, &x)| atan2(y, x).to_bits()).collect();
+        for kernel in Kernel::ALL.into_iter().filter(|k| k.supported()) {
+            for len in [0, 1, 7, 8, 9, args.len()] {
+                let mut v = args[..len].to_vec();
+                vectorised_on(
+                    kernel,
+                    #[inline(always)]
+                    || {
+                        let (blocks, tail) = v.as_chunks_mut::<LANES>();
+                        blocks.iter_mut().flatten().chain(tail).for_each(|x| *x = exp(*x));
+                    },
+                );
+                let bits: Vec<u64> = v.iter().map(|x| x.to_bits()).collect();
+                assert!(bits == scalar_exp[..len], "{kernel}: exp of {len} arguments");
+            }
+            let mut out = vec![0.0; ys.len()];
+            vectorised_on(
+                kernel,
+                #[inline(always)]
+                || {
+                    for ((o, y), x) in out.iter_mut().zip(&ys).zip(&xs) {
+                        *o = atan2(*y, *x);
+                    }
+                },
+            );
+            let bits: Vec<u64> = out.iter().map(|x| x.to_bits()).collect();
+            assert!(bits == scalar_atan2, "{kernel}: atan2");
+        }
+        let mut v = args.clone();
+        exp_in_place(&mut v);
+        assert!(v.iter().map(|x| x.to_bits()).eq(scalar_exp.iter().copied()), "exp_in_place");
     }
 
     #[test]

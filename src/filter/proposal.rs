@@ -28,9 +28,10 @@
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-use crate::geometry::{Pose2, cone_cos, outside_cone, wrap_angle};
+use crate::geometry::{NEAR_BLOCKS, Near, Pose2, cone_cos, outside_cone, wrap_angle};
 use crate::map::{LandmarkGrid, SemanticMap};
 use crate::math;
+use crate::math::LANES;
 use crate::model::{PreparedDetections, SensorModel};
 
 /// Settings of the detection-driven proposal.
@@ -212,34 +213,84 @@ impl ProposalDensity {
     /// scale, far below the uniform part of the filter's defensive
     /// mixture). `-inf` where no pair reaches.
     pub fn log_density(&self, pose: &Pose2, map: &SemanticMap, grid: &LandmarkGrid) -> f64 {
-        let (sin, cos) = math::sin_cos(wrap_angle(pose.theta + self.camera_yaw));
-        let radial_norm = 1.0 / (std::f64::consts::PI * self.sigma_d_sq * self.range_mass);
-        let heading_norm = 1.0 / (self.sigma_q * std::f64::consts::TAU.sqrt());
-        let inv_two_sq = 0.5 / (self.sigma_q * self.sigma_q);
+        let axis = math::sin_cos(wrap_angle(pose.theta + self.camera_yaw));
         let mut q = 0.0;
         let [px, py] = pose.point_at(self.camera_offset);
+        let mut near = Near::new(0u32);
         for &i in grid.candidates([px, py]) {
             let y = map.landmarks()[i as usize].position;
             let (dx, dy) = (y[0] - px, y[1] - py);
             let r2 = dx * dx + dy * dy;
             let row = &self.weights[i as usize * self.m..(i as usize + 1) * self.m];
             // An object no detection can have come from adds nothing (and costs an atan2).
-            if r2 > self.max_range * self.max_range
-                || outside_cone((cos, sin), self.outside_cos, dx, dy, r2)
-                || row.iter().all(|w| *w <= 0.0)
-            {
-                continue;
+            let keep = !(r2 > self.max_range * self.max_range)
+                & !outside_cone((axis.1, axis.0), self.outside_cos, dx, dy, r2)
+                & !row.iter().all(|w| *w <= 0.0);
+            if near.push_if(keep, i, dx, dy, r2) {
+                q = self.add_near(q, pose.theta, &mut near);
             }
-            let radial = radial_norm * math::exp(-r2 / self.sigma_d_sq);
-            let toward = math::atan2(dy, dx) - self.camera_yaw;
-            for (w, b) in row.iter().zip(&self.bearings) {
-                if *w > 0.0 {
-                    let e = wrap_angle(pose.theta - (toward - b));
-                    q += w * radial * heading_norm * math::exp(-e * e * inv_two_sq);
+        }
+        self.add_near(q, pose.theta, &mut near).ln()
+    }
+
+    /// `q` plus the terms of the objects in `near` (empties it), in order:
+    /// their radial and heading factors vectorised (`math::vectorised`),
+    /// the sum as one object and detection at a time would take it.
+    fn add_near(&self, mut q: f64, theta: f64, near: &mut Near<u32>) -> f64 {
+        let radial_norm = 1.0 / (std::f64::consts::PI * self.sigma_d_sq * self.range_mass);
+        let heading_norm = 1.0 / (self.sigma_q * std::f64::consts::TAU.sqrt());
+        let inv_two_sq = 0.5 / (self.sigma_q * self.sigma_q);
+        let (n, blocks) = near.take();
+        let (mut radial, mut toward) = ([[0.0; LANES]; NEAR_BLOCKS], [[0.0; LANES]; NEAR_BLOCKS]);
+        math::vectorised(
+            #[inline(always)]
+            || {
+                for b in 0..blocks {
+                    self.radial_and_toward(
+                        radial_norm,
+                        [&near.dx[b], &near.dy[b], &near.r2[b]],
+                        &mut radial[b],
+                        &mut toward[b],
+                    );
+                }
+            },
+        );
+        let mut heading = [0.0; 4 * LANES];
+        for k in 0..n {
+            let (b, l) = (k / LANES, k % LANES);
+            let i = near.item[k] as usize;
+            let row = &self.weights[i * self.m..(i + 1) * self.m];
+            for (row, bearings) in row.chunks(heading.len()).zip(self.bearings.chunks(heading.len())) {
+                let heading = &mut heading[..row.len()];
+                for (h, bj) in heading.iter_mut().zip(bearings) {
+                    let e = wrap_angle(theta - (toward[b][l] - bj));
+                    *h = -e * e * inv_two_sq;
+                }
+                math::exp_in_place(heading);
+                for (w, h) in row.iter().zip(heading.iter()) {
+                    if *w > 0.0 {
+                        q += w * radial[b][l] * heading_norm * h;
+                    }
                 }
             }
         }
-        q.ln()
+        q
+    }
+
+    /// The radial density and the direction to the object (less the
+    /// camera's yaw) for one block of offsets `[dx, dy, r2]`.
+    #[inline(always)]
+    fn radial_and_toward(
+        &self,
+        radial_norm: f64,
+        [dx, dy, r2]: [&[f64; LANES]; 3],
+        radial: &mut [f64; LANES],
+        toward: &mut [f64; LANES],
+    ) {
+        for i in 0..LANES {
+            radial[i] = radial_norm * math::exp(-r2[i] / self.sigma_d_sq);
+            toward[i] = math::atan2(dy[i], dx[i]) - self.camera_yaw;
+        }
     }
 }
 

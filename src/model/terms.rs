@@ -7,8 +7,9 @@
 //! build them.
 
 use super::{BearingSpread, ClassId, Detection, Landmark, ModelError, SensorModel, camera_bearing};
-use crate::geometry::{Pose2, outside_cone, wrap_angle};
+use crate::geometry::{NEAR_BLOCKS, Near, Pose2, outside_cone, wrap_angle};
 use crate::math;
+use crate::math::LANES;
 
 impl SensorModel {
     /// Checks a detection set at the boundary (known class, finite score in
@@ -88,7 +89,9 @@ impl SensorModel {
         out: &mut AssociationTerms,
     ) -> Result<(), ModelError> {
         self.start_terms(frame, out);
-        self.for_each_in_view(pose, landmarks, |v| self.push_object(&v, frame, out))
+        self.for_each_in_view(pose, landmarks, |v| self.push_object(&v, frame, out))?;
+        self.finish_terms(out);
+        Ok(())
     }
 
     /// The detectable objects (`p_d > 0`, in the field of view) among
@@ -123,26 +126,69 @@ impl SensorModel {
         let classes = self.params.classes.len();
         let axis = self.camera_axis(pose);
         let [cx, cy] = self.camera_position(pose);
+        const NONE: Landmark = Landmark {
+            id: 0,
+            class: ClassId(0),
+            position: [0.0; 2],
+            yaw_rad: 0.0,
+            uncertainty: super::LandmarkUncertainty::EXACT,
+        };
+        let mut near = Near::new((0, &NONE));
         for (index, l) in landmarks {
             if l.class.0 >= classes {
                 return Err(ModelError::ClassIndex { index: l.class.0, classes });
             }
             // Objects out of range or clearly outside the view are skipped
             // without the bearing's atan2 (most of a grid block is).
+            // Written without a branch on the outcome (it is as good as random).
             let (dx, dy) = (l.position[0] - cx, l.position[1] - cy);
             let r2 = dx * dx + dy * dy;
-            if r2 > self.max_range_sq || outside_cone(axis, self.outside_cos, dx, dy, r2) {
+            let near_view = !(r2 > self.max_range_sq) & !outside_cone(axis, self.outside_cos, dx, dy, r2);
+            if near.push_if(near_view, (index, l), dx, dy, r2) {
+                self.emit_in_view(axis, &mut near, &mut f)?;
+            }
+        }
+        self.emit_in_view(axis, &mut near, &mut f)
+    }
+
+    /// The bearings and `p_d` of the `near` objects, eight at a time
+    /// (vectorised: `math::vectorised`), and those in the field of view
+    /// passed to `f`, in order; empties `near`. The same numbers as
+    /// `observe` and `detection_probability`.
+    fn emit_in_view(
+        &self,
+        axis: (f64, f64),
+        near: &mut Near<(usize, &Landmark)>,
+        f: &mut impl FnMut(InView) -> Result<(), ModelError>,
+    ) -> Result<(), ModelError> {
+        let (n, blocks) = near.take();
+        let (p_d0, inv_sigma_d_sq) = (self.params.detection.p_d0, self.inv_sigma_d_sq);
+        let (mut beta, mut pd) = ([[0.0; LANES]; NEAR_BLOCKS], [[0.0; LANES]; NEAR_BLOCKS]);
+        math::vectorised(
+            #[inline(always)]
+            || {
+                for b in 0..blocks {
+                    bearing_and_pd(
+                        axis,
+                        p_d0,
+                        inv_sigma_d_sq,
+                        [&near.dx[b], &near.dy[b], &near.r2[b]],
+                        &mut beta[b],
+                        &mut pd[b],
+                    );
+                }
+            },
+        );
+        for k in 0..n {
+            let (b, i) = (k / LANES, k % LANES);
+            if beta[b][i].abs() > self.half_fov {
                 continue;
             }
-            // The same numbers as `observe`.
-            let beta = camera_bearing(axis, dx, dy);
-            if beta.abs() > self.half_fov {
-                continue;
-            }
-            let r = r2.sqrt();
-            let pd = self.pd_at_range_sq(r * r) * l.uncertainty.existence;
+            let (index, l) = near.item[k];
+            let pd = pd[b][i] * l.uncertainty.existence;
             if pd > 0.0 {
-                f(InView { index, class: l.class, pd, beta, spread: self.bearing_spread(l, dx, dy, r2) })?;
+                let spread = self.bearing_spread(l, near.dx[b][i], near.dy[b][i], near.r2[b][i]);
+                f(InView { index, class: l.class, pd, beta: beta[b][i], spread })?;
             }
         }
         Ok(())
@@ -157,7 +203,9 @@ impl SensorModel {
         out: &mut AssociationTerms,
     ) -> Result<(), ModelError> {
         self.start_terms(frame, out);
-        in_view.iter().try_for_each(|v| self.push_object(v, frame, out))
+        in_view.iter().try_for_each(|v| self.push_object(v, frame, out))?;
+        self.finish_terms(out);
+        Ok(())
     }
 
     fn start_terms(&self, frame: &PreparedDetections, out: &mut AssociationTerms) {
@@ -180,12 +228,23 @@ impl SensorModel {
         out.objects.push(v.index);
         out.detection_prob.push(v.pd);
         out.miss.push(1.0 - v.pd);
+        // The bearing Gaussians' exponents here, their exp in `finish_terms`.
         for (j, d) in frame.detections.iter().enumerate() {
             let e = wrap_angle(d.bearing_rad - v.beta);
             let cs = frame.class_score[j * frame.classes + v.class.0];
-            out.weight.push(v.pd * cs * v.spread.norm * math::exp(-e * e * v.spread.inv_two_var));
+            out.weight.push(v.pd * cs * v.spread.norm);
+            out.exponent.push(-e * e * v.spread.inv_two_var);
         }
         Ok(())
+    }
+
+    /// The match weights `p_d p_z` from the factors and exponents
+    /// `push_object` left: one vectorised exp over all of them.
+    fn finish_terms(&self, out: &mut AssociationTerms) {
+        math::exp_in_place(&mut out.exponent);
+        for (w, e) in out.weight.iter_mut().zip(&out.exponent) {
+            *w *= e;
+        }
     }
 }
 
@@ -203,6 +262,24 @@ pub struct InView {
     pub beta: f64,
     /// The bearing Gaussian of eq. (3), widened by the landmark's position covariance.
     pub spread: BearingSpread,
+}
+
+/// `beta` of eq. (3) ([`camera_bearing`]) and `p_d` of eq. (2) without the
+/// existence factor for one block of offsets `[dx, dy, r2]` from the camera.
+#[inline(always)]
+fn bearing_and_pd(
+    axis: (f64, f64),
+    p_d0: f64,
+    inv_sigma_d_sq: f64,
+    [dx, dy, r2]: [&[f64; LANES]; 3],
+    beta: &mut [f64; LANES],
+    pd: &mut [f64; LANES],
+) {
+    for i in 0..LANES {
+        beta[i] = camera_bearing(axis, dx[i], dy[i]);
+        let r = r2[i].sqrt();
+        pd[i] = p_d0 * math::exp(-(r * r) * inv_sigma_d_sq);
+    }
 }
 
 /// A detection set checked by [`SensorModel::prepare`], with its
@@ -247,7 +324,7 @@ impl PreparedDetections {
 ///
 /// `L = e^{-lambda} sum over partial matchings pi of
 ///      prod_{(i,j) in pi} weight(i,j) * prod_{i unmatched} miss(i) * prod_{j unmatched} clutter(j)`.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default)]
 pub struct AssociationTerms {
     /// Indices (into the landmark slice) of the detectable objects `Y_d(x)`.
     pub objects: Vec<usize>,
@@ -261,6 +338,17 @@ pub struct AssociationTerms {
     pub weight: Vec<f64>,
     /// Clutter rate `lambda` (the `e^{-lambda}` factor).
     pub lambda: f64,
+    /// Work space of [`SensorModel::association_terms`]: the bearing
+    /// Gaussians' exponents (not part of the terms; `==` ignores it).
+    pub(crate) exponent: Vec<f64>,
+}
+
+impl PartialEq for AssociationTerms {
+    fn eq(&self, other: &Self) -> bool {
+        let Self { objects, detection_prob, miss, clutter, weight, lambda, exponent: _ } = self;
+        (objects, detection_prob, miss, clutter, weight, lambda)
+            == (&other.objects, &other.detection_prob, &other.miss, &other.clutter, &other.weight, &other.lambda)
+    }
 }
 
 impl AssociationTerms {
@@ -286,6 +374,7 @@ impl AssociationTerms {
         self.miss.clear();
         self.clutter.clear();
         self.weight.clear();
+        self.exponent.clear();
     }
 
     /// Builds terms directly from numbers (tests, benchmarks, other models):
@@ -300,6 +389,7 @@ impl AssociationTerms {
             clutter: clutter.to_vec(),
             weight: (0..n * m).map(|k| detection_prob[k / m.max(1)] * pz[k]).collect(),
             lambda,
+            exponent: Vec::new(),
         }
     }
 }

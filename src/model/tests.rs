@@ -176,6 +176,14 @@ fn the_quick_view_rejection_keeps_exactly_the_objects_observe_sees() {
             (0..landmarks.len()).filter(|&k| m.observe(&pose, landmarks[k].position).is_some()).collect();
         assert_eq!(t.objects, seen, "fov {fov}");
         assert!(!seen.is_empty());
+        // Hundreds in view: the vectorised blocks (`geometry::Near`) fill and
+        // empty many times over, and every factor is still eq. (2)-(3)'s.
+        for (i, &o) in t.objects.iter().enumerate() {
+            let pd = m.detection_probability(&pose, &landmarks[o]);
+            assert_eq!(t.detection_prob[i].to_bits(), pd.to_bits(), "fov {fov}, landmark {o}");
+            let expected = pd * m.observation_likelihood(&pose, &landmarks[o], &frame.detections()[0]);
+            assert!((t.w(i, 0) - expected).abs() <= 1e-14 * expected, "fov {fov}, landmark {o}");
+        }
     }
 }
 

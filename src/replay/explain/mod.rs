@@ -299,6 +299,7 @@ fn without(t: &AssociationTerms, row: Option<usize>, col: Option<usize>) -> Asso
         clutter: cols.iter().map(|&j| t.clutter[j]).collect(),
         weight: rows.iter().flat_map(|&i| cols.iter().map(move |&j| t.w(i, j))).collect(),
         lambda: t.lambda,
+        ..Default::default()
     }
 }
 
