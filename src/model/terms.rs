@@ -339,7 +339,8 @@ pub struct AssociationTerms {
     /// Clutter rate `lambda` (the `e^{-lambda}` factor).
     pub lambda: f64,
     /// Work space of [`SensorModel::association_terms`]: the bearing
-    /// Gaussians' exponents (not part of the terms; `==` ignores it).
+    /// Gaussians' exponents, then their exp (not part of the terms; `==`
+    /// ignores it).
     pub(crate) exponent: Vec<f64>,
 }
 
