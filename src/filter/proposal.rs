@@ -121,6 +121,11 @@ pub struct ProposalDensity {
     /// The camera's position in the robot frame (`DetectionParams::camera_offset`).
     camera_offset: [f64; 2],
     sigma_q: f64,
+    /// The density's pose-independent constants: `1 / (pi sigma_d^2 range_mass)`,
+    /// `1 / (sigma_q sqrt(2 pi))` and `1 / (2 sigma_q^2)`.
+    radial_norm: f64,
+    heading_norm: f64,
+    inv_two_sq: f64,
     /// `cone_cos(max_j |b_j| + HEADING_CUT sigma_q)`: an object farther than
     /// that from the optical axis is farther than `HEADING_CUT sigma_q` from
     /// every detection's bearing (the bearings are within `max_j |b_j|` of
@@ -171,6 +176,7 @@ impl ProposalDensity {
         let d = &model.params().detection;
         let sigma_d_sq = d.sigma_d_m * d.sigma_d_m;
         let sigma_q = params.heading_sigma_scale * model.params().observation.sigma_bearing_rad;
+        let range_mass = -(-d.max_range_m * d.max_range_m / sigma_d_sq).exp_m1();
         Some(Self {
             cumulative,
             pairs,
@@ -179,10 +185,13 @@ impl ProposalDensity {
             m,
             sigma_d_sq,
             max_range: d.max_range_m,
-            range_mass: -(-d.max_range_m * d.max_range_m / sigma_d_sq).exp_m1(),
+            range_mass,
             camera_yaw: d.camera_yaw_rad,
             camera_offset: d.camera_offset(),
             sigma_q,
+            radial_norm: 1.0 / (std::f64::consts::PI * sigma_d_sq * range_mass),
+            heading_norm: 1.0 / (sigma_q * std::f64::consts::TAU.sqrt()),
+            inv_two_sq: 0.5 / (sigma_q * sigma_q),
             outside_cos: cone_cos(dets.iter().map(|d| d.bearing_rad.abs()).fold(0.0, f64::max) + HEADING_CUT * sigma_q),
         })
     }
@@ -237,9 +246,7 @@ impl ProposalDensity {
     /// their radial and heading factors vectorised (`math::vectorised`),
     /// the sum as one object and detection at a time would take it.
     fn add_near(&self, mut q: f64, theta: f64, near: &mut Near<u32>) -> f64 {
-        let radial_norm = 1.0 / (std::f64::consts::PI * self.sigma_d_sq * self.range_mass);
-        let heading_norm = 1.0 / (self.sigma_q * std::f64::consts::TAU.sqrt());
-        let inv_two_sq = 0.5 / (self.sigma_q * self.sigma_q);
+        let (radial_norm, heading_norm, inv_two_sq) = (self.radial_norm, self.heading_norm, self.inv_two_sq);
         let (n, blocks) = near.take();
         let (mut radial, mut toward) = ([[0.0; LANES]; NEAR_BLOCKS], [[0.0; LANES]; NEAR_BLOCKS]);
         math::vectorised(
