@@ -121,10 +121,11 @@ pub struct ProposalDensity {
     /// The camera's position in the robot frame (`DetectionParams::camera_offset`).
     camera_offset: [f64; 2],
     sigma_q: f64,
-    /// The density's pose-independent constants: `1 / (pi sigma_d^2 range_mass)`,
-    /// `1 / (sigma_q sqrt(2 pi))` and `1 / (2 sigma_q^2)`.
+    /// The radial factor's normalisation, `1 / (pi sigma_d^2 range_mass)`.
     radial_norm: f64,
+    /// The heading factor's, `1 / (sigma_q sqrt(2 pi))`.
     heading_norm: f64,
+    /// `1 / (2 sigma_q^2)`.
     inv_two_sq: f64,
     /// `cone_cos(max_j |b_j| + HEADING_CUT sigma_q)`: an object farther than
     /// that from the optical axis is farther than `HEADING_CUT sigma_q` from
