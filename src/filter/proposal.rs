@@ -223,7 +223,7 @@ impl ProposalDensity {
     /// scale, far below the uniform part of the filter's defensive
     /// mixture). `-inf` where no pair reaches.
     pub fn log_density(&self, pose: &Pose2, map: &SemanticMap, grid: &LandmarkGrid) -> f64 {
-        let axis = math::sin_cos(wrap_angle(pose.theta + self.camera_yaw));
+        let (sin, cos) = math::sin_cos(wrap_angle(pose.theta + self.camera_yaw));
         let mut q = 0.0;
         let [px, py] = pose.point_at(self.camera_offset);
         let mut near = Near::new(0u32);
@@ -234,7 +234,7 @@ impl ProposalDensity {
             let row = &self.weights[i as usize * self.m..(i as usize + 1) * self.m];
             // An object no detection can have come from adds nothing (and costs an atan2).
             let keep = !(r2 > self.max_range * self.max_range)
-                & !outside_cone((axis.1, axis.0), self.outside_cos, dx, dy, r2)
+                & !outside_cone((cos, sin), self.outside_cos, dx, dy, r2)
                 & !row.iter().all(|w| *w <= 0.0);
             if near.push_if(keep, i, dx, dy, r2) {
                 q = self.add_near(q, pose.theta, &mut near);
@@ -247,19 +247,13 @@ impl ProposalDensity {
     /// their radial and heading factors vectorised (`math::vectorised`),
     /// the sum as one object and detection at a time would take it.
     fn add_near(&self, mut q: f64, theta: f64, near: &mut Near<u32>) -> f64 {
-        let (radial_norm, heading_norm, inv_two_sq) = (self.radial_norm, self.heading_norm, self.inv_two_sq);
         let (n, blocks) = near.take();
         let (mut radial, mut toward) = ([[0.0; LANES]; NEAR_BLOCKS], [[0.0; LANES]; NEAR_BLOCKS]);
         math::vectorised(
             #[inline(always)]
             || {
                 for b in 0..blocks {
-                    self.radial_and_toward(
-                        radial_norm,
-                        [&near.dx[b], &near.dy[b], &near.r2[b]],
-                        &mut radial[b],
-                        &mut toward[b],
-                    );
+                    self.radial_and_toward([&near.dx[b], &near.dy[b], &near.r2[b]], &mut radial[b], &mut toward[b]);
                 }
             },
         );
@@ -272,12 +266,12 @@ impl ProposalDensity {
                 let heading = &mut heading[..row.len()];
                 for (h, bj) in heading.iter_mut().zip(bearings) {
                     let e = wrap_angle(theta - (toward[b][l] - bj));
-                    *h = -e * e * inv_two_sq;
+                    *h = -e * e * self.inv_two_sq;
                 }
                 math::exp_in_place(heading);
                 for (w, h) in row.iter().zip(heading.iter()) {
                     if *w > 0.0 {
-                        q += w * radial[b][l] * heading_norm * h;
+                        q += w * radial[b][l] * self.heading_norm * h;
                     }
                 }
             }
@@ -290,13 +284,12 @@ impl ProposalDensity {
     #[inline(always)]
     fn radial_and_toward(
         &self,
-        radial_norm: f64,
         [dx, dy, r2]: [&[f64; LANES]; 3],
         radial: &mut [f64; LANES],
         toward: &mut [f64; LANES],
     ) {
         for i in 0..LANES {
-            radial[i] = radial_norm * math::exp(-r2[i] / self.sigma_d_sq);
+            radial[i] = self.radial_norm * math::exp(-r2[i] / self.sigma_d_sq);
             toward[i] = math::atan2(dy[i], dx[i]) - self.camera_yaw;
         }
     }
