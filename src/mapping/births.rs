@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use super::em::{FrameE, Problem, observations};
 use super::{Candidate, Current, MappingError, area, as_landmarks, distance};
-use crate::geometry::wrap_angle;
+use crate::geometry::{cone_cos, outside_cone, wrap_angle};
 use crate::likelihood::Scratch;
 use crate::map::Landmark;
 use crate::math;
@@ -29,6 +29,12 @@ impl Problem<'_> {
         let k = self.model.classes().len();
         let range = self.model.params().detection.max_range_m;
         let alpha = self.model.half_fov_rad();
+        // Cheap rejections with a margin over the exact tests below, which
+        // they leave to decide every cell and detection they do not reject
+        // (so the scores are the same bits): the cone test without an atan2,
+        // and the bearing error whose factor is surely below the cut.
+        let view_cos = cone_cos(alpha + 1e-6);
+        let (cut, e_cut) = (1e-12, self.model.bearing_error_beyond(1e-12));
         // Per frame: (bearing, weight per class) of each detection that clutter may explain.
         let weighted: Vec<Vec<(f64, Vec<f64>)>> = e
             .iter()
@@ -69,7 +75,7 @@ impl Problem<'_> {
                     for col in lo..hi {
                         let dx = grid.origin[0] + (col as f64 + 0.5) * grid.cell - c[0];
                         let r2 = dx * dx + dy * dy;
-                        if r2 > range * range {
+                        if r2 > range * range || outside_cone(self.axes[f], view_cos, dx, dy, r2) {
                             continue;
                         }
                         let beta = wrap_angle(math::atan2(dy, dx) - self.headings[f]);
@@ -78,14 +84,26 @@ impl Problem<'_> {
                         }
                         let pd = self.model.detection_probability_at(r2.sqrt());
                         sums.iter_mut().for_each(|s| *s = 0.0);
+                        let mut seen = false;
                         for (b, w) in &weighted[f] {
-                            let g = self.model.bearing_factor(wrap_angle(b - beta));
-                            if g > 1e-12 {
+                            let e = wrap_angle(b - beta);
+                            if e.abs() > e_cut {
+                                continue;
+                            }
+                            let g = self.model.bearing_factor(e);
+                            if g > cut {
+                                seen = true;
                                 sums.iter_mut().zip(w).for_each(|(s, w)| *s += w * g);
                             }
                         }
-                        for t in 0..k {
-                            row[t * grid.cols + col] += (pd * (sums[t] - 1.0)).ln_1p();
+                        if seen {
+                            for t in 0..k {
+                                row[t * grid.cols + col] += (pd * (sums[t] - 1.0)).ln_1p();
+                            }
+                        } else {
+                            // Every sum is 0: one value for all classes.
+                            let none = (pd * (0.0 - 1.0)).ln_1p();
+                            (0..k).for_each(|t| row[t * grid.cols + col] += none);
                         }
                     }
                 }

@@ -52,7 +52,7 @@ pub(super) struct Problem<'a> {
     /// Camera position, optical-axis heading and axis (`SensorModel::camera_axis`) per frame.
     pub(super) cameras: Vec<[f64; 2]>,
     pub(super) headings: Vec<f64>,
-    axes: Vec<(f64, f64)>,
+    pub(super) axes: Vec<(f64, f64)>,
     inv_sigma_b_sq: f64,
 }
 

@@ -367,6 +367,14 @@ impl SensorModel {
         math::exp(-e * e * self.inv_two_sigma_b_sq)
     }
 
+    /// A bearing error beyond which [`Self::bearing_factor`] is surely
+    /// below `floor` (`0 < floor < 1`): the exponent is then more than
+    /// `-ln floor` by 0.1 %, far beyond `math::exp`'s 2 ulp. For skipping
+    /// the factor where a caller drops values below `floor` anyway.
+    pub fn bearing_error_beyond(&self, floor: f64) -> f64 {
+        (-floor.ln() * 1.001 / self.inv_two_sigma_b_sq).sqrt()
+    }
+
     #[inline]
     fn pd_at_range_sq(&self, r2: f64) -> f64 {
         self.params.detection.p_d0 * math::exp(-r2 * self.inv_sigma_d_sq)

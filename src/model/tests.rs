@@ -299,3 +299,20 @@ fn an_uncertain_landmark_widens_eq3_and_scales_eq2() {
     let var_close = m.bearing_sd_rad(&pose, &close).powi(2) - sb * sb;
     assert!(var_close > 0.99 && var_close < 1.0, "{var_close}");
 }
+
+#[test]
+fn the_bearing_cut_is_just_beyond_the_floor() {
+    for sigma_deg in [0.5, 4.0, 20.0] {
+        let mut params = SensorModelParams::default();
+        params.observation.sigma_bearing_rad = f64::to_radians(sigma_deg);
+        let m = SensorModel::new(params).unwrap();
+        for floor in [1e-12, 1e-6, 0.5] {
+            let cut = m.bearing_error_beyond(floor);
+            for e in [cut, cut * (1.0 + 1e-12), 2.0 * cut] {
+                assert!(m.bearing_factor(e) < floor && m.bearing_factor(-e) < floor, "sigma {sigma_deg} deg, {floor}");
+            }
+            // Within 0.1 % of the exact bound: a cut, not a change of the model.
+            assert!(m.bearing_factor(cut * 0.999) > floor, "sigma {sigma_deg} deg, {floor}");
+        }
+    }
+}
