@@ -299,8 +299,8 @@ impl LandmarkGrid {
     /// farther ones), sorted.
     pub fn candidates(&self, p: [f64; 2]) -> &[u32] {
         // The landmarks' cell, shifted by the ring.
-        let fc = ((p[0] - self.origin[0]) / self.cell).floor() + self.reach as f64;
-        let fr = ((p[1] - self.origin[1]) / self.cell).floor() + self.reach as f64;
+        let fc = crate::math::floor((p[0] - self.origin[0]) / self.cell) + self.reach as f64;
+        let fr = crate::math::floor((p[1] - self.origin[1]) / self.cell) + self.reach as f64;
         // Also false for NaN.
         if !(fc >= 0.0 && fr >= 0.0 && fc < self.cols as f64 && fr < self.rows as f64) {
             return &[];

@@ -43,6 +43,23 @@ use crate::permanent::Kernel;
 const SHIFT: f64 = 6_755_399_441_055_744.0;
 const SHIFT_BITS: i64 = 0x4338_0000_0000_0000;
 
+/// `x` rounded down to an integer, the bits of `f64::floor` for every
+/// input (tested), without the libm call baseline x86-64 makes for it (no
+/// SSE4.1 `roundsd`): the cell of a pose in the landmark grid, the
+/// estimate's clusters and KLD's bins, once per particle.
+#[inline]
+pub fn floor(x: f64) -> f64 {
+    // From 2^52 on every double is an integer (and NaN, +-inf stay).
+    if !(x.abs() < 4_503_599_627_370_496.0) {
+        return x;
+    }
+    // Truncation is exact below 2^52; one down for negative non-integers.
+    let t = x as i64 as f64;
+    let f = if t > x { t - 1.0 } else { t };
+    // floor(-0.0) is -0.0 (truncation gives +0.0).
+    if f == 0.0 { f.copysign(x) } else { f }
+}
+
 /// `e^x`, within 2 ulp of the exact value (fdlibm's rational
 /// approximation on `|r| <= ln 2 / 2`); `+inf` above `709.78`, `0` below
 /// `-745.13`, NaN for NaN.
@@ -309,6 +326,44 @@ mod tests {
     fn uniform(seed: u64, lo: f64, hi: f64, n: usize) -> impl Iterator<Item = f64> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         (0..n).map(move |_| rng.random_range(lo..hi))
+    }
+
+    #[test]
+    fn floor_is_the_standard_librarys_to_the_bit() {
+        let specials = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            -1e-300,
+            f64::MIN_POSITIVE,
+            -f64::from_bits(1),
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MAX,
+            f64::MIN,
+            4_503_599_627_370_496.0,
+            -4_503_599_627_370_496.0,
+            4_503_599_627_370_495.5,
+            -4_503_599_627_370_495.5,
+            9.3e18,
+            -9.3e18,
+        ];
+        let near_integers = (-40i32..40).flat_map(|k| {
+            let k = f64::from(k);
+            [k, f64::from_bits(k.to_bits() + 1), f64::from_bits(k.to_bits().saturating_sub(1)), k + 0.5]
+        });
+        let args = specials
+            .into_iter()
+            .chain(near_integers)
+            .chain(uniform(21, -1e3, 1e3, 200_000))
+            .chain(uniform(22, -1e17, 1e17, 200_000));
+        for x in args {
+            assert_eq!(floor(x).to_bits(), x.floor().to_bits(), "floor({x:e})");
+        }
+        assert!(floor(f64::NAN).is_nan());
     }
 
     #[test]

@@ -11,6 +11,7 @@ use rayon::prelude::*;
 use rustc_hash::FxHashMap;
 
 use crate::geometry::{Pose2, wrap_angle};
+use crate::math::floor;
 
 /// Which point estimate a filter reports (named `cluster` / `mean`: `crate::choice`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
@@ -95,12 +96,8 @@ type Cell = (i64, i64, i64);
 
 fn cell_of(p: &Pose2) -> Cell {
     let sector =
-        ((wrap_angle(p.theta) + std::f64::consts::PI) / (2.0 * std::f64::consts::PI) * HEADING_SECTORS).floor() as i64;
-    (
-        (p.x / CLUSTER_CELL_M).floor() as i64,
-        (p.y / CLUSTER_CELL_M).floor() as i64,
-        sector.rem_euclid(HEADING_SECTORS as i64),
-    )
+        floor((wrap_angle(p.theta) + std::f64::consts::PI) / (2.0 * std::f64::consts::PI) * HEADING_SECTORS) as i64;
+    (floor(p.x / CLUSTER_CELL_M) as i64, floor(p.y / CLUSTER_CELL_M) as i64, sector.rem_euclid(HEADING_SECTORS as i64))
 }
 
 fn neighbours((cx, cy, cs): Cell) -> impl Iterator<Item = Cell> {

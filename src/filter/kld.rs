@@ -16,11 +16,12 @@
 //! the cloud from a systematic resample to that count (lower variance),
 //! which approximates his procedure.
 
-use std::collections::HashSet;
+use rustc_hash::FxHashSet;
 
 use rand::Rng;
 
 use crate::geometry::Pose2;
+use crate::math::floor;
 
 /// KLD-sampling settings (Fox 2003's Sec. 4 values where given).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -76,7 +77,7 @@ impl KldSampling {
     }
 
     fn bin(&self, p: &Pose2) -> (i64, i64, i64) {
-        ((p.x / self.bin_m).floor() as i64, (p.y / self.bin_m).floor() as i64, (p.theta / self.bin_rad).floor() as i64)
+        (floor(p.x / self.bin_m) as i64, floor(p.y / self.bin_m) as i64, floor(p.theta / self.bin_rad) as i64)
     }
 
     /// How many particles to resample to: draws from `weights` (normalised,
@@ -90,14 +91,17 @@ impl KldSampling {
             acc += w;
             cumulative.push(acc);
         }
-        let mut bins = HashSet::new();
-        let mut n = 0;
+        // Only the count of distinct bins is read, so the hasher is free.
+        let mut bins = FxHashSet::default();
+        let (mut n, mut bound) = (0, 0.0);
         while n < max_particles {
             let u = rng.random::<f64>() * acc;
             let i = cumulative.partition_point(|&c| c <= u).min(poses.len() - 1);
-            bins.insert(self.bin(&poses[i]));
+            if bins.insert(self.bin(&poses[i])) {
+                bound = self.bound(bins.len());
+            }
             n += 1;
-            if n >= floor && n as f64 >= self.bound(bins.len()) {
+            if n >= floor && n as f64 >= bound {
                 break;
             }
         }
