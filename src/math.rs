@@ -1,7 +1,8 @@
 //! The elementary functions the filter calls for every particle: `exp`
 //! (eq. (2)'s detection probability, eq. (3)'s bearing Gaussian, weights
-//! from log-weights), `sin_cos` (the motion model, the camera's axis) and
-//! `atan2` (eq. (3)'s bearing `beta(x, y)`).
+//! from log-weights), `sin_cos` (the motion model, the camera's axis),
+//! `atan2` (eq. (3)'s bearing `beta(x, y)`) and `floor` (grid cells and
+//! bins; exact conversions to and from `i64`).
 //!
 //! Written with IEEE-754 `+ - * /` and bit operations only: no FMA (Rust
 //! never fuses a multiply and an add unasked), no table, no libm call, no
@@ -44,7 +45,7 @@ const SHIFT: f64 = 6_755_399_441_055_744.0;
 const SHIFT_BITS: i64 = 0x4338_0000_0000_0000;
 
 /// `x` rounded down to an integer, the bits of `f64::floor` for every
-/// input (tested), without the libm call baseline x86-64 makes for it (no
+/// input but NaN (which stays NaN; tested), without the libm call baseline x86-64 makes for it (no
 /// SSE4.1 `roundsd`): the cell of a pose in the landmark grid, the
 /// estimate's clusters and KLD's bins, once per particle.
 #[inline]

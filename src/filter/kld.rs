@@ -84,14 +84,14 @@ impl KldSampling {
     /// multinomial, with `rng`) until the count reaches the bound for the
     /// bins of `poses` drawn so far, within `[min_particles, max_particles]`.
     pub fn sample_size(&self, poses: &[Pose2], weights: &[f64], max_particles: usize, rng: &mut impl Rng) -> usize {
-        let floor = self.min_particles.min(max_particles);
+        let least = self.min_particles.min(max_particles);
         let mut cumulative = Vec::with_capacity(weights.len());
         let mut acc = 0.0;
         for w in weights {
             acc += w;
             cumulative.push(acc);
         }
-        // Only the count of distinct bins is read, so the hasher is free.
+        // Only the count of distinct bins is read: the hasher cannot change the result.
         let mut bins = FxHashSet::default();
         let (mut n, mut bound) = (0, 0.0);
         while n < max_particles {
@@ -101,7 +101,7 @@ impl KldSampling {
                 bound = self.bound(bins.len());
             }
             n += 1;
-            if n >= floor && n as f64 >= bound {
+            if n >= least && n as f64 >= bound {
                 break;
             }
         }

@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use super::em::{FrameE, Problem, observations};
 use super::{Candidate, Current, MappingError, area, as_landmarks, distance};
-use crate::geometry::{cone_cos, outside_cone, wrap_angle};
+use crate::geometry::{outside_cone, wrap_angle};
 use crate::likelihood::Scratch;
 use crate::map::Landmark;
 use crate::math;
@@ -33,7 +33,7 @@ impl Problem<'_> {
         // they leave to decide every cell and detection they do not reject
         // (so the scores are the same bits): the cone test without an atan2,
         // and the bearing error whose factor is surely below the cut.
-        let view_cos = cone_cos(alpha + 1e-6);
+        let outside_cos = self.model.outside_cos();
         let (cut, e_cut) = (1e-12, self.model.bearing_error_beyond(1e-12));
         // Per frame: (bearing, weight per class) of each detection that clutter may explain.
         let weighted: Vec<Vec<(f64, Vec<f64>)>> = e
@@ -75,7 +75,7 @@ impl Problem<'_> {
                     for col in lo..hi {
                         let dx = grid.origin[0] + (col as f64 + 0.5) * grid.cell - c[0];
                         let r2 = dx * dx + dy * dy;
-                        if r2 > range * range || outside_cone(self.axes[f], view_cos, dx, dy, r2) {
+                        if r2 > range * range || outside_cone(self.axes[f], outside_cos, dx, dy, r2) {
                             continue;
                         }
                         let beta = wrap_angle(math::atan2(dy, dx) - self.headings[f]);

@@ -283,6 +283,12 @@ impl SensorModel {
         self.half_fov
     }
 
+    /// The `outside_cos` of `geometry::outside_cone` for the field of view
+    /// with a margin of 1e-6 rad: what it rejects, the exact test would too.
+    pub fn outside_cos(&self) -> f64 {
+        self.outside_cos
+    }
+
     /// The camera's position in the world for the robot at `pose` (the
     /// robot's own position when the camera sits at its centre, exactly).
     #[inline]
@@ -368,9 +374,10 @@ impl SensorModel {
     }
 
     /// A bearing error beyond which [`Self::bearing_factor`] is surely
-    /// below `floor` (`0 < floor < 1`): the exponent is then more than
-    /// `-ln floor` by 0.1 %, far beyond `math::exp`'s 2 ulp. For skipping
-    /// the factor where a caller drops values below `floor` anyway.
+    /// below `floor` (`0 < floor <= 0.5`): `e^2 / (2 sigma_b^2)` then
+    /// exceeds `-ln floor` by 0.1 % (at least 7e-4), far beyond
+    /// `math::exp`'s 2 ulp. For skipping the factor where a caller drops
+    /// values below `floor` anyway.
     pub fn bearing_error_beyond(&self, floor: f64) -> f64 {
         (-floor.ln() * 1.001 / self.inv_two_sigma_b_sq).sqrt()
     }
