@@ -45,9 +45,9 @@ const SHIFT: f64 = 6_755_399_441_055_744.0;
 const SHIFT_BITS: i64 = 0x4338_0000_0000_0000;
 
 /// `x` rounded down to an integer, the bits of `f64::floor` for every
-/// input but NaN (which stays NaN; tested), without the libm call baseline x86-64 makes for it (no
-/// SSE4.1 `roundsd`): the cell of a pose in the landmark grid, the
-/// estimate's clusters and KLD's bins, once per particle.
+/// input but NaN (which stays NaN; tested), without the libm call baseline
+/// x86-64 makes for it (no SSE4.1 `roundsd`): the cell of a pose in the
+/// landmark grid, the estimate's clusters and KLD's bins, once per particle.
 #[inline]
 pub fn floor(x: f64) -> f64 {
     // From 2^52 on every double is an integer (and NaN, +-inf stay).
