@@ -162,20 +162,12 @@ impl SensorModel {
         f: &mut impl FnMut(InView) -> Result<(), ModelError>,
     ) -> Result<(), ModelError> {
         let (n, blocks) = near.take();
-        let (p_d0, inv_sigma_d_sq) = (self.params.detection.p_d0, self.inv_sigma_d_sq);
         let (mut beta, mut pd) = ([[0.0; LANES]; NEAR_BLOCKS], [[0.0; LANES]; NEAR_BLOCKS]);
         math::vectorised(
             #[inline(always)]
             || {
                 for b in 0..blocks {
-                    bearing_and_pd(
-                        axis,
-                        p_d0,
-                        inv_sigma_d_sq,
-                        [&near.dx[b], &near.dy[b], &near.r2[b]],
-                        &mut beta[b],
-                        &mut pd[b],
-                    );
+                    self.bearing_and_pd(axis, [&near.dx[b], &near.dy[b], &near.r2[b]], &mut beta[b], &mut pd[b]);
                 }
             },
         );
@@ -246,6 +238,23 @@ impl SensorModel {
             *w *= e;
         }
     }
+
+    /// `beta` of eq. (3) ([`camera_bearing`]) and `p_d` of eq. (2) without
+    /// the existence factor (`observe`'s numbers) for one block of offsets
+    /// `[dx, dy, r2]` from the camera.
+    #[inline(always)]
+    fn bearing_and_pd(
+        &self,
+        axis: (f64, f64),
+        [dx, dy, r2]: [&[f64; LANES]; 3],
+        beta: &mut [f64; LANES],
+        pd: &mut [f64; LANES],
+    ) {
+        for i in 0..LANES {
+            beta[i] = camera_bearing(axis, dx[i], dy[i]);
+            pd[i] = self.detection_probability_at(r2[i].sqrt());
+        }
+    }
 }
 
 /// A detectable object seen from a pose: what eq. (8)'s factors need of it
@@ -262,24 +271,6 @@ pub struct InView {
     pub beta: f64,
     /// The bearing Gaussian of eq. (3), widened by the landmark's position covariance.
     pub spread: BearingSpread,
-}
-
-/// `beta` of eq. (3) ([`camera_bearing`]) and `p_d` of eq. (2) without the
-/// existence factor for one block of offsets `[dx, dy, r2]` from the camera.
-#[inline(always)]
-fn bearing_and_pd(
-    axis: (f64, f64),
-    p_d0: f64,
-    inv_sigma_d_sq: f64,
-    [dx, dy, r2]: [&[f64; LANES]; 3],
-    beta: &mut [f64; LANES],
-    pd: &mut [f64; LANES],
-) {
-    for i in 0..LANES {
-        beta[i] = camera_bearing(axis, dx[i], dy[i]);
-        let r = r2[i].sqrt();
-        pd[i] = p_d0 * math::exp(-(r * r) * inv_sigma_d_sq);
-    }
 }
 
 /// A detection set checked by [`SensorModel::prepare`], with its
