@@ -133,6 +133,26 @@ pub fn wrap_angle(a: f64) -> f64 {
     if (-PI..PI).contains(&a) { a } else { (a + PI).rem_euclid(TAU) - PI }
 }
 
+/// [`wrap_angle`] for angles within one turn of `[-pi, pi)` (`a + pi` in
+/// `[-2 pi, 4 pi)`), without its division and branches, so that a block
+/// of them vectorises; the same bits as `wrap_angle` there (`rem_euclid`
+/// subtracts or adds one turn, the subtraction exact by Sterbenz's lemma).
+/// The flag is true where `a` is farther (or NaN): the value is then not
+/// `wrap_angle`'s.
+#[inline(always)]
+pub fn wrap_angle_near(a: f64) -> (f64, bool) {
+    let x = a + PI;
+    let r = if x >= TAU {
+        x - TAU
+    } else if x < 0.0 {
+        x + TAU
+    } else {
+        x
+    };
+    let far = !(-TAU..2.0 * TAU).contains(&x);
+    (if (-PI..PI).contains(&a) { a } else { r - PI }, far)
+}
+
 /// Scale from standard deviations to the 95 % region of a 2-D Gaussian (sqrt of chi^2(2) at 0.95).
 pub const ELLIPSE_95_SIGMAS: f64 = 2.447_746_830_680_816;
 
@@ -165,6 +185,30 @@ mod tests {
         // A quarter turn then one metre ahead is one metre along y.
         let d = Pose2::new(0.0, 0.0, std::f64::consts::FRAC_PI_2).compose(&Pose2::new(1.0, 0.0, 0.0));
         assert!(d.x.abs() < 1e-12 && (d.y - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn wrap_angle_near_is_wrap_angle_within_a_turn() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let edges = [-3.0 * PI, -TAU, -PI, -0.0, 0.0, PI, TAU, 3.0 * PI];
+        let near_edges = edges
+            .iter()
+            .flat_map(|&e: &f64| [e, e.next_up(), e.next_down(), e.next_up().next_up(), e.next_down().next_down()]);
+        let random = (0..200_000).map(|k| {
+            let span = if k % 2 == 0 { 3.0 * PI } else { 1e-9 };
+            let centre = edges[k % edges.len()];
+            centre + rng.random_range(-span..span)
+        });
+        for a in near_edges.chain(random) {
+            let (w, far) = wrap_angle_near(a);
+            let x = a + PI;
+            assert_eq!(far, !(-TAU..2.0 * TAU).contains(&x), "{a:e}");
+            if !far {
+                assert_eq!(w.to_bits(), wrap_angle(a).to_bits(), "{a:e}: {w:e} against {:e}", wrap_angle(a));
+            }
+        }
+        assert!(wrap_angle_near(5.0 * PI).1 && wrap_angle_near(f64::NAN).1);
     }
 
     #[test]

@@ -11,10 +11,11 @@ use rayon::prelude::*;
 
 use super::em::{FrameE, Problem, observations};
 use super::{Candidate, Current, MappingError, area, as_landmarks, distance};
-use crate::geometry::{outside_cone, wrap_angle};
+use crate::geometry::{outside_cone, wrap_angle, wrap_angle_near};
 use crate::likelihood::Scratch;
 use crate::map::Landmark;
 use crate::math;
+use crate::math::LANES;
 use crate::model::ClassId;
 
 /// The birth grid's cells (times classes) at most (8 bytes each, twice).
@@ -31,8 +32,9 @@ impl Problem<'_> {
         let alpha = self.model.half_fov_rad();
         // Cheap rejections with a margin over the exact tests below, which
         // they leave to decide every cell and detection they do not reject
-        // (so the scores are the same bits): the cone test without an atan2,
-        // and the bearing error whose factor is surely below the cut.
+        // (so the scores are the same bits): the cone test, and the bearing
+        // error whose factor is surely below the cut (a block of cells skips
+        // a detection's factors when none of its cells is that close).
         let outside_cos = self.model.outside_cos();
         let (cut, e_cut) = (1e-12, self.model.bearing_error_beyond(1e-12));
         // Per frame: (bearing, weight per class) of each detection that clutter may explain.
@@ -54,59 +56,47 @@ impl Problem<'_> {
                     .collect()
             })
             .collect();
+        let cut = Cut { range2: range * range, alpha, outside_cos, cut, e_cut };
         let rows: Vec<Vec<f64>> = (0..grid.rows)
             .into_par_iter()
             .map(|r| {
                 let mut row = vec![0.0; k * grid.cols];
                 let y = grid.origin[1] + (r as f64 + 0.5) * grid.cell;
-                let mut sums = vec![0.0; k];
-                for (f, fe) in e.iter().enumerate() {
-                    if fe.is_none() {
-                        continue;
-                    }
-                    let c = self.cameras[f];
-                    let dy = y - c[1];
-                    if dy.abs() > range {
-                        continue;
-                    }
-                    let half = (range * range - dy * dy).sqrt();
-                    let lo = (((c[0] - half - grid.origin[0]) / grid.cell).floor().max(0.0)) as usize;
-                    let hi = (((c[0] + half - grid.origin[0]) / grid.cell).ceil().max(0.0) as usize).min(grid.cols);
-                    for col in lo..hi {
-                        let dx = grid.origin[0] + (col as f64 + 0.5) * grid.cell - c[0];
-                        let r2 = dx * dx + dy * dy;
-                        if r2 > range * range || outside_cone(self.axes[f], outside_cos, dx, dy, r2) {
-                            continue;
-                        }
-                        let beta = wrap_angle(math::atan2(dy, dx) - self.headings[f]);
-                        if beta.abs() > alpha {
-                            continue;
-                        }
-                        let pd = self.model.detection_probability_at(r2.sqrt());
-                        sums.iter_mut().for_each(|s| *s = 0.0);
-                        let mut seen = false;
-                        for (b, w) in &weighted[f] {
-                            let e = wrap_angle(b - beta);
-                            if e.abs() > e_cut {
+                let mut sums = vec![[0.0; LANES]; k];
+                math::vectorised(
+                    #[inline(always)]
+                    || {
+                        for (f, fe) in e.iter().enumerate() {
+                            if fe.is_none() {
                                 continue;
                             }
-                            let g = self.model.bearing_factor(e);
-                            if g > cut {
-                                seen = true;
-                                sums.iter_mut().zip(w).for_each(|(s, w)| *s += w * g);
+                            let c = self.cameras[f];
+                            let dy = y - c[1];
+                            if dy.abs() > range {
+                                continue;
+                            }
+                            let half = (range * range - dy * dy).sqrt();
+                            let lo = (((c[0] - half - grid.origin[0]) / grid.cell).floor().max(0.0)) as usize;
+                            let hi =
+                                (((c[0] + half - grid.origin[0]) / grid.cell).ceil().max(0.0) as usize).min(grid.cols);
+                            let mut col = lo;
+                            while col < hi {
+                                let width = (hi - col).min(LANES);
+                                self.add_frame_to_cells(
+                                    f,
+                                    &weighted[f],
+                                    grid,
+                                    dy,
+                                    [col, width],
+                                    &cut,
+                                    &mut sums,
+                                    &mut row,
+                                );
+                                col += width;
                             }
                         }
-                        if seen {
-                            for t in 0..k {
-                                row[t * grid.cols + col] += (pd * (sums[t] - 1.0)).ln_1p();
-                            }
-                        } else {
-                            // Every sum is 0: one value for all classes.
-                            let none = (pd * (0.0 - 1.0)).ln_1p();
-                            (0..k).for_each(|t| row[t * grid.cols + col] += none);
-                        }
-                    }
-                }
+                    },
+                );
                 row
             })
             .collect();
@@ -118,6 +108,98 @@ impl Problem<'_> {
             }
         }
         out
+    }
+}
+
+/// The tests [`Problem::birth_scores`] puts a cell and a detection to.
+struct Cut {
+    /// The detection range, squared.
+    range2: f64,
+    /// Half the field of view.
+    alpha: f64,
+    /// The cone test's cosine (`SensorModel::outside_cos`).
+    outside_cos: f64,
+    /// Bearing factors at or below it count as none.
+    cut: f64,
+    /// A bearing error whose factor is surely at or below `cut`.
+    e_cut: f64,
+}
+
+impl Problem<'_> {
+    /// Frame `f`'s term of the birth score at `width` (at most `LANES`)
+    /// cells of one row from column `col`, all of them in one vectorised
+    /// pass (eq. (3)'s bearing and eq. (2)'s `p_d`, then each detection's
+    /// bearing factor), added to `row` (index `t * cols + col`) in the same
+    /// order and with the same bits as one cell at a time: a cell the
+    /// tests reject, or a detection too far off in bearing, adds nothing
+    /// and takes no logarithm. `sums` is work space, one block per class.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn add_frame_to_cells(
+        &self,
+        f: usize,
+        weighted: &[(f64, Vec<f64>)],
+        grid: &Grid,
+        dy: f64,
+        [col, width]: [usize; 2],
+        cut: &Cut,
+        sums: &mut [[f64; LANES]],
+        row: &mut [f64],
+    ) {
+        let (c, axis, heading) = (self.cameras[f], self.axes[f], self.headings[f]);
+        let (mut dx, mut beta, mut pd, mut ok, mut far) =
+            ([0.0; LANES], [0.0; LANES], [0.0; LANES], [false; LANES], [false; LANES]);
+        for i in 0..LANES {
+            dx[i] = grid.origin[0] + ((col + i) as f64 + 0.5) * grid.cell - c[0];
+            let r2 = dx[i] * dx[i] + dy * dy;
+            (beta[i], far[i]) = wrap_angle_near(math::atan2(dy, dx[i]) - heading);
+            pd[i] = self.model.detection_probability_at(r2.sqrt());
+            ok[i] = (i < width) & !(r2 > cut.range2) & !outside_cone(axis, cut.outside_cos, dx[i], dy, r2);
+        }
+        for i in 0..width {
+            if far[i] {
+                beta[i] = wrap_angle(math::atan2(dy, dx[i]) - heading);
+            }
+            ok[i] &= !(beta[i].abs() > cut.alpha);
+        }
+        if !ok.contains(&true) {
+            return;
+        }
+        sums.iter_mut().for_each(|s| *s = [0.0; LANES]);
+        let mut seen = [false; LANES];
+        for (b, w) in weighted {
+            // Within a turn wherever `ok` (both bearings in the field of view).
+            let (mut g, mut hit) = ([0.0; LANES], [false; LANES]);
+            for i in 0..LANES {
+                g[i] = wrap_angle_near(b - beta[i]).0;
+                hit[i] = ok[i] & !(g[i].abs() > cut.e_cut);
+            }
+            if !hit.contains(&true) {
+                continue;
+            }
+            for i in 0..LANES {
+                g[i] = self.model.bearing_factor(g[i]);
+                hit[i] &= g[i] > cut.cut;
+                seen[i] |= hit[i];
+            }
+            for (s, w) in sums.iter_mut().zip(w) {
+                for i in 0..LANES {
+                    s[i] += if hit[i] { w * g[i] } else { 0.0 };
+                }
+            }
+        }
+        let cols = grid.cols;
+        for i in (0..width).filter(|&i| ok[i]) {
+            if seen[i] {
+                for (t, s) in sums.iter().enumerate() {
+                    row[t * cols + col + i] += (pd[i] * (s[i] - 1.0)).ln_1p();
+                }
+            } else {
+                // Every sum is 0: one value for all classes.
+                let none = (pd[i] * (0.0 - 1.0)).ln_1p();
+                (0..sums.len()).for_each(|t| row[t * cols + col + i] += none);
+            }
+        }
     }
 }
 
