@@ -40,6 +40,7 @@ impl Estimate {
 /// Cluster cells: position cell side (m) and heading sectors.
 const CLUSTER_CELL_M: f64 = 1.0;
 const HEADING_SECTORS: f64 = 8.0;
+const SECTORS: usize = HEADING_SECTORS as usize;
 
 /// What the filter believes after an update.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -67,11 +68,30 @@ pub fn weighted_mean(poses: &[Pose2], w: &[f64]) -> (Pose2, Matrix3<f64>) {
 /// `(cos theta, sin theta)` of each pose, in parallel (element-wise, so
 /// the same with any thread count).
 fn headings(poses: &[Pose2]) -> Vec<(f64, f64)> {
-    poses.par_iter().map(|p| crate::math::sin_cos(p.theta)).map(|(sin, cos)| (cos, sin)).collect()
+    poses.par_iter().map(heading_trig).collect()
+}
+
+/// `(cos theta, sin theta)` of a pose's heading.
+fn heading_trig(p: &Pose2) -> (f64, f64) {
+    let (sin, cos) = crate::math::sin_cos(p.theta);
+    (cos, sin)
 }
 
 /// [`weighted_mean`] with the headings' cosines and sines given.
 fn weighted_mean_with(poses: &[Pose2], trig: &[(f64, f64)], w: &[f64]) -> (Pose2, Matrix3<f64>) {
+    let Some((mean, total)) = mean_with(poses, trig, w) else {
+        return (Pose2::default(), Matrix3::zeros());
+    };
+    let mut cov = Matrix3::zeros();
+    for (p, &wk) in poses.iter().zip(w) {
+        let d = nalgebra::Vector3::new(p.x - mean.x, p.y - mean.y, wrap_angle(p.theta - mean.theta));
+        cov += wk * d * d.transpose();
+    }
+    (mean, cov / total)
+}
+
+/// The weighted mean pose alone and the total weight; `None` without weight.
+fn mean_with(poses: &[Pose2], trig: &[(f64, f64)], w: &[f64]) -> Option<(Pose2, f64)> {
     let (mut sx, mut sy, mut sc, mut ss, mut total) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for ((p, (cos, sin)), &wk) in poses.iter().zip(trig).zip(w) {
         sx += wk * p.x;
@@ -80,16 +100,7 @@ fn weighted_mean_with(poses: &[Pose2], trig: &[(f64, f64)], w: &[f64]) -> (Pose2
         ss += wk * sin;
         total += wk;
     }
-    if !(total > 0.0) {
-        return (Pose2::default(), Matrix3::zeros());
-    }
-    let mean = Pose2::new(sx / total, sy / total, crate::math::atan2(ss, sc));
-    let mut cov = Matrix3::zeros();
-    for (p, &wk) in poses.iter().zip(w) {
-        let d = nalgebra::Vector3::new(p.x - mean.x, p.y - mean.y, wrap_angle(p.theta - mean.theta));
-        cov += wk * d * d.transpose();
-    }
-    (mean, cov / total)
+    (total > 0.0).then(|| (Pose2::new(sx / total, sy / total, crate::math::atan2(ss, sc)), total))
 }
 
 type Cell = (i64, i64, i64);
@@ -112,6 +123,67 @@ fn is_neighbour(key: Cell, c: Cell) -> bool {
     let sectors = HEADING_SECTORS as i64;
     let ds = (c.2 - key.2).rem_euclid(sectors);
     c.0.abs_diff(key.0) <= 1 && c.1.abs_diff(key.1) <= 1 && (ds <= 1 || ds == sectors - 1)
+}
+
+/// Fewest items a parallel pass here gives one thread.
+const PARALLEL_MIN: usize = 4096;
+
+/// Where each occupied cell is in [`Cloud`]'s list: a table over the cells'
+/// bounding box when that is small against the cloud (a cloud over a
+/// building), else a hash map with a fixed hasher (SipHash was a large
+/// part of a step). The same answers either way.
+enum CellIndex {
+    Table { lo: (i64, i64), cols: usize, rows: usize, slots: Vec<u32> },
+    Hashed(FxHashMap<Cell, u32>),
+}
+
+impl CellIndex {
+    /// Empty, for the cells `keys` of `n` poses.
+    fn over(keys: impl Iterator<Item = Cell>, n: usize) -> Self {
+        let (mut lo, mut hi) = ((i64::MAX, i64::MAX), (i64::MIN, i64::MIN));
+        for (x, y, _) in keys {
+            (lo, hi) = ((lo.0.min(x), lo.1.min(y)), (hi.0.max(x), hi.1.max(y)));
+        }
+        let span = |a: i64, b: i64| usize::try_from(i128::from(b) - i128::from(a) + 1).ok();
+        let limit = (4 * n).max(1 << 16);
+        match (span(lo.0, hi.0), span(lo.1, hi.1)) {
+            (Some(cols), Some(rows))
+                if cols.checked_mul(rows).and_then(|a| a.checked_mul(SECTORS)).is_some_and(|v| v <= limit) =>
+            {
+                Self::Table { lo, cols, rows, slots: vec![u32::MAX; cols * rows * SECTORS] }
+            }
+            _ => Self::Hashed(FxHashMap::default()),
+        }
+    }
+
+    /// The table slot of `c`; `None` outside the bounding box.
+    fn slot(lo: (i64, i64), cols: usize, rows: usize, (x, y, s): Cell) -> Option<usize> {
+        let (cx, cy) = (usize::try_from(x.checked_sub(lo.0)?).ok()?, usize::try_from(y.checked_sub(lo.1)?).ok()?);
+        (cx < cols && cy < rows).then(|| (cy * cols + cx) * SECTORS + s as usize)
+    }
+
+    fn get(&self, c: Cell) -> Option<u32> {
+        match self {
+            Self::Table { lo, cols, rows, slots } => {
+                Self::slot(*lo, *cols, *rows, c).map(|k| slots[k]).filter(|&i| i != u32::MAX)
+            }
+            Self::Hashed(map) => map.get(&c).copied(),
+        }
+    }
+
+    /// The index of `c`, from `new` when `c` has none yet.
+    fn get_or_insert(&mut self, c: Cell, new: impl FnOnce() -> u32) -> u32 {
+        match self {
+            Self::Table { lo, cols, rows, slots } => {
+                let k = Self::slot(*lo, *cols, *rows, c).expect("the table covers every pose's cell");
+                if slots[k] == u32::MAX {
+                    slots[k] = new();
+                }
+                slots[k]
+            }
+            Self::Hashed(map) => *map.entry(c).or_insert_with(new),
+        }
+    }
 }
 
 /// The effective sample size `1 / sum w_k^2` of normalised weights.
@@ -138,30 +210,41 @@ pub struct Cloud<'a> {
 
 impl<'a> Cloud<'a> {
     pub fn new(poses: &'a [Pose2]) -> Self {
-        let keys: Vec<Cell> = poses.par_iter().map(cell_of).collect();
-        // A fixed hasher (SipHash was a large part of a step).
-        let mut index: FxHashMap<Cell, u32> = FxHashMap::default();
+        // Each pose's cell and heading; split for threads only when long
+        // (a few thousand poses cost less than waking a thread).
+        let keyed: Vec<(Cell, (f64, f64))> =
+            poses.par_iter().with_min_len(PARALLEL_MIN).map(|p| (cell_of(p), heading_trig(p))).collect();
+        let mut index = CellIndex::over(keyed.iter().map(|(c, _)| *c), poses.len());
         let mut cells = Vec::new();
-        let cell_of_pose = keys
+        // Neighbours in particle order (resampled copies) mostly share a cell.
+        let mut last: Option<(Cell, u32)> = None;
+        let cell_of_pose = keyed
             .iter()
-            .map(|c| {
-                *index.entry(*c).or_insert_with(|| {
-                    cells.push(*c);
-                    (cells.len() - 1) as u32
-                })
+            .map(|&(c, _)| match last {
+                Some((key, i)) if key == c => i,
+                _ => {
+                    let i = index.get_or_insert(c, || {
+                        cells.push(c);
+                        (cells.len() - 1) as u32
+                    });
+                    last = Some((c, i));
+                    i
+                }
             })
             .collect();
+        let trig = keyed.iter().map(|(_, t)| *t).collect();
         let neighbourhood = cells
             .par_iter()
+            .with_min_len(PARALLEL_MIN)
             .map(|&key| {
                 let mut out = [u32::MAX; 27];
                 for (slot, n) in out.iter_mut().zip(neighbours(key)) {
-                    *slot = index.get(&n).copied().unwrap_or(u32::MAX);
+                    *slot = index.get(n).unwrap_or(u32::MAX);
                 }
                 out
             })
             .collect();
-        Self { poses, trig: headings(poses), cells, cell_of_pose, neighbourhood }
+        Self { poses, trig, cells, cell_of_pose, neighbourhood }
     }
 
     /// All estimates under normalised weights `w` (one per pose).
@@ -179,6 +262,7 @@ impl<'a> Cloud<'a> {
             .neighbourhood
             .par_iter()
             .zip(self.cells.par_iter())
+            .with_min_len(PARALLEL_MIN)
             .map(|(near, &key)| {
                 (key, near.iter().map(|&n| if n == u32::MAX { 0.0 } else { mass[n as usize] }).sum::<f64>())
             })
@@ -196,7 +280,8 @@ impl<'a> Cloud<'a> {
                     .zip(w)
                     .map(|(&c, &wk)| if is_neighbour(key, self.cells[c as usize]) { wk } else { 0.0 })
                     .collect();
-                let (m, _) = weighted_mean_with(self.poses, &self.trig, &cw);
+                // The cluster's mean; its covariance is not reported.
+                let m = mean_with(self.poses, &self.trig, &cw).map_or(Pose2::default(), |(m, _)| m);
                 (m, cw.iter().sum())
             }
         };
@@ -221,6 +306,39 @@ mod tests {
         assert!((m.theta.abs() - std::f64::consts::PI).abs() < 1e-9, "{}", m.theta);
         assert!(c[(2, 2)] < 0.01, "heading variance must use wrapped differences: {}", c[(2, 2)]);
         assert!((c[(0, 0)] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_cell_table_and_the_hash_map_give_the_same_estimates() {
+        // Two clusters and scattered poses over 60 m x 30 m: the table. The
+        // same cloud with one more pose 1e6 m away (weight 0): the hash map.
+        let mut poses: Vec<Pose2> = (0..3000)
+            .map(|k| {
+                let a = k as f64 * 0.618;
+                let (cx, cy) = if k % 3 == 0 { (10.0, 5.0) } else { (42.0, 21.0) };
+                Pose2::new(cx + 1.5 * a.sin(), cy + 1.5 * (1.7 * a).cos(), wrap_angle(3.0 * a))
+            })
+            .collect();
+        poses.extend(
+            (0..200).map(|k| Pose2::new((k * 7 % 60) as f64 + 0.3, (k * 11 % 30) as f64 + 0.6, 0.1 * k as f64 - 3.0)),
+        );
+        let w: Vec<f64> = (0..poses.len()).map(|k| 1.0 + (k % 5) as f64).collect();
+        let total: f64 = w.iter().sum();
+        let w: Vec<f64> = w.iter().map(|x| x / total).collect();
+        let table = Cloud::new(&poses);
+        assert!(matches!(CellIndex::over(table.cells.iter().copied(), poses.len()), CellIndex::Table { .. }));
+        let mut far = poses.clone();
+        far.push(Pose2::new(1e6, -1e6, 0.0));
+        let mut w_far = w.clone();
+        w_far.push(0.0);
+        let hashed = Cloud::new(&far);
+        assert!(matches!(CellIndex::over(hashed.cells.iter().copied(), far.len()), CellIndex::Hashed(_)));
+        assert_eq!(hashed.cells[..table.cells.len()], table.cells[..]);
+        assert_eq!(hashed.neighbourhood[..table.cells.len()], table.neighbourhood[..]);
+        assert_eq!(hashed.cell_of_pose[..poses.len()], table.cell_of_pose[..]);
+        let (a, b) = (table.estimate(&w), hashed.estimate(&w_far));
+        assert_eq!((a.mean, a.robust, a.covariance), (b.mean, b.robust, b.covariance));
+        assert_eq!(a.cluster_weight.to_bits(), b.cluster_weight.to_bits());
     }
 
     #[test]
@@ -270,6 +388,14 @@ mod tests {
         );
         assert!((one.covariance[(0, 1)] - cxy).abs() < 1e-9 && (one.covariance[(2, 2)] - ctt).abs() < 1e-9);
         assert!(one.cluster_weight > 0.0 && one.cluster_weight < 1.0);
+        // A cloud long enough to be split between threads.
+        let many: Vec<Pose2> =
+            (0..20_000).map(|k| poses[k % 3000].compose(&Pose2::new(1e-4 * k as f64, 0.0, 0.0))).collect();
+        let w_many = vec![1.0 / 20_000.0; 20_000];
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| estimate(&many, &w_many))
+        };
+        assert_eq!(format!("{:?}", run(1)), format!("{:?}", run(2)));
     }
 
     #[test]

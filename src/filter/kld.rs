@@ -19,6 +19,7 @@
 use rustc_hash::FxHashSet;
 
 use rand::Rng;
+use rayon::prelude::*;
 
 use crate::geometry::Pose2;
 use crate::math::floor;
@@ -91,13 +92,21 @@ impl KldSampling {
             acc += w;
             cumulative.push(acc);
         }
+        let draw = |u: f64| cumulative.partition_point(|&c| c <= u).min(poses.len() - 1);
         // Only the count of distinct bins is read: the hasher cannot change the result.
         let mut bins = FxHashSet::default();
-        let (mut n, mut bound) = (0, 0.0);
+        // The count never stops before `least` draws: those in bulk, the
+        // same draws in the same order (one stream), their searches and bins
+        // in parallel (each element alone, so with any thread count).
+        let first: Vec<f64> = (0..least).map(|_| rng.random::<f64>() * acc).collect();
+        let first_bins: Vec<_> = first.par_iter().map(|&u| self.bin(&poses[draw(u)])).collect();
+        bins.extend(first_bins);
+        let (mut n, mut bound) = (first.len(), self.bound(bins.len()));
+        if n >= least && n as f64 >= bound {
+            return n;
+        }
         while n < max_particles {
-            let u = rng.random::<f64>() * acc;
-            let i = cumulative.partition_point(|&c| c <= u).min(poses.len() - 1);
-            if bins.insert(self.bin(&poses[i])) {
+            if bins.insert(self.bin(&poses[draw(rng.random::<f64>() * acc)])) {
                 bound = self.bound(bins.len());
             }
             n += 1;
@@ -123,6 +132,59 @@ mod tests {
         let b = 2.0 / (9.0 * 99.0);
         assert!((k.bound(100) - 990.0 * (1.0 - b + f64::sqrt(b) * 2.326).powi(3)).abs() < 1e-9);
         assert!(k.bound(1000) > k.bound(100) && k.bound(1) == 0.0);
+    }
+
+    /// Fox's procedure one draw at a time, as `sample_size` was first written.
+    fn one_at_a_time(kld: &KldSampling, poses: &[Pose2], weights: &[f64], max: usize, rng: &mut impl Rng) -> usize {
+        let least = kld.min_particles.min(max);
+        let cumulative: Vec<f64> = weights
+            .iter()
+            .scan(0.0, |acc, w| {
+                *acc += w;
+                Some(*acc)
+            })
+            .collect();
+        let acc = *cumulative.last().unwrap();
+        let mut bins = std::collections::HashSet::new();
+        let (mut n, mut bound) = (0, 0.0);
+        while n < max {
+            let u = rng.random::<f64>() * acc;
+            let i = cumulative.partition_point(|&c| c <= u).min(poses.len() - 1);
+            if bins.insert(kld.bin(&poses[i])) {
+                bound = kld.bound(bins.len());
+            }
+            n += 1;
+            if n >= least && n as f64 >= bound {
+                break;
+            }
+        }
+        n
+    }
+
+    #[test]
+    fn the_first_draws_in_bulk_give_fox_s_count() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for spread in [0.05, 0.5, 3.0, 20.0] {
+            let poses: Vec<Pose2> = (0..4000)
+                .map(|_| {
+                    Pose2::new(
+                        rng.random_range(-spread..spread),
+                        rng.random_range(-spread..spread),
+                        rng.random_range(-3.0..3.0),
+                    )
+                })
+                .collect();
+            let w: Vec<f64> = (0..4000).map(|k| 1.0 + (k % 7) as f64).collect();
+            let total: f64 = w.iter().sum();
+            let w: Vec<f64> = w.iter().map(|x| x / total).collect();
+            for (least, max) in [(1, 4000), (100, 4000), (1000, 4000), (5000, 4000), (1, 0), (300, 300)] {
+                let kld = KldSampling { min_particles: least, ..Default::default() };
+                let seed = (spread * 100.0) as u64 + least as u64;
+                let bulk = kld.sample_size(&poses, &w, max, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
+                let plain = one_at_a_time(&kld, &poses, &w, max, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
+                assert_eq!(bulk, plain, "spread {spread}, least {least}, max {max}");
+            }
+        }
     }
 
     #[test]
