@@ -15,7 +15,7 @@
 //! - they inline: no call, no PLT, constants folded into the caller; the
 //!   branches of `exp` and `atan2` are selects (a loop over them can
 //!   vectorise), `sin_cos` has one to the standard library for huge
-//!   arguments;
+//!   arguments ([`sin_cos_block`] takes it after a block, which vectorises);
 //! - the range reductions use round-to-nearest by the `1.5 * 2^52` shift,
 //!   which needs no SSE4.1 `roundpd` on baseline x86-64.
 //!
@@ -108,27 +108,50 @@ fn pow2(k: i64) -> f64 {
 /// infinities give NaN.
 #[inline]
 pub fn sin_cos(x: f64) -> (f64, f64) {
+    if x.abs() > SIN_COS_LIMIT {
+        return x.sin_cos();
+    }
+    sin_cos_reduced(x)
+}
+
+/// Largest `|x|` [`sin_cos`] reduces itself: 2^19 pi / 2.
+const SIN_COS_LIMIT: f64 = 524_288.0 * FRAC_PI_2;
+
+/// [`sin_cos`] for `|x| <= 2^19 pi / 2` (and NaN), without branches.
+#[inline(always)]
+fn sin_cos_reduced(x: f64) -> (f64, f64) {
     const INV_PIO2: f64 = std::f64::consts::FRAC_2_PI;
     // pi/2 in three parts of at most 33 significant bits (musl's
     // `__rem_pio2`): `n * PIO2_k` is exact for |n| < 2^20.
     const PIO2_1: f64 = 1.5707963267341256;
     const PIO2_2: f64 = 6.077100506303966e-11;
     const PIO2_3: f64 = 2.0222662487111665e-21;
-    const LIMIT: f64 = 524_288.0 * FRAC_PI_2; // 2^19 pi / 2
-    if x.abs() > LIMIT {
-        return x.sin_cos();
-    }
-    if x.abs() < 7.450_580_596_923_828e-9 {
-        // |x| < 2^-27: sin x rounds to x (keeping -0), cos x to 1.
-        return (x, 1.0);
-    }
     let t = x * INV_PIO2 + SHIFT;
     let nf = t - SHIFT;
     let q = t.to_bits() & 3;
     let r = ((x - nf * PIO2_1) - nf * PIO2_2) - nf * PIO2_3;
     let (s, c) = (kernel_sin(r), kernel_cos(r));
     let (s, c) = if q & 1 == 0 { (s, c) } else { (c, -s) };
-    if q & 2 == 0 { (s, c) } else { (-s, -c) }
+    let (s, c) = if q & 2 == 0 { (s, c) } else { (-s, -c) };
+    // |x| < 2^-27: sin x rounds to x (keeping -0), cos x to 1.
+    if x.abs() < 7.450_580_596_923_828e-9 { (x, 1.0) } else { (s, c) }
+}
+
+/// [`sin_cos`] of a block of angles, the same bits, written so that the
+/// block vectorises inside [`vectorised`] (arguments beyond `2^19 pi / 2`
+/// go to the standard library one by one afterwards).
+#[inline(always)]
+pub fn sin_cos_block(x: &[f64; LANES], sin: &mut [f64; LANES], cos: &mut [f64; LANES]) {
+    let mut far = false;
+    for i in 0..LANES {
+        (sin[i], cos[i]) = sin_cos_reduced(x[i]);
+        far |= x[i].abs() > SIN_COS_LIMIT;
+    }
+    if far {
+        for i in (0..LANES).filter(|&i| x[i].abs() > SIN_COS_LIMIT) {
+            (sin[i], cos[i]) = x[i].sin_cos();
+        }
+    }
 }
 
 /// `sin x` on `|x| <= pi / 4` (fdlibm `__kernel_sin` without the tail).
@@ -383,7 +406,8 @@ mod tests {
 
     /// The vectorised loops of every kernel this CPU runs against one call
     /// at a time, to the bit: `exp` over the filter's arguments and
-    /// beyond (subnormal results, overflow), `atan2` over every octant.
+    /// beyond (subnormal results, overflow), `atan2` over every octant,
+    /// `sin_cos_block` with huge, tiny and NaN arguments among the blocks.
     #[test]
     fn every_kernel_gives_the_scalar_bits() {
         let args: Vec<f64> = uniform(11, -800.0, 720.0, 4000)
@@ -420,6 +444,25 @@ mod tests {
             );
             let bits: Vec<u64> = out.iter().map(|x| x.to_bits()).collect();
             assert!(bits == scalar_atan2, "{kernel}: atan2");
+            // sin_cos_block, huge and tiny arguments among the blocks.
+            let angles: Vec<f64> =
+                ys.iter().chain(&[1e-9, -1e-300, 4e5 * PI, -1e7, 1e300, f64::NAN, 0.0, -0.0]).copied().collect();
+            let (blocks, _) = angles.as_chunks::<LANES>();
+            let (mut sin, mut cos) = (vec![[0.0; LANES]; blocks.len()], vec![[0.0; LANES]; blocks.len()]);
+            vectorised_on(
+                kernel,
+                #[inline(always)]
+                || {
+                    for ((x, s), c) in blocks.iter().zip(&mut sin).zip(&mut cos) {
+                        sin_cos_block(x, s, c);
+                    }
+                },
+            );
+            for (k, (s, c)) in sin.iter().flatten().zip(cos.iter().flatten()).enumerate() {
+                let (es, ec) = sin_cos(angles[k]);
+                let same = |a: f64, b: f64| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+                assert!(same(*s, es) && same(*c, ec), "{kernel}: sin_cos_block({:e})", angles[k]);
+            }
         }
         let mut v = args.clone();
         exp_in_place(&mut v);

@@ -10,8 +10,8 @@ use nalgebra::Matrix3;
 use rayon::prelude::*;
 use rustc_hash::FxHashMap;
 
-use crate::geometry::{Pose2, wrap_angle};
-use crate::math::floor;
+use crate::geometry::{Pose2, wrap_angle, wrap_angle_near};
+use crate::math::{self, LANES, floor};
 
 /// Which point estimate a filter reports (named `cluster` / `mean`: `crate::choice`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
@@ -106,9 +106,51 @@ fn mean_with(poses: &[Pose2], trig: &[(f64, f64)], w: &[f64]) -> Option<(Pose2, 
 type Cell = (i64, i64, i64);
 
 fn cell_of(p: &Pose2) -> Cell {
-    let sector =
-        floor((wrap_angle(p.theta) + std::f64::consts::PI) / (2.0 * std::f64::consts::PI) * HEADING_SECTORS) as i64;
-    (floor(p.x / CLUSTER_CELL_M) as i64, floor(p.y / CLUSTER_CELL_M) as i64, sector.rem_euclid(HEADING_SECTORS as i64))
+    cell_at(p.x, p.y, wrap_angle(p.theta))
+}
+
+/// The cell of a pose at `(x, y)` with heading `wrapped` (in `[-pi, pi)`).
+#[inline(always)]
+fn cell_at(x: f64, y: f64, wrapped: f64) -> Cell {
+    let sector = floor((wrapped + std::f64::consts::PI) / (2.0 * std::f64::consts::PI) * HEADING_SECTORS) as i64;
+    (floor(x / CLUSTER_CELL_M) as i64, floor(y / CLUSTER_CELL_M) as i64, sector.rem_euclid(HEADING_SECTORS as i64))
+}
+
+/// Each pose's [`cell_of`] and [`heading_trig`], a block of [`LANES`] at
+/// a time (vectorised: `math::vectorised`), the same bits; split between
+/// threads from [`PARALLEL_MIN`] poses.
+fn cells_and_headings(poses: &[Pose2]) -> Vec<(Cell, (f64, f64))> {
+    const CHUNK: usize = 64 * LANES;
+    let mut out = vec![((0, 0, 0), (0.0, 0.0)); poses.len()];
+    out.par_chunks_mut(CHUNK).zip(poses.par_chunks(CHUNK)).with_min_len(PARALLEL_MIN.div_ceil(CHUNK)).for_each(
+        |(out, poses)| {
+            math::vectorised(
+                #[inline(always)]
+                || {
+                    let (blocks, rest) = poses.as_chunks::<LANES>();
+                    for (b, o) in blocks.iter().zip(out.chunks_exact_mut(LANES)) {
+                        let theta = b.map(|p| p.theta);
+                        let (mut sin, mut cos) = ([0.0; LANES], [0.0; LANES]);
+                        math::sin_cos_block(&theta, &mut sin, &mut cos);
+                        let (mut wrapped, mut far) = ([0.0; LANES], [false; LANES]);
+                        for i in 0..LANES {
+                            (wrapped[i], far[i]) = wrap_angle_near(theta[i]);
+                        }
+                        if far.contains(&true) {
+                            (0..LANES).filter(|&i| far[i]).for_each(|i| wrapped[i] = wrap_angle(theta[i]));
+                        }
+                        for i in 0..LANES {
+                            o[i] = (cell_at(b[i].x, b[i].y, wrapped[i]), (cos[i], sin[i]));
+                        }
+                    }
+                    for (p, o) in rest.iter().zip(&mut out[blocks.len() * LANES..]) {
+                        *o = (cell_of(p), heading_trig(p));
+                    }
+                },
+            )
+        },
+    );
+    out
 }
 
 fn neighbours((cx, cy, cs): Cell) -> impl Iterator<Item = Cell> {
@@ -212,8 +254,7 @@ impl<'a> Cloud<'a> {
     pub fn new(poses: &'a [Pose2]) -> Self {
         // Each pose's cell and heading; split for threads only when long
         // (a few thousand poses cost less than waking a thread).
-        let keyed: Vec<(Cell, (f64, f64))> =
-            poses.par_iter().with_min_len(PARALLEL_MIN).map(|p| (cell_of(p), heading_trig(p))).collect();
+        let keyed = cells_and_headings(poses);
         let mut index = CellIndex::over(keyed.iter().map(|(c, _)| *c), poses.len());
         let mut cells = Vec::new();
         // Neighbours in particle order (resampled copies) mostly share a cell.
