@@ -171,9 +171,9 @@ fn is_neighbour(key: Cell, c: Cell) -> bool {
 const PARALLEL_MIN: usize = 4096;
 
 /// Where each occupied cell is in [`Cloud`]'s list: a table over the cells'
-/// bounding box when that is small against the cloud (a cloud over a
-/// building), else a hash map with a fixed hasher (SipHash was a large
-/// part of a step). The same answers either way.
+/// bounding box when that is small against the cloud (at most four slots a
+/// pose, or 65,536: a cloud over a building), else a hash map with a fixed
+/// hasher (SipHash was a large part of a step). The same answers either way.
 enum CellIndex {
     Table { lo: (i64, i64), cols: usize, rows: usize, slots: Vec<u32> },
     Hashed(FxHashMap<Cell, u32>),
@@ -383,6 +383,25 @@ mod tests {
     }
 
     #[test]
+    fn cells_and_headings_in_blocks_are_the_one_at_a_time_bits() {
+        let odd = [4.0 * std::f64::consts::PI, -4.0 * std::f64::consts::PI, 1e6, -1e7, f64::NAN, -0.0, 0.0, 3.2];
+        for len in [0, 7, 8, 513, 5000] {
+            let poses: Vec<Pose2> = (0..len)
+                .map(|k| {
+                    let theta = if k % 5 == 0 { odd[(k / 5) % odd.len()] } else { (k as f64 * 0.77).sin() * 3.1 };
+                    Pose2 { x: (k as f64 * 0.618).fract() * 40.0 - 20.0, y: (k as f64 * 0.414).fract() * 9.0, theta }
+                })
+                .collect();
+            let blocks = cells_and_headings(&poses);
+            for (p, (cell, (cos, sin))) in poses.iter().zip(&blocks) {
+                let (c, (ec, es)) = (cell_of(p), heading_trig(p));
+                let same = |a: f64, b: f64| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+                assert!(*cell == c && same(*cos, ec) && same(*sin, es), "{p:?}: {cell:?} {cos} {sin}");
+            }
+        }
+    }
+
+    #[test]
     fn is_neighbour_is_membership_of_the_neighbourhood() {
         for key in [(0, 0, 0), (3, -2, 7), (-5, 4, 3)] {
             let members: Vec<Cell> = neighbours(key).collect();
@@ -429,9 +448,11 @@ mod tests {
         );
         assert!((one.covariance[(0, 1)] - cxy).abs() < 1e-9 && (one.covariance[(2, 2)] - ctt).abs() < 1e-9);
         assert!(one.cluster_weight > 0.0 && one.cluster_weight < 1.0);
-        // A cloud long enough to be split between threads.
-        let many: Vec<Pose2> =
-            (0..20_000).map(|k| poses[k % 3000].compose(&Pose2::new(1e-4 * k as f64, 0.0, 0.0))).collect();
+        // A cloud long enough to be split between threads, over more cells
+        // than a pass gives one thread (every pass splits).
+        let many: Vec<Pose2> = (0..20_000)
+            .map(|k| Pose2::new((k % 97) as f64 * 0.9, (k % 89) as f64 * 0.7, (k as f64 * 0.37).sin() * 3.1))
+            .collect();
         let w_many = vec![1.0 / 20_000.0; 20_000];
         let run = |threads| {
             rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| estimate(&many, &w_many))

@@ -98,7 +98,8 @@ impl KldSampling {
         // The count never stops before `least` draws: those in bulk, the
         // same draws in the same order (one stream), their searches and bins
         // in parallel (each element alone, so with any thread count).
-        let first: Vec<f64> = (0..least).map(|_| rng.random::<f64>() * acc).collect();
+        // (At least one draw while any is allowed: with `least` 0 the count is 1.)
+        let first: Vec<f64> = (0..least.max(1).min(max_particles)).map(|_| rng.random::<f64>() * acc).collect();
         let first_bins: Vec<_> = first.par_iter().map(|&u| self.bin(&poses[draw(u)])).collect();
         bins.extend(first_bins);
         let (mut n, mut bound) = (first.len(), self.bound(bins.len()));
@@ -177,7 +178,9 @@ mod tests {
             let w: Vec<f64> = (0..4000).map(|k| 1.0 + (k % 7) as f64).collect();
             let total: f64 = w.iter().sum();
             let w: Vec<f64> = w.iter().map(|x| x / total).collect();
-            for (least, max) in [(1, 4000), (100, 4000), (1000, 4000), (5000, 4000), (1, 0), (300, 300)] {
+            for (least, max) in
+                [(1, 4000), (100, 4000), (1000, 4000), (5000, 4000), (1, 0), (0, 4000), (0, 0), (300, 300)]
+            {
                 let kld = KldSampling { min_particles: least, ..Default::default() };
                 let seed = (spread * 100.0) as u64 + least as u64;
                 let bulk = kld.sample_size(&poses, &w, max, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));

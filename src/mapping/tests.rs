@@ -1,5 +1,5 @@
 use super::*;
-use crate::geometry::Pose2;
+use crate::geometry::{Pose2, wrap_angle};
 use crate::likelihood::set_log_likelihood;
 use crate::model::{Detection, SensorModelParams};
 use crate::sim::scenarios::simulated;
@@ -54,6 +54,73 @@ fn the_birth_score_is_the_single_object_likelihood_ratio_of_eq_8() {
         }
     }
     assert!(checked > 20, "most cells are in view of some frame: {checked}");
+}
+
+/// The birth grid one cell at a time, as `Problem::birth_scores` was
+/// written before its blocks of eight.
+fn birth_scores_one_cell_at_a_time(problem: &Problem, e: &[Option<em::FrameE>], grid: &Grid) -> Vec<f64> {
+    let model = problem.model;
+    let (k, range, alpha) = (model.classes().len(), model.params().detection.max_range_m, model.half_fov_rad());
+    let (cut, e_cut) = (1e-12, model.bearing_error_beyond(1e-12));
+    let mut out = vec![0.0; k * grid.rows * grid.cols];
+    for (f, fe) in e.iter().enumerate() {
+        let Some(fe) = fe else { continue };
+        let p = &problem.prepared[f];
+        let scale = 1.0 / p.clutter_intensity().max(1e-300);
+        let weighted: Vec<(f64, Vec<f64>)> = (0..p.len())
+            .filter(|&j| fe.clutter[j] > 1e-4)
+            .map(|j| {
+                let w = (0..k).map(|t| fe.clutter[j] * p.class_score(j, ClassId(t)) * scale).collect();
+                (p.detections()[j].bearing_rad, w)
+            })
+            .collect();
+        for r in 0..grid.rows {
+            for col in 0..grid.cols {
+                let [x, y] = grid.centre(r, col);
+                let c = problem.cameras[f];
+                let (dx, dy) = (x - c[0], y - c[1]);
+                let r2 = dx * dx + dy * dy;
+                if dy.abs() > range || r2 > range * range {
+                    continue;
+                }
+                let beta = wrap_angle(crate::math::atan2(dy, dx) - problem.headings[f]);
+                if beta.abs() > alpha {
+                    continue;
+                }
+                let pd = model.detection_probability_at(r2.sqrt());
+                let mut sums = vec![0.0; k];
+                for (b, w) in &weighted {
+                    let g = model.bearing_factor(wrap_angle(b - beta));
+                    if g > cut && wrap_angle(b - beta).abs() <= e_cut {
+                        sums.iter_mut().zip(w).for_each(|(s, w)| *s += w * g);
+                    }
+                }
+                for (t, s) in sums.iter().enumerate() {
+                    out[(t * grid.rows + r) * grid.cols + col] += (pd * (s - 1.0)).ln_1p();
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The blocks of eight give each cell the bits of one at a time, also for
+/// headings several turns out (the bearing's wrap past a turn).
+#[test]
+fn the_birth_grid_in_blocks_is_the_one_at_a_time_bits() {
+    let (_, model, run) = simulated("hallway", 3, Some(120)).unwrap();
+    let mut frames = crate::eval::mapping::recorded_frames(&run);
+    for (f, frame) in frames.iter_mut().enumerate() {
+        frame.pose.theta += [0.0, 4.0, -6.0][f % 3] * std::f64::consts::PI;
+    }
+    let problem = Problem::new(&model, &frames).unwrap();
+    let e = problem.e_step(&[]).unwrap();
+    let grid = births::birth_grid(&problem, 0.3);
+    assert!(grid.cols >= 40 && grid.rows >= 10, "{grid:?}");
+    let (blocks, one) = (problem.birth_scores(&e, &grid), birth_scores_one_cell_at_a_time(&problem, &e, &grid));
+    let differ = blocks.iter().zip(&one).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+    assert_eq!(differ, 0, "{differ} of {} scores differ", one.len());
+    assert!(one.iter().filter(|s| **s != 0.0).count() > one.len() / 4, "most cells are seen");
 }
 
 #[test]
