@@ -5,6 +5,8 @@
 //! association with the default `Auto` likelihood. Each iteration is one
 //! camera frame of a simulated run (cycling over 50 frames).
 //!
+//! Steps run on a worker of a rayon pool, as in `semloc`.
+//!
 //! `filter_step_presets` compares the paper's plain filter with semloc's
 //! default (`adaptive`, KLD off so the particle count is equal) at 5K and
 //! 20K particles in three regimes:
@@ -42,7 +44,10 @@ fn frames(
     (map, out, start)
 }
 
-/// Times `iters` steps; a fresh filter (`params`, `init`) starts every 50 frames.
+/// Times `iters` steps; a fresh filter (`params`, `init`) starts every 50
+/// frames. On a worker of a rayon pool, as `semloc` runs (`main`'s
+/// `ThreadPool::install`): from outside a pool every parallel pass would be
+/// handed over to the pool while the calling thread sleeps.
 fn time_steps(
     iters: u64,
     model: &SensorModel,
@@ -51,18 +56,22 @@ fn time_steps(
     params: FilterParams,
     init: Initialisation,
 ) -> Duration {
-    let mut total = Duration::ZERO;
-    let mut done = 0;
-    while done < iters {
-        let mut filter = ParticleFilter::new(params, model.clone(), map.clone(), init).unwrap();
-        for (motion, dets) in frames.iter().take((iters - done) as usize) {
-            let t = std::time::Instant::now();
-            std::hint::black_box(filter.step(motion, dets).unwrap().estimate.mean);
-            total += t.elapsed();
-            done += 1;
+    static POOL: std::sync::OnceLock<rayon::ThreadPool> = std::sync::OnceLock::new();
+    let pool = POOL.get_or_init(|| rayon::ThreadPoolBuilder::new().build().expect("thread pool"));
+    pool.install(|| {
+        let mut total = Duration::ZERO;
+        let mut done = 0;
+        while done < iters {
+            let mut filter = ParticleFilter::new(params, model.clone(), map.clone(), init).unwrap();
+            for (motion, dets) in frames.iter().take((iters - done) as usize) {
+                let t = std::time::Instant::now();
+                std::hint::black_box(filter.step(motion, dets).unwrap().estimate.mean);
+                total += t.elapsed();
+                done += 1;
+            }
         }
-    }
-    total
+        total
+    })
 }
 
 fn bench_step(c: &mut Criterion) {
