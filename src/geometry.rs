@@ -133,14 +133,28 @@ pub fn wrap_angle(a: f64) -> f64 {
     if (-PI..PI).contains(&a) { a } else { (a + PI).rem_euclid(TAU) - PI }
 }
 
-/// [`wrap_angle`] for angles within one turn of `[-pi, pi)` (`a + pi` in
-/// `[-2 pi, 4 pi)`), without its division and branches, so that a block
-/// of them vectorises; the same bits as `wrap_angle` there (`rem_euclid`
-/// subtracts or adds one turn, the subtraction exact by Sterbenz's lemma).
-/// The flag is true where `a` is farther (or NaN): the value is then not
-/// `wrap_angle`'s.
+/// [`wrap_angle`] of a block of angles, the same bits, written so that the
+/// block vectorises inside `math::vectorised` ([`wrap_angle_near`] for
+/// each, then `wrap_angle` one by one for those beyond a turn).
 #[inline(always)]
-pub fn wrap_angle_near(a: f64) -> (f64, bool) {
+pub fn wrap_angle_block(a: &[f64; LANES]) -> [f64; LANES] {
+    let (mut out, mut far) = ([0.0; LANES], [false; LANES]);
+    for i in 0..LANES {
+        (out[i], far[i]) = wrap_angle_near(a[i]);
+    }
+    if far.contains(&true) {
+        (0..LANES).filter(|&i| far[i]).for_each(|i| out[i] = wrap_angle(a[i]));
+    }
+    out
+}
+
+/// [`wrap_angle`] for angles within one turn of `[-pi, pi)` (`a + pi` in
+/// `[-2 pi, 4 pi)`), without its division and branches; the same bits as
+/// `wrap_angle` there (`rem_euclid` subtracts or adds one turn, the
+/// subtraction exact by Sterbenz's lemma). The flag is true where `a` is
+/// farther (or NaN): the value is then not `wrap_angle`'s.
+#[inline(always)]
+fn wrap_angle_near(a: f64) -> (f64, bool) {
     let x = a + PI;
     let r = if x >= TAU {
         x - TAU
@@ -209,6 +223,12 @@ mod tests {
             }
         }
         assert!(wrap_angle_near(5.0 * PI).1 && wrap_angle_near(f64::NAN).1);
+        // A block, with angles beyond a turn among them.
+        let a = [0.3, 5.0 * PI, -7.5, f64::NAN, -PI, PI, 1e9, -0.0];
+        let w = wrap_angle_block(&a);
+        for (x, y) in a.iter().zip(w) {
+            assert!(y.to_bits() == wrap_angle(*x).to_bits() || (y.is_nan() && x.is_nan()), "{x}: {y}");
+        }
     }
 
     #[test]

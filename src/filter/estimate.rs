@@ -10,7 +10,7 @@ use nalgebra::Matrix3;
 use rayon::prelude::*;
 use rustc_hash::FxHashMap;
 
-use crate::geometry::{Pose2, wrap_angle, wrap_angle_near};
+use crate::geometry::{Pose2, wrap_angle, wrap_angle_block};
 use crate::math::{self, LANES, floor};
 
 /// Which point estimate a filter reports (named `cluster` / `mean`: `crate::choice`).
@@ -132,13 +132,7 @@ fn cells_and_headings(poses: &[Pose2]) -> Vec<(Cell, (f64, f64))> {
                         let theta = b.map(|p| p.theta);
                         let (mut sin, mut cos) = ([0.0; LANES], [0.0; LANES]);
                         math::sin_cos_block(&theta, &mut sin, &mut cos);
-                        let (mut wrapped, mut far) = ([0.0; LANES], [false; LANES]);
-                        for i in 0..LANES {
-                            (wrapped[i], far[i]) = wrap_angle_near(theta[i]);
-                        }
-                        if far.contains(&true) {
-                            (0..LANES).filter(|&i| far[i]).for_each(|i| wrapped[i] = wrap_angle(theta[i]));
-                        }
+                        let wrapped = wrap_angle_block(&theta);
                         for i in 0..LANES {
                             o[i] = (cell_at(b[i].x, b[i].y, wrapped[i]), (cos[i], sin[i]));
                         }

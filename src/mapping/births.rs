@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use super::em::{FrameE, Problem, observations};
 use super::{Candidate, Current, MappingError, area, as_landmarks, distance};
-use crate::geometry::{outside_cone, wrap_angle, wrap_angle_near};
+use crate::geometry::{outside_cone, wrap_angle_block};
 use crate::likelihood::Scratch;
 use crate::map::Landmark;
 use crate::math;
@@ -147,19 +147,16 @@ impl Problem<'_> {
         row: &mut [f64],
     ) {
         let (c, axis, heading) = (self.cameras[f], self.axes[f], self.headings[f]);
-        let (mut dx, mut beta, mut pd, mut ok, mut far) =
-            ([0.0; LANES], [0.0; LANES], [0.0; LANES], [false; LANES], [false; LANES]);
+        let (mut off_axis, mut pd, mut ok) = ([0.0; LANES], [0.0; LANES], [false; LANES]);
         for i in 0..LANES {
-            dx[i] = grid.origin[0] + ((col + i) as f64 + 0.5) * grid.cell - c[0];
-            let r2 = dx[i] * dx[i] + dy * dy;
-            (beta[i], far[i]) = wrap_angle_near(math::atan2(dy, dx[i]) - heading);
+            let dx = grid.origin[0] + ((col + i) as f64 + 0.5) * grid.cell - c[0];
+            let r2 = dx * dx + dy * dy;
+            off_axis[i] = math::atan2(dy, dx) - heading;
             pd[i] = self.model.detection_probability_at(r2.sqrt());
-            ok[i] = (i < width) & !(r2 > cut.range2) & !outside_cone(axis, cut.outside_cos, dx[i], dy, r2);
+            ok[i] = (i < width) & !(r2 > cut.range2) & !outside_cone(axis, cut.outside_cos, dx, dy, r2);
         }
-        for i in 0..width {
-            if far[i] {
-                beta[i] = wrap_angle(math::atan2(dy, dx[i]) - heading);
-            }
+        let beta = wrap_angle_block(&off_axis);
+        for i in 0..LANES {
             ok[i] &= !(beta[i].abs() > cut.alpha);
         }
         if !ok.contains(&true) {
@@ -168,10 +165,9 @@ impl Problem<'_> {
         sums.iter_mut().for_each(|s| *s = [0.0; LANES]);
         let mut seen = [false; LANES];
         for (b, w) in weighted {
-            // Within a turn wherever `ok` (both bearings in the field of view).
-            let (mut g, mut hit) = ([0.0; LANES], [false; LANES]);
+            let mut g = wrap_angle_block(&std::array::from_fn(|i| b - beta[i]));
+            let mut hit = [false; LANES];
             for i in 0..LANES {
-                g[i] = wrap_angle_near(b - beta[i]).0;
                 hit[i] = ok[i] & !(g[i].abs() > cut.e_cut);
             }
             if !hit.contains(&true) {
