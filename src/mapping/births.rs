@@ -16,7 +16,7 @@ use crate::likelihood::Scratch;
 use crate::map::Landmark;
 use crate::math;
 use crate::math::LANES;
-use crate::model::ClassId;
+use crate::model::{ClassId, SensorModel};
 
 /// The birth grid's cells (times classes) at most (8 bytes each, twice).
 pub(super) const MAX_GRID_CELLS: f64 = 5e7;
@@ -29,14 +29,7 @@ impl Problem<'_> {
     pub(super) fn birth_scores(&self, e: &[Option<FrameE>], grid: &Grid) -> Vec<f64> {
         let k = self.model.classes().len();
         let range = self.model.params().detection.max_range_m;
-        let alpha = self.model.half_fov_rad();
-        // Cheap rejections with a margin over the exact tests below, which
-        // they leave to decide every cell and detection they do not reject
-        // (so the scores are the same bits): the cone test, and the bearing
-        // error whose factor is surely below the cut (a block of cells skips
-        // a detection's factors when none of its cells is that close).
-        let outside_cos = self.model.outside_cos();
-        let (cut, e_cut) = (1e-12, self.model.bearing_error_beyond(1e-12));
+        let cut = Cut::of(self.model);
         // Per frame: (bearing, weight per class) of each detection that clutter may explain.
         let weighted: Vec<Vec<(f64, Vec<f64>)>> = e
             .iter()
@@ -56,7 +49,6 @@ impl Problem<'_> {
                     .collect()
             })
             .collect();
-        let cut = Cut { range2: range * range, alpha, outside_cos, cut, e_cut };
         let rows: Vec<Vec<f64>> = (0..grid.rows)
             .into_par_iter()
             .map(|r| {
@@ -111,6 +103,9 @@ impl Problem<'_> {
     }
 }
 
+/// Bearing factors of eq. (3) at or below this count as none in the birth score.
+pub(super) const BEARING_FACTOR_CUT: f64 = 1e-12;
+
 /// The tests [`Problem::birth_scores`] puts a cell and a detection to.
 struct Cut {
     /// The detection range, squared.
@@ -123,6 +118,25 @@ struct Cut {
     cut: f64,
     /// A bearing error whose factor is surely at or below `cut`.
     e_cut: f64,
+}
+
+impl Cut {
+    /// The exact tests (range, field of view, [`BEARING_FACTOR_CUT`]) and
+    /// cheap rejections with a margin over them, which leave the exact
+    /// tests to decide every cell and detection they do not reject (so the
+    /// scores are the same bits): the cone test, and the bearing error
+    /// whose factor is surely below the cut (a block of cells skips a
+    /// detection's factors when none of its cells is that close).
+    fn of(model: &SensorModel) -> Self {
+        let range = model.params().detection.max_range_m;
+        Self {
+            range2: range * range,
+            alpha: model.half_fov_rad(),
+            outside_cos: model.outside_cos(),
+            cut: BEARING_FACTOR_CUT,
+            e_cut: model.bearing_error_beyond(BEARING_FACTOR_CUT),
+        }
+    }
 }
 
 impl Problem<'_> {

@@ -61,7 +61,6 @@ fn the_birth_score_is_the_single_object_likelihood_ratio_of_eq_8() {
 fn birth_scores_one_cell_at_a_time(problem: &Problem, e: &[Option<em::FrameE>], grid: &Grid) -> Vec<f64> {
     let model = problem.model;
     let (k, range, alpha) = (model.classes().len(), model.params().detection.max_range_m, model.half_fov_rad());
-    let (cut, e_cut) = (1e-12, model.bearing_error_beyond(1e-12));
     let mut out = vec![0.0; k * grid.rows * grid.cols];
     for (f, fe) in e.iter().enumerate() {
         let Some(fe) = fe else { continue };
@@ -91,7 +90,7 @@ fn birth_scores_one_cell_at_a_time(problem: &Problem, e: &[Option<em::FrameE>], 
                 let mut sums = vec![0.0; k];
                 for (b, w) in &weighted {
                     let g = model.bearing_factor(wrap_angle(b - beta));
-                    if g > cut && wrap_angle(b - beta).abs() <= e_cut {
+                    if g > births::BEARING_FACTOR_CUT {
                         sums.iter_mut().zip(w).for_each(|(s, w)| *s += w * g);
                     }
                 }
