@@ -323,6 +323,26 @@ pub fn exp_in_place(xs: &mut [f64]) {
     )
 }
 
+/// `sum_i exp(xs[i] - shift)`, added in order from `-0.0` (the bits of
+/// `xs.iter().map(|x| exp(x - shift)).sum()`), the exps vectorised
+/// ([`vectorised`]) in blocks of eight.
+pub fn exp_sum(xs: &[f64], shift: f64) -> f64 {
+    let (blocks, tail) = xs.as_chunks::<LANES>();
+    vectorised(
+        #[inline(always)]
+        || {
+            let mut sum = -0.0;
+            for block in blocks {
+                let e: [f64; LANES] = std::array::from_fn(|i| exp(block[i] - shift));
+                for x in e {
+                    sum += x;
+                }
+            }
+            tail.iter().fold(sum, |sum, x| sum + exp(x - shift))
+        },
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -463,6 +483,10 @@ mod tests {
                 let same = |a: f64, b: f64| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
                 assert!(same(*s, es) && same(*c, ec), "{kernel}: sin_cos_block({:e})", angles[k]);
             }
+        }
+        for (len, shift) in [(0, 0.0), (1, 3.0), (9, -2.0), (args.len(), 1.5)] {
+            let want: f64 = args[..len].iter().map(|x| exp(x - shift)).sum();
+            assert_eq!(exp_sum(&args[..len], shift).to_bits(), want.to_bits(), "exp_sum of {len}");
         }
         let mut v = args.clone();
         exp_in_place(&mut v);

@@ -340,7 +340,9 @@ impl ParticleFilter {
 
     /// Normalised weights, one per particle.
     pub fn weights(&self) -> Vec<f64> {
-        self.log_weights.iter().map(|&l| crate::math::exp(l)).collect()
+        let mut w = self.log_weights.clone();
+        crate::math::exp_in_place(&mut w);
+        w
     }
 
     /// The current estimate (weighted mean, covariance, robust mode, ESS).

@@ -15,7 +15,7 @@ use crate::geometry::Pose2;
 use crate::likelihood::reference::log_sum_exp;
 use crate::model::PreparedDetections;
 use crate::motion::{MotionNoise, OdometryNoise, RelativeMotion};
-use crate::rng::{Purpose, stream};
+use crate::rng::{Purpose, STREAMS, stream, streams};
 
 use super::{Localization, ParticleFilter, ProposalDensity};
 
@@ -47,15 +47,16 @@ impl ParticleFilter {
     ) -> (Vec<Pose2>, Vec<bool>) {
         let seed = self.params.seed;
         let sigmas = noise.sigmas(motion);
-        poses
-            .par_iter()
-            .enumerate()
-            .map(|(k, pose)| {
-                let mut rng = stream(seed, frame, purpose, k as u64);
-                let moved = OdometryNoise::sample_with_sigmas(motion, sigmas, &mut rng).apply(pose);
-                (moved, phi > 0.0 && rng.random::<f64>() < phi)
-            })
-            .unzip()
+        let (mut moved, mut coins) = (poses.to_vec(), vec![false; poses.len()]);
+        // A block of streams at a time: their first blocks hold these draws.
+        moved.par_chunks_mut(STREAMS).zip(coins.par_chunks_mut(STREAMS)).enumerate().for_each(|(b, (poses, coins))| {
+            let mut rngs = streams(seed, frame, purpose, (b * STREAMS) as u64);
+            for ((pose, coin), rng) in poses.iter_mut().zip(coins).zip(&mut rngs) {
+                *pose = OdometryNoise::sample_with_sigmas(motion, sigmas, rng).apply(pose);
+                *coin = phi > 0.0 && rng.random::<f64>() < phi;
+            }
+        });
+        (moved, coins)
     }
 
     /// Redraws the `chosen` predicted particles (a fraction `phi` of them:

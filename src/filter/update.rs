@@ -115,11 +115,11 @@ impl ParticleFilter {
         if !self.tracker.has_converged() {
             return None;
         }
-        let weights: Vec<f64> = log_weights
-            .iter()
-            .enumerate()
-            .map(|(k, &l)| if reset.is_some_and(|r| r[k]) { 0.0 } else { crate::math::exp(l) })
-            .collect();
+        let mut weights = log_weights.to_vec();
+        crate::math::exp_in_place(&mut weights);
+        if let Some(reset) = reset {
+            weights.iter_mut().zip(reset).filter(|(_, r)| **r).for_each(|(w, _)| *w = 0.0);
+        }
         let total: f64 = weights.iter().sum();
         if !(total > 0.0 && total.is_finite()) {
             return None;

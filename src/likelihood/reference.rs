@@ -87,5 +87,5 @@ pub fn log_sum_exp(xs: &[f64]) -> f64 {
     if max == f64::NEG_INFINITY {
         return max;
     }
-    max + xs.iter().map(|x| crate::math::exp(x - max)).sum::<f64>().ln()
+    max + crate::math::exp_sum(xs, max).ln()
 }
