@@ -327,6 +327,10 @@ pub fn exp_in_place(xs: &mut [f64]) {
 /// `xs.iter().map(|x| exp(x - shift)).sum()`), the exps vectorised
 /// ([`vectorised`]) in blocks of eight.
 pub fn exp_sum(xs: &[f64], shift: f64) -> f64 {
+    if xs.len() < LANES {
+        // Not worth the vectorised call (the same bits either way).
+        return xs.iter().fold(-0.0, |sum, x| sum + exp(x - shift));
+    }
     let (blocks, tail) = xs.as_chunks::<LANES>();
     vectorised(
         #[inline(always)]

@@ -16,6 +16,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::math;
+use crate::permanent::Kernel;
 
 /// What a stream is used for (part of its key, so purposes never overlap).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -61,9 +62,15 @@ fn key(seed: u64, frame: u64, purpose: Purpose) -> [u8; 32] {
 /// their first blocks computed together (vectorised: [`math::vectorised`]).
 /// Each gives the words of [`stream`] with the same index.
 pub fn streams(seed: u64, frame: u64, purpose: Purpose, first: u64) -> [Stream; STREAMS] {
+    streams_on(Kernel::best(), seed, frame, purpose, first)
+}
+
+/// [`streams`] with the blocks compiled for `kernel`'s instruction set ([`math::vectorised_on`]).
+fn streams_on(kernel: Kernel, seed: u64, frame: u64, purpose: Purpose, first: u64) -> [Stream; STREAMS] {
     let key = key(seed, frame, purpose);
     let words: [u32; 8] = std::array::from_fn(|i| u32::from_le_bytes(key[4 * i..4 * i + 4].try_into().unwrap()));
-    let blocks = math::vectorised(
+    let blocks = math::vectorised_on(
+        kernel,
         #[inline(always)]
         || first_blocks(&words, first),
     );
@@ -127,8 +134,8 @@ fn first_blocks(key: &[u32; 8], first: u64) -> [[u32; STREAMS]; 16] {
 }
 
 /// One stream of [`streams`]: its first block's words, then (rarely: the
-/// block holds eight `u64`) a `ChaCha8Rng` set to the word after them, so
-/// every draw is the one [`stream`] gives.
+/// block holds eight `u64`) a `ChaCha8Rng` set to the first word not yet
+/// used, so every draw is the one [`stream`] gives.
 #[derive(Clone, Debug)]
 pub struct Stream {
     block: [u32; 16],
@@ -194,37 +201,61 @@ mod tests {
         }
     }
 
-    /// Every stream of a block gives `stream`'s draws on every kernel:
-    /// u32s and u64s mixed, across the first block's end at an odd and an
-    /// even word, then bytes; indices near the counter's 32-bit edges.
+    /// Every stream of a block gives `stream`'s draws on every kernel the
+    /// CPU runs: its block is the stream's first 16 words; after each
+    /// number `used` of them, a u32, a u64 (across the block's end from
+    /// word 15) and bytes (from a partly used block) are the stream's, and
+    /// so are 40 draws more; the motion model's three normals and coin.
+    /// Stream numbers across the 32-bit edge of words 14 and 15.
     #[test]
     fn block_streams_give_the_stream_words() {
         use rand_distr::{Distribution, StandardNormal};
-        for kernel in crate::permanent::Kernel::ALL.into_iter().filter(|k| k.supported()) {
-            for (seed, frame, purpose, first) in [
-                (0, 1, Purpose::Motion, 0),
-                (7, 123_456, Purpose::RivalMotion, 4_096),
-                (u64::MAX, u64::MAX, Purpose::Check, (1 << 32) - 3),
-                (3, 9, Purpose::Reset, u64::MAX - 5),
-            ] {
-                let blocks = math::vectorised_on(kernel, || streams(seed, frame, purpose, first));
-                for (k, mut fast) in blocks.into_iter().enumerate() {
-                    let mut slow = stream(seed, frame, purpose, first.wrapping_add(k as u64));
-                    for draw in 0..40 {
-                        match (draw + k) % 3 {
-                            0 => assert_eq!(fast.next_u32(), slow.next_u32(), "{kernel:?} lane {k} draw {draw}"),
-                            _ => assert_eq!(fast.next_u64(), slow.next_u64(), "{kernel:?} lane {k} draw {draw}"),
+        let cases = [
+            (0, 1, Purpose::Motion, 0),
+            (7, 123_456, Purpose::RivalMotion, 4_096),
+            (u64::MAX, u64::MAX, Purpose::Check, (1 << 32) - 3),
+            (3, 9, Purpose::Reset, u64::MAX - 5),
+        ];
+        for kernel in Kernel::ALL.into_iter().filter(|k| k.supported()) {
+            for (seed, frame, purpose, first) in cases {
+                let slow = |k: usize| stream(seed, frame, purpose, first.wrapping_add(k as u64));
+                for (k, fast) in streams_on(kernel, seed, frame, purpose, first).iter().enumerate() {
+                    let mut s = slow(k);
+                    let want: [u32; 16] = std::array::from_fn(|_| s.next_u32());
+                    assert_eq!(fast.block, want, "{kernel}: the block of lane {k}");
+                }
+                for used in 0..=16 {
+                    for probe in 0..3 {
+                        let mut fast = streams_on(kernel, seed, frame, purpose, first);
+                        for (k, fast) in fast.iter_mut().enumerate() {
+                            let mut slow = slow(k);
+                            for _ in 0..used {
+                                assert_eq!(fast.next_u32(), slow.next_u32());
+                            }
+                            let at = format!("{kernel}: lane {k}, probe {probe} after {used} words");
+                            match probe {
+                                0 => assert_eq!(fast.next_u32(), slow.next_u32(), "{at}"),
+                                1 => assert_eq!(fast.next_u64(), slow.next_u64(), "{at}"),
+                                _ => {
+                                    let (mut a, mut b) = ([0u8; 13], [0u8; 13]);
+                                    fast.fill_bytes(&mut a);
+                                    slow.fill_bytes(&mut b);
+                                    assert_eq!(a, b, "{at}");
+                                }
+                            }
+                            for draw in 0..40 {
+                                match (draw + k) % 3 {
+                                    0 => assert_eq!(fast.next_u32(), slow.next_u32(), "{at}, draw {draw}"),
+                                    _ => assert_eq!(fast.next_u64(), slow.next_u64(), "{at}, draw {draw}"),
+                                }
+                            }
                         }
                     }
-                    let (mut a, mut b) = ([0u8; 13], [0u8; 13]);
-                    fast.fill_bytes(&mut a);
-                    slow.fill_bytes(&mut b);
-                    assert_eq!(a, b);
                 }
                 // As the motion model draws: three normals and a coin.
-                let mut fast = streams(seed, frame, purpose, first);
+                let mut fast = streams_on(kernel, seed, frame, purpose, first);
                 for (k, fast) in fast.iter_mut().enumerate() {
-                    let mut slow = stream(seed, frame, purpose, first.wrapping_add(k as u64));
+                    let mut slow = slow(k);
                     for _ in 0..3 {
                         let (x, y): (f64, f64) = (StandardNormal.sample(fast), StandardNormal.sample(&mut slow));
                         assert_eq!(x.to_bits(), y.to_bits());
