@@ -234,6 +234,13 @@ pub(super) fn effective_sample_size(weights: &[f64]) -> f64 {
 /// belief, and the belief without this frame's resets).
 pub struct Cloud<'a> {
     poses: &'a [Pose2],
+    index: CloudIndex,
+}
+
+/// What a [`Cloud`] holds of its poses' values (not the poses), so that it
+/// can be built while the poses are lent elsewhere (the filter builds it
+/// beside the likelihoods) and joined to them after ([`CloudIndex::of`]).
+pub struct CloudIndex {
     trig: Vec<(f64, f64)>,
     /// The occupied cells, in order of first occupant.
     cells: Vec<Cell>,
@@ -246,6 +253,13 @@ pub struct Cloud<'a> {
 
 impl<'a> Cloud<'a> {
     pub fn new(poses: &'a [Pose2]) -> Self {
+        CloudIndex::new(poses).of(poses)
+    }
+}
+
+impl CloudIndex {
+    /// The index of `poses`.
+    pub fn new(poses: &[Pose2]) -> Self {
         // Each pose's cell and heading; split for threads only when long
         // (a few thousand poses cost less than waking a thread).
         let keyed = cells_and_headings(poses);
@@ -279,24 +293,34 @@ impl<'a> Cloud<'a> {
                 out
             })
             .collect();
-        Self { poses, trig, cells, cell_of_pose, neighbourhood }
+        Self { trig, cells, cell_of_pose, neighbourhood }
     }
 
+    /// The cloud of `poses`, which must be the poses this index was built
+    /// from (the same values in the same order).
+    pub fn of(self, poses: &[Pose2]) -> Cloud<'_> {
+        debug_assert_eq!(poses.len(), self.cell_of_pose.len(), "an index of other poses");
+        Cloud { poses, index: self }
+    }
+}
+
+impl Cloud<'_> {
     /// All estimates under normalised weights `w` (one per pose).
     pub fn estimate(&self, w: &[f64]) -> Estimate {
-        let (mean, covariance) = weighted_mean_with(self.poses, &self.trig, w);
+        let Self { poses, index } = self;
+        let (mean, covariance) = weighted_mean_with(poses, &index.trig, w);
         let ess = effective_sample_size(w);
         // Summed in particle order per cell.
-        let mut mass = vec![0.0; self.cells.len()];
-        for (&c, &wk) in self.cell_of_pose.iter().zip(w) {
+        let mut mass = vec![0.0; index.cells.len()];
+        for (&c, &wk) in index.cell_of_pose.iter().zip(w) {
             mass[c as usize] += wk;
         }
         // Heaviest 3 x 3 x 3 neighbourhood; ties broken by the cell key, so the
         // result does not depend on the order of the cells or on threads.
-        let best = self
+        let best = index
             .neighbourhood
             .par_iter()
-            .zip(self.cells.par_iter())
+            .zip(index.cells.par_iter())
             .with_min_len(PARALLEL_MIN)
             .map(|(near, &key)| {
                 (key, near.iter().map(|&n| if n == u32::MAX { 0.0 } else { mass[n as usize] }).sum::<f64>())
@@ -309,14 +333,14 @@ impl<'a> Cloud<'a> {
         let (robust, cluster_weight) = match best {
             None => (mean, 0.0),
             Some((key, _)) => {
-                let cw: Vec<f64> = self
+                let cw: Vec<f64> = index
                     .cell_of_pose
                     .iter()
                     .zip(w)
-                    .map(|(&c, &wk)| if is_neighbour(key, self.cells[c as usize]) { wk } else { 0.0 })
+                    .map(|(&c, &wk)| if is_neighbour(key, index.cells[c as usize]) { wk } else { 0.0 })
                     .collect();
                 // The cluster's mean; its covariance is not reported.
-                let m = mean_with(self.poses, &self.trig, &cw).map_or(Pose2::default(), |(m, _)| m);
+                let m = mean_with(poses, &index.trig, &cw).map_or(Pose2::default(), |(m, _)| m);
                 (m, cw.iter().sum())
             }
         };
@@ -361,16 +385,16 @@ mod tests {
         let total: f64 = w.iter().sum();
         let w: Vec<f64> = w.iter().map(|x| x / total).collect();
         let table = Cloud::new(&poses);
-        assert!(matches!(CellIndex::over(table.cells.iter().copied(), poses.len()), CellIndex::Table { .. }));
+        assert!(matches!(CellIndex::over(table.index.cells.iter().copied(), poses.len()), CellIndex::Table { .. }));
         let mut far = poses.clone();
         far.push(Pose2::new(1e6, -1e6, 0.0));
         let mut w_far = w.clone();
         w_far.push(0.0);
         let hashed = Cloud::new(&far);
-        assert!(matches!(CellIndex::over(hashed.cells.iter().copied(), far.len()), CellIndex::Hashed(_)));
-        assert_eq!(hashed.cells[..table.cells.len()], table.cells[..]);
-        assert_eq!(hashed.neighbourhood[..table.cells.len()], table.neighbourhood[..]);
-        assert_eq!(hashed.cell_of_pose[..poses.len()], table.cell_of_pose[..]);
+        assert!(matches!(CellIndex::over(hashed.index.cells.iter().copied(), far.len()), CellIndex::Hashed(_)));
+        assert_eq!(hashed.index.cells[..table.index.cells.len()], table.index.cells[..]);
+        assert_eq!(hashed.index.neighbourhood[..table.index.cells.len()], table.index.neighbourhood[..]);
+        assert_eq!(hashed.index.cell_of_pose[..poses.len()], table.index.cell_of_pose[..]);
         let (a, b) = (table.estimate(&w), hashed.estimate(&w_far));
         assert_eq!((a.mean, a.robust, a.covariance), (b.mean, b.robust, b.covariance));
         assert_eq!(a.cluster_weight.to_bits(), b.cluster_weight.to_bits());

@@ -382,7 +382,9 @@ impl ParticleFilter {
             self.reset(frame, Purpose::Reset, chosen, reset_mass, &mut poses, &mut log_weights, detections);
         let injected = reset_mask.as_ref().map_or(0, |m| m.iter().filter(|c| **c).count());
         let t1 = Instant::now();
-        let lls = self.likelihoods(&poses, detections)?;
+        // The estimate's index needs only the poses: built beside the likelihoods.
+        let (lls, index) = rayon::join(|| self.likelihoods(&poses, detections), || estimate::CloudIndex::new(&poses));
+        let lls = lls?;
         let rival_draft = self.rival_draft(motion, frame, detections)?;
         let residual =
             self.predictive_residual(frame, &poses, &log_weights, reset_mask.as_deref(), &lls, detections.len());
@@ -393,7 +395,12 @@ impl ParticleFilter {
         let (log_mean_likelihood, degenerate) = self.apply_likelihoods(&lls, tempering.unwrap_or(1.0));
         let rival = rival_draft.map(|d| self.rival_commit(d, frame, log_mean_likelihood));
         let weights = self.weights();
-        let cloud = estimate::Cloud::new(&self.poses);
+        // A rival that took over brought its own poses.
+        let cloud = if rival.as_ref().is_some_and(|r| r.took_over) {
+            estimate::Cloud::new(&self.poses)
+        } else {
+            index.of(&self.poses)
+        };
         let estimate = cloud.estimate(&weights).reporting(self.params.estimate);
         let t2 = Instant::now();
         // Not timed: the observer's work is not the filter's.
