@@ -401,19 +401,25 @@ impl ParticleFilter {
         } else {
             index.of(&self.poses)
         };
-        let estimate = cloud.estimate(&weights).reporting(self.params.estimate);
+        // With it, side by side (each on one thread below a few thousand
+        // cells), the concentration of the belief carried over, without
+        // this frame's resets: their mass is the prior's "anywhere" part,
+        // not the filter's belief.
+        let (estimate, carried) = rayon::join(
+            || cloud.estimate(&weights).reporting(self.params.estimate),
+            || {
+                reset_mask.map(|mask| {
+                    let w: Vec<f64> = weights.iter().zip(&mask).map(|(w, c)| if *c { 0.0 } else { *w }).collect();
+                    let total: f64 = w.iter().sum();
+                    cloud.estimate(&w.iter().map(|x| x / total).collect::<Vec<_>>())
+                })
+            },
+        );
         let t2 = Instant::now();
         // Not timed: the observer's work is not the filter's.
         observe(&self.poses, &self.log_weights);
         let t2_resample = Instant::now();
         let fit_nats = self.fit(log_mean_likelihood, degenerate, detections);
-        // Concentration of the belief carried over, without this frame's
-        // resets: their mass is the prior's "anywhere" part, not the filter's belief.
-        let carried = reset_mask.map(|mask| {
-            let w: Vec<f64> = weights.iter().zip(&mask).map(|(w, c)| if *c { 0.0 } else { *w }).collect();
-            let total: f64 = w.iter().sum();
-            cloud.estimate(&w.iter().map(|x| x / total).collect::<Vec<_>>())
-        });
         let before = self.tracker.status();
         let mut status = self.tracker.observe(
             &self.params.status,
