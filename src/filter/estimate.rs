@@ -240,7 +240,7 @@ pub struct Cloud<'a> {
 /// What a [`Cloud`] holds of its poses' values (not the poses), so that it
 /// can be built while the poses are lent elsewhere (the filter builds it
 /// beside the likelihoods) and joined to them after ([`CloudIndex::of`]).
-pub struct CloudIndex {
+pub(crate) struct CloudIndex {
     trig: Vec<(f64, f64)>,
     /// The occupied cells, in order of first occupant.
     cells: Vec<Cell>,
@@ -259,7 +259,7 @@ impl<'a> Cloud<'a> {
 
 impl CloudIndex {
     /// The index of `poses`.
-    pub fn new(poses: &[Pose2]) -> Self {
+    pub(crate) fn new(poses: &[Pose2]) -> Self {
         // Each pose's cell and heading; split for threads only when long
         // (a few thousand poses cost less than waking a thread).
         let keyed = cells_and_headings(poses);
@@ -298,7 +298,7 @@ impl CloudIndex {
 
     /// The cloud of `poses`, which must be the poses this index was built
     /// from (the same values in the same order).
-    pub fn of(self, poses: &[Pose2]) -> Cloud<'_> {
+    pub(crate) fn of(self, poses: &[Pose2]) -> Cloud<'_> {
         debug_assert_eq!(poses.len(), self.cell_of_pose.len(), "an index of other poses");
         Cloud { poses, index: self }
     }

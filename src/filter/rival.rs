@@ -216,7 +216,9 @@ impl ParticleFilter {
         };
         let uniform = |count: usize| vec![-(count as f64).ln(); count];
         let rival = if took_over {
-            // The belief takes the rival's particles, the rival the belief's.
+            // The belief takes the rival's particles, the rival the belief's
+            // (only here are `self.poses` replaced: the step's estimate index
+            // of the belief's poses is kept unless `took_over`).
             let belief_weights = self.weights();
             let point = |poses: &[Pose2], w: &[f64]| {
                 estimate::Cloud::new(poses).estimate(w).reporting(self.params.estimate).pose
