@@ -49,6 +49,7 @@ impl Problem<'_> {
                     .collect()
             })
             .collect();
+        let wedges: Vec<Option<Wedge>> = self.headings.iter().map(|h| Wedge::of(*h, cut.alpha)).collect();
         let rows: Vec<Vec<f64>> = (0..grid.rows)
             .into_par_iter()
             .map(|r| {
@@ -68,9 +69,14 @@ impl Problem<'_> {
                                 continue;
                             }
                             let half = (range * range - dy * dy).sqrt();
-                            let lo = (((c[0] - half - grid.origin[0]) / grid.cell).floor().max(0.0)) as usize;
+                            let (mut x0, mut x1) = (c[0] - half, c[0] + half);
+                            if let Some(w) = &wedges[f] {
+                                (x0, x1) = w.clip(c, dy, x0, x1);
+                            }
+                            // One cell more on each side: the field-of-view test is the cells' to decide.
+                            let lo = (((x0 - grid.origin[0]) / grid.cell).floor() - 1.0).max(0.0) as usize;
                             let hi =
-                                (((c[0] + half - grid.origin[0]) / grid.cell).ceil().max(0.0) as usize).min(grid.cols);
+                                ((((x1 - grid.origin[0]) / grid.cell).ceil() + 1.0).max(0.0) as usize).min(grid.cols);
                             let mut col = lo;
                             while col < hi {
                                 let width = (hi - col).min(LANES);
@@ -100,6 +106,52 @@ impl Problem<'_> {
             }
         }
         out
+    }
+}
+
+/// The camera's field of view widened by [`Wedge::MARGIN_RAD`], as two half
+/// planes through the camera: a cheap rejection of the cells of a row that
+/// no view test can pass, so that a row skips the blocks of cells behind or
+/// beside the camera (most of a frame's range circle) without their atan2.
+pub(super) struct Wedge {
+    /// The outward normals of the two boundary rays (a point `q` is outside
+    /// when `n . (q - camera) > 0` for either).
+    normals: [[f64; 2]; 2],
+}
+
+impl Wedge {
+    /// Widening over the half field of view (rad): far above the bearing's
+    /// rounding, so the cells the exact test keeps are always in the wedge.
+    const MARGIN_RAD: f64 = 1e-3;
+
+    /// The wedge of a camera heading `heading`, for a half field of view
+    /// `alpha`; none where the widened view is not convex (`alpha` near or
+    /// above 90 degrees), which is then not clipped.
+    pub(super) fn of(heading: f64, alpha: f64) -> Option<Self> {
+        let a = alpha + Self::MARGIN_RAD;
+        if !(a < 0.5 * std::f64::consts::PI - Self::MARGIN_RAD) {
+            return None;
+        }
+        let (s1, c1) = (heading + a).sin_cos();
+        let (s2, c2) = (heading - a).sin_cos();
+        Some(Self { normals: [[-s1, c1], [s2, -c2]] })
+    }
+
+    /// The part of `[x0, x1]` on the row `dy` from `camera` inside the
+    /// wedge (empty when `x0 > x1`).
+    pub(super) fn clip(&self, camera: [f64; 2], dy: f64, mut x0: f64, mut x1: f64) -> (f64, f64) {
+        for [nx, ny] in self.normals {
+            // Inside this half plane: nx (x - camera_x) + ny dy <= 0.
+            let rest = ny * dy;
+            if nx > 0.0 {
+                x1 = x1.min(camera[0] - rest / nx);
+            } else if nx < 0.0 {
+                x0 = x0.max(camera[0] - rest / nx);
+            } else if rest > 0.0 {
+                return (x1, x0.min(x1) - 1.0);
+            }
+        }
+        (x0, x1)
     }
 }
 

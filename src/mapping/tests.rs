@@ -103,8 +103,11 @@ fn birth_scores_one_cell_at_a_time(problem: &Problem, e: &[Option<em::FrameE>], 
     out
 }
 
-/// The blocks of eight give each cell the bits of one at a time, also for
-/// headings several turns out (the bearing's wrap past a turn).
+/// The blocks of eight, and the rows clipped to the field of view, give
+/// each cell the bits of one at a time, also for headings several turns
+/// out (the bearing's wrap past a turn), for the paper's 94 degrees, a view
+/// nearly as wide as a half plane (clipped) and one just wider than that's
+/// clipping allows (not clipped).
 #[test]
 fn the_birth_grid_in_blocks_is_the_one_at_a_time_bits() {
     let (_, model, run) = simulated("hallway", 3, Some(120)).unwrap();
@@ -112,14 +115,41 @@ fn the_birth_grid_in_blocks_is_the_one_at_a_time_bits() {
     for (f, frame) in frames.iter_mut().enumerate() {
         frame.pose.theta += [0.0, 4.0, -6.0][f % 3] * std::f64::consts::PI;
     }
-    let problem = Problem::new(&model, &frames).unwrap();
-    let e = problem.e_step(&[]).unwrap();
-    let grid = births::birth_grid(&problem, 0.3);
-    assert!(grid.cols >= 40 && grid.rows >= 10, "{grid:?}");
-    let (blocks, one) = (problem.birth_scores(&e, &grid), birth_scores_one_cell_at_a_time(&problem, &e, &grid));
-    let differ = blocks.iter().zip(&one).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
-    assert_eq!(differ, 0, "{differ} of {} scores differ", one.len());
-    assert!(one.iter().filter(|s| **s != 0.0).count() > one.len() / 4, "most cells are seen");
+    for fov_deg in [94.0, 176.0, 179.95] {
+        let mut params = model.params().clone();
+        params.detection.fov_rad = f64::to_radians(fov_deg);
+        let model = SensorModel::new(params).unwrap();
+        let problem = Problem::new(&model, &frames).unwrap();
+        let e = problem.e_step(&[]).unwrap();
+        let grid = births::birth_grid(&problem, 0.3);
+        assert!(grid.cols >= 40 && grid.rows >= 10, "{grid:?}");
+        let (blocks, one) = (problem.birth_scores(&e, &grid), birth_scores_one_cell_at_a_time(&problem, &e, &grid));
+        let differ = blocks.iter().zip(&one).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+        assert_eq!(differ, 0, "{fov_deg} deg: {differ} of {} scores differ", one.len());
+        assert!(one.iter().filter(|s| **s != 0.0).count() > one.len() / 4, "most cells are seen");
+    }
+}
+
+/// The field-of-view clipping keeps every cell the view test can pass: a
+/// cell whose bearing is within the half field of view lies inside the
+/// clipped part of its row, cameras and headings all round.
+#[test]
+fn the_clipped_row_keeps_every_cell_in_view() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let mut kept = 0;
+    for _ in 0..20_000 {
+        let heading = rng.random_range(-10.0..10.0);
+        let alpha = rng.random_range(0.05..1.55);
+        let Some(w) = births::Wedge::of(heading, alpha) else { continue };
+        let camera = [rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0)];
+        let (range, beta) = (rng.random_range(0.0..10.0), rng.random_range(-alpha..=alpha));
+        let q = [camera[0] + range * (heading + beta).cos(), camera[1] + range * (heading + beta).sin()];
+        let (x0, x1) = w.clip(camera, q[1] - camera[1], q[0] - 20.0, q[0] + 20.0);
+        assert!(x0 <= q[0] && q[0] <= x1, "heading {heading}, alpha {alpha}, camera {camera:?}, q {q:?}: [{x0}, {x1}]");
+        kept += 1;
+    }
+    assert!(kept > 15_000, "{kept}");
 }
 
 #[test]
