@@ -472,8 +472,9 @@ impl Replay {
         let mut cloud = (Vec::new(), Vec::new());
         let report = filter
             .step_observed(&motion, &prepared, |poses, lw| {
-                particles = most_probable(poses, lw, cap);
-                cloud = (poses.to_vec(), lw.iter().map(|l| l.exp()).collect());
+                let weights: Vec<f64> = lw.iter().map(|l| l.exp()).collect();
+                particles = most_probable(poses, lw, &weights, cap);
+                cloud = (poses.to_vec(), weights);
             })
             .map_err(filter_error)?;
         let marginals = associations(filter, &report.estimate.pose, &prepared, &mut self.scratch);
@@ -652,8 +653,9 @@ pub fn pose_error(estimate: &Pose2, truth: &Pose2) -> (f64, f64) {
     ((estimate.x - truth.x).hypot(estimate.y - truth.y), wrap_angle(estimate.theta - truth.theta).abs().to_degrees())
 }
 
-/// The `cap` particles of largest weight with their normalised weights, in particle order.
-pub fn most_probable(poses: &[Pose2], log_weights: &[f64], cap: usize) -> Vec<(Pose2, f64)> {
+/// The `cap` particles of largest weight with their normalised weights
+/// (`weights`, the exps of `log_weights`), in particle order.
+pub fn most_probable(poses: &[Pose2], log_weights: &[f64], weights: &[f64], cap: usize) -> Vec<(Pose2, f64)> {
     let mut index: Vec<usize> = (0..poses.len()).collect();
     if cap < poses.len() {
         // Ties broken by index, so the choice does not depend on the selection algorithm.
@@ -661,7 +663,7 @@ pub fn most_probable(poses: &[Pose2], log_weights: &[f64], cap: usize) -> Vec<(P
         index.truncate(cap);
         index.sort_unstable();
     }
-    index.into_iter().map(|k| (poses[k], log_weights[k].exp())).collect()
+    index.into_iter().map(|k| (poses[k], weights[k])).collect()
 }
 
 #[cfg(test)]

@@ -105,10 +105,11 @@ fn the_recorded_particles_are_the_most_probable_ones() {
     let poses: Vec<Pose2> = (0..10).map(|k| Pose2::new(k as f64, 0.0, 0.0)).collect();
     let lw: Vec<f64> =
         [1.0, 5.0, 3.0, 5.0, 0.0, 9.0, 2.0, 8.0, 7.0, 4.0].iter().map(|w: &f64| (w / 44.0).ln()).collect();
-    let kept: Vec<f64> = most_probable(&poses, &lw, 4).iter().map(|(p, _)| p.x).collect();
+    let w: Vec<f64> = lw.iter().map(|l| l.exp()).collect();
+    let kept: Vec<(f64, f64)> = most_probable(&poses, &lw, &w, 4).iter().map(|(p, w)| (p.x, *w)).collect();
     // Weights 9, 8, 7 and the first of the two 5s (ties go to the lower index), in particle order.
-    assert_eq!(kept, vec![1.0, 5.0, 7.0, 8.0]);
-    assert_eq!(most_probable(&poses, &lw, 20).len(), 10);
+    assert_eq!(kept, [1.0, 5.0, 7.0, 8.0].map(|k| (k, w[k as usize])));
+    assert_eq!(most_probable(&poses, &lw, &w, 20).len(), 10);
 }
 
 #[test]

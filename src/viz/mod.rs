@@ -536,21 +536,21 @@ impl Scene {
         Ok(())
     }
 
+    /// The particles as points coloured by weight, and their headings as
+    /// arrows from them; the arrows take the points' positions and colours
+    /// as serialized once (the same Arrow arrays under the arrows' names).
     fn log_particles(&self, rec: &RecordingStream, f: &FrameRecord) -> RecordingStreamResult<()> {
         let max_w = f.particles.iter().map(|p| p.1).fold(0.0, f64::max);
-        let colors: Vec<Color> =
-            f.particles.iter().map(|(_, w)| color(viridis(if max_w > 0.0 { w / max_w } else { 0.0 }))).collect();
-        rec.log(
-            paths::PARTICLES,
-            &Points2D::new(f.particles.iter().map(|(p, _)| xy(p))).with_colors(colors.clone()).with_radii([0.05f32]),
-        )?;
-        rec.log(
-            paths::PARTICLE_HEADINGS,
-            &Arrows2D::from_vectors(f.particles.iter().map(|(p, _)| heading(p, 0.3)))
-                .with_origins(f.particles.iter().map(|(p, _)| xy(p)))
-                .with_colors(colors)
-                .with_radii([0.01f32]),
-        )
+        let colors = f.particles.iter().map(|(_, w)| color(viridis(if max_w > 0.0 { w / max_w } else { 0.0 })));
+        let points = Points2D::new(f.particles.iter().map(|(p, _)| xy(p))).with_colors(colors).with_radii([0.05f32]);
+        let mut arrows = Arrows2D::from_vectors(f.particles.iter().map(|(p, _)| heading(p, 0.3))).with_radii([0.01f32]);
+        let renamed = |batch: &Option<rerun::SerializedComponentBatch>, descriptor: rerun::ComponentDescriptor| {
+            batch.clone().map(|b| b.with_descriptor_override(descriptor))
+        };
+        arrows.origins = renamed(&points.positions, Arrows2D::descriptor_origins());
+        arrows.colors = renamed(&points.colors, Arrows2D::descriptor_colors());
+        rec.log(paths::PARTICLES, &points)?;
+        rec.log(paths::PARTICLE_HEADINGS, &arrows)
     }
 
     /// Rays from the estimate, association lines from each ray to the objects
