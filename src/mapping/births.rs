@@ -122,7 +122,7 @@ pub(super) struct Wedge {
 impl Wedge {
     /// Widening over the half field of view (rad): far above the bearing's
     /// rounding, so the cells the exact test keeps are always in the wedge.
-    const MARGIN_RAD: f64 = 1e-3;
+    pub(super) const MARGIN_RAD: f64 = 1e-3;
 
     /// The wedge of a camera heading `heading`, for a half field of view
     /// `alpha`; none where the widened view is not convex (`alpha` near or
@@ -138,7 +138,7 @@ impl Wedge {
     }
 
     /// The part of `[x0, x1]` on the row `dy` from `camera` inside the
-    /// wedge (empty when `x0 > x1`).
+    /// wedge (empty when `x0 > x1`: then no cell at all).
     pub(super) fn clip(&self, camera: [f64; 2], dy: f64, mut x0: f64, mut x1: f64) -> (f64, f64) {
         for [nx, ny] in self.normals {
             // Inside this half plane: nx (x - camera_x) + ny dy <= 0.
@@ -148,7 +148,7 @@ impl Wedge {
             } else if nx < 0.0 {
                 x0 = x0.max(camera[0] - rest / nx);
             } else if rest > 0.0 {
-                return (x1, x0.min(x1) - 1.0);
+                return (f64::INFINITY, f64::NEG_INFINITY);
             }
         }
         (x0, x1)

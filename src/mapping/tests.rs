@@ -106,8 +106,8 @@ fn birth_scores_one_cell_at_a_time(problem: &Problem, e: &[Option<em::FrameE>], 
 /// The blocks of eight, and the rows clipped to the field of view, give
 /// each cell the bits of one at a time, also for headings several turns
 /// out (the bearing's wrap past a turn), for the paper's 94 degrees, a view
-/// nearly as wide as a half plane (clipped) and one just wider than that's
-/// clipping allows (not clipped).
+/// nearly as wide as a half plane (clipped) and one just wider than the
+/// clipping takes (not clipped).
 #[test]
 fn the_birth_grid_in_blocks_is_the_one_at_a_time_bits() {
     let (_, model, run) = simulated("hallway", 3, Some(120)).unwrap();
@@ -130,26 +130,52 @@ fn the_birth_grid_in_blocks_is_the_one_at_a_time_bits() {
     }
 }
 
-/// The field-of-view clipping keeps every cell the view test can pass: a
-/// cell whose bearing is within the half field of view lies inside the
-/// clipped part of its row, cameras and headings all round.
+/// The field-of-view clipping keeps every cell the view test can pass:
+/// every point the exact test keeps (`wrap_angle(atan2 - heading) <= alpha`,
+/// as `add_frame_to_cells` has it) lies in the clipped row without its
+/// padding. Points anywhere round the camera, and on the view's edges to
+/// within a few ulp (where the margin is all that keeps them: with none,
+/// this fails); views up to and past the widest the clip takes (where it
+/// declines); and the headings that put a boundary normal's x at 0.
 #[test]
 fn the_clipped_row_keeps_every_cell_in_view() {
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-    let mut kept = 0;
-    for _ in 0..20_000 {
-        let heading = rng.random_range(-10.0..10.0);
-        let alpha = rng.random_range(0.05..1.55);
-        let Some(w) = births::Wedge::of(heading, alpha) else { continue };
+    let (mut kept, mut on_edge, mut declined) = (0, 0, 0);
+    for k in 0..200_000 {
+        let alpha = rng.random_range(0.05..1.5707);
+        let heading = match k % 8 {
+            0 => -(alpha + births::Wedge::MARGIN_RAD),
+            1 => alpha + births::Wedge::MARGIN_RAD,
+            _ => rng.random_range(-10.0..10.0),
+        };
+        let Some(w) = births::Wedge::of(heading, alpha) else {
+            declined += 1;
+            continue;
+        };
         let camera = [rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0)];
-        let (range, beta) = (rng.random_range(0.0..10.0), rng.random_range(-alpha..=alpha));
-        let q = [camera[0] + range * (heading + beta).cos(), camera[1] + range * (heading + beta).sin()];
-        let (x0, x1) = w.clip(camera, q[1] - camera[1], q[0] - 20.0, q[0] + 20.0);
+        let edge = k % 2 == 0;
+        let b = if edge {
+            let side = if rng.random::<bool>() { alpha } else { -alpha };
+            side + rng.random_range(-8i32..=8) as f64 * f64::EPSILON * side.abs()
+        } else {
+            rng.random_range(-3.2..3.2)
+        };
+        let r = rng.random_range(0.0..10.0);
+        let q = [camera[0] + r * (heading + b).cos(), camera[1] + r * (heading + b).sin()];
+        let (dx, dy) = (q[0] - camera[0], q[1] - camera[1]);
+        if wrap_angle(crate::math::atan2(dy, dx) - heading).abs() > alpha {
+            continue;
+        }
+        let (x0, x1) = w.clip(camera, dy, q[0] - 20.0, q[0] + 20.0);
         assert!(x0 <= q[0] && q[0] <= x1, "heading {heading}, alpha {alpha}, camera {camera:?}, q {q:?}: [{x0}, {x1}]");
         kept += 1;
+        on_edge += usize::from(edge);
     }
-    assert!(kept > 15_000, "{kept}");
+    assert!(
+        kept > 50_000 && on_edge > 20_000 && declined > 50,
+        "{kept} kept, {on_edge} on an edge, {declined} declined"
+    );
 }
 
 #[test]
