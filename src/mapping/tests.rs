@@ -143,7 +143,7 @@ fn the_clipped_row_keeps_every_cell_in_view() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
     let (mut kept, mut on_edge, mut declined) = (0, 0, 0);
     for k in 0..200_000 {
-        let alpha = rng.random_range(0.05..1.5707);
+        let alpha = rng.random_range(0.05..std::f64::consts::FRAC_PI_2 - 1e-4);
         let heading = match k % 8 {
             0 => -(alpha + births::Wedge::MARGIN_RAD),
             1 => alpha + births::Wedge::MARGIN_RAD,
