@@ -386,35 +386,39 @@ impl ParticleFilter {
         let (lls, index) = rayon::join(|| self.likelihoods(&poses, detections), || estimate::CloudIndex::new(&poses));
         let lls = lls?;
         let rival_draft = self.rival_draft(motion, frame, detections)?;
-        let residual =
-            self.predictive_residual(frame, &poses, &log_weights, reset_mask.as_deref(), &lls, detections.len());
+        let tempering = self.tempering();
+        let (index, index_after_rival) = if rival_draft.is_none() { (Some(index), None) } else { (None, Some(index)) };
+        // The predictive check and the weights' update with the estimates
+        // share nothing but their inputs: side by side. (A rival that may
+        // take over comes between the update and the estimates.)
+        let (residual, (update, early)) = rayon::join(
+            || self.predictive_residual(frame, &poses, &log_weights, reset_mask.as_deref(), &lls, detections.len()),
+            || {
+                let update = update::applied(&log_weights, &lls, tempering.unwrap_or(1.0));
+                let early = index.map(|index| {
+                    let mut weights = update.0.clone();
+                    crate::math::exp_in_place(&mut weights);
+                    let estimates = self.estimates(&index.of(&poses), &weights, reset_mask.as_deref());
+                    (weights, estimates)
+                });
+                (update, early)
+            },
+        );
+        let (log_weights, log_mean_likelihood, degenerate) = update;
         self.frame = frame;
         self.poses = poses;
         self.log_weights = log_weights;
-        let tempering = self.tempering();
-        let (log_mean_likelihood, degenerate) = self.apply_likelihoods(&lls, tempering.unwrap_or(1.0));
         let rival = rival_draft.map(|d| self.rival_commit(d, frame, log_mean_likelihood));
-        let weights = self.weights();
-        // A rival that took over brought its own poses.
-        let cloud = if rival.as_ref().is_some_and(|r| r.took_over) {
-            estimate::Cloud::new(&self.poses)
-        } else {
-            index.of(&self.poses)
-        };
-        // With it, side by side (each on one thread below a few thousand
-        // cells), the concentration of the belief carried over, without
-        // this frame's resets: their mass is the prior's "anywhere" part,
-        // not the filter's belief.
-        let (estimate, carried) = rayon::join(
-            || cloud.estimate(&weights).reporting(self.params.estimate),
-            || {
-                reset_mask.map(|mask| {
-                    let w: Vec<f64> = weights.iter().zip(&mask).map(|(w, c)| if *c { 0.0 } else { *w }).collect();
-                    let total: f64 = w.iter().sum();
-                    cloud.estimate(&w.iter().map(|x| x / total).collect::<Vec<_>>())
-                })
-            },
-        );
+        let (weights, (estimate, carried)) = early.unwrap_or_else(|| {
+            let weights = self.weights();
+            // A rival that took over brought its own poses.
+            let cloud = match index_after_rival {
+                Some(index) if !rival.as_ref().is_some_and(|r| r.took_over) => index.of(&self.poses),
+                _ => estimate::Cloud::new(&self.poses),
+            };
+            let estimates = self.estimates(&cloud, &weights, reset_mask.as_deref());
+            (weights, estimates)
+        });
         let t2 = Instant::now();
         // Not timed: the observer's work is not the filter's.
         observe(&self.poses, &self.log_weights);
@@ -457,6 +461,28 @@ impl ParticleFilter {
             update_ms: ms(t1, t2),
             resample_ms: ms(t2_resample, t3),
         })
+    }
+
+    /// The estimate of the cloud with `weights` and, side by side (each on
+    /// one thread below a few thousand cells), the concentration of the
+    /// belief carried over, without this frame's resets (`reset_mask`):
+    /// their mass is the prior's "anywhere" part, not the filter's belief.
+    fn estimates(
+        &self,
+        cloud: &estimate::Cloud,
+        weights: &[f64],
+        reset_mask: Option<&[bool]>,
+    ) -> (Estimate, Option<Estimate>) {
+        rayon::join(
+            || cloud.estimate(weights).reporting(self.params.estimate),
+            || {
+                reset_mask.map(|mask| {
+                    let w: Vec<f64> = weights.iter().zip(mask).map(|(w, c)| if *c { 0.0 } else { *w }).collect();
+                    let total: f64 = w.iter().sum();
+                    cloud.estimate(&w.iter().map(|x| x / total).collect::<Vec<_>>())
+                })
+            },
+        )
     }
 
     /// Whether the mapped-area prior (when on) gives `pose` zero weight.

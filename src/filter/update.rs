@@ -144,31 +144,11 @@ impl ParticleFilter {
         )
     }
 
-    /// Multiplies each weight by its likelihood raised to `beta` (1 but
-    /// while the search is tempered) and normalises in log space. Returns
-    /// `ln sum_k w_k p(Z | x_k)` (untempered) and whether no particle had a
-    /// positive likelihood, in which case the weights stay as they were.
+    /// [`applied`] to the filter's own weights.
     pub(super) fn apply_likelihoods(&mut self, lls: &[f64], beta: f64) -> (f64, bool) {
-        let updated_with = |beta: f64| weighted_by(&self.log_weights, lls, beta);
-        let updated = updated_with(beta);
-        let log_norm = log_sum_exp(&updated);
-        // The same support: finite exactly when `log_norm` is.
-        let log_evidence = if beta == 1.0 { log_norm } else { log_sum_exp(&updated_with(1.0)) };
-        if !log_norm.is_finite() {
-            // Keep the prior weights, normalised (resets may have changed their sum).
-            let prior_norm = log_sum_exp(&self.log_weights);
-            if prior_norm.is_finite() {
-                self.log_weights
-                    .iter_mut()
-                    .for_each(|w| *w = if w.is_nan() { f64::NEG_INFINITY } else { *w - prior_norm });
-            } else {
-                let uniform = -(self.log_weights.len() as f64).ln();
-                self.log_weights.iter_mut().for_each(|w| *w = uniform);
-            }
-            return (f64::NEG_INFINITY, true);
-        }
-        self.log_weights = updated.into_iter().map(|w| w - log_norm).collect();
-        (log_evidence, false)
+        let (log_weights, log_evidence, degenerate) = applied(&self.log_weights, lls, beta);
+        self.log_weights = log_weights;
+        (log_evidence, degenerate)
     }
 
     /// Measurement update alone (no motion, no resampling): multiplies each
@@ -197,6 +177,28 @@ impl ParticleFilter {
         let fit = log_mean_likelihood - check::log_clutter_only(&self.model, detections.len());
         fit.is_finite().then_some(fit)
     }
+}
+
+/// Multiplies each weight by its likelihood raised to `beta` (1 but while
+/// the search is tempered) and normalises in log space. Returns the new
+/// log-weights, `ln sum_k w_k p(Z | x_k)` (untempered) and whether no
+/// particle had a positive likelihood, in which case the weights are the
+/// prior's, normalised (resets may have changed their sum).
+pub(super) fn applied(log_weights: &[f64], lls: &[f64], beta: f64) -> (Vec<f64>, f64, bool) {
+    let updated = weighted_by(log_weights, lls, beta);
+    let log_norm = log_sum_exp(&updated);
+    // The same support: finite exactly when `log_norm` is.
+    let log_evidence = if beta == 1.0 { log_norm } else { log_sum_exp(&weighted_by(log_weights, lls, 1.0)) };
+    if !log_norm.is_finite() {
+        let prior_norm = log_sum_exp(log_weights);
+        let prior = if prior_norm.is_finite() {
+            log_weights.iter().map(|w| if w.is_nan() { f64::NEG_INFINITY } else { *w - prior_norm }).collect()
+        } else {
+            vec![-(log_weights.len() as f64).ln(); log_weights.len()]
+        };
+        return (prior, f64::NEG_INFINITY, true);
+    }
+    (updated.into_iter().map(|w| w - log_norm).collect(), log_evidence, false)
 }
 
 /// Log-weights times likelihoods to the power `beta`, unnormalised: `ln w_k
