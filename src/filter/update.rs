@@ -181,9 +181,11 @@ impl ParticleFilter {
 
 /// Multiplies each weight by its likelihood raised to `beta` (1 but while
 /// the search is tempered) and normalises in log space. Returns the new
-/// log-weights, `ln sum_k w_k p(Z | x_k)` (untempered) and whether no
-/// particle had a positive likelihood, in which case the weights are the
-/// prior's, normalised (resets may have changed their sum).
+/// log-weights, `ln sum_k w_k p(Z | x_k)` (untempered) and whether the
+/// update failed (no particle with a positive likelihood, or no finite
+/// sum), in which case the weights are the prior's, normalised (resets may
+/// have changed their sum) with NaN weights dropped, or uniform when the
+/// prior has no finite mass.
 pub(super) fn applied(log_weights: &[f64], lls: &[f64], beta: f64) -> (Vec<f64>, f64, bool) {
     let updated = weighted_by(log_weights, lls, beta);
     let log_norm = log_sum_exp(&updated);
