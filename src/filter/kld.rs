@@ -92,7 +92,8 @@ impl KldSampling {
             acc += w;
             cumulative.push(acc);
         }
-        let draw = |u: f64| cumulative.partition_point(|&c| c <= u).min(poses.len() - 1);
+        let inverse = Inverse::new(&cumulative);
+        let draw = |u: f64| inverse.index(u).min(poses.len() - 1);
         // Only the count of distinct bins is read: the hasher cannot change the result.
         let mut bins = FxHashSet::default();
         // The count never stops before `least` draws: those in bulk, the
@@ -116,6 +117,53 @@ impl KldSampling {
             }
         }
         n
+    }
+}
+
+/// The inverse of a cumulative sum by a guide table (Chen and Asau 1974):
+/// for a draw `u`, the first index whose cumulative sum exceeds `u`
+/// (`partition_point(|c| c <= u)`, the same index), in expected constant
+/// time instead of a binary search. Bucket `b` of `n` over `[0, total]`
+/// holds the first index whose sum falls in bucket `b` or later; the
+/// bucket of a value is monotone in it, so no earlier index can be the
+/// answer and a forward scan from there finds it.
+struct Inverse<'a> {
+    cumulative: &'a [f64],
+    /// Buckets per unit of the sum (0 when the sum is not positive).
+    per_unit: f64,
+    guide: Vec<usize>,
+}
+
+impl<'a> Inverse<'a> {
+    fn new(cumulative: &'a [f64]) -> Self {
+        let n = cumulative.len().max(1);
+        let total = cumulative.last().copied().unwrap_or(0.0);
+        let per_unit = if total > 0.0 && total.is_finite() { n as f64 / total } else { 0.0 };
+        let mut guide = Vec::with_capacity(n);
+        for (i, &c) in cumulative.iter().enumerate() {
+            let b = Self::bucket(c, per_unit, n);
+            while guide.len() <= b {
+                guide.push(i);
+            }
+        }
+        guide.resize(n, cumulative.len());
+        Self { cumulative, per_unit, guide }
+    }
+
+    /// `floor(x * per_unit)` within `[0, n)`: monotone in `x` (a NaN sum is
+    /// bucket 0, from where the scan is the binary search's answer too).
+    #[inline]
+    fn bucket(x: f64, per_unit: f64, n: usize) -> usize {
+        ((x * per_unit).max(0.0) as usize).min(n - 1)
+    }
+
+    #[inline]
+    fn index(&self, u: f64) -> usize {
+        let mut i = self.guide[Self::bucket(u, self.per_unit, self.guide.len())];
+        while i < self.cumulative.len() && self.cumulative[i] <= u {
+            i += 1;
+        }
+        i
     }
 }
 
@@ -186,6 +234,38 @@ mod tests {
                 let bulk = kld.sample_size(&poses, &w, max, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
                 let plain = one_at_a_time(&kld, &poses, &w, max, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
                 assert_eq!(bulk, plain, "spread {spread}, least {least}, max {max}");
+            }
+        }
+    }
+
+    /// The guide table gives the binary search's index for every draw:
+    /// smooth, flat (zero weights), concentrated and degenerate sums, draws
+    /// on and beside every cumulative value, 0 and the total.
+    #[test]
+    fn the_guide_table_inverts_as_the_binary_search() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let smooth: Vec<f64> = (0..1000).map(|_| rng.random::<f64>()).collect();
+        let flat: Vec<f64> = (0..1000).map(|k| if k % 3 == 0 { 0.0 } else { rng.random::<f64>() }).collect();
+        let heavy: Vec<f64> = (0..1000).map(|k| if k == 617 { 1e6 } else { rng.random::<f64>() * 1e-9 }).collect();
+        let tiny: Vec<f64> = (0..1000).map(|_| rng.random::<f64>() * 1e-300).collect();
+        for weights in [smooth, flat, heavy, tiny, vec![0.0; 5], vec![1.0], vec![], vec![f64::NAN, 1.0]] {
+            let cumulative: Vec<f64> = weights
+                .iter()
+                .scan(0.0, |acc, w| {
+                    *acc += w;
+                    Some(*acc)
+                })
+                .collect();
+            let inverse = Inverse::new(&cumulative);
+            let total = cumulative.last().copied().unwrap_or(0.0);
+            let mut draws: Vec<f64> = (0..5000).map(|_| rng.random::<f64>() * total).collect();
+            for &c in &cumulative {
+                draws.extend([c, c.next_down(), c.next_up()]);
+            }
+            draws.extend([0.0, -0.0, total, f64::MIN_POSITIVE]);
+            for u in draws {
+                let expected = cumulative.partition_point(|&c| c <= u);
+                assert_eq!(inverse.index(u), expected, "u = {u:e} of {} weights (total {total:e})", weights.len());
             }
         }
     }
