@@ -340,9 +340,7 @@ impl ParticleFilter {
 
     /// Normalised weights, one per particle.
     pub fn weights(&self) -> Vec<f64> {
-        let mut w = self.log_weights.clone();
-        crate::math::exp_in_place(&mut w);
-        w
+        weights_of(&self.log_weights)
     }
 
     /// The current estimate (weighted mean, covariance, robust mode, ESS).
@@ -396,8 +394,7 @@ impl ParticleFilter {
             || {
                 let update = update::applied(&log_weights, &lls, tempering.unwrap_or(1.0));
                 let early = index.map(|index| {
-                    let mut weights = update.0.clone();
-                    crate::math::exp_in_place(&mut weights);
+                    let weights = weights_of(&update.0);
                     let estimates = self.estimates(&index.of(&poses), &weights, reset_mask.as_deref());
                     (weights, estimates)
                 });
@@ -489,6 +486,13 @@ impl ParticleFilter {
     fn outside(&self, pose: &Pose2) -> bool {
         self.params.area_prior && !self.area.contains([pose.x, pose.y])
     }
+}
+
+/// The weights of `log_weights`: `exp` of each (`math::exp_in_place`).
+fn weights_of(log_weights: &[f64]) -> Vec<f64> {
+    let mut w = log_weights.to_vec();
+    crate::math::exp_in_place(&mut w);
+    w
 }
 
 #[cfg(test)]

@@ -115,8 +115,7 @@ impl ParticleFilter {
         if !self.tracker.has_converged() {
             return None;
         }
-        let mut weights = log_weights.to_vec();
-        crate::math::exp_in_place(&mut weights);
+        let mut weights = super::weights_of(log_weights);
         if let Some(reset) = reset {
             weights.iter_mut().zip(reset).filter(|(_, r)| **r).for_each(|(w, _)| *w = 0.0);
         }
