@@ -49,7 +49,6 @@ impl Problem<'_> {
                     .collect()
             })
             .collect();
-        let wedges: Vec<Option<Wedge>> = self.headings.iter().map(|h| Wedge::of(*h, cut.alpha)).collect();
         let rows: Vec<Vec<f64>> = (0..grid.rows)
             .into_par_iter()
             .map(|r| {
@@ -70,7 +69,7 @@ impl Problem<'_> {
                             }
                             let half = (range * range - dy * dy).sqrt();
                             let (mut x0, mut x1) = (c[0] - half, c[0] + half);
-                            if let Some(w) = &wedges[f] {
+                            if let Some(w) = &self.wedges[f] {
                                 (x0, x1) = w.clip(c, dy, x0, x1);
                             }
                             // One cell more on each side: the field-of-view test is the cells' to decide.

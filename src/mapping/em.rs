@@ -9,6 +9,7 @@
 
 use rayon::prelude::*;
 
+use super::births::Wedge;
 use super::{Current, MappingError, MappingParams, as_landmarks, distance};
 use crate::calibrate::CalibrationFrame;
 use crate::geometry::{cone_cos, outside_cone, wrap_angle};
@@ -53,6 +54,8 @@ pub(super) struct Problem<'a> {
     pub(super) cameras: Vec<[f64; 2]>,
     pub(super) headings: Vec<f64>,
     pub(super) axes: Vec<(f64, f64)>,
+    /// Each frame's field of view as the birth grid clips its rows to it (`births::Wedge`).
+    pub(super) wedges: Vec<Option<Wedge>>,
     inv_sigma_b_sq: f64,
 }
 
@@ -67,13 +70,15 @@ impl<'a> Problem<'a> {
             .collect::<Result<Vec<_>, _>>()?;
         let yaw = model.params().detection.camera_yaw_rad;
         let sigma = model.params().observation.sigma_bearing_rad;
+        let headings: Vec<f64> = frames.iter().map(|f| f.pose.theta + yaw).collect();
         Ok(Self {
             model,
             frames,
             prepared,
             config: LikelihoodConfig::default(),
             cameras: frames.iter().map(|f| model.camera_position(&f.pose)).collect(),
-            headings: frames.iter().map(|f| f.pose.theta + yaw).collect(),
+            wedges: headings.iter().map(|h| Wedge::of(*h, model.half_fov_rad())).collect(),
+            headings,
             axes: frames.iter().map(|f| model.camera_axis(&f.pose)).collect(),
             inv_sigma_b_sq: 1.0 / (sigma * sigma),
         })
